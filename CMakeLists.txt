@@ -1,0 +1,84 @@
+cmake_minimum_required(VERSION 3.25)
+project(ejecta VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(EJECTA_SANITIZE "Build everything with AddressSanitizer and UBSan" OFF)
+option(EJECTA_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(EJECTA_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+add_compile_options(-Wall -Wextra)
+if(EJECTA_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(FFTW3 REQUIRED IMPORTED_TARGET fftw3)
+find_package(Ceres 2 REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(tomlplusplus REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(OpenMP REQUIRED)
+find_package(ZLIB REQUIRED)
+
+# The library: one source per stage in src/, the DEM in src/dem/, public headers in include/ejecta/.
+file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/*.cpp src/dem/*.cpp src/rays/*.cpp)
+add_library(ejecta STATIC ${EJECTA_LIB_SOURCES})
+target_include_directories(ejecta PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(ejecta
+  PUBLIC ${OpenCV_LIBS} Eigen3::Eigen nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus
+         OpenMP::OpenMP_CXX
+  PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB)
+target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
+
+# The CLI: thin sub-commands that parse, call the library, write. Each src/cli/*.cpp registers
+# itself, so the sources are linked into the executable directly (not through an archive).
+file(GLOB EJECTA_CLI_SOURCES CONFIGURE_DEPENDS src/cli/*.cpp)
+add_executable(ejecta_cli ${EJECTA_CLI_SOURCES})
+set_target_properties(ejecta_cli PROPERTIES OUTPUT_NAME ejecta RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_link_libraries(ejecta_cli PRIVATE ejecta CLI11::CLI11)
+
+if(EJECTA_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  file(GLOB EJECTA_TEST_SOURCES CONFIGURE_DEPENDS tests/*_test.cpp)
+  foreach(src ${EJECTA_TEST_SOURCES})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE ejecta GTest::gtest GTest::gtest_main)
+    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+    target_compile_definitions(${name} PRIVATE
+      EJECTA_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
+      EJECTA_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
+      EJECTA_CLI="$<TARGET_FILE:ejecta_cli>")
+    add_dependencies(${name} ejecta_cli)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120
+      WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR} PROPERTIES TIMEOUT 900)
+  endforeach()
+endif()
+
+if(EJECTA_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  file(GLOB EJECTA_BENCH_SOURCES CONFIGURE_DEPENDS bench/*.cpp)
+  foreach(src ${EJECTA_BENCH_SOURCES})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE ejecta benchmark::benchmark)
+    target_compile_definitions(${name} PRIVATE
+      EJECTA_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
+      EJECTA_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
+      EJECTA_CLI="$<TARGET_FILE:ejecta_cli>")
+    set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+  endforeach()
+endif()

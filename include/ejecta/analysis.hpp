@@ -1,0 +1,117 @@
+// Stage 6 — analysis: theta_c per time window for every line of a shot (METHOD.md 2-4).
+//
+// For each frame and line: sample the image along the line, map the samples to arc length on the
+// curtain (radius from the silhouette or given), resample to N points evenly spaced in s, take the
+// power spectrum. Spectra are averaged over windows of window_ms; the noise band's mean is
+// subtracted, A exp(-B k^2) is fitted over the fit band, lambda_c = sqrt(B) (minus the blur term
+// when psf_sigma_px is given), theta_c = lambda_c / r with r averaged over the window's frames.
+//
+// Frames are streamed: one frame is in memory at a time, and per-window state is bounded.
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "ejecta/fit.hpp"
+#include "ejecta/frames.hpp"
+#include "ejecta/geometry.hpp"
+#include "ejecta/profile.hpp"
+#include "ejecta/spectrum.hpp"
+
+namespace ejecta {
+
+struct LineSpec {
+  std::string name;
+  cv::Point2d from_px;
+  cv::Point2d to_px;
+  int samples = 128;
+};
+
+struct AnalysisOptions {
+  std::optional<double> start_ms;    // default: the first frame's time
+  double window_ms = 10.0;           // the paper's 10 ms = five 2 ms frames
+  Band noise_band{49, 64};           // the paper's noise band (n of k_n = n / L)
+  Band fit_band{10, 48};             // the paper's fit band
+  double psf_sigma_px = 0.0;         // Gaussian blur of the optics; 0 = no correction
+  double half_angle_deg = 45.0;      // the curtain's opening half-angle (METHOD.md 1)
+  bool arc_correction = true;        // false: treat pixels as evenly spaced in s (for comparison)
+  ProfileOptions profile;
+  SpectrumOptions spectrum;
+  GaussianFitOptions fit;
+  ArcOptions arc;
+  SilhouetteOptions silhouette;
+  bool keep_diagnostics = false;     // keep per-window profiles and spectra (figures, reports)
+};
+
+// Everything a shot.toml says (CONTRACT.md), resolved: paths absolute, defaults applied.
+struct Shot {
+  std::string name;
+  std::filesystem::path source;          // directory, video, TIFF stack or .cine
+  std::optional<double> interval_ms;     // may come from the source (.cine)
+  std::optional<double> first_ms;
+  FrameRange range;
+  double crater_diameter_mm = 0.0;
+  double gravity_m_s2 = 9.81;
+  Camera camera;
+  std::optional<double> radius_mm;       // nullopt: "auto" (from the silhouette)
+  std::vector<LineSpec> lines;
+  AnalysisOptions analysis;
+  std::map<std::string, std::string> metadata;  // free keys kept for batch summaries
+  std::filesystem::path config_path;     // the shot.toml itself, for messages
+};
+
+// tau = sqrt(D_c / g) in ms.
+double crater_time_ms(double crater_diameter_mm, double gravity_m_s2);
+
+// Per-window diagnostics for figures (kept when AnalysisOptions::keep_diagnostics).
+struct WindowDiagnostics {
+  std::vector<std::vector<double>> profiles;  // resampled profiles, one per usable frame
+  std::vector<double> frame_times_ms;
+  double ds_mm = 0.0;
+  NoiseSubtracted spectrum;
+  std::vector<double> silhouette_left_px, silhouette_right_px;  // per frame (auto radius)
+};
+
+struct WindowResult {
+  double t_ms = 0.0;          // median of the window's frame times
+  double t_over_tau = 0.0;
+  int frames = 0;             // frames in the window
+  int frames_used = 0;        // of those, usable (not at the limb)
+  std::optional<double> r_mm, radius_mm, lambda_mm, lambda_err_mm, theta_rad, theta_err_rad;
+  std::optional<double> A, B_mm2, B_err_mm2;
+  std::string status = "ok";  // "ok", "no_signal", "unresolved", "no_fit", "limb"
+  std::string message;        // why, in a sentence, when not ok
+  std::optional<WindowDiagnostics> diagnostics;
+};
+
+struct LineResult {
+  std::string name;
+  LineSpec spec;
+  std::vector<WindowResult> windows;
+};
+
+struct AnalysisResult {
+  std::string shot;
+  double tau_ms = 0.0;
+  std::vector<LineResult> lines;
+  int frames_read = 0;
+  double interval_ms = 0.0;
+  double first_ms = 0.0;
+};
+
+// Called after each frame with (frames done, frames in all); for progress bars.
+using ProgressCallback = std::function<void(std::size_t, std::size_t)>;
+
+// Analyses a shot's frames. Throws InputError for inconsistent input (a frame that cannot be read,
+// a line outside the image, no frame times); numerical trouble becomes window statuses.
+AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames,
+                            const ProgressCallback& progress = {});
+
+// Opens the shot's frame source and analyses it.
+AnalysisResult analyse_shot(const Shot& shot, const ProgressCallback& progress = {});
+
+}  // namespace ejecta

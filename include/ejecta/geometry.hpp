@@ -1,0 +1,131 @@
+// Stage 2 — geometry: from pixels on a line to arc length on the curtain (METHOD.md section 2).
+//
+// World frame (METHOD.md): origin at the impact point on the target surface, z up, the camera on
+// the -y side looking along +y; lengths in mm. The curtain is a cone about the z axis whose
+// horizontal radius at height z is rho(z) = R + (z - h_ref) tan(alpha): R is the radius on the
+// analysed line (given, or measured from the silhouette), alpha the opening half-angle.
+//
+// Pixel coordinates are OpenCV's: 0-based, integer = pixel centre, y grows down.
+#pragma once
+
+#include <cmath>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace ejecta {
+
+using Vec3 = cv::Vec3d;
+
+enum class Projection { Orthographic, Perspective };
+
+struct Camera {
+  Projection projection = Projection::Orthographic;
+  // Orthographic: scale on the plane through the axis, and the impact point's pixel.
+  double mm_per_px = 1.0;
+  cv::Point2d impact_px{0.0, 0.0};
+  // Perspective (pinhole, no distortion): focal length and principal point in pixels, the camera
+  // centre in the world frame, looking along +y, pitched down by pitch_deg (positive = down).
+  double focal_px = 1000.0;
+  cv::Point2d principal_px{0.0, 0.0};
+  Vec3 position_mm{0.0, -1500.0, 0.0};
+  double pitch_deg = 0.0;
+};
+
+// A ray in the world frame; `direction` has unit length.
+struct Ray {
+  Vec3 origin;
+  Vec3 direction;
+};
+
+// The ray that images onto pixel `px`. Orthographic rays start on the plane y = -1e6 mm.
+Ray pixel_ray(const Camera& camera, cv::Point2d px);
+
+// Where world point p lands in the image; nullopt when it is behind a perspective camera.
+std::optional<cv::Point2d> project_to_image(const Camera& camera, const Vec3& p);
+
+struct Cone {
+  double radius_mm = 100.0;      // R: horizontal radius at h_ref
+  double ref_height_mm = 0.0;    // h_ref: height (above the target surface) where R holds
+  double half_angle_rad = M_PI / 4.0;  // alpha, from vertical; METHOD.md: about 45 deg
+  double radius_at(double z) const { return radius_mm + (z - ref_height_mm) * std::tan(half_angle_rad); }
+};
+
+// The first crossing of the ray with the cone's upper nappe (rho >= 0): the sheet nearest the
+// camera. nullopt when the ray misses (beyond the limb).
+std::optional<Vec3> intersect_front_sheet(const Ray& ray, const Cone& cone);
+
+// How close to the limb a curtain point seen along `direction` is: the sine of the angle between
+// the horizontal line of sight and the horizontal surface normal. For the orthographic side view
+// this is exactly |x| / R. 0 at the centre of the sheet, 1 at the limb.
+double limb_fraction(const Vec3& point, const Vec3& direction);
+
+struct ArcOptions {
+  // A sample with limb_fraction >= limb_threshold (or that misses the curtain) makes the frame's
+  // line unusable ("limb"): near the limb d(phi)/dx diverges (METHOD.md section 2).
+  double limb_threshold = 0.999;
+};
+
+// The line's samples on the curtain: 3-D points, arc length s (mm, increasing from the first
+// sample, s[0] = 0) and distance r from the impact point (mm).
+struct ArcMapping {
+  enum class Status { Ok, Limb, Degenerate };
+  Status status = Status::Ok;
+  std::vector<Vec3> points;
+  std::vector<double> s;
+  std::vector<double> r;
+  double mean_r_mm = 0.0;
+  double max_limb_fraction = 0.0;
+  int limb_samples = 0;  // samples at or beyond the limb threshold, or missing the curtain
+  std::string message;
+  bool ok() const { return status == Status::Ok; }
+};
+
+// Maps image samples (pixel positions along a line) to the front sheet. For the orthographic
+// horizontal view this is x = (u - axis_u) mm_per_px, phi = asin(x / R), s = R phi.
+// `axis_px_x` overrides the axis column of an orthographic camera (the silhouette's midpoint);
+// by default the axis passes through camera.impact_px.
+ArcMapping map_to_arc(const Camera& camera, const Cone& cone, std::span<const cv::Point2d> samples,
+                      const ArcOptions& options = {}, std::optional<double> axis_px_x = std::nullopt);
+
+// Evenly spaced sample positions from `from` to `to`, both included (n >= 2).
+std::vector<cv::Point2d> line_samples(cv::Point2d from, cv::Point2d to, int n);
+
+// Height above the target surface (mm) of image row y for the orthographic camera.
+double row_height_mm(const Camera& camera, double y);
+
+struct SilhouetteOptions {
+  int rows_averaged = 3;          // rows around the line's row averaged to beat noise
+  double edge_fraction = 0.05;    // outermost fraction of the row taken as background
+};
+
+// The curtain's outline on one image row: its two edges to sub-pixel precision (the interpolated
+// crossing of the threshold halfway between background and curtain level, METHOD.md section 2).
+struct Silhouette {
+  bool found = false;
+  double left_px = 0.0;
+  double right_px = 0.0;
+  double background = 0.0;
+  double level = 0.0;       // the curtain's typical intensity on the row
+  double threshold = 0.0;
+  double axis_px() const { return 0.5 * (left_px + right_px); }
+  double half_width_px() const { return 0.5 * (right_px - left_px); }
+  std::string message;
+};
+
+Silhouette measure_silhouette(const cv::Mat& grey, double row, const SilhouetteOptions& options = {});
+
+// The curtain's radius (mm) at the line's reference height from a silhouette. Orthographic: half
+// the edge distance times mm_per_px. Perspective: each edge's pixel ray is tangent to the cone, so
+// R = min over the ray of (rho_xy - (z - h_ref) tan alpha); the two edges' values are averaged.
+double radius_from_silhouette(const Camera& camera, const Silhouette& silhouette, double row,
+                              double ref_height_mm, double half_angle_rad);
+
+// The reference height of a line: for the orthographic camera the height of its middle sample;
+// for the perspective camera the height where the middle sample's ray passes closest to the axis.
+double line_reference_height_mm(const Camera& camera, cv::Point2d middle_px);
+
+}  // namespace ejecta

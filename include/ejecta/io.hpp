@@ -1,0 +1,45 @@
+// Stage 7 — io: shot.toml in, results.json / results.csv and a table out (CONTRACT.md).
+//
+// Parsing validates: a missing required key or a value of the wrong type is an InputError naming
+// SHOT.toml and the key ("shots/a/shot.toml: [camera] mm_per_px: expected a number, got a
+// string"); an unknown key is a warning, not an error. Results are written atomically (to a
+// temporary file in the same directory, then renamed), so a failed run leaves nothing half-written.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "ejecta/analysis.hpp"
+
+namespace ejecta {
+
+// Reads and validates a shot.toml. Paths inside are resolved relative to its folder. Warnings
+// (unknown keys) are appended to `warnings` when given.
+Shot load_shot(const std::filesystem::path& shot_toml, std::vector<std::string>* warnings = nullptr);
+
+// Same, from TOML text; `origin` names the file in messages and anchors relative paths.
+Shot parse_shot(const std::string& toml_text, const std::filesystem::path& origin,
+                std::vector<std::string>* warnings = nullptr);
+
+// results.json (CONTRACT.md fields, null for what could not be computed, never NaN or Infinity).
+nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot);
+
+// One row per (line, window).
+std::string results_to_csv(const AnalysisResult& result);
+
+// The table printed on stdout.
+std::string results_table(const AnalysisResult& result);
+
+// Writes DIR/results.json and DIR/results.csv atomically; creates DIR.
+void write_results(const AnalysisResult& result, const Shot& shot, const std::filesystem::path& dir);
+
+// Writes `content` to `path` through a temporary file and a rename.
+void write_file_atomic(const std::filesystem::path& path, const std::string& content);
+
+// A finite double as JSON, or null.
+nlohmann::json finite_or_null(double value);
+
+}  // namespace ejecta

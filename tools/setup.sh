@@ -1,0 +1,35 @@
+# Shared set-up for tools/demo and tools/test: install what is missing, configure, build.
+# Sourced, not run. Honours BUILD_DIR (default build) and CMAKE_EXTRA (extra -D flags).
+
+EJECTA_PACKAGES=(
+  build-essential cmake pkg-config
+  libopencv-dev libfftw3-dev libceres-dev libeigen3-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  libtomlplusplus-dev nlohmann-json3-dev libcli11-dev
+  libtiff-dev zlib1g-dev libomp-dev
+  libplplot-dev plplot-driver-cairo
+)
+
+ejecta_install_missing() {
+  local missing=()
+  for p in "${EJECTA_PACKAGES[@]}" "$@"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  ((${#missing[@]})) || return 0
+  echo "Installing missing Debian packages: ${missing[*]}" >&2
+  local sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  export DEBIAN_FRONTEND=noninteractive
+  $sudo apt-get update -qq >/dev/null
+  $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+}
+
+ejecta_build() {
+  local dir="${BUILD_DIR:-build}"
+  local jobs
+  jobs=$(nproc 2>/dev/null || echo 2)
+  if [ ! -f "$dir/CMakeCache.txt" ]; then
+    cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=Release ${CMAKE_EXTRA:-} >/dev/null
+  fi
+  cmake --build "$dir" -j "$jobs" -- --no-print-directory
+}
