@@ -57,6 +57,9 @@ struct Shot {
   double crater_diameter_mm = 0.0;
   double gravity_m_s2 = 9.81;
   Camera camera;
+  // Perspective: the principal point when shot.toml gives it; nullopt means the image centre
+  // ((w-1)/2, (h-1)/2), which only the analysis knows (it fills camera.principal_px).
+  std::optional<cv::Point2d> principal_px;
   std::optional<double> radius_mm;       // nullopt: "auto" (from the silhouette)
   std::vector<LineSpec> lines;
   AnalysisOptions analysis;
