@@ -1,0 +1,315 @@
+// The analysis driver: frames -> per-line profiles -> window spectra -> fits -> theta_c.
+#include "ejecta/analysis.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+#include "ejecta/error.hpp"
+
+namespace ejecta {
+namespace {
+
+std::string fmt(double v) {
+  std::ostringstream o;
+  o << v;
+  return o.str();
+}
+
+// What one frame contributed to one line's window.
+enum class FrameUse { Used, Limb, NoSilhouette, BadPixels, Degenerate };
+
+// Running state of one line over the current window.
+struct LineWindow {
+  SpectrumAverager spectra;
+  double r_sum = 0.0, radius_sum = 0.0, ds_sum = 0.0, mm_per_px_sum = 0.0;
+  int frames = 0, used = 0, flat = 0;
+  int limb = 0, no_silhouette = 0, bad_pixels = 0, degenerate = 0;
+  std::string last_reason;
+  std::vector<double> times;
+  WindowDiagnostics diagnostics;
+
+  void reset() { *this = LineWindow{}; }
+};
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+void check_line_inside(const Shot& shot, const LineSpec& line, int w, int h) {
+  for (const auto& [label, p] : {std::pair{"from_px", line.from_px}, std::pair{"to_px", line.to_px}}) {
+    if (!(p.x >= 0.0 && p.x <= w - 1.0 && p.y >= 0.0 && p.y <= h - 1.0)) {
+      throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' " + label + " (" +
+                       fmt(p.x) + ", " + fmt(p.y) + ") is outside the " + std::to_string(w) + "x" +
+                       std::to_string(h) + " image");
+    }
+  }
+  if (line.samples < 2)
+    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' samples: need at least 2");
+  if (line.from_px == line.to_px)
+    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "': from_px equals to_px");
+}
+
+// Processes one frame for one line; returns how it was used.
+FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& line, const cv::Mat& grey,
+                       double t_ms, LineWindow& lw, std::string& reason) {
+  const AnalysisOptions& opt = shot.analysis;
+  const double alpha = opt.half_angle_deg * M_PI / 180.0;
+  const auto samples = line_samples(line.from_px, line.to_px, line.samples);
+  const cv::Point2d middle = 0.5 * (line.from_px + line.to_px);
+  const double h_ref = line_reference_height_mm(camera, middle);
+
+  Cone cone;
+  cone.half_angle_rad = alpha;
+  cone.ref_height_mm = h_ref;
+  std::optional<double> axis_px;
+  Silhouette sil;
+  if (shot.radius_mm) {
+    cone.radius_mm = *shot.radius_mm;
+  } else {
+    sil = measure_silhouette(grey, middle.y, opt.silhouette);
+    if (!sil.found) {
+      reason = sil.message;
+      return FrameUse::NoSilhouette;
+    }
+    cone.radius_mm = radius_from_silhouette(camera, sil, middle.y, h_ref, alpha);
+    if (camera.projection == Projection::Orthographic) axis_px = sil.axis_px();
+    if (!(cone.radius_mm > 0.0)) {
+      reason = "silhouette radius is not positive";
+      return FrameUse::NoSilhouette;
+    }
+  }
+
+  ArcMapping arc = map_to_arc(camera, cone, samples, opt.arc, axis_px);
+  if (!arc.ok()) {
+    reason = arc.message;
+    return arc.status == ArcMapping::Status::Limb ? FrameUse::Limb : FrameUse::Degenerate;
+  }
+  // Outside the silhouette is beyond the curtain (METHOD.md 2).
+  if (!shot.radius_mm) {
+    const double lo = std::min(line.from_px.x, line.to_px.x), hi = std::max(line.from_px.x, line.to_px.x);
+    if (lo < sil.left_px || hi > sil.right_px) {
+      reason = "the line reaches beyond the silhouette (" + fmt(sil.left_px) + " .. " + fmt(sil.right_px) + " px)";
+      return FrameUse::Limb;
+    }
+  }
+
+  std::vector<double> values = sample_image(grey, samples, opt.profile.sampling);
+  for (double v : values) {
+    if (!std::isfinite(v)) {
+      reason = "non-finite pixel values on the line";
+      return FrameUse::BadPixels;
+    }
+  }
+  std::vector<double> s = arc.s;
+  if (!opt.arc_correction) {
+    // Pixels taken as evenly spaced: the projected length of the line, not the arc.
+    const double chord = cv::norm(arc.points.back() - arc.points.front());
+    for (std::size_t j = 0; j < s.size(); ++j) s[j] = chord * j / (s.size() - 1);
+  }
+  const int n = line.samples;
+  std::vector<double> profile = resample_even(s, values, n, opt.profile.resampling);
+  const double ds = (s.back() - s.front()) / (n - 1);
+
+  double mean = 0.0, var = 0.0;
+  for (double v : profile) mean += v;
+  mean /= n;
+  for (double v : profile) var += (v - mean) * (v - mean);
+  var /= n;
+  if (var <= 1e-12 * mean * mean) ++lw.flat;
+
+  lw.spectra.add(power_spectrum(profile, opt.spectrum), n * ds);
+  lw.r_sum += arc.mean_r_mm;
+  lw.radius_sum += cone.radius_mm;
+  lw.ds_sum += ds;
+  lw.mm_per_px_sum += (s.back() - s.front()) / cv::norm(line.to_px - line.from_px);
+  if (opt.keep_diagnostics) {
+    lw.diagnostics.profiles.push_back(profile);
+    lw.diagnostics.frame_times_ms.push_back(t_ms);
+    if (!shot.radius_mm) {
+      lw.diagnostics.silhouette_left_px.push_back(sil.left_px);
+      lw.diagnostics.silhouette_right_px.push_back(sil.right_px);
+    }
+  }
+  return FrameUse::Used;
+}
+
+WindowResult finish_window(const Shot& shot, LineWindow& lw, double tau_ms) {
+  const AnalysisOptions& opt = shot.analysis;
+  WindowResult w;
+  w.frames = lw.frames;
+  w.frames_used = lw.used;
+  w.t_ms = median(lw.times);
+  w.t_over_tau = tau_ms > 0.0 ? w.t_ms / tau_ms : 0.0;
+  auto fail = [&](std::string status, std::string message) {
+    w.status = std::move(status);
+    w.message = std::move(message);
+    return w;
+  };
+  if (lw.used == 0 || 2 * lw.used < lw.frames) {
+    std::string status = lw.bad_pixels > 0 && lw.limb == 0 && lw.no_silhouette == 0 ? "bad_pixels" : "limb";
+    if (lw.degenerate > 0 && lw.limb == 0 && lw.no_silhouette == 0 && lw.bad_pixels == 0) status = "degenerate";
+    return fail(status, std::to_string(lw.frames - lw.used) + " of " + std::to_string(lw.frames) +
+                            " frames unusable: " + lw.last_reason);
+  }
+  const double r = lw.r_sum / lw.used;
+  const double ds = lw.ds_sum / lw.used;
+  w.r_mm = r;
+  w.radius_mm = lw.radius_sum / lw.used;
+
+  NoiseSubtracted spectrum = subtract_noise(lw.spectra.mean_power(), lw.spectra.mean_period(), opt.noise_band);
+  if (opt.keep_diagnostics) {
+    lw.diagnostics.spectrum = spectrum;
+    lw.diagnostics.ds_mm = ds;
+    w.diagnostics = std::move(lw.diagnostics);
+  }
+  if (lw.flat == lw.used) return fail("no_signal", "the profile has no variation");
+  if (!fit_band_significant(spectrum, opt.fit_band))
+    return fail("no_signal", "the fit band's power is not significant above the noise band");
+
+  BandData band = band_data(spectrum.k, spectrum.power, opt.fit_band);
+  GaussianFit fit = fit_gaussian(band.k, band.power, opt.fit);
+  if (!fit.ok()) return fail("no_fit", std::string(to_string(fit.status)) + ": " + fit.message);
+  w.A = fit.A;
+  w.B_mm2 = fit.B;
+  w.B_err_mm2 = fit.sigma_B;
+
+  // Blur adds 4 pi^2 sigma_psf^2 to B (METHOD.md 3); sigma_psf in mm of arc on the curtain.
+  double b = fit.B;
+  if (opt.psf_sigma_px > 0.0) {
+    const double sigma_mm = opt.psf_sigma_px * lw.mm_per_px_sum / lw.used;
+    b -= 4.0 * M_PI * M_PI * sigma_mm * sigma_mm;
+    if (!(b > 0.0)) return fail("unresolved", "the blur correction exceeds the fitted B");
+  }
+  const double lambda = std::sqrt(b);
+  const double period = spectrum.period;
+  if (lambda < 2.0 * ds)
+    return fail("unresolved", "lambda_c = " + fmt(lambda) + " mm is below two samples (" + fmt(2 * ds) + " mm)");
+  if (lambda > period)
+    return fail("unresolved", "lambda_c = " + fmt(lambda) + " mm exceeds the line (" + fmt(period) + " mm)");
+  const double sigma_lambda = fit.sigma_B / (2.0 * lambda);
+  w.lambda_mm = lambda;
+  w.lambda_err_mm = sigma_lambda;
+  if (r > 0.0) {
+    w.theta_rad = lambda / r;
+    w.theta_err_rad = sigma_lambda / r;
+  }
+  return w;
+}
+
+}  // namespace
+
+double crater_time_ms(double crater_diameter_mm, double gravity_m_s2) {
+  if (!(crater_diameter_mm > 0.0) || !(gravity_m_s2 > 0.0)) return 0.0;
+  return 1000.0 * std::sqrt(crater_diameter_mm * 1e-3 / gravity_m_s2);
+}
+
+AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const ProgressCallback& progress) {
+  const FrameInfo& info = frames.info();
+  const std::string src = shot.source.string();
+  if (info.frames == 0) throw InputError(src + ": no frames");
+  const std::size_t first = shot.range.first_index;
+  const std::size_t last = std::min(shot.range.last_index.value_or(info.frames - 1), info.frames - 1);
+  const std::size_t stride = std::max<std::size_t>(1, shot.range.stride);
+  if (first >= info.frames)
+    throw InputError(shot.config_path.string() + ": [frames] first_index: " + std::to_string(first) +
+                     " is past the last frame (" + std::to_string(info.frames - 1) + ")");
+  if (last < first)
+    throw InputError(shot.config_path.string() + ": [frames] last_index: before first_index");
+  for (const auto& line : shot.lines) check_line_inside(shot, line, info.width, info.height);
+
+  Camera camera = shot.camera;
+  if (camera.projection == Projection::Perspective)
+    camera.principal_px = shot.principal_px.value_or(cv::Point2d((info.width - 1) / 2.0, (info.height - 1) / 2.0));
+
+  // Frame times: a times.csv beside directory frames; else first_ms + i interval_ms (shot.toml,
+  // or the camera's own records for .cine).
+  const bool per_frame_times = info.format != "cine" && frames.frame_time_ms(0).has_value();
+  double interval = 0.0, first_ms = 0.0;
+  if (!per_frame_times) {
+    if (shot.interval_ms) interval = *shot.interval_ms;
+    else if (info.frame_rate_hz && *info.frame_rate_hz > 0.0) interval = 1000.0 / *info.frame_rate_hz;
+    else throw InputError(shot.config_path.string() + ": [frames] interval_ms: missing, and " + src +
+                          " does not record a frame rate");
+    if (shot.first_ms) first_ms = *shot.first_ms;
+    else if (auto t0 = frames.frame_time_ms(0)) first_ms = *t0;
+    else if (info.trigger_ms) first_ms = *info.trigger_ms;
+    else throw InputError(shot.config_path.string() + ": [frames] first_ms: missing, and " + src +
+                          " does not record frame times");
+  }
+  auto time_of = [&](std::size_t i) {
+    if (per_frame_times) {
+      auto t = frames.frame_time_ms(i);
+      if (!t) throw InputError(frames.frame_name(i) + ": no time for this frame");
+      return *t;
+    }
+    return first_ms + static_cast<double>(i) * interval;
+  };
+
+  AnalysisResult result;
+  result.shot = shot.name;
+  result.tau_ms = crater_time_ms(shot.crater_diameter_mm, shot.gravity_m_s2);
+  result.interval_ms = interval;
+  result.first_ms = per_frame_times ? time_of(first) : first_ms + first * interval;
+  for (const auto& line : shot.lines) result.lines.push_back({line.name, line, {}});
+
+  const double window_ms = shot.analysis.window_ms;
+  const double start = shot.analysis.start_ms.value_or(time_of(first));
+  std::vector<LineWindow> state(shot.lines.size());
+  long current_window = -1;
+  auto flush = [&]() {
+    if (current_window < 0) return;
+    for (std::size_t l = 0; l < shot.lines.size(); ++l) {
+      if (state[l].frames > 0) result.lines[l].windows.push_back(finish_window(shot, state[l], result.tau_ms));
+      state[l].reset();
+    }
+  };
+
+  const std::size_t total = (last - first) / stride + 1;
+  std::size_t done = 0;
+  for (std::size_t i = first; i <= last; i += stride) {
+    const double t = time_of(i);
+    ++done;
+    const double rel = (t - start) / window_ms;
+    if (rel < -1e-9) {
+      if (progress) progress(done, total);
+      continue;
+    }
+    const long window = static_cast<long>(std::floor(rel + 1e-9));
+    if (window != current_window) {
+      if (window < current_window)
+        throw InputError(frames.frame_name(i) + ": frame times go backwards (" + fmt(t) + " ms)");
+      flush();
+      current_window = window;
+    }
+    const cv::Mat grey = to_grey(frames.read(i));
+    for (std::size_t l = 0; l < shot.lines.size(); ++l) {
+      LineWindow& lw = state[l];
+      ++lw.frames;
+      lw.times.push_back(t);
+      std::string reason;
+      switch (process_frame(shot, camera, shot.lines[l], grey, t, lw, reason)) {
+        case FrameUse::Used: ++lw.used; break;
+        case FrameUse::Limb: ++lw.limb; break;
+        case FrameUse::NoSilhouette: ++lw.no_silhouette; break;
+        case FrameUse::BadPixels: ++lw.bad_pixels; break;
+        case FrameUse::Degenerate: ++lw.degenerate; break;
+      }
+      if (!reason.empty()) lw.last_reason = frames.frame_name(i) + ": " + reason;
+    }
+    ++result.frames_read;
+    if (progress) progress(done, total);
+  }
+  flush();
+  return result;
+}
+
+AnalysisResult analyse_shot(const Shot& shot, const ProgressCallback& progress) {
+  auto frames = open_frames(shot.source);
+  return analyse_shot(shot, *frames, progress);
+}
+
+}  // namespace ejecta
