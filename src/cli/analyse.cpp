@@ -1,0 +1,101 @@
+// `ejecta analyse SHOT.toml [--out DIR]` (CONTRACT.md): theta_c per window for every line.
+//
+// Thin: load the shot (warnings to stderr), analyse it, then write DIR/results.json and
+// DIR/results.csv and print the table. DIR is created only after the analysis succeeded, so a
+// run that fails on bad input (exit 2) leaves no results.json and no new folder behind.
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <string>
+#include <system_error>
+#include <vector>
+
+#include "command.hpp"
+#include "ejecta/analysis.hpp"
+#include "ejecta/io.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Opts {
+  std::string shot;
+  std::string out;  // default: results/<shot name> under the current directory
+  bool quiet = false;
+  bool diagnostics = false;
+};
+
+// The files write_results makes; removed when a run fails so none of them is mistaken for its.
+void remove_results(const fs::path& dir) {
+  std::error_code ec;
+  for (const char* name : {"results.json", "results.csv", "diagnostics.json"}) {
+    fs::remove(dir / name, ec);
+  }
+}
+
+int run_analyse(const Opts& opts) {
+  std::vector<std::string> warnings;
+  ejecta::Shot shot;
+  try {
+    shot = ejecta::load_shot(opts.shot, &warnings);
+  } catch (...) {
+    if (!opts.out.empty()) remove_results(opts.out);
+    throw;
+  }
+  if (!opts.quiet) {
+    for (const std::string& w : warnings) std::cerr << "warning: " << w << "\n";
+  }
+  shot.analysis.keep_diagnostics = shot.analysis.keep_diagnostics || opts.diagnostics;
+  const fs::path dir = opts.out.empty() ? fs::path("results") / shot.name : fs::path(opts.out);
+
+  // Progress only for a person watching a terminal; never in logs or tests.
+  ejecta::ProgressCallback progress;
+  if (!opts.quiet && ::isatty(STDERR_FILENO)) {
+    progress = [](std::size_t done, std::size_t all) {
+      std::fprintf(stderr, "\rframes %zu/%zu", done, all);
+      if (done == all) std::fputc('\n', stderr);
+      std::fflush(stderr);
+    };
+  }
+  ejecta::AnalysisResult result;
+  try {
+    result = ejecta::analyse_shot(shot, progress);
+  } catch (...) {
+    // CONTRACT.md: no results.json at all when the run failed, not even an earlier run's.
+    remove_results(dir);
+    throw;
+  }
+
+  std::error_code ec;
+  const bool existed = fs::exists(dir, ec);
+  try {
+    ejecta::write_results(result, shot, dir);
+  } catch (...) {
+    if (existed) {
+      remove_results(dir);
+    } else {
+      fs::remove_all(dir, ec);  // a folder this run created holds only this run's files
+    }
+    throw;
+  }
+  if (!opts.quiet) std::cout << ejecta::results_table(result);
+  std::cout << "results: " << (dir / "results.json").string() << "\n";
+  return ejecta::cli::kExitOk;
+}
+
+const bool registered = ejecta::cli::register_command(
+    {"analyse", "Measure theta_c in a shot's frames (SHOT.toml -> DIR/results.json)", 10,
+     [](CLI::App& sub) {
+       auto opts = std::make_shared<Opts>();
+       sub.add_option("SHOT", opts->shot, "the shot's shot.toml")->required();
+       sub.add_option("--out", opts->out, "output folder (default: results/<shot name>)");
+       sub.add_flag("--quiet,-q", opts->quiet, "print only where the results went");
+       sub.add_flag("--diagnostics", opts->diagnostics,
+                    "keep per-window profiles and spectra (DIR/diagnostics.json)");
+       return std::function<int()>([opts] { return run_analyse(*opts); });
+     }});
+
+}  // namespace
