@@ -1,0 +1,133 @@
+// `ejecta particles SNAPSHOT... --out DIR`: the particle-based theta_c of METHOD.md section 6 on
+// LIGGGHTS `dump custom` files or the project's own snapshots (CONTRACT.md).
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "command.hpp"
+#include "ejecta/error.hpp"
+#include "ejecta/particles.hpp"
+
+namespace {
+
+struct Opts {
+  std::vector<std::string> snapshots;
+  std::string out;
+  std::string axis_mm, band_mm, fit_band;
+  double bed_height_mm = 0.0, dt_s = 0.0, crater_mm = 0.0;
+  int bins = 512;
+  int bed_type = 1;
+  double projectile_radius_mm = 13.0;
+  bool subtract_poisson = false, box_correction = false;
+  CLI::Option *bed_height = nullptr, *dt = nullptr, *crater = nullptr;
+};
+
+// "A,B" -> two numbers; InputError naming the option otherwise.
+std::pair<double, double> parse_pair(const std::string& text, const std::string& option) {
+  const auto comma = text.find(',');
+  try {
+    if (comma == std::string::npos) throw std::invalid_argument("no comma");
+    std::size_t used_a = 0, used_b = 0;
+    const std::string a = text.substr(0, comma), b = text.substr(comma + 1);
+    const double x = std::stod(a, &used_a), y = std::stod(b, &used_b);
+    if (used_a != a.size() || used_b != b.size()) throw std::invalid_argument("trailing text");
+    return {x, y};
+  } catch (const std::exception&) {
+    throw ejecta::InputError(option + ": expected two numbers A,B, got '" + text + "'");
+  }
+}
+
+std::string fmt(const std::optional<double>& v, const char* format) {
+  if (!v) return "-";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, format, *v);
+  return buf;
+}
+
+int run(const Opts& o) {
+  ejecta::ParticleAnalysisOptions options;
+  if (!o.axis_mm.empty()) {
+    const auto [x, y] = parse_pair(o.axis_mm, "--axis-mm");
+    options.axis_mm = std::array<double, 2>{x, y};
+  }
+  if (!o.band_mm.empty()) {
+    const auto [lo, hi] = parse_pair(o.band_mm, "--band-mm");
+    options.band_lo_mm = lo;
+    options.band_hi_mm = hi;
+  }
+  if (!o.fit_band.empty()) {
+    const auto [lo, hi] = parse_pair(o.fit_band, "--fit-band");
+    if (lo != static_cast<int>(lo) || hi != static_cast<int>(hi)) {
+      throw ejecta::InputError("--fit-band: expected two integers LO,HI, got '" + o.fit_band + "'");
+    }
+    options.fit_band = {static_cast<int>(lo), static_cast<int>(hi)};
+  }
+  if (o.bed_height->count()) options.bed_height_mm = o.bed_height_mm;
+  if (o.dt->count()) options.dt_s = o.dt_s;
+  if (o.crater->count()) options.crater_diameter_mm = o.crater_mm;
+  options.bins = o.bins;
+  options.bed_type = o.bed_type;
+  options.projectile_radius_mm = o.projectile_radius_mm;
+  options.subtract_poisson_floor = o.subtract_poisson;
+  options.box_size_correction = o.box_correction;
+  ejecta::validate(options, "ejecta particles");
+
+  // Everything is read and analysed before anything is written: a bad file leaves no output.
+  std::vector<ejecta::Snapshot> snapshots;
+  for (const auto& path : o.snapshots) {
+    auto read = ejecta::read_dump(path);
+    for (auto& s : read) snapshots.push_back(std::move(s));
+  }
+  const ejecta::CurtainSeries series = ejecta::analyse_series(snapshots, options);
+  ejecta::write_curtain(series, o.out);
+
+  std::printf("%8s %9s %9s %6s %8s %9s %9s %s\n", "step", "t_ms", "t/tau", "grains", "per_box",
+              "theta_rad", "va/vr", "status");
+  for (const auto& t : series.times) {
+    std::printf("%8lld %9s %9s %6d %8.3f %9s %9s %s\n", static_cast<long long>(t.step),
+                fmt(t.t_ms, "%.3f").c_str(), fmt(t.t_over_tau, "%.4f").c_str(), t.particles,
+                t.grains_per_box, fmt(t.theta_rad, "%.4f").c_str(),
+                fmt(t.va_over_vr, "%.4f").c_str(), t.status.c_str());
+  }
+  std::printf("%s\nwrote %s/curtain.json and curtain.csv\n", series.axis_note.c_str(),
+              o.out.c_str());
+  return ejecta::cli::kExitOk;
+}
+
+const bool registered = ejecta::cli::register_command(
+    {"particles", "Particle-based theta_c of snapshots / LIGGGHTS dumps (METHOD.md 6)", 40,
+     [](CLI::App& sub) {
+       auto o = std::make_shared<Opts>();
+       sub.add_option("SNAPSHOT", o->snapshots,
+                      "LIGGGHTS `dump custom` files (plain or .gz; several timesteps per file "
+                      "allowed)")
+           ->required();
+       sub.add_option("--out", o->out, "output folder for curtain.json and curtain.csv")
+           ->required();
+       sub.add_option("--axis-mm", o->axis_mm,
+                      "X,Y of the impact axis in mm (default: the box centre)");
+       o->bed_height = sub.add_option(
+           "--bed-height-mm", o->bed_height_mm,
+           "z coordinate (mm) of the bed surface at the impact point (default: highest bed grain "
+           "within the projectile radius of the axis in the step-0 snapshot, which must then be "
+           "among the inputs)");
+       o->dt = sub.add_option("--dt-s", o->dt_s, "the run's time step (s): t = step * dt");
+       sub.add_option("--band-mm", o->band_mm,
+                      "LO,HI of the band in mm above the box floor (default 83,120)");
+       sub.add_option("--bins", o->bins, "azimuthal boxes (default 512)");
+       sub.add_option("--fit-band", o->fit_band, "LO,HI harmonics fitted (default 10,80)");
+       o->crater = sub.add_option("--crater-mm", o->crater_mm,
+                                  "crater diameter D_c for t/tau (default 155, METHOD.md 6)");
+       sub.add_option("--bed-type", o->bed_type, "type of the bed's grains (default 1)");
+       sub.add_option("--projectile-radius-mm", o->projectile_radius_mm,
+                      "search radius for the bed height (default 13)");
+       sub.add_flag("--subtract-poisson", o->subtract_poisson,
+                    "fit P_n - N (the Poisson floor) instead of P_n");
+       sub.add_flag("--box-correction", o->box_correction,
+                    "divide P_n by sinc^2(pi n / bins), the boxes' smoothing");
+       return std::function<int()>([o] { return run(*o); });
+     }});
+
+}  // namespace
