@@ -29,6 +29,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(ZLIB REQUIRED)
+find_package(TIFF REQUIRED)  # frames.cpp reads TIFF stacks page by page through libtiff
 
 # The library: one source per stage in src/, the DEM in src/dem/, public headers in include/ejecta/.
 file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/*.cpp src/dem/*.cpp src/rays/*.cpp)
@@ -37,7 +38,7 @@ target_include_directories(ejecta PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ejecta
   PUBLIC ${OpenCV_LIBS} Eigen3::Eigen nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus
          OpenMP::OpenMP_CXX
-  PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB)
+  PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB TIFF::TIFF)
 target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
 

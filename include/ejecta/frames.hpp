@@ -7,6 +7,33 @@
 // read(i) returns the frame AS STORED (CV_8U, CV_16U or CV_32F; 1 or 3 channels; row 0 at the top),
 // to_grey() turns it into single-channel CV_32F without losing depth (16-bit codes stay exact).
 // Every error is an InputError naming the frame ("frames/f0012.png: ...").
+//
+// Sources in detail:
+// - Directory: every regular file with an image extension (png, tif/tiff, jpg/jpeg, bmp,
+//   pgm/ppm/pnm, exr; case-insensitive; names starting with '.' skipped), in natural order. Other
+//   files are ignored. Files are read with IMREAD_UNCHANGED (never OpenCV's default 8-bit
+//   conversion); a TIFF in a directory contributes its first page.
+// - Multi-page TIFF (.tif/.tiff): one frame per full-resolution page (reduced-resolution pages,
+//   i.e. thumbnails, are skipped). Pages are decoded one at a time through libtiff, reading
+//   forwards without rescanning the file; 8/16-bit unsigned, 32-bit float, and packed 9-15 bit
+//   grey are decoded directly, other layouts through OpenCV. Memory does not grow with the pages.
+// - Video (.avi .mp4 .mov .mkv .m4v .wmv .mpg .mpeg .webm ...): OpenCV videoio, decoded in order;
+//   reading an earlier frame re-opens the file. Frames are counted by a decode pass at opening
+//   (CAP_PROP_FRAME_COUNT is an estimate for many containers). Frames arrive as 8-bit BGR.
+// - .cine: open_cine() (cine.hpp). A single image file of another kind is a one-frame source.
+//
+// Frame times (times.csv): a directory may hold `times.csv` giving each frame's time in ms after
+// impact, for cameras with non-uniform intervals. One row per frame, either `t_ms` (rows in the
+// directory's natural order) or `file,t_ms` (rows matched to frames by file name, in any order);
+// an optional header line (first line whose time field is not a number); blank lines and lines
+// starting with '#' are skipped; fields may be quoted. Times must be finite and strictly
+// increasing in frame order. A malformed, short or inconsistent times.csv is an InputError naming
+// the file and the line ("frames/times.csv:7: ..."). frame_time_ms(i) then returns row i's time.
+//
+// bits_used: for 16-bit data, the significant bits from the file when it says so (TIFF
+// BitsPerSample < 16 or MaxSampleValue, PNG sBIT); otherwise an ESTIMATE from frame 0's largest
+// code, rounded up to a bit count (4095 -> 12, 4096 -> 13; a dark frame 0 underestimates it).
+// 8-bit and float data report bits_used = bits_stored.
 #pragma once
 
 #include <cstddef>
@@ -31,7 +58,7 @@ struct FrameInfo {
   std::optional<double> frame_rate_hz;   // when the source records it
   std::optional<long long> first_image_no;  // camera's number of frame 0 (.cine)
   std::optional<double> trigger_ms;      // time of frame 0 relative to the trigger, ms
-  std::string format;                    // "directory", "video", "tiff", "cine"
+  std::string format;                    // "directory", "video", "tiff", "cine", "image"
 };
 
 // Which frames of a source to use: indices first_index, first_index + stride, ... <= last_index.
@@ -59,13 +86,21 @@ class FrameSource {
 // it does not exist, is empty, or is of a kind that cannot be read.
 std::unique_ptr<FrameSource> open_frames(const std::filesystem::path& path);
 
-// Single-channel CV_32F: grey frames converted as they are, colour (BGR) by Rec. 601 luma.
+// Single-channel CV_32F: grey frames converted as they are, colour (BGR) by Rec. 601 luma
+// (0.299 R + 0.587 G + 0.114 B, computed in double), BGRA ignoring alpha. Values keep their stored
+// scale (no normalisation): 16-bit codes stay exact, float passes through with NaN/Inf as they
+// are (the analysis flags them). Throws std::invalid_argument for an empty frame or 2 channels.
 cv::Mat to_grey(const cv::Mat& frame);
 
-// Natural order: digit runs compare by value ("f2" < "f10"), the rest byte-wise.
+// Natural order: digit runs compare by value ("f2" < "f10"), the rest byte-wise. Names that are
+// equal under it ("f01", "f1") fall back to byte-wise order, so sorting is deterministic.
 bool natural_less(const std::string& a, const std::string& b);
 
-// The image files (by extension) of a directory, sorted in natural order.
+// The image files (by extension) of a directory, sorted in natural order of their file names.
+// Throws InputError when `dir` is not a readable directory; an empty result is not an error here.
 std::vector<std::filesystem::path> list_image_files(const std::filesystem::path& dir);
+
+// True for the extensions list_image_files() takes (".png", ".TIF", ...; with the dot).
+bool is_image_extension(const std::filesystem::path& file);
 
 }  // namespace ejecta
