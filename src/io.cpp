@@ -309,12 +309,6 @@ const std::initializer_list<std::pair<std::string_view, Interpolation>> kInterpo
     {"nearest", Interpolation::Nearest},
     {"lanczos", Interpolation::Lanczos}};
 
-nlohmann::json optional_json(const std::optional<double>& v) {
-  return v ? finite_or_null(*v) : nlohmann::json(nullptr);
-}
-
-nlohmann::json point_json(cv::Point2d p) { return {finite_or_null(p.x), finite_or_null(p.y)}; }
-
 std::string csv_number(const std::optional<double>& v) {
   return v && std::isfinite(*v) ? format_double(*v) : std::string();
 }
@@ -594,8 +588,18 @@ nlohmann::json finite_or_null(double value) {
   return std::isfinite(value) ? nlohmann::json(value) : nlohmann::json(nullptr);
 }
 
-nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot) {
-  using nlohmann::json;
+namespace {
+
+// results.json as a JSON value of type Json: nlohmann::json (keys sorted) or nlohmann::ordered_json
+// (keys in CONTRACT.md's order, for the file people read).
+template <typename Json>
+Json build_results_json(const AnalysisResult& result, const Shot& shot) {
+  using json = Json;
+  auto finite_or_null = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
+  auto optional_json = [&](const std::optional<double>& v) {
+    return v ? finite_or_null(*v) : json(nullptr);
+  };
+  auto point_json = [&](cv::Point2d p) { return json::array({finite_or_null(p.x), finite_or_null(p.y)}); };
   json out;
   out["shot"] = result.shot.empty() ? shot.name : result.shot;
   out["tau_ms"] = finite_or_null(result.tau_ms);
@@ -679,6 +683,16 @@ nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot) {
   for (const auto& [key, value] : shot.metadata) metadata[key] = value;
   out["metadata"] = std::move(metadata);
   return out;
+}
+
+}  // namespace
+
+nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot) {
+  return build_results_json<nlohmann::json>(result, shot);
+}
+
+std::string results_json_text(const AnalysisResult& result, const Shot& shot) {
+  return build_results_json<nlohmann::ordered_json>(result, shot).dump(2) + "\n";
 }
 
 std::string results_to_csv(const AnalysisResult& result) {
@@ -831,7 +845,7 @@ void write_results(const AnalysisResult& result, const Shot& shot, const fs::pat
   if (!diagnostics.empty()) write_file_atomic(dir / "diagnostics.json", diagnostics.dump(1) + "\n");
   write_file_atomic(dir / "results.csv", results_to_csv(result));
   // results.json last: its presence means the run completed.
-  write_file_atomic(dir / "results.json", results_to_json(result, shot).dump(2) + "\n");
+  write_file_atomic(dir / "results.json", results_json_text(result, shot));
 }
 
 }  // namespace ejecta

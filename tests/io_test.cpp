@@ -538,6 +538,23 @@ TEST(ResultsJson, ContractFieldsAndNullsNeverNaN) {
   EXPECT_EQ(back, j);
 }
 
+TEST(ResultsJson, FileTextKeepsContractOrder) {
+  const Shot shot = ejecta::parse_shot(kMinimal, kOrigin);
+  const ejecta::AnalysisResult result = sample_result();
+  const std::string text = ejecta::results_json_text(result, shot);
+  EXPECT_EQ(nlohmann::json::parse(text), ejecta::results_to_json(result, shot));
+  EXPECT_EQ(text.rfind("{\n  \"shot\": \"GB100_2\",\n  \"tau_ms\": 142.8,\n  \"lines\": [", 0), 0u)
+      << text.substr(0, 80);
+  // Window fields in CONTRACT.md's order.
+  std::size_t at = 0;
+  for (const char* key : {"\"t_ms\"", "\"t_over_tau\"", "\"frames\"", "\"r_mm\"", "\"lambda_mm\"",
+                          "\"lambda_err_mm\"", "\"theta_rad\"", "\"theta_err_rad\"", "\"status\""}) {
+    const std::size_t next = text.find(key, at);
+    ASSERT_NE(next, std::string::npos) << key;
+    at = next;
+  }
+}
+
 TEST(ResultsJson, FiniteOrNull) {
   EXPECT_TRUE(ejecta::finite_or_null(std::nan("")).is_null());
   EXPECT_TRUE(ejecta::finite_or_null(-HUGE_VAL).is_null());

@@ -27,6 +27,9 @@ Shot parse_shot(const std::string& toml_text, const std::filesystem::path& origi
 // results.json (CONTRACT.md fields, null for what could not be computed, never NaN or Infinity).
 nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot);
 
+// The text of results.json: the same fields, keys in CONTRACT.md's order ("shot" first).
+std::string results_json_text(const AnalysisResult& result, const Shot& shot);
+
 // One row per (line, window).
 std::string results_to_csv(const AnalysisResult& result);
 

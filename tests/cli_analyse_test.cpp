@@ -1,0 +1,251 @@
+// `ejecta analyse` end to end through the built executable (EJECTA_CLI): bad input gives exit 2,
+// exactly one line on stderr naming the file / key / frame, and no results.json; good input gives
+// exit 0, results.json with CONTRACT.md's fields, and the table on stdout.
+//
+// The shots are made here in a temporary folder: 5 frames of 256 x 200 pixels, 16-bit PNG, of
+// Gaussian-blurred uniform noise (seed 7, blur sigma 3 px) around a mean of 20000 — a texture
+// whose power spectrum falls off like a Gaussian, so the fit has something to fit. Its theta_c is
+// not asserted here (the render -> analyse tests do that); only what the CLI promises.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <string>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace fs = std::filesystem;
+
+namespace {
+
+const char* kShot = R"(name = "cli_shot"
+
+[frames]
+source = "frames"
+interval_ms = 2.0
+first_ms = 30.0
+
+[target]
+crater_diameter_mm = 200.0
+
+[camera]
+mm_per_px = 1.0
+impact_px = [128.0, 190.0]
+
+[curtain]
+radius = 150.0
+
+[[lines]]
+name = "h90"
+from_px = [64.0, 100.0]
+to_px = [191.0, 100.0]
+
+[analysis]
+window_ms = 10.0
+)";
+
+cv::Mat texture(int width, int height, unsigned seed) {
+  cv::RNG rng(seed);
+  cv::Mat noise(height, width, CV_32F);
+  rng.fill(noise, cv::RNG::UNIFORM, -1.0, 1.0);
+  cv::GaussianBlur(noise, noise, cv::Size(0, 0), 3.0);
+  cv::Mat out;
+  noise.convertTo(out, CV_16U, 40000.0, 20000.0);
+  return out;
+}
+
+std::string read_text(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+std::string shell_quote(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
+struct CliRun {
+  int status = -1;
+  std::string out, err;
+};
+
+class CliAnalyse : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    root_ = fs::temp_directory_path() /
+            ("ejecta_cli_analyse_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
+    fs::remove_all(root_);
+    shot_dir_ = root_ / "cli_shot";
+    fs::create_directories(shot_dir_ / "frames");
+    for (int i = 0; i < 5; ++i) write_frame(i, texture(256, 200, 7 + i));
+    write_shot(kShot);
+  }
+  void TearDown() override { fs::remove_all(root_); }
+
+  void write_frame(int i, const cv::Mat& image) {
+    ASSERT_TRUE(cv::imwrite((shot_dir_ / "frames" / frame_file(i)).string(), image));
+  }
+  static std::string frame_file(int i) { return "f" + std::to_string(i) + ".png"; }
+  void write_shot(const std::string& text) { std::ofstream(shot_dir_ / "shot.toml") << text; }
+  void edit_shot(const std::string& from, const std::string& to) {
+    std::string text = kShot;
+    const auto at = text.find(from);
+    ASSERT_NE(at, std::string::npos) << from;
+    write_shot(text.replace(at, from.size(), to));
+  }
+  fs::path out_dir() const { return root_ / "out"; }
+
+  // Runs `ejecta analyse shot.toml ARGS` in `cwd` (default: the test's root folder).
+  CliRun analyse(const std::string& args, const fs::path& cwd = {}) const {
+    const fs::path out = root_ / "stdout.txt", err = root_ / "stderr.txt";
+    const std::string command = "cd " + shell_quote((cwd.empty() ? root_ : cwd).string()) +
+                                " && " + shell_quote(EJECTA_CLI) + " analyse " +
+                                shell_quote((shot_dir_ / "shot.toml").string()) + " " + args +
+                                " >" + shell_quote(out.string()) + " 2>" +
+                                shell_quote(err.string());
+    const int raw = std::system(command.c_str());
+    CliRun run;
+    run.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
+    run.out = read_text(out);
+    run.err = read_text(err);
+    return run;
+  }
+
+  // The bad-input promise: exit 2, one line on stderr holding every `expected` piece, nothing in
+  // the output folder.
+  void expect_bad_input(const std::vector<std::string>& expected) const {
+    const CliRun run = analyse("--out " + shell_quote(out_dir().string()));
+    EXPECT_EQ(run.status, 2) << run.err;
+    EXPECT_EQ(std::count(run.err.begin(), run.err.end(), '\n'), 1) << run.err;
+    EXPECT_EQ(run.err.back(), '\n');
+    for (const std::string& piece : expected) {
+      EXPECT_NE(run.err.find(piece), std::string::npos) << "'" << piece << "' not in: " << run.err;
+    }
+    EXPECT_FALSE(fs::exists(out_dir() / "results.json"));
+    EXPECT_FALSE(fs::exists(out_dir())) << "the output folder was created by a failed run";
+    EXPECT_EQ(run.out, "");
+  }
+
+  fs::path root_, shot_dir_;
+};
+
+}  // namespace
+
+TEST_F(CliAnalyse, GoodShotWritesResultsAndTable) {
+  const CliRun run = analyse("--out " + shell_quote(out_dir().string()));
+  ASSERT_EQ(run.status, 0) << run.err;
+  EXPECT_EQ(run.err, "");
+  EXPECT_NE(run.out.find("results: " + (out_dir() / "results.json").string() + "\n"),
+            std::string::npos)
+      << run.out;
+  EXPECT_NE(run.out.find("theta_rad"), std::string::npos) << run.out;  // the table's header
+  ASSERT_TRUE(fs::exists(out_dir() / "results.json"));
+  ASSERT_TRUE(fs::exists(out_dir() / "results.csv"));
+  const std::string text = read_text(out_dir() / "results.json");
+  EXPECT_EQ(text.find("NaN"), std::string::npos);
+  EXPECT_EQ(text.find("nan"), std::string::npos);
+  EXPECT_EQ(text.find("Infinity"), std::string::npos);
+  const nlohmann::json j = nlohmann::json::parse(text);
+  EXPECT_EQ(j["shot"], "cli_shot");
+  EXPECT_NEAR(j["tau_ms"].get<double>(), 1000.0 * std::sqrt(0.2 / 9.81), 1e-9);
+  ASSERT_EQ(j["lines"].size(), 1u);
+  EXPECT_EQ(j["lines"][0]["name"], "h90");
+  // Frames at 30 .. 38 ms: one window of five, reported at the median time.
+  ASSERT_EQ(j["lines"][0]["windows"].size(), 1u);
+  const nlohmann::json& w = j["lines"][0]["windows"][0];
+  EXPECT_DOUBLE_EQ(w["t_ms"].get<double>(), 34.0);
+  EXPECT_EQ(w["frames"].get<int>(), 5);
+  for (const char* key : {"t_over_tau", "r_mm", "lambda_mm", "lambda_err_mm", "theta_rad",
+                          "theta_err_rad", "status"}) {
+    EXPECT_TRUE(w.contains(key)) << key;
+  }
+  // r = sqrt(R^2 + h^2): R = 150 mm given, the line 90 px = 90 mm above the impact row.
+  EXPECT_NEAR(w["r_mm"].get<double>(), std::hypot(150.0, 90.0), 1e-6);
+  if (w["status"] == "ok") {
+    EXPECT_GT(w["theta_rad"].get<double>(), 0.0);
+  } else {
+    EXPECT_TRUE(w["theta_rad"].is_null());
+  }
+}
+
+TEST_F(CliAnalyse, DefaultOutputIsResultsShotNameUnderTheCwd) {
+  const fs::path cwd = root_ / "work";
+  fs::create_directories(cwd);
+  const CliRun run = analyse("--quiet", cwd);
+  ASSERT_EQ(run.status, 0) << run.err;
+  EXPECT_TRUE(fs::exists(cwd / "results" / "cli_shot" / "results.json"));
+  EXPECT_EQ(run.out, "results: results/cli_shot/results.json\n");  // --quiet: no table
+}
+
+TEST_F(CliAnalyse, UnknownKeyIsAWarningNotAFailure) {
+  edit_shot("window_ms = 10.0", "window_ms = 10.0\nwindow_size = 3");
+  const CliRun run = analyse("--out " + shell_quote(out_dir().string()));
+  EXPECT_EQ(run.status, 0) << run.err;
+  EXPECT_NE(run.err.find("unknown key [analysis] window_size (ignored"), std::string::npos)
+      << run.err;
+  EXPECT_TRUE(fs::exists(out_dir() / "results.json"));
+}
+
+TEST_F(CliAnalyse, CorruptFrame) {
+  std::ofstream(shot_dir_ / "frames" / frame_file(2), std::ios::trunc) << "not a PNG at all";
+  expect_bad_input({frame_file(2)});
+}
+
+TEST_F(CliAnalyse, EmptyFramesDirectory) {
+  fs::remove_all(shot_dir_ / "frames");
+  fs::create_directories(shot_dir_ / "frames");
+  expect_bad_input({"frames"});
+}
+
+TEST_F(CliAnalyse, FramesOfDifferentSizes) {
+  write_frame(3, texture(128, 200, 99));
+  expect_bad_input({frame_file(3)});
+}
+
+TEST_F(CliAnalyse, LineOutsideTheImage) {
+  edit_shot("to_px = [191.0, 100.0]", "to_px = [300.0, 100.0]");
+  expect_bad_input({"shot.toml", "h90"});
+}
+
+TEST_F(CliAnalyse, MissingKey) {
+  edit_shot("mm_per_px = 1.0", "");
+  expect_bad_input({"shot.toml", "[camera] mm_per_px", "missing"});
+}
+
+TEST_F(CliAnalyse, MistypedKey) {
+  edit_shot("mm_per_px = 1.0", "mm_per_px = \"1.0\"");
+  expect_bad_input({"shot.toml", "[camera] mm_per_px", "expected a number, got a string"});
+}
+
+TEST_F(CliAnalyse, SyntaxError) {
+  edit_shot("[curtain]", "[curtain");
+  expect_bad_input({"shot.toml:15:", "TOML syntax error"});
+}
+
+TEST_F(CliAnalyse, MissingShotFile) {
+  fs::remove(shot_dir_ / "shot.toml");
+  expect_bad_input({"shot.toml", "cannot read"});
+}
+
+TEST_F(CliAnalyse, FailedRunLeavesNoEarlierResultsBehind) {
+  ASSERT_EQ(analyse("--out " + shell_quote(out_dir().string())).status, 0);
+  ASSERT_TRUE(fs::exists(out_dir() / "results.json"));
+  std::ofstream(shot_dir_ / "frames" / frame_file(4), std::ios::trunc) << "broken";
+  const CliRun run = analyse("--out " + shell_quote(out_dir().string()));
+  EXPECT_EQ(run.status, 2);
+  EXPECT_NE(run.err.find(frame_file(4)), std::string::npos) << run.err;
+  EXPECT_FALSE(fs::exists(out_dir() / "results.json"));
+  EXPECT_FALSE(fs::exists(out_dir() / "results.csv"));
+}
