@@ -1,0 +1,169 @@
+// The DEM engine: soft spheres in a box of planar walls, velocity Verlet, Verlet lists.
+//
+// Build a System from materials and a box, add particles, call start() (derives the contact
+// parameters and the time step, builds the lists, reports what it chose), then step()/run().
+// More particles may be added later (a projectile after the bed settled): call start() again.
+//
+// What the engine simulates is what `effects` names: without friction there is no angular
+// velocity, torque or tangential history at all (has_tangential_history() says so), without
+// gravity no body force, without walls no wall contacts.
+//
+// Storage is a structure of arrays, grouped by access: the pair loop reads one 64-byte record per
+// neighbour (position, radius, velocity, inverse mass); the integrator's half-step velocities,
+// the forces and the reference positions for the rebuild test are separate arrays. Particles are
+// reordered by cell every few rebuilds for locality; ids stay with them.
+//
+// Parallel and deterministic: the particles are split into one contiguous (spatially sorted)
+// range per thread; a thread writes forces only into its own range and queues the few
+// reactions on other ranges, which their owners add in a fixed order after a barrier. No
+// atomics; the result is bitwise reproducible for a fixed thread count.
+//
+// Velocities seen by the dashpot are predicted full-step velocities v(t) ~ v(t - dt/2) + a dt/2
+// (not the half-step ones) and a contact's first, partial step gets the dashpot's exact impulse
+// (contact.hpp): together they keep the restitution within 1% at 30 steps per contact. (An
+// extrapolated acceleration in the prediction was tried: it destabilises e = 0.1 at 10 steps.)
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "ejecta/dem/material.hpp"
+
+namespace ejecta::dem {
+
+struct Vec3 {
+  double x = 0.0, y = 0.0, z = 0.0;
+};
+
+struct Effects {
+  bool gravity = false;
+  bool friction = false;  // Coulomb friction with a Mindlin history spring; adds rotation
+  bool rolling = false;   // rolling resistance (needs friction)
+  bool walls = false;     // the box's floor and four side walls (the top is open)
+};
+
+// The box: floor at lo.z, side walls at lo.x, hi.x, lo.y, hi.y (infinite planes); hi.z is only
+// the nominal height (used for the bed and the grid), nothing stops a grain above it.
+struct Box {
+  Vec3 lo{-0.1, -0.1, 0.0};
+  Vec3 hi{0.1, 0.1, 0.15};
+  int wall_material = 0;
+};
+
+struct SystemOptions {
+  NormalModel model = NormalModel::kHertz;
+  Effects effects;
+  Vec3 gravity{0.0, 0.0, -9.81};
+  // Time step: dt = 0 picks min(contact time / steps_per_contact, rayleigh_fraction * Rayleigh
+  // time, max_step_fraction * r_min / max_speed). The contact time is the calibrated clamped
+  // contact at max_speed for the softest-and-lightest pair (the shortest).
+  double dt = 0.0;
+  double steps_per_contact = 30.0;  // restitution within ~0.6% (dem_collision_test)
+  double rayleigh_fraction = 0.35;
+  double max_speed = 1.0;          // m/s: the largest relative speed the scene will see
+  double max_step_fraction = 0.1;  // of the smallest radius: no grain moves more per step
+  // Hooke only: the speed at which the linear spring gives Hertz's maximum overlap (0 = max_speed).
+  double hooke_characteristic_speed = 0.0;
+  double skin = 0.0;               // Verlet skin (m); 0 = 0.3 * the largest radius
+  int reorder_every = 10;          // rebuilds between spatial reorderings (0 = never)
+  int threads = 0;                 // 0 = omp_get_max_threads()
+  double overlap_warning = 0.1;    // report contacts whose overlap exceeds this fraction of R
+};
+
+// What start() derived and why; warnings are the conditions the run should not hide.
+struct TimeStepReport {
+  double dt = 0.0;
+  std::string limited_by;          // "contact", "rayleigh", "displacement" or "given"
+  double contact_time = 0.0;       // calibrated clamped contact at max_speed (shortest pair)
+  double hertz_elastic_time = 0.0; // textbook Hertz time at max_speed (shortest pair)
+  double rayleigh_time = 0.0;      // smallest grain
+  double steps_per_contact = 0.0;  // contact_time / dt
+  double max_step_over_radius = 0.0;  // max_speed * dt / r_min
+  double bar_wave_speed = 0.0;     // slowest material
+  double max_overlap_estimate = 0.0;  // predicted peak overlap / R at max_speed (shortest pair)
+  double skin = 0.0;
+  std::vector<std::string> warnings;
+  bool refused = false;            // the given dt would let grains tunnel: the run must not go on
+};
+
+struct Diagnostics {
+  long steps = 0;
+  long rebuilds = 0;
+  long reorders = 0;
+  long overlap_events = 0;        // contact-steps with overlap > overlap_warning * R
+  double worst_overlap = 0.0;     // largest overlap / smaller radius seen
+  long supersonic_events = 0;     // contact-steps approaching faster than the bar-wave speed
+  double fastest_approach = 0.0;  // m/s, among those
+  long fast_moves = 0;            // particle-steps moving more than max_step_fraction * R
+  long nonfinite = 0;             // particles found with a non-finite position (run aborted)
+  double wall_s = 0.0;            // time spent in step()
+};
+
+struct Energy {
+  double kinetic = 0.0;       // translational + rotational
+  double gravitational = 0.0; // m g . x relative to z = 0
+  double elastic = 0.0;       // normal springs of touching pairs and walls
+  double total() const { return kinetic + gravitational + elastic; }
+};
+
+class System {
+ public:
+  System(SystemOptions options, std::vector<Material> materials, Box box);
+  ~System();
+  System(System&&) noexcept;
+  System& operator=(System&&) noexcept;
+
+  // Returns the new particle's index at this moment (indices change when particles are
+  // reordered; ids never do: id = order of addition, 0-based).
+  std::size_t add_particle(Vec3 position, Vec3 velocity, double radius, int material, int type);
+
+  // Derives parameters and the time step, (re)builds lists, computes forces. Throws
+  // InputError when the scene is invalid; sets report.refused when it would tunnel.
+  TimeStepReport start();
+  // Changes the time step keeping positions and full-step velocities (e.g. settle -> impact).
+  void set_time_step(double dt);
+  void set_max_speed(double max_speed);  // for the next start()
+
+  void step();
+  void run(long steps);
+
+  std::size_t size() const;
+  double time() const;
+  double dt() const;
+  long steps() const;
+  const SystemOptions& options() const;
+  const std::vector<Material>& materials() const;
+  const Box& box() const;
+  const Diagnostics& diagnostics() const;
+
+  Vec3 position(std::size_t i) const;
+  Vec3 velocity(std::size_t i) const;  // full-step velocity at time()
+  Vec3 angular_velocity(std::size_t i) const;  // zero without friction
+  double radius(std::size_t i) const;
+  double mass(std::size_t i) const;
+  std::uint32_t id(std::size_t i) const;
+  int type(std::size_t i) const;
+  int material(std::size_t i) const;
+
+  Energy energy() const;
+  std::size_t contacts() const;  // touching pairs now (walls excluded)
+  bool has_tangential_history() const;
+  std::size_t bytes_per_particle() const;  // all per-particle and per-neighbour storage / N
+  double mean_list_length() const;
+
+  // Exact state (positions, velocities, history) for restart; load() needs the same materials,
+  // box and options. Throws InputError naming the file on a bad or mismatched file.
+  void save(const std::filesystem::path& file) const;
+  void load(const std::filesystem::path& file);
+
+  struct Impl;
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace ejecta::dem

@@ -1,0 +1,1092 @@
+#include "ejecta/dem/system.hpp"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <numbers>
+#include <sstream>
+#include <type_traits>
+
+#include "ejecta/dem/contact.hpp"
+#include "ejecta/error.hpp"
+
+namespace ejecta::dem {
+
+namespace {
+
+// The record the pair loop reads per neighbour: one cache line.
+struct alignas(64) Hot {
+  double x, y, z, r;
+  double vx, vy, vz, inv_m;  // predicted full-step velocity
+};
+
+struct Rot {
+  double x, y, z, inv_i;  // angular velocity (half step), inverse moment of inertia
+};
+
+// A reaction on a particle of another thread's range, added by its owner after the barrier.
+struct Remote {
+  std::uint32_t j;
+  double f[3];
+  double t[3];
+};
+
+struct WallEntry {
+  std::uint32_t i;
+  std::uint32_t w;  // 0 floor, 1 x lo, 2 x hi, 3 y lo, 4 y hi
+};
+
+// A tangential history to carry over a rebuild: pair (i, j) with i < j, or a wall (j = kWallKey - w).
+struct Carried {
+  std::uint32_t i, j;
+  Vec3 h;
+};
+constexpr std::uint32_t kWallKey = std::numeric_limits<std::uint32_t>::max();
+
+bool operator<(const Carried& a, const Carried& b) { return a.i < b.i || (a.i == b.i && a.j < b.j); }
+
+template <class N>
+struct PairParam {
+  typename N::param_type n;
+  double mu = 0.0;
+  double mu_r = 0.0;
+  double bar_speed = 0.0;
+};
+
+struct alignas(64) ThreadData {
+  std::size_t begin = 0, end = 0;
+  std::vector<std::uint32_t> offsets;  // CSR rows of [begin, end)
+  std::vector<std::uint32_t> nbr;
+  std::vector<Vec3> hist;  // parallel to nbr, only with friction
+  std::vector<WallEntry> walls;
+  std::vector<Vec3> wall_hist;
+  std::vector<Remote> remote;
+  long overlap_events = 0;
+  double worst_overlap = 0.0;
+  long supersonic = 0;
+  double fastest = 0.0;
+  long fast_moves = 0;
+  long nonfinite = 0;
+  double max_disp2 = 0.0;
+};
+
+inline Vec3 wall_normal(std::uint32_t w) {
+  switch (w) {
+    case 0: return {0, 0, 1};
+    case 1: return {1, 0, 0};
+    case 2: return {-1, 0, 0};
+    case 3: return {0, 1, 0};
+    default: return {0, -1, 0};
+  }
+}
+
+}  // namespace
+
+struct System::Impl {
+  SystemOptions opt;
+  std::vector<Material> mats;
+  Box box;
+  int nmat = 0;
+
+  // Particles (structure of arrays, grouped by access).
+  std::vector<Hot> hot;
+  std::vector<Vec3> vh;  // half-step velocity (before start(): the full initial velocity)
+  std::vector<Vec3> force;
+  std::vector<Rot> rot;      // only with friction
+  std::vector<Vec3> torque;  // only with friction
+  std::vector<Vec3> x_build;
+  std::vector<std::uint32_t> ids;
+  std::vector<std::int32_t> types, mat;
+  std::size_t pending_from = 0;  // particles from here on were added since the last start()
+  std::uint32_t next_id = 0;
+
+  std::vector<PairParam<HertzNormal>> hertz;
+  std::vector<PairParam<HookeNormal>> hooke;
+  bool uniform = true;  // every material pair has the same contact parameters
+
+  std::vector<ThreadData> td;
+  int nthreads = 1;
+  std::vector<Carried> carry;  // histories loaded from a file, used at the next rebuild
+
+  double dt = 0.0, t = 0.0, skin = 0.0, rmax = 0.0;
+  long nstep = 0;
+  bool started = false;
+  Diagnostics diag;
+  void (*kernel)(Impl&, ThreadData&) = nullptr;
+
+  bool friction() const { return opt.effects.friction; }
+  std::size_t n() const { return hot.size(); }
+  Vec3 accel(std::size_t i) const {
+    Vec3 a{force[i].x * hot[i].inv_m, force[i].y * hot[i].inv_m, force[i].z * hot[i].inv_m};
+    if (opt.effects.gravity) {
+      a.x += opt.gravity.x;
+      a.y += opt.gravity.y;
+      a.z += opt.gravity.z;
+    }
+    return a;
+  }
+  int pair_index(int a, int b) const { return uniform ? 0 : a * nmat + b; }
+
+  void derive_parameters(TimeStepReport& report);
+  void rebuild(bool reorder);
+  void compute_forces();
+  void kick_drift();
+  std::vector<Carried> collect_histories() const;
+};
+
+// ---------------------------------------------------------------------------------------------
+// The one neighbour loop, instantiated per contact law and effect set.
+
+template <class N, bool kFric, bool kRoll>
+void force_kernel(System::Impl& s, ThreadData& T) {
+  Hot* hot = s.hot.data();
+  Vec3* f = s.force.data();
+  Rot* rot = kFric ? s.rot.data() : nullptr;
+  Vec3* tq = kFric ? s.torque.data() : nullptr;
+  const auto& pp = [&]() -> const std::vector<PairParam<N>>& {
+    if constexpr (std::is_same_v<N, HertzNormal>) return s.hertz;
+    else return s.hooke;
+  }();
+  const bool uniform = s.uniform;
+  const std::int32_t* mat = s.mat.data();
+  const int nmat = s.nmat;
+  const double dt = s.dt, inv_dt = 1.0 / s.dt;
+  const double warn = s.opt.overlap_warning;
+  const std::size_t begin = T.begin, end = T.end;
+
+  for (std::size_t i = begin; i < end; ++i) {
+    f[i] = {};
+    if constexpr (kFric) tq[i] = {};
+  }
+  T.remote.clear();
+
+  for (std::size_t i = begin; i < end; ++i) {
+    const Hot pi = hot[i];
+    double fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
+    Rot wi{};
+    if constexpr (kFric) wi = rot[i];
+    const std::uint32_t k0 = T.offsets[i - begin], k1 = T.offsets[i - begin + 1];
+    for (std::uint32_t k = k0; k < k1; ++k) {
+      const std::uint32_t j = T.nbr[k];
+      const Hot& pj = hot[j];
+      const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+      const double d2 = dx * dx + dy * dy + dz * dz;
+      const double rs = pi.r + pj.r;
+      if (d2 >= rs * rs) {
+        if constexpr (kFric) T.hist[k] = {};
+        continue;
+      }
+      const double d = std::sqrt(d2);
+      const double invd = d > 0.0 ? 1.0 / d : 0.0;
+      const double nx = dx * invd, ny = dy * invd, nz = dz * invd;  // from j to i
+      const double delta = rs - d;
+      const double vrx = pi.vx - pj.vx, vry = pi.vy - pj.vy, vrz = pi.vz - pj.vz;
+      const double vn = -(vrx * nx + vry * ny + vrz * nz);  // approach speed
+      const double m_eff = 1.0 / (pi.inv_m + pj.inv_m);
+      const double r_eff = pi.r * pj.r / rs;
+      const PairParam<N>& P = pp[uniform ? 0 : mat[i] * nmat + mat[j]];
+      const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, r_eff);
+      const double fd = delta < vn * dt  // first touch within this step
+                            ? N::entry_impulse(P.n, vn, m_eff, r_eff, delta / vn + 0.5 * dt) * inv_dt
+                            : c.fd;
+      const double fn = c.fe + fd > 0.0 ? c.fe + fd : 0.0;
+
+      const double rmin = pi.r < pj.r ? pi.r : pj.r;
+      if (delta > warn * rmin) {
+        ++T.overlap_events;
+        if (delta > T.worst_overlap * rmin) T.worst_overlap = delta / rmin;
+      }
+      if (vn > P.bar_speed) {
+        ++T.supersonic;
+        if (vn > T.fastest) T.fastest = vn;
+      }
+
+      double Fx = fn * nx, Fy = fn * ny, Fz = fn * nz;
+      double tjx = 0, tjy = 0, tjz = 0;
+      if constexpr (kFric) {
+        const Rot wj = rot[j];
+        // Relative velocity of the contact points: v_i - v_j - (r_i w_i + r_j w_j) x n.
+        const double ax = pi.r * wi.x + pj.r * wj.x, ay = pi.r * wi.y + pj.r * wj.y,
+                     az = pi.r * wi.z + pj.r * wj.z;
+        const double vcx = vrx - (ay * nz - az * ny), vcy = vry - (az * nx - ax * nz),
+                     vcz = vrz - (ax * ny - ay * nx);
+        const double vcn = vcx * nx + vcy * ny + vcz * nz;
+        const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
+        Vec3& h = T.hist[k];
+        const double hn = h.x * nx + h.y * ny + h.z * nz;  // keep the history in the tangent plane
+        h.x += vtx * dt - hn * nx;
+        h.y += vty * dt - hn * ny;
+        h.z += vtz * dt - hn * nz;
+        double ftx = -c.kt * h.x - c.ct * vtx, fty = -c.kt * h.y - c.ct * vty,
+               ftz = -c.kt * h.z - c.ct * vtz;
+        const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
+        const double fmax = P.mu * fn;
+        if (ft2 > fmax * fmax) {  // sliding: cap at mu Fn, the spring holds what the cap allows
+          const double scale = fmax / std::sqrt(ft2);
+          ftx *= scale;
+          fty *= scale;
+          ftz *= scale;
+          const double ikt = c.kt > 0.0 ? 1.0 / c.kt : 0.0;
+          h.x = -(ftx + c.ct * vtx) * ikt;
+          h.y = -(fty + c.ct * vty) * ikt;
+          h.z = -(ftz + c.ct * vtz) * ikt;
+        }
+        Fx += ftx;
+        Fy += fty;
+        Fz += ftz;
+        // Torques: on i (-r_i n) x Ft, on j (r_j n) x (-Ft).
+        const double cx = ny * ftz - nz * fty, cy = nz * ftx - nx * ftz, cz = nx * fty - ny * ftx;
+        tx -= pi.r * cx;
+        ty -= pi.r * cy;
+        tz -= pi.r * cz;
+        tjx = -pj.r * cx;
+        tjy = -pj.r * cy;
+        tjz = -pj.r * cz;
+        if constexpr (kRoll) {
+          const double wrx = wi.x - wj.x, wry = wi.y - wj.y, wrz = wi.z - wj.z;
+          const double wr = std::sqrt(wrx * wrx + wry * wry + wrz * wrz);
+          if (wr > 0.0) {
+            // Constant-torque rolling resistance, limited so it can stop but never reverse
+            // the relative rotation within one step.
+            const double i_eff = 1.0 / (wi.inv_i + wj.inv_i);
+            const double m = std::min(P.mu_r * r_eff * fn, wr * i_eff / dt) / wr;
+            tx -= m * wrx;
+            ty -= m * wry;
+            tz -= m * wrz;
+            tjx += m * wrx;
+            tjy += m * wry;
+            tjz += m * wrz;
+          }
+        }
+      }
+      fx += Fx;
+      fy += Fy;
+      fz += Fz;
+      if (j < end) {
+        f[j].x -= Fx;
+        f[j].y -= Fy;
+        f[j].z -= Fz;
+        if constexpr (kFric) {
+          tq[j].x += tjx;
+          tq[j].y += tjy;
+          tq[j].z += tjz;
+        }
+      } else {
+        T.remote.push_back({j, {-Fx, -Fy, -Fz}, {tjx, tjy, tjz}});
+      }
+    }
+    f[i].x += fx;
+    f[i].y += fy;
+    f[i].z += fz;
+    if constexpr (kFric) {
+      tq[i].x += tx;
+      tq[i].y += ty;
+      tq[i].z += tz;
+    }
+  }
+
+  // Walls: the grain against an infinitely heavy flat of the wall material.
+  const Vec3 lo = s.box.lo, hi = s.box.hi;
+  for (std::size_t k = 0; k < T.walls.size(); ++k) {
+    const std::uint32_t i = T.walls[k].i, w = T.walls[k].w;
+    const Hot& pi = hot[i];
+    const double dist = w == 0 ? pi.z - lo.z
+                        : w == 1 ? pi.x - lo.x
+                        : w == 2 ? hi.x - pi.x
+                        : w == 3 ? pi.y - lo.y
+                                 : hi.y - pi.y;
+    const double delta = pi.r - dist;
+    if (delta <= 0.0) {
+      if constexpr (kFric) T.wall_hist[k] = {};
+      continue;
+    }
+    const Vec3 n = wall_normal(w);
+    const double vn = -(pi.vx * n.x + pi.vy * n.y + pi.vz * n.z);
+    const double m_eff = 1.0 / pi.inv_m;
+    const PairParam<N>& P = pp[uniform ? 0 : mat[i] * nmat + s.box.wall_material];
+    const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, pi.r);
+    const double fd = delta < vn * dt
+                          ? N::entry_impulse(P.n, vn, m_eff, pi.r, delta / vn + 0.5 * dt) * inv_dt
+                          : c.fd;
+    const double fn = c.fe + fd > 0.0 ? c.fe + fd : 0.0;
+    if (delta > warn * pi.r) {
+      ++T.overlap_events;
+      if (delta > T.worst_overlap * pi.r) T.worst_overlap = delta / pi.r;
+    }
+    if (vn > P.bar_speed) {
+      ++T.supersonic;
+      if (vn > T.fastest) T.fastest = vn;
+    }
+    double Fx = fn * n.x, Fy = fn * n.y, Fz = fn * n.z;
+    if constexpr (kFric) {
+      const Rot wi = rot[i];
+      const double ax = pi.r * wi.x, ay = pi.r * wi.y, az = pi.r * wi.z;
+      const double vcx = pi.vx - (ay * n.z - az * n.y), vcy = pi.vy - (az * n.x - ax * n.z),
+                   vcz = pi.vz - (ax * n.y - ay * n.x);
+      const double vcn = vcx * n.x + vcy * n.y + vcz * n.z;
+      const double vtx = vcx - vcn * n.x, vty = vcy - vcn * n.y, vtz = vcz - vcn * n.z;
+      Vec3& h = T.wall_hist[k];
+      const double hn = h.x * n.x + h.y * n.y + h.z * n.z;
+      h.x += vtx * dt - hn * n.x;
+      h.y += vty * dt - hn * n.y;
+      h.z += vtz * dt - hn * n.z;
+      double ftx = -c.kt * h.x - c.ct * vtx, fty = -c.kt * h.y - c.ct * vty,
+             ftz = -c.kt * h.z - c.ct * vtz;
+      const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
+      const double fmax = P.mu * fn;
+      if (ft2 > fmax * fmax) {
+        const double scale = fmax / std::sqrt(ft2);
+        ftx *= scale;
+        fty *= scale;
+        ftz *= scale;
+        const double ikt = c.kt > 0.0 ? 1.0 / c.kt : 0.0;
+        h.x = -(ftx + c.ct * vtx) * ikt;
+        h.y = -(fty + c.ct * vty) * ikt;
+        h.z = -(ftz + c.ct * vtz) * ikt;
+      }
+      Fx += ftx;
+      Fy += fty;
+      Fz += ftz;
+      const double cx = n.y * ftz - n.z * fty, cy = n.z * ftx - n.x * ftz,
+                   cz = n.x * fty - n.y * ftx;
+      tq[i].x -= pi.r * cx;
+      tq[i].y -= pi.r * cy;
+      tq[i].z -= pi.r * cz;
+      if constexpr (kRoll) {
+        const double wr = std::sqrt(wi.x * wi.x + wi.y * wi.y + wi.z * wi.z);
+        if (wr > 0.0) {
+          const double m = std::min(P.mu_r * pi.r * fn, wr / (wi.inv_i * dt)) / wr;
+          tq[i].x -= m * wi.x;
+          tq[i].y -= m * wi.y;
+          tq[i].z -= m * wi.z;
+        }
+      }
+    }
+    f[i].x += Fx;
+    f[i].y += Fy;
+    f[i].z += Fz;
+  }
+}
+
+using Kernel = void (*)(System::Impl&, ThreadData&);
+
+template <class N>
+Kernel pick_kernel(const Effects& e) {
+  if (!e.friction) return &force_kernel<N, false, false>;
+  if (!e.rolling) return &force_kernel<N, true, false>;
+  return &force_kernel<N, true, true>;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+void System::Impl::compute_forces() {
+#pragma omp parallel num_threads(nthreads)
+  {
+    const int tid = omp_get_thread_num();
+    ThreadData& T = td[tid];
+    kernel(*this, T);
+#pragma omp barrier
+    // Reactions queued by lower ranges, in thread order: deterministic.
+    for (int u = 0; u < tid; ++u) {
+      for (const Remote& r : td[u].remote) {
+        if (r.j < T.begin || r.j >= T.end) continue;
+        force[r.j].x += r.f[0];
+        force[r.j].y += r.f[1];
+        force[r.j].z += r.f[2];
+        if (friction()) {
+          torque[r.j].x += r.t[0];
+          torque[r.j].y += r.t[1];
+          torque[r.j].z += r.t[2];
+        }
+      }
+    }
+  }
+}
+
+void System::Impl::kick_drift() {
+  const double fast2 = std::pow(opt.max_step_fraction, 2);
+  const Vec3 g = opt.effects.gravity ? opt.gravity : Vec3{};
+  const bool fric = friction();
+#pragma omp parallel num_threads(nthreads)
+  {
+    ThreadData& T = td[omp_get_thread_num()];
+    double md2 = 0.0;
+    long fast = 0, bad = 0;
+    for (std::size_t i = T.begin; i < T.end; ++i) {
+      Hot& p = hot[i];
+      const double ax = force[i].x * p.inv_m + g.x, ay = force[i].y * p.inv_m + g.y,
+                   az = force[i].z * p.inv_m + g.z;
+      Vec3& v = vh[i];
+      v.x += dt * ax;
+      v.y += dt * ay;
+      v.z += dt * az;
+      p.x += dt * v.x;
+      p.y += dt * v.y;
+      p.z += dt * v.z;
+      p.vx = v.x + 0.5 * dt * ax;
+      p.vy = v.y + 0.5 * dt * ay;
+      p.vz = v.z + 0.5 * dt * az;
+      if (fric) {
+        Rot& w = rot[i];
+        w.x += dt * torque[i].x * w.inv_i;
+        w.y += dt * torque[i].y * w.inv_i;
+        w.z += dt * torque[i].z * w.inv_i;
+      }
+      const double mx = p.x - x_build[i].x, my = p.y - x_build[i].y, mz = p.z - x_build[i].z;
+      const double d2 = mx * mx + my * my + mz * mz;
+      md2 = d2 > md2 ? d2 : md2;
+      const double step2 = (v.x * v.x + v.y * v.y + v.z * v.z) * dt * dt;
+      if (step2 > fast2 * p.r * p.r) ++fast;
+      if (!(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z))) ++bad;
+    }
+    T.max_disp2 = md2;
+    T.fast_moves += fast;
+    T.nonfinite += bad;
+  }
+}
+
+std::vector<Carried> System::Impl::collect_histories() const {
+  std::vector<Carried> out = carry;
+  if (!friction()) return out;
+  for (const ThreadData& T : td) {
+    for (std::size_t i = T.begin; i < T.end && !T.offsets.empty(); ++i) {
+      for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
+        const Vec3& h = T.hist[k];
+        if (h.x != 0.0 || h.y != 0.0 || h.z != 0.0)
+          out.push_back({static_cast<std::uint32_t>(i), T.nbr[k], h});
+      }
+    }
+    for (std::size_t k = 0; k < T.walls.size(); ++k) {
+      const Vec3& h = T.wall_hist[k];
+      if (h.x != 0.0 || h.y != 0.0 || h.z != 0.0)
+        out.push_back({T.walls[k].i, kWallKey - T.walls[k].w, h});
+    }
+  }
+  return out;
+}
+
+void System::Impl::rebuild(bool reorder) {
+  const std::size_t N = n();
+  std::vector<Carried> old = collect_histories();
+  carry.clear();
+
+  // Cell grid over the particles' bounding box; cells at least one cutoff wide (taller when
+  // ejecta spread the box, so the grid stays ~4 cells per particle at most).
+  double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+  for (const Hot& p : hot) {
+    lo[0] = std::min(lo[0], p.x), hi[0] = std::max(hi[0], p.x);
+    lo[1] = std::min(lo[1], p.y), hi[1] = std::max(hi[1], p.y);
+    lo[2] = std::min(lo[2], p.z), hi[2] = std::max(hi[2], p.z);
+  }
+  const double cut = 2.0 * rmax + skin;
+  long dims[3];
+  double width[3];
+  for (int a = 0; a < 3; ++a) {
+    const double ext = std::max(hi[a] - lo[a], cut);
+    dims[a] = std::max(1L, std::min(100000L, static_cast<long>(ext / cut)));
+    width[a] = ext / static_cast<double>(dims[a]) * (1.0 + 1e-12);
+  }
+  const long cap = std::max<long>(1000, 4 * static_cast<long>(N));
+  if (dims[0] * dims[1] * dims[2] > cap) {
+    dims[2] = std::max(1L, cap / (dims[0] * dims[1]));
+    width[2] = std::max(hi[2] - lo[2], cut) / static_cast<double>(dims[2]) * (1.0 + 1e-12);
+  }
+  auto cell_of = [&](const Hot& p, long c[3]) {
+    const double q[3] = {p.x, p.y, p.z};
+    for (int a = 0; a < 3; ++a)
+      c[a] = std::clamp(static_cast<long>((q[a] - lo[a]) / width[a]), 0L, dims[a] - 1);
+    return (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+  };
+  const long ncell = dims[0] * dims[1] * dims[2];
+  std::vector<std::uint32_t> cell(N);
+  std::vector<std::uint32_t> start(ncell + 1, 0);
+  for (std::size_t i = 0; i < N; ++i) {
+    long c[3];
+    cell[i] = static_cast<std::uint32_t>(cell_of(hot[i], c));
+    ++start[cell[i] + 1];
+  }
+  for (long c = 0; c < ncell; ++c) start[c + 1] += start[c];
+  std::vector<std::uint32_t> order(N);
+  {
+    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t i = 0; i < N; ++i) order[fill[cell[i]]++] = static_cast<std::uint32_t>(i);
+  }
+
+  if (reorder) {
+    std::vector<std::uint32_t> inv(N);
+    for (std::size_t k = 0; k < N; ++k) inv[order[k]] = static_cast<std::uint32_t>(k);
+    auto permute = [&](auto& v) {
+      if (v.empty()) return;
+      auto copy = v;
+      for (std::size_t k = 0; k < N; ++k) v[k] = copy[order[k]];
+    };
+    permute(hot), permute(vh), permute(force), permute(rot), permute(torque);
+    permute(ids), permute(types), permute(mat), permute(cell);
+    for (Carried& c : old) {
+      c.i = inv[c.i];
+      if (c.j < N) {
+        c.j = inv[c.j];
+        if (c.i > c.j) {
+          std::swap(c.i, c.j);
+          c.h = {-c.h.x, -c.h.y, -c.h.z};
+        }
+      }
+    }
+    for (std::size_t k = 0; k < N; ++k) order[k] = static_cast<std::uint32_t>(k);
+    ++diag.reorders;
+  }
+  std::sort(old.begin(), old.end());
+
+  const bool fric = friction(), walls = opt.effects.walls;
+  td.resize(nthreads);
+  for (int t = 0; t < nthreads; ++t) {
+    td[t].begin = N * t / nthreads;
+    td[t].end = N * (t + 1) / nthreads;
+  }
+  const double sk = skin;
+  const Vec3 blo = box.lo, bhi = box.hi;
+#pragma omp parallel num_threads(nthreads)
+  {
+    ThreadData& T = td[omp_get_thread_num()];
+    T.offsets.assign(T.end - T.begin + 1, 0);
+    T.nbr.clear();
+    T.hist.clear();
+    T.walls.clear();
+    T.wall_hist.clear();
+    auto it = std::lower_bound(old.begin(), old.end(),
+                               Carried{static_cast<std::uint32_t>(T.begin), 0, {}});
+    std::vector<std::uint32_t> row;
+    for (std::size_t i = T.begin; i < T.end; ++i) {
+      const Hot& pi = hot[i];
+      long c[3];
+      cell_of(pi, c);
+      row.clear();
+      for (long z = std::max(0L, c[2] - 1); z <= std::min(dims[2] - 1, c[2] + 1); ++z)
+        for (long y = std::max(0L, c[1] - 1); y <= std::min(dims[1] - 1, c[1] + 1); ++y)
+          for (long x = std::max(0L, c[0] - 1); x <= std::min(dims[0] - 1, c[0] + 1); ++x) {
+            const long cc = (z * dims[1] + y) * dims[0] + x;
+            for (std::uint32_t q = start[cc]; q < start[cc + 1]; ++q) {
+              const std::uint32_t j = order[q];
+              if (j <= i) continue;
+              const Hot& pj = hot[j];
+              const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+              const double rc = pi.r + pj.r + sk;
+              if (dx * dx + dy * dy + dz * dz < rc * rc) row.push_back(j);
+            }
+          }
+      std::sort(row.begin(), row.end());
+      while (it != old.end() && it->i < i) ++it;
+      auto find_old = [&](std::uint32_t j) -> Vec3 {
+        for (auto q = it; q != old.end() && q->i == i; ++q)
+          if (q->j == j) return q->h;
+        return {};
+      };
+      for (std::uint32_t j : row) {
+        T.nbr.push_back(j);
+        if (fric) T.hist.push_back(find_old(j));
+      }
+      T.offsets[i - T.begin + 1] = static_cast<std::uint32_t>(T.nbr.size());
+      if (walls) {
+        const double dist[5] = {pi.z - blo.z, pi.x - blo.x, bhi.x - pi.x, pi.y - blo.y,
+                                bhi.y - pi.y};
+        for (std::uint32_t w = 0; w < 5; ++w) {
+          if (dist[w] < pi.r + sk) {
+            T.walls.push_back({static_cast<std::uint32_t>(i), w});
+            if (fric) T.wall_hist.push_back(find_old(kWallKey - w));
+          }
+        }
+      }
+    }
+  }
+  x_build.resize(N);
+  for (std::size_t i = 0; i < N; ++i) x_build[i] = {hot[i].x, hot[i].y, hot[i].z};
+  ++diag.rebuilds;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+System::System(SystemOptions options, std::vector<Material> materials, Box box)
+    : impl_(std::make_unique<Impl>()) {
+  impl_->opt = options;
+  impl_->mats = std::move(materials);
+  impl_->box = box;
+  impl_->nmat = static_cast<int>(impl_->mats.size());
+  impl_->nthreads = options.threads > 0 ? options.threads : omp_get_max_threads();
+  if (impl_->opt.effects.rolling && !impl_->opt.effects.friction)
+    throw InputError("effect 'rolling' needs 'friction'");
+}
+System::~System() = default;
+System::System(System&&) noexcept = default;
+System& System::operator=(System&&) noexcept = default;
+
+std::size_t System::add_particle(Vec3 x, Vec3 v, double radius, int material, int type) {
+  Impl& s = *impl_;
+  if (material < 0 || material >= s.nmat) throw InputError("particle material index out of range");
+  if (!(radius > 0.0) || !std::isfinite(radius)) throw InputError("particle radius must be > 0");
+  const Material& m = s.mats[material];
+  const double mass = m.density * 4.0 / 3.0 * std::numbers::pi * radius * radius * radius;
+  s.hot.push_back({x.x, x.y, x.z, radius, v.x, v.y, v.z, 1.0 / mass});
+  s.vh.push_back(v);
+  s.force.push_back({});
+  if (s.friction()) {
+    s.rot.push_back({0, 0, 0, 1.0 / (0.4 * mass * radius * radius)});
+    s.torque.push_back({});
+  }
+  s.x_build.push_back(x);
+  s.ids.push_back(s.next_id++);
+  s.types.push_back(type);
+  s.mat.push_back(material);
+  return s.hot.size() - 1;
+}
+
+void System::Impl::derive_parameters(TimeStepReport& rep) {
+  for (int a = 0; a < nmat; ++a) {
+    const std::string err = validate(mats[a]);
+    if (!err.empty()) throw InputError("material '" + mats[a].name + "': " + err);
+  }
+  if (box.wall_material < 0 || box.wall_material >= nmat)
+    throw InputError("box wall material index out of range");
+  // Nominal (mean) and smallest radius per material among the particles present.
+  std::vector<double> rsum(nmat, 0.0), rmin_m(nmat, 1e300);
+  std::vector<long> count(nmat, 0);
+  rmax = 0.0;
+  double rmin = 1e300;
+  for (std::size_t i = 0; i < n(); ++i) {
+    rsum[mat[i]] += hot[i].r;
+    rmin_m[mat[i]] = std::min(rmin_m[mat[i]], hot[i].r);
+    ++count[mat[i]];
+    rmax = std::max(rmax, hot[i].r);
+    rmin = std::min(rmin, hot[i].r);
+  }
+  const double vmax = std::max(opt.max_speed, 1e-6);
+  const double vc = opt.hooke_characteristic_speed > 0.0 ? opt.hooke_characteristic_speed : vmax;
+
+  // Parameters are uniform when every material has the same contact properties.
+  uniform = true;
+  for (int a = 1; a < nmat; ++a) {
+    const Material &m0 = mats[0], &ma = mats[a];
+    if (ma.youngs_modulus != m0.youngs_modulus || ma.poisson_ratio != m0.poisson_ratio ||
+        ma.restitution != m0.restitution || ma.friction != m0.friction ||
+        ma.rolling_friction != m0.rolling_friction ||
+        (opt.model == NormalModel::kHooke && ma.density != m0.density))
+      uniform = false;
+  }
+  const int np = uniform ? 1 : nmat * nmat;
+  hertz.assign(np, {});
+  hooke.assign(np, {});
+  auto nominal_r = [&](int a) { return count[a] ? rsum[a] / count[a] : rmax; };
+  auto mass_of = [&](int a, double r) {
+    return mats[a].density * 4.0 / 3.0 * std::numbers::pi * r * r * r;
+  };
+  double tc_min = 1e300, th_min = 1e300, overlap_max = 0.0, bar_min = 1e300;
+  for (int a = 0; a < nmat; ++a) {
+    for (int b = 0; b < nmat; ++b) {
+      const Material &ma = mats[a], &mb = mats[b];
+      const double e = std::min(ma.restitution, mb.restitution);
+      const double e_star = effective_youngs_modulus(ma, mb);
+      const double g_star = effective_shear_modulus(ma, mb);
+      const double bar = std::min(bar_wave_speed(ma), bar_wave_speed(mb));
+      const int k = uniform ? 0 : a * nmat + b;
+      // Hooke's stiffness is set for the nominal (mean-radius) pair; walls use the same.
+      const double ra = nominal_r(a), rb = nominal_r(b);
+      const double ma_ = mass_of(a, ra), mb_ = mass_of(b, rb);
+      const double m_eff = ma_ * mb_ / (ma_ + mb_), r_eff = ra * rb / (ra + rb);
+      if (!uniform || (a == 0 && b == 0)) {
+        hertz[k] = {HertzNormal::param_type(e_star, g_star, e), std::min(ma.friction, mb.friction),
+                    std::min(ma.rolling_friction, mb.rolling_friction), bar};
+        hooke[k] = {HookeNormal::param_type(hooke_stiffness(e_star, r_eff, m_eff, vc), e,
+                                            0.5 * (ma.poisson_ratio + mb.poisson_ratio)),
+                    std::min(ma.friction, mb.friction),
+                    std::min(ma.rolling_friction, mb.rolling_friction), bar};
+      }
+      if (!count[a] || !count[b]) continue;
+      // Time scales for the pairs present (grain-grain, and grain-wall which is longer).
+      const double sa = rmin_m[a] / ra;  // contact time scales with R at fixed material
+      const double k_used = uniform ? 0 : k;
+      double tc;
+      if (opt.model == NormalModel::kHertz) {
+        const auto& p = hertz[static_cast<int>(k_used)].n;
+        const ClampedContact cc = hertz_clamped_contact(p.damping);
+        const double T = hertz_time_unit(p.k_hertz * std::sqrt(r_eff), m_eff, vmax);
+        tc = cc.duration * T;
+        overlap_max = std::max(overlap_max, cc.max_overlap * vmax * T / std::min(ra, rb));
+      } else {
+        const auto& p = hooke[static_cast<int>(k_used)].n;
+        const ClampedContact cc = hooke_clamped_contact(p.damping_ratio);
+        const double w0 = std::sqrt(p.k / m_eff);
+        tc = cc.duration / w0;
+        overlap_max = std::max(overlap_max, cc.max_overlap * vmax / w0 / std::min(ra, rb));
+      }
+      tc_min = std::min(tc_min, tc * std::min(1.0, sa));
+      th_min = std::min(th_min, hertz_elastic_contact_time(e_star, r_eff, m_eff, vmax) *
+                                    std::min(1.0, sa));
+      bar_min = std::min(bar_min, bar);
+    }
+  }
+  double tr = 1e300;
+  for (int a = 0; a < nmat; ++a)
+    if (count[a]) tr = std::min(tr, rayleigh_time(mats[a], rmin_m[a]));
+
+  rep.contact_time = tc_min;
+  rep.hertz_elastic_time = th_min;
+  rep.rayleigh_time = tr;
+  rep.bar_wave_speed = bar_min;
+  rep.max_overlap_estimate = overlap_max;
+  const double dt_contact = tc_min / opt.steps_per_contact;
+  const double dt_rayleigh = opt.rayleigh_fraction * tr;
+  const double dt_move = opt.max_step_fraction * rmin / vmax;
+  if (opt.dt > 0.0) {
+    rep.dt = opt.dt;
+    rep.limited_by = "given";
+  } else {
+    rep.dt = dt_contact;
+    rep.limited_by = "contact";
+    if (dt_rayleigh < rep.dt) rep.dt = dt_rayleigh, rep.limited_by = "rayleigh";
+    if (dt_move < rep.dt) rep.dt = dt_move, rep.limited_by = "displacement";
+  }
+  rep.steps_per_contact = tc_min / rep.dt;
+  rep.max_step_over_radius = vmax * rep.dt / rmin;
+  skin = opt.skin > 0.0 ? opt.skin : std::max(0.3 * rmax, 2.5 * vmax * rep.dt);
+  rep.skin = skin;
+
+  std::ostringstream w;
+  if (vmax > bar_min) {
+    w << "speed " << vmax << " m/s exceeds the bar-wave speed " << bar_min
+      << " m/s: soft-sphere contacts are outside their validity (overlaps ~"
+      << overlap_max << " R)";
+    rep.warnings.push_back(w.str());
+    w.str("");
+  }
+  if (overlap_max > opt.overlap_warning) {
+    w << "predicted peak overlap " << overlap_max << " R at " << vmax
+      << " m/s exceeds the warning level " << opt.overlap_warning << " R";
+    rep.warnings.push_back(w.str());
+    w.str("");
+  }
+  if (rep.steps_per_contact < 5.0 || rep.max_step_over_radius > 0.5 ||
+      vmax * rep.dt > 0.5 * skin) {
+    w << "time step " << rep.dt << " s would let grains tunnel (" << rep.steps_per_contact
+      << " steps per contact, " << rep.max_step_over_radius << " R per step at " << vmax
+      << " m/s)";
+    rep.warnings.push_back(w.str());
+    rep.refused = true;
+  }
+}
+
+TimeStepReport System::start() {
+  Impl& s = *impl_;
+  TimeStepReport rep;
+  if (s.n() == 0) throw InputError("no particles to simulate");
+  if (s.n() >= kWallKey / 2) throw InputError("too many particles");
+  s.derive_parameters(rep);
+  if (rep.refused) return rep;
+  s.kernel = s.opt.model == NormalModel::kHertz ? pick_kernel<HertzNormal>(s.opt.effects)
+                                                 : pick_kernel<HookeNormal>(s.opt.effects);
+  // Full-step velocities: from the integrator for particles already running, as given for new.
+  std::vector<Vec3> vfull(s.n());
+  for (std::size_t i = 0; i < s.n(); ++i) {
+    if (s.started && i < s.pending_from) {
+      const Vec3 a = s.accel(i);
+      vfull[i] = {s.vh[i].x + 0.5 * s.dt * a.x, s.vh[i].y + 0.5 * s.dt * a.y,
+                  s.vh[i].z + 0.5 * s.dt * a.z};
+    } else {
+      vfull[i] = s.vh[i];
+    }
+  }
+  s.dt = rep.dt;
+  for (std::size_t i = 0; i < s.n(); ++i) {
+    s.hot[i].vx = vfull[i].x, s.hot[i].vy = vfull[i].y, s.hot[i].vz = vfull[i].z;
+    s.vh[i] = vfull[i];
+  }
+  s.rebuild(s.opt.reorder_every > 0);
+  s.compute_forces();
+  for (std::size_t i = 0; i < s.n(); ++i) {
+    const Vec3 a = s.accel(i);
+    s.vh[i] = {s.hot[i].vx - 0.5 * s.dt * a.x, s.hot[i].vy - 0.5 * s.dt * a.y,
+               s.hot[i].vz - 0.5 * s.dt * a.z};
+  }
+  s.pending_from = s.n();
+  s.started = true;
+  return rep;
+}
+
+void System::set_time_step(double dt) {
+  Impl& s = *impl_;
+  if (!(dt > 0.0)) throw InputError("time step must be > 0");
+  for (std::size_t i = 0; i < s.pending_from; ++i) {
+    const Vec3 a = s.accel(i);
+    s.vh[i].x += 0.5 * (s.dt - dt) * a.x;
+    s.vh[i].y += 0.5 * (s.dt - dt) * a.y;
+    s.vh[i].z += 0.5 * (s.dt - dt) * a.z;
+  }
+  s.dt = dt;
+}
+
+void System::set_max_speed(double v) { impl_->opt.max_speed = v; }
+
+void System::step() {
+  Impl& s = *impl_;
+  if (!s.started || s.pending_from != s.n()) throw InputError("System::step() before start()");
+  const auto t0 = std::chrono::steady_clock::now();
+  s.kick_drift();
+  double md2 = 0.0;
+  for (const ThreadData& T : s.td) md2 = std::max(md2, T.max_disp2);
+  if (md2 > 0.25 * s.skin * s.skin) {
+    const bool reorder = s.opt.reorder_every > 0 && (s.diag.rebuilds % s.opt.reorder_every) == 0;
+    s.rebuild(reorder);
+  }
+  s.compute_forces();
+  s.t += s.dt;
+  ++s.nstep;
+  ++s.diag.steps;
+  s.diag.wall_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void System::run(long steps) {
+  for (long k = 0; k < steps; ++k) {
+    step();
+    if ((k & 255) == 0 && diagnostics().nonfinite > 0) break;
+  }
+}
+
+std::size_t System::size() const { return impl_->n(); }
+double System::time() const { return impl_->t; }
+double System::dt() const { return impl_->dt; }
+long System::steps() const { return impl_->nstep; }
+const SystemOptions& System::options() const { return impl_->opt; }
+const std::vector<Material>& System::materials() const { return impl_->mats; }
+const Box& System::box() const { return impl_->box; }
+
+const Diagnostics& System::diagnostics() const {
+  Impl& s = *impl_;
+  s.diag.overlap_events = 0;
+  s.diag.supersonic_events = 0;
+  s.diag.fast_moves = 0;
+  s.diag.nonfinite = 0;
+  for (const ThreadData& T : s.td) {
+    s.diag.overlap_events += T.overlap_events;
+    s.diag.worst_overlap = std::max(s.diag.worst_overlap, T.worst_overlap);
+    s.diag.supersonic_events += T.supersonic;
+    s.diag.fastest_approach = std::max(s.diag.fastest_approach, T.fastest);
+    s.diag.fast_moves += T.fast_moves;
+    s.diag.nonfinite += T.nonfinite;
+  }
+  return s.diag;
+}
+
+Vec3 System::position(std::size_t i) const {
+  const Hot& p = impl_->hot[i];
+  return {p.x, p.y, p.z};
+}
+Vec3 System::velocity(std::size_t i) const {
+  const Impl& s = *impl_;
+  if (!s.started || i >= s.pending_from) return s.vh[i];
+  const Vec3 a = s.accel(i);
+  return {s.vh[i].x + 0.5 * s.dt * a.x, s.vh[i].y + 0.5 * s.dt * a.y,
+          s.vh[i].z + 0.5 * s.dt * a.z};
+}
+Vec3 System::angular_velocity(std::size_t i) const {
+  if (!impl_->friction()) return {};
+  const Rot& w = impl_->rot[i];
+  return {w.x, w.y, w.z};
+}
+double System::radius(std::size_t i) const { return impl_->hot[i].r; }
+double System::mass(std::size_t i) const { return 1.0 / impl_->hot[i].inv_m; }
+std::uint32_t System::id(std::size_t i) const { return impl_->ids[i]; }
+int System::type(std::size_t i) const { return impl_->types[i]; }
+int System::material(std::size_t i) const { return impl_->mat[i]; }
+
+namespace {
+template <class N>
+double elastic_energy(const System::Impl& s, const std::vector<PairParam<N>>& pp) {
+  double e = 0.0;
+  for (const ThreadData& T : s.td) {
+    for (std::size_t i = T.begin; i < T.end && !T.offsets.empty(); ++i) {
+      const Hot& pi = s.hot[i];
+      for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
+        const Hot& pj = s.hot[T.nbr[k]];
+        const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+        const double d = std::sqrt(dx * dx + dy * dy + dz * dz), rs = pi.r + pj.r;
+        if (d >= rs) continue;
+        const auto& P = pp[s.uniform ? 0 : s.mat[i] * s.nmat + s.mat[T.nbr[k]]];
+        e += N::elastic_energy(P.n, rs - d, pi.r * pj.r / rs);
+      }
+    }
+    for (const WallEntry& w : T.walls) {
+      const Hot& p = s.hot[w.i];
+      const double dist = w.w == 0   ? p.z - s.box.lo.z
+                          : w.w == 1 ? p.x - s.box.lo.x
+                          : w.w == 2 ? s.box.hi.x - p.x
+                          : w.w == 3 ? p.y - s.box.lo.y
+                                     : s.box.hi.y - p.y;
+      if (dist >= p.r) continue;
+      const auto& P = pp[s.uniform ? 0 : s.mat[w.i] * s.nmat + s.box.wall_material];
+      e += N::elastic_energy(P.n, p.r - dist, p.r);
+    }
+  }
+  return e;
+}
+}  // namespace
+
+Energy System::energy() const {
+  const Impl& s = *impl_;
+  Energy e;
+  for (std::size_t i = 0; i < s.n(); ++i) {
+    const Vec3 v = velocity(i);
+    const double m = 1.0 / s.hot[i].inv_m;
+    e.kinetic += 0.5 * m * (v.x * v.x + v.y * v.y + v.z * v.z);
+    if (s.friction()) {
+      const Rot& w = s.rot[i];
+      e.kinetic += 0.5 / w.inv_i * (w.x * w.x + w.y * w.y + w.z * w.z);
+    }
+    if (s.opt.effects.gravity)
+      e.gravitational -= m * (s.opt.gravity.x * s.hot[i].x + s.opt.gravity.y * s.hot[i].y +
+                              s.opt.gravity.z * s.hot[i].z);
+  }
+  if (s.started)
+    e.elastic = s.opt.model == NormalModel::kHertz ? elastic_energy<HertzNormal>(s, s.hertz)
+                                                   : elastic_energy<HookeNormal>(s, s.hooke);
+  return e;
+}
+
+std::size_t System::contacts() const {
+  const Impl& s = *impl_;
+  std::size_t c = 0;
+  for (const ThreadData& T : s.td)
+    for (std::size_t i = T.begin; i < T.end && !T.offsets.empty(); ++i)
+      for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
+        const Hot &pi = s.hot[i], &pj = s.hot[T.nbr[k]];
+        const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+        if (dx * dx + dy * dy + dz * dz < (pi.r + pj.r) * (pi.r + pj.r)) ++c;
+      }
+  return c;
+}
+
+bool System::has_tangential_history() const {
+  for (const ThreadData& T : impl_->td)
+    if (T.hist.capacity() > 0 || T.wall_hist.capacity() > 0) return true;
+  return !impl_->rot.empty() || !impl_->torque.empty();
+}
+
+std::size_t System::bytes_per_particle() const {
+  const Impl& s = *impl_;
+  if (s.n() == 0) return 0;
+  std::size_t b = s.hot.capacity() * sizeof(Hot) + s.vh.capacity() * sizeof(Vec3) +
+                  s.force.capacity() * sizeof(Vec3) + s.rot.capacity() * sizeof(Rot) +
+                  s.torque.capacity() * sizeof(Vec3) + s.x_build.capacity() * sizeof(Vec3) +
+                  s.ids.capacity() * 4 + s.types.capacity() * 4 + s.mat.capacity() * 4;
+  for (const ThreadData& T : s.td)
+    b += T.offsets.capacity() * 4 + T.nbr.capacity() * 4 + T.hist.capacity() * sizeof(Vec3) +
+         T.walls.capacity() * sizeof(WallEntry) + T.wall_hist.capacity() * sizeof(Vec3) +
+         T.remote.capacity() * sizeof(Remote);
+  return b / s.n();
+}
+
+double System::mean_list_length() const {
+  std::size_t k = 0;
+  for (const ThreadData& T : impl_->td) k += T.nbr.size();
+  return impl_->n() ? static_cast<double>(k) / impl_->n() : 0.0;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Restart files: a header, then per particle id, type, material, x, r, full velocity, omega;
+// then the carried tangential histories.
+
+namespace {
+constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '1'};
+template <class T>
+void put(std::ostream& os, const T& v) {
+  os.write(reinterpret_cast<const char*>(&v), sizeof(T));
+}
+template <class T>
+bool get(std::istream& is, T& v) {
+  return static_cast<bool>(is.read(reinterpret_cast<char*>(&v), sizeof(T)));
+}
+}  // namespace
+
+void System::save(const std::filesystem::path& file) const {
+  const Impl& s = *impl_;
+  const std::filesystem::path tmp = file.string() + ".tmp";
+  {
+    std::ofstream os(tmp, std::ios::binary);
+    if (!os) throw InputError(file.string() + ": cannot write");
+    os.write(kMagic, 8);
+    const std::uint64_t n = s.n();
+    put(os, n);
+    put(os, s.t);
+    put(os, s.dt);
+    put(os, s.nstep);
+    put(os, static_cast<std::int32_t>(s.nmat));
+    put(os, static_cast<std::uint8_t>(s.friction()));
+    for (std::size_t i = 0; i < s.n(); ++i) {
+      const Vec3 v = velocity(i), w = angular_velocity(i);
+      put(os, s.ids[i]);
+      put(os, s.types[i]);
+      put(os, s.mat[i]);
+      const double rec[10] = {s.hot[i].x, s.hot[i].y, s.hot[i].z, s.hot[i].r, v.x, v.y, v.z,
+                              w.x, w.y, w.z};
+      os.write(reinterpret_cast<const char*>(rec), sizeof(rec));
+    }
+    const std::vector<Carried> h = s.started ? s.collect_histories() : s.carry;
+    put(os, static_cast<std::uint64_t>(h.size()));
+    for (const Carried& c : h) put(os, c);
+    if (!os) throw InputError(file.string() + ": write failed");
+  }
+  std::filesystem::rename(tmp, file);
+}
+
+void System::load(const std::filesystem::path& file) {
+  Impl& s = *impl_;
+  std::ifstream is(file, std::ios::binary);
+  if (!is) throw InputError(file.string() + ": cannot read");
+  char magic[8];
+  std::uint64_t n = 0;
+  std::int32_t nmat = 0;
+  std::uint8_t fric = 0;
+  if (!is.read(magic, 8) || std::memcmp(magic, kMagic, 8) != 0)
+    throw InputError(file.string() + ": not an ejecta DEM state file");
+  double t = 0, dt = 0;
+  long nstep = 0;
+  if (!get(is, n) || !get(is, t) || !get(is, dt) || !get(is, nstep) || !get(is, nmat) ||
+      !get(is, fric))
+    throw InputError(file.string() + ": truncated header");
+  if (nmat > s.nmat)
+    throw InputError(file.string() + ": uses " + std::to_string(nmat) +
+                     " materials, the scene defines fewer");
+  s.hot.clear(), s.vh.clear(), s.force.clear(), s.rot.clear(), s.torque.clear();
+  s.x_build.clear(), s.ids.clear(), s.types.clear(), s.mat.clear(), s.td.clear();
+  s.next_id = 0;
+  std::vector<Vec3> omega;
+  for (std::uint64_t i = 0; i < n; ++i) {
+    std::uint32_t id;
+    std::int32_t type, m;
+    double rec[10];
+    if (!get(is, id) || !get(is, type) || !get(is, m) ||
+        !is.read(reinterpret_cast<char*>(rec), sizeof(rec)))
+      throw InputError(file.string() + ": truncated at particle " + std::to_string(i));
+    add_particle({rec[0], rec[1], rec[2]}, {rec[4], rec[5], rec[6]}, rec[3], m, type);
+    s.ids.back() = id;
+    s.next_id = std::max(s.next_id, id + 1);
+    if (s.friction()) s.rot.back().x = rec[7], s.rot.back().y = rec[8], s.rot.back().z = rec[9];
+  }
+  std::uint64_t nh = 0;
+  if (!get(is, nh)) throw InputError(file.string() + ": truncated history");
+  s.carry.clear();
+  for (std::uint64_t k = 0; k < nh; ++k) {
+    Carried c;
+    if (!get(is, c)) throw InputError(file.string() + ": truncated history");
+    if (s.friction()) s.carry.push_back(c);
+  }
+  s.t = t;
+  s.nstep = nstep;
+  s.dt = dt;
+  s.started = false;
+  s.pending_from = 0;
+}
+
+}  // namespace ejecta::dem
