@@ -1,0 +1,193 @@
+// Geometry stage: arc length against closed forms, ray-cone intersections, limb, silhouette.
+#include "ejecta/geometry.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+using namespace ejecta;
+
+namespace {
+Camera ortho() {
+  Camera c;
+  c.mm_per_px = 1.27;
+  c.impact_px = {200.0, 230.0};
+  return c;
+}
+Camera perspective() {
+  Camera c;
+  c.projection = Projection::Perspective;
+  c.focal_px = 1200.0;
+  c.principal_px = {199.5, 149.5};
+  c.position_mm = Vec3(0.0, -1500.0, 100.0);
+  c.pitch_deg = 3.0;
+  return c;
+}
+}  // namespace
+
+TEST(MapToArc, OrthographicMatchesAsinClosedForm) {
+  const Camera cam = ortho();
+  const double R = 140.0;
+  Cone cone{R, row_height_mm(cam, 150.0), M_PI / 4};
+  auto samples = line_samples({136.0, 150.0}, {263.0, 150.0}, 128);
+  auto m = map_to_arc(cam, cone, samples);
+  ASSERT_TRUE(m.ok()) << m.message;
+  const double h = 80 * 1.27;
+  const double x0 = (136.0 - 200.0) * 1.27;
+  for (int j = 0; j < 128; ++j) {
+    const double x = (samples[j].x - 200.0) * 1.27;
+    EXPECT_NEAR(m.s[j], R * (std::asin(x / R) - std::asin(x0 / R)), 1e-9) << j;
+    EXPECT_NEAR(m.r[j], std::hypot(R, h), 1e-9);
+  }
+  EXPECT_NEAR(m.mean_r_mm, std::hypot(R, h), 1e-9);
+  EXPECT_NEAR(m.max_limb_fraction, 64 * 1.27 / R, 1e-12);
+}
+
+TEST(MapToArc, AxisOverrideShiftsTheCentre) {
+  const Camera cam = ortho();
+  Cone cone{150.0, 0.0, M_PI / 4};
+  auto samples = line_samples({210.0, 230.0}, {230.0, 230.0}, 3);
+  auto m = map_to_arc(cam, cone, samples, {}, 220.0);
+  ASSERT_TRUE(m.ok());
+  EXPECT_NEAR(m.points[1][0], 0.0, 1e-12);  // the middle sample sits on the axis
+}
+
+TEST(MapToArc, LimbIsAStatusNotNaN) {
+  const Camera cam = ortho();
+  Cone cone{100.0, 0.0, M_PI / 4};
+  // The last sample at x = 0.9995 R: beyond the 0.999 threshold.
+  const double u_end = 200.0 + 0.9995 * 100.0 / 1.27;
+  auto m = map_to_arc(cam, cone, line_samples({200.0, 230.0}, {u_end, 230.0}, 64));
+  EXPECT_EQ(m.status, ArcMapping::Status::Limb);
+  EXPECT_EQ(m.limb_samples, 1);
+  // Beyond the silhouette altogether.
+  auto beyond = map_to_arc(cam, cone, line_samples({100.0, 230.0}, {320.0, 230.0}, 64));
+  EXPECT_EQ(beyond.status, ArcMapping::Status::Limb);
+  EXPECT_GT(beyond.limb_samples, 2);
+  EXPECT_TRUE(std::isfinite(beyond.max_limb_fraction));
+}
+
+TEST(MapToArc, ZeroLengthLineIsDegenerate) {
+  auto m = map_to_arc(ortho(), Cone{100.0, 0.0, M_PI / 4}, line_samples({200.0, 200.0}, {200.0, 200.0}, 8));
+  EXPECT_EQ(m.status, ArcMapping::Status::Degenerate);
+  auto one = map_to_arc(ortho(), Cone{100.0, 0.0, M_PI / 4}, line_samples({200.0, 200.0}, {201.0, 200.0}, 1));
+  EXPECT_EQ(one.status, ArcMapping::Status::Degenerate);
+}
+
+TEST(MapToArc, TwoSamplesGiveTheArcBetweenThem) {
+  const Camera cam = ortho();
+  Cone cone{100.0, 0.0, M_PI / 4};
+  auto m = map_to_arc(cam, cone, line_samples({200.0, 230.0}, {250.0, 230.0}, 2));
+  ASSERT_TRUE(m.ok());
+  EXPECT_NEAR(m.s[1], 100.0 * std::asin(50 * 1.27 / 100.0), 1e-9);
+}
+
+TEST(IntersectFrontSheet, PerspectiveHitsTheConeNearestTheCamera) {
+  const Camera cam = perspective();
+  Cone cone{150.0, 100.0, M_PI / 4};
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> ux(120.0, 280.0), uy(100.0, 200.0);
+  int hits = 0;
+  for (int i = 0; i < 200; ++i) {
+    const cv::Point2d px(ux(rng), uy(rng));
+    const Ray ray = pixel_ray(cam, px);
+    auto p = intersect_front_sheet(ray, cone);
+    if (!p) continue;
+    ++hits;
+    // On the cone, in front of the camera, and the first crossing: brute-force march from the
+    // camera finds no earlier point inside the cone.
+    EXPECT_NEAR(std::hypot((*p)[0], (*p)[1]), cone.radius_at((*p)[2]), 1e-7);
+    const double t_hit = cv::norm(*p - ray.origin);
+    for (double t = 0.0; t < t_hit - 1e-3; t += 0.5) {
+      Vec3 q = ray.origin + ray.direction * t;
+      EXPECT_GT(std::hypot(q[0], q[1]), cone.radius_at(q[2]) - 1e-9);
+    }
+    EXPECT_LT((*p)[1], 0.0);  // front sheet: the camera's side
+    auto back = project_to_image(cam, *p);
+    ASSERT_TRUE(back);
+    EXPECT_NEAR(back->x, px.x, 1e-7);
+    EXPECT_NEAR(back->y, px.y, 1e-7);
+  }
+  EXPECT_GT(hits, 100);
+}
+
+TEST(IntersectFrontSheet, CameraInsideTheConeSeesTheSheetAhead) {
+  Camera cam = perspective();
+  cam.position_mm = Vec3(0.0, 0.0, 300.0);  // on the axis, inside the cone
+  Cone cone{150.0, 100.0, M_PI / 4};
+  const Ray ray = pixel_ray(cam, cam.principal_px);
+  auto p = intersect_front_sheet(ray, cone);
+  ASSERT_TRUE(p);
+  EXPECT_NEAR(std::hypot((*p)[0], (*p)[1]), cone.radius_at((*p)[2]), 1e-7);
+  EXPECT_GT((*p)[1], 0.0);
+}
+
+TEST(MapToArc, PerspectiveCentralViewMatchesOrthographicForAFarCamera) {
+  // A camera 1e7 mm away with a matched focal length is nearly orthographic (the front sheet is
+  // ~120 mm nearer than the axis: its scale differs by ~1e-5, 0.002 mm over the line).
+  Camera p = perspective();
+  p.pitch_deg = 0.0;
+  p.position_mm = Vec3(0.0, -1e7, 100.0);
+  p.focal_px = 1e7 / 1.27;
+  p.principal_px = {200.0, 150.0};
+  Cone cone{140.0, 100.0, M_PI / 4};
+  auto samples = line_samples({150.0, 150.0}, {250.0, 150.0}, 32);
+  auto m = map_to_arc(p, cone, samples);
+  ASSERT_TRUE(m.ok()) << m.message;
+  const double x0 = -50 * 1.27;
+  for (int j = 0; j < 32; ++j) {
+    const double x = (samples[j].x - 200.0) * 1.27;
+    EXPECT_NEAR(m.s[j], 140.0 * (std::asin(x / 140.0) - std::asin(x0 / 140.0)), 0.01) << j;
+  }
+}
+
+TEST(LimbFraction, IsXOverRForTheSideView) {
+  for (double x : {0.0, 30.0, -70.0, 99.0}) {
+    Vec3 p(x, -std::sqrt(100.0 * 100.0 - x * x), 5.0);
+    EXPECT_NEAR(limb_fraction(p, Vec3(0, 1, 0)), std::abs(x) / 100.0, 1e-12);
+  }
+}
+
+TEST(Silhouette, EdgesWithinAPixelOfTheTruth) {
+  // A row with a curtain covering [60.3, 251.8] exactly: partial pixels get their area fraction.
+  cv::Mat img(40, 320, CV_32F, cv::Scalar(10.0f));
+  const double left = 60.3, right = 251.8;
+  for (int x = 0; x < 320; ++x) {
+    const double a = std::max(x - 0.5, left), b = std::min(x + 0.5, right);
+    const double cover = std::max(0.0, b - a);
+    for (int y = 0; y < 40; ++y) img.at<float>(y, x) = static_cast<float>(10.0 + 200.0 * cover);
+  }
+  auto s = measure_silhouette(img, 20.0);
+  ASSERT_TRUE(s.found) << s.message;
+  EXPECT_NEAR(s.left_px, left, 0.25);
+  EXPECT_NEAR(s.right_px, right, 0.25);
+  EXPECT_NEAR(s.background, 10.0, 1e-6);
+  EXPECT_NEAR(s.level, 210.0, 1e-6);
+  EXPECT_NEAR(radius_from_silhouette(ortho(), s, 20.0, 0.0, M_PI / 4), 0.5 * (right - left) * 1.27, 0.3);
+}
+
+TEST(Silhouette, EmptyRowIsNotFound) {
+  cv::Mat img(10, 100, CV_32F, cv::Scalar(5.0f));
+  EXPECT_FALSE(measure_silhouette(img, 5.0).found);
+  EXPECT_FALSE(measure_silhouette(img, 50.0).found);
+}
+
+TEST(RadiusFromSilhouette, PerspectiveTangentRaysGiveR) {
+  Camera cam = perspective();
+  cam.pitch_deg = 0.0;
+  cam.position_mm = Vec3(0.0, -1500.0, 100.0);
+  const double R = 150.0, h = 100.0;
+  // The tangent points of the horizontal circle at the camera's height, seen from distance D.
+  const double D = 1500.0;
+  const double phi = std::acos(R / D);
+  Vec3 right_tangent(R * std::sin(phi), -R * std::cos(phi), h), left_tangent(-R * std::sin(phi), -R * std::cos(phi), h);
+  auto pr = project_to_image(cam, right_tangent), pl = project_to_image(cam, left_tangent);
+  ASSERT_TRUE(pr && pl);
+  Silhouette s;
+  s.found = true;
+  s.left_px = pl->x;
+  s.right_px = pr->x;
+  EXPECT_NEAR(radius_from_silhouette(cam, s, pr->y, h, M_PI / 4), R, 1e-4);
+  EXPECT_NEAR(line_reference_height_mm(cam, {cam.principal_px.x, pr->y}), h, 1e-9);
+}
