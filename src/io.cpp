@@ -350,6 +350,9 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
                     {"name", "frames", "target", "camera", "curtain", "lines", "analysis",
                      "metadata"},
                     warnings);
+  if (!top.has("name") && folder.filename().empty()) {
+    top.fail("name", "missing, and the shot.toml's folder has no name to default to");
+  }
   shot.name = top.string("name").value_or(folder.filename().string());
   if (shot.name.empty() || shot.name == "." || shot.name == ".." ||
       shot.name.find_first_of("/\\") != std::string::npos) {
@@ -842,7 +845,7 @@ void write_results(const AnalysisResult& result, const Shot& shot, const fs::pat
                              {"profiles", std::move(profiles)}});
     }
   }
-  if (!diagnostics.empty()) write_file_atomic(dir / "diagnostics.json", diagnostics.dump(1) + "\n");
+  if (!diagnostics.empty()) write_file_atomic(dir / "diagnostics.json", diagnostics.dump() + "\n");
   write_file_atomic(dir / "results.csv", results_to_csv(result));
   // results.json last: its presence means the run completed.
   write_file_atomic(dir / "results.json", results_json_text(result, shot));

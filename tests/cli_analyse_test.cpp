@@ -183,10 +183,18 @@ TEST_F(CliAnalyse, GoodShotWritesResultsAndTable) {
 TEST_F(CliAnalyse, DefaultOutputIsResultsShotNameUnderTheCwd) {
   const fs::path cwd = root_ / "work";
   fs::create_directories(cwd);
-  const CliRun run = analyse("--quiet", cwd);
+  const CliRun run = analyse("--quiet --diagnostics", cwd);
   ASSERT_EQ(run.status, 0) << run.err;
-  EXPECT_TRUE(fs::exists(cwd / "results" / "cli_shot" / "results.json"));
+  const fs::path dir = cwd / "results" / "cli_shot";
+  EXPECT_TRUE(fs::exists(dir / "results.json"));
   EXPECT_EQ(run.out, "results: results/cli_shot/results.json\n");  // --quiet: no table
+  // --diagnostics: one entry per window, with the window's spectrum (n = 0 .. 128/2).
+  std::ifstream in(dir / "diagnostics.json");
+  const nlohmann::json d = nlohmann::json::parse(in);
+  ASSERT_EQ(d.size(), 1u);
+  EXPECT_EQ(d[0]["line"], "h90");
+  EXPECT_EQ(d[0]["k_per_mm"].size(), 65u);
+  EXPECT_EQ(d[0]["power"].size(), 65u);
 }
 
 TEST_F(CliAnalyse, UnknownKeyIsAWarningNotAFailure) {

@@ -412,6 +412,13 @@ TEST(ParseShot, NamesMustBeUsable) {
                                                   "to_px = [3, 2]\n";
   EXPECT_EQ(error_of(two),
             "/data/GB100_2/shot.toml: [[lines]] #2 name: \"line1\" is used by two lines");
+  try {
+    ejecta::parse_shot(kMinimal, "/shot.toml");
+    ADD_FAILURE() << "a shot.toml at / has no folder name to default to";
+  } catch (const InputError& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "/shot.toml: name: missing, and the shot.toml's folder has no name to default to");
+  }
   EXPECT_EQ(error_of(std::string("name = \"../x\"\n") + kMinimal),
             "/data/GB100_2/shot.toml: name: must be a plain name (it names the results folder), "
             "got \"../x\"");
