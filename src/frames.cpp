@@ -44,12 +44,14 @@ std::string lower_extension(const fs::path& p) {
   return e;
 }
 
-bool is_tiff_extension(const std::string& e) { return e == ".tif" || e == ".tiff"; }
+bool is_tiff_extension(const std::string& e) {
+  return e == ".tif" || e == ".tiff";
+}
 
 bool is_video_extension(const std::string& e) {
   static constexpr std::array<std::string_view, 13> kVideo = {
-      ".avi", ".mp4", ".mov", ".mkv", ".m4v", ".wmv", ".mpg",
-      ".mpeg", ".webm", ".flv", ".ts", ".mj2", ".ogv"};
+      ".avi",  ".mp4",  ".mov", ".mkv", ".m4v", ".wmv", ".mpg",
+      ".mpeg", ".webm", ".flv", ".ts",  ".mj2", ".ogv"};
   return std::find(kVideo.begin(), kVideo.end(), e) != kVideo.end();
 }
 
@@ -70,14 +72,30 @@ int bits_of_depth(int depth) {
 std::string describe(const cv::Mat& m) {
   std::string s = std::to_string(m.cols) + "x" + std::to_string(m.rows) + " ";
   switch (m.depth()) {
-    case CV_8U: s += "8-bit"; break;
-    case CV_8S: s += "signed 8-bit"; break;
-    case CV_16U: s += "16-bit"; break;
-    case CV_16S: s += "signed 16-bit"; break;
-    case CV_32S: s += "signed 32-bit"; break;
-    case CV_32F: s += "32-bit float"; break;
-    case CV_64F: s += "64-bit float"; break;
-    default: s += "unknown-depth"; break;
+    case CV_8U:
+      s += "8-bit";
+      break;
+    case CV_8S:
+      s += "signed 8-bit";
+      break;
+    case CV_16U:
+      s += "16-bit";
+      break;
+    case CV_16S:
+      s += "signed 16-bit";
+      break;
+    case CV_32S:
+      s += "signed 32-bit";
+      break;
+    case CV_32F:
+      s += "32-bit float";
+      break;
+    case CV_64F:
+      s += "64-bit float";
+      break;
+    default:
+      s += "unknown-depth";
+      break;
   }
   if (m.channels() != 1) s += " " + std::to_string(m.channels()) + "-channel";
   return s;
@@ -149,6 +167,9 @@ class TiffFile {
     TIFFOpenOptionsSetMaxSingleMemAlloc(opts, static_cast<tmsize_t>(kMaxFrameBytes));
     tif_ = TIFFOpenExt(path.string().c_str(), "r", opts);
     TIFFOpenOptionsFree(opts);
+    std::error_code ec;
+    file_bytes_ = fs::file_size(path, ec);
+    if (ec) file_bytes_ = 0;
   }
   ~TiffFile() {
     if (tif_) TIFFClose(tif_);
@@ -163,6 +184,7 @@ class TiffFile {
     return last_error_.empty() ? fallback : last_error_;
   }
   void clear_error() { last_error_.clear(); }
+  std::uint64_t file_bytes() const { return file_bytes_; }
   bool has_error() const { return !last_error_.empty(); }
 
  private:
@@ -178,6 +200,7 @@ class TiffFile {
   fs::path path_;
   TIFF* tif_ = nullptr;
   std::string last_error_;
+  std::uint64_t file_bytes_ = 0;
 };
 
 template <typename T>
@@ -245,19 +268,38 @@ std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name) {
     throw InputError(name + ": TIFF page of " + std::to_string(w) + "x" + std::to_string(h) +
                      " is too large");
 
-  cv::Mat m(static_cast<int>(h), static_cast<int>(w), CV_MAKETYPE(depth, spp));
   const auto rows_per_strip =
       std::min<std::uint32_t>(tiff_field_or<std::uint32_t>(tif, TIFFTAG_ROWSPERSTRIP, h), h);
   const tmsize_t line_bytes = TIFFScanlineSize(tif);
   const tmsize_t strip_bytes = TIFFStripSize(tif);
   const bool packed = depth == CV_16U && bps != 16;
-  const auto row_bytes = static_cast<tmsize_t>(m.cols * m.elemSize());
+  const auto row_bytes = static_cast<tmsize_t>(std::uint64_t{w} * spp * CV_ELEM_SIZE1(depth));
   if (rows_per_strip == 0 || line_bytes <= 0 || strip_bytes <= 0 ||
       (!packed && line_bytes < row_bytes))
     throw InputError(name + ": TIFF page with an inconsistent strip layout");
 
-  std::vector<unsigned char> buf(static_cast<std::size_t>(strip_bytes));
+  // A header may claim any size: before allocating, check that the file holds the page's data
+  // (uncompressed: all of it; compressed: no codec expands by more than ~4096).
   const std::uint32_t strips = TIFFNumberOfStrips(tif);
+  std::uint64_t stored = 0;
+  if (strips == 0 || strips > h)
+    throw InputError(name + ": TIFF page with " + std::to_string(strips) + " strips for " +
+                     std::to_string(h) + " rows");
+  for (std::uint32_t s = 0; s < strips; ++s) {
+    int err = 0;
+    stored += TIFFGetStrileByteCountWithErr(tif, s, &err);
+    if (err) throw InputError(name + ": corrupt TIFF strip table (" + tf.error_or("") + ")");
+  }
+  const std::uint64_t needed = std::uint64_t{h} * static_cast<std::uint64_t>(line_bytes);
+  const auto compression = tiff_field_or<std::uint16_t>(tif, TIFFTAG_COMPRESSION, COMPRESSION_NONE);
+  if (stored > tf.file_bytes() ||
+      (compression == COMPRESSION_NONE ? stored < needed : needed > 4096 * stored + (1u << 20)))
+    throw InputError(name + ": truncated TIFF (the page claims " + std::to_string(w) + "x" +
+                     std::to_string(h) + " samples, more than the file holds)");
+
+  cv::Mat m(static_cast<int>(h), static_cast<int>(w), CV_MAKETYPE(depth, spp));
+
+  std::vector<unsigned char> buf(static_cast<std::size_t>(strip_bytes));
   std::uint32_t row = 0;
   for (std::uint32_t s = 0; s < strips && row < h; ++s) {
     tf.clear_error();
@@ -328,7 +370,8 @@ class CheckedSource : public FrameSource {
     info_.channels = m.channels();
     info_.bits_stored = bits_of_depth(m.depth());
     info_.bits_used = info_.bits_stored;
-    if (m.depth() == CV_16U) info_.bits_used = declared_bits ? *declared_bits : bits_for_max_code(m);
+    if (m.depth() == CV_16U)
+      info_.bits_used = declared_bits ? *declared_bits : bits_for_max_code(m);
   }
   // Throws InputError naming frame i when it does not match frame 0.
   void check_like_frame0(const cv::Mat& m, std::size_t i) const {
@@ -514,8 +557,9 @@ class ImageFilesSource final : public CheckedSource {
 class TiffStackSource final : public CheckedSource {
  public:
   explicit TiffStackSource(const fs::path& path) : path_(path), tf_(path) {
-    if (!tf_) throw InputError(path.string() + ": cannot be opened as TIFF (" +
-                               tf_.error_or("unknown error") + ")");
+    if (!tf_)
+      throw InputError(path.string() + ": cannot be opened as TIFF (" +
+                       tf_.error_or("unknown error") + ")");
     // Index the full-resolution pages once (reading directories only, no pixels).
     std::uint32_t dir = 0;
     do {
@@ -525,8 +569,8 @@ class TiffStackSource final : public CheckedSource {
       tf_.clear_error();
     } while (TIFFReadDirectory(tf_.get()));
     if (tf_.has_error())
-      throw InputError(path.string() + ": TIFF directory " + std::to_string(dir) +
-                       " is corrupt (" + tf_.error_or("") + ")");
+      throw InputError(path.string() + ": TIFF directory " + std::to_string(dir) + " is corrupt (" +
+                       tf_.error_or("") + ")");
     if (pages_.empty()) throw InputError(path.string() + ": TIFF file without full-size pages");
     info_.frames = pages_.size();
     info_.format = "tiff";
@@ -660,8 +704,7 @@ bool natural_less(const std::string& a, const std::string& b) {
       i = ie;
       j = je;
     } else {
-      if (a[i] != b[j])
-        return static_cast<unsigned char>(a[i]) < static_cast<unsigned char>(b[j]);
+      if (a[i] != b[j]) return static_cast<unsigned char>(a[i]) < static_cast<unsigned char>(b[j]);
       ++i;
       ++j;
     }

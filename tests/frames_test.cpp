@@ -69,14 +69,17 @@ void write_text(const fs::path& p, const std::string& text) {
 cv::Mat frame16(int w, int h, int seed) {
   cv::Mat m(h, w, CV_16U);
   for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x) m.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(x + 40 * y + seed);
+    for (int x = 0; x < w; ++x)
+      m.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(x + 40 * y + seed);
   m.at<std::uint16_t>(0, 0) = 1234;
   m.at<std::uint16_t>(2, 3) = 4095;
   m.at<std::uint16_t>(5, 10) = 65535;
   return m;
 }
 
-float grey_at(const cv::Mat& frame, int x, int y) { return ejecta::to_grey(frame).at<float>(y, x); }
+float grey_at(const cv::Mat& frame, int x, int y) {
+  return ejecta::to_grey(frame).at<float>(y, x);
+}
 
 // Writes a one-page grey TIFF through libtiff with the given layout; `codes` holds h*w samples.
 void write_tiff_page(TIFF* tif, int w, int h, int bits, const std::vector<std::uint16_t>& codes,
@@ -136,7 +139,7 @@ TEST(NaturalLess, DigitRunsCompareByValue) {
 }
 
 TEST(NaturalLess, SortsAShuffledSequenceDeterministically) {
-  const std::vector<std::string> expected = {"f0.png", "f1.png", "f2.png",  "f9.png",
+  const std::vector<std::string> expected = {"f0.png",  "f1.png",   "f2.png",  "f9.png",
                                              "f10.png", "f10a.png", "f11.png", "f100.png"};
   std::vector<std::string> names = expected;
   std::mt19937 rng(7);
@@ -165,8 +168,7 @@ TEST(DirectorySource, ReadsInNaturalOrderAndIgnoresOtherFiles) {
   TempDir dir;
   // f1 holds 1, f2 holds 2, f10 holds 10: the read order must be 1, 2, 10.
   for (int v : {10, 1, 2})
-    cv::imwrite((dir / cv::format("f%d.png", v)).string(),
-                cv::Mat(6, 8, CV_8U, cv::Scalar(v)));
+    cv::imwrite((dir / cv::format("f%d.png", v)).string(), cv::Mat(6, 8, CV_8U, cv::Scalar(v)));
   write_text(dir / "readme.txt", "not a frame");
   auto src = ejecta::open_frames(dir.path());
   ASSERT_EQ(src->size(), 3u);
@@ -318,9 +320,9 @@ TEST(TiffStack, TiledPagesGoThroughOpenCv) {
 TEST(TiffStack, PageOfAnotherSizeIsNamed) {
   TempDir dir;
   const fs::path file = dir / "mixed.tif";
-  ASSERT_TRUE(cv::imwritemulti(file.string(),
-                               std::vector<cv::Mat>{frame16(20, 10, 0), frame16(20, 10, 0),
-                                                    frame16(18, 10, 0)}));
+  ASSERT_TRUE(cv::imwritemulti(
+      file.string(),
+      std::vector<cv::Mat>{frame16(20, 10, 0), frame16(20, 10, 0), frame16(18, 10, 0)}));
   auto src = ejecta::open_frames(file);
   EXPECT_NO_THROW(src->read(1));
   const std::string msg = input_error_of([&] { src->read(2); });
@@ -398,8 +400,7 @@ TEST(VideoSource, MjpgAviCountsFramesAndKeepsContent) {
 TEST(DirectorySource, FrameOfAnotherSizeIsNamed) {
   TempDir dir;
   for (int i = 0; i < 13; ++i)
-    cv::imwrite((dir / cv::format("f%04d.png", i)).string(),
-                frame16(i == 12 ? 300 : 320, 200, i));
+    cv::imwrite((dir / cv::format("f%04d.png", i)).string(), frame16(i == 12 ? 300 : 320, 200, i));
   auto src = ejecta::open_frames(dir.path());
   EXPECT_NO_THROW(src->read(11));
   const std::string msg = input_error_of([&] { src->read(12); });
@@ -521,10 +522,95 @@ TEST(TimesCsv, BadFilesAreRejectedNamingTheLine) {
   EXPECT_EQ(error_for("30\n32\n31\n").rfind(csv + ":3: time 31", 0), 0u);
   EXPECT_EQ(error_for("30\n32\nnan\n").rfind(csv + ":3: the time is not finite", 0), 0u);
   EXPECT_EQ(error_for("30\n32\n34\n36\n").rfind(csv + ":4: 4 time rows", 0), 0u);
-  EXPECT_EQ(error_for("f0.png,1\nf1.png,2\nf9.png,3\n").rfind(csv + ":3: 'f9.png' is not a frame", 0),
-            0u);
+  EXPECT_EQ(
+      error_for("f0.png,1\nf1.png,2\nf9.png,3\n").rfind(csv + ":3: 'f9.png' is not a frame", 0),
+      0u);
   EXPECT_EQ(error_for("f0.png,1\nf1.png,2\nf1.png,3\n").rfind(csv + ":3: a second row", 0), 0u);
   EXPECT_EQ(error_for("f0.png,1\nf1.png,2\n").rfind(csv + ": no row for frame 2 (f2.png)", 0), 0u);
   EXPECT_EQ(error_for("f0.png,1\n2\n").rfind(csv + ":2: has 1 fields", 0), 0u);
   EXPECT_EQ(error_for("").rfind(csv + ": 0 time rows", 0), 0u);
+}
+
+TEST(TiffStack, ColourAndFloatPagesKeepTheirValues) {
+  TempDir dir;
+  cv::Mat bgr(6, 5, CV_16UC3, cv::Scalar(1, 2, 3));
+  bgr.at<cv::Vec3w>(4, 3) = cv::Vec3w(1000, 2000, 3000);        // B, G, R
+  ASSERT_TRUE(cv::imwrite((dir / "rgb16.tif").string(), bgr));  // stored as RGB
+  auto src = ejecta::open_frames(dir / "rgb16.tif");
+  const cv::Mat f = src->read(0);
+  ASSERT_EQ(f.type(), CV_16UC3);
+  EXPECT_EQ(cv::norm(f, bgr, cv::NORM_INF), 0.0);  // back in BGR order
+  EXPECT_FLOAT_EQ(grey_at(f, 3, 4), 2185.0f);
+
+  cv::Mat fl(3, 4, CV_32F, cv::Scalar(0.5));
+  fl.at<float>(1, 2) = std::numeric_limits<float>::quiet_NaN();
+  fl.at<float>(2, 3) = -1.0e-3f;
+  ASSERT_TRUE(cv::imwrite((dir / "float.tif").string(), fl));
+  src = ejecta::open_frames(dir / "float.tif");
+  EXPECT_EQ(src->info().bits_stored, 32);
+  const cv::Mat g = ejecta::to_grey(src->read(0));
+  EXPECT_TRUE(std::isnan(g.at<float>(1, 2)));
+  EXPECT_EQ(g.at<float>(2, 3), -1.0e-3f);
+  EXPECT_EQ(g.at<float>(0, 0), 0.5f);
+}
+
+TEST(TiffStack, HeaderClaimingMoreThanTheFileHoldsIsRefused) {
+  TempDir dir;
+  // A hand-made little-endian TIFF: 30000 x 30000 8-bit grey in one uncompressed strip, 900 MB
+  // claimed, 122 bytes present. It must be refused before any frame buffer is allocated.
+  std::string t = std::string("II*\0", 4) + std::string("\x08\0\0\0", 4);
+  const auto u16 = [&](unsigned v) {
+    t += static_cast<char>(v & 0xff);
+    t += static_cast<char>(v >> 8);
+  };
+  const auto u32 = [&](std::uint32_t v) {
+    u16(v & 0xffff);
+    u16(v >> 16);
+  };
+  const auto entry = [&](unsigned tag, unsigned type, std::uint32_t value) {
+    u16(tag);
+    u16(type);
+    u32(1);
+    if (type == 3) {  // SHORT: value in the first two bytes of the field
+      u16(value);
+      u16(0);
+    } else {
+      u32(value);
+    }
+  };
+  u16(8);
+  entry(256, 4, 30000);       // ImageWidth
+  entry(257, 4, 30000);       // ImageLength
+  entry(258, 3, 8);           // BitsPerSample
+  entry(259, 3, 1);           // Compression: none
+  entry(262, 3, 1);           // Photometric: min-is-black
+  entry(273, 4, 110);         // StripOffsets
+  entry(278, 4, 30000);       // RowsPerStrip
+  entry(279, 4, 900000000u);  // StripByteCounts
+  u32(0);                     // no next IFD
+  t += std::string(12, '\x7f');
+  write_text(dir / "claims.tif", t);
+  const std::string msg = input_error_of([&] {
+    auto src = ejecta::open_frames(dir / "claims.tif");
+    src->read(0);
+  });
+  EXPECT_EQ(msg.rfind((dir / "claims.tif").string(), 0), 0u) << msg;
+  EXPECT_NE(msg.find("more than the file holds"), std::string::npos) << msg;
+}
+
+TEST(VideoSource, Mp4ThroughFfmpeg) {
+  TempDir dir;
+  const fs::path file = dir / "shot.mp4";
+  {
+    cv::VideoWriter writer(file.string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), 50.0,
+                           cv::Size(64, 48), true);
+    if (!writer.isOpened()) GTEST_SKIP() << "no MPEG-4 encoder in this OpenCV build";
+    for (int i = 0; i < 9; ++i)
+      writer.write(cv::Mat(48, 64, CV_8UC3, cv::Scalar::all(20 + 25 * i)));
+  }
+  auto src = ejecta::open_frames(file);
+  ASSERT_EQ(src->size(), 9u);
+  EXPECT_NEAR(*src->info().frame_rate_hz, 50.0, 1e-6);
+  for (std::size_t i : {8u, 2u, 5u})
+    EXPECT_NEAR(cv::mean(ejecta::to_grey(src->read(i)))[0], 20 + 25 * static_cast<double>(i), 4.0);
 }

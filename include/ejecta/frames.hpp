@@ -53,12 +53,12 @@ struct FrameInfo {
   int width = 0;
   int height = 0;
   int channels = 1;
-  int bits_stored = 8;  // bits per sample in the container (8, 16, 32 for float)
-  int bits_used = 8;    // significant bits (e.g. 12 in a 16-bit container)
-  std::optional<double> frame_rate_hz;   // when the source records it
+  int bits_stored = 8;                  // bits per sample in the container (8, 16, 32 for float)
+  int bits_used = 8;                    // significant bits (e.g. 12 in a 16-bit container)
+  std::optional<double> frame_rate_hz;  // when the source records it
   std::optional<long long> first_image_no;  // camera's number of frame 0 (.cine)
-  std::optional<double> trigger_ms;      // time of frame 0 relative to the trigger, ms
-  std::string format;                    // "directory", "video", "tiff", "cine", "image"
+  std::optional<double> trigger_ms;         // time of frame 0 relative to the trigger, ms
+  std::string format;                       // "directory", "video", "tiff", "cine", "image"
 };
 
 // Which frames of a source to use: indices first_index, first_index + stride, ... <= last_index.
