@@ -196,6 +196,7 @@ std::vector<ExpectedRow> load_expected() {
   std::getline(in, line);  // header
   std::vector<ExpectedRow> rows;
   while (std::getline(in, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();  // the CSV has CRLF line ends
     if (line.empty()) continue;
     std::vector<std::string> f;
     std::stringstream ss(line);

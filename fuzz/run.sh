@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# Builds the libFuzzer targets with clang (-fsanitize=fuzzer,address,undefined) straight from the
+# sources (not through CMake's library, which is built with g++) and runs each for a bounded time.
+#
+#   fuzz/run.sh                 # every target, 60 s each
+#   FUZZ_SECONDS=300 fuzz/run.sh cine
+#
+# Environment: FUZZ_SECONDS (per target, default 60), FUZZ_OUT (build and working corpus, default
+# build-fuzz/ in the repository, ignored by git), CLANGXX (default clang++-14, else clang++),
+# FUZZ_JOBS (parallel libFuzzer workers per target, default 1: the machine is shared).
+# Seeds: fuzz/corpus/<target>/ (small, committed); new inputs go to $FUZZ_OUT/corpus/<target>/.
+# Findings: $FUZZ_OUT/artifacts/<target>-crash-*; copy each into tests/data/<target>/ as a
+# regression input (tests/cine_test.cpp reads tests/data/cine/*.cine) and fix the reader.
+# Exit status: 0 when no target found anything, 1 otherwise.
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+seconds=${FUZZ_SECONDS:-60}
+out=${FUZZ_OUT:-$root/build-fuzz}
+jobs=${FUZZ_JOBS:-1}
+cxx=${CLANGXX:-$(command -v clang++-14 || command -v clang++ || true)}
+if [[ -z "$cxx" ]]; then
+  echo "fuzz/run.sh: clang++ not found (Debian: apt-get install clang-14 libclang-rt-14-dev)" >&2
+  exit 2
+fi
+
+opencv_cflags=$(pkg-config --cflags opencv4)
+flags=(-std=c++20 -g -O1 -fno-omit-frame-pointer
+       -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined
+       -I"$root/include" $opencv_cflags)
+
+# target name -> sources (besides fuzz/<name>_fuzz.cpp) and libraries.
+declare -A sources=( [cine]="src/cine.cpp" )
+declare -A libs=( [cine]="-lopencv_core" )
+
+targets=("$@")
+if [[ ${#targets[@]} -eq 0 ]]; then targets=("${!sources[@]}"); fi
+
+mkdir -p "$out/artifacts"
+status=0
+for t in "${targets[@]}"; do
+  if [[ -z "${sources[$t]+x}" ]]; then echo "fuzz/run.sh: unknown target '$t'" >&2; exit 2; fi
+  src_files=()
+  for s in ${sources[$t]}; do src_files+=("$root/$s"); done
+  echo "== building $t with $cxx"
+  "$cxx" "${flags[@]}" "$root/fuzz/${t}_fuzz.cpp" "${src_files[@]}" ${libs[$t]} -o "$out/${t}_fuzz"
+  mkdir -p "$out/corpus/$t"
+  echo "== fuzzing $t for ${seconds} s"
+  set +e
+  parallel=()
+  if [[ $jobs -gt 1 ]]; then parallel=(-jobs="$jobs" -workers="$jobs"); fi
+  "$out/${t}_fuzz" -max_total_time="$seconds" -rss_limit_mb=1024 -max_len=65536 -timeout=10 \
+    "${parallel[@]}" -print_final_stats=1 \
+    -artifact_prefix="$out/artifacts/${t}-" "$out/corpus/$t" "$root/fuzz/corpus/$t" \
+    > "$out/${t}.log" 2>&1
+  rc=$?
+  set -e
+  tail -n 15 "$out/${t}.log"
+  if [[ $rc -ne 0 ]] || compgen -G "$out/artifacts/${t}-*" > /dev/null; then
+    echo "== $t: FINDINGS (exit $rc), see $out/artifacts/ and $out/${t}.log"
+    status=1
+  else
+    echo "== $t: nothing found in ${seconds} s"
+  fi
+done
+exit $status
