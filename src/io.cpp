@@ -59,16 +59,26 @@ std::string one_line(std::string text) {
 // "a string", "an integer", ... as the user wrote it in TOML.
 std::string type_phrase(const toml::node& node) {
   switch (node.type()) {
-    case toml::node_type::string: return "a string";
-    case toml::node_type::integer: return "an integer";
-    case toml::node_type::floating_point: return "a float";
-    case toml::node_type::boolean: return "a boolean";
-    case toml::node_type::array: return "an array";
-    case toml::node_type::table: return "a table";
-    case toml::node_type::date: return "a date";
-    case toml::node_type::time: return "a time";
-    case toml::node_type::date_time: return "a date-time";
-    default: return "nothing";
+    case toml::node_type::string:
+      return "a string";
+    case toml::node_type::integer:
+      return "an integer";
+    case toml::node_type::floating_point:
+      return "a float";
+    case toml::node_type::boolean:
+      return "a boolean";
+    case toml::node_type::array:
+      return "an array";
+    case toml::node_type::table:
+      return "a table";
+    case toml::node_type::date:
+      return "a date";
+    case toml::node_type::time:
+      return "a time";
+    case toml::node_type::date_time:
+      return "a date-time";
+    default:
+      return "nothing";
   }
 }
 
@@ -111,9 +121,9 @@ class Section {
       if (std::find(known_.begin(), known_.end(), name) != known_.end()) continue;
       unknown_.emplace_back(name);
       if (!warnings) continue;
-      std::string where = label_.empty() ? (node.is_table() ? "[" + std::string(name) + "]"
-                                                            : std::string(name))
-                                         : label_ + " " + std::string(name);
+      std::string where =
+          label_.empty() ? (node.is_table() ? "[" + std::string(name) + "]" : std::string(name))
+                         : label_ + " " + std::string(name);
       std::string note = "ignored";
       if (auto guess = closest_known(name)) note += "; did you mean " + *guess + "?";
       warnings->push_back(origin_ + ": unknown key " + where + " (" + note + ")");
@@ -135,9 +145,7 @@ class Section {
     fail(key, what);
   }
 
-  const toml::node* node(std::string_view key) const {
-    return table_ ? table_->get(key) : nullptr;
-  }
+  const toml::node* node(std::string_view key) const { return table_ ? table_->get(key) : nullptr; }
 
   std::optional<double> number(std::string_view key) const {
     const toml::node* n = node(key);
@@ -269,15 +277,16 @@ const toml::table* sub_table(const std::string& origin, const toml::table& root,
   const toml::node* n = root.get(key);
   if (!n) return nullptr;
   if (!n->is_table()) {
-    throw InputError(origin + ": " + std::string(key) + ": expected a table ([" +
-                     std::string(key) + "]), got " + type_phrase(*n));
+    throw InputError(origin + ": " + std::string(key) + ": expected a table ([" + std::string(key) +
+                     "]), got " + type_phrase(*n));
   }
   return n->as_table();
 }
 
 bool ends_with_cine(const fs::path& p) {
   std::string ext = p.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return std::tolower(c); });
   return ext == ".cine";
 }
 
@@ -286,19 +295,26 @@ bool ends_with_cine(const fs::path& p) {
 
 const char* interpolation_name(Interpolation m) {
   switch (m) {
-    case Interpolation::Nearest: return "nearest";
-    case Interpolation::Linear: return "linear";
-    case Interpolation::Cubic: return "cubic";
-    case Interpolation::Lanczos: return "lanczos";
+    case Interpolation::Nearest:
+      return "nearest";
+    case Interpolation::Linear:
+      return "linear";
+    case Interpolation::Cubic:
+      return "cubic";
+    case Interpolation::Lanczos:
+      return "lanczos";
   }
   return "?";
 }
 
 const char* fit_method_name(FitMethod m) {
   switch (m) {
-    case FitMethod::LeastSquares: return "least_squares";
-    case FitMethod::Robust: return "robust";
-    case FitMethod::LogLinear: return "log_linear";
+    case FitMethod::LeastSquares:
+      return "least_squares";
+    case FitMethod::Robust:
+      return "robust";
+    case FitMethod::LogLinear:
+      return "log_linear";
   }
   return "?";
 }
@@ -337,8 +353,8 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
   } catch (const toml::parse_error& e) {
     const auto& begin = e.source().begin;
     throw InputError(one_line(origin + ":" + std::to_string(begin.line) + ":" +
-                              std::to_string(begin.column) + ": TOML syntax error: " +
-                              std::string(e.description())));
+                              std::to_string(begin.column) +
+                              ": TOML syntax error: " + std::string(e.description())));
   }
 
   // Relative paths are relative to the shot.toml's folder; the default name is that folder's.
@@ -346,18 +362,17 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
   Shot shot;
   shot.config_path = origin_path;
 
-  const Section top(origin, &root, "",
-                    {"name", "frames", "target", "camera", "curtain", "lines", "analysis",
-                     "metadata"},
-                    warnings);
+  const Section top(
+      origin, &root, "",
+      {"name", "frames", "target", "camera", "curtain", "lines", "analysis", "metadata"}, warnings);
   if (!top.has("name") && folder.filename().empty()) {
     top.fail("name", "missing, and the shot.toml's folder has no name to default to");
   }
   shot.name = top.string("name").value_or(folder.filename().string());
   if (shot.name.empty() || shot.name == "." || shot.name == ".." ||
       shot.name.find_first_of("/\\") != std::string::npos) {
-    top.fail("name", "must be a plain name (it names the results folder), got \"" + shot.name +
-                         "\"");
+    top.fail("name",
+             "must be a plain name (it names the results folder), got \"" + shot.name + "\"");
   }
 
   // [frames]
@@ -430,12 +445,14 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     if (auto v = s.numbers("position_mm", 3)) {
       c.position_mm = Vec3((*v)[0], (*v)[1], (*v)[2]);
       if (!ortho && !((*v)[1] < 0.0)) {
-        s.fail("position_mm", "y must be < 0 (the camera is on the -y side looking along +y), got " +
-                                  format_double((*v)[1]));
+        s.fail("position_mm",
+               "y must be < 0 (the camera is on the -y side looking along +y), got " +
+                   format_double((*v)[1]));
       }
     }
     if (auto v = s.number("pitch_deg")) {
-      if (!(std::abs(*v) < 90.0)) s.fail("pitch_deg", "must be in (-90, 90), got " + format_double(*v));
+      if (!(std::abs(*v) < 90.0))
+        s.fail("pitch_deg", "must be in (-90, 90), got " + format_double(*v));
       c.pitch_deg = *v;
     }
   }
@@ -506,11 +523,11 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
 
   // [analysis]
   {
-    const Section s(origin, sub_table(origin, root, "analysis"), "[analysis]",
-                    {"start_ms", "window_ms", "noise_band", "fit_band", "psf_sigma_px",
-                     "interpolation", "sampling", "resampling", "taper", "detrend",
-                     "arc_correction", "fit"},
-                    warnings);
+    const Section s(
+        origin, sub_table(origin, root, "analysis"), "[analysis]",
+        {"start_ms", "window_ms", "noise_band", "fit_band", "psf_sigma_px", "interpolation",
+         "sampling", "resampling", "taper", "detrend", "arc_correction", "fit"},
+        warnings);
     AnalysisOptions& a = shot.analysis;
     a.start_ms = s.number("start_ms");
     if (auto v = s.number("window_ms")) a.window_ms = s.positive("window_ms", *v);
@@ -602,7 +619,9 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
   auto optional_json = [&](const std::optional<double>& v) {
     return v ? finite_or_null(*v) : json(nullptr);
   };
-  auto point_json = [&](cv::Point2d p) { return json::array({finite_or_null(p.x), finite_or_null(p.y)}); };
+  auto point_json = [&](cv::Point2d p) {
+    return json::array({finite_or_null(p.x), finite_or_null(p.y)});
+  };
   json out;
   out["shot"] = result.shot.empty() ? shot.name : result.shot;
   out["tau_ms"] = finite_or_null(result.tau_ms);
@@ -641,8 +660,8 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
   // What produced these numbers, so a results.json can be re-run or compared.
   const AnalysisOptions& a = shot.analysis;
   const Camera& c = shot.camera;
-  json camera = {{"projection", c.projection == Projection::Orthographic ? "orthographic"
-                                                                          : "perspective"}};
+  json camera = {
+      {"projection", c.projection == Projection::Orthographic ? "orthographic" : "perspective"}};
   if (c.projection == Projection::Orthographic) {
     camera["mm_per_px"] = finite_or_null(c.mm_per_px);
     camera["impact_px"] = point_json(c.impact_px);
@@ -656,31 +675,30 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
   json frames = {{"source", shot.source.string()},
                  {"interval_ms", shot.interval_ms ? finite_or_null(*shot.interval_ms)
                                                   : finite_or_null(result.interval_ms)},
-                 {"first_ms", shot.first_ms ? finite_or_null(*shot.first_ms)
-                                            : finite_or_null(result.first_ms)},
+                 {"first_ms",
+                  shot.first_ms ? finite_or_null(*shot.first_ms) : finite_or_null(result.first_ms)},
                  {"frames_read", result.frames_read},
                  {"first_index", shot.range.first_index},
                  {"last_index", shot.range.last_index ? json(*shot.range.last_index) : json()},
                  {"stride", shot.range.stride}};
-  out["settings"] = {
-      {"frames", frames},
-      {"crater_diameter_mm", finite_or_null(shot.crater_diameter_mm)},
-      {"gravity_m_s2", finite_or_null(shot.gravity_m_s2)},
-      {"camera", camera},
-      {"radius", shot.radius_mm ? finite_or_null(*shot.radius_mm) : json("auto")},
-      {"half_angle_deg", finite_or_null(a.half_angle_deg)},
-      {"limb_threshold", finite_or_null(a.arc.limb_threshold)},
-      {"start_ms", optional_json(a.start_ms)},
-      {"window_ms", finite_or_null(a.window_ms)},
-      {"noise_band", {a.noise_band.lo, a.noise_band.hi}},
-      {"fit_band", {a.fit_band.lo, a.fit_band.hi}},
-      {"psf_sigma_px", finite_or_null(a.psf_sigma_px)},
-      {"sampling", interpolation_name(a.profile.sampling)},
-      {"resampling", interpolation_name(a.profile.resampling)},
-      {"taper", a.spectrum.taper == Taper::Hann ? "hann" : "none"},
-      {"detrend", a.spectrum.detrend},
-      {"arc_correction", a.arc_correction},
-      {"fit", fit_method_name(a.fit.method)}};
+  out["settings"] = {{"frames", frames},
+                     {"crater_diameter_mm", finite_or_null(shot.crater_diameter_mm)},
+                     {"gravity_m_s2", finite_or_null(shot.gravity_m_s2)},
+                     {"camera", camera},
+                     {"radius", shot.radius_mm ? finite_or_null(*shot.radius_mm) : json("auto")},
+                     {"half_angle_deg", finite_or_null(a.half_angle_deg)},
+                     {"limb_threshold", finite_or_null(a.arc.limb_threshold)},
+                     {"start_ms", optional_json(a.start_ms)},
+                     {"window_ms", finite_or_null(a.window_ms)},
+                     {"noise_band", {a.noise_band.lo, a.noise_band.hi}},
+                     {"fit_band", {a.fit_band.lo, a.fit_band.hi}},
+                     {"psf_sigma_px", finite_or_null(a.psf_sigma_px)},
+                     {"sampling", interpolation_name(a.profile.sampling)},
+                     {"resampling", interpolation_name(a.profile.resampling)},
+                     {"taper", a.spectrum.taper == Taper::Hann ? "hann" : "none"},
+                     {"detrend", a.spectrum.detrend},
+                     {"arc_correction", a.arc_correction},
+                     {"fit", fit_method_name(a.fit.method)}};
 
   json metadata = json::object();
   for (const auto& [key, value] : shot.metadata) metadata[key] = value;
@@ -705,11 +723,21 @@ std::string results_to_csv(const AnalysisResult& result) {
   for (const LineResult& line : result.lines) {
     for (const WindowResult& w : line.windows) {
       const std::vector<std::string> fields = {
-          csv_field(line.name), csv_number(w.t_ms), csv_number(w.t_over_tau),
-          std::to_string(w.frames), std::to_string(w.frames_used), csv_number(w.r_mm),
-          csv_number(w.radius_mm), csv_number(w.lambda_mm), csv_number(w.lambda_err_mm),
-          csv_number(w.theta_rad), csv_number(w.theta_err_rad), csv_number(w.B_mm2),
-          csv_number(w.B_err_mm2), csv_number(w.A), csv_field(w.status),
+          csv_field(line.name),
+          csv_number(w.t_ms),
+          csv_number(w.t_over_tau),
+          std::to_string(w.frames),
+          std::to_string(w.frames_used),
+          csv_number(w.r_mm),
+          csv_number(w.radius_mm),
+          csv_number(w.lambda_mm),
+          csv_number(w.lambda_err_mm),
+          csv_number(w.theta_rad),
+          csv_number(w.theta_err_rad),
+          csv_number(w.B_mm2),
+          csv_number(w.B_err_mm2),
+          csv_number(w.A),
+          csv_field(w.status),
           csv_field(w.status == "ok" ? std::string() : one_line(w.message))};
       for (std::size_t i = 0; i < fields.size(); ++i) out += (i ? "," : "") + fields[i];
       out += '\n';

@@ -110,11 +110,10 @@ class CliAnalyse : public ::testing::Test {
   // Runs `ejecta analyse shot.toml ARGS` in `cwd` (default: the test's root folder).
   CliRun analyse(const std::string& args, const fs::path& cwd = {}) const {
     const fs::path out = root_ / "stdout.txt", err = root_ / "stderr.txt";
-    const std::string command = "cd " + shell_quote((cwd.empty() ? root_ : cwd).string()) +
-                                " && " + shell_quote(EJECTA_CLI) + " analyse " +
-                                shell_quote((shot_dir_ / "shot.toml").string()) + " " + args +
-                                " >" + shell_quote(out.string()) + " 2>" +
-                                shell_quote(err.string());
+    const std::string command =
+        "cd " + shell_quote((cwd.empty() ? root_ : cwd).string()) + " && " +
+        shell_quote(EJECTA_CLI) + " analyse " + shell_quote((shot_dir_ / "shot.toml").string()) +
+        " " + args + " >" + shell_quote(out.string()) + " 2>" + shell_quote(err.string());
     const int raw = std::system(command.c_str());
     CliRun run;
     run.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;

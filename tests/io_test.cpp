@@ -59,8 +59,8 @@ std::string error_of(const std::string& text, std::vector<std::string>* warnings
 }
 
 fs::path temp_dir(const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() /
-                       ("ejecta_io_test_" + name + "_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("ejecta_io_test_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir;
@@ -369,8 +369,9 @@ TEST(ParseShot, OutOfRangeValuesNameTheKey) {
   EXPECT_EQ(analysis("noise_band = [0, 64]"),
             head + "noise_band: lo must be >= 1 (n = 0 is the mean), got [0, 64]");
   EXPECT_EQ(analysis("fit_band = [70, 80]"),
-            head + "fit_band: starts at n = 70, beyond N/2 = 64 of the shortest line (samples = "
-                   "128)");
+            head +
+                "fit_band: starts at n = 70, beyond N/2 = 64 of the shortest line (samples = "
+                "128)");
   EXPECT_EQ(analysis("psf_sigma_px = -1"), head + "psf_sigma_px: must be >= 0, got -1");
 }
 
@@ -382,7 +383,8 @@ TEST(ParseShot, SyntaxErrorGivesFileLineOnOneLine) {
   EXPECT_NE(message.find("TOML syntax error: "), std::string::npos) << message;
   EXPECT_EQ(message.find('\n'), std::string::npos);
   // Duplicate keys are syntax errors too.
-  const std::string twice = replace(kMinimal, "mm_per_px = 1.27", "mm_per_px = 1.27\nmm_per_px = 2");
+  const std::string twice =
+      replace(kMinimal, "mm_per_px = 1.27", "mm_per_px = 1.27\nmm_per_px = 2");
   EXPECT_EQ(error_of(twice).rfind("/data/GB100_2/shot.toml:12:", 0), 0u) << error_of(twice);
 }
 
@@ -395,7 +397,8 @@ TEST(ParseShot, UnknownKeysWarnNotFail) {
   ASSERT_EQ(warnings.size(), 4u);
   const std::string head = "/data/GB100_2/shot.toml: unknown key ";
   // "velocity" follows [[lines]] in the text, so TOML puts it in that table.
-  EXPECT_NE(std::find(warnings.begin(), warnings.end(), head + "[extras] (ignored)"), warnings.end());
+  EXPECT_NE(std::find(warnings.begin(), warnings.end(), head + "[extras] (ignored)"),
+            warnings.end());
   EXPECT_NE(std::find(warnings.begin(), warnings.end(), head + "[camera] foo (ignored)"),
             warnings.end());
   EXPECT_NE(std::find(warnings.begin(), warnings.end(), head + "[[lines]] #1 velocity (ignored)"),
@@ -408,8 +411,9 @@ TEST(ParseShot, UnknownKeysWarnNotFail) {
 }
 
 TEST(ParseShot, NamesMustBeUsable) {
-  const std::string two = std::string(kMinimal) + "[[lines]]\nname = \"line1\"\nfrom_px = [1, 2]\n"
-                                                  "to_px = [3, 2]\n";
+  const std::string two = std::string(kMinimal) +
+                          "[[lines]]\nname = \"line1\"\nfrom_px = [1, 2]\n"
+                          "to_px = [3, 2]\n";
   EXPECT_EQ(error_of(two),
             "/data/GB100_2/shot.toml: [[lines]] #2 name: \"line1\" is used by two lines");
   try {
@@ -493,8 +497,8 @@ ejecta::AnalysisResult sample_result() {
 }  // namespace
 
 TEST(ResultsJson, ContractFieldsAndNullsNeverNaN) {
-  const Shot shot = ejecta::parse_shot(std::string(kMinimal) + "[metadata]\nmaterial = \"GB\"\n",
-                                       kOrigin);
+  const Shot shot =
+      ejecta::parse_shot(std::string(kMinimal) + "[metadata]\nmaterial = \"GB\"\n", kOrigin);
   const nlohmann::json j = ejecta::results_to_json(sample_result(), shot);
   EXPECT_EQ(j["shot"], "GB100_2");
   EXPECT_DOUBLE_EQ(j["tau_ms"].get<double>(), 142.8);
@@ -503,9 +507,9 @@ TEST(ResultsJson, ContractFieldsAndNullsNeverNaN) {
   EXPECT_EQ(line["name"], "h80");
   ASSERT_EQ(line["windows"].size(), 2u);
   const nlohmann::json& w = line["windows"][0];
-  for (const char* key : {"t_ms", "t_over_tau", "frames", "r_mm", "lambda_mm", "lambda_err_mm",
-                          "theta_rad", "theta_err_rad", "status", "frames_used", "radius_mm",
-                          "B_mm2", "B_err_mm2", "A"}) {
+  for (const char* key :
+       {"t_ms", "t_over_tau", "frames", "r_mm", "lambda_mm", "lambda_err_mm", "theta_rad",
+        "theta_err_rad", "status", "frames_used", "radius_mm", "B_mm2", "B_err_mm2", "A"}) {
     EXPECT_TRUE(w.contains(key)) << key;
   }
   EXPECT_DOUBLE_EQ(w["t_ms"].get<double>(), 34.0);
@@ -554,8 +558,9 @@ TEST(ResultsJson, FileTextKeepsContractOrder) {
       << text.substr(0, 80);
   // Window fields in CONTRACT.md's order.
   std::size_t at = 0;
-  for (const char* key : {"\"t_ms\"", "\"t_over_tau\"", "\"frames\"", "\"r_mm\"", "\"lambda_mm\"",
-                          "\"lambda_err_mm\"", "\"theta_rad\"", "\"theta_err_rad\"", "\"status\""}) {
+  for (const char* key :
+       {"\"t_ms\"", "\"t_over_tau\"", "\"frames\"", "\"r_mm\"", "\"lambda_mm\"",
+        "\"lambda_err_mm\"", "\"theta_rad\"", "\"theta_err_rad\"", "\"status\""}) {
     const std::size_t next = text.find(key, at);
     ASSERT_NE(next, std::string::npos) << key;
     at = next;
@@ -576,8 +581,7 @@ TEST(ResultsCsv, OneRowPerLineAndWindowEmptyForNull) {
   ASSERT_EQ(rows.size(), 1u + 3u);  // header + 2 windows of h80 + 1 of the second line
   EXPECT_EQ(rows[0].rfind("line,t_ms,t_over_tau,frames,frames_used,r_mm,", 0), 0u);
   EXPECT_EQ(rows[1].rfind("h80,34,0.238,5,5,160.2,120,9.8,0.7,0.061,0.004,", 0), 0u) << rows[1];
-  EXPECT_EQ(rows[2],
-            "h80,44,,5,0,,,,,,,,,,no_signal,\"the profile has no variation, really\"");
+  EXPECT_EQ(rows[2], "h80,44,,5,0,,,,,,,,,,no_signal,\"the profile has no variation, really\"");
   EXPECT_EQ(rows[3].rfind("\"h, 100\",34,", 0), 0u) << rows[3];
   // Every row has as many fields as the header (16; quoted commas do not count).
   auto fields = [](const std::string& row) {

@@ -18,7 +18,8 @@ namespace ejecta {
 
 // Reads and validates a shot.toml. Paths inside are resolved relative to its folder. Warnings
 // (unknown keys) are appended to `warnings` when given.
-Shot load_shot(const std::filesystem::path& shot_toml, std::vector<std::string>* warnings = nullptr);
+Shot load_shot(const std::filesystem::path& shot_toml,
+               std::vector<std::string>* warnings = nullptr);
 
 // Same, from TOML text; `origin` names the file in messages and anchors relative paths.
 Shot parse_shot(const std::string& toml_text, const std::filesystem::path& origin,
@@ -37,7 +38,8 @@ std::string results_to_csv(const AnalysisResult& result);
 std::string results_table(const AnalysisResult& result);
 
 // Writes DIR/results.json and DIR/results.csv atomically; creates DIR.
-void write_results(const AnalysisResult& result, const Shot& shot, const std::filesystem::path& dir);
+void write_results(const AnalysisResult& result, const Shot& shot,
+                   const std::filesystem::path& dir);
 
 // Writes `content` to `path` through a temporary file and a rename.
 void write_file_atomic(const std::filesystem::path& path, const std::string& content);
