@@ -757,8 +757,14 @@ std::string results_table(const AnalysisResult& result) {
   auto with_err = [&](const std::optional<double>& v, const std::optional<double>& e,
                       int precision) {
     std::string s = num(v, precision);
-    if (s != "-") s += " ± " + num(e, precision);
-    return s;
+    if (s == "-") return s;
+    // An error too small for the value's precision is shown in two digits, not as "0.0000".
+    if (e && std::isfinite(*e) && *e > 0.0 && *e < 0.5 * std::pow(10.0, -precision)) {
+      char buffer[64];
+      std::snprintf(buffer, sizeof buffer, "%.1e", *e);
+      return s + " ± " + buffer;
+    }
+    return s + " ± " + num(e, precision);
   };
 
   std::vector<std::vector<std::string>> rows;

@@ -490,6 +490,7 @@ ejecta::AnalysisResult sample_result() {
   second.name = "h, 100";  // a comma for the CSV's quoting
   second.spec = {"h, 100", {100.0, 120.0}, {300.0, 120.0}, 128};
   second.windows = {ok};
+  second.windows[0].theta_err_rad = 3e-5;
   result.lines.push_back(second);
   return result;
 }
@@ -605,6 +606,7 @@ TEST(ResultsTable, AlignedWithErrorsAndDashes) {
   EXPECT_EQ(rows[0], "shot GB100_2, tau = 142.8 ms");
   EXPECT_NE(rows[2].find("0.0610 ± 0.0040"), std::string::npos) << rows[2];
   EXPECT_NE(rows[2].find("9.80 ± 0.70"), std::string::npos) << rows[2];
+  EXPECT_NE(rows[4].find("0.0610 ± 3.0e-05"), std::string::npos) << rows[4];  // not "± 0.0000"
   EXPECT_NE(rows[3].find("no_signal"), std::string::npos);
   EXPECT_NE(rows[3].find(" - "), std::string::npos);
   // Columns line up: the status column starts at the same character on every row.
