@@ -1,0 +1,144 @@
+// DEM scenes: a TOML file that names the materials, the box, the bed, the projectile, the
+// effects to simulate and the snapshot times (scenes/paper_scaled.toml is the annotated example).
+//
+//   [simulation] model = "hertz" | "hooke"; effects = ["gravity", "friction", "rolling",
+//                "walls"] (only these are simulated; "cohesion" is refused: not implemented);
+//                steps_per_contact, threads, seed, skin, reorder_every, overlap_warning
+//   [[materials]] name, density, youngs_modulus, poisson_ratio, restitution, friction,
+//                rolling_friction
+//   [box]        size = [x, y, z] (m; centred on x = y = 0, floor at z = 0), wall_material
+//   [bed]        material, radius, radius_spread (relative, uniform +-), height (settled, m) or
+//                count; method = "pour" (random loose column, settled under gravity) or "file"
+//                (a state saved by an earlier run: file = "..."); settle_time (s, the most),
+//                settle_speed (m/s: settled when the fastest grain is slower), save = "..."
+//   [projectile] material, radius (of the clump), grain_radius, grains (1 = one sphere of
+//                `radius`), velocity = [vx, vy, vz], impact_point = [x, y], gap (m, above the
+//                highest bed grain near the axis)
+//   [output]     times_ms = [...] after release (t = 0 when the projectile is placed, `gap`
+//                above the bed, as in shared/liggghts/in.impact_dump), gzip = true|false
+//
+// load_scene validates everything and throws InputError naming the file and the key.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "ejecta/dem/system.hpp"
+
+namespace ejecta::dem {
+
+struct BedSpec {
+  int material = 0;
+  double radius = 0.7e-3;
+  double radius_spread = 0.0;
+  double height = 0.07;      // settled bed height (m), used when count == 0
+  long count = 0;
+  std::string method = "pour";
+  std::filesystem::path file;  // method = "file"
+  std::filesystem::path save;  // optional: write the settled bed here
+  double pour_packing = 0.3;   // packing fraction of the random loose column before settling
+  double settled_packing = 0.6;  // assumed to turn `height` into a grain count
+  double settle_time = 0.5;
+  double settle_speed = 0.01;
+};
+
+struct ProjectileSpec {
+  bool enabled = true;
+  int material = 0;
+  double radius = 0.013;
+  double grain_radius = 0.7e-3;
+  long grains = 1000;
+  Vec3 velocity{0, 0, -100};
+  double impact_x = 0.0, impact_y = 0.0;
+  double gap = 0.002;
+};
+
+struct Scene {
+  std::filesystem::path path;
+  std::string name;
+  SystemOptions system;
+  std::vector<Material> materials;
+  Box box;
+  BedSpec bed;
+  ProjectileSpec projectile;
+  std::vector<double> times_ms;
+  bool gzip = false;
+  std::uint64_t seed = 1;
+};
+
+Scene load_scene(const std::filesystem::path& file);
+Scene parse_scene(const std::string& text, const std::filesystem::path& origin);
+
+// Grains of a random loose column: non-overlapping, inside the box walls, z from the floor up,
+// placed by random sequential addition at `packing` (<= 0.35).
+std::vector<Vec3> random_loose_column(const Box& box, const std::vector<double>& radii,
+                                      double packing, std::uint64_t seed);
+// Non-overlapping grain centres inside a sphere of `radius` (centre at the origin).
+std::vector<Vec3> random_clump(double radius, double grain_radius, long grains,
+                               std::uint64_t seed);
+
+// Packing fraction of the grains whose centres lie in [z_lo, z_hi] x the box inset by `inset`
+// (sampled on a grid of points: the fraction of points inside a grain).
+double packing_fraction(const System& s, double z_lo, double z_hi, double inset);
+
+struct SnapshotInfo {
+  double t_s = 0.0;       // after release
+  long step = 0;          // steps since release
+  std::filesystem::path file;
+  double axis_x = 0.0, axis_y = 0.0;  // impact point
+  double bed_top_z = 0.0;             // highest bed-grain centre within the projectile radius
+  long band_particles = 0;            // grains with 83 mm <= z - z_floor < 120 mm
+};
+
+struct RunOptions {
+  std::filesystem::path out_dir;        // snapshots go here (empty: none written)
+  bool write_snapshots = true;
+  // Called after each snapshot is written (the particle analysis hooks in here).
+  std::function<void(const SnapshotInfo&, const System&)> on_snapshot;
+  // Called every ~0.5 s of wall time with (phase, sim time, end time, particle-steps/s).
+  std::function<void(const std::string&, double, double, double)> on_progress;
+};
+
+struct PhaseReport {
+  std::string name;  // "settle", "impact"
+  TimeStepReport time_step;
+  long steps = 0;
+  long particles = 0;
+  double wall_s = 0.0;
+  double particle_steps_per_s = 0.0;
+  double simulated_s = 0.0;
+};
+
+struct SceneResult {
+  std::string status = "ok";  // "ok", "refused" (tunnelling), "nonfinite"
+  std::string message;
+  std::vector<PhaseReport> phases;
+  std::vector<SnapshotInfo> snapshots;
+  Diagnostics diagnostics;
+  std::vector<std::string> warnings;
+  long particles = 0;
+  double bed_top_z = 0.0;
+  double settled_packing = 0.0;  // bulk packing fraction of the bed after settling
+};
+
+SceneResult run_scene(const Scene& scene, const RunOptions& options);
+
+// The steps of run_scene, for tests and tools: the empty system of a scene; the bed poured and
+// settled (or loaded) into it, returning the settle phase (steps 0 when loaded); the projectile
+// placed above the bed (returns the bed-top height used, the highest bed-grain centre within
+// the projectile radius of the impact point).
+System make_system(const Scene& scene);
+PhaseReport prepare_bed(const Scene& scene, System& s, const RunOptions& options,
+                        std::vector<std::string>* warnings);
+double add_projectile(const Scene& scene, System& s);
+
+// Writes `s` as a LIGGGHTS `dump custom` file (ITEM: TIMESTEP / NUMBER OF ATOMS / BOX BOUNDS ff
+// ff mm / ATOMS id type x y z vx vy vz radius, SI, sorted by id, ids 1-based), gzip when asked.
+// Written to a temporary name and renamed: never half-written.
+void write_dump(const System& s, long step, const std::filesystem::path& file, bool gzip);
+
+}  // namespace ejecta::dem

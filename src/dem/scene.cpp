@@ -1,0 +1,640 @@
+#include "ejecta/dem/scene.hpp"
+
+#include <zlib.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <numbers>
+#include <random>
+#include <set>
+#include <sstream>
+#include <unordered_map>
+
+#include <toml++/toml.h>
+
+#include "ejecta/error.hpp"
+
+namespace ejecta::dem {
+
+namespace {
+
+[[noreturn]] void fail(const std::filesystem::path& file, const std::string& what) {
+  throw InputError(file.string() + ": " + what);
+}
+
+void check_keys(const toml::table& t, const std::string& where, std::set<std::string> allowed,
+                const std::filesystem::path& file) {
+  for (const auto& [k, v] : t) {
+    if (!allowed.count(std::string(k.str())))
+      fail(file, "unknown key " + where + std::string(k.str()));
+  }
+}
+
+double number(const toml::table& t, const std::string& key, double def, const std::string& where,
+              const std::filesystem::path& file) {
+  const toml::node* n = t.get(key);
+  if (!n) return def;
+  if (auto v = n->value<double>()) {
+    if (!std::isfinite(*v)) fail(file, where + key + " must be finite");
+    return *v;
+  }
+  fail(file, where + key + " must be a number");
+}
+
+std::string text(const toml::table& t, const std::string& key, const std::string& def,
+                 const std::string& where, const std::filesystem::path& file) {
+  const toml::node* n = t.get(key);
+  if (!n) return def;
+  if (auto v = n->value<std::string>()) return *v;
+  fail(file, where + key + " must be a string");
+}
+
+std::vector<double> numbers(const toml::table& t, const std::string& key, std::size_t size,
+                            const std::string& where, const std::filesystem::path& file) {
+  const toml::node* n = t.get(key);
+  if (!n) return {};
+  const toml::array* a = n->as_array();
+  if (!a) fail(file, where + key + " must be an array of numbers");
+  std::vector<double> out;
+  for (const auto& e : *a) {
+    auto v = e.value<double>();
+    if (!v || !std::isfinite(*v)) fail(file, where + key + " must hold finite numbers");
+    out.push_back(*v);
+  }
+  if (size && out.size() != size)
+    fail(file, where + key + " must hold " + std::to_string(size) + " numbers");
+  return out;
+}
+
+const toml::table* table(const toml::table& t, const std::string& key,
+                         const std::filesystem::path& file) {
+  const toml::node* n = t.get(key);
+  if (!n) return nullptr;
+  if (!n->as_table()) fail(file, "[" + key + "] must be a table");
+  return n->as_table();
+}
+
+void positive(double v, const std::string& key, const std::filesystem::path& file) {
+  if (!(v > 0.0)) fail(file, key + " must be > 0");
+}
+
+}  // namespace
+
+Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
+  toml::table root;
+  try {
+    root = toml::parse(src, file.string());
+  } catch (const toml::parse_error& e) {
+    std::ostringstream os;
+    os << "line " << e.source().begin.line << ": " << e.description();
+    fail(file, os.str());
+  }
+  Scene sc;
+  sc.path = file;
+  sc.name = file.stem().string();
+  check_keys(root, "", {"simulation", "materials", "box", "bed", "projectile", "output", "name"},
+             file);
+  sc.name = text(root, "name", sc.name, "", file);
+
+  // Materials first: other tables refer to them by name.
+  std::map<std::string, int> by_name;
+  if (const toml::node* n = root.get("materials")) {
+    const toml::array* a = n->as_array();
+    if (!a) fail(file, "[[materials]] must be an array of tables");
+    for (const auto& e : *a) {
+      const toml::table* t = e.as_table();
+      if (!t) fail(file, "[[materials]] must be an array of tables");
+      const std::string w = "[[materials]].";
+      check_keys(*t, w,
+                 {"name", "density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
+                  "rolling_friction"},
+                 file);
+      Material m;
+      m.name = text(*t, "name", "material" + std::to_string(sc.materials.size()), w, file);
+      m.density = number(*t, "density", m.density, w, file);
+      m.youngs_modulus = number(*t, "youngs_modulus", m.youngs_modulus, w, file);
+      m.poisson_ratio = number(*t, "poisson_ratio", m.poisson_ratio, w, file);
+      m.restitution = number(*t, "restitution", m.restitution, w, file);
+      m.friction = number(*t, "friction", m.friction, w, file);
+      m.rolling_friction = number(*t, "rolling_friction", m.rolling_friction, w, file);
+      const std::string err = validate(m);
+      if (!err.empty()) fail(file, "material '" + m.name + "': " + err);
+      if (by_name.count(m.name)) fail(file, "material '" + m.name + "' defined twice");
+      by_name[m.name] = static_cast<int>(sc.materials.size());
+      sc.materials.push_back(m);
+    }
+  }
+  if (sc.materials.empty()) sc.materials.push_back(Material{});
+  auto material = [&](const toml::table& t, const std::string& w) {
+    const std::string name = text(t, "material", sc.materials.front().name, w, file);
+    auto it = by_name.find(name);
+    if (it == by_name.end()) {
+      if (by_name.empty() && name == sc.materials.front().name) return 0;
+      fail(file, w + "material '" + name + "' is not among [[materials]]");
+    }
+    return it->second;
+  };
+
+  if (const toml::table* t = table(root, "simulation", file)) {
+    const std::string w = "[simulation].";
+    check_keys(*t, w,
+               {"model", "effects", "steps_per_contact", "threads", "seed", "skin",
+                "reorder_every", "overlap_warning", "dt", "max_step_fraction",
+                "hooke_characteristic_speed"},
+               file);
+    const std::string model = text(*t, "model", "hertz", w, file);
+    if (model == "hertz") sc.system.model = NormalModel::kHertz;
+    else if (model == "hooke") sc.system.model = NormalModel::kHooke;
+    else fail(file, w + "model must be \"hertz\" or \"hooke\" (got \"" + model + "\")");
+    if (const toml::node* n = t->get("effects")) {
+      const toml::array* a = n->as_array();
+      if (!a) fail(file, w + "effects must be an array of strings");
+      for (const auto& e : *a) {
+        auto s = e.value<std::string>();
+        if (!s) fail(file, w + "effects must be an array of strings");
+        if (*s == "gravity") sc.system.effects.gravity = true;
+        else if (*s == "friction") sc.system.effects.friction = true;
+        else if (*s == "rolling") sc.system.effects.rolling = true;
+        else if (*s == "walls") sc.system.effects.walls = true;
+        else if (*s == "cohesion") fail(file, w + "effects: \"cohesion\" is not implemented");
+        else fail(file, w + "effects: unknown effect \"" + *s + "\"");
+      }
+      if (sc.system.effects.rolling && !sc.system.effects.friction)
+        fail(file, w + "effects: \"rolling\" needs \"friction\"");
+    }
+    sc.system.steps_per_contact = number(*t, "steps_per_contact", 30.0, w, file);
+    if (!(sc.system.steps_per_contact >= 5.0)) fail(file, w + "steps_per_contact must be >= 5");
+    sc.system.threads = static_cast<int>(number(*t, "threads", 0, w, file));
+    sc.seed = static_cast<std::uint64_t>(number(*t, "seed", 1, w, file));
+    sc.system.skin = number(*t, "skin", 0.0, w, file);
+    sc.system.dt = number(*t, "dt", 0.0, w, file);
+    sc.system.reorder_every = static_cast<int>(number(*t, "reorder_every", 10, w, file));
+    sc.system.overlap_warning = number(*t, "overlap_warning", 0.1, w, file);
+    sc.system.max_step_fraction = number(*t, "max_step_fraction", 0.1, w, file);
+    sc.system.hooke_characteristic_speed =
+        number(*t, "hooke_characteristic_speed", 0.0, w, file);
+  }
+
+  if (const toml::table* t = table(root, "box", file)) {
+    const std::string w = "[box].";
+    check_keys(*t, w, {"size", "wall_material"}, file);
+    const auto size = numbers(*t, "size", 3, w, file);
+    if (!size.empty()) {
+      for (double v : size) positive(v, w + "size", file);
+      sc.box.lo = {-size[0] / 2, -size[1] / 2, 0.0};
+      sc.box.hi = {size[0] / 2, size[1] / 2, size[2]};
+    }
+    if (t->get("wall_material")) {
+      toml::table tmp;
+      tmp.insert("material", text(*t, "wall_material", "", w, file));
+      sc.box.wall_material = material(tmp, w + "wall_");
+    }
+  }
+
+  if (const toml::table* t = table(root, "bed", file)) {
+    const std::string w = "[bed].";
+    check_keys(*t, w,
+               {"material", "radius", "radius_spread", "height", "count", "method", "file",
+                "save", "pour_packing", "settle_time", "settle_speed", "settled_packing"},
+               file);
+    BedSpec& b = sc.bed;
+    b.material = material(*t, w);
+    b.radius = number(*t, "radius", b.radius, w, file);
+    positive(b.radius, w + "radius", file);
+    b.radius_spread = number(*t, "radius_spread", 0.0, w, file);
+    if (!(b.radius_spread >= 0.0 && b.radius_spread < 0.5))
+      fail(file, w + "radius_spread must lie in [0, 0.5)");
+    b.height = number(*t, "height", b.height, w, file);
+    b.count = static_cast<long>(number(*t, "count", 0, w, file));
+    b.method = text(*t, "method", "pour", w, file);
+    if (b.method != "pour" && b.method != "file")
+      fail(file, w + "method must be \"pour\" or \"file\"");
+    if (b.method == "file") {
+      const std::string f = text(*t, "file", "", w, file);
+      if (f.empty()) fail(file, w + "file is required with method = \"file\"");
+      b.file = file.parent_path() / f;
+    }
+    if (t->get("save")) b.save = file.parent_path() / text(*t, "save", "", w, file);
+    b.pour_packing = number(*t, "pour_packing", b.pour_packing, w, file);
+    if (!(b.pour_packing > 0.0 && b.pour_packing <= 0.35))
+      fail(file, w + "pour_packing must lie in (0, 0.35]");
+    b.settled_packing = number(*t, "settled_packing", b.settled_packing, w, file);
+    b.settle_time = number(*t, "settle_time", b.settle_time, w, file);
+    b.settle_speed = number(*t, "settle_speed", b.settle_speed, w, file);
+    positive(b.height, w + "height", file);
+    positive(b.settle_time, w + "settle_time", file);
+    positive(b.settle_speed, w + "settle_speed", file);
+    if (!sc.system.effects.gravity && b.method == "pour")
+      fail(file, w + "method = \"pour\" needs the \"gravity\" effect");
+  } else {
+    sc.bed.count = -1;  // no bed
+  }
+
+  if (const toml::table* t = table(root, "projectile", file)) {
+    const std::string w = "[projectile].";
+    check_keys(*t, w,
+               {"material", "radius", "grain_radius", "grains", "velocity", "impact_point", "gap"},
+               file);
+    ProjectileSpec& p = sc.projectile;
+    p.material = material(*t, w);
+    p.radius = number(*t, "radius", p.radius, w, file);
+    p.grain_radius = number(*t, "grain_radius", p.grain_radius, w, file);
+    p.grains = static_cast<long>(number(*t, "grains", static_cast<double>(p.grains), w, file));
+    positive(p.radius, w + "radius", file);
+    positive(p.grain_radius, w + "grain_radius", file);
+    if (p.grains < 1) fail(file, w + "grains must be >= 1");
+    if (p.grains > 1 && p.grain_radius >= p.radius)
+      fail(file, w + "grain_radius must be smaller than radius");
+    const auto v = numbers(*t, "velocity", 3, w, file);
+    if (!v.empty()) p.velocity = {v[0], v[1], v[2]};
+    const auto ip = numbers(*t, "impact_point", 2, w, file);
+    if (!ip.empty()) p.impact_x = ip[0], p.impact_y = ip[1];
+    p.gap = number(*t, "gap", p.gap, w, file);
+    if (!(p.gap >= 0.0)) fail(file, w + "gap must be >= 0");
+  } else {
+    sc.projectile.enabled = false;
+  }
+
+  if (const toml::table* t = table(root, "output", file)) {
+    const std::string w = "[output].";
+    check_keys(*t, w, {"times_ms", "gzip"}, file);
+    sc.times_ms = numbers(*t, "times_ms", 0, w, file);
+    for (double v : sc.times_ms)
+      if (!(v >= 0.0)) fail(file, w + "times_ms must be >= 0");
+    std::sort(sc.times_ms.begin(), sc.times_ms.end());
+    if (const toml::node* n = t->get("gzip")) {
+      auto b = n->value<bool>();
+      if (!b) fail(file, w + "gzip must be true or false");
+      sc.gzip = *b;
+    }
+  }
+  if (sc.bed.count < 0 && !sc.projectile.enabled) fail(file, "the scene has neither bed nor projectile");
+  return sc;
+}
+
+Scene load_scene(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  if (!in) throw InputError(file.string() + ": cannot read the scene file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parse_scene(ss.str(), file);
+}
+
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+
+// A hash grid for non-overlap tests during random sequential addition.
+struct PlacementGrid {
+  double cell;
+  std::unordered_map<long long, std::vector<int>> cells;
+  std::vector<Vec3> pos;
+  std::vector<double> rad;
+  long long key(long x, long y, long z) const {
+    return (static_cast<long long>(x) * 73856093LL) ^ (static_cast<long long>(y) * 19349663LL) ^
+           (static_cast<long long>(z) * 83492791LL);
+  }
+  long idx(double v) const { return static_cast<long>(std::floor(v / cell)); }
+  bool free(const Vec3& p, double r) const {
+    const long cx = idx(p.x), cy = idx(p.y), cz = idx(p.z);
+    for (long x = cx - 1; x <= cx + 1; ++x)
+      for (long y = cy - 1; y <= cy + 1; ++y)
+        for (long z = cz - 1; z <= cz + 1; ++z) {
+          auto it = cells.find(key(x, y, z));
+          if (it == cells.end()) continue;
+          for (int j : it->second) {
+            const double dx = p.x - pos[j].x, dy = p.y - pos[j].y, dz = p.z - pos[j].z;
+            const double rs = r + rad[j];
+            if (dx * dx + dy * dy + dz * dz < rs * rs) return false;
+          }
+        }
+    return true;
+  }
+  void add(const Vec3& p, double r) {
+    cells[key(idx(p.x), idx(p.y), idx(p.z))].push_back(static_cast<int>(pos.size()));
+    pos.push_back(p);
+    rad.push_back(r);
+  }
+};
+
+}  // namespace
+
+std::vector<Vec3> random_loose_column(const Box& box, const std::vector<double>& radii,
+                                      double packing, std::uint64_t seed) {
+  if (radii.empty()) return {};
+  const double rmax = *std::max_element(radii.begin(), radii.end());
+  double volume = 0.0;
+  for (double r : radii) volume += 4.0 / 3.0 * std::numbers::pi * r * r * r;
+  const double area = (box.hi.x - box.lo.x - 2 * rmax) * (box.hi.y - box.lo.y - 2 * rmax);
+  if (!(area > 0.0)) throw InputError("box narrower than a grain");
+  double height = volume / (packing * area) + 2 * rmax;
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  PlacementGrid g{2.0 * rmax, {}, {}, {}};
+  for (double r : radii) {
+    for (long attempt = 0;; ++attempt) {
+      if (attempt > 0 && attempt % 2000 == 0) height *= 1.05;  // crowded: grow the column
+      const Vec3 p{box.lo.x + r + u(rng) * (box.hi.x - box.lo.x - 2 * r),
+                   box.lo.y + r + u(rng) * (box.hi.y - box.lo.y - 2 * r),
+                   box.lo.z + r + u(rng) * (height - 2 * r)};
+      if (g.free(p, r)) {
+        g.add(p, r);
+        break;
+      }
+    }
+  }
+  return g.pos;
+}
+
+std::vector<Vec3> random_clump(double radius, double grain_radius, long grains,
+                               std::uint64_t seed) {
+  const double R = radius - grain_radius;
+  if (grains == 1) return {{0, 0, 0}};
+  const double fill = grains * std::pow(grain_radius / radius, 3);
+  if (fill > 0.35)
+    throw InputError("projectile: " + std::to_string(grains) +
+                     " grains cannot be placed at random in the clump (packing " +
+                     std::to_string(fill) + " > 0.35)");
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  PlacementGrid g{2.0 * grain_radius, {}, {}, {}};
+  for (long k = 0; k < grains; ++k) {
+    for (long attempt = 0;; ++attempt) {
+      if (attempt > 1000000) throw InputError("projectile: cannot place the clump's grains");
+      const Vec3 p{R * u(rng), R * u(rng), R * u(rng)};
+      if (p.x * p.x + p.y * p.y + p.z * p.z > R * R) continue;
+      if (g.free(p, grain_radius)) {
+        g.add(p, grain_radius);
+        break;
+      }
+    }
+  }
+  return g.pos;
+}
+
+double packing_fraction(const System& s, double z_lo, double z_hi, double inset) {
+  const Box& b = s.box();
+  const double x0 = b.lo.x + inset, x1 = b.hi.x - inset, y0 = b.lo.y + inset, y1 = b.hi.y - inset;
+  if (!(x1 > x0 && y1 > y0 && z_hi > z_lo) || s.size() == 0) return 0.0;
+  double rmax = 0.0;
+  for (std::size_t i = 0; i < s.size(); ++i) rmax = std::max(rmax, s.radius(i));
+  PlacementGrid g{2.0 * rmax, {}, {}, {}};
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const Vec3 p = s.position(i);
+    if (p.z > z_lo - 2 * rmax && p.z < z_hi + 2 * rmax) g.add(p, s.radius(i));
+  }
+  const double vol = (x1 - x0) * (y1 - y0) * (z_hi - z_lo);
+  const double h = std::max(rmax / 8.0, std::cbrt(vol / 2e6));
+  long inside = 0, total = 0;
+  for (double z = z_lo + h / 2; z < z_hi; z += h)
+    for (double y = y0 + h / 2; y < y1; y += h)
+      for (double x = x0 + h / 2; x < x1; x += h) {
+        ++total;
+        if (!g.free({x, y, z}, 0.0)) ++inside;
+      }
+  return total ? static_cast<double>(inside) / total : 0.0;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+void write_dump(const System& s, long step, const std::filesystem::path& file, bool gzip) {
+  std::vector<std::size_t> order(s.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return s.id(a) < s.id(b); });
+  const Box& b = s.box();
+  double ztop = b.lo.z;
+  for (std::size_t i = 0; i < s.size(); ++i) ztop = std::max(ztop, s.position(i).z + s.radius(i));
+  std::string out;
+  out.reserve(s.size() * 110 + 256);
+  char line[512];
+  std::snprintf(line, sizeof line,
+                "ITEM: TIMESTEP\n%ld\nITEM: NUMBER OF ATOMS\n%zu\nITEM: BOX BOUNDS ff ff mm\n"
+                "%.9g %.9g\n%.9g %.9g\n%.9g %.9g\nITEM: ATOMS id type x y z vx vy vz radius \n",
+                step, s.size(), b.lo.x, b.hi.x, b.lo.y, b.hi.y, b.lo.z, ztop);
+  out += line;
+  for (std::size_t i : order) {
+    const Vec3 p = s.position(i), v = s.velocity(i);
+    std::snprintf(line, sizeof line, "%u %d %.9g %.9g %.9g %.9g %.9g %.9g %.9g \n", s.id(i) + 1,
+                  s.type(i), p.x, p.y, p.z, v.x, v.y, v.z, s.radius(i));
+    out += line;
+  }
+  const std::filesystem::path tmp = file.string() + ".part";
+  if (gzip) {
+    gzFile f = gzopen(tmp.c_str(), "wb6");
+    if (!f) throw InputError(file.string() + ": cannot write");
+    const bool ok = gzwrite(f, out.data(), static_cast<unsigned>(out.size())) ==
+                    static_cast<int>(out.size());
+    if (gzclose(f) != Z_OK || !ok) throw InputError(file.string() + ": write failed");
+  } else {
+    std::ofstream os(tmp, std::ios::binary);
+    os << out;
+    if (!os) throw InputError(file.string() + ": write failed");
+  }
+  std::filesystem::rename(tmp, file);
+}
+
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+
+double max_speed(const System& s) {
+  double v2 = 0.0;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const Vec3 v = s.velocity(i);
+    v2 = std::max(v2, v.x * v.x + v.y * v.y + v.z * v.z);
+  }
+  return std::sqrt(v2);
+}
+
+struct Clock {
+  std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
+  double seconds() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
+};
+
+PhaseReport run_phase(System& s, const std::string& name, const TimeStepReport& rep, double until,
+                      const RunOptions& ro, const std::function<bool()>& done) {
+  PhaseReport ph;
+  ph.name = name;
+  ph.time_step = rep;
+  ph.particles = static_cast<long>(s.size());
+  const double t_start = s.time();
+  const long steps0 = s.steps();
+  Clock clock;
+  double last_report = 0.0;
+  while (s.time() < until - 0.5 * s.dt()) {
+    s.run(std::min<long>(200, std::max<long>(1, std::lround((until - s.time()) / s.dt()))));
+    if (s.diagnostics().nonfinite > 0) break;
+    if (done && done()) break;
+    if (ro.on_progress && clock.seconds() - last_report > 0.5) {
+      last_report = clock.seconds();
+      ro.on_progress(name, s.time() - t_start, until - t_start,
+                     (s.steps() - steps0) * static_cast<double>(s.size()) / clock.seconds());
+    }
+  }
+  ph.steps = s.steps() - steps0;
+  ph.wall_s = clock.seconds();
+  ph.simulated_s = s.time() - t_start;
+  ph.particle_steps_per_s = ph.wall_s > 0 ? ph.steps * static_cast<double>(s.size()) / ph.wall_s : 0;
+  return ph;
+}
+
+}  // namespace
+
+System make_system(const Scene& sc) { return System(sc.system, sc.materials, sc.box); }
+
+PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
+                        std::vector<std::string>* warnings) {
+  PhaseReport ph;
+  ph.name = "settle";
+  if (sc.bed.count < 0) return ph;
+  const BedSpec& b = sc.bed;
+  const Vec3 gv = sc.system.gravity;
+  const double g = std::sqrt(gv.x * gv.x + gv.y * gv.y + gv.z * gv.z);
+  auto check = [&](const TimeStepReport& rep) {
+    if (warnings)
+      for (const std::string& w : rep.warnings) warnings->push_back(w);
+    if (rep.refused) throw InputError(sc.path.string() + ": [bed]: " + rep.warnings.back());
+  };
+  if (b.method == "file") {
+    s.load(b.file);
+    for (std::size_t i = 0; i < s.size(); ++i)
+      if (s.material(i) >= static_cast<int>(sc.materials.size()))
+        throw InputError(b.file.string() + ": material index beyond the scene's materials");
+    s.set_max_speed(std::max(0.5, max_speed(s)));
+    ph.time_step = s.start();
+    check(ph.time_step);
+  } else {
+    const double area = (sc.box.hi.x - sc.box.lo.x) * (sc.box.hi.y - sc.box.lo.y);
+    const double vg = 4.0 / 3.0 * std::numbers::pi * std::pow(b.radius, 3);
+    const long n =
+        b.count > 0 ? b.count : std::max(1L, std::lround(b.settled_packing * area * b.height / vg));
+    std::mt19937_64 rng(sc.seed);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    std::vector<double> radii(n);
+    for (double& r : radii) r = b.radius * (1.0 + b.radius_spread * u(rng));
+    const std::vector<Vec3> pos = random_loose_column(sc.box, radii, b.pour_packing, sc.seed + 1);
+    double htop = 0.0;
+    for (long i = 0; i < n; ++i) {
+      s.add_particle(pos[i], {}, radii[i], b.material, 1);
+      htop = std::max(htop, pos[i].z - sc.box.lo.z);
+    }
+    // The fastest grain lands at sqrt(2 g h) (margin for the bed's rebound).
+    s.set_max_speed(std::max(0.5, 1.5 * std::sqrt(2.0 * g * htop)));
+    const TimeStepReport rep = s.start();
+    check(rep);
+    long checks = 0;
+    ph = run_phase(s, "settle", rep, s.time() + b.settle_time, ro, [&] {
+      // Settled: the fastest grain slower than settle_speed (checked every 1000 steps).
+      return (++checks % 5 == 0) && s.time() > 0.05 && max_speed(s) < b.settle_speed;
+    });
+  }
+  if (!b.save.empty()) s.save(b.save);
+  return ph;
+}
+
+double add_projectile(const Scene& sc, System& s) {
+  const ProjectileSpec& p = sc.projectile;
+  double bed_top = sc.box.lo.z;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const Vec3 x = s.position(i);
+    const double dx = x.x - p.impact_x, dy = x.y - p.impact_y;
+    if (s.type(i) == 1 && dx * dx + dy * dy <= p.radius * p.radius) bed_top = std::max(bed_top, x.z);
+  }
+  if (!p.enabled) return bed_top;
+  const double rg = p.grains == 1 ? p.radius : p.grain_radius;
+  const double zc = bed_top + (s.size() ? sc.bed.radius : 0.0) + p.gap + p.radius;
+  for (const Vec3& q : random_clump(p.radius, rg, p.grains, sc.seed + 2))
+    s.add_particle({p.impact_x + q.x, p.impact_y + q.y, zc + q.z}, p.velocity, rg, p.material, 2);
+  return bed_top;
+}
+
+SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
+  SceneResult res;
+  System s = make_system(sc);
+  const ProjectileSpec& p = sc.projectile;
+  try {
+    const PhaseReport settle = prepare_bed(sc, s, ro, &res.warnings);
+    if (sc.bed.count >= 0) res.phases.push_back(settle);
+  } catch (const InputError& e) {
+    if (std::string(e.what()).find("tunnel") == std::string::npos) throw;
+    res.status = "refused";
+    res.message = e.what();
+    return res;
+  }
+  if (sc.bed.count >= 0) {
+    // Bulk packing of the settled bed: away from floor, walls and surface by 3 diameters.
+    double top = sc.box.lo.z;
+    for (std::size_t i = 0; i < s.size(); ++i) top = std::max(top, s.position(i).z);
+    const double d = 2.0 * sc.bed.radius;
+    res.settled_packing = packing_fraction(s, sc.box.lo.z + 3 * d, top - 3 * d, 3 * d);
+  }
+  const double t_release = s.time();
+  const long step_release = s.steps();
+  const double bed_top = add_projectile(sc, s);
+  res.bed_top_z = bed_top;
+  const double vimp = p.enabled ? std::sqrt(p.velocity.x * p.velocity.x +
+                                            p.velocity.y * p.velocity.y +
+                                            p.velocity.z * p.velocity.z)
+                                : 0.0;
+  s.set_max_speed(std::max({vimp, 0.5, max_speed(s)}));
+  const TimeStepReport rep = s.start();
+  for (const std::string& w : rep.warnings) res.warnings.push_back(w);
+  if (rep.refused) {
+    res.status = "refused";
+    res.message = rep.warnings.back();
+    return res;
+  }
+  res.particles = static_cast<long>(s.size());
+
+  // Impact: run to each snapshot time, write, call the hook.
+  PhaseReport impact;
+  impact.name = "impact";
+  impact.time_step = rep;
+  impact.particles = res.particles;
+  if (ro.write_snapshots && !ro.out_dir.empty()) std::filesystem::create_directories(ro.out_dir);
+  std::vector<double> times = sc.times_ms;
+  if (times.empty()) times.push_back(0.0);
+  for (double t_ms : times) {
+    const double until = t_release + t_ms * 1e-3;
+    const PhaseReport ph = run_phase(s, "impact", rep, until, ro, nullptr);
+    impact.steps += ph.steps;
+    impact.wall_s += ph.wall_s;
+    impact.simulated_s += ph.simulated_s;
+    if (s.diagnostics().nonfinite > 0) {
+      res.status = "nonfinite";
+      res.message = "a particle position became non-finite";
+      break;
+    }
+    SnapshotInfo info;
+    info.t_s = s.time() - t_release;
+    info.step = s.steps() - step_release;
+    info.axis_x = p.impact_x;
+    info.axis_y = p.impact_y;
+    info.bed_top_z = bed_top;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      const double h = s.position(i).z - sc.box.lo.z;
+      if (h >= 0.083 && h < 0.120) ++info.band_particles;
+    }
+    if (ro.write_snapshots && !ro.out_dir.empty()) {
+      char name[64];
+      std::snprintf(name, sizeof name, "dump.%08ld.txt%s", info.step, sc.gzip ? ".gz" : "");
+      info.file = ro.out_dir / name;
+      write_dump(s, info.step, info.file, sc.gzip);
+    }
+    if (ro.on_snapshot) ro.on_snapshot(info, s);
+    res.snapshots.push_back(info);
+  }
+  impact.particle_steps_per_s =
+      impact.wall_s > 0 ? impact.steps * static_cast<double>(s.size()) / impact.wall_s : 0.0;
+  res.phases.push_back(impact);
+  res.diagnostics = s.diagnostics();
+  return res;
+}
+
+}  // namespace ejecta::dem

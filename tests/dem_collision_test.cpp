@@ -1,0 +1,195 @@
+// Binary collisions and energy: the engine against the calibrated contact laws, at the time step
+// the engine chooses itself.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "ejecta/dem/system.hpp"
+#include "ejecta/error.hpp"
+
+using namespace ejecta::dem;
+
+namespace {
+
+Material paper_grain(double e) {
+  Material m;  // METHOD.md section 6: 2700 kg/m^3, 9.4 MPa, nu 0.17
+  m.restitution = e;
+  return m;
+}
+
+Material glass(double e) {
+  Material m;
+  m.name = "glass";
+  m.density = 2500;
+  m.youngs_modulus = 63e9;
+  m.poisson_ratio = 0.22;
+  m.restitution = e;
+  return m;
+}
+
+struct Collision {
+  double restitution = 0;
+  double duration = 0;  // force-active time
+  double dt = 0;
+  TimeStepReport report;
+  Diagnostics diag;
+};
+
+// Two 0.7 mm spheres approaching head-on at relative speed v, first touch `offset` of a step
+// after the start (the restitution must not depend on where in a step they meet).
+Collision collide(NormalModel model, const Material& m, double v, double offset = 0.0) {
+  SystemOptions o;
+  o.model = model;
+  o.max_speed = v;
+  o.threads = 1;
+  System s(o, {m}, Box{});
+  const double r = 0.7e-3;
+  s.add_particle({-r - 1e-9, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
+  s.add_particle({r + 1e-9, 0, 0}, {-v / 2, 0, 0}, r, 0, 1);
+  Collision c;
+  c.report = s.start();
+  c.dt = s.dt();
+  // Shift the first touch by `offset` steps: start the particles further apart.
+  System s2(o, {m}, Box{});
+  const double gap = 1e-9 + offset * v * c.dt / 2;
+  s2.add_particle({-r - gap, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
+  s2.add_particle({r + gap, 0, 0}, {-v / 2, 0, 0}, r, 0, 1);
+  s2.start();
+  long active = 0;
+  double prev = s2.velocity(1).x;
+  for (long k = 0; k < 100000; ++k) {
+    s2.step();
+    const double now = s2.velocity(1).x;
+    const bool changed = now != prev;
+    if (changed) ++active;
+    prev = now;
+    if (active > 0 && !changed && s2.position(1).x - s2.position(0).x > 2 * r) break;
+  }
+  c.restitution = (s2.velocity(1).x - s2.velocity(0).x) / v;
+  c.duration = active * c.dt;
+  c.diag = s2.diagnostics();
+  return c;
+}
+
+}  // namespace
+
+class Restitution : public ::testing::TestWithParam<std::tuple<NormalModel, double>> {};
+
+TEST_P(Restitution, WithinOnePercentAtTheChosenStepPaperGrainAt1mps) {
+  const auto [model, e] = GetParam();
+  for (double offset : {0.0, 0.37, 0.81}) {
+    const Collision c = collide(model, paper_grain(e), 1.0, offset);
+    EXPECT_NEAR(c.restitution / e, 1.0, 0.01) << model_name(model) << " e " << e << " " << offset;
+    EXPECT_EQ(c.report.limited_by, "contact");
+  }
+}
+
+TEST_P(Restitution, WithinOnePercentAtTheChosenStepGlassAt100mps) {
+  const auto [model, e] = GetParam();
+  const Collision c = collide(model, glass(e), 100.0, 0.5);
+  EXPECT_NEAR(c.restitution / e, 1.0, 0.01) << model_name(model) << " e " << e;
+  EXPECT_TRUE(c.report.warnings.empty()) << c.report.warnings.front();
+  EXPECT_EQ(c.diag.overlap_events, 0);
+  EXPECT_LT(c.diag.worst_overlap, 0.1);
+  EXPECT_EQ(c.diag.supersonic_events, 0);
+}
+
+TEST_P(Restitution, ContactDurationMatchesTheCalibratedContact) {
+  const auto [model, e] = GetParam();
+  const Collision c = collide(model, paper_grain(e), 1.0, 0.5);
+  // Counted in whole steps: within a step and a half of the analytic (clamped) duration.
+  EXPECT_NEAR(c.duration, c.report.contact_time, 1.5 * c.dt) << model_name(model) << " e " << e;
+}
+
+INSTANTIATE_TEST_SUITE_P(HookeAndHertz, Restitution,
+                         ::testing::Combine(::testing::Values(NormalModel::kHooke,
+                                                              NormalModel::kHertz),
+                                            ::testing::Values(0.1, 0.5, 0.9)));
+
+TEST(ContactDuration, ElasticHertzMatchesTheTextbookTime) {
+  const Collision c = collide(NormalModel::kHertz, paper_grain(1.0), 1.0, 0.5);
+  EXPECT_NEAR(c.duration, c.report.hertz_elastic_time, 1.5 * c.dt);
+  EXPECT_NEAR(c.report.contact_time / c.report.hertz_elastic_time, 1.0, 2e-3);
+}
+
+TEST(OverlapWarning, PaperSoftGrainsAt100mpsAreReported) {
+  // 100 m/s is faster than these grains' 59 m/s bar-wave speed: the run must say so.
+  const Collision c = collide(NormalModel::kHertz, paper_grain(0.1), 100.0, 0.5);
+  ASSERT_FALSE(c.report.warnings.empty());
+  EXPECT_NE(c.report.warnings.front().find("bar-wave"), std::string::npos);
+  EXPECT_GT(c.report.max_overlap_estimate, 1.0);
+  EXPECT_GT(c.diag.overlap_events, 0);
+  EXPECT_GT(c.diag.worst_overlap, 1.0);  // LIGGGHTS: 1.72 R, silently
+  EXPECT_GT(c.diag.supersonic_events, 0);
+  EXPECT_NEAR(c.diag.fastest_approach, 100.0, 1.0);
+}
+
+TEST(TimeStep, GivenStepThatWouldTunnelIsRefused) {
+  SystemOptions o;
+  o.max_speed = 100.0;
+  o.dt = 1e-4;  // the 0.7 mm grains move 10 mm = 14 R per step
+  System s(o, {paper_grain(0.5)}, Box{});
+  s.add_particle({0, 0, 0}, {}, 0.7e-3, 0, 1);
+  const TimeStepReport rep = s.start();
+  EXPECT_TRUE(rep.refused);
+  EXPECT_THROW(s.step(), ejecta::InputError);
+}
+
+namespace {
+
+// N grains with random velocities in a small walled box, no gravity, no friction, e = 1.
+double energy_drift(NormalModel model, double steps_per_contact, long steps, int threads,
+                    long* collisions) {
+  SystemOptions o;
+  o.model = model;
+  o.effects.walls = true;
+  o.max_speed = 2.0;
+  o.steps_per_contact = steps_per_contact;
+  o.threads = threads;
+  Box box;
+  box.lo = {0, 0, 0};
+  box.hi = {0.01, 0.01, 0.01};
+  System s(o, {paper_grain(1.0)}, box);
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const double r = 0.7e-3;
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j)
+      for (int k = 0; k < 4; ++k)
+        s.add_particle({(i + 0.5) * 2.4e-3, (j + 0.5) * 2.4e-3, (k + 0.5) * 2.4e-3},
+                       {0.5 * u(rng), 0.5 * u(rng), 0.5 * u(rng)}, r, 0, 1);
+  s.start();
+  const double e0 = s.energy().total();
+  double worst = 0;
+  long touching_steps = 0;
+  for (long n = 0; n < steps; ++n) {
+    s.step();
+    if (n % 50 == 0) worst = std::max(worst, std::abs(s.energy().total() / e0 - 1));
+    touching_steps += static_cast<long>(s.contacts());
+  }
+  *collisions = static_cast<long>(touching_steps / steps_per_contact);  // ~ pair contacts
+  return worst;
+}
+
+}  // namespace
+
+TEST(Energy, ConservedToOnePartPerMillionOverManyCollisions) {
+  // Verlet is symplectic: the energy error is bounded, not drifting, and shrinks as dt^2. Below
+  // 1e-6 over hundreds of collisions (KE + elastic) takes 300 steps per contact for Hertz and
+  // 600 for Hooke, whose force has a kink at first touch (measured: 2e-6 at 300).
+  for (auto [model, spc] : {std::pair{NormalModel::kHertz, 300.0},
+                            std::pair{NormalModel::kHooke, 600.0}}) {
+    long collisions = 0;
+    const double drift = energy_drift(model, spc, static_cast<long>(130 * spc), 1, &collisions);
+    EXPECT_LT(drift, 1e-6) << model_name(model);
+    EXPECT_GT(collisions, 100) << model_name(model);
+  }
+}
+
+TEST(Energy, BoundedAtTheAutomaticStep) {
+  long collisions = 0;
+  const double drift = energy_drift(NormalModel::kHertz, 30.0, 8000, 1, &collisions);
+  EXPECT_LT(drift, 1e-3);
+  EXPECT_GT(collisions, 20);
+}
