@@ -59,13 +59,16 @@ std::string read_all(const fs::path& path) {
     // Z_BUF_ERROR: the gzip stream stops in the middle (a file cut short).
     const bool cut = err == Z_BUF_ERROR || close == Z_BUF_ERROR;
     throw InputError(path.string() + ": cannot read: " +
-                     (cut ? std::string("compressed data ends early (truncated file)")
-                          : message.empty() ? std::string("read error") : message));
+                     (cut               ? std::string("compressed data ends early (truncated file)")
+                      : message.empty() ? std::string("read error")
+                                        : message));
   }
   return text;
 }
 
-bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\f' || c == '\v'; }
+bool is_space(char c) {
+  return c == ' ' || c == '\t' || c == '\r' || c == '\f' || c == '\v';
+}
 
 std::string_view trim(std::string_view s) {
   while (!s.empty() && is_space(s.front())) s.remove_prefix(1);
@@ -167,7 +170,8 @@ struct Columns {
   int id = -1, type = -1, x = -1, y = -1, z = -1, vx = -1, vy = -1, vz = -1, radius = -1,
       diameter = -1;
   int count = 0;
-  std::string names;  // as written, for messages
+  std::string names;              // as written, for messages
+  std::vector<std::string> name;  // each column's name
 };
 
 Columns parse_columns(std::string_view spec, LineReader& reader) {
@@ -178,19 +182,30 @@ Columns parse_columns(std::string_view spec, LineReader& reader) {
   bool scaled = false;
   for (int i = 0; i < c.count; ++i) {
     const std::string_view n = names[i];
+    c.name.emplace_back(n);
     if (i) c.names += ' ';
     c.names += n;
     int* slot = nullptr;
-    if (n == "id") slot = &c.id;
-    else if (n == "type") slot = &c.type;
-    else if (n == "x" || n == "xu") slot = &c.x;
-    else if (n == "y" || n == "yu") slot = &c.y;
-    else if (n == "z" || n == "zu") slot = &c.z;
-    else if (n == "vx") slot = &c.vx;
-    else if (n == "vy") slot = &c.vy;
-    else if (n == "vz") slot = &c.vz;
-    else if (n == "radius") slot = &c.radius;
-    else if (n == "diameter") slot = &c.diameter;
+    if (n == "id")
+      slot = &c.id;
+    else if (n == "type")
+      slot = &c.type;
+    else if (n == "x" || n == "xu")
+      slot = &c.x;
+    else if (n == "y" || n == "yu")
+      slot = &c.y;
+    else if (n == "z" || n == "zu")
+      slot = &c.z;
+    else if (n == "vx")
+      slot = &c.vx;
+    else if (n == "vy")
+      slot = &c.vy;
+    else if (n == "vz")
+      slot = &c.vz;
+    else if (n == "radius")
+      slot = &c.radius;
+    else if (n == "diameter")
+      slot = &c.diameter;
     else if (n == "xs" || n == "ys" || n == "zs" || n == "xsu" || n == "ysu" || n == "zsu")
       scaled = true;
     if (!slot) continue;
@@ -231,13 +246,15 @@ std::vector<Snapshot> parse_dump(std::string_view text, const std::string& origi
       reader.require("the value of ITEM: " + std::string(item));
       item = reader.require_item("TIMESTEP");
     }
-    if (item != "TIMESTEP") reader.fail("expected 'ITEM: TIMESTEP', got 'ITEM: " + shorten(item) + "'");
+    if (item != "TIMESTEP")
+      reader.fail("expected 'ITEM: TIMESTEP', got 'ITEM: " + shorten(item) + "'");
 
     Snapshot snap;
     snap.source = origin;
     {
       const std::string_view value = trim(reader.require("the timestep"));
-      if (!parse_int(value, snap.step)) reader.fail("timestep '" + shorten(value) + "' is not an integer");
+      if (!parse_int(value, snap.step))
+        reader.fail("timestep '" + shorten(value) + "' is not an integer");
     }
     if (reader.require_item("NUMBER OF ATOMS") != "NUMBER OF ATOMS") {
       reader.fail("expected 'ITEM: NUMBER OF ATOMS'");
@@ -257,7 +274,8 @@ std::vector<Snapshot> parse_dump(std::string_view text, const std::string& origi
       split(value, tokens);
       // Two numbers, or three for a triclinic box (the tilt factor, ignored).
       if (tokens.size() != 2 && tokens.size() != 3) {
-        reader.fail("box bounds line needs 2 numbers (lo hi), got " + std::to_string(tokens.size()));
+        reader.fail("box bounds line needs 2 numbers (lo hi), got " +
+                    std::to_string(tokens.size()));
       }
       double lo = 0.0, hi = 0.0;
       if (!parse_double(tokens[0], lo) || !parse_double(tokens[1], hi)) {
@@ -299,8 +317,8 @@ std::vector<Snapshot> parse_dump(std::string_view text, const std::string& origi
           continue;  // a column we do not use: not checked
         }
         if (!parse_double(tokens[j], values[j])) {
-          reader.fail("value " + std::to_string(j + 1) + " '" + shorten(tokens[j]) +
-                      "' is not a finite number");
+          reader.fail(c.name[j] + " '" + shorten(tokens[j]) + "' (column " + std::to_string(j + 1) +
+                      ") is not a finite number");
         }
       }
       if (c.id >= 0 && !parse_int(tokens[c.id], id)) {
@@ -368,13 +386,16 @@ MeanError mean_error(const std::vector<double>& v) {
   return out;
 }
 
-bool finite(double v) { return std::isfinite(v); }
+bool finite(double v) {
+  return std::isfinite(v);
+}
 
 }  // namespace
 
 void validate(const ParticleAnalysisOptions& o, const std::string& what) {
   auto bad = [&](const std::string& m) { throw InputError(what + ": " + m); };
-  if (o.bins < 4 || o.bins % 2) bad("bins must be an even number >= 4, got " + std::to_string(o.bins));
+  if (o.bins < 4 || o.bins % 2)
+    bad("bins must be an even number >= 4, got " + std::to_string(o.bins));
   if (!finite(o.band_lo_mm) || !finite(o.band_hi_mm) || !(o.band_lo_mm < o.band_hi_mm)) {
     bad("the band must be LO,HI (mm above the box floor) with LO < HI");
   }
@@ -383,7 +404,8 @@ void validate(const ParticleAnalysisOptions& o, const std::string& what) {
         std::to_string(o.bins / 2 - 1) + ", got " + std::to_string(o.fit_band.lo) + ".." +
         std::to_string(o.fit_band.hi));
   }
-  if (o.axis_mm && (!finite((*o.axis_mm)[0]) || !finite((*o.axis_mm)[1]))) bad("the axis must be finite");
+  if (o.axis_mm && (!finite((*o.axis_mm)[0]) || !finite((*o.axis_mm)[1])))
+    bad("the axis must be finite");
   if (o.bed_height_mm && !finite(*o.bed_height_mm)) bad("the bed height must be finite");
   if (!(o.projectile_radius_mm > 0.0) || !finite(o.projectile_radius_mm)) {
     bad("the projectile radius must be > 0");
@@ -591,7 +613,8 @@ CurtainSeries analyse_series(std::span<const Snapshot> snapshots,
     return snapshots[a].step < snapshots[b].step;
   });
   series.times.reserve(order.size());
-  for (std::size_t i : order) series.times.push_back(analyse_particles(snapshots[i], series.axis, options));
+  for (std::size_t i : order)
+    series.times.push_back(analyse_particles(snapshots[i], series.axis, options));
   return series;
 }
 
@@ -605,7 +628,9 @@ nlohmann::json value_or_null(const std::optional<double>& v) {
   return nullptr;
 }
 
-nlohmann::json value_or_null(double v) { return finite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
+nlohmann::json value_or_null(double v) {
+  return finite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+}
 
 std::string csv_number(const std::optional<double>& v) {
   if (!v || !finite(*v)) return "";

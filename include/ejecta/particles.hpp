@@ -54,16 +54,16 @@ namespace ejecta {
 
 // One instant of a particle system, structure of arrays, SI units (m, m/s).
 struct Snapshot {
-  std::int64_t step = 0;              // the dump's timestep (integration steps since the start)
-  std::optional<double> time_s;       // physical time when the producer knows it (DEM); dumps: none
-  std::array<double, 3> box_lo{};     // box bounds (m); box_lo[2] is the floor z_f
+  std::int64_t step = 0;           // the dump's timestep (integration steps since the start)
+  std::optional<double> time_s;    // physical time when the producer knows it (DEM); dumps: none
+  std::array<double, 3> box_lo{};  // box bounds (m); box_lo[2] is the floor z_f
   std::array<double, 3> box_hi{};
   std::vector<std::int64_t> id;
   std::vector<int> type;
-  std::vector<double> x, y, z;        // centres (m)
-  std::vector<double> vx, vy, vz;     // velocities (m/s)
-  std::vector<double> radius;         // (m)
-  std::string source;                 // where it came from, for messages and reports
+  std::vector<double> x, y, z;     // centres (m)
+  std::vector<double> vx, vy, vz;  // velocities (m/s)
+  std::vector<double> radius;      // (m)
+  std::string source;              // where it came from, for messages and reports
 
   std::size_t size() const { return x.size(); }
   // Appends one particle (all arrays grow together).
@@ -140,14 +140,14 @@ struct ParticleAnalysis {
   std::int64_t step = 0;
   std::optional<double> t_ms, t_over_tau;
   ImpactAxis axis;
-  double floor_z = 0.0;           // z_f (m)
-  int particles = 0;              // in the band
+  double floor_z = 0.0;  // z_f (m)
+  int particles = 0;     // in the band
   double grains_per_box = 0.0;
   std::string status = "sparse";  // "ok", "sparse", "unresolved", "no_fit"
   std::string message;            // why, when not ok
   std::optional<double> theta_rad, theta_err_rad;
   std::optional<double> A, B_rad2, B_err_rad2;
-  std::string fit_status;         // to_string(FitStatus) when the fit ran, else empty
+  std::string fit_status;  // to_string(FitStatus) when the fit ran, else empty
   // Significance of the fit band: mean raw P_n there, the floor N and (mean - N) / (N / sqrt(n)).
   double fit_band_mean_power = 0.0;
   double poisson_floor = 0.0;
@@ -155,8 +155,8 @@ struct ParticleAnalysis {
   // Velocities (m/s) of the band's particles.
   std::optional<double> mean_va_abs, mean_va_abs_err, mean_va, mean_vr, mean_vr_err;
   std::optional<double> va_over_vr, va_over_vr_err;
-  std::vector<int> counts;        // per box, box j covering [-pi + j w, -pi + (j + 1) w)
-  std::vector<double> k, power;   // k_n (rad^-1) and the P_n that were fitted, n = 0 .. bins/2
+  std::vector<int> counts;       // per box, box j covering [-pi + j w, -pi + (j + 1) w)
+  std::vector<double> k, power;  // k_n (rad^-1) and the P_n that were fitted, n = 0 .. bins/2
 };
 
 // The analysis of one snapshot about a given axis. Options must be valid (see validate).

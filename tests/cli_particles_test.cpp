@@ -1,0 +1,142 @@
+// `ejecta particles` end to end through the built executable (EJECTA_CLI): curtain.json with
+// CONTRACT.md's fields for valid input (sparse or not: exit 0), and for bad input exit 2, one line
+// on stderr naming the file (and line), and no curtain.json.
+#include <sys/wait.h>
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+namespace fs = std::filesystem;
+
+namespace {
+
+const fs::path kData = fs::path(EJECTA_SOURCE_DIR) / "tests/data/particles";
+const fs::path kLiggghts = fs::path(EJECTA_SHARED_DIR) / "liggghts";
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string quote(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
+struct CliRun {
+  int status = -1;
+  std::string out, err;
+};
+
+class CliParticles : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::temp_directory_path() /
+           ("ejecta_cli_particles_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  fs::path out_dir() const { return dir_ / "out"; }
+
+  CliRun particles(const std::string& args) const {
+    const fs::path out = dir_ / "stdout.txt", err = dir_ / "stderr.txt";
+    const std::string command = quote(EJECTA_CLI) + " particles " + args + " --out " +
+                                quote(out_dir().string()) + " >" + quote(out.string()) + " 2>" +
+                                quote(err.string());
+    const int raw = std::system(command.c_str());
+    CliRun run;
+    run.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
+    run.out = read_text(out);
+    run.err = read_text(err);
+    return run;
+  }
+
+  void expect_bad_input(const CliRun& run, const std::string& piece) const {
+    EXPECT_EQ(run.status, 2) << run.err;
+    EXPECT_EQ(std::count(run.err.begin(), run.err.end(), '\n'), 1) << run.err;
+    EXPECT_NE(run.err.find(piece), std::string::npos) << run.err;
+    EXPECT_FALSE(fs::exists(out_dir() / "curtain.json"));
+    EXPECT_FALSE(fs::exists(out_dir() / "curtain.csv"));
+  }
+
+  fs::path dir_;
+};
+
+}  // namespace
+
+TEST_F(CliParticles, RealDumpsGiveSparseEntriesInTimeOrder) {
+  const fs::path t0 = kLiggghts / "dump_50k_v100.000000.txt.gz";
+  const fs::path t40 = kLiggghts / "dump_50k_v100.008000.txt.gz";
+  if (!fs::exists(t0) || !fs::exists(t40)) GTEST_SKIP() << "no " << kLiggghts;
+  // Given out of order: the entries come back sorted by step.
+  const CliRun run = particles(quote(t40.string()) + " " + quote(t0.string()) + " --dt-s 5e-6");
+  ASSERT_EQ(run.status, 0) << run.err;
+  ASSERT_TRUE(fs::exists(out_dir() / "curtain.json"));
+  ASSERT_TRUE(fs::exists(out_dir() / "curtain.csv"));
+  const auto j = nlohmann::json::parse(read_text(out_dir() / "curtain.json"));
+  EXPECT_EQ(j["bins"], 512);
+  EXPECT_EQ(j["band_mm"], nlohmann::json::array({83.0, 120.0}));
+  EXPECT_EQ(j["fit_band"], nlohmann::json::array({10, 80}));
+  EXPECT_EQ(j["crater_diameter_mm"], 155.0);
+  EXPECT_NEAR(j["bed_height_mm"].get<double>(), 71.11, 1e-9);
+  EXPECT_EQ(j["axis_mm"], nlohmann::json::array({0.0, 0.0}));
+  const auto& times = j["times"];
+  ASSERT_EQ(times.size(), 2u);
+  const int steps[] = {0, 8000};
+  const int grains[] = {36, 51};
+  for (int i = 0; i < 2; ++i) {
+    const auto& t = times[i];
+    for (const char* key : {"t_ms", "t_over_tau", "theta_rad", "theta_err_rad", "va_over_vr",
+                            "particles", "status", "step", "grains_per_box"}) {
+      EXPECT_TRUE(t.contains(key)) << key;
+    }
+    EXPECT_EQ(t["step"], steps[i]);
+    EXPECT_NEAR(t["t_ms"].get<double>(), steps[i] * 5e-3, 1e-9);
+    EXPECT_EQ(t["particles"], grains[i]);
+    EXPECT_EQ(t["status"], "sparse");
+    EXPECT_TRUE(t["theta_rad"].is_null());
+    EXPECT_TRUE(t["theta_err_rad"].is_null());
+  }
+  EXPECT_TRUE(times[1]["va_over_vr"].is_number());
+  const std::string csv = read_text(out_dir() / "curtain.csv");
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 3) << csv;
+  EXPECT_NE(run.out.find("sparse"), std::string::npos);
+}
+
+TEST_F(CliParticles, WithoutStepZeroTheBedHeightMustBeGiven) {
+  const std::string dump = quote((kData / "two_steps.dump").string());
+  expect_bad_input(particles(dump), "--bed-height-mm");
+  const CliRun run = particles(dump + " --bed-height-mm 50 --axis-mm 0,50");
+  ASSERT_EQ(run.status, 0) << run.err;
+  const auto j = nlohmann::json::parse(read_text(out_dir() / "curtain.json"));
+  ASSERT_EQ(j["times"].size(), 2u);
+  EXPECT_TRUE(j["times"][0]["t_ms"].is_null());  // no --dt-s
+  EXPECT_TRUE(j["times"][0]["t_over_tau"].is_null());
+  EXPECT_EQ(j["times"][0]["status"], "sparse");
+  EXPECT_EQ(j["axis_mm"], nlohmann::json::array({0.0, 50.0}));
+}
+
+TEST_F(CliParticles, BadFileGivesExit2AndOneLine) {
+  const std::string good = quote((kData / "two_steps.dump").string());
+  expect_bad_input(
+      particles(good + " " + quote((kData / "bad_number.dump").string()) + " --bed-height-mm 50"),
+      "bad_number.dump:11:");
+  expect_bad_input(particles(quote((kData / "truncated.dump.gz").string()) + " --bed-height-mm 50"),
+                   "truncated.dump.gz");
+  expect_bad_input(particles(good + " --bed-height-mm 50 --axis-mm 1"), "--axis-mm");
+  expect_bad_input(particles(good + " --bed-height-mm 50 --bins 100"), "fit band");
+}

@@ -1,0 +1,555 @@
+// The dump reader and the particle-based analysis (METHOD.md section 6).
+//
+// Conventions are checked on tiny purpose-built snapshots with exact answers; the spectrum and fit
+// on synthetic azimuthal densities with a known theta_c; the reader on the real LIGGGHTS dumps of
+// ../shared/liggghts (skipped when absent) and on crafted files in tests/data/particles/.
+#include "ejecta/particles.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <numbers>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "ejecta/error.hpp"
+#include "ejecta/fit.hpp"
+
+namespace fs = std::filesystem;
+using ejecta::ImpactAxis;
+using ejecta::InputError;
+using ejecta::ParticleAnalysisOptions;
+using ejecta::Snapshot;
+
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+const fs::path kData = fs::path(EJECTA_SOURCE_DIR) / "tests/data/particles";
+const fs::path kLiggghts = fs::path(EJECTA_SHARED_DIR) / "liggghts";
+
+fs::path real_dump(int step) {
+  char name[64];
+  std::snprintf(name, sizeof name, "dump_50k_v100.%06d.txt.gz", step);
+  return kLiggghts / name;
+}
+
+// A snapshot with a 20 x 20 cm box, floor z_f, no particles yet.
+Snapshot empty_box(double floor_z = 0.0, std::int64_t step = 1) {
+  Snapshot s;
+  s.step = step;
+  s.box_lo = {-0.1, -0.1, floor_z};
+  s.box_hi = {0.1, 0.1, floor_z + 0.2};
+  s.source = "test";
+  return s;
+}
+
+void add(Snapshot& s, double x, double y, double z, double vx = 0, double vy = 0, double vz = 0,
+         int type = 1) {
+  s.add(static_cast<std::int64_t>(s.size()) + 1, type, x, y, z, vx, vy, vz, 0.001);
+}
+
+// The message of the InputError `f` throws ("" if none).
+template <class F>
+std::string input_error(F&& f) {
+  try {
+    f();
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// Box index of azimuth phi for `bins` boxes over [-pi, pi).
+int box_of(double phi, int bins = 512) {
+  return static_cast<int>(std::floor((phi + kPi) / (2 * kPi) * bins)) % bins;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Reader
+
+TEST(DumpReader, ReadsColumnsInAnyOrderAndSeveralTimesteps) {
+  const auto snaps = ejecta::read_dump(kData / "two_steps.dump");
+  ASSERT_EQ(snaps.size(), 2u);
+  const Snapshot& a = snaps[0];
+  EXPECT_EQ(a.step, 100);
+  ASSERT_EQ(a.size(), 3u);
+  EXPECT_EQ(a.box_lo[0], -0.1);
+  EXPECT_EQ(a.box_hi[1], 0.15);
+  EXPECT_EQ(a.box_lo[2], -0.01);
+  EXPECT_EQ(a.box_hi[2], 0.2);
+  // Line 2 of the atoms: "2 3.000 -0.03000 8 0.0015 0.04000 0.000 0.10000 0.125" in the order
+  // type vz x id radius y vx z vy.
+  EXPECT_EQ(a.id[1], 8);
+  EXPECT_EQ(a.type[1], 2);
+  EXPECT_EQ(a.x[1], -0.03);
+  EXPECT_EQ(a.y[1], 0.04);
+  EXPECT_EQ(a.z[1], 0.1);
+  EXPECT_EQ(a.vx[1], 0.0);
+  EXPECT_EQ(a.vy[1], 0.125);
+  EXPECT_EQ(a.vz[1], 3.0);
+  EXPECT_EQ(a.radius[1], 0.0015);
+  EXPECT_EQ(a.vz[0], 0.0);  // "-0.000"
+  EXPECT_EQ(a.vz[2], -1e-3);
+  EXPECT_EQ(a.vy[0], -2.25);
+  const Snapshot& b = snaps[1];
+  EXPECT_EQ(b.step, 200);
+  ASSERT_EQ(b.size(), 2u);
+  EXPECT_EQ(b.box_hi[2], 0.25);  // shrink-wrapped bound grew
+  EXPECT_EQ(b.vx[1], 0.25);
+  EXPECT_EQ(b.source, (kData / "two_steps.dump").string());
+}
+
+TEST(DumpReader, GzipReadsTheSameAsPlain) {
+  const auto plain = ejecta::read_dump(kData / "two_steps.dump");
+  const auto gz = ejecta::read_dump(kData / "two_steps.dump.gz");
+  ASSERT_EQ(gz.size(), plain.size());
+  for (std::size_t i = 0; i < gz.size(); ++i) {
+    EXPECT_EQ(gz[i].step, plain[i].step);
+    EXPECT_EQ(gz[i].x, plain[i].x);
+    EXPECT_EQ(gz[i].vz, plain[i].vz);
+    EXPECT_EQ(gz[i].id, plain[i].id);
+  }
+}
+
+TEST(DumpReader, OptionalColumnsTakeDefaultsAndCrlfIsAccepted) {
+  ejecta::DumpReadOptions options;
+  options.default_radius_m = 0.0007;
+  options.default_type = 3;
+  const auto snaps = ejecta::read_dump(kData / "no_radius_crlf.dump", options);
+  ASSERT_EQ(snaps.size(), 1u);
+  const Snapshot& s = snaps[0];
+  ASSERT_EQ(s.size(), 2u);
+  EXPECT_EQ(s.step, 5);
+  EXPECT_EQ(s.id, (std::vector<std::int64_t>{1, 2}));
+  EXPECT_EQ(s.type, (std::vector<int>{3, 3}));
+  EXPECT_EQ(s.radius, (std::vector<double>{0.0007, 0.0007}));
+  EXPECT_EQ(s.vz[1], 6.0);
+}
+
+TEST(DumpReader, MalformedFilesNameFileAndLine) {
+  const std::string truncated = input_error([] { ejecta::read_dump(kData / "truncated.dump"); });
+  EXPECT_NE(truncated.find("truncated.dump:12:"), std::string::npos) << truncated;
+  EXPECT_NE(truncated.find("2 of 3 atoms"), std::string::npos) << truncated;
+
+  const std::string bad = input_error([] { ejecta::read_dump(kData / "bad_number.dump"); });
+  EXPECT_NE(bad.find("bad_number.dump:11:"), std::string::npos) << bad;
+  EXPECT_NE(bad.find("0.04x00"), std::string::npos) << bad;
+
+  const std::string count = input_error([] { ejecta::read_dump(kData / "wrong_count.dump"); });
+  EXPECT_NE(count.find("wrong_count.dump:12:"), std::string::npos) << count;
+  EXPECT_NE(count.find("expected 9 values"), std::string::npos) << count;
+
+  const std::string gz = input_error([] { ejecta::read_dump(kData / "truncated.dump.gz"); });
+  EXPECT_NE(gz.find("truncated.dump.gz"), std::string::npos) << gz;
+
+  const std::string missing = input_error([] { ejecta::read_dump(kData / "no_such.dump"); });
+  EXPECT_NE(missing.find("no_such.dump"), std::string::npos) << missing;
+}
+
+TEST(DumpReader, MalformedTextNamesLine) {
+  const std::string head =
+      "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS ff ff ff\n0 1\n0 1\n0 1\n";
+  auto error_of = [](const std::string& text) {
+    return input_error([&] { ejecta::parse_dump(text, "mem.dump"); });
+  };
+  // More atom lines than NUMBER OF ATOMS.
+  EXPECT_NE(error_of(head + "ITEM: ATOMS x y z vx vy vz\n1 1 1 0 0 0\n1 1 1 0 0 0\n1 1 1 0 0 0\n")
+                .find("mem.dump:12:"),
+            std::string::npos);
+  // A required column missing.
+  const std::string no_vz = error_of(head + "ITEM: ATOMS x y z vx vy\n1 1 1 0 0\n1 1 1 0 0\n");
+  EXPECT_NE(no_vz.find("mem.dump:9:"), std::string::npos) << no_vz;
+  EXPECT_NE(no_vz.find("vz"), std::string::npos) << no_vz;
+  // A non-finite value and a non-integer count.
+  EXPECT_NE(error_of(head + "ITEM: ATOMS x y z vx vy vz\n1 1 nan 0 0 0\n1 1 1 0 0 0\n")
+                .find("mem.dump:10:"),
+            std::string::npos);
+  EXPECT_NE(error_of("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2.5\n").find("mem.dump:4:"),
+            std::string::npos);
+  // Cut inside the header, and nothing at all.
+  EXPECT_NE(error_of("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n").find("mem.dump:4:"),
+            std::string::npos);
+  EXPECT_NE(error_of("\n\n").find("mem.dump"), std::string::npos);
+}
+
+TEST(DumpReader, RealLiggghtsDumps) {
+  if (!fs::exists(real_dump(8000))) GTEST_SKIP() << "no " << real_dump(8000);
+  const auto snaps = ejecta::read_dump(real_dump(8000));
+  ASSERT_EQ(snaps.size(), 1u);
+  const Snapshot& s = snaps[0];
+  EXPECT_EQ(s.step, 8000);
+  ASSERT_EQ(s.size(), 50043u);
+  EXPECT_EQ(s.box_lo, (std::array<double, 3>{-0.101, -0.101, 0.0}));
+  EXPECT_EQ(s.box_hi, (std::array<double, 3>{0.101, 0.101, 0.160918}));
+  EXPECT_EQ(s.id.front(), 1);
+  EXPECT_EQ(s.id.back(), 50043);
+  // The README's first line: "1 1 -0.04448 0.04783 0.04971 -0.002 -0.000 -0.043 0.0020".
+  EXPECT_EQ(s.x[0], -0.04448);
+  EXPECT_EQ(s.vz[0], -0.043);
+  EXPECT_EQ(s.radius[0], 0.002);
+  int projectile = 0;
+  for (std::size_t i = 0; i < s.size(); ++i) projectile += s.type[i] == 2;
+  EXPECT_EQ(projectile, 43);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Conventions (METHOD.md 6), each on a tiny input
+
+TEST(ParticleBand, EdgesAreInclusiveBelowExclusiveAboveRelativeToTheFloor) {
+  const double zf = -0.0125;  // a floor below z = 0: heights count from it, not from z = 0
+  Snapshot s = empty_box(zf);
+  add(s, 0.05, 0, zf + 0.083);         // 83 mm: in
+  add(s, 0.05, 0, zf + 0.12);          // 120 mm: out
+  add(s, 0.05, 0, zf + 0.08299);       // 82.99 mm: out
+  add(s, 0.05, 0, zf + 0.11999);       // 119.99 mm: in
+  add(s, 0.05, 0, 0.11, 0, 0, 0, 2);   // 122.5 mm above the floor (110 above z = 0): out
+  add(s, 0.05, 0, 0.075, 0, 0, 0, 2);  // 87.5 mm above the floor, any type: in
+  const auto r = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07});
+  EXPECT_EQ(r.particles, 3);
+  EXPECT_EQ(r.floor_z, zf);
+
+  ParticleAnalysisOptions narrow;
+  narrow.band_lo_mm = 85.0;
+  narrow.band_hi_mm = 90.0;
+  EXPECT_EQ(ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07}, narrow).particles, 1);
+}
+
+TEST(ParticleAzimuth, BoxesCountAboutTheGivenAxis) {
+  Snapshot s = empty_box();
+  const double xi = 0.010, yi = -0.005, z = 0.1, d = 0.02;
+  add(s, xi + d, yi, z);         // phi = 0
+  add(s, xi, yi + d, z);         // phi = pi / 2
+  add(s, xi - d, yi, z);         // phi = +pi: the direction of -pi, box 0
+  add(s, xi - d, yi - 1e-9, z);  // phi just above -pi: box 0
+  add(s, xi, yi - d, z);         // phi = -pi / 2
+  const auto r = ejecta::analyse_particles(s, ImpactAxis{xi, yi, 0.07});
+  ASSERT_EQ(r.counts.size(), 512u);
+  EXPECT_EQ(r.counts[256], 1);
+  EXPECT_EQ(r.counts[384], 1);
+  EXPECT_EQ(r.counts[0], 2);
+  EXPECT_EQ(r.counts[128], 1);
+  // About the box centre instead, the first particle sits at atan2(-5, 30): another box.
+  const auto c = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07});
+  EXPECT_EQ(c.counts[256], 0);
+  EXPECT_EQ(c.counts[box_of(std::atan2(-0.005, 0.030))], 1);
+}
+
+TEST(ParticleAxis, DefaultsToTheBoxCentreAndBedSurfaceAtStepZero) {
+  Snapshot t0 = empty_box(0.0, 0);
+  t0.box_lo = {-0.1, -0.2, 0.0};
+  t0.box_hi = {0.3, 0.2, 0.2};             // centre (0.1, 0)
+  add(t0, 0.100, 0.0, 0.070);              // bed grain on the axis
+  add(t0, 0.112, 0.0, 0.072);              // bed grain 12 mm off: within 13 mm, the highest
+  add(t0, 0.114, 0.0, 0.090);              // higher, but 14 mm off: ignored
+  add(t0, 0.100, 0.0, 0.085, 0, 0, 0, 2);  // projectile grain on the axis: ignored
+  Snapshot later = empty_box(0.0, 8000);
+  std::vector<Snapshot> series{later, t0};
+
+  std::string note;
+  const ImpactAxis axis = ejecta::resolve_axis(series, {}, &note);
+  EXPECT_DOUBLE_EQ(axis.x, 0.1);
+  EXPECT_DOUBLE_EQ(axis.y, 0.0);
+  EXPECT_DOUBLE_EQ(axis.z0, 0.072);
+  EXPECT_NE(note.find("step 0"), std::string::npos);
+
+  // A given axis moves the search: about (0.114, 0) the 90 mm grain is the highest.
+  ParticleAnalysisOptions given;
+  given.axis_mm = std::array<double, 2>{114.0, 0.0};
+  EXPECT_DOUBLE_EQ(ejecta::resolve_axis(series, given).z0, 0.090);
+
+  // Without a step-0 snapshot z_0 must be given.
+  std::vector<Snapshot> no_t0{later};
+  EXPECT_NE(input_error([&] { ejecta::resolve_axis(no_t0, {}); }).find("--bed-height-mm"),
+            std::string::npos);
+  ParticleAnalysisOptions bed;
+  bed.bed_height_mm = 71.5;
+  EXPECT_DOUBLE_EQ(ejecta::resolve_axis(no_t0, bed).z0, 0.0715);
+  EXPECT_DOUBLE_EQ(ejecta::resolve_axis(no_t0, bed).x, 0.0);  // that box's centre
+}
+
+TEST(ParticleVelocity, RadialIsSphericalAboutTheImpactPoint) {
+  // A grain on the 45 deg line from c moving straight away from it at 10 m/s: v_r = 10, not the
+  // horizontal 10 cos 45 = 7.07.
+  Snapshot s = empty_box();
+  const ImpactAxis c{0.0, 0.0, 0.07};
+  const double d = 0.03, v = 10.0;
+  add(s, d, 0.0, c.z0 + d, v / std::sqrt(2.0), 0.0, v / std::sqrt(2.0));
+  const auto r = ejecta::analyse_particles(s, c);
+  ASSERT_TRUE(r.mean_vr);
+  EXPECT_NEAR(*r.mean_vr, 10.0, 1e-12);
+  EXPECT_NEAR(*r.mean_va_abs, 0.0, 1e-12);
+}
+
+TEST(ParticleVelocity, AzimuthalIsAlongPhiHatAndAveragedInAbsoluteValue) {
+  Snapshot s = empty_box();
+  const ImpactAxis c{0.0, 0.0, 0.1};
+  const double d = 0.03;
+  add(s, d, 0.0, 0.1, 0.0, 3.0, 0.0);   // phi = 0, phi_hat = +y: v_a = +3
+  add(s, 0.0, d, 0.1, -3.0, 0.0, 0.0);  // phi = pi/2, phi_hat = -x: v_a = +3
+  add(s, -d, 0.0, 0.1, 0.0, 3.0, 0.0);  // phi = pi, phi_hat = -y: v_a = -3
+  const auto r = ejecta::analyse_particles(s, c);
+  EXPECT_NEAR(*r.mean_va, 1.0, 1e-12);
+  EXPECT_NEAR(*r.mean_va_abs, 3.0, 1e-12);
+  EXPECT_NEAR(*r.mean_vr, 0.0, 1e-12);
+  EXPECT_FALSE(r.va_over_vr);  // no outward motion: no ratio, not Infinity
+}
+
+TEST(ParticleVelocity, RatioAndItsErrorFromTheMeansStandardErrors) {
+  Snapshot s = empty_box();
+  const ImpactAxis c{0.0, 0.0, 0.1};
+  add(s, 0.03, 0.0, 0.1, 10.0, 1.0, 0.0);  // v_r = 10, v_a = +1
+  add(s, 0.0, 0.03, 0.1, 3.0, 30.0, 0.0);  // v_r = 30, v_a = -3
+  const auto r = ejecta::analyse_particles(s, c);
+  // mean |v_a| = 2 +- 1, mean v_r = 20 +- 10: ratio 0.1 +- 0.1 sqrt(0.5^2 + 0.5^2).
+  EXPECT_NEAR(*r.mean_va_abs_err, 1.0, 1e-12);
+  EXPECT_NEAR(*r.mean_vr_err, 10.0, 1e-12);
+  EXPECT_NEAR(*r.va_over_vr, 0.1, 1e-12);
+  EXPECT_NEAR(*r.va_over_vr_err, 0.1 * std::sqrt(0.5), 1e-12);
+}
+
+TEST(ParticleTime, FromStepTimesDtAndCraterTime) {
+  Snapshot s = empty_box(0.0, 8000);
+  ParticleAnalysisOptions o;
+  EXPECT_FALSE(ejecta::analyse_particles(s, {}, o).t_ms);
+  EXPECT_FALSE(ejecta::analyse_particles(s, {}, o).t_over_tau);
+  o.dt_s = 5e-6;
+  const auto r = ejecta::analyse_particles(s, {}, o);
+  EXPECT_NEAR(*r.t_ms, 40.0, 1e-9);
+  EXPECT_NEAR(*r.t_over_tau, 0.040 / std::sqrt(0.155 / 9.81), 1e-9);  // D_c default 155 mm
+  o.crater_diameter_mm = 200.0;
+  EXPECT_NEAR(*ejecta::analyse_particles(s, {}, o).t_over_tau, 0.040 / std::sqrt(0.2 / 9.81), 1e-9);
+}
+
+TEST(ParticleStatus, SparseBelowOneParticlePerBox) {
+  // 511 grains in the band, all in 8 tight clusters (a strong signal), plus 2000 below it.
+  auto make = [](int in_band) {
+    Snapshot s = empty_box();
+    for (int i = 0; i < in_band; ++i) {
+      const double phi = 2 * kPi * (i % 8) / 8 + 1e-4 * (i / 8);
+      add(s, 0.05 * std::cos(phi), 0.05 * std::sin(phi), 0.1);
+    }
+    for (int i = 0; i < 2000; ++i) add(s, 0.05, 0.0, 0.05);
+    return s;
+  };
+  const auto sparse = ejecta::analyse_particles(make(511), ImpactAxis{0, 0, 0.07});
+  EXPECT_EQ(sparse.particles, 511);
+  EXPECT_EQ(sparse.status, "sparse");
+  EXPECT_FALSE(sparse.theta_rad);
+  EXPECT_FALSE(sparse.theta_err_rad);
+  // One more grain and the same clusters pass both tests.
+  const auto full = ejecta::analyse_particles(make(512), ImpactAxis{0, 0, 0.07});
+  EXPECT_EQ(full.particles, 512);
+  EXPECT_GT(*full.significance, 5.0);
+  EXPECT_NE(full.status, "sparse");
+}
+
+TEST(ParticleStatus, UniformParticlesSitOnThePoissonFloorAndAreSparse) {
+  // N uniform random grains: every P_n (0 < n < bins/2) has mean N, the floor. The mean over the
+  // 255 harmonics has standard error N / sqrt(255) (6%); we allow 4 of them. The significance is
+  // then ~ N(0, 1): |z| < 4 and the status "sparse" although N >> 512.
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<double> u(-kPi, kPi);
+  Snapshot s = empty_box();
+  const int n = 20000;
+  for (int i = 0; i < n; ++i) {
+    const double phi = u(rng);
+    add(s, 0.05 * std::cos(phi), 0.05 * std::sin(phi), 0.1);
+  }
+  const auto r = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07});
+  EXPECT_EQ(r.particles, n);
+  EXPECT_EQ(r.poisson_floor, n);
+  double mean = 0.0;
+  for (int k = 1; k < 256; ++k) mean += r.power[k] / 255.0;
+  EXPECT_NEAR(mean / n, 1.0, 4.0 / std::sqrt(255.0));
+  ASSERT_TRUE(r.significance);
+  EXPECT_LT(std::fabs(*r.significance), 4.0);
+  EXPECT_EQ(r.status, "sparse");
+  EXPECT_FALSE(r.theta_rad);
+}
+
+// ---------------------------------------------------------------------------------------------
+// theta_c from a known azimuthal density
+
+namespace {
+
+// Density f(phi) = (1 + sum_n a_n cos(n phi + psi_n)) / 2 pi, n = 1 .. 200, with
+// a_n = a0 exp(-B k_n^2 / 2), k_n = n / 2 pi, so that the counts' power is
+// N^2 a_n^2 / 4 sinc^2(pi n / bins) = (N^2 a0^2 / 4) exp(-B k^2) sinc^2: a Gaussian with
+// B = theta_c^2, times the boxes' smoothing. a0 = 0.03 keeps f > 0 (asserted): the modulation's
+// rms is a0 sqrt(sum exp(-B k^2) / 2) ~ 0.2. Phases from a fixed mt19937 seed.
+struct Density {
+  double theta_c, a0;
+  std::vector<double> a, psi;
+  Density(double theta, double amplitude, unsigned seed) : theta_c(theta), a0(amplitude) {
+    std::mt19937 rng(seed);
+    a.resize(201);
+    psi.resize(201);
+    for (int n = 1; n <= 200; ++n) {
+      const double k = n / (2 * kPi);
+      a[n] = a0 * std::exp(-theta_c * theta_c * k * k / 2);
+      psi[n] = 2 * kPi * (rng() / 4294967296.0);
+    }
+  }
+  // The probability of [-pi, phi).
+  double cdf(double phi) const {
+    double c = (phi + kPi) / (2 * kPi);
+    for (int n = 1; n <= 200; ++n) {
+      c += a[n] / (2 * kPi * n) * (std::sin(n * phi + psi[n]) - std::sin(-n * kPi + psi[n]));
+    }
+    return c;
+  }
+};
+
+// Grains at radius 50 mm, height 100 mm, at azimuths phi.
+Snapshot ring(const std::vector<double>& phis) {
+  Snapshot s = empty_box();
+  for (double phi : phis) add(s, 0.05 * std::cos(phi), 0.05 * std::sin(phi), 0.1);
+  return s;
+}
+
+// The fitted theta_c of a noise-free power (N^2 a0^2 / 4) exp(-B k^2) [sinc^2] over n = 10..80.
+double expected_theta(const Density& f, double n_particles, bool smoothed, int bins = 512) {
+  std::vector<double> k, p;
+  for (int n = 10; n <= 80; ++n) {
+    const double u = kPi * n / bins, s = std::sin(u) / u;
+    k.push_back(n / (2 * kPi));
+    p.push_back(n_particles * n_particles * f.a[n] * f.a[n] / 4 * (smoothed ? s * s : 1.0));
+  }
+  return ejecta::fit_gaussian(k, p).lambda;
+}
+
+}  // namespace
+
+TEST(ParticleTheta, RecoveredFromExactBoxCounts) {
+  // Each box j holds round(N * integral of f over it) grains at random azimuths within the box:
+  // the counts are the density's box integrals up to rounding. Rounding is white noise of power
+  // w ~ bins / 12 ~ 43; with a signal S >= 3e7 over the fit band (N = 512000) it moves each P_n by
+  // the cross term, sqrt(2 S w) / S ~ 0.16%, hence theta_c by ~0.06% (the fit's reported error).
+  // Tolerances: 0.3% against the noise-free prediction, 0.5% against the truth.
+  const Density f(0.06, 0.03, 7);
+  const int bins = 512, per_box = 1000;
+  const double n_total = static_cast<double>(bins) * per_box;
+  std::mt19937_64 rng(1);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::vector<double> phis;
+  double total = 0.0;
+  for (int j = 0; j < bins; ++j) {
+    const double lo = -kPi + 2 * kPi * j / bins, hi = -kPi + 2 * kPi * (j + 1) / bins;
+    const double p = f.cdf(hi) - f.cdf(lo);
+    ASSERT_GT(p, 0.0);
+    const int count = static_cast<int>(std::lround(n_total * p));
+    for (int i = 0; i < count; ++i) phis.push_back(lo + (hi - lo) * (0.02 + 0.96 * u(rng)));
+    total += p;
+  }
+  ASSERT_NEAR(total, 1.0, 1e-12);
+  const Snapshot s = ring(phis);
+
+  // The paper's default: the power as it is, so the boxes' smoothing (sinc^2, ~ +5e-4 rad^2 on B)
+  // is in the answer: theta_c comes out ~7% high, exactly as the smoothed Gaussian predicts.
+  const auto plain = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07});
+  ASSERT_EQ(plain.status, "ok") << plain.message;
+  const double smoothed = expected_theta(f, static_cast<double>(phis.size()), true);
+  EXPECT_NEAR(*plain.theta_rad / smoothed, 1.0, 0.003);
+  EXPECT_GT(*plain.theta_rad / 0.06, 1.03);
+
+  // With the box-size correction the true theta_c comes back.
+  ParticleAnalysisOptions corrected;
+  corrected.box_size_correction = true;
+  const auto fixed = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07}, corrected);
+  ASSERT_EQ(fixed.status, "ok") << fixed.message;
+  EXPECT_NEAR(*fixed.theta_rad / 0.06, 1.0, 0.005);
+  EXPECT_NEAR(*fixed.theta_rad / expected_theta(f, static_cast<double>(phis.size()), false), 1.0,
+              0.003);
+  EXPECT_LT(*fixed.theta_err_rad, 0.003 * 0.06);
+}
+
+TEST(ParticleTheta, RecoveredFromPoissonSampledGrains) {
+  // 1e6 grains drawn independently from f (inverse CDF on a 2^16-cell table): the counts carry
+  // Poisson noise, P_n = S_n + noise of mean N (the floor) and rms ~ sqrt(2 S_n N). With
+  // N = 1e6 and a0 = 0.03, S_n / N = N a0^2 / 4 exp(-B k^2) is 120-225 over the fit band, so each
+  // P_n scatters by 9-13% and theta_c by ~4% (the fit's own error estimate). With the floor
+  // subtracted and the box correction, E[P_n] is the exact Gaussian: theta_c must lie within
+  // 3 reported standard errors of the truth, and that error must be below 6% so that the check
+  // has teeth.
+  const Density f(0.06, 0.03, 11);
+  const int cells = 1 << 16;
+  std::vector<double> table(cells + 1);
+  for (int i = 0; i <= cells; ++i) table[i] = f.cdf(-kPi + 2 * kPi * i / cells);
+  for (int i = 0; i < cells; ++i) ASSERT_GT(table[i + 1], table[i]);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const int n = 1000000;
+  std::vector<double> phis(n);
+  for (int i = 0; i < n; ++i) {
+    const double q = table[0] + u(rng) * (table[cells] - table[0]);
+    const auto it = std::upper_bound(table.begin(), table.end(), q);
+    const int cell = std::clamp(static_cast<int>(it - table.begin()) - 1, 0, cells - 1);
+    const double t = (q - table[cell]) / (table[cell + 1] - table[cell]);
+    phis[i] = -kPi + 2 * kPi * (cell + t) / cells;
+  }
+  const Snapshot s = ring(phis);
+  ParticleAnalysisOptions o;
+  o.subtract_poisson_floor = true;
+  o.box_size_correction = true;
+  const auto r = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07}, o);
+  ASSERT_EQ(r.status, "ok") << r.message;
+  EXPECT_GT(*r.significance, 100.0);
+  ASSERT_TRUE(r.theta_err_rad);
+  EXPECT_LT(*r.theta_err_rad / 0.06, 0.06);
+  EXPECT_NEAR(*r.theta_rad, 0.06, 3.0 * *r.theta_err_rad)
+      << "theta " << *r.theta_rad << " +- " << *r.theta_err_rad;
+}
+
+// ---------------------------------------------------------------------------------------------
+// The real LIGGGHTS run: the README's band counts, all sparse
+
+TEST(ParticleSeries, RealDumpsGiveTheReadmeCountsAndSparse) {
+  if (!fs::exists(real_dump(0))) GTEST_SKIP() << "no " << real_dump(0);
+  std::vector<Snapshot> snaps;
+  for (int step : {16000, 8000, 0, 12000}) {
+    for (auto& s : ejecta::read_dump(real_dump(step))) snaps.push_back(std::move(s));
+  }
+  ParticleAnalysisOptions o;
+  o.dt_s = 5e-6;
+  const auto series = ejecta::analyse_series(snaps, o);
+  // z_0: the highest bed grain within 13 mm of the box centre at step 0 (checked by awk: 71.11 mm).
+  EXPECT_NEAR(series.axis.z0, 0.07111, 1e-12);
+  EXPECT_EQ(series.axis.x, 0.0);
+  ASSERT_EQ(series.times.size(), 4u);
+  const std::int64_t steps[] = {0, 8000, 12000, 16000};
+  const int counts[] = {36, 51, 62, 44};  // README: 51, 62, 44 at 40, 60, 80 ms
+  for (int i = 0; i < 4; ++i) {
+    const auto& t = series.times[i];
+    EXPECT_EQ(t.step, steps[i]);
+    EXPECT_NEAR(*t.t_ms, steps[i] * 5e-3, 1e-9);
+    EXPECT_EQ(t.particles, counts[i]) << "step " << t.step;
+    EXPECT_EQ(t.status, "sparse");
+    EXPECT_FALSE(t.theta_rad);
+  }
+  // The rising curtain moves outward: a positive ratio with an error.
+  EXPECT_GT(*series.times[1].va_over_vr, 0.0);
+  EXPECT_TRUE(series.times[1].va_over_vr_err);
+}
+
+TEST(ParticleOptions, ValidateRejectsNonsense) {
+  ParticleAnalysisOptions o;
+  EXPECT_NO_THROW(ejecta::validate(o));
+  o.bins = 100;  // fit band 10..80 reaches past bins / 2 - 1 = 49
+  EXPECT_NE(input_error([&] { ejecta::validate(o); }).find("fit band"), std::string::npos);
+  o = {};
+  o.band_lo_mm = 120;
+  o.band_hi_mm = 83;
+  EXPECT_THROW(ejecta::validate(o), InputError);
+  o = {};
+  o.dt_s = -1.0;
+  EXPECT_THROW(ejecta::validate(o), InputError);
+  o = {};
+  o.bins = 511;
+  EXPECT_THROW(ejecta::validate(o), InputError);
+}
