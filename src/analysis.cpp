@@ -22,7 +22,7 @@ enum class FrameUse { Used, Limb, NoSilhouette, BadPixels, Degenerate };
 // Running state of one line over the current window.
 struct LineWindow {
   SpectrumAverager spectra;
-  double r_sum = 0.0, radius_sum = 0.0, ds_sum = 0.0, mm_per_px_sum = 0.0;
+  double r_sum = 0.0, radius_sum = 0.0, ds_sum = 0.0, blur_gain_sum = 0.0;
   int frames = 0, used = 0, flat = 0;
   int limb = 0, no_silhouette = 0, bad_pixels = 0, degenerate = 0;
   std::string last_reason;
@@ -125,7 +125,7 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   lw.r_sum += arc.mean_r_mm;
   lw.radius_sum += cone.radius_mm;
   lw.ds_sum += ds;
-  lw.mm_per_px_sum += (s.back() - s.front()) / cv::norm(line.to_px - line.from_px);
+  if (opt.psf_sigma_px > 0.0) lw.blur_gain_sum += arc_blur_gain(camera, cone, samples, axis_px);
   if (opt.keep_diagnostics) {
     lw.diagnostics.profiles.push_back(profile);
     lw.diagnostics.frame_times_ms.push_back(t_ms);
@@ -177,11 +177,12 @@ WindowResult finish_window(const Shot& shot, LineWindow& lw, double tau_ms) {
   w.B_mm2 = fit.B;
   w.B_err_mm2 = fit.sigma_B;
 
-  // Blur adds 4 pi^2 sigma_psf^2 to B (METHOD.md 3); sigma_psf in mm of arc on the curtain.
+  // Blur adds 4 pi^2 sigma_psf^2 to B (METHOD.md 3), sigma_psf in mm of arc on the curtain: the
+  // image-plane PSF mapped through the local geometry in both image directions (arc_blur_gain).
   double b = fit.B;
   if (opt.psf_sigma_px > 0.0) {
-    const double sigma_mm = opt.psf_sigma_px * lw.mm_per_px_sum / lw.used;
-    b -= 4.0 * M_PI * M_PI * sigma_mm * sigma_mm;
+    const double sigma2_mm = opt.psf_sigma_px * opt.psf_sigma_px * lw.blur_gain_sum / lw.used;
+    b -= 4.0 * M_PI * M_PI * sigma2_mm;
     if (!(b > 0.0)) return fail("unresolved", "the blur correction exceeds the fitted B");
   }
   const double lambda = std::sqrt(b);

@@ -171,6 +171,32 @@ ArcMapping map_to_arc(const Camera& camera, const Cone& cone, std::span<const cv
   return m;
 }
 
+double arc_blur_gain(const Camera& camera, const Cone& cone, std::span<const cv::Point2d> samples,
+                     std::optional<double> axis_px_x) {
+  Camera cam = camera;
+  if (axis_px_x && cam.projection == Projection::Orthographic) cam.impact_px.x = *axis_px_x;
+  constexpr double h = 0.5;  // px: central differences over one pixel
+  auto phi_at = [&](cv::Point2d px) -> std::optional<double> {
+    auto p = intersect_front_sheet(pixel_ray(cam, px), cone);
+    if (!p) return std::nullopt;
+    return azimuth(*p);
+  };
+  auto wrap = [](double d) { return d > M_PI ? d - 2 * M_PI : d < -M_PI ? d + 2 * M_PI : d; };
+  double sum = 0.0;
+  int count = 0;
+  for (const auto& px : samples) {
+    auto centre = intersect_front_sheet(pixel_ray(cam, px), cone);
+    auto ul = phi_at({px.x - h, px.y}), ur = phi_at({px.x + h, px.y});
+    auto vu = phi_at({px.x, px.y - h}), vd = phi_at({px.x, px.y + h});
+    if (!centre || !ul || !ur || !vu || !vd) continue;
+    const double rho = std::hypot((*centre)[0], (*centre)[1]);
+    const double du = wrap(*ur - *ul) / (2 * h), dv = wrap(*vd - *vu) / (2 * h);
+    sum += rho * rho * (du * du + dv * dv);
+    ++count;
+  }
+  return count > 0 ? sum / count : 0.0;
+}
+
 Silhouette measure_silhouette(const cv::Mat& grey, double row, const SilhouetteOptions& options) {
   Silhouette s;
   if (grey.empty() || grey.type() != CV_32FC1) {

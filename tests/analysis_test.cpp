@@ -8,27 +8,13 @@
 #include <random>
 
 #include "ejecta/error.hpp"
+#include "ejecta/memory_frames.hpp"
 
 using namespace ejecta;
 
 namespace {
 
-class MemorySource : public FrameSource {
- public:
-  explicit MemorySource(std::vector<cv::Mat> frames) : frames_(std::move(frames)) {
-    info_.frames = frames_.size();
-    info_.width = frames_.empty() ? 0 : frames_[0].cols;
-    info_.height = frames_.empty() ? 0 : frames_[0].rows;
-    info_.format = "memory";
-  }
-  const FrameInfo& info() const override { return info_; }
-  cv::Mat read(std::size_t i) override { return frames_.at(i); }
-  std::string frame_name(std::size_t i) const override { return "mem" + std::to_string(i); }
-
- private:
-  std::vector<cv::Mat> frames_;
-  FrameInfo info_;
-};
+using MemorySource = MemoryFrames;
 
 // The paper's geometry: 1.27 mm/px, a 128-sample line 80 px above the impact point.
 Shot paper_shot() {

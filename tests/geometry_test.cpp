@@ -191,3 +191,24 @@ TEST(RadiusFromSilhouette, PerspectiveTangentRaysGiveR) {
   EXPECT_NEAR(radius_from_silhouette(cam, s, pr->y, h, M_PI / 4), R, 1e-4);
   EXPECT_NEAR(line_reference_height_mm(cam, {cam.principal_px.x, pr->y}), h, 1e-9);
 }
+
+TEST(ArcBlurGain, OrthographicMatchesClosedForm) {
+  // gain = mm^2 mean_j (1 / cos^2 phi_j + tan^2 phi_j tan^2 alpha) for a horizontal line.
+  const Camera cam = ortho();
+  const double R = 140.0, alpha = M_PI / 4;
+  Cone cone{R, row_height_mm(cam, 150.0), alpha};
+  auto samples = line_samples({136.0, 150.0}, {263.0, 150.0}, 128);
+  double expected = 0.0;
+  for (const auto& p : samples) {
+    const double phi = std::asin((p.x - 200.0) * 1.27 / R);
+    expected += 1.0 / std::pow(std::cos(phi), 2) + std::pow(std::tan(phi) * std::tan(alpha), 2);
+  }
+  expected *= 1.27 * 1.27 / samples.size();
+  EXPECT_NEAR(arc_blur_gain(cam, cone, samples), expected, 2e-3 * expected);
+  // Vertical blur does not move a point on a cylinder (alpha = 0) to another azimuth.
+  Cone cylinder{R, 0.0, 0.0};
+  double flat = 0.0;
+  for (const auto& p : samples) flat += 1.0 / (1.0 - std::pow((p.x - 200.0) * 1.27 / R, 2));
+  flat *= 1.27 * 1.27 / samples.size();
+  EXPECT_NEAR(arc_blur_gain(cam, cylinder, samples), flat, 2e-3 * flat);
+}

@@ -91,6 +91,16 @@ struct ArcMapping {
 ArcMapping map_to_arc(const Camera& camera, const Cone& cone, std::span<const cv::Point2d> samples,
                       const ArcOptions& options = {}, std::optional<double> axis_px_x = std::nullopt);
 
+// How an isotropic image blur of 1 px maps onto arc length along the line: the mean over the
+// samples of |grad_px s|^2 = rho^2 (phi_u^2 + phi_v^2) in mm^2 per px^2, phi the azimuth on the
+// front sheet of pixel (u, v). A blur of sigma px then damps the power like a Gaussian of variance
+// sigma^2 times this gain along s. Both image directions count: on a cone, a vertical offset moves
+// a point to another height where the same column sits at another azimuth (orthographic:
+// gain = mm_per_px^2 (1 / cos^2 phi + tan^2 phi tan^2 alpha)). Samples whose shifted rays miss
+// the curtain are skipped; 0 when none is usable.
+double arc_blur_gain(const Camera& camera, const Cone& cone, std::span<const cv::Point2d> samples,
+                     std::optional<double> axis_px_x = std::nullopt);
+
 // Evenly spaced sample positions from `from` to `to`, both included (n >= 2).
 std::vector<cv::Point2d> line_samples(cv::Point2d from, cv::Point2d to, int n);
 
