@@ -1,0 +1,843 @@
+// Batch re-analysis: manifest -> planned shots -> worker threads -> DIR/<shot>/ + summaries.
+//
+// Each shot goes through the same functions as `ejecta analyse` (parse_shot, analyse_shot,
+// write_results); only the bookkeeping around them is here: the manifest, the resume fingerprint,
+// failure isolation, the summary statistics and the merge of shards.
+#include "ejecta/batch.hpp"
+
+#include <fnmatch.h>
+
+#include <algorithm>
+#include <atomic>
+#include <charconv>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <fstream>
+#include <mutex>
+#include <set>
+#include <sstream>
+#include <system_error>
+#include <thread>
+
+#include <toml++/toml.h>
+
+#include "ejecta/analysis.hpp"
+#include "ejecta/error.hpp"
+#include "ejecta/frames.hpp"
+#include "ejecta/io.hpp"
+
+namespace ejecta {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+std::string one_line(std::string text) {
+  for (char& c : text) {
+    if (c == '\n' || c == '\r') c = ' ';
+  }
+  return text;
+}
+
+toml::table parse_toml(const std::string& text, const std::string& origin) {
+  try {
+    return toml::parse(text, origin);
+  } catch (const toml::parse_error& e) {
+    const auto& begin = e.source().begin;
+    throw InputError(one_line(origin + ":" + std::to_string(begin.line) + ":" +
+                              std::to_string(begin.column) + ": TOML syntax error: " +
+                              std::string(e.description())));
+  }
+}
+
+std::string toml_text(const toml::table& table) {
+  std::ostringstream out;
+  out << toml::toml_formatter(table);
+  return out.str() + "\n";
+}
+
+// Tables merge key by key; everything else (values, arrays, arrays of tables) replaces.
+void merge_into(toml::table& base, const toml::table& over) {
+  for (const auto& [key, node] : over) {
+    toml::node* mine = base.get(key);
+    if (mine && mine->is_table() && node.is_table()) {
+      merge_into(*mine->as_table(), *node.as_table());
+    } else {
+      base.insert_or_assign(key, node);
+    }
+  }
+}
+
+std::string read_text(const fs::path& file) {
+  std::error_code ec;
+  if (fs::is_directory(file, ec)) {
+    throw InputError(file.string() + ": is a directory (expected a file)");
+  }
+  std::ifstream in(file, std::ios::binary);
+  if (!in) {
+    throw InputError(file.string() + ": cannot read (" +
+                     (fs::exists(file, ec) ? "permission denied" : "no such file") + ")");
+  }
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) throw InputError(file.string() + ": cannot read");
+  return text.str();
+}
+
+bool has_wildcard(const std::string& s) { return s.find_first_of("*?[") != std::string::npos; }
+
+void glob_walk(const fs::path& dir, const std::vector<std::string>& parts, std::size_t i,
+               std::set<fs::path>& found) {
+  std::error_code ec;
+  if (i == parts.size()) {
+    if (fs::is_regular_file(dir, ec)) found.insert(dir.lexically_normal());
+    return;
+  }
+  const std::string& part = parts[i];
+  if (part == "**") {
+    glob_walk(dir, parts, i + 1, found);  // zero folders
+    for (fs::directory_iterator it(dir, fs::directory_options::skip_permission_denied, ec), end;
+         !ec && it != end; it.increment(ec)) {
+      const std::string name = it->path().filename().string();
+      if (!name.empty() && name[0] != '.' && it->is_directory(ec)) glob_walk(it->path(), parts, i, found);
+    }
+    return;
+  }
+  if (!has_wildcard(part)) {
+    glob_walk(dir / part, parts, i + 1, found);
+    return;
+  }
+  for (fs::directory_iterator it(dir, fs::directory_options::skip_permission_denied, ec), end;
+       !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (::fnmatch(part.c_str(), name.c_str(), FNM_PERIOD) == 0) {
+      glob_walk(it->path(), parts, i + 1, found);
+    }
+  }
+}
+
+// FNV-1a, 64 bit: a change detector for resume, not a cryptographic hash.
+struct Fnv1a {
+  std::uint64_t h = 14695981039346656037ull;
+  void add(const void* data, std::size_t n) {
+    const auto* p = static_cast<const unsigned char*>(data);
+    for (std::size_t i = 0; i < n; ++i) {
+      h ^= p[i];
+      h *= 1099511628211ull;
+    }
+  }
+  void add(const std::string& s) {
+    add(s.data(), s.size());
+    add("\0", 1);  // separator: ("ab", "c") differs from ("a", "bc")
+  }
+  void add(std::uint64_t v) { add(&v, sizeof v); }
+  std::string hex() const {
+    char buf[17];
+    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+    return buf;
+  }
+};
+
+void add_file_stat(Fnv1a& hash, const fs::path& file) {
+  std::error_code ec;
+  const auto size = fs::file_size(file, ec);
+  if (ec) throw InputError(file.string() + ": cannot read its size (" + ec.message() + ")");
+  const auto mtime = fs::last_write_time(file, ec);
+  if (ec) throw InputError(file.string() + ": cannot read its time (" + ec.message() + ")");
+  hash.add(file.filename().string());
+  hash.add(static_cast<std::uint64_t>(size));
+  hash.add(static_cast<std::uint64_t>(mtime.time_since_epoch().count()));
+}
+
+// Shortest text that reads back as the same double (the summaries are compared exactly).
+std::string number_text(double v) {
+  char buf[64];
+  auto res = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, res.ptr);
+}
+
+std::string csv_number(const std::optional<double>& v) {
+  return v && std::isfinite(*v) ? number_text(*v) : std::string();
+}
+
+std::string csv_field(const std::string& s) {
+  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"') out += '"';
+    out += c;
+  }
+  return out + "\"";
+}
+
+json optional_json(const std::optional<double>& v) {
+  return v && std::isfinite(*v) ? json(*v) : json(nullptr);
+}
+
+std::optional<double> json_number(const json& j, const char* key) {
+  auto it = j.find(key);
+  if (it == j.end() || !it->is_number()) return std::nullopt;
+  const double v = it->get<double>();
+  return std::isfinite(v) ? std::optional<double>(v) : std::nullopt;
+}
+
+const char* status_name(BatchShot::Status s) {
+  switch (s) {
+    case BatchShot::Status::Analysed: return "analysed";
+    case BatchShot::Status::Skipped: return "skipped";
+    case BatchShot::Status::Failed: return "failed";
+  }
+  return "?";
+}
+
+// Everything write_results (and this file) puts in a shot's folder; removed when a shot fails so
+// no earlier run's numbers are mistaken for this run's. inputs.json first: the "complete" mark.
+void remove_shot_results(const fs::path& dir) {
+  std::error_code ec;
+  for (const char* name : {"inputs.json", "results.json", "results.csv", "diagnostics.json"}) {
+    fs::remove(dir / name, ec);
+  }
+  fs::remove(dir, ec);  // only when empty (fs::remove does not remove a non-empty folder)
+}
+
+// A shot as planned: parsed (or failed to parse), with the text its fingerprint is made of.
+struct Planned {
+  std::string name;
+  BatchEntry entry;
+  std::string config_text;
+  std::optional<Shot> shot;
+  std::string error;  // when the shot could not be parsed
+  std::vector<std::string> warnings;
+};
+
+Planned plan_shot(const BatchEntry& entry) {
+  Planned p;
+  p.entry = entry;
+  p.name = entry.shot_toml.parent_path().filename().string();  // parse_shot's default name
+  const std::string origin = entry.shot_toml.string();
+  try {
+    p.config_text = read_text(entry.shot_toml);
+    const std::string merged =
+        merge_toml(p.config_text, entry.overrides, origin, entry.origin + " override");
+    if (!entry.overrides.empty()) {
+      // The name as the overrides leave it, for the failure record if parse_shot throws.
+      toml::table root = toml::parse(merged, origin);
+      if (auto n = root["name"].value<std::string>()) p.name = *n;
+    }
+    try {
+      p.shot = parse_shot(merged, entry.shot_toml, &p.warnings);
+    } catch (const InputError& e) {
+      if (entry.overrides.empty()) throw;
+      throw InputError(std::string(e.what()) + " (with the overrides of " + entry.origin + ")");
+    }
+    p.name = p.shot->name;
+  } catch (const InputError& e) {
+    p.error = e.what();
+  } catch (const toml::parse_error& e) {
+    p.error = one_line(origin + ": " + std::string(e.description()));
+  }
+  return p;
+}
+
+void write_failures_csv(const fs::path& out, const std::vector<BatchFailure>& failures) {
+  std::string csv = "shot,file,reason\n";
+  for (const BatchFailure& f : failures) {
+    csv += csv_field(f.shot) + "," + csv_field(f.file) + "," + csv_field(f.reason) + "\n";
+  }
+  write_file_atomic(out / "failures.csv", csv);
+}
+
+void write_summaries(const fs::path& out, const BatchResult& result, const TauRange& range) {
+  json j = summary_json(result.summary, range);
+  json shots = json::array();
+  for (const BatchShot& s : result.shots) {
+    shots.push_back({{"name", s.name}, {"shot_toml", s.shot_toml.string()},
+                     {"status", status_name(s.status)}});
+  }
+  json failures = json::array();
+  for (const BatchFailure& f : result.failures) {
+    failures.push_back({{"shot", f.shot}, {"file", f.file}, {"reason", f.reason}});
+  }
+  j["shots"] = std::move(shots);
+  j["failures"] = std::move(failures);
+  write_file_atomic(out / "summary.csv", summary_csv(result.summary, range));
+  write_file_atomic(out / "summary.json", j.dump(2) + "\n");
+  write_failures_csv(out, result.failures);
+}
+
+void make_out_dir(const fs::path& out) {
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec || !fs::is_directory(out)) {
+    throw InputError(out.string() + ": cannot create the output folder (" +
+                     (ec ? ec.message() : std::string("not a directory")) + ")");
+  }
+}
+
+}  // namespace
+
+// -----------------------------------------------------------------------------------------------
+// Manifest
+
+std::string merge_toml(const std::string& base, const std::string& overrides,
+                       const std::string& base_origin, const std::string& overrides_origin) {
+  if (overrides.empty()) return base;  // byte for byte what `ejecta analyse` parses
+  toml::table root = parse_toml(base, base_origin);
+  const toml::table over = parse_toml(overrides, overrides_origin);
+  merge_into(root, over);
+  return toml_text(root);
+}
+
+std::vector<fs::path> glob_files(const std::string& pattern, const fs::path& base) {
+  const fs::path p(pattern);
+  fs::path start = p.is_absolute() ? p.root_path() : base;
+  std::vector<std::string> parts;
+  for (const fs::path& part : p.relative_path()) {
+    const std::string s = part.string();
+    if (!s.empty() && s != ".") parts.push_back(s);
+  }
+  std::set<fs::path> found;
+  glob_walk(start, parts, 0, found);
+  return {found.begin(), found.end()};
+}
+
+Manifest load_manifest(const fs::path& path) {
+  Manifest m;
+  m.path = path;
+  const std::string origin = path.string();
+  std::error_code ec;
+  if (fs::is_directory(path, ec)) {
+    std::vector<fs::path> files;
+    fs::recursive_directory_iterator it(path, fs::directory_options::skip_permission_denied, ec);
+    if (ec) throw InputError(origin + ": cannot read the folder (" + ec.message() + ")");
+    for (fs::recursive_directory_iterator end; it != end; it.increment(ec)) {
+      if (ec) throw InputError(origin + ": cannot read the folder (" + ec.message() + ")");
+      const std::string name = it->path().filename().string();
+      if (it->is_directory(ec)) {
+        if (!name.empty() && name[0] == '.') it.disable_recursion_pending();
+        continue;
+      }
+      if (name == "shot.toml" && it->is_regular_file(ec)) files.push_back(it->path());
+    }
+    if (files.empty()) throw InputError(origin + ": no shot.toml found in the folder");
+    std::sort(files.begin(), files.end());
+    for (const fs::path& f : files) {
+      m.entries.push_back({fs::absolute(f).lexically_normal(), "", origin});
+    }
+    return m;
+  }
+
+  const toml::table root = parse_toml(read_text(path), origin);
+  const fs::path base = fs::absolute(path).lexically_normal().parent_path();
+  for (const auto& [key, node] : root) {
+    if (key != "shots" && key != "override" && key != "shot") {
+      throw InputError(origin + ": " + std::string(key.str()) +
+                       ": unknown key (expected shots, [override], [[shot]])");
+    }
+  }
+  auto patterns_of = [&](const toml::node& node, const std::string& label) {
+    std::vector<std::string> patterns;
+    if (auto s = node.value_exact<std::string>()) {
+      patterns.push_back(*s);
+    } else if (const toml::array* a = node.as_array()) {
+      for (const toml::node& e : *a) {
+        auto s = e.value_exact<std::string>();
+        if (!s) throw InputError(origin + ": " + label + ": expected strings (paths or globs)");
+        patterns.push_back(*s);
+      }
+    } else {
+      throw InputError(origin + ": " + label + ": expected a string or an array of strings");
+    }
+    return patterns;
+  };
+  auto match = [&](const std::string& pattern, const std::string& label) {
+    if (pattern.empty()) throw InputError(origin + ": " + label + ": empty path");
+    std::vector<fs::path> files = glob_files(pattern, base);
+    if (files.empty()) {
+      throw InputError(origin + ": " + label + ": \"" + pattern + "\" matches no file");
+    }
+    for (fs::path& f : files) f = fs::absolute(f).lexically_normal();
+    return files;
+  };
+
+  toml::table global;
+  if (const toml::node* n = root.get("override")) {
+    if (!n->is_table()) throw InputError(origin + ": override: expected a table ([override])");
+    global = *n->as_table();
+  }
+  const std::string global_text = global.empty() ? "" : toml_text(global);
+
+  // [[shot]] entries first: a file they name is not run again by `shots`.
+  std::set<fs::path> with_entry;
+  std::vector<BatchEntry> entries;
+  if (const toml::node* n = root.get("shot")) {
+    const toml::array* a = n->as_array();
+    if (!a || !a->is_array_of_tables()) {
+      throw InputError(origin + ": shot: expected an array of tables ([[shot]])");
+    }
+    for (std::size_t i = 0; i < a->size(); ++i) {
+      const std::string label = "[[shot]] #" + std::to_string(i + 1);
+      const toml::table& t = *a->get(i)->as_table();
+      for (const auto& [key, node] : t) {
+        if (key != "path" && key != "override") {
+          throw InputError(origin + ": " + label + " " + std::string(key.str()) +
+                           ": unknown key (expected path, override)");
+        }
+      }
+      const toml::node* pn = t.get("path");
+      if (!pn) throw InputError(origin + ": " + label + " path: missing");
+      toml::table over = global;
+      if (const toml::node* o = t.get("override")) {
+        if (!o->is_table()) throw InputError(origin + ": " + label + " override: expected a table");
+        merge_into(over, *o->as_table());
+      }
+      const std::string over_text = over.empty() ? "" : toml_text(over);
+      for (const std::string& pattern : patterns_of(*pn, label + " path")) {
+        for (const fs::path& f : match(pattern, label + " path")) {
+          with_entry.insert(f);
+          entries.push_back({f, over_text, origin + " " + label});
+        }
+      }
+    }
+  }
+  std::set<fs::path> listed;
+  if (const toml::node* n = root.get("shots")) {
+    for (const std::string& pattern : patterns_of(*n, "shots")) {
+      for (const fs::path& f : match(pattern, "shots")) {
+        if (with_entry.count(f) || !listed.insert(f).second) continue;
+        entries.push_back({f, global_text, origin});
+      }
+    }
+  }
+  if (entries.empty()) throw InputError(origin + ": no shots (give shots = [...] or [[shot]])");
+  m.entries = std::move(entries);
+  return m;
+}
+
+// -----------------------------------------------------------------------------------------------
+// Fingerprint
+
+json input_fingerprint(const std::string& config_text, const std::string& overrides,
+                       const fs::path& source) {
+  Fnv1a config;
+  config.add(config_text);
+  config.add(overrides);
+  Fnv1a frames;
+  std::uint64_t files = 0;
+  std::error_code ec;
+  if (fs::is_directory(source, ec)) {
+    for (const fs::path& f : list_image_files(source)) {
+      add_file_stat(frames, f);
+      ++files;
+    }
+    const fs::path times = source / "times.csv";
+    if (fs::exists(times, ec)) add_file_stat(frames, times);
+  } else if (fs::exists(source, ec)) {
+    add_file_stat(frames, source);
+    files = 1;
+  } else {
+    throw InputError(source.string() + ": no such file or folder (the shot's frames)");
+  }
+  return {{"config_fnv1a64", config.hex()},
+          {"frames_fnv1a64", frames.hex()},
+          {"frame_files", files},
+          {"source", source.string()}};
+}
+
+// -----------------------------------------------------------------------------------------------
+// Summary
+
+ThetaStats theta_statistics(const std::vector<double>& theta, const std::vector<double>& err) {
+  ThetaStats s;
+  double sum = 0.0;
+  std::vector<double> used;
+  double wsum = 0.0, wxsum = 0.0;
+  for (std::size_t i = 0; i < theta.size(); ++i) {
+    if (!std::isfinite(theta[i])) continue;
+    used.push_back(theta[i]);
+    sum += theta[i];
+    if (i < err.size() && std::isfinite(err[i]) && err[i] > 0.0) {
+      const double w = 1.0 / (err[i] * err[i]);
+      if (std::isfinite(w)) {
+        wsum += w;
+        wxsum += w * theta[i];
+        ++s.weighted_windows;
+      }
+    }
+  }
+  s.windows = static_cast<int>(used.size());
+  if (s.windows >= 1) s.mean_rad = sum / s.windows;
+  if (s.windows >= 2) {
+    double ss = 0.0;  // two-pass: no cancellation
+    for (double x : used) ss += (x - *s.mean_rad) * (x - *s.mean_rad);
+    s.sd_rad = std::sqrt(ss / (s.windows - 1));
+  }
+  if (s.weighted_windows >= 1 && wsum > 0.0 && std::isfinite(wsum)) {
+    s.weighted_mean_rad = wxsum / wsum;
+    s.weighted_err_rad = 1.0 / std::sqrt(wsum);
+  } else {
+    s.weighted_windows = 0;
+  }
+  return s;
+}
+
+std::vector<SummaryRow> summarise_results(const json& results, const TauRange& range) {
+  std::vector<SummaryRow> rows;
+  const std::string shot = results.value("shot", std::string());
+  std::map<std::string, std::string> metadata;
+  if (auto it = results.find("metadata"); it != results.end() && it->is_object()) {
+    for (const auto& [k, v] : it->items()) metadata[k] = v.is_string() ? v.get<std::string>() : v.dump();
+  }
+  auto lines = results.find("lines");
+  if (lines == results.end() || !lines->is_array()) return rows;
+  for (const json& line : *lines) {
+    SummaryRow row;
+    row.shot = shot;
+    row.line = line.value("name", std::string());
+    row.tau_ms = json_number(results, "tau_ms");
+    row.metadata = metadata;
+    std::vector<double> theta, err;
+    if (auto w = line.find("windows"); w != line.end() && w->is_array()) {
+      row.windows_total = static_cast<int>(w->size());
+      for (const json& win : *w) {
+        const auto t = json_number(win, "t_over_tau");
+        const auto th = json_number(win, "theta_rad");
+        if (win.value("status", std::string()) != "ok" || !t || !th) continue;
+        if (*t < range.lo || *t > range.hi) continue;
+        theta.push_back(*th);
+        err.push_back(json_number(win, "theta_err_rad").value_or(0.0));
+      }
+    }
+    row.stats = theta_statistics(theta, err);
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+std::string summary_csv(const std::vector<SummaryRow>& rows, const TauRange& range) {
+  std::set<std::string> keys;
+  for (const SummaryRow& r : rows) {
+    for (const auto& [k, v] : r.metadata) keys.insert(k);
+  }
+  std::string out =
+      "shot,line,tau_ms,t_over_tau_lo,t_over_tau_hi,windows_total,windows,theta_mean_rad,"
+      "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad";
+  for (const std::string& k : keys) {
+    out += ',';
+    out += csv_field(k);
+  }
+  out += "\n";
+  for (const SummaryRow& r : rows) {
+    const ThetaStats& s = r.stats;
+    out += csv_field(r.shot) + "," + csv_field(r.line) + "," + csv_number(r.tau_ms) + "," +
+           number_text(range.lo) + "," + number_text(range.hi) + "," +
+           std::to_string(r.windows_total) + "," + std::to_string(s.windows) + "," +
+           csv_number(s.mean_rad) + "," + csv_number(s.sd_rad) + "," +
+           std::to_string(s.weighted_windows) + "," + csv_number(s.weighted_mean_rad) + "," +
+           csv_number(s.weighted_err_rad);
+    for (const std::string& k : keys) {
+      auto it = r.metadata.find(k);
+      out += ',';
+      if (it != r.metadata.end()) out += csv_field(it->second);
+    }
+    out += "\n";
+  }
+  return out;
+}
+
+json summary_json(const std::vector<SummaryRow>& rows, const TauRange& range) {
+  json out;
+  out["t_over_tau_range"] = {range.lo, range.hi};
+  out["rows"] = json::array();
+  for (const SummaryRow& r : rows) {
+    const ThetaStats& s = r.stats;
+    json meta = json::object();
+    for (const auto& [k, v] : r.metadata) meta[k] = v;
+    out["rows"].push_back({{"shot", r.shot},
+                           {"line", r.line},
+                           {"tau_ms", optional_json(r.tau_ms)},
+                           {"windows_total", r.windows_total},
+                           {"windows", s.windows},
+                           {"theta_mean_rad", optional_json(s.mean_rad)},
+                           {"theta_sd_rad", optional_json(s.sd_rad)},
+                           {"weighted_windows", s.weighted_windows},
+                           {"theta_wmean_rad", optional_json(s.weighted_mean_rad)},
+                           {"theta_wmean_err_rad", optional_json(s.weighted_err_rad)},
+                           {"metadata", std::move(meta)}});
+  }
+  return out;
+}
+
+std::vector<SummaryRow> summary_rows_from_json(const json& summary, const std::string& origin,
+                                               TauRange* range) {
+  auto bad = [&](const std::string& what) { return InputError(origin + ": " + what); };
+  if (!summary.is_object()) throw bad("expected a JSON object");
+  auto r = summary.find("t_over_tau_range");
+  if (r == summary.end() || !r->is_array() || r->size() != 2 || !(*r)[0].is_number() ||
+      !(*r)[1].is_number()) {
+    throw bad("t_over_tau_range: expected [lo, hi]");
+  }
+  if (range) *range = {(*r)[0].get<double>(), (*r)[1].get<double>()};
+  auto rows_it = summary.find("rows");
+  if (rows_it == summary.end() || !rows_it->is_array()) throw bad("rows: expected an array");
+  std::vector<SummaryRow> rows;
+  for (const json& j : *rows_it) {
+    if (!j.is_object() || !j.contains("shot") || !j["shot"].is_string()) {
+      throw bad("rows: each row needs a \"shot\" string");
+    }
+    SummaryRow row;
+    row.shot = j["shot"].get<std::string>();
+    row.line = j.value("line", std::string());
+    row.tau_ms = json_number(j, "tau_ms");
+    row.windows_total = j.value("windows_total", 0);
+    row.stats.windows = j.value("windows", 0);
+    row.stats.mean_rad = json_number(j, "theta_mean_rad");
+    row.stats.sd_rad = json_number(j, "theta_sd_rad");
+    row.stats.weighted_windows = j.value("weighted_windows", 0);
+    row.stats.weighted_mean_rad = json_number(j, "theta_wmean_rad");
+    row.stats.weighted_err_rad = json_number(j, "theta_wmean_err_rad");
+    if (auto m = j.find("metadata"); m != j.end() && m->is_object()) {
+      for (const auto& [k, v] : m->items()) {
+        row.metadata[k] = v.is_string() ? v.get<std::string>() : v.dump();
+      }
+    }
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+std::string BatchResult::brief() const {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.1f", wall_s);
+  return "batch: " + std::to_string(shots.size()) + " shots: analysed " +
+         std::to_string(analysed) + ", skipped " + std::to_string(skipped) + ", failed " +
+         std::to_string(failed) + " (" + buf + " s)";
+}
+
+// -----------------------------------------------------------------------------------------------
+// Running
+
+BatchResult run_batch(const Manifest& manifest, const fs::path& out, const BatchOptions& options) {
+  const auto start = std::chrono::steady_clock::now();
+  if (options.shard_count < 1 || options.shard_index < 0 ||
+      options.shard_index >= options.shard_count) {
+    throw InputError("shard " + std::to_string(options.shard_index) + "/" +
+                     std::to_string(options.shard_count) + ": expected i/n with 0 <= i < n");
+  }
+  if (!(std::isfinite(options.range.lo) && std::isfinite(options.range.hi) &&
+        options.range.lo < options.range.hi)) {
+    throw InputError("t/tau range: expected LO < HI, both finite");
+  }
+
+  // Plan: parse every shot (cheap) to know its name; a shot that does not parse is a failure.
+  std::vector<Planned> plan;
+  plan.reserve(manifest.entries.size());
+  for (const BatchEntry& e : manifest.entries) plan.push_back(plan_shot(e));
+  std::sort(plan.begin(), plan.end(), [](const Planned& a, const Planned& b) {
+    return a.name < b.name || (a.name == b.name && a.entry.shot_toml < b.entry.shot_toml);
+  });
+  for (std::size_t i = 1; i < plan.size(); ++i) {
+    if (plan[i].name == plan[i - 1].name) {
+      throw InputError(manifest.path.string() + ": two shots are named \"" + plan[i].name +
+                       "\": " + plan[i - 1].entry.shot_toml.string() + " and " +
+                       plan[i].entry.shot_toml.string() +
+                       " (shot names must be unique in a batch; rename one with name = ...)");
+    }
+  }
+  std::vector<Planned> mine;
+  for (std::size_t i = 0; i < plan.size(); ++i) {
+    if (static_cast<int>(i % static_cast<std::size_t>(options.shard_count)) == options.shard_index) {
+      mine.push_back(std::move(plan[i]));
+    }
+  }
+  make_out_dir(out);
+
+  BatchResult result;
+  result.shots.resize(mine.size());
+  std::mutex lock;
+  BatchProgress progress;
+  progress.total = mine.size();
+  double analysed_s = 0.0;  // summed wall time of analysed shots, for the ETA
+
+  auto report = [&](std::size_t i, BatchShot::Status status, const std::string& reason,
+                    double wall_s) {
+    std::lock_guard<std::mutex> guard(lock);
+    BatchShot& s = result.shots[i];
+    s.name = mine[i].name;
+    s.shot_toml = mine[i].entry.shot_toml;
+    s.status = status;
+    s.reason = reason;
+    ++progress.done;
+    if (status == BatchShot::Status::Analysed) {
+      ++progress.analysed;
+      analysed_s += wall_s;
+    } else if (status == BatchShot::Status::Skipped) {
+      ++progress.skipped;
+    } else {
+      ++progress.failed;
+    }
+    progress.elapsed_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    if (progress.analysed > 0) {
+      // Remaining shots at the pace of those analysed so far, spread over the workers.
+      const double per_shot = analysed_s / static_cast<double>(progress.analysed);
+      const int jobs = std::max(1, options.jobs > 0
+                                       ? options.jobs
+                                       : static_cast<int>(std::thread::hardware_concurrency()));
+      progress.eta_s = per_shot * static_cast<double>(progress.total - progress.done) / jobs;
+    }
+    if (options.progress) options.progress(progress);
+  };
+  auto warn = [&](const std::string& w) {
+    std::lock_guard<std::mutex> guard(lock);
+    if (options.warning) options.warning(w);
+  };
+
+  auto process = [&](std::size_t i) {
+    const Planned& p = mine[i];
+    const fs::path dir = out / p.name;
+    const auto t0 = std::chrono::steady_clock::now();
+    for (const std::string& w : p.warnings) warn(w);
+    if (!p.shot) {
+      remove_shot_results(dir);
+      report(i, BatchShot::Status::Failed, p.error, 0.0);
+      return;
+    }
+    try {
+      const json fingerprint = input_fingerprint(p.config_text, p.entry.overrides, p.shot->source);
+      std::error_code ec;
+      if (!options.force && fs::exists(dir / "results.json", ec)) {
+        try {
+          if (json::parse(read_text(dir / "inputs.json")) == fingerprint) {
+            report(i, BatchShot::Status::Skipped, "", 0.0);
+            return;
+          }
+        } catch (const std::exception&) {
+          // no, or an unreadable, inputs.json: not complete
+        }
+      }
+      fs::remove(dir / "inputs.json", ec);  // incomplete from here until the new one is written
+      const AnalysisResult analysis = analyse_shot(*p.shot);
+      write_results(analysis, *p.shot, dir);
+      write_file_atomic(dir / "inputs.json", fingerprint.dump(2) + "\n");
+      report(i, BatchShot::Status::Analysed, "",
+             std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    } catch (const InputError& e) {
+      remove_shot_results(dir);
+      report(i, BatchShot::Status::Failed, one_line(e.what()), 0.0);
+    } catch (const std::exception& e) {
+      // Isolation: whatever one shot throws, the others go on.
+      remove_shot_results(dir);
+      report(i, BatchShot::Status::Failed, one_line(std::string("internal error: ") + e.what()),
+             0.0);
+    }
+  };
+
+  int jobs = options.jobs > 0 ? options.jobs : static_cast<int>(std::thread::hardware_concurrency());
+  jobs = std::clamp(jobs, 1, std::max(1, static_cast<int>(mine.size())));
+  std::atomic<std::size_t> next{0};
+  auto worker = [&] {
+    for (std::size_t i; (i = next.fetch_add(1)) < mine.size();) process(i);
+  };
+  if (jobs == 1) {
+    worker();
+  } else {
+    std::vector<std::thread> threads;
+    for (int t = 0; t < jobs; ++t) threads.emplace_back(worker);
+    for (std::thread& t : threads) t.join();
+  }
+
+  // Summary and failures, in name order (the shots are sorted).
+  for (std::size_t i = 0; i < result.shots.size(); ++i) {
+    BatchShot& s = result.shots[i];
+    if (s.status == BatchShot::Status::Failed) {
+      result.failures.push_back({s.name, s.shot_toml.string(), s.reason});
+      continue;
+    }
+    try {
+      const json results = json::parse(read_text(out / s.name / "results.json"));
+      for (SummaryRow& row : summarise_results(results, options.range)) {
+        result.summary.push_back(std::move(row));
+      }
+    } catch (const std::exception& e) {
+      s.status = BatchShot::Status::Failed;
+      s.reason = one_line((out / s.name / "results.json").string() + ": unreadable (" + e.what() + ")");
+      result.failures.push_back({s.name, s.shot_toml.string(), s.reason});
+    }
+  }
+  for (const BatchShot& s : result.shots) {
+    if (s.status == BatchShot::Status::Analysed) ++result.analysed;
+    if (s.status == BatchShot::Status::Skipped) ++result.skipped;
+    if (s.status == BatchShot::Status::Failed) ++result.failed;
+  }
+  write_summaries(out, result, options.range);
+  result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return result;
+}
+
+BatchResult merge_batches(const std::vector<fs::path>& shard_dirs, const fs::path& out) {
+  const auto start = std::chrono::steady_clock::now();
+  if (shard_dirs.empty()) throw InputError("--merge: no shard folders given");
+  BatchResult result;
+  std::optional<TauRange> range;
+  fs::path range_from;
+  std::map<std::string, fs::path> seen;  // shot name -> shard folder
+  for (const fs::path& dir : shard_dirs) {
+    const fs::path file = dir / "summary.json";
+    json j;
+    try {
+      j = json::parse(read_text(file));
+    } catch (const json::exception& e) {
+      throw InputError(file.string() + ": not valid JSON (" + one_line(e.what()) + ")");
+    }
+    TauRange r;
+    std::vector<SummaryRow> rows = summary_rows_from_json(j, file.string(), &r);
+    if (range && (range->lo != r.lo || range->hi != r.hi)) {
+      throw InputError(file.string() + ": t/tau range [" + number_text(r.lo) + ", " +
+                       number_text(r.hi) + "] differs from " + (range_from / "summary.json").string() +
+                       "'s [" + number_text(range->lo) + ", " + number_text(range->hi) + "]");
+    }
+    range = r;
+    range_from = dir;
+    if (auto shots = j.find("shots"); shots != j.end() && shots->is_array()) {
+      for (const json& s : *shots) {
+        BatchShot shot;
+        shot.name = s.value("name", std::string());
+        shot.shot_toml = s.value("shot_toml", std::string());
+        const std::string status = s.value("status", std::string());
+        shot.status = status == "analysed"  ? BatchShot::Status::Analysed
+                      : status == "skipped" ? BatchShot::Status::Skipped
+                                            : BatchShot::Status::Failed;
+        if (auto [it, fresh] = seen.emplace(shot.name, dir); !fresh) {
+          throw InputError("shot \"" + shot.name + "\" is in two shards: " + it->second.string() +
+                           " and " + dir.string());
+        }
+        result.shots.push_back(std::move(shot));
+      }
+    }
+    if (auto f = j.find("failures"); f != j.end() && f->is_array()) {
+      for (const json& e : *f) {
+        result.failures.push_back({e.value("shot", std::string()), e.value("file", std::string()),
+                                   e.value("reason", std::string())});
+      }
+    }
+    for (SummaryRow& row : rows) result.summary.push_back(std::move(row));
+  }
+  auto by_shot = [](const auto& a, const auto& b) { return a.shot < b.shot; };
+  std::stable_sort(result.summary.begin(), result.summary.end(), by_shot);
+  std::stable_sort(result.failures.begin(), result.failures.end(), by_shot);
+  std::stable_sort(result.shots.begin(), result.shots.end(),
+                   [](const BatchShot& a, const BatchShot& b) { return a.name < b.name; });
+  for (const BatchShot& s : result.shots) {
+    if (s.status == BatchShot::Status::Analysed) ++result.analysed;
+    if (s.status == BatchShot::Status::Skipped) ++result.skipped;
+    if (s.status == BatchShot::Status::Failed) ++result.failed;
+  }
+  make_out_dir(out);
+  write_summaries(out, result, *range);
+  result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return result;
+}
+
+}  // namespace ejecta
