@@ -63,6 +63,24 @@ def build(width, height, frames, bits, setup_length, rate=1000, real_bpp=12, dec
     return bytes(out + images)
 
 
+def write_regressions(dest):
+    """Tiny broken files for tests/data/cine/ (every one must be refused with InputError)."""
+    os.makedirs(dest, exist_ok=True)
+    base = bytearray(build(5, 3, 2, 16, 1600))
+    off_offsets = struct.unpack_from('<I', base, 32)[0]
+    cases = {}
+    b = bytearray(base); struct.pack_into('<I', b, 20, 1000000000)        # ImageCount 1e9
+    cases['billion_frames.cine'] = b
+    b = bytearray(base); struct.pack_into('<Q', b, off_offsets + 8, 1 << 40)  # offset past EOF
+    cases['offset_past_eof.cine'] = b
+    cases['truncated_image.cine'] = base[:-15]                              # last image cut
+    b = bytearray(base); struct.pack_into('<ii', b, 48, 1000000, 1000000)  # 1e6 x 1e6 pixels
+    cases['absurd_size.cine'] = b
+    for name, data in cases.items():
+        with open(os.path.join(dest, name), 'wb') as f:
+            f.write(data)
+
+
 def main(dest):
     os.makedirs(dest, exist_ok=True)
     seeds = {
@@ -78,4 +96,10 @@ def main(dest):
 
 
 if __name__ == '__main__':
-    main(sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(__file__), 'corpus', 'cine'))
+    # make_cine_seeds.py [DIR]                 seeds (default fuzz/corpus/cine)
+    # make_cine_seeds.py --regressions DIR     the crafted broken files of tests/data/cine
+    if len(sys.argv) > 2 and sys.argv[1] == '--regressions':
+        write_regressions(sys.argv[2])
+    else:
+        main(sys.argv[1] if len(sys.argv) > 1 else
+             os.path.join(os.path.dirname(__file__), 'corpus', 'cine'))

@@ -22,6 +22,7 @@ namespace {
 // Vision Research's LinLUT (Cine File Format document; the same numbers appear in pycine's
 // linLUT.py). Checked in tests/cine_test.cpp: 1024 entries, monotone, sum 1 398 175, and DICe's
 // 12-bit gold images of packed_12bpp.cine are exactly LUT[code].
+// clang-format off
 constexpr std::array<std::uint16_t, 1024> kLinLut = {
        2,    5,    6,    7,    8,    9,   10,   11,   12,   13,   14,   15,   16,   17,   17,   18,
       19,   20,   21,   22,   23,   24,   25,   26,   27,   28,   29,   30,   31,   32,   33,   33,
@@ -88,37 +89,40 @@ constexpr std::array<std::uint16_t, 1024> kLinLut = {
     3880, 3888, 3897, 3905, 3913, 3922, 3930, 3938, 3947, 3955, 3963, 3972, 3980, 3989, 3997, 4006,
     4014, 4022, 4031, 4039, 4048, 4056, 4064, 4095, 4095, 4095, 4095, 4095, 4095, 4095, 4095, 4095,
 };
+// clang-format on
 
 constexpr std::uint16_t kTypeCI = 0x4943;  // "CI", little-endian
 constexpr std::size_t kFileHeaderBytes = 44;
 constexpr std::size_t kBitmapHeaderBytes = 40;
-constexpr std::size_t kSetupHeadBytes = 144;  // up to and including Mark (140) and Length (142)
+constexpr std::size_t kSetupHeadBytes = 144;     // up to and including Mark (140) and Length (142)
 constexpr std::size_t kSetupKnownBytes = 10412;  // the longest SETUP whose fields we read
-constexpr std::uint16_t kTagTimeOnly = 1002;      // one TIME64 per image
+constexpr std::uint16_t kTagTimeOnly = 1002;     // one TIME64 per image
 constexpr std::uint32_t kBiPlain = 0, kBiPacked10 = 256, kBiPacked12 = 1024;
 constexpr int kMaxSide = 1 << 16;  // Phantom sensors are at most a few thousand pixels wide
 
 // SETUP field offsets (SETUP packed at 1 byte; verified on the 12 sample files, README section 2).
 namespace setup {
-constexpr std::size_t kFrameRate16 = 0;       // uint16, saturates at 65535
-constexpr std::size_t kSerial = 743;          // uint32
-constexpr std::size_t kFlipH = 756;           // BOOL
-constexpr std::size_t kFlipV = 760;           // BOOL
-constexpr std::size_t kFrameRate = 768;       // uint32
-constexpr std::size_t kCameraVersion = 792;   // uint32
-constexpr std::size_t kSoftwareVersion = 800; // uint32
-constexpr std::size_t kCfa = 808;             // uint32: 0 = grey sensor
-constexpr std::size_t kRealBpp = 896;         // uint32
-constexpr std::size_t kShutterNs = 1568;      // uint32
-constexpr std::size_t kBlackLevel = 5732;     // int32 (absent in 5692-byte legacy SETUPs)
-constexpr std::size_t kWhiteLevel = 5736;     // int32
-constexpr std::size_t kCameraModel = 10128;   // char[256]
+constexpr std::size_t kFrameRate16 = 0;        // uint16, saturates at 65535
+constexpr std::size_t kSerial = 743;           // uint32
+constexpr std::size_t kFlipH = 756;            // BOOL
+constexpr std::size_t kFlipV = 760;            // BOOL
+constexpr std::size_t kFrameRate = 768;        // uint32
+constexpr std::size_t kCameraVersion = 792;    // uint32
+constexpr std::size_t kSoftwareVersion = 800;  // uint32
+constexpr std::size_t kCfa = 808;              // uint32: 0 = grey sensor
+constexpr std::size_t kRealBpp = 896;          // uint32
+constexpr std::size_t kShutterNs = 1568;       // uint32
+constexpr std::size_t kBlackLevel = 5732;      // int32 (absent in 5692-byte legacy SETUPs)
+constexpr std::size_t kWhiteLevel = 5736;      // int32
+constexpr std::size_t kCameraModel = 10128;    // char[256]
 constexpr std::size_t kCameraModelBytes = 256;
-constexpr std::size_t kDecimation = 10388;    // float fDecimation
-constexpr std::size_t kDFrameRate = 10400;    // double dFrameRate
+constexpr std::size_t kDecimation = 10388;  // float fDecimation
+constexpr std::size_t kDFrameRate = 10400;  // double dFrameRate
 }  // namespace setup
 
-std::uint16_t le16(const std::uint8_t* p) { return std::uint16_t(p[0] | (p[1] << 8)); }
+std::uint16_t le16(const std::uint8_t* p) {
+  return std::uint16_t(p[0] | (p[1] << 8));
+}
 std::uint32_t le32(const std::uint8_t* p) {
   return std::uint32_t(p[0]) | (std::uint32_t(p[1]) << 8) | (std::uint32_t(p[2]) << 16) |
          (std::uint32_t(p[3]) << 24);
@@ -126,7 +130,9 @@ std::uint32_t le32(const std::uint8_t* p) {
 std::uint64_t le64(const std::uint8_t* p) {
   return std::uint64_t(le32(p)) | (std::uint64_t(le32(p + 4)) << 32);
 }
-std::int32_t le32s(const std::uint8_t* p) { return std::bit_cast<std::int32_t>(le32(p)); }
+std::int32_t le32s(const std::uint8_t* p) {
+  return std::bit_cast<std::int32_t>(le32(p));
+}
 
 // Random access to the file's bytes: a file on disk, or a buffer (fuzzing, tests).
 class ByteSource {
@@ -227,7 +233,9 @@ int bits_of_levels(std::uint32_t levels) {
   return std::countr_zero(levels);
 }
 
-bool positive_finite(double v) { return std::isfinite(v) && v > 0.0; }
+bool positive_finite(double v) {
+  return std::isfinite(v) && v > 0.0;
+}
 
 }  // namespace
 
@@ -238,10 +246,10 @@ struct CineSource::Impl {
   FrameInfo info;
   CineMetadata meta;
   std::vector<std::uint64_t> image_offsets;
-  std::vector<double> times_ms;  // per image, relative to TriggerTime; empty when absent
-  std::uint64_t image_bytes = 0;  // bytes of pixels per image
-  std::uint64_t row_stride = 0;   // bytes per stored row (plain storage)
-  int bytes_per_sample = 1;       // plain storage: 1 or 2
+  std::vector<double> times_ms;      // per image, relative to TriggerTime; empty when absent
+  std::uint64_t image_bytes = 0;     // bytes of pixels per image
+  std::uint64_t row_stride = 0;      // bytes per stored row (plain storage)
+  int bytes_per_sample = 1;          // plain storage: 1 or 2
   std::vector<std::uint8_t> buffer;  // one image's stored bytes, reused across reads
 
   [[noreturn]] void fail(const std::string& what) const { throw InputError(name + ": " + what); }
@@ -327,7 +335,8 @@ void CineSource::Impl::parse() {
          std::to_string(compression) + ", CFA " + std::to_string(cfa) + ", " +
          std::to_string(bit_count) + " bits per pixel)");
   if (compression == 1) fail("JPEG-compressed .cine files are not supported");
-  if (compression != 0 && compression != 2) fail("unknown file-header Compression " + std::to_string(compression));
+  if (compression != 0 && compression != 2)
+    fail("unknown file-header Compression " + std::to_string(compression));
 
   // Image geometry and storage.
   if (bi_width <= 0 || bi_height == 0 || bi_width > kMaxSide || bi_height > kMaxSide ||
@@ -370,9 +379,8 @@ void CineSource::Impl::parse() {
   if (image_count == 0) fail("the file holds no images (ImageCount 0)");
   const std::uint64_t per_image_min = image_bytes + 8;  // annotation of at least 8 bytes
   if (std::uint64_t(image_count) > file_size / (per_image_min + 8))
-    fail("ImageCount " + std::to_string(image_count) + " images of " +
-         std::to_string(image_bytes) + " bytes cannot fit in a file of " +
-         std::to_string(file_size) + " bytes");
+    fail("ImageCount " + std::to_string(image_count) + " images of " + std::to_string(image_bytes) +
+         " bytes cannot fit in a file of " + std::to_string(file_size) + " bytes");
   need(off_image_offsets, std::uint64_t(image_count) * 8, "image offset table");
   {
     std::vector<std::uint8_t> raw(std::size_t(image_count) * 8);
@@ -492,7 +500,8 @@ cv::Mat CineSource::Impl::decode(std::size_t i) {
                      std::to_string(image_bytes) + " bytes its image needs");
   buffer.resize(image_bytes);
   if (!bytes->read_at(off + annotation, buffer.data(), buffer.size()))
-    throw InputError(frame + ": cannot read its " + std::to_string(image_bytes) + " bytes of pixels");
+    throw InputError(frame + ": cannot read its " + std::to_string(image_bytes) +
+                     " bytes of pixels");
 
   const int w = info.width, h = info.height;
   if (meta.packed10) {
@@ -541,8 +550,12 @@ std::unique_ptr<CineSource> CineSource::from_bytes(std::vector<std::uint8_t> byt
   return std::unique_ptr<CineSource>(new CineSource(std::move(impl)));
 }
 
-const FrameInfo& CineSource::info() const { return impl_->info; }
-const CineMetadata& CineSource::metadata() const { return impl_->meta; }
+const FrameInfo& CineSource::info() const {
+  return impl_->info;
+}
+const CineMetadata& CineSource::metadata() const {
+  return impl_->meta;
+}
 
 cv::Mat CineSource::read(std::size_t i) {
   if (i >= impl_->image_offsets.size())
@@ -564,7 +577,9 @@ std::unique_ptr<FrameSource> open_cine(const std::filesystem::path& path) {
   return CineSource::open(path);
 }
 
-const std::array<std::uint16_t, 1024>& cine_linlut() { return kLinLut; }
+const std::array<std::uint16_t, 1024>& cine_linlut() {
+  return kLinLut;
+}
 
 void unpack_p10(const std::uint8_t* packed, std::size_t count, std::uint16_t* out) {
   std::size_t k = 0;

@@ -29,10 +29,10 @@ namespace {
 
 const fs::path kCineDir = fs::path(EJECTA_SHARED_DIR) / "realdata" / "cine";
 
-#define REQUIRE_SHARED()                                                     \
-  do {                                                                       \
-    if (!fs::exists(kCineDir / "expected_frames.csv"))                       \
-      GTEST_SKIP() << kCineDir << " is absent (the shared real data)";       \
+#define REQUIRE_SHARED()                                               \
+  do {                                                                 \
+    if (!fs::exists(kCineDir / "expected_frames.csv"))                 \
+      GTEST_SKIP() << kCineDir << " is absent (the shared real data)"; \
   } while (0)
 
 std::vector<std::uint8_t> slurp(const fs::path& p) {
@@ -67,9 +67,10 @@ std::uint64_t get64(const std::vector<std::uint8_t>& b, std::size_t at) {
 struct TempDir {
   fs::path path;
   TempDir() {
-    path = fs::temp_directory_path() /
-           ("ejecta_cine_test_" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()) +
-            "_" + ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    path =
+        fs::temp_directory_path() /
+        ("ejecta_cine_test_" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()) +
+         "_" + ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::remove_all(path);
     fs::create_directories(path);
   }
@@ -83,7 +84,7 @@ struct TempDir {
 // Pixel (x, y) of frame f (y = 0 at the top of the picture) has the code `code(f, x, y)`.
 struct Synthetic {
   int width = 5, height = 3, frames = 2;
-  int bits = 16;          // 8 or 16 (plain), or 10 for packed 10-bit
+  int bits = 16;                      // 8 or 16 (plain), or 10 for packed 10-bit
   std::uint32_t setup_length = 1600;  // past RealBPP (896 + 4), before BlackLevel
   std::uint32_t frame_rate = 1000;
   std::uint32_t real_bpp = 12;
@@ -103,8 +104,8 @@ struct Synthetic {
     std::vector<std::uint8_t> b(off_images + frames * (8 + image_bytes), 0);
     b[0] = 'C', b[1] = 'I';
     put16(b, 2, 44);
-    put16(b, 6, 1);                     // Version
-    put32(b, 16, std::uint32_t(-3));    // FirstImageNo
+    put16(b, 6, 1);                   // Version
+    put32(b, 16, std::uint32_t(-3));  // FirstImageNo
     put32(b, 20, std::uint32_t(frames));
     put32(b, 24, 44);
     put32(b, 28, std::uint32_t(off_setup));
@@ -129,8 +130,8 @@ struct Synthetic {
       // Frame f at trigger + 0.25 s + f / frame_rate, in units of 2^-32 s (rounded down, so the
       // tests allow 1e-6 ms).
       const double t = 0.25 + double(f) / frame_rate;
-      const std::uint64_t ticks = std::uint64_t(trigger_s) * 4294967296ull + trigger_frac +
-                                  std::uint64_t(t * 4294967296.0);
+      const std::uint64_t ticks =
+          std::uint64_t(trigger_s) * 4294967296ull + trigger_frac + std::uint64_t(t * 4294967296.0);
       put32(b, off_tags + 8 + 8 * f, std::uint32_t(ticks & 0xFFFFFFFFu));
       put32(b, off_tags + 12 + 8 * f, std::uint32_t(ticks >> 32));
       const std::size_t off = off_images + f * (8 + image_bytes);
@@ -143,7 +144,8 @@ struct Synthetic {
           const int x = int(k % width), y = int(k / width);
           const unsigned c = code(f, x, y, 10);
           for (int bit = 0; bit < 10; ++bit)
-            if (c >> (9 - bit) & 1) px[(k * 10 + bit) / 8] |= std::uint8_t(0x80 >> ((k * 10 + bit) % 8));
+            if (c >> (9 - bit) & 1)
+              px[(k * 10 + bit) / 8] |= std::uint8_t(0x80 >> ((k * 10 + bit) % 8));
         }
       } else {  // bottom-up rows: stored row 0 is the bottom of the picture
         for (int y = 0; y < height; ++y)
@@ -173,7 +175,8 @@ void expect_codes(CineSource& src, const Synthetic& s) {
     for (int y = 0; y < s.height; ++y)
       for (int x = 0; x < s.width; ++x) {
         const int got = s.bits == 8 ? m.at<std::uint8_t>(y, x) : m.at<std::uint16_t>(y, x);
-        ASSERT_EQ(got, Synthetic::code(f, x, y, s.bits)) << "frame " << f << " x " << x << " y " << y;
+        ASSERT_EQ(got, Synthetic::code(f, x, y, s.bits))
+            << "frame " << f << " x " << x << " y " << y;
       }
   }
 }
@@ -271,11 +274,10 @@ TEST(CineLinLut, TableFactsFromTheReadme) {
   const auto& lut = ejecta::cine_linlut();
   EXPECT_EQ(std::accumulate(lut.begin(), lut.end(), 0LL), 1398175);
   for (std::size_t k = 1; k < lut.size(); ++k) ASSERT_LE(lut[k - 1], lut[k]) << k;
-  const std::map<int, int> checkpoints = {{0, 2},     {1, 5},     {27, 30},    {55, 56},
-                                          {64, 64},   {85, 84},   {115, 112},  {189, 189},
-                                          {243, 268}, {256, 290}, {299, 372},  {351, 491},
-                                          {403, 632}, {442, 751}, {512, 998},  {1014, 4064},
-                                          {1023, 4095}};
+  const std::map<int, int> checkpoints = {
+      {0, 2},     {1, 5},     {27, 30},   {55, 56},     {64, 64},    {85, 84},
+      {115, 112}, {189, 189}, {243, 268}, {256, 290},   {299, 372},  {351, 491},
+      {403, 632}, {442, 751}, {512, 998}, {1014, 4064}, {1023, 4095}};
   for (const auto& [code, value] : checkpoints) EXPECT_EQ(lut[code], value) << "code " << code;
 }
 
@@ -375,7 +377,10 @@ TEST(CineReal, EveryExpectedFrameMatchesExactly) {
     const cv::Mat m = src->read(r.index);
     const Stats s = stats_of(m);
     bool ok = true;
-    auto check = [&ok](bool good) { ok = ok && good; return good; };
+    auto check = [&ok](bool good) {
+      ok = ok && good;
+      return good;
+    };
     EXPECT_TRUE(check(s.sum == r.sum)) << s.sum << " vs " << r.sum;
     EXPECT_TRUE(check(s.min == r.min)) << s.min << " vs " << r.min;
     EXPECT_TRUE(check(s.max == r.max)) << s.max << " vs " << r.max;
@@ -503,9 +508,10 @@ TEST(CineReal, DiceGoldFullFrames) {
     const char* gold;
     int kind;  // 0: raw (8-bit), 1: raw * 255 / 4095, 2: LUT[raw] * 255 / 4095
   };
-  const Case cases[] = {{"dice/packed_12bpp.cine", "gold/dice/packed_12bpp_d_0.rawi", 2},
-                        {"dice/phantom_v1610.cine", "gold/dice/phantom_v1610_d_0.rawi", 0},
-                        {"dice/phantom_v1610_16bpp.cine", "gold/dice/phantom_v1610_16bpp_d_0.rawi", 1}};
+  const Case cases[] = {
+      {"dice/packed_12bpp.cine", "gold/dice/packed_12bpp_d_0.rawi", 2},
+      {"dice/phantom_v1610.cine", "gold/dice/phantom_v1610_d_0.rawi", 0},
+      {"dice/phantom_v1610_16bpp.cine", "gold/dice/phantom_v1610_16bpp_d_0.rawi", 1}};
   for (const auto& c : cases) {
     SCOPED_TRACE(c.cine);
     const cv::Mat gold = read_rawi(kCineDir / c.gold);
@@ -516,8 +522,9 @@ TEST(CineReal, DiceGoldFullFrames) {
     for (int y = 0; y < m.rows; ++y)
       for (int x = 0; x < m.cols; ++x) {
         const int code = px_at(m, x, y);
-        const double want = c.kind == 0 ? code : c.kind == 1 ? code * 255.0 / 4095.0
-                                                             : lut[code] * 255.0 / 4095.0;
+        const double want = c.kind == 0   ? code
+                            : c.kind == 1 ? code * 255.0 / 4095.0
+                                          : lut[code] * 255.0 / 4095.0;
         worst = std::max(worst, std::abs(gold.at<double>(y, x) - want));
       }
     EXPECT_LT(worst, 1e-9);
@@ -534,10 +541,11 @@ TEST(CineReal, DiceGoldMotionWindows) {
     const char* gold;
     bool linear;  // LUT[raw] (12-bit) or raw
   };
-  const Case cases[] = {{"dice/packed_12bpp.cine", 0, 170, 13, "gold/dice/motion_window_d_0.rawi", true},
-                        {"dice/packed_12bpp.cine", 0, 196, 72, "gold/dice/motion_window_d_1.rawi", true},
-                        {"dice/phantom_v1610.cine", 5, 158, 15, "gold/dice/motion_window_d_8.rawi", false},
-                        {"dice/phantom_v1610_16bpp.cine", 5, 95, 83, "gold/dice/motion_window_d_16.rawi", false}};
+  const Case cases[] = {
+      {"dice/packed_12bpp.cine", 0, 170, 13, "gold/dice/motion_window_d_0.rawi", true},
+      {"dice/packed_12bpp.cine", 0, 196, 72, "gold/dice/motion_window_d_1.rawi", true},
+      {"dice/phantom_v1610.cine", 5, 158, 15, "gold/dice/motion_window_d_8.rawi", false},
+      {"dice/phantom_v1610_16bpp.cine", 5, 95, 83, "gold/dice/motion_window_d_16.rawi", false}};
   for (const auto& c : cases) {
     SCOPED_TRACE(c.gold);
     const cv::Mat gold = read_rawi(kCineDir / c.gold);
@@ -566,8 +574,8 @@ TEST(CineReal, DiceGoldMotionWindows) {
 TEST(CineReal, HypercineGoldFrames) {
   REQUIRE_SHARED();
   {
-    const cv::Mat gold = cv::imread((kCineDir / "gold/hypercine/packed_12bpp_frame_60.tiff").string(),
-                                    cv::IMREAD_UNCHANGED);
+    const cv::Mat gold = cv::imread(
+        (kCineDir / "gold/hypercine/packed_12bpp_frame_60.tiff").string(), cv::IMREAD_UNCHANGED);
     ASSERT_EQ(gold.type(), CV_8UC1);
     const cv::Mat m = open_real("dice/packed_12bpp.cine")->read(0);
     ASSERT_EQ(gold.size(), m.size());
@@ -752,18 +760,18 @@ TEST(CineBroken, MalformedTagsOnlyLoseTheTimes) {
   expect_codes(*src, s);
 }
 
-// Regression inputs found by fuzz/run.sh (tests/data/cine/*.cine): each must be refused cleanly or
-// read without error; none may crash.
-TEST(CineFuzzRegression, StoredInputsDoNotCrash) {
+// Crafted broken inputs kept as regressions (tests/data/cine/*.cine, a few KB, made by
+// `fuzz/make_cine_seeds.py --regressions tests/data/cine`; fuzz/run.sh findings go there too):
+// each must be refused with one InputError line naming the file, never crash.
+TEST(CineRegression, StoredBrokenInputsAreRefused) {
   const fs::path dir = fs::path(EJECTA_SOURCE_DIR) / "tests" / "data" / "cine";
-  if (!fs::exists(dir)) GTEST_SKIP() << "no regression inputs";
+  ASSERT_TRUE(fs::exists(dir)) << dir;
+  std::size_t n = 0;
   for (const auto& e : fs::directory_iterator(dir)) {
     if (e.path().extension() != ".cine") continue;
     SCOPED_TRACE(e.path().string());
-    try {
-      auto src = CineSource::open(e.path());
-      for (std::size_t i = 0; i < std::min<std::size_t>(src->size(), 8); ++i) src->read(i);
-    } catch (const InputError&) {
-    }
+    expect_refused(e.path());
+    ++n;
   }
+  EXPECT_GE(n, 4u);
 }

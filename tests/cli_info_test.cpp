@@ -52,8 +52,8 @@ struct TempDir {
 
 CliRun run_info(const std::string& args, const fs::path& tmp) {
   const fs::path out = tmp / "stdout.txt", err = tmp / "stderr.txt";
-  const std::string cmd = std::string("'") + EJECTA_CLI + "' info " + args + " > '" +
-                          out.string() + "' 2> '" + err.string() + "'";
+  const std::string cmd = std::string("'") + EJECTA_CLI + "' info " + args + " > '" + out.string() +
+                          "' 2> '" + err.string() + "'";
   const int raw = std::system(cmd.c_str());
   CliRun r;
   r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
@@ -62,7 +62,9 @@ CliRun run_info(const std::string& args, const fs::path& tmp) {
   return r;
 }
 
-std::string quoted(const fs::path& p) { return "'" + p.string() + "'"; }
+std::string quoted(const fs::path& p) {
+  return "'" + p.string() + "'";
+}
 
 // The CSV row of `file` (e.g. "dice/packed_12bpp.cine") and frame `index`, as named strings.
 std::map<std::string, std::string> expected_row(const std::string& file, int index) {
@@ -119,7 +121,7 @@ void expect_frame_matches_csv(const std::string& file, int index, long long firs
   EXPECT_EQ(f["max"].get<long long>(), std::stoll(row.at("max")));
   EXPECT_NEAR(f["mean"].get<double>(), std::stod(row.at("mean")), 0.5e-4 + 1e-9);
   const std::pair<const char*, const char*> keys[] = {
-      {"0,0", "px_0_0"},         {"W-1,0", "px_w1_0"},     {"0,H-1", "px_0_h1"},
+      {"0,0", "px_0_0"},       {"W-1,0", "px_w1_0"},    {"0,H-1", "px_0_h1"},
       {"W-1,H-1", "px_w1_h1"}, {"W/2,H/2", "px_cx_cy"}, {"10,20", "px_10_20"}};
   for (const auto& [key, column] : keys) {
     ASSERT_TRUE(f["pixels"].contains(key)) << key;
@@ -185,7 +187,8 @@ TEST(CliInfo, UnreadableSourcesAndBadFrameExitTwo) {
     EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << r.err;
   }
   if (fs::exists(kCineDir / "dice/phantom_v1610.cine")) {
-    const CliRun r = run_info(quoted(kCineDir / "dice/phantom_v1610.cine") + " --frame 6", tmp.path);
+    const CliRun r =
+        run_info(quoted(kCineDir / "dice/phantom_v1610.cine") + " --frame 6", tmp.path);
     EXPECT_EQ(r.status, 2);
     EXPECT_NE(r.err.find("out of range"), std::string::npos) << r.err;
     EXPECT_TRUE(r.out.empty());
@@ -201,7 +204,8 @@ TEST(CliInfo, DirectoryOfImagesUsesTheSameKeys) {
   for (int f = 0; f < 2; ++f) {
     cv::Mat m(25, 12, CV_16UC1);
     for (int y = 0; y < m.rows; ++y)
-      for (int x = 0; x < m.cols; ++x) m.at<std::uint16_t>(y, x) = std::uint16_t(100 * f + 7 * x + y);
+      for (int x = 0; x < m.cols; ++x)
+        m.at<std::uint16_t>(y, x) = std::uint16_t(100 * f + 7 * x + y);
     ASSERT_TRUE(cv::imwrite((dir / ("f" + std::to_string(f) + ".png")).string(), m));
   }
   const CliRun r = run_info(quoted(dir) + " --frame 1", tmp.path);

@@ -60,24 +60,24 @@ struct CineMetadata {
   int bit_count = 0;                   // biBitCount
   std::uint32_t setup_length = 0;      // SETUP Length: fields beyond it are not read
   bool packed10 = false;
-  bool colour = false;                 // a colour file read through CineOptions::raw_colour
-  std::uint32_t cfa = 0;               // SETUP CFA (0 = grey sensor, 3 = Bayer, ...)
-  bool bottom_up = false;              // storage order (flipped on read when true)
-  std::string camera_model;            // SETUP CameraModel, empty when absent
+  bool colour = false;       // a colour file read through CineOptions::raw_colour
+  std::uint32_t cfa = 0;     // SETUP CFA (0 = grey sensor, 3 = Bayer, ...)
+  bool bottom_up = false;    // storage order (flipped on read when true)
+  std::string camera_model;  // SETUP CameraModel, empty when absent
   std::uint32_t camera_version = 0;
   std::uint32_t serial = 0;
   std::uint32_t software_version = 0;  // PCC build, e.g. 749
   long long first_movie_image = 0;
   std::uint32_t total_image_count = 0;
-  std::optional<std::uint32_t> real_bpp;        // SETUP RealBPP
-  std::optional<double> recording_rate_hz;      // SETUP frame rate at recording
-  double decimation = 1.0;                      // SETUP fDecimation (1 when absent)
-  std::optional<double> timestamp_rate_hz;      // (N - 1) / (t_last - t_0) from tag 1002
+  std::optional<std::uint32_t> real_bpp;    // SETUP RealBPP
+  std::optional<double> recording_rate_hz;  // SETUP frame rate at recording
+  double decimation = 1.0;                  // SETUP fDecimation (1 when absent)
+  std::optional<double> timestamp_rate_hz;  // (N - 1) / (t_last - t_0) from tag 1002
   std::optional<int> black_level;
   std::optional<int> white_level;
   std::optional<std::uint32_t> shutter_ns;
-  bool flip_v = false;  // bFlipV as recorded; NOT applied
-  bool flip_h = false;  // bFlipH as recorded; NOT applied
+  bool flip_v = false;                 // bFlipV as recorded; NOT applied
+  bool flip_h = false;                 // bFlipH as recorded; NOT applied
   std::uint32_t trigger_seconds = 0;   // TriggerTime, seconds since 1970 (UTC)
   std::uint32_t trigger_fraction = 0;  // TriggerTime, fraction of a second / 2^32
 };
@@ -87,9 +87,9 @@ struct CineMetadata {
 // info().frame_rate_hz is the rate of the frames IN THE FILE: the SETUP recording rate (dFrameRate,
 // else FrameRate, else FrameRate16) divided by fDecimation. A user takes 1 / frame_rate_hz as the
 // time between consecutive frames (`interval_ms`), so the recording rate alone would be wrong by
-// the decimation factor: pims/cine_781.cine was recorded at 90 000 fps and saved with decimation 10,
-// so it reports 9000 Hz. (Its time stamps space frames 111.07 us apart, 9003.2 fps: the stamps are
-// the camera's clock and are available per frame through frame_time_ms(); metadata() also keeps
+// the decimation factor: pims/cine_781.cine was recorded at 90 000 fps and saved with decimation
+// 10, so it reports 9000 Hz. (Its time stamps space frames 111.07 us apart, 9003.2 fps: the stamps
+// are the camera's clock and are available per frame through frame_time_ms(); metadata() also keeps
 // recording_rate_hz and timestamp_rate_hz.)
 //
 // trigger_ms is frame 0's time stamp minus TriggerTime, frame_time_ms(i) frame i's, both in ms and

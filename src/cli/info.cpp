@@ -40,10 +40,13 @@ Json or_null(const std::optional<T>& v) {
   return *v;
 }
 
-Json finite_or_null(double v) { return std::isfinite(v) ? Json(v) : Json(nullptr); }
+Json finite_or_null(double v) {
+  return std::isfinite(v) ? Json(v) : Json(nullptr);
+}
 
-bool integer_depth(int depth) { return depth == CV_8U || depth == CV_16U || depth == CV_8S ||
-                                       depth == CV_16S || depth == CV_32S; }
+bool integer_depth(int depth) {
+  return depth == CV_8U || depth == CV_16U || depth == CV_8S || depth == CV_16S || depth == CV_32S;
+}
 
 // One sample as JSON: an integer for integer images, a number (or null) for float ones.
 Json sample_json(double v, bool integer) {
@@ -93,16 +96,20 @@ Json frame_json(const cv::Mat& frame, std::size_t index, std::optional<double> t
   }
   j["min"] = finite ? sample_json(lo, integer) : Json(nullptr);
   j["max"] = finite ? sample_json(hi, integer) : Json(nullptr);
-  j["mean"] = finite ? finite_or_null((integer ? double(isum) : fsum) / double(finite))
-                     : Json(nullptr);
+  j["mean"] =
+      finite ? finite_or_null((integer ? double(isum) : fsum) / double(finite)) : Json(nullptr);
   if (non_finite) j["non_finite_samples"] = non_finite;
 
   const int w = frame.cols, h = frame.rows;
   const struct {
     const char* key;
     int x, y;
-  } points[] = {{"0,0", 0, 0},         {"W-1,0", w - 1, 0},     {"0,H-1", 0, h - 1},
-                {"W-1,H-1", w - 1, h - 1}, {"W/2,H/2", w / 2, h / 2}, {"10,20", 10, 20}};
+  } points[] = {{"0,0", 0, 0},
+                {"W-1,0", w - 1, 0},
+                {"0,H-1", 0, h - 1},
+                {"W-1,H-1", w - 1, h - 1},
+                {"W/2,H/2", w / 2, h / 2},
+                {"10,20", 10, 20}};
   Json pixels, xy;
   for (const auto& p : points) {
     pixels[p.key] = pixel_json(m64, p.x, p.y, integer);
@@ -153,8 +160,8 @@ int run_info(const Opts& opts) {
       const long long i = *opts.frame;
       if (i < 0 || static_cast<unsigned long long>(i) >= info.frames)
         throw ejecta::InputError(opts.source + ": --frame " + std::to_string(i) +
-                                 " is out of range (the source has " +
-                                 std::to_string(info.frames) + " frames, 0-based)");
+                                 " is out of range (the source has " + std::to_string(info.frames) +
+                                 " frames, 0-based)");
       const auto index = static_cast<std::size_t>(i);
       out["frame"] = frame_json(src->read(index), index, src->frame_time_ms(index));
     }
