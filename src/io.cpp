@@ -541,6 +541,26 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
                              ", beyond N/2 = " + std::to_string(shortest / 2) +
                              " of the shortest line (samples = " + std::to_string(shortest) + ")");
     }
+    // Bands past N/2 are clipped by the spectrum stage; say so, since the defaults are the
+    // paper's for N = 128 and a shorter line quietly changes the method.
+    if (warnings) {
+      const std::string n_half = std::to_string(shortest / 2);
+      const auto band_text = [](Band b) {
+        return "[" + std::to_string(b.lo) + ", " + std::to_string(b.hi) + "]";
+      };
+      if (a.noise_band.lo > shortest / 2) {
+        warnings->push_back(origin + ": [analysis] noise_band: " + band_text(a.noise_band) +
+                            " lies beyond N/2 = " + n_half +
+                            " of the shortest line: no noise is subtracted");
+      } else if (a.noise_band.hi > shortest / 2) {
+        warnings->push_back(origin + ": [analysis] noise_band: " + band_text(a.noise_band) +
+                            " is clipped to N/2 = " + n_half + " of the shortest line");
+      }
+      if (a.fit_band.hi > shortest / 2) {
+        warnings->push_back(origin + ": [analysis] fit_band: " + band_text(a.fit_band) +
+                            " is clipped to N/2 = " + n_half + " of the shortest line");
+      }
+    }
     // Ours: Gaussian blur of the optics, in pixels; its term is removed from B (METHOD.md 3).
     if (auto v = s.number("psf_sigma_px")) {
       if (*v < 0.0) s.fail("psf_sigma_px", "must be >= 0, got " + format_double(*v));

@@ -410,6 +410,33 @@ TEST(ParseShot, UnknownKeysWarnNotFail) {
   EXPECT_NO_THROW(ejecta::parse_shot(text, kOrigin));
 }
 
+TEST(ParseShot, BandsPastHalfTheSamplesWarn) {
+  // samples = 64: N/2 = 32, so the paper's noise band [49, 64] is empty and [10, 48] is clipped.
+  const std::string text =
+      replace(kMinimal, "to_px = [263.0, 150.0]", "to_px = [263.0, 150.0]\nsamples = 64");
+  std::vector<std::string> warnings;
+  const Shot shot = ejecta::parse_shot(text, kOrigin, &warnings);
+  EXPECT_EQ(shot.lines[0].samples, 64);
+  ASSERT_EQ(warnings.size(), 2u);
+  EXPECT_EQ(warnings[0],
+            "/data/GB100_2/shot.toml: [analysis] noise_band: [49, 64] lies beyond N/2 = 32 of the "
+            "shortest line: no noise is subtracted");
+  EXPECT_EQ(warnings[1],
+            "/data/GB100_2/shot.toml: [analysis] fit_band: [10, 48] is clipped to N/2 = 32 of the "
+            "shortest line");
+  warnings.clear();
+  ejecta::parse_shot(text + "[analysis]\nnoise_band = [25, 40]\nfit_band = [4, 24]\n", kOrigin,
+                     &warnings);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_EQ(
+      warnings[0],
+      "/data/GB100_2/shot.toml: [analysis] noise_band: [25, 40] is clipped to N/2 = 32 of the "
+      "shortest line");
+  warnings.clear();
+  ejecta::parse_shot(kMinimal, kOrigin, &warnings);  // N = 128: the paper's bands fit exactly
+  EXPECT_TRUE(warnings.empty());
+}
+
 TEST(ParseShot, NamesMustBeUsable) {
   const std::string two = std::string(kMinimal) +
                           "[[lines]]\nname = \"line1\"\nfrom_px = [1, 2]\n"
@@ -652,5 +679,18 @@ TEST(WriteResults, CreatesFolderWithJsonAndCsv) {
   std::ifstream in(dir / "results.json");
   const nlohmann::json j = nlohmann::json::parse(in);
   EXPECT_EQ(j["lines"][0]["windows"][1]["status"], "no_signal");
+  // DIR is a file: an error naming it, and the file is left as it was.
+  const fs::path file = dir.parent_path() / "plain_file";
+  std::ofstream(file) << "keep";
+  try {
+    ejecta::write_results(sample_result(), shot, file);
+    ADD_FAILURE() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_EQ(std::string(e.what()).rfind(file.string() + ": cannot create the results folder", 0),
+              0u)
+        << e.what();
+  }
+  std::ifstream kept(file);
+  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(kept), {}), "keep");
   fs::remove_all(dir.parent_path().parent_path());
 }
