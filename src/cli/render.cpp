@@ -1,0 +1,33 @@
+// `ejecta render SCENE.toml --out DIR`: a synthetic shot with a known answer (render.hpp).
+#include <iostream>
+#include <memory>
+
+#include "command.hpp"
+#include "ejecta/render.hpp"
+
+namespace {
+
+struct Opts {
+  std::string scene;
+  std::string out;
+};
+
+const bool registered = ejecta::cli::register_command(
+    {"render", "Render a synthetic shot with a known theta_c (frames, shot.toml, truth.json)", 20,
+     [](CLI::App& sub) {
+       auto opts = std::make_shared<Opts>();
+       sub.add_option("SCENE", opts->scene, "scene TOML (see scenes/synthetic/default.toml)")
+           ->required();
+       sub.add_option("--out", opts->out, "output folder")->required();
+       return std::function<int()>([opts] {
+         const ejecta::RenderScene scene = ejecta::load_render_scene(opts->scene);
+         const ejecta::RenderSummary s = ejecta::render_shot(scene, opts->out);
+         std::cout << "rendered " << s.frames << " frames (" << s.bytes << " bytes) of \""
+                   << scene.name << "\" (theta_c = " << scene.pattern.theta_c_rad << " rad)\n"
+                   << "  shot:  " << s.shot_toml.string() << "\n"
+                   << "  truth: " << s.truth_json.string() << "\n";
+         return ejecta::cli::kExitOk;
+       });
+     }});
+
+}  // namespace
