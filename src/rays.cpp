@@ -476,29 +476,32 @@ RayMap::RayMap(const cv::Mat& grey, const MapSpec& spec, double body_radius_km)
   if (grey.empty() || grey.channels() != 1)
     throw std::invalid_argument("RayMap: expected a non-empty single-channel image");
   cv::Mat f;
-  grey.convertTo(f, CV_32F);
+  if (grey.type() == CV_32F) {
+    f = grey;
+  } else {
+    grey.convertTo(f, CV_32F);
+  }
   const bool equi = spec.projection == MapProjection::Equirectangular;
   wrap_lon_ = equi && std::abs(spec.lon_max_deg - spec.lon_min_deg - 360.0) < 1e-9;
   wrap_poles_ = wrap_lon_ && spec.lat_min_deg <= -90.0 && spec.lat_max_deg >= 90.0 &&
                 width_ % 2 == 0;
-  cv::Mat horizontal;
-  cv::copyMakeBorder(f, horizontal, 0, 0, kPad, kPad,
-                     wrap_lon_ ? cv::BORDER_WRAP : cv::BORDER_REPLICATE);
-  cv::copyMakeBorder(horizontal, padded_, kPad, kPad, 0, 0, cv::BORDER_REPLICATE);
-  if (wrap_poles_) {
-    // Beyond a pole: the row at the same latitude on the opposite meridian (column + W/2).
-    const int W = width_, H = height_;
-    for (int m = 0; m < kPad; ++m) {
-      float* top = padded_.ptr<float>(kPad - 1 - m);
-      float* bottom = padded_.ptr<float>(kPad + H + m);
-      const float* src_top = f.ptr<float>(std::min(m, H - 1));
-      const float* src_bottom = f.ptr<float>(std::max(H - 1 - m, 0));
-      for (int j = 0; j < W + 2 * kPad; ++j) {
-        const int col = (((j - kPad + W / 2) % W) + W) % W;
-        top[j] = src_top[col];
-        bottom[j] = src_bottom[col];
+  // One padded copy: columns beyond the edges wrap (or replicate); rows beyond a pole are the rows
+  // at the same latitude on the opposite meridian, column + W/2 (or replicate).
+  const int W = width_, H = height_;
+  padded_.create(H + 2 * kPad, W + 2 * kPad, CV_32F);
+  auto column = [&](int c) { return wrap_lon_ ? ((c % W) + W) % W : std::clamp(c, 0, W - 1); };
+  for (int i = 0; i < padded_.rows; ++i) {
+    int row = i - kPad, shift = 0;
+    if (row < 0 || row >= H) {
+      if (wrap_poles_) {
+        row = row < 0 ? -1 - row : 2 * H - 1 - row;
+        shift = W / 2;
       }
+      row = std::clamp(row, 0, H - 1);
     }
+    const float* src = f.ptr<float>(row);
+    float* dst = padded_.ptr<float>(i);
+    for (int j = 0; j < padded_.cols; ++j) dst[j] = src[column(j - kPad + shift)];
   }
 }
 
@@ -511,23 +514,32 @@ RayMap RayMap::load(const MapSpec& spec, double body_radius_km, const std::files
   if (image.empty()) throw InputError(where + "cannot read " + spec.file.string() + " as an image");
   if (image.depth() != CV_8U && image.depth() != CV_16U && image.depth() != CV_32F)
     throw InputError(where + spec.file.string() + ": unsupported pixel depth (8, 16 bit or float)");
-  cv::Mat f;
-  image.convertTo(f, CV_32F);
+  // Split at the stored depth (a 4k colour map is 25 MB as 8 bit, 100 MB as float), then combine
+  // in float so luminance keeps its fractional levels.
   cv::Mat grey;
-  if (f.channels() == 1) {
-    grey = f;
-  } else if (f.channels() == 3 || f.channels() == 4) {
+  if (image.channels() == 1) {
+    image.convertTo(grey, CV_32F);
+  } else if (image.channels() == 3 || image.channels() == 4) {
     std::vector<cv::Mat> bgr;
-    cv::split(f, bgr);  // OpenCV's order: B, G, R (, A)
+    cv::split(image, bgr);  // OpenCV's order: B, G, R (, A)
+    auto channel = [&](int i) {
+      cv::Mat c;
+      bgr[i].convertTo(c, CV_32F);
+      return c;
+    };
     switch (spec.channel) {
-      case MapChannel::Red: grey = bgr[2]; break;
-      case MapChannel::Green: grey = bgr[1]; break;
-      case MapChannel::Blue: grey = bgr[0]; break;
-      default: grey = 0.299 * bgr[2] + 0.587 * bgr[1] + 0.114 * bgr[0]; break;
+      case MapChannel::Red: grey = channel(2); break;
+      case MapChannel::Green: grey = channel(1); break;
+      case MapChannel::Blue: grey = channel(0); break;
+      default:
+        grey = channel(2) * 0.299;
+        cv::scaleAdd(channel(1), 0.587, grey, grey);
+        cv::scaleAdd(channel(0), 0.114, grey, grey);
+        break;
     }
   } else {
     throw InputError(where + spec.file.string() + ": unsupported number of channels (" +
-                     std::to_string(f.channels()) + ")");
+                     std::to_string(image.channels()) + ")");
   }
   return RayMap(grey, spec, body_radius_km);
 }
@@ -704,6 +716,7 @@ CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater, const R
     az.B_err_rad2 = fit.B_err;
     az.theta_rad = fit.lambda;
     az.theta_err_rad = fit.lambda_err;
+    az.A = fit.A;
   }
 
   // The unwrap: azimuth x distance.
@@ -808,7 +821,8 @@ nlohmann::json rays_to_json(const RaysResult& result, const Site& site) {
     ja["power"] = p;
     jc["azimuthal"] = ja;
     const std::string stem = file_stem_for(c.crater.name);
-    jc["figures"] = {{"unwrap", stem + "_unwrap.png"}, {"map", stem + "_map.png"}};
+    jc["figures"] = {{"unwrap", stem + "_unwrap.png"}, {"map", stem + "_map.png"},
+                     {"spectrum", stem + "_spectrum.png"}};
     out["craters"].push_back(jc);
   }
   return out;
@@ -869,6 +883,55 @@ cv::Mat unwrap_figure(const CraterResult& crater) {
   return crater.unwrap.empty() ? cv::Mat() : stretch_to_8u(crater.unwrap);
 }
 
+cv::Mat spectrum_figure(const CraterResult& crater, const RingOptions& options) {
+  const NoiseSubtracted& s = crater.azimuthal.spectrum;
+  if (s.k.size() < 2 || s.power.size() != s.k.size()) return cv::Mat();
+  const int W = 720, H = 420, left = 70, right = 20, top = 40, bottom = 50;
+  cv::Mat fig(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int n_hi = std::min<int>(static_cast<int>(s.k.size()) - 1,
+                                 std::max(options.fit_band.hi * 3 / 2, options.fit_band.hi + 1));
+  const double k_max = s.k[n_hi];
+  double p_max = 0.0;
+  for (int n = options.fit_band.lo; n <= std::min(options.fit_band.hi, n_hi); ++n)
+    p_max = std::max(p_max, s.power[n]);
+  if (crater.azimuthal.A) p_max = std::max(p_max, *crater.azimuthal.A);
+  if (!(p_max > 0.0) || !(k_max > 0.0)) return cv::Mat();
+  const double p_min = -0.1 * p_max;
+  auto X = [&](double k) { return left + (W - left - right) * k / k_max; };
+  auto Y = [&](double p) {
+    return top + (H - top - bottom) * (1.0 - (std::clamp(p, p_min, 1.1 * p_max) - p_min) / (1.1 * p_max - p_min));
+  };
+  const cv::Scalar black(0, 0, 0), grey(170, 170, 170), red(0, 0, 220);
+  cv::rectangle(fig, cv::Point(left, top), cv::Point(W - right, H - bottom), black, 1);
+  cv::line(fig, cv::Point(left, static_cast<int>(Y(0.0))), cv::Point(W - right, static_cast<int>(Y(0.0))), grey, 1);
+  for (int n = 1; n <= n_hi; ++n) {
+    const bool in_band = n >= options.fit_band.lo && n <= options.fit_band.hi;
+    cv::circle(fig, cv::Point(static_cast<int>(X(s.k[n])), static_cast<int>(Y(s.power[n]))), in_band ? 3 : 2,
+               in_band ? black : grey, cv::FILLED, cv::LINE_AA);
+  }
+  const AzimuthalResult& a = crater.azimuthal;
+  if (a.A && a.B_rad2) {
+    std::vector<cv::Point> curve;
+    for (int i = 0; i <= 300; ++i) {
+      const double k = k_max * i / 300.0;
+      curve.emplace_back(static_cast<int>(X(k)), static_cast<int>(Y(*a.A * std::exp(-*a.B_rad2 * k * k))));
+    }
+    cv::polylines(fig, std::vector<std::vector<cv::Point>>{curve}, false, red, 2, cv::LINE_AA);
+  }
+  char text[200];
+  if (a.theta_rad)
+    std::snprintf(text, sizeof text, "%s: theta_c = %.3f +- %.3f rad (2-D, %d rings)", crater.crater.name.c_str(),
+                  *a.theta_rad, a.theta_err_rad.value_or(0.0), a.rings_used);
+  else
+    std::snprintf(text, sizeof text, "%s: %s (2-D, %d rings)", crater.crater.name.c_str(), a.status.c_str(), a.rings_used);
+  cv::putText(fig, text, cv::Point(left, 26), cv::FONT_HERSHEY_SIMPLEX, 0.55, black, 1, cv::LINE_AA);
+  std::snprintf(text, sizeof text, "k (cycles per radian of azimuth), 0 .. %.1f; fit band n = %d .. %d", k_max,
+                options.fit_band.lo, options.fit_band.hi);
+  cv::putText(fig, text, cv::Point(left, H - 18), cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1, cv::LINE_AA);
+  cv::putText(fig, "P - noise", cv::Point(6, top + 14), cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
+  return fig;
+}
+
 cv::Mat crop_figure(const RayMap& map, const CraterResult& crater, const RingOptions& options,
                     int size_px) {
   // The rings' pixel curves (continuous across the seam), and the rim.
@@ -921,6 +984,9 @@ void write_rays(const RaysResult& result, const Site& site, const RayMap& map,
     if (!unwrap.empty()) write_file_atomic(dir / (stem + "_unwrap.png"), png_bytes(unwrap, dir / (stem + "_unwrap.png")));
     const cv::Mat crop = crop_figure(map, c, site.rings);
     if (!crop.empty()) write_file_atomic(dir / (stem + "_map.png"), png_bytes(crop, dir / (stem + "_map.png")));
+    const cv::Mat spectrum = spectrum_figure(c, site.rings);
+    if (!spectrum.empty())
+      write_file_atomic(dir / (stem + "_spectrum.png"), png_bytes(spectrum, dir / (stem + "_spectrum.png")));
   }
   write_file_atomic(dir / "results.csv", rays_to_csv(result));
   write_file_atomic(dir / "results.json", rays_to_json(result, site).dump(2) + "\n");

@@ -177,7 +177,9 @@ void expect_recovers(const SyntheticRays& s) {
 
 TEST(RaysSynthetic, RecoversThetaAtLowLatitude) { expect_recovers({30.0, 10.0, 100.0, 0.25}); }
 
-TEST(RaysSynthetic, RecoversThetaAtHighLatitude) { expect_recovers({-40.0, 65.0, 100.0, 0.25}); }
+// theta 0.1 here: a narrower pattern (lambda 15 .. 50 km, 6 .. 19 map pixels) on a map stretched
+// 2.4 times east-west.
+TEST(RaysSynthetic, RecoversThetaAtHighLatitude) { expect_recovers({-40.0, 65.0, 100.0, 0.1}); }
 
 TEST(RaysSynthetic, RecoversThetaAcrossTheLongitudeSeam) { expect_recovers({179.0, -20.0, 100.0, 0.25}); }
 

@@ -21,7 +21,8 @@
 // factor rho / r = sin(delta) / delta, delta = d / R (0.998 at 200 km on the Moon). Ring spectra
 // are averaged as they are (not normalised per ring): every ring of a constant-angle pattern has
 // the same shape in n, so the average keeps it, and rings with more ray contrast weigh more, which
-// keeps featureless far rings from diluting the estimate with their noise.
+// keeps featureless far rings from diluting the estimate with their noise. Its "unresolved" floor
+// is 2 x the median over rings of max(ds, map pixel) / rho, its ceiling 2 pi.
 //
 // Projection. Equirectangular maps: col = (lon - lon_min) / (lon_max - lon_min) W - 0.5,
 // row = (lat_max - lat) / (lat_max - lat_min) H - 0.5 (pixel centres at integers, OpenCV's
@@ -212,7 +213,7 @@ struct RingResult {
 // The two-dimensional estimate: ring spectra averaged index by index, k in cycles per radian.
 struct AzimuthalResult {
   int rings_used = 0;
-  std::optional<double> theta_rad, theta_err_rad, B_rad2, B_err_rad2;
+  std::optional<double> theta_rad, theta_err_rad, B_rad2, B_err_rad2, A;
   std::string status = "ok";
   std::string message;
   NoiseSubtracted spectrum;  // k per radian, averaged power minus noise
@@ -247,11 +248,14 @@ std::string rays_table(const RaysResult& result);
 // Figures: the unwrap stretched to 8 bit (1st-99th percentile), and a crop of the map around the
 // crater with the rings and rim drawn (BGR, upscaled to about `size_px` on its longer side).
 cv::Mat unwrap_figure(const CraterResult& crater);
+// The 2-D azimuthal spectrum (noise subtracted, linear, as fitted) against k in cycles per radian,
+// the fit band's points dark and the others grey, the fitted Gaussian in red.
+cv::Mat spectrum_figure(const CraterResult& crater, const RingOptions& options);
 cv::Mat crop_figure(const RayMap& map, const CraterResult& crater, const RingOptions& options,
                     int size_px = 800);
 
-// Writes DIR/results.json, DIR/results.csv, DIR/<crater>_unwrap.png and DIR/<crater>_map.png,
-// each atomically; results.json last.
+// Writes DIR/results.json, DIR/results.csv, DIR/<crater>_unwrap.png, DIR/<crater>_map.png and
+// DIR/<crater>_spectrum.png, each atomically; results.json last.
 void write_rays(const RaysResult& result, const Site& site, const RayMap& map,
                 const std::filesystem::path& dir);
 
