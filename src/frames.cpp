@@ -165,7 +165,8 @@ class TiffFile {
     TIFFOpenOptionsSetErrorHandlerExtR(opts, &TiffFile::on_error, this);
     TIFFOpenOptionsSetWarningHandlerExtR(opts, &TiffFile::on_warning, this);
     TIFFOpenOptionsSetMaxSingleMemAlloc(opts, static_cast<tmsize_t>(kMaxFrameBytes));
-    tif_ = TIFFOpenExt(path.string().c_str(), "r", opts);
+    // "m": no memory-mapping, so resident memory stays one page, whatever the file size.
+    tif_ = TIFFOpenExt(path.string().c_str(), "rm", opts);
     TIFFOpenOptionsFree(opts);
     std::error_code ec;
     file_bytes_ = fs::file_size(path, ec);
@@ -234,10 +235,10 @@ void unpack_row(const unsigned char* src, std::uint16_t* dst, std::size_t n, int
   }
 }
 
-// Decodes the current page of `tf` when its layout is one of the plain ones (stripped, 1 grey or
-// 3 RGB contiguous samples, 8/16-bit or packed 9-15-bit unsigned, 32-bit float); nullopt for any
-// other layout, which the caller hands to OpenCV. Throws InputError naming `name` when the page
-// is corrupt or truncated.
+// Decodes the current page of `tf` when its layout is one of the plain ones (strips or tiles; 1
+// grey or 3 RGB contiguous samples; 8/16-bit or packed 9-15-bit unsigned, 32-bit float); nullopt
+// for any other layout, which the caller hands to OpenCV. Throws InputError naming `name` when
+// the page is corrupt or truncated.
 std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name) {
   TIFF* tif = tf.get();
   std::uint32_t w = 0, h = 0;
@@ -250,8 +251,8 @@ std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name) {
   const auto planar = tiff_field_or<std::uint16_t>(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
   const auto photometric =
       tiff_field_or<std::uint16_t>(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+  const auto compression = tiff_field_or<std::uint16_t>(tif, TIFFTAG_COMPRESSION, COMPRESSION_NONE);
 
-  if (TIFFIsTiled(tif)) return std::nullopt;
   const bool grey = spp == 1 && photometric == PHOTOMETRIC_MINISBLACK;
   const bool rgb = spp == 3 && photometric == PHOTOMETRIC_RGB && planar == PLANARCONFIG_CONTIG;
   if (!grey && !rgb) return std::nullopt;
@@ -261,6 +262,7 @@ std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name) {
   if (format == SAMPLEFORMAT_UINT && bps > 8 && bps < 16 && grey) depth = CV_16U;  // packed
   if (format == SAMPLEFORMAT_IEEEFP && bps == 32) depth = CV_32F;
   if (depth < 0) return std::nullopt;
+  const bool packed = depth == CV_16U && bps != 16;
 
   const std::uint64_t bytes = std::uint64_t{w} * h * spp * CV_ELEM_SIZE1(depth);
   if (bytes > kMaxFrameBytes || w > static_cast<std::uint32_t>(std::numeric_limits<int>::max()) ||
@@ -268,55 +270,69 @@ std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name) {
     throw InputError(name + ": TIFF page of " + std::to_string(w) + "x" + std::to_string(h) +
                      " is too large");
 
-  const auto rows_per_strip =
-      std::min<std::uint32_t>(tiff_field_or<std::uint32_t>(tif, TIFFTAG_ROWSPERSTRIP, h), h);
-  const tmsize_t line_bytes = TIFFScanlineSize(tif);
-  const tmsize_t strip_bytes = TIFFStripSize(tif);
-  const bool packed = depth == CV_16U && bps != 16;
-  const auto row_bytes = static_cast<tmsize_t>(std::uint64_t{w} * spp * CV_ELEM_SIZE1(depth));
-  if (rows_per_strip == 0 || line_bytes <= 0 || strip_bytes <= 0 ||
-      (!packed && line_bytes < row_bytes))
-    throw InputError(name + ": TIFF page with an inconsistent strip layout");
+  // Strips and tiles alike are blocks of bw x bh pixels, row-major over the page.
+  const bool tiled = TIFFIsTiled(tif);
+  std::uint32_t bw = w, bh = 0;
+  if (tiled) {
+    bw = tiff_field_or<std::uint32_t>(tif, TIFFTAG_TILEWIDTH, 0);
+    bh = tiff_field_or<std::uint32_t>(tif, TIFFTAG_TILELENGTH, 0);
+  } else {
+    bh = std::min<std::uint32_t>(tiff_field_or<std::uint32_t>(tif, TIFFTAG_ROWSPERSTRIP, h), h);
+  }
+  const tmsize_t block_row_bytes = tiled ? TIFFTileRowSize(tif) : TIFFScanlineSize(tif);
+  const tmsize_t block_bytes = tiled ? TIFFTileSize(tif) : TIFFStripSize(tif);
+  const std::uint64_t pixel_bytes = std::uint64_t{spp} * CV_ELEM_SIZE1(depth);
+  if (bw == 0 || bh == 0 || block_row_bytes <= 0 || block_bytes <= 0 ||
+      (!packed && static_cast<std::uint64_t>(block_row_bytes) < bw * pixel_bytes) ||
+      static_cast<std::uint64_t>(block_bytes) < std::uint64_t{bh} * block_row_bytes)
+    throw InputError(name + ": TIFF page with an inconsistent strip or tile layout");
+  const std::uint64_t across = (w + std::uint64_t{bw} - 1) / bw;
+  const std::uint64_t down = (h + std::uint64_t{bh} - 1) / bh;
+  const std::uint32_t blocks = tiled ? TIFFNumberOfTiles(tif) : TIFFNumberOfStrips(tif);
+  if (blocks != across * down)
+    throw InputError(name + ": TIFF page with " + std::to_string(blocks) + " strips or tiles for " +
+                     std::to_string(across * down) + " expected");
 
   // A header may claim any size: before allocating, check that the file holds the page's data
   // (uncompressed: all of it; compressed: no codec expands by more than ~4096).
-  const std::uint32_t strips = TIFFNumberOfStrips(tif);
   std::uint64_t stored = 0;
-  if (strips == 0 || strips > h)
-    throw InputError(name + ": TIFF page with " + std::to_string(strips) + " strips for " +
-                     std::to_string(h) + " rows");
-  for (std::uint32_t s = 0; s < strips; ++s) {
+  for (std::uint32_t b = 0; b < blocks; ++b) {
     int err = 0;
-    stored += TIFFGetStrileByteCountWithErr(tif, s, &err);
+    stored += TIFFGetStrileByteCountWithErr(tif, b, &err);
     if (err) throw InputError(name + ": corrupt TIFF strip table (" + tf.error_or("") + ")");
   }
-  const std::uint64_t needed = std::uint64_t{h} * static_cast<std::uint64_t>(line_bytes);
-  const auto compression = tiff_field_or<std::uint16_t>(tif, TIFFTAG_COMPRESSION, COMPRESSION_NONE);
+  const std::uint64_t needed = tiled
+                                   ? std::uint64_t{blocks} * static_cast<std::uint64_t>(block_bytes)
+                                   : std::uint64_t{h} * static_cast<std::uint64_t>(block_row_bytes);
   if (stored > tf.file_bytes() ||
       (compression == COMPRESSION_NONE ? stored < needed : needed > 4096 * stored + (1u << 20)))
     throw InputError(name + ": truncated TIFF (the page claims " + std::to_string(w) + "x" +
                      std::to_string(h) + " samples, more than the file holds)");
 
   cv::Mat m(static_cast<int>(h), static_cast<int>(w), CV_MAKETYPE(depth, spp));
-
-  std::vector<unsigned char> buf(static_cast<std::size_t>(strip_bytes));
-  std::uint32_t row = 0;
-  for (std::uint32_t s = 0; s < strips && row < h; ++s) {
+  std::vector<unsigned char> buf(static_cast<std::size_t>(block_bytes));
+  std::vector<std::uint16_t> unpacked(packed ? bw : 0);
+  for (std::uint32_t b = 0; b < blocks; ++b) {
+    const auto x0 = static_cast<std::uint32_t>((b % across) * bw);
+    const auto y0 = static_cast<std::uint32_t>((b / across) * bh);
+    const std::uint32_t rows = std::min(bh, h - y0), cols = std::min(bw, w - x0);
     tf.clear_error();
-    const tmsize_t got = TIFFReadEncodedStrip(tif, s, buf.data(), strip_bytes);
-    const std::uint32_t rows = std::min(rows_per_strip, h - row);
-    if (got < 0 || got < static_cast<tmsize_t>(rows) * line_bytes)
+    const tmsize_t got = tiled ? TIFFReadEncodedTile(tif, b, buf.data(), block_bytes)
+                               : TIFFReadEncodedStrip(tif, b, buf.data(), block_bytes);
+    if (got < 0 || got < static_cast<tmsize_t>(rows) * block_row_bytes)
       throw InputError(name + ": corrupt or truncated TIFF data (" +
-                       tf.error_or("strip " + std::to_string(s) + " is short") + ")");
-    for (std::uint32_t r = 0; r < rows; ++r, ++row) {
-      const unsigned char* src = buf.data() + static_cast<std::size_t>(r) * line_bytes;
-      if (packed)
-        unpack_row(src, m.ptr<std::uint16_t>(static_cast<int>(row)), w, bps);
-      else
-        std::memcpy(m.ptr(static_cast<int>(row)), src, static_cast<std::size_t>(row_bytes));
+                       tf.error_or("block " + std::to_string(b) + " is short") + ")");
+    for (std::uint32_t r = 0; r < rows; ++r) {
+      const unsigned char* src = buf.data() + static_cast<std::size_t>(r) * block_row_bytes;
+      unsigned char* dst = m.ptr(static_cast<int>(y0 + r)) + x0 * pixel_bytes;
+      if (packed) {
+        unpack_row(src, unpacked.data(), bw, bps);  // block rows start on a byte
+        std::memcpy(dst, unpacked.data(), cols * sizeof(std::uint16_t));
+      } else {
+        std::memcpy(dst, src, cols * pixel_bytes);
+      }
     }
   }
-  if (row < h) throw InputError(name + ": TIFF page has fewer strips than rows");
   if (rgb) cv::cvtColor(m, m, cv::COLOR_RGB2BGR);
   return m;
 }

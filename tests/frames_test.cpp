@@ -81,6 +81,23 @@ float grey_at(const cv::Mat& frame, int x, int y) {
   return ejecta::to_grey(frame).at<float>(y, x);
 }
 
+// One row of n samples as TIFF stores it: 16-bit in native order (libtiff swaps as needed), or
+// 9-15 bits packed MSB-first (TIFF 6.0, FillOrder 1), the row padded to a whole byte.
+std::vector<unsigned char> pack_row(const std::uint16_t* codes, int n, int bits) {
+  std::vector<unsigned char> row((n * bits + 7) / 8, 0);
+  if (bits == 16) {
+    std::memcpy(row.data(), codes, n * 2);
+    return row;
+  }
+  for (int x = 0; x < n; ++x)
+    for (int b = 0; b < bits; ++b)
+      if (codes[x] >> (bits - 1 - b) & 1) {
+        const int bit = x * bits + b;
+        row[bit / 8] |= static_cast<unsigned char>(0x80 >> (bit % 8));
+      }
+  return row;
+}
+
 // Writes a one-page grey TIFF through libtiff with the given layout; `codes` holds h*w samples.
 void write_tiff_page(TIFF* tif, int w, int h, int bits, const std::vector<std::uint16_t>& codes,
                      std::uint16_t compression, int rows_per_strip,
@@ -94,19 +111,8 @@ void write_tiff_page(TIFF* tif, int w, int h, int bits, const std::vector<std::u
   TIFFSetField(tif, TIFFTAG_COMPRESSION, compression);
   TIFFSetField(tif, TIFFTAG_ROWSPERSTRIP, rows_per_strip);
   if (max_sample) TIFFSetField(tif, TIFFTAG_MAXSAMPLEVALUE, *max_sample);
-  std::vector<unsigned char> row((w * bits + 7) / 8 + 2);
   for (int y = 0; y < h; ++y) {
-    std::fill(row.begin(), row.end(), 0);
-    if (bits == 16) {
-      std::memcpy(row.data(), &codes[y * w], w * 2);  // native order: libtiff swaps as needed
-    } else {  // MSB-first bit packing (TIFF 6.0, FillOrder 1)
-      for (int x = 0; x < w; ++x)
-        for (int b = 0; b < bits; ++b)
-          if (codes[y * w + x] >> (bits - 1 - b) & 1) {
-            const int bit = x * bits + b;
-            row[bit / 8] |= static_cast<unsigned char>(0x80 >> (bit % 8));
-          }
-    }
+    std::vector<unsigned char> row = pack_row(&codes[y * w], w, bits);
     ASSERT_EQ(TIFFWriteScanline(tif, row.data(), y, 0), 1);
   }
 }
@@ -280,41 +286,91 @@ TEST(TiffStack, ReadsEachPageInAnyOrder) {
   EXPECT_EQ(src->frame_name(2), file.string() + " frame 2");
 }
 
-TEST(TiffStack, TiledPagesGoThroughOpenCv) {
+TEST(TiffStack, TiledPagesDecodeIncludingPartialTiles) {
   TempDir dir;
-  const fs::path file = dir / "tiled.tif";
-  const int w = 32, h = 32;
-  std::vector<std::vector<std::uint16_t>> pages;
+  // 40 x 24 in 16 x 16 tiles: the right column and the bottom row of tiles are partly outside.
+  const int w = 40, h = 24, t = 16;
+  for (int bits : {16, 12}) {
+    const fs::path file = dir / cv::format("tiled%d.tif", bits);
+    std::vector<std::vector<std::uint16_t>> pages;
+    TIFF* tif = TIFFOpen(file.string().c_str(), "w");
+    ASSERT_NE(tif, nullptr);
+    for (int p = 0; p < 3; ++p) {
+      pages.push_back(ramp_codes(w, h, 1 << bits, 11 * p));
+      TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, w);
+      TIFFSetField(tif, TIFFTAG_IMAGELENGTH, h);
+      TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, bits);
+      TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, 1);
+      TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+      TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
+      TIFFSetField(tif, TIFFTAG_COMPRESSION, p == 1 ? COMPRESSION_ADOBE_DEFLATE : COMPRESSION_NONE);
+      TIFFSetField(tif, TIFFTAG_TILEWIDTH, t);
+      TIFFSetField(tif, TIFFTAG_TILELENGTH, t);
+      for (int ty = 0; ty < h; ty += t)
+        for (int tx = 0; tx < w; tx += t) {
+          std::vector<unsigned char> tile;
+          for (int y = 0; y < t; ++y) {
+            std::vector<std::uint16_t> codes(t, 0);  // outside the image: zeros
+            for (int x = 0; x < t; ++x)
+              if (ty + y < h && tx + x < w) codes[x] = pages.back()[(ty + y) * w + tx + x];
+            const auto row = pack_row(codes.data(), t, bits);
+            tile.insert(tile.end(), row.begin(), row.end());
+          }
+          ASSERT_GE(TIFFWriteTile(tif, tile.data(), tx, ty, 0, 0), 0);
+        }
+      ASSERT_TRUE(TIFFWriteDirectory(tif));
+    }
+    TIFFClose(tif);
+    auto src = ejecta::open_frames(file);
+    ASSERT_EQ(src->size(), 3u);
+    EXPECT_EQ(src->info().bits_used, bits == 12 ? 12 : 16);
+    for (int p : {2, 0, 1}) {
+      const cv::Mat f = src->read(p);
+      ASSERT_EQ(f.type(), CV_16UC1);
+      for (int i = 0; i < w * h; ++i)
+        ASSERT_EQ(f.at<std::uint16_t>(i / w, i % w), pages[p][i])
+            << bits << "-bit page " << p << " sample " << i;
+    }
+  }
+}
+
+TEST(TiffStack, OtherLayoutsGoThroughOpenCvAndUnsupportedSamplesAreNamed) {
+  TempDir dir;
+  // Signed 16-bit grey: not decoded directly; OpenCV reads it as CV_16S, which is refused.
+  const fs::path file = dir / "signed.tif";
   TIFF* tif = TIFFOpen(file.string().c_str(), "w");
   ASSERT_NE(tif, nullptr);
-  for (int p = 0; p < 3; ++p) {
-    pages.push_back(ramp_codes(w, h, 60000, 11 * p));
-    TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, w);
-    TIFFSetField(tif, TIFFTAG_IMAGELENGTH, h);
-    TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, 16);
+  const auto codes = ramp_codes(8, 4, 3000, 0);
+  TIFFSetField(tif, TIFFTAG_SAMPLEFORMAT, SAMPLEFORMAT_INT);
+  write_tiff_page(tif, 8, 4, 16, codes, COMPRESSION_NONE, 4);
+  TIFFClose(tif);
+  const std::string msg = input_error_of([&] { ejecta::open_frames(file); });
+  EXPECT_EQ(msg.rfind(file.string() + " frame 0: 8x4 signed 16-bit samples are not supported", 0),
+            0u)
+      << msg;
+
+  // Min-is-white 8-bit grey goes through OpenCV (imreadmulti from that page), page by page.
+  const fs::path white = dir / "white.tif";
+  tif = TIFFOpen(white.string().c_str(), "w");
+  ASSERT_NE(tif, nullptr);
+  for (int p = 0; p < 2; ++p) {
+    TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, 4);
+    TIFFSetField(tif, TIFFTAG_IMAGELENGTH, 2);
+    TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, 8);
     TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, 1);
-    TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
-    TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
-    TIFFSetField(tif, TIFFTAG_TILEWIDTH, 16);
-    TIFFSetField(tif, TIFFTAG_TILELENGTH, 16);
-    std::vector<std::uint16_t> tile(16 * 16);
-    for (int ty = 0; ty < h; ty += 16)
-      for (int tx = 0; tx < w; tx += 16) {
-        for (int y = 0; y < 16; ++y)
-          for (int x = 0; x < 16; ++x) tile[y * 16 + x] = pages.back()[(ty + y) * w + tx + x];
-        ASSERT_GE(TIFFWriteTile(tif, tile.data(), tx, ty, 0, 0), 0);
-      }
+    TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISWHITE);
+    TIFFSetField(tif, TIFFTAG_ROWSPERSTRIP, 2);
+    unsigned char px[8] = {0, 10, 20, 30, 40, 50, 60, static_cast<unsigned char>(70 + p)};
+    for (int y = 0; y < 2; ++y) ASSERT_EQ(TIFFWriteScanline(tif, px + 4 * y, y, 0), 1);
     ASSERT_TRUE(TIFFWriteDirectory(tif));
   }
   TIFFClose(tif);
-  auto src = ejecta::open_frames(file);
-  ASSERT_EQ(src->size(), 3u);
-  for (int p : {2, 0, 1}) {
-    const cv::Mat f = src->read(p);
-    ASSERT_EQ(f.type(), CV_16UC1);
-    for (int i = 0; i < w * h; i += 17)
-      ASSERT_EQ(f.at<std::uint16_t>(i / w, i % w), pages[p][i]) << "page " << p;
-  }
+  auto src = ejecta::open_frames(white);
+  ASSERT_EQ(src->size(), 2u);
+  const cv::Mat f = src->read(1);
+  ASSERT_EQ(f.type(), CV_8UC1);
+  EXPECT_EQ(f.at<unsigned char>(0, 1), 255 - 10);  // OpenCV inverts: larger is brighter
+  EXPECT_EQ(f.at<unsigned char>(1, 3), 255 - 71);  // page 1's own content
 }
 
 TEST(TiffStack, PageOfAnotherSizeIsNamed) {

@@ -15,8 +15,10 @@
 //   conversion); a TIFF in a directory contributes its first page.
 // - Multi-page TIFF (.tif/.tiff): one frame per full-resolution page (reduced-resolution pages,
 //   i.e. thumbnails, are skipped). Pages are decoded one at a time through libtiff, reading
-//   forwards without rescanning the file; 8/16-bit unsigned, 32-bit float, and packed 9-15 bit
-//   grey are decoded directly, other layouts through OpenCV. Memory does not grow with the pages.
+//   forwards without rescanning the file (and without memory-mapping it), so memory does not grow
+//   with the pages. 8/16-bit unsigned, 32-bit float and packed 9-15-bit grey, in strips or tiles,
+//   are decoded directly; other layouts go through OpenCV (slower for late pages; it inverts
+//   min-is-white pages so that larger is brighter); signed samples are refused.
 // - Video (.avi .mp4 .mov .mkv .m4v .wmv .mpg .mpeg .webm ...): OpenCV videoio, decoded in order;
 //   reading an earlier frame re-opens the file. Frames are counted by a decode pass at opening
 //   (CAP_PROP_FRAME_COUNT is an estimate for many containers). Frames arrive as 8-bit BGR.
