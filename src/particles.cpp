@@ -477,6 +477,7 @@ ImpactAxis resolve_axis(std::span<const Snapshot> snapshots, const ParticleAnaly
 
 ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
                                    const ParticleAnalysisOptions& o) {
+  validate(o);
   ParticleAnalysis r;
   r.source = s.source;
   r.step = s.step;

@@ -322,6 +322,10 @@ TEST(ParticleTime, FromStepTimesDtAndCraterTime) {
   const auto r = ejecta::analyse_particles(s, {}, o);
   EXPECT_NEAR(*r.t_ms, 40.0, 1e-9);
   EXPECT_NEAR(*r.t_over_tau, 0.040 / std::sqrt(0.155 / 9.81), 1e-9);  // D_c default 155 mm
+  // A DEM snapshot that knows its own time: used when no dt is given.
+  Snapshot dem = s;
+  dem.time_s = 0.0315;
+  EXPECT_NEAR(*ejecta::analyse_particles(dem, {}).t_ms, 31.5, 1e-9);
   o.crater_diameter_mm = 200.0;
   EXPECT_NEAR(*ejecta::analyse_particles(s, {}, o).t_over_tau, 0.040 / std::sqrt(0.2 / 9.81), 1e-9);
 }
@@ -347,6 +351,21 @@ TEST(ParticleStatus, SparseBelowOneParticlePerBox) {
   EXPECT_EQ(full.particles, 512);
   EXPECT_GT(*full.significance, 5.0);
   EXPECT_NE(full.status, "sparse");
+}
+
+TEST(ParticleStatus, UnresolvedWhenThePatternIsNarrowerThanTwoBoxes) {
+  // 2048 grains in one box: the counts are a delta, the power exactly flat (N^2 at every n), so the
+  // fit finds B ~ 0 and theta_c is below two boxes (2 x 2 pi / 512): no theta_c, but A and B kept.
+  Snapshot s = empty_box();
+  for (int i = 0; i < 2048; ++i) add(s, 0.05, 1e-8 * i, 0.1);  // within 4e-4 rad of phi = 0
+  const auto r = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07});
+  ASSERT_EQ(r.particles, 2048);
+  EXPECT_EQ(r.counts[256], 2048);
+  EXPECT_EQ(r.status, "unresolved") << r.message;
+  EXPECT_FALSE(r.theta_rad);
+  ASSERT_TRUE(r.B_rad2);
+  EXPECT_LT(std::sqrt(*r.B_rad2), 2 * 2 * kPi / 512);
+  EXPECT_NEAR(*r.A, 2048.0 * 2048.0, 1e-6 * 2048.0 * 2048.0);
 }
 
 TEST(ParticleStatus, UniformParticlesSitOnThePoissonFloorAndAreSparse) {

@@ -159,7 +159,8 @@ struct ParticleAnalysis {
   std::vector<double> k, power;  // k_n (rad^-1) and the P_n that were fitted, n = 0 .. bins/2
 };
 
-// The analysis of one snapshot about a given axis. Options must be valid (see validate).
+// The analysis of one snapshot about a given axis. Throws InputError for invalid options
+// (validate).
 ParticleAnalysis analyse_particles(const Snapshot& snapshot, const ImpactAxis& axis,
                                    const ParticleAnalysisOptions& options = {});
 
