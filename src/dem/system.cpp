@@ -112,6 +112,11 @@ struct System::Impl {
   std::vector<ThreadData> td;
   int nthreads = 1;
   std::vector<Carried> carry;  // histories loaded from a file, used at the next rebuild
+  // Integrator velocities from a state file: used by start() when the time step is unchanged.
+  std::vector<Vec3> restart_vh, restart_vp;
+  double restart_dt = 0.0;
+  std::vector<Vec3> restart_f, restart_t;
+  bool advance_history = true;
 
   double dt = 0.0, t = 0.0, skin = 0.0, rmax = 0.0;
   long nstep = 0;
@@ -156,6 +161,8 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   const std::int32_t* mat = s.mat.data();
   const int nmat = s.nmat;
   const double dt = s.dt, inv_dt = 1.0 / s.dt;
+  // Re-evaluating forces at an unchanged instant (start()) must not stretch the springs again.
+  const double dt_hist = s.advance_history ? dt : 0.0;
   const double warn = s.opt.overlap_warning;
   const std::size_t begin = T.begin, end = T.end;
 
@@ -219,9 +226,9 @@ void force_kernel(System::Impl& s, ThreadData& T) {
         const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
         Vec3& h = T.hist[k];
         const double hn = h.x * nx + h.y * ny + h.z * nz;  // keep the history in the tangent plane
-        h.x += vtx * dt - hn * nx;
-        h.y += vty * dt - hn * ny;
-        h.z += vtz * dt - hn * nz;
+        h.x += vtx * dt_hist - hn * nx;
+        h.y += vty * dt_hist - hn * ny;
+        h.z += vtz * dt_hist - hn * nz;
         double ftx = -c.kt * h.x - c.ct * vtx, fty = -c.kt * h.y - c.ct * vty,
                ftz = -c.kt * h.z - c.ct * vtz;
         const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
@@ -332,9 +339,9 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       const double vtx = vcx - vcn * n.x, vty = vcy - vcn * n.y, vtz = vcz - vcn * n.z;
       Vec3& h = T.wall_hist[k];
       const double hn = h.x * n.x + h.y * n.y + h.z * n.z;
-      h.x += vtx * dt - hn * n.x;
-      h.y += vty * dt - hn * n.y;
-      h.z += vtz * dt - hn * n.z;
+      h.x += vtx * dt_hist - hn * n.x;
+      h.y += vty * dt_hist - hn * n.y;
+      h.z += vtz * dt_hist - hn * n.z;
       double ftx = -c.kt * h.x - c.ct * vtx, fty = -c.kt * h.y - c.ct * vty,
              ftz = -c.kt * h.z - c.ct * vtz;
       const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
@@ -803,12 +810,31 @@ TimeStepReport System::start() {
     s.hot[i].vx = vfull[i].x, s.hot[i].vy = vfull[i].y, s.hot[i].vz = vfull[i].z;
     s.vh[i] = vfull[i];
   }
-  s.rebuild(s.opt.reorder_every > 0);
-  s.compute_forces();
-  for (std::size_t i = 0; i < s.n(); ++i) {
-    const Vec3 a = s.accel(i);
-    s.vh[i] = {s.hot[i].vx - 0.5 * s.dt * a.x, s.hot[i].vy - 0.5 * s.dt * a.y,
-               s.hot[i].vz - 0.5 * s.dt * a.z};
+  const bool exact = s.restart_vh.size() == s.n() && s.restart_dt == s.dt;
+  if (exact) {  // a restart at the same step: the saved integrator state, in file order
+    for (std::size_t i = 0; i < s.n(); ++i) {
+      s.hot[i].vx = s.restart_vp[i].x, s.hot[i].vy = s.restart_vp[i].y;
+      s.hot[i].vz = s.restart_vp[i].z;
+      s.vh[i] = s.restart_vh[i];
+    }
+  }
+  s.rebuild(s.opt.reorder_every > 0 && !exact);
+  if (exact) {  // the forces of the saved instant (recomputing them would move the histories)
+    s.force = s.restart_f;
+    if (s.friction()) s.torque = s.restart_t;
+    for (ThreadData& T : s.td) T.remote.clear();
+  } else {
+    s.advance_history = false;
+    s.compute_forces();
+    s.advance_history = true;
+  }
+  s.restart_vh.clear(), s.restart_vp.clear(), s.restart_f.clear(), s.restart_t.clear();
+  if (!exact) {
+    for (std::size_t i = 0; i < s.n(); ++i) {
+      const Vec3 a = s.accel(i);
+      s.vh[i] = {s.hot[i].vx - 0.5 * s.dt * a.x, s.hot[i].vy - 0.5 * s.dt * a.y,
+                 s.hot[i].vz - 0.5 * s.dt * a.z};
+    }
   }
   s.pending_from = s.n();
   s.started = true;
@@ -998,7 +1024,7 @@ double System::mean_list_length() const {
 // then the carried tangential histories.
 
 namespace {
-constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '1'};
+constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '3'};
 template <class T>
 void put(std::ostream& os, const T& v) {
   os.write(reinterpret_cast<const char*>(&v), sizeof(T));
@@ -1028,8 +1054,17 @@ void System::save(const std::filesystem::path& file) const {
       put(os, s.ids[i]);
       put(os, s.types[i]);
       put(os, s.mat[i]);
-      const double rec[10] = {s.hot[i].x, s.hot[i].y, s.hot[i].z, s.hot[i].r, v.x, v.y, v.z,
-                              w.x, w.y, w.z};
+      // Full-step velocity, then the integrator's own half-step and predicted velocities so that
+      // a restart with the same time step continues the very same trajectory.
+      const bool run = s.started && i < s.pending_from;
+      const Vec3 h = run ? s.vh[i] : v;
+      const Vec3 pv = run ? Vec3{s.hot[i].vx, s.hot[i].vy, s.hot[i].vz} : v;
+      const Vec3 f = run ? s.force[i] : Vec3{};
+      const Vec3 tq = run && s.friction() ? s.torque[i] : Vec3{};
+      const double rec[22] = {s.hot[i].x, s.hot[i].y, s.hot[i].z, s.hot[i].r, v.x,  v.y,
+                              v.z,        w.x,        w.y,        w.z,        h.x,  h.y,
+                              h.z,        pv.x,       pv.y,       pv.z,       f.x,  f.y,
+                              f.z,        tq.x,       tq.y,       tq.z};
       os.write(reinterpret_cast<const char*>(rec), sizeof(rec));
     }
     const std::vector<Carried> h = s.started ? s.collect_histories() : s.carry;
@@ -1058,6 +1093,7 @@ void System::load(const std::filesystem::path& file) {
   if (nmat > s.nmat)
     throw InputError(file.string() + ": uses " + std::to_string(nmat) +
                      " materials, the scene defines fewer");
+  s.restart_vh.clear(), s.restart_vp.clear(), s.restart_f.clear(), s.restart_t.clear();
   s.hot.clear(), s.vh.clear(), s.force.clear(), s.rot.clear(), s.torque.clear();
   s.x_build.clear(), s.ids.clear(), s.types.clear(), s.mat.clear(), s.td.clear();
   s.next_id = 0;
@@ -1065,11 +1101,18 @@ void System::load(const std::filesystem::path& file) {
   for (std::uint64_t i = 0; i < n; ++i) {
     std::uint32_t id;
     std::int32_t type, m;
-    double rec[10];
+    double rec[22];
     if (!get(is, id) || !get(is, type) || !get(is, m) ||
         !is.read(reinterpret_cast<char*>(rec), sizeof(rec)))
       throw InputError(file.string() + ": truncated at particle " + std::to_string(i));
+    if (m < 0 || m >= s.nmat || !(rec[3] > 0.0))
+      throw InputError(file.string() + ": bad material or radius at particle " +
+                       std::to_string(i));
     add_particle({rec[0], rec[1], rec[2]}, {rec[4], rec[5], rec[6]}, rec[3], m, type);
+    s.restart_vh.push_back({rec[10], rec[11], rec[12]});
+    s.restart_vp.push_back({rec[13], rec[14], rec[15]});
+    s.restart_f.push_back({rec[16], rec[17], rec[18]});
+    s.restart_t.push_back({rec[19], rec[20], rec[21]});
     s.ids.back() = id;
     s.next_id = std::max(s.next_id, id + 1);
     if (s.friction()) s.rot.back().x = rec[7], s.rot.back().y = rec[8], s.rot.back().z = rec[9];
@@ -1085,6 +1128,7 @@ void System::load(const std::filesystem::path& file) {
   s.t = t;
   s.nstep = nstep;
   s.dt = dt;
+  s.restart_dt = dt;
   s.started = false;
   s.pending_from = 0;
 }

@@ -1,0 +1,250 @@
+// Many-grain behaviour: friction and rolling, a settled bed, an impact, determinism, what is
+// allocated for which effect, and tangential history across rebuilds.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "ejecta/dem/scene.hpp"
+#include "ejecta/dem/system.hpp"
+#include "ejecta/error.hpp"
+
+using namespace ejecta::dem;
+
+namespace {
+
+const std::filesystem::path kScenes = std::filesystem::path(EJECTA_SOURCE_DIR) / "scenes" / "dem";
+
+Box small_box() {
+  Box b;
+  b.lo = {-0.01, -0.01, 0.0};
+  b.hi = {0.01, 0.01, 0.02};
+  return b;
+}
+
+}  // namespace
+
+TEST(Friction, SlidingSphereRollsAtFiveSevenths) {
+  // A sphere put on the floor sliding at v0 without spin: kinetic friction slows it and spins it
+  // up until it rolls, at 5/7 v0 for a solid sphere (I = 2/5 m r^2), whatever mu is.
+  SystemOptions o;
+  o.effects = {.gravity = true, .friction = true, .rolling = false, .walls = true};
+  o.max_speed = 1.0;
+  o.threads = 1;
+  Material m;
+  m.restitution = 0.5;
+  System s(o, {m}, small_box());
+  const double r = 0.7e-3, v0 = 0.2;
+  s.add_particle({-0.008, 0, r}, {v0, 0, 0}, r, 0, 1);
+  s.start();
+  // Sliding lasts 2 v0 / (7 mu g) = 12 ms; run 40 ms.
+  while (s.time() < 0.04) s.step();
+  const Vec3 v = s.velocity(0), w = s.angular_velocity(0);
+  EXPECT_NEAR(v.x / v0, 5.0 / 7.0, 0.01);
+  EXPECT_NEAR(w.y * r / v.x, 1.0, 0.01);  // rolling without slipping
+  EXPECT_TRUE(s.has_tangential_history());
+}
+
+TEST(Effects, NoTangentialHistoryWithoutFriction) {
+  SystemOptions o;
+  o.effects = {.gravity = true, .friction = false, .rolling = false, .walls = true};
+  o.threads = 1;
+  System plain(o, {Material{}}, small_box());
+  o.effects.friction = true;
+  System frictional(o, {Material{}}, small_box());
+  for (System* s : {&plain, &frictional})
+    for (int i = 0; i < 5; ++i)
+      for (int j = 0; j < 5; ++j)
+        s->add_particle({-0.004 + 0.0015 * i, -0.004 + 0.0015 * j, 0.0007}, {}, 0.0007, 0, 1);
+  plain.start();
+  frictional.start();
+  plain.run(100);
+  frictional.run(100);
+  EXPECT_FALSE(plain.has_tangential_history());
+  EXPECT_TRUE(frictional.has_tangential_history());
+  EXPECT_LT(plain.bytes_per_particle() + 60, frictional.bytes_per_particle());
+  EXPECT_EQ(plain.angular_velocity(0).x, 0.0);
+}
+
+TEST(History, SurvivesRebuildsAndReorders) {
+  // A grain held on the floor by static friction under tilted gravity (tan 11 deg < mu) with
+  // strong rolling resistance. A second grain falling far away forces a rebuild and reorder
+  // almost every step (tiny skin). If the tangential spring were lost at a rebuild the held
+  // grain would slip; it must not move differently from a run without the falling grain.
+  auto run = [](bool with_faller) {
+    SystemOptions o;
+    o.effects = {.gravity = true, .friction = true, .rolling = true, .walls = true};
+    o.gravity = {9.81 * std::sin(0.2), 0.0, -9.81 * std::cos(0.2)};
+    o.max_speed = 0.6;  // the faller lands at 0.54 m/s
+    o.skin = 1.2e-5;
+    o.reorder_every = 1;
+    o.threads = 1;
+    Material m;
+    m.rolling_friction = 1.0;
+    System s(o, {m}, small_box());
+    s.add_particle({0.0, 0.0, 0.0007}, {}, 0.0007, 0, 1);
+    if (with_faller) s.add_particle({-0.008, 0.008, 0.015}, {}, 0.0007, 0, 1);
+    s.start();
+    s.run(3000);
+    std::size_t k = 0;
+    while (s.id(k) != 0) ++k;
+    return std::pair{s.position(k), s.diagnostics().rebuilds};
+  };
+  const auto [alone, rebuilds_alone] = run(false);
+  const auto [beside, rebuilds_beside] = run(true);
+  EXPECT_GT(rebuilds_beside, 100);
+  EXPECT_GT(rebuilds_beside, 10 * std::max(1L, rebuilds_alone));
+  EXPECT_EQ(alone.x, beside.x);
+  EXPECT_EQ(alone.z, beside.z);
+  // Held: sub-micron creep (the spring's stretch is ~0.05 um; the constant-torque rolling
+  // resistance lets the grain creep while it engages). Sliding would go ~ 1 m/s^2 t^2 / 2 = 1 mm.
+  EXPECT_LT(std::abs(alone.x), 1e-6);
+}
+
+class SettledBed : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    scene_ = new Scene(load_scene(kScenes / "settling_column.toml"));
+    scene_->system.threads = 1;
+    system_ = new System(make_system(*scene_));
+    settle_ = new PhaseReport(prepare_bed(*scene_, *system_, {}, nullptr));
+  }
+  static void TearDownTestSuite() {
+    delete settle_;
+    delete system_;
+    delete scene_;
+  }
+  static Scene* scene_;
+  static System* system_;
+  static PhaseReport* settle_;
+};
+Scene* SettledBed::scene_ = nullptr;
+System* SettledBed::system_ = nullptr;
+PhaseReport* SettledBed::settle_ = nullptr;
+
+TEST_F(SettledBed, IsAtRestWithARandomPackingFraction) {
+  const System& s = *system_;
+  double vmax = 0, top = 0, ke = 0, m = 0;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const Vec3 v = s.velocity(i);
+    vmax = std::max(vmax, std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z));
+    top = std::max(top, s.position(i).z);
+    ke += 0.5 * s.mass(i) * (v.x * v.x + v.y * v.y + v.z * v.z);
+    m += s.mass(i);
+  }
+  EXPECT_LT(vmax, scene_->bed.settle_speed);
+  EXPECT_LT(ke / m, 1e-6);  // mean square speed below (1 mm/s)^2
+  EXPECT_LT(settle_->simulated_s, scene_->bed.settle_time);
+  const double d = 2 * scene_->bed.radius;
+  const double phi = packing_fraction(s, 2 * d, top - 2 * d, 2 * d);
+  EXPECT_GT(phi, 0.55);
+  EXPECT_LT(phi, 0.64);
+  EXPECT_NEAR(top, scene_->bed.height, 0.25 * scene_->bed.height);
+  for (std::size_t i = 0; i < s.size(); ++i) {  // inside the walls
+    const Vec3 p = s.position(i);
+    ASSERT_GT(p.x, s.box().lo.x);
+    ASSERT_LT(p.x, s.box().hi.x);
+    ASSERT_GT(p.z, s.box().lo.z);
+  }
+}
+
+TEST(Impact, NoNanNothingEscapesEnergyNeverGrows) {
+  Scene sc = load_scene(kScenes / "small_impact.toml");
+  sc.system.threads = 1;
+  System s = make_system(sc);
+  prepare_bed(sc, s, {}, nullptr);
+  add_projectile(sc, s);
+  s.set_max_speed(100.0);
+  const TimeStepReport rep = s.start();
+  ASSERT_FALSE(rep.refused);
+  EXPECT_FALSE(rep.warnings.empty());  // 100 m/s > 59 m/s bar-wave speed
+  const double e0 = s.energy().total();
+  double prev = e0;
+  double worst_rise = 0;
+  for (int k = 0; k < 40; ++k) {
+    s.run(50);
+    const double e = s.energy().total();
+    worst_rise = std::max(worst_rise, (e - prev) / e0);
+    prev = e;
+  }
+  EXPECT_LT(prev, 0.9 * e0);  // the impact dissipated
+  // Verlet's bounded energy error (~1e-3 of the elastic energy in contacts) is the only rise.
+  EXPECT_LT(worst_rise, 1e-4);
+  const Box& b = s.box();
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const Vec3 p = s.position(i), v = s.velocity(i);
+    ASSERT_TRUE(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z));
+    ASSERT_TRUE(std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z));
+    ASSERT_GT(p.x, b.lo.x);
+    ASSERT_LT(p.x, b.hi.x);
+    ASSERT_GT(p.y, b.lo.y);
+    ASSERT_LT(p.y, b.hi.y);
+    ASSERT_GT(p.z, b.lo.z);
+  }
+  EXPECT_EQ(s.diagnostics().nonfinite, 0);
+  EXPECT_GT(s.diagnostics().supersonic_events, 0);
+}
+
+TEST(Determinism, SameSeedSameResultBitwise) {
+  for (int threads : {1, 2}) {
+    auto run = [threads] {
+      Scene sc = load_scene(kScenes / "small_impact.toml");
+      sc.system.threads = threads;
+      sc.bed.count = 400;
+      sc.bed.settle_time = 0.01;
+      System s = make_system(sc);
+      prepare_bed(sc, s, {}, nullptr);
+      add_projectile(sc, s);
+      s.set_max_speed(100.0);
+      s.start();
+      s.run(300);
+      std::vector<double> out;
+      for (std::size_t i = 0; i < s.size(); ++i) {
+        const Vec3 p = s.position(i);
+        out.insert(out.end(), {static_cast<double>(s.id(i)), p.x, p.y, p.z});
+      }
+      return out;
+    };
+    EXPECT_EQ(run(), run()) << threads << " threads";
+  }
+}
+
+TEST(Restart, SaveAndLoadContinueIdentically) {
+  // Without reordering both runs keep the file's particle order, so a faithful restart
+  // (positions, integrator velocities, spins, tangential histories) continues bit for bit.
+  Scene sc = load_scene(kScenes / "small_impact.toml");
+  sc.system.threads = 1;
+  sc.system.reorder_every = 0;
+  sc.bed.settle_time = 0.01;
+  System a = make_system(sc);
+  prepare_bed(sc, a, {}, nullptr);
+  const std::filesystem::path file = std::filesystem::temp_directory_path() / "dem_restart.bin";
+  a.save(file);
+  System b = make_system(sc);
+  b.load(file);
+  b.set_max_speed(a.options().max_speed);
+  b.start();
+  a.run(200);
+  b.run(200);
+  ASSERT_EQ(a.size(), b.size());
+  double worst = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    std::size_t j = 0;
+    while (b.id(j) != a.id(i)) ++j;
+    worst = std::max(worst, std::abs(a.position(i).z - b.position(j).z));
+  }
+  EXPECT_EQ(worst, 0.0);
+  std::filesystem::remove(file);
+}
+
+TEST(Scene, BadKeysAreNamed) {
+  try {
+    parse_scene("[bed]\nheigth = 3\n", "x.toml");
+    FAIL();
+  } catch (const ejecta::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("heigth"), std::string::npos);
+  }
+  EXPECT_THROW(parse_scene("[simulation]\neffects = [\"cohesion\"]\n[bed]\n", "x.toml"),
+               ejecta::InputError);
+  EXPECT_THROW(parse_scene("[simulation]\nmodel = \"lj\"\n", "x.toml"), ejecta::InputError);
+}
