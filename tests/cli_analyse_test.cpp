@@ -145,7 +145,9 @@ class CliAnalyse : public ::testing::Test {
 TEST_F(CliAnalyse, GoodShotWritesResultsAndTable) {
   const CliRun run = analyse("--out " + shell_quote(out_dir().string()));
   ASSERT_EQ(run.status, 0) << run.err;
-  EXPECT_EQ(run.err, "");
+  // stderr may hold a progress summary, but no warning or error.
+  EXPECT_EQ(run.err.find("warning"), std::string::npos) << run.err;
+  EXPECT_EQ(run.err.find("error"), std::string::npos) << run.err;
   EXPECT_NE(run.out.find("results: " + (out_dir() / "results.json").string() + "\n"),
             std::string::npos)
       << run.out;
