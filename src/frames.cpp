@@ -461,6 +461,7 @@ std::vector<double> read_times_csv(const fs::path& csv, const std::vector<fs::pa
   bool seen_first = false;
   std::string text;
   for (std::size_t line_no = 1; std::getline(in, text); ++line_no) {
+    if (line_no == 1 && text.rfind("\xEF\xBB\xBF", 0) == 0) text.erase(0, 3);  // UTF-8 BOM
     const std::string_view line = trim(text);
     if (line.empty() || line.front() == '#') continue;
     const std::string where = name + ":" + std::to_string(line_no) + ": ";

@@ -550,6 +550,12 @@ TEST(TimesCsv, OneColumnWithHeader) {
   EXPECT_DOUBLE_EQ(*src->frame_time_ms(1), 32.5);
   EXPECT_DOUBLE_EQ(*src->frame_time_ms(2), 34.75);
   EXPECT_FALSE(src->frame_time_ms(3));
+
+  // A spreadsheet's UTF-8 byte-order mark before a header-less first row.
+  write_text(dir / "times.csv",
+             "\xEF\xBB\xBF"
+             "1.5\n2.5\n3.5\n");
+  EXPECT_DOUBLE_EQ(*ejecta::open_frames(dir.path())->frame_time_ms(0), 1.5);
 }
 
 TEST(TimesCsv, FileColumnMatchesByName) {
