@@ -9,9 +9,9 @@
 #include <set>
 #include <sstream>
 
+#include <toml++/toml.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <toml++/toml.h>
 
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
@@ -41,13 +41,20 @@ std::string one_line(std::string s) {
 
 std::string type_name(const toml::node& n) {
   switch (n.type()) {
-    case toml::node_type::string: return "a string";
-    case toml::node_type::integer: return "an integer";
-    case toml::node_type::floating_point: return "a float";
-    case toml::node_type::boolean: return "a boolean";
-    case toml::node_type::array: return "an array";
-    case toml::node_type::table: return "a table";
-    default: return "a date or time";
+    case toml::node_type::string:
+      return "a string";
+    case toml::node_type::integer:
+      return "an integer";
+    case toml::node_type::floating_point:
+      return "a float";
+    case toml::node_type::boolean:
+      return "a boolean";
+    case toml::node_type::array:
+      return "an array";
+    case toml::node_type::table:
+      return "a table";
+    default:
+      return "a date or time";
   }
 }
 
@@ -163,8 +170,8 @@ const toml::table* sub_table(const std::string& origin, const toml::table& root,
   const toml::node* n = root.get(key);
   if (!n) return nullptr;
   if (!n->as_table())
-    throw InputError(origin + ": " + std::string(key) + ": expected a table ([" +
-                     std::string(key) + "]), got " + type_name(*n));
+    throw InputError(origin + ": " + std::string(key) + ": expected a table ([" + std::string(key) +
+                     "]), got " + type_name(*n));
   return n->as_table();
 }
 
@@ -223,7 +230,8 @@ cv::Mat stretch_to_8u(const cv::Mat& f32) {
 
 std::string file_stem_for(const std::string& name) {
   std::string s;
-  for (char c : name) s += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_') ? c : '_';
+  for (char c : name)
+    s += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_') ? c : '_';
   return s.empty() ? "crater" : s;
 }
 
@@ -262,10 +270,14 @@ const char* to_string(MapProjection projection) {
 
 const char* to_string(MapChannel channel) {
   switch (channel) {
-    case MapChannel::Red: return "red";
-    case MapChannel::Green: return "green";
-    case MapChannel::Blue: return "blue";
-    default: return "luminance";
+    case MapChannel::Red:
+      return "red";
+    case MapChannel::Green:
+      return "green";
+    case MapChannel::Blue:
+      return "blue";
+    default:
+      return "luminance";
   }
 }
 
@@ -341,7 +353,8 @@ Site parse_site(const std::string& toml_text, const std::filesystem::path& origi
   } else if (channel == "blue") {
     spec.channel = MapChannel::Blue;
   } else {
-    map.fail("channel", "expected \"luminance\", \"red\", \"green\" or \"blue\", got \"" + channel + "\"");
+    map.fail("channel",
+             "expected \"luminance\", \"red\", \"green\" or \"blue\", got \"" + channel + "\"");
   }
   map.warn_unknown(warnings);
 
@@ -376,13 +389,15 @@ Site parse_site(const std::string& toml_text, const std::filesystem::path& origi
   if (auto b = rs.band("fit_band")) rings.fit_band = *b;
   if (auto b = rs.band("noise_band")) rings.noise_band = *b;
   if (rings.fit_band.hi > half)
-    rs.fail("fit_band", "reaches past N/2 = " + std::to_string(half) + " (azimuths = " +
-                            std::to_string(rings.azimuths) + ")");
+    rs.fail("fit_band", "reaches past N/2 = " + std::to_string(half) +
+                            " (azimuths = " + std::to_string(rings.azimuths) + ")");
   if (rings.noise_band.hi > half)
-    rs.fail("noise_band", "reaches past N/2 = " + std::to_string(half) + " (azimuths = " +
-                              std::to_string(rings.azimuths) + ")");
-  if (auto s = rs.string("interpolation")) rings.sampling = parse_interpolation(rs, "interpolation", *s);
-  if (auto v = rs.number("unwrap_inner_rim")) rings.unwrap_inner_rim = rs.positive("unwrap_inner_rim", v);
+    rs.fail("noise_band", "reaches past N/2 = " + std::to_string(half) +
+                              " (azimuths = " + std::to_string(rings.azimuths) + ")");
+  if (auto s = rs.string("interpolation"))
+    rings.sampling = parse_interpolation(rs, "interpolation", *s);
+  if (auto v = rs.number("unwrap_inner_rim"))
+    rings.unwrap_inner_rim = rs.positive("unwrap_inner_rim", v);
   if (auto v = rs.integer("unwrap_rows")) {
     if (*v < 2 || *v > 4096) rs.fail("unwrap_rows", "expected 2 .. 4096");
     rings.unwrap_rows = static_cast<int>(*v);
@@ -458,14 +473,16 @@ LonLat destination(LonLat from, double azimuth, double delta) {
 double angular_distance(LonLat a, LonLat b) {
   const double dlat = std::sin(0.5 * (b.lat - a.lat));
   const double dlon = std::sin(0.5 * (b.lon - a.lon));
-  const double h = std::clamp(dlat * dlat + std::cos(a.lat) * std::cos(b.lat) * dlon * dlon, 0.0, 1.0);
+  const double h =
+      std::clamp(dlat * dlat + std::cos(a.lat) * std::cos(b.lat) * dlon * dlon, 0.0, 1.0);
   return 2.0 * std::atan2(std::sqrt(h), std::sqrt(1.0 - h));
 }
 
 double initial_azimuth(LonLat a, LonLat b) {
   const double dlon = b.lon - a.lon;
-  return std::atan2(std::sin(dlon) * std::cos(b.lat),
-                    std::cos(a.lat) * std::sin(b.lat) - std::sin(a.lat) * std::cos(b.lat) * std::cos(dlon));
+  return std::atan2(
+      std::sin(dlon) * std::cos(b.lat),
+      std::cos(a.lat) * std::sin(b.lat) - std::sin(a.lat) * std::cos(b.lat) * std::cos(dlon));
 }
 
 // -----------------------------------------------------------------------------------------------
@@ -483,8 +500,8 @@ RayMap::RayMap(const cv::Mat& grey, const MapSpec& spec, double body_radius_km)
   }
   const bool equi = spec.projection == MapProjection::Equirectangular;
   wrap_lon_ = equi && std::abs(spec.lon_max_deg - spec.lon_min_deg - 360.0) < 1e-9;
-  wrap_poles_ = wrap_lon_ && spec.lat_min_deg <= -90.0 && spec.lat_max_deg >= 90.0 &&
-                width_ % 2 == 0;
+  wrap_poles_ =
+      wrap_lon_ && spec.lat_min_deg <= -90.0 && spec.lat_max_deg >= 90.0 && width_ % 2 == 0;
   // One padded copy: columns beyond the edges wrap (or replicate); rows beyond a pole are the rows
   // at the same latitude on the opposite meridian, column + W/2 (or replicate).
   const int W = width_, H = height_;
@@ -505,8 +522,10 @@ RayMap::RayMap(const cv::Mat& grey, const MapSpec& spec, double body_radius_km)
   }
 }
 
-RayMap RayMap::load(const MapSpec& spec, double body_radius_km, const std::filesystem::path& origin) {
-  const std::string where = (origin.empty() ? std::string() : origin.string() + ": ") + "[map] file: ";
+RayMap RayMap::load(const MapSpec& spec, double body_radius_km,
+                    const std::filesystem::path& origin) {
+  const std::string where =
+      (origin.empty() ? std::string() : origin.string() + ": ") + "[map] file: ";
   std::error_code ec;
   if (!std::filesystem::is_regular_file(spec.file, ec))
     throw InputError(where + "no such file " + spec.file.string());
@@ -528,9 +547,15 @@ RayMap RayMap::load(const MapSpec& spec, double body_radius_km, const std::files
       return c;
     };
     switch (spec.channel) {
-      case MapChannel::Red: grey = channel(2); break;
-      case MapChannel::Green: grey = channel(1); break;
-      case MapChannel::Blue: grey = channel(0); break;
+      case MapChannel::Red:
+        grey = channel(2);
+        break;
+      case MapChannel::Green:
+        grey = channel(1);
+        break;
+      case MapChannel::Blue:
+        grey = channel(0);
+        break;
       default:
         grey = channel(2) * 0.299;
         cv::scaleAdd(channel(1), 0.587, grey, grey);
@@ -642,7 +667,8 @@ SpectrumFitResult fit_spectrum(const NoiseSubtracted& spectrum, Band fit_band,
   return out;
 }
 
-CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater, const RingOptions& options) {
+CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater,
+                            const RingOptions& options) {
   CraterResult result;
   result.crater = crater;
   const int N = options.azimuths;
@@ -657,6 +683,7 @@ CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater, const R
     ring.rho_km = ring_radius_km(map, ring.distance_km);
     ring.circumference_km = 2.0 * kPi * ring.rho_km;
     ring.ds_km = ring.circumference_km / N;
+    ring.map_pixel_km = map.pixel_km();
     const std::vector<cv::Point2d> px = ring_pixels(map, crater, ring.distance_km, N);
     if (!std::all_of(px.begin(), px.end(), [&](cv::Point2d p) { return map.contains(p); })) {
       ring.status = "outside";
@@ -730,9 +757,9 @@ CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater, const R
     result.unwrap_distances_km.push_back(d);
     const std::vector<cv::Point2d> px = ring_pixels(map, crater, d, N);
     for (int j = 0; j < N; ++j)
-      result.unwrap.at<float>(i, j) =
-          map.contains(px[j]) ? static_cast<float>(map.sample(px[j], options.sampling))
-                              : std::numeric_limits<float>::quiet_NaN();
+      result.unwrap.at<float>(i, j) = map.contains(px[j])
+                                          ? static_cast<float>(map.sample(px[j], options.sampling))
+                                          : std::numeric_limits<float>::quiet_NaN();
   }
   return result;
 }
@@ -794,6 +821,9 @@ nlohmann::json rays_to_json(const RaysResult& result, const Site& site) {
       jr["ds_km"] = finite_or_null(r.ds_km);
       jr["lambda_km"] = opt_json(r.lambda_km);
       jr["lambda_err_km"] = opt_json(r.lambda_err_km);
+      jr["lambda_px"] = r.lambda_km && r.map_pixel_km > 0.0
+                            ? finite_or_null(*r.lambda_km / r.map_pixel_km)
+                            : json(nullptr);
       jr["theta_rad"] = opt_json(r.theta_rad);
       jr["theta_err_rad"] = opt_json(r.theta_err_rad);
       jr["B_km2"] = opt_json(r.B_km2);
@@ -821,7 +851,8 @@ nlohmann::json rays_to_json(const RaysResult& result, const Site& site) {
     ja["power"] = p;
     jc["azimuthal"] = ja;
     const std::string stem = file_stem_for(c.crater.name);
-    jc["figures"] = {{"unwrap", stem + "_unwrap.png"}, {"map", stem + "_map.png"},
+    jc["figures"] = {{"unwrap", stem + "_unwrap.png"},
+                     {"map", stem + "_map.png"},
                      {"spectrum", stem + "_spectrum.png"}};
     out["craters"].push_back(jc);
   }
@@ -851,19 +882,27 @@ std::string rays_table(const RaysResult& result) {
   char line[256];
   for (const CraterResult& c : result.craters) {
     s << c.crater.name << " (rim radius " << format_number(c.crater.rim_radius_km) << " km)\n";
-    std::snprintf(line, sizeof line, "  %6s %9s %10s %10s %10s  %s\n", "d/R", "r_km", "lambda_km",
-                  "theta_rad", "+-", "status");
+    std::snprintf(line, sizeof line, "  %6s %9s %10s %8s %10s %10s  %s\n", "d/R", "r_km",
+                  "lambda_km", "(px)", "theta_rad", "+-", "status");
     s << line;
     for (const RingResult& r : c.rings) {
       auto f = [](const std::optional<double>& v) {
         char b[32];
-        if (v) std::snprintf(b, sizeof b, "%.4f", *v);
-        else std::snprintf(b, sizeof b, "-");
+        if (v)
+          std::snprintf(b, sizeof b, "%.4f", *v);
+        else
+          std::snprintf(b, sizeof b, "-");
         return std::string(b);
       };
-      std::snprintf(line, sizeof line, "  %6.2f %9.1f %10s %10s %10s  %s\n", r.distance_rim, r.r_km,
-                    f(r.lambda_km).c_str(), f(r.theta_rad).c_str(), f(r.theta_err_rad).c_str(),
-                    r.status.c_str());
+      std::string px = "-";
+      if (r.lambda_km && r.map_pixel_km > 0.0) {
+        char b[32];
+        std::snprintf(b, sizeof b, "%.1f", *r.lambda_km / r.map_pixel_km);
+        px = b;
+      }
+      std::snprintf(line, sizeof line, "  %6.2f %9.1f %10s %8s %10s %10s  %s\n", r.distance_rim,
+                    r.r_km, f(r.lambda_km).c_str(), px.c_str(), f(r.theta_rad).c_str(),
+                    f(r.theta_err_rad).c_str(), r.status.c_str());
       s << line;
     }
     const AzimuthalResult& a = c.azimuthal;
@@ -899,36 +938,45 @@ cv::Mat spectrum_figure(const CraterResult& crater, const RingOptions& options) 
   const double p_min = -0.1 * p_max;
   auto X = [&](double k) { return left + (W - left - right) * k / k_max; };
   auto Y = [&](double p) {
-    return top + (H - top - bottom) * (1.0 - (std::clamp(p, p_min, 1.1 * p_max) - p_min) / (1.1 * p_max - p_min));
+    return top + (H - top - bottom) *
+                     (1.0 - (std::clamp(p, p_min, 1.1 * p_max) - p_min) / (1.1 * p_max - p_min));
   };
   const cv::Scalar black(0, 0, 0), grey(170, 170, 170), red(0, 0, 220);
   cv::rectangle(fig, cv::Point(left, top), cv::Point(W - right, H - bottom), black, 1);
-  cv::line(fig, cv::Point(left, static_cast<int>(Y(0.0))), cv::Point(W - right, static_cast<int>(Y(0.0))), grey, 1);
+  cv::line(fig, cv::Point(left, static_cast<int>(Y(0.0))),
+           cv::Point(W - right, static_cast<int>(Y(0.0))), grey, 1);
   for (int n = 1; n <= n_hi; ++n) {
     const bool in_band = n >= options.fit_band.lo && n <= options.fit_band.hi;
-    cv::circle(fig, cv::Point(static_cast<int>(X(s.k[n])), static_cast<int>(Y(s.power[n]))), in_band ? 3 : 2,
-               in_band ? black : grey, cv::FILLED, cv::LINE_AA);
+    cv::circle(fig, cv::Point(static_cast<int>(X(s.k[n])), static_cast<int>(Y(s.power[n]))),
+               in_band ? 3 : 2, in_band ? black : grey, cv::FILLED, cv::LINE_AA);
   }
   const AzimuthalResult& a = crater.azimuthal;
   if (a.A && a.B_rad2) {
     std::vector<cv::Point> curve;
     for (int i = 0; i <= 300; ++i) {
       const double k = k_max * i / 300.0;
-      curve.emplace_back(static_cast<int>(X(k)), static_cast<int>(Y(*a.A * std::exp(-*a.B_rad2 * k * k))));
+      curve.emplace_back(static_cast<int>(X(k)),
+                         static_cast<int>(Y(*a.A * std::exp(-*a.B_rad2 * k * k))));
     }
     cv::polylines(fig, std::vector<std::vector<cv::Point>>{curve}, false, red, 2, cv::LINE_AA);
   }
   char text[200];
   if (a.theta_rad)
-    std::snprintf(text, sizeof text, "%s: theta_c = %.3f +- %.3f rad (2-D, %d rings)", crater.crater.name.c_str(),
-                  *a.theta_rad, a.theta_err_rad.value_or(0.0), a.rings_used);
+    std::snprintf(text, sizeof text, "%s: theta_c = %.3f +- %.3f rad (2-D, %d rings)",
+                  crater.crater.name.c_str(), *a.theta_rad, a.theta_err_rad.value_or(0.0),
+                  a.rings_used);
   else
-    std::snprintf(text, sizeof text, "%s: %s (2-D, %d rings)", crater.crater.name.c_str(), a.status.c_str(), a.rings_used);
-  cv::putText(fig, text, cv::Point(left, 26), cv::FONT_HERSHEY_SIMPLEX, 0.55, black, 1, cv::LINE_AA);
-  std::snprintf(text, sizeof text, "k (cycles per radian of azimuth), 0 .. %.1f; fit band n = %d .. %d", k_max,
+    std::snprintf(text, sizeof text, "%s: %s (2-D, %d rings)", crater.crater.name.c_str(),
+                  a.status.c_str(), a.rings_used);
+  cv::putText(fig, text, cv::Point(left, 26), cv::FONT_HERSHEY_SIMPLEX, 0.55, black, 1,
+              cv::LINE_AA);
+  std::snprintf(text, sizeof text,
+                "k (cycles per radian of azimuth), 0 .. %.1f; fit band n = %d .. %d", k_max,
                 options.fit_band.lo, options.fit_band.hi);
-  cv::putText(fig, text, cv::Point(left, H - 18), cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1, cv::LINE_AA);
-  cv::putText(fig, "P - noise", cv::Point(6, top + 14), cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
+  cv::putText(fig, text, cv::Point(left, H - 18), cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1,
+              cv::LINE_AA);
+  cv::putText(fig, "P - noise", cv::Point(6, top + 14), cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1,
+              cv::LINE_AA);
   return fig;
 }
 
@@ -942,11 +990,14 @@ cv::Mat crop_figure(const RayMap& map, const CraterResult& crater, const RingOpt
   double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
   for (const auto& curve : curves)
     for (const cv::Point2d& p : curve) {
-      x0 = std::min(x0, p.x), x1 = std::max(x1, p.x), y0 = std::min(y0, p.y), y1 = std::max(y1, p.y);
+      x0 = std::min(x0, p.x), x1 = std::max(x1, p.x), y0 = std::min(y0, p.y),
+      y1 = std::max(y1, p.y);
     }
   const double margin = 0.08 * std::max(x1 - x0, y1 - y0) + 3.0;
-  int ix0 = static_cast<int>(std::floor(x0 - margin)), ix1 = static_cast<int>(std::ceil(x1 + margin));
-  int iy0 = static_cast<int>(std::floor(y0 - margin)), iy1 = static_cast<int>(std::ceil(y1 + margin));
+  int ix0 = static_cast<int>(std::floor(x0 - margin)),
+      ix1 = static_cast<int>(std::ceil(x1 + margin));
+  int iy0 = static_cast<int>(std::floor(y0 - margin)),
+      iy1 = static_cast<int>(std::ceil(y1 + margin));
   iy0 = std::max(iy0, 0), iy1 = std::min(iy1, map.height() - 1);
   if (!map.wraps_longitude()) ix0 = std::max(ix0, 0), ix1 = std::min(ix1, map.width() - 1);
   if (ix1 - ix0 + 1 > map.width()) ix1 = ix0 + map.width() - 1;
@@ -954,23 +1005,28 @@ cv::Mat crop_figure(const RayMap& map, const CraterResult& crater, const RingOpt
   cv::Mat crop(iy1 - iy0 + 1, ix1 - ix0 + 1, CV_32F);
   for (int y = iy0; y <= iy1; ++y)
     for (int x = ix0; x <= ix1; ++x)
-      crop.at<float>(y - iy0, x - ix0) = static_cast<float>(map.sample({double(x), double(y)}, Interpolation::Nearest));
+      crop.at<float>(y - iy0, x - ix0) =
+          static_cast<float>(map.sample({double(x), double(y)}, Interpolation::Nearest));
   const int scale = std::max(1, size_px / std::max(crop.cols, crop.rows));
   cv::Mat grey8 = stretch_to_8u(crop), big, bgr;
   cv::resize(grey8, big, cv::Size(), scale, scale, cv::INTER_NEAREST);
   cv::cvtColor(big, bgr, cv::COLOR_GRAY2BGR);
   constexpr int kShift = 4;
   auto to_figure = [&](cv::Point2d p) {
-    return cv::Point(static_cast<int>(std::lround(((p.x - ix0 + 0.5) * scale - 0.5) * (1 << kShift))),
-                     static_cast<int>(std::lround(((p.y - iy0 + 0.5) * scale - 0.5) * (1 << kShift))));
+    return cv::Point(
+        static_cast<int>(std::lround(((p.x - ix0 + 0.5) * scale - 0.5) * (1 << kShift))),
+        static_cast<int>(std::lround(((p.y - iy0 + 0.5) * scale - 0.5) * (1 << kShift))));
   };
   for (std::size_t i = 0; i < curves.size(); ++i) {
     std::vector<cv::Point> pts;
     for (const cv::Point2d& p : curves[i]) pts.push_back(to_figure(p));
     const bool rim = i + 1 == curves.size();
     const bool ok = !rim && crater.rings[i].status == "ok";
-    const cv::Scalar colour = rim ? cv::Scalar(0, 0, 255) : ok ? cv::Scalar(0, 220, 255) : cv::Scalar(160, 160, 160);
-    cv::polylines(bgr, std::vector<std::vector<cv::Point>>{pts}, true, colour, 1, cv::LINE_AA, kShift);
+    const cv::Scalar colour = rim  ? cv::Scalar(0, 0, 255)
+                              : ok ? cv::Scalar(0, 220, 255)
+                                   : cv::Scalar(160, 160, 160);
+    cv::polylines(bgr, std::vector<std::vector<cv::Point>>{pts}, true, colour, 1, cv::LINE_AA,
+                  kShift);
   }
   return bgr;
 }
@@ -981,12 +1037,16 @@ void write_rays(const RaysResult& result, const Site& site, const RayMap& map,
   for (const CraterResult& c : result.craters) {
     const std::string stem = file_stem_for(c.crater.name);
     const cv::Mat unwrap = unwrap_figure(c);
-    if (!unwrap.empty()) write_file_atomic(dir / (stem + "_unwrap.png"), png_bytes(unwrap, dir / (stem + "_unwrap.png")));
+    if (!unwrap.empty())
+      write_file_atomic(dir / (stem + "_unwrap.png"),
+                        png_bytes(unwrap, dir / (stem + "_unwrap.png")));
     const cv::Mat crop = crop_figure(map, c, site.rings);
-    if (!crop.empty()) write_file_atomic(dir / (stem + "_map.png"), png_bytes(crop, dir / (stem + "_map.png")));
+    if (!crop.empty())
+      write_file_atomic(dir / (stem + "_map.png"), png_bytes(crop, dir / (stem + "_map.png")));
     const cv::Mat spectrum = spectrum_figure(c, site.rings);
     if (!spectrum.empty())
-      write_file_atomic(dir / (stem + "_spectrum.png"), png_bytes(spectrum, dir / (stem + "_spectrum.png")));
+      write_file_atomic(dir / (stem + "_spectrum.png"),
+                        png_bytes(spectrum, dir / (stem + "_spectrum.png")));
   }
   write_file_atomic(dir / "results.csv", rays_to_csv(result));
   write_file_atomic(dir / "results.json", rays_to_json(result, site).dump(2) + "\n");

@@ -43,17 +43,20 @@ CliRun run_cli(const std::string& args, const fs::path& scratch) {
 }
 
 fs::path scratch_dir(const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / ("ejecta_cli_rays_" + name + "_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("ejecta_cli_rays_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir;
 }
 
 TEST(CliRays, WritesResultsWithoutNaNOnAShippedSite) {
-  if (!fs::exists(fs::path(EJECTA_SHARED_DIR) / "realdata")) GTEST_SKIP() << "../shared/realdata is absent";
+  if (!fs::exists(fs::path(EJECTA_SHARED_DIR) / "realdata"))
+    GTEST_SKIP() << "../shared/realdata is absent";
   const fs::path dir = scratch_dir("ok");
   const fs::path site = fs::path(EJECTA_SOURCE_DIR) / "sites" / "mercury_sss_debussy.toml";
-  const CliRun r = run_cli("rays \"" + site.string() + "\" --out \"" + (dir / "out").string() + "\"", dir);
+  const CliRun r =
+      run_cli("rays \"" + site.string() + "\" --out \"" + (dir / "out").string() + "\"", dir);
   ASSERT_EQ(r.code, 0) << r.err;
   const std::string text = slurp(dir / "out" / "results.json");
   EXPECT_EQ(text.find("NaN"), std::string::npos);
@@ -69,8 +72,17 @@ TEST(CliRays, WritesResultsWithoutNaNOnAShippedSite) {
     for (const char* key : {"distance_km", "distance_rim", "r_km", "lambda_km", "lambda_err_km",
                             "theta_rad", "theta_err_rad"})
       EXPECT_TRUE(ring.contains(key)) << key;
-    if (ring["status"] == "ok") EXPECT_TRUE(ring["theta_rad"].is_number());
-    else EXPECT_TRUE(ring["theta_rad"].is_null());
+    if (ring["status"] == "ok") {
+      EXPECT_TRUE(ring["theta_rad"].is_number());
+      // lambda in map pixels: the 2k map's pixel is 2439.4 km * pi / 1024 north-south.
+      const double pixel_km = 2439.4 * 3.14159265358979323846 / 1024;
+      EXPECT_NEAR(ring["lambda_px"].get<double>(), ring["lambda_km"].get<double>() / pixel_km,
+                  1e-9);
+      EXPECT_NEAR(ring["theta_rad"].get<double>(),
+                  ring["lambda_km"].get<double>() / ring["r_km"].get<double>(), 1e-12);
+    } else {
+      EXPECT_TRUE(ring["theta_rad"].is_null());
+    }
   }
   EXPECT_TRUE(crater["azimuthal"]["status"].is_string());
   EXPECT_TRUE(fs::exists(dir / "out" / "results.csv"));
@@ -88,7 +100,8 @@ TEST(CliRays, BadInputExitsTwoWithOneLineAndWritesNothing) {
     site << "body_radius_km = 1737.4\n[map]\nfile = \"map.png\"\n[[craters]]\nname = \"A\"\n"
             "lat = 0.0\nlon = 0.0\n";  // no rim_radius_km
   }
-  CliRun r = run_cli("rays \"" + (dir / "bad.toml").string() + "\" --out \"" + (dir / "out").string() + "\"", dir);
+  CliRun r = run_cli(
+      "rays \"" + (dir / "bad.toml").string() + "\" --out \"" + (dir / "out").string() + "\"", dir);
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("rim_radius_km"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("bad.toml"), std::string::npos) << r.err;
@@ -101,7 +114,9 @@ TEST(CliRays, BadInputExitsTwoWithOneLineAndWritesNothing) {
     site << "body_radius_km = 1737.4\n[map]\nfile = \"missing.png\"\n[[craters]]\nname = \"A\"\n"
             "lat = 0.0\nlon = 0.0\nrim_radius_km = 10.0\n";
   }
-  r = run_cli("rays \"" + (dir / "nomap.toml").string() + "\" --out \"" + (dir / "out2").string() + "\"", dir);
+  r = run_cli(
+      "rays \"" + (dir / "nomap.toml").string() + "\" --out \"" + (dir / "out2").string() + "\"",
+      dir);
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("missing.png"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir / "out2" / "results.json"));

@@ -45,11 +45,14 @@ TEST(RaysGeometry, DestinationAlongAMeridianAndTheEquator) {
 
 // ---- the map ------------------------------------------------------------------------------------
 
-MapSpec globe() { return MapSpec{}; }
+MapSpec globe() {
+  return MapSpec{};
+}
 
 TEST(RayMap, PixelCentresFollowTheReadme) {
   const RayMap map(cv::Mat::zeros(2048, 4096, CV_32F), globe(), kMoonKm);
-  // README: the centre of (col i, row j) is lon = -180 + (i + 0.5) 360/4096, lat = 90 - (j + 0.5) 180/2048.
+  // README: the centre of (col i, row j) is lon = -180 + (i + 0.5) 360/4096, lat = 90 - (j + 0.5)
+  // 180/2048.
   const double lon = -180.0 + (100 + 0.5) * 360.0 / 4096, lat = 90.0 - (700 + 0.5) * 180.0 / 2048;
   const cv::Point2d px = map.to_pixel({lon * kDeg, lat * kDeg});
   EXPECT_NEAR(px.x, 100.0, 1e-9);
@@ -63,7 +66,8 @@ TEST(RayMap, SamplingIsSeamlessAcrossTheLongitudeEdge) {
   const int W = 64, H = 32;
   cv::Mat img(H, W, CV_32F);
   for (int y = 0; y < H; ++y)
-    for (int x = 0; x < W; ++x) img.at<float>(y, x) = static_cast<float>(std::cos(2 * kPi * 3 * x / W));
+    for (int x = 0; x < W; ++x)
+      img.at<float>(y, x) = static_cast<float>(std::cos(2 * kPi * 3 * x / W));
   const RayMap map(img, globe(), kMoonKm);
   for (double x : {-0.5, -0.25, W - 0.75, W - 0.5, W + 0.3}) {
     const double expected = std::cos(2 * kPi * 3 * x / W);
@@ -175,13 +179,19 @@ void expect_recovers(const SyntheticRays& s) {
   EXPECT_TRUE(cv::checkRange(result.unwrap));
 }
 
-TEST(RaysSynthetic, RecoversThetaAtLowLatitude) { expect_recovers({30.0, 10.0, 100.0, 0.25}); }
+TEST(RaysSynthetic, RecoversThetaAtLowLatitude) {
+  expect_recovers({30.0, 10.0, 100.0, 0.25});
+}
 
 // theta 0.1 here: a narrower pattern (lambda 15 .. 50 km, 6 .. 19 map pixels) on a map stretched
 // 2.4 times east-west.
-TEST(RaysSynthetic, RecoversThetaAtHighLatitude) { expect_recovers({-40.0, 65.0, 100.0, 0.1}); }
+TEST(RaysSynthetic, RecoversThetaAtHighLatitude) {
+  expect_recovers({-40.0, 65.0, 100.0, 0.1});
+}
 
-TEST(RaysSynthetic, RecoversThetaAcrossTheLongitudeSeam) { expect_recovers({179.0, -20.0, 100.0, 0.25}); }
+TEST(RaysSynthetic, RecoversThetaAcrossTheLongitudeSeam) {
+  expect_recovers({179.0, -20.0, 100.0, 0.25});
+}
 
 TEST(RaysSynthetic, RecoversThetaOnAPlainMap) {
   // A flat top-down image, 1 km per pixel, crater at (600, 500), rim 60 km, theta 0.2 rad:
@@ -308,17 +318,23 @@ std::string replace(std::string text, const std::string& from, const std::string
 TEST(RaysSite, BadInputNamesTheKey) {
   const std::string good = kGoodSite;
   expect_input_error(replace(good, "body_radius_km = 1737.4", ""), "body_radius_km");
-  expect_input_error(replace(good, "body_radius_km = 1737.4", "body_radius_km = \"big\""), "body_radius_km");
-  expect_input_error(replace(good, "file = \"maps/moon.jpg\"", "file = \"m.jpg\"\nprojection = \"mercator\""), "projection");
+  expect_input_error(replace(good, "body_radius_km = 1737.4", "body_radius_km = \"big\""),
+                     "body_radius_km");
+  expect_input_error(
+      replace(good, "file = \"maps/moon.jpg\"", "file = \"m.jpg\"\nprojection = \"mercator\""),
+      "projection");
   expect_input_error(replace(good, "rim_radius_km = 42.5", ""), "rim_radius_km");
   expect_input_error(replace(good, "rim_radius_km = 42.5", "rim_radius_km = -3"), "rim_radius_km");
   expect_input_error(replace(good, "lat = -43.31", "lat = -95"), "lat");
   expect_input_error(replace(good, "lon = -11.36", ""), "lon");
   expect_input_error(replace(good, "step_rim = 1.0", "step_rim = 1.0\nazimuths = 128"), "fit_band");
   expect_input_error(replace(good, "step_rim = 1.0", "step_rim = 1.0\nazimuths = 511"), "azimuths");
-  expect_input_error(replace(good, "step_rim = 1.0", "step_rim = 1.0\nnoise_band = [9]"), "noise_band");
+  expect_input_error(replace(good, "step_rim = 1.0", "step_rim = 1.0\nnoise_band = [9]"),
+                     "noise_band");
   expect_input_error(replace(good, "[map]\nfile = \"maps/moon.jpg\"", ""), "[map]");
-  expect_input_error(replace(good, "file = \"maps/moon.jpg\"", "file = \"m.jpg\"\nchannel = \"alpha\""), "channel");
+  expect_input_error(
+      replace(good, "file = \"maps/moon.jpg\"", "file = \"m.jpg\"\nchannel = \"alpha\""),
+      "channel");
   expect_input_error(replace(good, "rim_radius_km = 42.5", "rim_radius_km = 900"), "rim_radius_km");
   expect_input_error("body_radius_km = 1.0\n[map]\nfile = \"a.png\"\n", "[[craters]]");
   expect_input_error("body_radius_km = = 1\n", "site.toml:1");
@@ -336,7 +352,8 @@ TEST(RaysReal, ShippedSitesGiveFiniteResultsAndAStatusPerRing) {
     GTEST_SKIP() << "../shared/realdata is absent";
   const std::set<std::string> statuses = {"ok", "no_signal", "unresolved", "no_fit", "outside"};
   for (const char* name : {"moon_lroc", "mercury_mdis_debussy", "mercury_sss_debussy"}) {
-    const Site site = load_site(std::filesystem::path(EJECTA_SOURCE_DIR) / "sites" / (std::string(name) + ".toml"));
+    const Site site = load_site(std::filesystem::path(EJECTA_SOURCE_DIR) / "sites" /
+                                (std::string(name) + ".toml"));
     const RayMap map = RayMap::load(site.map, site.body_radius_km, site.config_path);
     const RaysResult result = analyse_site(site, map);
     ASSERT_EQ(result.craters.size(), site.craters.size());
@@ -349,7 +366,8 @@ TEST(RaysReal, ShippedSitesGiveFiniteResultsAndAStatusPerRing) {
         EXPECT_TRUE(std::isfinite(r.mean) && r.stddev > 0.0);
         if (r.status == "ok") {
           ++ok;
-          EXPECT_TRUE(std::isfinite(*r.theta_rad) && *r.theta_rad > 0.0 && *r.theta_rad < 2.0 * kPi);
+          EXPECT_TRUE(std::isfinite(*r.theta_rad) && *r.theta_rad > 0.0 &&
+                      *r.theta_rad < 2.0 * kPi);
           EXPECT_TRUE(std::isfinite(*r.theta_err_rad) && *r.theta_err_rad >= 0.0);
         } else {
           EXPECT_FALSE(r.theta_rad);

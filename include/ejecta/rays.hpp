@@ -116,7 +116,8 @@ struct Site {
 
 // Reads and validates a SITE.toml (see sites/*.toml). A missing key or a bad value is an
 // InputError naming the file and the key; unknown keys are warnings.
-Site load_site(const std::filesystem::path& site_toml, std::vector<std::string>* warnings = nullptr);
+Site load_site(const std::filesystem::path& site_toml,
+               std::vector<std::string>* warnings = nullptr);
 Site parse_site(const std::string& toml_text, const std::filesystem::path& origin,
                 std::vector<std::string>* warnings = nullptr);
 
@@ -203,6 +204,8 @@ struct RingResult {
   double rho_km = 0.0;  // the small circle's radius
   double circumference_km = 0.0;
   double ds_km = 0.0;
+  double map_pixel_km = 0.0;  // the map's coarsest pixel on the ground: lambda_km / map_pixel_km is
+                              // how many map pixels the pattern spans (resolution check)
   std::optional<double> lambda_km, lambda_err_km, theta_rad, theta_err_rad, B_km2, B_err_km2;
   double mean = 0.0, stddev = 0.0;  // of the ring's samples (map units)
   std::string status = "ok";
@@ -232,7 +235,8 @@ struct RaysResult {
   std::vector<CraterResult> craters;
 };
 
-CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater, const RingOptions& options);
+CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater,
+                            const RingOptions& options);
 
 // Analyses every crater of the site on its (loaded) map.
 RaysResult analyse_site(const Site& site, const RayMap& map);

@@ -22,8 +22,8 @@ int run_rays(const Opts& opts) {
   // Everything that can fail on bad input (the map file) happens before anything is written.
   const ejecta::RayMap map = ejecta::RayMap::load(site.map, site.body_radius_km, site.config_path);
   const ejecta::RaysResult result = ejecta::analyse_site(site, map);
-  const std::filesystem::path dir =
-      opts.out.empty() ? std::filesystem::path("results") / site.name : std::filesystem::path(opts.out);
+  const std::filesystem::path dir = opts.out.empty() ? std::filesystem::path("results") / site.name
+                                                     : std::filesystem::path(opts.out);
   ejecta::write_rays(result, site, map, dir);
   std::cout << ejecta::rays_table(result);
   std::cout << "results: " << (dir / "results.json").string() << "\n";
@@ -34,7 +34,8 @@ const bool registered = ejecta::cli::register_command(
     {"rays", "Measure theta_c of real crater rays on an orbital map (rings on the sphere)", 60,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
-       sub.add_option("SITE", opts->site, "SITE.toml: the map, the body and the craters")->required();
+       sub.add_option("SITE", opts->site, "SITE.toml: the map, the body and the craters")
+           ->required();
        sub.add_option("--out", opts->out, "output directory (default: results/<site name>)");
        return std::function<int()>([opts] { return run_rays(*opts); });
      }});
