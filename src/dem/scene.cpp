@@ -174,7 +174,7 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     sc.system.dt = number(*t, "dt", 0.0, w, file);
     sc.system.reorder_every = static_cast<int>(number(*t, "reorder_every", 10, w, file));
     sc.system.overlap_warning = number(*t, "overlap_warning", 0.1, w, file);
-    sc.system.max_step_fraction = number(*t, "max_step_fraction", 0.1, w, file);
+    sc.system.max_step_fraction = number(*t, "max_step_fraction", 0.3, w, file);
     sc.system.hooke_characteristic_speed =
         number(*t, "hooke_characteristic_speed", 0.0, w, file);
   }

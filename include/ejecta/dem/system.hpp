@@ -65,7 +65,7 @@ struct SystemOptions {
   double steps_per_contact = 30.0;  // restitution within ~0.6% (dem_collision_test)
   double rayleigh_fraction = 0.35;
   double max_speed = 1.0;          // m/s: the largest relative speed the scene will see
-  double max_step_fraction = 0.1;  // of the smallest radius: no grain moves more per step
+  double max_step_fraction = 0.3;  // of the smallest radius: no grain moves more per step
   // Hooke only: the speed at which the linear spring gives Hertz's maximum overlap (0 = max_speed).
   double hooke_characteristic_speed = 0.0;
   double skin = 0.0;               // Verlet skin (m); 0 = 0.3 * the largest radius

@@ -1,0 +1,119 @@
+// DEM throughput: particle-steps per second on scenes/paper_scaled.toml's physics, settled bed and
+// during the 100 m/s impact, 1 and 2 threads, memory per particle, and the cost of each effect.
+//
+//   build-dem/bench/dem_bench [--grains N] [--radius R] [--settle S] [--steps K]
+//
+// Defaults match shared/PERFORMANCE.md's LIGGGHTS runs: 50,000 grains of 2 mm in the 20 x 20 cm
+// box (the paper's material), so the rows compare side by side with its table. The bed is poured
+// and settled once (S simulated seconds), saved, and every row starts from that saved state.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <string>
+
+#include "ejecta/dem/scene.hpp"
+
+using namespace ejecta::dem;
+
+namespace {
+
+struct Row {
+  double rate = 0;  // particle-steps/s
+  long steps = 0;
+  long particles = 0;
+  double dt = 0;
+  long rebuilds = 0;
+  std::size_t bytes = 0;
+  double list = 0;
+};
+
+Row measure(const Scene& sc, const std::filesystem::path& bed, bool impact, int threads, long steps,
+            Effects effects) {
+  Scene s2 = sc;
+  s2.system.threads = threads;
+  s2.system.effects = effects;
+  System s = make_system(s2);
+  s.load(bed);
+  double vmax = 0.5;
+  if (impact) {
+    add_projectile(s2, s);
+    vmax = 100.0;
+  }
+  s.set_max_speed(vmax);
+  s.start();
+  if (impact) s.run(steps / 4);  // into the bed: the crater phase, not the approach
+  const long r0 = s.diagnostics().rebuilds;
+  const auto t0 = std::chrono::steady_clock::now();
+  s.run(steps);
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  Row r;
+  r.steps = steps;
+  r.particles = static_cast<long>(s.size());
+  r.rate = steps * static_cast<double>(s.size()) / wall;
+  r.dt = s.dt();
+  r.rebuilds = s.diagnostics().rebuilds - r0;
+  r.bytes = s.bytes_per_particle();
+  r.list = s.mean_list_length();
+  return r;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  long grains = 50000, steps = 2000;
+  double radius = 2e-3, settle = 0.25;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (!std::strcmp(argv[i], "--grains")) grains = std::atol(argv[i + 1]);
+    else if (!std::strcmp(argv[i], "--radius")) radius = std::atof(argv[i + 1]);
+    else if (!std::strcmp(argv[i], "--settle")) settle = std::atof(argv[i + 1]);
+    else if (!std::strcmp(argv[i], "--steps")) steps = std::atol(argv[i + 1]);
+  }
+  Scene sc = load_scene(std::filesystem::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
+  sc.bed.radius = radius;
+  sc.bed.count = grains;
+  sc.bed.settle_time = settle;
+  sc.projectile.grain_radius = radius;
+  sc.projectile.grains = std::max(1L, std::lround(1000 * std::pow(0.7e-3 / radius, 3)));
+  sc.system.threads = 2;
+  const std::filesystem::path bed =
+      std::filesystem::temp_directory_path() / ("dem_bench_bed_" + std::to_string(grains) + ".bin");
+  {
+    System s = make_system(sc);
+    const auto t0 = std::chrono::steady_clock::now();
+    const PhaseReport ph = prepare_bed(sc, s, {}, nullptr);
+    s.save(bed);
+    std::printf("bed: %zu grains of %.2g mm, poured and settled %.3f s simulated in %ld steps "
+                "(dt %.3g s), %.1f s wall\n",
+                s.size(), radius * 1e3, ph.simulated_s, ph.steps, ph.time_step.dt,
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  const Effects all{.gravity = true, .friction = true, .rolling = true, .walls = true};
+  const Effects scene = sc.system.effects;
+  const Effects no_friction{.gravity = true, .friction = false, .rolling = false, .walls = true};
+  struct Case {
+    const char* name;
+    bool impact;
+    int threads;
+    Effects effects;
+  } cases[] = {
+      {"settled bed, scene effects", false, 1, scene},
+      {"settled bed, scene effects", false, 2, scene},
+      {"100 m/s impact, scene effects", true, 1, scene},
+      {"100 m/s impact, scene effects", true, 2, scene},
+      {"settled bed, all effects (+rolling)", false, 2, all},
+      {"settled bed, no friction", false, 2, no_friction},
+  };
+  std::printf("\n| case | threads | particle-steps/s | dt (s) | rebuilds | list/particle | bytes/particle |\n");
+  std::printf("|---|---|---|---|---|---|---|\n");
+  for (const Case& c : cases) {
+    const Row r = measure(sc, bed, c.impact, c.threads, steps, c.effects);
+    std::printf("| %s | %d | %.3g | %.3g | %ld | %.2f | %zu |\n", c.name, c.threads, r.rate, r.dt,
+                r.rebuilds, r.list, r.bytes);
+    std::fflush(stdout);
+  }
+  std::filesystem::remove(bed);
+  return 0;
+}

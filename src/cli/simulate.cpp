@@ -1,0 +1,152 @@
+// `ejecta simulate SCENE.toml --out DIR` (CONTRACT.md): runs the embedded DEM, writes LIGGGHTS
+// `dump custom` snapshots at the scene's times and DIR/curtain.json with the performance
+// counters. The theta_c fields of each time are null until the [particles] analysis is wired in
+// at the marked hook (on_snapshot below): it gets each snapshot's file, time, axis and bed top.
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <memory>
+
+#include <nlohmann/json.hpp>
+
+#include "command.hpp"
+#include "ejecta/dem/scene.hpp"
+#include "ejecta/error.hpp"
+
+namespace {
+
+struct Opts {
+  std::string scene;
+  std::string out;
+  int threads = 0;
+};
+
+nlohmann::json num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+
+nlohmann::json time_step_json(const ejecta::dem::TimeStepReport& r) {
+  return {{"dt_s", num(r.dt)},
+          {"limited_by", r.limited_by},
+          {"contact_time_s", num(r.contact_time)},
+          {"hertz_elastic_time_s", num(r.hertz_elastic_time)},
+          {"rayleigh_time_s", num(r.rayleigh_time)},
+          {"steps_per_contact", num(r.steps_per_contact)},
+          {"max_step_over_radius", num(r.max_step_over_radius)},
+          {"bar_wave_speed_m_s", num(r.bar_wave_speed)},
+          {"max_overlap_estimate_over_r", num(r.max_overlap_estimate)},
+          {"skin_m", num(r.skin)}};
+}
+
+int run(const Opts& o) {
+  using namespace ejecta::dem;
+  Scene scene = load_scene(o.scene);
+  if (o.threads > 0) scene.system.threads = o.threads;
+  const std::filesystem::path out(o.out);
+  const bool tty = isatty(fileno(stderr));
+  RunOptions ro;
+  ro.out_dir = out;
+  nlohmann::json times = nlohmann::json::array();
+  ro.on_snapshot = [&](const SnapshotInfo& info, const System& /*s*/) {
+    // HOOK for the [particles] analysis: analyse `info.file` (or the System in memory) with the
+    // axis (info.axis_x, info.axis_y), bed top info.bed_top_z and t = info.t_s, and fill
+    // theta_rad, theta_err_rad, va_over_vr, t_over_tau and status below.
+    times.push_back({{"t_ms", num(info.t_s * 1e3)},
+                     {"t_over_tau", nullptr},
+                     {"theta_rad", nullptr},
+                     {"theta_err_rad", nullptr},
+                     {"va_over_vr", nullptr},
+                     {"particles", info.band_particles},
+                     {"status", "not_analysed"},
+                     {"step", info.step},
+                     {"snapshot", info.file.filename().string()}});
+  };
+  if (tty) {
+    auto t0 = std::make_shared<std::chrono::steady_clock::time_point>();
+    auto last = std::make_shared<std::string>();
+    ro.on_progress = [t0, last](const std::string& phase, double t, double end, double rate) {
+      const auto now = std::chrono::steady_clock::now();
+      if (*last != phase) *last = phase, *t0 = now;  // ETA of this phase (segment)
+      const double el = std::chrono::duration<double>(now - *t0).count();
+      const double eta = t > 0 ? el * (end - t) / t : 0.0;
+      std::fprintf(stderr, "\r%s: %.4f / %.4f s simulated, %.3g particle-steps/s, ETA %.0f s   ",
+                   phase.c_str(), t, end, rate, eta);
+      std::fflush(stderr);
+    };
+  }
+  const SceneResult res = run_scene(scene, ro);
+  if (tty) std::fprintf(stderr, "\n");
+  for (const std::string& w : res.warnings) std::cerr << "ejecta simulate: warning: " << w << "\n";
+  if (res.status == "refused")
+    throw ejecta::InputError(o.scene + ": " + res.message);
+
+  const PhaseReport* impact = nullptr;
+  nlohmann::json phases = nlohmann::json::array();
+  double wall = 0.0;
+  for (const PhaseReport& p : res.phases) {
+    if (p.name == "impact") impact = &p;
+    wall += p.wall_s;
+    phases.push_back({{"name", p.name},
+                      {"steps", p.steps},
+                      {"particles", p.particles},
+                      {"wall_s", num(p.wall_s)},
+                      {"simulated_s", num(p.simulated_s)},
+                      {"particle_steps_per_s", num(p.particle_steps_per_s)},
+                      {"time_step", time_step_json(p.time_step)}});
+  }
+  const Diagnostics& d = res.diagnostics;
+  nlohmann::json j = {
+      {"scene", scene.name},
+      {"status", res.status},
+      {"message", res.message},
+      {"times", times},
+      {"particle_steps_per_s", num(impact ? impact->particle_steps_per_s : 0.0)},
+      {"steps", impact ? impact->steps : 0},
+      {"particles", res.particles},
+      {"wall_s", num(wall)},
+      {"dt_s", num(impact ? impact->time_step.dt : 0.0)},
+      {"model", model_name(scene.system.model)},
+      {"phases", phases},
+      {"settled_packing", num(res.settled_packing)},
+      {"bed_top_z_m", num(res.bed_top_z)},
+      {"axis_m", {num(scene.projectile.impact_x), num(scene.projectile.impact_y)}},
+      {"diagnostics",
+       {{"rebuilds", d.rebuilds},
+        {"reorders", d.reorders},
+        {"overlap_events", d.overlap_events},
+        {"worst_overlap_over_r", num(d.worst_overlap)},
+        {"supersonic_events", d.supersonic_events},
+        {"fastest_approach_m_s", num(d.fastest_approach)},
+        {"fast_moves", d.fast_moves},
+        {"nonfinite", d.nonfinite}}},
+      {"warnings", res.warnings}};
+  std::filesystem::create_directories(out);
+  const std::filesystem::path file = out / "curtain.json", tmp = out / "curtain.json.part";
+  {
+    std::ofstream os(tmp);
+    os << j.dump(2) << "\n";
+    if (!os) throw ejecta::InputError(file.string() + ": cannot write");
+  }
+  std::filesystem::rename(tmp, file);
+  std::fprintf(stderr,
+               "ejecta simulate: %s: %ld particles, %ld impact steps (dt %.3g s), %.3g "
+               "particle-steps/s, %.1f s wall, %zu snapshots, status %s\n",
+               scene.name.c_str(), res.particles, impact ? impact->steps : 0L,
+               impact ? impact->time_step.dt : 0.0, impact ? impact->particle_steps_per_s : 0.0,
+               wall, res.snapshots.size(), res.status.c_str());
+  return res.status == "ok" ? ejecta::cli::kExitOk : 1;
+}
+
+const bool registered = ejecta::cli::register_command(
+    {"simulate", "Run the embedded DEM on a scene (snapshots + curtain.json)", 40,
+     [](CLI::App& sub) {
+       auto opts = std::make_shared<Opts>();
+       sub.add_option("SCENE", opts->scene, "scene TOML (scenes/*.toml)")->required();
+       sub.add_option("--out", opts->out, "output directory")->required();
+       sub.add_option("--threads", opts->threads, "OpenMP threads (default: the scene's / all)");
+       return std::function<int()>([opts] { return run(*opts); });
+     }});
+
+}  // namespace
