@@ -41,6 +41,9 @@ target_link_libraries(ejecta
   PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB TIFF::TIFF)
 target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
+# Figures and reports (src/plot.cpp): PLplot with its cairo (PNG) and SVG drivers.
+pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot-c++)
+target_link_libraries(ejecta PRIVATE PkgConfig::PLPLOT)
 
 # The CLI: thin sub-commands that parse, call the library, write. Each src/cli/*.cpp registers
 # itself, so the sources are linked into the executable directly (not through an archive).
