@@ -1,0 +1,79 @@
+// `ejecta simulate` end to end on a one-grain scene: files, curtain.json fields, bad input.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+namespace {
+
+const std::filesystem::path kRepo = EJECTA_SOURCE_DIR;
+
+int run(const std::string& args, std::string* err) {
+  const auto log = std::filesystem::temp_directory_path() / "dem_cli_test.err";
+  const int rc = std::system((std::string(EJECTA_CLI) + " " + args + " 2> " + log.string()).c_str());
+  std::ifstream in(log);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  *err = ss.str();
+  return WEXITSTATUS(rc);
+}
+
+}  // namespace
+
+TEST(Simulate, WritesSnapshotsAndCurtainJson) {
+  const auto out = std::filesystem::temp_directory_path() / "dem_cli_test_out";
+  std::filesystem::remove_all(out);
+  std::string err;
+  ASSERT_EQ(run("simulate " + (kRepo / "scenes/dem/sphere_on_wall.toml").string() + " --out " +
+                    out.string(),
+                &err),
+            0)
+      << err;
+  std::ifstream in(out / "curtain.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  for (const char* key : {"particle_steps_per_s", "steps", "particles", "wall_s", "times"})
+    EXPECT_TRUE(j.contains(key)) << key;
+  EXPECT_EQ(j["particles"], 1);
+  ASSERT_EQ(j["times"].size(), 1u);
+  EXPECT_NEAR(j["times"][0]["t_ms"].get<double>(), 1.0, 0.01);
+  EXPECT_TRUE(j["times"][0]["theta_rad"].is_null());
+  const std::string dump = j["times"][0]["snapshot"];
+  std::ifstream d(out / dump);
+  std::string line;
+  std::getline(d, line);
+  EXPECT_EQ(line, "ITEM: TIMESTEP");
+  for (int i = 0; i < 8; ++i) std::getline(d, line);
+  EXPECT_EQ(line, "ITEM: ATOMS id type x y z vx vy vz radius ");
+  std::getline(d, line);
+  std::istringstream row(line);
+  int id, type;
+  double x, y, z, vx, vy, vz, r;
+  row >> id >> type >> x >> y >> z >> vx >> vy >> vz >> r;
+  EXPECT_EQ(id, 1);
+  EXPECT_DOUBLE_EQ(r, 0.7e-3);
+  EXPECT_NEAR(vz / 0.5, 1.0, 0.01);  // bounced off the floor with e = 0.5
+  EXPECT_NE(err.find("1 particles"), std::string::npos) << err;  // the summary line
+  std::filesystem::remove_all(out);
+}
+
+TEST(Simulate, BadSceneIsOneLineExitTwoNothingWritten) {
+  const auto dir = std::filesystem::temp_directory_path() / "dem_cli_bad";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir / "bad.toml") << "[bed]\nradius = -1\n";
+  std::string err;
+  EXPECT_EQ(run("simulate " + (dir / "bad.toml").string() + " --out " + (dir / "out").string(),
+                &err),
+            2);
+  EXPECT_NE(err.find("radius"), std::string::npos) << err;
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out" / "curtain.json"));
+  std::filesystem::remove_all(dir);
+}
