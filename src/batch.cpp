@@ -157,20 +157,6 @@ std::string number_text(double v) {
   return std::string(buf, res.ptr);
 }
 
-std::string csv_number(const std::optional<double>& v) {
-  return v && std::isfinite(*v) ? number_text(*v) : std::string();
-}
-
-std::string csv_field(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"') out += '"';
-    out += c;
-  }
-  return out + "\"";
-}
-
 json optional_json(const std::optional<double>& v) {
   return v && std::isfinite(*v) ? json(*v) : json(nullptr);
 }
