@@ -1,0 +1,186 @@
+// Rendering particles into camera frames (issue 4, "Rendering particles into frames"): the
+// particles of a snapshot (the DEM's, or LIGGGHTS dumps) seen through the same Camera models the
+// analysis uses, so that `ejecta analyse` of the frames can be compared with the particle-based
+// theta_c of the same snapshots (particles.hpp).
+//
+// World frame (METHOD.md 1): origin at the impact point on the target surface, z up, mm. A
+// snapshot (SI metres) maps as world = (p - (x_i, y_i, z_0)) * 1000, the axis of particles.hpp.
+//
+// Splatting. Each grain of radius a (mm) at world point p lands at project_to_image(camera, p)
+// with a projected radius a_px = a / mm_per_px (orthographic) or a focal_px / depth (perspective,
+// depth along the viewing axis). It adds optical depth Q * pi a_px^2 (its projected area over the
+// pixel area, extinction efficiency Q = 1 by default: a grain much larger than the wavelength
+// removes the light falling on its cross-section; diffraction is ignored) spread over a Gaussian
+// footprint of sigma = max(a_px / 2, min_sigma_px): a / 2 is the RMS extent of the disc along each
+// axis, so the footprint keeps the disc's area and second moments; the floor keeps sub-pixel grains
+// from aliasing (the footprint is integrated over each pixel's area with erf, so the centroid is the
+// projected centre and, with the footprint inside the image, the optical depths sum exactly to the
+// projected area / pixel area, renormalised after truncating at 4 sigma). Grains behind a
+// perspective camera, or whose footprint misses the image, add nothing (the lost optical depth is
+// counted in the result).
+//
+// Brightness: I = background + level * exposure * phase * (1 - exp(-tau)): the light a grain
+// cloud of optical depth tau scatters toward the camera, saturating once it is opaque. `phase` is
+// 1 unless a light direction is given, then the Lambertian-sphere phase function
+// (sin a + (pi - a) cos a) / pi of the phase angle a between the direction toward the light and the
+// direction toward the camera (one number per frame: a distant light, grains far from the camera).
+// Then optional Gaussian sensor noise (sigma in counts, seed + frame index), rounding and clipping
+// to 8 or 16 bit (bits_used codes).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "ejecta/analysis.hpp"
+#include "ejecta/geometry.hpp"
+#include "ejecta/particles.hpp"
+
+namespace ejecta {
+
+struct ParticleRenderOptions {
+  int width = 400, height = 300;
+  Camera camera;                  // principal_px must be set for perspective
+  double extinction = 1.0;        // Q
+  double min_sigma_px = 0.5;      // footprint floor (px)
+  double background = 300.0;      // counts
+  double level = 2000.0;          // counts of an opaque curtain above background
+  double exposure = 1.0;          // multiplies level
+  std::optional<Vec3> light_dir;  // direction toward the light (world); nullopt: phase 1
+  double noise_sigma = 0.0;       // Gaussian sensor noise (counts)
+  std::uint64_t seed = 7;         // noise of frame i uses seed + i
+  int bits = 16;                  // 8 or 16
+  int bits_used = 16;             // 16-bit: codes 0 .. 2^bits_used - 1
+  double full_scale() const { return bits == 8 ? 255.0 : std::ldexp(1.0, bits_used) - 1.0; }
+};
+
+// Throws InputError ("<what>: ...") for an invalid option (size, bits, negative sigma, ...).
+void validate(const ParticleRenderOptions& options, const std::string& what = "particle render");
+
+// Optical depth image (CV_64F, height x width) of grains at world points (mm) with radii (mm).
+struct OpticalDepth {
+  cv::Mat tau;
+  double total_area_px = 0.0;  // sum of Q pi a_px^2 over every grain projected in front
+  double lost_area_px = 0.0;   // of that, what fell outside the image
+  int splatted = 0;            // grains that added something
+  int behind = 0;              // grains behind a perspective camera
+};
+OpticalDepth splat_optical_depth(const std::vector<Vec3>& points_mm,
+                                 const std::vector<double>& radii_mm,
+                                 const ParticleRenderOptions& options);
+
+// A snapshot in the world frame (mm), about `axis`.
+void snapshot_to_world(const Snapshot& snapshot, const ImpactAxis& axis, std::vector<Vec3>& points,
+                       std::vector<double>& radii_mm);
+
+// Lambertian-sphere phase factor (1 when no light direction is given).
+double phase_factor(const ParticleRenderOptions& options);
+
+// Brightness from optical depth, before noise (CV_32F counts), and the stored frame (8U / 16U).
+cv::Mat brightness_from_tau(const cv::Mat& tau, const ParticleRenderOptions& options);
+cv::Mat quantise_frame(const cv::Mat& counts, const ParticleRenderOptions& options,
+                       std::uint64_t frame_index);
+// Both steps for one snapshot.
+cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
+                         const ParticleRenderOptions& options, std::uint64_t frame_index = 0);
+
+// ------------------------------------------------------------------------------------------------
+// Scene files (scenes/particles/*.toml). Every key; *default* values may be left out. Paths are
+// relative to the scene file.
+//
+//   name = "liggghts_50k"            # default: the scene file's stem
+//   [particles]
+//   sources = ["a.txt.gz", "b.gz"]   # dump files (LIGGGHTS dump custom, plain or gzip), and/or
+//   glob = "../dumps/dump_*.txt.gz"  # a wildcard in the file name only (fnmatch), natural order
+//   dt_s = 5e-6                      # time step: t = step * dt_s (required unless DEM snapshots)
+//   axis_mm = [0.0, 0.0]             # default: the box centre (particles.hpp)
+//   bed_height_mm = 73.4             # z_0 as a z coordinate; default: from the step-0 snapshot
+//   band_mm = [83.0, 120.0]          # default; the particle analysis' band above the box floor
+//   bins = 512                       # default
+//   default_radius_mm = 0.7          # default 0.7; for dumps without a radius column
+//   [camera]                         # shot.toml's [camera] keys (CONTRACT.md)
+//   [image]
+//   width = 400                      # default 400
+//   height = 300                     # default 300
+//   bits = 16                        # default 16; or 8
+//   bits_used = 12                   # default 16
+//   [light]
+//   background = 300.0               # default 0.1 full scale
+//   level = 2000.0                   # default 0.5 full scale
+//   exposure = 1.0                   # default
+//   extinction = 1.0                 # default Q
+//   direction = [0.0, -1.0, 1.0]     # default none (phase 1); toward the light, world frame
+//   min_sigma_px = 0.5               # default
+//   [sensor]
+//   noise_sigma = 0.0                # default
+//   seed = 7                         # default
+//   [target]
+//   crater_diameter_mm = 155.0       # default: the paper's simulation, kSimulationCraterMm
+//   gravity_m_s2 = 9.81              # default
+//   [line]                           # the one analysis line
+//   height_mm = 28.0                 # above the target surface; default: the middle of the band,
+//                                    # (band_lo + band_hi) / 2 - (z_0 - z_f)
+//   fraction = 0.8                   # default; of the curtain's width 2 R at that height, R the
+//                                    # median horizontal radius of the band's particles in the
+//                                    # earliest snapshot that has at least 64 of them
+//   samples = 128                    # default
+//   radius = "auto"                  # default; shot.toml's [curtain] radius
+//
+// Frame times: t = step * dt_s (or the snapshot's own time). The frames directory always holds a
+// times.csv (`file,t_ms`), so uneven snapshot spacing (LIGGGHTS: 0, 10, 20, 30, 40, 60, 80 ms) is
+// exact; shot.toml's [analysis] window_ms is the smallest gap between snapshot times and start_ms
+// half a gap before the first, so every window holds exactly one frame, centred in it.
+struct ParticleScene {
+  std::string name;
+  std::vector<std::filesystem::path> sources;
+  ParticleAnalysisOptions analysis;  // axis, bed height, band, bins, dt, crater diameter
+  double default_radius_mm = 0.7;
+  ParticleRenderOptions render;
+  std::optional<cv::Point2d> principal_px;  // as given
+  double crater_diameter_mm = kSimulationCraterMm;
+  double gravity_m_s2 = 9.81;
+  std::optional<double> line_height_mm;
+  double line_fraction = 0.8;
+  int line_samples = 128;
+  std::optional<double> shot_radius_mm;  // nullopt: "auto"
+  std::filesystem::path scene_path;
+};
+
+// True when the TOML text has a [particles] table (then `ejecta render` renders particles).
+bool is_particle_scene(const std::filesystem::path& scene_toml);
+
+ParticleScene load_particle_scene(const std::filesystem::path& scene_toml);
+ParticleScene parse_particle_scene(const std::string& toml_text,
+                                   const std::filesystem::path& origin);
+
+// The analysis line: height above the target surface, its image row, and its pixel ends.
+struct ParticleLine {
+  double height_mm = 0.0;
+  double radius_mm = 0.0;  // R the line's width was chosen from
+  LineSpec spec;
+};
+ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>& snapshots,
+                         const ImpactAxis& axis);
+
+struct ParticleRenderSummary {
+  int frames = 0;
+  std::filesystem::path shot_toml, truth_json;
+  std::vector<double> times_ms;
+  ParticleLine line;
+  double seconds_per_frame = 0.0;
+};
+
+// Reads the sources, resolves the axis (resolve_axis), renders DIR/frames/f0000.png... with
+// DIR/frames/times.csv, writes DIR/shot.toml, then DIR/truth.json (the particle-based analysis of
+// every snapshot, curtain_to_json's fields, plus the line). InputError for bad input (a snapshot
+// without time, an unreadable dump), before anything is written.
+ParticleRenderSummary render_particle_shot(const ParticleScene& scene,
+                                           const std::filesystem::path& dir);
+
+}  // namespace ejecta

@@ -1,0 +1,601 @@
+// Particles into camera frames (particle_render.hpp).
+#include "ejecta/particle_render.hpp"
+
+#include <fnmatch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <random>
+#include <sstream>
+#include <system_error>
+
+#include <opencv2/imgcodecs.hpp>
+#include <toml++/toml.h>
+
+#include "ejecta/error.hpp"
+#include "ejecta/frames.hpp"
+#include "ejecta/io.hpp"
+
+namespace ejecta {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// Standard normal CDF.
+double normal_cdf(double t) { return 0.5 * std::erfc(-t * M_SQRT1_2); }
+
+// Pixel-integrated Gaussian weights of pixels first .. first + n - 1 about centre c (px),
+// renormalised to sum 1 (the truncation at 4 sigma loses < 1e-4 otherwise).
+void footprint_weights(double c, double sigma, int first, int n, std::vector<double>& w) {
+  w.resize(n);
+  double prev = normal_cdf((first - 0.5 - c) / sigma);
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double next = normal_cdf((first + i + 0.5 - c) / sigma);
+    w[i] = next - prev;
+    sum += w[i];
+    prev = next;
+  }
+  if (sum > 0.0)
+    for (double& v : w) v /= sum;
+}
+
+std::string fmt(double v) {
+  std::ostringstream o;
+  o.precision(10);
+  o << v;
+  return o.str();
+}
+
+}  // namespace
+
+void validate(const ParticleRenderOptions& o, const std::string& what) {
+  auto fail = [&](const std::string& m) { throw InputError(what + ": " + m); };
+  if (o.width < 8 || o.height < 8 || o.width > 20000 || o.height > 20000)
+    fail("image size must be 8 .. 20000 px, got " + std::to_string(o.width) + " x " +
+         std::to_string(o.height));
+  if (o.bits != 8 && o.bits != 16) fail("bits must be 8 or 16, got " + std::to_string(o.bits));
+  if (o.bits == 16 && (o.bits_used < 1 || o.bits_used > 16))
+    fail("bits_used must be 1 .. 16, got " + std::to_string(o.bits_used));
+  if (!(o.extinction > 0.0) || !std::isfinite(o.extinction)) fail("extinction must be > 0");
+  if (!(o.min_sigma_px > 0.0) || !std::isfinite(o.min_sigma_px)) fail("min_sigma_px must be > 0");
+  if (!std::isfinite(o.background) || !std::isfinite(o.level)) fail("background/level not finite");
+  if (!(o.exposure >= 0.0) || !std::isfinite(o.exposure)) fail("exposure must be >= 0");
+  if (!(o.noise_sigma >= 0.0) || !std::isfinite(o.noise_sigma)) fail("noise_sigma must be >= 0");
+  const Camera& c = o.camera;
+  if (c.projection == Projection::Orthographic) {
+    if (!(c.mm_per_px > 0.0) || !std::isfinite(c.mm_per_px)) fail("mm_per_px must be > 0");
+  } else if (!(c.focal_px > 0.0) || !std::isfinite(c.focal_px)) {
+    fail("focal_px must be > 0");
+  }
+  if (o.light_dir && !(cv::norm(*o.light_dir) > 0.0)) fail("light direction must not be zero");
+}
+
+OpticalDepth splat_optical_depth(const std::vector<Vec3>& points, const std::vector<double>& radii,
+                                 const ParticleRenderOptions& o) {
+  OpticalDepth out;
+  out.tau = cv::Mat::zeros(o.height, o.width, CV_64F);
+  const Camera& cam = o.camera;
+  const bool ortho = cam.projection == Projection::Orthographic;
+  const double pitch = cam.pitch_deg * M_PI / 180.0;
+  const Vec3 forward(0.0, std::cos(pitch), -std::sin(pitch));  // geometry.cpp's viewing axis
+  std::vector<double> wx, wy;
+  const std::size_t n = std::min(points.size(), radii.size());
+  for (std::size_t k = 0; k < n; ++k) {
+    const auto c = project_to_image(cam, points[k]);
+    if (!c) {
+      ++out.behind;
+      continue;
+    }
+    double a_px = 0.0;
+    if (ortho) {
+      a_px = radii[k] / cam.mm_per_px;
+    } else {
+      const double depth = (points[k] - cam.position_mm).dot(forward);
+      if (!(depth > 0.0)) {
+        ++out.behind;
+        continue;
+      }
+      a_px = radii[k] * cam.focal_px / depth;
+    }
+    if (!(a_px > 0.0) || !std::isfinite(a_px) || !std::isfinite(c->x) || !std::isfinite(c->y))
+      continue;
+    const double area = o.extinction * M_PI * a_px * a_px;
+    out.total_area_px += area;
+    const double sigma = std::max(0.5 * a_px, o.min_sigma_px);
+    const int half = static_cast<int>(std::ceil(4.0 * sigma + 0.5));
+    const int x0 = static_cast<int>(std::floor(c->x)) - half;
+    const int y0 = static_cast<int>(std::floor(c->y)) - half;
+    const int span = 2 * half + 2;
+    if (x0 + span <= 0 || y0 + span <= 0 || x0 >= o.width || y0 >= o.height) {
+      out.lost_area_px += area;
+      continue;
+    }
+    footprint_weights(c->x, sigma, x0, span, wx);
+    footprint_weights(c->y, sigma, y0, span, wy);
+    const int ia = std::max(0, -x0), ib = std::min(span, o.width - x0);
+    const int ja = std::max(0, -y0), jb = std::min(span, o.height - y0);
+    double inside_x = 0.0, inside_y = 0.0;
+    for (int i = ia; i < ib; ++i) inside_x += wx[i];
+    for (int j = ja; j < jb; ++j) inside_y += wy[j];
+    for (int j = ja; j < jb; ++j) {
+      double* row = out.tau.ptr<double>(y0 + j) + x0;
+      const double ay = area * wy[j];
+      for (int i = ia; i < ib; ++i) row[i] += ay * wx[i];
+    }
+    if (ia > 0 || ib < span || ja > 0 || jb < span)
+      out.lost_area_px += area * std::max(0.0, 1.0 - inside_x * inside_y);
+    ++out.splatted;
+  }
+  return out;
+}
+
+void snapshot_to_world(const Snapshot& s, const ImpactAxis& axis, std::vector<Vec3>& points,
+                       std::vector<double>& radii_mm) {
+  points.resize(s.size());
+  radii_mm.resize(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    points[i] = Vec3((s.x[i] - axis.x) * 1000.0, (s.y[i] - axis.y) * 1000.0,
+                     (s.z[i] - axis.z0) * 1000.0);
+    radii_mm[i] = s.radius[i] * 1000.0;
+  }
+}
+
+double phase_factor(const ParticleRenderOptions& o) {
+  if (!o.light_dir) return 1.0;
+  const Vec3 l = *o.light_dir / cv::norm(*o.light_dir);
+  Vec3 to_camera(0.0, -1.0, 0.0);  // orthographic: toward -y
+  if (o.camera.projection == Projection::Perspective) {
+    const double p = o.camera.pitch_deg * M_PI / 180.0;
+    to_camera = -Vec3(0.0, std::cos(p), -std::sin(p));
+  }
+  const double a = std::acos(std::clamp(l.dot(to_camera), -1.0, 1.0));  // phase angle
+  return (std::sin(a) + (M_PI - a) * std::cos(a)) / M_PI;
+}
+
+cv::Mat brightness_from_tau(const cv::Mat& tau, const ParticleRenderOptions& o) {
+  cv::Mat out(tau.rows, tau.cols, CV_32F);
+  const double gain = o.level * o.exposure * phase_factor(o);
+  for (int y = 0; y < tau.rows; ++y) {
+    const double* t = tau.ptr<double>(y);
+    float* r = out.ptr<float>(y);
+    for (int x = 0; x < tau.cols; ++x)
+      r[x] = static_cast<float>(o.background - gain * std::expm1(-std::max(0.0, t[x])));
+  }
+  return out;
+}
+
+cv::Mat quantise_frame(const cv::Mat& counts, const ParticleRenderOptions& o,
+                       std::uint64_t frame_index) {
+  const double top = o.full_scale();
+  cv::Mat out(counts.rows, counts.cols, o.bits == 8 ? CV_8U : CV_16U);
+  std::mt19937_64 rng(o.seed + frame_index);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  for (int y = 0; y < counts.rows; ++y) {
+    const float* c = counts.ptr<float>(y);
+    for (int x = 0; x < counts.cols; ++x) {
+      double v = c[x];
+      if (o.noise_sigma > 0.0) v += o.noise_sigma * noise(rng);
+      v = std::clamp(std::round(v), 0.0, top);
+      if (o.bits == 8) out.at<std::uint8_t>(y, x) = static_cast<std::uint8_t>(v);
+      else out.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(v);
+    }
+  }
+  return out;
+}
+
+cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
+                         const ParticleRenderOptions& options, std::uint64_t frame_index) {
+  std::vector<Vec3> points;
+  std::vector<double> radii;
+  snapshot_to_world(snapshot, axis, points, radii);
+  const OpticalDepth od = splat_optical_depth(points, radii, options);
+  return quantise_frame(brightness_from_tau(od.tau, options), options, frame_index);
+}
+
+// ------------------------------------------------------------------------------------------------
+// Scene files
+
+namespace {
+
+class SceneReader {
+ public:
+  SceneReader(const toml::table& root, std::string file) : root_(root), file_(std::move(file)) {}
+  [[noreturn]] void fail(const std::string& key, const std::string& what) const {
+    throw InputError(file_ + ": " + key + ": " + what);
+  }
+  const toml::node* node(const std::string& table, const std::string& key) const {
+    const toml::node* t = table.empty() ? &root_ : root_.get(table);
+    if (!t) return nullptr;
+    if (!t->is_table()) fail("[" + table + "]", "must be a table");
+    return t->as_table()->get(key);
+  }
+  std::string name(const std::string& table, const std::string& key) const {
+    return table.empty() ? key : "[" + table + "] " + key;
+  }
+  std::optional<double> number(const std::string& table, const std::string& key) const {
+    const toml::node* n = node(table, key);
+    if (!n) return std::nullopt;
+    auto v = n->value<double>();
+    if (!v || !std::isfinite(*v)) fail(name(table, key), "must be a finite number");
+    return v;
+  }
+  std::optional<std::int64_t> integer(const std::string& table, const std::string& key) const {
+    const toml::node* n = node(table, key);
+    if (!n) return std::nullopt;
+    if (!n->is_integer()) fail(name(table, key), "must be an integer");
+    return n->value<std::int64_t>();
+  }
+  std::optional<std::string> text(const std::string& table, const std::string& key) const {
+    const toml::node* n = node(table, key);
+    if (!n) return std::nullopt;
+    if (!n->is_string()) fail(name(table, key), "must be a string");
+    return n->value<std::string>();
+  }
+  std::optional<std::vector<double>> numbers(const std::string& table, const std::string& key,
+                                             std::size_t count) const {
+    const toml::node* n = node(table, key);
+    if (!n) return std::nullopt;
+    const toml::array* a = n->as_array();
+    if (!a || a->size() != count)
+      fail(name(table, key), "must be an array of " + std::to_string(count) + " numbers");
+    std::vector<double> out;
+    for (const auto& e : *a) {
+      auto v = e.value<double>();
+      if (!v || !std::isfinite(*v)) fail(name(table, key), "must hold finite numbers");
+      out.push_back(*v);
+    }
+    return out;
+  }
+  std::optional<std::vector<std::string>> strings(const std::string& table,
+                                                  const std::string& key) const {
+    const toml::node* n = node(table, key);
+    if (!n) return std::nullopt;
+    const toml::array* a = n->as_array();
+    if (!a) fail(name(table, key), "must be an array of strings");
+    std::vector<std::string> out;
+    for (const auto& e : *a) {
+      if (!e.is_string()) fail(name(table, key), "must be an array of strings");
+      out.push_back(*e.value<std::string>());
+    }
+    return out;
+  }
+
+ private:
+  const toml::table& root_;
+  std::string file_;
+};
+
+std::vector<fs::path> expand_glob(const fs::path& pattern, const std::string& file) {
+  const fs::path dir = pattern.parent_path().empty() ? fs::path(".") : pattern.parent_path();
+  const std::string name = pattern.filename().string();
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec))
+    throw InputError(file + ": [particles] glob: no directory " + dir.string());
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string n = e.path().filename().string();
+    if (e.is_regular_file() && fnmatch(name.c_str(), n.c_str(), 0) == 0) names.push_back(n);
+  }
+  std::sort(names.begin(), names.end(), natural_less);
+  std::vector<fs::path> out;
+  for (const auto& n : names) out.push_back(dir / n);
+  return out;
+}
+
+}  // namespace
+
+bool is_particle_scene(const fs::path& scene_toml) {
+  try {
+    const toml::table t = toml::parse_file(scene_toml.string());
+    return t.contains("particles");
+  } catch (const std::exception&) {
+    return false;  // the scene loader reports the parse error
+  }
+}
+
+ParticleScene load_particle_scene(const fs::path& scene_toml) {
+  std::ifstream in(scene_toml, std::ios::binary);
+  if (!in) throw InputError(scene_toml.string() + ": cannot be opened");
+  std::ostringstream text;
+  text << in.rdbuf();
+  return parse_particle_scene(text.str(), scene_toml);
+}
+
+ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path& origin) {
+  const std::string file = origin.string();
+  toml::table root;
+  try {
+    root = toml::parse(toml_text, file);
+  } catch (const toml::parse_error& e) {
+    throw InputError(file + ":" + std::to_string(e.source().begin.line) + ": " +
+                     std::string(e.description()));
+  }
+  const SceneReader r(root, file);
+  ParticleScene s;
+  s.scene_path = origin;
+  s.name = r.text("", "name").value_or(origin.stem().string());
+  const fs::path base = origin.parent_path();
+
+  // [particles]
+  if (!root.get("particles")) r.fail("[particles]", "missing");
+  if (auto v = r.strings("particles", "sources"))
+    for (const auto& p : *v) s.sources.push_back(base / p);
+  if (auto g = r.text("particles", "glob")) {
+    auto found = expand_glob(base / *g, file);
+    if (found.empty()) r.fail("[particles] glob", "\"" + *g + "\" matches no file");
+    s.sources.insert(s.sources.end(), found.begin(), found.end());
+  }
+  if (s.sources.empty()) r.fail("[particles]", "needs sources or glob");
+  if (auto v = r.number("particles", "dt_s")) {
+    if (!(*v > 0.0)) r.fail("[particles] dt_s", "must be > 0");
+    s.analysis.dt_s = *v;
+  }
+  if (auto v = r.numbers("particles", "axis_mm", 2)) s.analysis.axis_mm = {(*v)[0], (*v)[1]};
+  s.analysis.bed_height_mm = r.number("particles", "bed_height_mm");
+  if (auto v = r.numbers("particles", "band_mm", 2)) {
+    s.analysis.band_lo_mm = (*v)[0];
+    s.analysis.band_hi_mm = (*v)[1];
+  }
+  if (auto v = r.integer("particles", "bins")) s.analysis.bins = static_cast<int>(*v);
+  if (auto v = r.number("particles", "default_radius_mm")) {
+    if (!(*v > 0.0)) r.fail("[particles] default_radius_mm", "must be > 0");
+    s.default_radius_mm = *v;
+  }
+
+  // [camera]
+  Camera& cam = s.render.camera;
+  const std::string proj = r.text("camera", "projection").value_or("orthographic");
+  if (proj == "orthographic") cam.projection = Projection::Orthographic;
+  else if (proj == "perspective") cam.projection = Projection::Perspective;
+  else r.fail("[camera] projection", "must be \"orthographic\" or \"perspective\"");
+  if (auto v = r.number("camera", "mm_per_px")) cam.mm_per_px = *v;
+  if (auto v = r.numbers("camera", "impact_px", 2)) cam.impact_px = {(*v)[0], (*v)[1]};
+  else if (cam.projection == Projection::Orthographic) r.fail("[camera] impact_px", "missing");
+  if (auto v = r.number("camera", "focal_px")) cam.focal_px = *v;
+  if (auto v = r.numbers("camera", "principal_px", 2)) s.principal_px = cv::Point2d((*v)[0], (*v)[1]);
+  if (auto v = r.numbers("camera", "position_mm", 3)) cam.position_mm = Vec3((*v)[0], (*v)[1], (*v)[2]);
+  if (auto v = r.number("camera", "pitch_deg")) cam.pitch_deg = *v;
+
+  // [image]
+  if (auto v = r.integer("image", "width")) s.render.width = static_cast<int>(*v);
+  if (auto v = r.integer("image", "height")) s.render.height = static_cast<int>(*v);
+  if (auto v = r.integer("image", "bits")) s.render.bits = static_cast<int>(*v);
+  if (auto v = r.integer("image", "bits_used")) s.render.bits_used = static_cast<int>(*v);
+  if (s.render.bits == 8) s.render.bits_used = 8;
+  cam.principal_px =
+      s.principal_px.value_or(cv::Point2d((s.render.width - 1) / 2.0, (s.render.height - 1) / 2.0));
+
+  // [light], [sensor]
+  const double full = (s.render.bits == 8 || s.render.bits == 16) ? s.render.full_scale() : 255.0;
+  s.render.background = r.number("light", "background").value_or(0.1 * full);
+  s.render.level = r.number("light", "level").value_or(0.5 * full);
+  if (auto v = r.number("light", "exposure")) s.render.exposure = *v;
+  if (auto v = r.number("light", "extinction")) s.render.extinction = *v;
+  if (auto v = r.number("light", "min_sigma_px")) s.render.min_sigma_px = *v;
+  if (auto v = r.numbers("light", "direction", 3)) s.render.light_dir = Vec3((*v)[0], (*v)[1], (*v)[2]);
+  if (auto v = r.number("sensor", "noise_sigma")) s.render.noise_sigma = *v;
+  if (auto v = r.integer("sensor", "seed")) s.render.seed = static_cast<std::uint64_t>(*v);
+
+  // [target]
+  if (auto v = r.number("target", "crater_diameter_mm")) {
+    if (!(*v > 0.0)) r.fail("[target] crater_diameter_mm", "must be > 0");
+    s.crater_diameter_mm = *v;
+  }
+  if (auto v = r.number("target", "gravity_m_s2")) {
+    if (!(*v > 0.0)) r.fail("[target] gravity_m_s2", "must be > 0");
+    s.gravity_m_s2 = *v;
+  }
+  s.analysis.crater_diameter_mm = s.crater_diameter_mm;
+  s.analysis.gravity_m_s2 = s.gravity_m_s2;
+
+  // [line]
+  s.line_height_mm = r.number("line", "height_mm");
+  if (auto v = r.number("line", "fraction")) {
+    if (!(*v > 0.0 && *v < 1.0)) r.fail("[line] fraction", "must be in (0, 1)");
+    s.line_fraction = *v;
+  }
+  if (auto v = r.integer("line", "samples")) {
+    if (*v < 8) r.fail("[line] samples", "must be >= 8");
+    s.line_samples = static_cast<int>(*v);
+  }
+  if (const toml::node* n = r.node("line", "radius")) {
+    if (n->is_string() && *n->value<std::string>() == "auto") s.shot_radius_mm.reset();
+    else if (auto v = n->value<double>(); v && *v > 0.0) s.shot_radius_mm = *v;
+    else r.fail("[line] radius", "must be \"auto\" or a positive number (mm)");
+  }
+
+  validate(s.render, file);
+  validate(s.analysis, file);
+  return s;
+}
+
+ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>& snapshots,
+                         const ImpactAxis& axis) {
+  const std::string file = scene.scene_path.string();
+  if (snapshots.empty()) throw InputError(file + ": [particles]: no snapshot");
+  const double floor_mm = snapshots.front().box_lo[2] * 1000.0;
+  const double surface_above_floor = axis.z0 * 1000.0 - floor_mm;
+  ParticleLine line;
+  line.height_mm = scene.line_height_mm.value_or(
+      0.5 * (scene.analysis.band_lo_mm + scene.analysis.band_hi_mm) - surface_above_floor);
+  // R: the median horizontal radius of the band's grains outside the projectile's radius (at t = 0
+  // the band may hold the projectile itself), in the earliest snapshot with at least 16 of them,
+  // so that the line stays inside the (growing) curtain in every later frame.
+  double R = 0.0;
+  for (const Snapshot& s : snapshots) {
+    std::vector<double> rho;
+    const double zf = s.box_lo[2] * 1000.0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      const double h = s.z[i] * 1000.0 - zf;
+      const double r = std::hypot(s.x[i] - axis.x, s.y[i] - axis.y) * 1000.0;
+      if (h >= scene.analysis.band_lo_mm && h < scene.analysis.band_hi_mm &&
+          r > scene.analysis.projectile_radius_mm)
+        rho.push_back(r);
+    }
+    if (rho.size() < 16) continue;
+    std::nth_element(rho.begin(), rho.begin() + rho.size() / 2, rho.end());
+    R = rho[rho.size() / 2];
+    break;
+  }
+  if (!(R > 0.0))
+    throw InputError(file + ": [line]: no snapshot has 16 grains in the band " +
+                     fmt(scene.analysis.band_lo_mm) + "-" + fmt(scene.analysis.band_hi_mm) +
+                     " mm to set the line's width");
+  line.radius_mm = R;
+  const Camera& cam = scene.render.camera;
+  const double half = scene.line_fraction * R;
+  const auto mid = project_to_image(cam, Vec3(0.0, 0.0, line.height_mm));
+  const auto left = project_to_image(cam, Vec3(-half, 0.0, line.height_mm));
+  const auto right = project_to_image(cam, Vec3(half, 0.0, line.height_mm));
+  if (!mid || !left || !right) throw InputError(file + ": [line]: behind the camera");
+  const double w = scene.render.width, h = scene.render.height;
+  if (left->x < 0.0 || right->x > w - 1 || mid->y < 0.0 || mid->y > h - 1)
+    throw InputError(file + ": [line]: the line at height " + fmt(line.height_mm) +
+                     " mm, x " + fmt(left->x) + " .. " + fmt(right->x) + " px, row " +
+                     fmt(mid->y) + " lies outside the " + std::to_string(scene.render.width) +
+                     " x " + std::to_string(scene.render.height) + " image");
+  line.spec.name = "band_mid";
+  line.spec.from_px = cv::Point2d(left->x, mid->y);
+  line.spec.to_px = cv::Point2d(right->x, mid->y);
+  line.spec.samples = scene.line_samples;
+  return line;
+}
+
+ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs::path& dir) {
+  const std::string file = scene.scene_path.string();
+  // Read everything and check the times before anything is written.
+  std::vector<Snapshot> snaps;
+  DumpReadOptions ro;
+  ro.default_radius_m = scene.default_radius_mm / 1000.0;
+  for (const auto& p : scene.sources) {
+    auto v = read_dump(p, ro);
+    for (auto& s : v) snaps.push_back(std::move(s));
+  }
+  std::stable_sort(snaps.begin(), snaps.end(),
+                   [](const Snapshot& a, const Snapshot& b) { return a.step < b.step; });
+  std::vector<double> times;
+  for (const Snapshot& s : snaps) {
+    if (scene.analysis.dt_s) times.push_back(static_cast<double>(s.step) * *scene.analysis.dt_s * 1e3);
+    else if (s.time_s) times.push_back(*s.time_s * 1e3);
+    else throw InputError(file + ": [particles] dt_s: needed, " + s.source + " has no time");
+  }
+  for (std::size_t i = 1; i < times.size(); ++i)
+    if (!(times[i] > times[i - 1]))
+      throw InputError(file + ": [particles]: two snapshots at the same time " + fmt(times[i]) +
+                       " ms (" + snaps[i].source + ")");
+  const CurtainSeries series = analyse_series(snaps, scene.analysis);
+  const ImpactAxis axis = series.axis;
+  ParticleRenderSummary sum;
+  sum.line = choose_line(scene, snaps, axis);
+  sum.times_ms = times;
+
+  double min_gap = 10.0;
+  if (times.size() > 1) {
+    min_gap = times[1] - times[0];
+    for (std::size_t i = 2; i < times.size(); ++i) min_gap = std::min(min_gap, times[i] - times[i - 1]);
+  }
+
+  // The footprint's sigma of the median grain at the axis, at the line's height: the blur the
+  // analysis removes (psf_sigma_px).
+  std::vector<double> radii;
+  for (const Snapshot& s : snaps)
+    for (double r : s.radius) radii.push_back(r * 1000.0);
+  double median_r = 0.0;
+  if (!radii.empty()) {
+    std::nth_element(radii.begin(), radii.begin() + radii.size() / 2, radii.end());
+    median_r = radii[radii.size() / 2];
+  }
+  const Camera& cam = scene.render.camera;
+  double px_per_mm = 1.0 / cam.mm_per_px;
+  if (cam.projection == Projection::Perspective) {
+    const double p = cam.pitch_deg * M_PI / 180.0;
+    const double depth =
+        (Vec3(0.0, 0.0, sum.line.height_mm) - cam.position_mm).dot(Vec3(0.0, std::cos(p), -std::sin(p)));
+    px_per_mm = depth > 0.0 ? cam.focal_px / depth : 0.0;
+  }
+  const double psf_px = std::max(0.5 * median_r * px_per_mm, scene.render.min_sigma_px);
+
+  // Frames.
+  const fs::path frames_dir = dir / "frames";
+  std::error_code ec;
+  fs::create_directories(frames_dir, ec);
+  if (ec) throw InputError(frames_dir.string() + ": cannot be created: " + ec.message());
+  for (const auto& e : fs::directory_iterator(frames_dir, ec))
+    if (e.path().extension() == ".png" || e.path().filename() == "times.csv") fs::remove(e.path(), ec);
+  std::ostringstream csv;
+  csv << "file,t_ms\n";
+  const auto t0 = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; i < snaps.size(); ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "f%04zu.png", i);
+    const cv::Mat frame = render_particles(snaps[i], axis, scene.render, i);
+    if (!cv::imwrite((frames_dir / name).string(), frame))
+      throw InputError((frames_dir / name).string() + ": cannot be written");
+    csv << name << "," << fmt(times[i]) << "\n";
+  }
+  sum.frames = static_cast<int>(snaps.size());
+  sum.seconds_per_frame =
+      snaps.empty() ? 0.0
+                    : std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() /
+                          static_cast<double>(snaps.size());
+  write_file_atomic(frames_dir / "times.csv", csv.str());
+
+  // shot.toml
+  std::ostringstream t;
+  t << "# Rendered from particles by `ejecta render` (particle_render.hpp); frame times in\n"
+    << "# frames/times.csv, one frame per analysis window.\n";
+  t << "name = \"" << scene.name << "\"\n\n[frames]\nsource = \"frames\"\ninterval_ms = "
+    << fmt(min_gap) << "\nfirst_ms = " << fmt(times.empty() ? 0.0 : times[0]) << "\n\n";
+  t << "[target]\ncrater_diameter_mm = " << fmt(scene.crater_diameter_mm)
+    << "\ngravity_m_s2 = " << fmt(scene.gravity_m_s2) << "\n\n[camera]\n";
+  if (cam.projection == Projection::Orthographic) {
+    t << "projection = \"orthographic\"\nmm_per_px = " << fmt(cam.mm_per_px) << "\n";
+  } else {
+    t << "projection = \"perspective\"\nfocal_px = " << fmt(cam.focal_px) << "\nposition_mm = ["
+      << fmt(cam.position_mm[0]) << ", " << fmt(cam.position_mm[1]) << ", "
+      << fmt(cam.position_mm[2]) << "]\npitch_deg = " << fmt(cam.pitch_deg) << "\n";
+    if (scene.principal_px)
+      t << "principal_px = [" << fmt(scene.principal_px->x) << ", " << fmt(scene.principal_px->y)
+        << "]\n";
+  }
+  const auto impact = project_to_image(cam, Vec3(0.0, 0.0, 0.0));
+  const cv::Point2d ip = impact.value_or(cam.impact_px);
+  t << "impact_px = [" << fmt(ip.x) << ", " << fmt(ip.y) << "]\n\n[curtain]\nradius = ";
+  if (scene.shot_radius_mm) t << fmt(*scene.shot_radius_mm) << "\n\n";
+  else t << "\"auto\"\n\n";
+  const LineSpec& l = sum.line.spec;
+  t << "[[lines]]\nname = \"" << l.name << "\"\nfrom_px = [" << fmt(l.from_px.x) << ", "
+    << fmt(l.from_px.y) << "]\nto_px = [" << fmt(l.to_px.x) << ", " << fmt(l.to_px.y)
+    << "]\nsamples = " << l.samples << "\n\n";
+  t << "[analysis]\nstart_ms = " << fmt((times.empty() ? 0.0 : times[0]) - 0.5 * min_gap)
+    << "\nwindow_ms = " << fmt(min_gap) << "\npsf_sigma_px = " << fmt(psf_px) << "\n";
+  sum.shot_toml = dir / "shot.toml";
+  write_file_atomic(sum.shot_toml, t.str());
+
+  // truth.json: the particle-based analysis, last.
+  nlohmann::json truth = curtain_to_json(series);
+  truth["source"] = "particles";
+  truth["line"] = {{"name", l.name},
+                   {"height_mm", finite_or_null(sum.line.height_mm)},
+                   {"width_radius_mm", finite_or_null(sum.line.radius_mm)},
+                   {"fraction", finite_or_null(scene.line_fraction)},
+                   {"from_px", {l.from_px.x, l.from_px.y}},
+                   {"to_px", {l.to_px.x, l.to_px.y}}};
+  truth["psf_sigma_px"] = finite_or_null(psf_px);
+  nlohmann::json frames = nlohmann::json::array();
+  for (std::size_t i = 0; i < times.size(); ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "f%04zu.png", i);
+    frames.push_back({{"file", name}, {"t_ms", finite_or_null(times[i])}, {"source", snaps[i].source}});
+  }
+  truth["frames"] = frames;
+  sum.truth_json = dir / "truth.json";
+  write_file_atomic(sum.truth_json, truth.dump(2) + "\n");
+  return sum;
+}
+
+}  // namespace ejecta

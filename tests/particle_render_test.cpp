@@ -1,0 +1,335 @@
+// Particles into frames (particle_render.hpp): footprints where project_to_image puts them, optical
+// depth conserved, and render -> analyse_shot agreeing with analyse_particles on a synthetic
+// curtain of known angular spectrum; a real LIGGGHTS dump rendered end to end.
+#include "ejecta/particle_render.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "ejecta/error.hpp"
+#include "ejecta/io.hpp"
+#include "ejecta/memory_frames.hpp"
+
+namespace fs = std::filesystem;
+using namespace ejecta;
+
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+const fs::path kLiggghts = fs::path(EJECTA_SHARED_DIR) / "liggghts";
+
+ParticleRenderOptions ortho_options() {
+  ParticleRenderOptions o;
+  o.width = 400;
+  o.height = 300;
+  o.camera.projection = Projection::Orthographic;
+  o.camera.mm_per_px = 1.0;
+  o.camera.impact_px = {200.0, 250.0};
+  o.background = 300.0;
+  o.level = 3000.0;
+  return o;
+}
+
+struct Moments {
+  double sum = 0.0, cx = 0.0, cy = 0.0;
+};
+Moments moments(const cv::Mat& tau) {
+  Moments m;
+  for (int y = 0; y < tau.rows; ++y)
+    for (int x = 0; x < tau.cols; ++x) {
+      const double v = tau.at<double>(y, x);
+      m.sum += v;
+      m.cx += v * x;
+      m.cy += v * y;
+    }
+  if (m.sum > 0.0) {
+    m.cx /= m.sum;
+    m.cy /= m.sum;
+  }
+  return m;
+}
+
+// The synthetic curtain: a cone shell rho = rim + z (45 deg) between world heights 20 and 90 mm,
+// azimuthal density 1 + c sum_n a_n cos(n phi + psi_n), a_n = exp(-w^2 k_n^2 / 2), k_n = n / 2 pi:
+// the counts' power spectrum is then Gaussian, exp(-w^2 k^2), theta_c = w (METHOD.md 6).
+constexpr double kBedZ = 0.050;  // z_0 (m); the floor is z_f = 0
+constexpr double kRimMm = 60.0;
+constexpr double kGrainMm = 0.06;  // sub-pixel grains: tau ~ 0.3 through both sheets
+
+Snapshot synthetic_curtain(double w, int count, std::uint64_t seed) {
+  Snapshot s;
+  s.box_lo = {-0.2, -0.2, 0.0};
+  s.box_hi = {0.2, 0.2, 0.2};
+  s.step = 8000;
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const int harmonics = 250;
+  std::vector<double> amp(harmonics + 1), phase(harmonics + 1);
+  for (int n = 1; n <= harmonics; ++n) {
+    const double k = n / (2.0 * kPi);
+    amp[n] = std::exp(-0.5 * w * w * k * k);
+    phase[n] = 2.0 * kPi * u(rng);
+  }
+  auto g = [&](double phi) {
+    double v = 0.0;
+    for (int n = 1; n <= harmonics; ++n) v += amp[n] * std::cos(n * phi + phase[n]);
+    return v;
+  };
+  // Tabulated on 8192 points (linear interpolation: the highest harmonic that matters, n ~ 100,
+  // has 80 points per period) so that a million draws stay fast.
+  constexpr int kTable = 8192;
+  std::vector<double> table(kTable + 1);
+  double gmax = 0.0;
+  for (int i = 0; i <= kTable; ++i) {
+    table[i] = g(-kPi + 2.0 * kPi * i / kTable);
+    gmax = std::max(gmax, std::abs(table[i]));
+  }
+  const double c = 0.8 / gmax;  // density stays >= 0.2
+  auto density = [&](double phi) {
+    const double f = (phi + kPi) / (2.0 * kPi) * kTable;
+    const int i = std::clamp(static_cast<int>(f), 0, kTable - 1);
+    return 1.0 + c * (table[i] + (f - i) * (table[i + 1] - table[i]));
+  };
+  std::int64_t id = 1;
+  while (static_cast<int>(s.size()) < count) {
+    const double phi = -kPi + 2.0 * kPi * u(rng);
+    if (u(rng) * 1.8 > density(phi)) continue;
+    const double zw = 20.0 + 70.0 * u(rng);                  // mm above the surface
+    const double rho = kRimMm + zw + 1.0 * (u(rng) - 0.5);  // a 1 mm thick shell
+    const double x = rho * std::cos(phi) * 1e-3, y = rho * std::sin(phi) * 1e-3;
+    const double v = 2.0;
+    s.add(id++, 1, x, y, kBedZ + zw * 1e-3, v * M_SQRT1_2 * std::cos(phi),
+          v * M_SQRT1_2 * std::sin(phi), v * M_SQRT1_2, kGrainMm * 1e-3);
+  }
+  return s;
+}
+
+}  // namespace
+
+TEST(ParticleRender, SingleGrainLandsWhereProjectToImageSays) {
+  ParticleRenderOptions o = ortho_options();
+  for (double radius : {2.0, 0.6, 0.2}) {  // sigma 1 px, 0.5 px (= floor), floor
+    const Vec3 p(12.37, 5.0, 34.71);
+    const OpticalDepth od = splat_optical_depth({p}, {radius}, o);
+    const auto c = project_to_image(o.camera, p);
+    ASSERT_TRUE(c);
+    const Moments m = moments(od.tau);
+    EXPECT_NEAR(m.cx, c->x, 0.05) << radius;
+    EXPECT_NEAR(m.cy, c->y, 0.05) << radius;
+    const double area = kPi * radius * radius;  // mm^2 = px^2 at 1 mm/px
+    EXPECT_NEAR(m.sum / area, 1.0, 0.01) << radius;
+    EXPECT_NEAR(od.total_area_px, area, 1e-9);
+    EXPECT_EQ(od.splatted, 1);
+  }
+}
+
+TEST(ParticleRender, PerspectiveRadiusScalesWithFocalOverDepth) {
+  ParticleRenderOptions o = ortho_options();
+  o.camera.projection = Projection::Perspective;
+  o.camera.focal_px = 2000.0;
+  o.camera.principal_px = {199.5, 149.5};
+  o.camera.position_mm = Vec3(0.0, -1000.0, 40.0);
+  for (double y : {-100.0, 0.0, 200.0}) {
+    const Vec3 p(20.0, y, 50.0);
+    const OpticalDepth od = splat_optical_depth({p}, {1.0}, o);
+    const auto c = project_to_image(o.camera, p);
+    ASSERT_TRUE(c);
+    const double a_px = 1.0 * 2000.0 / (y + 1000.0);
+    const Moments m = moments(od.tau);
+    EXPECT_NEAR(m.sum, kPi * a_px * a_px, 0.01 * kPi * a_px * a_px) << y;
+    EXPECT_NEAR(m.cx, c->x, 0.05);
+    EXPECT_NEAR(m.cy, c->y, 0.05);
+  }
+  // Behind the camera: nothing.
+  const OpticalDepth behind = splat_optical_depth({Vec3(0, -2000, 40)}, {1.0}, o);
+  EXPECT_EQ(behind.behind, 1);
+  EXPECT_EQ(cv::sum(behind.tau)[0], 0.0);
+}
+
+TEST(ParticleRender, OpticalDepthIsConservedAndEdgesLoseOnlyWhatFallsOutside) {
+  ParticleRenderOptions o = ortho_options();
+  std::vector<Vec3> pts;
+  std::vector<double> radii;
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> ux(-150.0, 150.0), uz(10.0, 200.0), ur(0.1, 3.0);
+  for (int i = 0; i < 5000; ++i) {
+    pts.emplace_back(ux(rng), 0.0, uz(rng));
+    radii.push_back(ur(rng));
+  }
+  OpticalDepth od = splat_optical_depth(pts, radii, o);
+  EXPECT_EQ(od.lost_area_px, 0.0);
+  EXPECT_NEAR(cv::sum(od.tau)[0] / od.total_area_px, 1.0, 1e-9);
+  // Grains straddling the image edge: what is inside plus what is counted lost is the total.
+  pts.emplace_back(-200.5, 0.0, 100.0);  // centre on column -0.5
+  radii.push_back(2.0);
+  od = splat_optical_depth(pts, radii, o);
+  EXPECT_GT(od.lost_area_px, 0.3 * kPi * 4.0);
+  EXPECT_NEAR((cv::sum(od.tau)[0] + od.lost_area_px) / od.total_area_px, 1.0, 1e-9);
+}
+
+TEST(ParticleRender, BrightnessSaturatesAndNoiseIsSeeded) {
+  ParticleRenderOptions o = ortho_options();
+  o.bits = 16;
+  o.bits_used = 12;
+  cv::Mat tau(1, 3, CV_64F);
+  tau.at<double>(0, 0) = 0.0;
+  tau.at<double>(0, 1) = 1.0;
+  tau.at<double>(0, 2) = 50.0;
+  cv::Mat b = brightness_from_tau(tau, o);
+  EXPECT_FLOAT_EQ(b.at<float>(0, 0), 300.0f);
+  EXPECT_NEAR(b.at<float>(0, 1), 300.0 + 3000.0 * (1.0 - std::exp(-1.0)), 1e-3);
+  EXPECT_NEAR(b.at<float>(0, 2), 3300.0, 1e-3);
+  o.light_dir = Vec3(0.0, -1.0, 0.0);  // light behind the camera: full phase
+  EXPECT_NEAR(phase_factor(o), 1.0, 1e-12);
+  o.light_dir = Vec3(0.0, 1.0, 0.0);  // backlit: a Lambertian sphere shows its dark side
+  EXPECT_NEAR(phase_factor(o), 0.0, 1e-12);
+  o.light_dir = Vec3(1.0, 0.0, 0.0);
+  EXPECT_NEAR(phase_factor(o), 1.0 / kPi, 1e-12);
+  o.light_dir.reset();
+  o.noise_sigma = 20.0;
+  cv::Mat flat(20, 20, CV_32F, cv::Scalar(4090.0f));
+  const cv::Mat a1 = quantise_frame(flat, o, 3), a2 = quantise_frame(flat, o, 3),
+                a3 = quantise_frame(flat, o, 4);
+  EXPECT_EQ(cv::norm(a1, a2, cv::NORM_L1), 0.0);
+  EXPECT_GT(cv::norm(a1, a3, cv::NORM_L1), 0.0);
+  double mx = 0.0;
+  cv::minMaxLoc(a1, nullptr, &mx);
+  EXPECT_LE(mx, 4095.0);  // clipped to bits_used
+  ParticleRenderOptions bad;
+  bad.bits = 10;
+  EXPECT_THROW(validate(bad), InputError);
+}
+
+// The loop the issue asks for: the same snapshot measured from its particles and from its image.
+TEST(ParticleRender, RenderedCurtainGivesTheParticleThetaC) {
+  const double w = 0.06;
+  const int count = 1000000;
+  const Snapshot snap = synthetic_curtain(w, count, 11);
+  ParticleAnalysisOptions pa;
+  pa.axis_mm = std::array<double, 2>{0.0, 0.0};
+  pa.bed_height_mm = kBedZ * 1000.0;
+  const ImpactAxis axis{0.0, 0.0, kBedZ};
+  const ParticleAnalysis particles = analyse_particles(snap, axis, pa);
+  ASSERT_EQ(particles.status, "ok") << particles.message;
+  ASSERT_TRUE(particles.theta_rad);
+
+  ParticleScene scene;
+  scene.render = ortho_options();
+  scene.analysis = pa;
+  const ParticleLine line = choose_line(scene, {snap}, axis);
+  EXPECT_NEAR(line.height_mm, 101.5 - 50.0, 1e-9);  // the band's middle above the surface
+  EXPECT_NEAR(line.radius_mm, kRimMm + 51.5, 2.0);   // the shell at the band's middle height
+  EXPECT_NEAR(line.spec.from_px.y, 250.0 - 51.5, 1e-9);
+
+  std::vector<Vec3> pts;
+  std::vector<double> radii;
+  snapshot_to_world(snap, axis, pts, radii);
+  const OpticalDepth od = splat_optical_depth(pts, radii, scene.render);
+  EXPECT_EQ(od.lost_area_px, 0.0);
+  EXPECT_NEAR(cv::sum(od.tau)[0] / od.total_area_px, 1.0, 1e-9);
+  EXPECT_NEAR(od.total_area_px, count * kPi * kGrainMm * kGrainMm, 1e-6 * od.total_area_px);
+  const cv::Mat frame =
+      quantise_frame(brightness_from_tau(od.tau, scene.render), scene.render, 0);
+
+  Shot shot;
+  shot.name = "synthetic_particles";
+  shot.interval_ms = 10.0;
+  shot.first_ms = 40.0;
+  shot.crater_diameter_mm = 155.0;
+  shot.camera = scene.render.camera;
+  shot.lines = {line.spec};
+  shot.analysis.start_ms = 35.0;
+  shot.analysis.window_ms = 10.0;
+  shot.analysis.psf_sigma_px = 0.5;  // the footprint floor: these grains are sub-pixel
+  MemoryFrames frames(std::vector<cv::Mat>{frame});
+  const AnalysisResult res = analyse_shot(shot, frames);
+  ASSERT_EQ(res.lines.size(), 1u);
+  ASSERT_EQ(res.lines[0].windows.size(), 1u);
+  const WindowResult& win = res.lines[0].windows[0];
+  ASSERT_EQ(win.status, "ok") << win.message;
+  ASSERT_TRUE(win.theta_rad && win.radius_mm && win.r_mm);
+  // The image measures lambda_c = w R along the arc and divides by r = sqrt(R^2 + h^2), so its
+  // theta is w R / r; the particles give w itself.
+  const double geometric = *win.radius_mm / *win.r_mm;
+  std::printf("particles theta_c = %.4f +- %.4f rad; image theta_c = %.4f +- %.4f rad "
+              "(R = %.1f mm, r = %.1f mm, R/r = %.3f); image / particles = %.3f, "
+              "image r/R / particles = %.3f\n",
+              *particles.theta_rad, particles.theta_err_rad.value_or(0.0), *win.theta_rad,
+              win.theta_err_rad.value_or(0.0), *win.radius_mm, *win.r_mm, geometric,
+              *win.theta_rad / *particles.theta_rad,
+              *win.theta_rad / geometric / *particles.theta_rad);
+  EXPECT_NEAR(*win.theta_rad / *particles.theta_rad, 1.0, 0.15);
+  EXPECT_NEAR(*win.radius_mm, kRimMm + 51.5, 3.0);  // the silhouette finds the shell
+}
+
+TEST(ParticleRender, RealLiggghtsDumpRendersWithCurtainWhereExpected) {
+  const fs::path d0 = kLiggghts / "dump_50k_v100.000000.txt.gz";
+  const fs::path d1 = kLiggghts / "dump_50k_v100.008000.txt.gz";
+  if (!fs::exists(d0) || !fs::exists(d1)) GTEST_SKIP() << "no " << d1;
+  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_render_test";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::ostringstream t;
+  t << "name = \"liggghts\"\n[particles]\nsources = [\"" << d0.string() << "\", \"" << d1.string()
+    << "\"]\ndt_s = 5e-6\n[camera]\nmm_per_px = 0.8\nimpact_px = [200.0, 200.0]\n"
+    << "[image]\nwidth = 400\nheight = 300\nbits = 16\nbits_used = 12\n"
+    << "[light]\nbackground = 200\nlevel = 3000\n";
+  const fs::path scene_file = dir / "scene.toml";
+  std::ofstream(scene_file) << t.str();
+  ASSERT_TRUE(is_particle_scene(scene_file));
+  const ParticleScene scene = load_particle_scene(scene_file);
+  const ParticleRenderSummary sum = render_particle_shot(scene, dir / "out");
+  ASSERT_EQ(sum.frames, 2);
+  EXPECT_NEAR(sum.times_ms[1], 40.0, 1e-9);
+  std::printf("render: %.3f s per 50k-grain frame (PNG write included); line at %.1f mm, R %.1f mm\n",
+              sum.seconds_per_frame, sum.line.height_mm, sum.line.radius_mm);
+  // Bed top ~73.4 mm above the floor, so the band's middle is ~28 mm above the surface.
+  const Snapshot s0 = read_dump(d0).front();
+  const auto z0 = bed_surface_z(s0, 0.0, 0.0, ParticleAnalysisOptions{});
+  ASSERT_TRUE(z0);
+  EXPECT_NEAR(sum.line.height_mm, 101.5 - (*z0 - s0.box_lo[2]) * 1000.0, 1e-6);
+  EXPECT_NEAR(sum.line.height_mm, 101.5 - 73.4, 4.0);
+  EXPECT_GT(sum.line.radius_mm, 30.0);  // the curtain at 40 ms, not the projectile at t = 0
+
+  const cv::Mat f0 = cv::imread((dir / "out/frames/f0000.png").string(), cv::IMREAD_UNCHANGED);
+  const cv::Mat f1 = cv::imread((dir / "out/frames/f0001.png").string(), cv::IMREAD_UNCHANGED);
+  ASSERT_EQ(f0.type(), CV_16U);
+  // t = 0: the bed fills the rows below the impact point; above it (off the projectile) nothing.
+  EXPECT_GT(f0.at<std::uint16_t>(215, 100), 2500);
+  EXPECT_EQ(f0.at<std::uint16_t>(150, 100), 200);
+  EXPECT_GT(f0.at<std::uint16_t>(190, 200), 500);  // the projectile sits on the axis
+  // t = 40 ms: the curtain crosses the line's row near x = axis +- R; the line's ends are inside.
+  const int row = static_cast<int>(std::lround(sum.line.spec.from_px.y));
+  double on_line = 0.0;
+  for (int x = static_cast<int>(sum.line.spec.from_px.x); x <= sum.line.spec.to_px.x; ++x)
+    on_line += f1.at<std::uint16_t>(row, x);
+  on_line /= sum.line.spec.to_px.x - sum.line.spec.from_px.x + 1;
+  EXPECT_GT(on_line, 250.0);
+  EXPECT_EQ(f1.at<std::uint16_t>(row, 2), 200);  // far outside the curtain
+  EXPECT_NEAR(0.5 * (sum.line.spec.from_px.x + sum.line.spec.to_px.x), 200.0, 1e-6);
+
+  // shot.toml loads and analyses; truth.json holds both snapshots.
+  const Shot shot = load_shot(sum.shot_toml);
+  EXPECT_NEAR(shot.camera.impact_px.x, 200.0, 1e-9);
+  EXPECT_NEAR(shot.camera.impact_px.y, 200.0, 1e-9);
+  const AnalysisResult res = analyse_shot(shot);
+  ASSERT_EQ(res.lines.size(), 1u);
+  std::ifstream tj(sum.truth_json);
+  const nlohmann::json truth = nlohmann::json::parse(tj);
+  ASSERT_EQ(truth["times"].size(), 2u);
+  EXPECT_EQ(truth["times"][1]["t_ms"].get<double>(), 40.0);
+  fs::remove_all(dir);
+}
