@@ -16,6 +16,8 @@
 #include "command.hpp"
 #include "ejecta/analysis.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/progress.hpp"
+#include "ejecta/report.hpp"
 
 namespace {
 
@@ -26,6 +28,7 @@ struct Opts {
   std::string out;  // default: results/<shot name> under the current directory
   bool quiet = false;
   bool diagnostics = false;
+  bool report = false;  // also DIR/report.html (implies diagnostics)
 };
 
 // The files write_results makes; removed when a run fails so none of them is mistaken for its.
@@ -48,21 +51,23 @@ int run_analyse(const Opts& opts) {
   if (!opts.quiet) {
     for (const std::string& w : warnings) std::cerr << "warning: " << w << "\n";
   }
-  shot.analysis.keep_diagnostics = shot.analysis.keep_diagnostics || opts.diagnostics;
+  shot.analysis.keep_diagnostics =
+      shot.analysis.keep_diagnostics || opts.diagnostics || opts.report;
   const fs::path dir = opts.out.empty() ? fs::path("results") / shot.name : fs::path(opts.out);
 
-  // Progress only for a person watching a terminal; never in logs or tests.
+  // A bar with ETA only for a person watching a terminal; a one-line summary otherwise.
+  std::unique_ptr<ejecta::Progress> bar;
   ejecta::ProgressCallback progress;
-  if (!opts.quiet && ::isatty(STDERR_FILENO)) {
-    progress = [](std::size_t done, std::size_t all) {
-      std::fprintf(stderr, "\rframes %zu/%zu", done, all);
-      if (done == all) std::fputc('\n', stderr);
-      std::fflush(stderr);
+  if (!opts.quiet) {
+    progress = [&bar](std::size_t done, std::size_t all) {
+      if (!bar) bar = std::make_unique<ejecta::Progress>("frames", all);
+      bar->update(done);
     };
   }
   ejecta::AnalysisResult result;
   try {
     result = ejecta::analyse_shot(shot, progress);
+    if (bar) bar->finish();
   } catch (...) {
     // CONTRACT.md: no results.json at all when the run failed, not even an earlier run's.
     remove_results(dir);
@@ -83,6 +88,14 @@ int run_analyse(const Opts& opts) {
   }
   if (!opts.quiet) std::cout << ejecta::results_table(result);
   std::cout << "results: " << (dir / "results.json").string() << "\n";
+  if (opts.report) {
+    // From the files just written, so the page shows exactly what results.json holds.
+    const ejecta::ReportSummary report = ejecta::write_shot_report(dir);
+    if (!opts.quiet) {
+      for (const std::string& n : report.notes) std::cerr << "note: " << n << "\n";
+    }
+    std::cout << "report: " << report.html.string() << "\n";
+  }
   return ejecta::cli::kExitOk;
 }
 
@@ -95,6 +108,8 @@ const bool registered = ejecta::cli::register_command(
        sub.add_flag("--quiet,-q", opts->quiet, "print only where the results went");
        sub.add_flag("--diagnostics", opts->diagnostics,
                     "keep per-window profiles and spectra (DIR/diagnostics.json)");
+       sub.add_flag("--report", opts->report,
+                    "also write DIR/report.html and DIR/figures/ (implies --diagnostics)");
        return std::function<int()>([opts] { return run_analyse(*opts); });
      }});
 
