@@ -70,6 +70,14 @@ if(EJECTA_BUILD_TESTS)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120
       WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR} PROPERTIES TIMEOUT 900)
   endforeach()
+  # The report in a real browser (tests/browser/screenshot.sh), only where chromium is installed.
+  find_program(CHROMIUM chromium)
+  if(CHROMIUM)
+    add_test(NAME browser_report
+      COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/browser/screenshot.sh --ejecta $<TARGET_FILE:ejecta_cli>
+      WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+    set_tests_properties(browser_report PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
+  endif()
 endif()
 
 if(EJECTA_BUILD_BENCH)

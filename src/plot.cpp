@@ -93,7 +93,7 @@ void draw(plstream& pls, const Figure& f) {
   }
 
   pls.adv(0);
-  pls.vpor(0.11, 0.96, 0.12, 0.91);
+  pls.vpor(0.13, 0.96, 0.12, 0.91);
   pls.wind(x_lo, x_hi, y_lo, y_hi);
 
   // Bands under everything else, clipped to the window.
@@ -112,9 +112,12 @@ void draw(plstream& pls, const Figure& f) {
   pls.col0(kInk);
   pls.width(1.0);
   pls.lsty(1);
+  // Plain tick labels ("0.06", not "6" with a "(x10^-2)" tucked in a corner).
+  pls.sxax(6, 0);
+  pls.syax(6, 0);
   pls.box("bcnst", 0.0, 0, "bcnstv", 0.0, 0);
-  pls.mtex("b", 3.0, 0.5, 0.5, f.x_label.c_str());
-  pls.mtex("l", 3.6, 0.5, 0.5, f.y_label.c_str());
+  pls.mtex("b", 3.2, 0.5, 0.5, f.x_label.c_str());
+  pls.mtex("l", 4.6, 0.5, 0.5, f.y_label.c_str());
   if (!f.title.empty()) pls.mtex("t", 1.6, 0.5, 0.5, f.title.c_str());
 
   for (std::size_t si = 0; si < f.series.size(); ++si) {
@@ -159,7 +162,7 @@ void draw(plstream& pls, const Figure& f) {
       pls.erry(static_cast<PLINT>(ex.size()), ex.data(), elo.data(), ehi.data());
     }
     if (s.markers && !mx.empty()) {
-      pls.ssym(0.0, 0.8);
+      pls.ssym(0.0, 0.65);
       pls.string(static_cast<PLINT>(mx.size()), mx.data(), my.data(), "#(840)");
     }
   }
@@ -215,7 +218,7 @@ void draw(plstream& pls, const Figure& f) {
   PLFLT legend_w = 0.0, legend_h = 0.0;
   pls.width(1.0);
   pls.legend(&legend_w, &legend_h, PL_LEGEND_BACKGROUND | PL_LEGEND_BOUNDING_BOX,
-             PL_POSITION_TOP | PL_POSITION_RIGHT | PL_POSITION_INSIDE, 0.02, 0.03, 0.07, 0, kInk,
+             (f.legend_bottom ? PL_POSITION_BOTTOM : PL_POSITION_TOP) | PL_POSITION_RIGHT | PL_POSITION_INSIDE, 0.02, 0.03, 0.07, 0, kInk,
              1, 0, 0, static_cast<PLINT>(opts.size()), opts.data(), 0.8, 0.85, 1.6, 0.0,
              text_colours.data(), text_ptrs.data(), box_colours.data(), box_patterns.data(),
              box_scales.data(), box_widths.data(), line_colours.data(), line_styles.data(),

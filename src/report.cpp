@@ -148,11 +148,25 @@ Figure theta_figure_shots(const std::vector<json>& shots) {
       f.series.push_back(std::move(s));
     }
   }
+  // The paper's frame (Fig. 5): 0 <= t/tau <= 1 and theta_c from 0, widened to fit the data.
+  double x_max = 1.0, y_max = 0.1;
+  for (const Series& s : f.series) {
+    for (std::size_t i = 0; i < s.x.size(); ++i) {
+      x_max = std::max(x_max, 1.05 * s.x[i]);
+      y_max = std::max(y_max, 1.15 * (s.y[i] + s.y_err[i]));
+    }
+  }
+  f.x_lo = 0.0;
+  f.x_hi = x_max;
+  f.y_lo = 0.0;
+  f.y_hi = y_max;
+  f.legend_bottom = true;
   return f;
 }
 
 Figure theta_figure(const json& results) {
   Figure f = theta_figure_shots({results});
+  f.legend_bottom = true;
   f.title = "#gh#dc#u vs t / #gt: " + results.value("shot", std::string());
   return f;
 }
@@ -202,11 +216,18 @@ Figure spectrum_figure(const WindowView& view, const json& settings) {
   const double t_ms = number_or_nan(w, "t_ms");
   f.title = "Spectrum: " + view.line + ", window at " + fmt(t_ms, 1) + " ms";
   f.x_label = "k (mm#u-1#d)";
-  f.y_label = "P(k) - noise (arb. units)";
+  f.y_label = "(P - noise) / max P";
   if (!view.diagnostics) return f;
   const json& d = *view.diagnostics;
   const std::vector<double> k = numbers(d.value("k_per_mm", json::array()));
-  const std::vector<double> p = numbers(d.value("power", json::array()));
+  std::vector<double> p = numbers(d.value("power", json::array()));
+  // Shown relative to the largest P_n (n >= 1): the scale is arbitrary (METHOD.md 3).
+  double p_max = 0.0;
+  for (std::size_t i = 1; i < p.size(); ++i) {
+    if (std::isfinite(p[i])) p_max = std::max(p_max, std::abs(p[i]));
+  }
+  const double unit = p_max > 0.0 ? p_max : 1.0;
+  for (double& v : p) v /= unit;
   const double period = number_or_nan(d, "period_mm");
 
   int fit_lo = 10, fit_hi = 48, noise_lo = 49, noise_hi = 64;
@@ -246,7 +267,7 @@ Figure spectrum_figure(const WindowView& view, const json& settings) {
   }
   f.series.push_back(data);
 
-  const double A = number_or_nan(w, "A"), B = number_or_nan(w, "B_mm2");
+  const double A = number_or_nan(w, "A") / unit, B = number_or_nan(w, "B_mm2");
   if (std::isfinite(A) && std::isfinite(B) && !k.empty()) {
     Series fit;
     fit.label = "Gaussian fit, #gl#dc#u = " + fmt(number_or_nan(w, "lambda_mm"), 2) + " #(2233) " +

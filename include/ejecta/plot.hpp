@@ -49,6 +49,7 @@ struct Figure {
   double x_lo = 0.0, x_hi = 0.0, y_lo = 0.0, y_hi = 0.0;
   bool y_from_zero = false;        // auto y range starts at 0 (when the data is >= 0)
   bool legend = true;
+  bool legend_bottom = false;      // legend at the bottom right instead of the top right
   int width_px = 800, height_px = 600;
 };
 
