@@ -11,9 +11,9 @@
 #include <sstream>
 #include <system_error>
 
+#include <toml++/toml.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <toml++/toml.h>
 
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
@@ -23,7 +23,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string format_number(double v) {
+// Shortest text that reads back as the same double, always a TOML float ("30.0", not "30").
+std::string toml_number(double v) {
   char buffer[64];
   auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, v);
   std::string s = ec == std::errc() ? std::string(buffer, end) : std::to_string(v);
@@ -33,7 +34,7 @@ std::string format_number(double v) {
 
 std::string toml_point(cv::Point2d p) {
   std::ostringstream o;
-  o << '[' << format_number(p.x) << ", " << format_number(p.y) << ']';
+  o << '[' << toml_number(p.x) << ", " << toml_number(p.y) << ']';
   return o.str();
 }
 
@@ -100,12 +101,16 @@ class Table {
     const toml::node* n = node(key);
     if (!n) return std::nullopt;
     const toml::array* a = n->as_array();
-    if (!a || a->size() != count) fail(key, "expected an array of " + std::to_string(count) + " numbers");
+    if (!a || a->size() != count)
+      fail(key, "expected an array of " + std::to_string(count) + " numbers");
     std::vector<double> out;
     for (const auto& e : *a) {
-      if (auto d = e.value_exact<double>()) out.push_back(*d);
-      else if (auto i = e.value_exact<int64_t>()) out.push_back(static_cast<double>(*i));
-      else fail(key, "expected an array of " + std::to_string(count) + " numbers");
+      if (auto d = e.value_exact<double>())
+        out.push_back(*d);
+      else if (auto i = e.value_exact<int64_t>())
+        out.push_back(static_cast<double>(*i));
+      else
+        fail(key, "expected an array of " + std::to_string(count) + " numbers");
       if (!std::isfinite(out.back())) fail(key, "must be finite");
     }
     return out;
@@ -127,11 +132,11 @@ class Table {
     return b;
   }
   double positive(const std::string& key, double v) const {
-    if (!(v > 0.0)) fail(key, "must be > 0, got " + format_number(v));
+    if (!(v > 0.0)) fail(key, "must be > 0, got " + toml_number(v));
     return v;
   }
   double non_negative(const std::string& key, double v) const {
-    if (!(v >= 0.0)) fail(key, "must be >= 0, got " + format_number(v));
+    if (!(v >= 0.0)) fail(key, "must be >= 0, got " + toml_number(v));
     return v;
   }
 
@@ -150,7 +155,9 @@ const toml::table* sub_table(const fs::path& origin, const toml::table& root, co
 
 // ---------------------------------------------------------------------------------------------
 
-double azimuth(const Vec3& p) { return std::atan2(p[0], -p[1]); }  // 0 toward the camera
+double azimuth(const Vec3& p) {
+  return std::atan2(p[0], -p[1]);
+}  // 0 toward the camera
 
 double mean_of(const std::vector<double>& v) {
   if (v.empty()) return 0.0;
@@ -200,7 +207,7 @@ double random_angular_width(const RenderScene& scene) {
   const LineGeometry g = line_geometry(scene, scene.lines.front(), t_ref);
   if (!g.ok || !(g.R_mm > 0.0))
     throw InputError(scene.scene_path.string() + ": [pattern] reference_ms: the first line does " +
-                     "not meet the curtain at " + format_number(t_ref) + " ms");
+                     "not meet the curtain at " + toml_number(t_ref) + " ms");
   return scene.pattern.theta_c_rad * g.r_mm / g.R_mm;
 }
 
@@ -209,7 +216,9 @@ double random_angular_width(const RenderScene& scene) {
 // ---------------------------------------------------------------------------------------------
 // Scene
 
-double RenderScene::tau_ms() const { return crater_time_ms(crater_diameter_mm, gravity_m_s2); }
+double RenderScene::tau_ms() const {
+  return crater_time_ms(crater_diameter_mm, gravity_m_s2);
+}
 
 RenderScene load_render_scene(const fs::path& scene_toml) {
   std::ifstream in(scene_toml, std::ios::binary);
@@ -233,7 +242,8 @@ RenderScene parse_render_scene(const std::string& toml_text, const fs::path& ori
                   {"name", "camera", "image", "frames", "target", "curtain", "pattern", "sensor",
                    "lines", "analysis", "shot", "validate"});
   sc.name = top.string("name").value_or(origin.stem().string());
-  if (sc.name.empty() || sc.name.find('/') != std::string::npos) top.fail("name", "must be a plain name");
+  if (sc.name.empty() || sc.name.find('/') != std::string::npos)
+    top.fail("name", "must be a plain name");
 
   {
     const Table s(origin, sub_table(origin, root, "image"), "[image]",
@@ -257,9 +267,12 @@ RenderScene parse_render_scene(const std::string& toml_text, const fs::path& ori
                    "position_mm", "pitch_deg"});
     Camera& c = sc.camera;
     const std::string projection = s.string("projection").value_or("orthographic");
-    if (projection == "orthographic") c.projection = Projection::Orthographic;
-    else if (projection == "perspective") c.projection = Projection::Perspective;
-    else s.fail("projection", "expected \"orthographic\" or \"perspective\"");
+    if (projection == "orthographic")
+      c.projection = Projection::Orthographic;
+    else if (projection == "perspective")
+      c.projection = Projection::Perspective;
+    else
+      s.fail("projection", "expected \"orthographic\" or \"perspective\"");
     if (c.projection == Projection::Orthographic) {
       c.mm_per_px = s.positive("mm_per_px", s.required("mm_per_px"));
       auto p = s.point("impact_px");
@@ -277,7 +290,8 @@ RenderScene parse_render_scene(const std::string& toml_text, const fs::path& ori
       if (auto p = s.point("impact_px")) c.impact_px = *p;
       if (auto v = s.number("mm_per_px")) c.mm_per_px = s.positive("mm_per_px", *v);
     }
-    c.principal_px = sc.principal_px.value_or(cv::Point2d((sc.width - 1) / 2.0, (sc.height - 1) / 2.0));
+    c.principal_px =
+        sc.principal_px.value_or(cv::Point2d((sc.width - 1) / 2.0, (sc.height - 1) / 2.0));
   }
   {
     const Table s(origin, sub_table(origin, root, "frames"), "[frames]",
@@ -334,16 +348,20 @@ RenderScene parse_render_scene(const std::string& toml_text, const fs::path& ori
                    "level", "brightness", "optical_depth", "obliquity"});
     CurtainModel& c = sc.curtain;
     c.half_angle_deg = s.number_or("half_angle_deg", 45.0);
-    if (!(c.half_angle_deg > 0.0 && c.half_angle_deg < 90.0)) s.fail("half_angle_deg", "must be in (0, 90)");
+    if (!(c.half_angle_deg > 0.0 && c.half_angle_deg < 90.0))
+      s.fail("half_angle_deg", "must be in (0, 90)");
     c.growth_exponent = s.non_negative("growth_exponent", s.number_or("growth_exponent", 0.4));
     if (auto v = s.number("growth_end_ms")) c.growth_end_ms = s.positive("growth_end_ms", *v);
     c.top_mm = s.positive("top_mm", s.number_or("top_mm", 1.5 * std::max(highest_line_mm, 1.0)));
     c.background = s.non_negative("background", s.number_or("background", 0.1 * sc.full_scale()));
     c.level = s.positive("level", s.number_or("level", 0.5 * sc.full_scale()));
     const std::string law = s.string("brightness").value_or("linear");
-    if (law == "linear") c.brightness = BrightnessLaw::Linear;
-    else if (law == "optical_depth") c.brightness = BrightnessLaw::OpticalDepth;
-    else s.fail("brightness", "expected \"linear\" or \"optical_depth\"");
+    if (law == "linear")
+      c.brightness = BrightnessLaw::Linear;
+    else if (law == "optical_depth")
+      c.brightness = BrightnessLaw::OpticalDepth;
+    else
+      s.fail("brightness", "expected \"linear\" or \"optical_depth\"");
     c.optical_depth = s.positive("optical_depth", s.number_or("optical_depth", 1.0));
     c.obliquity = s.boolean("obliquity").value_or(false);
   }
@@ -352,9 +370,12 @@ RenderScene parse_render_scene(const std::string& toml_text, const fs::path& ori
                   {"mode", "theta_c_rad", "contrast", "seed", "harmonics", "reference_ms"});
     PatternSpec& p = sc.pattern;
     const std::string mode = s.string("mode").value_or("exact");
-    if (mode == "exact") p.mode = PatternMode::Exact;
-    else if (mode == "random") p.mode = PatternMode::Random;
-    else s.fail("mode", "expected \"exact\" or \"random\"");
+    if (mode == "exact")
+      p.mode = PatternMode::Exact;
+    else if (mode == "random")
+      p.mode = PatternMode::Random;
+    else
+      s.fail("mode", "expected \"exact\" or \"random\"");
     p.theta_c_rad = s.positive("theta_c_rad", s.required("theta_c_rad"));
     if (p.theta_c_rad > 1.0) s.fail("theta_c_rad", "must be <= 1 rad");
     p.contrast = s.non_negative("contrast", s.number_or("contrast", 0.2));
@@ -411,7 +432,8 @@ RenderScene parse_render_scene(const std::string& toml_text, const fs::path& ori
 double rim_radius_mm(const RenderScene& scene, double t_ms) {
   if (!(t_ms > 0.0)) return 0.0;
   const double t_end = scene.curtain.growth_end_ms.value_or(scene.tau_ms());
-  const double f = t_end > 0.0 ? std::min(1.0, std::pow(t_ms / t_end, scene.curtain.growth_exponent)) : 1.0;
+  const double f =
+      t_end > 0.0 ? std::min(1.0, std::pow(t_ms / t_end, scene.curtain.growth_exponent)) : 1.0;
   return 0.5 * scene.crater_diameter_mm * f;
 }
 
@@ -475,7 +497,8 @@ LineGeometry line_geometry(const RenderScene& scene, const LineSpec& line, doubl
     if (!hit || limb_fraction(*hit, ray.direction) >= 0.999999) continue;
     curve.emplace_back(azimuth(*hit), *hit);
   }
-  std::sort(curve.begin(), curve.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::sort(curve.begin(), curve.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
   for (std::size_t i = 0; i < curve.size(); ++i) {
     if (!g.phi_table.empty() && !(curve[i].first > g.phi_table.back())) continue;
     const double step = g.phi_table.empty() ? 0.0 : cv::norm(curve[i].second - curve[i - 1].second);
@@ -510,14 +533,15 @@ RayPattern RayPattern::build(const RenderScene& scene, double t_ms) {
   if (pat.mode_ == PatternMode::Exact) {
     if (!pat.line_.ok)
       throw InputError(scene.scene_path.string() + ": [[lines]] #1: does not meet the curtain at " +
-                       format_number(t_ms) + " ms (exact mode aligns the pattern with it)");
+                       toml_number(t_ms) + " ms (exact mode aligns the pattern with it)");
     const double lambda = scene.pattern.theta_c_rad * pat.line_.r_mm;
     const double B = lambda * lambda;
     const int n_max = first.samples / 2;
     const std::vector<double> phases = pattern_phases(scene.pattern.seed, n_max);
     for (int n = 1; n <= n_max; ++n) {
       const double k = n / std::abs(pat.line_.L);
-      pat.harmonics_.push_back({std::exp(-0.5 * B * k * k), phases[n - 1], std::cos(phases[n - 1]), std::sin(phases[n - 1])});
+      pat.harmonics_.push_back({std::exp(-0.5 * B * k * k), phases[n - 1], std::cos(phases[n - 1]),
+                                std::sin(phases[n - 1])});
     }
   } else {
     // lambda_c = width R on the arc: B k^2 = (width R)^2 (m / (2 pi R))^2 = (width / 2 pi)^2 m^2.
@@ -528,7 +552,8 @@ RayPattern RayPattern::build(const RenderScene& scene, double t_ms) {
     m_max = std::clamp(m_max, 1, 100000);
     const std::vector<double> phases = pattern_phases(scene.pattern.seed, m_max);
     for (int m = 1; m <= m_max; ++m)
-      pat.harmonics_.push_back({std::exp(-0.5 * b_phi * m * m), phases[m - 1], std::cos(phases[m - 1]), std::sin(phases[m - 1])});
+      pat.harmonics_.push_back({std::exp(-0.5 * b_phi * m * m), phases[m - 1],
+                                std::cos(phases[m - 1]), std::sin(phases[m - 1])});
   }
   double power = 0.0;
   for (const Harmonic& h : pat.harmonics_) power += 0.5 * h.amplitude * h.amplitude;
@@ -544,9 +569,8 @@ RayPattern RayPattern::build(const RenderScene& scene, double t_ms) {
 double RayPattern::exact(double phi) const {
   // sum a_n cos(n x + psi_n) = Re sum a_n e^{i psi_n} (e^{i x})^n: the powers by multiplication
   // (rounding grows like n eps, < 1e-12 for 1e4 harmonics) instead of one cosine per harmonic.
-  const double x = mode_ == PatternMode::Exact
-                       ? 2.0 * M_PI * (line_.arc_at(phi) - line_.s_a) / line_.L
-                       : phi;
+  const double x =
+      mode_ == PatternMode::Exact ? 2.0 * M_PI * (line_.arc_at(phi) - line_.s_a) / line_.L : phi;
   const double wc = std::cos(x), ws = std::sin(x);
   double zc = wc, zs = ws, sum = 0.0;
   for (const Harmonic& h : harmonics_) {
@@ -697,8 +721,8 @@ nlohmann::json scene_truth(const RenderScene& scene) {
         entry["R_mm"] = finite_or_null(mean_of(R));
         entry["lambda_mm"] = finite_or_null(mean_of(lambda));
         // theta = lambda / r with r averaged over the window (METHOD.md section 4).
-        entry["theta_rad"] = random ? finite_or_null(mean_of(lambda) / mean_of(r))
-                                    : json(scene.pattern.theta_c_rad);
+        entry["theta_rad"] =
+            random ? finite_or_null(mean_of(lambda) / mean_of(r)) : json(scene.pattern.theta_c_rad);
       }
       per_window.push_back(entry);
     }
@@ -721,28 +745,30 @@ std::string shot_toml_text(const RenderScene& scene) {
     << "`: the synthetic shot's frames; truth.json holds the known answer.\n";
   o << "name = \"" << scene.name << "\"\n\n";
   o << "[frames]\nsource = \"frames\"\n";
-  o << "interval_ms = " << format_number(scene.interval_ms) << "\n";
-  o << "first_ms = " << format_number(scene.first_ms) << "\n\n";
-  o << "[target]\ncrater_diameter_mm = " << format_number(scene.crater_diameter_mm) << "\n";
-  o << "gravity_m_s2 = " << format_number(scene.gravity_m_s2) << "\n\n";
+  o << "interval_ms = " << toml_number(scene.interval_ms) << "\n";
+  o << "first_ms = " << toml_number(scene.first_ms) << "\n\n";
+  o << "[target]\ncrater_diameter_mm = " << toml_number(scene.crater_diameter_mm) << "\n";
+  o << "gravity_m_s2 = " << toml_number(scene.gravity_m_s2) << "\n\n";
   const Camera& c = scene.camera;
   o << "[camera]\n";
   if (c.projection == Projection::Orthographic) {
     o << "projection = \"orthographic\"\n";
-    o << "mm_per_px = " << format_number(c.mm_per_px) << "\n";
+    o << "mm_per_px = " << toml_number(c.mm_per_px) << "\n";
     o << "impact_px = " << toml_point(c.impact_px) << "\n\n";
   } else {
     o << "projection = \"perspective\"\n";
-    o << "focal_px = " << format_number(c.focal_px) << "\n";
+    o << "focal_px = " << toml_number(c.focal_px) << "\n";
     if (scene.principal_px) o << "principal_px = " << toml_point(*scene.principal_px) << "\n";
-    o << "position_mm = [" << format_number(c.position_mm[0]) << ", "
-      << format_number(c.position_mm[1]) << ", " << format_number(c.position_mm[2]) << "]\n";
-    o << "pitch_deg = " << format_number(c.pitch_deg) << "\n\n";
+    o << "position_mm = [" << toml_number(c.position_mm[0]) << ", " << toml_number(c.position_mm[1])
+      << ", " << toml_number(c.position_mm[2]) << "]\n";
+    o << "pitch_deg = " << toml_number(c.pitch_deg) << "\n\n";
   }
   o << "[curtain]\n";
-  if (scene.shot_radius_mm) o << "radius = " << format_number(*scene.shot_radius_mm) << "\n";
-  else o << "radius = \"auto\"\n";
-  o << "half_angle_deg = " << format_number(scene.curtain.half_angle_deg) << "\n\n";
+  if (scene.shot_radius_mm)
+    o << "radius = " << toml_number(*scene.shot_radius_mm) << "\n";
+  else
+    o << "radius = \"auto\"\n";
+  o << "half_angle_deg = " << toml_number(scene.curtain.half_angle_deg) << "\n\n";
   for (const LineSpec& line : scene.lines) {
     o << "[[lines]]\nname = \"" << line.name << "\"\n";
     o << "from_px = " << toml_point(line.from_px) << "\n";
@@ -750,14 +776,16 @@ std::string shot_toml_text(const RenderScene& scene) {
     o << "samples = " << line.samples << "\n\n";
   }
   o << "[analysis]\n";
-  if (scene.start_ms) o << "start_ms = " << format_number(*scene.start_ms) << "\n";
-  if (scene.window_ms) o << "window_ms = " << format_number(*scene.window_ms) << "\n";
-  if (scene.noise_band) o << "noise_band = [" << scene.noise_band->lo << ", " << scene.noise_band->hi << "]\n";
-  if (scene.fit_band) o << "fit_band = [" << scene.fit_band->lo << ", " << scene.fit_band->hi << "]\n";
+  if (scene.start_ms) o << "start_ms = " << toml_number(*scene.start_ms) << "\n";
+  if (scene.window_ms) o << "window_ms = " << toml_number(*scene.window_ms) << "\n";
+  if (scene.noise_band)
+    o << "noise_band = [" << scene.noise_band->lo << ", " << scene.noise_band->hi << "]\n";
+  if (scene.fit_band)
+    o << "fit_band = [" << scene.fit_band->lo << ", " << scene.fit_band->hi << "]\n";
   const double psf = shot_psf_sigma_px(scene);
   if (psf > 0.0) {
     o << "# the rendering's known blur: Gaussian sigma_px and the ss x ss pixel footprint\n";
-    o << "psf_sigma_px = " << format_number(psf) << "\n";
+    o << "psf_sigma_px = " << toml_number(psf) << "\n";
   }
   return o.str();
 }
@@ -776,7 +804,8 @@ RenderSummary render_shot(const RenderScene& scene, const fs::path& dir) {
   const std::vector<int> png = {cv::IMWRITE_PNG_COMPRESSION, 9};
   for (int i = 0; i < scene.frame_count; ++i) {
     std::string number = std::to_string(i);
-    number.insert(0, static_cast<std::size_t>(std::max(0, digits - static_cast<int>(number.size()))), '0');
+    number.insert(
+        0, static_cast<std::size_t>(std::max(0, digits - static_cast<int>(number.size()))), '0');
     const fs::path path = dir / "frames" / ("f" + number + ".png");
     if (!cv::imwrite(path.string(), render_frame(scene, i), png))
       throw InputError(path.string() + ": cannot write the frame");
@@ -827,8 +856,8 @@ ValidationReport compare_with_truth(const AnalysisResult& result, const nlohmann
 std::string ValidationReport::table() const {
   std::ostringstream o;
   char buf[256];
-  std::snprintf(buf, sizeof buf, "%-10s %8s %10s %10s %10s %10s %9s  %s\n", "line", "t_ms",
-                "theta", "err", "truth", "theta-tru", "rel_dev", "status");
+  std::snprintf(buf, sizeof buf, "%-10s %8s %10s %10s %10s %10s %9s  %s\n", "line", "t_ms", "theta",
+                "err", "truth", "theta-tru", "rel_dev", "status");
   o << buf;
   for (const ValidationRow& r : rows) {
     auto num = [](const std::optional<double>& v, const char* f) {
@@ -839,16 +868,18 @@ std::string ValidationReport::table() const {
     };
     std::optional<double> diff;
     if (r.theta_rad && r.truth_rad > 0.0) diff = *r.theta_rad - r.truth_rad;
-    std::snprintf(buf, sizeof buf, "%-10s %8.2f %10s %10s %10.5f %10s %9s  %s\n", r.line.c_str(),
-                  r.t_ms, num(r.theta_rad, "%.5f").c_str(), num(r.theta_err_rad, "%.5f").c_str(),
-                  r.truth_rad, num(diff, "%+.5f").c_str(),
-                  num(r.deviation ? std::optional<double>(100.0 * *r.deviation) : std::nullopt,
-                      "%+.2f%%").c_str(),
-                  r.status.c_str());
+    std::snprintf(
+        buf, sizeof buf, "%-10s %8.2f %10s %10s %10.5f %10s %9s  %s\n", r.line.c_str(), r.t_ms,
+        num(r.theta_rad, "%.5f").c_str(), num(r.theta_err_rad, "%.5f").c_str(), r.truth_rad,
+        num(diff, "%+.5f").c_str(),
+        num(r.deviation ? std::optional<double>(100.0 * *r.deviation) : std::nullopt, "%+.2f%%")
+            .c_str(),
+        r.status.c_str());
     o << buf;
   }
-  std::snprintf(buf, sizeof buf, "%d ok windows, largest |deviation| %.2f%% (tolerance %.2f%%): %s\n",
-                ok_windows, 100.0 * max_abs_deviation, 100.0 * tolerance, passed() ? "PASS" : "FAIL");
+  std::snprintf(buf, sizeof buf,
+                "%d ok windows, largest |deviation| %.2f%% (tolerance %.2f%%): %s\n", ok_windows,
+                100.0 * max_abs_deviation, 100.0 * tolerance, passed() ? "PASS" : "FAIL");
   o << buf;
   return o.str();
 }

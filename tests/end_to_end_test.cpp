@@ -95,9 +95,8 @@ TEST(EndToEnd, ArcCorrectionMattersOnAWideLine) {
     EXPECT_LE(with.max_abs_deviation, 0.03) << "seed " << seed;
 
     TempDir dir;
-    const ValidationReport without = validate_scene(scene, dir.path, 0.05, [](Shot& shot) {
-      shot.analysis.arc_correction = false;
-    });
+    const ValidationReport without = validate_scene(
+        scene, dir.path, 0.05, [](Shot& shot) { shot.analysis.arc_correction = false; });
     std::cout << "wide, seed " << seed << ", arc_correction = false (must be off by > 5%):\n"
               << without.table();
     for (const ValidationRow& row : without.rows) {
@@ -183,7 +182,8 @@ TEST(ValidateCli, ExitStatusFollowsTheTolerance) {
   EXPECT_NE(text.str().find("PASS"), std::string::npos) << text.str();
   // The wide line's +2.5% (seed 1) is beyond a tolerance of 0.1%.
   rc = std::system((cli + " validate " + scene + " --tolerance 0.001 --out " +
-                    (dir.path / "kept").string() + " > /dev/null").c_str());
+                    (dir.path / "kept").string() + " > /dev/null")
+                       .c_str());
   EXPECT_EQ(WEXITSTATUS(rc), 1);
   EXPECT_TRUE(fs::exists(dir.path / "kept" / "truth.json"));  // --out keeps the shot
 }

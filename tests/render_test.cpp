@@ -49,7 +49,9 @@ RenderScene exact_default() {
 }
 
 // tau = sqrt(D_c / g) = sqrt(0.2 m / 9.81 m/s^2) = 142.784 ms; r_rim = 100 mm (t / tau)^0.4.
-double rim_closed_form(double t_ms) { return 100.0 * std::pow(t_ms / 142.78431229270645, 0.4); }
+double rim_closed_form(double t_ms) {
+  return 100.0 * std::pow(t_ms / 142.78431229270645, 0.4);
+}
 
 }  // namespace
 
@@ -94,7 +96,8 @@ TEST(Render, LineIntensityMatchesClosedForm) {
     double worst = 0.0;
     for (int x = 112; x <= 239; ++x) {
       double g = 0.0;
-      for (int n = 1; n <= N / 2; ++n) g += a[n] * std::cos(2 * M_PI * n * (arc(x) - s_a) / L + psi[n - 1]);
+      for (int n = 1; n <= N / 2; ++n)
+        g += a[n] * std::cos(2 * M_PI * n * (arc(x) - s_a) / L + psi[n - 1]);
       const double expected = 3000.0 + 20000.0 * (1.0 + 0.2 * g / std::sqrt(power));
       worst = std::max(worst, std::abs(img.at<uint16_t>(55, x) - expected));
     }
@@ -128,12 +131,13 @@ TEST(Render, SixteenBitOutputKeepsDepth) {
   s.frame_count = 2;
   const RenderSummary summary = render_shot(s, dir.path);
   EXPECT_EQ(summary.frames, 2);
-  const cv::Mat read = cv::imread((dir.path / "frames" / "f0001.png").string(), cv::IMREAD_UNCHANGED);
+  const cv::Mat read =
+      cv::imread((dir.path / "frames" / "f0001.png").string(), cv::IMREAD_UNCHANGED);
   ASSERT_EQ(read.type(), CV_16UC1);
   double lo = 0, hi = 0;
   cv::minMaxLoc(read, &lo, &hi);
-  EXPECT_GT(hi, 2000.0);   // the curtain: background 300 + level 2000 (x modulation)
-  EXPECT_LE(hi, 4095.0);   // 12 bits used
+  EXPECT_GT(hi, 2000.0);  // the curtain: background 300 + level 2000 (x modulation)
+  EXPECT_LE(hi, 4095.0);  // 12 bits used
   EXPECT_EQ(cv::norm(read, render_frame(s, 1), cv::NORM_INF), 0.0);  // exactly what was rendered
 
   s.bits = 8;
@@ -142,7 +146,8 @@ TEST(Render, SixteenBitOutputKeepsDepth) {
   s.curtain.level = 150.0;
   TempDir dir8;
   render_shot(s, dir8.path);
-  const cv::Mat read8 = cv::imread((dir8.path / "frames" / "f0000.png").string(), cv::IMREAD_UNCHANGED);
+  const cv::Mat read8 =
+      cv::imread((dir8.path / "frames" / "f0000.png").string(), cv::IMREAD_UNCHANGED);
   EXPECT_EQ(read8.type(), CV_8UC1);
 }
 
@@ -274,12 +279,14 @@ TEST(Render, BadScenesNameTheFileAndKey) {
             "/scenes/bad.toml: [pattern] theta_c_rad: missing");
   EXPECT_EQ(message(replace("mm_per_px = 1.27", "mm_per_px = \"x\"")),
             "/scenes/bad.toml: [camera] mm_per_px: expected a number");
-  EXPECT_EQ(message(replace("bits = 16", "bits = 12")), "/scenes/bad.toml: [image] bits: must be 8 or 16");
+  EXPECT_EQ(message(replace("bits = 16", "bits = 12")),
+            "/scenes/bad.toml: [image] bits: must be 8 or 16");
   EXPECT_EQ(message(replace("supersample = 3", "supersampel = 3")),
             "/scenes/bad.toml: [sensor] supersampel: unknown key");
   EXPECT_EQ(message(replace("to_px = [239.0, 55.0]", "to_px = [400.0, 55.0]")),
             "/scenes/bad.toml: [[lines]] #1 to_px: outside the image");
-  EXPECT_NE(message(replace("\n[image]\n", "\n[image\n")).find("/scenes/bad.toml:"), std::string::npos);
+  EXPECT_NE(message(replace("\n[image]\n", "\n[image\n")).find("/scenes/bad.toml:"),
+            std::string::npos);
 }
 
 // A render that fails leaves no truth.json (not even an older one).
@@ -305,7 +312,8 @@ TEST(RenderCli, WritesTheShotAndRejectsBadScenes) {
   }
   const std::string cli = EJECTA_CLI;
   const fs::path out = dir.path / "shot";
-  int rc = std::system((cli + " render " + scene.string() + " --out " + out.string() + " > /dev/null").c_str());
+  int rc = std::system(
+      (cli + " render " + scene.string() + " --out " + out.string() + " > /dev/null").c_str());
   EXPECT_EQ(WEXITSTATUS(rc), 0);
   EXPECT_TRUE(fs::exists(out / "truth.json"));
   EXPECT_TRUE(fs::exists(out / "frames" / "f0004.png"));
@@ -313,7 +321,8 @@ TEST(RenderCli, WritesTheShotAndRejectsBadScenes) {
   std::ofstream(scene, std::ios::app) << "\n[bogus]\nx = 1\n";
   const fs::path err = dir.path / "err.txt";
   rc = std::system((cli + " render " + scene.string() + " --out " + (dir.path / "bad").string() +
-                    " 2> " + err.string()).c_str());
+                    " 2> " + err.string())
+                       .c_str());
   EXPECT_EQ(WEXITSTATUS(rc), 2);
   std::ifstream e(err);
   std::string first, second;
@@ -321,4 +330,32 @@ TEST(RenderCli, WritesTheShotAndRejectsBadScenes) {
   EXPECT_NE(first.find("scene.toml: bogus: unknown key"), std::string::npos) << first;
   EXPECT_FALSE(std::getline(e, second)) << "one line only";
   EXPECT_FALSE(fs::exists(dir.path / "bad" / "truth.json"));
+}
+
+// The optional brightness laws at one curtain point, against their formulas (render.hpp).
+TEST(Render, BrightnessLawsAndObliquity) {
+  RenderScene s = exact_default();
+  const double t = 40.0;
+  const RayPattern pattern = RayPattern::build(s, t);
+  const Cone cone = curtain_cone(s, t);
+  const Ray ray = pixel_ray(s.camera, {150.0, 55.0});
+  const auto p = intersect_front_sheet(ray, cone);
+  ASSERT_TRUE(p.has_value());
+  const double phi = std::atan2((*p)[0], -(*p)[1]);
+  const double m = 1.0 + 0.2 * pattern(phi);
+  EXPECT_NEAR(curtain_brightness(s, pattern, *p, ray.direction, cone), 3000.0 + 20000.0 * m, 1e-6);
+
+  // Obliquity: 1 / |cos i| with i between the line of sight (+y) and the cone's unit normal
+  // (x / rho, y / rho, -tan 45) / sqrt(2): cos i = |y| / (rho sqrt 2).
+  s.curtain.obliquity = true;
+  const double rho = std::hypot((*p)[0], (*p)[1]);
+  const double cos_i = std::abs((*p)[1]) / (rho * std::sqrt(2.0));
+  EXPECT_NEAR(curtain_brightness(s, pattern, *p, ray.direction, cone), 3000.0 + 20000.0 * m / cos_i,
+              1e-6);
+
+  s.curtain.obliquity = false;
+  s.curtain.brightness = BrightnessLaw::OpticalDepth;
+  s.curtain.optical_depth = 2.0;
+  EXPECT_NEAR(curtain_brightness(s, pattern, *p, ray.direction, cone),
+              3000.0 + 20000.0 * (1.0 - std::exp(-2.0 * m)) / (1.0 - std::exp(-2.0)), 1e-6);
 }

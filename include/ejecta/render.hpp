@@ -191,10 +191,10 @@ Cone curtain_cone(const RenderScene& scene, double t_ms);
 
 // Where a line of the scene meets the curtain at one time: the truth per frame.
 struct LineGeometry {
-  bool ok = false;          // every sample meets the front sheet
-  double ref_height_mm = 0.0;  // the analysis' reference height of the line
-  double R_mm = 0.0;        // the cone's radius at that height
-  double r_mm = 0.0;        // mean distance of the samples' points from the impact point
+  bool ok = false;              // every sample meets the front sheet
+  double ref_height_mm = 0.0;   // the analysis' reference height of the line
+  double R_mm = 0.0;            // the cone's radius at that height
+  double r_mm = 0.0;            // mean distance of the samples' points from the impact point
   double s_a = 0.0, s_b = 0.0;  // arc positions of the first and last sample (s(phi) below)
   double ds = 0.0, L = 0.0;     // METHOD.md section 3
   double max_limb_fraction = 0.0;
@@ -216,8 +216,8 @@ class RayPattern {
   };
   // Exact mode: the harmonics of the first line's bins; random mode: of the circle.
   static RayPattern build(const RenderScene& scene, double t_ms);
-  double operator()(double phi) const;       // table lookup (linear), normalised
-  double exact(double phi) const;            // the harmonic sum itself, normalised
+  double operator()(double phi) const;  // table lookup (linear), normalised
+  double exact(double phi) const;       // the harmonic sum itself, normalised
   const std::vector<Harmonic>& harmonics() const { return harmonics_; }
   double rms() const { return rms_; }
   PatternMode mode() const { return mode_; }

@@ -3,6 +3,7 @@
 #include <memory>
 
 #include "command.hpp"
+#include "ejecta/particle_render.hpp"
 #include "ejecta/render.hpp"
 
 namespace {
@@ -20,6 +21,15 @@ const bool registered = ejecta::cli::register_command(
            ->required();
        sub.add_option("--out", opts->out, "output folder")->required();
        return std::function<int()>([opts] {
+         if (ejecta::is_particle_scene(opts->scene)) {  // [particles]: particle_render.hpp
+           const ejecta::ParticleScene ps = ejecta::load_particle_scene(opts->scene);
+           const ejecta::ParticleRenderSummary s = ejecta::render_particle_shot(ps, opts->out);
+           std::cout << "rendered " << s.frames << " frames of \"" << ps.name
+                     << "\" from particles (" << s.seconds_per_frame << " s per frame)\n"
+                     << "  shot:  " << s.shot_toml.string() << "\n"
+                     << "  truth: " << s.truth_json.string() << "\n";
+           return ejecta::cli::kExitOk;
+         }
          const ejecta::RenderScene scene = ejecta::load_render_scene(opts->scene);
          const ejecta::RenderSummary s = ejecta::render_shot(scene, opts->out);
          std::cout << "rendered " << s.frames << " frames (" << s.bytes << " bytes) of \""

@@ -25,7 +25,8 @@ struct Opts {
 // A fresh private folder under the system's temporary directory.
 fs::path make_temp_dir() {
   std::string pattern = (fs::temp_directory_path() / "ejecta-validate-XXXXXX").string();
-  if (!::mkdtemp(pattern.data())) throw ejecta::InputError(pattern + ": cannot create a temporary folder");
+  if (!::mkdtemp(pattern.data()))
+    throw ejecta::InputError(pattern + ": cannot create a temporary folder");
   return pattern;
 }
 
@@ -34,7 +35,8 @@ const bool registered = ejecta::cli::register_command(
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
        sub.add_option("SCENE", opts->scene, "scene TOML")->required();
-       sub.add_option("--out", opts->out, "keep the rendered shot here (default: a temporary folder)");
+       sub.add_option("--out", opts->out,
+                      "keep the rendered shot here (default: a temporary folder)");
        sub.add_option("--tolerance", opts->tolerance,
                       "largest |theta / truth - 1| per ok window (default: the scene's, 0.03)")
            ->check(CLI::PositiveNumber);
@@ -52,8 +54,8 @@ const bool registered = ejecta::cli::register_command(
          } cleanup{dir, temporary};
          const ejecta::ValidationReport report =
              ejecta::validate_scene(scene, dir, opts->tolerance.value_or(scene.tolerance));
-         std::cout << "scene " << scene.name << " (" << opts->scene << "), theta_c = "
-                   << scene.pattern.theta_c_rad << " rad"
+         std::cout << "scene " << scene.name << " (" << opts->scene
+                   << "), theta_c = " << scene.pattern.theta_c_rad << " rad"
                    << (temporary ? "" : ", shot in " + dir.string()) << "\n"
                    << report.table();
          return report.passed() ? ejecta::cli::kExitOk : 1;
