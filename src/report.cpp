@@ -171,6 +171,43 @@ Figure theta_figure(const json& results) {
   return f;
 }
 
+Figure curtain_figure(const json& curtain) {
+  Figure f;
+  f.title = "Particle analysis of the curtain";
+  f.y_label = "#gh#dc#u (rad), <v#da#u>/<v#dr#u>";
+  f.y_from_zero = true;
+  const json times = curtain.is_object() ? curtain.value("times", json::array()) : json::array();
+  bool all_tau = true;
+  for (const json& t : times) {
+    if (t.is_object() && !std::isfinite(number_or_nan(t, "t_over_tau"))) all_tau = false;
+  }
+  f.x_label = all_tau ? "t / #gt" : "t (ms)";
+  Series theta{"#gh#dc#u (azimuthal spectrum)", {}, {}, {}, false, true};
+  Series ratio{"<v#da#u>/<v#dr#u>", {}, {}, {}, false, true};
+  theta.colour = 0;
+  ratio.colour = 1;
+  for (const json& t : times) {
+    if (!t.is_object()) continue;
+    const double x = number_or_nan(t, all_tau ? "t_over_tau" : "t_ms");
+    if (!std::isfinite(x)) continue;
+    const double va = number_or_nan(t, "va_over_vr");
+    if (std::isfinite(va)) {
+      ratio.x.push_back(x);
+      ratio.y.push_back(va);
+    }
+    if (t.value("status", std::string("ok")) != "ok") continue;
+    const double th = number_or_nan(t, "theta_rad");
+    if (!std::isfinite(th)) continue;
+    theta.x.push_back(x);
+    theta.y.push_back(th);
+    const double e = number_or_nan(t, "theta_err_rad");
+    theta.y_err.push_back(std::isfinite(e) ? e : 0.0);
+  }
+  f.series = {theta, ratio};
+  f.legend_bottom = true;
+  return f;
+}
+
 Figure profiles_figure(const WindowView& view) {
   Figure f;
   const double t_ms = number_or_nan(*view.window, "t_ms");

@@ -215,3 +215,18 @@ TEST(Report, SyntheticShotWithDiagnostics) {
   }
   EXPECT_TRUE(found_fit_legend);
 }
+
+TEST(Report, CurtainFigureKeepsOkEntriesOnly) {
+  const json curtain = json::parse(R"({"times": [
+    {"t_ms": 40.0, "t_over_tau": 0.32, "theta_rad": 0.05, "theta_err_rad": 0.004,
+     "va_over_vr": 0.015, "status": "ok"},
+    {"t_ms": 60.0, "t_over_tau": 0.48, "theta_rad": null, "theta_err_rad": null,
+     "va_over_vr": 0.014, "status": "sparse"}]})");
+  const Figure f = curtain_figure(curtain);
+  ASSERT_EQ(f.series.size(), 2u);
+  EXPECT_EQ(f.series[0].x, std::vector<double>({0.32}));  // theta: the ok entry only
+  EXPECT_EQ(f.series[0].y_err, std::vector<double>({0.004}));
+  EXPECT_EQ(f.series[1].y, std::vector<double>({0.015, 0.014}));  // v_a/v_r where measured
+  const std::string png = render_figure(f, PlotFormat::Png);
+  EXPECT_FALSE(cv::imdecode(std::vector<uchar>(png.begin(), png.end()), cv::IMREAD_COLOR).empty());
+}

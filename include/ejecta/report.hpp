@@ -33,6 +33,11 @@ Figure theta_figure(const nlohmann::json& results);
 // Fig. 5 for several shots: one series per (shot, line).
 Figure theta_figure_shots(const std::vector<nlohmann::json>& results);
 
+// Fig. 7 (particles): theta_c with its error and <v_a>/<v_r> vs t/tau from a curtain.json
+// (`ejecta simulate` / `ejecta particles`); entries without t_over_tau are placed at t_ms and the
+// axis says so. Entries whose status is not "ok" are left out.
+Figure curtain_figure(const nlohmann::json& curtain);
+
 // Fig. 3: the window's resampled profiles along the arc, each divided by its mean and offset.
 Figure profiles_figure(const WindowView& view);
 
