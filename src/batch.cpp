@@ -151,12 +151,6 @@ void add_file_stat(Fnv1a& hash, const fs::path& file) {
 }
 
 // Shortest text that reads back as the same double (the summaries are compared exactly).
-std::string number_text(double v) {
-  char buf[64];
-  auto res = std::to_chars(buf, buf + sizeof buf, v);
-  return std::string(buf, res.ptr);
-}
-
 json optional_json(const std::optional<double>& v) {
   return v && std::isfinite(*v) ? json(*v) : json(nullptr);
 }
@@ -517,7 +511,7 @@ std::string summary_csv(const std::vector<SummaryRow>& rows, const TauRange& ran
   for (const SummaryRow& r : rows) {
     const ThetaStats& s = r.stats;
     out += csv_field(r.shot) + "," + csv_field(r.line) + "," + csv_number(r.tau_ms) + "," +
-           number_text(range.lo) + "," + number_text(range.hi) + "," +
+           format_number(range.lo) + "," + format_number(range.hi) + "," +
            std::to_string(r.windows_total) + "," + std::to_string(s.windows) + "," +
            csv_number(s.mean_rad) + "," + csv_number(s.sd_rad) + "," +
            std::to_string(s.weighted_windows) + "," + csv_number(s.weighted_mean_rad) + "," +
@@ -780,9 +774,9 @@ BatchResult merge_batches(const std::vector<fs::path>& shard_dirs, const fs::pat
     TauRange r;
     std::vector<SummaryRow> rows = summary_rows_from_json(j, file.string(), &r);
     if (range && (range->lo != r.lo || range->hi != r.hi)) {
-      throw InputError(file.string() + ": t/tau range [" + number_text(r.lo) + ", " +
-                       number_text(r.hi) + "] differs from " + (range_from / "summary.json").string() +
-                       "'s [" + number_text(range->lo) + ", " + number_text(range->hi) + "]");
+      throw InputError(file.string() + ": t/tau range [" + format_number(r.lo) + ", " +
+                       format_number(r.hi) + "] differs from " + (range_from / "summary.json").string() +
+                       "'s [" + format_number(range->lo) + ", " + format_number(range->hi) + "]");
     }
     range = r;
     range_from = dir;

@@ -41,13 +41,6 @@ namespace fs = std::filesystem;
 // Small helpers
 
 // Shortest text that reads back as the same double ("0.1", not "0.10000000000000001").
-std::string format_double(double v) {
-  char buffer[64];
-  auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, v);
-  if (ec != std::errc()) return std::to_string(v);
-  return std::string(buffer, end);
-}
-
 std::string one_line(std::string text) {
   for (char& c : text) {
     if (c == '\n' || c == '\r' || c == '\t') c = ' ';
@@ -85,7 +78,7 @@ std::string type_phrase(const toml::node& node) {
 std::string value_phrase(const toml::node& node) {
   if (auto s = node.value_exact<std::string>()) return "\"" + *s + "\"";
   if (auto i = node.value_exact<std::int64_t>()) return std::to_string(*i);
-  if (auto d = node.value_exact<double>()) return format_double(*d);
+  if (auto d = node.value_exact<double>()) return format_number(*d);
   if (auto b = node.value_exact<bool>()) return *b ? "true" : "false";
   return type_phrase(node);
 }
@@ -163,7 +156,7 @@ class Section {
 
   // Range checks: "must be > 0, got -1".
   double positive(std::string_view key, double v) const {
-    if (!(v > 0.0)) fail(key, "must be > 0, got " + format_double(v));
+    if (!(v > 0.0)) fail(key, "must be > 0, got " + format_number(v));
     return v;
   }
 
@@ -325,20 +318,6 @@ const std::initializer_list<std::pair<std::string_view, Interpolation>> kInterpo
     {"nearest", Interpolation::Nearest},
     {"lanczos", Interpolation::Lanczos}};
 
-std::string csv_number(const std::optional<double>& v) {
-  return v && std::isfinite(*v) ? format_double(*v) : std::string();
-}
-
-std::string csv_field(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"') out += '"';
-    out += c;
-  }
-  return out + "\"";
-}
-
 }  // namespace
 
 // -----------------------------------------------------------------------------------------------
@@ -447,12 +426,12 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
       if (!ortho && !((*v)[1] < 0.0)) {
         s.fail("position_mm",
                "y must be < 0 (the camera is on the -y side looking along +y), got " +
-                   format_double((*v)[1]));
+                   format_number((*v)[1]));
       }
     }
     if (auto v = s.number("pitch_deg")) {
       if (!(std::abs(*v) < 90.0))
-        s.fail("pitch_deg", "must be in (-90, 90), got " + format_double(*v));
+        s.fail("pitch_deg", "must be in (-90, 90), got " + format_number(*v));
       c.pitch_deg = *v;
     }
   }
@@ -475,14 +454,14 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     // Ours: the cone's opening half-angle from vertical (METHOD.md 1: about 45 deg).
     if (auto v = s.number("half_angle_deg")) {
       if (!(*v > 0.0 && *v < 90.0)) {
-        s.fail("half_angle_deg", "must be in (0, 90), got " + format_double(*v));
+        s.fail("half_angle_deg", "must be in (0, 90), got " + format_number(*v));
       }
       shot.analysis.half_angle_deg = *v;
     }
     // Ours: |x|/R at or beyond which a sample counts as at the limb (METHOD.md 2: 0.999).
     if (auto v = s.number("limb_threshold")) {
       if (!(*v > 0.0 && *v <= 1.0)) {
-        s.fail("limb_threshold", "must be in (0, 1], got " + format_double(*v));
+        s.fail("limb_threshold", "must be in (0, 1], got " + format_number(*v));
       }
       shot.analysis.arc.limb_threshold = *v;
     }
@@ -563,7 +542,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     }
     // Ours: Gaussian blur of the optics, in pixels; its term is removed from B (METHOD.md 3).
     if (auto v = s.number("psf_sigma_px")) {
-      if (*v < 0.0) s.fail("psf_sigma_px", "must be >= 0, got " + format_double(*v));
+      if (*v < 0.0) s.fail("psf_sigma_px", "must be >= 0, got " + format_number(*v));
       a.psf_sigma_px = *v;
     }
     // Ours: the interpolation of both steps (image sampling and arc-length resampling); the
@@ -623,6 +602,27 @@ Shot load_shot(const fs::path& shot_toml, std::vector<std::string>* warnings) {
 
 // -----------------------------------------------------------------------------------------------
 // Results
+
+std::string format_number(double v) {
+  char buffer[64];
+  auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, v);
+  if (ec != std::errc()) return std::to_string(v);
+  return std::string(buffer, end);
+}
+
+std::string csv_field(const std::string& s) {
+  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"') out += '"';
+    out += c;
+  }
+  return out + "\"";
+}
+
+std::string csv_number(const std::optional<double>& v) {
+  return v && std::isfinite(*v) ? format_number(*v) : std::string();
+}
 
 nlohmann::json finite_or_null(double value) {
   return std::isfinite(value) ? nlohmann::json(value) : nlohmann::json(nullptr);

@@ -633,23 +633,6 @@ nlohmann::json value_or_null(double v) {
   return finite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
 }
 
-std::string csv_number(const std::optional<double>& v) {
-  if (!v || !finite(*v)) return "";
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.10g", *v);
-  return buf;
-}
-
-std::string csv_text(const std::string& s) {
-  if (s.find_first_of(",\"\n") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"') out += '"';
-    out += c;
-  }
-  return out + "\"";
-}
-
 }  // namespace
 
 nlohmann::json curtain_to_json(const CurtainSeries& series) {
@@ -720,7 +703,7 @@ std::string curtain_to_csv(const CurtainSeries& series) {
         << ',' << csv_number(t.theta_err_rad) << ',' << csv_number(t.va_over_vr) << ','
         << csv_number(t.va_over_vr_err) << ',' << csv_number(t.A) << ',' << csv_number(t.B_rad2)
         << ',' << csv_number(t.B_err_rad2) << ',' << csv_number(t.significance) << ','
-        << csv_text(t.status) << ',' << csv_text(t.source) << '\n';
+        << csv_field(t.status) << ',' << csv_field(t.source) << '\n';
   }
   return out.str();
 }

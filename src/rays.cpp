@@ -24,12 +24,6 @@ constexpr double kDeg = kPi / 180.0;
 constexpr int kPad = 4;  // padding for the cubic / Lanczos kernels (3 taps each side at most)
 constexpr double kMaxLambdaKLo = 2.0;  // fit_spectrum: B k_lo^2 <= 4
 
-std::string format_number(double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.10g", v);
-  return buf;
-}
-
 std::string one_line(std::string s) {
   for (char& c : s)
     if (c == '\n' || c == '\r') c = ' ';
@@ -244,20 +238,6 @@ std::string png_bytes(const cv::Mat& image, const std::filesystem::path& path) {
 
 nlohmann::json opt_json(const std::optional<double>& v) {
   return v ? finite_or_null(*v) : nlohmann::json(nullptr);
-}
-
-std::string csv_opt(const std::optional<double>& v) {
-  return v && std::isfinite(*v) ? format_number(*v) : std::string();
-}
-
-std::string csv_text(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"') out += '"';
-    out += c;
-  }
-  return out + "\"";
 }
 
 }  // namespace
@@ -865,14 +845,14 @@ std::string rays_to_csv(const RaysResult& result) {
        "theta_err_rad,status\n";
   for (const CraterResult& c : result.craters) {
     for (const RingResult& r : c.rings)
-      s << csv_text(c.crater.name) << ",ring," << format_number(r.distance_rim) << ","
+      s << csv_field(c.crater.name) << ",ring," << format_number(r.distance_rim) << ","
         << format_number(r.distance_km) << "," << format_number(r.r_km) << ","
-        << format_number(r.rho_km) << "," << format_number(r.ds_km) << "," << csv_opt(r.lambda_km)
-        << "," << csv_opt(r.lambda_err_km) << "," << csv_opt(r.theta_rad) << ","
-        << csv_opt(r.theta_err_rad) << "," << r.status << "\n";
+        << format_number(r.rho_km) << "," << format_number(r.ds_km) << "," << csv_number(r.lambda_km)
+        << "," << csv_number(r.lambda_err_km) << "," << csv_number(r.theta_rad) << ","
+        << csv_number(r.theta_err_rad) << "," << r.status << "\n";
     const AzimuthalResult& a = c.azimuthal;
-    s << csv_text(c.crater.name) << ",azimuthal,,,,,,,," << csv_opt(a.theta_rad) << ","
-      << csv_opt(a.theta_err_rad) << "," << a.status << "\n";
+    s << csv_field(c.crater.name) << ",azimuthal,,,,,,,," << csv_number(a.theta_rad) << ","
+      << csv_number(a.theta_err_rad) << "," << a.status << "\n";
   }
   return s.str();
 }

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -43,6 +44,15 @@ void write_results(const AnalysisResult& result, const Shot& shot,
 
 // Writes `content` to `path` through a temporary file and a rename.
 void write_file_atomic(const std::filesystem::path& path, const std::string& content);
+
+// Shortest text that reads back as the same double ("0.1", "1e-300"): messages, CSV, tables.
+std::string format_number(double value);
+
+// A CSV field: quoted (with doubled quotes) when it holds a comma, quote or line break.
+std::string csv_field(const std::string& text);
+
+// A CSV number: empty when absent or not finite, else format_number.
+std::string csv_number(const std::optional<double>& value);
 
 // A finite double as JSON, or null.
 nlohmann::json finite_or_null(double value);
