@@ -72,7 +72,36 @@ fs::path private_temp_path(PlotFormat format) {
           (format == PlotFormat::Png ? ".png" : ".svg"));
 }
 
-void draw(plstream& pls, const Figure& f) {
+// Log axes: PLplot draws log10 of the data with "l" in the box options.
+Figure to_log_axes(const Figure& in) {
+  if (!in.log_x && !in.log_y) return in;
+  Figure f = in;
+  auto lg = [](double v) { return v > 0.0 ? std::log10(v) : std::nan(""); };
+  for (Series& s : f.series) {
+    for (std::size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
+      if (f.log_x) s.x[i] = lg(s.x[i]);
+      if (f.log_y) {
+        const double y = s.y[i];
+        s.y[i] = lg(y);
+        // An asymmetric bar cannot be kept: the larger side, so none is understated.
+        if (i < s.y_err.size()) s.y_err[i] = std::max(lg(y + s.y_err[i]) - s.y[i], 0.0);
+      }
+    }
+  }
+  if (f.log_x) {
+    for (XBand& b : f.bands) {
+      b.x_lo = lg(b.x_lo);
+      b.x_hi = lg(b.x_hi);
+    }
+    if (f.x_lo < f.x_hi) f.x_lo = lg(f.x_lo), f.x_hi = lg(f.x_hi);
+  }
+  if (f.log_y && f.y_lo < f.y_hi) f.y_lo = lg(f.y_lo), f.y_hi = lg(f.y_hi);
+  f.y_from_zero = f.y_from_zero && !f.log_y;
+  return f;
+}
+
+void draw(plstream& pls, const Figure& figure) {
+  const Figure f = to_log_axes(figure);
   // Axis ranges: from the data where not given.
   Range xr, yr;
   for (const Series& s : f.series) {
@@ -115,7 +144,7 @@ void draw(plstream& pls, const Figure& f) {
   // Plain tick labels ("0.06", not "6" with a "(x10^-2)" tucked in a corner).
   pls.sxax(6, 0);
   pls.syax(6, 0);
-  pls.box("bcnst", 0.0, 0, "bcnstv", 0.0, 0);
+  pls.box(f.log_x ? "bcnstl" : "bcnst", 0.0, 0, f.log_y ? "bcnstvl" : "bcnstv", 0.0, 0);
   pls.mtex("b", 3.2, 0.5, 0.5, f.x_label.c_str());
   pls.mtex("l", 4.6, 0.5, 0.5, f.y_label.c_str());
   if (!f.title.empty()) pls.mtex("t", 1.6, 0.5, 0.5, f.title.c_str());
@@ -218,18 +247,19 @@ void draw(plstream& pls, const Figure& f) {
   PLFLT legend_w = 0.0, legend_h = 0.0;
   pls.width(1.0);
   pls.legend(&legend_w, &legend_h, PL_LEGEND_BACKGROUND | PL_LEGEND_BOUNDING_BOX,
-             (f.legend_bottom ? PL_POSITION_BOTTOM : PL_POSITION_TOP) | PL_POSITION_RIGHT | PL_POSITION_INSIDE, 0.02, 0.03, 0.07, 0, kInk,
-             1, 0, 0, static_cast<PLINT>(opts.size()), opts.data(), 0.8, 0.85, 1.6, 0.0,
-             text_colours.data(), text_ptrs.data(), box_colours.data(), box_patterns.data(),
-             box_scales.data(), box_widths.data(), line_colours.data(), line_styles.data(),
-             line_widths.data(), symbol_colours.data(), symbol_scales.data(),
+             (f.legend_bottom ? PL_POSITION_BOTTOM : PL_POSITION_TOP) | PL_POSITION_RIGHT |
+                 PL_POSITION_INSIDE,
+             0.02, 0.03, 0.07, 0, kInk, 1, 0, 0, static_cast<PLINT>(opts.size()), opts.data(), 0.8,
+             0.85, 1.6, 0.0, text_colours.data(), text_ptrs.data(), box_colours.data(),
+             box_patterns.data(), box_scales.data(), box_widths.data(), line_colours.data(),
+             line_styles.data(), line_widths.data(), symbol_colours.data(), symbol_scales.data(),
              symbol_numbers.data(), symbols.data());
 }
 
 }  // namespace
 
 Rgb palette_colour(int i) {
-  static constexpr Rgb kOkabeIto[kPaletteSlots] = {{0, 114, 178},  {213, 94, 0},  {0, 158, 115},
+  static constexpr Rgb kOkabeIto[kPaletteSlots] = {{0, 114, 178},   {213, 94, 0},  {0, 158, 115},
                                                    {204, 121, 167}, {230, 159, 0}, {86, 180, 233},
                                                    {0, 0, 0},       {240, 228, 66}};
   return kOkabeIto[((i % kPaletteSlots) + kPaletteSlots) % kPaletteSlots];
@@ -255,8 +285,8 @@ std::string render_figure(const Figure& figure, PlotFormat format) {
     }
     pls.scol0(kInk, 0, 0, 0);
     for (int b = 0; b < kMaxBands; ++b) {
-      const Rgb c = b < static_cast<int>(figure.bands.size()) ? figure.bands[b].colour
-                                                               : Rgb{200, 200, 200};
+      const Rgb c =
+          b < static_cast<int>(figure.bands.size()) ? figure.bands[b].colour : Rgb{200, 200, 200};
       pls.scol0(kFirstBand + b, c[0], c[1], c[2]);
     }
     pls.setopt("quiet", "");  // no "PLplot" chatter on stdout

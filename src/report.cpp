@@ -78,8 +78,7 @@ std::string format_cell(const json& value, int precision) {
 }
 
 std::string base64_encode(const std::string& bytes) {
-  static const char* kAlphabet =
-      "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  static const char* kAlphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
   std::string out;
   out.reserve((bytes.size() + 2) / 3 * 4);
   std::size_t i = 0;
@@ -107,11 +106,20 @@ std::string html_escape(const std::string& text) {
   std::string out;
   for (char c : text) {
     switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += c;
     }
   }
   return out;
@@ -208,6 +216,39 @@ Figure curtain_figure(const json& curtain) {
   return f;
 }
 
+Figure tradeoff_figure(const std::vector<TradeoffRow>& rows) {
+  Figure f;
+  f.title = "Accuracy vs cost of the analysis knobs";
+  f.x_label = "analysis time per shot (ms)";
+  f.y_label = "mean |#gh / #gh#dtrue#u - 1|";
+  f.log_x = true;
+  f.log_y = true;
+  std::vector<std::string> groups;
+  for (const TradeoffRow& r : rows) {
+    if (std::find(groups.begin(), groups.end(), r.group) == groups.end()) groups.push_back(r.group);
+  }
+  for (std::size_t g = 0; g < groups.size(); ++g) {
+    Series all{groups[g], {}, {}, {}, false, true};
+    Series front{"", {}, {}, {}, true, false};
+    all.colour = front.colour = static_cast<int>(g);
+    std::vector<std::pair<double, double>> pareto;
+    for (const TradeoffRow& r : rows) {
+      if (r.group != groups[g] || !r.mean_abs_error || !(*r.mean_abs_error > 0.0)) continue;
+      all.x.push_back(r.time_ms);
+      all.y.push_back(*r.mean_abs_error);
+      if (r.pareto) pareto.emplace_back(r.time_ms, *r.mean_abs_error);
+    }
+    std::sort(pareto.begin(), pareto.end());
+    for (const auto& [t, e] : pareto) {
+      front.x.push_back(t);
+      front.y.push_back(e);
+    }
+    f.series.push_back(std::move(all));
+    if (front.x.size() >= 2) f.series.push_back(std::move(front));
+  }
+  return f;
+}
+
 Figure profiles_figure(const WindowView& view) {
   Figure f;
   const double t_ms = number_or_nan(*view.window, "t_ms");
@@ -278,15 +319,18 @@ Figure spectrum_figure(const WindowView& view, const json& settings) {
   }
   // Band edges halfway between wavenumbers, so a shaded band covers exactly its points.
   if (std::isfinite(period) && period > 0.0) {
-    f.bands.push_back({0.0, (fit_lo - 0.5) / period, "excluded: n < " + std::to_string(fit_lo),
-                       {215, 215, 215}});
-    f.bands.push_back({(noise_lo - 0.5) / period, (noise_hi + 0.5) / period,
-                       "noise band: n = " + std::to_string(noise_lo) + "-" +
-                           std::to_string(noise_hi),
-                       {250, 225, 190}});
+    f.bands.push_back(
+        {0.0, (fit_lo - 0.5) / period, "excluded: n < " + std::to_string(fit_lo), {215, 215, 215}});
+    f.bands.push_back(
+        {(noise_lo - 0.5) / period,
+         (noise_hi + 0.5) / period,
+         "noise band: n = " + std::to_string(noise_lo) + "-" + std::to_string(noise_hi),
+         {250, 225, 190}});
     if (noise_lo > fit_hi + 1) {
-      f.bands.push_back({(fit_hi + 0.5) / period, (noise_lo - 0.5) / period,
-                         "excluded: n > " + std::to_string(fit_hi), {215, 215, 215}});
+      f.bands.push_back({(fit_hi + 0.5) / period,
+                         (noise_lo - 0.5) / period,
+                         "excluded: n > " + std::to_string(fit_hi),
+                         {215, 215, 215}});
     }
   }
   Series data;
@@ -345,7 +389,8 @@ cv::Mat frame_overlay(const cv::Mat& frame, const json& results,
   double lo = 0.0, hi = 0.0;
   cv::minMaxLoc(grey_f, &lo, &hi);
   cv::Mat grey8;
-  grey_f.convertTo(grey8, CV_8U, hi > lo ? 255.0 / (hi - lo) : 1.0, hi > lo ? -lo * 255.0 / (hi - lo) : 0.0);
+  grey_f.convertTo(grey8, CV_8U, hi > lo ? 255.0 / (hi - lo) : 1.0,
+                   hi > lo ? -lo * 255.0 / (hi - lo) : 0.0);
   const int side = std::min(grey8.cols, grey8.rows);
   const double scale = side > 0 && side < min_side_px ? std::ceil(double(min_side_px) / side) : 1.0;
   cv::Mat big;
@@ -392,8 +437,8 @@ cv::Mat frame_overlay(const cv::Mat& frame, const json& results,
   const json impact = camera.value("impact_px", json::array());
   if (impact.size() == 2 && impact[0].is_number() && impact[1].is_number()) {
     const cv::Point c = at(impact[0].get<double>(), impact[1].get<double>());
-    cv::drawMarker(out, c, bgr(1), cv::MARKER_CROSS, static_cast<int>(12 * std::max(1.0, scale / 2)),
-                   thick + 1, cv::LINE_AA);
+    cv::drawMarker(out, c, bgr(1), cv::MARKER_CROSS,
+                   static_cast<int>(12 * std::max(1.0, scale / 2)), thick + 1, cv::LINE_AA);
     cv::putText(out, "impact", c + cv::Point(8, -8), cv::FONT_HERSHEY_SIMPLEX, 0.6, bgr(1), 1,
                 cv::LINE_AA);
   }
@@ -444,7 +489,8 @@ void flatten(const json& j, const std::string& prefix,
   }
 }
 
-const char* kCss = R"(body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:2em auto;
+const char* kCss =
+    R"(body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:2em auto;
 max-width:1100px;color:#222;line-height:1.4}h1{font-size:1.6em}h2{font-size:1.25em;margin-top:1.6em;
 border-bottom:1px solid #ccc}table{border-collapse:collapse;margin:0.5em 0;font-size:0.92em}
 td,th{padding:3px 10px;border-bottom:1px solid #e4e4e4;text-align:right}th{background:#f3f3f3}
@@ -494,7 +540,8 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
       const double t = number_or_nan(w, "t_ms");
       for (const json& d : diagnostics) {
         if (!d.is_object()) continue;
-        if (d.value("line", std::string()) == name && std::abs(number_or_nan(d, "t_ms") - t) < 1e-6) {
+        if (d.value("line", std::string()) == name &&
+            std::abs(number_or_nan(d, "t_ms") - t) < 1e-6) {
           v.diagnostics = &d;
           break;
         }
@@ -504,8 +551,10 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
   }
 
   std::vector<FigureOut> top;
-  top.push_back(emit(theta_figure(results), "theta_vs_t", "theta_c vs t/tau with the fit's errors "
-                     "(ok windows only)", fig_dir, options, summary));
+  top.push_back(emit(theta_figure(results), "theta_vs_t",
+                     "theta_c vs t/tau with the fit's errors "
+                     "(ok windows only)",
+                     fig_dir, options, summary));
 
   // The frame overlay: the middle frame of the first window that has diagnostics.
   if (options.frame_overlay) {
@@ -522,7 +571,8 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
       std::vector<WindowView> at_frame;
       for (const WindowView& v : views) {
         if (!v.diagnostics) continue;
-        const std::vector<double> times = numbers(v.diagnostics->value("frame_times_ms", json::array()));
+        const std::vector<double> times =
+            numbers(v.diagnostics->value("frame_times_ms", json::array()));
         if (times.empty() || !std::isfinite(first_ms) || !(interval > 0.0)) continue;
         const double t = times.front();
         index = static_cast<std::size_t>(
@@ -561,8 +611,10 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
                                           v.line + ", " + fmt(t, 1) + " ms: profiles (Fig. 3)",
                                           fig_dir, options, summary));
     per_line.back().second.push_back(emit(spectrum_figure(v, settings), stem + "_spectrum",
-                                          v.line + ", " + fmt(t, 1) + " ms: spectrum and fit, "
-                                          "status " + v.window->value("status", std::string()),
+                                          v.line + ", " + fmt(t, 1) +
+                                              " ms: spectrum and fit, "
+                                              "status " +
+                                              v.window->value("status", std::string()),
                                           fig_dir, options, summary));
   }
 
@@ -572,10 +624,12 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
   std::ostringstream h;
   h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>ejecta report: "
     << html_escape(shot) << "</title><style>" << kCss << "</style></head><body>\n";
-  h << "<h1>Shot " << html_escape(shot) << "</h1>\n<p>tau = " << format_cell(results.value("tau_ms", json()), 1)
-    << " ms &middot; " << html_escape(tool.value("name", std::string("ejecta"))) << " "
+  h << "<h1>Shot " << html_escape(shot)
+    << "</h1>\n<p>tau = " << format_cell(results.value("tau_ms", json()), 1) << " ms &middot; "
+    << html_escape(tool.value("name", std::string("ejecta"))) << " "
     << html_escape(tool.value("version", std::string("?"))) << "</p>\n";
-  h << "<h2>theta_c per window</h2>\n<table id=\"windows\"><tr><th class=\"l\">line</th><th>t (ms)</th>"
+  h << "<h2>theta_c per window</h2>\n<table id=\"windows\"><tr><th class=\"l\">line</th><th>t "
+       "(ms)</th>"
        "<th>t/tau</th><th>frames</th><th>r (mm)</th><th>lambda_c (mm)</th><th>theta_c (rad)</th>"
        "<th class=\"l\">status</th></tr>\n";
   for (const WindowView& v : views) {

@@ -8,8 +8,8 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
-#include <filesystem>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -157,8 +157,8 @@ TEST(Report, HandMadeResultsWithFailedWindows) {
   EXPECT_EQ(text.find("NaN"), std::string::npos);
   EXPECT_EQ(text.find("nan"), std::string::npos);
   EXPECT_EQ(text.find("http"), std::string::npos);  // self-contained
-  EXPECT_GE(check_images(html), 1);                  // theta figure, without diagnostics
-  EXPECT_FALSE(s.notes.empty());                     // says why profiles/spectra are missing
+  EXPECT_GE(check_images(html), 1);                 // theta figure, without diagnostics
+  EXPECT_FALSE(s.notes.empty());                    // says why profiles/spectra are missing
 }
 
 TEST(Report, MissingResultsIsInputError) {
@@ -229,4 +229,20 @@ TEST(Report, CurtainFigureKeepsOkEntriesOnly) {
   EXPECT_EQ(f.series[1].y, std::vector<double>({0.015, 0.014}));  // v_a/v_r where measured
   const std::string png = render_figure(f, PlotFormat::Png);
   EXPECT_FALSE(cv::imdecode(std::vector<uchar>(png.begin(), png.end()), cv::IMREAD_COLOR).empty());
+}
+
+TEST(Report, TradeoffFigureJoinsTheParetoFront) {
+  std::vector<TradeoffRow> rows(4);
+  rows[0] = {"interpolation", "linear", false, 6, 6, 0.05, 0.07, 10.0, true, ""};
+  rows[1] = {"interpolation", "cubic", true, 6, 6, 0.004, 0.006, 14.0, true, ""};
+  rows[2] = {"interpolation", "slow", false, 6, 6, 0.01, 0.02, 40.0, false, ""};
+  rows[3] = {"samples", "64", false, 0, 6, std::nullopt, std::nullopt, 5.0, false, "failed"};
+  const Figure f = tradeoff_figure(rows);
+  ASSERT_EQ(f.series.size(), 3u);  // interpolation points + its front, samples (no points)
+  EXPECT_EQ(f.series[0].x.size(), 3u);
+  EXPECT_EQ(f.series[1].x, std::vector<double>({10.0, 14.0}));
+  EXPECT_TRUE(f.series[2].x.empty());
+  const std::string png = render_figure(f, PlotFormat::Png);
+  EXPECT_FALSE(cv::imdecode(std::vector<uchar>(png.begin(), png.end()), cv::IMREAD_COLOR).empty());
+  write_figure(f, scratch("tradeoff") / "pareto.png");
 }

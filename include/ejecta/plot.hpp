@@ -24,14 +24,14 @@ using Rgb = std::array<std::uint8_t, 3>;
 Rgb palette_colour(int i);
 
 struct Series {
-  std::string label;               // legend text; empty: not in the legend
+  std::string label;  // legend text; empty: not in the legend
   std::vector<double> x, y;
-  std::vector<double> y_err;       // empty, or one symmetric error per point (drawn as bars)
-  bool line = true;                // join the points
-  bool markers = false;            // draw a marker at each point
+  std::vector<double> y_err;  // empty, or one symmetric error per point (drawn as bars)
+  bool line = true;           // join the points
+  bool markers = false;       // draw a marker at each point
   double line_width = 1.5;
   bool dashed = false;
-  int colour = -1;                 // index into palette_colour; -1: the series' position
+  int colour = -1;  // index into palette_colour; -1: the series' position
 };
 
 // A shaded vertical band x_lo <= x <= x_hi (e.g. wavenumbers excluded from a fit).
@@ -47,9 +47,10 @@ struct Figure {
   std::vector<XBand> bands;
   // Axis ranges; when lo >= hi the range is taken from the data (with a 5% margin).
   double x_lo = 0.0, x_hi = 0.0, y_lo = 0.0, y_hi = 0.0;
-  bool y_from_zero = false;        // auto y range starts at 0 (when the data is >= 0)
+  bool log_x = false, log_y = false;  // logarithmic axes (points <= 0 are skipped)
+  bool y_from_zero = false;           // auto y range starts at 0 (when the data is >= 0)
   bool legend = true;
-  bool legend_bottom = false;      // legend at the bottom right instead of the top right
+  bool legend_bottom = false;  // legend at the bottom right instead of the top right
   int width_px = 800, height_px = 600;
 };
 

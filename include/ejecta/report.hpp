@@ -17,6 +17,7 @@
 #include <opencv2/core.hpp>
 
 #include "ejecta/plot.hpp"
+#include "ejecta/tradeoffs.hpp"
 
 namespace ejecta {
 
@@ -37,6 +38,11 @@ Figure theta_figure_shots(const std::vector<nlohmann::json>& results);
 // (`ejecta simulate` / `ejecta particles`); entries without t_over_tau are placed at t_ms and the
 // axis says so. Entries whose status is not "ok" are left out.
 Figure curtain_figure(const nlohmann::json& curtain);
+
+// The accuracy/time trade-off (`ejecta tradeoffs`): mean |theta / truth - 1| vs analysis time,
+// log-log, one colour per knob group, each group's Pareto front joined. Rows without an error
+// are left out.
+Figure tradeoff_figure(const std::vector<TradeoffRow>& rows);
 
 // Fig. 3: the window's resampled profiles along the arc, each divided by its mean and offset.
 Figure profiles_figure(const WindowView& view);
@@ -72,6 +78,7 @@ struct ReportSummary {
 
 // Reads DIR/results.json (and DIR/diagnostics.json when present) and writes DIR/report.html.
 // Throws InputError naming the file when results.json is missing or malformed.
-ReportSummary write_shot_report(const std::filesystem::path& dir, const ReportOptions& options = {});
+ReportSummary write_shot_report(const std::filesystem::path& dir,
+                                const ReportOptions& options = {});
 
 }  // namespace ejecta
