@@ -14,8 +14,11 @@
 #include <nlohmann/json.hpp>
 
 #include "command.hpp"
+#include "ejecta/analysis.hpp"
+#include "ejecta/particles.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/error.hpp"
+#include "ejecta/io.hpp"
 
 namespace {
 
@@ -49,19 +52,36 @@ int run(const Opts& o) {
   RunOptions ro;
   ro.out_dir = out;
   nlohmann::json times = nlohmann::json::array();
+  // The paper's particle-based analysis (METHOD.md 6) of each snapshot as it is written: the same
+  // reader, spectrum and fit as `ejecta particles`, about the scene's own axis and bed top.
+  const ejecta::ParticleAnalysisOptions particle_options;
+  const double tau_ms = ejecta::crater_time_ms(
+      particle_options.crater_diameter_mm.value_or(ejecta::kSimulationCraterMm), particle_options.gravity_m_s2);
   ro.on_snapshot = [&](const SnapshotInfo& info, const System& /*s*/) {
-    // HOOK for the [particles] analysis: analyse `info.file` (or the System in memory) with the
-    // axis (info.axis_x, info.axis_y), bed top info.bed_top_z and t = info.t_s, and fill
-    // theta_rad, theta_err_rad, va_over_vr, t_over_tau and status below.
-    times.push_back({{"t_ms", num(info.t_s * 1e3)},
-                     {"t_over_tau", nullptr},
-                     {"theta_rad", nullptr},
-                     {"theta_err_rad", nullptr},
-                     {"va_over_vr", nullptr},
-                     {"particles", info.band_particles},
-                     {"status", "not_analysed"},
-                     {"step", info.step},
-                     {"snapshot", info.file.filename().string()}});
+    nlohmann::json entry = {{"t_ms", num(info.t_s * 1e3)},
+                            {"t_over_tau", tau_ms > 0 ? num(info.t_s * 1e3 / tau_ms) : nlohmann::json(nullptr)},
+                            {"theta_rad", nullptr},
+                            {"theta_err_rad", nullptr},
+                            {"va_over_vr", nullptr},
+                            {"particles", info.band_particles},
+                            {"status", "not_analysed"},
+                            {"step", info.step},
+                            {"snapshot", info.file.filename().string()}};
+    if (!info.file.empty()) {
+      const auto snapshots = ejecta::read_dump(info.file);
+      const ejecta::ImpactAxis axis{info.axis_x, info.axis_y, info.bed_top_z};
+      const ejecta::ParticleAnalysis a = ejecta::analyse_particles(snapshots.front(), axis, particle_options);
+      auto opt = [](const std::optional<double>& v) { return v ? num(*v) : nlohmann::json(nullptr); };
+      entry["theta_rad"] = opt(a.theta_rad);
+      entry["theta_err_rad"] = opt(a.theta_err_rad);
+      entry["va_over_vr"] = opt(a.va_over_vr);
+      entry["va_over_vr_err"] = opt(a.va_over_vr_err);
+      entry["particles"] = a.particles;
+      entry["grains_per_box"] = num(a.grains_per_box);
+      entry["status"] = a.status;
+      if (!a.message.empty()) entry["message"] = a.message;
+    }
+    times.push_back(entry);
   };
   if (tty) {
     auto t0 = std::make_shared<std::chrono::steady_clock::time_point>();
@@ -123,13 +143,7 @@ int run(const Opts& o) {
         {"nonfinite", d.nonfinite}}},
       {"warnings", res.warnings}};
   std::filesystem::create_directories(out);
-  const std::filesystem::path file = out / "curtain.json", tmp = out / "curtain.json.part";
-  {
-    std::ofstream os(tmp);
-    os << j.dump(2) << "\n";
-    if (!os) throw ejecta::InputError(file.string() + ": cannot write");
-  }
-  std::filesystem::rename(tmp, file);
+  ejecta::write_file_atomic(out / "curtain.json", j.dump(2) + "\n");
   std::fprintf(stderr,
                "ejecta simulate: %s: %ld particles, %ld impact steps (dt %.3g s), %.3g "
                "particle-steps/s, %.1f s wall, %zu snapshots, status %s\n",
