@@ -67,7 +67,7 @@ Moments moments(const cv::Mat& tau) {
 // the counts' power spectrum is then Gaussian, exp(-w^2 k^2), theta_c = w (METHOD.md 6).
 constexpr double kBedZ = 0.050;  // z_0 (m); the floor is z_f = 0
 constexpr double kRimMm = 60.0;
-constexpr double kGrainMm = 0.06;  // sub-pixel grains: tau ~ 0.3 through both sheets
+constexpr double kGrainMm = 0.03;  // sub-pixel grains: tau < 0.1, brightness ~linear in tau
 
 Snapshot synthetic_curtain(double w, int count, std::uint64_t seed) {
   Snapshot s;
@@ -237,24 +237,37 @@ TEST(ParticleRender, RenderedCurtainGivesTheParticleThetaC) {
   std::vector<Vec3> pts;
   std::vector<double> radii;
   snapshot_to_world(snap, axis, pts, radii);
-  const OpticalDepth od = splat_optical_depth(pts, radii, scene.render);
-  EXPECT_EQ(od.lost_area_px, 0.0);
-  EXPECT_NEAR(cv::sum(od.tau)[0] / od.total_area_px, 1.0, 1e-9);
-  EXPECT_NEAR(od.total_area_px, count * kPi * kGrainMm * kGrainMm, 1e-6 * od.total_area_px);
-  const cv::Mat frame =
-      quantise_frame(brightness_from_tau(od.tau, scene.render), scene.render, 0);
+  // One frame sees a +-53 deg arc of the front sheet (and the back sheet behind it), a small part
+  // of one random pattern, so its theta scatters by ~20%; the particles see the whole circle. As
+  // the paper averages the 5 frames of a window, we average 5 views of the same curtain turned by
+  // 72 deg about the axis (the particle analysis is invariant under that turn).
+  std::vector<cv::Mat> frames_in_window;
+  for (int view = 0; view < 5; ++view) {
+    const double a = view * 2.0 * kPi / 5.0;
+    std::vector<Vec3> turned(pts.size());
+    for (std::size_t i = 0; i < pts.size(); ++i)
+      turned[i] = Vec3(pts[i][0] * std::cos(a) - pts[i][1] * std::sin(a),
+                       pts[i][0] * std::sin(a) + pts[i][1] * std::cos(a), pts[i][2]);
+    const OpticalDepth od = splat_optical_depth(turned, radii, scene.render);
+    EXPECT_EQ(od.lost_area_px, 0.0);
+    EXPECT_NEAR(cv::sum(od.tau)[0] / od.total_area_px, 1.0, 1e-9);
+    EXPECT_NEAR(od.total_area_px, count * kPi * kGrainMm * kGrainMm,
+                1e-6 * od.total_area_px);
+    frames_in_window.push_back(
+        quantise_frame(brightness_from_tau(od.tau, scene.render), scene.render, view));
+  }
 
   Shot shot;
   shot.name = "synthetic_particles";
-  shot.interval_ms = 10.0;
+  shot.interval_ms = 2.0;
   shot.first_ms = 40.0;
   shot.crater_diameter_mm = 155.0;
   shot.camera = scene.render.camera;
   shot.lines = {line.spec};
-  shot.analysis.start_ms = 35.0;
+  shot.analysis.start_ms = 39.0;
   shot.analysis.window_ms = 10.0;
   shot.analysis.psf_sigma_px = 0.5;  // the footprint floor: these grains are sub-pixel
-  MemoryFrames frames(std::vector<cv::Mat>{frame});
+  MemoryFrames frames(std::move(frames_in_window));
   const AnalysisResult res = analyse_shot(shot, frames);
   ASSERT_EQ(res.lines.size(), 1u);
   ASSERT_EQ(res.lines[0].windows.size(), 1u);
@@ -271,7 +284,10 @@ TEST(ParticleRender, RenderedCurtainGivesTheParticleThetaC) {
               win.theta_err_rad.value_or(0.0), *win.radius_mm, *win.r_mm, geometric,
               *win.theta_rad / *particles.theta_rad,
               *win.theta_rad / geometric / *particles.theta_rad);
-  EXPECT_NEAR(*win.theta_rad / *particles.theta_rad, 1.0, 0.15);
+  // Like for like: the image's angular width lambda / R = theta r / R against the particles'.
+  // Measured (seed 11): image / particles 0.82, times r/R 0.91, within the fit's 11% error.
+  EXPECT_NEAR(*win.theta_rad / geometric / *particles.theta_rad, 1.0, 0.15);
+  EXPECT_NEAR(geometric, (kRimMm + 51.5) / std::hypot(kRimMm + 51.5, 51.5), 0.02);
   EXPECT_NEAR(*win.radius_mm, kRimMm + 51.5, 3.0);  // the silhouette finds the shell
 }
 
@@ -332,4 +348,45 @@ TEST(ParticleRender, RealLiggghtsDumpRendersWithCurtainWhereExpected) {
   ASSERT_EQ(truth["times"].size(), 2u);
   EXPECT_EQ(truth["times"][1]["t_ms"].get<double>(), 40.0);
   fs::remove_all(dir);
+}
+
+TEST(ParticleRender, BadScenesNameTheFileAndKey) {
+  const fs::path scene = "scenes/particles/bad.toml";
+  auto message = [&](const std::string& text) -> std::string {
+    try {
+      parse_particle_scene(text, scene);
+    } catch (const InputError& e) {
+      return e.what();
+    }
+    return "";
+  };
+  const std::string ok_head = "[particles]\nsources = [\"a.gz\"]\n";
+  EXPECT_NE(message("name = \"x\"\n").find("[particles]: missing"), std::string::npos);
+  EXPECT_NE(message("[particles]\ndt_s = 1e-5\n").find("needs sources or glob"), std::string::npos);
+  EXPECT_NE(message(ok_head + "dt_s = -1\n[camera]\nimpact_px = [1, 2]\n").find("dt_s"),
+            std::string::npos);
+  EXPECT_NE(message(ok_head).find("[camera] impact_px: missing"), std::string::npos);
+  EXPECT_NE(message(ok_head + "[camera]\nimpact_px = [1, 2]\n[image]\nbits = 12\n").find("bits"),
+            std::string::npos);
+  EXPECT_NE(message(ok_head + "[camera]\nimpact_px = [1, 2]\n[line]\nfraction = 1.5\n")
+                .find("[line] fraction"),
+            std::string::npos);
+  EXPECT_NE(message("[particles]\nglob = \"nothing_*.gz\"\n").find("glob"), std::string::npos);
+  EXPECT_NE(message("[particles\n").find("bad.toml:1"), std::string::npos);
+  const ParticleScene s = parse_particle_scene(ok_head + "[camera]\nimpact_px = [1, 2]\n", scene);
+  EXPECT_EQ(s.name, "bad");
+  EXPECT_EQ(s.sources.front(), fs::path("scenes/particles/a.gz"));
+  // A snapshot without time and no dt_s: refused before anything is written.
+  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_render_bad";
+  fs::remove_all(dir);
+  const fs::path dump = fs::temp_directory_path() / "ejecta_particle_render_bad.txt";
+  std::ofstream(dump) << "ITEM: TIMESTEP\n5\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS ff ff ff\n"
+                         "-0.1 0.1\n-0.1 0.1\n0 0.2\nITEM: ATOMS id type x y z vx vy vz radius\n"
+                         "1 1 0 0 0.05 0 0 0 0.001\n";
+  ParticleScene t = s;
+  t.sources = {dump};
+  t.analysis.bed_height_mm = 50.0;
+  EXPECT_THROW(render_particle_shot(t, dir), InputError);
+  EXPECT_FALSE(fs::exists(dir));
+  fs::remove(dump);
 }
