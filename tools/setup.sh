@@ -12,7 +12,9 @@ EJECTA_PACKAGES=(
 
 ejecta_install_missing() {
   local missing=()
-  for p in "${EJECTA_PACKAGES[@]}" "$@"; do
+  local wanted=("$@")
+  ((${#wanted[@]})) || wanted=("${EJECTA_PACKAGES[@]}")
+  for p in "${wanted[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
   ((${#missing[@]})) || return 0
@@ -22,6 +24,11 @@ ejecta_install_missing() {
   export DEBIAN_FRONTEND=noninteractive
   $sudo apt-get update -qq >/dev/null
   $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+}
+
+# Optional packages: installed when possible, their tests skipped when not (e.g. the browser test).
+ejecta_install_optional() {
+  ejecta_install_missing "$@" 2>/dev/null || echo "optional packages unavailable ($*): their tests are skipped" >&2
 }
 
 ejecta_build() {
