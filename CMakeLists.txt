@@ -62,6 +62,8 @@ if(EJECTA_BUILD_TESTS)
     add_executable(${name} ${src})
     target_link_libraries(${name} PRIVATE ejecta GTest::gtest GTest::gtest_main)
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+    # GCC 12's -Wrestrict misfires on std::string operator+ inlined at -O2 (GCC bug 105329).
+    target_compile_options(${name} PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
     target_compile_definitions(${name} PRIVATE
       EJECTA_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
       EJECTA_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"

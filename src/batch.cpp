@@ -175,9 +175,8 @@ const char* status_name(BatchShot::Status s) {
 // no earlier run's numbers are mistaken for this run's. inputs.json first: the "complete" mark.
 void remove_shot_results(const fs::path& dir) {
   std::error_code ec;
-  for (const char* name : {"inputs.json", "results.json", "results.csv", "diagnostics.json"}) {
-    fs::remove(dir / name, ec);
-  }
+  fs::remove(dir / "inputs.json", ec);
+  remove_results(dir);
   fs::remove(dir, ec);  // only when empty (fs::remove does not remove a non-empty folder)
 }
 

@@ -865,6 +865,11 @@ void write_file_atomic(const fs::path& path, const std::string& content) {
   if (ec) throw failure("rename", ec.value());
 }
 
+void remove_results(const fs::path& dir) {
+  std::error_code ec;
+  for (const char* name : {"results.json", "results.csv", "diagnostics.json"}) fs::remove(dir / name, ec);
+}
+
 void write_results(const AnalysisResult& result, const Shot& shot, const fs::path& dir) {
   std::error_code ec;
   fs::create_directories(dir, ec);

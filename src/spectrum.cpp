@@ -19,19 +19,20 @@ std::mutex& planner_mutex() {
   return m;
 }
 
-// Plans live for the whole process: a handful of sizes is typical.
+// Plans live for the whole process (a handful of sizes is typical): the cache is never destroyed,
+// so no thread can meet a destroyed plan during exit, and the plans stay reachable to the end.
 fftw_plan plan_for_size(int n) {
-  static std::map<int, fftw_plan> plans;
+  static auto* plans = new std::map<int, fftw_plan>;
   std::lock_guard<std::mutex> lock(planner_mutex());
-  auto it = plans.find(n);
-  if (it != plans.end()) return it->second;
+  auto it = plans->find(n);
+  if (it != plans->end()) return it->second;
   double* in = fftw_alloc_real(n);
   fftw_complex* out = fftw_alloc_complex(n / 2 + 1);
   fftw_plan plan = fftw_plan_dft_r2c_1d(n, in, out, FFTW_ESTIMATE);
   fftw_free(in);
   fftw_free(out);
   if (!plan) throw std::runtime_error("FFTW could not plan a transform of size " + std::to_string(n));
-  plans.emplace(n, plan);
+  plans->emplace(n, plan);
   return plan;
 }
 

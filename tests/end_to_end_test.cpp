@@ -101,7 +101,9 @@ TEST(EndToEnd, ArcCorrectionMattersOnAWideLine) {
               << without.table();
     for (const ValidationRow& row : without.rows) {
       // Either a wrong theta or a window the analysis could not use: never a right answer.
-      if (row.deviation) EXPECT_GT(std::abs(*row.deviation), 0.05) << "seed " << seed;
+      if (row.deviation) {
+        EXPECT_GT(std::abs(*row.deviation), 0.05) << "seed " << seed;
+      }
     }
     EXPECT_GT(without.ok_windows, 0);
   }

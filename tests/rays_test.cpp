@@ -375,7 +375,9 @@ TEST(RaysReal, ShippedSitesGiveFiniteResultsAndAStatusPerRing) {
       }
       EXPECT_GT(ok, 0) << name << " " << c.crater.name << ": no ring fitted";
       EXPECT_TRUE(statuses.count(c.azimuthal.status));
-      if (c.azimuthal.theta_rad) EXPECT_TRUE(std::isfinite(*c.azimuthal.theta_rad));
+      if (c.azimuthal.theta_rad) {
+        EXPECT_TRUE(std::isfinite(*c.azimuthal.theta_rad));
+      }
       std::printf("[ %s %s ] 2-D theta_c = %s (%s)\n", name, c.crater.name.c_str(),
                   c.azimuthal.theta_rad ? std::to_string(*c.azimuthal.theta_rad).c_str() : "null",
                   c.azimuthal.status.c_str());

@@ -191,7 +191,9 @@ TEST(Report, SyntheticShotWithDiagnostics) {
     for (const json& w : line["windows"]) {
       ++windows;
       const std::string cell = format_cell(w["theta_rad"], 4);
-      if (cell != "—") EXPECT_NE(html.find(cell + " ± "), std::string::npos) << cell;
+      if (cell != "—") {
+        EXPECT_NE(html.find(cell + " ± "), std::string::npos) << cell;
+      }
       EXPECT_NE(html.find("<td>" + format_cell(w["t_ms"], 1) + "</td>"), std::string::npos);
     }
   }

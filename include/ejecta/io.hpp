@@ -42,6 +42,10 @@ std::string results_table(const AnalysisResult& result);
 void write_results(const AnalysisResult& result, const Shot& shot,
                    const std::filesystem::path& dir);
 
+// Removes what write_results puts in DIR (results.json first, then results.csv, diagnostics.json),
+// so a failed run leaves no earlier run's numbers to be mistaken for its own. Errors are ignored.
+void remove_results(const std::filesystem::path& dir);
+
 // Writes `content` to `path` through a temporary file and a rename.
 void write_file_atomic(const std::filesystem::path& path, const std::string& content);
 

@@ -32,20 +32,13 @@ struct Opts {
 };
 
 // The files write_results makes; removed when a run fails so none of them is mistaken for its.
-void remove_results(const fs::path& dir) {
-  std::error_code ec;
-  for (const char* name : {"results.json", "results.csv", "diagnostics.json"}) {
-    fs::remove(dir / name, ec);
-  }
-}
-
 int run_analyse(const Opts& opts) {
   std::vector<std::string> warnings;
   ejecta::Shot shot;
   try {
     shot = ejecta::load_shot(opts.shot, &warnings);
   } catch (...) {
-    if (!opts.out.empty()) remove_results(opts.out);
+    if (!opts.out.empty()) ejecta::remove_results(opts.out);
     throw;
   }
   if (!opts.quiet) {
@@ -70,7 +63,7 @@ int run_analyse(const Opts& opts) {
     if (bar) bar->finish();
   } catch (...) {
     // CONTRACT.md: no results.json at all when the run failed, not even an earlier run's.
-    remove_results(dir);
+    ejecta::remove_results(dir);
     throw;
   }
 
@@ -80,7 +73,7 @@ int run_analyse(const Opts& opts) {
     ejecta::write_results(result, shot, dir);
   } catch (...) {
     if (existed) {
-      remove_results(dir);
+      ejecta::remove_results(dir);
     } else {
       fs::remove_all(dir, ec);  // a folder this run created holds only this run's files
     }
