@@ -694,3 +694,18 @@ TEST(WriteResults, CreatesFolderWithJsonAndCsv) {
   EXPECT_EQ(std::string(std::istreambuf_iterator<char>(kept), {}), "keep");
   fs::remove_all(dir.parent_path().parent_path());
 }
+
+// Found by fuzz/run.sh shot: toml++ 3.3.0 asserts in parse_key() on "[=" when built without
+// NDEBUG; the shipped (Release) build must refuse it as a syntax error on one line.
+TEST(ParseShot, FuzzFoundTableHeaderWithEqualsIsASyntaxError) {
+  const std::string text = "[=frames]\nsource = \"rames]\nsource f\"\n";
+  try {
+    ejecta::parse_shot(text, "/fuzz/shot.toml");
+    FAIL() << "expected InputError";
+  } catch (const ejecta::InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("/fuzz/shot.toml:1:"), std::string::npos) << what;
+    EXPECT_NE(what.find("syntax error"), std::string::npos) << what;
+    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+  }
+}
