@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "ejecta/analysis.hpp"
+#include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/memory_frames.hpp"
 #include "ejecta/render.hpp"
@@ -46,8 +47,10 @@ Variant render_variant(const RenderScene& scene) {
   return v;
 }
 
+// Per window: status and theta / truth - 1. In the "exact" pattern mode every frame's truth is the
+// scene's theta_c (render.hpp), so windows of any length compare with it directly.
 struct Measured {
-  ValidationReport report;
+  std::vector<std::pair<std::string, std::optional<double>>> windows;
   double time_ms = 0.0;
 };
 
@@ -62,7 +65,11 @@ Measured measure(const Variant& v, const Shot& shot, int repeats) {
     times.push_back(now_ms() - t0);
   }
   m.time_ms = median(times);
-  m.report = compare_with_truth(result, v.truth, v.scene.tolerance);
+  const double truth = v.scene.pattern.theta_c_rad;
+  for (const auto& line : result.lines)
+    for (const auto& w : line.windows)
+      m.windows.emplace_back(w.status, w.theta_rad && truth > 0 ? std::optional<double>(*w.theta_rad / truth - 1.0)
+                                                                  : std::nullopt);
   return m;
 }
 
@@ -72,13 +79,13 @@ TradeoffRow row_from(const std::string& group, const std::string& setting, bool 
   row.setting = setting;
   row.is_default = is_default;
   row.time_ms = m.time_ms;
-  row.windows = static_cast<int>(m.report.rows.size());
+  row.windows = static_cast<int>(m.windows.size());
   double sum = 0.0, worst = 0.0;
-  for (const auto& r : m.report.rows) {
-    if (r.status != "ok" || !r.deviation) continue;
+  for (const auto& [status, deviation] : m.windows) {
+    if (status != "ok" || !deviation) continue;
     ++row.ok_windows;
-    sum += std::abs(*r.deviation);
-    worst = std::max(worst, std::abs(*r.deviation));
+    sum += std::abs(*deviation);
+    worst = std::max(worst, std::abs(*deviation));
   }
   if (row.ok_windows > 0) {
     row.mean_abs_error = sum / row.ok_windows;
@@ -137,6 +144,9 @@ TradeoffReport measure_tradeoffs(const TradeoffOptions& options, const std::func
   if (options.quick) base.frame_count = std::min(base.frame_count, 10);
   RenderScene noisy = options.noisy_scene.empty() ? base : load_render_scene(options.noisy_scene);
   if (options.quick) noisy.frame_count = std::min(noisy.frame_count, 10);
+  for (const RenderScene* s : {&base, &noisy})
+    if (s->pattern.mode != PatternMode::Exact)
+      throw InputError(s->scene_path.string() + ": [pattern] mode: tradeoffs needs \"exact\" (its truth holds for any window)");
 
   const std::vector<Interpolation> interps =
       options.quick ? std::vector<Interpolation>{Interpolation::Linear, Interpolation::Cubic}
