@@ -42,6 +42,7 @@ std::string one_line(std::string text) {
 
 toml::table parse_toml(const std::string& text, const std::string& origin) {
   try {
+    check_toml_text(text, origin);
     return toml::parse(text, origin);
   } catch (const toml::parse_error& e) {
     const auto& begin = e.source().begin;
@@ -201,6 +202,7 @@ Planned plan_shot(const BatchEntry& entry) {
         merge_toml(p.config_text, entry.overrides, origin, entry.origin + " override");
     if (!entry.overrides.empty()) {
       // The name as the overrides leave it, for the failure record if parse_shot throws.
+      check_toml_text(merged, origin);
       toml::table root = toml::parse(merged, origin);
       if (auto n = root["name"].value<std::string>()) p.name = *n;
     }

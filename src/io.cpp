@@ -328,6 +328,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
   const std::string origin = origin_path.string();
   toml::table root;
   try {
+    check_toml_text(toml_text, origin);
     root = toml::parse(toml_text, origin);
   } catch (const toml::parse_error& e) {
     const auto& begin = e.source().begin;
@@ -602,6 +603,65 @@ Shot load_shot(const fs::path& shot_toml, std::vector<std::string>* warnings) {
 
 // -----------------------------------------------------------------------------------------------
 // Results
+
+void check_toml_text(std::string_view text, const std::string& origin) {
+  enum class In { Code, Comment, Basic, Literal, MultiBasic, MultiLiteral };
+  In in = In::Code;
+  int line = 1, col = 0;
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    const char c = text[i];
+    ++col;
+    if (c == '\n') {
+      ++line;
+      col = 0;
+      if (in == In::Comment || in == In::Basic || in == In::Literal) in = In::Code;
+      continue;
+    }
+    const auto starts = [&](std::string_view what) { return text.substr(i, what.size()) == what; };
+    switch (in) {
+      case In::Code:
+        if (static_cast<unsigned char>(c) >= 0x80)
+          throw InputError(origin + ":" + std::to_string(line) + ":" + std::to_string(col) +
+                           ": TOML syntax error: non-ASCII character outside a string or comment");
+        if (c == '#') {
+          in = In::Comment;
+        } else if (starts("\"\"\"")) {
+          in = In::MultiBasic;
+          i += 2;
+        } else if (starts("'''")) {
+          in = In::MultiLiteral;
+          i += 2;
+        } else if (c == '"') {
+          in = In::Basic;
+        } else if (c == '\'') {
+          in = In::Literal;
+        }
+        break;
+      case In::Basic:
+      case In::MultiBasic:
+        if (c == '\\') {
+          ++i;  // an escape: the next character belongs to the string
+        } else if (in == In::Basic && c == '"') {
+          in = In::Code;
+        } else if (in == In::MultiBasic && starts("\"\"\"")) {
+          in = In::Code;
+          i += 2;
+        }
+        break;
+      case In::Literal:
+        if (c == '\'') in = In::Code;
+        break;
+      case In::MultiLiteral:
+        if (starts("'''")) {
+          in = In::Code;
+          i += 2;
+        }
+        break;
+      case In::Comment:
+        break;
+    }
+  }
+}
 
 std::string format_number(double v) {
   char buffer[64];

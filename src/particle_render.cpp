@@ -309,6 +309,7 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
   const std::string file = origin.string();
   toml::table root;
   try {
+    check_toml_text(toml_text, file);
     root = toml::parse(toml_text, file);
   } catch (const toml::parse_error& e) {
     throw InputError(file + ":" + std::to_string(e.source().begin.line) + ": " +

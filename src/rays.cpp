@@ -266,6 +266,7 @@ Site parse_site(const std::string& toml_text, const std::filesystem::path& origi
   const std::string origin = origin_path.string();
   toml::table root;
   try {
+    check_toml_text(toml_text, origin);
     root = toml::parse(toml_text, origin);
   } catch (const toml::parse_error& e) {
     const auto& begin = e.source().begin;

@@ -231,6 +231,7 @@ RenderScene load_render_scene(const fs::path& scene_toml) {
 RenderScene parse_render_scene(const std::string& toml_text, const fs::path& origin) {
   toml::table root;
   try {
+    check_toml_text(toml_text, origin.string());
     root = toml::parse(toml_text, origin.string());
   } catch (const toml::parse_error& e) {
     std::string what(e.description());

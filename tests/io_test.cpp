@@ -709,3 +709,20 @@ TEST(ParseShot, FuzzFoundTableHeaderWithEqualsIsASyntaxError) {
     EXPECT_EQ(what.find('\n'), std::string::npos) << what;
   }
 }
+
+// Found by fuzz/run.sh shot: a combining mark (U+031A) after a number made toml++ 3.3.0 reach
+// TOML_UNREACHABLE (undefined behaviour). check_toml_text refuses non-ASCII outside strings and
+// comments before toml++ sees the text; inside them it stays allowed.
+TEST(ParseShot, FuzzFoundNonAsciiOutsideStringsIsRefusedFirst) {
+  const std::string bad = "[frames]\nsource = \"frames\"\ninterval_ms = 2.0\nfirst_ms = 3\xcc\x9a\n";
+  try {
+    ejecta::parse_shot(bad, "/fuzz/shot.toml");
+    FAIL() << "expected InputError";
+  } catch (const ejecta::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("/fuzz/shot.toml:4:13: TOML syntax error: non-ASCII"),
+              std::string::npos) << e.what();
+  }
+  EXPECT_NO_THROW(ejecta::check_toml_text("# Kadono et al., \xc3\xa9t\xc3\xa9\nname = \"GB\xc2\xb5\"\n"
+                                          "s = '''\xe2\x80\x94\n'''\nt = \"\"\"a\\\"\xc3\xa9\"\"\"\n", "x"));
+  EXPECT_THROW(ejecta::check_toml_text("a = 1 \xc2\xa0\n", "x"), ejecta::InputError);
+}

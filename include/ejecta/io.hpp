@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -48,6 +49,12 @@ void remove_results(const std::filesystem::path& dir);
 
 // Writes `content` to `path` through a temporary file and a rename.
 void write_file_atomic(const std::filesystem::path& path, const std::string& content);
+
+// TOML allows non-ASCII characters only inside strings and comments. toml++ 3.3.0 reaches
+// undefined behaviour (TOML_UNREACHABLE in is_non_ascii_horizontal_whitespace) on some of them
+// elsewhere (found by fuzz/run.sh shot), so every TOML text is checked with this first.
+// Throws InputError "<origin>:LINE:COL: TOML syntax error: non-ASCII character outside ...".
+void check_toml_text(std::string_view text, const std::string& origin);
 
 // Shortest text that reads back as the same double ("0.1", "1e-300"): messages, CSV, tables.
 std::string format_number(double value);

@@ -17,6 +17,7 @@
 #include <toml++/toml.h>
 
 #include "ejecta/error.hpp"
+#include "ejecta/io.hpp"
 
 namespace ejecta::dem {
 
@@ -87,6 +88,7 @@ void positive(double v, const std::string& key, const std::filesystem::path& fil
 Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
   toml::table root;
   try {
+    ejecta::check_toml_text(src, file.string());
     root = toml::parse(src, file.string());
   } catch (const toml::parse_error& e) {
     std::ostringstream os;
