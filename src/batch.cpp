@@ -33,13 +33,6 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
-std::string one_line(std::string text) {
-  for (char& c : text) {
-    if (c == '\n' || c == '\r') c = ' ';
-  }
-  return text;
-}
-
 toml::table parse_toml(const std::string& text, const std::string& origin) {
   try {
     check_toml_text(text, origin);

@@ -11,6 +11,7 @@
 //              arc_correction, fit
 //   [metadata] free keys (strings, numbers, booleans) kept as strings in Shot::metadata
 #include "ejecta/io.hpp"
+#include "toml_support.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -40,47 +41,12 @@ namespace fs = std::filesystem;
 // ---------------------------------------------------------------------------------------------
 // Small helpers
 
-// Shortest text that reads back as the same double ("0.1", not "0.10000000000000001").
-std::string one_line(std::string text) {
-  for (char& c : text) {
-    if (c == '\n' || c == '\r' || c == '\t') c = ' ';
-  }
-  while (!text.empty() && text.back() == ' ') text.pop_back();
-  return text;
-}
-
-// "a string", "an integer", ... as the user wrote it in TOML.
-std::string type_phrase(const toml::node& node) {
-  switch (node.type()) {
-    case toml::node_type::string:
-      return "a string";
-    case toml::node_type::integer:
-      return "an integer";
-    case toml::node_type::floating_point:
-      return "a float";
-    case toml::node_type::boolean:
-      return "a boolean";
-    case toml::node_type::array:
-      return "an array";
-    case toml::node_type::table:
-      return "a table";
-    case toml::node_type::date:
-      return "a date";
-    case toml::node_type::time:
-      return "a time";
-    case toml::node_type::date_time:
-      return "a date-time";
-    default:
-      return "nothing";
-  }
-}
-
 std::string value_phrase(const toml::node& node) {
   if (auto s = node.value_exact<std::string>()) return "\"" + *s + "\"";
   if (auto i = node.value_exact<std::int64_t>()) return std::to_string(*i);
   if (auto d = node.value_exact<double>()) return format_number(*d);
   if (auto b = node.value_exact<bool>()) return *b ? "true" : "false";
-  return type_phrase(node);
+  return toml_type_phrase(node);
 }
 
 // Levenshtein distance, for "did you mean" on unknown keys.
@@ -143,7 +109,7 @@ class Section {
   std::optional<double> number(std::string_view key) const {
     const toml::node* n = node(key);
     if (!n) return std::nullopt;
-    if (!n->is_number()) fail(key, "expected a number, got " + type_phrase(*n));
+    if (!n->is_number()) fail(key, "expected a number, got " + toml_type_phrase(*n));
     const double v = *n->value<double>();  // integers are accepted where numbers are expected
     if (!std::isfinite(v)) fail(key, "must be finite, got " + value_phrase(*n));
     return v;
@@ -163,21 +129,21 @@ class Section {
   std::optional<std::int64_t> integer(std::string_view key) const {
     const toml::node* n = node(key);
     if (!n) return std::nullopt;
-    if (!n->is_integer()) fail(key, "expected an integer, got " + type_phrase(*n));
+    if (!n->is_integer()) fail(key, "expected an integer, got " + toml_type_phrase(*n));
     return *n->value_exact<std::int64_t>();
   }
 
   std::optional<std::string> string(std::string_view key) const {
     const toml::node* n = node(key);
     if (!n) return std::nullopt;
-    if (!n->is_string()) fail(key, "expected a string, got " + type_phrase(*n));
+    if (!n->is_string()) fail(key, "expected a string, got " + toml_type_phrase(*n));
     return *n->value_exact<std::string>();
   }
 
   std::optional<bool> boolean(std::string_view key) const {
     const toml::node* n = node(key);
     if (!n) return std::nullopt;
-    if (!n->is_boolean()) fail(key, "expected a boolean (true or false), got " + type_phrase(*n));
+    if (!n->is_boolean()) fail(key, "expected a boolean (true or false), got " + toml_type_phrase(*n));
     return *n->value_exact<bool>();
   }
 
@@ -187,11 +153,11 @@ class Section {
     if (!n) return std::nullopt;
     const std::string expected = "expected an array of " + std::to_string(size) + " numbers, got ";
     const toml::array* array = n->as_array();
-    if (!array) fail(key, expected + type_phrase(*n));
+    if (!array) fail(key, expected + toml_type_phrase(*n));
     if (array->size() != size) fail(key, expected + "an array of " + std::to_string(array->size()));
     std::vector<double> out;
     for (const toml::node& item : *array) {
-      if (!item.is_number()) fail(key, expected + "an array holding " + type_phrase(item));
+      if (!item.is_number()) fail(key, expected + "an array holding " + toml_type_phrase(item));
       const double v = *item.value<double>();
       if (!std::isfinite(v)) fail(key, "must be finite, got " + value_phrase(item));
       out.push_back(v);
@@ -211,10 +177,10 @@ class Section {
     if (!n) return std::nullopt;
     const std::string expected = "expected an array of 2 integers [lo, hi], got ";
     const toml::array* array = n->as_array();
-    if (!array) fail(key, expected + type_phrase(*n));
+    if (!array) fail(key, expected + toml_type_phrase(*n));
     if (array->size() != 2) fail(key, expected + "an array of " + std::to_string(array->size()));
     for (const toml::node& item : *array) {
-      if (!item.is_integer()) fail(key, expected + "an array holding " + type_phrase(item));
+      if (!item.is_integer()) fail(key, expected + "an array holding " + toml_type_phrase(item));
     }
     const std::int64_t lo = *array->get(0)->value_exact<std::int64_t>();
     const std::int64_t hi = *array->get(1)->value_exact<std::int64_t>();
@@ -271,7 +237,7 @@ const toml::table* sub_table(const std::string& origin, const toml::table& root,
   if (!n) return nullptr;
   if (!n->is_table()) {
     throw InputError(origin + ": " + std::string(key) + ": expected a table ([" + std::string(key) +
-                     "]), got " + type_phrase(*n));
+                     "]), got " + toml_type_phrase(*n));
   }
   return n->as_table();
 }
@@ -449,7 +415,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
       } else if (n->is_number()) {
         shot.radius_mm = s.positive("radius", *s.number("radius"));
       } else {
-        s.fail("radius", "expected \"auto\" or a number (mm), got " + type_phrase(*n));
+        s.fail("radius", "expected \"auto\" or a number (mm), got " + toml_type_phrase(*n));
       }
     }
     // Ours: the cone's opening half-angle from vertical (METHOD.md 1: about 45 deg).
@@ -475,7 +441,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     const toml::array* array = n->as_array();
     if (!array || !array->is_array_of_tables()) {
       throw InputError(origin + ": lines: expected an array of tables ([[lines]]), got " +
-                       (array ? std::string("an array of values") : type_phrase(*n)));
+                       (array ? std::string("an array of values") : toml_type_phrase(*n)));
     }
     if (array->empty()) throw InputError(origin + ": [[lines]]: at least one line is required");
     for (std::size_t i = 0; i < array->size(); ++i) {
@@ -577,7 +543,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
       } else if (node.is_number() || node.is_boolean()) {
         shot.metadata[name] = value_phrase(node);
       } else if (warnings) {
-        warnings->push_back(origin + ": [metadata] " + name + ": " + type_phrase(node) +
+        warnings->push_back(origin + ": [metadata] " + name + ": " + toml_type_phrase(node) +
                             " is not kept (only strings, numbers and booleans)");
       }
     }
@@ -603,6 +569,14 @@ Shot load_shot(const fs::path& shot_toml, std::vector<std::string>* warnings) {
 
 // -----------------------------------------------------------------------------------------------
 // Results
+
+std::string one_line(std::string text) {
+  for (char& c : text) {
+    if (c == '\n' || c == '\r' || c == '\t') c = ' ';
+  }
+  while (!text.empty() && text.back() == ' ') text.pop_back();
+  return text;
+}
 
 void check_toml_text(std::string_view text, const std::string& origin) {
   enum class In { Code, Comment, Basic, Literal, MultiBasic, MultiLiteral };

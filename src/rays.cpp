@@ -15,6 +15,7 @@
 
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
+#include "toml_support.hpp"
 
 namespace ejecta {
 namespace {
@@ -24,33 +25,8 @@ constexpr double kDeg = kPi / 180.0;
 constexpr int kPad = 4;  // padding for the cubic / Lanczos kernels (3 taps each side at most)
 constexpr double kMaxLambdaKLo = 2.0;  // fit_spectrum: B k_lo^2 <= 4
 
-std::string one_line(std::string s) {
-  for (char& c : s)
-    if (c == '\n' || c == '\r') c = ' ';
-  return s;
-}
-
 // ---------------------------------------------------------------------------------------------
 // SITE.toml: typed accessors that name the file and the key in every message.
-
-std::string type_name(const toml::node& n) {
-  switch (n.type()) {
-    case toml::node_type::string:
-      return "a string";
-    case toml::node_type::integer:
-      return "an integer";
-    case toml::node_type::floating_point:
-      return "a float";
-    case toml::node_type::boolean:
-      return "a boolean";
-    case toml::node_type::array:
-      return "an array";
-    case toml::node_type::table:
-      return "a table";
-    default:
-      return "a date or time";
-  }
-}
 
 class Section {
  public:
@@ -76,7 +52,7 @@ class Section {
     } else if (auto f = n->value_exact<double>()) {
       v = *f;
     } else {
-      fail(key, "expected a number, got " + type_name(*n));
+      fail(key, "expected a number, got " + toml_type_phrase(*n));
     }
     if (!std::isfinite(v)) fail(key, "expected a finite number, got " + format_number(v));
     return v;
@@ -94,21 +70,21 @@ class Section {
     const toml::node* n = node(key);
     if (!n) return std::nullopt;
     auto i = n->value_exact<int64_t>();
-    if (!i) fail(key, "expected an integer, got " + type_name(*n));
+    if (!i) fail(key, "expected an integer, got " + toml_type_phrase(*n));
     return *i;
   }
   std::optional<std::string> string(std::string_view key) {
     const toml::node* n = node(key);
     if (!n) return std::nullopt;
     auto s = n->value_exact<std::string>();
-    if (!s) fail(key, "expected a string, got " + type_name(*n));
+    if (!s) fail(key, "expected a string, got " + toml_type_phrase(*n));
     return *s;
   }
   std::optional<std::vector<double>> numbers(std::string_view key) {
     const toml::node* n = node(key);
     if (!n) return std::nullopt;
     const toml::array* a = n->as_array();
-    if (!a) fail(key, "expected an array of numbers, got " + type_name(*n));
+    if (!a) fail(key, "expected an array of numbers, got " + toml_type_phrase(*n));
     std::vector<double> out;
     for (const toml::node& item : *a) {
       if (auto i = item.value_exact<int64_t>()) {
@@ -117,7 +93,7 @@ class Section {
         if (!std::isfinite(*f)) fail(key, "expected finite numbers");
         out.push_back(*f);
       } else {
-        fail(key, "expected an array of numbers, found " + type_name(item) + " in it");
+        fail(key, "expected an array of numbers, found " + toml_type_phrase(item) + " in it");
       }
     }
     return out;
@@ -165,7 +141,7 @@ const toml::table* sub_table(const std::string& origin, const toml::table& root,
   if (!n) return nullptr;
   if (!n->as_table())
     throw InputError(origin + ": " + std::string(key) + ": expected a table ([" + std::string(key) +
-                     "]), got " + type_name(*n));
+                     "]), got " + toml_type_phrase(*n));
   return n->as_table();
 }
 
@@ -391,7 +367,7 @@ Site parse_site(const std::string& toml_text, const std::filesystem::path& origi
   const toml::array* craters = cn->as_array();
   if (!craters || !craters->is_array_of_tables())
     throw InputError(origin + ": craters: expected an array of tables ([[craters]]), got " +
-                     type_name(*cn));
+                     toml_type_phrase(*cn));
   if (craters->empty()) throw InputError(origin + ": [[craters]]: at least one crater is required");
   std::set<std::string> names, stems;
   for (std::size_t i = 0; i < craters->size(); ++i) {

@@ -56,6 +56,10 @@ void write_file_atomic(const std::filesystem::path& path, const std::string& con
 // Throws InputError "<origin>:LINE:COL: TOML syntax error: non-ASCII character outside ...".
 void check_toml_text(std::string_view text, const std::string& origin);
 
+// `text` on one line: line breaks and tabs become spaces, trailing spaces go (for messages and
+// CSV cells, which must never span lines).
+std::string one_line(std::string text);
+
 // Shortest text that reads back as the same double ("0.1", "1e-300"): messages, CSV, tables.
 std::string format_number(double value);
 
