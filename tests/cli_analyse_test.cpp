@@ -23,10 +23,15 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include "cli_support.hpp"
 
 namespace fs = std::filesystem;
 
 namespace {
+
+using ejecta::test::CliRun;
+using ejecta::test::shell_quote;
+using ejecta::test::slurp;
 
 const char* kShot = R"(name = "cli_shot"
 
@@ -64,22 +69,6 @@ cv::Mat texture(int width, int height, unsigned seed) {
   return out;
 }
 
-std::string read_text(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
-std::string shell_quote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
-
-struct CliRun {
-  int status = -1;
-  std::string out, err;
-};
-
 class CliAnalyse : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -109,17 +98,8 @@ class CliAnalyse : public ::testing::Test {
 
   // Runs `ejecta analyse shot.toml ARGS` in `cwd` (default: the test's root folder).
   CliRun analyse(const std::string& args, const fs::path& cwd = {}) const {
-    const fs::path out = root_ / "stdout.txt", err = root_ / "stderr.txt";
-    const std::string command =
-        "cd " + shell_quote((cwd.empty() ? root_ : cwd).string()) + " && " +
-        shell_quote(EJECTA_CLI) + " analyse " + shell_quote((shot_dir_ / "shot.toml").string()) +
-        " " + args + " >" + shell_quote(out.string()) + " 2>" + shell_quote(err.string());
-    const int raw = std::system(command.c_str());
-    CliRun run;
-    run.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
-    run.out = read_text(out);
-    run.err = read_text(err);
-    return run;
+    return ejecta::test::run_cli("analyse " + shell_quote((shot_dir_ / "shot.toml").string()) + " " + args,
+                                 root_, cwd.empty() ? root_ : cwd);
   }
 
   // The bad-input promise: exit 2, one line on stderr holding every `expected` piece, nothing in
@@ -154,7 +134,7 @@ TEST_F(CliAnalyse, GoodShotWritesResultsAndTable) {
   EXPECT_NE(run.out.find("theta_rad"), std::string::npos) << run.out;  // the table's header
   ASSERT_TRUE(fs::exists(out_dir() / "results.json"));
   ASSERT_TRUE(fs::exists(out_dir() / "results.csv"));
-  const std::string text = read_text(out_dir() / "results.json");
+  const std::string text = slurp(out_dir() / "results.json");
   EXPECT_EQ(text.find("NaN"), std::string::npos);
   EXPECT_EQ(text.find("nan"), std::string::npos);
   EXPECT_EQ(text.find("Infinity"), std::string::npos);

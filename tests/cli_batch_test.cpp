@@ -32,29 +32,18 @@
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include "cli_support.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 namespace {
 
+using ejecta::test::CliRun;
+using ejecta::test::shell_quote;
+using ejecta::test::slurp;
+
 constexpr double kPi = 3.14159265358979323846;
-
-std::string read_text(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
-std::string shell_quote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
-
-struct CliRun {
-  int status = -1;
-  std::string out, err;
-};
 
 cv::Mat curtain_frame(unsigned seed) {
   const int w = 200, h = 120;
@@ -132,18 +121,7 @@ class CliBatch : public ::testing::Test {
     std::ofstream(dir / "shot.toml") << shot_toml(name, material, v);
   }
 
-  CliRun ejecta(const std::string& args) const {
-    const fs::path out = root_ / "stdout.txt", err = root_ / "stderr.txt";
-    const std::string command = "cd " + shell_quote(root_.string()) + " && " +
-                                shell_quote(EJECTA_CLI) + " " + args + " >" +
-                                shell_quote(out.string()) + " 2>" + shell_quote(err.string());
-    const int raw = std::system(command.c_str());
-    CliRun run;
-    run.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
-    run.out = read_text(out);
-    run.err = read_text(err);
-    return run;
-  }
+  CliRun ejecta(const std::string& args) const { return ejecta::test::run_cli(args, root_, root_); }
   CliRun batch(const std::string& out, const std::string& extra = "") const {
     return ejecta("batch batch.toml --out " + shell_quote((root_ / out).string()) + " " + extra);
   }
@@ -172,7 +150,7 @@ TEST_F(CliBatch, BadShotIsRecordedAndTheOthersFinish) {
     EXPECT_TRUE(fs::exists(root_ / "out" / s / "inputs.json")) << s;
   }
   EXPECT_FALSE(fs::exists(root_ / "out" / "XX_bad" / "results.json"));
-  const std::string failures = read_text(root_ / "out" / "failures.csv");
+  const std::string failures = slurp(root_ / "out" / "failures.csv");
   std::istringstream lines(failures);
   std::string header, row, extra;
   std::getline(lines, header);
@@ -196,8 +174,8 @@ TEST_F(CliBatch, ResultsAreExactlyThoseOfAnalyse) {
     const CliRun run = ejecta("analyse archive/" + s + "/shot.toml --quiet --out " +
                               shell_quote(single.string()));
     ASSERT_EQ(run.status, 0) << run.err;
-    EXPECT_EQ(read_text(root_ / "out" / s / "results.json"), read_text(single / "results.json"));
-    EXPECT_EQ(read_text(root_ / "out" / s / "results.csv"), read_text(single / "results.csv"));
+    EXPECT_EQ(slurp(root_ / "out" / s / "results.json"), slurp(single / "results.json"));
+    EXPECT_EQ(slurp(root_ / "out" / s / "results.csv"), slurp(single / "results.csv"));
   }
 }
 
@@ -240,7 +218,7 @@ TEST_F(CliBatch, SecondRunSkipsWhatIsCompleteAndRedoesWhatChanged) {
   run = batch("out");
   EXPECT_EQ(run.status, 0) << run.out << run.err;
   EXPECT_NE(run.out.find("analysed 1, skipped 3, failed 0"), std::string::npos) << run.out;
-  EXPECT_EQ(read_text(root_ / "out" / "failures.csv"), "shot,file,reason\n");
+  EXPECT_EQ(slurp(root_ / "out" / "failures.csv"), "shot,file,reason\n");
 }
 
 TEST_F(CliBatch, KilledMidwayLosesNothingFinished) {
@@ -273,7 +251,7 @@ TEST_F(CliBatch, KilledMidwayLosesNothingFinished) {
       EXPECT_TRUE(has_results) << e.path();
     }
     if (has_results) {
-      EXPECT_NO_THROW(json::parse(read_text(e.path() / "results.json"))) << e.path();
+      EXPECT_NO_THROW(json::parse(slurp(e.path() / "results.json"))) << e.path();
     }
   }
   EXPECT_GE(complete, 1u);
@@ -292,7 +270,7 @@ TEST_F(CliBatch, ShardsCoverEveryShotOnceAndMergeEqualsOneRun) {
   // Sorted by name: GB50_1 GB50_2 SS70_1 XX_bad -> shard 0: GB50_1, SS70_1; shard 1: the rest.
   std::multiset<std::string> seen;
   for (const char* dir : {"s0", "s1"}) {
-    const json summary = json::parse(read_text(root_ / dir / "summary.json"));
+    const json summary = json::parse(slurp(root_ / dir / "summary.json"));
     for (const json& s : summary["shots"]) seen.insert(s["name"].get<std::string>());
   }
   EXPECT_EQ(seen, (std::multiset<std::string>{"GB50_1", "GB50_2", "SS70_1", "XX_bad"}));
@@ -303,9 +281,9 @@ TEST_F(CliBatch, ShardsCoverEveryShotOnceAndMergeEqualsOneRun) {
 
   const CliRun merged = ejecta("batch --merge s0 s1 --out merged");
   EXPECT_EQ(merged.status, 3) << merged.err;  // the merged batch has a failure
-  EXPECT_EQ(read_text(root_ / "merged" / "summary.csv"), read_text(root_ / "whole" / "summary.csv"));
-  EXPECT_EQ(read_text(root_ / "merged" / "failures.csv"),
-            read_text(root_ / "whole" / "failures.csv"));
+  EXPECT_EQ(slurp(root_ / "merged" / "summary.csv"), slurp(root_ / "whole" / "summary.csv"));
+  EXPECT_EQ(slurp(root_ / "merged" / "failures.csv"),
+            slurp(root_ / "whole" / "failures.csv"));
 
   // A shard merged twice is a shot in two shards: bad input to the merge.
   const CliRun twice = ejecta("batch --merge s0 s0 --out m2");
@@ -349,12 +327,12 @@ TEST_F(CliBatch, SummaryIsTheMeanAndSdOfTheWindowsInRange) {
                                       {"--range 0.35,0.45", 0.35, 0.45}}) {
     const std::string out = range.empty() ? "default" : "narrow";
     ASSERT_EQ(batch(out, range).status, 3);
-    const json summary = json::parse(read_text(root_ / out / "summary.json"));
+    const json summary = json::parse(slurp(root_ / out / "summary.json"));
     ASSERT_EQ(summary["rows"].size(), 3u);
     EXPECT_EQ(summary["t_over_tau_range"], json::array({lo, hi}));
     for (const json& row : summary["rows"]) {
       const std::string shot = row["shot"];
-      const json results = json::parse(read_text(root_ / out / shot / "results.json"));
+      const json results = json::parse(slurp(root_ / out / shot / "results.json"));
       const Expected e = expected_from(results["lines"][0], lo, hi);
       ASSERT_EQ(row["windows"].get<int>(), e.n) << shot;
       EXPECT_EQ(row["windows_total"].get<int>(), 5) << shot;
@@ -373,9 +351,9 @@ TEST_F(CliBatch, SummaryIsTheMeanAndSdOfTheWindowsInRange) {
       for (const json& row : summary["rows"]) EXPECT_LE(row["windows"].get<int>(), 2);
     }
     // Never NaN or Infinity: JSON that parses strictly (it has no NaN), CSV cells that are not.
-    EXPECT_NO_THROW(json::parse(read_text(root_ / out / "summary.json")));
+    EXPECT_NO_THROW(json::parse(slurp(root_ / out / "summary.json")));
     for (const char* file : {"summary.csv", "failures.csv"}) {
-      std::string text = read_text(root_ / out / file);
+      std::string text = slurp(root_ / out / file);
       std::transform(text.begin(), text.end(), text.begin(), ::tolower);
       std::replace(text.begin(), text.end(), '\n', ',');
       std::istringstream cells(text);
@@ -386,7 +364,7 @@ TEST_F(CliBatch, SummaryIsTheMeanAndSdOfTheWindowsInRange) {
       }
     }
     // The CSV: header with the metadata columns, one row per shot and line.
-    std::istringstream csv(read_text(root_ / out / "summary.csv"));
+    std::istringstream csv(slurp(root_ / out / "summary.csv"));
     std::string header;
     std::getline(csv, header);
     EXPECT_EQ(header,
@@ -399,7 +377,7 @@ TEST_F(CliBatch, SummaryIsTheMeanAndSdOfTheWindowsInRange) {
 TEST_F(CliBatch, FewWindowsGiveEmptyCellsNotNaN) {
   // A range holding one window: a mean, but no sd (empty cell / null).
   ASSERT_EQ(batch("one", "--range 0.42,0.46").status, 3);
-  const json summary = json::parse(read_text(root_ / "one" / "summary.json"));
+  const json summary = json::parse(slurp(root_ / "one" / "summary.json"));
   for (const json& row : summary["rows"]) {
     ASSERT_LE(row["windows"].get<int>(), 1);
     EXPECT_TRUE(row["theta_sd_rad"].is_null());
@@ -408,7 +386,7 @@ TEST_F(CliBatch, FewWindowsGiveEmptyCellsNotNaN) {
     }
   }
   ASSERT_EQ(batch("none", "--range 0.9,1.0").status, 3);
-  std::istringstream csv(read_text(root_ / "none" / "summary.csv"));
+  std::istringstream csv(slurp(root_ / "none" / "summary.csv"));
   std::string line;
   std::getline(csv, line);
   while (std::getline(csv, line)) {
@@ -442,10 +420,10 @@ analysis = { window_ms = -1.0 }
 )";
   const CliRun run = batch("out");
   EXPECT_EQ(run.status, 3) << run.err;
-  const json ss = json::parse(read_text(root_ / "out" / "SS70_1" / "results.json"));
+  const json ss = json::parse(slurp(root_ / "out" / "SS70_1" / "results.json"));
   EXPECT_EQ(ss["settings"]["window_ms"], 10.0);
   EXPECT_EQ(ss["lines"][0]["windows"].size(), 2u);  // 10 frames of 2 ms, 10 ms windows
-  const json two = json::parse(read_text(root_ / "out" / "SS70_1_two_lines" / "results.json"));
+  const json two = json::parse(slurp(root_ / "out" / "SS70_1_two_lines" / "results.json"));
   ASSERT_EQ(two["lines"].size(), 2u);
   EXPECT_EQ(two["lines"][0]["name"], "h40");
   EXPECT_EQ(two["settings"]["window_ms"], 4.0);  // from the shot.toml, not overridden
@@ -453,7 +431,7 @@ analysis = { window_ms = -1.0 }
   // GB50_1 itself was listed by `shots`, but its [[shot]] entry replaces that: only the renamed
   // (and invalid) one runs.
   EXPECT_FALSE(fs::exists(root_ / "out" / "GB50_1"));
-  const std::string failures = read_text(root_ / "out" / "failures.csv");
+  const std::string failures = slurp(root_ / "out" / "failures.csv");
   EXPECT_NE(failures.find("GB50_1_badwindow"), std::string::npos) << failures;
   EXPECT_NE(failures.find("window_ms"), std::string::npos) << failures;
   EXPECT_EQ(failures.find("XX_bad"), std::string::npos) << "not in this manifest";

@@ -19,24 +19,17 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "cli_support.hpp"
+
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
 
 namespace {
 
+using ejecta::test::CliRun;
+using ejecta::test::slurp;
+
 const fs::path kCineDir = fs::path(EJECTA_SHARED_DIR) / "realdata" / "cine";
-
-struct CliRun {
-  int status = -1;
-  std::string out, err;
-};
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 struct TempDir {
   fs::path path;
@@ -51,15 +44,7 @@ struct TempDir {
 };
 
 CliRun run_info(const std::string& args, const fs::path& tmp) {
-  const fs::path out = tmp / "stdout.txt", err = tmp / "stderr.txt";
-  const std::string cmd = std::string("'") + EJECTA_CLI + "' info " + args + " > '" + out.string() +
-                          "' 2> '" + err.string() + "'";
-  const int raw = std::system(cmd.c_str());
-  CliRun r;
-  r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
-  r.out = slurp(out);
-  r.err = slurp(err);
-  return r;
+  return ejecta::test::run_cli("info " + args, tmp);
 }
 
 std::string quoted(const fs::path& p) {

@@ -14,30 +14,18 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cli_support.hpp"
+
 namespace fs = std::filesystem;
 
 namespace {
 
+using ejecta::test::CliRun;
+using ejecta::test::slurp;
+const auto quote = ejecta::test::shell_quote;
+
 const fs::path kData = fs::path(EJECTA_SOURCE_DIR) / "tests/data/particles";
 const fs::path kLiggghts = fs::path(EJECTA_SHARED_DIR) / "liggghts";
-
-std::string read_text(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-std::string quote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
-
-struct CliRun {
-  int status = -1;
-  std::string out, err;
-};
 
 class CliParticles : public ::testing::Test {
  protected:
@@ -53,16 +41,7 @@ class CliParticles : public ::testing::Test {
   fs::path out_dir() const { return dir_ / "out"; }
 
   CliRun particles(const std::string& args) const {
-    const fs::path out = dir_ / "stdout.txt", err = dir_ / "stderr.txt";
-    const std::string command = quote(EJECTA_CLI) + " particles " + args + " --out " +
-                                quote(out_dir().string()) + " >" + quote(out.string()) + " 2>" +
-                                quote(err.string());
-    const int raw = std::system(command.c_str());
-    CliRun run;
-    run.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
-    run.out = read_text(out);
-    run.err = read_text(err);
-    return run;
+    return ejecta::test::run_cli("particles " + args + " --out " + quote(out_dir().string()), dir_);
   }
 
   void expect_bad_input(const CliRun& run, const std::string& piece) const {
@@ -87,7 +66,7 @@ TEST_F(CliParticles, RealDumpsGiveSparseEntriesInTimeOrder) {
   ASSERT_EQ(run.status, 0) << run.err;
   ASSERT_TRUE(fs::exists(out_dir() / "curtain.json"));
   ASSERT_TRUE(fs::exists(out_dir() / "curtain.csv"));
-  const auto j = nlohmann::json::parse(read_text(out_dir() / "curtain.json"));
+  const auto j = nlohmann::json::parse(slurp(out_dir() / "curtain.json"));
   EXPECT_EQ(j["bins"], 512);
   EXPECT_EQ(j["band_mm"], nlohmann::json::array({83.0, 120.0}));
   EXPECT_EQ(j["fit_band"], nlohmann::json::array({10, 80}));
@@ -112,7 +91,7 @@ TEST_F(CliParticles, RealDumpsGiveSparseEntriesInTimeOrder) {
     EXPECT_TRUE(t["theta_err_rad"].is_null());
   }
   EXPECT_TRUE(times[1]["va_over_vr"].is_number());
-  const std::string csv = read_text(out_dir() / "curtain.csv");
+  const std::string csv = slurp(out_dir() / "curtain.csv");
   EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 3) << csv;
   EXPECT_NE(run.out.find("sparse"), std::string::npos);
 }
@@ -122,7 +101,7 @@ TEST_F(CliParticles, WithoutStepZeroTheBedHeightMustBeGiven) {
   expect_bad_input(particles(dump), "--bed-height-mm");
   const CliRun run = particles(dump + " --bed-height-mm 50 --axis-mm 0,50");
   ASSERT_EQ(run.status, 0) << run.err;
-  const auto j = nlohmann::json::parse(read_text(out_dir() / "curtain.json"));
+  const auto j = nlohmann::json::parse(slurp(out_dir() / "curtain.json"));
   ASSERT_EQ(j["times"].size(), 2u);
   EXPECT_TRUE(j["times"][0]["t_ms"].is_null());  // no --dt-s
   EXPECT_TRUE(j["times"][0]["t_over_tau"].is_null());

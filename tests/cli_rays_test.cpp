@@ -14,33 +14,14 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cli_support.hpp"
+
 namespace {
 
 namespace fs = std::filesystem;
-
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-CliRun run_cli(const std::string& args, const fs::path& scratch) {
-  const fs::path out = scratch / "stdout.txt", err = scratch / "stderr.txt";
-  const std::string cmd = std::string("\"") + EJECTA_CLI + "\" " + args + " >\"" + out.string() +
-                          "\" 2>\"" + err.string() + "\"";
-  const int status = std::system(cmd.c_str());
-  CliRun r;
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  r.out = slurp(out);
-  r.err = slurp(err);
-  return r;
-}
+using ejecta::test::CliRun;
+using ejecta::test::run_cli;
+using ejecta::test::slurp;
 
 fs::path scratch_dir(const std::string& name) {
   const fs::path dir =
@@ -57,7 +38,7 @@ TEST(CliRays, WritesResultsWithoutNaNOnAShippedSite) {
   const fs::path site = fs::path(EJECTA_SOURCE_DIR) / "sites" / "mercury_sss_debussy.toml";
   const CliRun r =
       run_cli("rays \"" + site.string() + "\" --out \"" + (dir / "out").string() + "\"", dir);
-  ASSERT_EQ(r.code, 0) << r.err;
+  ASSERT_EQ(r.status, 0) << r.err;
   const std::string text = slurp(dir / "out" / "results.json");
   EXPECT_EQ(text.find("NaN"), std::string::npos);
   EXPECT_EQ(text.find("Infinity"), std::string::npos);
@@ -102,7 +83,7 @@ TEST(CliRays, BadInputExitsTwoWithOneLineAndWritesNothing) {
   }
   CliRun r = run_cli(
       "rays \"" + (dir / "bad.toml").string() + "\" --out \"" + (dir / "out").string() + "\"", dir);
-  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(r.status, 2);
   EXPECT_NE(r.err.find("rim_radius_km"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("bad.toml"), std::string::npos) << r.err;
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
@@ -117,12 +98,12 @@ TEST(CliRays, BadInputExitsTwoWithOneLineAndWritesNothing) {
   r = run_cli(
       "rays \"" + (dir / "nomap.toml").string() + "\" --out \"" + (dir / "out2").string() + "\"",
       dir);
-  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(r.status, 2);
   EXPECT_NE(r.err.find("missing.png"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir / "out2" / "results.json"));
 
   r = run_cli("rays \"" + (dir / "absent.toml").string() + "\"", dir);
-  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(r.status, 2);
   fs::remove_all(dir);
 }
 
