@@ -66,6 +66,25 @@ TEST(RestitutionCalibration, InvertsForBothLawsAndIsFiniteAtTheEnds) {
   EXPECT_EQ(hertz_damping_for_restitution(1.0), 0.0);
 }
 
+TEST(RestitutionCalibration, ZeroIsTheFiniteLimitNotAnInfiniteDashpot) {
+  // e = 0 would need an infinite dashpot; it is calibrated as kMinRestitution instead.
+  EXPECT_EQ(hooke_damping_ratio_for_restitution(0.0),
+            hooke_damping_ratio_for_restitution(kMinRestitution));
+  EXPECT_EQ(hertz_damping_for_restitution(0.0), hertz_damping_for_restitution(kMinRestitution));
+  const double xi = hooke_damping_ratio_for_restitution(0.0);
+  const double g = hertz_damping_for_restitution(0.0);
+  EXPECT_TRUE(std::isfinite(xi) && xi > 1.0 && xi < 20.0) << xi;  // overdamped, finite
+  EXPECT_TRUE(std::isfinite(g) && g > 1.0 && g < 50.0) << g;
+  // The cost in contact time the kMinRestitution comment quotes (vs e = 0.1).
+  const double hooke_ratio =
+      hooke_clamped_contact(hooke_damping_ratio_for_restitution(0.1)).duration /
+      hooke_clamped_contact(xi).duration;
+  const double hertz_ratio = hertz_clamped_contact(hertz_damping_for_restitution(0.1)).duration /
+                             hertz_clamped_contact(g).duration;
+  EXPECT_NEAR(hooke_ratio, 4.2, 0.05);
+  EXPECT_NEAR(hertz_ratio, 2.8, 0.05);
+}
+
 TEST(RestitutionCalibration, ClampedDampingDiffersFromTheTextbookOne) {
   // The textbook (unclamped) Hooke damping for e = 0.1 gives only e ~ 0.25 once clamped (the
   // LIGGGHTS limitForce result): the calibration must be stronger than that.
@@ -104,8 +123,17 @@ TEST(HookeStiffness, GivesHertzPeakOverlapAtTheCharacteristicSpeed) {
 TEST(Material, ValidateNamesTheField) {
   Material m;
   EXPECT_EQ(validate(m), "");
-  m.restitution = 0.0;
-  EXPECT_NE(validate(m).find("restitution"), std::string::npos);
+  m.restitution = 0.0;  // accepted: simulated at the calibration's limit kMinRestitution
+  EXPECT_EQ(validate(m), "");
+  m.restitution = 1.0;
+  EXPECT_EQ(validate(m), "");
+  for (double bad : {-1e-9, 1.0 + 1e-9, std::nan("")}) {
+    m.restitution = bad;
+    EXPECT_NE(validate(m).find("restitution"), std::string::npos) << bad;
+  }
+  m = Material{};
+  m.friction = 0.0;  // frictionless grains are valid
+  EXPECT_EQ(validate(m), "");
   m = Material{};
   m.youngs_modulus = -1;
   EXPECT_NE(validate(m).find("youngs_modulus"), std::string::npos);

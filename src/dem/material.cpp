@@ -22,8 +22,7 @@ std::string validate(const Material& m) {
   if (!os.str().empty()) return os.str();
   if (!(m.poisson_ratio > -1.0 && m.poisson_ratio < 0.5))
     return "poisson_ratio must lie in (-1, 0.5)";
-  if (!(m.restitution >= kMinRestitution && m.restitution <= 1.0))
-    return "restitution must lie in [0.01, 1]";
+  if (!(m.restitution >= 0.0 && m.restitution <= 1.0)) return "restitution must lie in [0, 1]";
   if (!(m.friction >= 0.0) || !std::isfinite(m.friction)) return "friction must be >= 0";
   if (!(m.rolling_friction >= 0.0) || !std::isfinite(m.rolling_friction))
     return "rolling_friction must be >= 0";

@@ -75,6 +75,16 @@ struct alignas(64) ThreadData {
   double max_disp2 = 0.0;
 };
 
+// Overlaps present at start(): the largest (over the smaller radius), how many exceed the
+// warning level, and the relative speed their stored energy could give: max over grains of
+// sqrt(4 E_i / m_i), E_i the elastic energy of all of grain i's contacts (two equal grains
+// sharing E_i part at that speed).
+struct InitialOverlap {
+  double worst = 0.0;
+  long beyond = 0;
+  double release_speed = 0.0;
+};
+
 inline Vec3 wall_normal(std::uint32_t w) {
   switch (w) {
     case 0: return {0, 0, 1};
@@ -137,7 +147,11 @@ struct System::Impl {
   }
   int pair_index(int a, int b) const { return uniform ? 0 : a * nmat + b; }
 
+  void validate_inputs() const;
   void derive_parameters(TimeStepReport& report);
+  InitialOverlap initial_overlaps() const;
+  template <class N>
+  InitialOverlap initial_overlaps(const std::vector<PairParam<N>>& pp) const;
   void rebuild(bool reorder);
   void compute_forces();
   void kick_drift();
@@ -651,13 +665,108 @@ std::size_t System::add_particle(Vec3 x, Vec3 v, double radius, int material, in
   return s.hot.size() - 1;
 }
 
-void System::Impl::derive_parameters(TimeStepReport& rep) {
+template <class N>
+InitialOverlap System::Impl::initial_overlaps(const std::vector<PairParam<N>>& pp) const {
+  InitialOverlap out;
+  const std::size_t N_ = n();
+  if (N_ == 0) return out;
+  // A cell grid one largest diameter wide (at most ~4 cells per particle), pairs j > i.
+  double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+  for (const Hot& p : hot) {
+    const double q[3] = {p.x, p.y, p.z};
+    for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], q[a]), hi[a] = std::max(hi[a], q[a]);
+  }
+  const double cut = 2.0 * rmax;
+  long dims[3];
+  const long cap = std::max<long>(1000, 4 * static_cast<long>(N_));
+  double width[3];
+  for (int a = 0; a < 3; ++a) {
+    const double ext = std::max(hi[a] - lo[a], cut);
+    dims[a] = std::max(1L, std::min(100000L, static_cast<long>(ext / cut)));
+    width[a] = ext / static_cast<double>(dims[a]) * (1.0 + 1e-12);
+  }
+  if (dims[0] * dims[1] * dims[2] > cap) {
+    dims[2] = std::max(1L, cap / (dims[0] * dims[1]));
+    width[2] = std::max(hi[2] - lo[2], cut) / static_cast<double>(dims[2]) * (1.0 + 1e-12);
+  }
+  auto cell_of = [&](const Hot& p, long c[3]) {
+    const double q[3] = {p.x, p.y, p.z};
+    for (int a = 0; a < 3; ++a)
+      c[a] = std::clamp(static_cast<long>((q[a] - lo[a]) / width[a]), 0L, dims[a] - 1);
+    return (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+  };
+  const long ncell = dims[0] * dims[1] * dims[2];
+  std::vector<std::uint32_t> start(ncell + 1, 0), order(N_), cell(N_);
+  for (std::size_t i = 0; i < N_; ++i) {
+    long c[3];
+    cell[i] = static_cast<std::uint32_t>(cell_of(hot[i], c));
+    ++start[cell[i] + 1];
+  }
+  for (long c = 0; c < ncell; ++c) start[c + 1] += start[c];
+  {
+    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t i = 0; i < N_; ++i) order[fill[cell[i]]++] = static_cast<std::uint32_t>(i);
+  }
+  std::vector<double> energy(N_, 0.0);
+  auto note = [&](double delta, double rmin) {
+    out.worst = std::max(out.worst, delta / rmin);
+    if (delta > opt.overlap_warning * rmin) ++out.beyond;
+  };
+  for (std::size_t i = 0; i < N_; ++i) {
+    const Hot& pi = hot[i];
+    long c[3];
+    cell_of(pi, c);
+    for (long z = std::max(0L, c[2] - 1); z <= std::min(dims[2] - 1, c[2] + 1); ++z)
+      for (long y = std::max(0L, c[1] - 1); y <= std::min(dims[1] - 1, c[1] + 1); ++y)
+        for (long x = std::max(0L, c[0] - 1); x <= std::min(dims[0] - 1, c[0] + 1); ++x) {
+          const long cc = (z * dims[1] + y) * dims[0] + x;
+          for (std::uint32_t q = start[cc]; q < start[cc + 1]; ++q) {
+            const std::uint32_t j = order[q];
+            if (j <= i) continue;
+            const Hot& pj = hot[j];
+            const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+            const double rs = pi.r + pj.r, d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 >= rs * rs) continue;
+            const double delta = rs - std::sqrt(d2);
+            const auto& P = pp[uniform ? 0 : mat[i] * nmat + mat[j]];
+            const double e = N::elastic_energy(P.n, delta, pi.r * pj.r / rs);
+            energy[i] += e;
+            energy[j] += e;
+            note(delta, std::min(pi.r, pj.r));
+          }
+        }
+    if (opt.effects.walls) {
+      const double dist[5] = {pi.z - box.lo.z, pi.x - box.lo.x, box.hi.x - pi.x, pi.y - box.lo.y,
+                              box.hi.y - pi.y};
+      for (double d : dist) {
+        if (d >= pi.r) continue;
+        const auto& P = pp[uniform ? 0 : mat[i] * nmat + box.wall_material];
+        energy[i] += N::elastic_energy(P.n, pi.r - d, pi.r);
+        note(pi.r - d, pi.r);
+      }
+    }
+  }
+  for (std::size_t i = 0; i < N_; ++i)
+    out.release_speed = std::max(out.release_speed, std::sqrt(4.0 * energy[i] * hot[i].inv_m));
+  return out;
+}
+
+InitialOverlap System::Impl::initial_overlaps() const {
+  return opt.model == NormalModel::kHertz ? initial_overlaps<HertzNormal>(hertz)
+                                          : initial_overlaps<HookeNormal>(hooke);
+}
+
+void System::Impl::validate_inputs() const {
   for (int a = 0; a < nmat; ++a) {
     const std::string err = validate(mats[a]);
     if (!err.empty()) throw InputError("material '" + mats[a].name + "': " + err);
   }
   if (box.wall_material < 0 || box.wall_material >= nmat)
     throw InputError("box wall material index out of range");
+}
+
+void System::Impl::derive_parameters(TimeStepReport& rep) {
+  validate_inputs();
   // Nominal (mean) and smallest radius per material among the particles present.
   std::vector<double> rsum(nmat, 0.0), rmin_m(nmat, 1e300);
   std::vector<long> count(nmat, 0);
@@ -670,8 +779,26 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
     rmax = std::max(rmax, hot[i].r);
     rmin = std::min(rmin, hot[i].r);
   }
-  const double vmax = std::max(opt.max_speed, 1e-6);
-  const double vc = opt.hooke_characteristic_speed > 0.0 ? opt.hooke_characteristic_speed : vmax;
+  // The speed the time step is set for: the scene's, raised to the fastest particle present (a
+  // projectile launched faster than max_speed adapts the step instead of tunnelling) and, below,
+  // to the speed at which initial overlaps release their elastic energy.
+  double vfast2 = 0.0;
+  for (const Hot& p : hot) vfast2 = std::max(vfast2, p.vx * p.vx + p.vy * p.vy + p.vz * p.vz);
+  const double vfast = std::sqrt(vfast2);
+  double vmax = std::max({opt.max_speed, 1e-6, vfast});
+  if (vfast > opt.max_speed) {
+    std::ostringstream w;
+    w << "a particle moves at " << vfast << " m/s, faster than max_speed " << opt.max_speed
+      << " m/s: the time step is set for " << vfast << " m/s";
+    rep.warnings.push_back(w.str());
+  }
+  for (int a = 0; a < nmat; ++a)
+    if (mats[a].restitution < kMinRestitution)
+      rep.warnings.push_back("material '" + mats[a].name + "': restitution " +
+                             std::to_string(mats[a].restitution) + " is simulated as " +
+                             std::to_string(kMinRestitution) +
+                             ", the clamped dashpot's limit (grains part at <= 0.1% of their "
+                             "approach speed)");
 
   // Parameters are uniform when every material has the same contact properties.
   uniform = true;
@@ -690,40 +817,84 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   auto mass_of = [&](int a, double r) {
     return mats[a].density * 4.0 / 3.0 * std::numbers::pi * r * r * r;
   };
-  double tc_min = 1e300, th_min = 1e300, overlap_max = 0.0, bar_min = 1e300;
+  // Hooke's stiffness is set for the nominal (mean-radius) pair; walls use the same.
+  auto pair_mass_radius = [&](int a, int b, double& m_eff, double& r_eff) {
+    const double ra = nominal_r(a), rb = nominal_r(b);
+    const double ma_ = mass_of(a, ra), mb_ = mass_of(b, rb);
+    m_eff = ma_ * mb_ / (ma_ + mb_), r_eff = ra * rb / (ra + rb);
+  };
+  auto hooke_k = [&](int a, int b, double vc) {
+    double m_eff, r_eff;
+    pair_mass_radius(a, b, m_eff, r_eff);
+    return hooke_stiffness(effective_youngs_modulus(mats[a], mats[b]), r_eff, m_eff, vc);
+  };
   for (int a = 0; a < nmat; ++a) {
     for (int b = 0; b < nmat; ++b) {
+      if (uniform && (a != 0 || b != 0)) continue;
       const Material &ma = mats[a], &mb = mats[b];
       const double e = std::min(ma.restitution, mb.restitution);
       const double e_star = effective_youngs_modulus(ma, mb);
       const double g_star = effective_shear_modulus(ma, mb);
       const double bar = std::min(bar_wave_speed(ma), bar_wave_speed(mb));
       const int k = uniform ? 0 : a * nmat + b;
-      // Hooke's stiffness is set for the nominal (mean-radius) pair; walls use the same.
-      const double ra = nominal_r(a), rb = nominal_r(b);
-      const double ma_ = mass_of(a, ra), mb_ = mass_of(b, rb);
-      const double m_eff = ma_ * mb_ / (ma_ + mb_), r_eff = ra * rb / (ra + rb);
-      if (!uniform || (a == 0 && b == 0)) {
-        hertz[k] = {HertzNormal::param_type(e_star, g_star, e), std::min(ma.friction, mb.friction),
-                    std::min(ma.rolling_friction, mb.rolling_friction), bar};
-        hooke[k] = {HookeNormal::param_type(hooke_stiffness(e_star, r_eff, m_eff, vc), e,
-                                            0.5 * (ma.poisson_ratio + mb.poisson_ratio)),
-                    std::min(ma.friction, mb.friction),
-                    std::min(ma.rolling_friction, mb.rolling_friction), bar};
-      }
+      const double vc = opt.hooke_characteristic_speed > 0.0 ? opt.hooke_characteristic_speed
+                                                            : vmax;
+      hertz[k] = {HertzNormal::param_type(e_star, g_star, e), std::min(ma.friction, mb.friction),
+                  std::min(ma.rolling_friction, mb.rolling_friction), bar};
+      hooke[k] = {HookeNormal::param_type(hooke_k(a, b, vc), e,
+                                          0.5 * (ma.poisson_ratio + mb.poisson_ratio)),
+                  std::min(ma.friction, mb.friction),
+                  std::min(ma.rolling_friction, mb.rolling_friction), bar};
+    }
+  }
+
+  // Initial overlaps (grains placed overlapping, a grain pushed into a corner) store elastic
+  // energy that turns into speed on the first steps: the step is set for that speed too, so the
+  // release stays resolved and the kinetic energy stays bounded by what was stored. (Hooke's
+  // stiffness grows with the speed it is set for: a few fixed-point passes, ~v^0.2.)
+  InitialOverlap ov = initial_overlaps();
+  for (int pass = 0; pass < 20 && ov.release_speed > 1.001 * vmax; ++pass) {
+    vmax = ov.release_speed;
+    if (opt.model != NormalModel::kHooke || opt.hooke_characteristic_speed > 0.0) break;
+    for (int a = 0; a < nmat; ++a)
+      for (int b = 0; b < nmat; ++b)
+        if (!uniform || (a == 0 && b == 0))
+          hooke[uniform ? 0 : a * nmat + b].n.k = hooke_k(a, b, vmax);
+    ov = initial_overlaps();
+  }
+  rep.release_speed = ov.release_speed;
+  rep.initial_overlap = ov.worst;
+  if (ov.worst > opt.overlap_warning) {
+    std::ostringstream w;
+    w << ov.beyond << " initial overlaps beyond " << opt.overlap_warning << " R (worst "
+      << ov.worst << " R) release their elastic energy at up to " << ov.release_speed
+      << " m/s: the time step is set for " << vmax << " m/s";
+    rep.warnings.push_back(w.str());
+  }
+  rep.max_speed = vmax;
+
+  double tc_min = 1e300, th_min = 1e300, overlap_max = 0.0, bar_min = 1e300;
+  for (int a = 0; a < nmat; ++a) {
+    for (int b = 0; b < nmat; ++b) {
       if (!count[a] || !count[b]) continue;
+      const Material &ma = mats[a], &mb = mats[b];
+      const double e_star = effective_youngs_modulus(ma, mb);
+      const double bar = std::min(bar_wave_speed(ma), bar_wave_speed(mb));
+      const int k = uniform ? 0 : a * nmat + b;
+      const double ra = nominal_r(a), rb = nominal_r(b);
+      double m_eff, r_eff;
+      pair_mass_radius(a, b, m_eff, r_eff);
       // Time scales for the pairs present (grain-grain, and grain-wall which is longer).
       const double sa = rmin_m[a] / ra;  // contact time scales with R at fixed material
-      const double k_used = uniform ? 0 : k;
       double tc;
       if (opt.model == NormalModel::kHertz) {
-        const auto& p = hertz[static_cast<int>(k_used)].n;
+        const auto& p = hertz[k].n;
         const ClampedContact cc = hertz_clamped_contact(p.damping);
         const double T = hertz_time_unit(p.k_hertz * std::sqrt(r_eff), m_eff, vmax);
         tc = cc.duration * T;
         overlap_max = std::max(overlap_max, cc.max_overlap * vmax * T / std::min(ra, rb));
       } else {
-        const auto& p = hooke[static_cast<int>(k_used)].n;
+        const auto& p = hooke[k].n;
         const ClampedContact cc = hooke_clamped_contact(p.damping_ratio);
         const double w0 = std::sqrt(p.k / m_eff);
         tc = cc.duration / w0;
@@ -788,7 +959,21 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
 TimeStepReport System::start() {
   Impl& s = *impl_;
   TimeStepReport rep;
-  if (s.n() == 0) throw InputError("no particles to simulate");
+  if (s.n() == 0) {
+    // Nothing to simulate is not an error: the inputs are checked, there is no time scale, and
+    // step()/run() do nothing (time does not advance) until particles are added and start()
+    // is called again.
+    s.validate_inputs();
+    rep.dt = s.opt.dt > 0.0 ? s.opt.dt : 0.0;
+    rep.limited_by = "empty";
+    rep.max_speed = s.opt.max_speed;
+    rep.warnings.push_back("no particles: nothing to simulate");
+    s.dt = rep.dt;
+    s.td.clear();
+    s.pending_from = 0;
+    s.started = true;
+    return rep;
+  }
   if (s.n() >= kWallKey / 2) throw InputError("too many particles");
   s.derive_parameters(rep);
   if (rep.refused) return rep;
@@ -858,6 +1043,7 @@ void System::set_max_speed(double v) { impl_->opt.max_speed = v; }
 void System::step() {
   Impl& s = *impl_;
   if (!s.started || s.pending_from != s.n()) throw InputError("System::step() before start()");
+  if (s.n() == 0) return;
   const auto t0 = std::chrono::steady_clock::now();
   s.kick_drift();
   double md2 = 0.0;

@@ -10,8 +10,11 @@
 // calibrated FOR the clamped law: for Hooke in closed form (hooke_clamped_contact), for Hertz by
 // integrating the dimensionless contact equation (hertz_clamped_contact). Both laws are
 // scale-free, so one calibration per restitution holds at every speed and grain size. The
-// calibration is monotone and finite for 0 < e <= 1: e = 1 gives no damping, e -> 0 needs an
-// ever stronger dashpot, so e below kMinRestitution is refused rather than approximated.
+// calibration is monotone and finite for 0 < e <= 1: e = 1 gives no damping (no dashpot at all),
+// e -> 0 needs an ever stronger dashpot (the clamped law's e falls only as ~1/(4 xi^2)), so a
+// restitution below kMinRestitution, e = 0 included, is simulated AS kMinRestitution: the
+// calibration's limit, finite, with grains parting at <= 0.1% of their approach speed (in effect
+// they stick). start() says so in its warnings.
 #pragma once
 
 #include <string>
@@ -22,16 +25,17 @@ enum class NormalModel { kHooke, kHertz };
 
 const char* model_name(NormalModel model);
 
-// Smallest restitution the calibration accepts: below it the dashpot rate exceeds ~50 contact
-// rates and the time step would have to shrink with it.
-inline constexpr double kMinRestitution = 0.01;
+// Smallest restitution the calibration goes to. At 1e-3 the calibrated contact is 4.2x (Hooke) or
+// 2.8x (Hertz) shorter than at e = 0.1, so the automatic time step shrinks by as much; each
+// further decade would cost another ~2.4x (Hooke) / ~1.9x (Hertz) for a difference nobody sees.
+inline constexpr double kMinRestitution = 1e-3;
 
 struct Material {
   std::string name = "grain";
   double density = 2700.0;         // kg/m^3
   double youngs_modulus = 9.4e6;   // Pa (the paper's soft grains)
   double poisson_ratio = 0.17;
-  double restitution = 0.1;        // normal, for a head-on collision; kMinRestitution .. 1
+  double restitution = 0.1;        // normal, head-on; 0 .. 1 (below kMinRestitution: as it)
   double friction = 0.5;           // Coulomb sliding coefficient (used with the friction effect)
   double rolling_friction = 0.0;   // rolling resistance coefficient (used with the rolling effect)
 };

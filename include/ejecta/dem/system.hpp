@@ -77,7 +77,7 @@ struct SystemOptions {
 // What start() derived and why; warnings are the conditions the run should not hide.
 struct TimeStepReport {
   double dt = 0.0;
-  std::string limited_by;          // "contact", "rayleigh", "displacement" or "given"
+  std::string limited_by;  // "contact", "rayleigh", "displacement", "given"; "empty": no particles
   double contact_time = 0.0;       // calibrated clamped contact at max_speed (shortest pair)
   double hertz_elastic_time = 0.0; // textbook Hertz time at max_speed (shortest pair)
   double rayleigh_time = 0.0;      // smallest grain
@@ -86,6 +86,11 @@ struct TimeStepReport {
   double bar_wave_speed = 0.0;     // slowest material
   double max_overlap_estimate = 0.0;  // predicted peak overlap / R at max_speed (shortest pair)
   double skin = 0.0;
+  // The speed the step is set for: max_speed, raised to the fastest particle and to the speed
+  // the initial overlaps' stored elastic energy releases at (release_speed; worst overlap / R).
+  double max_speed = 0.0;
+  double release_speed = 0.0;
+  double initial_overlap = 0.0;
   std::vector<std::string> warnings;
   bool refused = false;            // the given dt would let grains tunnel: the run must not go on
 };

@@ -1,0 +1,363 @@
+// DEM hard cases (issue 6): inputs at the edges of what the engine accepts, each with the exact
+// behaviour expected of it. Restitution exactly 0 and 1, friction effect with mu = 0, glass
+// stiffness at the automatic step, grains placed overlapping, a grain in a wall corner, a 1 km/s
+// projectile, one particle, no particles.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "ejecta/dem/contact.hpp"
+#include "ejecta/dem/system.hpp"
+#include "ejecta/error.hpp"
+
+using namespace ejecta::dem;
+
+namespace {
+
+constexpr double kR = 0.7e-3;
+
+Material paper_grain(double e, double mu = 0.5) {
+  Material m;  // METHOD.md section 6: 2700 kg/m^3, 9.4 MPa, nu 0.17
+  m.restitution = e;
+  m.friction = mu;
+  return m;
+}
+
+Material glass(double e) {
+  Material m;
+  m.name = "glass";
+  m.density = 2500;
+  m.youngs_modulus = 70e9;
+  m.poisson_ratio = 0.22;
+  m.restitution = e;
+  return m;
+}
+
+Box walled_box(double side) {
+  Box b;
+  b.lo = {0, 0, 0};
+  b.hi = {side, side, side};
+  return b;
+}
+
+bool finite(Vec3 v) {
+  return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z);
+}
+double norm2(Vec3 v) {
+  return v.x * v.x + v.y * v.y + v.z * v.z;
+}
+
+struct Collision {
+  double restitution = 0.0;
+  double ke_before = 0.0, ke_after = 0.0;
+  TimeStepReport report;
+  Diagnostics diag;
+  bool finite = true;
+};
+
+// Two grains head-on at relative speed v (each moving v/2), first touch half a step in; run until
+// they part (or `max_steps`). max_speed is left at `max_speed` (0: set to v).
+Collision collide(NormalModel model, const Material& m, double v, double max_speed = 0.0) {
+  SystemOptions o;
+  o.model = model;
+  o.max_speed = max_speed > 0.0 ? max_speed : v;
+  o.threads = 1;
+  System s(o, {m}, Box{});
+  s.add_particle({-kR - 1e-9, 0, 0}, {v / 2, 0, 0}, kR, 0, 1);
+  s.add_particle({kR + 1e-9, 0, 0}, {-v / 2, 0, 0}, kR, 0, 1);
+  Collision c;
+  c.report = s.start();
+  c.ke_before = s.energy().kinetic;
+  bool touched = false;
+  for (long k = 0; k < 200000; ++k) {
+    s.step();
+    const double gap = s.position(1).x - s.position(0).x - 2 * kR;
+    if (gap < 0) touched = true;
+    // Parted, or (e ~ 0) come to rest against each other: 3 contact times after the touch.
+    if (touched && (gap > 0 || s.time() > 3 * c.report.contact_time + 2e-9 / v)) break;
+  }
+  c.restitution = (s.velocity(1).x - s.velocity(0).x) / v;
+  c.ke_after = s.energy().kinetic;
+  c.diag = s.diagnostics();
+  for (std::size_t i = 0; i < s.size(); ++i)
+    c.finite = c.finite && finite(s.position(i)) && finite(s.velocity(i));
+  return c;
+}
+
+bool mentions(const TimeStepReport& r, const std::string& what) {
+  for (const std::string& w : r.warnings)
+    if (w.find(what) != std::string::npos) return true;
+  return false;
+}
+
+}  // namespace
+
+// --- restitution exactly 1 and exactly 0 ------------------------------------------------------
+
+TEST(HardCaseRestitution, OneHasNoDashpotAndGivesTheEnergyBack) {
+  EXPECT_EQ(HertzNormal::param_type(4e6, 2e6, 1.0).damping, 0.0);
+  EXPECT_EQ(HookeNormal::param_type(1e3, 1.0, 0.2).damping_ratio, 0.0);
+  for (NormalModel model : {NormalModel::kHertz, NormalModel::kHooke}) {
+    const Collision c = collide(model, paper_grain(1.0), 1.0);
+    ASSERT_TRUE(c.finite);
+    EXPECT_TRUE(c.report.warnings.empty()) << c.report.warnings.front();
+    // Verlet's energy error over one resolved contact is O(dt^2): the same speed back to 1e-3.
+    EXPECT_NEAR(c.restitution, 1.0, 1e-3) << model_name(model);
+    EXPECT_NEAR(c.ke_after / c.ke_before, 1.0, 2e-3) << model_name(model);
+  }
+}
+
+TEST(HardCaseRestitution, ZeroIsTheCalibrationsFiniteLimitAndTheGrainsStick) {
+  for (NormalModel model : {NormalModel::kHertz, NormalModel::kHooke}) {
+    const Collision c = collide(model, paper_grain(0.0), 1.0);
+    const Collision tenth = collide(model, paper_grain(0.1), 1.0);
+    ASSERT_TRUE(c.finite) << model_name(model);
+    EXPECT_TRUE(mentions(c.report, "simulated as")) << model_name(model);
+    // Parting speed at most kMinRestitution of the approach (never negative: no pass-through).
+    EXPECT_GE(c.restitution, 0.0) << model_name(model);
+    EXPECT_LE(c.restitution, 1.05 * kMinRestitution) << model_name(model);
+    EXPECT_LT(c.ke_after, 2e-6 * c.ke_before) << model_name(model);
+    // The step follows the shorter calibrated contact (Hertz 2.8x, Hooke 4.2x shorter than at
+    // e = 0.1) and still resolves it with the requested steps.
+    EXPECT_NEAR(c.report.steps_per_contact, 30.0, 1e-9);
+    EXPECT_LT(c.report.dt, tenth.report.dt / 2.5) << model_name(model);
+  }
+}
+
+TEST(HardCaseRestitution, ZeroGrainDroppedOnTheFloorStaysThere) {
+  SystemOptions o;
+  o.effects = {.gravity = true, .friction = true, .rolling = false, .walls = true};
+  o.max_speed = 0.5;
+  o.threads = 1;
+  System s(o, {paper_grain(0.0)}, walled_box(0.01));
+  s.add_particle({0.005, 0.005, kR + 1e-6}, {0, 0, -0.5}, kR, 0, 1);
+  s.start();
+  double highest_after_touch = 0.0;
+  bool touched = false;
+  while (s.time() < 0.01) {
+    s.step();
+    const double z = s.position(0).z;
+    touched = touched || z < kR;
+    if (touched) highest_after_touch = std::max(highest_after_touch, z);
+  }
+  ASSERT_TRUE(touched);
+  // A bounce at kMinRestitution * 0.5 m/s would rise 1.3e-8 m: it stays within the overlap.
+  EXPECT_LT(highest_after_touch - kR, 2e-8);
+  EXPECT_LT(std::sqrt(norm2(s.velocity(0))), 1e-4);
+}
+
+TEST(HardCaseFriction, ZeroCoefficientGivesNoTangentialForceAndNoSpin) {
+  // Friction effect on, mu = 0: a grain sliding on the floor keeps its speed and never spins.
+  SystemOptions o;
+  o.effects = {.gravity = true, .friction = true, .rolling = true, .walls = true};
+  o.max_speed = 1.0;
+  o.threads = 1;
+  Material m = paper_grain(0.5, 0.0);
+  m.rolling_friction = 0.0;
+  System s(o, {m}, walled_box(0.02));
+  s.add_particle({0.002, 0.01, kR}, {0.2, 0, 0}, kR, 0, 1);
+  // And an oblique collision between two grains, which friction would spin up.
+  s.add_particle({0.01, 0.004, 0.005}, {0, 0.3, 0}, kR, 0, 1);
+  s.add_particle({0.01, 0.008, 0.005 + kR}, {0, -0.3, 0}, kR, 0, 1);
+  s.start();
+  while (s.time() < 0.02) s.step();
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    ASSERT_TRUE(finite(s.position(i)) && finite(s.velocity(i)));
+    EXPECT_EQ(norm2(s.angular_velocity(i)), 0.0) << "grain " << s.id(i);
+  }
+  std::size_t slider = 0;
+  while (s.id(slider) != 0) ++slider;
+  EXPECT_NEAR(s.velocity(slider).x, 0.2, 1e-12);
+}
+
+// --- stiffness, overlaps, corners, speed ------------------------------------------------------
+
+TEST(HardCaseGlass, SeventyGigapascalAtTheAutomaticStepKeepsTheRestitution) {
+  for (NormalModel model : {NormalModel::kHertz, NormalModel::kHooke})
+    for (double e : {0.1, 0.9}) {
+      const Collision c = collide(model, glass(e), 1.0);
+      ASSERT_TRUE(c.finite);
+      EXPECT_NEAR(c.restitution / e, 1.0, 0.01) << model_name(model) << " e " << e;
+      EXPECT_EQ(c.report.limited_by, "contact");
+      EXPECT_LT(c.report.dt, 2e-7);  // a ~3 us contact at 30 steps
+      EXPECT_TRUE(c.report.warnings.empty()) << c.report.warnings.front();
+    }
+}
+
+namespace {
+
+// 27 grains on a cubic lattice of spacing 1.5 R: every neighbour pair overlaps by 0.5 R (and the
+// outer ones overlap the walls by 0.25 R). No gravity: only the stored energy can move them.
+struct Release {
+  TimeStepReport report;
+  double elastic0 = 0.0, total0 = 0.0, ke_max = 0.0, e_final = 0.0;
+  bool finite = true;
+};
+
+Release release_overlaps(NormalModel model, double e) {
+  SystemOptions o;
+  o.model = model;
+  o.effects.walls = true;
+  o.threads = 1;
+  const double a = 1.5 * kR;
+  Box box;
+  box.lo = {0, 0, 0};
+  box.hi = {4 * a - 0.5 * kR, 4 * a - 0.5 * kR, 4 * a - 0.5 * kR};
+  System s(o, {paper_grain(e)}, box);
+  for (int i = 1; i <= 3; ++i)
+    for (int j = 1; j <= 3; ++j)
+      for (int k = 1; k <= 3; ++k)
+        s.add_particle({i * a - 0.25 * kR, j * a - 0.25 * kR, k * a - 0.25 * kR}, {}, kR, 0, 1);
+  Release r;
+  r.report = s.start();
+  r.elastic0 = s.energy().elastic;
+  r.total0 = s.energy().total();
+  for (long k = 0; k < 6000; ++k) {
+    s.step();
+    if (k % 10 == 0) r.ke_max = std::max(r.ke_max, s.energy().kinetic);
+  }
+  r.e_final = s.energy().total();
+  for (std::size_t i = 0; i < s.size(); ++i)
+    r.finite = r.finite && finite(s.position(i)) && finite(s.velocity(i));
+  return r;
+}
+
+}  // namespace
+
+TEST(HardCaseOverlap, PlacedOverlappingGrainsDoNotExplode) {
+  // What the engine does: it does not cap the repulsion (that would change the contact law);
+  // start() finds the overlaps, warns, and sets the time step for the speed their stored energy
+  // can release, so the release is resolved and the kinetic energy stays below what was stored.
+  for (NormalModel model : {NormalModel::kHertz, NormalModel::kHooke}) {
+    for (double e : {1.0, 0.5}) {
+      const Release r = release_overlaps(model, e);
+      ASSERT_TRUE(r.finite) << model_name(model);
+      EXPECT_TRUE(mentions(r.report, "initial overlaps")) << model_name(model);
+      EXPECT_NEAR(r.report.initial_overlap, 0.5, 1e-9);
+      EXPECT_GT(r.report.release_speed, 1.0);  // faster than max_speed (1 m/s) ...
+      // ... so the step is set for it (Hooke: the fixed point of stiffness and speed, to 0.1%).
+      EXPECT_NEAR(r.report.max_speed / r.report.release_speed, 1.0, 1e-3);
+      EXPECT_GT(r.elastic0, 0.0);
+      EXPECT_LT(r.ke_max, 1.01 * r.elastic0) << model_name(model) << " e " << e;
+      EXPECT_GT(r.ke_max, 0.3 * r.elastic0) << model_name(model) << " e " << e;  // it moved
+      if (e == 1.0)
+        EXPECT_NEAR(r.e_final / r.total0, 1.0, 1e-2) << model_name(model);
+      else
+        EXPECT_LT(r.e_final, r.total0) << model_name(model);
+    }
+  }
+}
+
+TEST(HardCaseCorner, GrainPushedIntoThreeWallsIsPushedOut) {
+  SystemOptions o;
+  o.effects = {.gravity = true, .friction = true, .rolling = false, .walls = true};
+  o.threads = 1;
+  System s(o, {paper_grain(0.1)}, walled_box(0.01));
+  s.add_particle({0.7 * kR, 0.7 * kR, 0.7 * kR}, {}, kR, 0, 1);  // 0.3 R into floor, x and y
+  const TimeStepReport rep = s.start();
+  EXPECT_NEAR(rep.initial_overlap, 0.3, 1e-9);
+  const double stored = s.energy().elastic;
+  double ke_max = 0.0;
+  while (s.time() < 0.002) {
+    s.step();
+    ke_max = std::max(ke_max, s.energy().kinetic);
+  }
+  // Out of all three walls within 2 ms, moving away from each, with less energy than was stored
+  // (e = 0.1 took most of it); x and y alike (the floor differs by gravity only).
+  const Vec3 p = s.position(0), v = s.velocity(0);
+  ASSERT_TRUE(finite(p) && finite(v) && finite(s.angular_velocity(0)));
+  EXPECT_GT(p.x, kR);
+  EXPECT_GT(p.y, kR);
+  EXPECT_GT(p.z, kR);
+  EXPECT_GT(v.x, 0.0);
+  EXPECT_GT(v.z, 0.0);
+  EXPECT_DOUBLE_EQ(v.x, v.y);
+  EXPECT_LT(ke_max, stored);
+  EXPECT_GT(ke_max, 0.005 * stored);  // e^2 = 0.01 of it comes back, from three walls at once
+  // Later it bounces around the box and stays in it.
+  while (s.time() < 0.05) s.step();
+  const Vec3 q = s.position(0);
+  ASSERT_TRUE(finite(q) && finite(s.velocity(0)));
+  for (double c : {q.x, q.y}) {
+    EXPECT_GT(c, 0.9 * kR);
+    EXPECT_LT(c, 0.01 - 0.9 * kR);
+  }
+  EXPECT_GT(q.z, 0.9 * kR);
+}
+
+TEST(HardCaseSpeed, OneKilometrePerSecondAdaptsTheStep) {
+  // Glass at 1 km/s relative, max_speed left at 1 m/s: the step adapts to the grains' speed
+  // and the restitution holds; the 0.5 R Hertz overlap is reported.
+  const Collision c = collide(NormalModel::kHertz, glass(0.5), 1000.0, 1.0);
+  ASSERT_TRUE(c.finite);
+  EXPECT_TRUE(mentions(c.report, "faster than max_speed"));
+  EXPECT_EQ(c.report.max_speed, 500.0);  // each grain's speed (the relative one is twice)
+  EXPECT_NEAR(c.restitution / 0.5, 1.0, 0.01);
+  EXPECT_GT(c.diag.worst_overlap, 0.1);
+  EXPECT_GT(c.diag.overlap_events, 0);
+
+  // The soft paper grains at 1 km/s: far beyond their 59 m/s bar-wave speed; the run is
+  // finite and says so instead of returning silent nonsense.
+  const Collision soft = collide(NormalModel::kHertz, paper_grain(0.1), 1000.0);
+  ASSERT_TRUE(soft.finite);
+  EXPECT_TRUE(mentions(soft.report, "bar-wave"));
+  EXPECT_GT(soft.diag.supersonic_events, 0);
+  EXPECT_NEAR(soft.diag.fastest_approach, 1000.0, 10.0);
+  EXPECT_GT(soft.diag.worst_overlap, 1.0);
+
+  // A given step too long for 1 km/s is refused with the reason.
+  SystemOptions o;
+  o.max_speed = 1000.0;
+  o.dt = 1e-6;
+  System s(o, {paper_grain(0.5)}, Box{});
+  s.add_particle({0, 0, 0}, {0, 0, -1000.0}, kR, 0, 1);
+  const TimeStepReport rep = s.start();
+  ASSERT_TRUE(rep.refused);
+  EXPECT_NE(rep.warnings.back().find("tunnel"), std::string::npos);
+  EXPECT_THROW(s.step(), ejecta::InputError);
+}
+
+// --- one particle, none ------------------------------------------------------------------------
+
+TEST(HardCaseOneParticle, FallsExactlyUnderGravity) {
+  SystemOptions o;
+  o.effects.gravity = true;
+  o.threads = 1;
+  System s(o, {paper_grain(0.1)}, Box{});
+  const double z0 = 0.1, g = 9.81;
+  s.add_particle({0.01, -0.02, z0}, {}, kR, 0, 1);
+  s.start();
+  s.run(20000);
+  const double t = s.time();
+  EXPECT_GT(t, 0.05);
+  // Velocity Verlet integrates a constant force exactly: only rounding remains.
+  EXPECT_NEAR(s.position(0).z, z0 - 0.5 * g * t * t, 1e-9);
+  EXPECT_NEAR(s.velocity(0).z, -g * t, 1e-9);
+  EXPECT_EQ(s.position(0).x, 0.01);
+  EXPECT_EQ(s.position(0).y, -0.02);
+}
+
+TEST(HardCaseEmpty, StartIsFineAndRunDoesNothing) {
+  SystemOptions o;
+  o.effects = {.gravity = true, .friction = true, .rolling = false, .walls = true};
+  System s(o, {paper_grain(0.1)}, Box{});
+  const TimeStepReport rep = s.start();
+  EXPECT_EQ(rep.limited_by, "empty");
+  EXPECT_FALSE(rep.refused);
+  EXPECT_TRUE(mentions(rep, "no particles"));
+  s.run(100);
+  EXPECT_EQ(s.time(), 0.0);
+  EXPECT_EQ(s.steps(), 0);
+  EXPECT_EQ(s.energy().total(), 0.0);
+  EXPECT_EQ(s.contacts(), 0u);
+  // A bad material is still refused with nothing to simulate.
+  System bad(o, {paper_grain(1.5)}, Box{});
+  EXPECT_THROW(bad.start(), ejecta::InputError);
+  // Particles added later: start() again and it runs.
+  s.add_particle({0, 0, 0.05}, {}, kR, 0, 1);
+  EXPECT_THROW(s.step(), ejecta::InputError);  // not started since
+  EXPECT_GT(s.start().dt, 0.0);
+  s.run(10);
+  EXPECT_EQ(s.steps(), 10);
+}
