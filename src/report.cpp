@@ -14,6 +14,8 @@
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/batch.hpp"
+#include "ejecta/particles.hpp"
 
 namespace ejecta {
 
@@ -210,6 +212,14 @@ Figure curtain_figure(const json& curtain) {
     theta.y.push_back(th);
     const double e = number_or_nan(t, "theta_err_rad");
     theta.y_err.push_back(std::isfinite(e) ? e : 0.0);
+  }
+  // As Fig. 5: t/tau from 0 to at least 1, so runs compare at a glance.
+  if (all_tau) {
+    f.x_lo = 0.0;
+    f.x_hi = 1.0;
+    for (const Series* s : {&theta, &ratio}) {
+      for (double x : s->x) f.x_hi = std::max(f.x_hi, 1.05 * x);
+    }
   }
   f.series = {theta, ratio};
   f.legend_bottom = true;
@@ -498,6 +508,20 @@ td.l,th.l{text-align:left}tr.bad td{color:#a33}figure{display:inline-block;margi
 vertical-align:top}figure img{max-width:520px;border:1px solid #ddd}figcaption{font-size:0.85em;
 color:#555;max-width:520px}.wide img{max-width:800px}.note{color:#666;font-size:0.9em})";
 
+// Inline, no external source: once loaded, the title says how many images the page has and how
+// many did not decode (naturalWidth 0), for a headless browser's --dump-dom to read.
+const char* kImageCheckScript =
+    R"(<script>window.addEventListener("load",function(){var im=document.images,b=0;)"
+    R"(for(var i=0;i<im.length;i++){if(!im[i].complete||im[i].naturalWidth===0)b++;})"
+    R"(document.title+=" [images "+im.length+", broken "+b+"]";});</script>)";
+
+std::string page_head(const std::string& title) {
+  return "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>" +
+         html_escape(title) + "</title><style>" + kCss + "</style></head><body>\n";
+}
+
+std::string page_tail() { return std::string(kImageCheckScript) + "\n</body></html>\n"; }
+
 }  // namespace
 
 ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& options) {
@@ -622,8 +646,7 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
   const std::string shot = results.value("shot", std::string());
   const json tool = results.value("tool", json::object());
   std::ostringstream h;
-  h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>ejecta report: "
-    << html_escape(shot) << "</title><style>" << kCss << "</style></head><body>\n";
+  h << page_head("ejecta report: " + shot);
   h << "<h1>Shot " << html_escape(shot)
     << "</h1>\n<p>tau = " << format_cell(results.value("tau_ms", json()), 1) << " ms &middot; "
     << html_escape(tool.value("name", std::string("ejecta"))) << " "
@@ -668,10 +691,648 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
     h << "<tr><td class=\"l\">" << html_escape(k) << "</td><td class=\"l\">" << html_escape(v)
       << "</td></tr>";
   }
-  h << "</table>\n</body></html>\n";
+  h << "</table>\n" << page_tail();
   summary.html = dir / "report.html";
   write_file_atomic(summary.html, h.str());
   return summary;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Shared pieces of the batch, simulation and trade-off pages
+
+namespace {
+
+json optional_json(const std::optional<double>& v) {
+  return v && std::isfinite(*v) ? json(*v) : json(nullptr);
+}
+
+std::string cell(const std::optional<double>& v, int precision) {
+  return format_cell(optional_json(v), precision);
+}
+
+// "a ± b", or "—" when a is missing; "a" alone when b is.
+std::string plus_minus(const json& a, const json& b, int precision) {
+  const std::string x = format_cell(a, precision);
+  if (x == "—") return x;
+  const std::string e = format_cell(b, precision);
+  return e == "—" ? x : x + " ± " + e;
+}
+
+// A relative link to a path segment: everything but unreserved characters percent-encoded.
+std::string url_segment(const std::string& name) {
+  std::string out;
+  for (unsigned char c : name) {
+    if (std::isalnum(c) || c == '-' || c == '_' || c == '.' || c == '~') {
+      out += static_cast<char>(c);
+    } else {
+      char buf[4];
+      std::snprintf(buf, sizeof buf, "%%%02X", c);
+      out += buf;
+    }
+  }
+  return out;
+}
+
+// The folder's own name ("out" for "out/", "." or a path ending in "/").
+std::string folder_name(const fs::path& dir) {
+  fs::path p = fs::absolute(dir).lexically_normal();
+  if (p.filename().empty()) p = p.parent_path();
+  return p.filename().string();
+}
+
+// A name usable as one folder below DIR (batch shot names are; never "..", never a path).
+bool plain_folder_name(const std::string& name) {
+  return !name.empty() && name != "." && name != ".." && name.find('/') == std::string::npos &&
+         name.find('\\') == std::string::npos;
+}
+
+void make_figure_dir(const fs::path& fig_dir, const ReportOptions& options) {
+  if (!options.write_figure_files) return;
+  std::error_code ec;
+  fs::create_directories(fig_dir, ec);
+  if (ec) throw InputError(fig_dir.string() + ": cannot create (" + ec.message() + ")");
+}
+
+// A key/value table of the scalars of an object (nested objects as dotted keys), `skip`ped keys
+// left out.
+std::string kv_table(const json& j, const std::vector<std::string>& skip, const std::string& id) {
+  std::vector<std::pair<std::string, std::string>> rows;
+  if (j.is_object()) {
+    for (auto it = j.begin(); it != j.end(); ++it) {
+      if (std::find(skip.begin(), skip.end(), it.key()) != skip.end()) continue;
+      if (it.value().is_array() && !it.value().empty() && it.value().front().is_structured()) {
+        continue;  // arrays of objects get their own tables
+      }
+      flatten(it.value(), it.key(), rows);
+    }
+  }
+  std::ostringstream h;
+  h << "<table id=\"" << id << "\">";
+  for (const auto& [k, v] : rows) {
+    h << "<tr><td class=\"l\">" << html_escape(k) << "</td><td class=\"l\">" << html_escape(v)
+      << "</td></tr>";
+  }
+  h << "</table>\n";
+  return h.str();
+}
+
+// One row per object of `items` (nested objects flattened to dotted columns), columns in order
+// of first appearance.
+std::string object_rows_table(const json& items, const std::string& id) {
+  std::vector<std::string> columns;
+  std::vector<std::map<std::string, std::string>> rows;
+  for (const json& item : items) {
+    std::vector<std::pair<std::string, std::string>> flat;
+    flatten(item, "", flat);
+    std::map<std::string, std::string> row;
+    for (auto& [k, v] : flat) {
+      if (std::find(columns.begin(), columns.end(), k) == columns.end()) columns.push_back(k);
+      row[k] = v;
+    }
+    rows.push_back(std::move(row));
+  }
+  std::ostringstream h;
+  h << "<table id=\"" << id << "\"><tr>";
+  for (const std::string& c : columns) h << "<th>" << html_escape(c) << "</th>";
+  h << "</tr>\n";
+  for (const auto& row : rows) {
+    h << "<tr>";
+    for (const std::string& c : columns) {
+      auto it = row.find(c);
+      h << "<td>" << html_escape(it == row.end() ? "—" : it->second) << "</td>";
+    }
+    h << "</tr>\n";
+  }
+  h << "</table>\n";
+  return h.str();
+}
+
+std::string notes_html(const std::vector<std::string>& notes) {
+  if (notes.empty()) return {};
+  std::ostringstream h;
+  h << "<h2>Notes</h2>\n<ul class=\"note\">";
+  for (const std::string& n : notes) h << "<li>" << html_escape(n) << "</li>";
+  h << "</ul>\n";
+  return h.str();
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// The batch page
+
+ReportSummary write_batch_report(const fs::path& dir, const BatchReportOptions& options) {
+  ReportSummary summary;
+  const fs::path summary_path = dir / "summary.json";
+  if (!fs::exists(summary_path)) throw InputError(summary_path.string() + ": not found");
+  const json j = read_json(summary_path);
+  TauRange range;
+  // The batch's own reader: the same checks as `ejecta batch --merge`.
+  const std::vector<SummaryRow> rows = summary_rows_from_json(j, summary_path.string(), &range);
+
+  // The shots: summary.json's list, else the rows' shots in order.
+  struct ShotEntry {
+    std::string name, status, shot_toml;
+    bool has_results = false, has_page = false;
+  };
+  std::vector<ShotEntry> shots;
+  if (auto it = j.find("shots"); it != j.end() && it->is_array()) {
+    for (const json& s : *it) {
+      if (!s.is_object()) continue;
+      shots.push_back({s.value("name", std::string()), s.value("status", std::string()),
+                       s.value("shot_toml", std::string())});
+    }
+  } else {
+    for (const SummaryRow& r : rows) {
+      if (shots.empty() || shots.back().name != r.shot) shots.push_back({r.shot, "", ""});
+    }
+  }
+
+  const fs::path fig_dir = dir / "figures";
+  make_figure_dir(fig_dir, options.shot);
+  std::vector<json> results;
+  for (ShotEntry& s : shots) {
+    if (!plain_folder_name(s.name)) continue;
+    const fs::path shot_dir = dir / s.name;
+    if (!fs::exists(shot_dir / "results.json")) continue;
+    try {
+      results.push_back(read_json(shot_dir / "results.json"));
+      s.has_results = true;
+      if (options.write_shot_reports) {
+        const ReportSummary shot_report = write_shot_report(shot_dir, options.shot);
+        for (const std::string& n : shot_report.notes) {
+          // The batch keeps no diagnostics: that note would repeat for every shot.
+          if (n.rfind("no diagnostics.json", 0) != 0) summary.notes.push_back(s.name + ": " + n);
+        }
+      }
+    } catch (const std::exception& e) {
+      summary.notes.push_back(s.name + ": " + one_line(e.what()));
+    }
+    s.has_page = fs::exists(shot_dir / "report.html");
+  }
+
+  Figure theta = theta_figure_shots(results);
+  theta.title = "#gh#dc#u vs t / #gt, every shot of the batch";
+  // Past a dozen (shot, line) series a legend hides the data; the colours then only separate.
+  if (theta.series.size() > 12) theta.legend = false;
+  const FigureOut theta_fig =
+      emit(theta, "theta_vs_t_shots",
+           "theta_c vs t/tau of every shot and line, ok windows, with the fits' errors" +
+               std::string(theta.legend ? "" : " (too many series for a legend)"),
+           fig_dir, options.shot, summary);
+
+  auto link = [&](const std::string& name) {
+    for (const ShotEntry& s : shots) {
+      if (s.name == name && s.has_page) {
+        return "<a href=\"" + html_escape(url_segment(name)) + "/report.html\">" +
+               html_escape(name) + "</a>";
+      }
+    }
+    return html_escape(name);
+  };
+
+  std::size_t analysed = 0, skipped = 0, failed = 0;
+  for (const ShotEntry& s : shots) {
+    analysed += s.status == "analysed";
+    skipped += s.status == "skipped";
+    failed += s.status == "failed";
+  }
+  std::vector<std::string> meta_keys;
+  for (const SummaryRow& r : rows) {
+    for (const auto& [k, v] : r.metadata) {
+      if (std::find(meta_keys.begin(), meta_keys.end(), k) == meta_keys.end()) {
+        meta_keys.push_back(k);
+      }
+    }
+  }
+  std::sort(meta_keys.begin(), meta_keys.end());
+
+  std::ostringstream h;
+  const std::string name = folder_name(dir);
+  h << page_head("ejecta batch report: " + name);
+  h << "<h1>Batch " << html_escape(name) << "</h1>\n<p>" << shots.size() << " shots: analysed "
+    << analysed << ", skipped (complete) " << skipped << ", failed " << failed
+    << " &middot; theta_c over " << format_number(range.lo) << " &le; t/tau &le; "
+    << format_number(range.hi) << "</p>\n";
+  h << "<h2>Summary per shot and line</h2>\n<table id=\"summary\"><tr><th class=\"l\">shot</th>"
+       "<th class=\"l\">line</th><th>tau (ms)</th><th>windows</th><th>theta_c mean &plusmn; sd "
+       "(rad)</th><th>weighted mean &plusmn; err (rad)</th><th>weighted windows</th>";
+  for (const std::string& k : meta_keys) h << "<th class=\"l\">" << html_escape(k) << "</th>";
+  h << "</tr>\n";
+  for (const SummaryRow& r : rows) {
+    const ThetaStats& st = r.stats;
+    h << "<tr" << (st.windows == 0 ? " class=\"bad\"" : "") << "><td class=\"l\">"
+      << link(r.shot) << "</td><td class=\"l\">" << html_escape(r.line) << "</td><td>"
+      << cell(r.tau_ms, 1) << "</td><td>" << st.windows << "/" << r.windows_total << "</td><td>"
+      << plus_minus(optional_json(st.mean_rad), optional_json(st.sd_rad), 4) << "</td><td>"
+      << plus_minus(optional_json(st.weighted_mean_rad), optional_json(st.weighted_err_rad), 4)
+      << "</td><td>" << st.weighted_windows << "</td>";
+    for (const std::string& k : meta_keys) {
+      auto it = r.metadata.find(k);
+      h << "<td class=\"l\">" << html_escape(it == r.metadata.end() ? "" : it->second) << "</td>";
+    }
+    h << "</tr>\n";
+  }
+  h << "</table>\n<h2>theta_c of every shot</h2>\n<div class=\"wide\">" << img_tag(theta_fig)
+    << "</div>\n";
+  h << "<h2>Shots</h2>\n<table id=\"shots\"><tr><th class=\"l\">shot</th><th class=\"l\">status"
+       "</th><th class=\"l\">shot.toml</th></tr>\n";
+  for (const ShotEntry& s : shots) {
+    h << "<tr" << (s.status == "failed" ? " class=\"bad\"" : "") << "><td class=\"l\">"
+      << link(s.name) << "</td><td class=\"l\">" << html_escape(s.status) << "</td><td class=\"l\">"
+      << html_escape(s.shot_toml) << "</td></tr>\n";
+  }
+  h << "</table>\n<h2>Failures</h2>\n";
+  const json failures = j.value("failures", json::array());
+  if (!failures.is_array() || failures.empty()) {
+    h << "<p id=\"failures\">none</p>\n";
+  } else {
+    h << "<table id=\"failures\"><tr><th class=\"l\">shot</th><th class=\"l\">file</th>"
+         "<th class=\"l\">reason</th></tr>\n";
+    for (const json& f : failures) {
+      if (!f.is_object()) continue;
+      h << "<tr class=\"bad\"><td class=\"l\">" << html_escape(f.value("shot", std::string()))
+        << "</td><td class=\"l\">" << html_escape(f.value("file", std::string()))
+        << "</td><td class=\"l\">" << html_escape(f.value("reason", std::string()))
+        << "</td></tr>\n";
+    }
+    h << "</table>\n";
+  }
+  h << notes_html(summary.notes) << page_tail();
+  summary.html = dir / "report.html";
+  write_file_atomic(summary.html, h.str());
+  return summary;
+}
+
+// ---------------------------------------------------------------------------------------------
+// The simulation page
+
+Figure azimuth_figure(const json& entry, const std::vector<int>& counts) {
+  Figure f;
+  const std::int64_t step = entry.value("step", std::int64_t{0});
+  const double t_ms = number_or_nan(entry, "t_ms");
+  f.title = "Grains per azimuthal box, step " + std::to_string(step) +
+            (std::isfinite(t_ms) ? ", t = " + fmt(t_ms, 1) + " ms" : std::string());
+  f.x_label = "#gf (deg)";
+  f.y_label = "grains per box";
+  f.y_from_zero = true;
+  Series s;
+  s.label = "band counts";
+  s.colour = 0;
+  s.line_width = 1.0;
+  double total = 0.0;
+  const std::size_t bins = counts.size();
+  for (std::size_t j = 0; j < bins; ++j) {
+    s.x.push_back(-180.0 + (j + 0.5) * 360.0 / bins);
+    s.y.push_back(counts[j]);
+    total += counts[j];
+  }
+  f.series.push_back(std::move(s));
+  if (bins > 0) {
+    Series mean{"mean " + fmt(total / bins, 2), {-180.0, 180.0}, {total / bins, total / bins}, {}};
+    mean.dashed = true;
+    mean.colour = 1;
+    f.series.push_back(std::move(mean));
+  }
+  f.x_lo = -180.0;
+  f.x_hi = 180.0;
+  return f;
+}
+
+Figure particle_spectrum_figure(const json& entry, const std::vector<double>& k,
+                                const std::vector<double>& power, int fit_lo, int fit_hi,
+                                double poisson_floor) {
+  Figure f;
+  const std::int64_t step = entry.value("step", std::int64_t{0});
+  f.title = "Azimuthal spectrum, step " + std::to_string(step);
+  f.x_label = "k (rad#u-1#d)";
+  // In units of the band's grain count N, the Poisson floor's level: the floor reads 1.
+  const double grains = number_or_nan(entry, "particles");
+  const double unit = grains > 0.0 ? grains : 1.0;
+  f.y_label = grains > 0.0 ? "P#dn#u / N" : "P#dn#u";
+  const std::size_t n = std::min(k.size(), power.size());
+  // k_n = n / 2 pi: band edges halfway between harmonics cover exactly the fitted points.
+  const double per_n = n > 1 && k[1] > 0.0 ? k[1] : 1.0 / (2.0 * std::acos(-1.0));
+  f.bands.push_back({(fit_lo - 0.5) * per_n, (fit_hi + 0.5) * per_n,
+                     "fitted: n = " + std::to_string(fit_lo) + "-" + std::to_string(fit_hi),
+                     {250, 225, 190}});
+  Series data;
+  data.label = "P#dn#u of the box counts";
+  data.markers = true;
+  data.line_width = 1.0;
+  data.colour = 0;
+  double lo = 0.0, hi = 0.0;
+  // n = 0 is the squared total, not part of the pattern.
+  for (std::size_t i = 1; i < n; ++i) {
+    data.x.push_back(k[i]);
+    const double y = power[i] / unit;
+    data.y.push_back(y);
+    if (std::isfinite(y)) {
+      lo = std::min(lo, y);
+      hi = std::max(hi, y);
+    }
+  }
+  f.series.push_back(std::move(data));
+  const double k_max = n > 0 ? k[n - 1] : 0.0;
+  if (std::isfinite(poisson_floor) && k_max > 0.0) {
+    const double level = poisson_floor / unit;
+    Series floor{"Poisson floor N = " + fmt(poisson_floor, 0), {0.0, k_max}, {level, level}, {}};
+    floor.dashed = true;
+    floor.colour = 2;
+    f.series.push_back(std::move(floor));
+    hi = std::max(hi, level);
+  }
+  const double A = number_or_nan(entry, "A") / unit, B = number_or_nan(entry, "B_rad2");
+  if (std::isfinite(A) && std::isfinite(B) && k_max > 0.0) {
+    Series fit;
+    fit.label = "Gaussian fit, #gh#dc#u = " +
+                plus_minus(entry.value("theta_rad", json()), entry.value("theta_err_rad", json()),
+                           4) +
+                " rad";
+    fit.colour = 1;
+    fit.line_width = 2.0;
+    for (int i = 0; i <= 200; ++i) {
+      const double kk = k_max * i / 200.0;
+      fit.x.push_back(kk);
+      fit.y.push_back(A * std::exp(-B * kk * kk));
+    }
+    f.series.push_back(std::move(fit));
+  }
+  // The y range from the data (the fit's peak at k = 0 lies below the fitted band).
+  if (hi > lo) {
+    f.y_lo = lo - 0.05 * (hi - lo);
+    f.y_hi = hi + 0.15 * (hi - lo);
+  }
+  f.x_lo = 0.0;
+  f.x_hi = k_max > 0.0 ? k_max : 1.0;
+  return f;
+}
+
+namespace {
+
+// curtain.json's analysis settings back into options (what `ejecta particles` wrote; `ejecta
+// simulate` writes none and used the defaults).
+ParticleAnalysisOptions options_from_curtain(const json& c) {
+  ParticleAnalysisOptions o;
+  auto num = [&](const char* key) -> std::optional<double> {
+    auto it = c.find(key);
+    if (it == c.end() || !it->is_number()) return std::nullopt;
+    return it->get<double>();
+  };
+  if (auto v = num("bins")) o.bins = static_cast<int>(*v);
+  if (auto it = c.find("fit_band"); it != c.end() && it->is_array() && it->size() == 2 &&
+                                    (*it)[0].is_number_integer() && (*it)[1].is_number_integer()) {
+    o.fit_band = {(*it)[0].get<int>(), (*it)[1].get<int>()};
+  }
+  if (auto it = c.find("band_mm"); it != c.end() && it->is_array() && it->size() == 2 &&
+                                   (*it)[0].is_number() && (*it)[1].is_number()) {
+    o.band_lo_mm = (*it)[0].get<double>();
+    o.band_hi_mm = (*it)[1].get<double>();
+  }
+  if (auto v = num("bed_type")) o.bed_type = static_cast<int>(*v);
+  if (auto v = num("projectile_radius_mm")) o.projectile_radius_mm = *v;
+  if (auto v = num("significance_sigma")) o.significance_sigma = *v;
+  if (auto v = num("gravity_m_s2")) o.gravity_m_s2 = *v;
+  if (auto v = num("crater_diameter_mm")) o.crater_diameter_mm = *v;
+  if (auto v = num("dt_s")) o.dt_s = *v;
+  o.subtract_poisson_floor = c.value("poisson_floor_subtracted", false);
+  o.box_size_correction = c.value("box_size_corrected", false);
+  return o;
+}
+
+// The axis the run used: `ejecta particles` writes axis_mm and bed_height_mm, `ejecta simulate`
+// axis_m and bed_top_z_m.
+std::optional<ImpactAxis> axis_from_curtain(const json& c) {
+  auto pair = [&](const char* key) -> std::optional<std::array<double, 2>> {
+    auto it = c.find(key);
+    if (it == c.end() || !it->is_array() || it->size() != 2 || !(*it)[0].is_number() ||
+        !(*it)[1].is_number()) {
+      return std::nullopt;
+    }
+    return std::array<double, 2>{(*it)[0].get<double>(), (*it)[1].get<double>()};
+  };
+  if (auto xy = pair("axis_mm"); xy && c.contains("bed_height_mm") &&
+                                 c["bed_height_mm"].is_number()) {
+    return ImpactAxis{(*xy)[0] * 1e-3, (*xy)[1] * 1e-3, c["bed_height_mm"].get<double>() * 1e-3};
+  }
+  if (auto xy = pair("axis_m"); xy && c.contains("bed_top_z_m") && c["bed_top_z_m"].is_number()) {
+    return ImpactAxis{(*xy)[0], (*xy)[1], c["bed_top_z_m"].get<double>()};
+  }
+  return std::nullopt;
+}
+
+// Where a time entry's snapshot is: "snapshot" (a file in DIR) or "source" (as given, else
+// relative to DIR).
+std::optional<fs::path> snapshot_file(const json& entry, const fs::path& dir) {
+  if (auto it = entry.find("snapshot"); it != entry.end() && it->is_string() &&
+                                        !it->get<std::string>().empty()) {
+    return dir / it->get<std::string>();
+  }
+  if (auto it = entry.find("source"); it != entry.end() && it->is_string() &&
+                                      !it->get<std::string>().empty()) {
+    const fs::path p = it->get<std::string>();
+    if (p.is_absolute() || fs::exists(p)) return p;
+    return dir / p;
+  }
+  return std::nullopt;
+}
+
+}  // namespace
+
+ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& options) {
+  ReportSummary summary;
+  const fs::path curtain_path = dir / "curtain.json";
+  if (!fs::exists(curtain_path)) throw InputError(curtain_path.string() + ": not found");
+  const json curtain = read_json(curtain_path);
+  if (!curtain.is_object() || !curtain.contains("times") || !curtain["times"].is_array()) {
+    throw InputError(curtain_path.string() + ": no \"times\" array");
+  }
+  const json& times = curtain["times"];
+  const fs::path fig_dir = dir / "figures";
+  make_figure_dir(fig_dir, options);
+
+  const FigureOut fig7 = emit(curtain_figure(curtain), "curtain",
+                              "Fig. 7: theta_c (ok snapshots, with the fit's errors) and "
+                              "<v_a>/<v_r> vs time",
+                              fig_dir, options, summary);
+
+  // Per snapshot: read the dump again and analyse it with the run's options and axis.
+  ParticleAnalysisOptions popts = options_from_curtain(curtain);
+  std::optional<ImpactAxis> axis = axis_from_curtain(curtain);
+  try {
+    validate(popts, curtain_path.string());
+  } catch (const InputError& e) {
+    summary.notes.push_back(std::string("snapshots not re-analysed: ") + e.what());
+    axis.reset();
+  }
+  if (!axis && !times.empty()) {
+    summary.notes.push_back(
+        "no impact axis in curtain.json (axis_mm + bed_height_mm, or axis_m + bed_top_z_m): "
+        "snapshots not re-analysed");
+  }
+  std::map<fs::path, std::vector<Snapshot>> dumps;  // a file may hold several timesteps
+  std::vector<std::pair<std::string, std::vector<FigureOut>>> per_snapshot;
+  for (std::size_t i = 0; axis && i < times.size(); ++i) {
+    const json& entry = times[i];
+    if (!entry.is_object()) continue;
+    const std::optional<fs::path> file = snapshot_file(entry, dir);
+    const std::int64_t step = entry.value("step", std::int64_t{-1});
+    const std::string label = "step " + std::to_string(step);
+    if (!file) {
+      summary.notes.push_back(label + ": curtain.json names no snapshot file");
+      continue;
+    }
+    try {
+      auto it = dumps.find(*file);
+      if (it == dumps.end()) it = dumps.emplace(*file, read_dump(*file)).first;
+      const Snapshot* snap = nullptr;
+      for (const Snapshot& s : it->second) {
+        if (s.step == step || (step < 0 && it->second.size() == 1)) snap = &s;
+      }
+      if (!snap) throw InputError(file->string() + ": no timestep " + std::to_string(step));
+      const ParticleAnalysis a = analyse_particles(*snap, *axis, popts);
+      // The page shows the recomputation; say so when it disagrees with what the run wrote.
+      const double theta_run = number_or_nan(entry, "theta_rad");
+      const double theta_now = a.theta_rad.value_or(std::nan(""));
+      const bool same_theta = (std::isnan(theta_run) && std::isnan(theta_now)) ||
+                              std::abs(theta_run - theta_now) <= 1e-9 * std::abs(theta_run);
+      if (!same_theta || a.status != entry.value("status", a.status)) {
+        summary.notes.push_back(label + ": re-analysis of " + file->filename().string() +
+                                " gives theta_c " + fmt(theta_now, 5) + " (" + a.status +
+                                "), curtain.json says " + fmt(theta_run, 5) + " (" +
+                                entry.value("status", std::string("?")) + ")");
+      }
+      json shown = entry;
+      shown["A"] = optional_json(a.A);
+      shown["B_rad2"] = optional_json(a.B_rad2);
+      shown["theta_rad"] = optional_json(a.theta_rad);
+      shown["theta_err_rad"] = optional_json(a.theta_err_rad);
+      const double floor = popts.subtract_poisson_floor || popts.box_size_correction
+                               ? std::nan("")
+                               : a.poisson_floor;
+      const std::string stem = "step" + std::to_string(step);
+      const std::string when = label + (a.t_ms ? ", " + fmt(*a.t_ms, 1) + " ms" : std::string());
+      std::vector<FigureOut> figs;
+      figs.push_back(emit(azimuth_figure(shown, a.counts), stem + "_azimuth",
+                          when + ": grains per box of the band (" + std::to_string(a.particles) +
+                              " grains, " + std::to_string(popts.bins) + " boxes)",
+                          fig_dir, options, summary));
+      figs.push_back(emit(particle_spectrum_figure(shown, a.k, a.power, popts.fit_band.lo,
+                                                   popts.fit_band.hi, floor),
+                          stem + "_spectrum",
+                          when + ": spectrum, fitted band shaded, status " + a.status +
+                              (a.message.empty() ? std::string() : " (" + a.message + ")"),
+                          fig_dir, options, summary));
+      per_snapshot.emplace_back(when, std::move(figs));
+    } catch (const std::exception& e) {
+      summary.notes.push_back(label + ": " + one_line(e.what()));
+    }
+  }
+
+  // A simulation is named by its scene; a particle analysis by its folder.
+  const bool simulated = curtain.contains("scene") && curtain["scene"].is_string();
+  const std::string title = simulated ? curtain["scene"].get<std::string>()
+                                      : folder_name(dir);
+  std::ostringstream h;
+  h << page_head("ejecta simulation report: " + title);
+  h << "<h1>" << (simulated ? "Simulation " : "Particle analysis: ") << html_escape(title)
+    << "</h1>\n<p>";
+  if (curtain.contains("status")) {
+    h << "status " << html_escape(curtain.value("status", std::string()));
+    const std::string message = curtain.value("message", std::string());
+    if (!message.empty()) h << " (" << html_escape(message) << ")";
+    h << " &middot; ";
+  }
+  h << "tau = " << format_cell(curtain.value("tau_ms", json()), 1) << " ms &middot; "
+    << times.size() << " snapshots</p>\n";
+  const json warnings = curtain.value("warnings", json::array());
+  if (warnings.is_array() && !warnings.empty()) {
+    h << "<h2>Warnings</h2>\n<ul id=\"warnings\" class=\"bad\">";
+    for (const json& w : warnings) {
+      h << "<li>" << html_escape(w.is_string() ? w.get<std::string>() : w.dump()) << "</li>";
+    }
+    h << "</ul>\n";
+  }
+  h << "<h2>theta_c per snapshot</h2>\n<table id=\"times\"><tr><th>step</th><th>t (ms)</th>"
+       "<th>t/tau</th><th>grains</th><th>per box</th><th>theta_c (rad)</th><th>va/vr</th>"
+       "<th>significance</th><th class=\"l\">status</th></tr>\n";
+  for (const json& t : times) {
+    if (!t.is_object()) continue;
+    const std::string status = t.value("status", std::string());
+    h << "<tr" << (status == "ok" ? "" : " class=\"bad\"") << "><td>"
+      << html_escape(t.contains("step") ? t["step"].dump() : "—") << "</td><td>"
+      << format_cell(t.value("t_ms", json()), 2) << "</td><td>"
+      << format_cell(t.value("t_over_tau", json()), 4) << "</td><td>"
+      << html_escape(t.contains("particles") ? t["particles"].dump() : "—") << "</td><td>"
+      << format_cell(t.value("grains_per_box", json()), 3) << "</td><td>"
+      << plus_minus(t.value("theta_rad", json()), t.value("theta_err_rad", json()), 4)
+      << "</td><td>"
+      << plus_minus(t.value("va_over_vr", json()), t.value("va_over_vr_err", json()), 4)
+      << "</td><td>" << format_cell(t.value("significance", json()), 1)
+      << "</td><td class=\"l\" title=\"" << html_escape(t.value("message", std::string()))
+      << "\">" << html_escape(status) << "</td></tr>\n";
+  }
+  h << "</table>\n<h2>Figures</h2>\n<div class=\"wide\">" << img_tag(fig7) << "</div>\n";
+  for (const auto& [when, figs] : per_snapshot) {
+    h << "<h2>Snapshot " << html_escape(when) << "</h2>\n";
+    for (const FigureOut& f : figs) h << img_tag(f);
+  }
+  if (auto it = curtain.find("phases"); it != curtain.end() && it->is_array() && !it->empty()) {
+    h << "<h2>Phases: time step and performance</h2>\n" << object_rows_table(*it, "phases");
+  }
+  if (auto it = curtain.find("diagnostics"); it != curtain.end() && it->is_object()) {
+    h << "<h2>Diagnostics</h2>\n" << kv_table(*it, {}, "diagnostics");
+  }
+  h << notes_html(summary.notes);
+  h << "<h2>Run and settings</h2>\n"
+    << kv_table(curtain, {"times", "phases", "diagnostics", "warnings"}, "settings")
+    << page_tail();
+  summary.html = dir / "report.html";
+  write_file_atomic(summary.html, h.str());
+  return summary;
+}
+
+ReportSummary write_report(const fs::path& dir, const BatchReportOptions& options) {
+  if (fs::exists(dir / "results.json")) return write_shot_report(dir, options.shot);
+  if (fs::exists(dir / "summary.json")) return write_batch_report(dir, options);
+  if (fs::exists(dir / "curtain.json")) return write_simulation_report(dir, options.shot);
+  throw InputError(dir.string() +
+                   ": no results.json (analyse), summary.json (batch) or curtain.json "
+                   "(simulate, particles) to report on");
+}
+
+// ---------------------------------------------------------------------------------------------
+// The trade-off page
+
+std::vector<fs::path> write_tradeoff_report(const TradeoffReport& report, const fs::path& dir) {
+  const Figure f = tradeoff_figure(report.rows);
+  const std::string png = render_figure(f, PlotFormat::Png);
+  write_file_atomic(dir / "pareto.png", png);
+  write_file_atomic(dir / "pareto.svg", render_figure(f, PlotFormat::Svg));
+  std::ostringstream h;
+  h << page_head("ejecta tradeoffs");
+  h << "<h1>Accuracy against time</h1>\n<div class=\"wide\">"
+    << img_tag({"mean |theta/truth - 1| vs analysis time per knob group; lines join each group's "
+                "Pareto front",
+                png})
+    << "</div>\n<table id=\"tradeoffs\"><tr><th class=\"l\">group</th><th class=\"l\">setting"
+       "</th><th>ok/windows</th><th>mean |err|</th><th>max |err|</th><th>time (ms)</th>"
+       "<th class=\"l\">Pareto</th><th class=\"l\">note</th></tr>\n";
+  for (const TradeoffRow& r : report.rows) {
+    h << "<tr><td class=\"l\">" << html_escape(r.group) << "</td><td class=\"l\">"
+      << html_escape(r.setting) << (r.is_default ? " (default)" : "") << "</td><td>"
+      << r.ok_windows << "/" << r.windows << "</td><td>" << cell(r.mean_abs_error, 4)
+      << "</td><td>" << cell(r.max_abs_error, 4) << "</td><td>" << fmt(r.time_ms, 2)
+      << "</td><td class=\"l\">" << (r.pareto ? "yes" : "") << "</td><td class=\"l\">"
+      << html_escape(r.note) << "</td></tr>\n";
+  }
+  const ErrorBarCheck& e = report.error_bars;
+  h << "</table>\n<p id=\"error-bars\">error bars over " << e.realisations
+    << " realisations: spread " << fmt(e.spread, 5) << " rad, mean reported "
+    << fmt(e.mean_reported, 5) << " rad, ratio " << fmt(e.ratio, 2) << "</p>\n"
+    << page_tail();
+  write_file_atomic(dir / "tradeoffs.html", h.str());
+  return {dir / "pareto.png", dir / "pareto.svg", dir / "tradeoffs.html"};
 }
 
 }  // namespace ejecta

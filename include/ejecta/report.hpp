@@ -1,11 +1,18 @@
-// Figures of an analysed shot (the paper's Figs. 3-5) and its one-page HTML report.
+// Figures of an analysed shot (the paper's Figs. 3-5), of a batch, of a particle simulation
+// (Fig. 7) and of the trade-off study, and their one-page HTML reports.
 //
-// Everything here reads what the analysis wrote (results.json, and diagnostics.json when the
-// analysis kept them), so `ejecta report DIR` and `ejecta analyse --report` share one path. The
-// frame overlay reads one frame from the source recorded in results.json's settings.
+// Everything here reads what the tools wrote (results.json and diagnostics.json of `analyse`;
+// summary.json of `batch`; curtain.json and the snapshot dumps of `simulate` / `particles`), so
+// `ejecta report DIR` and the `--report` flags share one path. The shot page's frame overlay
+// reads one frame from the source recorded in results.json's settings; the simulation page
+// re-reads the snapshots named in curtain.json and analyses them again with analyse_particles
+// (the same code as the run) for the per-snapshot distribution and spectrum.
 //
-// The report is ONE self-contained file: figures are embedded as base64 PNG data URIs, the CSS
-// is inline, there are no external links. SVG copies of every figure go to DIR/figures/.
+// Every page is ONE self-contained file: figures are embedded as base64 PNG data URIs, the CSS
+// and a small script are inline, there are no external links (the batch page links only to its
+// shots' own pages, relative). SVG copies of every figure go to DIR/figures/. The script sets
+// document.title to "... [images N, broken M]" once the page has loaded (M: images whose
+// naturalWidth is 0), so a headless browser can tell whether any picture failed.
 #pragma once
 
 #include <filesystem>
@@ -80,5 +87,50 @@ struct ReportSummary {
 // Throws InputError naming the file when results.json is missing or malformed.
 ReportSummary write_shot_report(const std::filesystem::path& dir,
                                 const ReportOptions& options = {});
+
+struct BatchReportOptions {
+  ReportOptions shot;              // for the shots' own pages
+  bool write_shot_reports = true;  // write DIR/<shot>/report.html (else link those present)
+};
+
+// The batch page: reads DIR/summary.json (`ejecta batch`: rows, shots, failures, the t/tau
+// range) and each DIR/<shot>/results.json present, writes DIR/report.html with the summary
+// table, theta_c vs t/tau of every shot in one plot (theta_figure_shots), the shots with links to
+// their pages and the failures. Shots whose folder is absent (a merged batch keeps them in the
+// shard folders) are listed without a link. Throws InputError naming the file when summary.json
+// is missing or malformed; a shot's unreadable results.json is a note, not an error.
+ReportSummary write_batch_report(const std::filesystem::path& dir,
+                                 const BatchReportOptions& options = {});
+
+// Fig. 7's companions for one snapshot (from analyse_particles' counts, k and power):
+// grains per azimuthal box vs phi (deg) ...
+Figure azimuth_figure(const nlohmann::json& entry, const std::vector<int>& counts);
+// ... and P_n vs k_n (n >= 1) with the fitted band shaded, the Poisson floor (dashed) and the
+// fit A exp(-B k^2) drawn (theta_c in the legend). `fit_band` = {lo, hi} harmonics; A and B from
+// `entry` (curtain.json's time entry, or the recomputation).
+Figure particle_spectrum_figure(const nlohmann::json& entry, const std::vector<double>& k,
+                                const std::vector<double>& power, int fit_lo, int fit_hi,
+                                double poisson_floor);
+
+// The simulation page: reads DIR/curtain.json (`ejecta simulate` or `ejecta particles`), writes
+// DIR/report.html with Fig. 7 (curtain_figure), the table of times, per snapshot the azimuthal
+// distribution and its spectrum with the fit (the snapshot re-read and re-analysed: entries name
+// it by "snapshot", a file in DIR, or "source", a path as given to `ejecta particles`, tried as
+// it is, then relative to DIR), and the run's time-step, performance and diagnostics tables and
+// warnings when curtain.json has them. A snapshot that cannot be read, or whose re-analysis gives
+// another theta_c than curtain.json's, is a note on the page. Throws InputError naming
+// curtain.json when it is missing or malformed.
+ReportSummary write_simulation_report(const std::filesystem::path& dir,
+                                      const ReportOptions& options = {});
+
+// `ejecta report DIR`: the shot page when DIR holds results.json, else the batch page
+// (summary.json), else the simulation page (curtain.json); InputError naming DIR otherwise.
+ReportSummary write_report(const std::filesystem::path& dir,
+                           const BatchReportOptions& options = {});
+
+// `ejecta tradeoffs --out DIR`: DIR/pareto.png and DIR/pareto.svg (tradeoff_figure) and
+// DIR/tradeoffs.html (the figure and the table of rows). Returns the files written.
+std::vector<std::filesystem::path> write_tradeoff_report(const TradeoffReport& report,
+                                                         const std::filesystem::path& dir);
 
 }  // namespace ejecta

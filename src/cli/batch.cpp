@@ -1,13 +1,13 @@
 // `ejecta batch MANIFEST --out DIR` (CONTRACT.md): re-analyses many shots; see ejecta/batch.hpp.
 //
-// Thin: parse the options, load the manifest, run (or merge), print progress on a terminal and
-// one summary line always. Exit 0 when every shot succeeded, 3 when some failed (listed in
+// Thin: parse the options, load the manifest, run (or merge), print progress on a terminal
+// (ejecta::Progress: a bar with the batch's own ETA and the failures so far) and one summary line
+// always; with --report, DIR/report.html and each shot's page at the end. Exit 0 when every shot succeeded, 3 when some failed (listed in
 // DIR/failures.csv), 2 for bad input to the batch itself (manifest, options, duplicate names).
-#include <unistd.h>
-
 #include <cmath>
 #include <cstdio>
 #include <iostream>
+#include <mutex>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -16,6 +16,8 @@
 #include "command.hpp"
 #include "ejecta/batch.hpp"
 #include "ejecta/error.hpp"
+#include "ejecta/progress.hpp"
+#include "ejecta/report.hpp"
 
 namespace {
 
@@ -28,6 +30,7 @@ struct Opts {
   std::string shard = "0/1";
   std::vector<std::string> merge;
   bool quiet = false;
+  bool report = false;
 };
 
 ejecta::TauRange parse_range(const std::string& text) {
@@ -68,13 +71,6 @@ void parse_shard(const std::string& text, int* index, int* count) {
   }
 }
 
-std::string clock_text(double s) {
-  const long t = std::lround(std::max(0.0, s));
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
-  return buf;
-}
-
 int run_batch_command(const Opts& opts) {
   if (opts.out.empty()) throw ejecta::InputError("--out DIR is required");
   ejecta::BatchResult result;
@@ -92,23 +88,27 @@ int run_batch_command(const Opts& opts) {
     options.range = parse_range(opts.range);
     parse_shard(opts.shard, &options.shard_index, &options.shard_count);
     if (opts.jobs < 0) throw ejecta::InputError("--jobs must be >= 0 (0 = all cores)");
-    // Progress only for a person watching a terminal; never in logs or tests.
-    const bool tty = !opts.quiet && ::isatty(STDERR_FILENO);
-    if (tty) {
-      options.progress = [](const ejecta::BatchProgress& p) {
-        std::fprintf(stderr, "\r\033[Kshots %zu/%zu, failed %zu, skipped %zu, ETA %s", p.done,
-                     p.total, p.failed, p.skipped, p.eta_s ? clock_text(*p.eta_s).c_str() : "?");
-        if (p.done == p.total) std::fputc('\n', stderr);
-        std::fflush(stderr);
-      };
-    }
+    // The bar only for a person watching a terminal (Progress draws nothing otherwise); the
+    // summary line is ours (result.brief()), so the bar is cleared, not finished.
+    auto bar = std::make_shared<ejecta::Progress>("shots", 0, opts.quiet);
+    auto bar_mutex = std::make_shared<std::mutex>();
+    options.progress = [bar, bar_mutex](const ejecta::BatchProgress& p) {
+      const std::lock_guard<std::mutex> lock(*bar_mutex);
+      if (!bar->drawing()) return;
+      if (bar->total() != p.total) bar->reset_total(p.total);
+      bar->update(p.done,
+                  "failed " + std::to_string(p.failed) + ", skipped " + std::to_string(p.skipped),
+                  p.eta_s);
+    };
     if (!opts.quiet) {
-      options.warning = [tty](const std::string& w) {
-        std::fprintf(stderr, "%swarning: %s\n", tty ? "\r\033[K" : "", w.c_str());
+      options.warning = [bar, bar_mutex](const std::string& w) {
+        const std::lock_guard<std::mutex> lock(*bar_mutex);
+        std::fprintf(stderr, "%swarning: %s\n", bar->drawing() ? "\r\033[K" : "", w.c_str());
       };
     }
     const ejecta::Manifest manifest = ejecta::load_manifest(opts.manifest);
     result = ejecta::run_batch(manifest, opts.out, options);
+    bar->clear();
   }
   if (!opts.quiet) {
     for (const ejecta::BatchFailure& f : result.failures) {
@@ -119,6 +119,13 @@ int run_batch_command(const Opts& opts) {
   std::cout << result.brief() << "; summary " << (out / "summary.csv").string();
   if (result.failed > 0) std::cout << ", failures " << (out / "failures.csv").string();
   std::cout << "\n";
+  if (opts.report) {
+    const ejecta::ReportSummary report = ejecta::write_batch_report(out);
+    if (!opts.quiet) {
+      for (const std::string& n : report.notes) std::cerr << "note: " << n << "\n";
+    }
+    std::cout << "report: " << report.html.string() << "\n";
+  }
   return result.failed > 0 ? ejecta::kBatchExitSomeFailed : ejecta::cli::kExitOk;
 }
 
@@ -141,6 +148,9 @@ const bool registered = ejecta::cli::register_command(
        sub.add_option("--merge", opts->merge, "combine these shard folders' summaries into --out")
            ->expected(1, -1);
        sub.add_flag("--quiet,-q", opts->quiet, "print only the final line");
+       sub.add_flag("--report", opts->report,
+                    "also write DIR/report.html (summary, theta_c of every shot, failures) and "
+                    "each shot's DIR/<shot>/report.html");
        return std::function<int()>([opts] { return run_batch_command(*opts); });
      }});
 

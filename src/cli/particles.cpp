@@ -9,6 +9,7 @@
 #include "command.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/particles.hpp"
+#include "ejecta/report.hpp"
 
 namespace {
 
@@ -21,6 +22,7 @@ struct Opts {
   int bed_type = 1;
   double projectile_radius_mm = 13.0;
   bool subtract_poisson = false, box_correction = false;
+  bool report = false;
   CLI::Option *bed_height = nullptr, *dt = nullptr, *crater = nullptr;
 };
 
@@ -93,6 +95,11 @@ int run(const Opts& o) {
   }
   std::printf("%s\nwrote %s/curtain.json and curtain.csv\n", series.axis_note.c_str(),
               o.out.c_str());
+  if (o.report) {
+    const ejecta::ReportSummary s = ejecta::write_simulation_report(o.out);
+    for (const std::string& n : s.notes) std::fprintf(stderr, "note: %s\n", n.c_str());
+    std::printf("report: %s\n", s.html.string().c_str());
+  }
   return ejecta::cli::kExitOk;
 }
 
@@ -127,6 +134,9 @@ const bool registered = ejecta::cli::register_command(
                     "fit P_n - N (the Poisson floor) instead of P_n");
        sub.add_flag("--box-correction", o->box_correction,
                     "divide P_n by sinc^2(pi n / bins), the boxes' smoothing");
+       sub.add_flag("--report", o->report,
+                    "also write DIR/report.html: Fig. 7, each snapshot's azimuthal distribution "
+                    "and spectrum with the fit");
        return std::function<int()>([o] { return run(*o); });
      }});
 

@@ -1,12 +1,13 @@
-// ejecta tradeoffs: what accuracy costs in time (prints a table, writes CSV).
-#include <unistd.h>
-
+// ejecta tradeoffs: what accuracy costs in time (prints a table; with --out writes the CSV, the
+// Pareto plot as PNG and SVG, and a page with both).
 #include <filesystem>
 #include <iostream>
 #include <memory>
 
 #include "command.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/progress.hpp"
+#include "ejecta/report.hpp"
 #include "ejecta/tradeoffs.hpp"
 
 namespace {
@@ -26,7 +27,8 @@ const bool registered = ejecta::cli::register_command(
        auto o = std::make_shared<Options>();
        sub.add_option("--scene", o->scene, "exact-pattern render scene (accuracy reference)");
        sub.add_option("--noisy-scene", o->noisy, "the same with noise (frames per window, estimators, fits)");
-       sub.add_option("--out", o->out, "directory for tradeoffs.csv");
+       sub.add_option("--out", o->out,
+                      "directory for tradeoffs.csv, pareto.png, pareto.svg and tradeoffs.html");
        sub.add_option("--repeats", o->repeats, "timing repeats per setting (median)");
        sub.add_option("--seeds", o->seeds, "random-pattern realisations for the error-bar check");
        sub.add_flag("--quick", o->quick, "fewer settings and repeats");
@@ -37,16 +39,21 @@ const bool registered = ejecta::cli::register_command(
          opt.repeats = o->repeats;
          opt.seeds = o->seeds;
          opt.quick = o->quick;
-         const bool tty = isatty(2);
-         auto report = ejecta::measure_tradeoffs(opt, [tty](int done, int total) {
-           if (tty) std::cerr << "\rtradeoffs: " << done << "/" << total << std::flush;
+         ejecta::Progress bar("tradeoffs", 0);
+         auto report = ejecta::measure_tradeoffs(opt, [&bar](int done, int total) {
+           bar.reset_total(static_cast<std::size_t>(total));
+           bar.update(static_cast<std::size_t>(done));
          });
-         if (tty) std::cerr << "\n";
+         bar.finish();
          std::cout << report.table();
          if (!o->out.empty()) {
-           std::filesystem::create_directories(o->out);
-           ejecta::write_file_atomic(std::filesystem::path(o->out) / "tradeoffs.csv", report.csv());
-           std::cout << "csv: " << (std::filesystem::path(o->out) / "tradeoffs.csv").string() << "\n";
+           const std::filesystem::path out(o->out);
+           std::filesystem::create_directories(out);
+           ejecta::write_file_atomic(out / "tradeoffs.csv", report.csv());
+           std::cout << "csv: " << (out / "tradeoffs.csv").string() << "\n";
+           for (const auto& f : ejecta::write_tradeoff_report(report, out)) {
+             std::cout << "wrote " << f.string() << "\n";
+           }
          }
          return 0;
        });
