@@ -1,5 +1,5 @@
-// DEM throughput: particle-steps per second on scenes/paper_scaled.toml's physics, settled bed and
-// during the 100 m/s impact, 1 and 2 threads, memory per particle, and the cost of each effect.
+// DEM throughput: particle-steps per second on scenes/paper_scaled_dem.toml's physics, settled bed
+// and during the 100 m/s impact, 1 and 2 threads, memory per particle, and the cost of each effect.
 //
 //   build-dem/bench/dem_bench [--grains N] [--radius R] [--settle S] [--steps K]
 //
@@ -71,7 +71,8 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--settle")) settle = std::atof(argv[i + 1]);
     else if (!std::strcmp(argv[i], "--steps")) steps = std::atol(argv[i + 1]);
   }
-  Scene sc = load_scene(std::filesystem::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
+  Scene sc =
+      load_scene(std::filesystem::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled_dem.toml");
   sc.bed.radius = radius;
   sc.bed.count = grains;
   sc.bed.settle_time = settle;

@@ -98,7 +98,7 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
   Scene sc;
   sc.path = file;
   sc.name = file.stem().string();
-  check_keys(root, "", {"simulation", "materials", "box", "bed", "projectile", "output", "name"},
+  check_keys(root, "", {"simulation", "materials", "box", "bed", "projectile", "output", "name", "kinematic"},
              file);
   sc.name = text(root, "name", sc.name, "", file);
 
@@ -273,6 +273,61 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
       if (!b) fail(file, w + "gzip must be true or false");
       sc.gzip = *b;
     }
+  }
+  if (const toml::table* t = table(root, "kinematic", file)) {
+    const std::string w = "[kinematic].";
+    check_keys(*t, w,
+               {"crater_diameter", "inner_radius", "speed_coefficient", "mu", "angle_deg",
+                "time_coefficient", "time_exponent", "number_exponent", "fluctuation_ratio",
+                "correlated_fraction", "correlation_length", "grains", "grain_radius", "material",
+                "surface_height", "collisions", "batch_s"},
+               file);
+    KinematicSpec& k = sc.kinematic;
+    LaunchLaw& law = k.law;
+    k.enabled = true;
+    law.crater_radius = 0.5 * number(*t, "crater_diameter", 2.0 * law.crater_radius, w, file);
+    positive(law.crater_radius, w + "crater_diameter", file);
+    law.inner_radius = number(*t, "inner_radius", law.inner_radius, w, file);
+    if (!(law.inner_radius > 0.0 && law.inner_radius < law.crater_radius))
+      fail(file, w + "inner_radius must lie in (0, crater_diameter / 2)");
+    law.speed_coefficient = number(*t, "speed_coefficient", law.speed_coefficient, w, file);
+    positive(law.speed_coefficient, w + "speed_coefficient", file);
+    law.mu = number(*t, "mu", law.mu, w, file);
+    positive(law.mu, w + "mu", file);
+    law.angle_deg = number(*t, "angle_deg", law.angle_deg, w, file);
+    if (!(law.angle_deg > 0.0 && law.angle_deg < 90.0))
+      fail(file, w + "angle_deg must lie in (0, 90)");
+    law.time_coefficient = number(*t, "time_coefficient", law.time_coefficient, w, file);
+    if (!(law.time_coefficient >= 0.0)) fail(file, w + "time_coefficient must be >= 0");
+    law.time_exponent = number(*t, "time_exponent", law.time_exponent, w, file);
+    law.number_exponent = number(*t, "number_exponent", law.number_exponent, w, file);
+    positive(law.number_exponent, w + "number_exponent", file);
+    k.fluctuation_ratio = number(*t, "fluctuation_ratio", k.fluctuation_ratio, w, file);
+    if (!(k.fluctuation_ratio >= 0.0 && k.fluctuation_ratio <= 1.0))
+      fail(file, w + "fluctuation_ratio must lie in [0, 1]");
+    k.correlated_fraction = number(*t, "correlated_fraction", k.correlated_fraction, w, file);
+    if (!(k.correlated_fraction >= 0.0 && k.correlated_fraction <= 1.0))
+      fail(file, w + "correlated_fraction must lie in [0, 1]");
+    k.correlation_length = number(*t, "correlation_length", k.correlation_length, w, file);
+    if (!(k.correlation_length >= 0.0 && k.correlation_length < law.crater_radius))
+      fail(file, w + "correlation_length must lie in [0, crater_diameter / 2)");
+    const double grains = number(*t, "grains", static_cast<double>(k.grains), w, file);
+    if (!(grains >= 1.0 && grains <= 2e7)) fail(file, w + "grains must lie in [1, 2e7]");
+    k.grains = std::lround(grains);
+    k.grain_radius = number(*t, "grain_radius", k.grain_radius, w, file);
+    positive(k.grain_radius, w + "grain_radius", file);
+    k.material = material(*t, w);
+    k.surface_z = sc.box.lo.z + number(*t, "surface_height", sc.bed.height, w, file);
+    if (!(k.surface_z - sc.box.lo.z >= 0.0)) fail(file, w + "surface_height must be >= 0");
+    if (const toml::node* n = t->get("collisions")) {
+      auto b = n->value<bool>();
+      if (!b) fail(file, w + "collisions must be true or false");
+      k.collisions = *b;
+    }
+    k.batch_s = number(*t, "batch_s", k.batch_s, w, file);
+    positive(k.batch_s, w + "batch_s", file);
+    if (!(sc.system.gravity.z < 0.0)) fail(file, w + "needs gravity pointing down");
+    return sc;
   }
   if (sc.bed.count < 0 && !sc.projectile.enabled) fail(file, "the scene has neither bed nor projectile");
   return sc;
@@ -557,6 +612,7 @@ double add_projectile(const Scene& sc, System& s) {
 }
 
 SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
+  if (sc.kinematic.enabled) return run_kinematic_scene(sc, ro);
   SceneResult res;
   System s = make_system(sc);
   const ProjectileSpec& p = sc.projectile;

@@ -14,6 +14,14 @@
 //   [projectile] material, radius (of the clump), grain_radius, grains (1 = one sphere of
 //                `radius`), velocity = [vx, vy, vz], impact_point = [x, y], gap (m, above the
 //                highest bed grain near the axis)
+//   [kinematic]  the kinematic curtain mode (kinematic.hpp): when present, no bed is simulated;
+//                ballistic ejecta launched by an excavation-flow law. crater_diameter (m, rim to
+//                rim; R = D / 2), inner_radius, speed_coefficient (C), mu, angle_deg,
+//                time_coefficient (T, s), time_exponent (q), number_exponent (m),
+//                fluctuation_ratio (f), correlated_fraction (a^2), correlation_length (l, m),
+//                grains, grain_radius, material, surface_height (z_s above the floor; default
+//                [bed].height), collisions (ejecta-ejecta contacts through the System), batch_s.
+//                [projectile] impact_point is the axis; [bed] and the projectile are not simulated.
 //   [output]     times_ms = [...] after release (t = 0 when the projectile is placed, `gap`
 //                above the bed, as in shared/liggghts/in.impact_dump), gzip = true|false
 //
@@ -27,6 +35,7 @@
 #include <string>
 #include <vector>
 
+#include "ejecta/dem/kinematic.hpp"
 #include "ejecta/dem/system.hpp"
 
 namespace ejecta::dem {
@@ -65,6 +74,7 @@ struct Scene {
   Box box;
   BedSpec bed;
   ProjectileSpec projectile;
+  KinematicSpec kinematic;  // enabled: the kinematic curtain mode
   std::vector<double> times_ms;
   bool gzip = false;
   std::uint64_t seed = 1;
@@ -125,7 +135,12 @@ struct SceneResult {
   double settled_packing = 0.0;  // bulk packing fraction of the bed after settling
 };
 
+// Runs the scene: the DEM (bed, projectile, impact), or the kinematic curtain mode when
+// scene.kinematic.enabled (run_kinematic_scene: the same snapshots and SnapshotInfo; its "impact"
+// phase reports a 1 us clock as dt, the dumps' TIMESTEP being the time in us; with collisions a
+// "collisions" phase reports the System's own time step and throughput).
 SceneResult run_scene(const Scene& scene, const RunOptions& options);
+SceneResult run_kinematic_scene(const Scene& scene, const RunOptions& options);
 
 // The steps of run_scene, for tests and tools: the empty system of a scene; the bed poured and
 // settled (or loaded) into it, returning the settle phase (steps 0 when loaded); the projectile

@@ -1,0 +1,167 @@
+// Kinematic curtain mode (issue 3, "kinematic curtain mode"; issue 4, "A curtain dense enough to
+// measure"): ballistic ejecta launched from an excavation-flow model instead of a granular bed,
+// so that a curtain of the paper's grain size and ejected mass costs seconds, not hours.
+//
+// Model. Frame of the scene: the bed surface is the plane z = z_s, the impact point (x_i, y_i),
+// gravity g = |g| pointing down, x the horizontal distance of a launch point from the axis.
+//   - Launch positions: x in [r_in, R] (R = D / 2, D the rim-to-rim crater diameter of the scene;
+//     r_in the inner radius, the projectile's footprint), azimuth uniform; the number launched
+//     inside x grows as N(<x) ∝ x^m - r_in^m (drawn by inverting that CDF), m the number
+//     exponent (m = 3 for a constant ejected mass per crater volume, Housen & Holsapple 2011).
+//   - Launch speed (Housen & Holsapple's power law, gravity regime, without the rim factor):
+//       v(x) = C sqrt(g R) (x / R)^(-1 / mu)
+//   - Ejection angle alpha above the horizontal, the velocity pointing radially outward:
+//       v0 = v(x) (cos alpha e_x, sin alpha e_z), e_x the horizontal unit vector away from the axis
+//   - Launch time (the crater front passing x):  t_L(x) = T (x / R)^q
+//   - Fluctuation velocity, added to v0: dv = sigma(x) (a G(x, y) + sqrt(1 - a^2) xi), with
+//       sigma(x) = s v(x),  s = f sqrt(pi / 2)
+//     so that a Gaussian component has mean |dv_a| = f v(x): f is the fluctuation ratio
+//     <|v_a|> / <|v|> of the launch velocities (fit_launch_statistics measures it). xi: three
+//     independent standard normals per grain; G: three independent stationary Gaussian random
+//     fields of unit variance on the launch surface with covariance exp(-d^2 / (2 l^2)), d the
+//     distance of two launch points, l the correlation length; a^2 = correlated_fraction, the
+//     share of the fluctuation variance that is spatially correlated. G is white noise on a grid
+//     of spacing h = l / 4 convolved with the separable kernel k_j ∝ exp(-(j h)^2 / l^2)
+//     (normalised to sum k_j^2 = 1 per axis, so unit variance and the covariance above) and read
+//     by bilinear interpolation. Independent per-grain fluctuations (a = 0) give a flat (Poisson)
+//     azimuthal spectrum; the correlated field makes neighbouring grains move together, so the
+//     curtain's azimuthal density (the grains' azimuthal drift dv_a t / r converging and diverging)
+//     carries its correlation scale: the rays.
+//   - Flight: p(t) = p0 + v0' (t - t_L) + g (t - t_L)^2 / 2 for t >= t_L (v0' = v0 + dv), until
+//     the grain comes back down to z_s: then it lies at its landing point at rest (the deposit).
+//     Grains not yet launched are not in a snapshot; grains are numbered in launch order, so ids
+//     stay the same from one snapshot to the next.
+//   - Optional inelastic ejecta-ejecta collisions (collisions = true): the launched grains move in
+//     one dem::System with effects gravity + contacts only (no bed, no walls, the scene's contact
+//     model and material, hence its restitution); grains join it as they launch (added every
+//     `batch_s` at their ballistic state) and leave it when they land. The engine is the same one
+//     the bed scenes use; without collisions the flight is the closed form above (exact).
+//
+// Launch statistics from a DEM run (fit_launch_statistics). Every bed grain that is found above
+// z_s + min_height with speed >= min_speed in some snapshot is an ejected grain; its first such
+// snapshot (time t_k, position p_k, velocity v_k) is traced back ballistically to the surface:
+//   t_L = t_k - tau, tau the positive root of z_k - z_s + v_kz tau - g tau^2 / 2 = 0 (backwards:
+//   z(t_k - tau) = z_k - v_kz tau - g tau^2 / 2 = z_s), v_L = v_k + g tau e_z, p_L = p_k - v_kh tau.
+// Then least squares of straight lines: log v_L against log(x_L / R) gives C and mu; log t_L
+// against log(x_L / R) gives T and q; alpha is the median of atan2(v_Lz, v_Lh); f =
+// mean |v_La| / mean |v_L| (v_La = v_L . phi_hat at the launch point); m from the median launch
+// radius: N(<x) ∝ x^m - r_in^m has its median at x_50 = ((R^m + r_in^m) / 2)^(1/m), solved for m by
+// bisection; the correlation of u = v_La / |v_L| between grains launched d apart (pair means in
+// distance bins) estimates l and a^2. Only launch radii in [r_in, R] enter the fits.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "ejecta/dem/system.hpp"
+#include "ejecta/particles.hpp"
+
+namespace ejecta::dem {
+
+// The excavation flow: where, when, how fast and at what angle grains leave the surface.
+// Defaults: fitted to shared/liggghts/dump_50k_v100 (see fit_launch_statistics and the report).
+struct LaunchLaw {
+  double crater_radius = 0.0775;  // R = D / 2 (m)
+  double inner_radius = 0.013;    // r_in (m)
+  double speed_coefficient = 0.5; // C
+  double mu = 0.41;
+  double angle_deg = 45.0;        // alpha
+  double time_coefficient = 0.05; // T (s)
+  double time_exponent = 3.4;     // q
+  double number_exponent = 3.0;   // m
+};
+
+// v(x) and t_L(x) of the law (x clamped to [r_in, R]); g in m/s^2.
+double launch_speed(const LaunchLaw& law, double x, double g);
+double launch_time(const LaunchLaw& law, double x);
+// The launch radius at cumulative fraction u in [0, 1] of N(<x) ∝ x^m - r_in^m.
+double launch_radius_quantile(const LaunchLaw& law, double u);
+
+struct KinematicSpec {
+  bool enabled = false;
+  LaunchLaw law;
+  double fluctuation_ratio = 0.1;     // f = <|v_a|> / <|v|> at launch
+  double correlated_fraction = 1.0;   // a^2
+  double correlation_length = 0.004;  // l (m); 0: no correlated field (a = 0)
+  long grains = 100000;               // launched between r_in and R
+  double grain_radius = 0.7e-3;       // m
+  int material = 0;
+  double surface_z = 0.07;            // z_s (m): the bed surface
+  bool collisions = false;
+  double batch_s = 0.5e-3;            // collisions: grains join the System this often
+};
+
+// One launched grain.
+struct Launch {
+  double t = 0.0;  // launch time (s after impact)
+  Vec3 position;   // on the surface z = z_s
+  Vec3 velocity;   // v0 + dv
+};
+
+// Every grain of the spec, sorted by launch time (ties keep their draw order). Deterministic for a
+// seed. gravity: the scene's gravity vector (only its magnitude enters v(x)).
+std::vector<Launch> draw_launches(const KinematicSpec& spec, double impact_x, double impact_y,
+                                  const Vec3& gravity, std::uint64_t seed);
+
+// A stationary Gaussian random field of unit variance and covariance exp(-d^2 / (2 l^2)) on the
+// square [-half, half]^2 (m), as described above; value() interpolates bilinearly (outside the
+// square: the nearest edge value).
+class GaussianField {
+ public:
+  GaussianField(double half_width, double correlation_length, std::uint64_t seed);
+  double value(double x, double y) const;
+  int size() const { return n_; }
+  double spacing() const { return h_; }
+
+ private:
+  double half_ = 0.0, h_ = 0.0;
+  int n_ = 0;
+  std::vector<double> g_;
+};
+
+// Ballistic state at time t of a grain launched as `l` (t >= l.t): flying, or landed at rest on
+// z = surface_z. `landed` (optional) says which.
+void ballistic_state(const Launch& l, double t, double surface_z, const Vec3& gravity, Vec3& p,
+                     Vec3& v, bool* landed = nullptr);
+
+// ---------------------------------------------------------------------------------------------
+// Launch statistics of a DEM run (see the header comment).
+struct LaunchFitOptions {
+  double crater_radius = 0.0775;  // R (m)
+  double inner_radius = 0.013;    // r_in (m)
+  double min_height = 0.005;      // above z_s (m): a grain this high is in flight
+  double min_speed = 0.3;         // m/s
+  double gravity = 9.81;
+  int bed_type = 1;
+  std::vector<double> correlation_bins = {0.0, 0.006, 0.012, 0.024, 0.048};  // pair distance (m)
+};
+
+struct LaunchStatistics {
+  std::string status = "ok";  // "ok", or "too_few" (fewer than 20 ejected grains in [r_in, R])
+  LaunchLaw law;
+  double fluctuation_ratio = 0.0;
+  long ejected = 0;           // ejected grains found (all launch radii)
+  long fitted = 0;            // of those, launched in [r_in, R]
+  double grain_radius = 0.0;  // median radius of the fitted grains (m)
+  double surface_z = 0.0;
+  double speed_fit_rms = 0.0;  // rms residual of log v (natural log)
+  double time_fit_rms = 0.0;   // rms residual of log t_L
+  double angle_iqr_deg = 0.0;  // interquartile range of alpha
+  // Correlation of u = v_a / |v| between pairs of fitted grains, per distance bin
+  // [bins[j], bins[j+1]); pairs per bin.
+  std::vector<double> correlation;
+  std::vector<long> pairs;
+  double correlation_length = 0.0;    // l from the first bins (0 when not resolved)
+  double correlated_fraction = 0.0;   // a^2: the first bin's correlation (clamped to [0, 1])
+};
+
+// `snapshots` with times (time_s, or step * dt_s when dt_s > 0), one at t = 0 or not; `surface_z`
+// the bed surface and (axis_x, axis_y) the impact point. Throws InputError when a snapshot has
+// no time.
+LaunchStatistics fit_launch_statistics(std::span<const Snapshot> snapshots, double axis_x,
+                                       double axis_y, double surface_z, double dt_s,
+                                       const LaunchFitOptions& options = {});
+
+}  // namespace ejecta::dem

@@ -1,0 +1,475 @@
+// Kinematic curtain mode and the launch statistics of a DEM run; see kinematic.hpp.
+#include "ejecta/dem/kinematic.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <optional>
+#include <random>
+#include <unordered_map>
+
+#include "ejecta/dem/scene.hpp"
+#include "ejecta/error.hpp"
+
+namespace ejecta::dem {
+
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+double clamp_x(const LaunchLaw& law, double x) {
+  return std::clamp(x, law.inner_radius, law.crater_radius);
+}
+
+// Least squares y = a + b x; false when x has no spread.
+bool line_fit(const std::vector<double>& x, const std::vector<double>& y, double& a, double& b,
+              double& rms) {
+  const std::size_t n = x.size();
+  if (n < 2) return false;
+  double mx = 0, my = 0;
+  for (std::size_t i = 0; i < n; ++i) mx += x[i], my += y[i];
+  mx /= n, my /= n;
+  double sxx = 0, sxy = 0;
+  for (std::size_t i = 0; i < n; ++i) sxx += (x[i] - mx) * (x[i] - mx), sxy += (x[i] - mx) * (y[i] - my);
+  if (!(sxx > 1e-300)) return false;
+  b = sxy / sxx;
+  a = my - b * mx;
+  double ss = 0;
+  for (std::size_t i = 0; i < n; ++i) ss += std::pow(y[i] - a - b * x[i], 2);
+  rms = std::sqrt(ss / n);
+  return true;
+}
+
+double quantile(std::vector<double> v, double q) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const double f = q * (v.size() - 1);
+  const std::size_t i = static_cast<std::size_t>(f);
+  if (i + 1 >= v.size()) return v.back();
+  return v[i] + (f - i) * (v[i + 1] - v[i]);
+}
+
+}  // namespace
+
+double launch_speed(const LaunchLaw& law, double x, double g) {
+  const double R = law.crater_radius;
+  return law.speed_coefficient * std::sqrt(g * R) * std::pow(clamp_x(law, x) / R, -1.0 / law.mu);
+}
+
+double launch_time(const LaunchLaw& law, double x) {
+  return law.time_coefficient * std::pow(clamp_x(law, x) / law.crater_radius, law.time_exponent);
+}
+
+double launch_radius_quantile(const LaunchLaw& law, double u) {
+  const double m = law.number_exponent;
+  const double a = std::pow(law.inner_radius, m), b = std::pow(law.crater_radius, m);
+  return clamp_x(law, std::pow(a + std::clamp(u, 0.0, 1.0) * (b - a), 1.0 / m));
+}
+
+// ---------------------------------------------------------------------------------------------
+
+GaussianField::GaussianField(double half_width, double l, std::uint64_t seed) : half_(half_width) {
+  if (!(half_width > 0.0) || !(l > 0.0)) throw InputError("Gaussian field: sizes must be > 0");
+  // Spacing l / 4 (bilinear reading then keeps ~97% of the variance), at most 4096 points a side.
+  h_ = std::max(l / 4.0, 2.0 * half_width / 4095.0);
+  n_ = static_cast<int>(std::ceil(2.0 * half_width / h_)) + 1;
+  const int K = static_cast<int>(std::ceil(3.0 * l / h_));  // kernel exp(-(jh)^2 / l^2): 1e-4 at K
+  std::vector<double> k(2 * K + 1);
+  double s2 = 0.0;
+  for (int j = -K; j <= K; ++j) {
+    k[j + K] = std::exp(-std::pow(j * h_ / l, 2));
+    s2 += k[j + K] * k[j + K];
+  }
+  for (double& v : k) v /= std::sqrt(s2);  // sum k^2 = 1: unit variance
+  const int m = n_ + 2 * K;
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> nd(0.0, 1.0);
+  std::vector<double> w(static_cast<std::size_t>(m) * m);
+  for (double& v : w) v = nd(rng);
+  // Along x (m rows of n_ outputs), then along y.
+  std::vector<double> t(static_cast<std::size_t>(m) * n_, 0.0);
+  for (int r = 0; r < m; ++r)
+    for (int c = 0; c < n_; ++c) {
+      double acc = 0.0;
+      const double* row = &w[static_cast<std::size_t>(r) * m + c];
+      for (int j = 0; j <= 2 * K; ++j) acc += k[j] * row[j];
+      t[static_cast<std::size_t>(r) * n_ + c] = acc;
+    }
+  g_.assign(static_cast<std::size_t>(n_) * n_, 0.0);
+  for (int r = 0; r < n_; ++r)
+    for (int j = 0; j <= 2 * K; ++j) {
+      const double kj = k[j];
+      const double* src = &t[static_cast<std::size_t>(r + j) * n_];
+      double* dst = &g_[static_cast<std::size_t>(r) * n_];
+      for (int c = 0; c < n_; ++c) dst[c] += kj * src[c];
+    }
+}
+
+double GaussianField::value(double x, double y) const {
+  const double fx = std::clamp((x + half_) / h_, 0.0, n_ - 1.0);
+  const double fy = std::clamp((y + half_) / h_, 0.0, n_ - 1.0);
+  const int c = std::min(static_cast<int>(fx), n_ - 2), r = std::min(static_cast<int>(fy), n_ - 2);
+  const double ax = fx - c, ay = fy - r;
+  auto at = [&](int rr, int cc) { return g_[static_cast<std::size_t>(rr) * n_ + cc]; };
+  return (1 - ay) * ((1 - ax) * at(r, c) + ax * at(r, c + 1)) +
+         ay * ((1 - ax) * at(r + 1, c) + ax * at(r + 1, c + 1));
+}
+
+// ---------------------------------------------------------------------------------------------
+
+std::vector<Launch> draw_launches(const KinematicSpec& k, double xi, double yi, const Vec3& gravity,
+                                  std::uint64_t seed) {
+  const double g = std::sqrt(gravity.x * gravity.x + gravity.y * gravity.y + gravity.z * gravity.z);
+  const LaunchLaw& law = k.law;
+  const double a2 = k.correlation_length > 0.0 ? std::clamp(k.correlated_fraction, 0.0, 1.0) : 0.0;
+  const double a = std::sqrt(a2), b = std::sqrt(1.0 - a2);
+  const double s = k.fluctuation_ratio * std::sqrt(kPi / 2.0);
+  std::vector<GaussianField> field;
+  if (a > 0.0)
+    for (int c = 0; c < 3; ++c)
+      field.emplace_back(law.crater_radius + k.correlation_length, k.correlation_length,
+                         seed * 7919 + 101 + c);
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> nd(0.0, 1.0);
+  const double alpha = law.angle_deg * kPi / 180.0;
+  std::vector<Launch> out(static_cast<std::size_t>(std::max(0L, k.grains)));
+  for (Launch& l : out) {
+    const double x = launch_radius_quantile(law, u(rng));
+    const double phi = -kPi + 2.0 * kPi * u(rng);
+    const double ex = std::cos(phi), ey = std::sin(phi);
+    const double v = launch_speed(law, x, g), sigma = s * v;
+    l.t = launch_time(law, x);
+    l.position = {xi + x * ex, yi + x * ey, k.surface_z};
+    double dv[3];
+    for (int c = 0; c < 3; ++c) {
+      const double corr = a > 0.0 ? field[c].value(x * ex, x * ey) : 0.0;
+      dv[c] = sigma * (a * corr + b * nd(rng));
+    }
+    l.velocity = {v * std::cos(alpha) * ex + dv[0], v * std::cos(alpha) * ey + dv[1],
+                  v * std::sin(alpha) + dv[2]};
+  }
+  std::stable_sort(out.begin(), out.end(), [](const Launch& p, const Launch& q) { return p.t < q.t; });
+  return out;
+}
+
+void ballistic_state(const Launch& l, double t, double zs, const Vec3& gravity, Vec3& p, Vec3& v,
+                     bool* landed) {
+  const double g = -gravity.z;
+  const Vec3& v0 = l.velocity;
+  // Back on the surface after 2 v_z / g (at once when launched downward or without gravity up).
+  const double flight = v0.z > 0.0 && g > 0.0 ? 2.0 * v0.z / g : (v0.z > 0.0 ? 1e300 : 0.0);
+  const double dt = std::max(0.0, t - l.t);
+  const bool down = dt >= flight;
+  const double tt = down ? flight : dt;
+  p = {l.position.x + v0.x * tt, l.position.y + v0.y * tt,
+       down ? zs : l.position.z + v0.z * tt - 0.5 * g * tt * tt};
+  v = down ? Vec3{} : Vec3{v0.x, v0.y, v0.z - g * tt};
+  if (landed) *landed = down;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+LaunchStatistics fit_launch_statistics(std::span<const Snapshot> snaps, double xi, double yi,
+                                       double zs, double dt_s, const LaunchFitOptions& o) {
+  LaunchStatistics st;
+  st.surface_z = zs;
+  st.law.crater_radius = o.crater_radius;
+  st.law.inner_radius = o.inner_radius;
+  const double g = o.gravity, R = o.crater_radius;
+  std::vector<std::pair<double, const Snapshot*>> order;
+  for (const Snapshot& s : snaps) {
+    double t = 0.0;
+    if (dt_s > 0.0) t = static_cast<double>(s.step) * dt_s;
+    else if (s.time_s) t = *s.time_s;
+    else throw InputError(s.source + ": launch statistics: the snapshot has no time (give dt_s)");
+    order.push_back({t, &s});
+  }
+  std::stable_sort(order.begin(), order.end(),
+                   [](const auto& p, const auto& q) { return p.first < q.first; });
+  struct Grain {
+    double x, y, r, t, vx, vy, vz, radius;
+  };
+  std::unordered_map<std::int64_t, Grain> found;
+  for (const auto& [tk, sp] : order) {
+    if (!(tk > 0.0)) continue;
+    const Snapshot& s = *sp;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      if (s.type[i] != o.bed_type || found.count(s.id[i])) continue;
+      const double h = s.z[i] - zs, vz = s.vz[i];
+      const double speed = std::sqrt(s.vx[i] * s.vx[i] + s.vy[i] * s.vy[i] + vz * vz);
+      if (!(h > o.min_height) || !(speed >= o.min_speed)) continue;
+      // Back to the surface: g tau^2 / 2 + v_z tau - h = 0, the positive root in a stable form.
+      const double disc = std::sqrt(vz * vz + 2.0 * g * h);
+      const double tau = vz >= 0.0 ? 2.0 * h / (vz + disc) : (disc - vz) / g;
+      Grain gr;
+      gr.x = s.x[i] - s.vx[i] * tau - xi;
+      gr.y = s.y[i] - s.vy[i] * tau - yi;
+      gr.r = std::hypot(gr.x, gr.y);
+      gr.t = tk - tau;
+      gr.vx = s.vx[i], gr.vy = s.vy[i], gr.vz = vz + g * tau;
+      gr.radius = s.radius[i];
+      found.emplace(s.id[i], gr);
+    }
+  }
+  st.ejected = static_cast<long>(found.size());
+  std::vector<Grain> in;
+  for (const auto& [id, gr] : found)
+    if (gr.r >= o.inner_radius && gr.r <= R) in.push_back(gr);
+  // Deterministic order (the map's is not).
+  std::sort(in.begin(), in.end(), [](const Grain& p, const Grain& q) {
+    return p.t != q.t ? p.t < q.t : (p.x != q.x ? p.x < q.x : p.y < q.y);
+  });
+  st.fitted = static_cast<long>(in.size());
+  if (in.size() < 20) {
+    st.status = "too_few";
+    return st;
+  }
+  std::vector<double> lx, lv, lxt, lt, angle, rad, radii;
+  double sum_va = 0.0, sum_v = 0.0;
+  std::vector<double> u(in.size());
+  for (std::size_t i = 0; i < in.size(); ++i) {
+    const Grain& gr = in[i];
+    const double ex = gr.x / gr.r, ey = gr.y / gr.r;
+    const double vrad = gr.vx * ex + gr.vy * ey, va = -gr.vx * ey + gr.vy * ex;
+    const double v = std::sqrt(gr.vx * gr.vx + gr.vy * gr.vy + gr.vz * gr.vz);
+    lx.push_back(std::log(gr.r / R));
+    lv.push_back(std::log(v));
+    if (gr.t > 0.0) lxt.push_back(std::log(gr.r / R)), lt.push_back(std::log(gr.t));
+    angle.push_back(std::atan2(gr.vz, vrad) * 180.0 / kPi);
+    rad.push_back(gr.r);
+    radii.push_back(gr.radius);
+    sum_va += std::abs(va);
+    sum_v += v;
+    u[i] = v > 0.0 ? va / v : 0.0;
+  }
+  double a = 0, b = 0;
+  if (line_fit(lx, lv, a, b, st.speed_fit_rms) && b < 0.0) {
+    st.law.mu = -1.0 / b;
+    st.law.speed_coefficient = std::exp(a) / std::sqrt(g * R);
+  } else {
+    st.status = "no_fit";
+  }
+  if (line_fit(lxt, lt, a, b, st.time_fit_rms)) {
+    st.law.time_coefficient = std::exp(a);
+    st.law.time_exponent = b;
+  } else {
+    st.status = "no_fit";
+  }
+  st.law.angle_deg = quantile(angle, 0.5);
+  st.angle_iqr_deg = quantile(angle, 0.75) - quantile(angle, 0.25);
+  st.fluctuation_ratio = sum_v > 0.0 ? sum_va / sum_v : 0.0;
+  st.grain_radius = quantile(radii, 0.5);
+  // m from the median launch radius: x_50(m) = ((R^m + r_in^m) / 2)^(1/m) grows with m.
+  const double x50 = quantile(rad, 0.5), ri = o.inner_radius;
+  auto median_of = [&](double m) { return std::pow(0.5 * (std::pow(R, m) + std::pow(ri, m)), 1.0 / m); };
+  double lo = 0.05, hi = 30.0;
+  for (int it = 0; it < 100; ++it) {
+    const double mid = 0.5 * (lo + hi);
+    (median_of(mid) < x50 ? lo : hi) = mid;
+  }
+  st.law.number_exponent = 0.5 * (lo + hi);
+  // Pair correlation of u in distance bins.
+  const auto& bins = o.correlation_bins;
+  if (bins.size() >= 2) {
+    double mu_u = 0.0, var_u = 0.0;
+    for (double v : u) mu_u += v;
+    mu_u /= u.size();
+    for (double v : u) var_u += (v - mu_u) * (v - mu_u);
+    var_u /= u.size();
+    const std::size_t nb = bins.size() - 1;
+    std::vector<double> sum(nb, 0.0), dsum(nb, 0.0);
+    st.pairs.assign(nb, 0);
+    const double dmax = bins.back();
+    std::vector<std::size_t> idx(in.size());
+    for (std::size_t i = 0; i < idx.size(); ++i) idx[i] = i;
+    std::sort(idx.begin(), idx.end(), [&](std::size_t p, std::size_t q) { return in[p].x < in[q].x; });
+    for (std::size_t p = 0; p < idx.size(); ++p)
+      for (std::size_t q = p + 1; q < idx.size(); ++q) {
+        const Grain &A = in[idx[p]], &B = in[idx[q]];
+        if (B.x - A.x >= dmax) break;
+        const double d = std::hypot(B.x - A.x, B.y - A.y);
+        if (d >= dmax) continue;
+        const std::size_t j = static_cast<std::size_t>(
+            std::upper_bound(bins.begin(), bins.end(), d) - bins.begin());
+        if (j == 0 || j > nb) continue;
+        sum[j - 1] += (u[idx[p]] - mu_u) * (u[idx[q]] - mu_u);
+        dsum[j - 1] += d;
+        ++st.pairs[j - 1];
+      }
+    st.correlation.assign(nb, 0.0);
+    std::vector<double> dmean(nb, 0.0);
+    for (std::size_t j = 0; j < nb; ++j)
+      if (st.pairs[j] > 0 && var_u > 0.0) {
+        st.correlation[j] = sum[j] / st.pairs[j] / var_u;
+        dmean[j] = dsum[j] / st.pairs[j];
+      }
+    // C(d) = a^2 exp(-d^2 / (2 l^2)) through the first two bins, when it decreases and stays > 0.
+    if (nb >= 2 && st.pairs[0] > 0 && st.pairs[1] > 0) {
+      const double c1 = st.correlation[0], c2 = st.correlation[1];
+      st.correlated_fraction = std::clamp(c1, 0.0, 1.0);
+      if (c1 > c2 && c2 > 0.0) {
+        st.correlation_length =
+            std::sqrt((dmean[1] * dmean[1] - dmean[0] * dmean[0]) / (2.0 * std::log(c1 / c2)));
+        st.correlated_fraction = std::clamp(
+            c1 * std::exp(dmean[0] * dmean[0] / (2.0 * st.correlation_length * st.correlation_length)),
+            0.0, 1.0);
+      }
+    }
+  }
+  return st;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+
+struct Clock {
+  std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
+  double seconds() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
+};
+
+// The dump's TIMESTEP in the kinematic mode: the time in units of this clock.
+constexpr double kClock = 1e-6;
+
+}  // namespace
+
+SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
+  const KinematicSpec& k = sc.kinematic;
+  SceneResult res;
+  Clock clock;
+  const std::vector<Launch> launches =
+      draw_launches(k, sc.projectile.impact_x, sc.projectile.impact_y, sc.system.gravity, sc.seed);
+  res.particles = static_cast<long>(launches.size());
+  res.bed_top_z = k.surface_z;
+  std::vector<double> times = sc.times_ms;
+  if (times.empty()) times.push_back(0.0);
+  if (ro.write_snapshots && !ro.out_dir.empty()) std::filesystem::create_directories(ro.out_dir);
+
+  PhaseReport impact;
+  impact.name = "impact";
+  impact.time_step.dt = kClock;
+  impact.time_step.limited_by = "given";
+  impact.particles = res.particles;
+
+  // Collisions: one System, gravity + contacts only, grains join as they launch.
+  SystemOptions so = sc.system;
+  so.effects = Effects{};
+  so.effects.gravity = true;
+  std::optional<System> live;
+  PhaseReport coll;
+  coll.name = "collisions";
+  std::size_t joined = 0;
+  double vmax = 0.5;
+  for (const Launch& l : launches)
+    vmax = std::max(vmax, std::sqrt(l.velocity.x * l.velocity.x + l.velocity.y * l.velocity.y +
+                                    l.velocity.z * l.velocity.z));
+  if (k.collisions) live.emplace(so, sc.materials, sc.box);
+  double t_now = 0.0;
+  std::vector<std::size_t> index_of;  // collisions: id -> index, refreshed at each snapshot
+
+  for (double t_ms : times) {
+    const double T = std::max(0.0, t_ms * 1e-3);
+    if (live) {
+      while (t_now < T - 1e-12) {
+        // Grains launched by now join at their ballistic state.
+        std::size_t added = 0;
+        while (joined < launches.size() && launches[joined].t <= t_now) {
+          Vec3 p, v;
+          bool landed = false;
+          ballistic_state(launches[joined], t_now, k.surface_z, sc.system.gravity, p, v, &landed);
+          live->add_particle(p, v, k.grain_radius, k.material, 1);
+          ++joined, ++added;
+        }
+        const double t_next = std::min(T, t_now + k.batch_s);
+        if (live->size() == 0) {
+          t_now = t_next;
+          continue;
+        }
+        if (added) {
+          live->set_max_speed(vmax);
+          const TimeStepReport rep = live->start();
+          coll.time_step = rep;
+          if (rep.refused) {
+            res.status = "refused";
+            res.message = rep.warnings.empty() ? "time step refused" : rep.warnings.back();
+            return res;
+          }
+        }
+        const long n = std::max(1L, std::lround((t_next - t_now) / live->dt()));
+        live->run(n);
+        coll.steps += n;
+        coll.particle_steps_per_s += static_cast<double>(n) * live->size();  // summed, divided below
+        t_now = t_next;
+        if (live->diagnostics().nonfinite > 0) {
+          res.status = "nonfinite";
+          res.message = "a particle position became non-finite";
+          return res;
+        }
+      }
+    }
+    // The snapshot: every grain launched by T, flying or landed.
+    System out(sc.system, sc.materials, sc.box);
+    if (live) {
+      index_of.assign(launches.size(), static_cast<std::size_t>(-1));
+      for (std::size_t i = 0; i < live->size(); ++i) index_of[live->id(i)] = i;
+      for (std::size_t id = 0; id < joined; ++id) {
+        const std::size_t i = index_of[id];
+        Vec3 p = live->position(i), v = live->velocity(i);
+        if (p.z < k.surface_z) {
+          // Landed since it last collided: back along its path to the surface, at rest there.
+          const double g = -sc.system.gravity.z, h = k.surface_z - p.z;
+          const double disc = std::sqrt(std::max(0.0, v.z * v.z - 2.0 * g * h));
+          const double tau = g > 0.0 ? (-v.z - disc) / g : (v.z < 0.0 ? h / -v.z : 0.0);
+          p = {p.x - v.x * std::max(0.0, tau), p.y - v.y * std::max(0.0, tau), k.surface_z};
+          v = {};
+        }
+        out.add_particle(p, v, k.grain_radius, k.material, 1);
+      }
+    } else {
+      for (const Launch& l : launches) {
+        if (l.t > T) break;
+        Vec3 p, v;
+        ballistic_state(l, T, k.surface_z, sc.system.gravity, p, v);
+        out.add_particle(p, v, k.grain_radius, k.material, 1);
+      }
+    }
+    SnapshotInfo info;
+    info.t_s = T;
+    info.step = std::lround(T / kClock);
+    info.axis_x = sc.projectile.impact_x;
+    info.axis_y = sc.projectile.impact_y;
+    info.bed_top_z = k.surface_z;
+    for (std::size_t i = 0; i < out.size(); ++i) {
+      const double h = out.position(i).z - sc.box.lo.z;
+      if (h >= 0.083 && h < 0.120) ++info.band_particles;
+    }
+    if (ro.write_snapshots && !ro.out_dir.empty()) {
+      char name[64];
+      std::snprintf(name, sizeof name, "dump.%08ld.txt%s", info.step, sc.gzip ? ".gz" : "");
+      info.file = ro.out_dir / name;
+      write_dump(out, info.step, info.file, sc.gzip);
+    }
+    if (ro.on_snapshot) ro.on_snapshot(info, out);
+    res.snapshots.push_back(info);
+  }
+  impact.steps = std::lround(times.back() * 1e-3 / kClock);
+  impact.simulated_s = std::max(0.0, times.back() * 1e-3);
+  impact.wall_s = clock.seconds();
+  if (live) {
+    coll.particles = static_cast<long>(live->size());
+    coll.simulated_s = t_now;
+    coll.wall_s = live->diagnostics().wall_s;
+    coll.particle_steps_per_s = coll.wall_s > 0.0 ? coll.particle_steps_per_s / coll.wall_s : 0.0;
+    res.diagnostics = live->diagnostics();
+    res.phases.push_back(coll);
+  }
+  res.phases.push_back(impact);
+  return res;
+}
+
+}  // namespace ejecta::dem
