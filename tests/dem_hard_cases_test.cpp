@@ -5,9 +5,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
+#include <filesystem>
 #include <numbers>
+#include <vector>
 
 #include "ejecta/dem/contact.hpp"
+#include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
 #include "ejecta/error.hpp"
 
@@ -360,4 +364,158 @@ TEST(HardCaseEmpty, StartIsFineAndRunDoesNothing) {
   EXPECT_GT(s.start().dt, 0.0);
   s.run(10);
   EXPECT_EQ(s.steps(), 10);
+}
+
+// --- sleeping ------------------------------------------------------------------------------------
+
+namespace {
+
+// A 9 x 9 layer of grains resting on the floor of a walled box (a hair apart), no friction.
+System resting_layer(double sleep_speed) {
+  SystemOptions o;
+  o.effects = {.gravity = true, .friction = true, .rolling = false, .walls = true};
+  o.max_speed = 1.0;
+  o.threads = 1;
+  o.sleep_speed = sleep_speed;
+  o.sleep_steps = 50;
+  const double a = 2 * kR + 1e-6;
+  Box box;
+  box.lo = {0, 0, 0};
+  box.hi = {9 * a, 9 * a, 0.02};
+  System s(o, {paper_grain(0.3)}, box);
+  for (int i = 0; i < 9; ++i)
+    for (int j = 0; j < 9; ++j) s.add_particle({(i + 0.5) * a, (j + 0.5) * a, kR}, {}, kR, 0, 1);
+  s.start();
+  return s;
+}
+
+}  // namespace
+
+TEST(Sleeping, OffByDefaultCostsNoMemory) {
+  System plain = resting_layer(0.0), sleepy = resting_layer(1e-3);
+  EXPECT_EQ(SystemOptions{}.sleep_speed, 0.0);
+  plain.run(200);
+  sleepy.run(200);
+  EXPECT_EQ(plain.diagnostics().asleep, 0);
+  EXPECT_EQ(plain.diagnostics().asleep_particle_steps, 0);
+  EXPECT_LT(plain.bytes_per_particle(), sleepy.bytes_per_particle());
+}
+
+TEST(Sleeping, RestingGrainsSleepAndAFastOneWakesOnlyWhatItTouches) {
+  System s = resting_layer(1e-3);
+  s.run(400);  // the grains sink into the floor by their weight, then rest
+  ASSERT_EQ(s.diagnostics().asleep, 81);
+  EXPECT_EQ(norm2(s.velocity(0)), 0.0);  // asleep: at rest
+  // A grain falling at 0.5 m/s from 2 mm above the middle of the layer: start() wakes
+  // everything, the layer falls asleep again long before the grain lands and wakes what it hits.
+  const double a = 2 * kR + 1e-6;
+  s.add_particle({4.5 * a, 4.5 * a, 3 * kR + 2e-3}, {0, 0, -0.5}, kR, 0, 2);
+  s.start();
+  s.run(200);
+  EXPECT_EQ(s.diagnostics().asleep, 81);
+  std::vector<Vec3> before(82);
+  for (std::size_t i = 0; i < s.size(); ++i) before[s.id(i)] = s.position(i);
+  s.run(2800);
+  const Diagnostics d = s.diagnostics();
+  EXPECT_GT(d.wakeups, 0);
+  EXPECT_GT(d.asleep_particle_steps, 81 * 2000);
+  long moved_far = 0, asleep_far = 0, moved_near = 0;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const Vec3 p = s.position(i);
+    ASSERT_TRUE(finite(p) && finite(s.velocity(i)));
+    if (s.type(i) != 1) continue;
+    const Vec3 q = before[s.id(i)];
+    const double r = std::hypot(q.x - 4.5 * a, q.y - 4.5 * a);
+    const bool moved = std::sqrt(norm2({p.x - q.x, p.y - q.y, p.z - q.z})) > 1e-6 * kR;
+    if (r > 3 * a) {
+      asleep_far += norm2(s.velocity(i)) == 0.0;
+      moved_far += moved;
+    } else if (r < 0.5 * a) {
+      moved_near += moved;
+    }
+  }
+  EXPECT_EQ(moved_near, 1);   // the grain hit was woken and pushed into the floor
+  EXPECT_GT(asleep_far, 30);  // the layer's rim slept through it
+  EXPECT_EQ(moved_far, 0);
+}
+
+namespace {
+
+// The 100 m/s impact of small_impact.toml (8-grain clump into a ~1800-grain bed) from one settled
+// state, run to 2 ms with the given sleep_speed (0 = off) and projectile offset.
+struct ImpactOutcome {
+  long ejecta = 0;           // bed grains above the bed top by more than a diameter
+  double ejecta_energy = 0;  // their kinetic energy (J)
+  long displaced = 0;        // bed grains moved by more than a radius (the crater)
+  double bed_energy = 0;     // kinetic energy of all bed grains (J)
+  double wall_s = 0;         // in step()
+  long asleep_particle_steps = 0, particle_steps = 0;
+};
+
+const std::filesystem::path kImpactScene =
+    std::filesystem::path(EJECTA_SOURCE_DIR) / "scenes" / "dem" / "small_impact.toml";
+
+ImpactOutcome impact_from(const std::filesystem::path& bed, double sleep_speed, double offset) {
+  Scene sc = load_scene(kImpactScene);
+  sc.system.threads = 1;
+  sc.system.sleep_speed = sleep_speed;
+  sc.system.sleep_steps = 50;
+  sc.projectile.impact_x += offset;
+  System s = make_system(sc);
+  s.load(bed);
+  std::vector<Vec3> x0(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) x0[s.id(i)] = s.position(i);
+  const double top = add_projectile(sc, s);
+  s.set_max_speed(100.0);
+  s.start();
+  const double t_end = s.time() + 2e-3;
+  while (s.time() < t_end - 0.5 * s.dt()) s.step();
+  ImpactOutcome o;
+  const double r = sc.bed.radius;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    if (s.type(i) != 1) continue;
+    const Vec3 p = s.position(i), v = s.velocity(i), q = x0[s.id(i)];
+    const double ke = 0.5 * s.mass(i) * norm2(v);
+    o.bed_energy += ke;
+    if (p.z > top + 2 * r) ++o.ejecta, o.ejecta_energy += ke;
+    if (norm2({p.x - q.x, p.y - q.y, p.z - q.z}) > r * r) ++o.displaced;
+  }
+  o.wall_s = s.diagnostics().wall_s;
+  o.asleep_particle_steps = s.diagnostics().asleep_particle_steps;
+  o.particle_steps = s.diagnostics().steps * static_cast<long>(s.size());
+  return o;
+}
+
+}  // namespace
+
+TEST(Sleeping, ImpactAccuracyCostIsWithinTheChaoticSpread) {
+  // A granular impact is chaotic: moving the projectile by 1 um changes the outcome by some
+  // percent. Sleeping at 1 cm/s (sleep_steps 50) must change it by no more than twice that
+  // spread plus 1% (measured, 1 thread: ejecta 3 = 3, their energy -0.6% vs a -8% spread,
+  // crater 148 vs 150 (spread 5), bed energy 0.0% vs 0.1%; 7.5% of particle-steps asleep).
+  Scene sc = load_scene(kImpactScene);
+  sc.system.threads = 1;
+  System bed = make_system(sc);
+  prepare_bed(sc, bed, {}, nullptr);
+  const std::filesystem::path file =
+      std::filesystem::temp_directory_path() / "dem_hard_cases_sleep_bed.bin";
+  bed.save(file);
+  const ImpactOutcome ref = impact_from(file, 0.0, 0.0);
+  const ImpactOutcome shifted = impact_from(file, 0.0, 1e-6);
+  const ImpactOutcome sleepy = impact_from(file, 0.01, 0.0);
+  std::filesystem::remove(file);
+  auto bound = [](double a, double b) { return 2.0 * std::abs(a - b) + 0.01 * std::abs(a); };
+  EXPECT_EQ(ref.asleep_particle_steps, 0);
+  EXPECT_GT(sleepy.asleep_particle_steps, 0.03 * sleepy.particle_steps);
+  EXPECT_LE(std::abs(sleepy.ejecta - ref.ejecta), std::max(1.0, bound(ref.ejecta, shifted.ejecta)));
+  EXPECT_LE(std::abs(sleepy.ejecta_energy - ref.ejecta_energy),
+            bound(ref.ejecta_energy, shifted.ejecta_energy));
+  EXPECT_LE(std::abs(sleepy.displaced - ref.displaced), bound(ref.displaced, shifted.displaced));
+  EXPECT_LE(std::abs(sleepy.bed_energy - ref.bed_energy),
+            bound(ref.bed_energy, shifted.bed_energy));
+  EXPECT_GT(ref.ejecta, 0);
+  EXPECT_GT(ref.displaced, 50);
+  std::printf("impact 2 ms, 1 thread: wall %.3f s without sleeping, %.3f s with (%.1f%% asleep)\n",
+              ref.wall_s, sleepy.wall_s,
+              100.0 * sleepy.asleep_particle_steps / std::max(1L, sleepy.particle_steps));
 }

@@ -32,6 +32,7 @@ struct Rot {
 // A reaction on a particle of another thread's range, added by its owner after the barrier.
 struct Remote {
   std::uint32_t j;
+  std::uint32_t hot;  // sleeping only: j touched by a fast grain (fills the padding)
   double f[3];
   double t[3];
 };
@@ -73,6 +74,18 @@ struct alignas(64) ThreadData {
   long fast_moves = 0;
   long nonfinite = 0;
   double max_disp2 = 0.0;
+  // Sleeping (only when on): counters.
+  long asleep = 0, wakeups = 0, slept = 0;
+};
+
+// Sleeping state bits (System::Impl::state) and the per-particle bookkeeping behind them.
+constexpr std::uint8_t kAsleep = 1, kFast = 2;
+struct SleepAux {
+  std::int32_t calm = 0;    // consecutive steps slower than sleep_speed
+  std::uint8_t hot = 0;     // touched by a fast grain this step
+  std::uint8_t wake = 0;    // woken by a change of its force (seen after the last force pass)
+  std::uint8_t fresh = 0;   // fell asleep this step: its force is the reference
+  Vec3 f_ref{};             // force from awake neighbours when it fell asleep
 };
 
 // Overlaps present at start(): the largest (over the smaller radius), how many exceed the
@@ -112,6 +125,8 @@ struct System::Impl {
   std::vector<Vec3> x_build;
   std::vector<std::uint32_t> ids;
   std::vector<std::int32_t> types, mat;
+  std::vector<std::uint8_t> state;  // only with sleeping: kAsleep | kFast per particle
+  std::vector<SleepAux> sleep_aux;  // only with sleeping
   std::size_t pending_from = 0;  // particles from here on were added since the last start()
   std::uint32_t next_id = 0;
 
@@ -135,6 +150,8 @@ struct System::Impl {
   void (*kernel)(Impl&, ThreadData&) = nullptr;
 
   bool friction() const { return opt.effects.friction; }
+  bool sleeping() const { return opt.sleep_speed > 0.0; }
+  bool asleep(std::size_t i) const { return sleeping() && (state[i] & kAsleep); }
   std::size_t n() const { return hot.size(); }
   Vec3 accel(std::size_t i) const {
     Vec3 a{force[i].x * hot[i].inv_m, force[i].y * hot[i].inv_m, force[i].z * hot[i].inv_m};
@@ -161,9 +178,10 @@ struct System::Impl {
 // ---------------------------------------------------------------------------------------------
 // The one neighbour loop, instantiated per contact law and effect set.
 
-template <class N, bool kFric, bool kRoll>
+template <class N, bool kFric, bool kRoll, bool kSleep>
 void force_kernel(System::Impl& s, ThreadData& T) {
   Hot* hot = s.hot.data();
+  const std::uint8_t* st = kSleep ? s.state.data() : nullptr;
   Vec3* f = s.force.data();
   Rot* rot = kFric ? s.rot.data() : nullptr;
   Vec3* tq = kFric ? s.torque.data() : nullptr;
@@ -192,8 +210,13 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     Rot wi{};
     if constexpr (kFric) wi = rot[i];
     const std::uint32_t k0 = T.offsets[i - begin], k1 = T.offsets[i - begin + 1];
+    bool sleeper = false;
+    if constexpr (kSleep) sleeper = st[i] & kAsleep;
     for (std::uint32_t k = k0; k < k1; ++k) {
       const std::uint32_t j = T.nbr[k];
+      // Two sleepers: frozen against each other, nothing to compute (their history is kept).
+      if constexpr (kSleep)
+        if (sleeper && (st[j] & kAsleep)) continue;
       const Hot& pj = hot[j];
       const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
       const double d2 = dx * dx + dy * dy + dz * dz;
@@ -201,6 +224,10 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       if (d2 >= rs * rs) {
         if constexpr (kFric) T.hist[k] = {};
         continue;
+      }
+      if constexpr (kSleep) {  // touches of fast grains, for the next step's sleep decisions
+        if (st[j] & kFast) s.sleep_aux[i].hot = 1;
+        if ((st[i] & kFast) && j < end) s.sleep_aux[j].hot = 1;
       }
       const double d = std::sqrt(d2);
       const double invd = d > 0.0 ? 1.0 / d : 0.0;
@@ -298,7 +325,9 @@ void force_kernel(System::Impl& s, ThreadData& T) {
           tq[j].z += tjz;
         }
       } else {
-        T.remote.push_back({j, {-Fx, -Fy, -Fz}, {tjx, tjy, tjz}});
+        std::uint32_t hot_j = 0;
+        if constexpr (kSleep) hot_j = (st[i] & kFast) != 0;
+        T.remote.push_back({j, hot_j, {-Fx, -Fy, -Fz}, {tjx, tjy, tjz}});
       }
     }
     f[i].x += fx;
@@ -315,6 +344,8 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   const Vec3 lo = s.box.lo, hi = s.box.hi;
   for (std::size_t k = 0; k < T.walls.size(); ++k) {
     const std::uint32_t i = T.walls[k].i, w = T.walls[k].w;
+    if constexpr (kSleep)
+      if (st[i] & kAsleep) continue;  // a sleeper against a wall: frozen too
     const Hot& pi = hot[i];
     const double dist = w == 0 ? pi.z - lo.z
                         : w == 1 ? pi.x - lo.x
@@ -396,11 +427,16 @@ void force_kernel(System::Impl& s, ThreadData& T) {
 
 using Kernel = void (*)(System::Impl&, ThreadData&);
 
-template <class N>
+template <class N, bool kSleep>
 Kernel pick_kernel(const Effects& e) {
-  if (!e.friction) return &force_kernel<N, false, false>;
-  if (!e.rolling) return &force_kernel<N, true, false>;
-  return &force_kernel<N, true, true>;
+  if (!e.friction) return &force_kernel<N, false, false, kSleep>;
+  if (!e.rolling) return &force_kernel<N, true, false, kSleep>;
+  return &force_kernel<N, true, true, kSleep>;
+}
+
+template <class N>
+Kernel pick_kernel(const Effects& e, bool sleeping) {
+  return sleeping ? pick_kernel<N, true>(e) : pick_kernel<N, false>(e);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -416,6 +452,7 @@ void System::Impl::compute_forces() {
     for (int u = 0; u < tid; ++u) {
       for (const Remote& r : td[u].remote) {
         if (r.j < T.begin || r.j >= T.end) continue;
+        if (r.hot) sleep_aux[r.j].hot = 1;
         force[r.j].x += r.f[0];
         force[r.j].y += r.f[1];
         force[r.j].z += r.f[2];
@@ -426,6 +463,25 @@ void System::Impl::compute_forces() {
         }
       }
     }
+    // Sleeping: a sleeper's force (from its awake neighbours only) against the one it had when
+    // it fell asleep; a change that would take it past sleep_speed within sleep_steps steps
+    // wakes it at the next drift.
+    if (sleeping()) {
+      const double rate = opt.sleep_speed / (std::max(1, opt.sleep_steps) * dt);
+      for (std::size_t i = T.begin; i < T.end; ++i) {
+        if (!(state[i] & kAsleep)) continue;
+        SleepAux& a = sleep_aux[i];
+        if (a.fresh) {
+          a.f_ref = force[i];
+          a.fresh = 0;
+          continue;
+        }
+        const double dx = force[i].x - a.f_ref.x, dy = force[i].y - a.f_ref.y,
+                     dz = force[i].z - a.f_ref.z;
+        const double limit = rate / hot[i].inv_m;
+        if (dx * dx + dy * dy + dz * dz > limit * limit) a.wake = 1;
+      }
+    }
   }
 }
 
@@ -433,12 +489,42 @@ void System::Impl::kick_drift() {
   const double fast2 = std::pow(opt.max_step_fraction, 2);
   const Vec3 g = opt.effects.gravity ? opt.gravity : Vec3{};
   const bool fric = friction();
+  const bool sleep = sleeping();
+  const double ss2 = opt.sleep_speed * opt.sleep_speed;
+  const int sleep_steps = opt.sleep_steps;
 #pragma omp parallel num_threads(nthreads)
   {
     ThreadData& T = td[omp_get_thread_num()];
     double md2 = 0.0;
-    long fast = 0, bad = 0;
+    long fast = 0, bad = 0, asleep_now = 0;
     for (std::size_t i = T.begin; i < T.end; ++i) {
+      if (sleep) {
+        // Sleep decisions from the last force pass: a sleeper touched by a fast grain (or whose
+        // force changed) wakes, at rest this step, with its whole force computed from the next
+        // pass on; an awake grain calm for sleep_steps and touching nothing fast falls asleep.
+        SleepAux& a = sleep_aux[i];
+        const bool hot_or_woken = a.hot || a.wake;
+        a.hot = a.wake = 0;
+        if (state[i] & kAsleep) {
+          if (hot_or_woken) {
+            state[i] = 0;
+            a.calm = 0;
+            ++T.wakeups;
+          } else {
+            ++asleep_now;
+          }
+          continue;
+        }
+        if (a.calm >= sleep_steps && !hot_or_woken) {
+          state[i] = kAsleep;
+          a.fresh = 1;
+          vh[i] = {};
+          hot[i].vx = hot[i].vy = hot[i].vz = 0.0;
+          if (fric) rot[i].x = rot[i].y = rot[i].z = 0.0;
+          ++asleep_now;
+          continue;
+        }
+      }
       Hot& p = hot[i];
       const double ax = force[i].x * p.inv_m + g.x, ay = force[i].y * p.inv_m + g.y,
                    az = force[i].z * p.inv_m + g.z;
@@ -464,8 +550,22 @@ void System::Impl::kick_drift() {
       const double step2 = (v.x * v.x + v.y * v.y + v.z * v.z) * dt * dt;
       if (step2 > fast2 * p.r * p.r) ++fast;
       if (!(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z))) ++bad;
+      if (sleep) {
+        double s2 = p.vx * p.vx + p.vy * p.vy + p.vz * p.vz;
+        if (fric) s2 += (rot[i].x * rot[i].x + rot[i].y * rot[i].y + rot[i].z * rot[i].z) * p.r * p.r;
+        SleepAux& a = sleep_aux[i];
+        if (s2 < ss2) {
+          ++a.calm;
+          state[i] &= static_cast<std::uint8_t>(~kFast);
+        } else {
+          a.calm = 0;
+          state[i] |= kFast;
+        }
+      }
     }
     T.max_disp2 = md2;
+    T.asleep = asleep_now;
+    T.slept += asleep_now;
     T.fast_moves += fast;
     T.nonfinite += bad;
   }
@@ -548,6 +648,7 @@ void System::Impl::rebuild(bool reorder) {
     };
     permute(hot), permute(vh), permute(force), permute(rot), permute(torque);
     permute(ids), permute(types), permute(mat), permute(cell);
+    permute(state), permute(sleep_aux);
     for (Carried& c : old) {
       c.i = inv[c.i];
       if (c.j < N) {
@@ -662,6 +763,10 @@ std::size_t System::add_particle(Vec3 x, Vec3 v, double radius, int material, in
   s.ids.push_back(s.next_id++);
   s.types.push_back(type);
   s.mat.push_back(material);
+  if (s.sleeping()) {
+    s.state.push_back(0);
+    s.sleep_aux.push_back({});
+  }
   return s.hot.size() - 1;
 }
 
@@ -977,8 +1082,14 @@ TimeStepReport System::start() {
   if (s.n() >= kWallKey / 2) throw InputError("too many particles");
   s.derive_parameters(rep);
   if (rep.refused) return rep;
-  s.kernel = s.opt.model == NormalModel::kHertz ? pick_kernel<HertzNormal>(s.opt.effects)
-                                                 : pick_kernel<HookeNormal>(s.opt.effects);
+  s.kernel = s.opt.model == NormalModel::kHertz
+                 ? pick_kernel<HertzNormal>(s.opt.effects, s.sleeping())
+                 : pick_kernel<HookeNormal>(s.opt.effects, s.sleeping());
+  // Everything starts awake (a restart or a new projectile re-examines the whole bed).
+  if (s.sleeping()) {
+    s.state.assign(s.n(), 0);
+    s.sleep_aux.assign(s.n(), SleepAux{});
+  }
   // Full-step velocities: from the integrator for particles already running, as given for new.
   std::vector<Vec3> vfull(s.n());
   for (std::size_t i = 0; i < s.n(); ++i) {
@@ -995,7 +1106,11 @@ TimeStepReport System::start() {
     s.hot[i].vx = vfull[i].x, s.hot[i].vy = vfull[i].y, s.hot[i].vz = vfull[i].z;
     s.vh[i] = vfull[i];
   }
-  const bool exact = s.restart_vh.size() == s.n() && s.restart_dt == s.dt;
+  // A sleeper's saved force is marked unknown (it was partial): such a file restarts by
+  // recomputing the forces.
+  bool exact = s.restart_vh.size() == s.n() && s.restart_dt == s.dt;
+  for (std::size_t i = 0; exact && i < s.restart_f.size(); ++i)
+    exact = std::isfinite(s.restart_f[i].x);
   if (exact) {  // a restart at the same step: the saved integrator state, in file order
     for (std::size_t i = 0; i < s.n(); ++i) {
       s.hot[i].vx = s.restart_vp[i].x, s.hot[i].vy = s.restart_vp[i].y;
@@ -1030,6 +1145,7 @@ void System::set_time_step(double dt) {
   Impl& s = *impl_;
   if (!(dt > 0.0)) throw InputError("time step must be > 0");
   for (std::size_t i = 0; i < s.pending_from; ++i) {
+    if (s.asleep(i)) continue;  // at rest
     const Vec3 a = s.accel(i);
     s.vh[i].x += 0.5 * (s.dt - dt) * a.x;
     s.vh[i].y += 0.5 * (s.dt - dt) * a.y;
@@ -1088,6 +1204,14 @@ const Diagnostics& System::diagnostics() const {
     s.diag.fast_moves += T.fast_moves;
     s.diag.nonfinite += T.nonfinite;
   }
+  if (s.sleeping()) {
+    s.diag.asleep = s.diag.wakeups = s.diag.asleep_particle_steps = 0;
+    for (const ThreadData& T : s.td) {
+      s.diag.asleep += T.asleep;
+      s.diag.wakeups += T.wakeups;
+      s.diag.asleep_particle_steps += T.slept;
+    }
+  }
   return s.diag;
 }
 
@@ -1098,6 +1222,7 @@ Vec3 System::position(std::size_t i) const {
 Vec3 System::velocity(std::size_t i) const {
   const Impl& s = *impl_;
   if (!s.started || i >= s.pending_from) return s.vh[i];
+  if (s.asleep(i)) return {};
   const Vec3 a = s.accel(i);
   return {s.vh[i].x + 0.5 * s.dt * a.x, s.vh[i].y + 0.5 * s.dt * a.y,
           s.vh[i].z + 0.5 * s.dt * a.z};
@@ -1191,7 +1316,8 @@ std::size_t System::bytes_per_particle() const {
   std::size_t b = s.hot.capacity() * sizeof(Hot) + s.vh.capacity() * sizeof(Vec3) +
                   s.force.capacity() * sizeof(Vec3) + s.rot.capacity() * sizeof(Rot) +
                   s.torque.capacity() * sizeof(Vec3) + s.x_build.capacity() * sizeof(Vec3) +
-                  s.ids.capacity() * 4 + s.types.capacity() * 4 + s.mat.capacity() * 4;
+                  s.ids.capacity() * 4 + s.types.capacity() * 4 + s.mat.capacity() * 4 +
+                  s.state.capacity() + s.sleep_aux.capacity() * sizeof(SleepAux);
   for (const ThreadData& T : s.td)
     b += T.offsets.capacity() * 4 + T.nbr.capacity() * 4 + T.hist.capacity() * sizeof(Vec3) +
          T.walls.capacity() * sizeof(WallEntry) + T.wall_hist.capacity() * sizeof(Vec3) +
@@ -1245,7 +1371,8 @@ void System::save(const std::filesystem::path& file) const {
       const bool run = s.started && i < s.pending_from;
       const Vec3 h = run ? s.vh[i] : v;
       const Vec3 pv = run ? Vec3{s.hot[i].vx, s.hot[i].vy, s.hot[i].vz} : v;
-      const Vec3 f = run ? s.force[i] : Vec3{};
+      const double unknown = std::numeric_limits<double>::quiet_NaN();
+      const Vec3 f = !run ? Vec3{} : s.asleep(i) ? Vec3{unknown, unknown, unknown} : s.force[i];
       const Vec3 tq = run && s.friction() ? s.torque[i] : Vec3{};
       const double rec[22] = {s.hot[i].x, s.hot[i].y, s.hot[i].z, s.hot[i].r, v.x,  v.y,
                               v.z,        w.x,        w.y,        w.z,        h.x,  h.y,

@@ -72,6 +72,15 @@ struct SystemOptions {
   int reorder_every = 10;          // rebuilds between spatial reorderings (0 = never)
   int threads = 0;                 // 0 = omp_get_max_threads()
   double overlap_warning = 0.1;    // report contacts whose overlap exceeds this fraction of R
+  // Sleeping (off by default: sleep_speed = 0). A grain slower than sleep_speed (m/s; spin
+  // counted as |w| R) for sleep_steps consecutive steps, and touching nothing faster, is frozen
+  // at rest: not integrated, its contacts with other sleepers and walls not evaluated. It wakes
+  // when a touching grain moves faster than sleep_speed, or when the force of its awake
+  // neighbours changes by more than m sleep_speed / (sleep_steps dt). Approximation: a sleeper
+  // is a fixed obstacle for grains slower than sleep_speed (dem_hard_cases_test measures the
+  // cost on an impact). A restart or start() wakes everything.
+  double sleep_speed = 0.0;
+  int sleep_steps = 100;
 };
 
 // What start() derived and why; warnings are the conditions the run should not hide.
@@ -105,6 +114,9 @@ struct Diagnostics {
   double fastest_approach = 0.0;  // m/s, among those
   long fast_moves = 0;            // particle-steps moving more than max_step_fraction * R
   long nonfinite = 0;             // particles found with a non-finite position (run aborted)
+  long asleep = 0;                // sleeping particles now (sleep_speed > 0 only)
+  long wakeups = 0;               // sleepers woken so far
+  long asleep_particle_steps = 0; // particle-steps not integrated
   double wall_s = 0.0;            // time spent in step()
 };
 
