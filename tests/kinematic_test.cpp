@@ -191,3 +191,147 @@ TEST(Kinematic, LiggghtsLaunchStatisticsAreTheSceneDefaults) {
   EXPECT_NEAR(sc.kinematic.correlated_fraction, st.correlated_fraction, 0.005);
   EXPECT_NEAR(sc.kinematic.correlation_length, st.correlation_length, 0.0001);
 }
+
+namespace {
+
+// A scene in the kinematic mode (no file: parse_scene on text).
+Scene kinematic_scene(const std::string& kinematic, const std::string& times = "[40.0]") {
+  return parse_scene("[simulation]\neffects = [\"gravity\"]\n[box]\nsize = [0.2, 0.2, 0.15]\n"
+                     "[bed]\nheight = 0.07\n[projectile]\nimpact_point = [0.0, 0.0]\n"
+                     "[output]\ntimes_ms = " + times + "\ngzip = false\n[kinematic]\n" + kinematic,
+                     "test.toml");
+}
+
+ParticleAnalysis band_analysis(const Scene& sc, double t_ms) {
+  Snapshot snap;
+  ParticleAnalysis a;
+  RunOptions ro;
+  ro.write_snapshots = false;
+  ro.on_snapshot = [&](const SnapshotInfo& info, const System& s) {
+    if (std::abs(info.t_s * 1e3 - t_ms) > 1e-9) return;
+    snap.box_lo = {-0.1, -0.1, 0.0};
+    snap.box_hi = {0.1, 0.1, 0.15};
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      const Vec3 p = s.position(i), v = s.velocity(i);
+      snap.add(s.id(i) + 1, 1, p.x, p.y, p.z, v.x, v.y, v.z, s.radius(i));
+    }
+    a = analyse_particles(snap, ImpactAxis{0.0, 0.0, info.bed_top_z});
+  };
+  const SceneResult r = run_scene(sc, ro);
+  EXPECT_EQ(r.status, "ok");
+  return a;
+}
+
+}  // namespace
+
+TEST(Kinematic, CorrelatedFluctuationsMakeThePatternIndependentOnesDoNot) {
+  // Same launches, same fluctuation size; only where the fluctuation comes from differs.
+  const std::string common = "grains = 40000\nfluctuation_ratio = 0.05\ncorrelation_length = 0.005\n";
+  const ParticleAnalysis indep = band_analysis(kinematic_scene(common + "correlated_fraction = 0.0\n"), 40.0);
+  const ParticleAnalysis corr = band_analysis(kinematic_scene(common + "correlated_fraction = 1.0\n"), 40.0);
+  std::printf("band at 40 ms: independent %d grains, significance %.1f (%s); correlated %d grains, "
+              "significance %.1f (%s), theta_c %.3f rad, va/vr %.4f\n",
+              indep.particles, indep.significance.value_or(0.0), indep.status.c_str(),
+              corr.particles, corr.significance.value_or(0.0), corr.status.c_str(),
+              corr.theta_rad.value_or(0.0), corr.va_over_vr.value_or(0.0));
+  ASSERT_GT(indep.particles, 2 * 512);
+  ASSERT_GT(corr.particles, 2 * 512);
+  // Independent per-grain fluctuations: the Poisson floor (flat spectrum), within 5 sigma.
+  EXPECT_EQ(indep.status, "sparse");
+  ASSERT_TRUE(indep.significance);
+  EXPECT_LT(std::abs(*indep.significance), 5.0);
+  // The correlated field: far above the floor, a fitted theta_c.
+  EXPECT_EQ(corr.status, "ok") << corr.message;
+  ASSERT_TRUE(corr.significance);
+  EXPECT_GT(*corr.significance, 20.0);
+  ASSERT_TRUE(corr.va_over_vr);
+  EXPECT_NEAR(*corr.va_over_vr, 0.05, 0.02);  // the band's <|v_a|>/<v_r> is about f
+}
+
+TEST(Kinematic, CollisionsGoThroughTheSystemAndDissipate) {
+  // A slow, dense launch (0.3-1 m/s from 40-77 mm): ejecta-ejecta contacts within 10 ms.
+  const std::string law =
+      "inner_radius = 0.04\nspeed_coefficient = 0.3\ntime_coefficient = 0.01\n"
+      "fluctuation_ratio = 0.1\ncorrelation_length = 0.0\nbatch_s = 0.001\n";
+  struct Run {
+    double energy = 0.0, t_s = 0.0;  // specific mechanical energy summed over grains (J/kg)
+    std::vector<Vec3> pos;           // by id (= launch order)
+    SceneResult result;
+  };
+  auto run = [&](bool collisions, int grains) {
+    const Scene sc = kinematic_scene(law + "grains = " + std::to_string(grains) +
+                                         "\ncollisions = " + (collisions ? "true" : "false") + "\n",
+                                     "[5.0, 10.0]");
+    Run r;
+    RunOptions ro;
+    ro.write_snapshots = false;
+    ro.on_snapshot = [&](const SnapshotInfo& info, const System& s) {
+      if (info.t_s < 0.0075) return;
+      r.t_s = info.t_s;
+      r.pos.assign(s.size(), Vec3{});
+      for (std::size_t i = 0; i < s.size(); ++i) {
+        const Vec3 p = s.position(i), v = s.velocity(i);
+        r.energy += 0.5 * (v.x * v.x + v.y * v.y + v.z * v.z) + 9.81 * (p.z - 0.07);
+        r.pos[s.id(i)] = p;
+      }
+    };
+    r.result = run_scene(sc, ro);
+    EXPECT_EQ(r.result.status, "ok") << r.result.message;
+    if (collisions) {
+      EXPECT_EQ(r.result.phases.front().name, "collisions");
+      EXPECT_GT(r.result.phases.front().steps, 100);
+    }
+    return r;
+  };
+  // Sparse (20 grains, centimetres apart): no contact, so the System's flight is the closed form
+  // (velocity Verlet is exact under constant gravity) at the System's snapshot time.
+  const Run sparse = run(true, 20);
+  EXPECT_NEAR(sparse.t_s, 0.010, 0.5 * sparse.result.phases.front().time_step.dt + 1e-12);
+  Scene ref = kinematic_scene(law + "grains = 20\n");
+  const auto launches = draw_launches(ref.kinematic, 0.0, 0.0, kGravity, ref.seed);
+  std::size_t launched = 0;
+  double worst = 0.0;
+  for (std::size_t i = 0; i < launches.size() && launches[i].t <= sparse.t_s; ++i, ++launched) {
+    Vec3 p, v;
+    ballistic_state(launches[i], sparse.t_s, 0.07, kGravity, p, v);
+    ASSERT_LT(i, sparse.pos.size());
+    worst = std::max({worst, std::abs(p.x - sparse.pos[i].x), std::abs(p.y - sparse.pos[i].y),
+                      std::abs(p.z - sparse.pos[i].z)});
+  }
+  EXPECT_EQ(launched, sparse.pos.size());
+  EXPECT_LT(worst, 1e-9);
+  // Dense: inelastic contacts (e = 0.1) take energy out of the same launches (both runs count a
+  // landed grain at rest on the surface; half a step of time offset changes the energy by ~1e-5).
+  const Run b = run(false, 1000), c = run(true, 1000);
+  std::printf("1000 grains at 10 ms: specific energy %.4f J/kg ballistic, %.4f with collisions; "
+              "%ld steps of %.3g s\n",
+              b.energy / b.pos.size(), c.energy / c.pos.size(), c.result.phases.front().steps,
+              c.result.phases.front().time_step.dt);
+  ASSERT_EQ(b.pos.size(), c.pos.size());
+  EXPECT_LT(c.energy, 0.998 * b.energy);
+}
+
+TEST(Kinematic, SceneTableErrorsNameTheKey) {
+  auto message = [](const std::string& k) {
+    try {
+      kinematic_scene(k);
+    } catch (const InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(message("mu = -1.0\n").find("[kinematic].mu must be > 0"), std::string::npos);
+  EXPECT_NE(message("inner_radius = 0.1\n").find("[kinematic].inner_radius"), std::string::npos);
+  EXPECT_NE(message("angle_deg = 90.0\n").find("[kinematic].angle_deg"), std::string::npos);
+  EXPECT_NE(message("grains = 0\n").find("[kinematic].grains"), std::string::npos);
+  EXPECT_NE(message("collisions = 1\n").find("[kinematic].collisions must be true or false"),
+            std::string::npos);
+  EXPECT_NE(message("speed = 1.0\n").find("unknown key [kinematic].speed"), std::string::npos);
+  EXPECT_NE(message("correlated_fraction = 1.5\n").find("[kinematic].correlated_fraction"),
+            std::string::npos);
+  EXPECT_EQ(message("grains = 10\n"), "no error");
+  const Scene sc = kinematic_scene("crater_diameter = 0.2\nsurface_height = 0.05\n");
+  EXPECT_TRUE(sc.kinematic.enabled);
+  EXPECT_NEAR(sc.kinematic.law.crater_radius, 0.1, 1e-15);
+  EXPECT_NEAR(sc.kinematic.surface_z, 0.05, 1e-15);
+}

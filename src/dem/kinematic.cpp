@@ -356,41 +356,82 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
   impact.time_step.limited_by = "given";
   impact.particles = res.particles;
 
-  // Collisions: one System, gravity + contacts only, grains join as they launch.
+  // Collisions: one System, gravity + contacts only, grains join as they launch, each once it is
+  // clear of every grain already there (grains launched from one spot in one batch would overlap:
+  // the later ones fly ballistically until they are clear).
   SystemOptions so = sc.system;
   so.effects = Effects{};
   so.effects.gravity = true;
   std::optional<System> live;
   PhaseReport coll;
   coll.name = "collisions";
-  std::size_t joined = 0;
   double vmax = 0.5;
   for (const Launch& l : launches)
     vmax = std::max(vmax, std::sqrt(l.velocity.x * l.velocity.x + l.velocity.y * l.velocity.y +
                                     l.velocity.z * l.velocity.z));
   if (k.collisions) live.emplace(so, sc.materials, sc.box);
-  double t_now = 0.0;
-  std::vector<std::size_t> index_of;  // collisions: id -> index, refreshed at each snapshot
+  std::vector<long> sys_id(launches.size(), -1);  // launch -> System id (-1: not joined)
+  std::size_t next = 0;                           // launches before this have been considered
+  std::vector<std::size_t> waiting;               // launched, not yet clear
+  double t_sys = 0.0, t0 = 0.0;                   // System time = t0 + live->time()
+  bool started = false;
+  double psteps = 0.0;
+  const double d2 = 4.0 * k.grain_radius * k.grain_radius;
+
+  // Joins every launched grain that is clear; returns how many joined.
+  auto join = [&](double t) {
+    const double cell = 2.0 * k.grain_radius;
+    std::unordered_map<std::int64_t, std::vector<Vec3>> grid;
+    auto key = [&](long ix, long iy, long iz) {
+      return (ix * 73856093LL) ^ (iy * 19349663LL) ^ (iz * 83492791LL);
+    };
+    auto put = [&](const Vec3& p) {
+      grid[key(std::lround(std::floor(p.x / cell)), std::lround(std::floor(p.y / cell)),
+               std::lround(std::floor(p.z / cell)))]
+          .push_back(p);
+    };
+    for (std::size_t i = 0; i < live->size(); ++i) put(live->position(i));
+    auto clear = [&](const Vec3& p) {
+      const long ix = std::lround(std::floor(p.x / cell)), iy = std::lround(std::floor(p.y / cell)),
+                 iz = std::lround(std::floor(p.z / cell));
+      for (long a = -1; a <= 1; ++a)
+        for (long b = -1; b <= 1; ++b)
+          for (long c = -1; c <= 1; ++c) {
+            auto it = grid.find(key(ix + a, iy + b, iz + c));
+            if (it == grid.end()) continue;
+            for (const Vec3& q : it->second)
+              if ((p.x - q.x) * (p.x - q.x) + (p.y - q.y) * (p.y - q.y) +
+                      (p.z - q.z) * (p.z - q.z) < d2)
+                return false;
+          }
+      return true;
+    };
+    while (next < launches.size() && launches[next].t <= t) waiting.push_back(next++);
+    std::size_t added = 0;
+    std::vector<std::size_t> still;
+    for (std::size_t j : waiting) {
+      Vec3 p, v;
+      bool landed = false;
+      ballistic_state(launches[j], t, k.surface_z, sc.system.gravity, p, v, &landed);
+      if (landed) continue;  // down before it was clear: it lies where it landed, never joins
+      if (!clear(p)) {
+        still.push_back(j);
+        continue;
+      }
+      sys_id[j] = static_cast<long>(live->size());
+      live->add_particle(p, v, k.grain_radius, k.material, 1);
+      put(p);
+      ++added;
+    }
+    waiting.swap(still);
+    return added;
+  };
 
   for (double t_ms : times) {
     const double T = std::max(0.0, t_ms * 1e-3);
     if (live) {
-      while (t_now < T - 1e-12) {
-        // Grains launched by now join at their ballistic state.
-        std::size_t added = 0;
-        while (joined < launches.size() && launches[joined].t <= t_now) {
-          Vec3 p, v;
-          bool landed = false;
-          ballistic_state(launches[joined], t_now, k.surface_z, sc.system.gravity, p, v, &landed);
-          live->add_particle(p, v, k.grain_radius, k.material, 1);
-          ++joined, ++added;
-        }
-        const double t_next = std::min(T, t_now + k.batch_s);
-        if (live->size() == 0) {
-          t_now = t_next;
-          continue;
-        }
-        if (added) {
+      while (t_sys < T - (started ? 0.5 * live->dt() : 0.0)) {
+        if (join(t_sys) > 0) {
           live->set_max_speed(vmax);
           const TimeStepReport rep = live->start();
           coll.time_step = rep;
@@ -399,12 +440,19 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
             res.message = rep.warnings.empty() ? "time step refused" : rep.warnings.back();
             return res;
           }
+          if (!started) t0 = t_sys, started = true;
         }
-        const long n = std::max(1L, std::lround((t_next - t_now) / live->dt()));
+        if (!started) {  // nothing in flight yet: on to the next launch (or the snapshot)
+          t_sys = next < launches.size() ? std::min(T, std::max(t_sys, launches[next].t)) : T;
+          if (next >= launches.size() || launches[next].t > T) break;
+          continue;
+        }
+        const double t_next = std::min(T, t_sys + k.batch_s);
+        const long n = std::max(1L, std::lround((t_next - t_sys) / live->dt()));
         live->run(n);
         coll.steps += n;
-        coll.particle_steps_per_s += static_cast<double>(n) * live->size();  // summed, divided below
-        t_now = t_next;
+        psteps += static_cast<double>(n) * live->size();
+        t_sys = t0 + live->time();
         if (live->diagnostics().nonfinite > 0) {
           res.status = "nonfinite";
           res.message = "a particle position became non-finite";
@@ -412,14 +460,20 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
         }
       }
     }
-    // The snapshot: every grain launched by T, flying or landed.
+    // The snapshot: every grain launched by T, flying or landed, in launch order. With
+    // collisions, at the System's time (within half a step of T).
+    const double t_snap = live && started ? t_sys : T;
     System out(sc.system, sc.materials, sc.box);
+    std::vector<std::size_t> index_of;
     if (live) {
-      index_of.assign(launches.size(), static_cast<std::size_t>(-1));
+      index_of.assign(live->size(), 0);
       for (std::size_t i = 0; i < live->size(); ++i) index_of[live->id(i)] = i;
-      for (std::size_t id = 0; id < joined; ++id) {
-        const std::size_t i = index_of[id];
-        Vec3 p = live->position(i), v = live->velocity(i);
+    }
+    for (std::size_t j = 0; j < launches.size() && launches[j].t <= t_snap; ++j) {
+      Vec3 p, v;
+      if (live && sys_id[j] >= 0) {
+        const std::size_t i = index_of[static_cast<std::size_t>(sys_id[j])];
+        p = live->position(i), v = live->velocity(i);
         if (p.z < k.surface_z) {
           // Landed since it last collided: back along its path to the surface, at rest there.
           const double g = -sc.system.gravity.z, h = k.surface_z - p.z;
@@ -428,19 +482,14 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
           p = {p.x - v.x * std::max(0.0, tau), p.y - v.y * std::max(0.0, tau), k.surface_z};
           v = {};
         }
-        out.add_particle(p, v, k.grain_radius, k.material, 1);
+      } else {
+        ballistic_state(launches[j], t_snap, k.surface_z, sc.system.gravity, p, v);
       }
-    } else {
-      for (const Launch& l : launches) {
-        if (l.t > T) break;
-        Vec3 p, v;
-        ballistic_state(l, T, k.surface_z, sc.system.gravity, p, v);
-        out.add_particle(p, v, k.grain_radius, k.material, 1);
-      }
+      out.add_particle(p, v, k.grain_radius, k.material, 1);
     }
     SnapshotInfo info;
-    info.t_s = T;
-    info.step = std::lround(T / kClock);
+    info.t_s = t_snap;
+    info.step = std::lround(t_snap / kClock);
     info.axis_x = sc.projectile.impact_x;
     info.axis_y = sc.projectile.impact_y;
     info.bed_top_z = k.surface_z;
@@ -462,9 +511,9 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
   impact.wall_s = clock.seconds();
   if (live) {
     coll.particles = static_cast<long>(live->size());
-    coll.simulated_s = t_now;
+    coll.simulated_s = t_sys - t0;
     coll.wall_s = live->diagnostics().wall_s;
-    coll.particle_steps_per_s = coll.wall_s > 0.0 ? coll.particle_steps_per_s / coll.wall_s : 0.0;
+    coll.particle_steps_per_s = coll.wall_s > 0.0 ? psteps / coll.wall_s : 0.0;
     res.diagnostics = live->diagnostics();
     res.phases.push_back(coll);
   }

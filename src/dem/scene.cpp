@@ -320,9 +320,8 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     k.surface_z = sc.box.lo.z + number(*t, "surface_height", sc.bed.height, w, file);
     if (!(k.surface_z - sc.box.lo.z >= 0.0)) fail(file, w + "surface_height must be >= 0");
     if (const toml::node* n = t->get("collisions")) {
-      auto b = n->value<bool>();
-      if (!b) fail(file, w + "collisions must be true or false");
-      k.collisions = *b;
+      if (!n->is_boolean()) fail(file, w + "collisions must be true or false");
+      k.collisions = n->as_boolean()->get();
     }
     k.batch_s = number(*t, "batch_s", k.batch_s, w, file);
     positive(k.batch_s, w + "batch_s", file);
