@@ -11,10 +11,10 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "ejecta/batch.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
 #include "ejecta/io.hpp"
-#include "ejecta/batch.hpp"
 #include "ejecta/particles.hpp"
 
 namespace ejecta {
@@ -520,7 +520,9 @@ std::string page_head(const std::string& title) {
          html_escape(title) + "</title><style>" + kCss + "</style></head><body>\n";
 }
 
-std::string page_tail() { return std::string(kImageCheckScript) + "\n</body></html>\n"; }
+std::string page_tail() {
+  return std::string(kImageCheckScript) + "\n</body></html>\n";
+}
 
 }  // namespace
 
@@ -921,9 +923,9 @@ ReportSummary write_batch_report(const fs::path& dir, const BatchReportOptions& 
   h << "</tr>\n";
   for (const SummaryRow& r : rows) {
     const ThetaStats& st = r.stats;
-    h << "<tr" << (st.windows == 0 ? " class=\"bad\"" : "") << "><td class=\"l\">"
-      << link(r.shot) << "</td><td class=\"l\">" << html_escape(r.line) << "</td><td>"
-      << cell(r.tau_ms, 1) << "</td><td>" << st.windows << "/" << r.windows_total << "</td><td>"
+    h << "<tr" << (st.windows == 0 ? " class=\"bad\"" : "") << "><td class=\"l\">" << link(r.shot)
+      << "</td><td class=\"l\">" << html_escape(r.line) << "</td><td>" << cell(r.tau_ms, 1)
+      << "</td><td>" << st.windows << "/" << r.windows_total << "</td><td>"
       << plus_minus(optional_json(st.mean_rad), optional_json(st.sd_rad), 4) << "</td><td>"
       << plus_minus(optional_json(st.weighted_mean_rad), optional_json(st.weighted_err_rad), 4)
       << "</td><td>" << st.weighted_windows << "</td>";
@@ -1013,7 +1015,8 @@ Figure particle_spectrum_figure(const json& entry, const std::vector<double>& k,
   const std::size_t n = std::min(k.size(), power.size());
   // k_n = n / 2 pi: band edges halfway between harmonics cover exactly the fitted points.
   const double per_n = n > 1 && k[1] > 0.0 ? k[1] : 1.0 / (2.0 * std::acos(-1.0));
-  f.bands.push_back({(fit_lo - 0.5) * per_n, (fit_hi + 0.5) * per_n,
+  f.bands.push_back({(fit_lo - 0.5) * per_n,
+                     (fit_hi + 0.5) * per_n,
                      "fitted: n = " + std::to_string(fit_lo) + "-" + std::to_string(fit_hi),
                      {250, 225, 190}});
   Series data;
@@ -1045,10 +1048,10 @@ Figure particle_spectrum_figure(const json& entry, const std::vector<double>& k,
   const double A = number_or_nan(entry, "A") / unit, B = number_or_nan(entry, "B_rad2");
   if (std::isfinite(A) && std::isfinite(B) && k_max > 0.0) {
     Series fit;
-    fit.label = "Gaussian fit, #gh#dc#u = " +
-                plus_minus(entry.value("theta_rad", json()), entry.value("theta_err_rad", json()),
-                           4) +
-                " rad";
+    fit.label =
+        "Gaussian fit, #gh#dc#u = " +
+        plus_minus(entry.value("theta_rad", json()), entry.value("theta_err_rad", json()), 4) +
+        " rad";
     fit.colour = 1;
     fit.line_width = 2.0;
     for (int i = 0; i <= 200; ++i) {
@@ -1111,8 +1114,8 @@ std::optional<ImpactAxis> axis_from_curtain(const json& c) {
     }
     return std::array<double, 2>{(*it)[0].get<double>(), (*it)[1].get<double>()};
   };
-  if (auto xy = pair("axis_mm"); xy && c.contains("bed_height_mm") &&
-                                 c["bed_height_mm"].is_number()) {
+  if (auto xy = pair("axis_mm");
+      xy && c.contains("bed_height_mm") && c["bed_height_mm"].is_number()) {
     return ImpactAxis{(*xy)[0] * 1e-3, (*xy)[1] * 1e-3, c["bed_height_mm"].get<double>() * 1e-3};
   }
   if (auto xy = pair("axis_m"); xy && c.contains("bed_top_z_m") && c["bed_top_z_m"].is_number()) {
@@ -1121,18 +1124,21 @@ std::optional<ImpactAxis> axis_from_curtain(const json& c) {
   return std::nullopt;
 }
 
-// Where a time entry's snapshot is: "snapshot" (a file in DIR) or "source" (as given, else
-// relative to DIR).
+// Where a time entry's snapshot is: "snapshot" (a file in DIR) or "source" (as given, which
+// may be relative to where the run was started: tried as it is, relative to DIR, then its file
+// name in DIR, where `ejecta simulate` writes its snapshots).
 std::optional<fs::path> snapshot_file(const json& entry, const fs::path& dir) {
-  if (auto it = entry.find("snapshot"); it != entry.end() && it->is_string() &&
-                                        !it->get<std::string>().empty()) {
+  if (auto it = entry.find("snapshot");
+      it != entry.end() && it->is_string() && !it->get<std::string>().empty()) {
     return dir / it->get<std::string>();
   }
-  if (auto it = entry.find("source"); it != entry.end() && it->is_string() &&
-                                      !it->get<std::string>().empty()) {
+  if (auto it = entry.find("source");
+      it != entry.end() && it->is_string() && !it->get<std::string>().empty()) {
     const fs::path p = it->get<std::string>();
-    if (p.is_absolute() || fs::exists(p)) return p;
-    return dir / p;
+    for (const fs::path& candidate : {p, dir / p, dir / p.filename()}) {
+      if (fs::exists(candidate)) return candidate;
+    }
+    return p;  // read_dump names it in the note
   }
   return std::nullopt;
 }
@@ -1231,8 +1237,7 @@ ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& 
 
   // A simulation is named by its scene; a particle analysis by its folder.
   const bool simulated = curtain.contains("scene") && curtain["scene"].is_string();
-  const std::string title = simulated ? curtain["scene"].get<std::string>()
-                                      : folder_name(dir);
+  const std::string title = simulated ? curtain["scene"].get<std::string>() : folder_name(dir);
   std::ostringstream h;
   h << page_head("ejecta simulation report: " + title);
   h << "<h1>" << (simulated ? "Simulation " : "Particle analysis: ") << html_escape(title)
@@ -1269,8 +1274,8 @@ ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& 
       << "</td><td>"
       << plus_minus(t.value("va_over_vr", json()), t.value("va_over_vr_err", json()), 4)
       << "</td><td>" << format_cell(t.value("significance", json()), 1)
-      << "</td><td class=\"l\" title=\"" << html_escape(t.value("message", std::string()))
-      << "\">" << html_escape(status) << "</td></tr>\n";
+      << "</td><td class=\"l\" title=\"" << html_escape(t.value("message", std::string())) << "\">"
+      << html_escape(status) << "</td></tr>\n";
   }
   h << "</table>\n<h2>Figures</h2>\n<div class=\"wide\">" << img_tag(fig7) << "</div>\n";
   for (const auto& [when, figs] : per_snapshot) {
@@ -1285,8 +1290,7 @@ ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& 
   }
   h << notes_html(summary.notes);
   h << "<h2>Run and settings</h2>\n"
-    << kv_table(curtain, {"times", "phases", "diagnostics", "warnings"}, "settings")
-    << page_tail();
+    << kv_table(curtain, {"times", "phases", "diagnostics", "warnings"}, "settings") << page_tail();
   summary.html = dir / "report.html";
   write_file_atomic(summary.html, h.str());
   return summary;
@@ -1320,11 +1324,11 @@ std::vector<fs::path> write_tradeoff_report(const TradeoffReport& report, const 
        "<th class=\"l\">Pareto</th><th class=\"l\">note</th></tr>\n";
   for (const TradeoffRow& r : report.rows) {
     h << "<tr><td class=\"l\">" << html_escape(r.group) << "</td><td class=\"l\">"
-      << html_escape(r.setting) << (r.is_default ? " (default)" : "") << "</td><td>"
-      << r.ok_windows << "/" << r.windows << "</td><td>" << cell(r.mean_abs_error, 4)
-      << "</td><td>" << cell(r.max_abs_error, 4) << "</td><td>" << fmt(r.time_ms, 2)
-      << "</td><td class=\"l\">" << (r.pareto ? "yes" : "") << "</td><td class=\"l\">"
-      << html_escape(r.note) << "</td></tr>\n";
+      << html_escape(r.setting) << (r.is_default ? " (default)" : "") << "</td><td>" << r.ok_windows
+      << "/" << r.windows << "</td><td>" << cell(r.mean_abs_error, 4) << "</td><td>"
+      << cell(r.max_abs_error, 4) << "</td><td>" << fmt(r.time_ms, 2) << "</td><td class=\"l\">"
+      << (r.pareto ? "yes" : "") << "</td><td class=\"l\">" << html_escape(r.note)
+      << "</td></tr>\n";
   }
   const ErrorBarCheck& e = report.error_bars;
   h << "</table>\n<p id=\"error-bars\">error bars over " << e.realisations

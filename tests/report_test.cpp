@@ -168,7 +168,9 @@ void expect_self_contained(const std::string& html, const fs::path& dir) {
   EXPECT_EQ(text.find("http"), std::string::npos);
   EXPECT_EQ(text.find("NaN"), std::string::npos);
   EXPECT_EQ(text.find("nan"), std::string::npos);
-  EXPECT_EQ(text.find("inf"), std::string::npos);
+  for (const char* infinity : {"Infinity", ">inf", "inf<", " inf", "-inf"}) {
+    EXPECT_EQ(text.find(infinity), std::string::npos) << infinity;
+  }
 }
 
 // A LIGGGHTS dump of one timestep: grains on a ring (r 50 mm, 100 mm above the floor, in the
@@ -364,7 +366,8 @@ TEST(Report, ProgressBarTextCarriesNoteAndGivenEta) {
   EXPECT_EQ(Progress::format("shots", 1, 4, 2.0, 4), "shots [#---]  25% 1/4 ETA 6.0 s");
   EXPECT_EQ(Progress::format("shots", 1, 4, 2.0, 4, "failed 1", 30.0),
             "shots [#---]  25% 1/4 ETA 30.0 s, failed 1");
-  EXPECT_EQ(Progress::format("shots", 0, 4, 2.0, 4, "", std::nan("")), "shots [----]   0% 0/4 ETA --");
+  EXPECT_EQ(Progress::format("shots", 0, 4, 2.0, 4, "", std::nan("")),
+            "shots [----]   0% 0/4 ETA --");
   EXPECT_EQ(Progress::format("shots", 4, 4, 2.5, 4), "shots [####] 100% 4/4 2.5 s");
 }
 
@@ -374,7 +377,8 @@ TEST(Report, BatchPageHoldsTheSummaryLinksAndFailures) {
   if (!fs::exists(shot_toml)) GTEST_SKIP() << "no " << shot_toml;
   const fs::path root = scratch("batch");
   fs::create_directories(root / "bad");
-  std::ofstream(root / "bad" / "shot.toml") << "name = \"broken\"\n[frames]\nsource = \"nowhere\"\n";
+  std::ofstream(root / "bad" / "shot.toml")
+      << "name = \"broken\"\n[frames]\nsource = \"nowhere\"\n";
   std::ofstream(root / "batch.toml") << "[[shot]]\npath = \"" << shot_toml.string()
                                      << "\"\n[[shot]]\npath = \"" << shot_toml.string()
                                      << "\"\n[shot.override]\nname = \"second shot\"\n"
@@ -402,10 +406,10 @@ TEST(Report, BatchPageHoldsTheSummaryLinksAndFailures) {
   ASSERT_EQ(summary["rows"].size(), 2u);
   for (const json& row : summary["rows"]) {
     ASSERT_TRUE(row["theta_mean_rad"].is_number());
-    const std::string mean = format_cell(row["theta_mean_rad"], 4) + " ± " +
-                             format_cell(row["theta_sd_rad"], 4);
-    const std::string weighted = format_cell(row["theta_wmean_rad"], 4) + " ± " +
-                                 format_cell(row["theta_wmean_err_rad"], 4);
+    const std::string mean =
+        format_cell(row["theta_mean_rad"], 4) + " ± " + format_cell(row["theta_sd_rad"], 4);
+    const std::string weighted =
+        format_cell(row["theta_wmean_rad"], 4) + " ± " + format_cell(row["theta_wmean_err_rad"], 4);
     const std::string windows = std::to_string(row["windows"].get<int>()) + "/" +
                                 std::to_string(row["windows_total"].get<int>());
     EXPECT_NE(html.find("<td>" + windows + "</td><td>" + mean + "</td><td>" + weighted + "</td>"),
@@ -489,12 +493,11 @@ TEST(Report, ParticlePageShowsEachSnapshotsDistributionAndFit) {
   expect_png_uris(html);
   const json curtain = json::parse(slurp(dir / "curtain.json"));
   for (const json& t : curtain["times"]) {
-    const std::string row = "<td>" + t["step"].dump() + "</td><td>" + format_cell(t["t_ms"], 2) +
-                            "</td><td>" + format_cell(t["t_over_tau"], 4) + "</td><td>" +
-                            t["particles"].dump() + "</td><td>" +
-                            format_cell(t["grains_per_box"], 3) + "</td><td>" +
-                            format_cell(t["theta_rad"], 4) + " ± " +
-                            format_cell(t["theta_err_rad"], 4) + "</td>";
+    const std::string row =
+        "<td>" + t["step"].dump() + "</td><td>" + format_cell(t["t_ms"], 2) + "</td><td>" +
+        format_cell(t["t_over_tau"], 4) + "</td><td>" + t["particles"].dump() + "</td><td>" +
+        format_cell(t["grains_per_box"], 3) + "</td><td>" + format_cell(t["theta_rad"], 4) + " ± " +
+        format_cell(t["theta_err_rad"], 4) + "</td>";
     EXPECT_NE(html.find(row), std::string::npos) << row;
   }
   // The spectrum figure: the fitted band shaded and the fit drawn with curtain.json's A, B.
@@ -504,9 +507,9 @@ TEST(Report, ParticlePageShowsEachSnapshotsDistributionAndFit) {
   ASSERT_EQ(f.bands.size(), 1u);
   EXPECT_NEAR(f.bands[0].x_lo, 9.5 / (2 * std::acos(-1.0)), 1e-12);
   EXPECT_NEAR(f.bands[0].x_hi, 80.5 / (2 * std::acos(-1.0)), 1e-12);
-  ASSERT_EQ(f.series.size(), 3u);  // data, Poisson floor, fit
+  ASSERT_EQ(f.series.size(), 3u);                   // data, Poisson floor, fit
   EXPECT_EQ(f.series[0].x.size(), a.k.size() - 1);  // n >= 1
-  EXPECT_DOUBLE_EQ(f.series[1].y[0], 1.0);           // the floor N in units of N
+  EXPECT_DOUBLE_EQ(f.series[1].y[0], 1.0);          // the floor N in units of N
   EXPECT_DOUBLE_EQ(f.series[2].y[0] * a.particles, *a.A);
   EXPECT_NE(f.series[2].label.find(format_cell(entry["theta_rad"], 4)), std::string::npos);
   const Figure az = azimuth_figure(entry, a.counts);
@@ -534,26 +537,48 @@ TEST(Report, SimulationPageTablesWarningsAndNotes) {
   json times = json::array();
   for (std::size_t i = 0; i < 2; ++i) {
     const ParticleAnalysis& t = series.times[i];
-    times.push_back({{"t_ms", *t.t_ms}, {"t_over_tau", *t.t_over_tau},
+    times.push_back({{"t_ms", *t.t_ms},
+                     {"t_over_tau", *t.t_over_tau},
                      {"theta_rad", i == 1 ? 0.5 : *t.theta_rad},
-                     {"theta_err_rad", *t.theta_err_rad}, {"va_over_vr", nullptr},
-                     {"particles", t.particles}, {"status", "ok"}, {"step", t.step},
+                     {"theta_err_rad", *t.theta_err_rad},
+                     {"va_over_vr", nullptr},
+                     {"particles", t.particles},
+                     {"status", "ok"},
+                     {"step", t.step},
                      {"snapshot", i == 0 ? "a.dump" : "b.dump"}});
   }
-  times.push_back({{"t_ms", 90.0}, {"t_over_tau", 0.72}, {"theta_rad", nullptr},
-                   {"theta_err_rad", nullptr}, {"va_over_vr", nullptr}, {"particles", 0},
-                   {"status", "sparse"}, {"step", 900}, {"snapshot", "gone.dump"}});
-  const json curtain = {
-      {"scene", "tiny <bed>"}, {"status", "ok"}, {"message", ""}, {"times", times},
-      {"particle_steps_per_s", 1.5e6}, {"steps", 1234}, {"particles", 10251},
-      {"wall_s", 2.5}, {"dt_s", 1e-4}, {"model", "hertz"},
-      {"phases", {{{"name", "settle"}, {"steps", 1000}, {"wall_s", 1.0},
-                   {"time_step", {{"dt_s", 2e-4}, {"steps_per_contact", 31.5}}}},
-                  {{"name", "impact"}, {"steps", 1234}, {"wall_s", 1.5},
-                   {"time_step", {{"dt_s", 1e-4}, {"steps_per_contact", 44.25}}}}}},
-      {"axis_m", {0.0, 0.0}}, {"bed_top_z_m", 0.07},
-      {"diagnostics", {{"rebuilds", 17}, {"worst_overlap_over_r", 0.0125}}},
-      {"warnings", {"dt close to the limit"}}};
+  times.push_back({{"t_ms", 90.0},
+                   {"t_over_tau", 0.72},
+                   {"theta_rad", nullptr},
+                   {"theta_err_rad", nullptr},
+                   {"va_over_vr", nullptr},
+                   {"particles", 0},
+                   {"status", "sparse"},
+                   {"step", 900},
+                   {"snapshot", "gone.dump"}});
+  const json curtain = {{"scene", "tiny <bed>"},
+                        {"status", "ok"},
+                        {"message", ""},
+                        {"times", times},
+                        {"particle_steps_per_s", 1.5e6},
+                        {"steps", 1234},
+                        {"particles", 10251},
+                        {"wall_s", 2.5},
+                        {"dt_s", 1e-4},
+                        {"model", "hertz"},
+                        {"phases",
+                         {{{"name", "settle"},
+                           {"steps", 1000},
+                           {"wall_s", 1.0},
+                           {"time_step", {{"dt_s", 2e-4}, {"steps_per_contact", 31.5}}}},
+                          {{"name", "impact"},
+                           {"steps", 1234},
+                           {"wall_s", 1.5},
+                           {"time_step", {{"dt_s", 1e-4}, {"steps_per_contact", 44.25}}}}}},
+                        {"axis_m", {0.0, 0.0}},
+                        {"bed_top_z_m", 0.07},
+                        {"diagnostics", {{"rebuilds", 17}, {"worst_overlap_over_r", 0.0125}}},
+                        {"warnings", {"dt close to the limit"}}};
   std::ofstream(dir / "curtain.json") << curtain.dump(2);
   const ReportSummary s = write_simulation_report(dir);
   const std::string html = slurp(s.html);

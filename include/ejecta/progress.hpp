@@ -47,8 +47,9 @@ class Progress {
     const auto now = Clock::now();
     if (done < total_ && now - last_draw_ < std::chrono::milliseconds(100)) return;
     last_draw_ = now;
-    std::fputs(("\r" + format(what_, done_, total_, seconds(now), 30, note, eta_s) + "\x1b[K").c_str(),
-               stderr);
+    std::fputs(
+        ("\r" + format(what_, done_, total_, seconds(now), 30, note, eta_s) + "\x1b[K").c_str(),
+        stderr);
     std::fflush(stderr);
   }
 

@@ -2,13 +2,14 @@
 //
 // Thin: parse the options, load the manifest, run (or merge), print progress on a terminal
 // (ejecta::Progress: a bar with the batch's own ETA and the failures so far) and one summary line
-// always; with --report, DIR/report.html and each shot's page at the end. Exit 0 when every shot succeeded, 3 when some failed (listed in
-// DIR/failures.csv), 2 for bad input to the batch itself (manifest, options, duplicate names).
+// always; with --report, DIR/report.html and each shot's page at the end. Exit 0 when every shot
+// succeeded, 3 when some failed (listed in DIR/failures.csv), 2 for bad input to the batch itself
+// (manifest, options, duplicate names).
 #include <cmath>
 #include <cstdio>
 #include <iostream>
-#include <mutex>
 #include <memory>
+#include <mutex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -76,7 +77,8 @@ int run_batch_command(const Opts& opts) {
   ejecta::BatchResult result;
   if (!opts.merge.empty()) {
     if (!opts.manifest.empty()) {
-      throw ejecta::InputError("--merge takes shard folders, not a MANIFEST (got " + opts.manifest + ")");
+      throw ejecta::InputError("--merge takes shard folders, not a MANIFEST (got " + opts.manifest +
+                               ")");
     }
     std::vector<std::filesystem::path> dirs(opts.merge.begin(), opts.merge.end());
     result = ejecta::merge_batches(dirs, opts.out);
@@ -98,7 +100,7 @@ int run_batch_command(const Opts& opts) {
       if (bar->total() != p.total) bar->reset_total(p.total);
       bar->update(p.done,
                   "failed " + std::to_string(p.failed) + ", skipped " + std::to_string(p.skipped),
-                  p.eta_s);
+                  p.eta_s.value_or(-1.0));  // -1: "ETA --" until a shot was analysed
     };
     if (!opts.quiet) {
       options.warning = [bar, bar_mutex](const std::string& w) {

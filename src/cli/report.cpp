@@ -23,8 +23,7 @@ const bool registered = ejecta::cli::register_command(
      "Write DIR/report.html (figures and tables) for an analysed shot, a batch or a simulation", 15,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
-       sub.add_option("DIR",
-                      opts->dir,
+       sub.add_option("DIR", opts->dir,
                       "a folder written by `ejecta analyse`, `ejecta batch`, `ejecta simulate` or "
                       "`ejecta particles`")
            ->required();

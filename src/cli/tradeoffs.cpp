@@ -22,11 +22,13 @@ struct Options {
 };
 
 const bool registered = ejecta::cli::register_command(
-    {"tradeoffs", "Accuracy against time for each analysis knob, on synthetic shots with a known answer", 80,
+    {"tradeoffs",
+     "Accuracy against time for each analysis knob, on synthetic shots with a known answer", 80,
      [](CLI::App& sub) {
        auto o = std::make_shared<Options>();
        sub.add_option("--scene", o->scene, "exact-pattern render scene (accuracy reference)");
-       sub.add_option("--noisy-scene", o->noisy, "the same with noise (frames per window, estimators, fits)");
+       sub.add_option("--noisy-scene", o->noisy,
+                      "the same with noise (frames per window, estimators, fits)");
        sub.add_option("--out", o->out,
                       "directory for tradeoffs.csv, pareto.png, pareto.svg and tradeoffs.html");
        sub.add_option("--repeats", o->repeats, "timing repeats per setting (median)");

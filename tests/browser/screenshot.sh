@@ -1,23 +1,21 @@
 #!/usr/bin/env bash
-# Loads a report in headless Chromium from a local file and checks the screenshot is not blank.
-#   tests/browser/screenshot.sh REPORT.html [OUT.png]
-#   tests/browser/screenshot.sh --ejecta BIN [OUT.png]   analyses data_synthetic/default with
-#                                                        `BIN analyse --report` first (ctest)
+# Loads reports in headless Chromium from local files: for each page a screenshot that must not be
+# blank, and the DOM after load, whose title the page's own script ends with
+# "[images N, broken M]" (M: images with naturalWidth 0): N >= 1 and M = 0 are required, and the
+# page's text must hold the run's first theta_c as its JSON has it (4 decimals).
+#   tests/browser/screenshot.sh REPORT.html [OUT.png]   one page (no number check)
+#   tests/browser/screenshot.sh --ejecta BIN [OUTDIR]   (ctest) with `BIN`: analyses
+#       data_synthetic/default (analyse --report), runs a batch of it twice plus a failing shot
+#       (batch --report) and a particle analysis of two patterned dumps written here
+#       (particles --report); checks the shot, batch and simulation pages; screenshots in OUTDIR
 # With --install, installs Debian's `chromium` when missing (large: ~100 MB). Exit 0 on success,
-# 1 when the page renders blank or the screenshot is missing, 77 (skip) when chromium is absent.
+# 1 when a page renders blank, has a broken image or lacks its numbers, 77 (skip) when chromium
+# is absent.
 set -euo pipefail
 
+here="$(cd "$(dirname "$0")" && pwd)"
 install=0
 if [[ "${1:-}" == "--install" ]]; then install=1; shift; fi
-if [[ "${1:-}" == "--ejecta" ]]; then
-  work="$(mktemp -d)"
-  "${2:?--ejecta needs the ejecta binary}" analyse "$(dirname "$0")/../../data_synthetic/default/shot.toml" \
-    --out "$work/shot" --report -q >/dev/null
-  shift 2
-  set -- "$work/shot/report.html" "$@"
-fi
-report="${1:?usage: screenshot.sh [--install] REPORT.html [OUT.png]}"
-out="${2:-$(mktemp -d)/report.png}"
 
 chromium_bin="$(command -v chromium || command -v chromium-browser || true)"
 if [[ -z "$chromium_bin" && "$install" == 1 ]]; then
@@ -30,53 +28,59 @@ if [[ -z "$chromium_bin" ]]; then
   exit 77
 fi
 
-profile="$(mktemp -d)"
-trap 'rm -rf "$profile"' EXIT
-url="file://$(realpath "$report")"
-timeout 60 "$chromium_bin" --headless --no-sandbox --disable-gpu --disable-background-networking \
-  --disable-component-update --disable-sync --no-first-run --user-data-dir="$profile" \
-  --hide-scrollbars --screenshot="$out" --window-size=1200,2000 "$url" >/dev/null 2>&1 || true
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
 
-if [[ ! -s "$out" ]]; then
-  echo "screenshot.sh: no screenshot written for $url" >&2
-  exit 1
+# check_page REPORT.html OUT.png [RESULT.json KIND]: screenshot + DOM in one Chromium run.
+check_page() {
+  local report="$1" out="$2" numbers="${3:-}" kind="${4:-}"
+  local url="file://$(realpath "$report")" profile
+  profile="$(mktemp -d -p "$work")"
+  rm -f "$out"
+  timeout 60 "$chromium_bin" --headless --no-sandbox --disable-gpu --disable-background-networking \
+    --disable-component-update --disable-sync --no-first-run --user-data-dir="$profile" \
+    --hide-scrollbars --screenshot="$out" --dump-dom --window-size=1200,2000 "$url" \
+    >"$work/dom.html" 2>/dev/null || true
+  if [[ ! -s "$out" ]]; then
+    echo "screenshot.sh: no screenshot written for $url" >&2
+    return 1
+  fi
+  python3 "$here/check_page.py" "$out" "$work/dom.html" "$numbers" "$kind"
+}
+
+if [[ "${1:-}" == "--ejecta" ]]; then
+  bin="${2:?--ejecta needs the ejecta binary}"
+  shots="$(realpath "$here/../../data_synthetic/default/shot.toml")"
+  outdir="${3:-$work/screenshots}"
+  mkdir -p "$outdir"
+  "$bin" analyse "$shots" --out "$work/shot" --report -q >/dev/null
+
+  mkdir -p "$work/batch/bad"
+  printf 'name = "bad"\n[frames]\nsource = "nowhere"\n' >"$work/batch/bad/shot.toml"
+  cat >"$work/batch/batch.toml" <<EOF
+[[shot]]
+path = "$shots"
+[[shot]]
+path = "$shots"
+[shot.override]
+name = "default_again"
+[[shot]]
+path = "bad/shot.toml"
+EOF
+  rc=0
+  "$bin" batch "$work/batch/batch.toml" --out "$work/batch/out" --report -q -j 1 >/dev/null || rc=$?
+  [[ "$rc" == 3 ]] || { echo "screenshot.sh: batch exited $rc, expected 3 (one failed shot)" >&2; exit 1; }
+
+  python3 "$here/check_page.py" --dumps "$work/particles"
+  "$bin" particles "$work/particles/a.dump" "$work/particles/b.dump" --bed-height-mm 70 \
+    --dt-s 1e-4 --out "$work/particles/out" --report >/dev/null
+
+  check_page "$work/shot/report.html" "$outdir/shot.png" "$work/shot/results.json" shot
+  check_page "$work/batch/out/report.html" "$outdir/batch.png" "$work/batch/out/summary.json" batch
+  check_page "$work/particles/out/report.html" "$outdir/simulation.png" \
+    "$work/particles/out/curtain.json" curtain
+  exit 0
 fi
-# Not blank: decode the PNG (python3's zlib; 8-bit RGB/RGBA as Chromium writes) and require
-# more than one distinct colour and more than 1% of pixels differing from the first one.
-python3 - "$out" <<'PY'
-import struct, sys, zlib
-data = open(sys.argv[1], "rb").read()
-assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG"
-pos, idat, w = 8, b"", 0
-while pos < len(data):
-    n, kind = struct.unpack(">I4s", data[pos:pos + 8])
-    body = data[pos + 8:pos + 8 + n]
-    if kind == b"IHDR":
-        w, h, depth, ctype = struct.unpack(">IIBB", body[:10])
-    elif kind == b"IDAT":
-        idat += body
-    pos += 12 + n
-raw = zlib.decompress(idat)
-bpp = {2: 3, 6: 4}.get(ctype, 1)
-stride = w * bpp + 1
-prev = bytearray(w * bpp)
-rows_differ, first = 0, None
-for y in range(h):
-    f, line = raw[y * stride], bytearray(raw[y * stride + 1:(y + 1) * stride])
-    for i in range(len(line)):  # undo the PNG row filters
-        a = line[i - bpp] if i >= bpp else 0
-        b = prev[i]
-        c = prev[i - bpp] if i >= bpp else 0
-        if f == 1: line[i] = (line[i] + a) & 255
-        elif f == 2: line[i] = (line[i] + b) & 255
-        elif f == 3: line[i] = (line[i] + (a + b) // 2) & 255
-        elif f == 4:
-            p = a + b - c; pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
-            line[i] = (line[i] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
-    prev = line
-    if first is None: first = bytes(line[:bpp])
-    if any(bytes(line[i:i + bpp]) != first for i in range(0, len(line), bpp * 8)): rows_differ += 1
-if rows_differ < 0.01 * h:
-    sys.exit(f"screenshot.sh: blank screenshot ({rows_differ} of {h} rows differ)")
-print(f"screenshot.sh: {sys.argv[1]} {w}x{h}, {rows_differ} rows with content")
-PY
+
+report="${1:?usage: screenshot.sh [--install] REPORT.html [OUT.png] | --ejecta BIN [OUTDIR]}"
+check_page "$report" "${2:-$(mktemp -d)/report.png}"
