@@ -482,21 +482,34 @@ std::string img_tag(const FigureOut& fig) {
 }
 
 // Flattens the settings object into (key path, value) rows.
+// A value as a table shows it: strings bare, null "—"; compact: floats to 6 significant digits
+// (arrays of them too), else JSON as written.
+std::string value_text(const json& j, bool compact) {
+  if (j.is_null()) return "—";
+  if (j.is_string()) return j.get<std::string>();
+  if (compact && j.is_number_float()) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.6g", j.get<double>());
+    return buf;
+  }
+  if (compact && j.is_array()) {
+    std::string out = "[";
+    for (std::size_t i = 0; i < j.size(); ++i) out += (i ? ", " : "") + value_text(j[i], true);
+    return out + "]";
+  }
+  return j.dump();
+}
+
+// Flattens an object into (key path, value) rows.
 void flatten(const json& j, const std::string& prefix,
-             std::vector<std::pair<std::string, std::string>>& rows) {
+             std::vector<std::pair<std::string, std::string>>& rows, bool compact = false) {
   if (j.is_object()) {
     for (auto it = j.begin(); it != j.end(); ++it) {
-      flatten(it.value(), prefix.empty() ? it.key() : prefix + "." + it.key(), rows);
+      flatten(it.value(), prefix.empty() ? it.key() : prefix + "." + it.key(), rows, compact);
     }
     return;
   }
-  if (j.is_null()) {
-    rows.emplace_back(prefix, "—");
-  } else if (j.is_string()) {
-    rows.emplace_back(prefix, j.get<std::string>());
-  } else {
-    rows.emplace_back(prefix, j.dump());
-  }
+  rows.emplace_back(prefix, value_text(j, compact));
 }
 
 const char* kCss =
@@ -765,7 +778,7 @@ std::string kv_table(const json& j, const std::vector<std::string>& skip, const 
       if (it.value().is_array() && !it.value().empty() && it.value().front().is_structured()) {
         continue;  // arrays of objects get their own tables
       }
-      flatten(it.value(), it.key(), rows);
+      flatten(it.value(), it.key(), rows, true);
     }
   }
   std::ostringstream h;
@@ -778,30 +791,34 @@ std::string kv_table(const json& j, const std::vector<std::string>& skip, const 
   return h.str();
 }
 
-// One row per object of `items` (nested objects flattened to dotted columns), columns in order
-// of first appearance.
-std::string object_rows_table(const json& items, const std::string& id) {
-  std::vector<std::string> columns;
-  std::vector<std::map<std::string, std::string>> rows;
+// Objects side by side: one column per object of `items` (headed by its "name"), one row per
+// field (nested objects as dotted fields), fields in order of first appearance.
+std::string objects_table(const json& items, const std::string& id) {
+  std::vector<std::string> fields;
+  std::vector<std::map<std::string, std::string>> columns;
+  std::vector<std::string> names;
   for (const json& item : items) {
+    if (!item.is_object()) continue;
     std::vector<std::pair<std::string, std::string>> flat;
-    flatten(item, "", flat);
-    std::map<std::string, std::string> row;
+    flatten(item, "", flat, true);
+    std::map<std::string, std::string> column;
     for (auto& [k, v] : flat) {
-      if (std::find(columns.begin(), columns.end(), k) == columns.end()) columns.push_back(k);
-      row[k] = v;
+      if (k == "name") continue;
+      if (std::find(fields.begin(), fields.end(), k) == fields.end()) fields.push_back(k);
+      column[k] = v;
     }
-    rows.push_back(std::move(row));
+    names.push_back(item.value("name", std::to_string(names.size() + 1)));
+    columns.push_back(std::move(column));
   }
   std::ostringstream h;
-  h << "<table id=\"" << id << "\"><tr>";
-  for (const std::string& c : columns) h << "<th>" << html_escape(c) << "</th>";
+  h << "<table id=\"" << id << "\"><tr><th class=\"l\"></th>";
+  for (const std::string& n : names) h << "<th>" << html_escape(n) << "</th>";
   h << "</tr>\n";
-  for (const auto& row : rows) {
-    h << "<tr>";
-    for (const std::string& c : columns) {
-      auto it = row.find(c);
-      h << "<td>" << html_escape(it == row.end() ? "—" : it->second) << "</td>";
+  for (const std::string& f : fields) {
+    h << "<tr><td class=\"l\">" << html_escape(f) << "</td>";
+    for (const auto& column : columns) {
+      auto it = column.find(f);
+      h << "<td>" << html_escape(it == column.end() ? "—" : it->second) << "</td>";
     }
     h << "</tr>\n";
   }
@@ -1208,6 +1225,10 @@ ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& 
                                 "), curtain.json says " + fmt(theta_run, 5) + " (" +
                                 entry.value("status", std::string("?")) + ")");
       }
+      if (a.particles == 0) {
+        summary.notes.push_back(label + ": no grains in the band, nothing to draw");
+        continue;
+      }
       json shown = entry;
       shown["A"] = optional_json(a.A);
       shown["B_rad2"] = optional_json(a.B_rad2);
@@ -1248,8 +1269,14 @@ ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& 
     if (!message.empty()) h << " (" << html_escape(message) << ")";
     h << " &middot; ";
   }
-  h << "tau = " << format_cell(curtain.value("tau_ms", json()), 1) << " ms &middot; "
-    << times.size() << " snapshots</p>\n";
+  // `ejecta simulate` writes no tau_ms: then it is t / (t/tau) of the first timed entry.
+  json tau = curtain.value("tau_ms", json());
+  for (const json& t : times) {
+    if (tau.is_number()) break;
+    const double t_ms = number_or_nan(t, "t_ms"), ratio = number_or_nan(t, "t_over_tau");
+    if (std::isfinite(t_ms) && ratio > 0.0) tau = t_ms / ratio;
+  }
+  h << "tau = " << format_cell(tau, 1) << " ms &middot; " << times.size() << " snapshots</p>\n";
   const json warnings = curtain.value("warnings", json::array());
   if (warnings.is_array() && !warnings.empty()) {
     h << "<h2>Warnings</h2>\n<ul id=\"warnings\" class=\"bad\">";
@@ -1283,7 +1310,7 @@ ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& 
     for (const FigureOut& f : figs) h << img_tag(f);
   }
   if (auto it = curtain.find("phases"); it != curtain.end() && it->is_array() && !it->empty()) {
-    h << "<h2>Phases: time step and performance</h2>\n" << object_rows_table(*it, "phases");
+    h << "<h2>Phases: time step and performance</h2>\n" << objects_table(*it, "phases");
   }
   if (auto it = curtain.find("diagnostics"); it != curtain.end() && it->is_object()) {
     h << "<h2>Diagnostics</h2>\n" << kv_table(*it, {}, "diagnostics");

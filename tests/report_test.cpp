@@ -585,11 +585,19 @@ TEST(Report, SimulationPageTablesWarningsAndNotes) {
   expect_self_contained(html, dir);
   EXPECT_EQ(check_images(html), 1 + 2 * 2);
   EXPECT_NE(html.find("Simulation tiny &lt;bed&gt;"), std::string::npos);
-  EXPECT_NE(html.find("<td>impact</td><td>1234</td><td>0.0001</td><td>44.25</td><td>1.5</td>"),
-            std::string::npos);
+  // The phases side by side, a row per field; tau from the entries (simulate writes no tau_ms).
+  EXPECT_NE(html.find("<th>settle</th><th>impact</th>"), std::string::npos);
+  EXPECT_NE(html.find("<td class=\"l\">steps</td><td>1000</td><td>1234</td>"), std::string::npos);
+  EXPECT_NE(
+      html.find("<td class=\"l\">time_step.steps_per_contact</td><td>31.5</td><td>44.25</td>"),
+      std::string::npos);
+  EXPECT_NE(
+      html.find("tau = " +
+                format_cell(json(*series.times[0].t_ms / *series.times[0].t_over_tau), 1) + " ms"),
+      std::string::npos);
   EXPECT_NE(html.find("<td class=\"l\">rebuilds</td><td class=\"l\">17</td>"), std::string::npos);
   EXPECT_NE(html.find("<li>dt close to the limit</li>"), std::string::npos);
-  EXPECT_NE(html.find("<td class=\"l\">particle_steps_per_s</td><td class=\"l\">1500000.0</td>"),
+  EXPECT_NE(html.find("<td class=\"l\">particle_steps_per_s</td><td class=\"l\">1.5e+06</td>"),
             std::string::npos);
   ASSERT_EQ(s.notes.size(), 2u);
   EXPECT_NE(s.notes[0].find("curtain.json says 0.50000"), std::string::npos) << s.notes[0];
