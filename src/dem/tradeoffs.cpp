@@ -117,10 +117,14 @@ OneCollision collide(const CollisionOptions& o, double offset) {
   return c;
 }
 
+// Positions sorted by id (ids are unique but, after System::load, not necessarily 0 .. N-1).
 std::vector<Vec3> positions_by_id(const System& s) {
-  std::vector<Vec3> p(s.size());
-  for (std::size_t i = 0; i < s.size(); ++i) p[s.id(i)] = s.position(i);
-  return p;
+  std::vector<std::pair<std::uint32_t, Vec3>> p(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) p[i] = {s.id(i), s.position(i)};
+  std::sort(p.begin(), p.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::vector<Vec3> out(p.size());
+  for (std::size_t i = 0; i < p.size(); ++i) out[i] = p[i].second;
+  return out;
 }
 
 }  // namespace
@@ -230,6 +234,7 @@ std::vector<SkinResult> skin_sweep(const Scene& scene, const std::filesystem::pa
     SkinResult res;
     res.skin_over_radius = skin_r;
     const TimeStepReport ts = s.start();
+    res.skin_used_over_radius = ts.skin / r;
     if (ts.refused) {
       res.refused = true;
       return res;
@@ -268,14 +273,13 @@ std::vector<SkinResult> skin_sweep(const Scene& scene, const std::filesystem::pa
 
 // --- grain size ------------------------------------------------------------------------------
 
-std::vector<ResolutionResult> resolution_sweep(const Scene& paper_scaled,
-                                               const ResolutionOptions& o) {
+std::vector<ResolutionResult> resolution_sweep(const Scene& scene, const ResolutionOptions& o) {
   std::vector<ResolutionResult> out;
-  const ProjectileSpec& p0 = paper_scaled.projectile;
+  const ProjectileSpec& p0 = scene.projectile;
   for (double r : o.radii) {
-    Scene sc = paper_scaled;
+    Scene sc = scene;
     sc.box.lo = {-o.box_xy / 2, -o.box_xy / 2, 0.0};
-    sc.box.hi = {o.box_xy / 2, o.box_xy / 2, paper_scaled.box.hi.z};
+    sc.box.hi = {o.box_xy / 2, o.box_xy / 2, scene.box.hi.z};
     sc.bed.radius = r;
     sc.bed.height = o.bed_height;
     sc.bed.count = 0;
@@ -298,6 +302,8 @@ std::vector<ResolutionResult> resolution_sweep(const Scene& paper_scaled,
     res.settle_steps = settle.steps;
     res.bed_grains = static_cast<long>(s.size());
     const double t_release = s.time();
+    double top_all = sc.box.lo.z;  // the highest grain anywhere: above it, a grain was thrown
+    for (std::size_t i = 0; i < s.size(); ++i) top_all = std::max(top_all, s.position(i).z + r);
     const double bed_top = add_projectile(sc, s);
     res.projectile_grains = static_cast<long>(s.size()) - res.bed_grains;
     s.set_max_speed(std::max({norm(sc.projectile.velocity), 0.5, fastest(s)}));
@@ -330,7 +336,7 @@ std::vector<ResolutionResult> resolution_sweep(const Scene& paper_scaled,
       if (s.type(i) == 2) {
         mp += m, mz += m * x.z;
         mv = {mv.x + m * v.x, mv.y + m * v.y, mv.z + m * v.z};
-      } else if (x.z > surface + 0.01) {
+      } else if (x.z > top_all + o.ejecta_height) {
         ejected += m;
       }
     }
@@ -342,6 +348,71 @@ std::vector<ResolutionResult> resolution_sweep(const Scene& paper_scaled,
     out.push_back(res);
   }
   return out;
+}
+
+// --- sleeping --------------------------------------------------------------------------------
+
+std::vector<SleepResult> sleep_sweep(const Scene& scene, const std::filesystem::path& start_state,
+                                     const SleepOptions& o) {
+  const double r = scene.bed.radius;
+  struct Run {
+    SleepResult res;
+    std::vector<Vec3> positions;
+    Vec3 projectile;
+  };
+  auto run = [&](double v_sleep) {
+    Scene sc = scene;
+    sc.system.sleep_speed = v_sleep;
+    sc.system.sleep_steps = o.sleep_steps;
+    sc.system.threads = o.threads;
+    System s = make_system(sc);
+    s.load(start_state);
+    add_projectile(sc, s);
+    s.set_max_speed(std::max({0.5, fastest(s), norm(sc.projectile.velocity)}));
+    Run out;
+    out.res.sleep_speed = v_sleep;
+    if (s.start().refused) return out;
+    s.run(o.steps);
+    const Diagnostics& d = s.diagnostics();
+    out.res.asleep_fraction = static_cast<double>(d.asleep_particle_steps) /
+                              std::max(1.0, static_cast<double>(d.steps) * s.size());
+    out.res.wakeups = d.wakeups;
+    out.res.wall_ms = 1e3 * d.wall_s;
+    out.positions = positions_by_id(s);
+    double m = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      if (s.type(i) != 2) continue;
+      const Vec3 x = s.position(i);
+      m += s.mass(i);
+      out.projectile = {out.projectile.x + s.mass(i) * x.x, out.projectile.y + s.mass(i) * x.y,
+                        out.projectile.z + s.mass(i) * x.z};
+    }
+    if (m > 0.0) out.projectile = {out.projectile.x / m, out.projectile.y / m, out.projectile.z / m};
+    return out;
+  };
+  const Run reference = run(0.0);
+  std::vector<SleepResult> results;
+  for (double v : o.sleep_speeds) {
+    Run a = run(v);
+    std::vector<double> walls{a.res.wall_ms};
+    for (int k = 1; k < o.repeats; ++k) walls.push_back(run(v).res.wall_ms);
+    a.res.wall_ms = median(walls);
+    const Vec3 dp{a.projectile.x - reference.projectile.x, a.projectile.y - reference.projectile.y,
+                  a.projectile.z - reference.projectile.z};
+    a.res.projectile_difference = norm(dp) / r;
+    double sum = 0.0, worst = 0.0;
+    const std::size_t n = std::min(a.positions.size(), reference.positions.size());
+    for (std::size_t i = 0; i < n; ++i) {
+      const Vec3 p = a.positions[i], q = reference.positions[i];
+      const double d = norm({p.x - q.x, p.y - q.y, p.z - q.z});
+      sum += d;
+      worst = std::max(worst, d);
+    }
+    a.res.mean_position_difference = n ? sum / static_cast<double>(n) / r : 0.0;
+    a.res.max_position_difference = worst / r;
+    results.push_back(a.res);
+  }
+  return results;
 }
 
 // --- scaling ---------------------------------------------------------------------------------

@@ -84,7 +84,8 @@ GasResult elastic_gas(const GasOptions& options);
 // --- Verlet skin -----------------------------------------------------------------------------
 
 struct SkinResult {
-  double skin_over_radius = 0.0;
+  double skin_over_radius = 0.0;       // as asked (0: the engine's automatic skin)
+  double skin_used_over_radius = 0.0;  // what start() chose
   long rebuilds = 0;
   long steps = 0;
   double mean_list_length = 0.0;  // neighbours per particle (j > i)
@@ -95,8 +96,9 @@ struct SkinResult {
 };
 
 struct SkinOptions {
-  std::vector<double> skins_over_radius{0.05, 0.1, 0.2, 0.3, 0.5, 1.0};
-  double reference_over_radius = 0.3;  // the engine's default
+  // In bed radii; 0 = the engine's automatic skin: max(0.3 R, 2.5 max_speed dt).
+  std::vector<double> skins_over_radius{0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0};
+  double reference_over_radius = 0.0;
   long steps = 400;
   int threads = 1;
   // Reordering permutes particles at rebuilds, which changes the order of the force sums:
@@ -115,11 +117,12 @@ std::vector<SkinResult> skin_sweep(const Scene& scene, const std::filesystem::pa
 
 struct ResolutionOptions {
   std::vector<double> radii{3e-3, 2e-3, 1.5e-3};  // the last is the reference unless finer given
-  double box_xy = 0.06;        // m: a small bed, paper_scaled's materials and 100 m/s impact
+  double box_xy = 0.06;        // m: a small bed
   double bed_height = 0.03;    // m
   double projectile_radius = 0.013;
   double settle_time = 0.25;   // s (the most)
-  double impact_time = 4e-3;   // s after release when the quantities are measured
+  double impact_time = 10e-3;  // s after release when the quantities are measured
+  double ejecta_height = 5e-3; // m above the highest grain top before the impact: ejected
   int threads = 1;
   std::uint64_t seed = 1;
 };
@@ -128,18 +131,46 @@ struct ResolutionResult {
   double radius = 0.0;
   long bed_grains = 0;
   long projectile_grains = 0;
-  double penetration = 0.0;        // m: bed top - projectile centre of mass at impact_time
+  // m: bed top - the clump's centre of mass at impact_time (its grains are not bonded: the
+  // clump spreads in the crater, some of its grains bounce out)
+  double penetration = 0.0;
   double projectile_speed = 0.0;   // m/s: |v| of the projectile's centre of mass then
-  double ejected_mass_fraction = 0.0;  // bed mass above the bed top + 1 cm / projectile mass
+  double ejected_mass_fraction = 0.0;  // bed mass above the bed + ejecta_height / projectile
   double settle_ms = 0.0, impact_ms = 0.0;  // wall time of each phase
   long settle_steps = 0, impact_steps = 0;
   std::string status = "ok";
 };
 
-// scenes/paper_scaled.toml's physics in a small box, one run per radius (the projectile clump's
-// grains scale with the bed's, its mass kept).
-std::vector<ResolutionResult> resolution_sweep(const Scene& paper_scaled,
+// A DEM scene's physics (scenes/paper_scaled_dem.toml: materials, effects, clump, impact speed)
+// in a small box, one run per radius (the clump's grains scale with the bed's, its mass kept).
+std::vector<ResolutionResult> resolution_sweep(const Scene& scene,
                                                const ResolutionOptions& options);
+
+// --- sleeping --------------------------------------------------------------------------------
+
+struct SleepOptions {
+  std::vector<double> sleep_speeds{0.0, 1e-3, 3e-3, 1e-2, 3e-2};  // m/s; 0 = off (the reference)
+  int sleep_steps = 100;
+  long steps = 2000;
+  int threads = 1;
+  int repeats = 3;  // timing repeats (median); the answer is compared on the first
+};
+
+struct SleepResult {
+  double sleep_speed = 0.0;
+  double asleep_fraction = 0.0;  // particle-steps not integrated / all
+  long wakeups = 0;
+  double wall_ms = 0.0;          // the whole run (median)
+  // Against the run without sleeping: the projectile's centre of mass (its depth is what the
+  // impact is about) and every grain, / bed radius.
+  double projectile_difference = 0.0;
+  double mean_position_difference = 0.0;
+  double max_position_difference = 0.0;
+};
+
+// The scene's projectile into `start_state` (a settled bed), `steps` steps, once per threshold.
+std::vector<SleepResult> sleep_sweep(const Scene& scene, const std::filesystem::path& start_state,
+                                     const SleepOptions& options);
 
 // --- scaling ---------------------------------------------------------------------------------
 
