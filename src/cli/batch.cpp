@@ -125,8 +125,8 @@ int run_batch_command(const Opts& opts) {
     const ejecta::ReportSummary report = ejecta::write_batch_report(out);
     if (!opts.quiet) {
       for (const std::string& n : report.notes) std::cerr << "note: " << n << "\n";
+      std::cout << "report: " << report.html.string() << "\n";
     }
-    std::cout << "report: " << report.html.string() << "\n";
   }
   return result.failed > 0 ? ejecta::kBatchExitSomeFailed : ejecta::cli::kExitOk;
 }
@@ -149,7 +149,7 @@ const bool registered = ejecta::cli::register_command(
                       "i/n: only the shots at positions i, i+n, ... by name (default 0/1)");
        sub.add_option("--merge", opts->merge, "combine these shard folders' summaries into --out")
            ->expected(1, -1);
-       sub.add_flag("--quiet,-q", opts->quiet, "print only the final line");
+       sub.add_flag("--quiet,-q", opts->quiet, "print only the summary line");
        sub.add_flag("--report", opts->report,
                     "also write DIR/report.html (summary, theta_c of every shot, failures) and "
                     "each shot's DIR/<shot>/report.html");
