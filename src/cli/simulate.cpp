@@ -2,6 +2,8 @@
 // `dump custom` snapshots at the scene's times and DIR/curtain.json with the performance
 // counters. The theta_c fields of each time are null until the [particles] analysis is wired in
 // at the marked hook (on_snapshot below): it gets each snapshot's file, time, axis and bed top.
+// `ejecta simulate SCENE.toml --export-liggghts DIR` writes the equivalent LIGGGHTS 3.8 deck
+// (include/ejecta/dem/liggghts_deck.hpp) to DIR and exits without simulating.
 #include <unistd.h>
 
 #include <chrono>
@@ -16,6 +18,7 @@
 #include "command.hpp"
 #include "ejecta/analysis.hpp"
 #include "ejecta/particles.hpp"
+#include "ejecta/dem/liggghts_deck.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
@@ -25,6 +28,7 @@ namespace {
 struct Opts {
   std::string scene;
   std::string out;
+  std::string export_liggghts;
   int threads = 0;
 };
 
@@ -43,8 +47,19 @@ nlohmann::json time_step_json(const ejecta::dem::TimeStepReport& r) {
           {"skin_m", num(r.skin)}};
 }
 
+int export_deck(const Opts& o) {
+  const ejecta::dem::Scene scene = ejecta::dem::load_scene(o.scene);
+  const auto file = ejecta::dem::write_liggghts_deck(scene, o.export_liggghts);
+  std::fprintf(stderr, "ejecta simulate: wrote %s (run it there: mpirun -np N liggghts -in %s)\n",
+               file.string().c_str(), file.filename().string().c_str());
+  return ejecta::cli::kExitOk;
+}
+
 int run(const Opts& o) {
   using namespace ejecta::dem;
+  if (!o.export_liggghts.empty()) return export_deck(o);
+  if (o.out.empty())
+    throw ejecta::InputError("ejecta simulate: --out DIR is required (or --export-liggghts DIR)");
   Scene scene = load_scene(o.scene);
   if (o.threads > 0) scene.system.threads = o.threads;
   const std::filesystem::path out(o.out);
@@ -158,7 +173,9 @@ const bool registered = ejecta::cli::register_command(
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
        sub.add_option("SCENE", opts->scene, "scene TOML (scenes/*.toml)")->required();
-       sub.add_option("--out", opts->out, "output directory")->required();
+       sub.add_option("--out", opts->out, "output directory (required unless --export-liggghts)");
+       sub.add_option("--export-liggghts", opts->export_liggghts,
+                      "write the equivalent LIGGGHTS 3.8 deck (in.ejecta) to DIR and exit");
        sub.add_option("--threads", opts->threads, "OpenMP threads (default: the scene's / all)");
        return std::function<int()>([opts] { return run(*opts); });
      }});

@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# Side by side: LIGGGHTS 3.8 and ejecta's DEM on the benchmark scene (scenes/bench/bed_50k_2mm.toml:
+# 50,000 grains of 2 mm, the paper's material, Hertz + tangential history, gravity, walls), at
+# rest and during the 100 m/s impact, 1 and 2 ranks / threads.
+#
+#   bench/liggghts_compare.sh [BUILD_DIR]     (default: build; needs BUILD_DIR/ejecta and
+#                                              BUILD_DIR/bench/dem_bench)
+#   STEPS=2000 (timed steps per case), KEEP=1 (keep the work directory)
+#
+# LIGGGHTS runs the deck `ejecta simulate --export-liggghts` writes, unchanged, with -var
+# overrides only: the bed is poured and settled once (2 ranks, settle_only 1), then each rank
+# count reads it back (from_restart 1) and runs STEPS steps at rest (rest_steps) and, after the
+# projectile, STEPS/4 then STEPS steps of the impact (bench_steps), at dt = 5e-6 s and skin 1.2 mm
+# as in shared/PERFORMANCE.md. Its own "Loop time" lines give the rates. Ours: dem_bench's rows
+# (its own settled bed, its own time step: chosen for accuracy, so the last column compares
+# simulated time per wall second, not only steps).
+set -euo pipefail
+
+repo=$(cd "$(dirname "$0")/.." && pwd)
+build=$(cd "${1:-$repo/build}" && pwd)
+steps=${STEPS:-2000}
+dt_lig=5e-6
+skin_lig=0.0012
+
+if ! command -v liggghts > /dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null 2>&1; then
+    echo "installing liggghts (Debian package)" >&2
+    DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends liggghts > /dev/null
+  else
+    echo "liggghts is not installed (apt-get install liggghts as root)" >&2
+    exit 77
+  fi
+fi
+for f in "$build/ejecta" "$build/bench/dem_bench"; do
+  [ -x "$f" ] || { echo "missing $f (build the ejecta_cli and dem_bench targets)" >&2; exit 2; }
+done
+
+mpi=(mpirun)
+[ "$(id -u)" = 0 ] && mpi+=(--allow-run-as-root)
+mpi+=(--oversubscribe)
+
+work=$(mktemp -d /tmp/liggghts_compare.XXXXXX)
+[ "${KEEP:-0}" = 1 ] || trap 'rm -rf "$work"' EXIT
+"$build/ejecta" simulate "$repo/scenes/bench/bed_50k_2mm.toml" --export-liggghts "$work" 2> /dev/null
+cd "$work"
+
+echo "LIGGGHTS: pouring and settling the bed (2 ranks) ..." >&2
+t0=$(date +%s)
+"${mpi[@]}" -np 2 liggghts -in in.ejecta -var settle_only 1 > settle.log 2>&1
+echo "  $(grep -a 'ejecta: bed settled' settle.log), $(( $(date +%s) - t0 )) s wall" >&2
+
+# rate STEPS ATOMS LOG: particle-steps/s of the run of STEPS steps with ATOMS atoms.
+rate() {
+  awk -v s="$1" -v n="$2" '/^Loop time of/ && $9 == s && $12 == n { r = s * n / $4 } END {
+    if (r == "") exit 1; printf "%.4g", r }' "$3"
+}
+declare -A lig
+for np in 1 2; do
+  echo "LIGGGHTS: $np rank(s), $steps steps at rest and $steps during the impact ..." >&2
+  "${mpi[@]}" -np "$np" liggghts -in in.ejecta -var from_restart 1 -var dt_impact $dt_lig \
+    -var skin_impact $skin_lig -var rest_steps "$steps" -var bench_steps "$steps" > "run$np.log" 2>&1
+  atoms=$(awk '/^Loop time of/ { n = $12 } END { print n }' "run$np.log")
+  lig[rest$np]=$(rate "$steps" 50000 "run$np.log")
+  lig[impact$np]=$(rate "$steps" "$atoms" "run$np.log")
+done
+
+echo "ours: dem_bench (settles its own bed, then the same cases) ..." >&2
+"$build/bench/dem_bench" --grains 50000 --radius 2e-3 --steps "$steps" > ours.txt
+# | case | threads | particle-steps/s | dt (s) | ...
+ours() {
+  awk -F'|' -v c="$1" -v t="$2" -v col="$3" '{ gsub(/^ +| +$/, "", $2); gsub(/ /, "", $3) }
+    $2 == c && $3 == t { gsub(/ /, "", $(col)); print $(col); exit }' ours.txt
+}
+
+printf '\n| phase | ranks/threads | LIGGGHTS particle-steps/s (dt %s s) | ours particle-steps/s (dt) | per step ours/LIGGGHTS | simulated time per wall s, ours/LIGGGHTS |\n' $dt_lig
+printf '|---|---|---|---|---|---|\n'
+for phase in rest impact; do
+  case=$([ $phase = rest ] && echo "settled bed, scene effects" || echo "100 m/s impact, scene effects")
+  for n in 1 2; do
+    o=$(ours "$case" "$n" 4)
+    dt=$(ours "$case" "$n" 5)
+    l=${lig[$phase$n]}
+    awk -v p="$phase" -v n="$n" -v o="$o" -v dt="$dt" -v l="$l" -v dl="$dt_lig" 'BEGIN {
+      printf "| %s | %d | %.3g | %.3g (%.3g s) | %.2f | %.2f |\n", p == "rest" ? "settled bed" :
+        "100 m/s impact", n, l, o, dt, o / l, o * dt / (l * dl) }'
+  done
+done
+echo "(machine: $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg); work dir $work)"
