@@ -1034,7 +1034,7 @@ Figure particle_spectrum_figure(const json& entry, const std::vector<double>& k,
   const double per_n = n > 1 && k[1] > 0.0 ? k[1] : 1.0 / (2.0 * std::acos(-1.0));
   f.bands.push_back({(fit_lo - 0.5) * per_n,
                      (fit_hi + 0.5) * per_n,
-                     "fitted: n = " + std::to_string(fit_lo) + "-" + std::to_string(fit_hi),
+                     "fit band: n = " + std::to_string(fit_lo) + "-" + std::to_string(fit_hi),
                      {250, 225, 190}});
   Series data;
   data.label = "P#dn#u of the box counts";
