@@ -2,9 +2,12 @@
 // allocated for which effect, and tangential history across rebuilds.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 
+#include "ejecta/dem/packing.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
 #include "ejecta/error.hpp"
@@ -146,6 +149,58 @@ TEST_F(SettledBed, IsAtRestWithARandomPackingFraction) {
     ASSERT_LT(p.x, s.box().hi.x);
     ASSERT_GT(p.z, s.box().lo.z);
   }
+}
+
+TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
+  // The same grains deposited geometrically (packing.hpp) and relaxed briefly under gravity,
+  // against the poured-and-settled bed of the fixture. Measured (seed 5, 1 thread): packing
+  // 0.586 vs 0.592; vertical stress in the three lower quarters within 5-11% of the poured bed's
+  // and within 10% of rho phi g depth (poured: 4%); coordination 5.4 vs 4.9 (the deposit's
+  // three-point supports close more contacts under load); relaxed in ~0.1 s of simulated time
+  // vs 0.21 s for the pour.
+  const System& poured = *system_;
+  const Scene& sc = *scene_;
+  const std::vector<double> radii(poured.size(), sc.bed.radius);
+  const auto t0 = std::chrono::steady_clock::now();
+  const Deposit dep = deposit_bed(sc.box, radii, {.seed = 5});
+  const double deposit_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_LT(dep.unrested, static_cast<long>(radii.size() / 100));
+  EXPECT_LT(dep.worst_overlap, 1e-6);
+  System s = make_system(sc);
+  for (const Vec3& p : dep.positions) s.add_particle(p, {}, sc.bed.radius, sc.bed.material, 1);
+  s.set_max_speed(0.5);
+  ASSERT_FALSE(s.start().refused);
+  const RelaxReport relax = relax_bed(s, {.max_time = 0.3, .settle_speed = sc.bed.settle_speed});
+  EXPECT_TRUE(relax.settled);
+  EXPECT_LT(relax.simulated_s, 0.75 * settle_->simulated_s);
+
+  const double g = 9.81, inset = 3 * 2 * sc.bed.radius, floor_gap = 2 * 2 * sc.bed.radius;
+  const StressProfile a = stress_profile(poured, 4, inset, floor_gap, g);
+  const StressProfile b = stress_profile(s, 4, inset, floor_gap, g);
+  EXPECT_NEAR(b.bulk_packing, a.bulk_packing, 0.015);
+  EXPECT_GT(b.bulk_packing, 0.57);
+  EXPECT_LT(b.bulk_packing, 0.61);
+  EXPECT_NEAR(b.coordination / a.coordination, 1.0, 0.15);
+  EXPECT_NEAR(b.surface, a.surface, 2 * sc.bed.radius);
+  ASSERT_EQ(a.bins.size(), 4u);
+  ASSERT_EQ(b.bins.size(), 4u);
+  for (std::size_t k = 1; k < 4; ++k) {  // the top quarter holds the (rough) surface
+    EXPECT_NEAR(b.bins[k].sigma_zz / a.bins[k].sigma_zz, 1.0, 0.15) << "quarter " << k;
+    EXPECT_NEAR(a.bins[k].sigma_zz / a.bins[k].hydrostatic, 1.0, 0.2) << "quarter " << k;
+    EXPECT_NEAR(b.bins[k].sigma_zz / b.bins[k].hydrostatic, 1.0, 0.2) << "quarter " << k;
+    EXPECT_GT(b.bins[k].mean_force, b.bins[k - 1].mean_force);  // load grows with depth
+    EXPECT_GT(a.bins[k].mean_force, a.bins[k - 1].mean_force);
+  }
+  std::printf(
+      "bed preparation, %zu grains, 1 thread (shared machine): deposit %.2f s + relax %.2f s "
+      "(%.3f s simulated, %ld steps) vs pour and settle %.2f s (%.3f s simulated, %ld steps)\n",
+      radii.size(), deposit_s, relax.wall_s, relax.simulated_s, relax.steps, settle_->wall_s,
+      settle_->simulated_s, settle_->steps);
+  for (std::size_t k = 0; k < 4; ++k)
+    std::printf("  depth %.1f mm: sigma_zz %.1f / %.1f Pa (rho phi g h %.1f), Z %.2f / %.2f\n",
+                1e3 * a.bins[k].depth, a.bins[k].sigma_zz, b.bins[k].sigma_zz,
+                a.bins[k].hydrostatic, a.bins[k].coordination, b.bins[k].coordination);
 }
 
 TEST(Impact, NoNanNothingEscapesEnergyNeverGrows) {

@@ -1182,6 +1182,22 @@ void System::run(long steps) {
   }
 }
 
+void System::quench() {
+  Impl& s = *impl_;
+  for (std::size_t i = 0; i < s.n(); ++i) {
+    s.vh[i] = {};
+    s.hot[i].vx = s.hot[i].vy = s.hot[i].vz = 0.0;
+  }
+  for (Rot& w : s.rot) w.x = w.y = w.z = 0.0;
+  // The half-step velocity that makes the full-step one zero now: v(t) = vh + a dt / 2 = 0.
+  if (s.started)
+    for (std::size_t i = 0; i < s.pending_from; ++i) {
+      if (s.asleep(i)) continue;
+      const Vec3 a = s.accel(i);
+      s.vh[i] = {-0.5 * s.dt * a.x, -0.5 * s.dt * a.y, -0.5 * s.dt * a.z};
+    }
+}
+
 std::size_t System::size() const { return impl_->n(); }
 double System::time() const { return impl_->t; }
 double System::dt() const { return impl_->dt; }
@@ -1302,6 +1318,54 @@ std::size_t System::contacts() const {
         if (dx * dx + dy * dy + dz * dz < (pi.r + pj.r) * (pi.r + pj.r)) ++c;
       }
   return c;
+}
+
+namespace {
+template <class N>
+void sample_contacts(const System::Impl& s, const std::vector<PairParam<N>>& pp,
+                     std::vector<ContactSample>& out) {
+  for (const ThreadData& T : s.td) {
+    for (std::size_t i = T.begin; i < T.end && !T.offsets.empty(); ++i) {
+      const Hot& pi = s.hot[i];
+      for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
+        const std::uint32_t j = T.nbr[k];
+        const Hot& pj = s.hot[j];
+        const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+        const double d = std::sqrt(dx * dx + dy * dy + dz * dz), rs = pi.r + pj.r;
+        if (d >= rs || !(d > 0.0)) continue;
+        const auto& P = pp[s.uniform ? 0 : s.mat[i] * s.nmat + s.mat[j]];
+        const double delta = rs - d, m_eff = 1.0 / (pi.inv_m + pj.inv_m);
+        const Vec3 n{dx / d, dy / d, dz / d};
+        const double a = pi.r - 0.5 * delta;  // from i's centre to the contact point
+        out.push_back({i, static_cast<long>(j), {pi.x - a * n.x, pi.y - a * n.y, pi.z - a * n.z},
+                       n, d, N::evaluate(P.n, delta, 0.0, m_eff, pi.r * pj.r / rs).fe});
+      }
+    }
+    for (const WallEntry& w : T.walls) {
+      const Hot& p = s.hot[w.i];
+      const double dist = w.w == 0   ? p.z - s.box.lo.z
+                          : w.w == 1 ? p.x - s.box.lo.x
+                          : w.w == 2 ? s.box.hi.x - p.x
+                          : w.w == 3 ? p.y - s.box.lo.y
+                                     : s.box.hi.y - p.y;
+      if (dist >= p.r) continue;
+      const auto& P = pp[s.uniform ? 0 : s.mat[w.i] * s.nmat + s.box.wall_material];
+      const Vec3 n = wall_normal(w.w);
+      out.push_back({w.i, -1 - static_cast<long>(w.w),
+                     {p.x - dist * n.x, p.y - dist * n.y, p.z - dist * n.z}, n, dist,
+                     N::evaluate(P.n, p.r - dist, 0.0, 1.0 / p.inv_m, p.r).fe});
+    }
+  }
+}
+}  // namespace
+
+std::vector<ContactSample> System::contact_samples() const {
+  std::vector<ContactSample> out;
+  const Impl& s = *impl_;
+  if (!s.started) return out;
+  if (s.opt.model == NormalModel::kHertz) sample_contacts<HertzNormal>(s, s.hertz, out);
+  else sample_contacts<HookeNormal>(s, s.hooke, out);
+  return out;
 }
 
 bool System::has_tangential_history() const {

@@ -120,6 +120,16 @@ struct Diagnostics {
   double wall_s = 0.0;            // time spent in step()
 };
 
+// One touching contact now (System::contact_samples), for stress and coordination measurements.
+struct ContactSample {
+  std::size_t i = 0;  // particle index
+  long j = 0;         // the other particle's index, or -1 - w for wall w (0 floor, 1-4 sides)
+  Vec3 point;         // contact point (the middle of the overlap)
+  Vec3 normal;        // unit, from j (or the wall) towards i
+  double branch = 0;  // centre distance (pairs) or the centre's distance to the wall
+  double fn = 0;      // elastic normal force (N): the spring alone (at rest the dashpot is idle)
+};
+
 struct Energy {
   double kinetic = 0.0;       // translational + rotational
   double gravitational = 0.0; // m g . x relative to z = 0
@@ -147,6 +157,9 @@ class System {
 
   void step();
   void run(long steps);
+  // Sets every velocity (and spin) to zero, keeping positions, forces and histories: kinetic
+  // energy quenching, for bed preparation only (relax_bed in packing.hpp).
+  void quench();
 
   std::size_t size() const;
   double time() const;
@@ -168,6 +181,7 @@ class System {
 
   Energy energy() const;
   std::size_t contacts() const;  // touching pairs now (walls excluded)
+  std::vector<ContactSample> contact_samples() const;  // touching pairs and walls (after start)
   bool has_tangential_history() const;
   std::size_t bytes_per_particle() const;  // all per-particle and per-neighbour storage / N
   double mean_list_length() const;
