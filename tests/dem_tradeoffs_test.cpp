@@ -208,8 +208,8 @@ TEST(LatticeBed, FillsTheFloorInsideTheBoxWithTinyOverlaps) {
       worst = std::max(worst, 2 * r - std::sqrt(dx * dx + dy * dy + dz * dz));
     }
   }
-  EXPECT_GT(worst, 0.0);        // grains touch: a bed, not a gas
-  EXPECT_LT(worst, 0.03 * r);   // 0.4% of R plus jitter
+  EXPECT_GT(worst, 0.0);             // grains touch: a bed, not a gas
+  EXPECT_LT(worst, 0.03 * r);        // 0.4% of R plus jitter
   EXPECT_LT(p.back().z, 4 * 2 * r);  // 250 = 2.5 layers of 10 x 10
 }
 

@@ -25,7 +25,9 @@ double median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-double norm(Vec3 v) { return std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z); }
+double norm(Vec3 v) {
+  return std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z);
+}
 
 double fastest(const System& s) {
   double v = 0.0;
@@ -76,11 +78,10 @@ OneCollision collide(const CollisionOptions& o, double offset) {
   // law (contact.hpp) is evaluated from the state after each step and its zero interpolated
   // between steps (Hertz: or the overlap's zero when that comes first): a sub-step duration.
   const double t_touch = 2.0 * gap / v;
-  const double e_star = effective_youngs_modulus(m, m), m_eff = 0.5 * s.mass(0),
-               r_eff = 0.5 * r;
+  const double e_star = effective_youngs_modulus(m, m), m_eff = 0.5 * s.mass(0), r_eff = 0.5 * r;
   const HertzNormal::param_type hertz(e_star, effective_shear_modulus(m, m), m.restitution);
-  const HookeNormal::param_type hooke(hooke_stiffness(e_star, r_eff, m_eff, o.speed),
-                                      m.restitution, m.poisson_ratio);
+  const HookeNormal::param_type hooke(hooke_stiffness(e_star, r_eff, m_eff, o.speed), m.restitution,
+                                      m.poisson_ratio);
   auto unclamped_force = [&](double delta, double vn) {
     const ContactForce f = o.model == NormalModel::kHertz
                                ? HertzNormal::evaluate(hertz, delta, vn, m_eff, r_eff)
@@ -206,7 +207,8 @@ GasResult elastic_gas(const GasOptions& o) {
     }
     res.energy_error = worst;
     res.steps = steps;
-    res.collisions = std::lround(static_cast<double>(touching) / std::max(1.0, ts.steps_per_contact));
+    res.collisions =
+        std::lround(static_cast<double>(touching) / std::max(1.0, ts.steps_per_contact));
     walls.push_back(s.diagnostics().wall_s);  // step() alone: the energy sampling is not the cost
   }
   res.wall_ms = 1e3 * median(walls);
@@ -290,7 +292,8 @@ std::vector<ResolutionResult> resolution_sweep(const Scene& scene, const Resolut
     sc.projectile.grain_radius = r;
     // The clump's grains follow the bed's at the clump's mass.
     sc.projectile.grains =
-        p0.grains <= 1 ? 1 : std::max(1L, std::lround(p0.grains * std::pow(p0.grain_radius / r, 3)));
+        p0.grains <= 1 ? 1
+                       : std::max(1L, std::lround(p0.grains * std::pow(p0.grain_radius / r, 3)));
     sc.system.threads = o.threads;
     sc.seed = o.seed;
     ResolutionResult res;
@@ -387,7 +390,8 @@ std::vector<SleepResult> sleep_sweep(const Scene& scene, const std::filesystem::
       out.projectile = {out.projectile.x + s.mass(i) * x.x, out.projectile.y + s.mass(i) * x.y,
                         out.projectile.z + s.mass(i) * x.z};
     }
-    if (m > 0.0) out.projectile = {out.projectile.x / m, out.projectile.y / m, out.projectile.z / m};
+    if (m > 0.0)
+      out.projectile = {out.projectile.x / m, out.projectile.y / m, out.projectile.z / m};
     return out;
   };
   const Run reference = run(0.0);
@@ -440,8 +444,8 @@ std::vector<Vec3> lattice_bed(const Box& box, double radius, long count, std::ui
 DemScalingResult scaling_point(long particles, const ScalingOptions& o) {
   const double r = o.radius, a = 1.996 * r;
   const long layers = std::max(1, o.layers);
-  const long side =
-      std::max(1L, static_cast<long>(std::ceil(std::sqrt(static_cast<double>(particles) / layers))));
+  const long side = std::max(
+      1L, static_cast<long>(std::ceil(std::sqrt(static_cast<double>(particles) / layers))));
   Box box;
   box.lo = {-0.5 * side * a, -0.5 * side * a, 0.0};
   box.hi = {0.5 * side * a, 0.5 * side * a, (layers + 1) * a};

@@ -37,8 +37,8 @@ struct CollisionOptions {
   NormalModel model = NormalModel::kHertz;
   double restitution = 0.1;
   double steps_per_contact = 30.0;
-  double dt = 0.0;       // > 0: this step instead of steps_per_contact (Hooke vs Hertz at one dt)
-  double speed = 1.0;    // m/s, relative
+  double dt = 0.0;     // > 0: this step instead of steps_per_contact (Hooke vs Hertz at one dt)
+  double speed = 1.0;  // m/s, relative
   double radius = 0.7e-3;
   // Where in a step the grains first touch, in steps (0 .. 1): the error depends on it at
   // coarse steps, so the sweep takes several.
@@ -51,10 +51,10 @@ struct CollisionResult {
   double restitution_error_max = 0.0;
   double duration_error_max = 0.0;  // |force-active time / calibrated contact time - 1|, worst
   double dt = 0.0;
-  double steps_per_contact = 0.0;   // calibrated contact time / dt
-  long steps = 0;                   // steps of one collision (the last offset)
-  double wall_ms = 0.0;             // one collision (all offsets / their count)
-  bool refused = false;             // the engine refused the step (would tunnel)
+  double steps_per_contact = 0.0;  // calibrated contact time / dt
+  long steps = 0;                  // steps of one collision (the last offset)
+  double wall_ms = 0.0;            // one collision (all offsets / their count)
+  bool refused = false;            // the engine refused the step (would tunnel)
 };
 
 // Two grains of `radius` head-on at `speed`, once per offset.
@@ -67,7 +67,7 @@ struct GasOptions {
   double dt = 0.0;               // > 0: this step instead of steps_per_contact
   int side = 4;                  // side^3 grains of 0.7 mm in a walled 1 cm box
   std::uint64_t seed = 7;
-  int repeats = 3;               // timing repeats (median)
+  int repeats = 3;  // timing repeats (median)
 };
 
 struct GasResult {
@@ -90,7 +90,7 @@ struct SkinResult {
   long steps = 0;
   double mean_list_length = 0.0;  // neighbours per particle (j > i)
   std::size_t bytes_per_particle = 0;
-  double wall_ms = 0.0;           // the whole run
+  double wall_ms = 0.0;                  // the whole run
   double max_position_difference = 0.0;  // vs the reference skin's run, / radius
   bool refused = false;
 };
@@ -117,12 +117,12 @@ std::vector<SkinResult> skin_sweep(const Scene& scene, const std::filesystem::pa
 
 struct ResolutionOptions {
   std::vector<double> radii{3e-3, 2e-3, 1.5e-3};  // the last is the reference unless finer given
-  double box_xy = 0.06;        // m: a small bed
-  double bed_height = 0.03;    // m
+  double box_xy = 0.06;                           // m: a small bed
+  double bed_height = 0.03;                       // m
   double projectile_radius = 0.013;
-  double settle_time = 0.25;   // s (the most)
-  double impact_time = 10e-3;  // s after release when the quantities are measured
-  double ejecta_height = 5e-3; // m above the highest grain top before the impact: ejected
+  double settle_time = 0.25;    // s (the most)
+  double impact_time = 10e-3;   // s after release when the quantities are measured
+  double ejecta_height = 5e-3;  // m above the highest grain top before the impact: ejected
   int threads = 1;
   std::uint64_t seed = 1;
 };
@@ -134,8 +134,8 @@ struct ResolutionResult {
   // m: bed top - the clump's centre of mass at impact_time (its grains are not bonded: the
   // clump spreads in the crater, some of its grains bounce out)
   double penetration = 0.0;
-  double projectile_speed = 0.0;   // m/s: |v| of the projectile's centre of mass then
-  double ejected_mass_fraction = 0.0;  // bed mass above the bed + ejecta_height / projectile
+  double projectile_speed = 0.0;            // m/s: |v| of the projectile's centre of mass then
+  double ejected_mass_fraction = 0.0;       // bed mass above the bed + ejecta_height / projectile
   double settle_ms = 0.0, impact_ms = 0.0;  // wall time of each phase
   long settle_steps = 0, impact_steps = 0;
   std::string status = "ok";
@@ -160,7 +160,7 @@ struct SleepResult {
   double sleep_speed = 0.0;
   double asleep_fraction = 0.0;  // particle-steps not integrated / all
   long wakeups = 0;
-  double wall_ms = 0.0;          // the whole run (median)
+  double wall_ms = 0.0;  // the whole run (median)
   // Against the run without sleeping: the projectile's centre of mass (its depth is what the
   // impact is about) and every grain, / bed radius.
   double projectile_difference = 0.0;
@@ -177,7 +177,7 @@ std::vector<SleepResult> sleep_sweep(const Scene& scene, const std::filesystem::
 struct ScalingOptions {
   NormalModel model = NormalModel::kHertz;
   double radius = 1e-3;
-  int layers = 20;      // bed height in grains (the area grows with N)
+  int layers = 20;  // bed height in grains (the area grows with N)
   long steps = 100;
   int threads = 1;
   std::uint64_t seed = 3;
