@@ -44,7 +44,6 @@ Snapshot ballistic_snapshot(const std::vector<Launch>& launches, double t, doubl
   return s;
 }
 
-
 }  // namespace
 
 TEST(Kinematic, LaunchLawAndRadiusQuantile) {
@@ -79,8 +78,8 @@ TEST(Kinematic, GaussianFieldHasUnitVarianceAndGaussianCovariance) {
       for (double x = -0.08; x <= 0.08; x += 0.002) {
         const double a = f.value(x, y);
         s0 += a * a;
-        s1 += a * f.value(x + l, y);          // d = l: exp(-1/2)
-        s2 += a * f.value(x, y + 2.0 * l);    // d = 2 l: exp(-2)
+        s1 += a * f.value(x + l, y);        // d = l: exp(-1/2)
+        s2 += a * f.value(x, y + 2.0 * l);  // d = 2 l: exp(-2)
         ++n;
       }
   }
@@ -123,7 +122,8 @@ TEST(Kinematic, LaunchFitRecoversAKnownLaw) {
   k.surface_z = 0.07;
   const auto launches = draw_launches(k, 0.0, 0.0, kGravity, 3);
   std::vector<Snapshot> snaps;
-  for (double t = 0.0; t <= 0.0801; t += 0.004) snaps.push_back(ballistic_snapshot(launches, t, 0.07));
+  for (double t = 0.0; t <= 0.0801; t += 0.004)
+    snaps.push_back(ballistic_snapshot(launches, t, 0.07));
   LaunchFitOptions o;
   const LaunchStatistics st = fit_launch_statistics(snaps, 0.0, 0.0, 0.07, 0.0, o);
   ASSERT_EQ(st.status, "ok");
@@ -161,12 +161,13 @@ TEST(Kinematic, LiggghtsLaunchStatisticsAreTheSceneDefaults) {
       snaps.push_back(std::move(s));
   const ImpactAxis axis = resolve_axis(snaps, ParticleAnalysisOptions{});
   const LaunchStatistics st = fit_launch_statistics(snaps, axis.x, axis.y, axis.z0, 5e-6);
-  std::printf("LIGGGHTS 50k, 100 m/s: %ld ejected, %ld in [r_in, R]; C = %.3f, mu = %.3f "
-              "(rms log v %.2f), alpha = %.1f deg (IQR %.1f), T = %.4f s, q = %.2f (rms log t "
-              "%.2f), m = %.2f, f = <|v_a|>/<|v|> = %.3f, pair correlation",
-              st.ejected, st.fitted, st.law.speed_coefficient, st.law.mu, st.speed_fit_rms,
-              st.law.angle_deg, st.angle_iqr_deg, st.law.time_coefficient, st.law.time_exponent,
-              st.time_fit_rms, st.law.number_exponent, st.fluctuation_ratio);
+  std::printf(
+      "LIGGGHTS 50k, 100 m/s: %ld ejected, %ld in [r_in, R]; C = %.3f, mu = %.3f "
+      "(rms log v %.2f), alpha = %.1f deg (IQR %.1f), T = %.4f s, q = %.2f (rms log t "
+      "%.2f), m = %.2f, f = <|v_a|>/<|v|> = %.3f, pair correlation",
+      st.ejected, st.fitted, st.law.speed_coefficient, st.law.mu, st.speed_fit_rms,
+      st.law.angle_deg, st.angle_iqr_deg, st.law.time_coefficient, st.law.time_exponent,
+      st.time_fit_rms, st.law.number_exponent, st.fluctuation_ratio);
   for (std::size_t j = 0; j < st.correlation.size(); ++j)
     std::printf(" %.3f (%ld pairs)", st.correlation[j], st.pairs[j]);
   std::printf("; l = %.5f m, a^2 = %.4f\n", st.correlation_length, st.correlated_fraction);
@@ -196,10 +197,12 @@ namespace {
 
 // A scene in the kinematic mode (no file: parse_scene on text).
 Scene kinematic_scene(const std::string& kinematic, const std::string& times = "[40.0]") {
-  return parse_scene("[simulation]\neffects = [\"gravity\"]\n[box]\nsize = [0.2, 0.2, 0.15]\n"
-                     "[bed]\nheight = 0.07\n[projectile]\nimpact_point = [0.0, 0.0]\n"
-                     "[output]\ntimes_ms = " + times + "\ngzip = false\n[kinematic]\n" + kinematic,
-                     "test.toml");
+  return parse_scene(
+      "[simulation]\neffects = [\"gravity\"]\n[box]\nsize = [0.2, 0.2, 0.15]\n"
+      "[bed]\nheight = 0.07\n[projectile]\nimpact_point = [0.0, 0.0]\n"
+      "[output]\ntimes_ms = " +
+          times + "\ngzip = false\n[kinematic]\n" + kinematic,
+      "test.toml");
 }
 
 ParticleAnalysis band_analysis(const Scene& sc, double t_ms) {
@@ -226,14 +229,18 @@ ParticleAnalysis band_analysis(const Scene& sc, double t_ms) {
 
 TEST(Kinematic, CorrelatedFluctuationsMakeThePatternIndependentOnesDoNot) {
   // Same launches, same fluctuation size; only where the fluctuation comes from differs.
-  const std::string common = "grains = 40000\nfluctuation_ratio = 0.05\ncorrelation_length = 0.005\n";
-  const ParticleAnalysis indep = band_analysis(kinematic_scene(common + "correlated_fraction = 0.0\n"), 40.0);
-  const ParticleAnalysis corr = band_analysis(kinematic_scene(common + "correlated_fraction = 1.0\n"), 40.0);
-  std::printf("band at 40 ms: independent %d grains, significance %.1f (%s); correlated %d grains, "
-              "significance %.1f (%s), theta_c %.3f rad, va/vr %.4f\n",
-              indep.particles, indep.significance.value_or(0.0), indep.status.c_str(),
-              corr.particles, corr.significance.value_or(0.0), corr.status.c_str(),
-              corr.theta_rad.value_or(0.0), corr.va_over_vr.value_or(0.0));
+  const std::string common =
+      "grains = 40000\nfluctuation_ratio = 0.05\ncorrelation_length = 0.005\n";
+  const ParticleAnalysis indep =
+      band_analysis(kinematic_scene(common + "correlated_fraction = 0.0\n"), 40.0);
+  const ParticleAnalysis corr =
+      band_analysis(kinematic_scene(common + "correlated_fraction = 1.0\n"), 40.0);
+  std::printf(
+      "band at 40 ms: independent %d grains, significance %.1f (%s); correlated %d grains, "
+      "significance %.1f (%s), theta_c %.3f rad, va/vr %.4f\n",
+      indep.particles, indep.significance.value_or(0.0), indep.status.c_str(), corr.particles,
+      corr.significance.value_or(0.0), corr.status.c_str(), corr.theta_rad.value_or(0.0),
+      corr.va_over_vr.value_or(0.0));
   ASSERT_GT(indep.particles, 2 * 512);
   ASSERT_GT(corr.particles, 2 * 512);
   // Independent per-grain fluctuations: the Poisson floor (flat spectrum), within 5 sigma.
@@ -303,10 +310,11 @@ TEST(Kinematic, CollisionsGoThroughTheSystemAndDissipate) {
   // Dense: inelastic contacts (e = 0.1) take energy out of the same launches (both runs count a
   // landed grain at rest on the surface; half a step of time offset changes the energy by ~1e-5).
   const Run b = run(false, 1000), c = run(true, 1000);
-  std::printf("1000 grains at 10 ms: specific energy %.4f J/kg ballistic, %.4f with collisions; "
-              "%ld steps of %.3g s\n",
-              b.energy / b.pos.size(), c.energy / c.pos.size(), c.result.phases.front().steps,
-              c.result.phases.front().time_step.dt);
+  std::printf(
+      "1000 grains at 10 ms: specific energy %.4f J/kg ballistic, %.4f with collisions; "
+      "%ld steps of %.3g s\n",
+      b.energy / b.pos.size(), c.energy / c.pos.size(), c.result.phases.front().steps,
+      c.result.phases.front().time_step.dt);
   ASSERT_EQ(b.pos.size(), c.pos.size());
   EXPECT_LT(c.energy, 0.998 * b.energy);
 }

@@ -40,9 +40,9 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   const fs::path scene = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml";
 
   // 1. simulate: the particle-based theta_c of each snapshot.
-  const auto sim = run_cli("simulate " + shell_quote(scene.string()) + " --out " +
-                               shell_quote((dir / "sim").string()),
-                           dir);
+  const auto sim = run_cli(
+      "simulate " + shell_quote(scene.string()) + " --out " + shell_quote((dir / "sim").string()),
+      dir);
   ASSERT_EQ(sim.status, 0) << sim.err;
   const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
   ASSERT_EQ(curtain["status"], "ok");
@@ -50,13 +50,14 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   const double expected_ms[3] = {40.0, 60.0, 80.0};
   for (int i = 0; i < 3; ++i) {
     const json& t = curtain["times"][i];
-    std::printf("simulate %4.0f ms (t/tau %.3f): %d band grains (%.1f per box), %s, theta_c %.4f +- "
-                "%.4f rad, <v_a>/<v_r> %.4f\n",
-                t["t_ms"].get<double>(), t["t_over_tau"].get<double>(), t["particles"].get<int>(),
-                t["grains_per_box"].get<double>(), t["status"].get<std::string>().c_str(),
-                t["theta_rad"].is_number() ? t["theta_rad"].get<double>() : -1.0,
-                t["theta_err_rad"].is_number() ? t["theta_err_rad"].get<double>() : -1.0,
-                t["va_over_vr"].is_number() ? t["va_over_vr"].get<double>() : -1.0);
+    std::printf(
+        "simulate %4.0f ms (t/tau %.3f): %d band grains (%.1f per box), %s, theta_c %.4f +- "
+        "%.4f rad, <v_a>/<v_r> %.4f\n",
+        t["t_ms"].get<double>(), t["t_over_tau"].get<double>(), t["particles"].get<int>(),
+        t["grains_per_box"].get<double>(), t["status"].get<std::string>().c_str(),
+        t["theta_rad"].is_number() ? t["theta_rad"].get<double>() : -1.0,
+        t["theta_err_rad"].is_number() ? t["theta_err_rad"].get<double>() : -1.0,
+        t["va_over_vr"].is_number() ? t["va_over_vr"].get<double>() : -1.0);
     EXPECT_NEAR(t["t_ms"].get<double>(), expected_ms[i], 1e-9);
     EXPECT_EQ(t["status"], "ok") << t.value("message", "");
     EXPECT_GE(t["grains_per_box"].get<double>(), 5.0);  // "several per box"
@@ -127,12 +128,13 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
       const double ei = w["theta_err_rad"].get<double>() * r / R;
       const bool ok = std::abs(ti - tp) <= std::max(0.1 * tp, ei + ep);
       agree += ok;
-      std::printf("analyse %4.0f ms: image theta_c r/R = %.4f +- %.4f rad vs particles %.4f +- %.4f "
-                  "(R = %.1f mm, r = %.1f mm): %s\n",
-                  expected_ms[i], ti, ei, tp, ep, R, r, ok ? "agree" : "DISAGREE");
+      std::printf(
+          "analyse %4.0f ms: image theta_c r/R = %.4f +- %.4f rad vs particles %.4f +- %.4f "
+          "(R = %.1f mm, r = %.1f mm): %s\n",
+          expected_ms[i], ti, ei, tp, ep, R, r, ok ? "agree" : "DISAGREE");
     } else {
-      std::printf("analyse %4.0f ms: image %s (%s) vs particles %.4f +- %.4f rad\n",
-                  expected_ms[i], st.c_str(), w.value("message", "").c_str(), tp, ep);
+      std::printf("analyse %4.0f ms: image %s (%s) vs particles %.4f +- %.4f rad\n", expected_ms[i],
+                  st.c_str(), w.value("message", "").c_str(), tp, ep);
     }
   }
   std::printf("image and particles agree at %d of 3 snapshots (issue 4 asks for 3)\n", agree);

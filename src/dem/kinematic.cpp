@@ -32,7 +32,8 @@ bool line_fit(const std::vector<double>& x, const std::vector<double>& y, double
   for (std::size_t i = 0; i < n; ++i) mx += x[i], my += y[i];
   mx /= n, my /= n;
   double sxx = 0, sxy = 0;
-  for (std::size_t i = 0; i < n; ++i) sxx += (x[i] - mx) * (x[i] - mx), sxy += (x[i] - mx) * (y[i] - my);
+  for (std::size_t i = 0; i < n; ++i)
+    sxx += (x[i] - mx) * (x[i] - mx), sxy += (x[i] - mx) * (y[i] - my);
   if (!(sxx > 1e-300)) return false;
   b = sxy / sxx;
   a = my - b * mx;
@@ -151,7 +152,8 @@ std::vector<Launch> draw_launches(const KinematicSpec& k, double xi, double yi, 
     l.velocity = {v * std::cos(alpha) * ex + dv[0], v * std::cos(alpha) * ey + dv[1],
                   v * std::sin(alpha) + dv[2]};
   }
-  std::stable_sort(out.begin(), out.end(), [](const Launch& p, const Launch& q) { return p.t < q.t; });
+  std::stable_sort(out.begin(), out.end(),
+                   [](const Launch& p, const Launch& q) { return p.t < q.t; });
   return out;
 }
 
@@ -182,9 +184,12 @@ LaunchStatistics fit_launch_statistics(std::span<const Snapshot> snaps, double x
   std::vector<std::pair<double, const Snapshot*>> order;
   for (const Snapshot& s : snaps) {
     double t = 0.0;
-    if (dt_s > 0.0) t = static_cast<double>(s.step) * dt_s;
-    else if (s.time_s) t = *s.time_s;
-    else throw InputError(s.source + ": launch statistics: the snapshot has no time (give dt_s)");
+    if (dt_s > 0.0)
+      t = static_cast<double>(s.step) * dt_s;
+    else if (s.time_s)
+      t = *s.time_s;
+    else
+      throw InputError(s.source + ": launch statistics: the snapshot has no time (give dt_s)");
     order.push_back({t, &s});
   }
   std::stable_sort(order.begin(), order.end(),
@@ -264,7 +269,9 @@ LaunchStatistics fit_launch_statistics(std::span<const Snapshot> snaps, double x
   st.grain_radius = quantile(radii, 0.5);
   // m from the median launch radius: x_50(m) = ((R^m + r_in^m) / 2)^(1/m) grows with m.
   const double x50 = quantile(rad, 0.5), ri = o.inner_radius;
-  auto median_of = [&](double m) { return std::pow(0.5 * (std::pow(R, m) + std::pow(ri, m)), 1.0 / m); };
+  auto median_of = [&](double m) {
+    return std::pow(0.5 * (std::pow(R, m) + std::pow(ri, m)), 1.0 / m);
+  };
   double lo = 0.05, hi = 30.0;
   for (int it = 0; it < 100; ++it) {
     const double mid = 0.5 * (lo + hi);
@@ -285,15 +292,16 @@ LaunchStatistics fit_launch_statistics(std::span<const Snapshot> snaps, double x
     const double dmax = bins.back();
     std::vector<std::size_t> idx(in.size());
     for (std::size_t i = 0; i < idx.size(); ++i) idx[i] = i;
-    std::sort(idx.begin(), idx.end(), [&](std::size_t p, std::size_t q) { return in[p].x < in[q].x; });
+    std::sort(idx.begin(), idx.end(),
+              [&](std::size_t p, std::size_t q) { return in[p].x < in[q].x; });
     for (std::size_t p = 0; p < idx.size(); ++p)
       for (std::size_t q = p + 1; q < idx.size(); ++q) {
         const Grain &A = in[idx[p]], &B = in[idx[q]];
         if (B.x - A.x >= dmax) break;
         const double d = std::hypot(B.x - A.x, B.y - A.y);
         if (d >= dmax) continue;
-        const std::size_t j = static_cast<std::size_t>(
-            std::upper_bound(bins.begin(), bins.end(), d) - bins.begin());
+        const std::size_t j =
+            static_cast<std::size_t>(std::upper_bound(bins.begin(), bins.end(), d) - bins.begin());
         if (j == 0 || j > nb) continue;
         sum[j - 1] += (u[idx[p]] - mu_u) * (u[idx[q]] - mu_u);
         dsum[j - 1] += d;
@@ -313,9 +321,10 @@ LaunchStatistics fit_launch_statistics(std::span<const Snapshot> snaps, double x
       if (c1 > c2 && c2 > 0.0) {
         st.correlation_length =
             std::sqrt((dmean[1] * dmean[1] - dmean[0] * dmean[0]) / (2.0 * std::log(c1 / c2)));
-        st.correlated_fraction = std::clamp(
-            c1 * std::exp(dmean[0] * dmean[0] / (2.0 * st.correlation_length * st.correlation_length)),
-            0.0, 1.0);
+        st.correlated_fraction =
+            std::clamp(c1 * std::exp(dmean[0] * dmean[0] /
+                                     (2.0 * st.correlation_length * st.correlation_length)),
+                       0.0, 1.0);
       }
     }
   }
@@ -401,7 +410,8 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
             if (it == grid.end()) continue;
             for (const Vec3& q : it->second)
               if ((p.x - q.x) * (p.x - q.x) + (p.y - q.y) * (p.y - q.y) +
-                      (p.z - q.z) * (p.z - q.z) < d2)
+                      (p.z - q.z) * (p.z - q.z) <
+                  d2)
                 return false;
           }
       return true;

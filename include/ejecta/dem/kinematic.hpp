@@ -41,7 +41,8 @@
 // z_s + min_height with speed >= min_speed in some snapshot is an ejected grain; its first such
 // snapshot (time t_k, position p_k, velocity v_k) is traced back ballistically to the surface:
 //   t_L = t_k - tau, tau the positive root of z_k - z_s + v_kz tau - g tau^2 / 2 = 0 (backwards:
-//   z(t_k - tau) = z_k - v_kz tau - g tau^2 / 2 = z_s), v_L = v_k + g tau e_z, p_L = p_k - v_kh tau.
+//   z(t_k - tau) = z_k - v_kz tau - g tau^2 / 2 = z_s), v_L = v_k + g tau e_z, p_L = p_k - v_kh
+//   tau.
 // Then least squares of straight lines: log v_L against log(x_L / R) gives C and mu; log t_L
 // against log(x_L / R) gives T and q; alpha is the median of atan2(v_Lz, v_Lh); f =
 // mean |v_La| / mean |v_L| (v_La = v_L . phi_hat at the launch point); m from the median launch
@@ -63,14 +64,14 @@ namespace ejecta::dem {
 // The excavation flow: where, when, how fast and at what angle grains leave the surface.
 // Defaults: fitted to shared/liggghts/dump_50k_v100 (see fit_launch_statistics and the report).
 struct LaunchLaw {
-  double crater_radius = 0.0775;  // R = D / 2 (m)
-  double inner_radius = 0.013;    // r_in (m)
-  double speed_coefficient = 0.5; // C
+  double crater_radius = 0.0775;   // R = D / 2 (m)
+  double inner_radius = 0.013;     // r_in (m)
+  double speed_coefficient = 0.5;  // C
   double mu = 0.41;
-  double angle_deg = 45.0;        // alpha
-  double time_coefficient = 0.05; // T (s)
-  double time_exponent = 3.4;     // q
-  double number_exponent = 3.0;   // m
+  double angle_deg = 45.0;         // alpha
+  double time_coefficient = 0.05;  // T (s)
+  double time_exponent = 3.4;      // q
+  double number_exponent = 3.0;    // m
 };
 
 // v(x) and t_L(x) of the law (x clamped to [r_in, R]); g in m/s^2.
@@ -88,9 +89,9 @@ struct KinematicSpec {
   long grains = 100000;               // launched between r_in and R
   double grain_radius = 0.7e-3;       // m
   int material = 0;
-  double surface_z = 0.07;            // z_s (m): the bed surface
+  double surface_z = 0.07;  // z_s (m): the bed surface
   bool collisions = false;
-  double batch_s = 0.5e-3;            // collisions: grains join the System this often
+  double batch_s = 0.5e-3;  // collisions: grains join the System this often
 };
 
 // One launched grain.
@@ -153,8 +154,8 @@ struct LaunchStatistics {
   // [bins[j], bins[j+1]); pairs per bin.
   std::vector<double> correlation;
   std::vector<long> pairs;
-  double correlation_length = 0.0;    // l from the first bins (0 when not resolved)
-  double correlated_fraction = 0.0;   // a^2: the first bin's correlation (clamped to [0, 1])
+  double correlation_length = 0.0;   // l from the first bins (0 when not resolved)
+  double correlated_fraction = 0.0;  // a^2: the first bin's correlation (clamped to [0, 1])
 };
 
 // `snapshots` with times (time_s, or step * dt_s when dt_s > 0), one at t = 0 or not; `surface_z`
