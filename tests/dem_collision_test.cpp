@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 #include <random>
 
 #include "ejecta/dem/system.hpp"
@@ -178,8 +179,8 @@ TEST(Energy, ConservedToOnePartPerMillionOverManyCollisions) {
   // Verlet is symplectic: the energy error is bounded, not drifting, and shrinks as dt^2. Below
   // 1e-6 over hundreds of collisions (KE + elastic) takes 300 steps per contact for Hertz and
   // 600 for Hooke, whose force has a kink at first touch (measured: 2e-6 at 300).
-  for (auto [model, spc] : {std::pair{NormalModel::kHertz, 300.0},
-                            std::pair{NormalModel::kHooke, 600.0}}) {
+  for (auto [model, spc] :
+       {std::pair{NormalModel::kHertz, 300.0}, std::pair{NormalModel::kHooke, 600.0}}) {
     long collisions = 0;
     const double drift = energy_drift(model, spc, static_cast<long>(130 * spc), 1, &collisions);
     EXPECT_LT(drift, 1e-6) << model_name(model);
@@ -192,4 +193,105 @@ TEST(Energy, BoundedAtTheAutomaticStep) {
   const double drift = energy_drift(NormalModel::kHertz, 30.0, 8000, 1, &collisions);
   EXPECT_LT(drift, 1e-3);
   EXPECT_GT(collisions, 20);
+}
+
+namespace {
+
+// Two equal grains held by SJKR cohesion at their equilibrium overlap, pulled apart at relative
+// speed v. With e = 1 the contact is conservative, so they part exactly when
+// m*/2 v^2 > W = integral over [0, delta_eq] of (k A(delta) - F_hertz(delta)).
+struct CohesivePair {
+  double delta_eq = 0, threshold = 0;  // m, m/s (analytic)
+};
+
+CohesivePair cohesive_pair(const Material& m, double r) {
+  const double e_star = effective_youngs_modulus(m, m), r_eff = r / 2;
+  const double mass = m.density * 4.0 / 3.0 * std::numbers::pi * r * r * r;
+  const double k = m.cohesion_energy_density;
+  auto net = [&](double delta) {  // attraction minus repulsion
+    const double half = r - delta / 2;
+    return k * std::numbers::pi * (r * r - half * half) -
+           4.0 / 3.0 * e_star * std::sqrt(r_eff * delta) * delta;
+  };
+  double lo = 1e-12 * r, hi = r;  // net > 0 below delta_eq, < 0 above
+  for (int it = 0; it < 200; ++it) {
+    const double mid = 0.5 * (lo + hi);
+    (net(mid) > 0 ? lo : hi) = mid;
+  }
+  CohesivePair p;
+  p.delta_eq = 0.5 * (lo + hi);
+  const int n = 20000;  // Simpson
+  double w = 0;
+  for (int i = 0; i <= n; ++i) {
+    const double c = (i == 0 || i == n) ? 1 : (i % 2 ? 4 : 2);
+    w += c * net(p.delta_eq * i / n);
+  }
+  w *= p.delta_eq / n / 3;
+  p.threshold = std::sqrt(2 * w / (mass / 2));
+  return p;
+}
+
+// True when the pair is still touching after `steps` (started at delta_eq, parting at v).
+bool stays_stuck(const Material& m, double r, double v, long steps, int threads) {
+  SystemOptions o;
+  o.effects.cohesion = true;
+  o.threads = threads;
+  System s(o, {m}, Box{});
+  const double d = 2 * r - cohesive_pair(m, r).delta_eq;
+  s.add_particle({-d / 2, 0, 0}, {-v / 2, 0, 0}, r, 0, 1);
+  s.add_particle({d / 2, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
+  s.start();
+  s.run(steps);
+  const double dx = std::abs(s.position(1).x - s.position(0).x);
+  return dx < 2 * r;
+}
+
+}  // namespace
+
+TEST(Cohesion, GrainsStickBelowTheAnalyticSeparationSpeedAndPartAbove) {
+  Material m = paper_grain(1.0);
+  m.cohesion_energy_density = 1.5e5;  // J/m^3: equilibrium overlap ~1% of R
+  const double r = 0.7e-3;
+  const CohesivePair p = cohesive_pair(m, r);
+  EXPECT_GT(p.delta_eq, 0.003 * r);
+  EXPECT_LT(p.delta_eq, 0.03 * r);
+  EXPECT_GT(p.threshold, 0.005);  // a few cm/s
+  EXPECT_TRUE(stays_stuck(m, r, 0.9 * p.threshold, 6000, 1)) << p.threshold;
+  EXPECT_FALSE(stays_stuck(m, r, 1.1 * p.threshold, 6000, 1)) << p.threshold;
+  // At rest at delta_eq they stay where they are (the equilibrium): no drift apart or together.
+  EXPECT_TRUE(stays_stuck(m, r, 0.0, 6000, 1));
+}
+
+TEST(Cohesion, OffWithoutTheEffectAndWithZeroDensity) {
+  Material m = paper_grain(1.0);
+  m.cohesion_energy_density = 1.5e5;
+  const double r = 0.7e-3;
+  const double v = 0.5 * cohesive_pair(m, r).threshold;
+  // The same pair at half the threshold: without the effect nothing holds it (they part).
+  SystemOptions o;
+  o.threads = 1;
+  System s(o, {m}, Box{});
+  const double d = 2 * r - cohesive_pair(m, r).delta_eq;
+  s.add_particle({-d / 2, 0, 0}, {-v / 2, 0, 0}, r, 0, 1);
+  s.add_particle({d / 2, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
+  s.start();
+  s.run(6000);
+  EXPECT_GT(s.position(1).x - s.position(0).x, 2 * r);
+  // The effect on with k = 0 behaves as no cohesion at all, bit for bit.
+  Material plain = paper_grain(1.0);
+  auto run = [&](bool effect) {
+    SystemOptions q;
+    q.threads = 1;
+    q.effects.cohesion = effect;
+    System t(q, {plain}, Box{});
+    t.add_particle({-r, 0, 0}, {0.3, 0, 0}, r, 0, 1);
+    t.add_particle({r + 1e-5, 0, 0}, {-0.3, 0, 0}, r, 0, 1);
+    t.start();
+    t.run(3000);
+    return std::pair{t.position(0).x, t.velocity(1).x};
+  };
+  EXPECT_EQ(run(true), run(false));
+  Material bad = paper_grain(1.0);
+  bad.cohesion_energy_density = -1;
+  EXPECT_NE(validate(bad).find("cohesion_energy_density"), std::string::npos);
 }

@@ -26,6 +26,8 @@ std::string validate(const Material& m) {
   if (!(m.friction >= 0.0) || !std::isfinite(m.friction)) return "friction must be >= 0";
   if (!(m.rolling_friction >= 0.0) || !std::isfinite(m.rolling_friction))
     return "rolling_friction must be >= 0";
+  if (!(m.cohesion_energy_density >= 0.0) || !std::isfinite(m.cohesion_energy_density))
+    return "cohesion_energy_density must be >= 0";
   return "";
 }
 

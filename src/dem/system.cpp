@@ -57,6 +57,7 @@ struct PairParam {
   double mu = 0.0;
   double mu_r = 0.0;
   double bar_speed = 0.0;
+  double cohesion = 0.0;  // SJKR cohesion energy density (J/m^3), with the cohesion effect
 };
 
 struct alignas(64) ThreadData {
@@ -97,6 +98,14 @@ struct InitialOverlap {
   long beyond = 0;
   double release_speed = 0.0;
 };
+
+// Area of the circle where spheres of radii a and b at centre distance d < a + b intersect:
+// pi a_c^2 with a_c^2 = (d - a - b)(d + a - b)(d - a + b)(d + a + b) / (-4 d^2).
+inline double contact_area(double d, double a, double b) {
+  if (!(d > 0.0)) return std::numbers::pi * std::min(a, b) * std::min(a, b);
+  const double q = (d - a - b) * (d + a - b) * (d - a + b) * (d + a + b);
+  return std::max(0.0, -0.25 * std::numbers::pi * q / (d * d));
+}
 
 inline Vec3 wall_normal(std::uint32_t w) {
   switch (w) {
@@ -178,7 +187,7 @@ struct System::Impl {
 // ---------------------------------------------------------------------------------------------
 // The one neighbour loop, instantiated per contact law and effect set.
 
-template <class N, bool kFric, bool kRoll, bool kSleep>
+template <class N, bool kFric, bool kRoll, bool kSleep, bool kCoh>
 void force_kernel(System::Impl& s, ThreadData& T) {
   Hot* hot = s.hot.data();
   const std::uint8_t* st = kSleep ? s.state.data() : nullptr;
@@ -254,7 +263,12 @@ void force_kernel(System::Impl& s, ThreadData& T) {
         if (vn > T.fastest) T.fastest = vn;
       }
 
-      double Fx = fn * nx, Fy = fn * ny, Fz = fn * nz;
+      // Cohesion (SJKR): an attraction k A over the contact area A = pi a^2 of the two spheres'
+      // intersection circle, added after the clamp (so the pair may pull); friction is capped
+      // by the repulsive force alone.
+      double fnet = fn;
+      if constexpr (kCoh) fnet -= P.cohesion * contact_area(d, pi.r, pj.r);
+      double Fx = fnet * nx, Fy = fnet * ny, Fz = fnet * nz;
       double tjx = 0, tjy = 0, tjz = 0;
       if constexpr (kFric) {
         const Rot wj = rot[j];
@@ -374,7 +388,9 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       ++T.supersonic;
       if (vn > T.fastest) T.fastest = vn;
     }
-    double Fx = fn * n.x, Fy = fn * n.y, Fz = fn * n.z;
+    double fnet = fn;
+    if constexpr (kCoh) fnet -= P.cohesion * std::numbers::pi * (pi.r * pi.r - dist * dist);
+    double Fx = fnet * n.x, Fy = fnet * n.y, Fz = fnet * n.z;
     if constexpr (kFric) {
       const Rot wi = rot[i];
       const double ax = pi.r * wi.x, ay = pi.r * wi.y, az = pi.r * wi.z;
@@ -427,16 +443,18 @@ void force_kernel(System::Impl& s, ThreadData& T) {
 
 using Kernel = void (*)(System::Impl&, ThreadData&);
 
-template <class N, bool kSleep>
+template <class N, bool kSleep, bool kCoh>
 Kernel pick_kernel(const Effects& e) {
-  if (!e.friction) return &force_kernel<N, false, false, kSleep>;
-  if (!e.rolling) return &force_kernel<N, true, false, kSleep>;
-  return &force_kernel<N, true, true, kSleep>;
+  if (!e.friction) return &force_kernel<N, false, false, kSleep, kCoh>;
+  if (!e.rolling) return &force_kernel<N, true, false, kSleep, kCoh>;
+  return &force_kernel<N, true, true, kSleep, kCoh>;
 }
 
 template <class N>
 Kernel pick_kernel(const Effects& e, bool sleeping) {
-  return sleeping ? pick_kernel<N, true>(e) : pick_kernel<N, false>(e);
+  if (e.cohesion)
+    return sleeping ? pick_kernel<N, true, true>(e) : pick_kernel<N, false, true>(e);
+  return sleeping ? pick_kernel<N, true, false>(e) : pick_kernel<N, false, false>(e);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -912,6 +930,7 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
     if (ma.youngs_modulus != m0.youngs_modulus || ma.poisson_ratio != m0.poisson_ratio ||
         ma.restitution != m0.restitution || ma.friction != m0.friction ||
         ma.rolling_friction != m0.rolling_friction ||
+        ma.cohesion_energy_density != m0.cohesion_energy_density ||
         (opt.model == NormalModel::kHooke && ma.density != m0.density))
       uniform = false;
   }
@@ -944,12 +963,13 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
       const int k = uniform ? 0 : a * nmat + b;
       const double vc = opt.hooke_characteristic_speed > 0.0 ? opt.hooke_characteristic_speed
                                                             : vmax;
+      const double coh = std::min(ma.cohesion_energy_density, mb.cohesion_energy_density);
       hertz[k] = {HertzNormal::param_type(e_star, g_star, e), std::min(ma.friction, mb.friction),
-                  std::min(ma.rolling_friction, mb.rolling_friction), bar};
+                  std::min(ma.rolling_friction, mb.rolling_friction), bar, coh};
       hooke[k] = {HookeNormal::param_type(hooke_k(a, b, vc), e,
                                           0.5 * (ma.poisson_ratio + mb.poisson_ratio)),
                   std::min(ma.friction, mb.friction),
-                  std::min(ma.rolling_friction, mb.rolling_friction), bar};
+                  std::min(ma.rolling_friction, mb.rolling_friction), bar, coh};
     }
   }
 

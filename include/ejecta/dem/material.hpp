@@ -38,6 +38,10 @@ struct Material {
   double restitution = 0.1;        // normal, head-on; 0 .. 1 (below kMinRestitution: as it)
   double friction = 0.5;           // Coulomb sliding coefficient (used with the friction effect)
   double rolling_friction = 0.0;   // rolling resistance coefficient (used with the rolling effect)
+  // Cohesion energy density k (J/m^3, LIGGGHTS' cohesionEnergyDensity, used with the cohesion
+  // effect): touching grains attract with k times their contact area (SJKR); a pair takes the
+  // smaller of its two materials' values, like friction.
+  double cohesion_energy_density = 0.0;
 };
 
 // Empty when valid; else one line naming the bad field.

@@ -44,6 +44,7 @@ struct Effects {
   bool friction = false;  // Coulomb friction with a Mindlin history spring; adds rotation
   bool rolling = false;   // rolling resistance (needs friction)
   bool walls = false;     // the box's floor and four side walls (the top is open)
+  bool cohesion = false;  // SJKR cohesion: k A attraction while touching (Material below)
 };
 
 // The box: floor at lo.z, side walls at lo.x, hi.x, lo.y, hi.y (infinite planes); hi.z is only
