@@ -466,7 +466,8 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
   return line;
 }
 
-ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs::path& dir) {
+ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs::path& dir,
+                                           const ProgressCallback& progress) {
   const std::string file = scene.scene_path.string();
   // Read everything and check the times before anything is written.
   std::vector<Snapshot> snaps;
@@ -537,6 +538,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     if (!cv::imwrite((frames_dir / name).string(), frame))
       throw InputError((frames_dir / name).string() + ": cannot be written");
     csv << name << "," << fmt(times[i]) << "\n";
+    if (progress) progress(i + 1, snaps.size());
   }
   sum.frames = static_cast<int>(snaps.size());
   sum.seconds_per_frame =

@@ -791,7 +791,8 @@ std::string shot_toml_text(const RenderScene& scene) {
   return o.str();
 }
 
-RenderSummary render_shot(const RenderScene& scene, const fs::path& dir) {
+RenderSummary render_shot(const RenderScene& scene, const fs::path& dir,
+                          const ProgressCallback& progress) {
   RenderSummary summary;
   std::error_code ec;
   fs::create_directories(dir / "frames", ec);
@@ -812,6 +813,8 @@ RenderSummary render_shot(const RenderScene& scene, const fs::path& dir) {
       throw InputError(path.string() + ": cannot write the frame");
     summary.bytes += fs::file_size(path);
     ++summary.frames;
+    if (progress)
+      progress(static_cast<std::size_t>(summary.frames), static_cast<std::size_t>(scene.frame_count));
   }
   summary.shot_toml = dir / "shot.toml";
   write_file_atomic(summary.shot_toml, shot_toml_text(scene));

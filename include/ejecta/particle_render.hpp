@@ -180,7 +180,9 @@ struct ParticleRenderSummary {
 // DIR/frames/times.csv, writes DIR/shot.toml, then DIR/truth.json (the particle-based analysis of
 // every snapshot, curtain_to_json's fields, plus the line). InputError for bad input (a snapshot
 // without time, an unreadable dump), before anything is written.
+// `progress` gets (frames written, frames in all) after each frame.
 ParticleRenderSummary render_particle_shot(const ParticleScene& scene,
-                                           const std::filesystem::path& dir);
+                                           const std::filesystem::path& dir,
+                                           const ProgressCallback& progress = {});
 
 }  // namespace ejecta

@@ -260,8 +260,10 @@ struct RenderSummary {
 };
 
 // Renders DIR/frames/f0000.png..., DIR/shot.toml, then DIR/truth.json (last, atomically: a failed
-// render leaves no truth.json). Old frames in DIR/frames are removed first.
-RenderSummary render_shot(const RenderScene& scene, const std::filesystem::path& dir);
+// render leaves no truth.json). Old frames in DIR/frames are removed first. `progress` gets
+// (frames written, frames in all) after each frame.
+RenderSummary render_shot(const RenderScene& scene, const std::filesystem::path& dir,
+                          const ProgressCallback& progress = {});
 
 // render -> analyse -> compare, per line and window.
 struct ValidationRow {

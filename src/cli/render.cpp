@@ -4,6 +4,7 @@
 
 #include "command.hpp"
 #include "ejecta/particle_render.hpp"
+#include "ejecta/progress.hpp"
 #include "ejecta/render.hpp"
 
 namespace {
@@ -23,7 +24,13 @@ const bool registered = ejecta::cli::register_command(
        return std::function<int()>([opts] {
          if (ejecta::is_particle_scene(opts->scene)) {  // [particles]: particle_render.hpp
            const ejecta::ParticleScene ps = ejecta::load_particle_scene(opts->scene);
-           const ejecta::ParticleRenderSummary s = ejecta::render_particle_shot(ps, opts->out);
+           std::unique_ptr<ejecta::Progress> bar;
+           const ejecta::ParticleRenderSummary s = ejecta::render_particle_shot(
+               ps, opts->out, [&bar](std::size_t done, std::size_t all) {
+                 if (!bar) bar = std::make_unique<ejecta::Progress>("frames", all);
+                 bar->update(done);
+               });
+           if (bar) bar->clear();  // the summary is the lines below
            std::cout << "rendered " << s.frames << " frames of \"" << ps.name
                      << "\" from particles (" << s.seconds_per_frame << " s per frame)\n"
                      << "  shot:  " << s.shot_toml.string() << "\n"
@@ -31,7 +38,10 @@ const bool registered = ejecta::cli::register_command(
            return ejecta::cli::kExitOk;
          }
          const ejecta::RenderScene scene = ejecta::load_render_scene(opts->scene);
-         const ejecta::RenderSummary s = ejecta::render_shot(scene, opts->out);
+         ejecta::Progress bar("frames", static_cast<std::size_t>(scene.frame_count));
+         const ejecta::RenderSummary s = ejecta::render_shot(
+             scene, opts->out, [&bar](std::size_t done, std::size_t) { bar.update(done); });
+         bar.clear();  // the summary is the lines below
          std::cout << "rendered " << s.frames << " frames (" << s.bytes << " bytes) of \""
                    << scene.name << "\" (theta_c = " << scene.pattern.theta_c_rad << " rad)\n"
                    << "  shot:  " << s.shot_toml.string() << "\n"
