@@ -33,9 +33,13 @@
 //     stay the same from one snapshot to the next.
 //   - Optional inelastic ejecta-ejecta collisions (collisions = true): the launched grains move in
 //     one dem::System with effects gravity + contacts only (no bed, no walls, the scene's contact
-//     model and material, hence its restitution); grains join it as they launch (added every
-//     `batch_s` at their ballistic state) and leave it when they land. The engine is the same one
-//     the bed scenes use; without collisions the flight is the closed form above (exact).
+//     model and material, hence its restitution); every `batch_s` of the System's clock the grains
+//     launched by then join it at their ballistic state, each once it is clear of every grain
+//     already there (grains launched from one spot in one batch would overlap; until clear they fly
+//     ballistically, and one that lands first never joins). A grain found below z_s has landed: it
+//     is written where its path crossed z_s, at rest. Snapshots are taken at the System's time,
+//     within half a step of the asked time. The engine is the same one the bed scenes use; without
+//     collisions the flight is the closed form above (exact).
 //
 // Launch statistics from a DEM run (fit_launch_statistics). Every bed grain that is found above
 // z_s + min_height with speed >= min_speed in some snapshot is an ejected grain; its first such
