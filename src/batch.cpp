@@ -247,6 +247,7 @@ void make_out_dir(const fs::path& out) {
     throw InputError(out.string() + ": cannot create the output folder (" +
                      (ec ? ec.message() : std::string("not a directory")) + ")");
   }
+  remove_stale_temporaries(out);  // summaries a killed run was writing
 }
 
 }  // namespace
@@ -673,6 +674,9 @@ BatchResult run_batch(const Manifest& manifest, const fs::path& out, const Batch
     const fs::path dir = out / p.name;
     const auto t0 = std::chrono::steady_clock::now();
     for (const std::string& w : p.warnings) warn(w);
+    // A killed run's half-written files, also where this shot is skipped (write_results and
+    // remove_shot_results clean up the others).
+    remove_stale_temporaries(dir);
     if (!p.shot) {
       remove_shot_results(dir);
       report(i, BatchShot::Status::Failed, p.error, 0.0);

@@ -14,6 +14,7 @@
 #include "toml_support.hpp"
 
 #include <fcntl.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -26,6 +27,7 @@
 #include <cstring>
 #include <fstream>
 #include <initializer_list>
+#include <limits>
 #include <sstream>
 #include <system_error>
 
@@ -899,9 +901,41 @@ void write_file_atomic(const fs::path& path, const std::string& content) {
   if (ec) throw failure("rename", ec.value());
 }
 
+std::size_t remove_stale_temporaries(const fs::path& dir) {
+  std::size_t removed = 0;
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    // write_file_atomic's names: "." + file name + ".tmp-" + pid + "-" + counter.
+    const std::string name = it->path().filename().string();
+    const auto tag = name.rfind(".tmp-");
+    if (name.size() < 2 || name[0] != '.' || tag == std::string::npos || tag == 0) continue;
+    const std::string_view rest = std::string_view(name).substr(tag + 5);
+    const auto dash = rest.find('-');
+    if (dash == std::string_view::npos || dash == 0 || dash + 1 == rest.size()) continue;
+    const std::string_view pid_text = rest.substr(0, dash), counter = rest.substr(dash + 1);
+    auto digits = [](std::string_view t) {
+      return std::all_of(t.begin(), t.end(), [](char c) { return c >= '0' && c <= '9'; });
+    };
+    long pid = 0;
+    const auto [end_pid, pid_err] =
+        std::from_chars(pid_text.data(), pid_text.data() + pid_text.size(), pid);
+    if (!digits(pid_text) || !digits(counter) || pid_err != std::errc() || pid <= 0 ||
+        pid > std::numeric_limits<pid_t>::max()) {
+      continue;
+    }
+    // Only a writer that no longer exists: a live one (this process included) renames its file
+    // in a moment. EPERM means alive but someone else's.
+    if (::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH) continue;
+    std::error_code rm;
+    if (it->is_regular_file(rm) && fs::remove(it->path(), rm)) ++removed;
+  }
+  return removed;
+}
+
 void remove_results(const fs::path& dir) {
   std::error_code ec;
   for (const char* name : {"results.json", "results.csv", "diagnostics.json"}) fs::remove(dir / name, ec);
+  remove_stale_temporaries(dir);
 }
 
 void write_results(const AnalysisResult& result, const Shot& shot, const fs::path& dir) {
@@ -911,6 +945,7 @@ void write_results(const AnalysisResult& result, const Shot& shot, const fs::pat
     throw InputError(dir.string() + ": cannot create the results folder (" +
                      (ec ? ec.message() : std::string("not a directory")) + ")");
   }
+  remove_stale_temporaries(dir);  // left by an earlier run that was killed mid-write
   // Diagnostics (kept on request) go to their own file: results.json stays small.
   nlohmann::json diagnostics = nlohmann::json::array();
   for (const LineResult& line : result.lines) {

@@ -9,6 +9,7 @@
 #include "ejecta/batch.hpp"
 
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -471,6 +472,34 @@ TEST_F(RunBatch, AShotThatFailsLosesItsOldResults) {
   EXPECT_EQ(r.failures[0].shot, "s1");
   EXPECT_NE(r.failures[0].reason.find("shot.toml"), std::string::npos) << r.failures[0].reason;
   for (const ejecta::SummaryRow& row : r.summary) EXPECT_EQ(row.shot, "s0");
+}
+
+// A batch killed mid-write leaves write_file_atomic's temporaries (".NAME.tmp-PID-N"); the next
+// run removes those of dead processes, in DIR and in the shot folders, skipped shots included.
+TEST_F(RunBatch, AKilledRunsTemporariesAreRemovedNextTime) {
+  make_shot("s0", 3);
+  make_shot("s1", 4);
+  const ejecta::Manifest m = ejecta::load_manifest(root_ / "shots");
+  ejecta::BatchOptions o;
+  o.jobs = 2;
+  ASSERT_EQ(ejecta::run_batch(m, root_ / "out", o).analysed, 2u);
+  const pid_t dead = ::fork();
+  if (dead == 0) ::_exit(0);
+  ::waitpid(dead, nullptr, 0);
+  const std::string tag = ".tmp-" + std::to_string(dead) + "-0";
+  const std::vector<fs::path> stale = {root_ / "out" / (".summary.csv" + tag),
+                                       root_ / "out" / "s0" / (".inputs.json" + tag),
+                                       root_ / "out" / "s1" / (".results.json" + tag)};
+  for (const fs::path& f : stale) std::ofstream(f) << "half";
+  fs::remove(root_ / "out" / "s1" / "inputs.json");  // s1 is redone, s0 skipped
+  const ejecta::BatchResult r = ejecta::run_batch(m, root_ / "out", o);
+  EXPECT_EQ(r.skipped, 1u);
+  EXPECT_EQ(r.analysed, 1u);
+  for (const fs::path& f : stale) EXPECT_FALSE(fs::exists(f)) << f;
+  // Merging cleans its --out too.
+  std::ofstream(root_ / "out" / (".summary.json" + tag)) << "half";
+  ejecta::merge_batches({root_ / "out"}, root_ / "out");
+  EXPECT_FALSE(fs::exists(root_ / "out" / (".summary.json" + tag)));
 }
 
 }  // namespace

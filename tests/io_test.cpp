@@ -5,6 +5,8 @@
 #include "ejecta/io.hpp"
 
 #include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <fstream>
@@ -668,6 +670,53 @@ TEST(WriteFileAtomic, WritesAndLeavesNoTemporary) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("missing/c.txt: cannot write"), std::string::npos);
   }
+  fs::remove_all(dir);
+}
+
+// The pid of a process that has exited (and been reaped): what a killed run leaves in its names.
+pid_t dead_pid() {
+  const pid_t pid = ::fork();
+  if (pid == 0) ::_exit(0);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  return pid;
+}
+
+TEST(WriteFileAtomic, StaleTemporariesOfDeadWritersAreRemoved) {
+  const fs::path dir = temp_dir("stale");
+  const std::string dead = std::to_string(dead_pid());
+  const std::string mine = std::to_string(::getpid());
+  for (const std::string& name : std::vector<std::string>{
+           ".results.json.tmp-" + dead + "-0",  // a killed writer's: removed
+           ".summary.csv.tmp-" + dead + "-17",  // removed
+           ".results.csv.tmp-" + mine + "-3",   // this (live) process's: kept
+           ".a.tmp-1-0",                        // pid 1 is alive: kept
+           "results.json.tmp-" + dead + "-0",   // not write_file_atomic's (no leading dot): kept
+           ".b.tmp-" + dead + "-x",             // not a counter: kept
+           ".c.tmp-99999999999999999999-0",     // not a pid: kept
+           "notes.txt"}) {
+    std::ofstream(dir / name) << "x";
+  }
+  fs::create_directories(dir / (".d.tmp-" + dead + "-0"));  // a folder: kept
+  EXPECT_EQ(ejecta::remove_stale_temporaries(dir), 2u);
+  EXPECT_EQ(listing(dir),
+            (std::vector<std::string>{".a.tmp-1-0", ".b.tmp-" + dead + "-x",
+                                      ".c.tmp-99999999999999999999-0", ".d.tmp-" + dead + "-0",
+                                      ".results.csv.tmp-" + mine + "-3", "notes.txt",
+                                      "results.json.tmp-" + dead + "-0"}));
+  EXPECT_EQ(ejecta::remove_stale_temporaries(dir / "missing"), 0u);  // no folder: nothing, no throw
+
+  // write_results and remove_results (the analyse and batch paths) clean up before they write.
+  const Shot shot = ejecta::parse_shot(kMinimal, kOrigin);
+  const std::string stale = ".results.json.tmp-" + dead + "-5";
+  std::ofstream(dir / stale) << "{";
+  ejecta::write_results(sample_result(), shot, dir);
+  EXPECT_FALSE(fs::exists(dir / stale));
+  EXPECT_TRUE(fs::exists(dir / "results.json"));
+  std::ofstream(dir / stale) << "{";
+  ejecta::remove_results(dir);
+  EXPECT_FALSE(fs::exists(dir / stale));
+  EXPECT_FALSE(fs::exists(dir / "results.json"));
   fs::remove_all(dir);
 }
 

@@ -50,6 +50,12 @@ void remove_results(const std::filesystem::path& dir);
 // Writes `content` to `path` through a temporary file and a rename.
 void write_file_atomic(const std::filesystem::path& path, const std::string& content);
 
+// Removes from DIR (not below it) the temporaries of write_file_atomic (".NAME.tmp-PID-N") whose
+// process no longer runs on this machine: what a run killed mid-write leaves. Another live
+// process's are kept. Returns how many were removed; errors are ignored. write_results,
+// remove_results and run_batch call it.
+std::size_t remove_stale_temporaries(const std::filesystem::path& dir);
+
 // TOML allows non-ASCII characters only inside strings and comments. toml++ 3.3.0 reaches
 // undefined behaviour (TOML_UNREACHABLE in is_non_ascii_horizontal_whitespace) on some of them
 // elsewhere (found by fuzz/run.sh shot), so every TOML text is checked with this first.
