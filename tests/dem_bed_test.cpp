@@ -154,10 +154,11 @@ TEST_F(SettledBed, IsAtRestWithARandomPackingFraction) {
 TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
   // The same grains deposited geometrically (packing.hpp) and relaxed briefly under gravity,
   // against the poured-and-settled bed of the fixture. Measured (seed 5, 1 thread): packing
-  // 0.586 vs 0.592; vertical stress in the three lower quarters within 5-11% of the poured bed's
-  // and within 10% of rho phi g depth (poured: 4%); coordination 5.4 vs 4.9 (the deposit's
-  // three-point supports close more contacts under load); relaxed in ~0.1 s of simulated time
-  // vs 0.21 s for the pour.
+  // 0.586 vs 0.592; vertical stress in the middle quarters within 2-6% of the poured bed's
+  // (2-8% of rho phi g depth; the poured bed: within 4% everywhere below the surface quarter),
+  // the bottom quarter 0.8 of it (below); coordination 5.4 vs 4.9 (the deposit's three-point
+  // supports close more contacts under load); relaxed in ~0.02 s of simulated time vs 0.21 s
+  // for the pour.
   const System& poured = *system_;
   const Scene& sc = *scene_;
   const std::vector<double> radii(poured.size(), sc.bed.radius);
@@ -186,12 +187,20 @@ TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
   ASSERT_EQ(a.bins.size(), 4u);
   ASSERT_EQ(b.bins.size(), 4u);
   for (std::size_t k = 1; k < 4; ++k) {  // the top quarter holds the (rough) surface
-    EXPECT_NEAR(b.bins[k].sigma_zz / a.bins[k].sigma_zz, 1.0, 0.15) << "quarter " << k;
-    EXPECT_NEAR(a.bins[k].sigma_zz / a.bins[k].hydrostatic, 1.0, 0.2) << "quarter " << k;
-    EXPECT_NEAR(b.bins[k].sigma_zz / b.bins[k].hydrostatic, 1.0, 0.2) << "quarter " << k;
+    EXPECT_NEAR(a.bins[k].sigma_zz / a.bins[k].hydrostatic, 1.0, 0.1) << "quarter " << k;
     EXPECT_GT(b.bins[k].mean_force, b.bins[k - 1].mean_force);  // load grows with depth
     EXPECT_GT(a.bins[k].mean_force, a.bins[k - 1].mean_force);
   }
+  for (std::size_t k = 1; k < 3; ++k) {  // the middle quarters: the same stress as poured
+    EXPECT_NEAR(b.bins[k].sigma_zz / a.bins[k].sigma_zz, 1.0, 0.1) << "quarter " << k;
+    EXPECT_NEAR(b.bins[k].sigma_zz / b.bins[k].hydrostatic, 1.0, 0.1) << "quarter " << k;
+  }
+  // The bottom quarter of the quenched deposit carries less (measured 0.80-0.83 of the poured
+  // bed's): it comes to rest with more of its weight on the side walls' friction (Janssen
+  // arching depends on the history). Without quenching (RelaxOptions::quench_every = 0) it is
+  // within 6%, but the relaxation then waits ~0.12 s for the rattlers (see the README table).
+  EXPECT_GT(b.bins[3].sigma_zz / a.bins[3].sigma_zz, 0.7);
+  EXPECT_LT(b.bins[3].sigma_zz / a.bins[3].sigma_zz, 0.95);
   std::printf(
       "bed preparation, %zu grains, 1 thread (shared machine): deposit %.2f s + relax %.2f s "
       "(%.3f s simulated, %ld steps) vs pour and settle %.2f s (%.3f s simulated, %ld steps)\n",

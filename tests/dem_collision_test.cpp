@@ -256,8 +256,9 @@ TEST(Cohesion, GrainsStickBelowTheAnalyticSeparationSpeedAndPartAbove) {
   EXPECT_GT(p.delta_eq, 0.003 * r);
   EXPECT_LT(p.delta_eq, 0.03 * r);
   EXPECT_GT(p.threshold, 0.005);  // a few cm/s
-  EXPECT_TRUE(stays_stuck(m, r, 0.9 * p.threshold, 6000, 1)) << p.threshold;
-  EXPECT_FALSE(stays_stuck(m, r, 1.1 * p.threshold, 6000, 1)) << p.threshold;
+  // Measured: stuck at 0.99 of the threshold, parted at 1.01 (Verlet's O(dt^2) energy error).
+  EXPECT_TRUE(stays_stuck(m, r, 0.97 * p.threshold, 6000, 1)) << p.threshold;
+  EXPECT_FALSE(stays_stuck(m, r, 1.03 * p.threshold, 6000, 1)) << p.threshold;
   // At rest at delta_eq they stay where they are (the equilibrium): no drift apart or together.
   EXPECT_TRUE(stays_stuck(m, r, 0.0, 6000, 1));
 }

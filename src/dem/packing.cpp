@@ -167,12 +167,16 @@ RelaxReport relax_bed(System& s, const RelaxOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
   const double start = s.time();
   const long steps0 = s.steps();
+  double rms = 0.0;
   auto fastest = [&] {
-    double v2 = 0.0;
+    double v2 = 0.0, sum = 0.0;
     for (std::size_t i = 0; i < s.size(); ++i) {
       const Vec3 v = s.velocity(i);
-      v2 = std::max(v2, v.x * v.x + v.y * v.y + v.z * v.z);
+      const double q = v.x * v.x + v.y * v.y + v.z * v.z;
+      v2 = std::max(v2, q);
+      sum += q;
     }
+    rms = std::sqrt(sum / static_cast<double>(std::max<std::size_t>(1, s.size())));
     return std::sqrt(v2);
   };
   if (s.size() == 0 || !(s.dt() > 0.0)) return rep;
@@ -181,11 +185,33 @@ RelaxReport relax_bed(System& s, const RelaxOptions& o) {
     while (s.time() - start < std::min(o.quench_time, o.max_time)) {
       s.run(every);
       if (s.diagnostics().nonfinite > 0) break;
+      rep.max_speed = fastest();
+      // At rest: stopped quench_every ago, nothing has started moving again, and the bed as a
+      // whole hardly (a bed still creeping into its load would pass the first test alone).
+      if (s.time() - start >= o.min_time && rep.max_speed < o.settle_speed &&
+          rms < o.rest_rms_fraction * o.settle_speed) {
+        rep.settled = true;
+        break;
+      }
       s.quench();
     }
   }
+  if (rep.settled && o.free_time > 0.0) {  // then free, under the same criterion
+    rep.settled = false;
+    const double quenched = s.time();
+    const long chunk = std::max(1L, std::lround(0.002 / s.dt()));
+    while (s.time() - start < o.max_time) {
+      s.run(chunk);
+      if (s.diagnostics().nonfinite > 0) break;
+      rep.max_speed = fastest();
+      if (s.time() - quenched >= o.free_time && rep.max_speed < o.settle_speed) {
+        rep.settled = true;
+        break;
+      }
+    }
+  }
   const long chunk = std::max(1L, std::lround(0.002 / s.dt()));  // checked every 2 ms
-  while (s.time() - start < o.max_time) {
+  while (!rep.settled && s.time() - start < o.max_time) {
     s.run(chunk);
     if (s.diagnostics().nonfinite > 0) break;
     rep.max_speed = fastest();
@@ -232,7 +258,8 @@ StressProfile stress_profile(const System& s, int bins, double inset, double flo
   const double z_lo = b.lo.z + floor_gap, z_hi = out.surface;
   if (!(z_hi > z_lo)) return out;
   const double d = 2.0 * rmean;
-  out.bulk_packing = packing_fraction(s, b.lo.z + 3 * d, out.surface - 3 * d, 3 * d);
+  // Bulk: between the profile's floor gap and two diameters below the surface, inset as the bins.
+  out.bulk_packing = packing_fraction(s, z_lo, out.surface - 2 * d, inset);
   const double hbin = (z_hi - z_lo) / bins;
   const double x0 = b.lo.x + inset, x1 = b.hi.x - inset, y0 = b.lo.y + inset, y1 = b.hi.y - inset;
   if (!(x1 > x0 && y1 > y0)) return out;

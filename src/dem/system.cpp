@@ -570,7 +570,8 @@ void System::Impl::kick_drift() {
       if (!(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z))) ++bad;
       if (sleep) {
         double s2 = p.vx * p.vx + p.vy * p.vy + p.vz * p.vz;
-        if (fric) s2 += (rot[i].x * rot[i].x + rot[i].y * rot[i].y + rot[i].z * rot[i].z) * p.r * p.r;
+        if (fric)
+          s2 += (rot[i].x * rot[i].x + rot[i].y * rot[i].y + rot[i].z * rot[i].z) * p.r * p.r;
         SleepAux& a = sleep_aux[i];
         if (s2 < ss2) {
           ++a.calm;

@@ -41,12 +41,16 @@ struct RelaxOptions {
   double max_time = 0.1;       // s of simulated time at most
   double settle_speed = 0.01;  // m/s: relaxed when the fastest grain is slower
   double min_time = 0.005;     // s: at least (the contacts load within a few contact times)
-  // Kinetic energy quenching: every quench_every seconds during the first quench_time seconds
-  // all velocities are set to zero, which takes the deposit to a static equilibrium without
-  // waiting for its rearrangements to damp out; the rest of the run is free (the settled
-  // criterion is only checked there).
-  double quench_every = 0.001;
-  double quench_time = 0.01;
+  // Kinetic energy quenching: every quench_every seconds, for quench_time seconds at most, all
+  // velocities are set to zero, which takes the deposit to a static equilibrium without
+  // waiting for its rattlers to roll to rest. Relaxed when, quench_every after a quench, the
+  // fastest grain is still slower than settle_speed (nothing started moving again) and the
+  // rms speed below rest_rms_fraction of it (the bed is not creeping into its load); if that
+  // has not happened by quench_time the run goes on freely under the same criterion.
+  double quench_every = 0.002;
+  double quench_time = 0.05;
+  double rest_rms_fraction = 0.1;  // ... and the rms speed below this fraction of settle_speed
+  double free_time = 0.0;          // s of free run after the quenched rest (0: none)
 };
 
 struct RelaxReport {
@@ -72,8 +76,8 @@ struct StressBin {
 
 struct StressProfile {
   double surface = 0.0;       // bed surface height: mean of the highest grain centres + R
-  double bulk_packing = 0.0;  // packing fraction away from floor, walls and surface
-  double coordination = 0.0;  // mean over the bulk grains
+  double bulk_packing = 0.0;  // packing fraction from floor_gap to 2 diameters below the surface
+  double coordination = 0.0;  // mean over those grains (inset from the walls)
   std::vector<StressBin> bins;
 };
 

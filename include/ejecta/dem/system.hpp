@@ -6,7 +6,14 @@
 //
 // What the engine simulates is what `effects` names: without friction there is no angular
 // velocity, torque or tangential history at all (has_tangential_history() says so), without
-// gravity no body force, without walls no wall contacts.
+// gravity no body force, without walls no wall contacts, without cohesion no attraction. The
+// optional sleeping of grains at rest (SystemOptions::sleep_speed) is another instantiation of
+// the same loop; off, it costs nothing and allocates nothing.
+//
+// Edge cases, each pinned by dem_hard_cases_test: an empty system starts (limited_by "empty")
+// and runs nothing; a particle faster than max_speed, or initial overlaps whose stored elastic
+// energy would release faster, raise the speed the step is set for (and say so in warnings);
+// a given step too long for the speeds is refused. Repulsion is never capped.
 //
 // Storage is a structure of arrays, grouped by access: the pair loop reads one 64-byte record per
 // neighbour (position, radius, velocity, inverse mass); the integrator's half-step velocities,
