@@ -289,7 +289,7 @@ StressProfile stress_profile(const System& s, int bins, double inset, double flo
     if (k < 0 || k >= bins) continue;
     ++out.bins[static_cast<std::size_t>(k)].grains;
     coord[static_cast<std::size_t>(k)] += contacts_of[i];
-    if (p.z > b.lo.z + 3 * d && p.z < out.surface - 3 * d)
+    if (p.z > z_lo && p.z < out.surface - 2 * d)
       ++bulk_grains, bulk_contacts += contacts_of[i];
   }
   out.coordination = bulk_grains ? static_cast<double>(bulk_contacts) / bulk_grains : 0.0;
