@@ -127,9 +127,9 @@ int main(int argc, char** argv) {
         o.model = model;
         o.restitution = e;
         o.steps_per_contact = spc;
-        // One collision takes 0.05-1 ms: on a shared machine a single preemption is larger,
-        // so these take many repeats (still well under a second each).
-        o.repeats = 7 * a.repeats;
+        // One collision takes 0.05-1 ms, less than one preemption on a shared machine: these
+        // times are the noisiest of the bench (the step counts in the notes are exact).
+        o.repeats = a.repeats;
         const std::string group = std::string("restitution ") + model_name(model) + " e=" + g(e);
         dt_rows.push_back(
             collision_row(group, g(spc) + " steps/contact", spc == 30.0, binary_collision(o)));
@@ -191,7 +191,7 @@ int main(int argc, char** argv) {
         o.model = model;
         o.restitution = e;
         o.dt = dt;
-        o.repeats = 7 * a.repeats;
+        o.repeats = a.repeats;
         const CollisionResult c = binary_collision(o);
         std::printf("| %s | %s | %s | %s | %.1f | %.0f |\n", model_name(model), g(e).c_str(),
                     pct(c.restitution_error_max).c_str(), pct(c.duration_error_max).c_str(),
