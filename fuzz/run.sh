@@ -42,13 +42,23 @@ targets=("$@")
 if [[ ${#targets[@]} -eq 0 ]]; then targets=("${!sources[@]}"); fi
 
 mkdir -p "$out/artifacts"
+declare -A compiled=()
 status=0
 for t in "${targets[@]}"; do
   if [[ -z "${sources[$t]+x}" ]]; then echo "fuzz/run.sh: unknown target '$t'" >&2; exit 2; fi
-  src_files=()
-  for s in ${sources[$t]}; do src_files+=("$root/$s"); done
   echo "== building $t with $cxx"
-  "$cxx" "${flags[@]}" "$root/fuzz/${t}_fuzz.cpp" "${src_files[@]}" ${libs[$t]} -o "$out/${t}_fuzz"
+  # The library sources are compiled once per run of this script and shared by the targets.
+  objects=()
+  for s in ${sources[$t]}; do
+    o="$out/obj/$(basename "$s" .cpp).o"
+    if [[ -z "${compiled[$o]+x}" ]]; then
+      mkdir -p "$out/obj"
+      "$cxx" "${flags[@]}" -c "$root/$s" -o "$o"
+      compiled[$o]=1
+    fi
+    objects+=("$o")
+  done
+  "$cxx" "${flags[@]}" "$root/fuzz/${t}_fuzz.cpp" "${objects[@]}" ${libs[$t]} -o "$out/${t}_fuzz"
   mkdir -p "$out/corpus/$t"
   echo "== fuzzing $t for ${seconds} s"
   set +e

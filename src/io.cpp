@@ -604,9 +604,11 @@ void check_toml_text(std::string_view text, const std::string& origin) {
         } else if (starts("\"\"\"")) {
           in = In::MultiBasic;
           i += 2;
+          col += 2;
         } else if (starts("'''")) {
           in = In::MultiLiteral;
           i += 2;
+          col += 2;
         } else if (c == '"') {
           in = In::Basic;
         } else if (c == '\'') {
@@ -616,12 +618,30 @@ void check_toml_text(std::string_view text, const std::string& origin) {
       case In::Basic:
       case In::MultiBasic:
         if (c == '\\') {
-          ++i;  // an escape: the next character belongs to the string
+          // toml++ 3.3.0 tests what follows a backslash in a multi-line string for non-ASCII
+          // whitespace and reaches the same TOML_UNREACHABLE (io.hpp; found by fuzz/run.sh
+          // shot): refused when the first character after the backslash and any ASCII
+          // whitespace is non-ASCII.
+          std::size_t j = i + 1;
+          while (in == In::MultiBasic && j < text.size() &&
+                 (text[j] == ' ' || text[j] == '\t' || text[j] == '\r' || text[j] == '\n')) {
+            ++j;
+          }
+          if (in == In::MultiBasic && j < text.size() &&
+              static_cast<unsigned char>(text[j]) >= 0x80)
+            throw InputError(origin + ":" + std::to_string(line) + ":" + std::to_string(col) +
+                             ": TOML syntax error: non-ASCII character after a backslash in a "
+                             "multi-line string");
+          if (i + 1 < text.size() && text[i + 1] != '\n') {  // escaped: part of the string
+            ++i;
+            ++col;
+          }
         } else if (in == In::Basic && c == '"') {
           in = In::Code;
         } else if (in == In::MultiBasic && starts("\"\"\"")) {
           in = In::Code;
           i += 2;
+          col += 2;
         }
         break;
       case In::Literal:
@@ -631,6 +651,7 @@ void check_toml_text(std::string_view text, const std::string& origin) {
         if (starts("'''")) {
           in = In::Code;
           i += 2;
+          col += 2;
         }
         break;
       case In::Comment:

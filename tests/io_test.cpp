@@ -775,3 +775,37 @@ TEST(ParseShot, FuzzFoundNonAsciiOutsideStringsIsRefusedFirst) {
                                           "s = '''\xe2\x80\x94\n'''\nt = \"\"\"a\\\"\xc3\xa9\"\"\"\n", "x"));
   EXPECT_THROW(ejecta::check_toml_text("a = 1 \xc2\xa0\n", "x"), ejecta::InputError);
 }
+
+// Found by fuzz/run.sh shot (second session): toml++ 3.3.0 reaches the same TOML_UNREACHABLE when
+// a backslash in a multi-line basic string is followed, directly or after ASCII whitespace and
+// line breaks (a line-ending backslash), by a non-ASCII character. Refused before toml++ sees it.
+TEST(ParseShot, FuzzFoundNonAsciiAfterABackslashInAMultiLineStringIsRefused) {
+  // The fuzzer's input, byte for byte (18 backslashes, '^', 3 backslashes, U+FEBF).
+  const std::string found = "\"\"\"\t-\tSSSSSeter_mm0\ngravity" + std::string(18, '\\') +
+                            "^\\\\\\\xef\xba\xbf\\\"\"\"\t-\tavityeter";
+  ASSERT_EQ(found.size(), 68u);
+  try {
+    ejecta::parse_shot(found, "/fuzz/shot.toml");
+    FAIL() << "expected InputError";
+  } catch (const ejecta::InputError& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "/fuzz/shot.toml:2:29: TOML syntax error: non-ASCII character after a backslash in "
+              "a multi-line string");
+  }
+  for (const char* bad : {"a = \"\"\"x\\\xc3\xa9\"\"\"\n", "a = \"\"\"x\\  \n  \xc3\xa9\"\"\"\n",
+                          "a = \"\"\"x\\\n\xc3\xa9\"\"\"\n"}) {
+    EXPECT_THROW(ejecta::check_toml_text(bad, "x"), ejecta::InputError) << bad;
+  }
+  // Still read: an escaped backslash before it, non-ASCII after other text, other strings.
+  for (const char* good : {"a = \"\"\"x\\\\\xc3\xa9\"\"\"\n", "a = \"\"\"x\\\n y \xc3\xa9\"\"\"\n",
+                           "a = \"x\\\\\xc3\xa9\"\n", "a = '''x\\\xc3\xa9'''\n"}) {
+    EXPECT_NO_THROW(ejecta::check_toml_text(good, "x")) << good;
+  }
+  // Line numbers count the line break after a line-ending backslash.
+  try {
+    ejecta::check_toml_text("a = \"\"\"x\\\ny\\\nz\"\"\"\nb = \xc3\xa9\n", "x");
+    FAIL() << "expected InputError";
+  } catch (const ejecta::InputError& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("x:4:5: ", 0), 0u) << e.what();
+  }
+}
