@@ -525,6 +525,7 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
     coll.wall_s = live->diagnostics().wall_s;
     coll.particle_steps_per_s = coll.wall_s > 0.0 ? psteps / coll.wall_s : 0.0;
     res.diagnostics = live->diagnostics();
+    impact.wall_s = std::max(0.0, impact.wall_s - coll.wall_s);  // phases' wall times add up
     res.phases.push_back(coll);
   }
   res.phases.push_back(impact);
