@@ -5,7 +5,9 @@
 #
 #   bench/liggghts_compare.sh [BUILD_DIR]     (default: build; needs BUILD_DIR/ejecta and
 #                                              BUILD_DIR/bench/dem_bench)
-#   STEPS=2000 (timed steps per case), KEEP=1 (keep the work directory)
+#   STEPS=2000 (timed steps per case), KEEP=1 (keep the work directory),
+#   WORK=DIR (reuse a kept work directory: the settled bed and the runs already logged there),
+#   OURS=FILE (dem_bench's output from an earlier run instead of running it)
 #
 # LIGGGHTS runs the deck `ejecta simulate --export-liggghts` writes, unchanged, with -var
 # overrides only: the bed is poured and settled once (2 ranks, settle_only 1), then each rank
@@ -25,7 +27,9 @@ skin_lig=0.0012
 if ! command -v liggghts > /dev/null 2>&1; then
   if [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null 2>&1; then
     echo "installing liggghts (Debian package)" >&2
-    DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends liggghts > /dev/null
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq > /dev/null
+    apt-get install -y -qq --no-install-recommends liggghts > /dev/null
   else
     echo "liggghts is not installed (apt-get install liggghts as root)" >&2
     exit 77
@@ -39,15 +43,21 @@ mpi=(mpirun)
 [ "$(id -u)" = 0 ] && mpi+=(--allow-run-as-root)
 mpi+=(--oversubscribe)
 
-work=$(mktemp -d /tmp/liggghts_compare.XXXXXX)
-[ "${KEEP:-0}" = 1 ] || trap 'rm -rf "$work"' EXIT
+if [ -n "${WORK:-}" ]; then
+  work=$(cd "$WORK" && pwd)
+else
+  work=$(mktemp -d /tmp/liggghts_compare.XXXXXX)
+  [ "${KEEP:-0}" = 1 ] || trap 'rm -rf "$work"' EXIT
+fi
 "$build/ejecta" simulate "$repo/scenes/bench/bed_50k_2mm.toml" --export-liggghts "$work" 2> /dev/null
 cd "$work"
 
-echo "LIGGGHTS: pouring and settling the bed (2 ranks) ..." >&2
-t0=$(date +%s)
-"${mpi[@]}" -np 2 liggghts -in in.ejecta -var settle_only 1 > settle.log 2>&1
-echo "  $(grep -a 'ejecta: bed settled' settle.log), $(( $(date +%s) - t0 )) s wall" >&2
+if [ ! -f ejecta_bed.restart ]; then
+  echo "LIGGGHTS: pouring and settling the bed (2 ranks) ..." >&2
+  t0=$(date +%s)
+  "${mpi[@]}" -np 2 liggghts -in in.ejecta -var settle_only 1 > settle.log 2>&1
+  echo "  $(grep -a 'ejecta: bed settled' settle.log), $(( $(date +%s) - t0 )) s wall" >&2
+fi
 
 # rate STEPS ATOMS LOG: particle-steps/s of the run of STEPS steps with ATOMS atoms.
 rate() {
@@ -56,16 +66,24 @@ rate() {
 }
 declare -A lig
 for np in 1 2; do
-  echo "LIGGGHTS: $np rank(s), $steps steps at rest and $steps during the impact ..." >&2
-  "${mpi[@]}" -np "$np" liggghts -in in.ejecta -var from_restart 1 -var dt_impact $dt_lig \
-    -var skin_impact $skin_lig -var rest_steps "$steps" -var bench_steps "$steps" > "run$np.log" 2>&1
+  if ! grep -aq "^Loop time of .* for $steps steps with .* atoms" "run$np.log" 2> /dev/null ||
+     [ "$(grep -ac "^Loop time of .* for $steps steps" "run$np.log")" -lt 2 ]; then
+    echo "LIGGGHTS: $np rank(s), $steps steps at rest and $steps during the impact ..." >&2
+    "${mpi[@]}" -np "$np" liggghts -in in.ejecta -var from_restart 1 -var dt_impact $dt_lig \
+      -var skin_impact $skin_lig -var rest_steps "$steps" -var bench_steps "$steps" \
+      > "run$np.log" 2>&1
+  fi
   atoms=$(awk '/^Loop time of/ { n = $12 } END { print n }' "run$np.log")
   lig[rest$np]=$(rate "$steps" 50000 "run$np.log")
   lig[impact$np]=$(rate "$steps" "$atoms" "run$np.log")
 done
 
-echo "ours: dem_bench (settles its own bed, then the same cases) ..." >&2
-"$build/bench/dem_bench" --grains 50000 --radius 2e-3 --steps "$steps" > ours.txt
+if [ -n "${OURS:-}" ]; then
+  cp "$OURS" ours.txt
+else
+  echo "ours: dem_bench (settles its own bed, then the same cases) ..." >&2
+  "$build/bench/dem_bench" --grains 50000 --radius 2e-3 --steps "$steps" > ours.txt
+fi
 # | case | threads | particle-steps/s | dt (s) | ...
 ours() {
   awk -F'|' -v c="$1" -v t="$2" -v col="$3" '{ gsub(/^ +| +$/, "", $2); gsub(/ /, "", $3) }
@@ -80,9 +98,10 @@ for phase in rest impact; do
     o=$(ours "$case" "$n" 4)
     dt=$(ours "$case" "$n" 5)
     l=${lig[$phase$n]}
-    awk -v p="$phase" -v n="$n" -v o="$o" -v dt="$dt" -v l="$l" -v dl="$dt_lig" 'BEGIN {
-      printf "| %s | %d | %.3g | %.3g (%.3g s) | %.2f | %.2f |\n", p == "rest" ? "settled bed" :
-        "100 m/s impact", n, l, o, dt, o / l, o * dt / (l * dl) }'
+    name=$([ $phase = rest ] && echo "settled bed" || echo "100 m/s impact")
+    awk -v p="$name" -v n="$n" -v o="${o:-0}" -v dt="${dt:-0}" -v l="$l" -v dl="$dt_lig" 'BEGIN {
+      printf "| %s | %d | %.3g | %.3g (%.3g s) | %.2f | %.2f |\n", p, n, l, o, dt, o / l,
+        o * dt / (l * dl) }'
   done
 done
 echo "(machine: $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg); work dir $work)"
