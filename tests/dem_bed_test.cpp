@@ -301,6 +301,26 @@ TEST(Restart, SaveAndLoadContinueIdentically) {
   std::filesystem::remove(file);
 }
 
+TEST(Restart, ParticlesAddedAfterLoadGetTheNextId) {
+  // A reordered state's ids come back in storage order; the next particle must still get
+  // id = number of particles so far (ids are the order of addition, 0-based).
+  Scene sc = load_scene(kScenes / "small_impact.toml");
+  sc.system.threads = 1;
+  sc.system.reorder_every = 1;  // reorder at every rebuild: ids no longer follow indices
+  sc.bed.settle_time = 0.01;
+  System a = make_system(sc);
+  prepare_bed(sc, a, {}, nullptr);
+  ASSERT_GT(a.diagnostics().reorders, 0);
+  const std::filesystem::path file = std::filesystem::temp_directory_path() / "dem_ids.bin";
+  a.save(file);
+  System b = make_system(sc);
+  b.load(file);
+  const std::size_t n = b.size();
+  const std::size_t k = b.add_particle({0.0, 0.0, 0.1}, {}, sc.bed.radius, 0, 2);
+  EXPECT_EQ(b.id(k), n);
+  std::filesystem::remove(file);
+}
+
 TEST(Scene, BadKeysAreNamed) {
   try {
     parse_scene("[bed]\nheigth = 3\n", "x.toml");
@@ -308,7 +328,58 @@ TEST(Scene, BadKeysAreNamed) {
   } catch (const ejecta::InputError& e) {
     EXPECT_NE(std::string(e.what()).find("heigth"), std::string::npos);
   }
-  EXPECT_THROW(parse_scene("[simulation]\neffects = [\"cohesion\"]\n[bed]\n", "x.toml"),
+  EXPECT_THROW(parse_scene("[simulation]\neffects = [\"glue\"]\n[bed]\n", "x.toml"),
                ejecta::InputError);
   EXPECT_THROW(parse_scene("[simulation]\nmodel = \"lj\"\n", "x.toml"), ejecta::InputError);
+  EXPECT_THROW(parse_scene("[simulation]\nsleep_speed = -1.0\n", "x.toml"), ejecta::InputError);
+  EXPECT_THROW(parse_scene("[simulation]\nsleep_steps = 0\n", "x.toml"), ejecta::InputError);
+  EXPECT_THROW(parse_scene("[bed]\nmethod = \"rain\"\n", "x.toml"), ejecta::InputError);
+}
+
+TEST(Scene, CohesionSleepingAndDepositKeysReachTheSystem) {
+  const Scene sc = parse_scene(
+      "[simulation]\neffects = [\"gravity\", \"cohesion\"]\nsleep_speed = 0.01\n"
+      "sleep_steps = 50\n[[materials]]\nname = \"m\"\ncohesion_energy_density = 1.5e5\n"
+      "[bed]\nmethod = \"deposit\"\n",
+      "x.toml");
+  EXPECT_TRUE(sc.system.effects.cohesion);
+  EXPECT_FALSE(sc.system.effects.friction);
+  EXPECT_DOUBLE_EQ(sc.system.sleep_speed, 0.01);
+  EXPECT_EQ(sc.system.sleep_steps, 50);
+  EXPECT_DOUBLE_EQ(sc.materials.at(0).cohesion_energy_density, 1.5e5);
+  EXPECT_EQ(sc.bed.method, "deposit");
+  // A deposited bed needs gravity to be loaded, like a poured one.
+  EXPECT_THROW(parse_scene("[simulation]\neffects = [\"walls\"]\n[bed]\nmethod = \"deposit\"\n",
+                           "x.toml"),
+               ejecta::InputError);
+}
+
+TEST(Scene, DepositedBedIsPreparedAtRest) {
+  // method = "deposit" through prepare_bed: every grain placed, loaded under gravity until the
+  // fastest grain is slower than settle_speed, inside the box.
+  Scene sc = parse_scene(
+      "[simulation]\neffects = [\"gravity\", \"friction\", \"walls\"]\n"
+      "[[materials]]\nname = \"bed\"\ndensity = 2700\nyoungs_modulus = 9.4e6\n"
+      "poisson_ratio = 0.17\nrestitution = 0.1\nfriction = 0.5\n"
+      "[box]\nsize = [0.02, 0.02, 0.03]\n"
+      "[bed]\nmethod = \"deposit\"\nradius = 1.0e-3\ncount = 400\nsettle_time = 0.2\n"
+      "settle_speed = 0.02\n",
+      "x.toml");
+  sc.projectile.enabled = false;
+  System s = make_system(sc);
+  std::vector<std::string> warnings;
+  const PhaseReport ph = prepare_bed(sc, s, {}, &warnings);
+  ASSERT_EQ(s.size(), 400u);
+  EXPECT_GT(ph.steps, 0);
+  EXPECT_EQ(ph.particles, 400);
+  double vmax = 0.0;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const Vec3 v = s.velocity(i), x = s.position(i);
+    vmax = std::max(vmax, std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z));
+    EXPECT_GE(x.z, sc.box.lo.z);
+    EXPECT_LE(std::abs(x.x), 0.01);
+    EXPECT_LE(std::abs(x.y), 0.01);
+  }
+  EXPECT_LT(vmax, 0.02);
+  EXPECT_TRUE(warnings.empty()) << warnings.front();
 }

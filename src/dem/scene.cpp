@@ -16,6 +16,7 @@
 
 #include <toml++/toml.h>
 
+#include "ejecta/dem/packing.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
 
@@ -113,7 +114,7 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
       const std::string w = "[[materials]].";
       check_keys(*t, w,
                  {"name", "density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
-                  "rolling_friction"},
+                  "rolling_friction", "cohesion_energy_density"},
                  file);
       Material m;
       m.name = text(*t, "name", "material" + std::to_string(sc.materials.size()), w, file);
@@ -123,6 +124,8 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
       m.restitution = number(*t, "restitution", m.restitution, w, file);
       m.friction = number(*t, "friction", m.friction, w, file);
       m.rolling_friction = number(*t, "rolling_friction", m.rolling_friction, w, file);
+      m.cohesion_energy_density =
+          number(*t, "cohesion_energy_density", m.cohesion_energy_density, w, file);
       const std::string err = validate(m);
       if (!err.empty()) fail(file, "material '" + m.name + "': " + err);
       if (by_name.count(m.name)) fail(file, "material '" + m.name + "' defined twice");
@@ -146,7 +149,7 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     check_keys(*t, w,
                {"model", "effects", "steps_per_contact", "threads", "seed", "skin",
                 "reorder_every", "overlap_warning", "dt", "max_step_fraction",
-                "hooke_characteristic_speed"},
+                "hooke_characteristic_speed", "sleep_speed", "sleep_steps"},
                file);
     const std::string model = text(*t, "model", "hertz", w, file);
     if (model == "hertz") sc.system.model = NormalModel::kHertz;
@@ -162,7 +165,7 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
         else if (*s == "friction") sc.system.effects.friction = true;
         else if (*s == "rolling") sc.system.effects.rolling = true;
         else if (*s == "walls") sc.system.effects.walls = true;
-        else if (*s == "cohesion") fail(file, w + "effects: \"cohesion\" is not implemented");
+        else if (*s == "cohesion") sc.system.effects.cohesion = true;
         else fail(file, w + "effects: unknown effect \"" + *s + "\"");
       }
       if (sc.system.effects.rolling && !sc.system.effects.friction)
@@ -179,6 +182,10 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     sc.system.max_step_fraction = number(*t, "max_step_fraction", 0.3, w, file);
     sc.system.hooke_characteristic_speed =
         number(*t, "hooke_characteristic_speed", 0.0, w, file);
+    sc.system.sleep_speed = number(*t, "sleep_speed", 0.0, w, file);
+    if (!(sc.system.sleep_speed >= 0.0)) fail(file, w + "sleep_speed must be >= 0");
+    sc.system.sleep_steps = static_cast<int>(number(*t, "sleep_steps", 100, w, file));
+    if (sc.system.sleep_steps < 1) fail(file, w + "sleep_steps must be >= 1");
   }
 
   if (const toml::table* t = table(root, "box", file)) {
@@ -213,8 +220,8 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     b.height = number(*t, "height", b.height, w, file);
     b.count = static_cast<long>(number(*t, "count", 0, w, file));
     b.method = text(*t, "method", "pour", w, file);
-    if (b.method != "pour" && b.method != "file")
-      fail(file, w + "method must be \"pour\" or \"file\"");
+    if (b.method != "pour" && b.method != "deposit" && b.method != "file")
+      fail(file, w + "method must be \"pour\", \"deposit\" or \"file\"");
     if (b.method == "file") {
       const std::string f = text(*t, "file", "", w, file);
       if (f.empty()) fail(file, w + "file is required with method = \"file\"");
@@ -230,8 +237,8 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     positive(b.height, w + "height", file);
     positive(b.settle_time, w + "settle_time", file);
     positive(b.settle_speed, w + "settle_speed", file);
-    if (!sc.system.effects.gravity && b.method == "pour")
-      fail(file, w + "method = \"pour\" needs the \"gravity\" effect");
+    if (!sc.system.effects.gravity && (b.method == "pour" || b.method == "deposit"))
+      fail(file, w + "method = \"" + b.method + "\" needs the \"gravity\" effect");
   } else {
     sc.bed.count = -1;  // no bed
   }
@@ -574,6 +581,31 @@ PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
     std::uniform_real_distribution<double> u(-1.0, 1.0);
     std::vector<double> radii(n);
     for (double& r : radii) r = b.radius * (1.0 + b.radius_spread * u(rng));
+    if (b.method == "deposit") {
+      // Placed geometrically (ballistic deposition with rolling), then loaded under gravity:
+      // packing and stress profile as a poured bed's, ~17x cheaper (packing.hpp, dem_bed_test).
+      const auto t0 = std::chrono::steady_clock::now();
+      const Deposit dep = deposit_bed(sc.box, radii, {.seed = sc.seed + 1});
+      for (long i = 0; i < n; ++i) s.add_particle(dep.positions[i], {}, radii[i], b.material, 1);
+      s.set_max_speed(0.5);
+      const TimeStepReport rep = s.start();
+      check(rep);
+      RelaxOptions relax;
+      relax.max_time = b.settle_time;
+      relax.settle_speed = b.settle_speed;
+      const RelaxReport rr = relax_bed(s, relax);
+      ph.time_step = rep;
+      ph.steps = rr.steps;
+      ph.particles = n;
+      ph.simulated_s = rr.simulated_s;
+      ph.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      ph.particle_steps_per_s = rr.wall_s > 0.0 ? static_cast<double>(rr.steps) * n / rr.wall_s : 0.0;
+      if (!rr.settled && warnings)
+        warnings->push_back("[bed] deposit: not at rest after settle_time (fastest grain " +
+                            std::to_string(rr.max_speed) + " m/s)");
+      if (!b.save.empty()) s.save(b.save);
+      return ph;
+    }
     const std::vector<Vec3> pos = random_loose_column(sc.box, radii, b.pour_packing, sc.seed + 1);
     double htop = 0.0;
     for (long i = 0; i < n; ++i) {

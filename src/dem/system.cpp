@@ -1494,7 +1494,9 @@ void System::load(const std::filesystem::path& file) {
   s.restart_vh.clear(), s.restart_vp.clear(), s.restart_f.clear(), s.restart_t.clear();
   s.hot.clear(), s.vh.clear(), s.force.clear(), s.rot.clear(), s.torque.clear();
   s.x_build.clear(), s.ids.clear(), s.types.clear(), s.mat.clear(), s.td.clear();
-  s.next_id = 0;
+  // add_particle counts ids up in loading order; the file's ids (reordered) replace them, and the
+  // next particle added gets the largest loaded id + 1.
+  std::uint32_t next_id = 0;
   std::vector<Vec3> omega;
   for (std::uint64_t i = 0; i < n; ++i) {
     std::uint32_t id;
@@ -1512,9 +1514,10 @@ void System::load(const std::filesystem::path& file) {
     s.restart_f.push_back({rec[16], rec[17], rec[18]});
     s.restart_t.push_back({rec[19], rec[20], rec[21]});
     s.ids.back() = id;
-    s.next_id = std::max(s.next_id, id + 1);
+    next_id = std::max(next_id, id + 1);
     if (s.friction()) s.rot.back().x = rec[7], s.rot.back().y = rec[8], s.rot.back().z = rec[9];
   }
+  s.next_id = next_id;
   std::uint64_t nh = 0;
   if (!get(is, nh)) throw InputError(file.string() + ": truncated history");
   s.carry.clear();

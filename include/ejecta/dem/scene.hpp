@@ -2,14 +2,16 @@
 // effects to simulate and the snapshot times (scenes/paper_scaled.toml is the annotated example).
 //
 //   [simulation] model = "hertz" | "hooke"; effects = ["gravity", "friction", "rolling",
-//                "walls"] (only these are simulated; "cohesion" is refused: not implemented);
-//                steps_per_contact, threads, seed, skin, reorder_every, overlap_warning
+//                "walls", "cohesion"] (only these are simulated); steps_per_contact, threads,
+//                seed, skin, reorder_every, overlap_warning, sleep_speed (m/s, 0 = off),
+//                sleep_steps (system.hpp)
 //   [[materials]] name, density, youngs_modulus, poisson_ratio, restitution, friction,
-//                rolling_friction
+//                rolling_friction, cohesion_energy_density (J/m^3, with the "cohesion" effect)
 //   [box]        size = [x, y, z] (m; centred on x = y = 0, floor at z = 0), wall_material
 //   [bed]        material, radius, radius_spread (relative, uniform +-), height (settled, m) or
-//                count; method = "pour" (random loose column, settled under gravity) or "file"
-//                (a state saved by an earlier run: file = "..."); settle_time (s, the most),
+//                count; method = "pour" (random loose column, settled under gravity),
+//                "deposit" (placed geometrically and loaded under gravity: packing.hpp) or
+//                "file" (a state saved by an earlier run: file = "..."); settle_time (s, the most),
 //                settle_speed (m/s: settled when the fastest grain is slower), save = "..."
 //   [projectile] material, radius (of the clump), grain_radius, grains (1 = one sphere of
 //                `radius`), velocity = [vx, vy, vz], impact_point = [x, y], gap (m, above the
