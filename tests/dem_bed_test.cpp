@@ -5,6 +5,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
+#include <stdexcept>
 #include <numbers>
 
 #include "ejecta/dem/packing.hpp"
@@ -382,4 +384,83 @@ TEST(Scene, DepositedBedIsPreparedAtRest) {
   }
   EXPECT_LT(vmax, 0.02);
   EXPECT_TRUE(warnings.empty()) << warnings.front();
+}
+
+TEST(Checkpoint, AStoppedRunResumesAndEndsAsAnUninterruptedOne) {
+  // A run stopped after its first snapshot (the hook throws, as a killed process would stop)
+  // leaves a checkpoint; the same call again resumes from it (no second bed preparation), hands
+  // the first snapshot to the hook again, and writes a last snapshot identical byte for byte
+  // to an uninterrupted run's. The checkpoint files are gone at the end.
+  Scene sc = load_scene(kScenes / "small_impact.toml");
+  sc.system.threads = 1;
+  sc.system.reorder_every = 0;
+  sc.bed.settle_time = 0.01;
+  sc.times_ms = {0.2, 0.5};
+  sc.gzip = false;
+  const auto tmp = std::filesystem::temp_directory_path() / "dem_checkpoint_test";
+  std::filesystem::remove_all(tmp);
+  auto slurp_file = [](const std::filesystem::path& f) {
+    std::ifstream in(f, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  };
+
+  RunOptions plain;
+  plain.out_dir = tmp / "plain";
+  const SceneResult a = run_scene(sc, plain);
+  ASSERT_EQ(a.status, "ok");
+  ASSERT_EQ(a.snapshots.size(), 2u);
+
+  RunOptions ro;
+  ro.out_dir = tmp / "stopped";
+  ro.checkpoint = tmp / "stopped" / "checkpoint.state";
+  ro.checkpoint_every_s = 1e9;
+  int seen = 0;
+  ro.on_snapshot = [&](const SnapshotInfo&, const System&) {
+    if (++seen == 2) throw std::runtime_error("stopped");
+  };
+  EXPECT_THROW(run_scene(sc, ro), std::runtime_error);
+  EXPECT_TRUE(std::filesystem::exists(ro.checkpoint));
+
+  seen = 0;
+  std::vector<long> steps;
+  ro.on_snapshot = [&](const SnapshotInfo& info, const System&) { steps.push_back(info.step); };
+  const SceneResult b = run_scene(sc, ro);
+  EXPECT_TRUE(b.resumed);
+  EXPECT_EQ(b.status, "ok");
+  ASSERT_EQ(b.snapshots.size(), 2u);
+  ASSERT_EQ(steps.size(), 2u);
+  EXPECT_EQ(steps[0], a.snapshots[0].step);
+  EXPECT_EQ(b.snapshots[1].step, a.snapshots[1].step);
+  EXPECT_EQ(b.snapshots[1].band_particles, a.snapshots[1].band_particles);
+  const std::string last = a.snapshots[1].file.filename().string();
+  EXPECT_EQ(slurp_file(tmp / "stopped" / last), slurp_file(tmp / "plain" / last));
+  EXPECT_FALSE(std::filesystem::exists(ro.checkpoint));
+  EXPECT_FALSE(std::filesystem::exists(ro.checkpoint.string() + ".json"));
+
+  // Saving every slice (every 200 steps: checkpoint_every_s = 0) does not change the trajectory.
+  RunOptions sliced;
+  sliced.out_dir = tmp / "sliced";
+  sliced.checkpoint = tmp / "sliced" / "checkpoint.state";
+  sliced.checkpoint_every_s = 0.0;
+  ASSERT_EQ(run_scene(sc, sliced).status, "ok");
+  EXPECT_EQ(slurp_file(tmp / "sliced" / last), slurp_file(tmp / "plain" / last));
+
+  // A checkpoint of an edited scene is not used: the run starts over, and says so.
+  EXPECT_THROW(run_scene(sc, [&] {
+                 RunOptions r = ro;
+                 r.on_snapshot = [](const SnapshotInfo&, const System&) {
+                   throw std::runtime_error("stopped");
+                 };
+                 return r;
+               }()),
+               std::runtime_error);
+  Scene edited = sc;
+  edited.name = "edited";
+  edited.path.clear();
+  const SceneResult c = run_scene(edited, ro);
+  EXPECT_FALSE(c.resumed);
+  bool warned = false;
+  for (const std::string& w : c.warnings) warned |= w.find("another scene") != std::string::npos;
+  EXPECT_TRUE(warned);
+  std::filesystem::remove_all(tmp);
 }

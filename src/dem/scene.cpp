@@ -14,6 +14,7 @@
 #include <sstream>
 #include <unordered_map>
 
+#include <nlohmann/json.hpp>
 #include <toml++/toml.h>
 
 #include "ejecta/dem/packing.hpp"
@@ -642,36 +643,220 @@ double add_projectile(const Scene& sc, System& s) {
   return bed_top;
 }
 
+namespace {
+
+// ---------------------------------------------------------------------------------------------
+// Checkpoints (RunOptions::checkpoint): the System's state file and, beside it, a JSON of what
+// run_scene needs to go on. The JSON is written after the state and records the state's time, so
+// a run stopped between the two writes is caught (the checkpoint is then ignored, with a
+// warning, and the run starts over).
+
+nlohmann::json step_report_json(const TimeStepReport& r) {
+  return {{"dt", r.dt}, {"limited_by", r.limited_by}, {"contact_time", r.contact_time},
+          {"hertz_elastic_time", r.hertz_elastic_time}, {"rayleigh_time", r.rayleigh_time},
+          {"steps_per_contact", r.steps_per_contact},
+          {"max_step_over_radius", r.max_step_over_radius}, {"bar_wave_speed", r.bar_wave_speed},
+          {"max_overlap_estimate", r.max_overlap_estimate}, {"skin", r.skin},
+          {"max_speed", r.max_speed}, {"release_speed", r.release_speed},
+          {"initial_overlap", r.initial_overlap}, {"warnings", r.warnings}};
+}
+
+TimeStepReport step_report_from(const nlohmann::json& j) {
+  TimeStepReport r;
+  r.dt = j.at("dt");
+  r.limited_by = j.at("limited_by");
+  r.contact_time = j.at("contact_time");
+  r.hertz_elastic_time = j.at("hertz_elastic_time");
+  r.rayleigh_time = j.at("rayleigh_time");
+  r.steps_per_contact = j.at("steps_per_contact");
+  r.max_step_over_radius = j.at("max_step_over_radius");
+  r.bar_wave_speed = j.at("bar_wave_speed");
+  r.max_overlap_estimate = j.at("max_overlap_estimate");
+  r.skin = j.at("skin");
+  r.max_speed = j.at("max_speed");
+  r.release_speed = j.at("release_speed");
+  r.initial_overlap = j.at("initial_overlap");
+  r.warnings = j.at("warnings").get<std::vector<std::string>>();
+  return r;
+}
+
+struct Checkpoint {
+  std::string phase;  // "bed": prepared, projectile not added; "impact": under way
+  double t_release = 0.0;
+  long step_release = 0;
+  double bed_top = 0.0;
+  double settled_packing = 0.0;
+  double impact_max_speed = 0.0;
+  PhaseReport settle;
+  bool has_settle = false;
+  PhaseReport impact;  // accumulated so far
+  std::vector<SnapshotInfo> snapshots;
+};
+
+// Identifies the scene a checkpoint belongs to: its file's text (or name and path).
+std::string scene_key(const Scene& sc) {
+  std::string text = sc.name + "|" + sc.path.string();
+  std::ifstream in(sc.path, std::ios::binary);
+  if (in) text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  return std::to_string(std::hash<std::string>{}(text));
+}
+
+nlohmann::json phase_json(const PhaseReport& p) {
+  return {{"name", p.name}, {"time_step", step_report_json(p.time_step)}, {"steps", p.steps},
+          {"particles", p.particles}, {"wall_s", p.wall_s},
+          {"particle_steps_per_s", p.particle_steps_per_s}, {"simulated_s", p.simulated_s}};
+}
+
+PhaseReport phase_from(const nlohmann::json& j) {
+  PhaseReport p;
+  p.name = j.at("name");
+  p.time_step = step_report_from(j.at("time_step"));
+  p.steps = j.at("steps");
+  p.particles = j.at("particles");
+  p.wall_s = j.at("wall_s");
+  p.particle_steps_per_s = j.at("particle_steps_per_s");
+  p.simulated_s = j.at("simulated_s");
+  return p;
+}
+
+std::filesystem::path checkpoint_meta(const std::filesystem::path& state) {
+  return state.string() + ".json";
+}
+
+void save_checkpoint(const Scene& sc, const System& s, const Checkpoint& c,
+                     const std::filesystem::path& state) {
+  if (state.has_parent_path()) std::filesystem::create_directories(state.parent_path());
+  s.save(state);
+  nlohmann::json snaps = nlohmann::json::array();
+  for (const SnapshotInfo& i : c.snapshots)
+    snaps.push_back({{"t_s", i.t_s}, {"step", i.step}, {"file", i.file.string()},
+                     {"axis_x", i.axis_x}, {"axis_y", i.axis_y}, {"bed_top_z", i.bed_top_z},
+                     {"band_particles", i.band_particles}});
+  nlohmann::json j = {{"scene", scene_key(sc)}, {"phase", c.phase}, {"state_time", s.time()},
+                      {"state_steps", s.steps()}, {"t_release", c.t_release},
+                      {"step_release", c.step_release}, {"bed_top", c.bed_top},
+                      {"settled_packing", c.settled_packing},
+                      {"impact_max_speed", c.impact_max_speed}, {"impact", phase_json(c.impact)},
+                      {"snapshots", snaps}};
+  if (c.has_settle) j["settle"] = phase_json(c.settle);
+  write_file_atomic(checkpoint_meta(state), j.dump(1) + "\n");
+}
+
+// Loads a checkpoint of this scene into `s`; nullopt (with a warning when one was found but does
+// not fit) when there is none to resume from.
+std::optional<Checkpoint> load_checkpoint(const Scene& sc, System& s,
+                                          const std::filesystem::path& state,
+                                          std::vector<std::string>& warnings) {
+  std::error_code ec;
+  if (!std::filesystem::exists(state, ec) || !std::filesystem::exists(checkpoint_meta(state), ec))
+    return std::nullopt;
+  try {
+    std::ifstream in(checkpoint_meta(state));
+    const nlohmann::json j = nlohmann::json::parse(in);
+    if (j.at("scene").get<std::string>() != scene_key(sc)) {
+      warnings.push_back(state.string() + ": a checkpoint of another scene (or an edited one): "
+                         "not resumed, the run starts over");
+      return std::nullopt;
+    }
+    Checkpoint c;
+    c.phase = j.at("phase");
+    c.t_release = j.at("t_release");
+    c.step_release = j.at("step_release");
+    c.bed_top = j.at("bed_top");
+    c.settled_packing = j.at("settled_packing");
+    c.impact_max_speed = j.at("impact_max_speed");
+    c.impact = phase_from(j.at("impact"));
+    if (j.contains("settle")) c.settle = phase_from(j.at("settle")), c.has_settle = true;
+    for (const auto& e : j.at("snapshots")) {
+      SnapshotInfo i;
+      i.t_s = e.at("t_s");
+      i.step = e.at("step");
+      i.file = e.at("file").get<std::string>();
+      i.axis_x = e.at("axis_x");
+      i.axis_y = e.at("axis_y");
+      i.bed_top_z = e.at("bed_top_z");
+      i.band_particles = e.at("band_particles");
+      c.snapshots.push_back(i);
+    }
+    s.load(state);
+    if (s.time() != j.at("state_time").get<double>() || s.steps() != j.at("state_steps").get<long>()) {
+      warnings.push_back(state.string() + ": state and checkpoint record disagree (stopped while "
+                         "writing?): not resumed, the run starts over");
+      s = make_system(sc);
+      return std::nullopt;
+    }
+    return c;
+  } catch (const std::exception& e) {
+    warnings.push_back(state.string() + ": checkpoint unreadable (" + one_line(e.what()) +
+                       "): not resumed, the run starts over");
+    s = make_system(sc);
+    return std::nullopt;
+  }
+}
+
+void remove_checkpoint(const std::filesystem::path& state) {
+  std::error_code ec;
+  std::filesystem::remove(state, ec);
+  std::filesystem::remove(checkpoint_meta(state), ec);
+}
+
+}  // namespace
+
 SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
   if (sc.kinematic.enabled) return run_kinematic_scene(sc, ro);
   SceneResult res;
   System s = make_system(sc);
   const ProjectileSpec& p = sc.projectile;
-  try {
-    const PhaseReport settle = prepare_bed(sc, s, ro, &res.warnings);
-    if (sc.bed.count >= 0) res.phases.push_back(settle);
-  } catch (const InputError& e) {
-    if (std::string(e.what()).find("tunnel") == std::string::npos) throw;
-    res.status = "refused";
-    res.message = e.what();
-    return res;
+  const bool checkpointing = !ro.checkpoint.empty();
+  std::optional<Checkpoint> resume;
+  if (checkpointing) resume = load_checkpoint(sc, s, ro.checkpoint, res.warnings);
+  Checkpoint cp;
+  if (resume) {
+    cp = *resume;
+    res.resumed = true;
+    if (cp.has_settle) res.phases.push_back(cp.settle);
+    res.settled_packing = cp.settled_packing;
+  } else {
+    try {
+      const PhaseReport settle = prepare_bed(sc, s, ro, &res.warnings);
+      if (sc.bed.count >= 0) {
+        res.phases.push_back(settle);
+        cp.settle = settle;
+        cp.has_settle = true;
+      }
+    } catch (const InputError& e) {
+      if (std::string(e.what()).find("tunnel") == std::string::npos) throw;
+      res.status = "refused";
+      res.message = e.what();
+      return res;
+    }
+    if (sc.bed.count >= 0) {
+      // Bulk packing of the settled bed: away from floor, walls and surface by 3 diameters.
+      double top = sc.box.lo.z;
+      for (std::size_t i = 0; i < s.size(); ++i) top = std::max(top, s.position(i).z);
+      const double d = 2.0 * sc.bed.radius;
+      res.settled_packing = packing_fraction(s, sc.box.lo.z + 3 * d, top - 3 * d, 3 * d);
+    }
+    cp.phase = "bed";
+    cp.settled_packing = res.settled_packing;
+    cp.t_release = s.time();
+    cp.step_release = s.steps();
+    if (checkpointing) save_checkpoint(sc, s, cp, ro.checkpoint);
   }
-  if (sc.bed.count >= 0) {
-    // Bulk packing of the settled bed: away from floor, walls and surface by 3 diameters.
-    double top = sc.box.lo.z;
-    for (std::size_t i = 0; i < s.size(); ++i) top = std::max(top, s.position(i).z);
-    const double d = 2.0 * sc.bed.radius;
-    res.settled_packing = packing_fraction(s, sc.box.lo.z + 3 * d, top - 3 * d, 3 * d);
+  const double t_release = cp.t_release;
+  const long step_release = cp.step_release;
+  if (cp.phase == "bed") {
+    cp.bed_top = add_projectile(sc, s);
+    const double vimp = p.enabled ? std::sqrt(p.velocity.x * p.velocity.x +
+                                              p.velocity.y * p.velocity.y +
+                                              p.velocity.z * p.velocity.z)
+                                  : 0.0;
+    cp.impact_max_speed = std::max({vimp, 0.5, max_speed(s)});
   }
-  const double t_release = s.time();
-  const long step_release = s.steps();
-  const double bed_top = add_projectile(sc, s);
+  const double bed_top = cp.bed_top;
   res.bed_top_z = bed_top;
-  const double vimp = p.enabled ? std::sqrt(p.velocity.x * p.velocity.x +
-                                            p.velocity.y * p.velocity.y +
-                                            p.velocity.z * p.velocity.z)
-                                : 0.0;
-  s.set_max_speed(std::max({vimp, 0.5, max_speed(s)}));
+  // The same speed bound on resume: the same time step, so the run continues the same trajectory.
+  s.set_max_speed(cp.impact_max_speed);
   const TimeStepReport rep = s.start();
   for (const std::string& w : rep.warnings) res.warnings.push_back(w);
   if (rep.refused) {
@@ -682,19 +867,33 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
   res.particles = static_cast<long>(s.size());
 
   // Impact: run to each snapshot time, write, call the hook.
-  PhaseReport impact;
+  PhaseReport& impact = cp.impact;
   impact.name = "impact";
   impact.time_step = rep;
   impact.particles = res.particles;
+  cp.phase = "impact";
   if (ro.write_snapshots && !ro.out_dir.empty()) std::filesystem::create_directories(ro.out_dir);
+  // Snapshots written before a resume: handed to the hook again, from their files.
+  for (const SnapshotInfo& info : cp.snapshots) {
+    if (ro.on_snapshot) ro.on_snapshot(info, s);
+    res.snapshots.push_back(info);
+  }
   std::vector<double> times = sc.times_ms;
   if (times.empty()) times.push_back(0.0);
-  for (double t_ms : times) {
-    const double until = t_release + t_ms * 1e-3;
-    const PhaseReport ph = run_phase(s, "impact", rep, until, ro, nullptr);
-    impact.steps += ph.steps;
-    impact.wall_s += ph.wall_s;
-    impact.simulated_s += ph.simulated_s;
+  for (std::size_t k = cp.snapshots.size(); k < times.size(); ++k) {
+    const double until = t_release + times[k] * 1e-3;
+    // In slices of checkpoint_every_s of wall time, the state saved after each.
+    while (s.time() < until - 0.5 * s.dt() && s.diagnostics().nonfinite == 0) {
+      Clock slice;
+      const PhaseReport part = run_phase(s, "impact", rep, until, ro, [&] {
+        return checkpointing && slice.seconds() > ro.checkpoint_every_s;
+      });
+      impact.steps += part.steps;
+      impact.wall_s += part.wall_s;
+      impact.simulated_s += part.simulated_s;
+      if (checkpointing && s.time() < until - 0.5 * s.dt() && s.diagnostics().nonfinite == 0)
+        save_checkpoint(sc, s, cp, ro.checkpoint);
+    }
     if (s.diagnostics().nonfinite > 0) {
       res.status = "nonfinite";
       res.message = "a particle position became non-finite";
@@ -718,7 +917,10 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
     }
     if (ro.on_snapshot) ro.on_snapshot(info, s);
     res.snapshots.push_back(info);
+    cp.snapshots.push_back(info);
+    if (checkpointing && k + 1 < times.size()) save_checkpoint(sc, s, cp, ro.checkpoint);
   }
+  if (checkpointing) remove_checkpoint(ro.checkpoint);
   impact.particle_steps_per_s =
       impact.wall_s > 0 ? impact.steps * static_cast<double>(s.size()) / impact.wall_s : 0.0;
   res.phases.push_back(impact);

@@ -113,6 +113,14 @@ struct RunOptions {
   std::function<void(const SnapshotInfo&, const System&)> on_snapshot;
   // Called every ~0.5 s of wall time with (phase, sim time, end time, particle-steps/s).
   std::function<void(const std::string&, double, double, double)> on_progress;
+  // Checkpoint and restart (empty: none). The state goes to `checkpoint` (System::save) and what
+  // the run needs to go on to `checkpoint` + ".json": once the bed is prepared, every
+  // checkpoint_every_s of wall time during the impact and after each snapshot. A run that finds
+  // a checkpoint of the same scene resumes from it: the bed is not prepared again, the snapshots
+  // already written are handed to on_snapshot again (from their files), the impact goes on from
+  // the saved state. Both files are removed when the run ends. Diagnostics count from the resume.
+  std::filesystem::path checkpoint;
+  double checkpoint_every_s = 300.0;
 };
 
 struct PhaseReport {
@@ -128,6 +136,7 @@ struct PhaseReport {
 struct SceneResult {
   std::string status = "ok";  // "ok", "refused" (tunnelling), "nonfinite"
   std::string message;
+  bool resumed = false;       // went on from RunOptions::checkpoint
   std::vector<PhaseReport> phases;
   std::vector<SnapshotInfo> snapshots;
   Diagnostics diagnostics;
