@@ -584,6 +584,16 @@ void check_toml_text(std::string_view text, const std::string& origin) {
   enum class In { Code, Comment, Basic, Literal, MultiBasic, MultiLiteral };
   In in = In::Code;
   int line = 1, col = 0;
+  // toml++ reads a value that starts like a number or a date (a digit, + or -) up to the next
+  // space, line break, comma, bracket or '#', testing every character for (non-ASCII)
+  // whitespace, quotes included (found by fuzz/run.sh shot: `a = 1'\u00e9'`). Such a token holds
+  // no string, whatever quotes it has. A value starts after '=', ',' or an array's '['; a '['
+  // first on a line outside brackets is a table header.
+  bool in_number = false;
+  char last = '\n';          // the last character of code (not of strings or comments)
+  bool last_header = false;  // `last` is a table header's '['
+  bool line_start = true;    // no code yet on this line
+  int depth = 0;             // open arrays and inline tables
   for (std::size_t i = 0; i < text.size(); ++i) {
     const char c = text[i];
     ++col;
@@ -591,9 +601,38 @@ void check_toml_text(std::string_view text, const std::string& origin) {
       ++line;
       col = 0;
       if (in == In::Comment || in == In::Basic || in == In::Literal) in = In::Code;
+      in_number = false;
+      line_start = true;
       continue;
     }
     const auto starts = [&](std::string_view what) { return text.substr(i, what.size()) == what; };
+    if (in == In::Code && in_number) {
+      if (c == ' ' || c == '\t' || c == '\r' || c == ',' || c == ']' || c == '}' || c == '#') {
+        in_number = false;  // and c is read as code below
+      } else if (static_cast<unsigned char>(c) >= 0x80) {
+        throw InputError(origin + ":" + std::to_string(line) + ":" + std::to_string(col) +
+                         ": TOML syntax error: non-ASCII character in a number or date");
+      } else {
+        continue;
+      }
+    }
+    if (in == In::Code && c != ' ' && c != '\t' && c != '\r') {
+      // (A digit after a digit and a space: the time of a date-time written with a space.)
+      const bool value_start = last == '=' || last == ',' || (last == '[' && !last_header) ||
+                               (last >= '0' && last <= '9' && c >= '0' && c <= '9' &&
+                                (text[i - 1] == ' ' || text[i - 1] == '\t'));
+      if (value_start && ((c >= '0' && c <= '9') || c == '+' || c == '-')) in_number = true;
+      if (c == '[') {
+        last_header = depth == 0 && (line_start || (last == '[' && last_header));
+        if (!last_header) ++depth;
+      } else {
+        last_header = false;
+        if (c == '{') ++depth;
+        if ((c == ']' || c == '}') && depth > 0) --depth;
+      }
+      if (c != '#') last = c;
+      line_start = false;
+    }
     switch (in) {
       case In::Code:
         if (static_cast<unsigned char>(c) >= 0x80)

@@ -809,3 +809,33 @@ TEST(ParseShot, FuzzFoundNonAsciiAfterABackslashInAMultiLineStringIsRefused) {
     EXPECT_EQ(std::string(e.what()).rfind("x:4:5: ", 0), 0u) << e.what();
   }
 }
+
+// Found by fuzz/run.sh shot (second session, after the fix above): toml++ 3.3.0 reads a value
+// that starts like a number or a date up to the next space, comma or bracket, testing every
+// character for non-ASCII whitespace, quotes included; a quote there starts no string.
+TEST(ParseShot, FuzzFoundNonAsciiInANumberTokenIsRefused) {
+  // The fuzzer's input, byte for byte.
+  const std::string found(
+      "# Ur defNms = 2.0\nfirst_ms = 15eter[\0\0\0\0\0\0'[\0\0\0\0\0\0\0\0fram\xef\xba\xbf"
+      "e\0\0\x03\0o.",
+      66);
+  try {
+    ejecta::parse_shot(found, "/fuzz/shot.toml");
+    FAIL() << "expected InputError";
+  } catch (const ejecta::InputError& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "/fuzz/shot.toml:2:39: TOML syntax error: non-ASCII character in a number or date");
+  }
+  for (const char* bad : {"a = 15eter'\xc3\xa9'\n", "a = 15=\"\xc3\xa9\"\n", "a = [1'\xc3\xa9']\n",
+                          "a = [\n  [2,\n   -1'\xc3\xa9']]\n", "a = 1979-05-27'\xc3\xa9'\n",
+                          "a = 1979-05-27 07'\xc3\xa9'\n", "a = {b = 1'\xc3\xa9'}\n"}) {
+    EXPECT_THROW(ejecta::check_toml_text(bad, "x"), ejecta::InputError) << bad;
+  }
+  // Strings after numbers, in arrays and inline tables, keys that start with a digit.
+  for (const char* good :
+       {"a = 1 '\xc3\xa9'\n", "a = [1, '\xc3\xa9', \"\xc2\xb5\"]\n", "a = {b=1,c=\"\xc3\xa9\"}\n",
+        "[t]\n12.\"\xc3\xa9\" = 1\n", "[[t]]\na = -2.5e3 # \xc2\xb5m\n", "a = true'\xc3\xa9'\n",
+        "a = 1979-05-27 07:32:00 # \xc3\xa9\n"}) {
+    EXPECT_NO_THROW(ejecta::check_toml_text(good, "x")) << good;
+  }
+}
