@@ -1,5 +1,6 @@
 # Shared set-up for tools/demo and tools/test: install what is missing, configure, build.
-# Sourced, not run. Honours BUILD_DIR (default build) and CMAKE_EXTRA (extra -D flags).
+# Sourced, not run. Honours BUILD_DIR (default build), CMAKE_EXTRA (extra -D flags) and
+# EJECTA_TARGETS (build only these targets; default all).
 
 EJECTA_PACKAGES=(
   build-essential cmake pkg-config
@@ -38,5 +39,7 @@ ejecta_build() {
   if [ ! -f "$dir/CMakeCache.txt" ]; then
     cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=Release ${CMAKE_EXTRA:-} >/dev/null
   fi
-  cmake --build "$dir" -j "$jobs" -- --no-print-directory
+  local targets=()
+  for t in ${EJECTA_TARGETS:-}; do targets+=(--target "$t"); done
+  cmake --build "$dir" -j "$jobs" "${targets[@]}" -- --no-print-directory
 }
