@@ -278,6 +278,10 @@ TEST(LiggghtsDeck, RefusesWhatLiggghtsCannotExpressInOneLine) {
     EXPECT_NE(m.find("LIGGGHTS"), std::string::npos) << m;
     EXPECT_EQ(m.find('\n'), std::string::npos) << m;
   }
+  // A geometrically deposited bed (ejecta's packing.hpp): LIGGGHTS has no such insertion.
+  EXPECT_THROW(liggghts_deck(scene(scene_text("hertz", "\"gravity\", \"walls\"", 10, "",
+                                              "method = \"deposit\"\n"))),
+               ejecta::InputError);
   // A given time step that would let grains tunnel: refused as ejecta refuses it.
   try {
     liggghts_deck(scene(scene_text("hertz", "\"walls\"", 0, "dt = 1e-3\n")));

@@ -212,6 +212,9 @@ LiggghtsDeck liggghts_deck(const Scene& sc, const LiggghtsDeckOptions& opt) {
     refuse(sc,
            "[bed].method = \"file\" loads ejecta's own state format, which LIGGGHTS cannot "
            "read (pour the bed instead)");
+  if (d.has_bed && b.method != "pour")
+    refuse(sc, "[bed].method = \"" + b.method +
+                   "\" has no LIGGGHTS equivalent here (only \"pour\" is exported)");
   const Types types = atom_types(sc);
   const std::size_t nmat = sc.materials.size();
   const Vec3 gv = sc.system.gravity;

@@ -28,7 +28,8 @@
 // Plain-text dumps only: Debian's LIGGGHTS cannot open gzipped dumps under mpirun (the scene's
 // gzip is ignored; read_dump reads the dumps plain or gzipped afterwards).
 // Refused (InputError, one line): what LIGGGHTS cannot be given, a bed loaded from ejecta's own
-// state file; and scenes ejecta itself refuses (tunnelling time step).
+// state file or deposited geometrically (method "deposit": no LIGGGHTS insertion does that);
+// and scenes ejecta itself refuses (tunnelling time step).
 #pragma once
 
 #include <filesystem>
