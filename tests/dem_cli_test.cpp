@@ -77,3 +77,23 @@ TEST(Simulate, BadSceneIsOneLineExitTwoNothingWritten) {
   EXPECT_FALSE(std::filesystem::exists(dir / "out" / "curtain.json"));
   std::filesystem::remove_all(dir);
 }
+
+TEST(Simulate, ReportAndNoCheckpointLeftBehind) {
+  // --report writes the simulation page; a finished run leaves no checkpoint and says it did not
+  // resume.
+  const auto out = std::filesystem::temp_directory_path() / "dem_cli_test_report";
+  std::filesystem::remove_all(out);
+  std::string err;
+  ASSERT_EQ(run("simulate " + (kRepo / "scenes/dem/sphere_on_wall.toml").string() + " --out " +
+                    out.string() + " --report > /dev/null",
+                &err),
+            0)
+      << err;
+  EXPECT_TRUE(std::filesystem::exists(out / "report.html"));
+  EXPECT_FALSE(std::filesystem::exists(out / "checkpoint.state"));
+  EXPECT_FALSE(std::filesystem::exists(out / "checkpoint.state.json"));
+  std::ifstream in(out / "curtain.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["resumed"], false);
+  std::filesystem::remove_all(out);
+}

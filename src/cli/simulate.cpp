@@ -1,7 +1,8 @@
-// `ejecta simulate SCENE.toml --out DIR` (CONTRACT.md): runs the embedded DEM, writes LIGGGHTS
-// `dump custom` snapshots at the scene's times and DIR/curtain.json with the performance
-// counters. The theta_c fields of each time are null until the [particles] analysis is wired in
-// at the marked hook (on_snapshot below): it gets each snapshot's file, time, axis and bed top.
+// `ejecta simulate SCENE.toml --out DIR` (CONTRACT.md): runs the embedded DEM (or the kinematic
+// curtain), writes LIGGGHTS `dump custom` snapshots at the scene's times, analyses each as it is
+// written (METHOD.md 6, the same code as `ejecta particles`) and writes DIR/curtain.json with the
+// performance counters; --report adds DIR/report.html. While it runs DIR/checkpoint.state(.json)
+// holds a checkpoint: the same command after a stop resumes from it (curtain.json "resumed").
 // `ejecta simulate SCENE.toml --export-liggghts DIR` writes the equivalent LIGGGHTS 3.8 deck
 // (include/ejecta/dem/liggghts_deck.hpp) to DIR and exits without simulating.
 #include <unistd.h>
@@ -22,6 +23,7 @@
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/report.hpp"
 
 namespace {
 
@@ -30,6 +32,9 @@ struct Opts {
   std::string out;
   std::string export_liggghts;
   int threads = 0;
+  bool report = false;
+  bool no_checkpoint = false;
+  double checkpoint_every_s = 300.0;
 };
 
 nlohmann::json num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
@@ -44,7 +49,10 @@ nlohmann::json time_step_json(const ejecta::dem::TimeStepReport& r) {
           {"max_step_over_radius", num(r.max_step_over_radius)},
           {"bar_wave_speed_m_s", num(r.bar_wave_speed)},
           {"max_overlap_estimate_over_r", num(r.max_overlap_estimate)},
-          {"skin_m", num(r.skin)}};
+          {"skin_m", num(r.skin)},
+          {"max_speed_m_s", num(r.max_speed)},
+          {"release_speed_m_s", num(r.release_speed)},
+          {"initial_overlap_over_r", num(r.initial_overlap)}};
 }
 
 int export_deck(const Opts& o) {
@@ -66,6 +74,9 @@ int run(const Opts& o) {
   const bool tty = isatty(fileno(stderr));
   RunOptions ro;
   ro.out_dir = out;
+  // A stopped run resumes when the same command is given again (scene.hpp, RunOptions).
+  if (!o.no_checkpoint) ro.checkpoint = out / "checkpoint.state";
+  ro.checkpoint_every_s = o.checkpoint_every_s;
   nlohmann::json times = nlohmann::json::array();
   // The paper's particle-based analysis (METHOD.md 6) of each snapshot as it is written: the same
   // reader, spectrum and fit as `ejecta particles`, about the scene's own axis and bed top.
@@ -136,6 +147,7 @@ int run(const Opts& o) {
       {"scene", scene.name},
       {"status", res.status},
       {"message", res.message},
+      {"resumed", res.resumed},
       {"times", times},
       {"particle_steps_per_s", num(impact ? impact->particle_steps_per_s : 0.0)},
       {"steps", impact ? impact->steps : 0},
@@ -165,6 +177,11 @@ int run(const Opts& o) {
                scene.name.c_str(), res.particles, impact ? impact->steps : 0L,
                impact ? impact->time_step.dt : 0.0, impact ? impact->particle_steps_per_s : 0.0,
                wall, res.snapshots.size(), res.status.c_str());
+  if (o.report) {
+    const ejecta::ReportSummary r = ejecta::write_simulation_report(out);
+    for (const std::string& n : r.notes) std::cerr << "ejecta simulate: note: " << n << "\n";
+    std::cout << "report: " << r.html.string() << "\n";
+  }
   return res.status == "ok" ? ejecta::cli::kExitOk : 1;
 }
 
@@ -177,6 +194,14 @@ const bool registered = ejecta::cli::register_command(
        sub.add_option("--export-liggghts", opts->export_liggghts,
                       "write the equivalent LIGGGHTS 3.8 deck (in.ejecta) to DIR and exit");
        sub.add_option("--threads", opts->threads, "OpenMP threads (default: the scene's / all)");
+       sub.add_flag("--report", opts->report,
+                    "also write DIR/report.html (Fig. 7, per-snapshot distribution and spectrum, "
+                    "run tables)");
+       sub.add_option("--checkpoint-every", opts->checkpoint_every_s,
+                      "seconds of wall time between checkpoints (DIR/checkpoint.state; a stopped "
+                      "run resumes when run again)")
+           ->check(CLI::PositiveNumber);
+       sub.add_flag("--no-checkpoint", opts->no_checkpoint, "write no checkpoint");
        return std::function<int()>([opts] { return run(*opts); });
      }});
 

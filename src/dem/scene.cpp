@@ -860,6 +860,7 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
   const TimeStepReport rep = s.start();
   for (const std::string& w : rep.warnings) res.warnings.push_back(w);
   if (rep.refused) {
+    if (checkpointing) remove_checkpoint(ro.checkpoint);  // a refused run leaves nothing behind
     res.status = "refused";
     res.message = rep.warnings.back();
     return res;
