@@ -560,6 +560,8 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
   }
   const json settings = results.value("settings", json::object());
   const fs::path fig_dir = dir / "figures";
+  remove_stale_temporaries(dir);  // what a report killed mid-write left
+  remove_stale_temporaries(fig_dir);
   if (options.write_figure_files) {
     std::error_code ec;
     fs::create_directories(fig_dir, ec);
@@ -868,6 +870,8 @@ ReportSummary write_batch_report(const fs::path& dir, const BatchReportOptions& 
   }
 
   const fs::path fig_dir = dir / "figures";
+  remove_stale_temporaries(dir);  // what a report killed mid-write left
+  remove_stale_temporaries(fig_dir);
   make_figure_dir(fig_dir, options.shot);
   std::vector<json> results;
   for (ShotEntry& s : shots) {
@@ -1172,6 +1176,8 @@ ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& 
   }
   const json& times = curtain["times"];
   const fs::path fig_dir = dir / "figures";
+  remove_stale_temporaries(dir);  // what a report killed mid-write left
+  remove_stale_temporaries(fig_dir);
   make_figure_dir(fig_dir, options);
 
   const FigureOut fig7 = emit(curtain_figure(curtain), "curtain",

@@ -136,8 +136,11 @@ TEST(Skin, SameAnswerFewerRebuildsSettledAndDuringAnImpact) {
     }
     // Without reordering the lists hold the same touching pairs in the same order whatever
     // the skin: the positions are bitwise those of the automatic skin's run.
-    for (const SkinResult& x : r)
-      if (!x.refused) EXPECT_EQ(x.max_position_difference, 0.0) << x.skin_over_radius;
+    for (const SkinResult& x : r) {
+      if (!x.refused) {
+        EXPECT_EQ(x.max_position_difference, 0.0) << x.skin_over_radius;
+      }
+    }
   }
 }
 
