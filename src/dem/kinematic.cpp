@@ -497,22 +497,8 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
       }
       out.add_particle(p, v, k.grain_radius, k.material, 1);
     }
-    SnapshotInfo info;
-    info.t_s = t_snap;
-    info.step = std::lround(t_snap / kClock);
-    info.axis_x = sc.projectile.impact_x;
-    info.axis_y = sc.projectile.impact_y;
-    info.bed_top_z = k.surface_z;
-    for (std::size_t i = 0; i < out.size(); ++i) {
-      const double h = out.position(i).z - sc.box.lo.z;
-      if (h >= 0.083 && h < 0.120) ++info.band_particles;
-    }
-    if (ro.write_snapshots && !ro.out_dir.empty()) {
-      char name[64];
-      std::snprintf(name, sizeof name, "dump.%08ld.txt%s", info.step, sc.gzip ? ".gz" : "");
-      info.file = ro.out_dir / name;
-      write_dump(out, info.step, info.file, sc.gzip);
-    }
+    const SnapshotInfo info =
+        write_snapshot(sc, out, t_snap, std::lround(t_snap / kClock), k.surface_z, ro);
     if (ro.on_snapshot) ro.on_snapshot(info, out);
     res.snapshots.push_back(info);
   }

@@ -802,6 +802,27 @@ void remove_checkpoint(const std::filesystem::path& state) {
 
 }  // namespace
 
+SnapshotInfo write_snapshot(const Scene& sc, const System& s, double t_s, long step,
+                            double bed_top_z, const RunOptions& ro) {
+  SnapshotInfo info;
+  info.t_s = t_s;
+  info.step = step;
+  info.axis_x = sc.projectile.impact_x;
+  info.axis_y = sc.projectile.impact_y;
+  info.bed_top_z = bed_top_z;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const double h = s.position(i).z - sc.box.lo.z;
+    if (h >= 0.083 && h < 0.120) ++info.band_particles;
+  }
+  if (ro.write_snapshots && !ro.out_dir.empty()) {
+    char name[64];
+    std::snprintf(name, sizeof name, "dump.%08ld.txt%s", info.step, sc.gzip ? ".gz" : "");
+    info.file = ro.out_dir / name;
+    write_dump(s, info.step, info.file, sc.gzip);
+  }
+  return info;
+}
+
 SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
   if (sc.kinematic.enabled) return run_kinematic_scene(sc, ro);
   SceneResult res;
@@ -900,22 +921,8 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
       res.message = "a particle position became non-finite";
       break;
     }
-    SnapshotInfo info;
-    info.t_s = s.time() - t_release;
-    info.step = s.steps() - step_release;
-    info.axis_x = p.impact_x;
-    info.axis_y = p.impact_y;
-    info.bed_top_z = bed_top;
-    for (std::size_t i = 0; i < s.size(); ++i) {
-      const double h = s.position(i).z - sc.box.lo.z;
-      if (h >= 0.083 && h < 0.120) ++info.band_particles;
-    }
-    if (ro.write_snapshots && !ro.out_dir.empty()) {
-      char name[64];
-      std::snprintf(name, sizeof name, "dump.%08ld.txt%s", info.step, sc.gzip ? ".gz" : "");
-      info.file = ro.out_dir / name;
-      write_dump(s, info.step, info.file, sc.gzip);
-    }
+    const SnapshotInfo info =
+        write_snapshot(sc, s, s.time() - t_release, s.steps() - step_release, bed_top, ro);
     if (ro.on_snapshot) ro.on_snapshot(info, s);
     res.snapshots.push_back(info);
     cp.snapshots.push_back(info);

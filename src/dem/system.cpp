@@ -117,6 +117,67 @@ inline Vec3 wall_normal(std::uint32_t w) {
   }
 }
 
+// Linked cells over the particles' bounding box, each at least `cut` wide (taller when ejecta
+// spread far, so the grid stays ~4 cells per particle at most). `order` lists the particles cell
+// by cell: cell k holds order[start[k]] .. order[start[k + 1] - 1]; cell[i] is particle i's.
+struct CellGrid {
+  double lo[3] = {1e300, 1e300, 1e300};
+  double width[3] = {1.0, 1.0, 1.0};
+  long dims[3] = {1, 1, 1};
+  std::vector<std::uint32_t> cell, start, order;
+
+  CellGrid(const std::vector<Hot>& hot, double cut) {
+    const std::size_t n = hot.size();
+    double hi[3] = {-1e300, -1e300, -1e300};
+    for (const Hot& p : hot) {
+      const double q[3] = {p.x, p.y, p.z};
+      for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], q[a]), hi[a] = std::max(hi[a], q[a]);
+    }
+    for (int a = 0; a < 3; ++a) {
+      const double ext = std::max(hi[a] - lo[a], cut);
+      dims[a] = std::max(1L, std::min(100000L, static_cast<long>(ext / cut)));
+      width[a] = ext / static_cast<double>(dims[a]) * (1.0 + 1e-12);
+    }
+    const long cap = std::max<long>(1000, 4 * static_cast<long>(n));
+    if (dims[0] * dims[1] * dims[2] > cap) {
+      dims[2] = std::max(1L, cap / (dims[0] * dims[1]));
+      width[2] = std::max(hi[2] - lo[2], cut) / static_cast<double>(dims[2]) * (1.0 + 1e-12);
+    }
+    const long ncell = dims[0] * dims[1] * dims[2];
+    cell.resize(n);
+    start.assign(ncell + 1, 0);
+    order.resize(n);
+    long c[3];
+    for (std::size_t i = 0; i < n; ++i) {
+      cell[i] = static_cast<std::uint32_t>(cell_of(hot[i], c));
+      ++start[cell[i] + 1];
+    }
+    for (long k = 0; k < ncell; ++k) start[k + 1] += start[k];
+    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t i = 0; i < n; ++i) order[fill[cell[i]]++] = static_cast<std::uint32_t>(i);
+  }
+
+  long cell_of(const Hot& p, long c[3]) const {
+    const double q[3] = {p.x, p.y, p.z};
+    for (int a = 0; a < 3; ++a)
+      c[a] = std::clamp(static_cast<long>((q[a] - lo[a]) / width[a]), 0L, dims[a] - 1);
+    return (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+  }
+
+  // f(j) for every particle j in the 27 cells around p's (p's own included).
+  template <class F>
+  void for_each_near(const Hot& p, F&& f) const {
+    long c[3];
+    cell_of(p, c);
+    for (long z = std::max(0L, c[2] - 1); z <= std::min(dims[2] - 1, c[2] + 1); ++z)
+      for (long y = std::max(0L, c[1] - 1); y <= std::min(dims[1] - 1, c[1] + 1); ++y)
+        for (long x = std::max(0L, c[0] - 1); x <= std::min(dims[0] - 1, c[0] + 1); ++x) {
+          const long cc = (z * dims[1] + y) * dims[0] + x;
+          for (std::uint32_t q = start[cc]; q < start[cc + 1]; ++q) f(order[q]);
+        }
+  }
+};
+
 }  // namespace
 
 struct System::Impl {
@@ -615,47 +676,8 @@ void System::Impl::rebuild(bool reorder) {
   std::vector<Carried> old = collect_histories();
   carry.clear();
 
-  // Cell grid over the particles' bounding box; cells at least one cutoff wide (taller when
-  // ejecta spread the box, so the grid stays ~4 cells per particle at most).
-  double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
-  for (const Hot& p : hot) {
-    lo[0] = std::min(lo[0], p.x), hi[0] = std::max(hi[0], p.x);
-    lo[1] = std::min(lo[1], p.y), hi[1] = std::max(hi[1], p.y);
-    lo[2] = std::min(lo[2], p.z), hi[2] = std::max(hi[2], p.z);
-  }
-  const double cut = 2.0 * rmax + skin;
-  long dims[3];
-  double width[3];
-  for (int a = 0; a < 3; ++a) {
-    const double ext = std::max(hi[a] - lo[a], cut);
-    dims[a] = std::max(1L, std::min(100000L, static_cast<long>(ext / cut)));
-    width[a] = ext / static_cast<double>(dims[a]) * (1.0 + 1e-12);
-  }
-  const long cap = std::max<long>(1000, 4 * static_cast<long>(N));
-  if (dims[0] * dims[1] * dims[2] > cap) {
-    dims[2] = std::max(1L, cap / (dims[0] * dims[1]));
-    width[2] = std::max(hi[2] - lo[2], cut) / static_cast<double>(dims[2]) * (1.0 + 1e-12);
-  }
-  auto cell_of = [&](const Hot& p, long c[3]) {
-    const double q[3] = {p.x, p.y, p.z};
-    for (int a = 0; a < 3; ++a)
-      c[a] = std::clamp(static_cast<long>((q[a] - lo[a]) / width[a]), 0L, dims[a] - 1);
-    return (c[2] * dims[1] + c[1]) * dims[0] + c[0];
-  };
-  const long ncell = dims[0] * dims[1] * dims[2];
-  std::vector<std::uint32_t> cell(N);
-  std::vector<std::uint32_t> start(ncell + 1, 0);
-  for (std::size_t i = 0; i < N; ++i) {
-    long c[3];
-    cell[i] = static_cast<std::uint32_t>(cell_of(hot[i], c));
-    ++start[cell[i] + 1];
-  }
-  for (long c = 0; c < ncell; ++c) start[c + 1] += start[c];
-  std::vector<std::uint32_t> order(N);
-  {
-    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
-    for (std::size_t i = 0; i < N; ++i) order[fill[cell[i]]++] = static_cast<std::uint32_t>(i);
-  }
+  CellGrid grid(hot, 2.0 * rmax + skin);
+  std::vector<std::uint32_t>& order = grid.order;
 
   if (reorder) {
     std::vector<std::uint32_t> inv(N);
@@ -666,7 +688,7 @@ void System::Impl::rebuild(bool reorder) {
       for (std::size_t k = 0; k < N; ++k) v[k] = copy[order[k]];
     };
     permute(hot), permute(vh), permute(force), permute(rot), permute(torque);
-    permute(ids), permute(types), permute(mat), permute(cell);
+    permute(ids), permute(types), permute(mat), permute(grid.cell);
     permute(state), permute(sleep_aux);
     for (Carried& c : old) {
       c.i = inv[c.i];
@@ -704,22 +726,14 @@ void System::Impl::rebuild(bool reorder) {
     std::vector<std::uint32_t> row;
     for (std::size_t i = T.begin; i < T.end; ++i) {
       const Hot& pi = hot[i];
-      long c[3];
-      cell_of(pi, c);
       row.clear();
-      for (long z = std::max(0L, c[2] - 1); z <= std::min(dims[2] - 1, c[2] + 1); ++z)
-        for (long y = std::max(0L, c[1] - 1); y <= std::min(dims[1] - 1, c[1] + 1); ++y)
-          for (long x = std::max(0L, c[0] - 1); x <= std::min(dims[0] - 1, c[0] + 1); ++x) {
-            const long cc = (z * dims[1] + y) * dims[0] + x;
-            for (std::uint32_t q = start[cc]; q < start[cc + 1]; ++q) {
-              const std::uint32_t j = order[q];
-              if (j <= i) continue;
-              const Hot& pj = hot[j];
-              const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
-              const double rc = pi.r + pj.r + sk;
-              if (dx * dx + dy * dy + dz * dz < rc * rc) row.push_back(j);
-            }
-          }
+      grid.for_each_near(pi, [&](std::uint32_t j) {
+        if (j <= i) return;
+        const Hot& pj = hot[j];
+        const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+        const double rc = pi.r + pj.r + sk;
+        if (dx * dx + dy * dy + dz * dz < rc * rc) row.push_back(j);
+      });
       std::sort(row.begin(), row.end());
       while (it != old.end() && it->i < i) ++it;
       auto find_old = [&](std::uint32_t j) -> Vec3 {
@@ -794,43 +808,7 @@ InitialOverlap System::Impl::initial_overlaps(const std::vector<PairParam<N>>& p
   InitialOverlap out;
   const std::size_t N_ = n();
   if (N_ == 0) return out;
-  // A cell grid one largest diameter wide (at most ~4 cells per particle), pairs j > i.
-  double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
-  for (const Hot& p : hot) {
-    const double q[3] = {p.x, p.y, p.z};
-    for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], q[a]), hi[a] = std::max(hi[a], q[a]);
-  }
-  const double cut = 2.0 * rmax;
-  long dims[3];
-  const long cap = std::max<long>(1000, 4 * static_cast<long>(N_));
-  double width[3];
-  for (int a = 0; a < 3; ++a) {
-    const double ext = std::max(hi[a] - lo[a], cut);
-    dims[a] = std::max(1L, std::min(100000L, static_cast<long>(ext / cut)));
-    width[a] = ext / static_cast<double>(dims[a]) * (1.0 + 1e-12);
-  }
-  if (dims[0] * dims[1] * dims[2] > cap) {
-    dims[2] = std::max(1L, cap / (dims[0] * dims[1]));
-    width[2] = std::max(hi[2] - lo[2], cut) / static_cast<double>(dims[2]) * (1.0 + 1e-12);
-  }
-  auto cell_of = [&](const Hot& p, long c[3]) {
-    const double q[3] = {p.x, p.y, p.z};
-    for (int a = 0; a < 3; ++a)
-      c[a] = std::clamp(static_cast<long>((q[a] - lo[a]) / width[a]), 0L, dims[a] - 1);
-    return (c[2] * dims[1] + c[1]) * dims[0] + c[0];
-  };
-  const long ncell = dims[0] * dims[1] * dims[2];
-  std::vector<std::uint32_t> start(ncell + 1, 0), order(N_), cell(N_);
-  for (std::size_t i = 0; i < N_; ++i) {
-    long c[3];
-    cell[i] = static_cast<std::uint32_t>(cell_of(hot[i], c));
-    ++start[cell[i] + 1];
-  }
-  for (long c = 0; c < ncell; ++c) start[c + 1] += start[c];
-  {
-    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
-    for (std::size_t i = 0; i < N_; ++i) order[fill[cell[i]]++] = static_cast<std::uint32_t>(i);
-  }
+  const CellGrid grid(hot, 2.0 * rmax);  // one largest diameter wide; pairs j > i
   std::vector<double> energy(N_, 0.0);
   auto note = [&](double delta, double rmin) {
     out.worst = std::max(out.worst, delta / rmin);
@@ -838,27 +816,19 @@ InitialOverlap System::Impl::initial_overlaps(const std::vector<PairParam<N>>& p
   };
   for (std::size_t i = 0; i < N_; ++i) {
     const Hot& pi = hot[i];
-    long c[3];
-    cell_of(pi, c);
-    for (long z = std::max(0L, c[2] - 1); z <= std::min(dims[2] - 1, c[2] + 1); ++z)
-      for (long y = std::max(0L, c[1] - 1); y <= std::min(dims[1] - 1, c[1] + 1); ++y)
-        for (long x = std::max(0L, c[0] - 1); x <= std::min(dims[0] - 1, c[0] + 1); ++x) {
-          const long cc = (z * dims[1] + y) * dims[0] + x;
-          for (std::uint32_t q = start[cc]; q < start[cc + 1]; ++q) {
-            const std::uint32_t j = order[q];
-            if (j <= i) continue;
-            const Hot& pj = hot[j];
-            const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
-            const double rs = pi.r + pj.r, d2 = dx * dx + dy * dy + dz * dz;
-            if (d2 >= rs * rs) continue;
-            const double delta = rs - std::sqrt(d2);
-            const auto& P = pp[uniform ? 0 : mat[i] * nmat + mat[j]];
-            const double e = N::elastic_energy(P.n, delta, pi.r * pj.r / rs);
-            energy[i] += e;
-            energy[j] += e;
-            note(delta, std::min(pi.r, pj.r));
-          }
-        }
+    grid.for_each_near(pi, [&](std::uint32_t j) {
+      if (j <= i) return;
+      const Hot& pj = hot[j];
+      const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+      const double rs = pi.r + pj.r, d2 = dx * dx + dy * dy + dz * dz;
+      if (d2 >= rs * rs) return;
+      const double delta = rs - std::sqrt(d2);
+      const auto& P = pp[uniform ? 0 : mat[i] * nmat + mat[j]];
+      const double e = N::elastic_energy(P.n, delta, pi.r * pj.r / rs);
+      energy[i] += e;
+      energy[j] += e;
+      note(delta, std::min(pi.r, pj.r));
+    });
     if (opt.effects.walls) {
       const double dist[5] = {pi.z - box.lo.z, pi.x - box.lo.x, box.hi.x - pi.x, pi.y - box.lo.y,
                               box.hi.y - pi.y};

@@ -162,6 +162,12 @@ PhaseReport prepare_bed(const Scene& scene, System& s, const RunOptions& options
                         std::vector<std::string>* warnings);
 double add_projectile(const Scene& scene, System& s);
 
+// One snapshot of a run: counts the band's grains (83 mm <= z - z_floor < 120 mm) and, when
+// `ro` writes snapshots, writes dump.<step>.txt[.gz] into ro.out_dir (write_dump). The DEM and
+// the kinematic curtain share it, so their snapshots are alike.
+SnapshotInfo write_snapshot(const Scene& scene, const System& s, double t_s, long step,
+                            double bed_top_z, const RunOptions& ro);
+
 // Writes `s` as a LIGGGHTS `dump custom` file (ITEM: TIMESTEP / NUMBER OF ATOMS / BOX BOUNDS ff
 // ff mm / ATOMS id type x y z vx vy vz radius, SI, sorted by id, ids 1-based), gzip when asked.
 // Written to a temporary name and renamed: never half-written.
