@@ -117,6 +117,17 @@ inline Vec3 wall_normal(std::uint32_t w) {
   }
 }
 
+// Distance from a grain's centre to wall w (numbered as wall_normal), positive inside the box.
+inline double wall_distance(const Hot& p, std::uint32_t w, const Box& box) {
+  switch (w) {
+    case 0: return p.z - box.lo.z;
+    case 1: return p.x - box.lo.x;
+    case 2: return box.hi.x - p.x;
+    case 3: return p.y - box.lo.y;
+    default: return box.hi.y - p.y;
+  }
+}
+
 // Linked cells over the particles' bounding box, each at least `cut` wide (taller when ejecta
 // spread far, so the grid stays ~4 cells per particle at most). `order` lists the particles cell
 // by cell: cell k holds order[start[k]] .. order[start[k + 1] - 1]; cell[i] is particle i's.
@@ -416,17 +427,12 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   }
 
   // Walls: the grain against an infinitely heavy flat of the wall material.
-  const Vec3 lo = s.box.lo, hi = s.box.hi;
   for (std::size_t k = 0; k < T.walls.size(); ++k) {
     const std::uint32_t i = T.walls[k].i, w = T.walls[k].w;
     if constexpr (kSleep)
       if (st[i] & kAsleep) continue;  // a sleeper against a wall: frozen too
     const Hot& pi = hot[i];
-    const double dist = w == 0 ? pi.z - lo.z
-                        : w == 1 ? pi.x - lo.x
-                        : w == 2 ? hi.x - pi.x
-                        : w == 3 ? pi.y - lo.y
-                                 : hi.y - pi.y;
+    const double dist = wall_distance(pi, w, s.box);
     const double delta = pi.r - dist;
     if (delta <= 0.0) {
       if constexpr (kFric) T.wall_hist[k] = {};
@@ -1263,11 +1269,7 @@ double elastic_energy(const System::Impl& s, const std::vector<PairParam<N>>& pp
     }
     for (const WallEntry& w : T.walls) {
       const Hot& p = s.hot[w.i];
-      const double dist = w.w == 0   ? p.z - s.box.lo.z
-                          : w.w == 1 ? p.x - s.box.lo.x
-                          : w.w == 2 ? s.box.hi.x - p.x
-                          : w.w == 3 ? p.y - s.box.lo.y
-                                     : s.box.hi.y - p.y;
+      const double dist = wall_distance(p, w.w, s.box);
       if (dist >= p.r) continue;
       const auto& P = pp[s.uniform ? 0 : s.mat[w.i] * s.nmat + s.box.wall_material];
       e += N::elastic_energy(P.n, p.r - dist, p.r);
@@ -1334,11 +1336,7 @@ void sample_contacts(const System::Impl& s, const std::vector<PairParam<N>>& pp,
     }
     for (const WallEntry& w : T.walls) {
       const Hot& p = s.hot[w.i];
-      const double dist = w.w == 0   ? p.z - s.box.lo.z
-                          : w.w == 1 ? p.x - s.box.lo.x
-                          : w.w == 2 ? s.box.hi.x - p.x
-                          : w.w == 3 ? p.y - s.box.lo.y
-                                     : s.box.hi.y - p.y;
+      const double dist = wall_distance(p, w.w, s.box);
       if (dist >= p.r) continue;
       const auto& P = pp[s.uniform ? 0 : s.mat[w.i] * s.nmat + s.box.wall_material];
       const Vec3 n = wall_normal(w.w);
