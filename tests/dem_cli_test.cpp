@@ -16,7 +16,10 @@ namespace {
 const std::filesystem::path kRepo = EJECTA_SOURCE_DIR;
 
 int run(const std::string& args, std::string* err) {
-  const auto log = std::filesystem::temp_directory_path() / "dem_cli_test.err";
+  // One stderr file per test: ctest runs the tests of this file in parallel processes.
+  const auto log = std::filesystem::temp_directory_path() /
+                   (std::string("dem_cli_test.") +
+                    ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".err");
   const int rc = std::system((std::string(EJECTA_CLI) + " " + args + " 2> " + log.string()).c_str());
   std::ifstream in(log);
   std::stringstream ss;
