@@ -643,6 +643,17 @@ double add_projectile(const Scene& sc, System& s) {
   return bed_top;
 }
 
+// The checkpoint record's (de)serialisation (nlohmann's field-by-field macros; here, beside the
+// types, so that argument-dependent lookup finds them).
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(TimeStepReport, dt, limited_by, contact_time,
+                                   hertz_elastic_time, rayleigh_time, steps_per_contact,
+                                   max_step_over_radius, bar_wave_speed, max_overlap_estimate,
+                                   skin, max_speed, release_speed, initial_overlap, warnings)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(PhaseReport, name, time_step, steps, particles, wall_s,
+                                   particle_steps_per_s, simulated_s)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(SnapshotInfo, t_s, step, file, axis_x, axis_y, bed_top_z,
+                                   band_particles)
+
 namespace {
 
 // ---------------------------------------------------------------------------------------------
@@ -651,36 +662,10 @@ namespace {
 // a run stopped between the two writes is caught (the checkpoint is then ignored, with a
 // warning, and the run starts over).
 
-nlohmann::json step_report_json(const TimeStepReport& r) {
-  return {{"dt", r.dt}, {"limited_by", r.limited_by}, {"contact_time", r.contact_time},
-          {"hertz_elastic_time", r.hertz_elastic_time}, {"rayleigh_time", r.rayleigh_time},
-          {"steps_per_contact", r.steps_per_contact},
-          {"max_step_over_radius", r.max_step_over_radius}, {"bar_wave_speed", r.bar_wave_speed},
-          {"max_overlap_estimate", r.max_overlap_estimate}, {"skin", r.skin},
-          {"max_speed", r.max_speed}, {"release_speed", r.release_speed},
-          {"initial_overlap", r.initial_overlap}, {"warnings", r.warnings}};
-}
-
-TimeStepReport step_report_from(const nlohmann::json& j) {
-  TimeStepReport r;
-  r.dt = j.at("dt");
-  r.limited_by = j.at("limited_by");
-  r.contact_time = j.at("contact_time");
-  r.hertz_elastic_time = j.at("hertz_elastic_time");
-  r.rayleigh_time = j.at("rayleigh_time");
-  r.steps_per_contact = j.at("steps_per_contact");
-  r.max_step_over_radius = j.at("max_step_over_radius");
-  r.bar_wave_speed = j.at("bar_wave_speed");
-  r.max_overlap_estimate = j.at("max_overlap_estimate");
-  r.skin = j.at("skin");
-  r.max_speed = j.at("max_speed");
-  r.release_speed = j.at("release_speed");
-  r.initial_overlap = j.at("initial_overlap");
-  r.warnings = j.at("warnings").get<std::vector<std::string>>();
-  return r;
-}
-
 struct Checkpoint {
+  std::string scene;  // scene_key of the scene it belongs to
+  double state_time = 0.0;
+  long state_steps = 0;  // of the state file written with it
   std::string phase;  // "bed": prepared, projectile not added; "impact": under way
   double t_release = 0.0;
   long step_release = 0;
@@ -692,6 +677,9 @@ struct Checkpoint {
   PhaseReport impact;  // accumulated so far
   std::vector<SnapshotInfo> snapshots;
 };
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(Checkpoint, scene, state_time, state_steps, phase, t_release,
+                                   step_release, bed_top, settled_packing, impact_max_speed,
+                                   settle, has_settle, impact, snapshots)
 
 // Identifies the scene a checkpoint belongs to: its file's text (or name and path).
 std::string scene_key(const Scene& sc) {
@@ -701,45 +689,18 @@ std::string scene_key(const Scene& sc) {
   return std::to_string(std::hash<std::string>{}(text));
 }
 
-nlohmann::json phase_json(const PhaseReport& p) {
-  return {{"name", p.name}, {"time_step", step_report_json(p.time_step)}, {"steps", p.steps},
-          {"particles", p.particles}, {"wall_s", p.wall_s},
-          {"particle_steps_per_s", p.particle_steps_per_s}, {"simulated_s", p.simulated_s}};
-}
-
-PhaseReport phase_from(const nlohmann::json& j) {
-  PhaseReport p;
-  p.name = j.at("name");
-  p.time_step = step_report_from(j.at("time_step"));
-  p.steps = j.at("steps");
-  p.particles = j.at("particles");
-  p.wall_s = j.at("wall_s");
-  p.particle_steps_per_s = j.at("particle_steps_per_s");
-  p.simulated_s = j.at("simulated_s");
-  return p;
-}
-
 std::filesystem::path checkpoint_meta(const std::filesystem::path& state) {
   return state.string() + ".json";
 }
 
-void save_checkpoint(const Scene& sc, const System& s, const Checkpoint& c,
+void save_checkpoint(const Scene& sc, const System& s, Checkpoint c,
                      const std::filesystem::path& state) {
   if (state.has_parent_path()) std::filesystem::create_directories(state.parent_path());
   s.save(state);
-  nlohmann::json snaps = nlohmann::json::array();
-  for (const SnapshotInfo& i : c.snapshots)
-    snaps.push_back({{"t_s", i.t_s}, {"step", i.step}, {"file", i.file.string()},
-                     {"axis_x", i.axis_x}, {"axis_y", i.axis_y}, {"bed_top_z", i.bed_top_z},
-                     {"band_particles", i.band_particles}});
-  nlohmann::json j = {{"scene", scene_key(sc)}, {"phase", c.phase}, {"state_time", s.time()},
-                      {"state_steps", s.steps()}, {"t_release", c.t_release},
-                      {"step_release", c.step_release}, {"bed_top", c.bed_top},
-                      {"settled_packing", c.settled_packing},
-                      {"impact_max_speed", c.impact_max_speed}, {"impact", phase_json(c.impact)},
-                      {"snapshots", snaps}};
-  if (c.has_settle) j["settle"] = phase_json(c.settle);
-  write_file_atomic(checkpoint_meta(state), j.dump(1) + "\n");
+  c.scene = scene_key(sc);
+  c.state_time = s.time();
+  c.state_steps = s.steps();
+  write_file_atomic(checkpoint_meta(state), nlohmann::json(c).dump(1) + "\n");
 }
 
 // Loads a checkpoint of this scene into `s`; nullopt (with a warning when one was found but does
@@ -752,34 +713,14 @@ std::optional<Checkpoint> load_checkpoint(const Scene& sc, System& s,
     return std::nullopt;
   try {
     std::ifstream in(checkpoint_meta(state));
-    const nlohmann::json j = nlohmann::json::parse(in);
-    if (j.at("scene").get<std::string>() != scene_key(sc)) {
+    const Checkpoint c = nlohmann::json::parse(in).get<Checkpoint>();
+    if (c.scene != scene_key(sc)) {
       warnings.push_back(state.string() + ": a checkpoint of another scene (or an edited one): "
                          "not resumed, the run starts over");
       return std::nullopt;
     }
-    Checkpoint c;
-    c.phase = j.at("phase");
-    c.t_release = j.at("t_release");
-    c.step_release = j.at("step_release");
-    c.bed_top = j.at("bed_top");
-    c.settled_packing = j.at("settled_packing");
-    c.impact_max_speed = j.at("impact_max_speed");
-    c.impact = phase_from(j.at("impact"));
-    if (j.contains("settle")) c.settle = phase_from(j.at("settle")), c.has_settle = true;
-    for (const auto& e : j.at("snapshots")) {
-      SnapshotInfo i;
-      i.t_s = e.at("t_s");
-      i.step = e.at("step");
-      i.file = e.at("file").get<std::string>();
-      i.axis_x = e.at("axis_x");
-      i.axis_y = e.at("axis_y");
-      i.bed_top_z = e.at("bed_top_z");
-      i.band_particles = e.at("band_particles");
-      c.snapshots.push_back(i);
-    }
     s.load(state);
-    if (s.time() != j.at("state_time").get<double>() || s.steps() != j.at("state_steps").get<long>()) {
+    if (s.time() != c.state_time || s.steps() != c.state_steps) {
       warnings.push_back(state.string() + ": state and checkpoint record disagree (stopped while "
                          "writing?): not resumed, the run starts over");
       s = make_system(sc);
