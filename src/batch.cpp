@@ -685,7 +685,9 @@ BatchResult run_batch(const Manifest& manifest, const fs::path& out, const Batch
     try {
       const json fingerprint = input_fingerprint(p.config_text, p.entry.overrides, p.shot->source);
       std::error_code ec;
-      if (!options.force && fs::exists(dir / "results.json", ec)) {
+      const bool diagnostics_missing =
+          options.keep_diagnostics && !fs::exists(dir / "diagnostics.json", ec);
+      if (!options.force && !diagnostics_missing && fs::exists(dir / "results.json", ec)) {
         try {
           if (json::parse(read_text(dir / "inputs.json")) == fingerprint) {
             report(i, BatchShot::Status::Skipped, "", 0.0);
@@ -696,8 +698,10 @@ BatchResult run_batch(const Manifest& manifest, const fs::path& out, const Batch
         }
       }
       fs::remove(dir / "inputs.json", ec);  // incomplete from here until the new one is written
-      const AnalysisResult analysis = analyse_shot(*p.shot);
-      write_results(analysis, *p.shot, dir);
+      Shot shot = *p.shot;
+      shot.analysis.keep_diagnostics = shot.analysis.keep_diagnostics || options.keep_diagnostics;
+      const AnalysisResult analysis = analyse_shot(shot);
+      write_results(analysis, shot, dir);
       write_file_atomic(dir / "inputs.json", fingerprint.dump(2) + "\n");
       report(i, BatchShot::Status::Analysed, "",
              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());

@@ -434,6 +434,38 @@ TEST(Report, BatchPageHoldsTheSummaryLinksAndFailures) {
   EXPECT_NE(slurp(s.html).find("second%20shot/report.html"), std::string::npos);
 }
 
+// A batch that keeps diagnostics gives each shot's page the profiles and spectra analyse's own
+// --report page has; a complete shot without diagnostics.json is analysed again when asked.
+TEST(Report, BatchWithDiagnosticsGivesShotPagesTheirFigures) {
+  const fs::path shot_toml = fs::path(EJECTA_SOURCE_DIR) / "data_synthetic/default/shot.toml";
+  if (!fs::exists(shot_toml)) GTEST_SKIP() << "no " << shot_toml;
+  const fs::path root = scratch("batch_diagnostics");
+  std::ofstream(root / "batch.toml") << "[[shot]]\npath = \"" << shot_toml.string() << "\"\n";
+  const Manifest manifest = load_manifest(root / "batch.toml");
+  BatchOptions plain;
+  plain.jobs = 1;
+  ASSERT_EQ(run_batch(manifest, root / "out", plain).analysed, 1u);
+  const fs::path shot_dir = root / "out" / "default";
+  EXPECT_FALSE(fs::exists(shot_dir / "diagnostics.json"));
+
+  BatchOptions keep = plain;
+  keep.keep_diagnostics = true;
+  const BatchResult again = run_batch(manifest, root / "out", keep);
+  EXPECT_EQ(again.analysed, 1u);  // complete, but without what was asked for
+  EXPECT_EQ(again.skipped, 0u);
+  ASSERT_TRUE(fs::exists(shot_dir / "diagnostics.json"));
+  EXPECT_EQ(run_batch(manifest, root / "out", keep).skipped, 1u);  // now complete
+  EXPECT_EQ(run_batch(manifest, root / "out", plain).skipped, 1u);
+
+  write_report(root / "out");
+  const std::string html = slurp(shot_dir / "report.html");
+  const json results = json::parse(slurp(shot_dir / "results.json"));
+  int windows = 0;
+  for (const json& line : results["lines"]) windows += static_cast<int>(line["windows"].size());
+  ASSERT_GT(windows, 0);
+  EXPECT_EQ(check_images(html), 2 + 2 * windows);  // as analyse --report's page
+}
+
 TEST(Report, BatchPageOfAMergedSummaryHasNoLinksAndNoNan) {
   // A merged batch: summary.json only (the shots' folders stay in the shards); one line with no
   // usable window.

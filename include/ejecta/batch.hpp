@@ -158,6 +158,9 @@ struct BatchProgress {
 struct BatchOptions {
   int jobs = 0;              // worker threads; 0 = all cores (std::thread::hardware_concurrency)
   bool force = false;        // redo complete shots too
+  // Also keep each shot's DIR/<shot>/diagnostics.json (profiles, spectra, silhouettes: the shot
+  // page's Figs. 3-4). A complete shot without one is analysed again when this is set.
+  bool keep_diagnostics = false;
   TauRange range;
   int shard_index = 0;       // this shard, 0 .. shard_count - 1
   int shard_count = 1;

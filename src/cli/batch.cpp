@@ -32,6 +32,7 @@ struct Opts {
   std::vector<std::string> merge;
   bool quiet = false;
   bool report = false;
+  bool diagnostics = false;
 };
 
 ejecta::TauRange parse_range(const std::string& text) {
@@ -87,6 +88,7 @@ int run_batch_command(const Opts& opts) {
     ejecta::BatchOptions options;
     options.jobs = opts.jobs;
     options.force = opts.force;
+    options.keep_diagnostics = opts.diagnostics || opts.report;
     options.range = parse_range(opts.range);
     parse_shard(opts.shard, &options.shard_index, &options.shard_count);
     if (opts.jobs < 0) throw ejecta::InputError("--jobs must be >= 0 (0 = all cores)");
@@ -150,9 +152,11 @@ const bool registered = ejecta::cli::register_command(
        sub.add_option("--merge", opts->merge, "combine these shard folders' summaries into --out")
            ->expected(1, -1);
        sub.add_flag("--quiet,-q", opts->quiet, "print only the summary line");
+       sub.add_flag("--diagnostics", opts->diagnostics,
+                    "keep each shot's profiles and spectra (DIR/<shot>/diagnostics.json)");
        sub.add_flag("--report", opts->report,
                     "also write DIR/report.html (summary, theta_c of every shot, failures) and "
-                    "each shot's DIR/<shot>/report.html");
+                    "each shot's DIR/<shot>/report.html (implies --diagnostics)");
        return std::function<int()>([opts] { return run_batch_command(*opts); });
      }});
 
