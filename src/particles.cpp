@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <limits>
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -602,6 +603,102 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
   return r;
 }
 
+CraterMeasurement measure_crater(const Snapshot& s, const ImpactAxis& axis,
+                                 const CraterOptions& o) {
+  const bool ring_ok = o.ring_mm == 0.0 || (o.ring_mm > 0.0 && finite(o.ring_mm));
+  const bool relief_ok = o.min_relief_mm == 0.0 || (o.min_relief_mm > 0.0 && finite(o.min_relief_mm));
+  if (!ring_ok || !relief_ok || !(o.rest_speed > 0.0) || !finite(o.rest_speed) || o.sectors < 4) {
+    throw InputError("crater: ring and relief must be >= 0 mm, the rest speed > 0 m/s and the "
+                     "sectors >= 4");
+  }
+  CraterMeasurement m;
+  m.source = s.source;
+  m.step = s.step;
+  std::vector<std::size_t> rest;
+  std::vector<double> radii;
+  const double v2 = o.rest_speed * o.rest_speed;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    if (o.bed_type != 0 && s.type[i] != o.bed_type) continue;
+    const double sp2 = s.vx[i] * s.vx[i] + s.vy[i] * s.vy[i] + s.vz[i] * s.vz[i];
+    if (!(sp2 < v2) || !finite(s.x[i] + s.y[i] + s.z[i])) continue;
+    rest.push_back(i);
+    radii.push_back(s.radius[i]);
+  }
+  if (rest.empty()) {
+    m.message = "no grain slower than " + std::to_string(o.rest_speed) + " m/s";
+    return m;
+  }
+  std::nth_element(radii.begin(), radii.begin() + radii.size() / 2, radii.end());
+  const double grain_mm = radii[radii.size() / 2] * 1e3;
+  m.ring_mm = o.ring_mm > 0.0 ? o.ring_mm : 4.0 * grain_mm;
+  const double relief = o.min_relief_mm > 0.0 ? o.min_relief_mm : grain_mm;
+  if (!(m.ring_mm > 0.0)) {
+    m.message = "grains without a radius: give the ring width";
+    return m;
+  }
+  // Rings up to the nearest side wall, less two rings.
+  const double wall_mm = 1e3 * std::min({axis.x - s.box_lo[0], s.box_hi[0] - axis.x,
+                                         axis.y - s.box_lo[1], s.box_hi[1] - axis.y});
+  const int rings = static_cast<int>(std::floor(wall_mm / m.ring_mm)) - 2;
+  if (rings < 3) {
+    m.message = "the box is narrower than five rings of " + std::to_string(m.ring_mm) + " mm";
+    return m;
+  }
+  const double lowest = -std::numeric_limits<double>::infinity();
+  std::vector<double> top(static_cast<std::size_t>(rings) * o.sectors, lowest);
+  for (std::size_t i : rest) {
+    const double dx = (s.x[i] - axis.x) * 1e3, dy = (s.y[i] - axis.y) * 1e3;
+    const int ring = static_cast<int>(std::hypot(dx, dy) / m.ring_mm);
+    if (ring >= rings) continue;
+    int sector = static_cast<int>((std::atan2(dy, dx) + kPi) / (2.0 * kPi) * o.sectors);
+    sector = std::clamp(sector, 0, o.sectors - 1);
+    double& t = top[static_cast<std::size_t>(ring) * o.sectors + sector];
+    t = std::max(t, (s.z[i] - axis.z0) * 1e3);
+  }
+  std::vector<double> in_ring;
+  for (int ring = 0; ring < rings; ++ring) {
+    in_ring.clear();
+    for (int k = 0; k < o.sectors; ++k) {
+      const double t = top[static_cast<std::size_t>(ring) * o.sectors + k];
+      if (t > lowest) in_ring.push_back(t);
+    }
+    if (2 * in_ring.size() < static_cast<std::size_t>(o.sectors)) continue;
+    std::sort(in_ring.begin(), in_ring.end());
+    const std::size_t h = in_ring.size() / 2;
+    const double median = in_ring.size() % 2 ? in_ring[h] : 0.5 * (in_ring[h - 1] + in_ring[h]);
+    m.ring_centre_mm.push_back((ring + 0.5) * m.ring_mm);
+    m.surface_mm.push_back(median);
+  }
+  if (m.surface_mm.size() < 3) {
+    m.message = "fewer than three rings hold a surface";
+    return m;
+  }
+  const std::size_t rim = static_cast<std::size_t>(
+      std::max_element(m.surface_mm.begin(), m.surface_mm.end()) - m.surface_mm.begin());
+  const double floor = *std::min_element(m.surface_mm.begin(), m.surface_mm.begin() + rim + 1);
+  if (m.surface_mm[rim] < relief || floor > -relief || rim == 0) {
+    m.status = "no_crater";
+    m.message = "no rim " + std::to_string(relief) + " mm above the bed height with a floor as far "
+                "below it inside";
+    return m;
+  }
+  double rho = m.ring_centre_mm[rim];
+  // Sub-ring rim: the vertex of the parabola through the rim ring and its neighbours (evenly
+  // spaced when both are present), kept within half a ring.
+  if (rim + 1 < m.surface_mm.size() &&
+      std::abs(m.ring_centre_mm[rim + 1] - m.ring_centre_mm[rim - 1] - 2.0 * m.ring_mm) <
+          1e-9 * m.ring_mm) {
+    const double a = m.surface_mm[rim - 1], b = m.surface_mm[rim], c = m.surface_mm[rim + 1];
+    const double curvature = a - 2.0 * b + c;
+    if (curvature < 0.0) rho += std::clamp(0.5 * (a - c) / curvature, -0.5, 0.5) * m.ring_mm;
+  }
+  m.status = "ok";
+  m.diameter_mm = 2.0 * rho;
+  m.rim_height_mm = m.surface_mm[rim];
+  m.depth_mm = -floor;
+  return m;
+}
+
 CurtainSeries analyse_series(std::span<const Snapshot> snapshots,
                              const ParticleAnalysisOptions& options) {
   validate(options);
@@ -613,9 +710,24 @@ CurtainSeries analyse_series(std::span<const Snapshot> snapshots,
   std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
     return snapshots[a].step < snapshots[b].step;
   });
+  if (options.crater_diameter_mm) {
+    series.crater_note = "given";
+  } else if (options.crater_from_bed) {
+    series.crater = measure_crater(snapshots[order.back()], series.axis);
+    if (series.crater->status == "ok") {
+      series.options.crater_diameter_mm = series.crater->diameter_mm;
+      series.crater_note = "measured from the bed surface of " + series.crater->source;
+    } else {
+      series.crater_note = "not measured (" + series.crater->status + ": " +
+                           series.crater->message +
+                           "); default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm";
+    }
+  } else {
+    series.crater_note = "default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm";
+  }
   series.times.reserve(order.size());
   for (std::size_t i : order)
-    series.times.push_back(analyse_particles(snapshots[i], series.axis, options));
+    series.times.push_back(analyse_particles(snapshots[i], series.axis, series.options));
   return series;
 }
 
@@ -651,8 +763,23 @@ nlohmann::json curtain_to_json(const CurtainSeries& series) {
   j["projectile_radius_mm"] = o.projectile_radius_mm;
   j["crater_diameter_mm"] = o.crater_diameter_mm.value_or(kSimulationCraterMm);
   j["crater_diameter_note"] =
-      o.crater_diameter_mm ? "given"
-                           : "default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm";
+      !series.crater_note.empty()
+          ? series.crater_note
+          : (o.crater_diameter_mm ? "given"
+                                  : "default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm");
+  if (series.crater) {
+    const CraterMeasurement& c = *series.crater;
+    j["crater"] = {{"source", c.source},
+                   {"step", c.step},
+                   {"status", c.status},
+                   {"message", c.message},
+                   {"diameter_mm", value_or_null(c.diameter_mm)},
+                   {"depth_mm", value_or_null(c.depth_mm)},
+                   {"rim_height_mm", value_or_null(c.rim_height_mm)},
+                   {"ring_mm", value_or_null(c.ring_mm)},
+                   {"ring_centre_mm", c.ring_centre_mm},
+                   {"surface_mm", c.surface_mm}};
+  }
   j["gravity_m_s2"] = o.gravity_m_s2;
   j["tau_ms"] = value_or_null(tau_ms(o));
   j["dt_s"] = value_or_null(o.dt_s);

@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstdint>
 #include <filesystem>
 #include <numbers>
@@ -15,10 +16,12 @@
 #include <string>
 #include <vector>
 
+#include "ejecta/analysis.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/fit.hpp"
 
 namespace fs = std::filesystem;
+using ejecta::CraterMeasurement;
 using ejecta::ImpactAxis;
 using ejecta::InputError;
 using ejecta::ParticleAnalysisOptions;
@@ -554,6 +557,119 @@ TEST(ParticleSeries, RealDumpsGiveTheReadmeCountsAndSparse) {
   // The rising curtain moves outward: a positive ratio with an error.
   EXPECT_GT(*series.times[1].va_over_vr, 0.0);
   EXPECT_TRUE(series.times[1].va_over_vr_err);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Crater from the bed surface
+
+namespace {
+
+// A bed surface of 1 mm grains on a square lattice (two layers) about the box centre, its centre
+// height z0 + profile(rho) (mm), with fast "ejecta" above it that must not count as surface.
+Snapshot cratered_bed(double z0_mm, double (*profile)(double)) {
+  Snapshot s = empty_box();
+  for (double x = -99.0; x <= 99.0; x += 2.0) {
+    for (double y = -99.0; y <= 99.0; y += 2.0) {
+      const double zs = z0_mm + profile(std::hypot(x, y));
+      add(s, x * 1e-3, y * 1e-3, zs * 1e-3);
+      add(s, x * 1e-3, y * 1e-3, (zs - 2.0) * 1e-3);
+      if (std::fmod(x + y + 198.0, 14.0) == 0.0)  // a curtain: fast grains well above the rim
+        add(s, x * 1e-3, y * 1e-3, (zs + 30.0) * 1e-3, 0.0, 0.0, 3.0);
+    }
+  }
+  return s;
+}
+
+// A bowl 20 mm deep inside rho = 40 mm, a 6 mm rim at 50 mm, an ejecta blanket decaying outside.
+double bowl(double rho) {
+  if (rho < 40.0) return -20.0 * (1.0 - (rho / 40.0) * (rho / 40.0));
+  if (rho < 50.0) return 6.0 * (rho - 40.0) / 10.0;
+  return 6.0 * std::exp(-(rho - 50.0) / 12.0);
+}
+
+double flat(double) { return 0.0; }
+
+}  // namespace
+
+TEST(ParticleCrater, RimToRimDiameterDepthAndRimOfAKnownBowl) {
+  const Snapshot s = cratered_bed(70.0, bowl);
+  const ImpactAxis axis{0.0, 0.0, 0.070};
+  const CraterMeasurement c = ejecta::measure_crater(s, axis);
+  ASSERT_EQ(c.status, "ok") << c.message;
+  EXPECT_DOUBLE_EQ(c.ring_mm, 4.0);  // four grain radii
+  EXPECT_NEAR(*c.diameter_mm, 100.0, c.ring_mm);  // the rim at 50 mm, within a ring
+  EXPECT_NEAR(*c.depth_mm, 20.0, 2.0);            // a lattice ring's lowest median is near the axis
+  EXPECT_NEAR(*c.rim_height_mm, 6.0, 1.0);
+  ASSERT_EQ(c.ring_centre_mm.size(), c.surface_mm.size());
+  // The fast grains 30 mm up are not surface: every ring's surface is within a grain of the bowl.
+  for (std::size_t k = 0; k < c.surface_mm.size(); ++k)
+    EXPECT_LT(c.surface_mm[k], bowl(c.ring_centre_mm[k]) + 2.5) << c.ring_centre_mm[k];
+  // Counting the fast grains as surface (rest speed above theirs) puts a false rim on the curtain.
+  ejecta::CraterOptions all;
+  all.rest_speed = 10.0;
+  const CraterMeasurement wrong = ejecta::measure_crater(s, axis, all);
+  EXPECT_GT(*wrong.rim_height_mm, 20.0);
+}
+
+TEST(ParticleCrater, FlatBedHasNoCraterAndNoRestingGrainsNoBed) {
+  const ImpactAxis axis{0.0, 0.0, 0.070};
+  const CraterMeasurement flat_bed = ejecta::measure_crater(cratered_bed(70.0, flat), axis);
+  EXPECT_EQ(flat_bed.status, "no_crater");
+  EXPECT_FALSE(flat_bed.diameter_mm);
+  Snapshot flying = empty_box();
+  add(flying, 0.0, 0.0, 0.1, 0.0, 0.0, 5.0);
+  EXPECT_EQ(ejecta::measure_crater(flying, axis).status, "no_bed");
+  ejecta::CraterOptions bad;
+  bad.sectors = 2;
+  EXPECT_NE(input_error([&] { ejecta::measure_crater(flying, axis, bad); }), "");
+}
+
+TEST(ParticleCrater, SeriesUsesTheMeasuredDiameterForTauOnlyWhenAsked) {
+  std::vector<Snapshot> snaps{cratered_bed(70.0, flat), cratered_bed(70.0, bowl)};
+  snaps[0].step = 0;
+  snaps[1].step = 1000;
+  ParticleAnalysisOptions o;
+  o.dt_s = 1e-5;  // the second snapshot at 10 ms
+  o.bed_height_mm = 70.0;
+  const auto plain = ejecta::analyse_series(snaps, o);
+  EXPECT_FALSE(plain.crater);
+  EXPECT_NEAR(*plain.times[1].t_over_tau, 10.0 / ejecta::crater_time_ms(155.0, 9.81), 1e-12);
+  o.crater_from_bed = true;
+  const auto measured = ejecta::analyse_series(snaps, o);
+  ASSERT_TRUE(measured.crater);
+  ASSERT_EQ(measured.crater->status, "ok");
+  EXPECT_EQ(measured.crater->step, 1000);  // the latest snapshot
+  const double d = *measured.crater->diameter_mm;
+  EXPECT_NEAR(*measured.times[1].t_over_tau, 10.0 / ejecta::crater_time_ms(d, 9.81), 1e-12);
+  const nlohmann::json j = ejecta::curtain_to_json(measured);
+  EXPECT_EQ(j["crater"]["status"], "ok");
+  EXPECT_DOUBLE_EQ(j["crater_diameter_mm"].get<double>(), d);
+  EXPECT_NE(j["crater_diameter_note"].get<std::string>().find("measured"), std::string::npos);
+  // A given diameter wins over the measurement.
+  o.crater_diameter_mm = 155.0;
+  EXPECT_FALSE(ejecta::analyse_series(snaps, o).crater);
+}
+
+// The 2 mm LIGGGHTS run at 80 ms: a crater, smaller than the paper's 15.5 cm (its launch radii
+// were 14-46 mm, kinematic_test), inside the 20 cm box.
+TEST(ParticleCrater, RealDumpAtEightyMilliseconds) {
+  if (!fs::exists(real_dump(16000))) GTEST_SKIP() << "no " << real_dump(16000);
+  std::vector<Snapshot> snaps;
+  for (int step : {0, 16000})
+    for (auto& s : ejecta::read_dump(real_dump(step))) snaps.push_back(std::move(s));
+  ParticleAnalysisOptions o;
+  o.dt_s = 5e-6;
+  o.crater_from_bed = true;
+  const auto series = ejecta::analyse_series(snaps, o);
+  ASSERT_TRUE(series.crater);
+  const CraterMeasurement& c = *series.crater;
+  std::printf("LIGGGHTS 2 mm, 80 ms: crater %s, D_c %.1f mm, depth %.1f mm, rim %.1f mm\n",
+              c.status.c_str(), c.diameter_mm.value_or(-1), c.depth_mm.value_or(-1),
+              c.rim_height_mm.value_or(-1));
+  ASSERT_EQ(c.status, "ok") << c.message;
+  EXPECT_GT(*c.diameter_mm, 2.0 * 46.0 * 0.8);  // beyond the launch zone
+  EXPECT_LT(*c.diameter_mm, 155.0);
+  EXPECT_GT(*c.depth_mm, 4.0);  // deeper than a grain diameter
 }
 
 TEST(ParticleOptions, ValidateRejectsNonsense) {

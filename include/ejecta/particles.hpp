@@ -113,6 +113,9 @@ struct ParticleAnalysisOptions {
   std::optional<double> dt_s;
   // D_c for tau = sqrt(D_c / g); nullopt: kSimulationCraterMm, METHOD.md 6's ~15.5 cm.
   std::optional<double> crater_diameter_mm;
+  // Without a given D_c: measure it from the bed surface of the latest snapshot (measure_crater)
+  // and use that when its status is "ok"; else kSimulationCraterMm (curtain.json says which).
+  bool crater_from_bed = false;
   double gravity_m_s2 = 9.81;
   // The spectrum is always power_spectrum's default (no taper, no detrend): a taper would change
   // the Poisson floor and the counts are periodic in phi, so there is nothing to detrend.
@@ -134,6 +137,38 @@ std::optional<double> bed_surface_z(const Snapshot& snapshot, double x_i, double
 // near the axis. `how` (optional) receives a sentence saying where each value came from.
 ImpactAxis resolve_axis(std::span<const Snapshot> snapshots, const ParticleAnalysisOptions& options,
                         std::string* how = nullptr);
+
+// The crater in the bed surface of one snapshot (issue 4: D_c "measured from the bed surface at
+// the end of a run long enough for the crater to form"). The surface: grains slower than
+// rest_speed (ejecta in flight are not surface), binned in rings about the axis and in azimuthal
+// sectors; a ring's surface height is the median over its sectors of each sector's highest centre
+// (the median keeps a lone grain on top, or a sector still flowing, from making a rim), relative
+// to z_0 like the axis' own bed height (centres, not tops). The rim is the highest ring inside the
+// nearest side wall less two rings (the walls hold the bed up), refined by a parabola through it
+// and its two neighbours; D_c = 2 rho_rim, rim to rim. "ok" needs a rim at least min_relief above
+// z_0 and, inside it, a floor at least min_relief below: a flat or merely roughened bed is
+// "no_crater", a snapshot without resting grains "no_bed".
+struct CraterOptions {
+  double ring_mm = 0.0;        // ring width; 0 = four median grain radii (two diameters)
+  double rest_speed = 0.1;     // m/s
+  int sectors = 16;            // a ring needs half of them holding a grain to have a surface
+  double min_relief_mm = 0.0;  // 0 = one median grain radius
+  int bed_type = 0;            // grains of this type only; 0 = every type (the projectile's too)
+};
+
+struct CraterMeasurement {
+  std::string source;
+  std::int64_t step = 0;
+  std::string status = "no_bed";  // "ok", "no_bed", "no_crater"
+  std::string message;            // why, when not ok
+  std::optional<double> diameter_mm, depth_mm, rim_height_mm;  // rim to rim; below / above z_0
+  double ring_mm = 0.0;
+  std::vector<double> ring_centre_mm, surface_mm;  // rings with a surface only, from the axis out
+};
+
+// Throws InputError for invalid options (ring or speed not positive and finite, sectors < 4).
+CraterMeasurement measure_crater(const Snapshot& snapshot, const ImpactAxis& axis,
+                                 const CraterOptions& options = {});
 
 struct ParticleAnalysis {
   std::string source;
@@ -169,6 +204,9 @@ ParticleAnalysis analyse_particles(const Snapshot& snapshot, const ImpactAxis& a
 struct CurtainSeries {
   ImpactAxis axis;
   std::string axis_note;  // where the axis and z_0 came from
+  // With crater_from_bed: the latest snapshot's crater, and where the D_c used came from.
+  std::optional<CraterMeasurement> crater;
+  std::string crater_note;
   ParticleAnalysisOptions options;
   std::vector<ParticleAnalysis> times;
 };

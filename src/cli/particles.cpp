@@ -23,6 +23,7 @@ struct Opts {
   double projectile_radius_mm = 13.0;
   bool subtract_poisson = false, box_correction = false;
   bool report = false;
+  bool crater_from_bed = false;
   CLI::Option *bed_height = nullptr, *dt = nullptr, *crater = nullptr;
 };
 
@@ -69,6 +70,7 @@ int run(const Opts& o) {
   if (o.bed_height->count()) options.bed_height_mm = o.bed_height_mm;
   if (o.dt->count()) options.dt_s = o.dt_s;
   if (o.crater->count()) options.crater_diameter_mm = o.crater_mm;
+  options.crater_from_bed = o.crater_from_bed;
   options.bins = o.bins;
   options.bed_type = o.bed_type;
   options.projectile_radius_mm = o.projectile_radius_mm;
@@ -93,8 +95,13 @@ int run(const Opts& o) {
                 t.grains_per_box, fmt(t.theta_rad, "%.4f").c_str(),
                 fmt(t.va_over_vr, "%.4f").c_str(), t.status.c_str());
   }
-  std::printf("%s\nwrote %s/curtain.json and curtain.csv\n", series.axis_note.c_str(),
-              o.out.c_str());
+  if (series.crater && series.crater->status == "ok") {
+    std::printf("crater: D_c %.1f mm rim to rim, %.1f mm deep, rim %.1f mm high (%s)\n",
+                *series.crater->diameter_mm, *series.crater->depth_mm,
+                *series.crater->rim_height_mm, series.crater->source.c_str());
+  }
+  std::printf("%s; D_c: %s\nwrote %s/curtain.json and curtain.csv\n", series.axis_note.c_str(),
+              series.crater_note.c_str(), o.out.c_str());
   if (o.report) {
     const ejecta::ReportSummary s = ejecta::write_simulation_report(o.out);
     for (const std::string& n : s.notes) std::fprintf(stderr, "note: %s\n", n.c_str());
@@ -127,6 +134,9 @@ const bool registered = ejecta::cli::register_command(
        sub.add_option("--fit-band", o->fit_band, "LO,HI harmonics fitted (default 10,80)");
        o->crater = sub.add_option("--crater-mm", o->crater_mm,
                                   "crater diameter D_c for t/tau (default 155, METHOD.md 6)");
+       sub.add_flag("--crater-from-bed", o->crater_from_bed,
+                    "without --crater-mm: measure D_c rim to rim from the latest snapshot's bed "
+                    "surface (curtain.json \"crater\"); the default when none is found");
        sub.add_option("--bed-type", o->bed_type, "type of the bed's grains (default 1)");
        sub.add_option("--projectile-radius-mm", o->projectile_radius_mm,
                       "search radius for the bed height (default 13)");
