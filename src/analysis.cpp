@@ -51,6 +51,79 @@ void check_line_inside(const Shot& shot, const LineSpec& line, int w, int h) {
     throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' samples: need at least 2");
   if (line.from_px == line.to_px)
     throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "': from_px equals to_px");
+  // A band's rows must lie in the image (its columns depend on the frame: checked per frame).
+  const double half = (line.band_px - 1) / 2.0;
+  const double top = std::min(line.from_px.y, line.to_px.y) - half;
+  const double bottom = std::max(line.from_px.y, line.to_px.y) + half;
+  if (line.band_px > 1 && (top < 0.0 || bottom > h - 1.0))
+    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' band_px: " +
+                     std::to_string(line.band_px) + " rows span y " + fmt(top) + " .. " + fmt(bottom) +
+                     ", outside the " + std::to_string(w) + "x" + std::to_string(h) + " image");
+}
+
+// A band's other rows (analysis.hpp): each row's cone (its own silhouette for "auto", from the
+// band's straight-line edge fit `band_sil`, else the centre's cone), sampled where it meets the centre row's azimuths at the centre's even arc
+// samples, added to the centre's profile, then all K averaged. `centre` is the centre row's cone.
+FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& line,
+                       const cv::Mat& grey, const Cone& centre, std::optional<double> centre_axis,
+                       const std::vector<Silhouette>& band_sil, const ArcMapping& arc,
+                       std::vector<double>& profile, std::string& reason) {
+  const AnalysisOptions& opt = shot.analysis;
+  const int n = static_cast<int>(profile.size());
+  std::vector<double> phi(arc.points.size());
+  for (std::size_t i = 0; i < phi.size(); ++i) phi[i] = azimuth_rad(arc.points[i]);
+  // phi at the centre's evenly spaced arc samples (exact for a horizontal orthographic row, where
+  // s = R phi; linear between the dense samples otherwise).
+  const std::vector<double> target = resample_even(arc.s, phi, n, Interpolation::Linear);
+  const cv::Point2d middle = 0.5 * (line.from_px + line.to_px);
+  std::vector<double> sum = profile;
+  const int half = line.band_px / 2;
+  for (int k = -half; k <= half; ++k) {
+    if (k == 0) continue;
+    const cv::Point2d off(0.0, static_cast<double>(k));
+    const std::string row = "band row " + fmt(middle.y + k);
+    Cone cone = centre;
+    std::optional<double> axis_px = centre_axis;
+    Silhouette sil;
+    if (!shot.radius_mm) {
+      cone.ref_height_mm = line_reference_height_mm(camera, middle + off);
+      sil = band_sil.at(k + half);
+      cone.radius_mm = radius_from_silhouette(camera, sil, middle.y + k, cone.ref_height_mm, cone.half_angle_rad);
+      if (!(cone.radius_mm > 0.0)) {
+        reason = row + ": silhouette radius is not positive";
+        return FrameUse::NoSilhouette;
+      }
+      axis_px = camera.projection == Projection::Orthographic ? std::optional<double>(sil.axis_px())
+                                                                : std::nullopt;
+    }
+    const AzimuthPositions at = positions_at_azimuths(camera, cone, line.from_px + off, line.to_px + off,
+                                                      target, 4 * n, opt.arc, axis_px);
+    if (!at.ok()) {
+      reason = row + ": " + at.message;
+      return at.status == AzimuthPositions::Status::Degenerate ? FrameUse::Degenerate : FrameUse::Limb;
+    }
+    for (const cv::Point2d& p : at.positions) {
+      if (!(p.x >= 0.0 && p.x <= grey.cols - 1.0)) {
+        reason = row + ": the line's azimuths need x = " + fmt(p.x) + " px, outside the image";
+        return FrameUse::Limb;
+      }
+      if (!shot.radius_mm && (p.x < sil.left_px || p.x > sil.right_px)) {
+        reason = row + ": the line's azimuths reach beyond the silhouette (" + fmt(sil.left_px) +
+                 " .. " + fmt(sil.right_px) + " px)";
+        return FrameUse::Limb;
+      }
+    }
+    const std::vector<double> values = sample_image(grey, at.positions, opt.profile.sampling);
+    for (int j = 0; j < n; ++j) {
+      if (!std::isfinite(values[j])) {
+        reason = row + ": non-finite pixel values";
+        return FrameUse::BadPixels;
+      }
+      sum[j] += values[j];
+    }
+  }
+  for (int j = 0; j < n; ++j) profile[j] = sum[j] / line.band_px;
+  return FrameUse::Used;
 }
 
 // Processes one frame for one line; returns how it was used.
@@ -67,10 +140,19 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   cone.ref_height_mm = h_ref;
   std::optional<double> axis_px;
   Silhouette sil;
+  std::vector<Silhouette> band_sil;  // a band's rows, top to bottom (auto radius)
   if (shot.radius_mm) {
     cone.radius_mm = *shot.radius_mm;
   } else {
-    sil = measure_silhouette(grey, middle.y, opt.silhouette);
+    if (line.band_px > 1) {
+      // A band: every row's silhouette, the edges fitted as straight lines over the band.
+      std::vector<double> rows;
+      for (int k = -line.band_px / 2; k <= line.band_px / 2; ++k) rows.push_back(middle.y + k);
+      band_sil = measure_band_silhouettes(grey, rows, opt.silhouette);
+      sil = band_sil[line.band_px / 2];
+    } else {
+      sil = measure_silhouette(grey, middle.y, opt.silhouette);
+    }
     if (!sil.found) {
       reason = sil.message;
       return FrameUse::NoSilhouette;
@@ -113,6 +195,11 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   const int n = line.samples;
   std::vector<double> profile = resample_even(s, values, n, opt.profile.resampling);
   const double ds = (s.back() - s.front()) / (n - 1);
+  if (line.band_px > 1) {
+    const FrameUse band =
+        add_band_rows(shot, camera, line, grey, cone, axis_px, band_sil, arc, profile, reason);
+    if (band != FrameUse::Used) return band;
+  }
 
   double mean = 0.0, var = 0.0;
   for (double v : profile) mean += v;

@@ -30,6 +30,71 @@ double azimuth(const Vec3& p) { return std::atan2(p[0], -p[1]); }  // 0 toward t
 
 }  // namespace
 
+double azimuth_rad(const Vec3& point) { return azimuth(point); }
+
+AzimuthPositions positions_at_azimuths(const Camera& camera, const Cone& cone, cv::Point2d from,
+                                       cv::Point2d to, std::span<const double> azimuths, int dense,
+                                       const ArcOptions& options, std::optional<double> axis_px_x) {
+  AzimuthPositions out;
+  if (azimuths.empty()) return out;
+  dense = std::max(dense, 8);
+  const double want_lo = *std::min_element(azimuths.begin(), azimuths.end());
+  const double want_hi = *std::max_element(azimuths.begin(), azimuths.end());
+  const cv::Point2d dir = to - from;
+  double t_lo = 0.0, t_hi = 1.0;
+  std::vector<cv::Point2d> pts(dense);
+  std::vector<double> t(dense), phi(dense);
+  for (int attempt = 0; attempt < 5; ++attempt) {
+    for (int i = 0; i < dense; ++i) {
+      t[i] = t_lo + (t_hi - t_lo) * i / (dense - 1);
+      pts[i] = from + dir * t[i];
+    }
+    const ArcMapping arc = map_to_arc(camera, cone, pts, options, axis_px_x);
+    if (!arc.ok()) {
+      out.status = arc.status == ArcMapping::Status::Limb ? AzimuthPositions::Status::Limb
+                                                          : AzimuthPositions::Status::Degenerate;
+      out.message = arc.message;
+      return out;
+    }
+    for (int i = 0; i < dense; ++i) phi[i] = azimuth(arc.points[i]);
+    const double sign = phi.back() > phi.front() ? 1.0 : -1.0;  // lines may run right to left
+    for (int i = 1; i < dense; ++i) {
+      if (!(sign * (phi[i] - phi[i - 1]) > 0.0)) {
+        out.status = AzimuthPositions::Status::Degenerate;
+        out.message = "the azimuth is not monotonic along the line";
+        return out;
+      }
+    }
+    // Ends of the covered range in t order: phi(t_lo) and phi(t_hi).
+    const double need_start = sign > 0 ? want_lo : want_hi, need_end = sign > 0 ? want_hi : want_lo;
+    const double gap_start = sign * (phi.front() - need_start);  // > 0: t must go lower
+    const double gap_end = sign * (need_end - phi.back());       // > 0: t must go higher
+    if (gap_start <= 0.0 && gap_end <= 0.0) {
+      out.positions.reserve(azimuths.size());
+      for (double a : azimuths) {
+        // First node at or past a (in the direction of increasing t), then linear in between.
+        auto it = std::lower_bound(phi.begin(), phi.end(), a,
+                                   [sign](double p, double v) { return sign * p < sign * v; });
+        std::size_t j = static_cast<std::size_t>(std::clamp<std::ptrdiff_t>(it - phi.begin(), 1, dense - 1));
+        const double f = (a - phi[j - 1]) / (phi[j] - phi[j - 1]);
+        out.positions.push_back(from + dir * (t[j - 1] + f * (t[j] - t[j - 1])));
+      }
+      return out;
+    }
+    // Extend by the local slope's estimate of the missing t, with a margin.
+    const double h = (t_hi - t_lo) / (dense - 1);
+    const double slope_start = std::abs(phi[1] - phi[0]) / h;
+    const double slope_end = std::abs(phi[dense - 1] - phi[dense - 2]) / h;
+    if (gap_start > 0.0) t_lo -= 1.25 * gap_start / std::max(slope_start, 1e-300) + 2.0 * h;
+    if (gap_end > 0.0) t_hi += 1.25 * gap_end / std::max(slope_end, 1e-300) + 2.0 * h;
+    if (!std::isfinite(t_lo) || !std::isfinite(t_hi) || t_hi - t_lo > 100.0) break;
+  }
+  out.status = AzimuthPositions::Status::Uncovered;
+  out.message = "the line does not reach the azimuths " + std::to_string(want_lo) + " .. " +
+                std::to_string(want_hi) + " rad";
+  return out;
+}
+
 Ray pixel_ray(const Camera& camera, cv::Point2d px) {
   if (camera.projection == Projection::Orthographic) {
     const double x = (px.x - camera.impact_px.x) * camera.mm_per_px;
@@ -259,6 +324,41 @@ Silhouette measure_silhouette(const cv::Mat& grey, double row, const SilhouetteO
   s.right_px = cross(right, right + 1);
   s.found = true;
   return s;
+}
+
+std::vector<Silhouette> measure_band_silhouettes(const cv::Mat& grey, std::span<const double> rows,
+                                                 const SilhouetteOptions& options) {
+  std::vector<Silhouette> out;
+  out.reserve(rows.size());
+  for (double row : rows) {
+    out.push_back(measure_silhouette(grey, row, options));
+    if (!out.back().found) {
+      Silhouette failed = out.back();
+      return std::vector<Silhouette>(rows.size(), failed);
+    }
+  }
+  if (rows.size() < 3) return out;
+  // Least squares of edge = a + b (row - mean row), for each edge.
+  double mean = 0.0;
+  for (double r : rows) mean += r;
+  mean /= static_cast<double>(rows.size());
+  double syy = 0.0, sl = 0.0, sr = 0.0, sly = 0.0, sry = 0.0;
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    const double d = rows[i] - mean;
+    syy += d * d;
+    sl += out[i].left_px;
+    sr += out[i].right_px;
+    sly += out[i].left_px * d;
+    sry += out[i].right_px * d;
+  }
+  const double n = static_cast<double>(rows.size());
+  const double bl = syy > 0.0 ? sly / syy : 0.0, br = syy > 0.0 ? sry / syy : 0.0;
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    const double d = rows[i] - mean;
+    out[i].left_px = sl / n + bl * d;
+    out[i].right_px = sr / n + br * d;
+  }
+  return out;
 }
 
 double line_reference_height_mm(const Camera& camera, cv::Point2d middle_px) {

@@ -7,6 +7,8 @@
 //   [frames]   first_index, last_index, stride           -> Shot::range
 //   [camera]   principal_px                               -> Shot::principal_px (nullopt = centre)
 //   [curtain]  half_angle_deg (45), limb_threshold (0.999)
+//   [[lines]]  band_px (1: the paper's single row; an odd K averages K rows in azimuth,
+//              analysis.hpp)
 //   [analysis] psf_sigma_px, interpolation, sampling, resampling, taper, detrend,
 //              arc_correction, fit
 //   [metadata] free keys (strings, numbers, booleans) kept as strings in Shot::metadata
@@ -448,7 +450,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     if (array->empty()) throw InputError(origin + ": [[lines]]: at least one line is required");
     for (std::size_t i = 0; i < array->size(); ++i) {
       const Section s(origin, array->get(i)->as_table(), "[[lines]] #" + std::to_string(i + 1),
-                      {"name", "from_px", "to_px", "samples"}, warnings);
+                      {"name", "from_px", "to_px", "samples", "band_px"}, warnings);
       LineSpec line;
       line.name = s.string("name").value_or("line" + std::to_string(i + 1));
       if (line.name.empty()) s.fail("name", "must not be empty");
@@ -464,6 +466,14 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
         if (*v < 8) s.fail("samples", "must be >= 8, got " + std::to_string(*v));
         if (*v > 1'000'000) s.fail("samples", "must be <= 1000000, got " + std::to_string(*v));
         line.samples = static_cast<int>(*v);
+      }
+      // Ours: the height in pixels of a band of rows centred on the line, averaged in azimuth
+      // (analysis.hpp); odd, so the rows sit at whole-pixel offsets about the line's own.
+      if (auto v = s.integer("band_px")) {
+        if (*v < 1) s.fail("band_px", "must be >= 1 (1 = the single line), got " + std::to_string(*v));
+        if (*v % 2 == 0) s.fail("band_px", "must be odd (rows centred on the line), got " + std::to_string(*v));
+        if (*v > 100'001) s.fail("band_px", "must be <= 100001, got " + std::to_string(*v));
+        line.band_px = static_cast<int>(*v);
       }
       shot.lines.push_back(line);
     }
@@ -528,6 +538,17 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     if (auto b = s.boolean("detrend")) a.spectrum.detrend = *b;
     // Ours: false treats the pixels as evenly spaced in s (to show what the correction does).
     if (auto b = s.boolean("arc_correction")) a.arc_correction = *b;
+    // A band's rows are brought to common azimuths through the arc mapping: without it the rows
+    // have no common coordinate.
+    if (!a.arc_correction) {
+      for (std::size_t i = 0; i < shot.lines.size(); ++i) {
+        if (shot.lines[i].band_px > 1) {
+          throw InputError(one_line(origin + ": [[lines]] #" + std::to_string(i + 1) +
+                                    " band_px: " + std::to_string(shot.lines[i].band_px) +
+                                    " needs [analysis] arc_correction = true"));
+        }
+      }
+    }
     // Ours: the fit method (METHOD.md 4: least squares on P is the paper's).
     if (auto f = s.choice<FitMethod>("fit", {{"least_squares", FitMethod::LeastSquares},
                                              {"robust", FitMethod::Robust},

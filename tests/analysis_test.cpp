@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <random>
 
 #include "ejecta/error.hpp"
@@ -191,4 +192,181 @@ TEST(AnalyseShot, StreamsFramesInOrderOneAtATime) {
   shot.radius_mm = 140.0;
   analyse_shot(shot, src);
   EXPECT_EQ(src.next, 7u);
+}
+
+namespace {
+
+// A 45 deg cone (rho(z) = R + (z - h) tan 45, R at the line's height h = 80 px above the impact
+// point) carrying one azimuthal pattern g(phi) at every height: harmonics of s = R phi aligned
+// with the centre row's DFT bins, amplitudes sqrt(exp(-B k_n^2)), fixed phases; plus Gaussian
+// pixel noise (seeded). The centre row equals exact_pattern_frame's; a row dy px above sees the
+// same azimuths at radius R + dy mm_per_px, so at other columns.
+cv::Mat cone_pattern_frame(double R, double B, double noise_sigma, unsigned seed) {
+  const int w = 400, h = 260;
+  const double mm = 1.27, u_axis = 200.0, v_impact = 230.0, h_line = 80 * mm;
+  cv::Mat img(h, w, CV_32F, cv::Scalar(50.0f));
+  const double xa = (136.0 - u_axis) * mm, xb = (263.0 - u_axis) * mm;
+  const double sa = R * std::asin(xa / R), sb = R * std::asin(xb / R);
+  const double L = 128 * (sb - sa) / 127.0;
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> ph(0.0, 2 * M_PI);
+  std::vector<double> psi(65);
+  for (auto& p : psi) p = ph(rng);
+  std::mt19937 noise_rng(seed);
+  std::normal_distribution<double> noise(0.0, noise_sigma);
+  for (int y = 0; y < h; ++y) {
+    const double rho = R + ((v_impact - y) * mm - h_line);  // tan 45 = 1
+    for (int u = 0; u < w; ++u) {
+      const double x = (u - u_axis) * mm;
+      if (!(rho > 0.0) || std::abs(x) >= rho) continue;
+      const double s = R * std::asin(x / rho);  // the azimuth in arc length of the centre row
+      double g = 0.0;
+      for (int n = 1; n <= 64; ++n) {
+        const double k = n / L;
+        g += std::sqrt(std::exp(-B * k * k)) * std::cos(2 * M_PI * n * (s - sa) / L + psi[n]);
+      }
+      img.at<float>(y, u) = static_cast<float>(1000.0 + 300.0 * g + (noise_sigma > 0 ? noise(noise_rng) : 0.0));
+    }
+  }
+  return img;
+}
+
+}  // namespace
+
+TEST(AnalyseShotBand, BandOfOneRowIsTheSingleLineBitwise) {
+  const double R = 140.0, lambda = 0.06 * std::hypot(R, 80 * 1.27);
+  const cv::Mat clean = cone_pattern_frame(R, lambda * lambda, 0.0, 0);
+  std::vector<cv::Mat> frames;
+  cv::RNG rng(1);
+  for (int i = 0; i < 5; ++i) {
+    cv::Mat noise(clean.size(), CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 0.0, 40.0);
+    frames.push_back(clean + noise);
+  }
+  Shot one = paper_shot(), plain = paper_shot();
+  one.lines[0].band_px = 1;
+  MemorySource a(frames), b(frames);
+  const auto wa = analyse_shot(one, a).lines[0].windows.at(0);
+  const auto wb = analyse_shot(plain, b).lines[0].windows.at(0);
+  ASSERT_EQ(wa.status, "ok") << wa.message;
+  EXPECT_EQ(*wa.theta_rad, *wb.theta_rad);
+  EXPECT_EQ(*wa.theta_err_rad, *wb.theta_err_rad);
+  EXPECT_EQ(*wa.B_mm2, *wb.B_mm2);
+  EXPECT_EQ(*wa.radius_mm, *wb.radius_mm);
+}
+
+TEST(AnalyseShotBand, RowsOnAConeAveragedInAzimuthKeepTheSingleLineAnswer) {
+  // Noiseless: 31 rows span +-19 mm of radius about R = 140 mm, so one column is a different
+  // azimuth on each row (up to 1.9 deg at the line's ends); averaged in azimuth the band gives the
+  // centre row's answer. What remains is the image interpolation: the centre line's samples sit on
+  // pixel centres (no loss), a line shifted by half a pixel loses the most to the Keys kernel
+  // (measured +2.3 % in theta_c on this pattern), and the band's rows sample at every fraction of
+  // a pixel in between: its theta_c lies between the two (measured +0.9 %).
+  const double R = 140.0, r = std::hypot(R, 80 * 1.27), theta = 0.06, lambda = theta * r;
+  std::vector<cv::Mat> frames(5, cone_pattern_frame(R, lambda * lambda, 0.0, 0));
+  auto theta_of = [&](bool given, int band_px, double shift_px) {
+    Shot shot = paper_shot();
+    if (given) shot.radius_mm = R;
+    shot.lines[0].band_px = band_px;
+    shot.lines[0].from_px.x += shift_px;
+    shot.lines[0].to_px.x += shift_px;
+    MemorySource src(frames);
+    const auto w = analyse_shot(shot, src).lines[0].windows.at(0);
+    EXPECT_EQ(w.status, "ok") << w.message;
+    return w.theta_rad.value_or(0.0);
+  };
+  for (const bool given : {true, false}) {
+    const double on_pixels = theta_of(given, 1, 0.0), between = theta_of(given, 1, 0.5);
+    const double band = theta_of(given, 31, 0.0), band_shifted = theta_of(given, 31, 0.5);
+    std::printf("%s R: one row %.5f (on pixel centres) .. %.5f (half a pixel off), 31 rows %.5f / %.5f\n",
+                given ? "given" : "auto", on_pixels, between, band, band_shifted);
+    const double lo = std::min(on_pixels, between), hi = std::max(on_pixels, between);
+    for (const double b : {band, band_shifted}) {
+      EXPECT_GT(b, lo * 0.998);
+      EXPECT_LT(b, hi * 1.002);
+    }
+    if (given) EXPECT_NEAR(band / theta, 1.0, 0.015);
+  }
+}
+
+TEST(AnalyseShotBand, BandBeatsTheNoiseOfOneRow) {
+  // A given R (the silhouette's own error out of the way), heavy pixel noise: over 8 windows of
+  // 5 frames the 31-row band's theta_c scatters less and its fit error is smaller than one row's.
+  const double R = 140.0, r = std::hypot(R, 80 * 1.27), theta = 0.06, lambda = theta * r;
+  const cv::Mat clean = cone_pattern_frame(R, lambda * lambda, 0.0, 0);
+  std::vector<cv::Mat> frames;
+  cv::RNG rng(100);
+  for (int i = 0; i < 40; ++i) {
+    cv::Mat noise(clean.size(), CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 0.0, 150.0);
+    frames.push_back(clean + noise);
+  }
+  Shot line = paper_shot();
+  line.radius_mm = R;
+  Shot band = line;
+  band.lines[0].band_px = 31;
+  MemorySource a(frames), b(frames);
+  const auto r1 = analyse_shot(line, a), rk = analyse_shot(band, b);
+  ASSERT_EQ(r1.lines[0].windows.size(), 8u);
+  auto stats = [&](const AnalysisResult& res, double& mean, double& sd, double& err) {
+    std::vector<double> t;
+    err = 0.0;
+    for (const auto& w : res.lines[0].windows) {
+      if (w.status != "ok") continue;
+      t.push_back(*w.theta_rad / theta);
+      err += *w.theta_err_rad / theta;
+    }
+    mean = sd = 0.0;
+    for (double v : t) mean += v;
+    mean /= std::max<std::size_t>(1, t.size());
+    for (double v : t) sd += (v - mean) * (v - mean);
+    sd = std::sqrt(sd / std::max<std::size_t>(1, t.size() - 1));
+    err /= std::max<std::size_t>(1, t.size());
+    return static_cast<int>(t.size());
+  };
+  double m1, s1, e1, mk, sk, ek;
+  const int ok1 = stats(r1, m1, s1, e1), okk = stats(rk, mk, sk, ek);
+  std::printf("one row: %d of 8 ok, theta/truth %.4f sd %.4f, fit error %.4f; 31 rows: %d ok, %.4f sd %.4f, error %.4f\n",
+              ok1, m1, s1, e1, okk, mk, sk, ek);
+  EXPECT_EQ(okk, 8);
+  ASSERT_GE(ok1, 3);
+  EXPECT_NEAR(mk, 1.0, 0.02);
+  EXPECT_LT(sk, 0.5 * s1);
+  EXPECT_LT(ek, 0.5 * e1);
+}
+
+TEST(AnalyseShotBand, BandLeavingTheImageIsBadInput) {
+  std::vector<cv::Mat> frames(1, cone_pattern_frame(140.0, 100.0, 0.0, 0));
+  MemorySource src(frames);
+  Shot shot = paper_shot();
+  shot.lines[0].band_px = 303;  // rows 150 +- 151: above the top row
+  try {
+    analyse_shot(shot, src);
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("test/shot.toml"), std::string::npos) << m;
+    EXPECT_NE(m.find("band_px"), std::string::npos) << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+  }
+}
+
+TEST(AnalyseShotBand, PerspectiveBandKeepsTheAnswer) {
+  // A far perspective camera at the centre row's height sees nearly the orthographic view: each
+  // band row is a parallel image row whose rays meet the cone at their own heights.
+  const double R = 140.0, r = std::hypot(R, 80 * 1.27), theta = 0.06, lambda = theta * r;
+  std::vector<cv::Mat> frames(5, cone_pattern_frame(R, lambda * lambda, 0.0, 0));
+  Shot line = paper_shot();
+  line.camera.projection = Projection::Perspective;
+  line.camera.position_mm = Vec3(0.0, -1e6, 80 * 1.27);
+  line.camera.focal_px = 1e6 / 1.27;
+  line.principal_px = cv::Point2d(200.0, 150.0);
+  Shot band = line;
+  band.lines[0].band_px = 21;
+  MemorySource a(frames), b(frames);
+  const auto w1 = analyse_shot(line, a).lines[0].windows.at(0);
+  const auto wk = analyse_shot(band, b).lines[0].windows.at(0);
+  ASSERT_EQ(w1.status, "ok") << w1.message;
+  ASSERT_EQ(wk.status, "ok") << wk.message;
+  EXPECT_NEAR(*wk.theta_rad / *w1.theta_rad, 1.0, 0.015);  // the interpolation envelope, above
 }

@@ -238,3 +238,42 @@ TEST_F(CliAnalyse, FailedRunLeavesNoEarlierResultsBehind) {
   EXPECT_FALSE(fs::exists(out_dir() / "results.json"));
   EXPECT_FALSE(fs::exists(out_dir() / "results.csv"));
 }
+
+// [[lines]] band_px (ours): an odd number of rows >= 1; the rows must fit in the image.
+TEST_F(CliAnalyse, BandPxOutOfRangeIsBadInput) {
+  for (const char* bad : {"0", "-3", "4"}) {
+    edit_shot("to_px = [191.0, 100.0]", std::string("to_px = [191.0, 100.0]\nband_px = ") + bad);
+    expect_bad_input({"shot.toml", "[[lines]] #1 band_px", bad});
+  }
+  edit_shot("to_px = [191.0, 100.0]", "to_px = [191.0, 100.0]\nband_px = 2.5");
+  expect_bad_input({"shot.toml", "[[lines]] #1 band_px", "expected an integer"});
+  // 203 rows about row 100 of a 200-row image: outside.
+  edit_shot("to_px = [191.0, 100.0]", "to_px = [191.0, 100.0]\nband_px = 203");
+  expect_bad_input({"shot.toml", "[[lines]] 'h90' band_px", "outside the 256x200 image"});
+  // Without the arc mapping a band's rows have no common azimuths.
+  edit_shot("window_ms = 10.0", "window_ms = 10.0\narc_correction = false");
+  {
+    std::string text = slurp(shot_dir_ / "shot.toml");
+    text.replace(text.find("to_px = [191.0, 100.0]"), 22, "to_px = [191.0, 100.0]\nband_px = 5");
+    write_shot(text);
+  }
+  expect_bad_input({"shot.toml", "[[lines]] #1 band_px", "arc_correction = true"});
+}
+
+TEST_F(CliAnalyse, BandPxOfOneIsTheDefault) {
+  const CliRun plain = analyse("--quiet --out " + shell_quote((root_ / "plain").string()));
+  ASSERT_EQ(plain.status, 0) << plain.err;
+  edit_shot("to_px = [191.0, 100.0]", "to_px = [191.0, 100.0]\nband_px = 1");
+  const CliRun one = analyse("--quiet --out " + shell_quote(out_dir().string()));
+  ASSERT_EQ(one.status, 0) << one.err;
+  EXPECT_EQ(one.err.find("warning"), std::string::npos) << one.err;  // a known key
+  EXPECT_EQ(slurp(root_ / "plain" / "results.csv"), slurp(out_dir() / "results.csv"));
+  const nlohmann::json a = nlohmann::json::parse(slurp(root_ / "plain" / "results.json"));
+  const nlohmann::json b = nlohmann::json::parse(slurp(out_dir() / "results.json"));
+  EXPECT_EQ(a["lines"], b["lines"]);
+  // A band of 9 rows runs on the same shot (texture is not a cone: only that it runs, no NaN).
+  edit_shot("to_px = [191.0, 100.0]", "to_px = [191.0, 100.0]\nband_px = 9");
+  const CliRun band = analyse("--quiet --out " + shell_quote((root_ / "band").string()));
+  ASSERT_EQ(band.status, 0) << band.err;
+  EXPECT_EQ(slurp(root_ / "band" / "results.json").find("NaN"), std::string::npos);
+}

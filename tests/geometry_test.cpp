@@ -3,7 +3,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <random>
 
 using namespace ejecta;
@@ -211,4 +213,95 @@ TEST(ArcBlurGain, OrthographicMatchesClosedForm) {
   for (const auto& p : samples) flat += 1.0 / (1.0 - std::pow((p.x - 200.0) * 1.27 / R, 2));
   flat *= 1.27 * 1.27 / samples.size();
   EXPECT_NEAR(arc_blur_gain(cam, cylinder, samples), flat, 2e-3 * flat);
+}
+
+TEST(PositionsAtAzimuths, OrthographicRowsMeetTheAzimuthsAtTheirOwnRadius) {
+  // A 45 deg cone, R = 140 mm at row 150; a row 15 px above (larger radius) and one 15 px below.
+  // The positions must map back to the asked azimuths, at x = rho(z) sin(phi) for the row.
+  const Camera cam = ortho();
+  const Cone cone{140.0, row_height_mm(cam, 150.0), M_PI / 4};
+  std::vector<double> phi;
+  for (int i = 0; i < 64; ++i) phi.push_back(-0.6 + 1.2 * i / 63.0);  // |x| / R up to 0.56
+  for (const double dy : {-15.0, 15.0}) {
+    const double y = 150.0 + dy, rho = cone.radius_at(row_height_mm(cam, y));
+    const auto at = positions_at_azimuths(cam, cone, {136.0, y}, {263.0, y}, phi);
+    ASSERT_TRUE(at.ok()) << at.message;
+    ASSERT_EQ(at.positions.size(), phi.size());
+    for (std::size_t i = 0; i < phi.size(); ++i) {
+      EXPECT_NEAR(at.positions[i].y, y, 1e-12);
+      const double x = (at.positions[i].x - cam.impact_px.x) * cam.mm_per_px;
+      EXPECT_NEAR(x, rho * std::sin(phi[i]), 1e-3) << "row " << y;  // linear inversion at 512 pts
+      const auto hit = intersect_front_sheet(pixel_ray(cam, at.positions[i]), cone);
+      ASSERT_TRUE(hit);
+      EXPECT_NEAR(azimuth_rad(*hit), phi[i], 1e-5);
+    }
+  }
+  // A row above needs columns beyond the line's ends (the line is extended), one below does not.
+  const double wide = 0.8;  // asin(0.8 R / R)
+  std::vector<double> ends = {-std::asin(wide * 0.999), std::asin(wide * 0.999)};
+  const auto above = positions_at_azimuths(cam, cone, {200.0 - 0.8 * 140 / 1.27, 135.0},
+                                           {200.0 + 0.8 * 140 / 1.27, 135.0}, ends);
+  ASSERT_TRUE(above.ok()) << above.message;
+  EXPECT_LT(above.positions[0].x, 200.0 - 0.8 * 140 / 1.27 - 5.0);
+  // Right to left: the same positions.
+  const auto reversed = positions_at_azimuths(cam, cone, {263.0, 165.0}, {136.0, 165.0}, phi);
+  const auto forward = positions_at_azimuths(cam, cone, {136.0, 165.0}, {263.0, 165.0}, phi);
+  ASSERT_TRUE(reversed.ok() && forward.ok());
+  for (std::size_t i = 0; i < phi.size(); ++i)
+    EXPECT_NEAR(reversed.positions[i].x, forward.positions[i].x, 1e-3);
+}
+
+TEST(PositionsAtAzimuths, PerspectiveRoundTripsAndLimbIsAStatus) {
+  const Camera cam = perspective();
+  const Cone cone{150.0, line_reference_height_mm(cam, {200.0, 140.0}), M_PI / 4};
+  std::vector<double> phi;
+  for (int i = 0; i < 32; ++i) phi.push_back(-0.5 + 1.0 * i / 31.0);
+  const auto at = positions_at_azimuths(cam, cone, {120.0, 140.0}, {280.0, 140.0}, phi);
+  ASSERT_TRUE(at.ok()) << at.message;
+  for (std::size_t i = 0; i < phi.size(); ++i) {
+    EXPECT_NEAR(at.positions[i].y, 140.0, 1e-9);
+    const auto hit = intersect_front_sheet(pixel_ray(cam, at.positions[i]), cone);
+    ASSERT_TRUE(hit);
+    EXPECT_NEAR(azimuth_rad(*hit), phi[i], 1e-5);
+  }
+  // Azimuths past the limb cannot be reached: a status, no NaN.
+  const std::vector<double> beyond = {-1.7, 1.7};
+  const auto limb = positions_at_azimuths(cam, cone, {120.0, 140.0}, {280.0, 140.0}, beyond);
+  EXPECT_FALSE(limb.ok());
+  EXPECT_TRUE(limb.positions.empty());
+  EXPECT_FALSE(limb.message.empty());
+}
+
+TEST(BandSilhouettes, StraightEdgeFitAveragesTheRowsNoise) {
+  // A cone's outline: edges moving 1 px per row apart (45 deg, orthographic), noisy rows. Each
+  // row measured alone scatters; the band's fitted edges stay within a fraction of that.
+  const int rows = 41, w = 400, h = 120;
+  cv::Mat img(h, w, CV_32F);
+  cv::RNG rng(3);
+  rng.fill(img, cv::RNG::NORMAL, 0.0, 40.0);
+  auto left_at = [](double y) { return 120.3 - (60.0 - y); };  // widens upward
+  auto right_at = [](double y) { return 280.6 + (60.0 - y); };
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const double a = std::max(x - 0.5, left_at(y)), b = std::min(x + 0.5, right_at(y));
+      img.at<float>(y, x) += static_cast<float>(10.0 + 200.0 * std::clamp(b - a, 0.0, 1.0));
+    }
+  std::vector<double> ys;
+  for (int i = 0; i < rows; ++i) ys.push_back(40.0 + i);
+  const auto band = measure_band_silhouettes(img, ys);
+  ASSERT_EQ(band.size(), ys.size());
+  double single_sq = 0.0, band_sq = 0.0;
+  for (int i = 0; i < rows; ++i) {
+    ASSERT_TRUE(band[i].found) << band[i].message;
+    const auto one = measure_silhouette(img, ys[i]);
+    single_sq += std::pow(one.left_px - left_at(ys[i]), 2) + std::pow(one.right_px - right_at(ys[i]), 2);
+    band_sq += std::pow(band[i].left_px - left_at(ys[i]), 2) + std::pow(band[i].right_px - right_at(ys[i]), 2);
+  }
+  const double single_rms = std::sqrt(single_sq / (2 * rows)), band_rms = std::sqrt(band_sq / (2 * rows));
+  std::printf("edge rms: rows alone %.3f px, band fit %.3f px\n", single_rms, band_rms);
+  EXPECT_LT(band_rms, 0.5 * single_rms);
+  EXPECT_LT(band_rms, 0.25);
+  // A row without a curtain: the band is not found.
+  cv::Mat empty(h, w, CV_32F, cv::Scalar(5.0f));
+  EXPECT_FALSE(measure_band_silhouettes(empty, ys).front().found);
 }

@@ -6,6 +6,20 @@
 // subtracted, A exp(-B k^2) is fitted over the fit band, lambda_c = sqrt(B) (minus the blur term
 // when psf_sigma_px is given), theta_c = lambda_c / r with r averaged over the window's frames.
 //
+// A band (LineSpec::band_px = K > 1, shot.toml [[lines]] band_px): K image rows centred on the
+// line (each a parallel line shifted by a whole number of pixels, K odd) are averaged into one
+// profile, in azimuth, not pixel by pixel: the curtain is a cone, so its radius changes across
+// the band (about +-18 mm over 37 mm at 45 deg) and one column is a different azimuth on each
+// row. Each row gets its own cone: with radius "auto" its own silhouette (radius at its own
+// reference height; orthographic: its own axis column); with a numeric radius, that radius holds
+// at the centre row's reference height and the other rows follow the cone of half_angle_deg.
+// Each row is sampled where its rays meet the centre row's azimuths at the centre's evenly spaced
+// arc samples (positions_at_azimuths, geometry.hpp), then the K profiles are averaged. The centre
+// row is processed exactly as a single line (K = 1 is today's analysis, bitwise); its r, R and
+// ds give theta_c; the psf correction uses the centre row's blur gain. A row the curtain does not
+// cover (limb, beyond its silhouette, outside the image) makes the frame unusable, as for a line.
+// Requires arc_correction (io refuses band_px > 1 without it).
+//
 // Frames are streamed: one frame is in memory at a time, and per-window state is bounded.
 #pragma once
 
@@ -29,6 +43,7 @@ struct LineSpec {
   cv::Point2d from_px;
   cv::Point2d to_px;
   int samples = 128;
+  int band_px = 1;  // rows averaged in azimuth about the line (odd); 1 = the paper's single line
 };
 
 struct AnalysisOptions {

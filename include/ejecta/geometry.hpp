@@ -101,6 +101,28 @@ ArcMapping map_to_arc(const Camera& camera, const Cone& cone, std::span<const cv
 double arc_blur_gain(const Camera& camera, const Cone& cone, std::span<const cv::Point2d> samples,
                      std::optional<double> axis_px_x = std::nullopt);
 
+// Azimuth of a world point about the z axis: 0 toward the camera side (-y), increasing with x.
+double azimuth_rad(const Vec3& point);
+
+// Where a line of the image meets given azimuths on the front sheet: the positions P(t) =
+// from + t (to - from), t extended past [0, 1] where the azimuths need it, whose rays hit `cone`
+// at each of `azimuths` (a band's other rows, resampled onto the centre row's azimuths: a row
+// above or below sees the same azimuths at a larger or smaller radius, so at other columns). The
+// line is mapped with map_to_arc at `dense` points and t(phi) inverted linearly between them;
+// "limb" when the mapping meets the limb, "uncovered" when the line does not reach an azimuth
+// within 4 extensions, "degenerate" when phi is not strictly monotonic along the line.
+struct AzimuthPositions {
+  enum class Status { Ok, Limb, Uncovered, Degenerate };
+  Status status = Status::Ok;
+  std::vector<cv::Point2d> positions;  // one per azimuth
+  std::string message;
+  bool ok() const { return status == Status::Ok; }
+};
+AzimuthPositions positions_at_azimuths(const Camera& camera, const Cone& cone, cv::Point2d from,
+                                       cv::Point2d to, std::span<const double> azimuths,
+                                       int dense = 512, const ArcOptions& options = {},
+                                       std::optional<double> axis_px_x = std::nullopt);
+
 // Evenly spaced sample positions from `from` to `to`, both included (n >= 2).
 std::vector<cv::Point2d> line_samples(cv::Point2d from, cv::Point2d to, int n);
 
@@ -127,6 +149,16 @@ struct Silhouette {
 };
 
 Silhouette measure_silhouette(const cv::Mat& grey, double row, const SilhouetteOptions& options = {});
+
+// The silhouettes of a band of rows (consecutive, ascending): each row measured, then its two
+// edges replaced by straight-line least-squares fits of the edges against the row. A cone's
+// outline is two straight lines in both camera models (the images of its two contour
+// generators), so the fit keeps the geometry and averages the edges' noise over the band: rows
+// measured one by one would put each row's axis and radius off by its own noise, and a band
+// averaged through them smears the pattern in azimuth. Every row not found: all not found (the
+// first such row's message).
+std::vector<Silhouette> measure_band_silhouettes(const cv::Mat& grey, std::span<const double> rows,
+                                                 const SilhouetteOptions& options = {});
 
 // The curtain's radius (mm) at the line's reference height from a silhouette. Orthographic: half
 // the edge distance times mm_per_px. Perspective: each edge's pixel ray is tangent to the cone, so
