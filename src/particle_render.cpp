@@ -50,6 +50,15 @@ std::string fmt(double v) {
   return o.str();
 }
 
+// Image pixels per mm of the curtain at height z on the axis: 1 / mm_per_px (orthographic), the
+// focal length over the depth along the viewing axis (perspective); 0 behind the camera.
+double px_per_mm_at(const Camera& cam, double z_mm) {
+  if (cam.projection == Projection::Orthographic) return 1.0 / cam.mm_per_px;
+  const double p = cam.pitch_deg * M_PI / 180.0;
+  const double depth = (Vec3(0.0, 0.0, z_mm) - cam.position_mm).dot(Vec3(0.0, std::cos(p), -std::sin(p)));
+  return depth > 0.0 ? cam.focal_px / depth : 0.0;
+}
+
 }  // namespace
 
 void validate(const ParticleRenderOptions& o, const std::string& what) {
@@ -408,6 +417,13 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
     else if (auto v = n->value<double>(); v && *v > 0.0) s.shot_radius_mm = *v;
     else r.fail("[line] radius", "must be \"auto\" or a positive number (mm)");
   }
+  if (const toml::node* n = r.node("line", "band")) {
+    if (n->is_string() && *n->value<std::string>() == "particles") s.line_band_px.reset();
+    else if (auto v = n->is_integer() ? n->value<std::int64_t>() : std::nullopt;
+             v && *v >= 1 && *v % 2 == 1 && *v <= 100001)
+      s.line_band_px = static_cast<int>(*v);
+    else r.fail("[line] band", "must be \"particles\" or an odd number of rows >= 1");
+  }
 
   validate(s.render, file);
   validate(s.analysis, file);
@@ -463,6 +479,21 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
   line.spec.from_px = cv::Point2d(left->x, mid->y);
   line.spec.to_px = cv::Point2d(right->x, mid->y);
   line.spec.samples = scene.line_samples;
+  // The band: the particle band's height in rows at the line's scale, to the nearest odd count.
+  int band = 1;
+  if (scene.line_band_px) {
+    band = *scene.line_band_px;
+  } else {
+    const double rows = (scene.analysis.band_hi_mm - scene.analysis.band_lo_mm) *
+                        px_per_mm_at(cam, line.height_mm);
+    band = std::isfinite(rows) && rows > 1.0 ? 2 * static_cast<int>(std::lround((rows - 1.0) / 2.0)) + 1 : 1;
+  }
+  const double half_band = (band - 1) / 2.0;
+  if (mid->y - half_band < 0.0 || mid->y + half_band > h - 1)
+    throw InputError(file + ": [line] band: " + std::to_string(band) + " rows about row " +
+                     fmt(mid->y) + " leave the " + std::to_string(scene.render.width) + " x " +
+                     std::to_string(scene.render.height) + " image");
+  line.spec.band_px = band;
   return line;
 }
 
@@ -512,13 +543,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     median_r = radii[radii.size() / 2];
   }
   const Camera& cam = scene.render.camera;
-  double px_per_mm = 1.0 / cam.mm_per_px;
-  if (cam.projection == Projection::Perspective) {
-    const double p = cam.pitch_deg * M_PI / 180.0;
-    const double depth =
-        (Vec3(0.0, 0.0, sum.line.height_mm) - cam.position_mm).dot(Vec3(0.0, std::cos(p), -std::sin(p)));
-    px_per_mm = depth > 0.0 ? cam.focal_px / depth : 0.0;
-  }
+  const double px_per_mm = px_per_mm_at(cam, sum.line.height_mm);
   const double psf_px = std::max(0.5 * median_r * px_per_mm, scene.render.min_sigma_px);
 
   // Frames.
@@ -573,7 +598,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   const LineSpec& l = sum.line.spec;
   t << "[[lines]]\nname = \"" << l.name << "\"\nfrom_px = [" << fmt(l.from_px.x) << ", "
     << fmt(l.from_px.y) << "]\nto_px = [" << fmt(l.to_px.x) << ", " << fmt(l.to_px.y)
-    << "]\nsamples = " << l.samples << "\n\n";
+    << "]\nsamples = " << l.samples << "\nband_px = " << l.band_px << "\n\n";
   t << "[analysis]\nstart_ms = " << fmt((times.empty() ? 0.0 : times[0]) - 0.5 * min_gap)
     << "\nwindow_ms = " << fmt(min_gap) << "\npsf_sigma_px = " << fmt(psf_px) << "\n";
   sum.shot_toml = dir / "shot.toml";
@@ -587,7 +612,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
                    {"width_radius_mm", finite_or_null(sum.line.radius_mm)},
                    {"fraction", finite_or_null(scene.line_fraction)},
                    {"from_px", {l.from_px.x, l.from_px.y}},
-                   {"to_px", {l.to_px.x, l.to_px.y}}};
+                   {"to_px", {l.to_px.x, l.to_px.y}},
+                   {"band_px", l.band_px}};
   truth["psf_sigma_px"] = finite_or_null(psf_px);
   nlohmann::json frames = nlohmann::json::array();
   for (std::size_t i = 0; i < times.size(); ++i) {

@@ -285,7 +285,9 @@ TEST(ParticleRender, RenderedCurtainGivesTheParticleThetaC) {
               *win.theta_rad / *particles.theta_rad,
               *win.theta_rad / geometric / *particles.theta_rad);
   // Like for like: the image's angular width lambda / R = theta r / R against the particles'.
-  // Measured (seed 11): image / particles 0.82, times r/R 0.91, within the fit's 11% error.
+  // Measured (seed 11): the line now averages the particle band's 37 rows in azimuth (choose_line's
+  // default band_px): image r/R / particles 0.952, fit error 8 %; the single row (band = 1) gave
+  // 0.91 with an 11 % error.
   EXPECT_NEAR(*win.theta_rad / geometric / *particles.theta_rad, 1.0, 0.15);
   EXPECT_NEAR(geometric, (kRimMm + 51.5) / std::hypot(kRimMm + 51.5, 51.5), 0.02);
   EXPECT_NEAR(*win.radius_mm, kRimMm + 51.5, 3.0);  // the silhouette finds the shell
@@ -389,4 +391,52 @@ TEST(ParticleRender, BadScenesNameTheFileAndKey) {
   EXPECT_THROW(render_particle_shot(t, dir), InputError);
   EXPECT_FALSE(fs::exists(dir));
   fs::remove(dump);
+}
+
+TEST(ParticleRender, LineBandCoversTheParticleBandByDefault) {
+  // The band 83-120 mm at 1 mm/px: 37 rows (odd); 0.8 mm/px: 46.25 -> 47; [line] band overrides.
+  const Snapshot snap = synthetic_curtain(0.06, 4000, 5);
+  const ImpactAxis axis{0.0, 0.0, kBedZ};
+  ParticleScene scene;
+  scene.render = ortho_options();
+  scene.analysis.axis_mm = std::array<double, 2>{0.0, 0.0};
+  scene.analysis.bed_height_mm = kBedZ * 1000.0;
+  EXPECT_EQ(choose_line(scene, {snap}, axis).spec.band_px, 37);
+  scene.render.camera.mm_per_px = 0.8;
+  scene.render.camera.impact_px = {200.0, 290.0};
+  EXPECT_EQ(choose_line(scene, {snap}, axis).spec.band_px, 47);
+  // A perspective camera: the rows at the line's depth (1500 mm, focal 1000 px: 24.67 -> 25).
+  ParticleScene persp = scene;
+  persp.render.camera.projection = Projection::Perspective;
+  persp.render.camera.focal_px = 1000.0;
+  persp.render.camera.position_mm = Vec3(0.0, -1500.0, 51.5);
+  persp.render.camera.principal_px = {199.5, 149.5};
+  EXPECT_EQ(choose_line(persp, {snap}, axis).spec.band_px, 25);
+
+  const std::string head =
+      "[particles]\nsources = [\"a.gz\"]\n[camera]\nmm_per_px = 1.0\nimpact_px = [200, 250]\n"
+      "[line]\n";
+  const fs::path file = "scenes/particles/band.toml";
+  EXPECT_EQ(parse_particle_scene(head + "band = 5\n", file).line_band_px, 5);
+  EXPECT_FALSE(parse_particle_scene(head + "band = \"particles\"\n", file).line_band_px);
+  ParticleScene one = scene;
+  one.line_band_px = 1;
+  EXPECT_EQ(choose_line(one, {snap}, axis).spec.band_px, 1);
+  for (const char* bad : {"band = 0", "band = 4", "band = -1", "band = \"rows\"", "band = 2.0"}) {
+    try {
+      parse_particle_scene(head + bad + "\n", file);
+      ADD_FAILURE() << bad << ": accepted";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("band.toml: [line] band: "), std::string::npos) << e.what();
+    }
+  }
+  // A band taller than the image allows about the line's row: refused, naming the key.
+  ParticleScene tall = scene;
+  tall.line_band_px = 301;
+  try {
+    choose_line(tall, {snap}, axis);
+    ADD_FAILURE() << "a 301-row band in a 300-row image was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("[line] band: 301 rows"), std::string::npos) << e.what();
+  }
 }

@@ -131,6 +131,11 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 //                                    # earliest snapshot that has at least 64 of them
 //   samples = 128                    # default
 //   radius = "auto"                  # default; shot.toml's [curtain] radius
+//   band = "particles"               # default: shot.toml's [[lines]] band_px covers the particle
+//                                    # band's height (band_mm at the camera's scale at the line,
+//                                    # rounded to the nearest odd number of rows), so the image
+//                                    # averages the grains the particle analysis counts; or an odd
+//                                    # number of rows (1 = the paper's single line)
 //
 // Frame times: t = step * dt_s (or the snapshot's own time). The frames directory always holds a
 // times.csv (`file,t_ms`), so uneven snapshot spacing (LIGGGHTS: 0, 10, 20, 30, 40, 60, 80 ms) is
@@ -149,6 +154,7 @@ struct ParticleScene {
   double line_fraction = 0.8;
   int line_samples = 128;
   std::optional<double> shot_radius_mm;  // nullopt: "auto"
+  std::optional<int> line_band_px;       // nullopt: "particles" (the band's height in rows)
   std::filesystem::path scene_path;
 };
 
@@ -163,7 +169,7 @@ ParticleScene parse_particle_scene(const std::string& toml_text,
 struct ParticleLine {
   double height_mm = 0.0;
   double radius_mm = 0.0;  // R the line's width was chosen from
-  LineSpec spec;
+  LineSpec spec;           // spec.band_px: rows averaged (the [line] band key)
 };
 ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>& snapshots,
                          const ImpactAxis& axis);
