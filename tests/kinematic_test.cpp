@@ -184,13 +184,22 @@ TEST(Kinematic, LiggghtsLaunchStatisticsAreTheSceneDefaults) {
   ASSERT_FALSE(st.correlation.empty());
   EXPECT_GT(st.correlation[0], 0.0);  // touching grains leave together
 
-  // scenes/paper_scaled.toml carries these numbers (rounded as written there).
+  // scenes/paper_scaled.toml carries the derivation its header documents (rounded as written
+  // there): the fit's angle and correlated fraction; the fit's correlation length scaled from the
+  // run's grain radius to the scene's (the same number of grains); and not the fit's f but the
+  // paper's <v_a>/<v_r> ratio (f = 0.02, METHOD.md 6: 1/3 .. 1/4 of theta_c ~ 0.06).
   const Scene sc = load_scene(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
   ASSERT_TRUE(sc.kinematic.enabled);
   EXPECT_NEAR(sc.kinematic.law.angle_deg, st.law.angle_deg, 0.5);
-  EXPECT_NEAR(sc.kinematic.fluctuation_ratio, st.fluctuation_ratio, 0.005);
   EXPECT_NEAR(sc.kinematic.correlated_fraction, st.correlated_fraction, 0.005);
-  EXPECT_NEAR(sc.kinematic.correlation_length, st.correlation_length, 0.0001);
+  const double run_radius = st.grain_radius;  // the fitted grains' median radius: 2 mm
+  EXPECT_NEAR(run_radius, 2e-3, 1e-9);
+  EXPECT_NEAR(sc.kinematic.grain_radius, 0.7e-3, 1e-12);
+  EXPECT_NEAR(sc.kinematic.correlation_length,
+              st.correlation_length * sc.kinematic.grain_radius / run_radius, 0.00001);
+  EXPECT_DOUBLE_EQ(sc.kinematic.fluctuation_ratio, 0.02);
+  // f is not the 2 mm run's (0.155): that one stays the documented alternative.
+  EXPECT_GT(st.fluctuation_ratio, 5.0 * sc.kinematic.fluctuation_ratio);
 }
 
 namespace {
