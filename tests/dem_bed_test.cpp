@@ -253,9 +253,11 @@ TEST(Impact, NoNanNothingEscapesEnergyNeverGrows) {
 
 TEST(Determinism, SameSeedSameResultBitwise) {
   for (int threads : {1, 2}) {
-    auto run = [threads] {
+   for (bool adaptive : {false, true}) {
+    auto run = [threads, adaptive] {
       Scene sc = load_scene(kScenes / "small_impact.toml");
       sc.system.threads = threads;
+      sc.system.adaptive_dt = adaptive;
       sc.bed.count = 400;
       sc.bed.settle_time = 0.01;
       System s = make_system(sc);
@@ -271,7 +273,8 @@ TEST(Determinism, SameSeedSameResultBitwise) {
       }
       return out;
     };
-    EXPECT_EQ(run(), run()) << threads << " threads";
+    EXPECT_EQ(run(), run()) << threads << " threads, adaptive " << adaptive;
+   }
   }
 }
 
@@ -386,18 +389,26 @@ TEST(Scene, DepositedBedIsPreparedAtRest) {
   EXPECT_TRUE(warnings.empty()) << warnings.front();
 }
 
-TEST(Checkpoint, AStoppedRunResumesAndEndsAsAnUninterruptedOne) {
-  // A run stopped after its first snapshot (the hook throws, as a killed process would stop)
-  // leaves a checkpoint; the same call again resumes from it (no second bed preparation), hands
-  // the first snapshot to the hook again, and writes a last snapshot identical byte for byte
-  // to an uninterrupted run's. The checkpoint files are gone at the end.
+namespace {
+
+// A run stopped after its first snapshot (the hook throws, as a killed process would stop)
+// leaves a checkpoint; the same call again resumes from it (no second bed preparation), hands
+// the first snapshot to the hook again, and writes a last snapshot identical byte for byte
+// to an uninterrupted run's. The checkpoint files are gone at the end.
+Scene resume_scene(bool adaptive) {
   Scene sc = load_scene(kScenes / "small_impact.toml");
   sc.system.threads = 1;
   sc.system.reorder_every = 0;
+  sc.system.adaptive_dt = adaptive;
   sc.bed.settle_time = 0.01;
   sc.times_ms = {0.2, 0.5};
   sc.gzip = false;
-  const auto tmp = std::filesystem::temp_directory_path() / "dem_checkpoint_test";
+  return sc;
+}
+
+void check_resume(const Scene& sc, const std::string& dir) {
+  const bool adaptive = sc.system.adaptive_dt;
+  const auto tmp = std::filesystem::temp_directory_path() / dir;
   std::filesystem::remove_all(tmp);
   auto slurp_file = [](const std::filesystem::path& f) {
     std::ifstream in(f, std::ios::binary);
@@ -442,8 +453,28 @@ TEST(Checkpoint, AStoppedRunResumesAndEndsAsAnUninterruptedOne) {
   sliced.out_dir = tmp / "sliced";
   sliced.checkpoint = tmp / "sliced" / "checkpoint.state";
   sliced.checkpoint_every_s = 0.0;
-  ASSERT_EQ(run_scene(sc, sliced).status, "ok");
+  const SceneResult d = run_scene(sc, sliced);
+  EXPECT_EQ(d.status, "ok");
   EXPECT_EQ(slurp_file(tmp / "sliced" / last), slurp_file(tmp / "plain" / last));
+  if (adaptive) {  // the step did change, and the resumed runs took the same steps
+    EXPECT_GT(a.diagnostics.dt_max, a.diagnostics.dt_min);
+    EXPECT_GT(d.diagnostics.dt_updates, 10);
+    EXPECT_EQ(d.snapshots.back().step, a.snapshots.back().step);
+  }
+  std::filesystem::remove_all(tmp);
+}
+
+}  // namespace
+
+TEST(Checkpoint, AStoppedRunResumesAndEndsAsAnUninterruptedOne) {
+  const Scene sc = resume_scene(false);
+  check_resume(sc, "dem_checkpoint_test");
+  const auto tmp = std::filesystem::temp_directory_path() / "dem_checkpoint_test_edited";
+  std::filesystem::remove_all(tmp);
+  RunOptions ro;
+  ro.out_dir = tmp / "stopped";
+  ro.checkpoint = tmp / "stopped" / "checkpoint.state";
+  ro.checkpoint_every_s = 1e9;
 
   // A checkpoint of an edited scene is not used: the run starts over, and says so.
   EXPECT_THROW(run_scene(sc, [&] {
@@ -463,4 +494,10 @@ TEST(Checkpoint, AStoppedRunResumesAndEndsAsAnUninterruptedOne) {
   for (const std::string& w : c.warnings) warned |= w.find("another scene") != std::string::npos;
   EXPECT_TRUE(warned);
   std::filesystem::remove_all(tmp);
+}
+
+TEST(Checkpoint, AnAdaptiveStepRunResumesByteIdentical) {
+  // The same with the adaptive step: the state file keeps the step, its speed bound and the
+  // lists' reference positions, so the resumed run re-chooses the same steps at the same times.
+  check_resume(resume_scene(true), "dem_checkpoint_test_adaptive");
 }

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 #include <random>
 
@@ -141,11 +142,14 @@ namespace {
 
 // N grains with random velocities in a small walled box, no gravity, no friction, e = 1.
 double energy_drift(NormalModel model, double steps_per_contact, long steps, int threads,
-                    long* collisions) {
+                    long* collisions, bool adaptive = false, std::size_t* dt_changes = nullptr,
+                    double* rise = nullptr) {
   SystemOptions o;
   o.model = model;
   o.effects.walls = true;
   o.max_speed = 2.0;
+  o.adaptive_dt = adaptive;
+  o.adapt_min_speed = 0.05;  // let the step follow the gas's ~1 m/s speeds both ways
   o.steps_per_contact = steps_per_contact;
   o.threads = threads;
   Box box;
@@ -166,9 +170,14 @@ double energy_drift(NormalModel model, double steps_per_contact, long steps, int
   long touching_steps = 0;
   for (long n = 0; n < steps; ++n) {
     s.step();
-    if (n % 50 == 0) worst = std::max(worst, std::abs(s.energy().total() / e0 - 1));
+    if (n % 50 == 0) {
+      const double e = s.energy().total() / e0 - 1;
+      worst = std::max(worst, std::abs(e));
+      if (rise) *rise = std::max(*rise, e);
+    }
     touching_steps += static_cast<long>(s.contacts());
   }
+  if (dt_changes) *dt_changes = s.dt_history().size() - 1;
   *collisions = static_cast<long>(touching_steps / steps_per_contact);  // ~ pair contacts
   return worst;
 }
@@ -295,4 +304,140 @@ TEST(Cohesion, OffWithoutTheEffectAndWithZeroDensity) {
   Material bad = paper_grain(1.0);
   bad.cohesion_energy_density = -1;
   EXPECT_NE(validate(bad).find("cohesion_energy_density"), std::string::npos);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The adaptive time step (SystemOptions::adaptive_dt).
+
+namespace {
+
+// Two 0.7 mm grains approaching head-on at 1 m/s in a scene declared for 50 m/s: start() picks
+// the 50 m/s step and the adaptive step grows (by 1% per step here) from the first step on,
+// through the whole contact, towards the 2 m/s step (the margin 2 on the 1 m/s approach).
+struct AdaptiveCollision {
+  double restitution = 0;
+  double dt_first = 0, dt_last = 0;
+  long changes_in_contact = 0;
+  Diagnostics diag;
+};
+
+AdaptiveCollision adaptive_collision(double e) {
+  SystemOptions o;
+  o.model = NormalModel::kHertz;
+  o.max_speed = 50.0;
+  o.threads = 1;
+  o.adaptive_dt = true;
+  o.adapt_every = 1;
+  o.adapt_growth = 1.01;
+  System s(o, {paper_grain(e)}, Box{});
+  const double r = 0.7e-3, v = 1.0;
+  s.add_particle({-r - 1e-5, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
+  s.add_particle({r + 1e-5, 0, 0}, {-v / 2, 0, 0}, r, 0, 1);
+  AdaptiveCollision c;
+  const TimeStepReport rep = s.start();
+  EXPECT_TRUE(rep.adaptive);
+  c.dt_first = s.dt();
+  bool touched = false;
+  for (long k = 0; k < 100000; ++k) {
+    const double before = s.dt();
+    s.step();
+    const bool touching = s.contacts() > 0;
+    touched |= touching;
+    if (touching && s.dt() != before) ++c.changes_in_contact;
+    if (touched && !touching && s.position(1).x - s.position(0).x > 2 * r + 1e-6) break;
+  }
+  c.restitution = (s.velocity(1).x - s.velocity(0).x) / v;
+  c.dt_last = s.dt();
+  c.diag = s.diagnostics();
+  return c;
+}
+
+// A grain at 20 m/s flying at the floor (walls, no gravity: the rebound speed is exact): in free
+// flight nothing can touch it and the step grows to the at-rest one; the rebuild that lists the
+// floor brings it back down at once, before the contact.
+struct WallBounce {
+  double restitution = 0;
+  double dt_flight = 0, dt_contact = 0, dt_fixed = 0;  // largest in flight, at first touch
+  Diagnostics diag;
+};
+
+WallBounce adaptive_wall_bounce(double e) {
+  SystemOptions o;
+  o.model = NormalModel::kHertz;
+  o.effects.walls = true;
+  o.max_speed = 0.5;  // raised to the grain's 20 m/s by start()
+  o.threads = 1;
+  o.adaptive_dt = true;
+  Box box;
+  box.lo = {-0.01, -0.01, 0.0};
+  box.hi = {0.01, 0.01, 0.05};
+  const double r = 0.7e-3, v = 20.0;
+  WallBounce w;
+  {
+    SystemOptions f = o;
+    f.adaptive_dt = false;
+    System fixed(f, {paper_grain(e)}, box);
+    fixed.add_particle({0, 0, 0.01}, {0, 0, -v}, r, 0, 1);
+    w.dt_fixed = fixed.start().dt;
+  }
+  System s(o, {paper_grain(e)}, box);
+  s.add_particle({0, 0, 0.01}, {0, 0, -v}, r, 0, 1);
+  s.start();
+  bool touched = false;
+  for (long k = 0; k < 100000; ++k) {
+    s.step();
+    const bool touching = s.position(0).z < r;
+    if (!touched && !touching) w.dt_flight = std::max(w.dt_flight, s.dt());
+    if (touching && !touched) w.dt_contact = s.dt();  // the step the contact began with
+    touched |= touching;
+    if (touched && s.position(0).z > 2 * r) break;
+  }
+  w.restitution = s.velocity(0).z / v;
+  w.diag = s.diagnostics();
+  return w;
+}
+
+}  // namespace
+
+TEST(AdaptiveStep, HeadOnPairWhoseStepGrowsThroughTheContactKeepsTheRestitution) {
+  for (double e : {0.1, 0.9}) {
+    const AdaptiveCollision c = adaptive_collision(e);
+    EXPECT_NEAR(c.restitution / e, 1.0, 0.01) << "e " << e;
+    EXPECT_GT(c.changes_in_contact, 5) << "e " << e;  // the step changed during the contact
+    EXPECT_GT(c.dt_last, 1.5 * c.dt_first) << "e " << e;
+    EXPECT_EQ(c.diag.over_bound, 0) << "e " << e;
+    EXPECT_LT(c.diag.dt_min, c.diag.dt_max);
+    std::printf("adaptive pair e %.2f: measured %.5f, dt %.3g -> %.3g s, %ld changes in contact\n",
+                e, c.restitution, c.dt_first, c.dt_last, c.changes_in_contact);
+  }
+}
+
+TEST(AdaptiveStep, GrainHittingTheFloorFastKeepsTheRestitution) {
+  for (double e : {0.1, 0.9}) {
+    const WallBounce w = adaptive_wall_bounce(e);
+    EXPECT_NEAR(w.restitution / e, 1.0, 0.01) << "e " << e;
+    EXPECT_GT(w.dt_flight, 1.5 * w.dt_fixed) << "e " << e;  // grew in free flight
+    EXPECT_LE(w.dt_contact, w.dt_fixed) << "e " << e;       // and was back for the contact
+    EXPECT_EQ(w.diag.over_bound, 0) << "e " << e;
+    EXPECT_EQ(w.diag.fast_moves, 0) << "e " << e;
+    std::printf("adaptive wall bounce e %.2f at 20 m/s: measured %.5f, dt fixed %.3g, in flight "
+                "%.3g, at first touch %.3g s\n",
+                e, w.restitution, w.dt_fixed, w.dt_flight, w.dt_contact);
+  }
+}
+
+TEST(AdaptiveStep, EnergyOfAnElasticGasNeverGrows) {
+  // The elastic gas of Energy.ConservedToOnePartPerMillion with the adaptive step: its step now
+  // follows the relative speeds in the lists (it changes hundreds of times), still within 1e-6.
+  long collisions = 0;
+  std::size_t changes = 0;
+  double rise = -1.0;
+  const double drift =
+      energy_drift(NormalModel::kHertz, 300.0, 39000, 1, &collisions, true, &changes, &rise);
+  EXPECT_LT(drift, 1e-6);
+  EXPECT_LT(rise, 1e-6);
+  EXPECT_GT(collisions, 100);
+  EXPECT_GT(changes, 100u);
+  std::printf("adaptive elastic gas: |dE|/E %.3g (largest rise %.3g), %ld collisions, %zu step "
+              "changes\n", drift, rise, collisions, changes);
 }

@@ -3,6 +3,7 @@
 // stiffness at the automatic step, grains placed overlapping, a grain in a wall corner, a 1 km/s
 // projectile, one particle, no particles.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -450,15 +451,19 @@ struct ImpactOutcome {
   double bed_energy = 0;     // kinetic energy of all bed grains (J)
   double wall_s = 0;         // in step()
   long asleep_particle_steps = 0, particle_steps = 0;
+  long steps = 0, rebuilds = 0, escaped = 0;  // escaped: grains beyond a wall or the floor
+  Diagnostics diag;
 };
 
 const std::filesystem::path kImpactScene =
     std::filesystem::path(EJECTA_SOURCE_DIR) / "scenes" / "dem" / "small_impact.toml";
 
-ImpactOutcome impact_from(const std::filesystem::path& bed, double sleep_speed, double offset) {
+ImpactOutcome impact_from(const std::filesystem::path& bed, double sleep_speed, double offset,
+                          bool adaptive = false, double duration = 2e-3) {
   Scene sc = load_scene(kImpactScene);
   sc.system.threads = 1;
   sc.system.sleep_speed = sleep_speed;
+  sc.system.adaptive_dt = adaptive;
   sc.system.sleep_steps = 50;
   sc.projectile.impact_x += offset;
   System s = make_system(sc);
@@ -468,7 +473,7 @@ ImpactOutcome impact_from(const std::filesystem::path& bed, double sleep_speed, 
   const double top = add_projectile(sc, s);
   s.set_max_speed(100.0);
   s.start();
-  const double t_end = s.time() + 2e-3;
+  const double t_end = s.time() + duration;
   while (s.time() < t_end - 0.5 * s.dt()) s.step();
   ImpactOutcome o;
   const double r = sc.bed.radius;
@@ -483,8 +488,47 @@ ImpactOutcome impact_from(const std::filesystem::path& bed, double sleep_speed, 
   o.wall_s = s.diagnostics().wall_s;
   o.asleep_particle_steps = s.diagnostics().asleep_particle_steps;
   o.particle_steps = s.diagnostics().steps * static_cast<long>(s.size());
+  o.steps = s.diagnostics().steps;
+  o.rebuilds = s.diagnostics().rebuilds;
+  o.diag = s.diagnostics();
+  const Box& b = s.box();
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const Vec3 p = s.position(i);
+    o.escaped += !(p.x > b.lo.x && p.x < b.hi.x && p.y > b.lo.y && p.y < b.hi.y && p.z > b.lo.z);
+  }
   return o;
 }
+
+// The settled bed of small_impact.toml and the two reference impacts from it (fixed step; the
+// second with the projectile 1 um to the side: the chaotic spread), computed once.
+struct ImpactReference {
+  std::filesystem::path bed;
+  ImpactOutcome ref, shifted;
+  ~ImpactReference() {
+    std::error_code ec;
+    if (!bed.empty()) std::filesystem::remove(bed, ec);
+  }
+};
+
+const ImpactReference& impact_reference() {
+  static const ImpactReference r = [] {
+    ImpactReference out;
+    Scene sc = load_scene(kImpactScene);
+    sc.system.threads = 1;
+    System bed = make_system(sc);
+    prepare_bed(sc, bed, {}, nullptr);
+    out.bed = std::filesystem::temp_directory_path() /
+              ("dem_hard_cases_bed_" + std::to_string(::getpid()) + ".bin");
+    bed.save(out.bed);
+    out.ref = impact_from(out.bed, 0.0, 0.0);
+    out.shifted = impact_from(out.bed, 0.0, 1e-6);
+    return out;
+  }();
+  return r;
+}
+
+// Within twice the chaotic spread plus 1%.
+double spread_bound(double a, double b) { return 2.0 * std::abs(a - b) + 0.01 * std::abs(a); }
 
 }  // namespace
 
@@ -493,18 +537,11 @@ TEST(Sleeping, ImpactAccuracyCostIsWithinTheChaoticSpread) {
   // percent. Sleeping at 1 cm/s (sleep_steps 50) must change it by no more than twice that
   // spread plus 1% (measured, 1 thread: ejecta 3 = 3, their energy -0.6% vs a -8% spread,
   // crater 148 vs 150 (spread 5), bed energy 0.0% vs 0.1%; 7.5% of particle-steps asleep).
-  Scene sc = load_scene(kImpactScene);
-  sc.system.threads = 1;
-  System bed = make_system(sc);
-  prepare_bed(sc, bed, {}, nullptr);
-  const std::filesystem::path file =
-      std::filesystem::temp_directory_path() / "dem_hard_cases_sleep_bed.bin";
-  bed.save(file);
-  const ImpactOutcome ref = impact_from(file, 0.0, 0.0);
-  const ImpactOutcome shifted = impact_from(file, 0.0, 1e-6);
-  const ImpactOutcome sleepy = impact_from(file, 0.01, 0.0);
-  std::filesystem::remove(file);
-  auto bound = [](double a, double b) { return 2.0 * std::abs(a - b) + 0.01 * std::abs(a); };
+  const ImpactReference& R = impact_reference();
+  const ImpactOutcome& ref = R.ref;
+  const ImpactOutcome& shifted = R.shifted;
+  const ImpactOutcome sleepy = impact_from(R.bed, 0.01, 0.0);
+  auto bound = spread_bound;
   EXPECT_EQ(ref.asleep_particle_steps, 0);
   EXPECT_GT(sleepy.asleep_particle_steps, 0.03 * sleepy.particle_steps);
   EXPECT_LE(std::abs(sleepy.ejecta - ref.ejecta), std::max(1.0, bound(ref.ejecta, shifted.ejecta)));
@@ -518,4 +555,61 @@ TEST(Sleeping, ImpactAccuracyCostIsWithinTheChaoticSpread) {
   std::printf("impact 2 ms, 1 thread: wall %.3f s without sleeping, %.3f s with (%.1f%% asleep)\n",
               ref.wall_s, sleepy.wall_s,
               100.0 * sleepy.asleep_particle_steps / std::max(1L, sleepy.particle_steps));
+}
+
+TEST(AdaptiveStep, ImpactOutcomeIsWithinTheChaoticSpreadAndNothingTunnels) {
+  // The 100 m/s impact of small_impact.toml to 5 ms, with the adaptive step against the fixed
+  // one, each run three times with the projectile at 0 and +-1 um: the chaotic spread. One pair
+  // of single runs is not enough at this size (measured, 8 shifts each: the crater's displaced
+  // grains 489 +- 8 fixed, 511 +- 8.5 adaptive, yet 481 +- 10 and 498 +- 12 with the margin at
+  // 1.2 and 4, so the ensemble means themselves scatter by ~15; halving the fixed step moves the
+  // 2 ms bed energy by 12% where a 1 um shift moves it by 0.1%). The means of the outcomes must
+  // agree within twice the larger range plus 1%; no grain is beyond a wall or the floor, none
+  // moved more than 0.3 R in a step, and contacts approaching faster than the speed the step was
+  // set for are rare and by little.
+  const ImpactReference& R = impact_reference();
+  struct Stats {
+    double mean = 0, lo = 1e300, hi = -1e300;
+    void add(double v) {
+      mean += v / 3.0;
+      lo = std::min(lo, v);
+      hi = std::max(hi, v);
+    }
+  };
+  Stats ejecta[2], energy[2], crater[2], bed[2];
+  long steps[2] = {0, 0};
+  for (int adaptive : {0, 1}) {
+    for (double shift : {0.0, 1e-6, -1e-6}) {
+      const ImpactOutcome o = impact_from(R.bed, 0.0, shift, adaptive, 5e-3);
+      ejecta[adaptive].add(static_cast<double>(o.ejecta));
+      energy[adaptive].add(o.ejecta_energy);
+      crater[adaptive].add(static_cast<double>(o.displaced));
+      bed[adaptive].add(o.bed_energy);
+      steps[adaptive] += o.steps;
+      EXPECT_EQ(o.escaped, 0) << adaptive << " " << shift;
+      EXPECT_EQ(o.diag.nonfinite, 0);
+      if (!adaptive) continue;
+      EXPECT_EQ(o.diag.fast_moves, 0) << shift;
+      EXPECT_LT(o.diag.over_bound, o.steps / 100) << shift;
+      EXPECT_LT(o.diag.worst_over_bound, 1.5) << shift;
+      std::printf("adaptive impact 5 ms, shift %.0f um: %ld steps, dt %.3g / %.3g / %.3g s, %ld "
+                  "updates, %ld contact-steps over the bound (worst %.2fx)\n",
+                  shift * 1e6, o.steps, o.diag.dt_min, o.diag.dt_median, o.diag.dt_max,
+                  o.diag.dt_updates, o.diag.over_bound, o.diag.worst_over_bound);
+    }
+  }
+  auto agree = [](const Stats* s, const char* what, double floor) {
+    const double range = std::max(s[0].hi - s[0].lo, s[1].hi - s[1].lo);
+    EXPECT_LE(std::abs(s[1].mean - s[0].mean),
+              std::max(floor, 2.0 * range + 0.01 * std::abs(s[0].mean)))
+        << what;
+    std::printf("  %s: fixed %.4g [%.4g, %.4g], adaptive %.4g [%.4g, %.4g]\n", what, s[0].mean,
+                s[0].lo, s[0].hi, s[1].mean, s[1].lo, s[1].hi);
+  };
+  agree(ejecta, "ejecta", 1.0);
+  agree(energy, "ejecta energy (J)", 0.0);
+  agree(crater, "displaced grains", 0.0);
+  agree(bed, "bed energy (J)", 0.0);
+  EXPECT_LT(steps[1], 0.75 * steps[0]);  // the step grew as the flow slowed
+  std::printf("  steps: fixed %ld, adaptive %ld (3 runs each)\n", steps[0], steps[1]);
 }

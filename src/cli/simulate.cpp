@@ -52,7 +52,20 @@ nlohmann::json time_step_json(const ejecta::dem::TimeStepReport& r) {
           {"skin_m", num(r.skin)},
           {"max_speed_m_s", num(r.max_speed)},
           {"release_speed_m_s", num(r.release_speed)},
-          {"initial_overlap_over_r", num(r.initial_overlap)}};
+          {"initial_overlap_over_r", num(r.initial_overlap)},
+          {"adaptive", r.adaptive},
+          {"rest_dt_s", r.adaptive ? num(r.rest_dt) : nlohmann::json(nullptr)}};
+}
+
+// The adaptive step's history, thinned to at most ~200 entries: [t_ms, dt_s, speed_m_s].
+nlohmann::json dt_history_json(const std::vector<ejecta::dem::StepChange>& h, double t0) {
+  nlohmann::json out = nlohmann::json::array();
+  const std::size_t every = std::max<std::size_t>(1, h.size() / 200);
+  for (std::size_t k = 0; k < h.size(); k += every)
+    out.push_back({num((h[k].time - t0) * 1e3), num(h[k].dt), num(h[k].speed)});
+  if (!h.empty() && (h.size() - 1) % every != 0)
+    out.push_back({num((h.back().time - t0) * 1e3), num(h.back().dt), num(h.back().speed)});
+  return out;
 }
 
 int export_deck(const Opts& o) {
@@ -153,7 +166,19 @@ int run(const Opts& o) {
       {"steps", impact ? impact->steps : 0},
       {"particles", res.particles},
       {"wall_s", num(wall)},
-      {"dt_s", num(impact ? impact->time_step.dt : 0.0)},
+      // An adaptive step has no single dt (t = step * dt_s would be wrong): null, see dt_stats.
+      {"dt_s", impact && impact->time_step.adaptive ? nlohmann::json(nullptr)
+                                                    : num(impact ? impact->time_step.dt : 0.0)},
+      {"dt_stats",
+       {{"adaptive", impact && impact->time_step.adaptive},
+        {"first_s", num(impact ? impact->time_step.dt : 0.0)},
+        {"min_s", num(d.dt_min)},
+        {"median_s", num(d.dt_median)},
+        {"max_s", num(d.dt_max)},
+        {"updates", d.dt_updates},
+        {"over_bound", d.over_bound},
+        {"worst_over_bound", num(d.worst_over_bound)},
+        {"history_t_ms_dt_s_speed", dt_history_json(res.dt_history, 0.0)}}},
       {"model", model_name(scene.system.model)},
       {"phases", phases},
       {"settled_packing", num(res.settled_packing)},

@@ -150,7 +150,8 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     check_keys(*t, w,
                {"model", "effects", "steps_per_contact", "threads", "seed", "skin",
                 "reorder_every", "overlap_warning", "dt", "max_step_fraction",
-                "hooke_characteristic_speed", "sleep_speed", "sleep_steps"},
+                "hooke_characteristic_speed", "sleep_speed", "sleep_steps", "adaptive_dt",
+                "adapt_every", "adapt_margin", "adapt_growth", "adapt_min_speed"},
                file);
     const std::string model = text(*t, "model", "hertz", w, file);
     if (model == "hertz") sc.system.model = NormalModel::kHertz;
@@ -187,6 +188,19 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     if (!(sc.system.sleep_speed >= 0.0)) fail(file, w + "sleep_speed must be >= 0");
     sc.system.sleep_steps = static_cast<int>(number(*t, "sleep_steps", 100, w, file));
     if (sc.system.sleep_steps < 1) fail(file, w + "sleep_steps must be >= 1");
+    if (const toml::node* n = t->get("adaptive_dt")) {
+      if (!n->is_boolean()) fail(file, w + "adaptive_dt must be true or false");
+      sc.system.adaptive_dt = n->as_boolean()->get();
+    }
+    sc.system.adapt_every = static_cast<int>(number(*t, "adapt_every", 10, w, file));
+    if (sc.system.adapt_every < 1) fail(file, w + "adapt_every must be >= 1");
+    sc.system.adapt_margin = number(*t, "adapt_margin", 2.0, w, file);
+    if (!(sc.system.adapt_margin >= 1.0)) fail(file, w + "adapt_margin must be >= 1");
+    sc.system.adapt_growth = number(*t, "adapt_growth", 1.1, w, file);
+    if (!(sc.system.adapt_growth >= 1.0 && sc.system.adapt_growth <= 2.0))
+      fail(file, w + "adapt_growth must lie in [1, 2]");
+    sc.system.adapt_min_speed = number(*t, "adapt_min_speed", 0.5, w, file);
+    positive(sc.system.adapt_min_speed, w + "adapt_min_speed", file);
   }
 
   if (const toml::table* t = table(root, "box", file)) {
@@ -532,7 +546,10 @@ PhaseReport run_phase(System& s, const std::string& name, const TimeStepReport& 
   Clock clock;
   double last_report = 0.0;
   while (s.time() < until - 0.5 * s.dt()) {
-    s.run(std::min<long>(200, std::max<long>(1, std::lround((until - s.time()) / s.dt()))));
+    // An adaptive step may grow within a chunk: then at most half the steps left at this one.
+    const double left = (until - s.time()) / s.dt();
+    const double chunk = s.options().adaptive_dt ? 0.5 * left : left;
+    s.run(std::min<long>(200, std::max<long>(1, std::lround(chunk))));
     if (s.diagnostics().nonfinite > 0) break;
     if (done && done()) break;
     if (ro.on_progress && clock.seconds() - last_report > 0.5) {
@@ -648,7 +665,8 @@ double add_projectile(const Scene& sc, System& s) {
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(TimeStepReport, dt, limited_by, contact_time,
                                    hertz_elastic_time, rayleigh_time, steps_per_contact,
                                    max_step_over_radius, bar_wave_speed, max_overlap_estimate,
-                                   skin, max_speed, release_speed, initial_overlap, warnings)
+                                   skin, max_speed, release_speed, initial_overlap, warnings,
+                                   adaptive, rest_dt)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(PhaseReport, name, time_step, steps, particles, wall_s,
                                    particle_steps_per_s, simulated_s)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(SnapshotInfo, t_s, step, file, axis_x, axis_y, bed_top_z,
@@ -874,6 +892,8 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
       impact.wall_s > 0 ? impact.steps * static_cast<double>(s.size()) / impact.wall_s : 0.0;
   res.phases.push_back(impact);
   res.diagnostics = s.diagnostics();
+  res.dt_history = s.dt_history();
+  for (StepChange& c : res.dt_history) c.time -= t_release, c.step -= step_release;
   return res;
 }
 

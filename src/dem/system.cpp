@@ -75,6 +75,9 @@ struct alignas(64) ThreadData {
   long fast_moves = 0;
   long nonfinite = 0;
   double max_disp2 = 0.0;
+  long over_bound = 0;      // adaptive step: contact-steps approaching faster than the bound
+  double worst_over = 0.0;  // their largest approach speed / bound
+  double vrel2 = 0.0, vabs2 = 0.0;  // adaptive step: the speeds of this range (adapt())
   // Sleeping (only when on): counters.
   long asleep = 0, wakeups = 0, slept = 0;
 };
@@ -97,6 +100,26 @@ struct InitialOverlap {
   double worst = 0.0;
   long beyond = 0;
   double release_speed = 0.0;
+};
+
+// One material pair's contact time scales (derive_parameters), from which step_rules evaluates
+// start()'s rules at any speed: Hertz's clamped contact scales as T ~ v^-1/5, Hooke's is fixed.
+struct PairScale {
+  bool hertz = true;
+  double duration = 0.0, overlap = 0.0;  // the clamped contact, dimensionless
+  double k_hertz_r = 0.0;                // Hertz: 4/3 E* sqrt(R*)
+  double w0 = 0.0;                       // Hooke: sqrt(k / m*)
+  double m_eff = 0.0, r_eff = 0.0, e_star = 0.0;
+  double r_small = 0.0;  // the smaller nominal radius (overlap / R)
+  double size = 1.0;     // min(1, smallest / nominal radius): contact time scales with R
+};
+
+// start()'s three rules at a contact speed and a displacement speed.
+struct StepRules {
+  double contact_time = 0.0, hertz_time = 0.0, overlap = 0.0;
+  double dt_contact = 0.0, dt_rayleigh = 0.0, dt_move = 0.0;
+  double dt = 0.0;
+  const char* limited_by = "contact";
 };
 
 // Area of the circle where spheres of radii a and b at centre distance d < a + b intersect:
@@ -227,6 +250,18 @@ struct System::Impl {
   double dt = 0.0, t = 0.0, skin = 0.0, rmax = 0.0;
   long nstep = 0;
   bool started = false;
+
+  // Time-step rules (derive_parameters) and the adaptive step's state.
+  std::vector<PairScale> scales;
+  double rmin = 0.0, rayleigh_min = 0.0;
+  double v_start = 0.0;   // the speed start() set the step for
+  double rest_dt = 0.0;   // the at-rest step: the adaptive step's ceiling
+  double v_bound = std::numeric_limits<double>::infinity();  // the step's contact speed
+  bool rebuilt = false;   // a list rebuild in this step (the adaptive step re-checks)
+  long dt_updates = 0;
+  std::vector<StepChange> dt_log;
+  std::vector<Vec3> restart_xb;  // reference positions of the saved lists (adaptive restart)
+  double restart_v_bound = 0.0, restart_v_start = 0.0;
   Diagnostics diag;
   void (*kernel)(Impl&, ThreadData&) = nullptr;
 
@@ -253,6 +288,9 @@ struct System::Impl {
   void rebuild(bool reorder);
   void compute_forces();
   void kick_drift();
+  StepRules step_rules(double v_contact, double v_move) const;
+  void change_dt(double new_dt);
+  void adapt();
   std::vector<Carried> collect_histories() const;
 };
 
@@ -277,6 +315,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   // Re-evaluating forces at an unchanged instant (start()) must not stretch the springs again.
   const double dt_hist = s.advance_history ? dt : 0.0;
   const double warn = s.opt.overlap_warning;
+  const double vbound = s.v_bound;
   const std::size_t begin = T.begin, end = T.end;
 
   for (std::size_t i = begin; i < end; ++i) {
@@ -333,6 +372,10 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       if (vn > P.bar_speed) {
         ++T.supersonic;
         if (vn > T.fastest) T.fastest = vn;
+      }
+      if (vn > vbound) {
+        ++T.over_bound;
+        if (vn > T.worst_over * vbound) T.worst_over = vn / vbound;
       }
 
       // Cohesion (SJKR): an attraction k A over the contact area A = pi a^2 of the two spheres'
@@ -454,6 +497,10 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     if (vn > P.bar_speed) {
       ++T.supersonic;
       if (vn > T.fastest) T.fastest = vn;
+    }
+    if (vn > vbound) {
+      ++T.over_bound;
+      if (vn > T.worst_over * vbound) T.worst_over = vn / vbound;
     }
     double fnet = fn;
     if constexpr (kCoh) fnet -= P.cohesion * std::numbers::pi * (pi.r * pi.r - dist * dist);
@@ -975,62 +1022,64 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   }
   rep.max_speed = vmax;
 
-  double tc_min = 1e300, th_min = 1e300, overlap_max = 0.0, bar_min = 1e300;
+  // Time scales for the pairs present (grain-grain, and grain-wall which is longer), kept for
+  // step_rules (start() now, the adaptive step later).
+  scales.clear();
+  double bar_min = 1e300;
   for (int a = 0; a < nmat; ++a) {
     for (int b = 0; b < nmat; ++b) {
       if (!count[a] || !count[b]) continue;
       const Material &ma = mats[a], &mb = mats[b];
-      const double e_star = effective_youngs_modulus(ma, mb);
-      const double bar = std::min(bar_wave_speed(ma), bar_wave_speed(mb));
       const int k = uniform ? 0 : a * nmat + b;
       const double ra = nominal_r(a), rb = nominal_r(b);
-      double m_eff, r_eff;
-      pair_mass_radius(a, b, m_eff, r_eff);
-      // Time scales for the pairs present (grain-grain, and grain-wall which is longer).
-      const double sa = rmin_m[a] / ra;  // contact time scales with R at fixed material
-      double tc;
-      if (opt.model == NormalModel::kHertz) {
+      PairScale sc;
+      pair_mass_radius(a, b, sc.m_eff, sc.r_eff);
+      sc.e_star = effective_youngs_modulus(ma, mb);
+      sc.r_small = std::min(ra, rb);
+      sc.size = std::min(1.0, rmin_m[a] / ra);  // contact time scales with R at fixed material
+      sc.hertz = opt.model == NormalModel::kHertz;
+      if (sc.hertz) {
         const auto& p = hertz[k].n;
         const ClampedContact cc = hertz_clamped_contact(p.damping);
-        const double T = hertz_time_unit(p.k_hertz * std::sqrt(r_eff), m_eff, vmax);
-        tc = cc.duration * T;
-        overlap_max = std::max(overlap_max, cc.max_overlap * vmax * T / std::min(ra, rb));
+        sc.duration = cc.duration, sc.overlap = cc.max_overlap;
+        sc.k_hertz_r = p.k_hertz * std::sqrt(sc.r_eff);
       } else {
         const auto& p = hooke[k].n;
         const ClampedContact cc = hooke_clamped_contact(p.damping_ratio);
-        const double w0 = std::sqrt(p.k / m_eff);
-        tc = cc.duration / w0;
-        overlap_max = std::max(overlap_max, cc.max_overlap * vmax / w0 / std::min(ra, rb));
+        sc.duration = cc.duration, sc.overlap = cc.max_overlap;
+        sc.w0 = std::sqrt(p.k / sc.m_eff);
       }
-      tc_min = std::min(tc_min, tc * std::min(1.0, sa));
-      th_min = std::min(th_min, hertz_elastic_contact_time(e_star, r_eff, m_eff, vmax) *
-                                    std::min(1.0, sa));
-      bar_min = std::min(bar_min, bar);
+      scales.push_back(sc);
+      bar_min = std::min(bar_min, std::min(bar_wave_speed(ma), bar_wave_speed(mb)));
     }
   }
   double tr = 1e300;
   for (int a = 0; a < nmat; ++a)
     if (count[a]) tr = std::min(tr, rayleigh_time(mats[a], rmin_m[a]));
+  rayleigh_min = tr;
+  this->rmin = rmin;
 
-  rep.contact_time = tc_min;
-  rep.hertz_elastic_time = th_min;
+  const StepRules rules = step_rules(vmax, vmax);
+  const double overlap_max = rules.overlap;
+  rep.contact_time = rules.contact_time;
+  rep.hertz_elastic_time = rules.hertz_time;
   rep.rayleigh_time = tr;
   rep.bar_wave_speed = bar_min;
   rep.max_overlap_estimate = overlap_max;
-  const double dt_contact = tc_min / opt.steps_per_contact;
-  const double dt_rayleigh = opt.rayleigh_fraction * tr;
-  const double dt_move = opt.max_step_fraction * rmin / vmax;
   if (opt.dt > 0.0) {
     rep.dt = opt.dt;
     rep.limited_by = "given";
   } else {
-    rep.dt = dt_contact;
-    rep.limited_by = "contact";
-    if (dt_rayleigh < rep.dt) rep.dt = dt_rayleigh, rep.limited_by = "rayleigh";
-    if (dt_move < rep.dt) rep.dt = dt_move, rep.limited_by = "displacement";
+    rep.dt = rules.dt;
+    rep.limited_by = rules.limited_by;
   }
-  rep.steps_per_contact = tc_min / rep.dt;
+  rep.steps_per_contact = rules.contact_time / rep.dt;
   rep.max_step_over_radius = vmax * rep.dt / rmin;
+  rep.adaptive = opt.adaptive_dt && opt.dt <= 0.0;
+  if (rep.adaptive) {
+    const double v0 = std::max(opt.adapt_min_speed, 1e-6);
+    rep.rest_dt = std::max(rep.dt, step_rules(v0, v0).dt);
+  }
   skin = opt.skin > 0.0 ? opt.skin : std::max(0.3 * rmax, 2.5 * vmax * rep.dt);
   rep.skin = skin;
 
@@ -1055,6 +1104,112 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
       << " m/s)";
     rep.warnings.push_back(w.str());
     rep.refused = true;
+  }
+}
+
+StepRules System::Impl::step_rules(double v_contact, double v_move) const {
+  StepRules r;
+  r.contact_time = r.hertz_time = 1e300;
+  for (const PairScale& p : scales) {
+    double tc;
+    if (p.hertz) {
+      const double T = hertz_time_unit(p.k_hertz_r, p.m_eff, v_contact);
+      tc = p.duration * T;
+      r.overlap = std::max(r.overlap, p.overlap * v_contact * T / p.r_small);
+    } else {
+      tc = p.duration / p.w0;
+      r.overlap = std::max(r.overlap, p.overlap * v_contact / p.w0 / p.r_small);
+    }
+    r.contact_time = std::min(r.contact_time, tc * p.size);
+    r.hertz_time = std::min(r.hertz_time, hertz_elastic_contact_time(p.e_star, p.r_eff, p.m_eff,
+                                                                     v_contact) * p.size);
+  }
+  r.dt_contact = r.contact_time / opt.steps_per_contact;
+  r.dt_rayleigh = opt.rayleigh_fraction * rayleigh_min;
+  r.dt_move = opt.max_step_fraction * rmin / v_move;
+  r.dt = r.dt_contact;
+  if (r.dt_rayleigh < r.dt) r.dt = r.dt_rayleigh, r.limited_by = "rayleigh";
+  if (r.dt_move < r.dt) r.dt = r.dt_move, r.limited_by = "displacement";
+  return r;
+}
+
+// Changes the step at the current instant keeping positions and full-step velocities:
+// v(t) = vh + a dt / 2 before and after, so the next kick takes the old half-step's velocity
+// to t + dt'/2 with the new step (velocity Verlet with a variable step).
+void System::Impl::change_dt(double new_dt) {
+  for (std::size_t i = 0; i < pending_from; ++i) {
+    if (asleep(i)) continue;  // at rest
+    const Vec3 a = accel(i);
+    vh[i].x += 0.5 * (dt - new_dt) * a.x;
+    vh[i].y += 0.5 * (dt - new_dt) * a.y;
+    vh[i].z += 0.5 * (dt - new_dt) * a.z;
+  }
+  dt = new_dt;
+}
+
+namespace {
+// The adaptive step's speeds over one thread's range: the fastest relative approach possible
+// among its list pairs and wall entries (|v_i - v_j|, and for a touching pair the speed its
+// stored elastic energy releases: |v|^2 + 2 E / m*), and the fastest grain.
+template <class N>
+void range_speeds(const System::Impl& s, const std::vector<PairParam<N>>& pp, ThreadData& T) {
+  double vrel2 = 0.0, vabs2 = 0.0;
+  for (std::size_t i = T.begin; i < T.end; ++i) {
+    const Hot& pi = s.hot[i];
+    vabs2 = std::max(vabs2, pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz);
+    for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
+      const Hot& pj = s.hot[T.nbr[k]];
+      const double vx = pi.vx - pj.vx, vy = pi.vy - pj.vy, vz = pi.vz - pj.vz;
+      double v2 = vx * vx + vy * vy + vz * vz;
+      const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+      const double rs = pi.r + pj.r, d2 = dx * dx + dy * dy + dz * dz;
+      if (d2 < rs * rs) {
+        const auto& P = pp[s.uniform ? 0 : s.mat[i] * s.nmat + s.mat[T.nbr[k]]];
+        const double m_eff = 1.0 / (pi.inv_m + pj.inv_m);
+        v2 += 2.0 * N::elastic_energy(P.n, rs - std::sqrt(d2), pi.r * pj.r / rs) / m_eff;
+      }
+      vrel2 = std::max(vrel2, v2);
+    }
+  }
+  for (const WallEntry& w : T.walls) {
+    const Hot& p = s.hot[w.i];
+    double v2 = p.vx * p.vx + p.vy * p.vy + p.vz * p.vz;
+    const double dist = wall_distance(p, w.w, s.box);
+    if (dist < p.r) {
+      const auto& P = pp[s.uniform ? 0 : s.mat[w.i] * s.nmat + s.box.wall_material];
+      v2 += 2.0 * N::elastic_energy(P.n, p.r - dist, p.r) * p.inv_m;
+    }
+    vrel2 = std::max(vrel2, v2);
+  }
+  T.vrel2 = vrel2;
+  T.vabs2 = vabs2;
+}
+}  // namespace
+
+void System::Impl::adapt() {
+  const bool hz = opt.model == NormalModel::kHertz;
+#pragma omp parallel num_threads(nthreads)
+  {
+    ThreadData& T = td[omp_get_thread_num()];
+    if (hz) range_speeds<HertzNormal>(*this, hertz, T);
+    else range_speeds<HookeNormal>(*this, hooke, T);
+  }
+  double vrel2 = 0.0, vabs2 = 0.0;
+  for (const ThreadData& T : td) vrel2 = std::max(vrel2, T.vrel2), vabs2 = std::max(vabs2, T.vabs2);
+  // Contacts: the margin, capped at the speed start() set the step for (or the measured one, if
+  // faster). Displacement: the full margin, so a grain must double its speed between two
+  // updates to move more than max_step_fraction R in a step (Diagnostics::fast_moves).
+  const double vc = std::max(opt.adapt_min_speed,
+                             std::min(opt.adapt_margin * std::sqrt(vrel2),
+                                      std::max(v_start, std::sqrt(vrel2))));
+  const double vm = std::max(opt.adapt_min_speed, opt.adapt_margin * std::sqrt(vabs2));
+  const double want = std::min(step_rules(vc, vm).dt, rest_dt);
+  const double next = std::min(want, opt.adapt_growth * dt);
+  ++dt_updates;
+  v_bound = vc;
+  if (next != dt) {
+    change_dt(next);
+    dt_log.push_back({nstep, t, dt, vc});
   }
 }
 
@@ -1099,6 +1254,17 @@ TimeStepReport System::start() {
     }
   }
   s.dt = rep.dt;
+  s.v_start = rep.max_speed;
+  s.rest_dt = rep.rest_dt;
+  s.v_bound = rep.adaptive ? rep.max_speed : std::numeric_limits<double>::infinity();
+  // An adaptive run's state file goes on with its own step, speed bound and lists.
+  const bool adaptive_restart = rep.adaptive && s.restart_v_bound > 0.0 &&
+                                s.restart_vh.size() == s.n() && s.restart_xb.size() == s.n();
+  if (adaptive_restart) {
+    s.dt = s.restart_dt;
+    s.v_bound = s.restart_v_bound;
+    s.v_start = s.restart_v_start;
+  }
   for (std::size_t i = 0; i < s.n(); ++i) {
     s.hot[i].vx = vfull[i].x, s.hot[i].vy = vfull[i].y, s.hot[i].vz = vfull[i].z;
     s.vh[i] = vfull[i];
@@ -1115,7 +1281,25 @@ TimeStepReport System::start() {
       s.vh[i] = s.restart_vh[i];
     }
   }
-  s.rebuild(s.opt.reorder_every > 0 && !exact);
+  if (exact && adaptive_restart) {
+    // The lists as saved: built at their reference positions (the adaptive step reads every
+    // list pair, so the same pairs give the same steps), then the particles put back.
+    for (std::size_t i = 0; i < s.n(); ++i) {
+      std::swap(s.hot[i].x, s.restart_xb[i].x);
+      std::swap(s.hot[i].y, s.restart_xb[i].y);
+      std::swap(s.hot[i].z, s.restart_xb[i].z);
+    }
+    s.rebuild(false);
+    for (std::size_t i = 0; i < s.n(); ++i) {
+      std::swap(s.hot[i].x, s.restart_xb[i].x);
+      std::swap(s.hot[i].y, s.restart_xb[i].y);
+      std::swap(s.hot[i].z, s.restart_xb[i].z);
+    }
+  } else {
+    s.rebuild(s.opt.reorder_every > 0 && !exact);
+  }
+  s.restart_xb.clear();
+  s.restart_v_bound = 0.0;
   if (exact) {  // the forces of the saved instant (recomputing them would move the histories)
     s.force = s.restart_f;
     if (s.friction()) s.torque = s.restart_t;
@@ -1135,20 +1319,17 @@ TimeStepReport System::start() {
   }
   s.pending_from = s.n();
   s.started = true;
+  s.rebuilt = false;
+  s.dt_updates = 0;
+  s.dt_log.assign(1, {s.nstep, s.t, s.dt, rep.adaptive ? s.v_bound : rep.max_speed});
   return rep;
 }
 
 void System::set_time_step(double dt) {
   Impl& s = *impl_;
   if (!(dt > 0.0)) throw InputError("time step must be > 0");
-  for (std::size_t i = 0; i < s.pending_from; ++i) {
-    if (s.asleep(i)) continue;  // at rest
-    const Vec3 a = s.accel(i);
-    s.vh[i].x += 0.5 * (s.dt - dt) * a.x;
-    s.vh[i].y += 0.5 * (s.dt - dt) * a.y;
-    s.vh[i].z += 0.5 * (s.dt - dt) * a.z;
-  }
-  s.dt = dt;
+  s.change_dt(dt);
+  if (s.started) s.dt_log.push_back({s.nstep, s.t, dt, 0.0});
 }
 
 void System::set_max_speed(double v) { impl_->opt.max_speed = v; }
@@ -1164,11 +1345,17 @@ void System::step() {
   if (md2 > 0.25 * s.skin * s.skin) {
     const bool reorder = s.opt.reorder_every > 0 && (s.diag.rebuilds % s.opt.reorder_every) == 0;
     s.rebuild(reorder);
+    s.rebuilt = true;
   }
   s.compute_forces();
   s.t += s.dt;
   ++s.nstep;
   ++s.diag.steps;
+  if (s.opt.adaptive_dt && s.opt.dt <= 0.0 &&
+      (s.rebuilt || s.nstep % std::max(1, s.opt.adapt_every) == 0)) {
+    s.adapt();
+    s.rebuilt = false;
+  }
   s.diag.wall_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
@@ -1202,6 +1389,7 @@ long System::steps() const { return impl_->nstep; }
 const SystemOptions& System::options() const { return impl_->opt; }
 const std::vector<Material>& System::materials() const { return impl_->mats; }
 const Box& System::box() const { return impl_->box; }
+const std::vector<StepChange>& System::dt_history() const { return impl_->dt_log; }
 
 const Diagnostics& System::diagnostics() const {
   Impl& s = *impl_;
@@ -1216,6 +1404,29 @@ const Diagnostics& System::diagnostics() const {
     s.diag.fastest_approach = std::max(s.diag.fastest_approach, T.fastest);
     s.diag.fast_moves += T.fast_moves;
     s.diag.nonfinite += T.nonfinite;
+    s.diag.over_bound += T.over_bound;
+    s.diag.worst_over_bound = std::max(s.diag.worst_over_bound, T.worst_over);
+  }
+  s.diag.dt_updates = s.dt_updates;
+  // Steps taken at each step length since start(): min, steps-weighted median, max.
+  std::vector<std::pair<double, long>> taken;
+  for (std::size_t k = 0; k < s.dt_log.size(); ++k) {
+    const long until = k + 1 < s.dt_log.size() ? s.dt_log[k + 1].step : s.nstep;
+    if (until > s.dt_log[k].step) taken.push_back({s.dt_log[k].dt, until - s.dt_log[k].step});
+  }
+  std::sort(taken.begin(), taken.end());
+  long total = 0;
+  for (const auto& [d, c] : taken) total += c;
+  s.diag.dt_min = s.diag.dt_median = s.diag.dt_max = s.dt;
+  if (!taken.empty()) {
+    s.diag.dt_min = taken.front().first;
+    s.diag.dt_max = taken.back().first;
+    long seen = 0;
+    for (const auto& [d, c] : taken)
+      if ((seen += c) * 2 >= total) {
+        s.diag.dt_median = d;
+        break;
+      }
   }
   if (s.sleeping()) {
     s.diag.asleep = s.diag.wakeups = s.diag.asleep_particle_steps = 0;
@@ -1386,10 +1597,12 @@ double System::mean_list_length() const {
 
 // ---------------------------------------------------------------------------------------------
 // Restart files: a header, then per particle id, type, material, x, r, full velocity, omega;
-// then the carried tangential histories.
+// then the carried tangential histories; then (version 4) the adaptive step's state: a flag,
+// and when set the speed bound, start()'s speed and the lists' reference positions.
 
 namespace {
-constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '3'};
+constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '4'};
+constexpr char kMagic3[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '3'};  // read: no adaptive state
 template <class T>
 void put(std::ostream& os, const T& v) {
   os.write(reinterpret_cast<const char*>(&v), sizeof(T));
@@ -1436,6 +1649,15 @@ void System::save(const std::filesystem::path& file) const {
     const std::vector<Carried> h = s.started ? s.collect_histories() : s.carry;
     put(os, static_cast<std::uint64_t>(h.size()));
     for (const Carried& c : h) put(os, c);
+    const bool adaptive = s.started && s.opt.adaptive_dt && s.opt.dt <= 0.0 &&
+                          s.pending_from == s.n() && std::isfinite(s.v_bound) &&
+                          s.x_build.size() == s.n();
+    put(os, static_cast<std::uint8_t>(adaptive));
+    if (adaptive) {
+      put(os, s.v_bound);
+      put(os, s.v_start);
+      for (const Vec3& x : s.x_build) put(os, x);
+    }
     if (!os) throw InputError(file.string() + ": write failed");
   }
   std::filesystem::rename(tmp, file);
@@ -1449,8 +1671,10 @@ void System::load(const std::filesystem::path& file) {
   std::uint64_t n = 0;
   std::int32_t nmat = 0;
   std::uint8_t fric = 0;
-  if (!is.read(magic, 8) || std::memcmp(magic, kMagic, 8) != 0)
+  if (!is.read(magic, 8) ||
+      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic3, 8) != 0))
     throw InputError(file.string() + ": not an ejecta DEM state file");
+  const bool v4 = std::memcmp(magic, kMagic, 8) == 0;
   double t = 0, dt = 0;
   long nstep = 0;
   if (!get(is, n) || !get(is, t) || !get(is, dt) || !get(is, nstep) || !get(is, nmat) ||
@@ -1493,6 +1717,17 @@ void System::load(const std::filesystem::path& file) {
     Carried c;
     if (!get(is, c)) throw InputError(file.string() + ": truncated history");
     if (s.friction()) s.carry.push_back(c);
+  }
+  s.restart_xb.clear();
+  s.restart_v_bound = s.restart_v_start = 0.0;
+  std::uint8_t adaptive = 0;
+  if (v4 && !get(is, adaptive)) throw InputError(file.string() + ": truncated adaptive state");
+  if (adaptive) {
+    if (!get(is, s.restart_v_bound) || !get(is, s.restart_v_start))
+      throw InputError(file.string() + ": truncated adaptive state");
+    s.restart_xb.resize(n);
+    for (Vec3& x : s.restart_xb)
+      if (!get(is, x)) throw InputError(file.string() + ": truncated adaptive state");
   }
   s.t = t;
   s.nstep = nstep;

@@ -4,7 +4,8 @@
 //   [simulation] model = "hertz" | "hooke"; effects = ["gravity", "friction", "rolling",
 //                "walls", "cohesion"] (only these are simulated); steps_per_contact, threads,
 //                seed, skin, reorder_every, overlap_warning, sleep_speed (m/s, 0 = off),
-//                sleep_steps (system.hpp)
+//                sleep_steps, adaptive_dt (true: the step follows the speeds present),
+//                adapt_every, adapt_margin, adapt_growth, adapt_min_speed (system.hpp)
 //   [[materials]] name, density, youngs_modulus, poisson_ratio, restitution, friction,
 //                rolling_friction, cohesion_energy_density (J/m^3, with the "cohesion" effect)
 //   [box]        size = [x, y, z] (m; centred on x = y = 0, floor at z = 0), wall_material
@@ -140,6 +141,8 @@ struct SceneResult {
   std::vector<PhaseReport> phases;
   std::vector<SnapshotInfo> snapshots;
   Diagnostics diagnostics;
+  // The impact's time steps (System::dt_history; time and step counted from the release).
+  std::vector<StepChange> dt_history;
   std::vector<std::string> warnings;
   long particles = 0;
   double bed_top_z = 0.0;

@@ -89,6 +89,22 @@ struct SystemOptions {
   // cost on an impact). A restart or start() wakes everything.
   double sleep_speed = 0.0;
   int sleep_steps = 100;
+  // Adaptive time step (off by default; dt = 0 only). The step is re-chosen by start()'s rules
+  // (contact time / Rayleigh / displacement, the same code) every adapt_every steps and after
+  // every list rebuild, for the speeds present instead of max_speed: the contact rules at
+  // adapt_margin x the fastest relative approach possible among the Verlet-list pairs and the
+  // grains listed at a wall (|v_i - v_j|, raised by the speed a touching pair's stored elastic
+  // energy can release), the displacement rule at adapt_margin x the fastest grain. Pairs not in
+  // a list cannot touch before the next rebuild, which re-checks. The margin is capped at
+  // max(max_speed, measured): while the measured speeds stay below max_speed the step is never
+  // shorter than the fixed one. The step grows by at most adapt_growth per update, shrinks at
+  // once, and never exceeds the at-rest step (the rules at adapt_min_speed). Contacts that still
+  // approach faster than the speed the step was set for are counted (Diagnostics::over_bound).
+  bool adaptive_dt = false;
+  int adapt_every = 10;
+  double adapt_margin = 2.0;
+  double adapt_growth = 1.1;
+  double adapt_min_speed = 0.5;  // m/s
 };
 
 // What start() derived and why; warnings are the conditions the run should not hide.
@@ -110,6 +126,8 @@ struct TimeStepReport {
   double initial_overlap = 0.0;
   std::vector<std::string> warnings;
   bool refused = false;            // the given dt would let grains tunnel: the run must not go on
+  bool adaptive = false;           // SystemOptions::adaptive_dt: dt is only the first step
+  double rest_dt = 0.0;            // adaptive: the at-rest step, the most it grows to
 };
 
 struct Diagnostics {
@@ -126,6 +144,19 @@ struct Diagnostics {
   long wakeups = 0;               // sleepers woken so far
   long asleep_particle_steps = 0; // particle-steps not integrated
   double wall_s = 0.0;            // time spent in step()
+  // The steps taken since start() (weighted by steps; fixed step: all three equal dt).
+  double dt_min = 0.0, dt_median = 0.0, dt_max = 0.0;
+  long dt_updates = 0;            // adaptive: step re-choices (changed or not)
+  long over_bound = 0;            // adaptive: contact-steps approaching faster than the bound
+  double worst_over_bound = 0.0;  // their largest approach speed / the bound
+};
+
+// One entry per time-step change: from `step` (System::steps()) and `time` on, the step is dt.
+struct StepChange {
+  long step = 0;
+  double time = 0.0;
+  double dt = 0.0;
+  double speed = 0.0;  // adaptive: the relative speed the step was set for (bound incl. margin)
 };
 
 // One touching contact now (System::contact_samples), for stress and coordination measurements.
@@ -177,6 +208,8 @@ class System {
   const std::vector<Material>& materials() const;
   const Box& box() const;
   const Diagnostics& diagnostics() const;
+  // The time steps since start(): the first entry is start()'s step (System::dt_history).
+  const std::vector<StepChange>& dt_history() const;
 
   Vec3 position(std::size_t i) const;
   Vec3 velocity(std::size_t i) const;  // full-step velocity at time()
