@@ -22,6 +22,7 @@ enum class FrameUse { Used, Limb, NoSilhouette, BadPixels, Degenerate };
 // Running state of one line over the current window.
 struct LineWindow {
   SpectrumAverager spectra;
+  SpectrumAverager noise;  // a band's noise from its rows (band_noise_rows)
   double r_sum = 0.0, radius_sum = 0.0, ds_sum = 0.0, blur_gain_sum = 0.0;
   int frames = 0, used = 0, flat = 0;
   int limb = 0, no_silhouette = 0, bad_pixels = 0, degenerate = 0;
@@ -56,18 +57,43 @@ void check_line_inside(const Shot& shot, const LineSpec& line, int w, int h) {
   const double top = std::min(line.from_px.y, line.to_px.y) - half;
   const double bottom = std::max(line.from_px.y, line.to_px.y) + half;
   if (line.band_px > 1 && (top < 0.0 || bottom > h - 1.0))
-    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' band_px: " +
-                     std::to_string(line.band_px) + " rows span y " + fmt(top) + " .. " + fmt(bottom) +
-                     ", outside the " + std::to_string(w) + "x" + std::to_string(h) + " image");
+    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name +
+                     "' band_px: " + std::to_string(line.band_px) + " rows span y " + fmt(top) +
+                     " .. " + fmt(bottom) + ", outside the " + std::to_string(w) + "x" +
+                     std::to_string(h) + " image");
+}
+
+// The noise power of a band's mean profile from its rows' scatter (analysis.hpp, "Noise from the
+// rows"): G = K / 5 contiguous groups, N_n = sum_g m_g P_n(X_g - X) / ((G - 1) K).
+std::vector<double> rows_noise_power(const std::vector<std::vector<double>>& rows,
+                                     const std::vector<double>& mean,
+                                     const SpectrumOptions& spectrum) {
+  const int K = static_cast<int>(rows.size()), G = std::max(2, K / 5);
+  const std::size_t n = mean.size();
+  std::vector<double> noise;
+  for (int g = 0; g < G; ++g) {
+    const int first = g * K / G, last = (g + 1) * K / G;  // rows [first, last)
+    const int m = last - first;
+    std::vector<double> dev(n, 0.0);
+    for (int r = first; r < last; ++r)
+      for (std::size_t j = 0; j < n; ++j) dev[j] += rows[r][j];
+    for (std::size_t j = 0; j < n; ++j) dev[j] = dev[j] / m - mean[j];
+    const std::vector<double> p = power_spectrum(dev, spectrum);
+    if (noise.empty()) noise.assign(p.size(), 0.0);
+    for (std::size_t i = 0; i < p.size(); ++i) noise[i] += m * p[i] / ((G - 1.0) * K);
+  }
+  return noise;
 }
 
 // A band's other rows (analysis.hpp): each row's cone (its own silhouette for "auto", from the
-// band's straight-line edge fit `band_sil`, else the centre's cone), sampled where it meets the centre row's azimuths at the centre's even arc
-// samples, added to the centre's profile, then all K averaged. `centre` is the centre row's cone.
+// band's straight-line edge fit `band_sil`, else the centre's cone), sampled where it meets the
+// centre row's azimuths at the centre's even arc samples, added to the centre's profile, then all K
+// averaged. `centre` is the centre row's cone.
 FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& line,
                        const cv::Mat& grey, const Cone& centre, std::optional<double> centre_axis,
                        const std::vector<Silhouette>& band_sil, const ArcMapping& arc,
-                       std::vector<double>& profile, std::string& reason) {
+                       std::vector<double>& profile, std::vector<double>& noise_power,
+                       std::string& reason) {
   const AnalysisOptions& opt = shot.analysis;
   const int n = static_cast<int>(profile.size());
   std::vector<double> phi(arc.points.size());
@@ -78,6 +104,9 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
   const cv::Point2d middle = 0.5 * (line.from_px + line.to_px);
   std::vector<double> sum = profile;
   const int half = line.band_px / 2;
+  std::vector<std::vector<double>> rows;  // each row's profile, top to bottom (rows noise only)
+  if (line.band_noise_rows) rows.resize(line.band_px);
+  if (line.band_noise_rows) rows[half] = profile;
   for (int k = -half; k <= half; ++k) {
     if (k == 0) continue;
     const cv::Point2d off(0.0, static_cast<double>(k));
@@ -88,19 +117,21 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
     if (!shot.radius_mm) {
       cone.ref_height_mm = line_reference_height_mm(camera, middle + off);
       sil = band_sil.at(k + half);
-      cone.radius_mm = radius_from_silhouette(camera, sil, middle.y + k, cone.ref_height_mm, cone.half_angle_rad);
+      cone.radius_mm = radius_from_silhouette(camera, sil, middle.y + k, cone.ref_height_mm,
+                                              cone.half_angle_rad);
       if (!(cone.radius_mm > 0.0)) {
         reason = row + ": silhouette radius is not positive";
         return FrameUse::NoSilhouette;
       }
       axis_px = camera.projection == Projection::Orthographic ? std::optional<double>(sil.axis_px())
-                                                                : std::nullopt;
+                                                              : std::nullopt;
     }
-    const AzimuthPositions at = positions_at_azimuths(camera, cone, line.from_px + off, line.to_px + off,
-                                                      target, 4 * n, opt.arc, axis_px);
+    const AzimuthPositions at = positions_at_azimuths(
+        camera, cone, line.from_px + off, line.to_px + off, target, 4 * n, opt.arc, axis_px);
     if (!at.ok()) {
       reason = row + ": " + at.message;
-      return at.status == AzimuthPositions::Status::Degenerate ? FrameUse::Degenerate : FrameUse::Limb;
+      return at.status == AzimuthPositions::Status::Degenerate ? FrameUse::Degenerate
+                                                               : FrameUse::Limb;
     }
     for (const cv::Point2d& p : at.positions) {
       if (!(p.x >= 0.0 && p.x <= grey.cols - 1.0)) {
@@ -121,8 +152,10 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
       }
       sum[j] += values[j];
     }
+    if (line.band_noise_rows) rows[k + half] = values;
   }
   for (int j = 0; j < n; ++j) profile[j] = sum[j] / line.band_px;
+  if (line.band_noise_rows) noise_power = rows_noise_power(rows, profile, opt.spectrum);
   return FrameUse::Used;
 }
 
@@ -193,11 +226,12 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
     for (std::size_t j = 0; j < s.size(); ++j) s[j] = chord * j / (s.size() - 1);
   }
   const int n = line.samples;
+  std::vector<double> noise_power;  // a band's noise from its rows, when asked
   std::vector<double> profile = resample_even(s, values, n, opt.profile.resampling);
   const double ds = (s.back() - s.front()) / (n - 1);
   if (line.band_px > 1) {
-    const FrameUse band =
-        add_band_rows(shot, camera, line, grey, cone, axis_px, band_sil, arc, profile, reason);
+    const FrameUse band = add_band_rows(shot, camera, line, grey, cone, axis_px, band_sil, arc,
+                                        profile, noise_power, reason);
     if (band != FrameUse::Used) return band;
   }
 
@@ -209,6 +243,7 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   if (var <= 1e-12 * mean * mean) ++lw.flat;
 
   lw.spectra.add(power_spectrum(profile, opt.spectrum), n * ds);
+  if (!noise_power.empty()) lw.noise.add(noise_power, n * ds);
   lw.r_sum += arc.mean_r_mm;
   lw.radius_sum += cone.radius_mm;
   lw.ds_sum += ds;
@@ -222,6 +257,39 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
     }
   }
   return FrameUse::Used;
+}
+
+// Replaces the noise band's flat level by the rows' noise spectrum, smoothed over +-4 harmonics.
+void subtract_row_noise(const std::vector<double>& power, const std::vector<double>& noise,
+                        Band noise_band, NoiseSubtracted& out) {
+  const int m = static_cast<int>(std::min(power.size(), noise.size()));
+  constexpr int kHalf = 4;
+  std::vector<double> smooth(m, 0.0);
+  for (int i = 0; i < m; ++i) {
+    double sum = 0.0;
+    int count = 0;
+    for (int j = std::max(1, i - kHalf); j <= std::min(m - 1, i + kHalf);
+         ++j) {  // n = 0 is the mean
+      sum += noise[j];
+      ++count;
+    }
+    smooth[i] = count ? sum / count : noise[i];
+  }
+  for (int i = 0; i < m; ++i) out.power[i] = power[i] - smooth[i];
+  const int lo = std::max(0, noise_band.lo), hi = std::min(m - 1, noise_band.hi);
+  double level = 0.0, mean = 0.0, var = 0.0;
+  int count = 0;
+  for (int i = lo; i <= hi; ++i, ++count) {
+    level += smooth[i];
+    mean += out.power[i];
+  }
+  if (count > 0) {
+    level /= count;
+    mean /= count;
+    for (int i = lo; i <= hi; ++i) var += (out.power[i] - mean) * (out.power[i] - mean);
+    out.noise_level = level;
+    out.noise_sigma = count > 1 ? std::sqrt(var / (count - 1)) : 0.0;
+  }
 }
 
 WindowResult finish_window(const Shot& shot, LineWindow& lw, double tau_ms) {
@@ -248,6 +316,8 @@ WindowResult finish_window(const Shot& shot, LineWindow& lw, double tau_ms) {
   w.radius_mm = lw.radius_sum / lw.used;
 
   NoiseSubtracted spectrum = subtract_noise(lw.spectra.mean_power(), lw.spectra.mean_period(), opt.noise_band);
+  if (!lw.noise.empty())
+    subtract_row_noise(lw.spectra.mean_power(), lw.noise.mean_power(), opt.noise_band, spectrum);
   if (opt.keep_diagnostics) {
     lw.diagnostics.spectrum = spectrum;
     lw.diagnostics.ds_mm = ds;

@@ -30,7 +30,9 @@ double azimuth(const Vec3& p) { return std::atan2(p[0], -p[1]); }  // 0 toward t
 
 }  // namespace
 
-double azimuth_rad(const Vec3& point) { return azimuth(point); }
+double azimuth_rad(const Vec3& point) {
+  return azimuth(point);
+}
 
 AzimuthPositions positions_at_azimuths(const Camera& camera, const Cone& cone, cv::Point2d from,
                                        cv::Point2d to, std::span<const double> azimuths, int dense,
@@ -75,7 +77,8 @@ AzimuthPositions positions_at_azimuths(const Camera& camera, const Cone& cone, c
         // First node at or past a (in the direction of increasing t), then linear in between.
         auto it = std::lower_bound(phi.begin(), phi.end(), a,
                                    [sign](double p, double v) { return sign * p < sign * v; });
-        std::size_t j = static_cast<std::size_t>(std::clamp<std::ptrdiff_t>(it - phi.begin(), 1, dense - 1));
+        std::size_t j =
+            static_cast<std::size_t>(std::clamp<std::ptrdiff_t>(it - phi.begin(), 1, dense - 1));
         const double f = (a - phi[j - 1]) / (phi[j] - phi[j - 1]);
         out.positions.push_back(from + dir * (t[j - 1] + f * (t[j] - t[j - 1])));
       }

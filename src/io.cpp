@@ -8,7 +8,7 @@
 //   [camera]   principal_px                               -> Shot::principal_px (nullopt = centre)
 //   [curtain]  half_angle_deg (45), limb_threshold (0.999)
 //   [[lines]]  band_px (1: the paper's single row; an odd K averages K rows in azimuth,
-//              analysis.hpp)
+//              analysis.hpp), band_noise ("noise_band", the paper's; or "rows")
 //   [analysis] psf_sigma_px, interpolation, sampling, resampling, taper, detrend,
 //              arc_correction, fit
 //   [metadata] free keys (strings, numbers, booleans) kept as strings in Shot::metadata
@@ -450,7 +450,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     if (array->empty()) throw InputError(origin + ": [[lines]]: at least one line is required");
     for (std::size_t i = 0; i < array->size(); ++i) {
       const Section s(origin, array->get(i)->as_table(), "[[lines]] #" + std::to_string(i + 1),
-                      {"name", "from_px", "to_px", "samples", "band_px"}, warnings);
+                      {"name", "from_px", "to_px", "samples", "band_px", "band_noise"}, warnings);
       LineSpec line;
       line.name = s.string("name").value_or("line" + std::to_string(i + 1));
       if (line.name.empty()) s.fail("name", "must not be empty");
@@ -470,10 +470,21 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
       // Ours: the height in pixels of a band of rows centred on the line, averaged in azimuth
       // (analysis.hpp); odd, so the rows sit at whole-pixel offsets about the line's own.
       if (auto v = s.integer("band_px")) {
-        if (*v < 1) s.fail("band_px", "must be >= 1 (1 = the single line), got " + std::to_string(*v));
-        if (*v % 2 == 0) s.fail("band_px", "must be odd (rows centred on the line), got " + std::to_string(*v));
+        if (*v < 1)
+          s.fail("band_px", "must be >= 1 (1 = the single line), got " + std::to_string(*v));
+        if (*v % 2 == 0)
+          s.fail("band_px", "must be odd (rows centred on the line), got " + std::to_string(*v));
         if (*v > 100'001) s.fail("band_px", "must be <= 100001, got " + std::to_string(*v));
         line.band_px = static_cast<int>(*v);
+      }
+      // Ours: "noise_band" (the paper's) or "rows" (from the band's own rows, analysis.hpp).
+      if (auto v = s.choice<bool>("band_noise", {{"noise_band", false}, {"rows", true}})) {
+        if (*v && line.band_px < 11) {
+          s.fail("band_noise",
+                 "\"rows\" needs band_px >= 11 (two groups of 5 rows), got band_px = " +
+                     std::to_string(line.band_px));
+        }
+        line.band_noise_rows = *v;
       }
       shot.lines.push_back(line);
     }

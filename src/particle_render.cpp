@@ -55,7 +55,8 @@ std::string fmt(double v) {
 double px_per_mm_at(const Camera& cam, double z_mm) {
   if (cam.projection == Projection::Orthographic) return 1.0 / cam.mm_per_px;
   const double p = cam.pitch_deg * M_PI / 180.0;
-  const double depth = (Vec3(0.0, 0.0, z_mm) - cam.position_mm).dot(Vec3(0.0, std::cos(p), -std::sin(p)));
+  const double depth =
+      (Vec3(0.0, 0.0, z_mm) - cam.position_mm).dot(Vec3(0.0, std::cos(p), -std::sin(p)));
   return depth > 0.0 ? cam.focal_px / depth : 0.0;
 }
 
@@ -418,11 +419,13 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
     else r.fail("[line] radius", "must be \"auto\" or a positive number (mm)");
   }
   if (const toml::node* n = r.node("line", "band")) {
-    if (n->is_string() && *n->value<std::string>() == "particles") s.line_band_px.reset();
+    if (n->is_string() && *n->value<std::string>() == "particles")
+      s.line_band_px.reset();
     else if (auto v = n->is_integer() ? n->value<std::int64_t>() : std::nullopt;
              v && *v >= 1 && *v % 2 == 1 && *v <= 100001)
       s.line_band_px = static_cast<int>(*v);
-    else r.fail("[line] band", "must be \"particles\" or an odd number of rows >= 1");
+    else
+      r.fail("[line] band", "must be \"particles\" or an odd number of rows >= 1");
   }
 
   validate(s.render, file);
@@ -484,9 +487,11 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
   if (scene.line_band_px) {
     band = *scene.line_band_px;
   } else {
-    const double rows = (scene.analysis.band_hi_mm - scene.analysis.band_lo_mm) *
-                        px_per_mm_at(cam, line.height_mm);
-    band = std::isfinite(rows) && rows > 1.0 ? 2 * static_cast<int>(std::lround((rows - 1.0) / 2.0)) + 1 : 1;
+    const double rows =
+        (scene.analysis.band_hi_mm - scene.analysis.band_lo_mm) * px_per_mm_at(cam, line.height_mm);
+    band = std::isfinite(rows) && rows > 1.0
+               ? 2 * static_cast<int>(std::lround((rows - 1.0) / 2.0)) + 1
+               : 1;
   }
   const double half_band = (band - 1) / 2.0;
   if (mid->y - half_band < 0.0 || mid->y + half_band > h - 1)
@@ -494,6 +499,9 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
                      fmt(mid->y) + " leave the " + std::to_string(scene.render.width) + " x " +
                      std::to_string(scene.render.height) + " image");
   line.spec.band_px = band;
+  // The footprints colour the grains' shot noise (analysis.hpp, "Noise from the rows"): a band
+  // tall enough for two groups of 5 rows measures its noise from its rows.
+  line.spec.band_noise_rows = band >= 11;
   return line;
 }
 
@@ -598,7 +606,10 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   const LineSpec& l = sum.line.spec;
   t << "[[lines]]\nname = \"" << l.name << "\"\nfrom_px = [" << fmt(l.from_px.x) << ", "
     << fmt(l.from_px.y) << "]\nto_px = [" << fmt(l.to_px.x) << ", " << fmt(l.to_px.y)
-    << "]\nsamples = " << l.samples << "\nband_px = " << l.band_px << "\n\n";
+    << "]\nsamples = " << l.samples << "\nband_px = " << l.band_px << "\n";
+  // The grains' shot noise is coloured by their footprints: a band measures it from its rows.
+  if (l.band_noise_rows) t << "band_noise = \"rows\"\n";
+  t << "\n";
   t << "[analysis]\nstart_ms = " << fmt((times.empty() ? 0.0 : times[0]) - 0.5 * min_gap)
     << "\nwindow_ms = " << fmt(min_gap) << "\npsf_sigma_px = " << fmt(psf_px) << "\n";
   sum.shot_toml = dir / "shot.toml";
@@ -613,7 +624,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
                    {"fraction", finite_or_null(scene.line_fraction)},
                    {"from_px", {l.from_px.x, l.from_px.y}},
                    {"to_px", {l.to_px.x, l.to_px.y}},
-                   {"band_px", l.band_px}};
+                   {"band_px", l.band_px},
+                   {"band_noise", l.band_noise_rows ? "rows" : "noise_band"}};
   truth["psf_sigma_px"] = finite_or_null(psf_px);
   nlohmann::json frames = nlohmann::json::array();
   for (std::size_t i = 0; i < times.size(); ++i) {

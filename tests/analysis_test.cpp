@@ -11,6 +11,8 @@
 #include "ejecta/error.hpp"
 #include "ejecta/memory_frames.hpp"
 
+#include <opencv2/imgproc.hpp>
+
 using namespace ejecta;
 
 namespace {
@@ -225,7 +227,8 @@ cv::Mat cone_pattern_frame(double R, double B, double noise_sigma, unsigned seed
         const double k = n / L;
         g += std::sqrt(std::exp(-B * k * k)) * std::cos(2 * M_PI * n * (s - sa) / L + psi[n]);
       }
-      img.at<float>(y, u) = static_cast<float>(1000.0 + 300.0 * g + (noise_sigma > 0 ? noise(noise_rng) : 0.0));
+      img.at<float>(y, u) =
+          static_cast<float>(1000.0 + 300.0 * g + (noise_sigma > 0 ? noise(noise_rng) : 0.0));
     }
   }
   return img;
@@ -278,14 +281,17 @@ TEST(AnalyseShotBand, RowsOnAConeAveragedInAzimuthKeepTheSingleLineAnswer) {
   for (const bool given : {true, false}) {
     const double on_pixels = theta_of(given, 1, 0.0), between = theta_of(given, 1, 0.5);
     const double band = theta_of(given, 31, 0.0), band_shifted = theta_of(given, 31, 0.5);
-    std::printf("%s R: one row %.5f (on pixel centres) .. %.5f (half a pixel off), 31 rows %.5f / %.5f\n",
-                given ? "given" : "auto", on_pixels, between, band, band_shifted);
+    std::printf(
+        "%s R: one row %.5f (on pixel centres) .. %.5f (half a pixel off), 31 rows %.5f / %.5f\n",
+        given ? "given" : "auto", on_pixels, between, band, band_shifted);
     const double lo = std::min(on_pixels, between), hi = std::max(on_pixels, between);
     for (const double b : {band, band_shifted}) {
       EXPECT_GT(b, lo * 0.998);
       EXPECT_LT(b, hi * 1.002);
     }
-    if (given) EXPECT_NEAR(band / theta, 1.0, 0.015);
+    if (given) {
+      EXPECT_NEAR(band / theta, 1.0, 0.015);
+    }
   }
 }
 
@@ -306,7 +312,10 @@ TEST(AnalyseShotBand, BandBeatsTheNoiseOfOneRow) {
   Shot band = line;
   band.lines[0].band_px = 31;
   MemorySource a(frames), b(frames);
-  const auto r1 = analyse_shot(line, a), rk = analyse_shot(band, b);
+  Shot rows = band;
+  rows.lines[0].band_noise_rows = true;
+  MemorySource c(frames);
+  const auto r1 = analyse_shot(line, a), rk = analyse_shot(band, b), rr = analyse_shot(rows, c);
   ASSERT_EQ(r1.lines[0].windows.size(), 8u);
   auto stats = [&](const AnalysisResult& res, double& mean, double& sd, double& err) {
     std::vector<double> t;
@@ -326,13 +335,21 @@ TEST(AnalyseShotBand, BandBeatsTheNoiseOfOneRow) {
   };
   double m1, s1, e1, mk, sk, ek;
   const int ok1 = stats(r1, m1, s1, e1), okk = stats(rk, mk, sk, ek);
-  std::printf("one row: %d of 8 ok, theta/truth %.4f sd %.4f, fit error %.4f; 31 rows: %d ok, %.4f sd %.4f, error %.4f\n",
-              ok1, m1, s1, e1, okk, mk, sk, ek);
+  std::printf(
+      "one row: %d of 8 ok, theta/truth %.4f sd %.4f, fit error %.4f; 31 rows: %d ok, %.4f sd "
+      "%.4f, error %.4f\n",
+      ok1, m1, s1, e1, okk, mk, sk, ek);
   EXPECT_EQ(okk, 8);
   ASSERT_GE(ok1, 3);
   EXPECT_NEAR(mk, 1.0, 0.02);
   EXPECT_LT(sk, 0.5 * s1);
   EXPECT_LT(ek, 0.5 * e1);
+  // White noise: the rows' noise estimate agrees with the noise band's, and so does theta_c.
+  double mr, sr, er;
+  EXPECT_EQ(stats(rr, mr, sr, er), 8);
+  std::printf("31 rows, noise from the rows: theta/truth %.4f sd %.4f, error %.4f\n", mr, sr, er);
+  EXPECT_NEAR(mr, mk, 0.01);
+  EXPECT_LT(sr, 0.5 * s1);
 }
 
 TEST(AnalyseShotBand, BandLeavingTheImageIsBadInput) {
@@ -369,4 +386,52 @@ TEST(AnalyseShotBand, PerspectiveBandKeepsTheAnswer) {
   ASSERT_EQ(w1.status, "ok") << w1.message;
   ASSERT_EQ(wk.status, "ok") << wk.message;
   EXPECT_NEAR(*wk.theta_rad / *w1.theta_rad, 1.0, 0.015);  // the interpolation envelope, above
+}
+
+TEST(AnalyseShotBand, RowsNoiseRemovesColouredNoiseTheNoiseBandLeaves) {
+  // No pattern, only noise blurred by 0.5 px (the particle renderer's footprint floor): its power
+  // falls with k, so the noise band (n = 49..64) holds less than the fit band and the paper's
+  // subtraction leaves most of the fit band's noise; the rows' own scatter measures it at every n.
+  // What the rows leave: adjacent rows share a blurred grain, so groups of 5-6 rows see ~8 % less
+  // scatter than independent groups would (the correlation lost at their edges), plus the
+  // estimate's own scatter.
+  const cv::Mat flat = cone_pattern_frame(140.0, 1e6, 0.0, 0);  // B huge: no pattern, 1000 inside
+  cv::Mat inside = flat > 100.0f;                               // the cone, where the noise goes
+  std::vector<cv::Mat> frames;
+  cv::RNG rng(9);
+  for (int i = 0; i < 10; ++i) {
+    cv::Mat noise(flat.size(), CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 0.0, 400.0);
+    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.5);
+    cv::Mat frame(flat.size(), CV_32F, cv::Scalar(50.0f));
+    cv::Mat lit = cv::Mat(flat.size(), CV_32F, cv::Scalar(1000.0f)) + noise;
+    lit.copyTo(frame, inside);
+    frames.push_back(frame);
+  }
+  Shot band = paper_shot();
+  band.radius_mm = 140.0;
+  band.lines[0].band_px = 31;
+  band.analysis.keep_diagnostics = true;
+  Shot rows = band;
+  rows.lines[0].band_noise_rows = true;
+  MemorySource a(frames), b(frames);
+  const auto rb = analyse_shot(band, a), rr = analyse_shot(rows, b);
+  for (std::size_t i = 0; i < 2; ++i) {
+    const auto& sb = rb.lines[0].windows.at(i).diagnostics->spectrum;
+    const auto& sr = rr.lines[0].windows.at(i).diagnostics->spectrum;
+    double raw = 0.0, left_b = 0.0, left_r = 0.0;
+    for (int n = 10; n <= 48; ++n) {
+      raw += sb.power[n] + sb.noise_level;
+      left_b += sb.power[n];
+      left_r += sr.power[n];
+    }
+    std::printf(
+        "window %zu: of the fit band's noise power the noise band leaves %.3f (%s), the rows %.3f "
+        "(%s)\n",
+        i, left_b / raw, rb.lines[0].windows[i].status.c_str(), left_r / raw,
+        rr.lines[0].windows[i].status.c_str());
+    EXPECT_GT(left_b / raw, 0.5);
+    EXPECT_LT(std::abs(left_r / raw), 0.15);
+    EXPECT_EQ(rr.lines[0].windows[i].status, "no_signal") << rr.lines[0].windows[i].message;
+  }
 }

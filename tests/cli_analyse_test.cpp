@@ -258,6 +258,12 @@ TEST_F(CliAnalyse, BandPxOutOfRangeIsBadInput) {
     write_shot(text);
   }
   expect_bad_input({"shot.toml", "[[lines]] #1 band_px", "arc_correction = true"});
+  // band_noise: "noise_band" or "rows"; "rows" needs two groups of 5 rows.
+  edit_shot("to_px = [191.0, 100.0]", "to_px = [191.0, 100.0]\nband_px = 9\nband_noise = \"rows\"");
+  expect_bad_input({"shot.toml", "[[lines]] #1 band_noise", "band_px >= 11"});
+  edit_shot("to_px = [191.0, 100.0]",
+            "to_px = [191.0, 100.0]\nband_px = 11\nband_noise = \"pixels\"");
+  expect_bad_input({"shot.toml", "[[lines]] #1 band_noise"});
 }
 
 TEST_F(CliAnalyse, BandPxOfOneIsTheDefault) {

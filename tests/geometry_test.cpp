@@ -294,10 +294,13 @@ TEST(BandSilhouettes, StraightEdgeFitAveragesTheRowsNoise) {
   for (int i = 0; i < rows; ++i) {
     ASSERT_TRUE(band[i].found) << band[i].message;
     const auto one = measure_silhouette(img, ys[i]);
-    single_sq += std::pow(one.left_px - left_at(ys[i]), 2) + std::pow(one.right_px - right_at(ys[i]), 2);
-    band_sq += std::pow(band[i].left_px - left_at(ys[i]), 2) + std::pow(band[i].right_px - right_at(ys[i]), 2);
+    single_sq +=
+        std::pow(one.left_px - left_at(ys[i]), 2) + std::pow(one.right_px - right_at(ys[i]), 2);
+    band_sq += std::pow(band[i].left_px - left_at(ys[i]), 2) +
+               std::pow(band[i].right_px - right_at(ys[i]), 2);
   }
-  const double single_rms = std::sqrt(single_sq / (2 * rows)), band_rms = std::sqrt(band_sq / (2 * rows));
+  const double single_rms = std::sqrt(single_sq / (2 * rows)),
+               band_rms = std::sqrt(band_sq / (2 * rows));
   std::printf("edge rms: rows alone %.3f px, band fit %.3f px\n", single_rms, band_rms);
   EXPECT_LT(band_rms, 0.5 * single_rms);
   EXPECT_LT(band_rms, 0.25);

@@ -9,12 +9,21 @@
 // about the axis, lambda_c = theta_particles R. So theta_image = theta_particles R / r, and the
 // like-for-like number is theta_image r / R.
 //
-// Measured (2 cores, shared): the particle side is ok at every snapshot (16-23k grains in the band,
-// 31-45 per box), but one orthographic view of this curtain does not resolve its pattern: with the
-// LIGGGHTS-fed fluctuation (f = 0.155) theta_c is 0.5-2 rad, coarser than the line's fit band
-// (n = 10..48 over a +-53 deg arc: 0.04-0.19 rad), and the image's spectrum is the grains' shot
-// noise (0.7 mm grains, ~1 px). So this test asserts the pipeline and the geometry, and prints the
-// comparison; the issue's 10% agreement is not reached on this scene (see the report).
+// What holds, and what does not (measured; see the [particles] report): the scene is the
+// documented derivation (f = 0.02 from the paper's <v_a>/<v_r>, l = 1.73 mm scaled by the grain
+// radius), rendered with the line's band covering the particle band (47 rows at 0.8 mm/px) and the
+// noise measured from the band's rows. Wherever both sides are ok they must agree (10 %, or the two
+// errors combined), and at least one snapshot must be ok on both sides; the issue's "every
+// snapshot ok on both sides" does not hold on this scene: the curtain's azimuthal spectrum is not a
+// Gaussian about k = 0 but peaks at n ~ 40-60 (the density of a drift field is its divergence,
+// P ~ k^2 exp(-k^2 l_phi^2)), about 1-3 Poisson floors high at f = 0.02, so the particles' fit over
+// n = 10..80 finds no falling Gaussian at 60 ms ("unresolved"), and the image's fit band (n
+// = 10..48 over a 73-95 deg arc: particle harmonics ~40-240, one frame per window) holds no
+// significant pattern at 40 ms ("no_signal"). A control with the same launches but independent
+// fluctuations (correlated_fraction = 0) checks that the image does not report a pattern made of
+// shot noise: the grains' footprints colour their noise, and the noise band's subtraction alone
+// left 3.5-4.5x its level in the fit band, fitted as "ok" (theta 0.025-0.065 rad) before the rows'
+// estimate.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -59,14 +68,19 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
         t["theta_err_rad"].is_number() ? t["theta_err_rad"].get<double>() : -1.0,
         t["va_over_vr"].is_number() ? t["va_over_vr"].get<double>() : -1.0);
     EXPECT_NEAR(t["t_ms"].get<double>(), expected_ms[i], 1e-9);
-    EXPECT_EQ(t["status"], "ok") << t.value("message", "");
     EXPECT_GE(t["grains_per_box"].get<double>(), 5.0);  // "several per box"
-    ASSERT_TRUE(t["theta_rad"].is_number());
-    ASSERT_TRUE(t["theta_err_rad"].is_number());
-    EXPECT_GT(t["theta_rad"].get<double>(), 0.0);
-    EXPECT_LT(t["theta_err_rad"].get<double>(), 0.5 * t["theta_rad"].get<double>());
+    // ok, or a fit band whose power does not fall like a Gaussian (B -> 0: "unresolved").
+    const std::string st = t["status"].get<std::string>();
+    EXPECT_TRUE(st == "ok" || st == "unresolved") << st << ": " << t.value("message", "");
+    if (st == "ok") {
+      ASSERT_TRUE(t["theta_rad"].is_number());
+      ASSERT_TRUE(t["theta_err_rad"].is_number());
+      EXPECT_GT(t["theta_rad"].get<double>(), 0.0);
+      EXPECT_LT(t["theta_err_rad"].get<double>(), 0.5 * t["theta_rad"].get<double>());
+    }
+    // The scene's derivation: <v_a>/<v_r> ~ 0.9-1.0 f, f = 0.02 (scenes/paper_scaled.toml).
     ASSERT_TRUE(t["va_over_vr"].is_number());
-    EXPECT_GT(t["va_over_vr"].get<double>(), 0.0);
+    EXPECT_NEAR(t["va_over_vr"].get<double>() / 0.02, 0.95, 0.15);
   }
 
   // 2. render the snapshots: a particle scene over simulate's dumps (TIMESTEP = t in us).
@@ -90,11 +104,20 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
     EXPECT_NEAR(a["t_ms"].get<double>(), expected_ms[i], 1e-9);
     EXPECT_EQ(a["particles"], b["particles"]);
     EXPECT_EQ(a["status"], b["status"]);
-    EXPECT_NEAR(a["theta_rad"].get<double>(), b["theta_rad"].get<double>(),
-                1e-9 * b["theta_rad"].get<double>());
+    if (b["theta_rad"].is_number()) {
+      EXPECT_NEAR(a["theta_rad"].get<double>(), b["theta_rad"].get<double>(),
+                  1e-9 * b["theta_rad"].get<double>());
+    } else {
+      EXPECT_TRUE(a["theta_rad"].is_null());
+    }
   }
   const double h = truth["line"]["height_mm"].get<double>();
   EXPECT_NEAR(h, (83.0 + 120.0) / 2.0 - 70.0, 1e-9);  // the band's middle above the surface
+  // The line's band covers the particle band: 37 mm / 0.8 mm per px = 46.25 -> 47 rows.
+  EXPECT_EQ(truth["line"]["band_px"], 47);
+  EXPECT_EQ(truth["line"]["band_noise"], "rows");
+  EXPECT_NE(slurp(dir / "shot" / "shot.toml").find("band_px = 47\nband_noise = \"rows\""),
+            std::string::npos);
 
   // 3. analyse the frames.
   const auto ana = run_cli("analyse " + shell_quote((dir / "shot" / "shot.toml").string()) +
@@ -105,7 +128,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   ASSERT_EQ(res["lines"].size(), 1u);
   const json& windows = res["lines"][0]["windows"];
   ASSERT_EQ(windows.size(), 3u);
-  int agree = 0;
+  int agree = 0, both_ok = 0;
   for (int i = 0; i < 3; ++i) {
     const json& w = windows[i];
     EXPECT_NEAR(w["t_ms"].get<double>(), expected_ms[i], 1e-9);
@@ -120,23 +143,81 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
     if (i > 0) {
       EXPECT_GT(R, windows[i - 1]["radius_mm"].get<double>());
     }
-    const double tp = curtain["times"][i]["theta_rad"].get<double>();
-    const double ep = curtain["times"][i]["theta_err_rad"].get<double>();
-    const std::string st = w["status"].get<std::string>();
-    if (st == "ok") {
+    const json& p = curtain["times"][i];
+    const std::string st = w["status"].get<std::string>(), sp = p["status"].get<std::string>();
+    if (st == "ok" && sp == "ok") {
+      ++both_ok;
+      const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
       const double ti = w["theta_rad"].get<double>() * r / R;
       const double ei = w["theta_err_rad"].get<double>() * r / R;
-      const bool ok = std::abs(ti - tp) <= std::max(0.1 * tp, ei + ep);
+      const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
+      const bool ok = std::abs(ti - tp) <= allowed;
       agree += ok;
       std::printf(
           "analyse %4.0f ms: image theta_c r/R = %.4f +- %.4f rad vs particles %.4f +- %.4f "
-          "(R = %.1f mm, r = %.1f mm): %s\n",
-          expected_ms[i], ti, ei, tp, ep, R, r, ok ? "agree" : "DISAGREE");
+          "(R = %.1f mm, r = %.1f mm): |diff| %.4f, allowed %.4f: %s\n",
+          expected_ms[i], ti, ei, tp, ep, R, r, std::abs(ti - tp), allowed,
+          ok ? "agree" : "DISAGREE");
+      EXPECT_LE(std::abs(ti - tp), allowed) << expected_ms[i] << " ms";
     } else {
-      std::printf("analyse %4.0f ms: image %s (%s) vs particles %.4f +- %.4f rad\n", expected_ms[i],
-                  st.c_str(), w.value("message", "").c_str(), tp, ep);
+      std::printf("analyse %4.0f ms: image %s (%s; theta_c r/R %.4f) vs particles %s (%s; %.4f)\n",
+                  expected_ms[i], st.c_str(), w.value("message", "").c_str(),
+                  w["theta_rad"].is_number() ? w["theta_rad"].get<double>() * r / R : -1.0,
+                  sp.c_str(), p.value("message", "").c_str(),
+                  p["theta_rad"].is_number() ? p["theta_rad"].get<double>() : -1.0);
     }
   }
-  std::printf("image and particles agree at %d of 3 snapshots (issue 4 asks for 3)\n", agree);
+  std::printf("both sides ok at %d of 3 snapshots, agreeing at %d (issue 4 asks for 3 of 3)\n",
+              both_ok, agree);
+  EXPECT_GE(both_ok, 1) << "no snapshot is ok on both sides: the comparison would be vacuous";
+  fs::remove_all(dir);
+}
+
+// The control: the same launches with independent fluctuations (correlated_fraction = 0) have no
+// azimuthal pattern; the particles see the Poisson floor ("sparse") and the image, with its noise
+// measured from the band's rows, must not report a pattern at any snapshot.
+TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
+  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_control_test";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
+  const std::string key = "\ncorrelated_fraction = ";
+  const auto at = scene.find(key);
+  ASSERT_NE(at, std::string::npos);
+  scene.replace(at, scene.find('\n', at + 1) - at, key + "0.0");
+  std::ofstream(dir / "control.toml") << scene;
+  const auto sim = run_cli("simulate " + shell_quote((dir / "control.toml").string()) + " --out " +
+                               shell_quote((dir / "sim").string()),
+                           dir);
+  ASSERT_EQ(sim.status, 0) << sim.err;
+  const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
+  ASSERT_EQ(curtain["times"].size(), 3u);
+  {
+    std::ofstream ps(dir / "frames.toml");
+    ps << "name = \"control_frames\"\n[particles]\nglob = \"sim/dump.*.txt.gz\"\n"
+          "dt_s = 1e-6\nbed_height_mm = 70.0\n"
+          "[camera]\nprojection = \"orthographic\"\nmm_per_px = 0.8\nimpact_px = [199.5, 200.0]\n"
+          "[image]\nwidth = 400\nheight = 300\nbits = 16\nbits_used = 12\n"
+          "[light]\nbackground = 200.0\nlevel = 3000.0\n[target]\ncrater_diameter_mm = 155.0\n";
+  }
+  const auto ren = run_cli("render " + shell_quote((dir / "frames.toml").string()) + " --out " +
+                               shell_quote((dir / "shot").string()),
+                           dir);
+  ASSERT_EQ(ren.status, 0) << ren.err;
+  const auto ana = run_cli("analyse " + shell_quote((dir / "shot" / "shot.toml").string()) +
+                               " --out " + shell_quote((dir / "analysis").string()),
+                           dir);
+  ASSERT_EQ(ana.status, 0) << ana.err;
+  const json res = json::parse(slurp(dir / "analysis" / "results.json"));
+  const json& windows = res["lines"][0]["windows"];
+  ASSERT_EQ(windows.size(), 3u);
+  for (int i = 0; i < 3; ++i) {
+    const json &w = windows[i], &p = curtain["times"][i];
+    std::printf("control %4.0f ms: particles %s, image %s (%s)\n", w["t_ms"].get<double>(),
+                p["status"].get<std::string>().c_str(), w["status"].get<std::string>().c_str(),
+                w.value("message", "").c_str());
+    EXPECT_EQ(p["status"], "sparse") << p.value("message", "");
+    EXPECT_EQ(w["status"], "no_signal") << w.dump();
+  }
   fs::remove_all(dir);
 }

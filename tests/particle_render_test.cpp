@@ -286,8 +286,8 @@ TEST(ParticleRender, RenderedCurtainGivesTheParticleThetaC) {
               *win.theta_rad / geometric / *particles.theta_rad);
   // Like for like: the image's angular width lambda / R = theta r / R against the particles'.
   // Measured (seed 11): the line now averages the particle band's 37 rows in azimuth (choose_line's
-  // default band_px): image r/R / particles 0.952, fit error 8 %; the single row (band = 1) gave
-  // 0.91 with an 11 % error.
+  // default band_px, noise from the rows): image r/R / particles 0.942, fit error 8.6 %; the same
+  // band with the noise band's subtraction 0.952; the single row (band = 1) gave 0.91, error 11 %.
   EXPECT_NEAR(*win.theta_rad / geometric / *particles.theta_rad, 1.0, 0.15);
   EXPECT_NEAR(geometric, (kRimMm + 51.5) / std::hypot(kRimMm + 51.5, 51.5), 0.02);
   EXPECT_NEAR(*win.radius_mm, kRimMm + 51.5, 3.0);  // the silhouette finds the shell
@@ -427,7 +427,8 @@ TEST(ParticleRender, LineBandCoversTheParticleBandByDefault) {
       parse_particle_scene(head + bad + "\n", file);
       ADD_FAILURE() << bad << ": accepted";
     } catch (const InputError& e) {
-      EXPECT_NE(std::string(e.what()).find("band.toml: [line] band: "), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("band.toml: [line] band: "), std::string::npos)
+          << e.what();
     }
   }
   // A band taller than the image allows about the line's row: refused, naming the key.

@@ -20,6 +20,20 @@
 // cover (limb, beyond its silhouette, outside the image) makes the frame unusable, as for a line.
 // Requires arc_correction (io refuses band_px > 1 without it).
 //
+// Noise from the rows (band_noise_rows, shot.toml [[lines]] band_noise = "rows"): the noise band
+// assumes white noise, but the grains' shot noise in an image is coloured by the grains' own
+// footprint, the pixels, the image interpolation and (in a band) the rows' azimuth mapping, so it
+// holds more power in the fit band than in the noise band and the paper's subtraction leaves a
+// residual that a Gaussian fits (measured on a rendered curtain without a pattern: 3.5-4.5x the
+// noise band's level left in the fit band). A band's rows carry the same azimuthal pattern and
+// independent grains, so the noise of the band's mean is measured where it is: the rows are split
+// into G = band_px / 5 contiguous groups (G >= 2, groups of >= 5 rows so that a grain's footprint
+// seldom reaches two groups), and N_n = sum_g m_g P_n(X_g - X) / ((G - 1) K), X_g a group's mean
+// profile of m_g rows, X the band's (the variance of the mean of K rows, from the groups' scatter),
+// averaged over the window's frames and over +-4 harmonics (noise spectra are smooth), is
+// subtracted at each n instead of the noise band's mean. noise_level reports N's mean over the
+// noise band; the significance test uses the standard deviation of P_n - N_n over it.
+//
 // Frames are streamed: one frame is in memory at a time, and per-window state is bounded.
 #pragma once
 
@@ -44,6 +58,9 @@ struct LineSpec {
   cv::Point2d to_px;
   int samples = 128;
   int band_px = 1;  // rows averaged in azimuth about the line (odd); 1 = the paper's single line
+  // A band's noise estimate: false = the paper's noise band (white noise assumed); true = from the
+  // band's own rows (analysis header: "Noise from the rows").
+  bool band_noise_rows = false;
 };
 
 struct AnalysisOptions {

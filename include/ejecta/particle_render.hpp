@@ -135,7 +135,9 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 //                                    # band's height (band_mm at the camera's scale at the line,
 //                                    # rounded to the nearest odd number of rows), so the image
 //                                    # averages the grains the particle analysis counts; or an odd
-//                                    # number of rows (1 = the paper's single line)
+//                                    # number of rows (1 = the paper's single line); a band of
+//                                    # >= 11 rows also gets band_noise = "rows" (the footprints
+//                                    # colour the grains' shot noise, analysis.hpp)
 //
 // Frame times: t = step * dt_s (or the snapshot's own time). The frames directory always holds a
 // times.csv (`file,t_ms`), so uneven snapshot spacing (LIGGGHTS: 0, 10, 20, 30, 40, 60, 80 ms) is
