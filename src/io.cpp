@@ -780,6 +780,8 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
     jl["from_px"] = point_json(line.spec.from_px);
     jl["to_px"] = point_json(line.spec.to_px);
     jl["samples"] = line.spec.samples;
+    jl["band_px"] = line.spec.band_px;
+    jl["band_noise"] = line.spec.band_noise_rows ? "rows" : "noise_band";
     jl["windows"] = json::array();
     for (const WindowResult& w : line.windows) {
       json jw;

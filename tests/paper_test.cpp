@@ -126,6 +126,8 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   ASSERT_EQ(ana.status, 0) << ana.err;
   const json res = json::parse(slurp(dir / "analysis" / "results.json"));
   ASSERT_EQ(res["lines"].size(), 1u);
+  EXPECT_EQ(res["lines"][0]["band_px"], 47);  // results.json records how the line was read
+  EXPECT_EQ(res["lines"][0]["band_noise"], "rows");
   const json& windows = res["lines"][0]["windows"];
   ASSERT_EQ(windows.size(), 3u);
   int agree = 0, both_ok = 0;
