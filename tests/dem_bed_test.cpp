@@ -81,7 +81,7 @@ TEST(History, SurvivesRebuildsAndReorders) {
     o.effects = {.gravity = true, .friction = true, .rolling = true, .walls = true};
     o.gravity = {9.81 * std::sin(0.2), 0.0, -9.81 * std::cos(0.2)};
     o.max_speed = 0.6;  // the faller lands at 0.54 m/s
-    o.skin = 1.2e-5;
+    o.skin = 0.6e-5;  // one grain moving: a rebuild each time it has moved a skin
     o.reorder_every = 1;
     o.threads = 1;
     Material m;

@@ -100,3 +100,43 @@ TEST(Simulate, ReportAndNoCheckpointLeftBehind) {
   EXPECT_EQ(j["resumed"], false);
   std::filesystem::remove_all(out);
 }
+
+TEST(Simulate, AdaptiveStepIsReportedInCurtainJson) {
+  // sphere_on_wall with the adaptive step: the bounce keeps e = 0.5, curtain.json gives the
+  // steps taken (dt_stats) and no single dt_s (t = step * dt_s would be wrong).
+  const auto dir = std::filesystem::temp_directory_path() / "dem_cli_test_adaptive";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  std::ifstream src(kRepo / "scenes/dem/sphere_on_wall.toml");
+  std::stringstream text;
+  text << src.rdbuf();
+  std::string scene = text.str();
+  const std::string section = "[simulation]\n";
+  scene.insert(scene.find(section) + section.size(), "adaptive_dt = true\n");
+  std::ofstream(dir / "scene.toml") << scene;
+  std::string err;
+  ASSERT_EQ(run("simulate " + (dir / "scene.toml").string() + " --out " + (dir / "out").string(),
+                &err),
+            0)
+      << err;
+  std::ifstream in(dir / "out" / "curtain.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_TRUE(j["dt_s"].is_null());
+  const nlohmann::json& d = j["dt_stats"];
+  EXPECT_TRUE(d["adaptive"].get<bool>());
+  EXPECT_LT(d["min_s"].get<double>(), d["max_s"].get<double>());
+  EXPECT_LE(d["min_s"].get<double>(), d["median_s"].get<double>());
+  EXPECT_LE(d["median_s"].get<double>(), d["max_s"].get<double>());
+  EXPECT_GT(d["history_t_ms_dt_s_speed"].size(), 1u);
+  EXPECT_TRUE(j["phases"].back()["time_step"]["adaptive"].get<bool>());
+  EXPECT_NEAR(j["times"][0]["t_ms"].get<double>(), 1.0, 0.01);
+  std::ifstream dump(dir / "out" / j["times"][0]["snapshot"].get<std::string>());
+  std::string line;
+  for (int i = 0; i < 10; ++i) std::getline(dump, line);
+  std::istringstream row(line);
+  int id, type;
+  double x, y, z, vx, vy, vz, r;
+  row >> id >> type >> x >> y >> z >> vx >> vy >> vz >> r;
+  EXPECT_NEAR(vz / 0.5, 1.0, 0.01);  // bounced off the floor with e = 0.5
+  std::filesystem::remove_all(dir);
+}

@@ -441,3 +441,32 @@ TEST(AdaptiveStep, EnergyOfAnElasticGasNeverGrows) {
   std::printf("adaptive elastic gas: |dE|/E %.3g (largest rise %.3g), %ld collisions, %zu step "
               "changes\n", drift, rise, collisions, changes);
 }
+
+TEST(VerletList, OneFastGrainRebuildsOncePerSkinAndMissesNoContact) {
+  // A grain flying 20 mm at 10 m/s onto a resting one: a pair's distance changes by at most
+  // |d_i| + |d_j|, so with one grain moving the lists hold until it has moved a whole skin
+  // (the usual max |d| < skin / 2 test rebuilt twice as often); the collision is still found
+  // at first touch (restitution within 1%).
+  SystemOptions o;
+  o.max_speed = 10.0;
+  o.threads = 1;
+  System s(o, {paper_grain(0.5)}, Box{});
+  const double r = 0.7e-3;
+  s.add_particle({-0.02, 0, 0}, {10.0, 0, 0}, r, 0, 1);
+  s.add_particle({2 * r, 0, 0}, {0, 0, 0}, r, 0, 1);
+  const TimeStepReport rep = s.start();
+  long touched_at = -1;
+  for (long k = 0; k < 100000; ++k) {
+    s.step();
+    if (touched_at < 0 && s.contacts() > 0) touched_at = s.diagnostics().rebuilds;
+    if (touched_at >= 0 && s.position(1).x - s.position(0).x > 4 * r) break;
+  }
+  ASSERT_GE(touched_at, 0);
+  const double flight = 0.02;  // the flyer's travel to first touch (centres 2 r apart)
+  // A rebuild at the first step whose displacement reaches the skin: every ceil(skin / v dt) steps.
+  const double per_rebuild = std::ceil(rep.skin / (10.0 * rep.dt)) * 10.0 * rep.dt;
+  EXPECT_NEAR(touched_at, flight / per_rebuild, 2.0);
+  EXPECT_LT(touched_at, 0.6 * flight / (0.5 * rep.skin));
+  // Momentum goes to the resting grain: v1' = (1 + e) / 2 * 10 m/s for equal masses.
+  EXPECT_NEAR(s.velocity(1).x / (0.75 * 10.0), 1.0, 0.01);
+}

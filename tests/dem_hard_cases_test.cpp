@@ -499,11 +499,29 @@ ImpactOutcome impact_from(const std::filesystem::path& bed, double sleep_speed, 
   return o;
 }
 
-// The settled bed of small_impact.toml and the two reference impacts from it (fixed step; the
-// second with the projectile 1 um to the side: the chaotic spread), computed once.
+// The chaotic spread. A granular impact is chaotic: moving the projectile by 1 um changes the
+// outcome, and any change of the integration (sleeping, the step) changes it as a shift does.
+// One pair of single runs is not enough at this size: at 2 ms a 1 um shift moved the bed energy
+// by 0.1% where halving the fixed step moved it by 12%, and a test passed or failed as the
+// rebuild schedule (any roundoff) changed. So each variant runs three times, the projectile at 0
+// and +-1 um, to 5 ms; the variant's mean outcome must lie within twice the larger of the two
+// ensembles' ranges, plus 1%, of the reference mean.
+constexpr double kImpactDuration = 5e-3;
+constexpr double kShifts[3] = {0.0, 1e-6, -1e-6};
+
+std::vector<ImpactOutcome> impact_ensemble(const std::filesystem::path& bed, double sleep_speed,
+                                           bool adaptive) {
+  std::vector<ImpactOutcome> out;
+  for (double shift : kShifts)
+    out.push_back(impact_from(bed, sleep_speed, shift, adaptive, kImpactDuration));
+  return out;
+}
+
+// The settled bed of small_impact.toml and the reference ensemble (fixed step, no sleeping),
+// computed once.
 struct ImpactReference {
   std::filesystem::path bed;
-  ImpactOutcome ref, shifted;
+  std::vector<ImpactOutcome> fixed;
   ~ImpactReference() {
     std::error_code ec;
     if (!bed.empty()) std::filesystem::remove(bed, ec);
@@ -520,96 +538,87 @@ const ImpactReference& impact_reference() {
     out.bed = std::filesystem::temp_directory_path() /
               ("dem_hard_cases_bed_" + std::to_string(::getpid()) + ".bin");
     bed.save(out.bed);
-    out.ref = impact_from(out.bed, 0.0, 0.0);
-    out.shifted = impact_from(out.bed, 0.0, 1e-6);
+    out.fixed = impact_ensemble(out.bed, 0.0, false);
     return out;
   }();
   return r;
 }
 
-// Within twice the chaotic spread plus 1%.
-double spread_bound(double a, double b) { return 2.0 * std::abs(a - b) + 0.01 * std::abs(a); }
+// The ensembles' outcomes agree (see above); prints them.
+void expect_within_spread(const std::vector<ImpactOutcome>& ref,
+                          const std::vector<ImpactOutcome>& other, const char* label) {
+  auto check = [&](const char* what, auto get, double floor) {
+    double m[2] = {0, 0}, lo[2] = {1e300, 1e300}, hi[2] = {-1e300, -1e300};
+    for (int e = 0; e < 2; ++e) {
+      const std::vector<ImpactOutcome>& v = e ? other : ref;
+      for (const ImpactOutcome& o : v) {
+        const double x = get(o);
+        m[e] += x / static_cast<double>(v.size());
+        lo[e] = std::min(lo[e], x);
+        hi[e] = std::max(hi[e], x);
+      }
+    }
+    const double range = std::max(hi[0] - lo[0], hi[1] - lo[1]);
+    EXPECT_LE(std::abs(m[1] - m[0]), std::max(floor, 2.0 * range + 0.01 * std::abs(m[0])))
+        << label << ": " << what;
+    std::printf("  %s: %s %.4g [%.4g, %.4g] vs reference %.4g [%.4g, %.4g]\n", what, label, m[1],
+                lo[1], hi[1], m[0], lo[0], hi[0]);
+  };
+  check("ejecta", [](const ImpactOutcome& o) { return static_cast<double>(o.ejecta); }, 1.0);
+  check("ejecta energy (J)", [](const ImpactOutcome& o) { return o.ejecta_energy; }, 0.0);
+  check("displaced grains", [](const ImpactOutcome& o) { return static_cast<double>(o.displaced); },
+        0.0);
+  check("bed energy (J)", [](const ImpactOutcome& o) { return o.bed_energy; }, 0.0);
+}
 
 }  // namespace
 
 TEST(Sleeping, ImpactAccuracyCostIsWithinTheChaoticSpread) {
-  // A granular impact is chaotic: moving the projectile by 1 um changes the outcome by some
-  // percent. Sleeping at 1 cm/s (sleep_steps 50) must change it by no more than twice that
-  // spread plus 1% (measured, 1 thread: ejecta 3 = 3, their energy -0.6% vs a -8% spread,
-  // crater 148 vs 150 (spread 5), bed energy 0.0% vs 0.1%; 7.5% of particle-steps asleep).
+  // Sleeping at 1 cm/s (sleep_steps 50) against the reference, within the chaotic spread (above).
   const ImpactReference& R = impact_reference();
-  const ImpactOutcome& ref = R.ref;
-  const ImpactOutcome& shifted = R.shifted;
-  const ImpactOutcome sleepy = impact_from(R.bed, 0.01, 0.0);
-  auto bound = spread_bound;
-  EXPECT_EQ(ref.asleep_particle_steps, 0);
-  EXPECT_GT(sleepy.asleep_particle_steps, 0.03 * sleepy.particle_steps);
-  EXPECT_LE(std::abs(sleepy.ejecta - ref.ejecta), std::max(1.0, bound(ref.ejecta, shifted.ejecta)));
-  EXPECT_LE(std::abs(sleepy.ejecta_energy - ref.ejecta_energy),
-            bound(ref.ejecta_energy, shifted.ejecta_energy));
-  EXPECT_LE(std::abs(sleepy.displaced - ref.displaced), bound(ref.displaced, shifted.displaced));
-  EXPECT_LE(std::abs(sleepy.bed_energy - ref.bed_energy),
-            bound(ref.bed_energy, shifted.bed_energy));
-  EXPECT_GT(ref.ejecta, 0);
-  EXPECT_GT(ref.displaced, 50);
-  std::printf("impact 2 ms, 1 thread: wall %.3f s without sleeping, %.3f s with (%.1f%% asleep)\n",
-              ref.wall_s, sleepy.wall_s,
-              100.0 * sleepy.asleep_particle_steps / std::max(1L, sleepy.particle_steps));
+  const std::vector<ImpactOutcome> sleepy = impact_ensemble(R.bed, 0.01, false);
+  expect_within_spread(R.fixed, sleepy, "sleeping");
+  long asleep = 0, total = 0;
+  double wall_ref = 0, wall_sleepy = 0;
+  for (std::size_t k = 0; k < sleepy.size(); ++k) {
+    EXPECT_EQ(R.fixed[k].asleep_particle_steps, 0);
+    // Sleeping engaged (2.4% of particle-steps by 5 ms; 6-7.5% by 2 ms, before the impact's
+    // disturbance had crossed the small bed).
+    EXPECT_GT(sleepy[k].asleep_particle_steps, 0.01 * sleepy[k].particle_steps);
+    EXPECT_GT(R.fixed[k].ejecta, 0);
+    EXPECT_GT(R.fixed[k].displaced, 50);
+    asleep += sleepy[k].asleep_particle_steps, total += sleepy[k].particle_steps;
+    wall_ref += R.fixed[k].wall_s, wall_sleepy += sleepy[k].wall_s;
+  }
+  std::printf("impact 5 ms x 3, 1 thread: wall %.3f s without sleeping, %.3f s with (%.1f%% "
+              "asleep)\n",
+              wall_ref, wall_sleepy, 100.0 * asleep / std::max(1L, total));
 }
 
 TEST(AdaptiveStep, ImpactOutcomeIsWithinTheChaoticSpreadAndNothingTunnels) {
-  // The 100 m/s impact of small_impact.toml to 5 ms, with the adaptive step against the fixed
-  // one, each run three times with the projectile at 0 and +-1 um: the chaotic spread. One pair
-  // of single runs is not enough at this size (measured, 8 shifts each: the crater's displaced
-  // grains 489 +- 8 fixed, 511 +- 8.5 adaptive, yet 481 +- 10 and 498 +- 12 with the margin at
-  // 1.2 and 4, so the ensemble means themselves scatter by ~15; halving the fixed step moves the
-  // 2 ms bed energy by 12% where a 1 um shift moves it by 0.1%). The means of the outcomes must
-  // agree within twice the larger range plus 1%; no grain is beyond a wall or the floor, none
-  // moved more than 0.3 R in a step, and contacts approaching faster than the speed the step was
-  // set for are rare and by little.
+  // The adaptive step against the fixed one on the 100 m/s impact, within the chaotic spread
+  // (above; measured with 8 shifts each, the crater's displaced grains were 489 +- 8 fixed and
+  // 511 +- 8.5 adaptive, yet 481 +- 10 and 498 +- 12 with the margin at 1.2 and 4: ensemble
+  // means of 8 scatter by ~15). No grain ends beyond a wall or the floor, none moved more than
+  // 0.3 R in a step, contacts approaching faster than the speed the step was set for are rare
+  // and by little, and the step grew as the flow slowed.
   const ImpactReference& R = impact_reference();
-  struct Stats {
-    double mean = 0, lo = 1e300, hi = -1e300;
-    void add(double v) {
-      mean += v / 3.0;
-      lo = std::min(lo, v);
-      hi = std::max(hi, v);
-    }
-  };
-  Stats ejecta[2], energy[2], crater[2], bed[2];
+  const std::vector<ImpactOutcome> ad = impact_ensemble(R.bed, 0.0, true);
+  expect_within_spread(R.fixed, ad, "adaptive");
   long steps[2] = {0, 0};
-  for (int adaptive : {0, 1}) {
-    for (double shift : {0.0, 1e-6, -1e-6}) {
-      const ImpactOutcome o = impact_from(R.bed, 0.0, shift, adaptive, 5e-3);
-      ejecta[adaptive].add(static_cast<double>(o.ejecta));
-      energy[adaptive].add(o.ejecta_energy);
-      crater[adaptive].add(static_cast<double>(o.displaced));
-      bed[adaptive].add(o.bed_energy);
-      steps[adaptive] += o.steps;
-      EXPECT_EQ(o.escaped, 0) << adaptive << " " << shift;
-      EXPECT_EQ(o.diag.nonfinite, 0);
-      if (!adaptive) continue;
-      EXPECT_EQ(o.diag.fast_moves, 0) << shift;
-      EXPECT_LT(o.diag.over_bound, o.steps / 100) << shift;
-      EXPECT_LT(o.diag.worst_over_bound, 1.5) << shift;
-      std::printf("adaptive impact 5 ms, shift %.0f um: %ld steps, dt %.3g / %.3g / %.3g s, %ld "
-                  "updates, %ld contact-steps over the bound (worst %.2fx)\n",
-                  shift * 1e6, o.steps, o.diag.dt_min, o.diag.dt_median, o.diag.dt_max,
-                  o.diag.dt_updates, o.diag.over_bound, o.diag.worst_over_bound);
-    }
+  for (std::size_t k = 0; k < ad.size(); ++k) {
+    const ImpactOutcome& o = ad[k];
+    EXPECT_EQ(o.escaped, 0) << k;
+    EXPECT_EQ(R.fixed[k].escaped, 0) << k;
+    EXPECT_EQ(o.diag.nonfinite, 0);
+    EXPECT_EQ(o.diag.fast_moves, 0) << k;
+    EXPECT_LT(o.diag.over_bound, o.steps / 100) << k;
+    EXPECT_LT(o.diag.worst_over_bound, 1.5) << k;
+    steps[0] += R.fixed[k].steps, steps[1] += o.steps;
+    std::printf("adaptive impact 5 ms, shift %.0f um: %ld steps (fixed %ld), dt %.3g / %.3g / "
+                "%.3g s, %ld updates, %ld contact-steps over the bound (worst %.2fx)\n",
+                kShifts[k] * 1e6, o.steps, R.fixed[k].steps, o.diag.dt_min, o.diag.dt_median,
+                o.diag.dt_max, o.diag.dt_updates, o.diag.over_bound, o.diag.worst_over_bound);
   }
-  auto agree = [](const Stats* s, const char* what, double floor) {
-    const double range = std::max(s[0].hi - s[0].lo, s[1].hi - s[1].lo);
-    EXPECT_LE(std::abs(s[1].mean - s[0].mean),
-              std::max(floor, 2.0 * range + 0.01 * std::abs(s[0].mean)))
-        << what;
-    std::printf("  %s: fixed %.4g [%.4g, %.4g], adaptive %.4g [%.4g, %.4g]\n", what, s[0].mean,
-                s[0].lo, s[0].hi, s[1].mean, s[1].lo, s[1].hi);
-  };
-  agree(ejecta, "ejecta", 1.0);
-  agree(energy, "ejecta energy (J)", 0.0);
-  agree(crater, "displaced grains", 0.0);
-  agree(bed, "bed energy (J)", 0.0);
-  EXPECT_LT(steps[1], 0.75 * steps[0]);  // the step grew as the flow slowed
-  std::printf("  steps: fixed %ld, adaptive %ld (3 runs each)\n", steps[0], steps[1]);
+  EXPECT_LT(steps[1], 0.75 * steps[0]);
 }

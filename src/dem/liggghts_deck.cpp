@@ -318,8 +318,12 @@ LiggghtsDeck liggghts_deck(const Scene& sc, const LiggghtsDeckOptions& opt) {
        << why(d.settle, "the pour's landing speed") << "; skin " << g(d.settle.skin) << " m\n";
   os << "#   impact: dt_impact = " << g(d.impact.dt) << " s, "
      << why(d.impact, p.enabled ? "the impact speed" : "the scene's floor speed") << "; skin "
-     << g(d.impact.skin) << " m\n"
-     << "# ejecta keeps its restitution within 1% at these steps (its dashpot is calibrated for "
+     << g(d.impact.skin) << " m\n";
+  if (sc.system.adaptive_dt && !(sc.system.dt > 0.0))
+    os << "#   the scene's adaptive_dt is not exported (LIGGGHTS 3.8 has no adaptive step): "
+          "ejecta starts\n#   the impact at dt_impact and lengthens it as the flow slows; this "
+          "deck keeps dt_impact\n#   throughout (the same physics in more steps)\n";
+  os << "# ejecta keeps its restitution within 1% at these steps (its dashpot is calibrated for "
         "the\n"
         "# clamped force and the first partial step of a contact is integrated exactly); "
         "LIGGGHTS'\n# textbook dashpot loses more at the same step (shared/liggghts/README.md: "

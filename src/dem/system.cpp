@@ -74,7 +74,9 @@ struct alignas(64) ThreadData {
   double fastest = 0.0;
   long fast_moves = 0;
   long nonfinite = 0;
-  double max_disp2 = 0.0;
+  // Displacements since the last rebuild: the two largest (squared) and their bounding box.
+  double disp1 = 0.0, disp2 = 0.0;
+  double disp_lo[3] = {0, 0, 0}, disp_hi[3] = {0, 0, 0};
   long over_bound = 0;      // adaptive step: contact-steps approaching faster than the bound
   double worst_over = 0.0;  // their largest approach speed / bound
   double vrel2 = 0.0, vabs2 = 0.0;  // adaptive step: the speeds of this range (adapt())
@@ -151,9 +153,13 @@ inline double wall_distance(const Hot& p, std::uint32_t w, const Box& box) {
   }
 }
 
-// Linked cells over the particles' bounding box, each at least `cut` wide (taller when ejecta
-// spread far, so the grid stays ~4 cells per particle at most). `order` lists the particles cell
-// by cell: cell k holds order[start[k]] .. order[start[k + 1] - 1]; cell[i] is particle i's.
+// Linked cells over the particles' bounding box, each at least `cut` wide. When ejecta fly far
+// above the bed the grid would need more than ~4 cells per particle: it then keeps its cells
+// `cut` high from the bottom up and the grains above that share the top layer (cell_of clamps,
+// so every pair within `cut` is still found). Stretching the cells instead put ~5 bed layers
+// into each cell once the curtain was metres high, and every rebuild compared 5x the pairs.
+// `order` lists the particles cell by cell: cell k holds order[start[k]] ..
+// order[start[k + 1] - 1]; cell[i] is particle i's.
 struct CellGrid {
   double lo[3] = {1e300, 1e300, 1e300};
   double width[3] = {1.0, 1.0, 1.0};
@@ -173,10 +179,7 @@ struct CellGrid {
       width[a] = ext / static_cast<double>(dims[a]) * (1.0 + 1e-12);
     }
     const long cap = std::max<long>(1000, 4 * static_cast<long>(n));
-    if (dims[0] * dims[1] * dims[2] > cap) {
-      dims[2] = std::max(1L, cap / (dims[0] * dims[1]));
-      width[2] = std::max(hi[2] - lo[2], cut) / static_cast<double>(dims[2]) * (1.0 + 1e-12);
-    }
+    if (dims[0] * dims[1] * dims[2] > cap) dims[2] = std::max(1L, cap / (dims[0] * dims[1]));
     const long ncell = dims[0] * dims[1] * dims[2];
     cell.resize(n);
     start.assign(ncell + 1, 0);
@@ -289,6 +292,7 @@ struct System::Impl {
   void compute_forces();
   void kick_drift();
   StepRules step_rules(double v_contact, double v_move) const;
+  bool needs_rebuild() const;
   void change_dt(double new_dt);
   void adapt();
   std::vector<Carried> collect_histories() const;
@@ -627,7 +631,15 @@ void System::Impl::kick_drift() {
 #pragma omp parallel num_threads(nthreads)
   {
     ThreadData& T = td[omp_get_thread_num()];
-    double md2 = 0.0;
+    double m1 = 0.0, m2 = 0.0;
+    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+    auto displaced = [&](std::size_t i) {
+      const double m[3] = {hot[i].x - x_build[i].x, hot[i].y - x_build[i].y,
+                           hot[i].z - x_build[i].z};
+      const double d2 = m[0] * m[0] + m[1] * m[1] + m[2] * m[2];
+      if (d2 > m2) (d2 > m1 ? (m2 = m1, m1 = d2) : (m2 = d2));
+      for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], m[a]), hi[a] = std::max(hi[a], m[a]);
+    };
     long fast = 0, bad = 0, asleep_now = 0;
     for (std::size_t i = T.begin; i < T.end; ++i) {
       if (sleep) {
@@ -645,6 +657,7 @@ void System::Impl::kick_drift() {
           } else {
             ++asleep_now;
           }
+          displaced(i);  // a sleeper keeps its displacement since the rebuild
           continue;
         }
         if (a.calm >= sleep_steps && !hot_or_woken) {
@@ -654,6 +667,7 @@ void System::Impl::kick_drift() {
           hot[i].vx = hot[i].vy = hot[i].vz = 0.0;
           if (fric) rot[i].x = rot[i].y = rot[i].z = 0.0;
           ++asleep_now;
+          displaced(i);
           continue;
         }
       }
@@ -676,9 +690,7 @@ void System::Impl::kick_drift() {
         w.y += dt * torque[i].y * w.inv_i;
         w.z += dt * torque[i].z * w.inv_i;
       }
-      const double mx = p.x - x_build[i].x, my = p.y - x_build[i].y, mz = p.z - x_build[i].z;
-      const double d2 = mx * mx + my * my + mz * mz;
-      md2 = d2 > md2 ? d2 : md2;
+      displaced(i);
       const double step2 = (v.x * v.x + v.y * v.y + v.z * v.z) * dt * dt;
       if (step2 > fast2 * p.r * p.r) ++fast;
       if (!(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z))) ++bad;
@@ -696,7 +708,8 @@ void System::Impl::kick_drift() {
         }
       }
     }
-    T.max_disp2 = md2;
+    T.disp1 = m1, T.disp2 = m2;
+    for (int a = 0; a < 3; ++a) T.disp_lo[a] = lo[a], T.disp_hi[a] = hi[a];
     T.asleep = asleep_now;
     T.slept += asleep_now;
     T.fast_moves += fast;
@@ -1107,6 +1120,27 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   }
 }
 
+// Whether a pair left out of the lists (or a wall) may now be touching. Since the last rebuild
+// a pair's distance changed by at most |d_i - d_j| <= min(|d_i| + |d_j|, the diagonal of the
+// displacements' bounding box): the lists hold while both the two largest displacements together
+// and that diagonal stay below the skin. (The usual test, max |d| < skin / 2, rebuilds twice as
+// often when a few grains, or a projectile's grains together, move through resting ones.) Walls
+// do not move: a zero displacement is in the box when they are on.
+bool System::Impl::needs_rebuild() const {
+  double m1 = 0.0, m2 = 0.0;
+  const double z = opt.effects.walls ? 0.0 : 1e300;
+  double lo[3] = {z, z, z}, hi[3] = {-z, -z, -z};
+  for (const ThreadData& T : td) {
+    for (double d2 : {T.disp1, T.disp2})
+      if (d2 > m2) (d2 > m1 ? (m2 = m1, m1 = d2) : (m2 = d2));
+    for (int a = 0; a < 3; ++a)
+      lo[a] = std::min(lo[a], T.disp_lo[a]), hi[a] = std::max(hi[a], T.disp_hi[a]);
+  }
+  double box2 = 0.0;
+  for (int a = 0; a < 3; ++a) box2 += hi[a] > lo[a] ? (hi[a] - lo[a]) * (hi[a] - lo[a]) : 0.0;
+  return std::sqrt(m1) + std::sqrt(m2) >= skin && box2 >= skin * skin;
+}
+
 StepRules System::Impl::step_rules(double v_contact, double v_move) const {
   StepRules r;
   r.contact_time = r.hertz_time = 1e300;
@@ -1340,12 +1374,13 @@ void System::step() {
   if (s.n() == 0) return;
   const auto t0 = std::chrono::steady_clock::now();
   s.kick_drift();
-  double md2 = 0.0;
-  for (const ThreadData& T : s.td) md2 = std::max(md2, T.max_disp2);
-  if (md2 > 0.25 * s.skin * s.skin) {
+  if (s.needs_rebuild()) {
     const bool reorder = s.opt.reorder_every > 0 && (s.diag.rebuilds % s.opt.reorder_every) == 0;
+    const auto r0 = std::chrono::steady_clock::now();
     s.rebuild(reorder);
     s.rebuilt = true;
+    s.diag.rebuild_s +=
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
   }
   s.compute_forces();
   s.t += s.dt;

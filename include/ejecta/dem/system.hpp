@@ -144,6 +144,7 @@ struct Diagnostics {
   long wakeups = 0;               // sleepers woken so far
   long asleep_particle_steps = 0; // particle-steps not integrated
   double wall_s = 0.0;            // time spent in step()
+  double rebuild_s = 0.0;         // of which in list rebuilds (and reorders)
   // The steps taken since start() (weighted by steps; fixed step: all three equal dt).
   double dt_min = 0.0, dt_median = 0.0, dt_max = 0.0;
   long dt_updates = 0;            // adaptive: step re-choices (changed or not)
