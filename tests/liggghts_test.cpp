@@ -278,10 +278,23 @@ TEST(LiggghtsDeck, RefusesWhatLiggghtsCannotExpressInOneLine) {
     EXPECT_NE(m.find("LIGGGHTS"), std::string::npos) << m;
     EXPECT_EQ(m.find('\n'), std::string::npos) << m;
   }
-  // A geometrically deposited bed (ejecta's packing.hpp): LIGGGHTS has no such insertion.
-  EXPECT_THROW(liggghts_deck(scene(scene_text("hertz", "\"gravity\", \"walls\"", 10, "",
-                                              "method = \"deposit\"\n"))),
-               ejecta::InputError);
+  // A geometrically deposited bed (ejecta's packing.hpp): LIGGGHTS has no such insertion, so the
+  // deck pours and settles the same grains, and says so.
+  {
+    const Scene deposit = scene(scene_text("hertz", "\"gravity\", \"walls\"", 10, "",
+                                           "method = \"deposit\"\n"));
+    const LiggghtsDeck d = liggghts_deck(deposit);
+    ASSERT_EQ(d.notes.size(), 1u);
+    EXPECT_NE(d.notes[0].find("pours"), std::string::npos) << d.notes[0];
+    EXPECT_NE(d.text.find("# NOTE: [bed].method = \"deposit\""), std::string::npos);
+    EXPECT_NE(d.text.find("insert/pack"), std::string::npos);
+    Scene poured = deposit;
+    poured.bed.method = "pour";
+    const LiggghtsDeck p = liggghts_deck(poured);
+    EXPECT_TRUE(p.notes.empty());
+    EXPECT_EQ(d.bed_grains, p.bed_grains);
+    EXPECT_EQ(d.settle_steps, p.settle_steps);
+  }
   // A given time step that would let grains tunnel: refused as ejecta refuses it.
   try {
     liggghts_deck(scene(scene_text("hertz", "\"walls\"", 0, "dt = 1e-3\n")));

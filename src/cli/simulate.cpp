@@ -70,7 +70,9 @@ nlohmann::json dt_history_json(const std::vector<ejecta::dem::StepChange>& h, do
 
 int export_deck(const Opts& o) {
   const ejecta::dem::Scene scene = ejecta::dem::load_scene(o.scene);
-  const auto file = ejecta::dem::write_liggghts_deck(scene, o.export_liggghts);
+  std::vector<std::string> notes;
+  const auto file = ejecta::dem::write_liggghts_deck(scene, o.export_liggghts, {}, &notes);
+  for (const std::string& n : notes) std::fprintf(stderr, "note: %s\n", n.c_str());
   std::fprintf(stderr, "ejecta simulate: wrote %s (run it there: mpirun -np N liggghts -in %s)\n",
                file.string().c_str(), file.filename().string().c_str());
   return ejecta::cli::kExitOk;

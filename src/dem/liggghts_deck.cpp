@@ -212,9 +212,15 @@ LiggghtsDeck liggghts_deck(const Scene& sc, const LiggghtsDeckOptions& opt) {
     refuse(sc,
            "[bed].method = \"file\" loads ejecta's own state format, which LIGGGHTS cannot "
            "read (pour the bed instead)");
-  if (d.has_bed && b.method != "pour")
+  if (d.has_bed && b.method == "deposit") {
+    d.notes.push_back(
+        "[bed].method = \"deposit\" (geometric placement) has no LIGGGHTS insertion: the deck "
+        "pours the same grains into ejecta's loose column and settles them instead (packing 0.594 "
+        "poured vs 0.584 deposited, dem_bed_test)");
+  } else if (d.has_bed && b.method != "pour") {
     refuse(sc, "[bed].method = \"" + b.method +
                    "\" has no LIGGGHTS equivalent here (only \"pour\" is exported)");
+  }
   const Types types = atom_types(sc);
   const std::size_t nmat = sc.materials.size();
   const Vec3 gv = sc.system.gravity;
@@ -319,6 +325,7 @@ LiggghtsDeck liggghts_deck(const Scene& sc, const LiggghtsDeckOptions& opt) {
   os << "#   impact: dt_impact = " << g(d.impact.dt) << " s, "
      << why(d.impact, p.enabled ? "the impact speed" : "the scene's floor speed") << "; skin "
      << g(d.impact.skin) << " m\n";
+  for (const std::string& note : d.notes) os << "# NOTE: " << note << "\n";
   if (sc.system.adaptive_dt && !(sc.system.dt > 0.0))
     os << "#   the scene's adaptive_dt is not exported (LIGGGHTS 3.8 has no adaptive step): "
           "ejecta starts\n#   the impact at dt_impact and lengthens it as the flow slows; this "
@@ -485,8 +492,10 @@ LiggghtsDeck liggghts_deck(const Scene& sc, const LiggghtsDeckOptions& opt) {
 }
 
 std::filesystem::path write_liggghts_deck(const Scene& scene, const std::filesystem::path& dir,
-                                          const LiggghtsDeckOptions& options) {
+                                          const LiggghtsDeckOptions& options,
+                                          std::vector<std::string>* notes) {
   const LiggghtsDeck d = liggghts_deck(scene, options);
+  if (notes) *notes = d.notes;
   std::filesystem::create_directories(dir);
   const std::filesystem::path file = dir / kLiggghtsDeckFile;
   write_file_atomic(file, d.text);

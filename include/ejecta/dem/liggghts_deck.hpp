@@ -27,9 +27,10 @@
 // ejecta to each material's mean radius (the same for monodisperse grains).
 // Plain-text dumps only: Debian's LIGGGHTS cannot open gzipped dumps under mpirun (the scene's
 // gzip is ignored; read_dump reads the dumps plain or gzipped afterwards).
-// Refused (InputError, one line): what LIGGGHTS cannot be given, a bed loaded from ejecta's own
-// state file or deposited geometrically (method "deposit": no LIGGGHTS insertion does that);
-// and scenes ejecta itself refuses (tunnelling time step).
+// A bed deposited geometrically (method "deposit": no LIGGGHTS insertion does that) is poured and
+// settled instead, said in the deck and in LiggghtsDeck::notes. Refused (InputError, one line):
+// what LIGGGHTS cannot be given, a bed loaded from ejecta's own state file; and scenes ejecta
+// itself refuses (tunnelling time step).
 #pragma once
 
 #include <filesystem>
@@ -69,14 +70,18 @@ struct LiggghtsDeck {
   long projectile_grains = 0;           // 0: no projectile
   std::vector<long> dump_steps;         // one per scene time, steps after release
   std::vector<std::string> dump_files;  // dump.<step>.txt
+  // Where the deck does what ejecta does by other means (also "# NOTE:" lines in the deck).
+  std::vector<std::string> notes;
 };
 
 // Throws InputError (one line naming the scene file) for what LIGGGHTS cannot express.
 LiggghtsDeck liggghts_deck(const Scene& scene, const LiggghtsDeckOptions& options = {});
 
 // Writes DIR/in.ejecta (created if needed; written to a temporary name and renamed) and returns
-// its path. Nothing is written when the scene is refused.
+// its path; `notes` (optional) receives LiggghtsDeck::notes. Nothing is written when the scene
+// is refused.
 std::filesystem::path write_liggghts_deck(const Scene& scene, const std::filesystem::path& dir,
-                                          const LiggghtsDeckOptions& options = {});
+                                          const LiggghtsDeckOptions& options = {},
+                                          std::vector<std::string>* notes = nullptr);
 
 }  // namespace ejecta::dem
