@@ -63,6 +63,20 @@ TEST(Simulate, WritesSnapshotsAndCurtainJson) {
   EXPECT_DOUBLE_EQ(r, 0.7e-3);
   EXPECT_NEAR(vz / 0.5, 1.0, 0.01);  // bounced off the floor with e = 0.5
   EXPECT_NE(err.find("1 particles"), std::string::npos) << err;  // the summary line
+  // The crater of the last snapshot is reported either way: one bouncing grain has no bed at rest.
+  EXPECT_EQ(j["crater"]["status"], "no_bed");
+  EXPECT_EQ(j["crater_diameter_mm"], 155.0);
+  std::filesystem::remove_all(out);
+  ASSERT_EQ(run("simulate " + (kRepo / "scenes/dem/sphere_on_wall.toml").string() + " --out " +
+                    out.string() + " --crater-from-bed",
+                &err),
+            0)
+      << err;
+  std::ifstream again(out / "curtain.json");
+  const nlohmann::json k = nlohmann::json::parse(again);
+  EXPECT_EQ(k["crater_diameter_note"].get<std::string>().rfind("not measured (no_bed", 0), 0u)
+      << k["crater_diameter_note"];
+  EXPECT_EQ(k["times"][0]["t_over_tau"], j["times"][0]["t_over_tau"]);  // the default D_c kept
   std::filesystem::remove_all(out);
 }
 

@@ -34,6 +34,7 @@ struct Opts {
   int threads = 0;
   bool report = false;
   bool no_checkpoint = false;
+  bool crater_from_bed = false;
   double checkpoint_every_s = 300.0;
 };
 
@@ -98,7 +99,13 @@ int run(const Opts& o) {
   const ejecta::ParticleAnalysisOptions particle_options;
   const double tau_ms = ejecta::crater_time_ms(
       particle_options.crater_diameter_mm.value_or(ejecta::kSimulationCraterMm), particle_options.gravity_m_s2);
+  std::filesystem::path last_snapshot;
+  ejecta::ImpactAxis last_axis;
   ro.on_snapshot = [&](const SnapshotInfo& info, const System& /*s*/) {
+    if (!info.file.empty()) {
+      last_snapshot = info.file;
+      last_axis = {info.axis_x, info.axis_y, info.bed_top_z};
+    }
     nlohmann::json entry = {{"t_ms", num(info.t_s * 1e3)},
                             {"t_over_tau", tau_ms > 0 ? num(info.t_s * 1e3 / tau_ms) : nlohmann::json(nullptr)},
                             {"theta_rad", nullptr},
@@ -157,8 +164,39 @@ int run(const Opts& o) {
                       {"particle_steps_per_s", num(p.particle_steps_per_s)},
                       {"time_step", time_step_json(p.time_step)}});
   }
+  // The crater in the bed surface of the last snapshot (particles.hpp measure_crater), reported
+  // always for a bed scene; with --crater-from-bed its D_c also sets t/tau.
+  nlohmann::json crater = nullptr;
+  double crater_mm = particle_options.crater_diameter_mm.value_or(ejecta::kSimulationCraterMm);
+  std::string crater_note = "default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm";
+  if (!scene.kinematic.enabled && !last_snapshot.empty()) {
+    const auto snaps = ejecta::read_dump(last_snapshot);
+    const ejecta::CraterMeasurement c = ejecta::measure_crater(snaps.front(), last_axis);
+    auto opt = [](const std::optional<double>& v) { return v ? num(*v) : nlohmann::json(nullptr); };
+    crater = {{"snapshot", last_snapshot.filename().string()},
+              {"status", c.status},
+              {"message", c.message},
+              {"diameter_mm", opt(c.diameter_mm)},
+              {"depth_mm", opt(c.depth_mm)},
+              {"rim_height_mm", opt(c.rim_height_mm)},
+              {"ring_mm", num(c.ring_mm)},
+              {"ring_centre_mm", c.ring_centre_mm},
+              {"surface_mm", c.surface_mm}};
+    if (o.crater_from_bed && c.status == "ok") {
+      crater_mm = *c.diameter_mm;
+      crater_note = "measured from the bed surface of " + last_snapshot.filename().string();
+      const double tau = ejecta::crater_time_ms(crater_mm, particle_options.gravity_m_s2);
+      for (auto& e : times)
+        if (e["t_ms"].is_number() && tau > 0) e["t_over_tau"] = num(e["t_ms"].get<double>() / tau);
+    } else if (o.crater_from_bed) {
+      crater_note = "not measured (" + c.status + ": " + c.message + "); " + crater_note;
+    }
+  }
   const Diagnostics& d = res.diagnostics;
   nlohmann::json j = {
+      {"crater", crater},
+      {"crater_diameter_mm", num(crater_mm)},
+      {"crater_diameter_note", crater_note},
       {"scene", scene.name},
       {"status", res.status},
       {"message", res.message},
@@ -229,6 +267,9 @@ const bool registered = ejecta::cli::register_command(
                       "run resumes when run again)")
            ->check(CLI::PositiveNumber);
        sub.add_flag("--no-checkpoint", opts->no_checkpoint, "write no checkpoint");
+       sub.add_flag("--crater-from-bed", opts->crater_from_bed,
+                    "t/tau from D_c measured rim to rim on the last snapshot's bed surface "
+                    "(curtain.json \"crater\", reported either way) instead of the paper's 155 mm");
        return std::function<int()>([opts] { return run(*opts); });
      }});
 
