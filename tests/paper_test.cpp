@@ -42,6 +42,21 @@ using ejecta::test::shell_quote;
 using ejecta::test::slurp;
 using nlohmann::json;
 
+namespace {
+
+// DIR/frames.toml: a particle scene rendering simulate's dumps in DIR/sim (TIMESTEP = t in us)
+// with an orthographic side view at 0.8 mm per pixel.
+void write_frames_scene(const fs::path& dir, const std::string& name) {
+  std::ofstream(dir / "frames.toml")
+      << "name = \"" << name << "\"\n[particles]\nglob = \"sim/dump.*.txt.gz\"\n"
+      << "dt_s = 1e-6\nbed_height_mm = 70.0\n"
+      << "[camera]\nprojection = \"orthographic\"\nmm_per_px = 0.8\nimpact_px = [199.5, 200.0]\n"
+      << "[image]\nwidth = 400\nheight = 300\nbits = 16\nbits_used = 12\n"
+      << "[light]\nbackground = 200.0\nlevel = 3000.0\n[target]\ncrater_diameter_mm = 155.0\n";
+}
+
+}  // namespace
+
 TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   const fs::path dir = fs::temp_directory_path() / "ejecta_paper_test";
   fs::remove_all(dir);
@@ -84,14 +99,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   }
 
   // 2. render the snapshots: a particle scene over simulate's dumps (TIMESTEP = t in us).
-  {
-    std::ofstream ps(dir / "frames.toml");
-    ps << "name = \"paper_scaled_frames\"\n[particles]\nglob = \"sim/dump.*.txt.gz\"\n"
-          "dt_s = 1e-6\nbed_height_mm = 70.0\n"
-          "[camera]\nprojection = \"orthographic\"\nmm_per_px = 0.8\nimpact_px = [199.5, 200.0]\n"
-          "[image]\nwidth = 400\nheight = 300\nbits = 16\nbits_used = 12\n"
-          "[light]\nbackground = 200.0\nlevel = 3000.0\n[target]\ncrater_diameter_mm = 155.0\n";
-  }
+  write_frames_scene(dir, "paper_scaled_frames");
   const auto ren = run_cli("render " + shell_quote((dir / "frames.toml").string()) + " --out " +
                                shell_quote((dir / "shot").string()),
                            dir);
@@ -194,14 +202,7 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
   ASSERT_EQ(sim.status, 0) << sim.err;
   const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
   ASSERT_EQ(curtain["times"].size(), 3u);
-  {
-    std::ofstream ps(dir / "frames.toml");
-    ps << "name = \"control_frames\"\n[particles]\nglob = \"sim/dump.*.txt.gz\"\n"
-          "dt_s = 1e-6\nbed_height_mm = 70.0\n"
-          "[camera]\nprojection = \"orthographic\"\nmm_per_px = 0.8\nimpact_px = [199.5, 200.0]\n"
-          "[image]\nwidth = 400\nheight = 300\nbits = 16\nbits_used = 12\n"
-          "[light]\nbackground = 200.0\nlevel = 3000.0\n[target]\ncrater_diameter_mm = 155.0\n";
-  }
+  write_frames_scene(dir, "control_frames");
   const auto ren = run_cli("render " + shell_quote((dir / "frames.toml").string()) + " --out " +
                                shell_quote((dir / "shot").string()),
                            dir);
