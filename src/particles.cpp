@@ -747,6 +747,19 @@ nlohmann::json value_or_null(double v) {
 
 }  // namespace
 
+nlohmann::json crater_to_json(const CraterMeasurement& c) {
+  return {{"source", c.source},
+          {"step", c.step},
+          {"status", c.status},
+          {"message", c.message},
+          {"diameter_mm", value_or_null(c.diameter_mm)},
+          {"depth_mm", value_or_null(c.depth_mm)},
+          {"rim_height_mm", value_or_null(c.rim_height_mm)},
+          {"ring_mm", value_or_null(c.ring_mm)},
+          {"ring_centre_mm", c.ring_centre_mm},
+          {"surface_mm", c.surface_mm}};
+}
+
 nlohmann::json curtain_to_json(const CurtainSeries& series) {
   const auto& o = series.options;
   nlohmann::json j;
@@ -767,19 +780,7 @@ nlohmann::json curtain_to_json(const CurtainSeries& series) {
           ? series.crater_note
           : (o.crater_diameter_mm ? "given"
                                   : "default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm");
-  if (series.crater) {
-    const CraterMeasurement& c = *series.crater;
-    j["crater"] = {{"source", c.source},
-                   {"step", c.step},
-                   {"status", c.status},
-                   {"message", c.message},
-                   {"diameter_mm", value_or_null(c.diameter_mm)},
-                   {"depth_mm", value_or_null(c.depth_mm)},
-                   {"rim_height_mm", value_or_null(c.rim_height_mm)},
-                   {"ring_mm", value_or_null(c.ring_mm)},
-                   {"ring_centre_mm", c.ring_centre_mm},
-                   {"surface_mm", c.surface_mm}};
-  }
+  if (series.crater) j["crater"] = crater_to_json(*series.crater);
   j["gravity_m_s2"] = o.gravity_m_s2;
   j["tau_ms"] = value_or_null(tau_ms(o));
   j["dt_s"] = value_or_null(o.dt_s);

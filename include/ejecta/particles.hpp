@@ -213,6 +213,9 @@ struct CurtainSeries {
 CurtainSeries analyse_series(std::span<const Snapshot> snapshots,
                              const ParticleAnalysisOptions& options = {});
 
+// The measurement as curtain.json's "crater" (null for what is missing).
+nlohmann::json crater_to_json(const CraterMeasurement& crater);
+
 // curtain.json (CONTRACT.md's fields for `ejecta simulate` / `ejecta particles`, plus ours);
 // null wherever a value is missing, never NaN or Infinity.
 nlohmann::json curtain_to_json(const CurtainSeries& series);

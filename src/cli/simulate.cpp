@@ -172,16 +172,7 @@ int run(const Opts& o) {
   if (!scene.kinematic.enabled && !last_snapshot.empty()) {
     const auto snaps = ejecta::read_dump(last_snapshot);
     const ejecta::CraterMeasurement c = ejecta::measure_crater(snaps.front(), last_axis);
-    auto opt = [](const std::optional<double>& v) { return v ? num(*v) : nlohmann::json(nullptr); };
-    crater = {{"snapshot", last_snapshot.filename().string()},
-              {"status", c.status},
-              {"message", c.message},
-              {"diameter_mm", opt(c.diameter_mm)},
-              {"depth_mm", opt(c.depth_mm)},
-              {"rim_height_mm", opt(c.rim_height_mm)},
-              {"ring_mm", num(c.ring_mm)},
-              {"ring_centre_mm", c.ring_centre_mm},
-              {"surface_mm", c.surface_mm}};
+    crater = ejecta::crater_to_json(c);
     if (o.crater_from_bed && c.status == "ok") {
       crater_mm = *c.diameter_mm;
       crater_note = "measured from the bed surface of " + last_snapshot.filename().string();
