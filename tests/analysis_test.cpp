@@ -234,18 +234,25 @@ cv::Mat cone_pattern_frame(double R, double B, double noise_sigma, unsigned seed
   return img;
 }
 
+// `count` copies of `clean` with independent Gaussian pixel noise of `sigma` (RNG seed `seed`).
+std::vector<cv::Mat> with_pixel_noise(const cv::Mat& clean, int count, double sigma,
+                                      std::uint64_t seed) {
+  std::vector<cv::Mat> frames;
+  cv::RNG rng(seed);
+  for (int i = 0; i < count; ++i) {
+    cv::Mat noise(clean.size(), CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 0.0, sigma);
+    frames.push_back(clean + noise);
+  }
+  return frames;
+}
+
 }  // namespace
 
 TEST(AnalyseShotBand, BandOfOneRowIsTheSingleLineBitwise) {
   const double R = 140.0, lambda = 0.06 * std::hypot(R, 80 * 1.27);
   const cv::Mat clean = cone_pattern_frame(R, lambda * lambda, 0.0, 0);
-  std::vector<cv::Mat> frames;
-  cv::RNG rng(1);
-  for (int i = 0; i < 5; ++i) {
-    cv::Mat noise(clean.size(), CV_32F);
-    rng.fill(noise, cv::RNG::NORMAL, 0.0, 40.0);
-    frames.push_back(clean + noise);
-  }
+  const std::vector<cv::Mat> frames = with_pixel_noise(clean, 5, 40.0, 1);
   Shot one = paper_shot(), plain = paper_shot();
   one.lines[0].band_px = 1;
   MemorySource a(frames), b(frames);
@@ -300,13 +307,7 @@ TEST(AnalyseShotBand, BandBeatsTheNoiseOfOneRow) {
   // 5 frames the 31-row band's theta_c scatters less and its fit error is smaller than one row's.
   const double R = 140.0, r = std::hypot(R, 80 * 1.27), theta = 0.06, lambda = theta * r;
   const cv::Mat clean = cone_pattern_frame(R, lambda * lambda, 0.0, 0);
-  std::vector<cv::Mat> frames;
-  cv::RNG rng(100);
-  for (int i = 0; i < 40; ++i) {
-    cv::Mat noise(clean.size(), CV_32F);
-    rng.fill(noise, cv::RNG::NORMAL, 0.0, 150.0);
-    frames.push_back(clean + noise);
-  }
+  const std::vector<cv::Mat> frames = with_pixel_noise(clean, 40, 150.0, 100);
   Shot line = paper_shot();
   line.radius_mm = R;
   Shot band = line;
