@@ -9,9 +9,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <numbers>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "ejecta/dem/scene.hpp"
@@ -351,4 +353,199 @@ TEST(Kinematic, SceneTableErrorsNameTheKey) {
   EXPECT_TRUE(sc.kinematic.enabled);
   EXPECT_NEAR(sc.kinematic.law.crater_radius, 0.1, 1e-15);
   EXPECT_NEAR(sc.kinematic.surface_z, 0.05, 1e-15);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Clusters (kinematic.hpp: the Thomas process of the launch surface).
+
+namespace {
+
+// FNV-1a over every launch's time, position and velocity, bit for bit.
+std::uint64_t hash_launches(const std::vector<Launch>& ls) {
+  std::uint64_t h = 1469598103934665603ULL;
+  auto mix = [&](double v) {
+    unsigned char b[8];
+    std::memcpy(b, &v, 8);
+    for (unsigned char c : b) h = (h ^ c) * 1099511628211ULL;
+  };
+  for (const Launch& l : ls) {
+    mix(l.t);
+    mix(l.position.x), mix(l.position.y), mix(l.position.z);
+    mix(l.velocity.x), mix(l.velocity.y), mix(l.velocity.z);
+  }
+  return h;
+}
+
+// paper_scaled's launch law (scenes/paper_scaled.toml) with clusters.
+KinematicSpec paper_law_spec(double cluster_angle, double cluster_grains) {
+  KinematicSpec k;
+  k.law.crater_radius = 0.0775;
+  k.law.inner_radius = 0.013;
+  k.law.speed_coefficient = 0.55;
+  k.law.mu = 0.41;
+  k.law.angle_deg = 54.0;
+  k.law.time_coefficient = 0.0470;
+  k.law.time_exponent = 3.439;
+  k.law.number_exponent = 3.0;
+  k.fluctuation_ratio = 0.02;
+  k.correlation_length = 0.0;
+  k.grains = 56859;
+  k.surface_z = 0.07;
+  k.cluster_angle = cluster_angle;
+  k.cluster_grains = cluster_grains;
+  return k;
+}
+
+}  // namespace
+
+TEST(Kinematic, ClusterKeysAbsentAreBitwiseTheDriftModel) {
+  // The hashes of draw_launches before clusters existed (commit f886f86's kinematic.cpp, this
+  // compiler): the drift model must not move by a bit when the cluster keys are absent.
+  KinematicSpec k;
+  k.grains = 3000;
+  EXPECT_EQ(hash_launches(draw_launches(k, 0.001, -0.002, kGravity, 7)), 6224524918029262389ULL);
+  k.cluster_grains = 5.0;  // without cluster_angle it is not read
+  EXPECT_EQ(hash_launches(draw_launches(k, 0.001, -0.002, kGravity, 7)), 6224524918029262389ULL);
+  k.cluster_grains = 0.0;
+  k.correlated_fraction = 0.4;
+  k.correlation_length = 0.002;
+  const auto drift = draw_launches(k, 0.0, 0.0, kGravity, 11);
+  EXPECT_EQ(hash_launches(drift), 8168935875751167934ULL);
+  for (const Launch& l : drift) ASSERT_EQ(l.cluster, -1);
+  // A scene without the keys has them off.
+  const Scene sc = kinematic_scene("grains = 10\n");
+  EXPECT_EQ(sc.kinematic.cluster_angle, 0.0);
+  EXPECT_EQ(sc.kinematic.cluster_grains, 0.0);
+  // With them the launches are another process (and every grain is in a cluster).
+  k.cluster_angle = 0.1;
+  k.cluster_grains = 8.0;
+  const auto cl = draw_launches(k, 0.0, 0.0, kGravity, 11);
+  ASSERT_EQ(cl.size(), drift.size());
+  EXPECT_NE(hash_launches(cl), hash_launches(drift));
+  for (const Launch& l : cl) ASSERT_GE(l.cluster, 0);
+}
+
+TEST(Kinematic, ClusterMembersShareTheClustersVelocityAndItsSize) {
+  // Without the correlated field a member's azimuthal and vertical fluctuation is its cluster's,
+  // exactly, in its own frame; its launch point scatters about the centre by theta_k / 2 pi.
+  KinematicSpec k = paper_law_spec(0.12, 10.0);
+  const auto ls = draw_launches(k, 0.0, 0.0, kGravity, 5);
+  ASSERT_EQ(static_cast<long>(ls.size()), k.grains);
+  const double alpha = 54.0 * kPi / 180.0;
+  struct Acc {
+    double va = 0.0, dz = 0.0, s = 0.0, c = 0.0;
+    long n = 0;
+  };
+  std::unordered_map<long, Acc> first;  // the first member's values, and the members' mean phase
+  double worst = 0.0, sum_va = 0.0, sum_v = 0.0;
+  for (const Launch& l : ls) {
+    const double phi = std::atan2(l.position.y, l.position.x),
+                 x = std::hypot(l.position.x, l.position.y);
+    const double va = -l.velocity.x * std::sin(phi) + l.velocity.y * std::cos(phi);
+    const double dz = l.velocity.z - launch_speed(k.law, x, 9.81) * std::sin(alpha);
+    auto [it, fresh] = first.try_emplace(l.cluster, Acc{va, dz, 0.0, 0.0, 0});
+    if (!fresh)
+      worst = std::max({worst, std::abs(va - it->second.va), std::abs(dz - it->second.dz)});
+    it->second.s += std::sin(phi), it->second.c += std::cos(phi), ++it->second.n;
+    sum_va += std::abs(va);
+    sum_v += std::sqrt(l.velocity.x * l.velocity.x + l.velocity.y * l.velocity.y +
+                       l.velocity.z * l.velocity.z);
+  }
+  EXPECT_LT(worst, 1e-12);
+  // Poisson(10) members: ~5700 clusters.
+  EXPECT_NEAR(static_cast<double>(ls.size()) / first.size(), 10.0, 0.4);
+  // The fluctuation ratio is f, now per cluster.
+  EXPECT_NEAR(sum_va / sum_v, 0.02, 0.002);
+  // Azimuthal scatter about each cluster's mean direction: sigma_c^2 (M - 1) / M per member.
+  double ss = 0.0, dof = 0.0;
+  for (const Launch& l : ls) {
+    const Acc& a = first[l.cluster];
+    if (a.n < 2) continue;
+    const double d =
+        std::remainder(std::atan2(l.position.y, l.position.x) - std::atan2(a.s, a.c), 2.0 * kPi);
+    ss += d * d;
+    dof += (a.n - 1.0) / a.n;
+  }
+  EXPECT_NEAR(std::sqrt(ss / dof), 0.12 / (2.0 * kPi), 0.02 * 0.12 / (2.0 * kPi));
+}
+
+TEST(Kinematic, ClusterSpectrumIsTheThomasProcessClosedForm) {
+  // The band's spectrum against E P_n = N + Q exp(-n^2 sigma_c^2) sinc^2(pi n / 512), Q counted
+  // from the band's own members: the fitted theta_c of each seed against the same fit of the
+  // closed form, and the seeds' mean power against the closed form's, band by band.
+  const double t = 0.040;
+  for (const double angle : {0.12, 0.07}) {
+    double sum_p[3] = {0, 0, 0}, sum_e[3] = {0, 0, 0};
+    int within = 0;
+    const int seeds = 4;
+    for (int seed = 1; seed <= seeds; ++seed) {
+      const KinematicSpec k = paper_law_spec(angle, 10.0);
+      const auto ls = draw_launches(k, 0.0, 0.0, kGravity, seed);
+      const Snapshot snap = ballistic_snapshot(ls, t, 0.07);
+      std::unordered_map<long, long> members;
+      long n_band = 0;
+      for (const Launch& l : ls) {
+        if (l.t > t) break;
+        Vec3 p, v;
+        ballistic_state(l, t, 0.07, kGravity, p, v);
+        if (p.z >= 0.083 && p.z < 0.120) ++members[l.cluster], ++n_band;
+      }
+      double q = 0.0;
+      for (const auto& [c, m] : members) q += static_cast<double>(m) * (m - 1);
+      const ParticleAnalysis a = analyse_particles(snap, ImpactAxis{0.0, 0.0, 0.07});
+      ASSERT_EQ(a.particles, n_band);
+      ASSERT_EQ(a.status, "ok") << a.message;
+      const std::vector<double> e = cluster_spectrum(n_band, q, angle, 512);
+      std::vector<double> kk, pe;
+      for (int n = 10; n <= 80; ++n) kk.push_back(n / (2.0 * kPi)), pe.push_back(e[n]);
+      const GaussianFit cf = fit_gaussian(kk, pe);
+      ASSERT_TRUE(cf.ok());
+      const double err = *a.theta_err_rad, diff = std::abs(*a.theta_rad - cf.lambda);
+      within += diff <= 2.0 * err;
+      std::printf(
+          "theta_k %.2f seed %d: %ld band grains, Q/N %.2f; theta_c %.4f +- %.4f vs closed form "
+          "%.4f (%.1f sigma)\n",
+          angle, seed, n_band, q / n_band, *a.theta_rad, err, cf.lambda, diff / err);
+      for (int n = 10; n <= 80; ++n) {
+        const int b = n <= 30 ? 0 : (n <= 55 ? 1 : 2);
+        sum_p[b] += a.power[n];
+        sum_e[b] += e[n];
+      }
+    }
+    // Each P_n scatters like an exponential about its mean; ~4 x 24 of them per band: 10 %.
+    for (int b = 0; b < 3; ++b) {
+      std::printf("theta_k %.2f band %d: mean power / closed form %.3f\n", angle, b,
+                  sum_p[b] / sum_e[b]);
+      EXPECT_NEAR(sum_p[b] / sum_e[b], 1.0, 0.3) << angle << " band " << b;
+    }
+    EXPECT_GE(within, seeds - 1) << angle;
+  }
+}
+
+TEST(Kinematic, ClusterKeysErrorsNameTheKey) {
+  auto message = [](const std::string& k) {
+    try {
+      kinematic_scene(k);
+    } catch (const InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(
+      message("cluster_angle = 0.05\n").find("[kinematic].cluster_angle needs cluster_grains"),
+      std::string::npos);
+  EXPECT_NE(message("cluster_grains = 5\n").find("[kinematic].cluster_grains needs cluster_angle"),
+            std::string::npos);
+  EXPECT_NE(message("cluster_angle = 0.0\ncluster_grains = 5\n")
+                .find("[kinematic].cluster_angle must lie in (0, pi]"),
+            std::string::npos);
+  EXPECT_NE(message("cluster_angle = 0.05\ncluster_grains = 0.5\n")
+                .find("[kinematic].cluster_grains must lie in [1, 1e5]"),
+            std::string::npos);
+  EXPECT_NE(message("cluster_angle = \"wide\"\ncluster_grains = 5\n")
+                .find("[kinematic].cluster_angle must be a number"),
+            std::string::npos);
+  const Scene sc = kinematic_scene("cluster_angle = 0.07\ncluster_grains = 12\n");
+  EXPECT_DOUBLE_EQ(sc.kinematic.cluster_angle, 0.07);
+  EXPECT_DOUBLE_EQ(sc.kinematic.cluster_grains, 12.0);
 }

@@ -120,6 +120,65 @@ double GaussianField::value(double x, double y) const {
 
 // ---------------------------------------------------------------------------------------------
 
+namespace {
+
+// The cluster process of the header comment: fills `out` cluster by cluster (the last one cut
+// short when `out` is full). a, b: the correlated and independent shares of sigma(x).
+void draw_clusters(const KinematicSpec& k, double xi, double yi, double g, double a, double b,
+                   double alpha, const std::vector<GaussianField>& field, std::mt19937_64& rng,
+                   std::vector<Launch>& out) {
+  if (!(k.cluster_grains > 0.0))
+    throw InputError("kinematic: cluster_grains must be > 0 when cluster_angle is given");
+  const LaunchLaw& law = k.law;
+  const double s = k.fluctuation_ratio * std::sqrt(kPi / 2.0);
+  const double sc = k.cluster_angle / (2.0 * kPi);  // the members' standard deviation (rad)
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> nd(0.0, 1.0);
+  std::poisson_distribution<long> members(k.cluster_grains);
+  std::size_t placed = 0;
+  for (long cluster = 0; placed < out.size(); ++cluster) {
+    const double xc = launch_radius_quantile(law, u(rng));
+    const double phic = -kPi + 2.0 * kPi * u(rng);
+    // The cluster's own fluctuation (radial, azimuthal, vertical), shared by its members.
+    const double sigma_c = s * launch_speed(law, xc, g) * b;
+    const double fr = sigma_c * nd(rng), fa = sigma_c * nd(rng), fz = sigma_c * nd(rng);
+    const long m = members(rng);
+    for (long j = 0; j < m && placed < out.size(); ++j) {
+      Launch& l = out[placed++];
+      const double x = clamp_x(law, xc * (1.0 + sc * nd(rng)));
+      const double phi = phic + sc * nd(rng);
+      const double ex = std::cos(phi), ey = std::sin(phi);
+      const double v = launch_speed(law, x, g), sigma = s * v;
+      l.t = launch_time(law, x);
+      l.position = {xi + x * ex, yi + x * ey, k.surface_z};
+      double corr[3] = {0.0, 0.0, 0.0};
+      if (a > 0.0)
+        for (int c = 0; c < 3; ++c) corr[c] = sigma * a * field[c].value(x * ex, x * ey);
+      const double vh = v * std::cos(alpha) + fr;  // radial, in the member's own frame
+      l.velocity = {vh * ex - fa * ey + corr[0], vh * ey + fa * ex + corr[1],
+                    v * std::sin(alpha) + fz + corr[2]};
+      l.cluster = cluster;
+    }
+  }
+}
+
+}  // namespace
+
+std::vector<double> cluster_spectrum(double grains, double pairs, double cluster_angle, int bins) {
+  const int half = std::max(bins, 0) / 2;
+  std::vector<double> p(static_cast<std::size_t>(half) + 1, 0.0);
+  if (bins <= 0) return p;
+  const double sc = cluster_angle / (2.0 * kPi);
+  p[0] = grains * grains;
+  for (int n = 1; n <= half; ++n) {
+    const double x = kPi * n / bins;  // > 0: the box's sinc is finite
+    const double sinc = std::sin(x) / x;
+    p[static_cast<std::size_t>(n)] =
+        grains + pairs * std::exp(-static_cast<double>(n) * n * sc * sc) * sinc * sinc;
+  }
+  return p;
+}
+
 std::vector<Launch> draw_launches(const KinematicSpec& k, double xi, double yi, const Vec3& gravity,
                                   std::uint64_t seed) {
   const double g = std::sqrt(gravity.x * gravity.x + gravity.y * gravity.y + gravity.z * gravity.z);
@@ -137,6 +196,12 @@ std::vector<Launch> draw_launches(const KinematicSpec& k, double xi, double yi, 
   std::normal_distribution<double> nd(0.0, 1.0);
   const double alpha = law.angle_deg * kPi / 180.0;
   std::vector<Launch> out(static_cast<std::size_t>(std::max(0L, k.grains)));
+  if (k.cluster_angle > 0.0) {
+    draw_clusters(k, xi, yi, g, a, b, alpha, field, rng, out);
+    std::stable_sort(out.begin(), out.end(),
+                     [](const Launch& p, const Launch& q) { return p.t < q.t; });
+    return out;
+  }
   for (Launch& l : out) {
     const double x = launch_radius_quantile(law, u(rng));
     const double phi = -kPi + 2.0 * kPi * u(rng);

@@ -302,7 +302,7 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
                {"crater_diameter", "inner_radius", "speed_coefficient", "mu", "angle_deg",
                 "time_coefficient", "time_exponent", "number_exponent", "fluctuation_ratio",
                 "correlated_fraction", "correlation_length", "grains", "grain_radius", "material",
-                "surface_height", "collisions", "batch_s"},
+                "surface_height", "collisions", "batch_s", "cluster_angle", "cluster_grains"},
                file);
     KinematicSpec& k = sc.kinematic;
     LaunchLaw& law = k.law;
@@ -347,6 +347,19 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     }
     k.batch_s = number(*t, "batch_s", k.batch_s, w, file);
     positive(k.batch_s, w + "batch_s", file);
+    // Clusters: both keys or neither (kinematic.hpp).
+    const bool has_angle = t->contains("cluster_angle"), has_grains = t->contains("cluster_grains");
+    if (has_angle != has_grains)
+      fail(file, w + (has_angle ? "cluster_angle needs cluster_grains" :
+                                  "cluster_grains needs cluster_angle"));
+    if (has_angle) {
+      k.cluster_angle = number(*t, "cluster_angle", 0.0, w, file);
+      if (!(k.cluster_angle > 0.0 && k.cluster_angle <= std::numbers::pi))
+        fail(file, w + "cluster_angle must lie in (0, pi] (rad)");
+      k.cluster_grains = number(*t, "cluster_grains", 0.0, w, file);
+      if (!(k.cluster_grains >= 1.0 && k.cluster_grains <= 1e5))
+        fail(file, w + "cluster_grains must lie in [1, 1e5]");
+    }
     if (!(sc.system.gravity.z < 0.0)) fail(file, w + "needs gravity pointing down");
     return sc;
   }

@@ -31,6 +31,31 @@
 //     the grain comes back down to z_s: then it lies at its landing point at rest (the deposit).
 //     Grains not yet launched are not in a snapshot; grains are numbered in launch order, so ids
 //     stay the same from one snapshot to the next.
+//   - Optional clusters (cluster_angle > 0; absent or 0: everything above, bitwise): the grains
+//     leave the surface in clusters, a Thomas (Neyman-Scott) process on the launch surface. Cluster
+//     centres: launch radius x_c from the law's N(<x) (so the grains' radial density is the law's),
+//     azimuth phi_c uniform; each cluster has M ~ Poisson(mbar) members (mbar = cluster_grains),
+//     drawn until `grains` are placed (the last cluster cut short). Member j leaves from
+//       x_j = x_c (1 + sigma_c xi_1),  phi_j = phi_c + sigma_c xi_2,  sigma_c = theta_k / (2 pi)
+//     (x_j clamped to [r_in, R]): an isotropic Gaussian blob of standard deviation sigma_c x_c on
+//     the surface, theta_k = cluster_angle. Why 2 pi: the paper's lambda_c = sqrt(B) of a
+//     Gaussian profile of standard deviation s is 2 pi s (P ~ exp(-4 pi^2 s^2 k^2), k in cycles
+//     per length), so theta_k is the profile's own theta_c. A member flies with its own v(x_j),
+//     alpha and t_L(x_j), plus the correlated part a G (at its own launch point) as above, but the
+//     independent part is the cluster's: sigma(x_c) sqrt(1 - a^2) (xi_r e_r + xi_a e_phi + xi_z
+//     e_z), one xi per cluster, in each member's own radial / azimuthal / vertical frame. The
+//     reading (METHOD.md 5, the paper's 4.1): inelastic collisions have dissipated the members'
+//     relative velocities, so a cluster moves as one; in its own frame a member's flight is the
+//     centre's rotated about the axis, and a cluster keeps its angular size as the curtain expands.
+//     Azimuthal spectrum of the band (counts in `bins` boxes, P_n = |sum_j exp(-i n phi_j)|^2 over
+//     the boxes' centres): for the N band grains, Q = sum over clusters of m_c (m_c - 1) (m_c its
+//     members in the band), two members' azimuths differ by sigma_c sqrt(2) xi (plus the drift of
+//     their common velocity over slightly different radii, negligible), different clusters are
+//     independent and uniform, hence for 0 < n < bins / 2
+//       E P_n = N + Q exp(-n^2 sigma_c^2) sinc^2(pi n / bins)
+//     (the sinc^2: a grain's place inside its box, uniform and independent; a stationary Thomas
+//     process gives Q = N mbar, all members in the band together). The Gaussian in k_n = n / 2 pi
+//     is exp(-theta_k^2 k^2): B = theta_k^2 (cluster_spectrum computes E P_n).
 //   - Optional inelastic ejecta-ejecta collisions (collisions = true): the launched grains move in
 //     one dem::System with effects gravity + contacts only (no bed, no walls, the scene's contact
 //     model and material, hence its restitution); every `batch_s` of the System's clock the grains
@@ -96,14 +121,22 @@ struct KinematicSpec {
   double surface_z = 0.07;  // z_s (m): the bed surface
   bool collisions = false;
   double batch_s = 0.5e-3;  // collisions: grains join the System this often
+  // Clusters (see the header comment): off when cluster_angle is 0.
+  double cluster_angle = 0.0;   // theta_k (rad): the members' profile has sigma = theta_k / 2 pi
+  double cluster_grains = 0.0;  // mbar: mean members per cluster (Poisson)
 };
 
 // One launched grain.
 struct Launch {
-  double t = 0.0;  // launch time (s after impact)
-  Vec3 position;   // on the surface z = z_s
-  Vec3 velocity;   // v0 + dv
+  double t = 0.0;     // launch time (s after impact)
+  Vec3 position;      // on the surface z = z_s
+  Vec3 velocity;      // v0 + dv
+  long cluster = -1;  // the cluster it belongs to (clusters on), else -1
 };
+
+// E P_n of the cluster process (header comment) for n = 0 .. bins / 2, given the band's grain
+// count N and pair count Q = sum_c m_c (m_c - 1); P_0 = N^2 (the mean, not a fluctuation).
+std::vector<double> cluster_spectrum(double grains, double pairs, double cluster_angle, int bins);
 
 // Every grain of the spec, sorted by launch time (ties keep their draw order). Deterministic for a
 // seed. gravity: the scene's gravity vector (only its magnitude enters v(x)).
