@@ -1,18 +1,24 @@
 // DEM throughput: particle-steps per second on scenes/paper_scaled_dem.toml's physics, settled bed
 // and during the 100 m/s impact, 1 and 2 threads, memory per particle, and the cost of each effect.
 //
-//   build-dem/bench/dem_bench [--grains N] [--radius R] [--settle S] [--steps K]
+//   build-dem/bench/dem_bench [--grains N] [--radius R] [--settle S] [--steps K] [--bed FILE]
+//                             [--cases 0,2,...]
 //
 // Defaults match shared/PERFORMANCE.md's LIGGGHTS runs: 50,000 grains of 2 mm in the 20 x 20 cm
 // box (the paper's material), so the rows compare side by side with its table. The bed is poured
 // and settled once (S simulated seconds), saved, and every row starts from that saved state.
+// --bed FILE keeps that state: a later run (another build, for an A/B comparison) loads it instead
+// of pouring again. --cases picks rows of the table by index (0-based).
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <iterator>
 #include <string>
+#include <vector>
 
 #include "ejecta/dem/scene.hpp"
 
@@ -65,11 +71,20 @@ Row measure(const Scene& sc, const std::filesystem::path& bed, bool impact, int 
 int main(int argc, char** argv) {
   long grains = 50000, steps = 2000;
   double radius = 2e-3, settle = 0.25;
+  std::filesystem::path bed;
+  std::vector<long> only;  // --cases: the rows to run (empty: all)
   for (int i = 1; i + 1 < argc; i += 2) {
     if (!std::strcmp(argv[i], "--grains")) grains = std::atol(argv[i + 1]);
     else if (!std::strcmp(argv[i], "--radius")) radius = std::atof(argv[i + 1]);
     else if (!std::strcmp(argv[i], "--settle")) settle = std::atof(argv[i + 1]);
     else if (!std::strcmp(argv[i], "--steps")) steps = std::atol(argv[i + 1]);
+    else if (!std::strcmp(argv[i], "--bed")) bed = argv[i + 1];
+    else if (!std::strcmp(argv[i], "--cases"))
+      for (char* p = argv[i + 1]; *p;) {
+        only.push_back(std::strtol(p, &p, 10));
+        if (*p == ',') ++p;
+        else if (*p) break;
+      }
   }
   Scene sc =
       load_scene(std::filesystem::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled_dem.toml");
@@ -79,9 +94,13 @@ int main(int argc, char** argv) {
   sc.projectile.grain_radius = radius;
   sc.projectile.grains = std::max(1L, std::lround(1000 * std::pow(0.7e-3 / radius, 3)));
   sc.system.threads = 2;
-  const std::filesystem::path bed =
-      std::filesystem::temp_directory_path() / ("dem_bench_bed_" + std::to_string(grains) + ".bin");
-  {
+  const bool keep_bed = !bed.empty();
+  if (!keep_bed)
+    bed = std::filesystem::temp_directory_path() /
+          ("dem_bench_bed_" + std::to_string(grains) + ".bin");
+  if (keep_bed && std::filesystem::exists(bed)) {
+    std::printf("bed: loaded from %s\n", bed.c_str());
+  } else {
     System s = make_system(sc);
     const auto t0 = std::chrono::steady_clock::now();
     const PhaseReport ph = prepare_bed(sc, s, {}, nullptr);
@@ -109,12 +128,15 @@ int main(int argc, char** argv) {
   };
   std::printf("\n| case | threads | particle-steps/s | dt (s) | rebuilds | list/particle | bytes/particle |\n");
   std::printf("|---|---|---|---|---|---|---|\n");
-  for (const Case& c : cases) {
+  for (std::size_t k = 0; k < std::size(cases); ++k) {
+    const Case& c = cases[k];
+    if (!only.empty() && std::find(only.begin(), only.end(), static_cast<long>(k)) == only.end())
+      continue;
     const Row r = measure(sc, bed, c.impact, c.threads, steps, c.effects);
     std::printf("| %s | %d | %.3g | %.3g | %ld | %.2f | %zu |\n", c.name, c.threads, r.rate, r.dt,
                 r.rebuilds, r.list, r.bytes);
     std::fflush(stdout);
   }
-  std::filesystem::remove(bed);
+  if (!keep_bed) std::filesystem::remove(bed);
   return 0;
 }
