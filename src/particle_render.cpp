@@ -60,6 +60,23 @@ double px_per_mm_at(const Camera& cam, double z_mm) {
   return depth > 0.0 ? cam.focal_px / depth : 0.0;
 }
 
+// Windows of F > 1 frames need regular frame times and a whole number of windows (the image
+// analysis cuts windows of F intervals from the first frame).
+void check_window_times(const std::vector<double>& times, int per_window, const std::string& file) {
+  const std::string key = file + ": [analysis] frames_per_window = " + std::to_string(per_window);
+  if (times.empty() || times.size() % static_cast<std::size_t>(per_window) != 0)
+    throw InputError(key + ": " + std::to_string(times.size()) +
+                     " snapshots are not a whole number of windows");
+  const double step = (times.back() - times.front()) / static_cast<double>(times.size() - 1);
+  for (std::size_t i = 1; i < times.size(); ++i) {
+    const double expected = times.front() + static_cast<double>(i) * step;
+    if (std::abs(times[i] - expected) > 1e-6 * step)
+      throw InputError(key + ": snapshot times are not evenly spaced (" + fmt(times[i - 1]) +
+                       " then " + fmt(times[i]) + " ms, the mean interval is " + fmt(step) +
+                       " ms)");
+  }
+}
+
 }  // namespace
 
 void validate(const ParticleRenderOptions& o, const std::string& what) {
@@ -428,6 +445,15 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
       r.fail("[line] band", "must be \"particles\" or an odd number of rows >= 1");
   }
 
+  // [analysis]
+  if (auto v = r.integer("analysis", "frames_per_window")) {
+    if (*v < 1 || *v % 2 == 0 || *v > 999)
+      r.fail("[analysis] frames_per_window",
+             "must be an odd number of frames 1 .. 999 (a window is reported at its median "
+             "frame), got " + std::to_string(*v));
+    s.frames_per_window = static_cast<int>(*v);
+  }
+
   validate(s.render, file);
   validate(s.analysis, file);
   return s;
@@ -528,16 +554,28 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     if (!(times[i] > times[i - 1]))
       throw InputError(file + ": [particles]: two snapshots at the same time " + fmt(times[i]) +
                        " ms (" + snaps[i].source + ")");
+  const int per_window = scene.frames_per_window;
+  if (per_window > 1) check_window_times(times, per_window, file);
   const CurtainSeries series = analyse_series(snaps, scene.analysis);
   const ImpactAxis axis = series.axis;
   ParticleRenderSummary sum;
   sum.line = choose_line(scene, snaps, axis);
   sum.times_ms = times;
 
+  // The frame interval: the smallest gap (one frame per window), or the regular interval.
   double min_gap = 10.0;
   if (times.size() > 1) {
     min_gap = times[1] - times[0];
     for (std::size_t i = 2; i < times.size(); ++i) min_gap = std::min(min_gap, times[i] - times[i - 1]);
+  }
+  if (per_window > 1) min_gap = (times.back() - times.front()) / static_cast<double>(times.size() - 1);
+  // Windows of per_window frames: the particle analysis of each, spectra averaged over its
+  // snapshots like the image analysis' (analyse_particle_window), and its median snapshot's.
+  std::vector<ParticleAnalysis> windows;
+  if (per_window > 1) {
+    for (std::size_t w = 0; w < snaps.size(); w += per_window)
+      windows.push_back(analyse_particle_window(
+          std::span<const Snapshot>(snaps).subspan(w, per_window), axis, series.options));
   }
 
   // The footprint's sigma of the median grain at the axis, at the line's height: the blur the
@@ -583,7 +621,9 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   // shot.toml
   std::ostringstream t;
   t << "# Rendered from particles by `ejecta render` (particle_render.hpp); frame times in\n"
-    << "# frames/times.csv, one frame per analysis window.\n";
+    << "# frames/times.csv, " << (per_window > 1 ? std::to_string(per_window) + " frames"
+                                                  : std::string("one frame"))
+    << " per analysis window.\n";
   t << "name = \"" << scene.name << "\"\n\n[frames]\nsource = \"frames\"\ninterval_ms = "
     << fmt(min_gap) << "\nfirst_ms = " << fmt(times.empty() ? 0.0 : times[0]) << "\n\n";
   t << "[target]\ncrater_diameter_mm = " << fmt(scene.crater_diameter_mm)
@@ -610,8 +650,11 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   // The grains' shot noise is coloured by their footprints: a band measures it from its rows.
   if (l.band_noise_rows) t << "band_noise = \"rows\"\n";
   t << "\n";
+  // Window k holds frames k F .. k F + F - 1 and is centred on its median frame: it starts half
+  // an interval before its first frame (F = 1: one frame per window, centred in it).
   t << "[analysis]\nstart_ms = " << fmt((times.empty() ? 0.0 : times[0]) - 0.5 * min_gap)
-    << "\nwindow_ms = " << fmt(min_gap) << "\npsf_sigma_px = " << fmt(psf_px) << "\n";
+    << "\nwindow_ms = " << fmt(per_window * min_gap) << "\npsf_sigma_px = " << fmt(psf_px)
+    << "\n";
   sum.shot_toml = dir / "shot.toml";
   write_file_atomic(sum.shot_toml, t.str());
 
@@ -634,6 +677,25 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     frames.push_back({{"file", name}, {"t_ms", finite_or_null(times[i])}, {"source", snaps[i].source}});
   }
   truth["frames"] = frames;
+  if (per_window > 1) {
+    // Per window: the averaged analysis (compare with `ejecta analyse`'s window) and the median
+    // snapshot's own (the entry of "times" at the window's time).
+    truth["frames_per_window"] = per_window;
+    truth["window_spectra"] =
+        "P_n of the band's counts averaged over the window's snapshots, one fit "
+        "(analyse_particle_window)";
+    nlohmann::json wj = nlohmann::json::array();
+    for (std::size_t w = 0; w < windows.size(); ++w) {
+      nlohmann::json e = particle_analysis_to_json(windows[w]);
+      e["snapshots"] = windows[w].snapshots;
+      const std::size_t first = w * per_window, median = first + per_window / 2;
+      e["first_ms"] = finite_or_null(times[first]);
+      e["last_ms"] = finite_or_null(times[first + per_window - 1]);
+      e["median_snapshot"] = particle_analysis_to_json(series.times[median]);
+      wj.push_back(std::move(e));
+    }
+    truth["windows"] = wj;
+  }
   sum.truth_json = dir / "truth.json";
   write_file_atomic(sum.truth_json, truth.dump(2) + "\n");
   return sum;

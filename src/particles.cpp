@@ -476,50 +476,48 @@ ImpactAxis resolve_axis(std::span<const Snapshot> snapshots, const ParticleAnaly
   return axis;
 }
 
-ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
-                                   const ParticleAnalysisOptions& o) {
-  validate(o);
-  ParticleAnalysis r;
-  r.source = s.source;
-  r.step = s.step;
-  r.axis = axis;
-  r.floor_z = s.box_lo[2];
-  if (o.dt_s) {
-    r.t_ms = static_cast<double>(s.step) * *o.dt_s * 1e3;
-  } else if (s.time_s) {
-    r.t_ms = *s.time_s * 1e3;
-  }
-  if (r.t_ms) {
-    const double tau = tau_ms(o);
-    if (tau > 0.0 && finite(tau)) r.t_over_tau = *r.t_ms / tau;
-  }
+namespace {
 
-  const int bins = o.bins;
-  r.counts.assign(static_cast<std::size_t>(bins), 0);
+// The band's grains (header comment): their boxes' counts and their velocities. add_band appends,
+// so a window's snapshots pool into one sample.
+struct BandSample {
+  std::vector<int> counts;
   std::vector<double> va_abs, va, vr;
+};
+
+// The band's grains of one snapshot added to `b`; returns how many.
+int add_band(const Snapshot& s, const ImpactAxis& axis, const ParticleAnalysisOptions& o,
+             BandSample& b) {
+  const int bins = o.bins;
+  if (b.counts.size() != static_cast<std::size_t>(bins))
+    b.counts.assign(static_cast<std::size_t>(bins), 0);
+  const double floor_z = s.box_lo[2];
   const double box_width = 2.0 * kPi / bins;
+  int added = 0;
   for (std::size_t i = 0; i < s.size(); ++i) {
-    const double h_mm = (s.z[i] - r.floor_z) * 1e3;
+    const double h_mm = (s.z[i] - floor_z) * 1e3;
     if (!(h_mm >= o.band_lo_mm - kEdgeMm && h_mm < o.band_hi_mm - kEdgeMm)) continue;
     const double dx = s.x[i] - axis.x, dy = s.y[i] - axis.y, dz = s.z[i] - axis.z0;
     const double phi = std::atan2(dy, dx);  // in [-pi, pi]; 0 on the axis itself
     int box = static_cast<int>(std::floor((phi + kPi) / box_width));
     if (box >= bins) box -= bins;  // phi = pi is the direction of -pi: box 0
     if (box < 0) box = 0;
-    ++r.counts[static_cast<std::size_t>(box)];
+    ++b.counts[static_cast<std::size_t>(box)];
     // Spherical radial velocity away from c = (x_i, y_i, z_0); azimuthal along phi_hat.
     const double dist = std::sqrt(dx * dx + dy * dy + dz * dz);
     const double v_r = dist > 0.0 ? (s.vx[i] * dx + s.vy[i] * dy + s.vz[i] * dz) / dist : 0.0;
     const double v_a = -std::sin(phi) * s.vx[i] + std::cos(phi) * s.vy[i];
-    vr.push_back(v_r);
-    va.push_back(v_a);
-    va_abs.push_back(std::fabs(v_a));
+    b.vr.push_back(v_r);
+    b.va.push_back(v_a);
+    b.va_abs.push_back(std::fabs(v_a));
+    ++added;
   }
-  const int n_band = static_cast<int>(vr.size());
-  r.particles = n_band;
-  r.grains_per_box = static_cast<double>(n_band) / bins;
+  return added;
+}
 
-  const MeanError m_abs = mean_error(va_abs), m_va = mean_error(va), m_vr = mean_error(vr);
+// Mean |v_a|, v_a, v_r of the sample and <v_a>/<v_r> with its error (header comment).
+void set_velocities(ParticleAnalysis& r, const BandSample& b) {
+  const MeanError m_abs = mean_error(b.va_abs), m_va = mean_error(b.va), m_vr = mean_error(b.vr);
   r.mean_va_abs = m_abs.mean;
   r.mean_va_abs_err = m_abs.error;
   r.mean_va = m_va.mean;
@@ -537,10 +535,15 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
       }
     }
   }
+}
 
-  // The spectrum of the counts as they are (spectrum.hpp: one mechanism for the whole project).
-  const std::vector<double> counts(r.counts.begin(), r.counts.end());
-  std::vector<double> power = power_spectrum(counts);
+// The spectrum side of the analysis, from the raw power P_n (n = 0 .. bins/2) and the Poisson
+// floor N (the band's grain count; a window's mean count): significance, the options, the fit and
+// the status. `sparse_count` says the count in the "sparse" message.
+void fit_band_power(ParticleAnalysis& r, std::vector<double> power, double floor,
+                    const std::string& sparse_count, const ParticleAnalysisOptions& o) {
+  const int bins = o.bins;
+  const double box_width = 2.0 * kPi / bins;
   r.k.resize(power.size());
   for (std::size_t n = 0; n < power.size(); ++n) r.k[n] = static_cast<double>(n) / (2.0 * kPi);
 
@@ -548,10 +551,9 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
   const Band band = o.fit_band;
   double sum = 0.0;
   for (int n = band.lo; n <= band.hi; ++n) sum += power[static_cast<std::size_t>(n)];
-  const double floor = static_cast<double>(n_band);
   r.poisson_floor = floor;
   r.fit_band_mean_power = sum / band.count();
-  if (n_band > 0) {
+  if (floor > 0.0) {
     const double standard_error = floor / std::sqrt(static_cast<double>(band.count()));
     r.significance = (r.fit_band_mean_power - floor) / standard_error;
   }
@@ -562,11 +564,11 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
   }
   r.power = power;
 
-  if (n_band < bins) {
+  if (floor < bins) {
     r.status = "sparse";
-    r.message = std::to_string(n_band) + " particles in the band, fewer than the " +
-                std::to_string(bins) + " boxes";
-    return r;
+    r.message = sparse_count + " particles in the band, fewer than the " + std::to_string(bins) +
+                " boxes";
+    return;
   }
   if (!r.significance || *r.significance < o.significance_sigma) {
     r.status = "sparse";
@@ -575,7 +577,7 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
                   "fit-band power %.3g standard errors above the Poisson floor (needs %.3g)",
                   r.significance.value_or(0.0), o.significance_sigma);
     r.message = buf;
-    return r;
+    return;
   }
 
   const BandData data = band_data(r.k, power, band);
@@ -584,7 +586,7 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
   if (!fit.ok() || !finite(fit.lambda) || !finite(fit.sigma_lambda)) {
     r.status = "no_fit";
     r.message = fit.message.empty() ? r.fit_status : fit.message;
-    return r;
+    return;
   }
   r.A = fit.A;
   r.B_rad2 = fit.B;
@@ -595,11 +597,91 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
     std::snprintf(buf, sizeof buf, "theta_c = %.3g rad is outside [2 boxes, 2 pi] = [%.3g, %.3g]",
                   fit.lambda, 2.0 * box_width, 2.0 * kPi);
     r.message = buf;
-    return r;
+    return;
   }
   r.status = "ok";
   r.theta_rad = fit.lambda;
   r.theta_err_rad = fit.sigma_lambda;
+}
+
+// Source, step, box floor and time of snapshot `s` into `r`.
+void set_identity(ParticleAnalysis& r, const Snapshot& s, const ImpactAxis& axis,
+                  const ParticleAnalysisOptions& o) {
+  r.source = s.source;
+  r.step = s.step;
+  r.axis = axis;
+  r.floor_z = s.box_lo[2];
+  if (o.dt_s) {
+    r.t_ms = static_cast<double>(s.step) * *o.dt_s * 1e3;
+  } else if (s.time_s) {
+    r.t_ms = *s.time_s * 1e3;
+  }
+  if (r.t_ms) {
+    const double tau = tau_ms(o);
+    if (tau > 0.0 && finite(tau)) r.t_over_tau = *r.t_ms / tau;
+  }
+}
+
+}  // namespace
+
+ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
+                                   const ParticleAnalysisOptions& o) {
+  validate(o);
+  ParticleAnalysis r;
+  set_identity(r, s, axis, o);
+  BandSample b;
+  const int n_band = add_band(s, axis, o, b);
+  r.counts = std::move(b.counts);
+  r.particles = n_band;
+  r.grains_per_box = static_cast<double>(n_band) / o.bins;
+  set_velocities(r, b);
+  // The spectrum of the counts as they are (spectrum.hpp: one mechanism for the whole project).
+  const std::vector<double> counts(r.counts.begin(), r.counts.end());
+  fit_band_power(r, power_spectrum(counts), static_cast<double>(n_band), std::to_string(n_band), o);
+  return r;
+}
+
+ParticleAnalysis analyse_particle_window(std::span<const Snapshot> snapshots,
+                                         const ImpactAxis& axis,
+                                         const ParticleAnalysisOptions& o) {
+  validate(o);
+  if (snapshots.empty()) throw InputError("particles: a window needs at least one snapshot");
+  if (snapshots.size() % 2 == 0)
+    throw InputError("particles: a window needs an odd number of snapshots (its median is its "
+                     "time), got " + std::to_string(snapshots.size()));
+  for (std::size_t i = 1; i < snapshots.size(); ++i)
+    if (!(snapshots[i].step > snapshots[i - 1].step))
+      throw InputError(snapshots[i].source + ": a window's snapshots must be in increasing step");
+  ParticleAnalysis r;
+  set_identity(r, snapshots[snapshots.size() / 2], axis, o);  // the median snapshot's time
+  r.snapshots = static_cast<int>(snapshots.size());
+  BandSample b;
+  std::vector<double> mean_power;
+  long total = 0;
+  for (const Snapshot& s : snapshots) {
+    BandSample one;
+    total += add_band(s, axis, o, one);
+    const std::vector<double> counts(one.counts.begin(), one.counts.end());
+    const std::vector<double> p = power_spectrum(counts);
+    if (mean_power.empty()) mean_power.assign(p.size(), 0.0);
+    for (std::size_t n = 0; n < p.size(); ++n) mean_power[n] += p[n];
+    if (b.counts.empty()) b.counts.assign(one.counts.size(), 0);
+    for (std::size_t j = 0; j < one.counts.size(); ++j) b.counts[j] += one.counts[j];
+    b.va_abs.insert(b.va_abs.end(), one.va_abs.begin(), one.va_abs.end());
+    b.va.insert(b.va.end(), one.va.begin(), one.va.end());
+    b.vr.insert(b.vr.end(), one.vr.begin(), one.vr.end());
+  }
+  const double f = static_cast<double>(snapshots.size());
+  for (double& p : mean_power) p /= f;
+  const double mean_count = static_cast<double>(total) / f;
+  r.particles = static_cast<int>(std::lround(mean_count));
+  r.grains_per_box = mean_count / o.bins;
+  r.counts = std::move(b.counts);
+  set_velocities(r, b);
+  char count[64];
+  std::snprintf(count, sizeof count, "%.1f (mean of %zu snapshots)", mean_count,
+                snapshots.size());
+  fit_band_power(r, std::move(mean_power), mean_count, count, o);
   return r;
 }
 
@@ -760,6 +842,36 @@ nlohmann::json crater_to_json(const CraterMeasurement& c) {
           {"surface_mm", c.surface_mm}};
 }
 
+nlohmann::json particle_analysis_to_json(const ParticleAnalysis& t) {
+  nlohmann::json e;
+  e["source"] = t.source;
+  e["step"] = t.step;
+  e["t_ms"] = value_or_null(t.t_ms);
+  e["t_over_tau"] = value_or_null(t.t_over_tau);
+  e["theta_rad"] = value_or_null(t.theta_rad);
+  e["theta_err_rad"] = value_or_null(t.theta_err_rad);
+  e["va_over_vr"] = value_or_null(t.va_over_vr);
+  e["va_over_vr_err"] = value_or_null(t.va_over_vr_err);
+  e["particles"] = t.particles;
+  e["grains_per_box"] = value_or_null(t.grains_per_box);
+  e["status"] = t.status;
+  e["message"] = t.message;
+  e["A"] = value_or_null(t.A);
+  e["B_rad2"] = value_or_null(t.B_rad2);
+  e["B_err_rad2"] = value_or_null(t.B_err_rad2);
+  e["fit_status"] = t.fit_status.empty() ? nlohmann::json(nullptr) : nlohmann::json(t.fit_status);
+  e["fit_band_mean_power"] = value_or_null(t.fit_band_mean_power);
+  e["poisson_floor"] = value_or_null(t.poisson_floor);
+  e["significance"] = value_or_null(t.significance);
+  e["mean_va_abs_m_s"] = value_or_null(t.mean_va_abs);
+  e["mean_va_abs_err_m_s"] = value_or_null(t.mean_va_abs_err);
+  e["mean_va_m_s"] = value_or_null(t.mean_va);
+  e["mean_vr_m_s"] = value_or_null(t.mean_vr);
+  e["mean_vr_err_m_s"] = value_or_null(t.mean_vr_err);
+  e["box_floor_mm"] = value_or_null(t.floor_z * 1e3);
+  return e;
+}
+
 nlohmann::json curtain_to_json(const CurtainSeries& series) {
   const auto& o = series.options;
   nlohmann::json j;
@@ -788,35 +900,7 @@ nlohmann::json curtain_to_json(const CurtainSeries& series) {
   j["box_size_corrected"] = o.box_size_correction;
   j["significance_sigma"] = o.significance_sigma;
   nlohmann::json times = nlohmann::json::array();
-  for (const auto& t : series.times) {
-    nlohmann::json e;
-    e["source"] = t.source;
-    e["step"] = t.step;
-    e["t_ms"] = value_or_null(t.t_ms);
-    e["t_over_tau"] = value_or_null(t.t_over_tau);
-    e["theta_rad"] = value_or_null(t.theta_rad);
-    e["theta_err_rad"] = value_or_null(t.theta_err_rad);
-    e["va_over_vr"] = value_or_null(t.va_over_vr);
-    e["va_over_vr_err"] = value_or_null(t.va_over_vr_err);
-    e["particles"] = t.particles;
-    e["grains_per_box"] = value_or_null(t.grains_per_box);
-    e["status"] = t.status;
-    e["message"] = t.message;
-    e["A"] = value_or_null(t.A);
-    e["B_rad2"] = value_or_null(t.B_rad2);
-    e["B_err_rad2"] = value_or_null(t.B_err_rad2);
-    e["fit_status"] = t.fit_status.empty() ? nlohmann::json(nullptr) : nlohmann::json(t.fit_status);
-    e["fit_band_mean_power"] = value_or_null(t.fit_band_mean_power);
-    e["poisson_floor"] = value_or_null(t.poisson_floor);
-    e["significance"] = value_or_null(t.significance);
-    e["mean_va_abs_m_s"] = value_or_null(t.mean_va_abs);
-    e["mean_va_abs_err_m_s"] = value_or_null(t.mean_va_abs_err);
-    e["mean_va_m_s"] = value_or_null(t.mean_va);
-    e["mean_vr_m_s"] = value_or_null(t.mean_vr);
-    e["mean_vr_err_m_s"] = value_or_null(t.mean_vr_err);
-    e["box_floor_mm"] = value_or_null(t.floor_z * 1e3);
-    times.push_back(std::move(e));
-  }
+  for (const auto& t : series.times) times.push_back(particle_analysis_to_json(t));
   j["times"] = std::move(times);
   return j;
 }

@@ -22,6 +22,7 @@
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/memory_frames.hpp"
+#include "cli_support.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;
@@ -440,4 +441,214 @@ TEST(ParticleRender, LineBandCoversTheParticleBandByDefault) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("[line] band: 301 rows"), std::string::npos) << e.what();
   }
+}
+
+namespace {
+
+// A LIGGGHTS `dump custom` text of a snapshot (the renderer's input format).
+void write_dump_text(const Snapshot& s, const fs::path& file) {
+  std::ofstream out(file);
+  out.precision(10);
+  out << "ITEM: TIMESTEP\n" << s.step << "\nITEM: NUMBER OF ATOMS\n" << s.size()
+      << "\nITEM: BOX BOUNDS ff ff ff\n";
+  for (int a = 0; a < 3; ++a) out << s.box_lo[a] << " " << s.box_hi[a] << "\n";
+  out << "ITEM: ATOMS id type x y z vx vy vz radius\n";
+  for (std::size_t i = 0; i < s.size(); ++i)
+    out << s.id[i] << " " << s.type[i] << " " << s.x[i] << " " << s.y[i] << " " << s.z[i] << " "
+        << s.vx[i] << " " << s.vy[i] << " " << s.vz[i] << " " << s.radius[i] << "\n";
+}
+
+// `count` snapshots of independent synthetic curtains at steps 40000 + 2000 i (dt 1 us: 40, 42 ..
+// ms) or the given steps, written as dumps into DIR and read back as the renderer reads them.
+std::vector<Snapshot> window_snapshots(const fs::path& dir, int count = 6,
+                                       const std::vector<std::int64_t>& steps = {}) {
+  fs::create_directories(dir);
+  std::vector<Snapshot> snaps;
+  for (int i = 0; i < count; ++i) {
+    Snapshot s = synthetic_curtain(0.06, 20000, 100 + i);
+    s.step = steps.empty() ? 40000 + 2000 * i : steps[i];
+    char name[32];
+    std::snprintf(name, sizeof name, "d%02d.txt", i);
+    s.source = (dir / name).string();
+    write_dump_text(s, dir / name);
+    snaps.push_back(read_dump(dir / name).front());  // as the renderer reads it (printed precision)
+  }
+  return snaps;
+}
+
+// DIR/scene.toml, a particle scene over those dumps with `extra` appended, loaded.
+ParticleScene window_scene(const fs::path& dir, const std::string& extra) {
+  const std::string text =
+      "name = \"windows\"\n[particles]\nglob = \"d*.txt\"\ndt_s = 1e-6\naxis_mm = [0.0, 0.0]\n"
+      "bed_height_mm = 50.0\n[camera]\nmm_per_px = 1.0\nimpact_px = [200.0, 250.0]\n"
+      "[light]\nbackground = 300.0\nlevel = 3000.0\n" + extra;
+  std::ofstream(dir / "scene.toml") << text;
+  return load_particle_scene(dir / "scene.toml");
+}
+
+void expect_same_analysis(const ParticleAnalysis& a, const ParticleAnalysis& b) {
+  EXPECT_EQ(a.status, b.status);
+  EXPECT_EQ(a.particles, b.particles);
+  EXPECT_EQ(a.grains_per_box, b.grains_per_box);
+  EXPECT_EQ(a.theta_rad, b.theta_rad);
+  EXPECT_EQ(a.theta_err_rad, b.theta_err_rad);
+  EXPECT_EQ(a.B_rad2, b.B_rad2);
+  EXPECT_EQ(a.significance, b.significance);
+  EXPECT_EQ(a.va_over_vr, b.va_over_vr);
+  EXPECT_EQ(a.va_over_vr_err, b.va_over_vr_err);
+  EXPECT_EQ(a.t_ms, b.t_ms);
+  EXPECT_EQ(a.counts, b.counts);
+  EXPECT_EQ(a.power, b.power);
+}
+
+}  // namespace
+
+TEST(ParticleWindow, AveragesTheSnapshotsSpectraAndReportsTheMedianSnapshot) {
+  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_window_lib";
+  fs::remove_all(dir);
+  const std::vector<Snapshot> snaps = window_snapshots(dir, 3);
+  ParticleAnalysisOptions o;
+  o.dt_s = 1e-6;
+  const ImpactAxis axis{0.0, 0.0, kBedZ};
+  // One snapshot: analyse_particles exactly.
+  expect_same_analysis(analyse_particle_window(std::span(snaps).first(1), axis, o),
+                       analyse_particles(snaps[0], axis, o));
+  // Three identical snapshots: the same spectrum, hence the same fit; counts summed.
+  std::vector<Snapshot> same(3, snaps[1]);
+  for (int i = 0; i < 3; ++i) same[i].step = 40000 + 2000 * i;  // in increasing step
+  const ParticleAnalysis one = analyse_particles(snaps[1], axis, o);
+  const ParticleAnalysis three = analyse_particle_window(same, axis, o);
+  EXPECT_EQ(three.snapshots, 3);
+  EXPECT_EQ(three.status, one.status);
+  EXPECT_EQ(three.particles, one.particles);
+  ASSERT_TRUE(three.theta_rad && one.theta_rad);
+  EXPECT_NEAR(*three.theta_rad, *one.theta_rad, 1e-9 * *one.theta_rad);
+  EXPECT_NEAR(*three.significance, *one.significance, 1e-9 * std::abs(*one.significance));
+  EXPECT_EQ(three.counts[7], 3 * one.counts[7]);
+  // Three different ones: the raw P_n averaged index by index, the floor the mean count, the
+  // median snapshot's time, the velocities pooled.
+  std::vector<ParticleAnalysis> each;
+  for (const Snapshot& s : snaps) each.push_back(analyse_particles(s, axis, o));
+  const ParticleAnalysis w = analyse_particle_window(snaps, axis, o);
+  ASSERT_EQ(w.power.size(), each[0].power.size());
+  for (std::size_t n : {1u, 10u, 47u, 80u, 256u}) {
+    const double mean = (each[0].power[n] + each[1].power[n] + each[2].power[n]) / 3.0;
+    EXPECT_NEAR(w.power[n], mean, 1e-9 * mean) << n;
+  }
+  const double floor = (each[0].particles + each[1].particles + each[2].particles) / 3.0;
+  EXPECT_NEAR(w.poisson_floor, floor, 1e-9 * floor);
+  EXPECT_NEAR(w.grains_per_box, floor / o.bins, 1e-12);
+  EXPECT_NEAR(w.fit_band_mean_power,
+              (each[0].fit_band_mean_power + each[1].fit_band_mean_power +
+               each[2].fit_band_mean_power) / 3.0,
+              1e-9 * w.fit_band_mean_power);
+  // The one-snapshot standard error N / sqrt(n_fit) (the window's snapshots are not independent).
+  EXPECT_NEAR(*w.significance,
+              (w.fit_band_mean_power - floor) / (floor / std::sqrt(71.0)),
+              1e-9 * std::abs(*w.significance));
+  EXPECT_EQ(w.t_ms, each[1].t_ms);
+  EXPECT_EQ(w.step, snaps[1].step);
+  const double vr = (*each[0].mean_vr * each[0].particles + *each[1].mean_vr * each[1].particles +
+                     *each[2].mean_vr * each[2].particles) / (3.0 * floor);
+  EXPECT_NEAR(*w.mean_vr, vr, 1e-9 * vr);
+  ASSERT_EQ(w.status, "ok") << w.message;
+  // Independent curtains of theta_c 0.06: the averaged spectrum's fit finds it.
+  EXPECT_NEAR(*w.theta_rad, 0.06, 0.015);
+  // Refused: an even window (no median snapshot), an empty one, steps out of order.
+  EXPECT_THROW(analyse_particle_window(std::span(snaps).first(2), axis, o), InputError);
+  EXPECT_THROW(analyse_particle_window(std::span<const Snapshot>(), axis, o), InputError);
+  const std::vector<Snapshot> backwards{snaps[2], snaps[1], snaps[0]};
+  EXPECT_THROW(analyse_particle_window(backwards, axis, o), InputError);
+  fs::remove_all(dir);
+}
+
+TEST(ParticleWindow, RenderWritesWindowsOfFramesCentredOnTheirMedianFrame) {
+  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_window_render";
+  fs::remove_all(dir);
+  const std::vector<Snapshot> snaps = window_snapshots(dir);
+  const ParticleScene scene = window_scene(dir, "[analysis]\nframes_per_window = 3\n");
+  EXPECT_EQ(scene.frames_per_window, 3);
+  const ParticleRenderSummary sum = render_particle_shot(scene, dir / "shot");
+  EXPECT_EQ(sum.frames, 6);
+  const std::string shot_text = ejecta::test::slurp(sum.shot_toml);
+  EXPECT_NE(shot_text.find("start_ms = 39\nwindow_ms = 6\n"), std::string::npos) << shot_text;
+  const nlohmann::json truth = nlohmann::json::parse(ejecta::test::slurp(sum.truth_json));
+  EXPECT_EQ(truth["frames_per_window"], 3);
+  ASSERT_EQ(truth["times"].size(), 6u);
+  ASSERT_EQ(truth["windows"].size(), 2u);
+  const ImpactAxis axis{0.0, 0.0, kBedZ};
+  for (int k = 0; k < 2; ++k) {
+    const nlohmann::json& w = truth["windows"][k];
+    EXPECT_DOUBLE_EQ(w["t_ms"].get<double>(), 42.0 + 6.0 * k);
+    EXPECT_EQ(w["snapshots"], 3);
+    EXPECT_DOUBLE_EQ(w["first_ms"].get<double>(), 40.0 + 6.0 * k);
+    EXPECT_DOUBLE_EQ(w["last_ms"].get<double>(), 44.0 + 6.0 * k);
+    EXPECT_EQ(w["median_snapshot"], truth["times"][3 * k + 1]);  // that snapshot's own analysis
+    const ParticleAnalysis expected =
+        analyse_particle_window(std::span(snaps).subspan(3 * k, 3), axis, scene.analysis);
+    EXPECT_EQ(w["status"], expected.status);
+    ASSERT_TRUE(expected.theta_rad);
+    EXPECT_NEAR(w["theta_rad"].get<double>(), *expected.theta_rad, 1e-12);
+    EXPECT_EQ(w["particles"], expected.particles);
+  }
+  // `ejecta analyse` cuts the same windows: three frames each, reported at the median frame.
+  const Shot shot = load_shot(sum.shot_toml);
+  const AnalysisResult res = analyse_shot(shot);
+  ASSERT_EQ(res.lines.size(), 1u);
+  ASSERT_EQ(res.lines[0].windows.size(), 2u);
+  for (int k = 0; k < 2; ++k) {
+    EXPECT_EQ(res.lines[0].windows[k].frames, 3);
+    EXPECT_DOUBLE_EQ(res.lines[0].windows[k].t_ms, truth["windows"][k]["t_ms"].get<double>());
+  }
+
+  // The default, one frame per window: no "windows" in truth.json, a window per frame.
+  const ParticleScene single = window_scene(dir, "");
+  EXPECT_EQ(single.frames_per_window, 1);
+  const ParticleRenderSummary one = render_particle_shot(single, dir / "single");
+  EXPECT_FALSE(nlohmann::json::parse(ejecta::test::slurp(one.truth_json)).contains("windows"));
+  EXPECT_NE(ejecta::test::slurp(one.shot_toml).find("start_ms = 39\nwindow_ms = 2\n"), std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST(ParticleWindow, InconsistentWindowsAreRefusedBeforeAnythingIsWritten) {
+  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_window_bad";
+  auto refused = [&](const ParticleScene& scene) -> std::string {
+    try {
+      render_particle_shot(scene, dir / "shot");
+    } catch (const InputError& e) {
+      EXPECT_FALSE(fs::exists(dir / "shot")) << e.what();
+      return e.what();
+    }
+    return "";
+  };
+  // Four snapshots are not whole windows of three.
+  fs::remove_all(dir);
+  window_snapshots(dir, 4);
+  std::string m = refused(window_scene(dir, "[analysis]\nframes_per_window = 3\n"));
+  EXPECT_NE(m.find("scene.toml: [analysis] frames_per_window = 3: 4 snapshots are not a whole "
+                   "number of windows"),
+            std::string::npos)
+      << m;
+  // Uneven times (40, 42, 45 ms).
+  fs::remove_all(dir);
+  window_snapshots(dir, 3, {40000, 42000, 45000});
+  m = refused(window_scene(dir, "[analysis]\nframes_per_window = 3\n"));
+  EXPECT_NE(m.find("frames_per_window = 3: snapshot times are not evenly spaced"),
+            std::string::npos)
+      << m;
+  // ... are fine one frame per window.
+  EXPECT_NO_THROW(render_particle_shot(window_scene(dir, ""), dir / "shot"));
+  // Bad values of the key, one line naming it.
+  for (const char* bad : {"0", "2", "-3", "2.5", "\"five\""}) {
+    try {
+      window_scene(dir, std::string("[analysis]\nframes_per_window = ") + bad + "\n");
+      ADD_FAILURE() << bad << ": accepted";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("scene.toml: [analysis] frames_per_window: "),
+                std::string::npos)
+          << e.what();
+      EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos);
+    }
+  }
+  fs::remove_all(dir);
 }

@@ -138,11 +138,22 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 //                                    # number of rows (1 = the paper's single line); a band of
 //                                    # >= 11 rows also gets band_noise = "rows" (the footprints
 //                                    # colour the grains' shot noise, analysis.hpp)
+//   [analysis]
+//   frames_per_window = 5            # default 1; odd: the paper's windows of several frames
 //
 // Frame times: t = step * dt_s (or the snapshot's own time). The frames directory always holds a
 // times.csv (`file,t_ms`), so uneven snapshot spacing (LIGGGHTS: 0, 10, 20, 30, 40, 60, 80 ms) is
-// exact; shot.toml's [analysis] window_ms is the smallest gap between snapshot times and start_ms
-// half a gap before the first, so every window holds exactly one frame, centred in it.
+// exact. With frames_per_window = 1, shot.toml's [analysis] window_ms is the smallest gap between
+// snapshot times and start_ms half a gap before the first, so every window holds exactly one
+// frame, centred in it. With F = frames_per_window > 1 (METHOD.md 3: the paper averages the
+// spectra of five 2 ms frames per 10 ms window) the snapshot times must be evenly spaced, at
+// interval dt, and come in whole windows (a count divisible by F), else InputError before anything
+// is written; window_ms = F dt and start_ms half an interval before the first frame, so window k
+// holds frames k F .. k F + F - 1 and is centred on its median frame, the time `ejecta analyse`
+// reports it at. truth.json then also holds "windows": per window the particle analysis like for
+// like with the image's (analyse_particle_window: the band's P_n averaged over the window's
+// snapshots, one fit, as the image's spectra are averaged over its frames), with "snapshots",
+// "first_ms", "last_ms" and "median_snapshot" (that snapshot's own analysis, as in "times").
 struct ParticleScene {
   std::string name;
   std::vector<std::filesystem::path> sources;
@@ -157,6 +168,7 @@ struct ParticleScene {
   int line_samples = 128;
   std::optional<double> shot_radius_mm;  // nullopt: "auto"
   std::optional<int> line_band_px;       // nullopt: "particles" (the band's height in rows)
+  int frames_per_window = 1;             // [analysis]; odd
   std::filesystem::path scene_path;
 };
 
@@ -186,8 +198,9 @@ struct ParticleRenderSummary {
 
 // Reads the sources, resolves the axis (resolve_axis), renders DIR/frames/f0000.png... with
 // DIR/frames/times.csv, writes DIR/shot.toml, then DIR/truth.json (the particle-based analysis of
-// every snapshot, curtain_to_json's fields, plus the line). InputError for bad input (a snapshot
-// without time, an unreadable dump), before anything is written.
+// every snapshot, curtain_to_json's fields, plus the line; with frames_per_window > 1 also each
+// window's). InputError for bad input (a snapshot without time, an unreadable dump, uneven times
+// or a partial window with frames_per_window > 1), before anything is written.
 // `progress` gets (frames written, frames in all) after each frame.
 ParticleRenderSummary render_particle_shot(const ParticleScene& scene,
                                            const std::filesystem::path& dir,

@@ -192,12 +192,34 @@ struct ParticleAnalysis {
   std::optional<double> va_over_vr, va_over_vr_err;
   std::vector<int> counts;       // per box, box j covering [-pi + j w, -pi + (j + 1) w)
   std::vector<double> k, power;  // k_n (rad^-1) and the P_n that were fitted, n = 0 .. bins/2
+  int snapshots = 1;             // analysed together (analyse_particle_window)
 };
 
 // The analysis of one snapshot about a given axis. Throws InputError for invalid options
 // (validate).
 ParticleAnalysis analyse_particles(const Snapshot& snapshot, const ImpactAxis& axis,
                                    const ParticleAnalysisOptions& options = {});
+
+// A window of snapshots analysed together, like the image analysis' windows of several frames
+// (METHOD.md 3: spectra averaged over the window, one fit): the snapshots' raw P_n are averaged
+// index by index (the boxes are the same at every time, so n is the same k_n), the Poisson floor
+// is the mean band count N, and the averaged power goes through the one snapshot's steps above
+// (significance, options, fit, status). Conventions *(ours)*:
+//   - time, step, source, box floor: the median snapshot's (an odd count is required; the image
+//     analysis reports a window at its median frame time);
+//   - particles: the mean band count (rounded), grains_per_box its exact mean over bins; counts:
+//     the boxes' counts summed over the window; "sparse" when the mean count is below bins;
+//   - significance: (mean fit-band power - N) / (N / sqrt(n_fit)), the one-snapshot standard error,
+//     not / sqrt(n_fit F): the snapshots of a window, a few ms apart, hold largely the same grains,
+//     so their spectra are not independent and the F-fold gain would overstate it (conservative);
+//   - velocities: every band entry of every snapshot pooled (a grain counts once per snapshot it
+//     is in), their errors computed as if the entries were independent (so they are understated);
+//   - snapshots = F. One snapshot gives analyse_particles' result exactly.
+// Throws InputError for an empty or even-sized window, snapshots not in increasing step, or
+// invalid options.
+ParticleAnalysis analyse_particle_window(std::span<const Snapshot> snapshots,
+                                         const ImpactAxis& axis,
+                                         const ParticleAnalysisOptions& options = {});
 
 // A series: validates, resolves the axis once (resolve_axis), analyses every snapshot, returns
 // them sorted by step (stable: equal steps keep their order).
@@ -219,6 +241,9 @@ nlohmann::json crater_to_json(const CraterMeasurement& crater);
 // curtain.json (CONTRACT.md's fields for `ejecta simulate` / `ejecta particles`, plus ours);
 // null wherever a value is missing, never NaN or Infinity.
 nlohmann::json curtain_to_json(const CurtainSeries& series);
+// One analysis as an entry of curtain.json's "times" (curtain_to_json writes these), null for
+// what is missing.
+nlohmann::json particle_analysis_to_json(const ParticleAnalysis& analysis);
 // One row per snapshot; empty fields for null.
 std::string curtain_to_csv(const CurtainSeries& series);
 // Writes DIR/curtain.json and DIR/curtain.csv atomically (creates DIR). `extra` keys are merged
