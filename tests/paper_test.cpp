@@ -45,14 +45,24 @@ using nlohmann::json;
 namespace {
 
 // DIR/frames.toml: a particle scene rendering simulate's dumps in DIR/sim (TIMESTEP = t in us)
-// with an orthographic side view at 0.8 mm per pixel.
-void write_frames_scene(const fs::path& dir, const std::string& name) {
+// with an orthographic side view at 0.8 mm per pixel; `extra` is appended (e.g. [analysis]).
+void write_frames_scene(const fs::path& dir, const std::string& name,
+                        const std::string& glob = "sim/dump.*.txt.gz",
+                        const std::string& extra = "") {
   std::ofstream(dir / "frames.toml")
-      << "name = \"" << name << "\"\n[particles]\nglob = \"sim/dump.*.txt.gz\"\n"
+      << "name = \"" << name << "\"\n[particles]\nglob = \"" << glob << "\"\n"
       << "dt_s = 1e-6\nbed_height_mm = 70.0\n"
       << "[camera]\nprojection = \"orthographic\"\nmm_per_px = 0.8\nimpact_px = [199.5, 200.0]\n"
       << "[image]\nwidth = 400\nheight = 300\nbits = 16\nbits_used = 12\n"
-      << "[light]\nbackground = 200.0\nlevel = 3000.0\n[target]\ncrater_diameter_mm = 155.0\n";
+      << "[light]\nbackground = 200.0\nlevel = 3000.0\n[target]\ncrater_diameter_mm = 155.0\n"
+      << extra;
+}
+
+// Replaces the line of `scene` that starts with `key` (after a newline) by `line`.
+void set_line(std::string& scene, const std::string& key, const std::string& line) {
+  const auto at = scene.find("\n" + key);
+  ASSERT_NE(at, std::string::npos) << key;
+  scene.replace(at + 1, scene.find('\n', at + 1) - at - 1, line);
 }
 
 }  // namespace
@@ -222,5 +232,108 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
     EXPECT_EQ(p["status"], "sparse") << p.value("message", "");
     EXPECT_EQ(w["status"], "no_signal") << w.dump();
   }
+  fs::remove_all(dir);
+}
+
+// The paper's windows (METHOD.md 3: five 2 ms frames per 10 ms window) on the cluster alternative
+// of scenes/paper_scaled.toml (its header: theta_k = f sqrt(m), the documented derivation), snapshots
+// every 2 ms from 36 to 84 ms, rendered with [analysis] frames_per_window = 5: windows centred on
+// 40, 50, .. 80 ms on both sides. What holds and is asserted: the windows line up (five frames
+// each, at the median frame's time), the particles' window-averaged analysis is ok at every window,
+// and it is the median snapshot's within half that snapshot's error: the five frames show nearly
+// the same grains (84-98 % of the median snapshot's band grains are in the band at the window's
+// first and last frame), so their averaged spectrum is one realization seen five times. What does
+// not hold (measured, seeds 1-6, tools/paper_fig7 --clusters --times 36:2:84 --images 5 --seed N):
+// the image agreeing at every window; it agrees at 15 of the 30 windows (one frame per window on
+// the same snapshots: 16 of 30), since its fit of one realization over the line's arc follows
+// single large harmonics (scenes/paper_scaled.toml's header). Nor does the pattern-free control
+// stay "no_signal" with five frames per window (seed 1: "ok" at 4 of 5; seed 2: none): averaging
+// narrows the noise band's scatter (grains move a high harmonic's wavelength between frames) but
+// not the fit band's, so the significance test admits more. Printed, not asserted, beyond at least
+// one window agreeing (seeds 1-6: 1-4 each).
+TEST(Paper, FiveFrameWindowsAverageOneRealization) {
+  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_windows_test";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
+  set_line(scene, "# cluster_angle = ", "cluster_angle = 0.0693");
+  set_line(scene, "# cluster_grains = ", "cluster_grains = 12");
+  std::string times = "times_ms = [";
+  for (int i = 0; i < 25; ++i) times += (i ? ", " : "") + std::to_string(36 + 2 * i) + ".0";
+  set_line(scene, "times_ms = ", times + "]");
+  set_line(scene, "gzip = ", "gzip = false");  // 25 dumps: plain text is 3x faster to write
+  std::ofstream(dir / "windows.toml") << scene;
+  const auto sim = run_cli("simulate " + shell_quote((dir / "windows.toml").string()) + " --out " +
+                               shell_quote((dir / "sim").string()),
+                           dir);
+  ASSERT_EQ(sim.status, 0) << sim.err;
+  const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
+  ASSERT_EQ(curtain["times"].size(), 25u);
+  for (int i = 0; i < 25; ++i) {
+    const json& t = curtain["times"][i];
+    EXPECT_NEAR(t["t_ms"].get<double>(), 36.0 + 2.0 * i, 1e-9);
+    EXPECT_GE(t["grains_per_box"].get<double>(), 5.0);
+    const std::string st = t["status"].get<std::string>();
+    EXPECT_TRUE(st == "ok" || st == "unresolved") << t["t_ms"] << " ms: " << st;
+  }
+  write_frames_scene(dir, "windows_frames", "sim/dump.*.txt", "[analysis]\nframes_per_window = 5\n");
+  const auto ren = run_cli("render " + shell_quote((dir / "frames.toml").string()) + " --out " +
+                               shell_quote((dir / "shot").string()),
+                           dir);
+  ASSERT_EQ(ren.status, 0) << ren.err;
+  const std::string shot_toml = slurp(dir / "shot" / "shot.toml");
+  EXPECT_NE(shot_toml.find("start_ms = 35\nwindow_ms = 10\n"), std::string::npos) << shot_toml;
+  const json truth = json::parse(slurp(dir / "shot" / "truth.json"));
+  EXPECT_EQ(truth["frames_per_window"], 5);
+  ASSERT_EQ(truth["windows"].size(), 5u);
+  const auto ana = run_cli("analyse " + shell_quote((dir / "shot" / "shot.toml").string()) +
+                               " --out " + shell_quote((dir / "analysis").string()),
+                           dir);
+  ASSERT_EQ(ana.status, 0) << ana.err;
+  const json res = json::parse(slurp(dir / "analysis" / "results.json"));
+  const json& windows = res["lines"][0]["windows"];
+  ASSERT_EQ(windows.size(), 5u);
+  int both_ok = 0, agree = 0;
+  for (int k = 0; k < 5; ++k) {
+    const json &w = windows[k], &p = truth["windows"][k], &m = p["median_snapshot"];
+    const double t = 40.0 + 10.0 * k;
+    EXPECT_NEAR(w["t_ms"].get<double>(), t, 1e-9);
+    EXPECT_EQ(w["frames"], 5);
+    EXPECT_NEAR(p["t_ms"].get<double>(), t, 1e-9);
+    EXPECT_EQ(p["snapshots"], 5);
+    EXPECT_NEAR(p["first_ms"].get<double>(), t - 4.0, 1e-9);
+    EXPECT_NEAR(p["last_ms"].get<double>(), t + 4.0, 1e-9);
+    // The median snapshot's own analysis: simulate's of that snapshot.
+    const json& c = curtain["times"][5 * k + 2];
+    EXPECT_EQ(m["particles"], c["particles"]);
+    EXPECT_EQ(m["status"], c["status"]);
+    EXPECT_EQ(m["theta_rad"], c["theta_rad"]);
+    ASSERT_EQ(p["status"], "ok") << t << " ms: " << p["message"];
+    ASSERT_EQ(m["status"], "ok") << t << " ms: " << m["message"];
+    const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
+    // One realization seen five times (seeds 1-6: within 0.36 of the median's error).
+    EXPECT_LE(std::abs(tp - m["theta_rad"].get<double>()), 0.5 * m["theta_err_rad"].get<double>())
+        << t << " ms";
+    const double R = w["radius_mm"].get<double>(), r = w["r_mm"].get<double>();
+    if (k > 0) {
+      EXPECT_GT(R, windows[k - 1]["radius_mm"].get<double>());
+    }
+    if (w["status"] == "ok") {
+      ++both_ok;
+      const double ti = w["theta_rad"].get<double>() * r / R;
+      const double ei = w["theta_err_rad"].get<double>() * r / R;
+      const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
+      agree += std::abs(ti - tp) <= allowed;
+      std::printf("window %4.0f ms: image theta_c r/R = %.4f +- %.4f vs particles (5 snapshots) "
+                  "%.4f +- %.4f (median snapshot %.4f): |diff| %.4f, allowed %.4f: %s\n",
+                  t, ti, ei, tp, ep, m["theta_rad"].get<double>(), std::abs(ti - tp), allowed,
+                  std::abs(ti - tp) <= allowed ? "agree" : "DISAGREE");
+    } else {
+      std::printf("window %4.0f ms: image %s (%s) vs particles %.4f +- %.4f\n", t,
+                  w["status"].get<std::string>().c_str(), w.value("message", "").c_str(), tp, ep);
+    }
+  }
+  std::printf("five-frame windows: both ok at %d of 5, agreeing at %d\n", both_ok, agree);
+  EXPECT_GE(agree, 1) << "no window agrees: the comparison would be vacuous";
   fs::remove_all(dir);
 }
