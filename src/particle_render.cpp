@@ -450,7 +450,8 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
     if (*v < 1 || *v % 2 == 0 || *v > 999)
       r.fail("[analysis] frames_per_window",
              "must be an odd number of frames 1 .. 999 (a window is reported at its median "
-             "frame), got " + std::to_string(*v));
+             "frame), got " +
+                 std::to_string(*v));
     s.frames_per_window = static_cast<int>(*v);
   }
 
@@ -568,7 +569,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     min_gap = times[1] - times[0];
     for (std::size_t i = 2; i < times.size(); ++i) min_gap = std::min(min_gap, times[i] - times[i - 1]);
   }
-  if (per_window > 1) min_gap = (times.back() - times.front()) / static_cast<double>(times.size() - 1);
+  if (per_window > 1)
+    min_gap = (times.back() - times.front()) / static_cast<double>(times.size() - 1);
   // Windows of per_window frames: the particle analysis of each, spectra averaged over its
   // snapshots like the image analysis' (analyse_particle_window), and its median snapshot's.
   std::vector<ParticleAnalysis> windows;
@@ -621,8 +623,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   // shot.toml
   std::ostringstream t;
   t << "# Rendered from particles by `ejecta render` (particle_render.hpp); frame times in\n"
-    << "# frames/times.csv, " << (per_window > 1 ? std::to_string(per_window) + " frames"
-                                                  : std::string("one frame"))
+    << "# frames/times.csv, "
+    << (per_window > 1 ? std::to_string(per_window) + " frames" : std::string("one frame"))
     << " per analysis window.\n";
   t << "name = \"" << scene.name << "\"\n\n[frames]\nsource = \"frames\"\ninterval_ms = "
     << fmt(min_gap) << "\nfirst_ms = " << fmt(times.empty() ? 0.0 : times[0]) << "\n\n";
@@ -653,8 +655,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   // Window k holds frames k F .. k F + F - 1 and is centred on its median frame: it starts half
   // an interval before its first frame (F = 1: one frame per window, centred in it).
   t << "[analysis]\nstart_ms = " << fmt((times.empty() ? 0.0 : times[0]) - 0.5 * min_gap)
-    << "\nwindow_ms = " << fmt(per_window * min_gap) << "\npsf_sigma_px = " << fmt(psf_px)
-    << "\n";
+    << "\nwindow_ms = " << fmt(per_window * min_gap) << "\npsf_sigma_px = " << fmt(psf_px) << "\n";
   sum.shot_toml = dir / "shot.toml";
   write_file_atomic(sum.shot_toml, t.str());
 

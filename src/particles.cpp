@@ -566,8 +566,8 @@ void fit_band_power(ParticleAnalysis& r, std::vector<double> power, double floor
 
   if (floor < bins) {
     r.status = "sparse";
-    r.message = sparse_count + " particles in the band, fewer than the " + std::to_string(bins) +
-                " boxes";
+    r.message =
+        sparse_count + " particles in the band, fewer than the " + std::to_string(bins) + " boxes";
     return;
   }
   if (!r.significance || *r.significance < o.significance_sigma) {
@@ -642,13 +642,14 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
 }
 
 ParticleAnalysis analyse_particle_window(std::span<const Snapshot> snapshots,
-                                         const ImpactAxis& axis,
-                                         const ParticleAnalysisOptions& o) {
+                                         const ImpactAxis& axis, const ParticleAnalysisOptions& o) {
   validate(o);
   if (snapshots.empty()) throw InputError("particles: a window needs at least one snapshot");
   if (snapshots.size() % 2 == 0)
-    throw InputError("particles: a window needs an odd number of snapshots (its median is its "
-                     "time), got " + std::to_string(snapshots.size()));
+    throw InputError(
+        "particles: a window needs an odd number of snapshots (its median is its "
+        "time), got " +
+        std::to_string(snapshots.size()));
   for (std::size_t i = 1; i < snapshots.size(); ++i)
     if (!(snapshots[i].step > snapshots[i - 1].step))
       throw InputError(snapshots[i].source + ": a window's snapshots must be in increasing step");
@@ -679,8 +680,7 @@ ParticleAnalysis analyse_particle_window(std::span<const Snapshot> snapshots,
   r.counts = std::move(b.counts);
   set_velocities(r, b);
   char count[64];
-  std::snprintf(count, sizeof count, "%.1f (mean of %zu snapshots)", mean_count,
-                snapshots.size());
+  std::snprintf(count, sizeof count, "%.1f (mean of %zu snapshots)", mean_count, snapshots.size());
   fit_band_power(r, std::move(mean_power), mean_count, count, o);
   return r;
 }

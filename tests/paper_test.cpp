@@ -236,21 +236,21 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
 }
 
 // The paper's windows (METHOD.md 3: five 2 ms frames per 10 ms window) on the cluster alternative
-// of scenes/paper_scaled.toml (its header: theta_k = f sqrt(m), the documented derivation), snapshots
-// every 2 ms from 36 to 84 ms, rendered with [analysis] frames_per_window = 5: windows centred on
-// 40, 50, .. 80 ms on both sides. What holds and is asserted: the windows line up (five frames
-// each, at the median frame's time), the particles' window-averaged analysis is ok at every window,
-// and it is the median snapshot's within half that snapshot's error: the five frames show nearly
-// the same grains (84-98 % of the median snapshot's band grains are in the band at the window's
-// first and last frame), so their averaged spectrum is one realization seen five times. What does
-// not hold (measured, seeds 1-6, tools/paper_fig7 --clusters --times 36:2:84 --images 5 --seed N):
-// the image agreeing at every window; it agrees at 15 of the 30 windows (one frame per window on
-// the same snapshots: 16 of 30), since its fit of one realization over the line's arc follows
-// single large harmonics (scenes/paper_scaled.toml's header). Nor does the pattern-free control
-// stay "no_signal" with five frames per window (seed 1: "ok" at 4 of 5; seed 2: none): averaging
-// narrows the noise band's scatter (grains move a high harmonic's wavelength between frames) but
-// not the fit band's, so the significance test admits more. Printed, not asserted, beyond at least
-// one window agreeing (seeds 1-6: 1-4 each).
+// of scenes/paper_scaled.toml (its header: theta_k = f sqrt(m), the documented derivation),
+// snapshots every 2 ms from 36 to 84 ms, rendered with [analysis] frames_per_window = 5: windows
+// centred on 40, 50, .. 80 ms on both sides. What holds and is asserted: the windows line up (five
+// frames each, at the median frame's time), the particles' window-averaged analysis is ok at every
+// window, and it is the median snapshot's within half that snapshot's error: the five frames show
+// nearly the same grains (84-98 % of the median snapshot's band grains are in the band at the
+// window's first and last frame), so their averaged spectrum is one realization seen five times.
+// What does not hold (measured, seeds 1-6, tools/paper_fig7 --clusters --times 36:2:84 --images 5
+// --seed N): the image agreeing at every window; it agrees at 15 of the 30 windows (one frame per
+// window on the same snapshots: 16 of 30), since its fit of one realization over the line's arc
+// follows single large harmonics (scenes/paper_scaled.toml's header). Nor does the pattern-free
+// control stay "no_signal" with five frames per window (seed 1: "ok" at 4 of 5; seed 2: none):
+// averaging narrows the noise band's scatter (grains move a high harmonic's wavelength between
+// frames) but not the fit band's, so the significance test admits more. Printed, not asserted,
+// beyond at least one window agreeing (seeds 1-6: 1-4 each).
 TEST(Paper, FiveFrameWindowsAverageOneRealization) {
   const fs::path dir = fs::temp_directory_path() / "ejecta_paper_windows_test";
   fs::remove_all(dir);
@@ -276,7 +276,8 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
     const std::string st = t["status"].get<std::string>();
     EXPECT_TRUE(st == "ok" || st == "unresolved") << t["t_ms"] << " ms: " << st;
   }
-  write_frames_scene(dir, "windows_frames", "sim/dump.*.txt", "[analysis]\nframes_per_window = 5\n");
+  write_frames_scene(dir, "windows_frames", "sim/dump.*.txt",
+                     "[analysis]\nframes_per_window = 5\n");
   const auto ren = run_cli("render " + shell_quote((dir / "frames.toml").string()) + " --out " +
                                shell_quote((dir / "shot").string()),
                            dir);
@@ -324,10 +325,11 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
       const double ei = w["theta_err_rad"].get<double>() * r / R;
       const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
       agree += std::abs(ti - tp) <= allowed;
-      std::printf("window %4.0f ms: image theta_c r/R = %.4f +- %.4f vs particles (5 snapshots) "
-                  "%.4f +- %.4f (median snapshot %.4f): |diff| %.4f, allowed %.4f: %s\n",
-                  t, ti, ei, tp, ep, m["theta_rad"].get<double>(), std::abs(ti - tp), allowed,
-                  std::abs(ti - tp) <= allowed ? "agree" : "DISAGREE");
+      std::printf(
+          "window %4.0f ms: image theta_c r/R = %.4f +- %.4f vs particles (5 snapshots) "
+          "%.4f +- %.4f (median snapshot %.4f): |diff| %.4f, allowed %.4f: %s\n",
+          t, ti, ei, tp, ep, m["theta_rad"].get<double>(), std::abs(ti - tp), allowed,
+          std::abs(ti - tp) <= allowed ? "agree" : "DISAGREE");
     } else {
       std::printf("window %4.0f ms: image %s (%s) vs particles %.4f +- %.4f\n", t,
                   w["status"].get<std::string>().c_str(), w.value("message", "").c_str(), tp, ep);

@@ -19,10 +19,10 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "cli_support.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/memory_frames.hpp"
-#include "cli_support.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;
@@ -449,8 +449,9 @@ namespace {
 void write_dump_text(const Snapshot& s, const fs::path& file) {
   std::ofstream out(file);
   out.precision(10);
-  out << "ITEM: TIMESTEP\n" << s.step << "\nITEM: NUMBER OF ATOMS\n" << s.size()
-      << "\nITEM: BOX BOUNDS ff ff ff\n";
+  out << "ITEM: TIMESTEP\n"
+      << s.step << "\nITEM: NUMBER OF ATOMS\n"
+      << s.size() << "\nITEM: BOX BOUNDS ff ff ff\n";
   for (int a = 0; a < 3; ++a) out << s.box_lo[a] << " " << s.box_hi[a] << "\n";
   out << "ITEM: ATOMS id type x y z vx vy vz radius\n";
   for (std::size_t i = 0; i < s.size(); ++i)
@@ -481,7 +482,8 @@ ParticleScene window_scene(const fs::path& dir, const std::string& extra) {
   const std::string text =
       "name = \"windows\"\n[particles]\nglob = \"d*.txt\"\ndt_s = 1e-6\naxis_mm = [0.0, 0.0]\n"
       "bed_height_mm = 50.0\n[camera]\nmm_per_px = 1.0\nimpact_px = [200.0, 250.0]\n"
-      "[light]\nbackground = 300.0\nlevel = 3000.0\n" + extra;
+      "[light]\nbackground = 300.0\nlevel = 3000.0\n" +
+      extra;
   std::ofstream(dir / "scene.toml") << text;
   return load_particle_scene(dir / "scene.toml");
 }
@@ -538,18 +540,19 @@ TEST(ParticleWindow, AveragesTheSnapshotsSpectraAndReportsTheMedianSnapshot) {
   const double floor = (each[0].particles + each[1].particles + each[2].particles) / 3.0;
   EXPECT_NEAR(w.poisson_floor, floor, 1e-9 * floor);
   EXPECT_NEAR(w.grains_per_box, floor / o.bins, 1e-12);
-  EXPECT_NEAR(w.fit_band_mean_power,
-              (each[0].fit_band_mean_power + each[1].fit_band_mean_power +
-               each[2].fit_band_mean_power) / 3.0,
-              1e-9 * w.fit_band_mean_power);
+  EXPECT_NEAR(
+      w.fit_band_mean_power,
+      (each[0].fit_band_mean_power + each[1].fit_band_mean_power + each[2].fit_band_mean_power) /
+          3.0,
+      1e-9 * w.fit_band_mean_power);
   // The one-snapshot standard error N / sqrt(n_fit) (the window's snapshots are not independent).
-  EXPECT_NEAR(*w.significance,
-              (w.fit_band_mean_power - floor) / (floor / std::sqrt(71.0)),
+  EXPECT_NEAR(*w.significance, (w.fit_band_mean_power - floor) / (floor / std::sqrt(71.0)),
               1e-9 * std::abs(*w.significance));
   EXPECT_EQ(w.t_ms, each[1].t_ms);
   EXPECT_EQ(w.step, snaps[1].step);
   const double vr = (*each[0].mean_vr * each[0].particles + *each[1].mean_vr * each[1].particles +
-                     *each[2].mean_vr * each[2].particles) / (3.0 * floor);
+                     *each[2].mean_vr * each[2].particles) /
+                    (3.0 * floor);
   EXPECT_NEAR(*w.mean_vr, vr, 1e-9 * vr);
   ASSERT_EQ(w.status, "ok") << w.message;
   // Independent curtains of theta_c 0.06: the averaged spectrum's fit finds it.
@@ -606,7 +609,8 @@ TEST(ParticleWindow, RenderWritesWindowsOfFramesCentredOnTheirMedianFrame) {
   EXPECT_EQ(single.frames_per_window, 1);
   const ParticleRenderSummary one = render_particle_shot(single, dir / "single");
   EXPECT_FALSE(nlohmann::json::parse(ejecta::test::slurp(one.truth_json)).contains("windows"));
-  EXPECT_NE(ejecta::test::slurp(one.shot_toml).find("start_ms = 39\nwindow_ms = 2\n"), std::string::npos);
+  EXPECT_NE(ejecta::test::slurp(one.shot_toml).find("start_ms = 39\nwindow_ms = 2\n"),
+            std::string::npos);
   fs::remove_all(dir);
 }
 
