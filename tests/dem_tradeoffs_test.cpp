@@ -134,11 +134,12 @@ TEST(Skin, SameAnswerFewerRebuildsSettledAndDuringAnImpact) {
       EXPECT_LT(r[0].mean_list_length, r[2].mean_list_length);
       EXPECT_LT(r[0].bytes_per_particle, r[2].bytes_per_particle);
     }
-    // Without reordering the lists hold the same touching pairs in the same order whatever
-    // the skin: the positions are bitwise those of the automatic skin's run.
+    // The lists hold the same touching pairs whatever the skin; only the order of the force
+    // sums (by gap when the list was built) differs: round-off, the same bound as reordering's
+    // (measured 2e-15 .. 3e-14 R here).
     for (const SkinResult& x : r) {
       if (!x.refused) {
-        EXPECT_EQ(x.max_position_difference, 0.0) << x.skin_over_radius;
+        EXPECT_LT(x.max_position_difference, 1e-9) << x.skin_over_radius;
       }
     }
   }

@@ -789,18 +789,27 @@ void System::Impl::rebuild(bool reorder) {
     T.wall_hist.clear();
     auto it = std::lower_bound(old.begin(), old.end(),
                                Carried{static_cast<std::uint32_t>(T.begin), 0, {}});
+    // A row lists its neighbours by gap at this rebuild, smallest first (ties by index): the
+    // touching pairs lead, so the pair loop's "touching?" branch (~half the entries touch) runs
+    // in a pattern the predictor learns. Measured (dem_bench, 50k grains, 1 thread, interleaved
+    // with the index order): +12 % at rest, +13 % during the impact. The price: the order of the
+    // force sums now depends on when the lists were built, so another skin or a reordering
+    // changes the answer at round-off (dem_tradeoffs_test), no longer bitwise.
+    std::vector<std::pair<double, std::uint32_t>> cand;
     std::vector<std::uint32_t> row;
     for (std::size_t i = T.begin; i < T.end; ++i) {
       const Hot& pi = hot[i];
-      row.clear();
+      cand.clear();
       grid.for_each_near(pi, [&](std::uint32_t j) {
         if (j <= i) return;
         const Hot& pj = hot[j];
         const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
-        const double rc = pi.r + pj.r + sk;
-        if (dx * dx + dy * dy + dz * dz < rc * rc) row.push_back(j);
+        const double d = std::sqrt(dx * dx + dy * dy + dz * dz);
+        if (d < pi.r + pj.r + sk) cand.push_back({d - pi.r - pj.r, j});
       });
-      std::sort(row.begin(), row.end());
+      std::sort(cand.begin(), cand.end());
+      row.clear();
+      for (const auto& c : cand) row.push_back(c.second);
       while (it != old.end() && it->i < i) ++it;
       auto find_old = [&](std::uint32_t j) -> Vec3 {
         for (auto q = it; q != old.end() && q->i == i; ++q)

@@ -7,9 +7,9 @@
 //   - a head-on binary collision must come out with the restitution the material sets and last
 //     the calibrated clamped contact time (material.hpp), whatever the time step;
 //   - an e = 1 frictionless gas in a walled box must keep its total energy (KE + elastic);
-//   - the Verlet skin must not change the answer at all (positions identical: the lists hold
-//     every touching pair for any skin, and without reordering the force sums run in the same
-//     order), only the number of rebuilds and the cost;
+//   - the Verlet skin must not change the answer beyond round-off (the lists hold every touching
+//     pair for any skin; only the order of the force sums, set when a list is built, differs),
+//     only the number of rebuilds and the cost;
 //   - the grain size has no closed-form answer: a quantity of the impact (projectile
 //     penetration, ejected mass) is compared with the finest resolution run, a convergence study.
 //
