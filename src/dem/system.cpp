@@ -769,7 +769,15 @@ void System::Impl::rebuild(bool reorder) {
     for (std::size_t k = 0; k < N; ++k) order[k] = static_cast<std::uint32_t>(k);
     ++diag.reorders;
   }
-  std::sort(old.begin(), old.end());
+  // By i only (a row's entries are matched by a scan): a counting sort, O(N), stable.
+  {
+    std::vector<std::uint32_t> first(N + 1, 0);
+    for (const Carried& c : old) ++first[c.i + 1];
+    for (std::size_t k = 0; k < N; ++k) first[k + 1] += first[k];
+    std::vector<Carried> by_i(old.size());
+    for (const Carried& c : old) by_i[first[c.i]++] = c;
+    old.swap(by_i);
+  }
 
   const bool fric = friction(), walls = opt.effects.walls;
   td.resize(nthreads);
@@ -804,8 +812,8 @@ void System::Impl::rebuild(bool reorder) {
         if (j <= i) return;
         const Hot& pj = hot[j];
         const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
-        const double d = std::sqrt(dx * dx + dy * dy + dz * dz);
-        if (d < pi.r + pj.r + sk) cand.push_back({d - pi.r - pj.r, j});
+        const double d2 = dx * dx + dy * dy + dz * dz, rc = pi.r + pj.r + sk;
+        if (d2 < rc * rc) cand.push_back({std::sqrt(d2) - pi.r - pj.r, j});
       });
       std::sort(cand.begin(), cand.end());
       row.clear();
