@@ -155,63 +155,76 @@ TEST_F(SettledBed, IsAtRestWithARandomPackingFraction) {
 
 TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
   // The same grains deposited geometrically (packing.hpp) and relaxed briefly under gravity,
-  // against the poured-and-settled bed of the fixture. Measured (seed 5, 1 thread): packing
-  // 0.586 vs 0.592; vertical stress in the middle quarters within 2-6% of the poured bed's
-  // (2-8% of rho phi g depth; the poured bed: within 4% everywhere below the surface quarter),
-  // the bottom quarter 0.8 of it (below); coordination 5.4 vs 4.9 (the deposit's three-point
-  // supports close more contacts under load); relaxed in ~0.02 s of simulated time vs 0.21 s
-  // for the pour.
+  // against the poured-and-settled bed of the fixture. A quarter of this 2578-grain bed holds
+  // ~600 grains and its stress varies from one realization to the next by up to ~10 % (seed, or
+  // only the rounding of the force sums: the poured bed's third quarter is 171 Pa in a generic
+  // build, 181 Pa with fused multiply-adds), so the deposit is made with three seeds and their
+  // mean compared. Measured (1 thread), deposits of seeds 5 / 6 / 7: packing 0.586 vs 0.592;
+  // coordination 5.4 vs 4.9 (the deposit's three-point supports close more contacts under load);
+  // relaxed in 0.016-0.022 s of simulated time vs 0.23-0.26 s for the pour. Vertical stress:
+  // the upper middle quarter is the poured bed's (104 / 102 / 93 Pa vs 102 Pa, rho phi g depth
+  // 101 Pa); the lower half carries less: the third quarter 156 / 149 / 139 Pa vs 171 Pa (mean
+  // 0.86 of it), the bottom one 185 / 198 / 191 Pa vs 231 Pa (0.83). (An earlier version of this
+  // test, one seed, claimed the third quarter within 10 %: only seed 5 gives that.) Why: the
+  // quenched deposit comes to rest with more of its weight on the side walls' friction (Janssen
+  // arching depends on the history); without quenching (RelaxOptions::quench_every = 0) the
+  // bottom quarter is within 6 %, but the relaxation then waits ~0.12 s for the rattlers.
   const System& poured = *system_;
   const Scene& sc = *scene_;
   const std::vector<double> radii(poured.size(), sc.bed.radius);
-  const auto t0 = std::chrono::steady_clock::now();
-  const Deposit dep = deposit_bed(sc.box, radii, {.seed = 5});
-  const double deposit_s =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  EXPECT_LT(dep.unrested, static_cast<long>(radii.size() / 100));
-  EXPECT_LT(dep.worst_overlap, 1e-6);
-  System s = make_system(sc);
-  for (const Vec3& p : dep.positions) s.add_particle(p, {}, sc.bed.radius, sc.bed.material, 1);
-  s.set_max_speed(0.5);
-  ASSERT_FALSE(s.start().refused);
-  const RelaxReport relax = relax_bed(s, {.max_time = 0.3, .settle_speed = sc.bed.settle_speed});
-  EXPECT_TRUE(relax.settled);
-  EXPECT_LT(relax.simulated_s, 0.75 * settle_->simulated_s);
-
   const double g = 9.81, inset = 3 * 2 * sc.bed.radius, floor_gap = 2 * 2 * sc.bed.radius;
   const StressProfile a = stress_profile(poured, 4, inset, floor_gap, g);
-  const StressProfile b = stress_profile(s, 4, inset, floor_gap, g);
-  EXPECT_NEAR(b.bulk_packing, a.bulk_packing, 0.015);
-  EXPECT_GT(b.bulk_packing, 0.57);
-  EXPECT_LT(b.bulk_packing, 0.61);
-  EXPECT_NEAR(b.coordination / a.coordination, 1.0, 0.15);
-  EXPECT_NEAR(b.surface, a.surface, 2 * sc.bed.radius);
   ASSERT_EQ(a.bins.size(), 4u);
-  ASSERT_EQ(b.bins.size(), 4u);
   for (std::size_t k = 1; k < 4; ++k) {  // the top quarter holds the (rough) surface
     EXPECT_NEAR(a.bins[k].sigma_zz / a.bins[k].hydrostatic, 1.0, 0.1) << "quarter " << k;
-    EXPECT_GT(b.bins[k].mean_force, b.bins[k - 1].mean_force);  // load grows with depth
-    EXPECT_GT(a.bins[k].mean_force, a.bins[k - 1].mean_force);
+    EXPECT_GT(a.bins[k].mean_force, a.bins[k - 1].mean_force);  // load grows with depth
   }
-  for (std::size_t k = 1; k < 3; ++k) {  // the middle quarters: the same stress as poured
-    EXPECT_NEAR(b.bins[k].sigma_zz / a.bins[k].sigma_zz, 1.0, 0.1) << "quarter " << k;
-    EXPECT_NEAR(b.bins[k].sigma_zz / b.bins[k].hydrostatic, 1.0, 0.1) << "quarter " << k;
+  const std::uint64_t seeds[] = {5, 6, 7};
+  std::vector<double> mean_sigma(4, 0.0);
+  for (const std::uint64_t seed : seeds) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const Deposit dep = deposit_bed(sc.box, radii, {.seed = seed});
+    const double deposit_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_LT(dep.unrested, static_cast<long>(radii.size() / 100));
+    EXPECT_LT(dep.worst_overlap, 1e-6);
+    System s = make_system(sc);
+    for (const Vec3& p : dep.positions) s.add_particle(p, {}, sc.bed.radius, sc.bed.material, 1);
+    s.set_max_speed(0.5);
+    ASSERT_FALSE(s.start().refused);
+    const RelaxReport relax = relax_bed(s, {.max_time = 0.3, .settle_speed = sc.bed.settle_speed});
+    EXPECT_TRUE(relax.settled);
+    EXPECT_LT(relax.simulated_s, 0.75 * settle_->simulated_s);
+
+    const StressProfile b = stress_profile(s, 4, inset, floor_gap, g);
+    EXPECT_NEAR(b.bulk_packing, a.bulk_packing, 0.015);
+    EXPECT_GT(b.bulk_packing, 0.57);
+    EXPECT_LT(b.bulk_packing, 0.61);
+    EXPECT_NEAR(b.coordination / a.coordination, 1.0, 0.15);
+    EXPECT_NEAR(b.surface, a.surface, 2 * sc.bed.radius);
+    ASSERT_EQ(b.bins.size(), 4u);
+    for (std::size_t k = 1; k < 4; ++k)
+      EXPECT_GT(b.bins[k].mean_force, b.bins[k - 1].mean_force) << "seed " << seed;
+    EXPECT_NEAR(b.bins[1].sigma_zz / b.bins[1].hydrostatic, 1.0, 0.1) << "seed " << seed;
+    for (std::size_t k = 0; k < 4; ++k) mean_sigma[k] += b.bins[k].sigma_zz / std::size(seeds);
+    std::printf(
+        "deposit seed %d, %zu grains, 1 thread: deposit %.2f s + relax %.2f s (%.3f s "
+        "simulated, %ld steps) vs pour and settle %.2f s (%.3f s simulated, %ld steps)\n",
+        static_cast<int>(seed), radii.size(), deposit_s, relax.wall_s, relax.simulated_s,
+        relax.steps, settle_->wall_s, settle_->simulated_s, settle_->steps);
+    for (std::size_t k = 0; k < 4; ++k)
+      std::printf("  depth %.1f mm: sigma_zz %.1f poured / %.1f deposited Pa (rho phi g h %.1f), "
+                  "Z %.2f / %.2f\n",
+                  1e3 * a.bins[k].depth, a.bins[k].sigma_zz, b.bins[k].sigma_zz,
+                  a.bins[k].hydrostatic, a.bins[k].coordination, b.bins[k].coordination);
   }
-  // The bottom quarter of the quenched deposit carries less (measured 0.80-0.83 of the poured
-  // bed's): it comes to rest with more of its weight on the side walls' friction (Janssen
-  // arching depends on the history). Without quenching (RelaxOptions::quench_every = 0) it is
-  // within 6%, but the relaxation then waits ~0.12 s for the rattlers (see the README table).
-  EXPECT_GT(b.bins[3].sigma_zz / a.bins[3].sigma_zz, 0.7);
-  EXPECT_LT(b.bins[3].sigma_zz / a.bins[3].sigma_zz, 0.95);
-  std::printf(
-      "bed preparation, %zu grains, 1 thread (shared machine): deposit %.2f s + relax %.2f s "
-      "(%.3f s simulated, %ld steps) vs pour and settle %.2f s (%.3f s simulated, %ld steps)\n",
-      radii.size(), deposit_s, relax.wall_s, relax.simulated_s, relax.steps, settle_->wall_s,
-      settle_->simulated_s, settle_->steps);
-  for (std::size_t k = 0; k < 4; ++k)
-    std::printf("  depth %.1f mm: sigma_zz %.1f / %.1f Pa (rho phi g h %.1f), Z %.2f / %.2f\n",
-                1e3 * a.bins[k].depth, a.bins[k].sigma_zz, b.bins[k].sigma_zz,
-                a.bins[k].hydrostatic, a.bins[k].coordination, b.bins[k].coordination);
+  // The upper middle quarter: the deposits' mean stress is the poured bed's; the lower half
+  // carries less (the arching above).
+  EXPECT_NEAR(mean_sigma[1] / a.bins[1].sigma_zz, 1.0, 0.1);
+  for (std::size_t k = 2; k < 4; ++k) {
+    EXPECT_GT(mean_sigma[k] / a.bins[k].sigma_zz, 0.7) << "quarter " << k;
+    EXPECT_LT(mean_sigma[k] / a.bins[k].sigma_zz, 0.95) << "quarter " << k;
+  }
 }
 
 TEST(Impact, NoNanNothingEscapesEnergyNeverGrows) {
