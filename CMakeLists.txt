@@ -12,6 +12,11 @@ endif()
 option(EJECTA_SANITIZE "Build everything with AddressSanitizer and UBSan" OFF)
 option(EJECTA_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(EJECTA_BUILD_BENCH "Build the Google Benchmark programs" ON)
+# The DEM engine's pair loop is compiled for the build machine's CPU (FMA, AVX-512 where present):
+# 9-16 % more particle-steps/s (bench/dem_bench, README). Its results then differ from a generic
+# build's at round-off (fused multiply-adds); a run stays deterministic for one binary. OFF for a
+# binary that must run on other CPUs.
+option(EJECTA_NATIVE_DEM "Compile the DEM engine with -march=native" ON)
 
 add_compile_options(-Wall -Wextra)
 if(EJECTA_SANITIZE)
@@ -41,6 +46,13 @@ target_link_libraries(ejecta
   PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB TIFF::TIFF)
 target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
+if(EJECTA_NATIVE_DEM)
+  include(CheckCXXCompilerFlag)
+  check_cxx_compiler_flag(-march=native EJECTA_HAS_MARCH_NATIVE)
+  if(EJECTA_HAS_MARCH_NATIVE)
+    set_source_files_properties(src/dem/system.cpp PROPERTIES COMPILE_OPTIONS -march=native)
+  endif()
+endif()
 # Figures and reports (src/plot.cpp): PLplot with its cairo (PNG) and SVG drivers.
 pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot-c++)
 target_link_libraries(ejecta PRIVATE PkgConfig::PLPLOT)
