@@ -293,30 +293,39 @@ TEST(Determinism, SameSeedSameResultBitwise) {
 
 TEST(Restart, SaveAndLoadContinueIdentically) {
   // Without reordering both runs keep the file's particle order, so a faithful restart
-  // (positions, integrator velocities, spins, tangential histories) continues bit for bit.
-  Scene sc = load_scene(kScenes / "small_impact.toml");
-  sc.system.threads = 1;
-  sc.system.reorder_every = 0;
-  sc.bed.settle_time = 0.01;
-  System a = make_system(sc);
-  prepare_bed(sc, a, {}, nullptr);
-  const std::filesystem::path file = std::filesystem::temp_directory_path() / "dem_restart.bin";
-  a.save(file);
-  System b = make_system(sc);
-  b.load(file);
-  b.set_max_speed(a.options().max_speed);
-  b.start();
-  a.run(200);
-  b.run(200);
-  ASSERT_EQ(a.size(), b.size());
-  double worst = 0;
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    std::size_t j = 0;
-    while (b.id(j) != a.id(i)) ++j;
-    worst = std::max(worst, std::abs(a.position(i).z - b.position(j).z));
+  // (positions, integrator velocities, spins, tangential histories, the lists' reference
+  // positions: the rows' order is the force sums') continues bit for bit, on one thread and on
+  // two (whose ranges follow the lists).
+  for (int threads : {1, 2}) {
+    Scene sc = load_scene(kScenes / "small_impact.toml");
+    sc.system.threads = threads;
+    sc.system.reorder_every = 0;
+    sc.bed.settle_time = 0.01;
+    System a = make_system(sc);
+    prepare_bed(sc, a, {}, nullptr);
+    add_projectile(sc, a);  // saved mid-impact, the lists dating from before the save
+    a.set_max_speed(100.0);
+    a.start();
+    a.run(150);
+    const std::filesystem::path file =
+        std::filesystem::temp_directory_path() / "dem_restart.bin";
+    a.save(file);
+    System b = make_system(sc);
+    b.load(file);
+    b.set_max_speed(a.options().max_speed);
+    b.start();
+    a.run(200);
+    b.run(200);
+    ASSERT_EQ(a.size(), b.size());
+    double worst = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      std::size_t j = 0;
+      while (b.id(j) != a.id(i)) ++j;
+      worst = std::max(worst, std::abs(a.position(i).z - b.position(j).z));
+    }
+    EXPECT_EQ(worst, 0.0) << threads << " threads";
+    std::filesystem::remove(file);
   }
-  EXPECT_EQ(worst, 0.0);
-  std::filesystem::remove(file);
 }
 
 TEST(Restart, ParticlesAddedAfterLoadGetTheNextId) {

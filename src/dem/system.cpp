@@ -289,6 +289,7 @@ struct System::Impl {
   template <class N>
   InitialOverlap initial_overlaps(const std::vector<PairParam<N>>& pp) const;
   void rebuild(bool reorder);
+  void balance_ranges();
   void compute_forces();
   void kick_drift();
   StepRules step_rules(double v_contact, double v_move) const;
@@ -841,9 +842,67 @@ void System::Impl::rebuild(bool reorder) {
       }
     }
   }
+  if (nthreads > 1) balance_ranges();
   x_build.resize(N);
   for (std::size_t i = 0; i < N; ++i) x_build[i] = {hot[i].x, hot[i].y, hot[i].z};
   ++diag.rebuilds;
+}
+
+// The lists were built over equal particle counts per thread; the pair loop's work is the list
+// entries (the lower range also holds the pairs across the boundary), so the ranges are moved to
+// equal entries + particles (the integration) and the rows re-sliced. A function of the lists
+// alone: deterministic, and a restart that rebuilds the same lists gets the same ranges.
+// Measured: a settled bed's two ranges differed by 7 % in pair-loop time before.
+void System::Impl::balance_ranges() {
+  const std::size_t N = n();
+  std::vector<std::uint32_t> offsets(N + 1, 0);  // global CSR over all rows
+  std::size_t entries = 0, wall_entries = 0;
+  for (const ThreadData& T : td) {
+    for (std::size_t i = T.begin; i < T.end; ++i)
+      offsets[i + 1] = static_cast<std::uint32_t>(entries + T.offsets[i - T.begin + 1]);
+    entries += T.nbr.size();
+    wall_entries += T.walls.size();
+  }
+  const double total = static_cast<double>(entries + N);
+  std::vector<std::size_t> bound(nthreads + 1, N);
+  bound[0] = 0;
+  for (int t = 1, i = 0; t < nthreads; ++t) {
+    const double target = total * t / nthreads;
+    while (static_cast<std::size_t>(i) < N && offsets[i] + static_cast<double>(i) < target) ++i;
+    bound[t] = std::max(bound[t - 1], static_cast<std::size_t>(i));
+  }
+  bool same = true;
+  for (int t = 0; t < nthreads; ++t) same = same && td[t].begin == bound[t];
+  if (same) return;
+
+  std::vector<std::uint32_t> nbr;
+  std::vector<Vec3> hist;
+  std::vector<WallEntry> walls;
+  std::vector<Vec3> wall_hist;
+  nbr.reserve(entries);
+  walls.reserve(wall_entries);
+  if (friction()) hist.reserve(entries), wall_hist.reserve(wall_entries);
+  for (ThreadData& T : td) {
+    nbr.insert(nbr.end(), T.nbr.begin(), T.nbr.end());
+    hist.insert(hist.end(), T.hist.begin(), T.hist.end());
+    walls.insert(walls.end(), T.walls.begin(), T.walls.end());
+    wall_hist.insert(wall_hist.end(), T.wall_hist.begin(), T.wall_hist.end());
+  }
+  std::size_t w = 0;  // wall entries are in particle order
+  for (int t = 0; t < nthreads; ++t) {
+    ThreadData& T = td[t];
+    T.begin = bound[t];
+    T.end = bound[t + 1];
+    const std::uint32_t k0 = offsets[T.begin], k1 = offsets[T.end];
+    T.offsets.resize(T.end - T.begin + 1);
+    for (std::size_t i = T.begin; i <= T.end; ++i) T.offsets[i - T.begin] = offsets[i] - k0;
+    T.nbr.assign(nbr.begin() + k0, nbr.begin() + k1);
+    if (!hist.empty()) T.hist.assign(hist.begin() + k0, hist.begin() + k1);
+    const std::size_t w0 = w;
+    while (w < walls.size() && walls[w].i < T.end) ++w;
+    T.walls.assign(walls.begin() + w0, walls.begin() + w);
+    if (!wall_hist.empty()) T.wall_hist.assign(wall_hist.begin() + w0, wall_hist.begin() + w);
+  }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1332,9 +1391,10 @@ TimeStepReport System::start() {
       s.vh[i] = s.restart_vh[i];
     }
   }
-  if (exact && adaptive_restart) {
+  if (exact && s.restart_xb.size() == s.n()) {
     // The lists as saved: built at their reference positions (the adaptive step reads every
-    // list pair, so the same pairs give the same steps), then the particles put back.
+    // list pair, so the same pairs give the same steps; the rows' order is the force sums'),
+    // then the particles put back.
     for (std::size_t i = 0; i < s.n(); ++i) {
       std::swap(s.hot[i].x, s.restart_xb[i].x);
       std::swap(s.hot[i].y, s.restart_xb[i].y);
@@ -1649,11 +1709,14 @@ double System::mean_list_length() const {
 
 // ---------------------------------------------------------------------------------------------
 // Restart files: a header, then per particle id, type, material, x, r, full velocity, omega;
-// then the carried tangential histories; then (version 4) the adaptive step's state: a flag,
-// and when set the speed bound, start()'s speed and the lists' reference positions.
+// then the carried tangential histories; then (version 4) a flag: 1 the adaptive step's state
+// (the speed bound, start()'s speed and the lists' reference positions), (version 5) 2 the
+// lists' reference positions alone (a fixed step): a restart rebuilds the very lists the run
+// had, whose rows (ordered by gap when built) set the order of the force sums.
 
 namespace {
-constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '4'};
+constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '5'};
+constexpr char kMagic4[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '4'};  // read: no list-only flag
 constexpr char kMagic3[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '3'};  // read: no adaptive state
 template <class T>
 void put(std::ostream& os, const T& v) {
@@ -1704,12 +1767,14 @@ void System::save(const std::filesystem::path& file) const {
     const bool adaptive = s.started && s.opt.adaptive_dt && s.opt.dt <= 0.0 &&
                           s.pending_from == s.n() && std::isfinite(s.v_bound) &&
                           s.x_build.size() == s.n();
-    put(os, static_cast<std::uint8_t>(adaptive));
+    const bool lists = s.started && s.pending_from == s.n() && s.x_build.size() == s.n();
+    put(os, static_cast<std::uint8_t>(adaptive ? 1 : lists ? 2 : 0));
     if (adaptive) {
       put(os, s.v_bound);
       put(os, s.v_start);
-      for (const Vec3& x : s.x_build) put(os, x);
     }
+    if (adaptive || lists)
+      for (const Vec3& x : s.x_build) put(os, x);
     if (!os) throw InputError(file.string() + ": write failed");
   }
   std::filesystem::rename(tmp, file);
@@ -1724,9 +1789,11 @@ void System::load(const std::filesystem::path& file) {
   std::int32_t nmat = 0;
   std::uint8_t fric = 0;
   if (!is.read(magic, 8) ||
-      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic3, 8) != 0))
+      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic4, 8) != 0 &&
+       std::memcmp(magic, kMagic3, 8) != 0))
     throw InputError(file.string() + ": not an ejecta DEM state file");
-  const bool v4 = std::memcmp(magic, kMagic, 8) == 0;
+  const bool v5 = std::memcmp(magic, kMagic, 8) == 0;
+  const bool v4 = v5 || std::memcmp(magic, kMagic4, 8) == 0;
   double t = 0, dt = 0;
   long nstep = 0;
   if (!get(is, n) || !get(is, t) || !get(is, dt) || !get(is, nstep) || !get(is, nmat) ||
@@ -1774,9 +1841,10 @@ void System::load(const std::filesystem::path& file) {
   s.restart_v_bound = s.restart_v_start = 0.0;
   std::uint8_t adaptive = 0;
   if (v4 && !get(is, adaptive)) throw InputError(file.string() + ": truncated adaptive state");
+  if (adaptive > (v5 ? 2 : 1)) throw InputError(file.string() + ": bad list state flag");
+  if (adaptive == 1 && (!get(is, s.restart_v_bound) || !get(is, s.restart_v_start)))
+    throw InputError(file.string() + ": truncated adaptive state");
   if (adaptive) {
-    if (!get(is, s.restart_v_bound) || !get(is, s.restart_v_start))
-      throw InputError(file.string() + ": truncated adaptive state");
     s.restart_xb.resize(n);
     for (Vec3& x : s.restart_xb)
       if (!get(is, x)) throw InputError(file.string() + ": truncated adaptive state");
