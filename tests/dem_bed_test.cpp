@@ -295,7 +295,7 @@ TEST(Restart, SaveAndLoadContinueIdentically) {
   // Without reordering both runs keep the file's particle order, so a faithful restart
   // (positions, integrator velocities, spins, tangential histories, the lists' reference
   // positions: the rows' order is the force sums') continues bit for bit, on one thread and on
-  // two (whose ranges follow the lists).
+  // two.
   for (int threads : {1, 2}) {
     Scene sc = load_scene(kScenes / "small_impact.toml");
     sc.system.threads = threads;

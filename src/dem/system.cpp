@@ -244,6 +244,10 @@ struct System::Impl {
   std::vector<ThreadData> td;
   int nthreads = 1;
   std::vector<Carried> carry;  // histories loaded from a file, used at the next rebuild
+  // The rebuild's scratch, kept between rebuilds: a 1e6-grain bed carries ~100 MB of histories,
+  // and fresh buffers each time cost more in page faults than the rebuild's own work.
+  std::vector<Carried> carry_old, carry_by_i;
+  std::vector<std::uint32_t> carry_first;
   // Integrator velocities from a state file: used by start() when the time step is unchanged.
   std::vector<Vec3> restart_vh, restart_vp;
   double restart_dt = 0.0;
@@ -289,7 +293,6 @@ struct System::Impl {
   template <class N>
   InitialOverlap initial_overlaps(const std::vector<PairParam<N>>& pp) const;
   void rebuild(bool reorder);
-  void balance_ranges();
   void compute_forces();
   void kick_drift();
   StepRules step_rules(double v_contact, double v_move) const;
@@ -297,6 +300,7 @@ struct System::Impl {
   void change_dt(double new_dt);
   void adapt();
   std::vector<Carried> collect_histories() const;
+  void collect_histories(std::vector<Carried>& out) const;
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -719,8 +723,14 @@ void System::Impl::kick_drift() {
 }
 
 std::vector<Carried> System::Impl::collect_histories() const {
-  std::vector<Carried> out = carry;
-  if (!friction()) return out;
+  std::vector<Carried> out;
+  collect_histories(out);
+  return out;
+}
+
+void System::Impl::collect_histories(std::vector<Carried>& out) const {
+  out.assign(carry.begin(), carry.end());
+  if (!friction()) return;
   for (const ThreadData& T : td) {
     for (std::size_t i = T.begin; i < T.end && !T.offsets.empty(); ++i) {
       for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
@@ -735,12 +745,12 @@ std::vector<Carried> System::Impl::collect_histories() const {
         out.push_back({T.walls[k].i, kWallKey - T.walls[k].w, h});
     }
   }
-  return out;
 }
 
 void System::Impl::rebuild(bool reorder) {
   const std::size_t N = n();
-  std::vector<Carried> old = collect_histories();
+  std::vector<Carried>& old = carry_old;
+  collect_histories(old);
   carry.clear();
 
   CellGrid grid(hot, 2.0 * rmax + skin);
@@ -772,12 +782,13 @@ void System::Impl::rebuild(bool reorder) {
   }
   // By i only (a row's entries are matched by a scan): a counting sort, O(N), stable.
   {
-    std::vector<std::uint32_t> first(N + 1, 0);
+    std::vector<std::uint32_t>& first = carry_first;
+    first.assign(N + 1, 0);
     for (const Carried& c : old) ++first[c.i + 1];
     for (std::size_t k = 0; k < N; ++k) first[k + 1] += first[k];
-    std::vector<Carried> by_i(old.size());
-    for (const Carried& c : old) by_i[first[c.i]++] = c;
-    old.swap(by_i);
+    carry_by_i.resize(old.size());
+    for (const Carried& c : old) carry_by_i[first[c.i]++] = c;
+    old.swap(carry_by_i);
   }
 
   const bool fric = friction(), walls = opt.effects.walls;
@@ -842,68 +853,11 @@ void System::Impl::rebuild(bool reorder) {
       }
     }
   }
-  if (nthreads > 1) balance_ranges();
   x_build.resize(N);
   for (std::size_t i = 0; i < N; ++i) x_build[i] = {hot[i].x, hot[i].y, hot[i].z};
   ++diag.rebuilds;
 }
 
-// The lists were built over equal particle counts per thread; the pair loop's work is the list
-// entries (the lower range also holds the pairs across the boundary), so the ranges are moved to
-// equal entries + particles (the integration) and the rows re-sliced. A function of the lists
-// alone: deterministic, and a restart that rebuilds the same lists gets the same ranges.
-// Measured: a settled bed's two ranges differed by 7 % in pair-loop time before.
-void System::Impl::balance_ranges() {
-  const std::size_t N = n();
-  std::vector<std::uint32_t> offsets(N + 1, 0);  // global CSR over all rows
-  std::size_t entries = 0, wall_entries = 0;
-  for (const ThreadData& T : td) {
-    for (std::size_t i = T.begin; i < T.end; ++i)
-      offsets[i + 1] = static_cast<std::uint32_t>(entries + T.offsets[i - T.begin + 1]);
-    entries += T.nbr.size();
-    wall_entries += T.walls.size();
-  }
-  const double total = static_cast<double>(entries + N);
-  std::vector<std::size_t> bound(nthreads + 1, N);
-  bound[0] = 0;
-  for (int t = 1, i = 0; t < nthreads; ++t) {
-    const double target = total * t / nthreads;
-    while (static_cast<std::size_t>(i) < N && offsets[i] + static_cast<double>(i) < target) ++i;
-    bound[t] = std::max(bound[t - 1], static_cast<std::size_t>(i));
-  }
-  bool same = true;
-  for (int t = 0; t < nthreads; ++t) same = same && td[t].begin == bound[t];
-  if (same) return;
-
-  std::vector<std::uint32_t> nbr;
-  std::vector<Vec3> hist;
-  std::vector<WallEntry> walls;
-  std::vector<Vec3> wall_hist;
-  nbr.reserve(entries);
-  walls.reserve(wall_entries);
-  if (friction()) hist.reserve(entries), wall_hist.reserve(wall_entries);
-  for (ThreadData& T : td) {
-    nbr.insert(nbr.end(), T.nbr.begin(), T.nbr.end());
-    hist.insert(hist.end(), T.hist.begin(), T.hist.end());
-    walls.insert(walls.end(), T.walls.begin(), T.walls.end());
-    wall_hist.insert(wall_hist.end(), T.wall_hist.begin(), T.wall_hist.end());
-  }
-  std::size_t w = 0;  // wall entries are in particle order
-  for (int t = 0; t < nthreads; ++t) {
-    ThreadData& T = td[t];
-    T.begin = bound[t];
-    T.end = bound[t + 1];
-    const std::uint32_t k0 = offsets[T.begin], k1 = offsets[T.end];
-    T.offsets.resize(T.end - T.begin + 1);
-    for (std::size_t i = T.begin; i <= T.end; ++i) T.offsets[i - T.begin] = offsets[i] - k0;
-    T.nbr.assign(nbr.begin() + k0, nbr.begin() + k1);
-    if (!hist.empty()) T.hist.assign(hist.begin() + k0, hist.begin() + k1);
-    const std::size_t w0 = w;
-    while (w < walls.size() && walls[w].i < T.end) ++w;
-    T.walls.assign(walls.begin() + w0, walls.begin() + w);
-    if (!wall_hist.empty()) T.wall_hist.assign(wall_hist.begin() + w0, wall_hist.begin() + w);
-  }
-}
 
 // ---------------------------------------------------------------------------------------------
 
