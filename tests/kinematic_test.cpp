@@ -216,6 +216,16 @@ Scene kinematic_scene(const std::string& kinematic, const std::string& times = "
       "test.toml");
 }
 
+// The one-line error of a kinematic scene, or "no error".
+std::string kinematic_scene_error(const std::string& kinematic) {
+  try {
+    kinematic_scene(kinematic);
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "no error";
+}
+
 ParticleAnalysis band_analysis(const Scene& sc, double t_ms) {
   Snapshot snap;
   ParticleAnalysis a;
@@ -331,14 +341,7 @@ TEST(Kinematic, CollisionsGoThroughTheSystemAndDissipate) {
 }
 
 TEST(Kinematic, SceneTableErrorsNameTheKey) {
-  auto message = [](const std::string& k) {
-    try {
-      kinematic_scene(k);
-    } catch (const InputError& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
-  };
+  const auto message = kinematic_scene_error;
   EXPECT_NE(message("mu = -1.0\n").find("[kinematic].mu must be > 0"), std::string::npos);
   EXPECT_NE(message("inner_radius = 0.1\n").find("[kinematic].inner_radius"), std::string::npos);
   EXPECT_NE(message("angle_deg = 90.0\n").find("[kinematic].angle_deg"), std::string::npos);
@@ -523,14 +526,7 @@ TEST(Kinematic, ClusterSpectrumIsTheThomasProcessClosedForm) {
 }
 
 TEST(Kinematic, ClusterKeysErrorsNameTheKey) {
-  auto message = [](const std::string& k) {
-    try {
-      kinematic_scene(k);
-    } catch (const InputError& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
-  };
+  const auto message = kinematic_scene_error;
   EXPECT_NE(
       message("cluster_angle = 0.05\n").find("[kinematic].cluster_angle needs cluster_grains"),
       std::string::npos);

@@ -44,6 +44,14 @@ using nlohmann::json;
 
 namespace {
 
+// `ejecta COMMAND INPUT --out DIR/OUT`, run in DIR.
+auto run_into(const fs::path& dir, const std::string& command, const fs::path& input,
+              const std::string& out) {
+  return run_cli(command + " " + shell_quote(input.string()) + " --out " +
+                     shell_quote((dir / out).string()),
+                 dir);
+}
+
 // DIR/frames.toml: a particle scene rendering simulate's dumps in DIR/sim (TIMESTEP = t in us)
 // with an orthographic side view at 0.8 mm per pixel; `extra` is appended (e.g. [analysis]).
 void write_frames_scene(const fs::path& dir, const std::string& name,
@@ -74,9 +82,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   const fs::path scene = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml";
 
   // 1. simulate: the particle-based theta_c of each snapshot.
-  const auto sim = run_cli(
-      "simulate " + shell_quote(scene.string()) + " --out " + shell_quote((dir / "sim").string()),
-      dir);
+  const auto sim = run_into(dir, "simulate", scene, "sim");
   ASSERT_EQ(sim.status, 0) << sim.err;
   const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
   ASSERT_EQ(curtain["status"], "ok");
@@ -110,9 +116,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
 
   // 2. render the snapshots: a particle scene over simulate's dumps (TIMESTEP = t in us).
   write_frames_scene(dir, "paper_scaled_frames");
-  const auto ren = run_cli("render " + shell_quote((dir / "frames.toml").string()) + " --out " +
-                               shell_quote((dir / "shot").string()),
-                           dir);
+  const auto ren = run_into(dir, "render", dir / "frames.toml", "shot");
   ASSERT_EQ(ren.status, 0) << ren.err;
   const json truth = json::parse(slurp(dir / "shot" / "truth.json"));
   ASSERT_EQ(truth["times"].size(), 3u);
@@ -138,9 +142,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
             std::string::npos);
 
   // 3. analyse the frames.
-  const auto ana = run_cli("analyse " + shell_quote((dir / "shot" / "shot.toml").string()) +
-                               " --out " + shell_quote((dir / "analysis").string()),
-                           dir);
+  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
   ASSERT_EQ(ana.status, 0) << ana.err;
   const json res = json::parse(slurp(dir / "analysis" / "results.json"));
   ASSERT_EQ(res["lines"].size(), 1u);
@@ -206,20 +208,14 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
   ASSERT_NE(at, std::string::npos);
   scene.replace(at, scene.find('\n', at + 1) - at, key + "0.0");
   std::ofstream(dir / "control.toml") << scene;
-  const auto sim = run_cli("simulate " + shell_quote((dir / "control.toml").string()) + " --out " +
-                               shell_quote((dir / "sim").string()),
-                           dir);
+  const auto sim = run_into(dir, "simulate", dir / "control.toml", "sim");
   ASSERT_EQ(sim.status, 0) << sim.err;
   const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
   ASSERT_EQ(curtain["times"].size(), 3u);
   write_frames_scene(dir, "control_frames");
-  const auto ren = run_cli("render " + shell_quote((dir / "frames.toml").string()) + " --out " +
-                               shell_quote((dir / "shot").string()),
-                           dir);
+  const auto ren = run_into(dir, "render", dir / "frames.toml", "shot");
   ASSERT_EQ(ren.status, 0) << ren.err;
-  const auto ana = run_cli("analyse " + shell_quote((dir / "shot" / "shot.toml").string()) +
-                               " --out " + shell_quote((dir / "analysis").string()),
-                           dir);
+  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
   ASSERT_EQ(ana.status, 0) << ana.err;
   const json res = json::parse(slurp(dir / "analysis" / "results.json"));
   const json& windows = res["lines"][0]["windows"];
@@ -263,9 +259,7 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
   set_line(scene, "times_ms = ", times + "]");
   set_line(scene, "gzip = ", "gzip = false");  // 25 dumps: plain text is 3x faster to write
   std::ofstream(dir / "windows.toml") << scene;
-  const auto sim = run_cli("simulate " + shell_quote((dir / "windows.toml").string()) + " --out " +
-                               shell_quote((dir / "sim").string()),
-                           dir);
+  const auto sim = run_into(dir, "simulate", dir / "windows.toml", "sim");
   ASSERT_EQ(sim.status, 0) << sim.err;
   const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
   ASSERT_EQ(curtain["times"].size(), 25u);
@@ -278,18 +272,14 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
   }
   write_frames_scene(dir, "windows_frames", "sim/dump.*.txt",
                      "[analysis]\nframes_per_window = 5\n");
-  const auto ren = run_cli("render " + shell_quote((dir / "frames.toml").string()) + " --out " +
-                               shell_quote((dir / "shot").string()),
-                           dir);
+  const auto ren = run_into(dir, "render", dir / "frames.toml", "shot");
   ASSERT_EQ(ren.status, 0) << ren.err;
   const std::string shot_toml = slurp(dir / "shot" / "shot.toml");
   EXPECT_NE(shot_toml.find("start_ms = 35\nwindow_ms = 10\n"), std::string::npos) << shot_toml;
   const json truth = json::parse(slurp(dir / "shot" / "truth.json"));
   EXPECT_EQ(truth["frames_per_window"], 5);
   ASSERT_EQ(truth["windows"].size(), 5u);
-  const auto ana = run_cli("analyse " + shell_quote((dir / "shot" / "shot.toml").string()) +
-                               " --out " + shell_quote((dir / "analysis").string()),
-                           dir);
+  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
   ASSERT_EQ(ana.status, 0) << ana.err;
   const json res = json::parse(slurp(dir / "analysis" / "results.json"));
   const json& windows = res["lines"][0]["windows"];
