@@ -816,7 +816,6 @@ void System::Impl::rebuild(bool reorder) {
     // force sums now depends on when the lists were built, so another skin or a reordering
     // changes the answer at round-off (dem_tradeoffs_test), no longer bitwise.
     std::vector<std::pair<double, std::uint32_t>> cand;
-    std::vector<std::uint32_t> row;
     for (std::size_t i = T.begin; i < T.end; ++i) {
       const Hot& pi = hot[i];
       cand.clear();
@@ -828,15 +827,13 @@ void System::Impl::rebuild(bool reorder) {
         if (d2 < rc * rc) cand.push_back({std::sqrt(d2) - pi.r - pj.r, j});
       });
       std::sort(cand.begin(), cand.end());
-      row.clear();
-      for (const auto& c : cand) row.push_back(c.second);
       while (it != old.end() && it->i < i) ++it;
       auto find_old = [&](std::uint32_t j) -> Vec3 {
         for (auto q = it; q != old.end() && q->i == i; ++q)
           if (q->j == j) return q->h;
         return {};
       };
-      for (std::uint32_t j : row) {
+      for (const auto& [gap, j] : cand) {
         T.nbr.push_back(j);
         if (fric) T.hist.push_back(find_old(j));
       }
