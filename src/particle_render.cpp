@@ -61,8 +61,8 @@ double px_per_mm_at(const Camera& cam, double z_mm) {
 }
 
 // Windows of F > 1 frames need regular frame times and a whole number of windows (the image
-// analysis cuts windows of F intervals from the first frame).
-void check_window_times(const std::vector<double>& times, int per_window, const std::string& file) {
+// analysis cuts windows of F intervals from the first frame). Returns the interval (ms).
+double window_interval(const std::vector<double>& times, int per_window, const std::string& file) {
   const std::string key = file + ": [analysis] frames_per_window = " + std::to_string(per_window);
   if (times.empty() || times.size() % static_cast<std::size_t>(per_window) != 0)
     throw InputError(key + ": " + std::to_string(times.size()) +
@@ -75,6 +75,7 @@ void check_window_times(const std::vector<double>& times, int per_window, const 
                        " then " + fmt(times[i]) + " ms, the mean interval is " + fmt(step) +
                        " ms)");
   }
+  return step;
 }
 
 }  // namespace
@@ -556,7 +557,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
       throw InputError(file + ": [particles]: two snapshots at the same time " + fmt(times[i]) +
                        " ms (" + snaps[i].source + ")");
   const int per_window = scene.frames_per_window;
-  if (per_window > 1) check_window_times(times, per_window, file);
+  const double interval = per_window > 1 ? window_interval(times, per_window, file) : 0.0;
   const CurtainSeries series = analyse_series(snaps, scene.analysis);
   const ImpactAxis axis = series.axis;
   ParticleRenderSummary sum;
@@ -569,8 +570,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     min_gap = times[1] - times[0];
     for (std::size_t i = 2; i < times.size(); ++i) min_gap = std::min(min_gap, times[i] - times[i - 1]);
   }
-  if (per_window > 1)
-    min_gap = (times.back() - times.front()) / static_cast<double>(times.size() - 1);
+  if (per_window > 1) min_gap = interval;
   // Windows of per_window frames: the particle analysis of each, spectra averaged over its
   // snapshots like the image analysis' (analyse_particle_window), and its median snapshot's.
   std::vector<ParticleAnalysis> windows;

@@ -478,22 +478,29 @@ ImpactAxis resolve_axis(std::span<const Snapshot> snapshots, const ParticleAnaly
 
 namespace {
 
-// The band's grains (header comment): their boxes' counts and their velocities. add_band appends,
-// so a window's snapshots pool into one sample.
+// The band's grains (header comment): their boxes' counts and their velocities.
 struct BandSample {
   std::vector<int> counts;
   std::vector<double> va_abs, va, vr;
+  int grains() const { return static_cast<int>(vr.size()); }
+  // Pools `other` into this sample (a window's snapshots): counts added, velocities appended.
+  void pool(const BandSample& other) {
+    if (counts.empty()) counts.assign(other.counts.size(), 0);
+    for (std::size_t j = 0; j < other.counts.size(); ++j) counts[j] += other.counts[j];
+    va_abs.insert(va_abs.end(), other.va_abs.begin(), other.va_abs.end());
+    va.insert(va.end(), other.va.begin(), other.va.end());
+    vr.insert(vr.end(), other.vr.begin(), other.vr.end());
+  }
 };
 
-// The band's grains of one snapshot added to `b`; returns how many.
-int add_band(const Snapshot& s, const ImpactAxis& axis, const ParticleAnalysisOptions& o,
-             BandSample& b) {
+// The band's grains of one snapshot.
+BandSample band_sample(const Snapshot& s, const ImpactAxis& axis,
+                       const ParticleAnalysisOptions& o) {
   const int bins = o.bins;
-  if (b.counts.size() != static_cast<std::size_t>(bins))
-    b.counts.assign(static_cast<std::size_t>(bins), 0);
+  BandSample b;
+  b.counts.assign(static_cast<std::size_t>(bins), 0);
   const double floor_z = s.box_lo[2];
   const double box_width = 2.0 * kPi / bins;
-  int added = 0;
   for (std::size_t i = 0; i < s.size(); ++i) {
     const double h_mm = (s.z[i] - floor_z) * 1e3;
     if (!(h_mm >= o.band_lo_mm - kEdgeMm && h_mm < o.band_hi_mm - kEdgeMm)) continue;
@@ -510,9 +517,13 @@ int add_band(const Snapshot& s, const ImpactAxis& axis, const ParticleAnalysisOp
     b.vr.push_back(v_r);
     b.va.push_back(v_a);
     b.va_abs.push_back(std::fabs(v_a));
-    ++added;
   }
-  return added;
+  return b;
+}
+
+// The spectrum of the counts as they are (spectrum.hpp: one mechanism for the whole project).
+std::vector<double> count_power(const std::vector<int>& counts) {
+  return power_spectrum(std::vector<double>(counts.begin(), counts.end()));
 }
 
 // Mean |v_a|, v_a, v_r of the sample and <v_a>/<v_r> with its error (header comment).
@@ -629,15 +640,13 @@ ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
   validate(o);
   ParticleAnalysis r;
   set_identity(r, s, axis, o);
-  BandSample b;
-  const int n_band = add_band(s, axis, o, b);
-  r.counts = std::move(b.counts);
+  BandSample b = band_sample(s, axis, o);
+  const int n_band = b.grains();
   r.particles = n_band;
   r.grains_per_box = static_cast<double>(n_band) / o.bins;
   set_velocities(r, b);
-  // The spectrum of the counts as they are (spectrum.hpp: one mechanism for the whole project).
-  const std::vector<double> counts(r.counts.begin(), r.counts.end());
-  fit_band_power(r, power_spectrum(counts), static_cast<double>(n_band), std::to_string(n_band), o);
+  fit_band_power(r, count_power(b.counts), static_cast<double>(n_band), std::to_string(n_band), o);
+  r.counts = std::move(b.counts);
   return r;
 }
 
@@ -658,23 +667,16 @@ ParticleAnalysis analyse_particle_window(std::span<const Snapshot> snapshots,
   r.snapshots = static_cast<int>(snapshots.size());
   BandSample b;
   std::vector<double> mean_power;
-  long total = 0;
   for (const Snapshot& s : snapshots) {
-    BandSample one;
-    total += add_band(s, axis, o, one);
-    const std::vector<double> counts(one.counts.begin(), one.counts.end());
-    const std::vector<double> p = power_spectrum(counts);
+    const BandSample one = band_sample(s, axis, o);
+    const std::vector<double> p = count_power(one.counts);
     if (mean_power.empty()) mean_power.assign(p.size(), 0.0);
     for (std::size_t n = 0; n < p.size(); ++n) mean_power[n] += p[n];
-    if (b.counts.empty()) b.counts.assign(one.counts.size(), 0);
-    for (std::size_t j = 0; j < one.counts.size(); ++j) b.counts[j] += one.counts[j];
-    b.va_abs.insert(b.va_abs.end(), one.va_abs.begin(), one.va_abs.end());
-    b.va.insert(b.va.end(), one.va.begin(), one.va.end());
-    b.vr.insert(b.vr.end(), one.vr.begin(), one.vr.end());
+    b.pool(one);
   }
   const double f = static_cast<double>(snapshots.size());
   for (double& p : mean_power) p /= f;
-  const double mean_count = static_cast<double>(total) / f;
+  const double mean_count = static_cast<double>(b.grains()) / f;
   r.particles = static_cast<int>(std::lround(mean_count));
   r.grains_per_box = mean_count / o.bins;
   r.counts = std::move(b.counts);

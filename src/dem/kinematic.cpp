@@ -198,24 +198,22 @@ std::vector<Launch> draw_launches(const KinematicSpec& k, double xi, double yi, 
   std::vector<Launch> out(static_cast<std::size_t>(std::max(0L, k.grains)));
   if (k.cluster_angle > 0.0) {
     draw_clusters(k, xi, yi, g, a, b, alpha, field, rng, out);
-    std::stable_sort(out.begin(), out.end(),
-                     [](const Launch& p, const Launch& q) { return p.t < q.t; });
-    return out;
-  }
-  for (Launch& l : out) {
-    const double x = launch_radius_quantile(law, u(rng));
-    const double phi = -kPi + 2.0 * kPi * u(rng);
-    const double ex = std::cos(phi), ey = std::sin(phi);
-    const double v = launch_speed(law, x, g), sigma = s * v;
-    l.t = launch_time(law, x);
-    l.position = {xi + x * ex, yi + x * ey, k.surface_z};
-    double dv[3];
-    for (int c = 0; c < 3; ++c) {
-      const double corr = a > 0.0 ? field[c].value(x * ex, x * ey) : 0.0;
-      dv[c] = sigma * (a * corr + b * nd(rng));
+  } else {
+    for (Launch& l : out) {
+      const double x = launch_radius_quantile(law, u(rng));
+      const double phi = -kPi + 2.0 * kPi * u(rng);
+      const double ex = std::cos(phi), ey = std::sin(phi);
+      const double v = launch_speed(law, x, g), sigma = s * v;
+      l.t = launch_time(law, x);
+      l.position = {xi + x * ex, yi + x * ey, k.surface_z};
+      double dv[3];
+      for (int c = 0; c < 3; ++c) {
+        const double corr = a > 0.0 ? field[c].value(x * ex, x * ey) : 0.0;
+        dv[c] = sigma * (a * corr + b * nd(rng));
+      }
+      l.velocity = {v * std::cos(alpha) * ex + dv[0], v * std::cos(alpha) * ey + dv[1],
+                    v * std::sin(alpha) + dv[2]};
     }
-    l.velocity = {v * std::cos(alpha) * ex + dv[0], v * std::cos(alpha) * ey + dv[1],
-                  v * std::sin(alpha) + dv[2]};
   }
   std::stable_sort(out.begin(), out.end(),
                    [](const Launch& p, const Launch& q) { return p.t < q.t; });

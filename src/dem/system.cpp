@@ -94,6 +94,16 @@ struct SleepAux {
   Vec3 f_ref{};             // force from awake neighbours when it fell asleep
 };
 
+// m1 >= m2 the two largest values seen so far; d the next one.
+inline void keep_two_largest(double& m1, double& m2, double d) {
+  if (d > m1) {
+    m2 = m1;
+    m1 = d;
+  } else if (d > m2) {
+    m2 = d;
+  }
+}
+
 // Overlaps present at start(): the largest (over the smaller radius), how many exceed the
 // warning level, and the relative speed their stored energy could give: max over grains of
 // sqrt(4 E_i / m_i), E_i the elastic energy of all of grain i's contacts (two equal grains
@@ -642,7 +652,7 @@ void System::Impl::kick_drift() {
       const double m[3] = {hot[i].x - x_build[i].x, hot[i].y - x_build[i].y,
                            hot[i].z - x_build[i].z};
       const double d2 = m[0] * m[0] + m[1] * m[1] + m[2] * m[2];
-      if (d2 > m2) (d2 > m1 ? (m2 = m1, m1 = d2) : (m2 = d2));
+      keep_two_largest(m1, m2, d2);
       for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], m[a]), hi[a] = std::max(hi[a], m[a]);
     };
     long fast = 0, bad = 0, asleep_now = 0;
@@ -854,7 +864,6 @@ void System::Impl::rebuild(bool reorder) {
   for (std::size_t i = 0; i < N; ++i) x_build[i] = {hot[i].x, hot[i].y, hot[i].z};
   ++diag.rebuilds;
 }
-
 
 // ---------------------------------------------------------------------------------------------
 
@@ -1158,8 +1167,7 @@ bool System::Impl::needs_rebuild() const {
   const double z = opt.effects.walls ? 0.0 : 1e300;
   double lo[3] = {z, z, z}, hi[3] = {-z, -z, -z};
   for (const ThreadData& T : td) {
-    for (double d2 : {T.disp1, T.disp2})
-      if (d2 > m2) (d2 > m1 ? (m2 = m1, m1 = d2) : (m2 = d2));
+    for (double d2 : {T.disp1, T.disp2}) keep_two_largest(m1, m2, d2);
     for (int a = 0; a < 3; ++a)
       lo[a] = std::min(lo[a], T.disp_lo[a]), hi[a] = std::max(hi[a], T.disp_hi[a]);
   }
