@@ -80,14 +80,19 @@ const char* to_string(FitStatus status) {
     case FitStatus::NoConvergence: return "no_convergence";
     case FitStatus::RankDeficient: return "rank_deficient";
     case FitStatus::NotFinite: return "not_finite";
+    case FitStatus::BadInput: return "bad_input";
   }
   return "unknown";
 }
 
 GaussianFit fit_gaussian(std::span<const double> k, std::span<const double> power,
                          const GaussianFitOptions& options) {
-  GaussianFit fit;
   const std::size_t n = std::min(k.size(), power.size());
+  if (options.method == FitMethod::Whittle) {  // P taken as signal alone (fit.hpp)
+    const std::vector<double> zero(n, 0.0);
+    return fit_gaussian_whittle(k.first(n), power.first(n), zero, 1.0, options);
+  }
+  GaussianFit fit;
   fit.points = static_cast<int>(n);
   double k_max = 0.0, p_max = 0.0;
   for (std::size_t i = 0; i < n; ++i) {
@@ -200,6 +205,228 @@ GaussianFit fit_gaussian(std::span<const double> k, std::span<const double> powe
   fit.sigma_lambda = fit.lambda > 0.0 ? fit.sigma_B / (2.0 * fit.lambda) : 0.0;
   fit.status = FitStatus::Ok;
   return fit;
+}
+
+namespace {
+
+// x - 1 - log x, with its series about x = 1 (d = x - 1) where the difference cancels.
+double whittle_gap(double x) {
+  const double d = x - 1.0;
+  if (std::abs(d) < 1e-4) return d * d * (0.5 - d * (1.0 / 3.0 - d * 0.25));
+  return d - std::log(x);
+}
+
+// One harmonic's deviance residual (fit.hpp) in the scaled unknowns a = log A', b = log B'.
+class WhittleResidual : public ceres::SizedCostFunction<1, 1, 1> {
+ public:
+  WhittleResidual(double u, double q, double noise, double nu)
+      : u2_(u * u), q_(q), noise_(noise), nu_(nu) {}
+  bool Evaluate(double const* const* p, double* residual, double** jacobians) const override {
+    const double e = std::exp(p[1][0]) * u2_;
+    const double g = std::exp(p[0][0] - e);  // the Gaussian term of S
+    const double s = noise_ + g;
+    if (!(s > 0.0) || !std::isfinite(s)) return false;
+    double r = 0.0, dr_ds = 0.0;
+    if (q_ > 0.0) {
+      // r = sign(x - 1) sqrt(2 nu (x - 1 - log x)), x = q / S; dr/dS = dr/dx (-x / S).
+      const double x = q_ / s, d = x - 1.0;
+      const double root = std::sqrt(2.0 * nu_ * whittle_gap(x));
+      r = d < 0.0 ? -root : root;
+      // dr/dx = sqrt(2 nu) |1 - 1/x| / (2 sqrt(x - 1 - log x)); -> sqrt(nu) / ((1 + d) sqrt(1 - 2d/3))
+      const double dr_dx = std::abs(d) < 1e-4 || !(root > 0.0)
+                               ? std::sqrt(nu_) / ((1.0 + d) * std::sqrt(1.0 - 2.0 * d / 3.0))
+                               : nu_ * std::abs(d) / (x * root);
+      dr_ds = -dr_dx * x / s;
+    } else {
+      // P = 0 (N > 0 here): the minimum over S >= N is at S = N, r = -sqrt(2 nu log(S / N)).
+      const double l = std::log1p(g / noise_);
+      const double root = std::sqrt(2.0 * nu_ * l);
+      r = -root;
+      dr_ds = -nu_ / (s * std::max(root, 1e-150));
+    }
+    residual[0] = r;
+    if (jacobians) {
+      if (jacobians[0]) jacobians[0][0] = dr_ds * g;
+      if (jacobians[1]) jacobians[1][0] = -dr_ds * g * e;
+    }
+    return std::isfinite(r) && std::isfinite(dr_ds);
+  }
+
+ private:
+  double u2_, q_, noise_, nu_;
+};
+
+}  // namespace
+
+GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const double> power,
+                                 std::span<const double> noise, double averages,
+                                 const GaussianFitOptions& options) {
+  GaussianFit fit;
+  const std::size_t n = std::min({k.size(), power.size(), noise.size()});
+  fit.points = static_cast<int>(n);
+  fit.averages = averages;
+  if (!std::isfinite(averages)) {
+    fit.status = FitStatus::NotFinite;
+    fit.message = "the number of averages is not finite";
+    return fit;
+  }
+  if (!(averages > 0.0)) {
+    fit.status = FitStatus::BadInput;
+    fit.message = "the number of averages must be > 0";
+    return fit;
+  }
+  double k_max = 0.0, p_max = 0.0;
+  bool all_noise = true;  // every N_n > 0: the likelihood ratio against S = N exists
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(k[i]) || !std::isfinite(power[i]) || !std::isfinite(noise[i])) {
+      fit.status = FitStatus::NotFinite;
+      fit.message = "a wavenumber, power or noise level is not finite";
+      return fit;
+    }
+    if (power[i] < 0.0 || noise[i] < 0.0) {
+      fit.status = FitStatus::BadInput;
+      fit.message = "the Whittle fit needs raw power and noise >= 0 (harmonic " +
+                    std::to_string(i) + ")";
+      return fit;
+    }
+    if (power[i] <= 0.0 && noise[i] <= 0.0) {
+      fit.status = FitStatus::BadInput;
+      fit.message = "power and noise both 0 at harmonic " + std::to_string(i) +
+                    ": the likelihood has no maximum";
+      return fit;
+    }
+    all_noise = all_noise && noise[i] > 0.0;
+    k_max = std::max(k_max, std::abs(k[i]));
+    p_max = std::max(p_max, power[i]);
+    if (power[i] > noise[i]) ++fit.positive_points;
+  }
+  const int need = std::max(options.min_positive_points, 2);
+  if (n < 3 || fit.positive_points < need || !(k_max > 0.0) || !(p_max > 0.0)) {
+    fit.status = FitStatus::TooFewPoints;
+    fit.message = "need at least 3 points, " + std::to_string(need) +
+                  " of them above the noise; got " + std::to_string(n) + " points, " +
+                  std::to_string(fit.positive_points) + " above";
+    return fit;
+  }
+  std::vector<double> u(n), q(n), z(n), excess(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    u[i] = k[i] / k_max;
+    q[i] = power[i] / p_max;
+    z[i] = noise[i] / p_max;
+    excess[i] = q[i] - z[i];
+  }
+  const Seed seed = log_linear_seed(u, excess);
+  if (!seed.ok) {
+    fit.status = FitStatus::TooFewPoints;
+    fit.message = "the points above the noise do not span two distinct wavenumbers";
+    return fit;
+  }
+  fit.seed_B = std::exp(seed.log_b) / (k_max * k_max);
+
+  double log_a = seed.log_a, log_b = seed.log_b;
+  ceres::Problem problem;
+  for (std::size_t i = 0; i < n; ++i)
+    problem.AddResidualBlock(new WhittleResidual(u[i], q[i], z[i], averages), nullptr, &log_a,
+                             &log_b);
+  problem.SetParameterLowerBound(&log_a, 0, kLogAMin);
+  problem.SetParameterUpperBound(&log_a, 0, kLogAMax);
+  problem.SetParameterLowerBound(&log_b, 0, kLogBMin);
+  problem.SetParameterUpperBound(&log_b, 0, kLogBMax);
+  ceres::Solver::Options solver;
+  solver.linear_solver_type = ceres::DENSE_QR;
+  solver.max_num_iterations = options.max_iterations;
+  solver.function_tolerance = options.function_tolerance;
+  solver.gradient_tolerance = options.gradient_tolerance;
+  solver.parameter_tolerance = options.parameter_tolerance;
+  solver.logging_type = ceres::SILENT;
+  solver.minimizer_progress_to_stdout = false;
+  solver.num_threads = 1;
+  ceres::Solver::Summary summary;
+  ceres::Solve(solver, &problem, &summary);
+  fit.iterations = static_cast<int>(summary.iterations.size());
+  if (summary.termination_type != ceres::CONVERGENCE || !std::isfinite(log_a) ||
+      !std::isfinite(log_b)) {
+    fit.status = FitStatus::NoConvergence;
+    fit.message = "solver: " + summary.message;
+    return fit;
+  }
+
+  // The model, the likelihood ratio against S = N and the Fisher information in (A', B').
+  const double a_s = std::exp(log_a), b_s = std::exp(log_b);
+  Eigen::Matrix2d info = Eigen::Matrix2d::Zero();
+  double deviance = 0.0, lr = 0.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double e = std::exp(-b_s * u[i] * u[i]);
+    const double s = z[i] + a_s * e;
+    const Eigen::Vector2d grad(e, -a_s * u[i] * u[i] * e);
+    info += averages * grad * grad.transpose() / (s * s);
+    deviance += q[i] > 0.0 ? 2.0 * averages * whittle_gap(q[i] / s)
+                           : 2.0 * averages * std::log1p(a_s * e / z[i]);
+    if (all_noise) lr += std::log(z[i] / s) + q[i] / z[i] - q[i] / s;
+  }
+  fit.A = a_s * p_max;
+  fit.B = b_s / (k_max * k_max);
+  fit.lambda = std::sqrt(fit.B);
+  fit.residual_variance = deviance / static_cast<double>(n - 2);
+  if (all_noise) {
+    lr *= 2.0 * averages;
+    if (std::isfinite(lr)) fit.likelihood_ratio = std::max(lr, 0.0);
+  }
+
+  Eigen::Vector2d d(info(0, 0) > 0 ? 1.0 / std::sqrt(info(0, 0)) : 0.0,
+                    info(1, 1) > 0 ? 1.0 / std::sqrt(info(1, 1)) : 0.0);
+  Eigen::Matrix2d c = d.asDiagonal() * info * d.asDiagonal();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(c);
+  const double ev_min = eig.eigenvalues()(0), ev_max = eig.eigenvalues()(1);
+  if (d(0) == 0.0 || d(1) == 0.0 || !(ev_max > 0.0) ||
+      ev_min / ev_max < options.min_reciprocal_condition) {
+    fit.status = FitStatus::RankDeficient;
+    fit.message = "the Fisher information is singular (reciprocal condition " +
+                  std::to_string(ev_max > 0 ? ev_min / ev_max : 0.0) + ")";
+    return fit;
+  }
+  const Eigen::Matrix2d cov = d.asDiagonal() * c.inverse() * d.asDiagonal();
+  fit.sigma_A = std::sqrt(std::max(0.0, cov(0, 0))) * p_max;
+  fit.sigma_B = std::sqrt(std::max(0.0, cov(1, 1))) / (k_max * k_max);
+  fit.sigma_lambda = fit.lambda > 0.0 ? fit.sigma_B / (2.0 * fit.lambda) : 0.0;
+  if (!std::isfinite(fit.sigma_A) || !std::isfinite(fit.sigma_B) || !std::isfinite(fit.lambda)) {
+    fit.status = FitStatus::RankDeficient;
+    fit.message = "the inverse Fisher information is not finite";
+    return fit;
+  }
+  fit.status = FitStatus::Ok;
+  return fit;
+}
+
+double effective_averages(std::span<const std::vector<double>> frames,
+                          std::span<const double> model) {
+  const std::size_t f = frames.size();
+  if (f <= 1) return 1.0;
+  // Per frame, the normalised fluctuations at the harmonics every frame has.
+  std::size_t m = model.size();
+  for (const auto& p : frames) m = std::min(m, p.size());
+  double same = 0.0, cross = 0.0;  // sums of products of fluctuations: i = j, i != j
+  long harmonics = 0;
+  for (std::size_t n = 0; n < m; ++n) {
+    if (!(model[n] > 0.0) || !std::isfinite(model[n])) continue;
+    double sum = 0.0, sq = 0.0;
+    bool finite = true;
+    for (const auto& p : frames) {
+      const double x = p[n] / model[n] - 1.0;
+      finite = finite && std::isfinite(x);
+      sum += x;
+      sq += x * x;
+    }
+    if (!finite) continue;
+    same += sq;
+    cross += sum * sum - sq;  // sum over ordered pairs i != j of x_i x_j
+    ++harmonics;
+  }
+  const double fd = static_cast<double>(f);
+  double rho = 1.0;  // nothing to measure: count the frames once
+  if (harmonics > 0 && same > 0.0) rho = (cross / (fd * (fd - 1.0))) / (same / fd);
+  rho = std::clamp(rho, 0.0, 1.0);
+  return fd / (1.0 + (fd - 1.0) * rho);
 }
 
 }  // namespace ejecta

@@ -3,7 +3,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <iostream>
 #include <random>
 #include <vector>
 
@@ -161,4 +163,226 @@ TEST(FitGaussian, NearSingularCovarianceIsRefused) {
   auto f = fit_gaussian(k, p);
   EXPECT_NE(f.status, FitStatus::Ok);
   EXPECT_TRUE(std::isfinite(f.B));
+}
+
+// ---- Whittle likelihood (fit.hpp) ----
+namespace {
+// The particle band: n = 10..80 of 512 boxes, k_n = n / 2 pi rad^-1; Poisson floor N = 2000
+// grains; a pattern of theta_c = 0.08 rad (B = 0.0064 rad^2) at A = 3 N (S falls from 4 N to
+// 2.0 N over the band).
+struct Spectrum {
+  std::vector<double> k, s, noise;
+};
+Spectrum particle_spectrum(double A = 6000.0, double B = 0.0064, double N = 2000.0) {
+  Spectrum sp;
+  for (int n = 10; n <= 80; ++n) {
+    const double k = n / (2.0 * M_PI);
+    sp.k.push_back(k);
+    sp.noise.push_back(N);
+    sp.s.push_back(N + A * std::exp(-B * k * k));
+  }
+  return sp;
+}
+// A mean of nu independent periodograms of S: S chi^2_{2 nu} / (2 nu) = S Gamma(nu, 1 / nu).
+std::vector<double> draw(const std::vector<double>& s, double nu, std::mt19937& rng) {
+  std::gamma_distribution<double> g(nu, 1.0 / nu);
+  std::vector<double> p(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) p[i] = s[i] * g(rng);
+  return p;
+}
+struct Scatter {
+  double mean = 0.0, sd = 0.0, median_sigma = 0.0;
+  int ok = 0;
+};
+Scatter scatter(std::vector<double> b, std::vector<double> sigma) {
+  Scatter sc;
+  sc.ok = static_cast<int>(b.size());
+  for (double v : b) sc.mean += v / b.size();
+  for (double v : b) sc.sd += (v - sc.mean) * (v - sc.mean);
+  sc.sd = std::sqrt(sc.sd / (b.size() - 1));
+  std::sort(sigma.begin(), sigma.end());
+  sc.median_sigma = sigma.empty() ? 0.0 : sigma[sigma.size() / 2];
+  return sc;
+}
+}  // namespace
+
+TEST(FitWhittle, RecoversAnExactSpectrumWithItsNoise) {
+  const Spectrum sp = particle_spectrum();
+  const GaussianFit f = fit_gaussian_whittle(sp.k, sp.s, sp.noise, 1.0);
+  ASSERT_TRUE(f.ok()) << f.message;
+  EXPECT_NEAR(f.B, 0.0064, 1e-7 * 0.0064);
+  EXPECT_NEAR(f.A, 6000.0, 1e-7 * 6000.0);
+  EXPECT_NEAR(f.lambda, 0.08, 1e-7);
+  EXPECT_NEAR(f.residual_variance, 0.0, 1e-12);  // deviance 0 at P = S
+  ASSERT_TRUE(f.likelihood_ratio.has_value());
+  EXPECT_GT(*f.likelihood_ratio, 0.0);
+  // nu does not move the estimate; it scales the errors by 1 / sqrt(nu) and LR by nu.
+  const GaussianFit f4 = fit_gaussian_whittle(sp.k, sp.s, sp.noise, 4.0);
+  ASSERT_TRUE(f4.ok());
+  EXPECT_NEAR(f4.B, f.B, 1e-7 * f.B);
+  EXPECT_NEAR(f4.sigma_B, 0.5 * f.sigma_B, 1e-6 * f.sigma_B);
+  EXPECT_NEAR(*f4.likelihood_ratio, 4.0 * *f.likelihood_ratio, 1e-6 * *f.likelihood_ratio);
+  EXPECT_EQ(f4.averages, 4.0);
+}
+
+// The test: periodograms drawn from a known S_n (exponential, nu = 1, and chi^2 with
+// 2 nu = 10 dof), 400 seeds each, for the pattern above (A = 3 N) and a stronger one (A = 10 N).
+// The Whittle B is unbiased to the resolution of 400 seeds: its mean within 3 standard errors of
+// the mean of the truth (measured: +6.0 % = 1.9 SE for A = 3 N at nu = 1, where one realization
+// fixes B to only 64 % and the MLE's small-sample bias of order (sigma_B / B)^2 shows; +2.5 %,
+// +0.2 %, +0.6 % elsewhere). Its inverse-Fisher sigma_B matches the scatter over seeds within 20 %
+// in every case (measured 0.97-0.99). The least-squares fit of P - N (the existing method)
+// scatters more at nu = 1: 1.23x (A = 10 N) and 1.87x (A = 3 N) Whittle's, asserted > 1.1x and,
+// for the weak pattern, > 1.5x with an error bar understating its own scatter (median sigma_B /
+// scatter 0.60, asserted < 0.8); at nu = 5 the harmonics are nearly Gaussian and the two are
+// close (1.08-1.12x, printed).
+TEST(FitWhittle, UnbiasedWithHonestErrorsOnExponentialPeriodograms) {
+  const double B = 0.0064;
+  for (double A : {6000.0, 20000.0}) {
+    const Spectrum sp = particle_spectrum(A, B);
+    for (double nu : {1.0, 5.0}) {
+      std::vector<double> bw, sw, bl, sl;
+      for (int seed = 1; seed <= 400; ++seed) {
+        std::mt19937 rng(seed);
+        const std::vector<double> p = draw(sp.s, nu, rng);
+        const GaussianFit w = fit_gaussian_whittle(sp.k, p, sp.noise, nu);
+        ASSERT_TRUE(w.ok()) << "nu " << nu << " seed " << seed << ": " << w.message;
+        bw.push_back(w.B);
+        sw.push_back(w.sigma_B);
+        std::vector<double> sub(p);
+        for (std::size_t i = 0; i < sub.size(); ++i) sub[i] -= sp.noise[i];
+        const GaussianFit l = fit_gaussian(sp.k, sub);
+        if (l.ok()) {
+          bl.push_back(l.B);
+          sl.push_back(l.sigma_B);
+        }
+      }
+      const Scatter w = scatter(bw, sw), l = scatter(bl, sl);
+      std::cout << "A/N " << A / 2000.0 << ", nu " << nu << ": Whittle B mean " << w.mean / B
+                << " x truth, scatter " << w.sd / B << " x B, median sigma_B / scatter "
+                << w.median_sigma / w.sd << "; least squares (" << l.ok
+                << " of 400 ok) mean " << l.mean / B << ", scatter " << l.sd / B
+                << " x B = " << l.sd / w.sd << " x Whittle's, median sigma_B / scatter "
+                << l.median_sigma / l.sd << "\n";
+      EXPECT_NEAR(w.mean, B, 3.0 * w.sd / std::sqrt(400.0)) << "A " << A << " nu " << nu;
+      EXPECT_NEAR(w.median_sigma / w.sd, 1.0, 0.2) << "A " << A << " nu " << nu;
+      if (nu == 1.0) {
+        EXPECT_GT(l.sd, 1.1 * w.sd) << "A " << A;
+        if (A < 10000.0) {
+          EXPECT_GT(l.sd, 1.5 * w.sd);
+          EXPECT_LT(l.median_sigma / l.sd, 0.8);
+        }
+      }
+    }
+  }
+}
+
+// Significance: under S = N (no pattern) sqrt(LR) stays below 5 in all of 400 seeds and reaches 3
+// in at most 3 % (a one-sided 3 sigma is 0.13 %; B free, undefined under S = N, raises it); the
+// weak pattern above (A = 3 N, one realization) reaches 5 in at least 98 % of the seeds.
+TEST(FitWhittle, LikelihoodRatioSeparatesPatternFromNoise) {
+  const Spectrum flat = particle_spectrum(0.0), pattern = particle_spectrum();
+  int false_ok = 0, beyond_3 = 0, missed = 0;
+  for (int seed = 1; seed <= 400; ++seed) {
+    std::mt19937 rng(seed);
+    const std::vector<double> p0 = draw(flat.s, 1.0, rng), p1 = draw(pattern.s, 1.0, rng);
+    const GaussianFit f0 = fit_gaussian_whittle(flat.k, p0, flat.noise, 1.0);
+    // Pure noise: the fit converges (A near 0: maybe no error bar) or has too few points.
+    if (f0.likelihood_ratio) {
+      EXPECT_TRUE(std::isfinite(*f0.likelihood_ratio) && *f0.likelihood_ratio >= 0.0);
+      false_ok += std::sqrt(*f0.likelihood_ratio) >= 5.0;
+      beyond_3 += std::sqrt(*f0.likelihood_ratio) >= 3.0;
+    } else {
+      EXPECT_EQ(f0.status, FitStatus::TooFewPoints) << f0.message;
+    }
+    EXPECT_TRUE(std::isfinite(f0.A) && std::isfinite(f0.B) && std::isfinite(f0.sigma_B));
+    const GaussianFit f1 = fit_gaussian_whittle(pattern.k, p1, pattern.noise, 1.0);
+    ASSERT_TRUE(f1.likelihood_ratio.has_value());
+    missed += std::sqrt(*f1.likelihood_ratio) < 5.0;
+  }
+  std::cout << "no pattern: sqrt(LR) >= 3 in " << beyond_3 << ", >= 5 in " << false_ok
+            << " of 400; pattern: < 5 in " << missed << "\n";
+  EXPECT_EQ(false_ok, 0);
+  EXPECT_LE(beyond_3, 12);
+  EXPECT_LE(missed, 8);
+}
+
+TEST(FitWhittle, EffectiveAveragesCountSharedFramesOnce) {
+  const Spectrum sp = particle_spectrum();
+  std::mt19937 rng(7);
+  std::vector<std::vector<double>> same(5, draw(sp.s, 1.0, rng)), independent;
+  for (int f = 0; f < 5; ++f) independent.push_back(draw(sp.s, 1.0, rng));
+  EXPECT_NEAR(effective_averages(same, sp.s), 1.0, 1e-12);
+  const double nu = effective_averages(independent, sp.s);
+  EXPECT_GT(nu, 3.5);  // 5 in expectation; 71 harmonics estimate rho to about +-0.05
+  EXPECT_LE(nu, 5.0);
+  // Half shared: each frame the mean of a common and an own exponential draw (rho = 1/2):
+  // nu = 5 / (1 + 4 / 2) = 5 / 3.
+  std::vector<double> common = draw(sp.s, 1.0, rng);
+  std::vector<std::vector<double>> half;
+  for (int f = 0; f < 5; ++f) {
+    std::vector<double> own = draw(sp.s, 1.0, rng), p(own.size());
+    for (std::size_t i = 0; i < p.size(); ++i) p[i] = 0.5 * (own[i] + common[i]);
+    half.push_back(p);
+  }
+  // Such a mean has variance S^2 / 2: normalised fluctuations correlate by (1/4) / (1/2) = 1/2.
+  EXPECT_NEAR(effective_averages(half, sp.s), 5.0 / 3.0, 0.4);
+  EXPECT_EQ(effective_averages(std::vector<std::vector<double>>(1, sp.s), sp.s), 1.0);
+  EXPECT_EQ(effective_averages({}, sp.s), 1.0);
+}
+
+TEST(FitWhittle, BadInputIsAStatusNeverNaN) {
+  const Spectrum sp = particle_spectrum();
+  std::vector<double> p = sp.s;
+  p[3] = NAN;
+  EXPECT_EQ(fit_gaussian_whittle(sp.k, p, sp.noise, 1.0).status, FitStatus::NotFinite);
+  p[3] = -1.0;
+  EXPECT_EQ(fit_gaussian_whittle(sp.k, p, sp.noise, 1.0).status, FitStatus::BadInput);
+  EXPECT_EQ(fit_gaussian_whittle(sp.k, sp.s, sp.noise, 0.0).status, FitStatus::BadInput);
+  EXPECT_EQ(fit_gaussian_whittle(sp.k, sp.s, sp.noise, NAN).status, FitStatus::NotFinite);
+  std::vector<double> neg_noise = sp.noise;
+  neg_noise[0] = -1.0;
+  EXPECT_EQ(fit_gaussian_whittle(sp.k, sp.s, neg_noise, 1.0).status, FitStatus::BadInput);
+  // Power exactly at the noise: nothing above it.
+  EXPECT_EQ(fit_gaussian_whittle(sp.k, sp.noise, sp.noise, 1.0).status, FitStatus::TooFewPoints);
+  // Zero power with zero noise has no likelihood maximum.
+  std::vector<double> zero(sp.k.size(), 0.0), p0 = sp.s;
+  p0[5] = 0.0;
+  EXPECT_EQ(fit_gaussian_whittle(sp.k, p0, zero, 1.0).status, FitStatus::BadInput);
+  // A zero harmonic above positive noise is allowed (the P = 0 residual).
+  const GaussianFit z = fit_gaussian_whittle(sp.k, p0, sp.noise, 1.0);
+  EXPECT_TRUE(z.ok()) << z.message;
+  EXPECT_TRUE(std::isfinite(z.B) && std::isfinite(z.sigma_B));
+  // Without noise there is no test against it.
+  const GaussianFit nn = fit_gaussian_whittle(sp.k, sp.s, zero, 1.0);
+  EXPECT_TRUE(nn.ok()) << nn.message;
+  EXPECT_FALSE(nn.likelihood_ratio.has_value());
+}
+
+TEST(FitWhittle, FitGaussianWithWhittleIsTheNoiseFreeLikelihood) {
+  auto d = gaussian(3.7e5, 92.16);
+  GaussianFitOptions o;
+  o.method = FitMethod::Whittle;
+  const GaussianFit f = fit_gaussian(d.k, d.p, o);
+  ASSERT_TRUE(f.ok()) << f.message;
+  EXPECT_NEAR(f.B, 92.16, 1e-7 * 92.16);
+  EXPECT_EQ(std::string(to_string(FitStatus::BadInput)), "bad_input");
+}
+
+TEST(FitWhittle, ScaleOfPowerDoesNotMatter) {
+  const Spectrum sp = particle_spectrum();
+  std::mt19937 rng(3);
+  const std::vector<double> p = draw(sp.s, 1.0, rng);
+  const GaussianFit ref = fit_gaussian_whittle(sp.k, p, sp.noise, 1.0);
+  ASSERT_TRUE(ref.ok());
+  for (double scale : {1e-200, 1e200}) {
+    std::vector<double> ps(p), ns(sp.noise);
+    for (auto& v : ps) v *= scale;
+    for (auto& v : ns) v *= scale;
+    const GaussianFit f = fit_gaussian_whittle(sp.k, ps, ns, 1.0);
+    ASSERT_TRUE(f.ok()) << scale;
+    EXPECT_NEAR(f.B, ref.B, 1e-8 * ref.B) << scale;
+    EXPECT_NEAR(f.sigma_B, ref.sigma_B, 1e-8 * ref.sigma_B) << scale;
+    EXPECT_NEAR(*f.likelihood_ratio, *ref.likelihood_ratio, 1e-8 * *ref.likelihood_ratio);
+  }
 }

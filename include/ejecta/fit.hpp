@@ -6,10 +6,32 @@
 // hold by construction. Seed: the closed-form log-linear estimate (a straight line through
 // log P vs k^2 over the positive points). Errors: the covariance (J^T J)^-1 of (A, B) at the
 // solution, scaled by the residual variance s^2 = sum r^2 / (n - 2).
+//
+// Whittle (fit_gaussian_whittle; FitMethod::Whittle): a periodogram harmonic of one realization is
+// not Gaussian about its mean S_n but exponential (chi^2 with 2 dof), and the mean of nu
+// independent ones is S_n chi^2_{2 nu} / (2 nu), so the unweighted fit above follows single large
+// points and its residual-scaled error does not know how they scatter. The Whittle likelihood
+// minimises sum_n nu [log S_n + P_n / S_n] with S_n = N_n + A exp(-B k_n^2): P_n the RAW averaged
+// power (not noise-subtracted), N_n the noise at harmonic n (known: the Poisson floor, the noise
+// band, a band's rows), nu the (effective) number of independent periodograms averaged. The same
+// conventions as above (scaled k and P, log-parameters, bounds, the log-linear seed, here of
+// P_n - N_n, Ceres): the solver sees the deviance residuals
+//   r_n = sign(P_n - S_n) sqrt(2 nu (P_n / S_n - 1 - log(P_n / S_n))),
+// whose sum of squares is twice the negative log-likelihood less its minimum over each S_n (a
+// constant), so the least-squares minimum is the likelihood's maximum; analytic Jacobian, with the
+// series about P = S where the square root's derivative is 0 / 0. Errors: the inverse Fisher
+// information I = sum_n nu grad S_n grad S_n^T / S_n^2 (not residual-scaled). A scalar nu does not
+// move (A, B); it scales the errors by 1 / sqrt(nu) and the likelihood ratio by nu.
+// Significance: the likelihood ratio LR = 2 nu sum_n [log(N_n / S_n) + P_n / N_n - P_n / S_n] of
+// the fit against S = N (no pattern); sqrt(LR) is its significance in standard deviations (the
+// signed root of a one-sided test of A = 0; B is undefined under S = N, which makes that
+// conservative as a global significance only when the threshold is high, as the 5 used here).
 #pragma once
 
+#include <optional>
 #include <span>
 #include <string>
+#include <vector>
 
 namespace ejecta {
 
@@ -19,6 +41,7 @@ enum class FitStatus {
   NoConvergence,  // the solver stopped without converging
   RankDeficient,  // J^T J is singular to working precision: no honest error bar
   NotFinite,      // an input was NaN or infinite
+  BadInput,       // Whittle: a negative power or noise, or averages not > 0
 };
 
 const char* to_string(FitStatus status);
@@ -27,6 +50,9 @@ enum class FitMethod {
   LeastSquares,  // Ceres, plain squared loss: the paper's fit (default)
   Robust,        // Ceres with a Cauchy loss (scale: the median absolute residual of the seed)
   LogLinear,     // the closed-form seed alone (biased by 6-23%, METHOD.md 4; for comparison)
+  // Whittle likelihood (header). fit_gaussian with it treats P as signal only (N = 0, nu = 1);
+  // the analyses call fit_gaussian_whittle with their noise and effective averages.
+  Whittle,
 };
 
 struct GaussianFitOptions {
@@ -53,11 +79,32 @@ struct GaussianFit {
   int points = 0;
   int positive_points = 0;
   int iterations = 0;
+  // Whittle only: the averages nu used, and LR against S = N (nullopt when some N_n is 0).
+  double averages = 0.0;
+  std::optional<double> likelihood_ratio;
   std::string message;
   bool ok() const { return status == FitStatus::Ok; }
 };
 
 GaussianFit fit_gaussian(std::span<const double> k, std::span<const double> power,
                          const GaussianFitOptions& options = {});
+
+// The Whittle fit of S_n = N_n + A exp(-B k_n^2) to the raw averaged power P_n (header). `noise`
+// holds N_n (>= 0) for every k; `averages` is nu (> 0). sigma_A, sigma_B: inverse Fisher
+// information; residual_variance: the deviance per degree of freedom sum r_n^2 / (n - 2),
+// dimensionless (about 1 + 1 / (6 nu) for an exact model; reported, not used). A solver that converged sets A, B and
+// likelihood_ratio even when the covariance is then refused (RankDeficient), so a caller can tell
+// "no pattern" from "no error bar".
+GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const double> power,
+                                 std::span<const double> noise, double averages,
+                                 const GaussianFitOptions& options = {});
+
+// Kish's effective number of independent periodograms in a mean of F: nu = F / (1 + (F - 1) rho),
+// rho the mean correlation between two frames' normalised fluctuations P_in / S_n - 1 over the
+// band's harmonics (each frame's `frames[i][n]` against the model `model[n]`, e.g. a Whittle fit
+// with nu = 1), clamped to [0, 1]: frames showing the same grains (rho ~ 1) count once,
+// independent frames F times. One frame: 1. Non-positive model values are skipped.
+double effective_averages(std::span<const std::vector<double>> frames,
+                          std::span<const double> model);
 
 }  // namespace ejecta
