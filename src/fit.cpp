@@ -261,19 +261,28 @@ class WhittleResidual : public ceres::SizedCostFunction<1, 1, 1> {
 GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const double> power,
                                  std::span<const double> noise, double averages,
                                  const GaussianFitOptions& options) {
+  const std::vector<double> nu(std::min({k.size(), power.size(), noise.size()}), averages);
+  return fit_gaussian_whittle(k, power, noise, std::span<const double>(nu), options);
+}
+
+GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const double> power,
+                                 std::span<const double> noise, std::span<const double> averages,
+                                 const GaussianFitOptions& options) {
   GaussianFit fit;
-  const std::size_t n = std::min({k.size(), power.size(), noise.size()});
+  const std::size_t n = std::min({k.size(), power.size(), noise.size(), averages.size()});
   fit.points = static_cast<int>(n);
-  fit.averages = averages;
-  if (!std::isfinite(averages)) {
-    fit.status = FitStatus::NotFinite;
-    fit.message = "the number of averages is not finite";
-    return fit;
-  }
-  if (!(averages > 0.0)) {
-    fit.status = FitStatus::BadInput;
-    fit.message = "the number of averages must be > 0";
-    return fit;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(averages[i])) {
+      fit.status = FitStatus::NotFinite;
+      fit.message = "the number of averages is not finite";
+      return fit;
+    }
+    if (!(averages[i] > 0.0)) {
+      fit.status = FitStatus::BadInput;
+      fit.message = "the number of averages must be > 0";
+      return fit;
+    }
+    fit.averages += averages[i] / static_cast<double>(n);
   }
   double k_max = 0.0, p_max = 0.0;
   bool all_noise = true;  // every N_n > 0: the likelihood ratio against S = N exists
@@ -326,7 +335,7 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
   double log_a = seed.log_a, log_b = seed.log_b;
   ceres::Problem problem;
   for (std::size_t i = 0; i < n; ++i)
-    problem.AddResidualBlock(new WhittleResidual(u[i], q[i], z[i], averages), nullptr, &log_a,
+    problem.AddResidualBlock(new WhittleResidual(u[i], q[i], z[i], averages[i]), nullptr, &log_a,
                              &log_b);
   problem.SetParameterLowerBound(&log_a, 0, kLogAMin);
   problem.SetParameterUpperBound(&log_a, 0, kLogAMax);
@@ -359,17 +368,16 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
     const double e = std::exp(-b_s * u[i] * u[i]);
     const double s = z[i] + a_s * e;
     const Eigen::Vector2d grad(e, -a_s * u[i] * u[i] * e);
-    info += averages * grad * grad.transpose() / (s * s);
-    deviance += q[i] > 0.0 ? 2.0 * averages * whittle_gap(q[i] / s)
-                           : 2.0 * averages * std::log1p(a_s * e / z[i]);
-    if (all_noise) lr += std::log(z[i] / s) + q[i] / z[i] - q[i] / s;
+    const double nu = averages[i];
+    info += nu * grad * grad.transpose() / (s * s);
+    deviance += q[i] > 0.0 ? 2.0 * nu * whittle_gap(q[i] / s) : 2.0 * nu * std::log1p(a_s * e / z[i]);
+    if (all_noise) lr += 2.0 * nu * (std::log(z[i] / s) + q[i] / z[i] - q[i] / s);
   }
   fit.A = a_s * p_max;
   fit.B = b_s / (k_max * k_max);
   fit.lambda = std::sqrt(fit.B);
   fit.residual_variance = deviance / static_cast<double>(n - 2);
   if (all_noise) {
-    lr *= 2.0 * averages;
     if (std::isfinite(lr)) fit.likelihood_ratio = std::max(lr, 0.0);
   }
 
@@ -396,6 +404,20 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
   }
   fit.status = FitStatus::Ok;
   return fit;
+}
+
+std::vector<double> pattern_averages(std::span<const double> pattern, std::span<const double> noise,
+                                     double noise_averages) {
+  const std::size_t n = std::min(pattern.size(), noise.size());
+  std::vector<double> nu(n, 1.0);
+  const double f = std::max(noise_averages, 1.0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const double g = std::max(pattern[i], 0.0), z = std::max(noise[i], 0.0);
+    const double var = g * g + (2.0 * g * z + z * z) / f;
+    const double v = var > 0.0 ? (g + z) * (g + z) / var : 1.0;
+    nu[i] = std::isfinite(v) ? std::clamp(v, 1.0, f) : 1.0;
+  }
+  return nu;
 }
 
 double effective_averages(std::span<const std::vector<double>> frames,

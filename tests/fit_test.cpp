@@ -222,7 +222,7 @@ TEST(FitWhittle, RecoversAnExactSpectrumWithItsNoise) {
   EXPECT_NEAR(f4.B, f.B, 1e-7 * f.B);
   EXPECT_NEAR(f4.sigma_B, 0.5 * f.sigma_B, 1e-6 * f.sigma_B);
   EXPECT_NEAR(*f4.likelihood_ratio, 4.0 * *f.likelihood_ratio, 1e-6 * *f.likelihood_ratio);
-  EXPECT_EQ(f4.averages, 4.0);
+  EXPECT_NEAR(f4.averages, 4.0, 1e-12);
 }
 
 // The test: periodograms drawn from a known S_n (exponential, nu = 1, and chi^2 with
@@ -385,4 +385,38 @@ TEST(FitWhittle, ScaleOfPowerDoesNotMatter) {
     EXPECT_NEAR(f.sigma_B, ref.sigma_B, 1e-8 * ref.sigma_B) << scale;
     EXPECT_NEAR(*f.likelihood_ratio, *ref.likelihood_ratio, 1e-8 * *ref.likelihood_ratio);
   }
+}
+
+// pattern_averages: the mean of F frames P_i = |s + w_i|^2 sharing one pattern draw s (variance G)
+// with independent noise w_i (variance N) scatters like a Gamma of nu = (G + N)^2 / Var, Var =
+// G^2 + (2 G N + N^2) / F; checked against 20000 such draws (nu within 5 %) and at its limits.
+TEST(FitWhittle, PatternAveragesOfFramesSharingOnePattern) {
+  const double f = 5.0;
+  const std::vector<double> g{0.0, 1.0, 3.0, 10.0}, n{1.0, 1.0, 1.0, 0.0};
+  const std::vector<double> nu = pattern_averages(g, n, f);
+  ASSERT_EQ(nu.size(), 4u);
+  EXPECT_NEAR(nu[0], 5.0, 1e-12);              // noise only: F_N
+  EXPECT_NEAR(nu[1], 4.0 / (1.0 + 3.0 / 5.0), 1e-12);  // G = N: 2.5
+  EXPECT_NEAR(nu[3], 1.0, 1e-12);              // pattern only: one realization
+  std::mt19937 rng(17);
+  std::normal_distribution<double> z(0.0, std::sqrt(0.5));  // complex: var 1 in all
+  double sum = 0.0, sq = 0.0;
+  const int draws = 20000;
+  for (int d = 0; d < draws; ++d) {
+    const double sr = std::sqrt(3.0) * z(rng), si = std::sqrt(3.0) * z(rng);
+    double mean = 0.0;
+    for (int i = 0; i < 5; ++i) {
+      const double re = sr + z(rng), im = si + z(rng);
+      mean += (re * re + im * im) / 5.0;
+    }
+    sum += mean;
+    sq += mean * mean;
+  }
+  const double m = sum / draws, var = sq / draws - m * m;
+  EXPECT_NEAR(m, 4.0, 0.1);
+  EXPECT_NEAR(m * m / var, nu[2], 0.05 * nu[2]);
+  // Guards: negative inputs count as 0, F_N below 1 as 1, nothing is NaN.
+  const std::vector<double> bad = pattern_averages(std::vector<double>{-1.0, 0.0},
+                                                   std::vector<double>{0.0, 0.0}, 0.2);
+  for (double v : bad) EXPECT_EQ(v, 1.0);
 }

@@ -21,7 +21,8 @@
 // constant), so the least-squares minimum is the likelihood's maximum; analytic Jacobian, with the
 // series about P = S where the square root's derivative is 0 / 0. Errors: the inverse Fisher
 // information I = sum_n nu grad S_n grad S_n^T / S_n^2 (not residual-scaled). A scalar nu does not
-// move (A, B); it scales the errors by 1 / sqrt(nu) and the likelihood ratio by nu.
+// move (A, B); it scales the errors by 1 / sqrt(nu) and the likelihood ratio by nu. nu may
+// differ by harmonic (pattern_averages: frames sharing one realization of the pattern).
 // Significance: the likelihood ratio LR = 2 nu sum_n [log(N_n / S_n) + P_n / N_n - P_n / S_n] of
 // the fit against S = N (no pattern); sqrt(LR) is its significance in standard deviations (the
 // signed root of a one-sided test of A = 0; B is undefined under S = N, which makes that
@@ -98,6 +99,18 @@ GaussianFit fit_gaussian(std::span<const double> k, std::span<const double> powe
 GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const double> power,
                                  std::span<const double> noise, double averages,
                                  const GaussianFitOptions& options = {});
+// Same with nu_n per harmonic (`averages[n]` > 0); `averages` of the result is their mean.
+GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const double> power,
+                                 std::span<const double> noise, std::span<const double> averages,
+                                 const GaussianFitOptions& options = {});
+
+// nu_n for frames that share one realization of the pattern G_n and see F_N effective
+// independent draws of the noise N_n (the noise's effective_averages, e.g. over the noise band):
+// per frame P = |s + w_i|^2 with s fixed and w_i independent, so the mean of the frames has
+// Var = G^2 + (2 G N + N^2) / F_N about G + N, nu_n = (G + N)^2 / Var, clamped to [1, F_N]:
+// 1 where the pattern dominates, F_N where the noise does.
+std::vector<double> pattern_averages(std::span<const double> pattern, std::span<const double> noise,
+                                     double noise_averages);
 
 // Kish's effective number of independent periodograms in a mean of F: nu = F / (1 + (F - 1) rho),
 // rho the mean correlation between two frames' normalised fluctuations P_in / S_n - 1 over the
