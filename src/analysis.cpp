@@ -28,6 +28,7 @@ struct LineWindow {
   int limb = 0, no_silhouette = 0, bad_pixels = 0, degenerate = 0;
   std::string last_reason;
   std::vector<double> times;
+  std::vector<std::vector<double>> frame_power;  // each frame's P_n (Whittle's nu only)
   WindowDiagnostics diagnostics;
 
   void reset() { *this = LineWindow{}; }
@@ -242,7 +243,9 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   var /= n;
   if (var <= 1e-12 * mean * mean) ++lw.flat;
 
-  lw.spectra.add(power_spectrum(profile, opt.spectrum), n * ds);
+  std::vector<double> power = power_spectrum(profile, opt.spectrum);
+  if (opt.fit.method == FitMethod::Whittle) lw.frame_power.push_back(power);
+  lw.spectra.add(power, n * ds);
   if (!noise_power.empty()) lw.noise.add(noise_power, n * ds);
   lw.r_sum += arc.mean_r_mm;
   lw.radius_sum += cone.radius_mm;
@@ -292,6 +295,60 @@ void subtract_row_noise(const std::vector<double>& power, const std::vector<doub
   }
 }
 
+// The Whittle fit of a window (analysis.hpp): raw mean power, N_n = what the noise subtraction
+// removed, nu_n from the frames' spectra about the nu = 1 fit. `no_signal` receives why when the
+// window shows no pattern (empty otherwise); the fit's status says the rest; `noise_averages`
+// receives F_N.
+constexpr double kWhittleSigma = 5.0;  // METHOD.md 4's 5 sigma, as sqrt(LR)
+
+GaussianFit whittle_window_fit(const LineWindow& lw, const NoiseSubtracted& spectrum,
+                               const AnalysisOptions& opt, std::string& no_signal,
+                               double& noise_averages) {
+  const std::vector<double> raw = lw.spectra.mean_power();
+  std::vector<double> noise(raw.size(), 0.0);
+  for (std::size_t i = 0; i < raw.size() && i < spectrum.power.size(); ++i)
+    noise[i] = std::max(0.0, raw[i] - spectrum.power[i]);
+  const BandData band = band_data(spectrum.k, raw, opt.fit_band);
+  const BandData band_noise = band_data(spectrum.k, noise, opt.fit_band);
+  GaussianFit fit = fit_gaussian_whittle(band.k, band.power, band_noise.power, 1.0, opt.fit);
+  if (fit.status == FitStatus::TooFewPoints) {
+    no_signal = "fewer than two fit-band harmonics above the noise (" + fit.message + ")";
+    return fit;
+  }
+  if (fit.status != FitStatus::Ok && fit.status != FitStatus::RankDeficient) return fit;
+  // nu_n: the frames share one realization of the pattern (analysis.hpp); the noise's effective
+  // number of draws F_N from the frames' spectra about the model over the noise band.
+  const BandData noise_raw = band_data(spectrum.k, raw, opt.noise_band);
+  const BandData noise_noise = band_data(spectrum.k, noise, opt.noise_band);
+  const int noise_lo = std::max(opt.noise_band.lo, 0);
+  std::vector<double> model(noise_raw.k.size());
+  for (std::size_t i = 0; i < model.size(); ++i)
+    model[i] = noise_noise.power[i] + fit.A * std::exp(-fit.B * noise_raw.k[i] * noise_raw.k[i]);
+  std::vector<std::vector<double>> frames;
+  for (const auto& p : lw.frame_power) {
+    std::vector<double> b;
+    for (std::size_t i = 0; i < model.size() && noise_lo + i < p.size(); ++i)
+      b.push_back(p[noise_lo + i]);
+    frames.push_back(std::move(b));
+  }
+  noise_averages = effective_averages(frames, model);
+  std::vector<double> pattern(band.k.size());
+  for (std::size_t i = 0; i < pattern.size(); ++i)
+    pattern[i] = fit.A * std::exp(-fit.B * band.k[i] * band.k[i]);
+  const std::vector<double> nu = pattern_averages(pattern, band_noise.power, noise_averages);
+  fit = fit_gaussian_whittle(band.k, band.power, band_noise.power, std::span<const double>(nu),
+                             opt.fit);
+  const double mean_nu = fit.averages;
+  if (!fit.likelihood_ratio) {
+    no_signal = "the noise level is 0 at some fit-band harmonic: no test against the noise";
+  } else if (!(std::sqrt(*fit.likelihood_ratio) >= kWhittleSigma)) {
+    no_signal = "the Whittle likelihood ratio against the noise alone is " +
+                fmt(std::sqrt(*fit.likelihood_ratio)) + " sigma (needs " + fmt(kWhittleSigma) +
+                ", mean averages " + fmt(mean_nu) + ")";
+  }
+  return fit;
+}
+
 WindowResult finish_window(const Shot& shot, LineWindow& lw, double tau_ms) {
   const AnalysisOptions& opt = shot.analysis;
   WindowResult w;
@@ -324,11 +381,21 @@ WindowResult finish_window(const Shot& shot, LineWindow& lw, double tau_ms) {
     w.diagnostics = std::move(lw.diagnostics);
   }
   if (lw.flat == lw.used) return fail("no_signal", "the profile has no variation");
-  if (!fit_band_significant(spectrum, opt.fit_band))
-    return fail("no_signal", "the fit band's power is not significant above the noise band");
-
-  BandData band = band_data(spectrum.k, spectrum.power, opt.fit_band);
-  GaussianFit fit = fit_gaussian(band.k, band.power, opt.fit);
+  GaussianFit fit;
+  if (opt.fit.method == FitMethod::Whittle) {
+    std::string why;
+    double noise_averages = 0.0;
+    fit = whittle_window_fit(lw, spectrum, opt, why, noise_averages);
+    if (fit.likelihood_ratio) w.significance = std::sqrt(*fit.likelihood_ratio);
+    if (fit.averages > 0.0) w.averages = fit.averages;
+    if (noise_averages > 0.0) w.noise_averages = noise_averages;
+    if (!why.empty()) return fail("no_signal", why);
+  } else {
+    if (!fit_band_significant(spectrum, opt.fit_band))
+      return fail("no_signal", "the fit band's power is not significant above the noise band");
+    BandData band = band_data(spectrum.k, spectrum.power, opt.fit_band);
+    fit = fit_gaussian(band.k, band.power, opt.fit);
+  }
   if (!fit.ok()) return fail("no_fit", std::string(to_string(fit.status)) + ": " + fit.message);
   w.A = fit.A;
   w.B_mm2 = fit.B;

@@ -10,7 +10,8 @@
 //   [[lines]]  band_px (1: the paper's single row; an odd K averages K rows in azimuth,
 //              analysis.hpp), band_noise ("noise_band", the paper's; or "rows")
 //   [analysis] psf_sigma_px, interpolation, sampling, resampling, taper, detrend,
-//              arc_correction, fit
+//              arc_correction, fit ("least_squares", the paper's; "robust", "log_linear",
+//              "whittle": the Whittle likelihood with its own significance test, analysis.hpp)
 //   [metadata] free keys (strings, numbers, booleans) kept as strings in Shot::metadata
 #include "ejecta/io.hpp"
 #include "toml_support.hpp"
@@ -278,6 +279,8 @@ const char* fit_method_name(FitMethod m) {
       return "robust";
     case FitMethod::LogLinear:
       return "log_linear";
+    case FitMethod::Whittle:
+      return "whittle";
   }
   return "?";
 }
@@ -563,7 +566,8 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     // Ours: the fit method (METHOD.md 4: least squares on P is the paper's).
     if (auto f = s.choice<FitMethod>("fit", {{"least_squares", FitMethod::LeastSquares},
                                              {"robust", FitMethod::Robust},
-                                             {"log_linear", FitMethod::LogLinear}})) {
+                                             {"log_linear", FitMethod::LogLinear},
+                                             {"whittle", FitMethod::Whittle}})) {
       a.fit.method = *f;
     }
   }
@@ -800,6 +804,10 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
       jw["B_mm2"] = optional_json(w.B_mm2);
       jw["B_err_mm2"] = optional_json(w.B_err_mm2);
       jw["A"] = optional_json(w.A);
+      // Whittle only (absent otherwise, so the default output is unchanged).
+      if (w.significance) jw["significance"] = finite_or_null(*w.significance);
+      if (w.averages) jw["averages"] = finite_or_null(*w.averages);
+      if (w.noise_averages) jw["noise_averages"] = finite_or_null(*w.noise_averages);
       jl["windows"].push_back(std::move(jw));
     }
     out["lines"].push_back(std::move(jl));

@@ -455,6 +455,13 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
                  std::to_string(*v));
     s.frames_per_window = static_cast<int>(*v);
   }
+  // The fit of both sides: "least_squares" (default, the paper's) or "whittle" (fit.hpp): the
+  // particle analysis uses it and the shot.toml written says it, so the image analysis does too.
+  if (auto v = r.text("analysis", "fit")) {
+    if (*v == "whittle") s.analysis.fit.method = FitMethod::Whittle;
+    else if (*v != "least_squares")
+      r.fail("[analysis] fit", "must be \"least_squares\" or \"whittle\", got \"" + *v + "\"");
+  }
 
   validate(s.render, file);
   validate(s.analysis, file);
@@ -656,6 +663,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   // an interval before its first frame (F = 1: one frame per window, centred in it).
   t << "[analysis]\nstart_ms = " << fmt((times.empty() ? 0.0 : times[0]) - 0.5 * min_gap)
     << "\nwindow_ms = " << fmt(per_window * min_gap) << "\npsf_sigma_px = " << fmt(psf_px) << "\n";
+  if (scene.analysis.fit.method == FitMethod::Whittle) t << "fit = \"whittle\"\n";
   sum.shot_toml = dir / "shot.toml";
   write_file_atomic(sum.shot_toml, t.str());
 

@@ -414,6 +414,8 @@ void validate(const ParticleAnalysisOptions& o, const std::string& what) {
   if (!(o.significance_sigma >= 0.0) || !finite(o.significance_sigma)) {
     bad("the significance threshold must be >= 0");
   }
+  if (o.fit.method == FitMethod::Whittle && o.subtract_poisson_floor)
+    bad("the Whittle fit models the Poisson floor itself: do not also subtract it");
   if (o.dt_s && (!(*o.dt_s > 0.0) || !finite(*o.dt_s))) bad("dt must be > 0 s");
   if (o.crater_diameter_mm && (!(*o.crater_diameter_mm > 0.0) || !finite(*o.crater_diameter_mm))) {
     bad("the crater diameter must be > 0 mm");
@@ -548,11 +550,116 @@ void set_velocities(ParticleAnalysis& r, const BandSample& b) {
   }
 }
 
+// The Whittle side (particles.hpp, "Whittle"): S_n = N + A exp(-B k_n^2) on the raw power, nu from
+// the snapshots' own spectra (a window), significance sqrt(LR) against S = N.
+void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double floor,
+                        const std::string& sparse_count, const ParticleAnalysisOptions& o,
+                        std::span<const std::vector<double>> snapshot_powers) {
+  const int bins = o.bins;
+  const double box_width = 2.0 * kPi / bins;
+  const Band band = o.fit_band;
+  r.k.resize(power.size());
+  for (std::size_t n = 0; n < power.size(); ++n) r.k[n] = static_cast<double>(n) / (2.0 * kPi);
+  double sum = 0.0;
+  for (int n = band.lo; n <= band.hi; ++n) sum += power[static_cast<std::size_t>(n)];
+  r.poisson_floor = floor;
+  r.fit_band_mean_power = sum / band.count();
+  // The floor at each n, with the power through the box-size option (both divided by T_n).
+  std::vector<double> noise(power.size(), floor);
+  for (std::size_t n = 1; n < power.size(); ++n) {
+    if (!o.box_size_correction) continue;
+    const double t = box_transfer2(static_cast<int>(n), bins);
+    power[n] /= t;
+    noise[n] /= t;
+  }
+  r.power = power;
+  if (floor < bins) {
+    r.status = "sparse";
+    r.message =
+        sparse_count + " particles in the band, fewer than the " + std::to_string(bins) + " boxes";
+    return;
+  }
+  const BandData data = band_data(r.k, power, band);
+  const BandData data_noise = band_data(r.k, noise, band);
+  GaussianFit fit = fit_gaussian_whittle(data.k, data.power, data_noise.power, 1.0, o.fit);
+  if (fit.status == FitStatus::TooFewPoints) {
+    r.fit_status = to_string(fit.status);
+    r.status = "sparse";
+    r.message = "fewer than two fit-band harmonics above the Poisson floor (" + fit.message + ")";
+    return;
+  }
+  if (fit.ok() || fit.status == FitStatus::RankDeficient) {
+    // nu_n (particles.hpp): the noise's effective number F_N of the snapshots from their spectra
+    // above the fit band, about the nu = 1 model; one realization of the pattern.
+    const auto transfer = [&](std::size_t n) {
+      return o.box_size_correction ? box_transfer2(static_cast<int>(n), bins) : 1.0;
+    };
+    const std::size_t hi_lo = static_cast<std::size_t>(band.hi) + 1;
+    const std::size_t hi_hi = static_cast<std::size_t>(bins / 2 - 1);
+    std::vector<double> model;
+    for (std::size_t n = hi_lo; n <= hi_hi && n < noise.size(); ++n)
+      model.push_back(noise[n] + fit.A * std::exp(-fit.B * r.k[n] * r.k[n]));
+    std::vector<std::vector<double>> frames;
+    for (const auto& p : snapshot_powers) {
+      std::vector<double> b;
+      for (std::size_t i = 0; i < model.size(); ++i) b.push_back(p[hi_lo + i] / transfer(hi_lo + i));
+      frames.push_back(std::move(b));
+    }
+    const double noise_nu = effective_averages(frames, model);
+    std::vector<double> pattern(data.k.size());
+    for (std::size_t i = 0; i < pattern.size(); ++i)
+      pattern[i] = fit.A * std::exp(-fit.B * data.k[i] * data.k[i]);
+    const std::vector<double> nu_n = pattern_averages(pattern, data_noise.power, noise_nu);
+    fit = fit_gaussian_whittle(data.k, data.power, data_noise.power, std::span<const double>(nu_n),
+                               o.fit);
+    const double nu = fit.averages;
+    r.noise_averages = noise_nu;
+    r.averages = fit.averages;
+    if (fit.likelihood_ratio) r.significance = std::sqrt(*fit.likelihood_ratio);
+    if (!r.significance || *r.significance < o.significance_sigma) {
+      r.fit_status = to_string(fit.status);
+      r.status = "sparse";
+      char buf[200];
+      std::snprintf(buf, sizeof buf,
+                    "Whittle likelihood ratio against the Poisson floor %.3g sigma (needs %.3g, "
+                    "mean averages %.3g)",
+                    r.significance.value_or(0.0), o.significance_sigma, nu);
+      r.message = buf;
+      return;
+    }
+  }
+  r.fit_status = to_string(fit.status);
+  if (!fit.ok() || !finite(fit.lambda) || !finite(fit.sigma_lambda)) {
+    r.status = "no_fit";
+    r.message = fit.message.empty() ? r.fit_status : fit.message;
+    return;
+  }
+  r.A = fit.A;
+  r.B_rad2 = fit.B;
+  r.B_err_rad2 = fit.sigma_B;
+  if (fit.lambda < 2.0 * box_width || fit.lambda > 2.0 * kPi) {
+    r.status = "unresolved";
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "theta_c = %.3g rad is outside [2 boxes, 2 pi] = [%.3g, %.3g]",
+                  fit.lambda, 2.0 * box_width, 2.0 * kPi);
+    r.message = buf;
+    return;
+  }
+  r.status = "ok";
+  r.theta_rad = fit.lambda;
+  r.theta_err_rad = fit.sigma_lambda;
+}
+
 // The spectrum side of the analysis, from the raw power P_n (n = 0 .. bins/2) and the Poisson
 // floor N (the band's grain count; a window's mean count): significance, the options, the fit and
 // the status. `sparse_count` says the count in the "sparse" message.
 void fit_band_power(ParticleAnalysis& r, std::vector<double> power, double floor,
-                    const std::string& sparse_count, const ParticleAnalysisOptions& o) {
+                    const std::string& sparse_count, const ParticleAnalysisOptions& o,
+                    std::span<const std::vector<double>> snapshot_powers = {}) {
+  if (o.fit.method == FitMethod::Whittle) {
+    whittle_band_power(r, std::move(power), floor, sparse_count, o, snapshot_powers);
+    return;
+  }
   const int bins = o.bins;
   const double box_width = 2.0 * kPi / bins;
   r.k.resize(power.size());
@@ -667,11 +774,13 @@ ParticleAnalysis analyse_particle_window(std::span<const Snapshot> snapshots,
   r.snapshots = static_cast<int>(snapshots.size());
   BandSample b;
   std::vector<double> mean_power;
+  std::vector<std::vector<double>> powers;  // each snapshot's P_n (Whittle's nu only)
   for (const Snapshot& s : snapshots) {
     const BandSample one = band_sample(s, axis, o);
     const std::vector<double> p = count_power(one.counts);
     if (mean_power.empty()) mean_power.assign(p.size(), 0.0);
     for (std::size_t n = 0; n < p.size(); ++n) mean_power[n] += p[n];
+    if (o.fit.method == FitMethod::Whittle) powers.push_back(p);
     b.pool(one);
   }
   const double f = static_cast<double>(snapshots.size());
@@ -683,7 +792,7 @@ ParticleAnalysis analyse_particle_window(std::span<const Snapshot> snapshots,
   set_velocities(r, b);
   char count[64];
   std::snprintf(count, sizeof count, "%.1f (mean of %zu snapshots)", mean_count, snapshots.size());
-  fit_band_power(r, std::move(mean_power), mean_count, count, o);
+  fit_band_power(r, std::move(mean_power), mean_count, count, o, powers);
   return r;
 }
 
@@ -865,6 +974,8 @@ nlohmann::json particle_analysis_to_json(const ParticleAnalysis& t) {
   e["fit_band_mean_power"] = value_or_null(t.fit_band_mean_power);
   e["poisson_floor"] = value_or_null(t.poisson_floor);
   e["significance"] = value_or_null(t.significance);
+  if (t.averages) e["averages"] = value_or_null(t.averages);  // Whittle only
+  if (t.noise_averages) e["noise_averages"] = value_or_null(t.noise_averages);
   e["mean_va_abs_m_s"] = value_or_null(t.mean_va_abs);
   e["mean_va_abs_err_m_s"] = value_or_null(t.mean_va_abs_err);
   e["mean_va_m_s"] = value_or_null(t.mean_va);
@@ -901,6 +1012,7 @@ nlohmann::json curtain_to_json(const CurtainSeries& series) {
   j["poisson_floor_subtracted"] = o.subtract_poisson_floor;
   j["box_size_corrected"] = o.box_size_correction;
   j["significance_sigma"] = o.significance_sigma;
+  if (o.fit.method == FitMethod::Whittle) j["fit"] = "whittle";  // absent: least squares
   nlohmann::json times = nlohmann::json::array();
   for (const auto& t : series.times) times.push_back(particle_analysis_to_json(t));
   j["times"] = std::move(times);

@@ -9,6 +9,7 @@
 #include <random>
 
 #include "ejecta/error.hpp"
+#include "ejecta/io.hpp"
 #include "ejecta/memory_frames.hpp"
 
 #include <opencv2/imgproc.hpp>
@@ -435,4 +436,112 @@ TEST(AnalyseShotBand, RowsNoiseRemovesColouredNoiseTheNoiseBandLeaves) {
     EXPECT_LT(std::abs(left_r / raw), 0.15);
     EXPECT_EQ(rr.lines[0].windows[i].status, "no_signal") << rr.lines[0].windows[i].message;
   }
+}
+
+// ---- [analysis] fit = "whittle" (analysis.hpp "Whittle") ----
+namespace {
+const char* kWhittleShot = R"(name = "w"
+[frames]
+source = "frames"
+interval_ms = 2.0
+first_ms = 30.0
+[target]
+crater_diameter_mm = 200
+[camera]
+mm_per_px = 1.27
+impact_px = [200, 230]
+[[lines]]
+from_px = [136.0, 150.0]
+to_px = [263.0, 150.0]
+[analysis]
+)";
+}  // namespace
+
+TEST(AnalyseShotWhittle, ShotTomlKeyAndBadValueInOneLine) {
+  EXPECT_EQ(parse_shot(std::string(kWhittleShot) + "fit = \"whittle\"\n", "w/shot.toml")
+                .analysis.fit.method,
+            FitMethod::Whittle);
+  EXPECT_EQ(parse_shot(kWhittleShot, "w/shot.toml").analysis.fit.method, FitMethod::LeastSquares);
+  try {
+    parse_shot(std::string(kWhittleShot) + "fit = \"whitle\"\n", "w/shot.toml");
+    FAIL() << "a bad fit method was accepted";
+  } catch (const InputError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("w/shot.toml"), std::string::npos) << m;
+    EXPECT_NE(m.find("fit"), std::string::npos) << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+  }
+}
+
+// A pattern with pixel noise on a band of 31 rows (rows noise): the Whittle fit finds it, within
+// three of its errors, significant, with nu between 1 and the 5 frames (the pattern is the same in
+// every frame, the noise not: the frames' fluctuations are partly shared). Default least squares
+// reports neither significance nor averages.
+TEST(AnalyseShotWhittle, FindsAPatternInNoiseWithItsErrorAndAverages) {
+  const double R = 140.0, r = std::hypot(R, 80 * 1.27);
+  const double theta = 0.06, lambda = theta * r;
+  const cv::Mat clean = cone_pattern_frame(R, lambda * lambda, 0.0, 0);
+  const std::vector<cv::Mat> frames = with_pixel_noise(clean, 10, 400.0, 5);
+  Shot ls = paper_shot();
+  ls.radius_mm = R;
+  ls.lines[0].band_px = 31;
+  ls.lines[0].band_noise_rows = true;
+  Shot wh = ls;
+  wh.analysis.fit.method = FitMethod::Whittle;
+  MemorySource a(frames), b(frames);
+  const auto rl = analyse_shot(ls, a), rw = analyse_shot(wh, b);
+  for (std::size_t i = 0; i < 2; ++i) {
+    const WindowResult &l = rl.lines[0].windows.at(i), &w = rw.lines[0].windows.at(i);
+    ASSERT_EQ(w.status, "ok") << w.message;
+    std::printf("window %zu: Whittle theta %.4f +- %.4f (%.1f sigma, nu %.2f); least squares %s "
+                "%.4f +- %.4f; truth %.4f\n",
+                i, *w.theta_rad, *w.theta_err_rad, *w.significance, *w.averages,
+                l.status.c_str(), l.theta_rad.value_or(0.0), l.theta_err_rad.value_or(0.0), theta);
+    EXPECT_LT(std::abs(*w.theta_rad - theta), 3.0 * *w.theta_err_rad);
+    EXPECT_GT(*w.theta_err_rad, 0.0);
+    EXPECT_GE(*w.significance, 5.0);
+    EXPECT_GE(*w.averages, 1.0);
+    EXPECT_LE(*w.averages, 5.0);
+    EXPECT_FALSE(l.significance.has_value());
+    EXPECT_FALSE(l.averages.has_value());
+  }
+}
+
+// The rows-noise test's pattern-free coloured noise: the Whittle significance test says
+// "no_signal" too, with its likelihood ratio below 5 sigma.
+TEST(AnalyseShotWhittle, NoPatternIsNoSignal) {
+  const cv::Mat flat = cone_pattern_frame(140.0, 1e6, 0.0, 0);
+  cv::Mat inside = flat > 100.0f;
+  std::vector<cv::Mat> frames;
+  cv::RNG rng(9);
+  for (int i = 0; i < 10; ++i) {
+    cv::Mat noise(flat.size(), CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 0.0, 400.0);
+    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.5);
+    cv::Mat frame(flat.size(), CV_32F, cv::Scalar(50.0f));
+    cv::Mat lit = cv::Mat(flat.size(), CV_32F, cv::Scalar(1000.0f)) + noise;
+    lit.copyTo(frame, inside);
+    frames.push_back(frame);
+  }
+  Shot shot = paper_shot();
+  shot.radius_mm = 140.0;
+  shot.lines[0].band_px = 31;
+  shot.lines[0].band_noise_rows = true;
+  shot.analysis.fit.method = FitMethod::Whittle;
+  MemorySource src(frames);
+  const auto res = analyse_shot(shot, src);
+  for (const WindowResult& w : res.lines[0].windows) {
+    EXPECT_EQ(w.status, "no_signal") << w.message;
+    EXPECT_FALSE(w.theta_rad);
+    if (w.significance) {
+      EXPECT_LT(*w.significance, 5.0);
+    }
+  }
+  // Constant frames: no variation, as for least squares.
+  std::vector<cv::Mat> flat_frames(5, cv::Mat(260, 400, CV_32F, cv::Scalar(700.0f)));
+  MemorySource flat_src(flat_frames);
+  Shot one = paper_shot();
+  one.radius_mm = 140.0;
+  one.analysis.fit.method = FitMethod::Whittle;
+  EXPECT_EQ(analyse_shot(one, flat_src).lines[0].windows.at(0).status, "no_signal");
 }

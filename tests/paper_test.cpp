@@ -327,5 +327,87 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
   }
   std::printf("five-frame windows: both ok at %d of 5, agreeing at %d\n", both_ok, agree);
   EXPECT_GE(agree, 1) << "no window agrees: the comparison would be vacuous";
+
+  // The same snapshots with [analysis] fit = "whittle" on both sides (fit.hpp). Asserted: the
+  // particles' windows stay ok and count their five snapshots as about one realization (mean
+  // nu_n < 1.5; seeds 1-6: 1.01-1.06). Printed, not asserted: the image, which with the Whittle
+  // significance test is "no_signal" at most windows (seeds 1-6: ok at 3 of 30, agreeing at 2).
+  write_frames_scene(dir, "windows_frames", "sim/dump.*.txt",
+                     "[analysis]\nframes_per_window = 5\nfit = \"whittle\"\n");
+  const auto wren = run_into(dir, "render", dir / "frames.toml", "wshot");
+  ASSERT_EQ(wren.status, 0) << wren.err;
+  EXPECT_NE(slurp(dir / "wshot" / "shot.toml").find("\nfit = \"whittle\"\n"), std::string::npos);
+  const json wtruth = json::parse(slurp(dir / "wshot" / "truth.json"));
+  EXPECT_EQ(wtruth["fit"], "whittle");
+  const auto wana = run_into(dir, "analyse", dir / "wshot" / "shot.toml", "wanalysis");
+  ASSERT_EQ(wana.status, 0) << wana.err;
+  const json wres = json::parse(slurp(dir / "wanalysis" / "results.json"));
+  ASSERT_EQ(wres["lines"][0]["windows"].size(), 5u);
+  for (int k = 0; k < 5; ++k) {
+    const json &w = wres["lines"][0]["windows"][k], &p = wtruth["windows"][k];
+    ASSERT_EQ(p["status"], "ok") << p["message"];
+    EXPECT_LT(p["averages"].get<double>(), 1.5);
+    const double R = w["radius_mm"].get<double>(), r = w["r_mm"].get<double>();
+    const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
+    if (w["status"] == "ok") {
+      const double ti = w["theta_rad"].get<double>() * r / R;
+      const double ei = w["theta_err_rad"].get<double>() * r / R;
+      const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
+      std::printf("whittle window %4.0f ms: image %.4f +- %.4f (%.1f sigma) vs particles %.4f +- "
+                  "%.4f: %s\n",
+                  40.0 + 10.0 * k, ti, ei, w["significance"].get<double>(), tp, ep,
+                  std::abs(ti - tp) <= allowed ? "agree" : "DISAGREE");
+    } else {
+      std::printf("whittle window %4.0f ms: image %s (%s) vs particles %.4f +- %.4f\n",
+                  40.0 + 10.0 * k, w["status"].get<std::string>().c_str(),
+                  w.value("message", "").c_str(), tp, ep);
+    }
+  }
+  fs::remove_all(dir);
+}
+
+// The pattern-free control (correlated_fraction = 0) in five-frame windows, fit = "whittle" on
+// both sides: the image must stay "no_signal" at every window (least squares with the sigma test
+// gave "ok" at 4 of 5 at this seed: the frames are one realization and averaging them narrows the
+// noise band's scatter only; the likelihood ratio with nu_n from the frames' own spectra does
+// not; seeds 1-3: 0 of 15), the particles "sparse". A bad fit value is refused in one line.
+TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
+  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_whittle_control_test";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
+  set_line(scene, "correlated_fraction = ", "correlated_fraction = 0.0");
+  std::string times = "times_ms = [";
+  for (int i = 0; i < 25; ++i) times += (i ? ", " : "") + std::to_string(36 + 2 * i) + ".0";
+  set_line(scene, "times_ms = ", times + "]");
+  set_line(scene, "gzip = ", "gzip = false");
+  std::ofstream(dir / "control.toml") << scene;
+  const auto sim = run_into(dir, "simulate", dir / "control.toml", "sim");
+  ASSERT_EQ(sim.status, 0) << sim.err;
+  write_frames_scene(dir, "control_frames", "sim/dump.*.txt",
+                     "[analysis]\nframes_per_window = 5\nfit = \"whitle\"\n");
+  const auto bad = run_into(dir, "render", dir / "frames.toml", "bad");
+  EXPECT_EQ(bad.status, 2);
+  EXPECT_NE(bad.err.find("[analysis] fit"), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(dir / "bad" / "shot.toml"));
+  write_frames_scene(dir, "control_frames", "sim/dump.*.txt",
+                     "[analysis]\nframes_per_window = 5\nfit = \"whittle\"\n");
+  const auto ren = run_into(dir, "render", dir / "frames.toml", "shot");
+  ASSERT_EQ(ren.status, 0) << ren.err;
+  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
+  ASSERT_EQ(ana.status, 0) << ana.err;
+  const json truth = json::parse(slurp(dir / "shot" / "truth.json"));
+  const json res = json::parse(slurp(dir / "analysis" / "results.json"));
+  const json& windows = res["lines"][0]["windows"];
+  ASSERT_EQ(windows.size(), 5u);
+  ASSERT_EQ(truth["windows"].size(), 5u);
+  for (int k = 0; k < 5; ++k) {
+    const json &w = windows[k], &p = truth["windows"][k];
+    std::printf("whittle control %4.0f ms: particles %s, image %s (%s)\n",
+                w["t_ms"].get<double>(), p["status"].get<std::string>().c_str(),
+                w["status"].get<std::string>().c_str(), w.value("message", "").c_str());
+    EXPECT_EQ(p["status"], "sparse") << p.value("message", "");
+    EXPECT_EQ(w["status"], "no_signal") << w.dump();
+  }
   fs::remove_all(dir);
 }

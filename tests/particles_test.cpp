@@ -688,3 +688,91 @@ TEST(ParticleOptions, ValidateRejectsNonsense) {
   o.bins = 511;
   EXPECT_THROW(ejecta::validate(o), InputError);
 }
+
+// ---------------------------------------------------------------------------------------------
+// fit = Whittle (particles.hpp "Whittle")
+
+namespace {
+ParticleAnalysisOptions whittle_options() {
+  ParticleAnalysisOptions o;
+  o.fit.method = ejecta::FitMethod::Whittle;
+  return o;
+}
+}  // namespace
+
+TEST(ParticleWhittle, UniformGrainsAreSparse) {
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<double> u(-kPi, kPi);
+  Snapshot s = empty_box();
+  for (int i = 0; i < 20000; ++i) {
+    const double phi = u(rng);
+    add(s, 0.05 * std::cos(phi), 0.05 * std::sin(phi), 0.1);
+  }
+  const auto r = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07}, whittle_options());
+  EXPECT_EQ(r.status, "sparse") << r.message;
+  EXPECT_FALSE(r.theta_rad);
+  if (r.significance) {
+    EXPECT_LT(*r.significance, 5.0);
+  }
+  // The raw power is kept (the floor is modelled, not subtracted).
+  EXPECT_EQ(r.poisson_floor, 20000.0);
+}
+
+// The known density of ParticleTheta, 2e5 grains drawn from it: with the box-size correction the
+// Whittle fit of N + A exp(-B k^2) recovers theta_c within 3 of its errors, at high significance.
+// (This density's amplitudes are fixed, not drawn, so the fit's error, made for drawn ones, is
+// conservative here.)
+// A window of three snapshots holding the same grains is that snapshot's answer (nu_n = 1: F_N = 1
+// for identical spectra), and its averages say so.
+TEST(ParticleWhittle, RecoversThetaAndAWindowOfOneRealizationCountsOnce) {
+  const Density f(0.06, 0.03, 11);
+  const int cells = 1 << 16;
+  std::vector<double> table(cells + 1);
+  for (int i = 0; i <= cells; ++i) table[i] = f.cdf(-kPi + 2 * kPi * i / cells);
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::vector<double> phis(200000);
+  for (double& phi : phis) {
+    const double q = table[0] + u(rng) * (table[cells] - table[0]);
+    const auto it = std::upper_bound(table.begin(), table.end(), q);
+    const int cell = std::clamp(static_cast<int>(it - table.begin()) - 1, 0, cells - 1);
+    phi = -kPi + 2 * kPi * (cell + (q - table[cell]) / (table[cell + 1] - table[cell])) / cells;
+  }
+  ParticleAnalysisOptions o = whittle_options();
+  o.box_size_correction = true;
+  const Snapshot s = ring(phis);
+  const auto r = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07}, o);
+  ASSERT_EQ(r.status, "ok") << r.message;
+  ASSERT_TRUE(r.theta_err_rad && r.significance);
+  EXPECT_GT(*r.significance, 20.0);
+  // One realization's harmonics scatter like exponentials whatever the grain count, so 71 of them
+  // on a Gaussian that falls only to 0.75 over the band fix theta_c to ~1/3 (the Fisher limit;
+  // fit_test checks that this error matches the scatter): the check is loose, the wiring exact.
+  EXPECT_LT(*r.theta_err_rad / 0.06, 0.5);
+  EXPECT_NEAR(*r.theta_rad, 0.06, 3.0 * *r.theta_err_rad)
+      << "theta " << *r.theta_rad << " +- " << *r.theta_err_rad;
+  ASSERT_TRUE(r.noise_averages && r.averages);  // one snapshot: nu = 1
+  EXPECT_EQ(*r.noise_averages, 1.0);
+  EXPECT_NEAR(*r.averages, 1.0, 1e-12);
+  std::vector<Snapshot> window(3, s);
+  for (int i = 0; i < 3; ++i) window[i].step = 10 + i;
+  const auto w = ejecta::analyse_particle_window(window, ImpactAxis{0, 0, 0.07}, o);
+  ASSERT_EQ(w.status, "ok") << w.message;
+  ASSERT_TRUE(w.averages && w.noise_averages);
+  EXPECT_NEAR(*w.noise_averages, 1.0, 1e-12);
+  EXPECT_NEAR(*w.averages, 1.0, 1e-12);
+  EXPECT_NEAR(*w.theta_rad, *r.theta_rad, 1e-9 * *r.theta_rad);
+  EXPECT_NEAR(*w.theta_err_rad, *r.theta_err_rad, 1e-9 * *r.theta_err_rad);
+  // The default (least squares) writes neither.
+  const auto plain = ejecta::analyse_particles(s, ImpactAxis{0, 0, 0.07});
+  EXPECT_FALSE(plain.averages);
+  EXPECT_FALSE(ejecta::particle_analysis_to_json(plain).contains("averages"));
+  EXPECT_TRUE(ejecta::particle_analysis_to_json(w).contains("averages"));
+}
+
+TEST(ParticleWhittle, FloorSubtractionIsRefusedWithIt) {
+  ParticleAnalysisOptions o = whittle_options();
+  EXPECT_NO_THROW(ejecta::validate(o));
+  o.subtract_poisson_floor = true;
+  EXPECT_NE(input_error([&] { ejecta::validate(o); }).find("Poisson floor"), std::string::npos);
+}

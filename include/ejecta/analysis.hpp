@@ -34,6 +34,20 @@
 // subtracted at each n instead of the noise band's mean. noise_level reports N's mean over the
 // noise band; the significance test uses the standard deviation of P_n - N_n over it.
 //
+// Whittle (shot.toml [analysis] fit = "whittle"; default "least_squares", the paper's): the
+// window's RAW mean power P_n is fitted with S_n = N_n + A exp(-B k_n^2) by the Whittle
+// likelihood (fit.hpp), N_n what the noise subtraction would remove (the noise band's mean, or a
+// band's rows' smoothed N_n). nu_n: the window's frames show largely the same grains, so the
+// pattern is one realization seen F times (its part of P_n scatters like one periodogram), while
+// the noise may refresh between frames (grains shift against the pixels as the curtain expands):
+// F_N = Kish's effective number of the frames' noise (effective_averages over the noise band,
+// about the nu = 1 fit) and nu_n = pattern_averages(G_n, N_n, F_N), 1 where the pattern
+// dominates, F_N where the noise does; then the fit again with nu_n.
+// Significance replaces the noise band's sigma test: "no_signal" unless the likelihood ratio
+// against S = N reaches 5^2 (sqrt(LR) >= 5, METHOD.md 4's 5 sigma), or when fewer than two
+// fit-band harmonics exceed N_n. results.json then also gives each window's "significance"
+// (sqrt(LR)), "averages" (the mean nu_n over the fit band) and "noise_averages" (F_N).
+//
 // Frames are streamed: one frame is in memory at a time, and per-window state is bounded.
 #pragma once
 
@@ -118,6 +132,8 @@ struct WindowResult {
   int frames_used = 0;        // of those, usable (not at the limb)
   std::optional<double> r_mm, radius_mm, lambda_mm, lambda_err_mm, theta_rad, theta_err_rad;
   std::optional<double> A, B_mm2, B_err_mm2;
+  // Whittle only (header): sqrt(LR), the fit band's mean nu_n, F_N.
+  std::optional<double> significance, averages, noise_averages;
   std::string status = "ok";  // "ok", "no_signal", "unresolved", "no_fit", "limb"
   std::string message;        // why, in a sentence, when not ok
   std::optional<WindowDiagnostics> diagnostics;

@@ -140,6 +140,8 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 //                                    # colour the grains' shot noise, analysis.hpp)
 //   [analysis]
 //   frames_per_window = 5            # default 1; odd: the paper's windows of several frames
+//   fit = "whittle"                  # default "least_squares"; the Whittle likelihood on both
+//                                    # sides (fit.hpp): the particle analysis and the shot.toml
 //
 // Frame times: t = step * dt_s (or the snapshot's own time). The frames directory always holds a
 // times.csv (`file,t_ms`), so uneven snapshot spacing (LIGGGHTS: 0, 10, 20, 30, 40, 60, 80 ms) is

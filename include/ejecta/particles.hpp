@@ -32,6 +32,16 @@
 //   - v_r = v . (p - c) / |p - c| (spherical, away from c), v_a = v . phi_hat with
 //     phi_hat = (-sin phi, cos phi, 0); va_over_vr = mean |v_a| / mean v_r, its error the two
 //     standard errors of the means propagated as if independent *(ours)*; null unless mean v_r > 0.
+// Whittle (options.fit.method = FitMethod::Whittle; off by default): the raw P_n is fitted with
+// S_n = N + A exp(-B k_n^2), N the Poisson floor, by the Whittle likelihood (fit.hpp), and
+// "sparse"'s significance test becomes the likelihood ratio against S = N: significance =
+// sqrt(LR) in standard deviations against significance_sigma. A window's nu_n (fit.hpp,
+// pattern_averages): its snapshots hold largely the same grains, so the pattern is one
+// realization (nu 1), and the noise's effective number of snapshots F_N is Kish's
+// (effective_averages) from their spectra above the fit band (n = fit_band.hi + 1 .. bins/2 - 1)
+// about the nu = 1 fit; reported as "averages" (the fit band's mean nu_n) and "noise_averages"
+// (F_N). One snapshot: nu = 1.
+// box_size_correction divides both P_n and N by sinc^2; subtract_poisson_floor is refused with it.
 // z_0 default: the highest centre of a bed grain (type `bed_type`) within `projectile_radius_mm`
 // of the axis (horizontal distance) in the step-0 snapshot.
 #pragma once
@@ -187,6 +197,8 @@ struct ParticleAnalysis {
   double fit_band_mean_power = 0.0;
   double poisson_floor = 0.0;
   std::optional<double> significance;
+  std::optional<double> averages;        // Whittle: the fit band's mean nu_n (header)
+  std::optional<double> noise_averages;  // Whittle: the noise's effective snapshots F_N
   // Velocities (m/s) of the band's particles.
   std::optional<double> mean_va_abs, mean_va_abs_err, mean_va, mean_vr, mean_vr_err;
   std::optional<double> va_over_vr, va_over_vr_err;
