@@ -232,7 +232,8 @@ class WhittleResidual : public ceres::SizedCostFunction<1, 1, 1> {
       const double x = q_ / s, d = x - 1.0;
       const double root = std::sqrt(2.0 * nu_ * whittle_gap(x));
       r = d < 0.0 ? -root : root;
-      // dr/dx = sqrt(2 nu) |1 - 1/x| / (2 sqrt(x - 1 - log x)); -> sqrt(nu) / ((1 + d) sqrt(1 - 2d/3))
+      // dr/dx = sqrt(2 nu) |1 - 1/x| / (2 sqrt(x - 1 - log x)), which tends to
+      // sqrt(nu) / ((1 + d) sqrt(1 - 2 d / 3)) as d -> 0.
       const double dr_dx = std::abs(d) < 1e-4 || !(root > 0.0)
                                ? std::sqrt(nu_) / ((1.0 + d) * std::sqrt(1.0 - 2.0 * d / 3.0))
                                : nu_ * std::abs(d) / (x * root);
@@ -294,8 +295,8 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
     }
     if (power[i] < 0.0 || noise[i] < 0.0) {
       fit.status = FitStatus::BadInput;
-      fit.message = "the Whittle fit needs raw power and noise >= 0 (harmonic " +
-                    std::to_string(i) + ")";
+      fit.message =
+          "the Whittle fit needs raw power and noise >= 0 (harmonic " + std::to_string(i) + ")";
       return fit;
     }
     if (power[i] <= 0.0 && noise[i] <= 0.0) {
@@ -370,7 +371,8 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
     const Eigen::Vector2d grad(e, -a_s * u[i] * u[i] * e);
     const double nu = averages[i];
     info += nu * grad * grad.transpose() / (s * s);
-    deviance += q[i] > 0.0 ? 2.0 * nu * whittle_gap(q[i] / s) : 2.0 * nu * std::log1p(a_s * e / z[i]);
+    deviance +=
+        q[i] > 0.0 ? 2.0 * nu * whittle_gap(q[i] / s) : 2.0 * nu * std::log1p(a_s * e / z[i]);
     if (all_noise) lr += 2.0 * nu * (std::log(z[i] / s) + q[i] / z[i] - q[i] / s);
   }
   fit.A = a_s * p_max;

@@ -458,7 +458,8 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
   // The fit of both sides: "least_squares" (default, the paper's) or "whittle" (fit.hpp): the
   // particle analysis uses it and the shot.toml written says it, so the image analysis does too.
   if (auto v = r.text("analysis", "fit")) {
-    if (*v == "whittle") s.analysis.fit.method = FitMethod::Whittle;
+    if (*v == "whittle")
+      s.analysis.fit.method = FitMethod::Whittle;
     else if (*v != "least_squares")
       r.fail("[analysis] fit", "must be \"least_squares\" or \"whittle\", got \"" + *v + "\"");
   }

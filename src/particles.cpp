@@ -602,7 +602,8 @@ void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double f
     std::vector<std::vector<double>> frames;
     for (const auto& p : snapshot_powers) {
       std::vector<double> b;
-      for (std::size_t i = 0; i < model.size(); ++i) b.push_back(p[hi_lo + i] / transfer(hi_lo + i));
+      for (std::size_t i = 0; i < model.size(); ++i)
+        b.push_back(p[hi_lo + i] / transfer(hi_lo + i));
       frames.push_back(std::move(b));
     }
     const double noise_nu = effective_averages(frames, model);

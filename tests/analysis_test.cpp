@@ -493,10 +493,11 @@ TEST(AnalyseShotWhittle, FindsAPatternInNoiseWithItsErrorAndAverages) {
   for (std::size_t i = 0; i < 2; ++i) {
     const WindowResult &l = rl.lines[0].windows.at(i), &w = rw.lines[0].windows.at(i);
     ASSERT_EQ(w.status, "ok") << w.message;
-    std::printf("window %zu: Whittle theta %.4f +- %.4f (%.1f sigma, nu %.2f); least squares %s "
-                "%.4f +- %.4f; truth %.4f\n",
-                i, *w.theta_rad, *w.theta_err_rad, *w.significance, *w.averages,
-                l.status.c_str(), l.theta_rad.value_or(0.0), l.theta_err_rad.value_or(0.0), theta);
+    std::printf(
+        "window %zu: Whittle theta %.4f +- %.4f (%.1f sigma, nu %.2f); least squares %s "
+        "%.4f +- %.4f; truth %.4f\n",
+        i, *w.theta_rad, *w.theta_err_rad, *w.significance, *w.averages, l.status.c_str(),
+        l.theta_rad.value_or(0.0), l.theta_err_rad.value_or(0.0), theta);
     EXPECT_LT(std::abs(*w.theta_rad - theta), 3.0 * *w.theta_err_rad);
     EXPECT_GT(*w.theta_err_rad, 0.0);
     EXPECT_GE(*w.significance, 5.0);

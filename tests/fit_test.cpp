@@ -260,10 +260,9 @@ TEST(FitWhittle, UnbiasedWithHonestErrorsOnExponentialPeriodograms) {
       const Scatter w = scatter(bw, sw), l = scatter(bl, sl);
       std::cout << "A/N " << A / 2000.0 << ", nu " << nu << ": Whittle B mean " << w.mean / B
                 << " x truth, scatter " << w.sd / B << " x B, median sigma_B / scatter "
-                << w.median_sigma / w.sd << "; least squares (" << l.ok
-                << " of 400 ok) mean " << l.mean / B << ", scatter " << l.sd / B
-                << " x B = " << l.sd / w.sd << " x Whittle's, median sigma_B / scatter "
-                << l.median_sigma / l.sd << "\n";
+                << w.median_sigma / w.sd << "; least squares (" << l.ok << " of 400 ok) mean "
+                << l.mean / B << ", scatter " << l.sd / B << " x B = " << l.sd / w.sd
+                << " x Whittle's, median sigma_B / scatter " << l.median_sigma / l.sd << "\n";
       EXPECT_NEAR(w.mean, B, 3.0 * w.sd / std::sqrt(400.0)) << "A " << A << " nu " << nu;
       EXPECT_NEAR(w.median_sigma / w.sd, 1.0, 0.2) << "A " << A << " nu " << nu;
       if (nu == 1.0) {
@@ -395,9 +394,9 @@ TEST(FitWhittle, PatternAveragesOfFramesSharingOnePattern) {
   const std::vector<double> g{0.0, 1.0, 3.0, 10.0}, n{1.0, 1.0, 1.0, 0.0};
   const std::vector<double> nu = pattern_averages(g, n, f);
   ASSERT_EQ(nu.size(), 4u);
-  EXPECT_NEAR(nu[0], 5.0, 1e-12);              // noise only: F_N
+  EXPECT_NEAR(nu[0], 5.0, 1e-12);                      // noise only: F_N
   EXPECT_NEAR(nu[1], 4.0 / (1.0 + 3.0 / 5.0), 1e-12);  // G = N: 2.5
-  EXPECT_NEAR(nu[3], 1.0, 1e-12);              // pattern only: one realization
+  EXPECT_NEAR(nu[3], 1.0, 1e-12);                      // pattern only: one realization
   std::mt19937 rng(17);
   std::normal_distribution<double> z(0.0, std::sqrt(0.5));  // complex: var 1 in all
   double sum = 0.0, sq = 0.0;
@@ -416,7 +415,7 @@ TEST(FitWhittle, PatternAveragesOfFramesSharingOnePattern) {
   EXPECT_NEAR(m, 4.0, 0.1);
   EXPECT_NEAR(m * m / var, nu[2], 0.05 * nu[2]);
   // Guards: negative inputs count as 0, F_N below 1 as 1, nothing is NaN.
-  const std::vector<double> bad = pattern_averages(std::vector<double>{-1.0, 0.0},
-                                                   std::vector<double>{0.0, 0.0}, 0.2);
+  const std::vector<double> bad =
+      pattern_averages(std::vector<double>{-1.0, 0.0}, std::vector<double>{0.0, 0.0}, 0.2);
   for (double v : bad) EXPECT_EQ(v, 1.0);
 }

@@ -93,9 +93,9 @@ GaussianFit fit_gaussian(std::span<const double> k, std::span<const double> powe
 // The Whittle fit of S_n = N_n + A exp(-B k_n^2) to the raw averaged power P_n (header). `noise`
 // holds N_n (>= 0) for every k; `averages` is nu (> 0). sigma_A, sigma_B: inverse Fisher
 // information; residual_variance: the deviance per degree of freedom sum r_n^2 / (n - 2),
-// dimensionless (about 1 + 1 / (6 nu) for an exact model; reported, not used). A solver that converged sets A, B and
-// likelihood_ratio even when the covariance is then refused (RankDeficient), so a caller can tell
-// "no pattern" from "no error bar".
+// dimensionless (about 1 + 1 / (6 nu) for an exact model; reported, not used). A solver that
+// converged sets A, B and likelihood_ratio even when the covariance is then refused
+// (RankDeficient), so a caller can tell "no pattern" from "no error bar".
 GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const double> power,
                                  std::span<const double> noise, double averages,
                                  const GaussianFitOptions& options = {});
