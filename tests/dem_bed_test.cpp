@@ -82,6 +82,7 @@ TEST(History, SurvivesRebuildsAndReorders) {
     o.gravity = {9.81 * std::sin(0.2), 0.0, -9.81 * std::cos(0.2)};
     o.max_speed = 0.6;  // the faller lands at 0.54 m/s
     o.skin = 0.6e-5;  // one grain moving: a rebuild each time it has moved a skin
+    o.skin_steps = 0.0;  // one skin for all (the faller's own wider one would spare the rebuilds)
     o.reorder_every = 1;
     o.threads = 1;
     Material m;

@@ -450,6 +450,7 @@ TEST(VerletList, OneFastGrainRebuildsOncePerSkinAndMissesNoContact) {
   SystemOptions o;
   o.max_speed = 10.0;
   o.threads = 1;
+  o.skin_steps = 0.0;  // one skin for all (the next test: the flyer's own wider skin)
   System s(o, {paper_grain(0.5)}, Box{});
   const double r = 0.7e-3;
   s.add_particle({-0.02, 0, 0}, {10.0, 0, 0}, r, 0, 1);
@@ -468,5 +469,33 @@ TEST(VerletList, OneFastGrainRebuildsOncePerSkinAndMissesNoContact) {
   EXPECT_NEAR(touched_at, flight / per_rebuild, 2.0);
   EXPECT_LT(touched_at, 0.6 * flight / (0.5 * rep.skin));
   // Momentum goes to the resting grain: v1' = (1 + e) / 2 * 10 m/s for equal masses.
+  EXPECT_NEAR(s.velocity(1).x / (0.75 * 10.0), 1.0, 0.01);
+}
+
+TEST(VerletList, AFastGrainsWiderSkinRebuildsLessAndMissesNoContact) {
+  // The same flight with SystemOptions::skin_steps: the flyer's skin is 2 skin_steps v dt, capped
+  // at skin_cap skins. Its pair with the resting grain was listed below half the two skins
+  // together, and the resting grain has not moved: a rebuild when the flyer has moved
+  // (its skin + the base skin) / 2, and the collision still found at first touch.
+  SystemOptions o;
+  o.max_speed = 10.0;
+  o.threads = 1;
+  System s(o, {paper_grain(0.5)}, Box{});
+  const double r = 0.7e-3;
+  s.add_particle({-0.02, 0, 0}, {10.0, 0, 0}, r, 0, 1);
+  s.add_particle({2 * r, 0, 0}, {0, 0, 0}, r, 0, 1);
+  const TimeStepReport rep = s.start();
+  long touched_at = -1;
+  for (long k = 0; k < 100000; ++k) {
+    s.step();
+    if (touched_at < 0 && s.contacts() > 0) touched_at = s.diagnostics().rebuilds;
+    if (touched_at >= 0 && s.position(1).x - s.position(0).x > 4 * r) break;
+  }
+  ASSERT_GE(touched_at, 0);
+  const double flyer_skin = std::min(o.skin_cap * rep.skin, 2 * o.skin_steps * 10.0 * rep.dt);
+  ASSERT_GT(flyer_skin, 2 * rep.skin);
+  const double reach = 0.5 * (flyer_skin + rep.skin);
+  const double per_rebuild = std::ceil(reach / (10.0 * rep.dt)) * 10.0 * rep.dt;
+  EXPECT_NEAR(touched_at, 0.02 / per_rebuild, 2.0);
   EXPECT_NEAR(s.velocity(1).x / (0.75 * 10.0), 1.0, 0.01);
 }

@@ -53,6 +53,26 @@ INSTANTIATE_TEST_SUITE_P(HookeAndHertz, TimeStep,
                                                               NormalModel::kHertz),
                                             ::testing::Values(0.1, 0.9)));
 
+TEST(TimeStep, TwentyFiveStepsPerContactKeepThePapersGrainWithinOnePercent) {
+  // scenes/paper_full.toml runs at 25 steps per contact: the paper's grain (0.7 mm, 9.4 MPa,
+  // Hertz, e = 0.1) still keeps its restitution within 1 % at every touching phase, at 1 m/s and
+  // at the flow's few m/s (measured 0.8 %), while 20 steps would not.
+  for (double v : {1.0, 5.0}) {
+    CollisionOptions o;
+    o.restitution = 0.1;
+    o.steps_per_contact = 25;
+    o.speed = v;
+    o.repeats = 1;
+    const CollisionResult c25 = binary_collision(o);
+    ASSERT_FALSE(c25.refused);
+    EXPECT_LT(c25.restitution_error_max, 0.01) << v << " m/s";
+    o.steps_per_contact = 20;
+    EXPECT_GT(binary_collision(o).restitution_error_max, 0.01) << v << " m/s";
+    std::printf("%.0f m/s: restitution error %.2f %% at 25 steps per contact\n", v,
+                100 * c25.restitution_error_max);
+  }
+}
+
 TEST(TimeStep, FiveStepsPerContactIsNotAccurateAtLowRestitution) {
   // What the default guards against: at 5 steps the e = 0.1 dashpot is badly under-resolved.
   EXPECT_GT(collision(NormalModel::kHertz, 0.1, 5).restitution_error_max, 0.5);
@@ -142,6 +162,47 @@ TEST(Skin, SameAnswerFewerRebuildsSettledAndDuringAnImpact) {
         EXPECT_LT(x.max_position_difference, 1e-9) << x.skin_over_radius;
       }
     }
+  }
+}
+
+TEST(Skin, FastGrainsWiderSkinsSameAnswerFewerRebuilds) {
+  // SystemOptions::skin_steps: the projectile's grains get skins up to skin_cap x the base one,
+  // so they no longer rebuild every list every few steps. Their rows also list lower indices
+  // (and, on two threads, grains of the other thread's range), and their histories are carried
+  // under the pair's other sense: a lost or mis-signed history or a missed contact would move
+  // grains by far more than round-off.
+  LatticeBed bed;
+  for (int threads : {1, 2}) {
+    auto run = [&](double skin_steps, long* rebuilds) {
+      Scene sc = bed.scene;
+      sc.system.threads = threads;
+      sc.system.reorder_every = 0;
+      sc.system.skin_steps = skin_steps;
+      System s = make_system(sc);
+      s.load(bed.file);
+      add_projectile(sc, s);
+      s.set_max_speed(100.0);
+      EXPECT_FALSE(s.start().refused);
+      const long r0 = s.diagnostics().rebuilds;
+      s.run(400);
+      *rebuilds = s.diagnostics().rebuilds - r0;
+      EXPECT_GT(s.contacts(), 100u);
+      std::vector<Vec3> p(s.size());
+      for (std::size_t i = 0; i < s.size(); ++i) p[s.id(i)] = s.position(i);
+      return p;
+    };
+    long one = 0, wide = 0;
+    const std::vector<Vec3> a = run(0.0, &one), b = run(50.0, &wide);
+    ASSERT_EQ(a.size(), b.size());
+    double d = 0.0;
+    for (std::size_t i = 0; i < a.size(); ++i)
+      d = std::max(d, std::hypot(a[i].x - b[i].x, a[i].y - b[i].y, a[i].z - b[i].z));
+    EXPECT_LT(d / bed.scene.bed.radius, 1e-9) << threads << " threads";
+    EXPECT_LT(2 * wide, one) << threads << " threads";
+    std::printf(
+        "%d threads: %ld rebuilds with one skin, %ld with wider skins for fast grains; "
+        "positions differ by %.2g R\n",
+        threads, one, wide, d / bed.scene.bed.radius);
   }
 }
 

@@ -74,7 +74,8 @@ struct alignas(64) ThreadData {
   double fastest = 0.0;
   long fast_moves = 0;
   long nonfinite = 0;
-  // Displacements since the last rebuild: the two largest (squared) and their bounding box.
+  // Displacements since the last rebuild: the two largest |d_i| - skin_i / 2 and the
+  // displacements' bounding box.
   double disp1 = 0.0, disp2 = 0.0;
   double disp_lo[3] = {0, 0, 0}, disp_hi[3] = {0, 0, 0};
   long over_bound = 0;      // adaptive step: contact-steps approaching faster than the bound
@@ -211,14 +212,15 @@ struct CellGrid {
     return (c[2] * dims[1] + c[1]) * dims[0] + c[0];
   }
 
-  // f(j) for every particle j in the 27 cells around p's (p's own included).
+  // f(j) for every particle j in the (2 layers + 1)^3 cells around p's (p's own included):
+  // all j closer than layers x the cut.
   template <class F>
-  void for_each_near(const Hot& p, F&& f) const {
+  void for_each_near(const Hot& p, F&& f, long layers = 1) const {
     long c[3];
     cell_of(p, c);
-    for (long z = std::max(0L, c[2] - 1); z <= std::min(dims[2] - 1, c[2] + 1); ++z)
-      for (long y = std::max(0L, c[1] - 1); y <= std::min(dims[1] - 1, c[1] + 1); ++y)
-        for (long x = std::max(0L, c[0] - 1); x <= std::min(dims[0] - 1, c[0] + 1); ++x) {
+    for (long z = std::max(0L, c[2] - layers); z <= std::min(dims[2] - 1, c[2] + layers); ++z)
+      for (long y = std::max(0L, c[1] - layers); y <= std::min(dims[1] - 1, c[1] + layers); ++y)
+        for (long x = std::max(0L, c[0] - layers); x <= std::min(dims[0] - 1, c[0] + layers); ++x) {
           const long cc = (z * dims[1] + y) * dims[0] + x;
           for (std::uint32_t q = start[cc]; q < start[cc + 1]; ++q) f(order[q]);
         }
@@ -240,6 +242,7 @@ struct System::Impl {
   std::vector<Rot> rot;      // only with friction
   std::vector<Vec3> torque;  // only with friction
   std::vector<Vec3> x_build;
+  std::vector<float> half_skin;  // each grain's skin / 2 at the last rebuild (skin_steps)
   std::vector<std::uint32_t> ids;
   std::vector<std::int32_t> types, mat;
   std::vector<std::uint8_t> state;  // only with sleeping: kAsleep | kFast per particle
@@ -278,6 +281,8 @@ struct System::Impl {
   long dt_updates = 0;
   std::vector<StepChange> dt_log;
   std::vector<Vec3> restart_xb;  // reference positions of the saved lists (adaptive restart)
+  std::vector<float> restart_hs;  // and their skins (v6; older files: one skin for all)
+  float restart_hb = 0.0f;        // the base half skin they were built with
   double restart_v_bound = 0.0, restart_v_start = 0.0;
   Diagnostics diag;
   void (*kernel)(Impl&, ThreadData&) = nullptr;
@@ -302,7 +307,8 @@ struct System::Impl {
   InitialOverlap initial_overlaps() const;
   template <class N>
   InitialOverlap initial_overlaps(const std::vector<PairParam<N>>& pp) const;
-  void rebuild(bool reorder);
+  void rebuild(bool reorder, bool saved_skins = false);
+  float base_half_skin() const;
   void compute_forces();
   void kick_drift();
   StepRules step_rules(double v_contact, double v_move) const;
@@ -366,7 +372,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       }
       if constexpr (kSleep) {  // touches of fast grains, for the next step's sleep decisions
         if (st[j] & kFast) s.sleep_aux[i].hot = 1;
-        if ((st[i] & kFast) && j < end) s.sleep_aux[j].hot = 1;
+        if ((st[i] & kFast) && j >= begin && j < end) s.sleep_aux[j].hot = 1;
       }
       const double d = std::sqrt(d2);
       const double invd = d > 0.0 ? 1.0 / d : 0.0;
@@ -463,7 +469,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       fx += Fx;
       fy += Fy;
       fz += Fz;
-      if (j < end) {
+      if (j >= begin && j < end) {
         f[j].x -= Fx;
         f[j].y -= Fy;
         f[j].z -= Fz;
@@ -599,8 +605,9 @@ void System::Impl::compute_forces() {
     ThreadData& T = td[tid];
     kernel(*this, T);
 #pragma omp barrier
-    // Reactions queued by lower ranges, in thread order: deterministic.
-    for (int u = 0; u < tid; ++u) {
+    // Reactions queued by the other ranges, in thread order: deterministic.
+    for (int u = 0; u < nthreads; ++u) {
+      if (u == tid) continue;
       for (const Remote& r : td[u].remote) {
         if (r.j < T.begin || r.j >= T.end) continue;
         if (r.hot) sleep_aux[r.j].hot = 1;
@@ -643,16 +650,18 @@ void System::Impl::kick_drift() {
   const bool sleep = sleeping();
   const double ss2 = opt.sleep_speed * opt.sleep_speed;
   const int sleep_steps = opt.sleep_steps;
+  const double hbase = base_half_skin();
+  const float* hs = half_skin.data();
 #pragma omp parallel num_threads(nthreads)
   {
     ThreadData& T = td[omp_get_thread_num()];
-    double m1 = 0.0, m2 = 0.0;
+    double m1 = -hbase, m2 = -hbase;
     double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
     auto displaced = [&](std::size_t i) {
       const double m[3] = {hot[i].x - x_build[i].x, hot[i].y - x_build[i].y,
                            hot[i].z - x_build[i].z};
       const double d2 = m[0] * m[0] + m[1] * m[1] + m[2] * m[2];
-      keep_two_largest(m1, m2, d2);
+      keep_two_largest(m1, m2, std::sqrt(d2) - hs[i]);
       for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], m[a]), hi[a] = std::max(hi[a], m[a]);
     };
     long fast = 0, bad = 0, asleep_now = 0;
@@ -745,8 +754,13 @@ void System::Impl::collect_histories(std::vector<Carried>& out) const {
     for (std::size_t i = T.begin; i < T.end && !T.offsets.empty(); ++i) {
       for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
         const Vec3& h = T.hist[k];
-        if (h.x != 0.0 || h.y != 0.0 || h.z != 0.0)
-          out.push_back({static_cast<std::uint32_t>(i), T.nbr[k], h});
+        if (h.x == 0.0 && h.y == 0.0 && h.z == 0.0) continue;
+        // Keyed by (lower, higher) index: a fast grain's row also lists lower ones.
+        const std::uint32_t j = T.nbr[k];
+        if (j > i)
+          out.push_back({static_cast<std::uint32_t>(i), j, h});
+        else
+          out.push_back({j, static_cast<std::uint32_t>(i), {-h.x, -h.y, -h.z}});
       }
     }
     for (std::size_t k = 0; k < T.walls.size(); ++k) {
@@ -757,7 +771,15 @@ void System::Impl::collect_histories(std::vector<Carried>& out) const {
   }
 }
 
-void System::Impl::rebuild(bool reorder) {
+// skin / 2 as a float no larger than it (the cell grid is sized by skin: a rounded-up half
+// could list pairs beyond the cells searched).
+float System::Impl::base_half_skin() const {
+  float h = static_cast<float>(0.5 * skin);
+  if (static_cast<double>(h) > 0.5 * skin) h = std::nextafter(h, 0.0f);
+  return h;
+}
+
+void System::Impl::rebuild(bool reorder, bool saved_skins) {
   const std::size_t N = n();
   std::vector<Carried>& old = carry_old;
   collect_histories(old);
@@ -801,13 +823,38 @@ void System::Impl::rebuild(bool reorder) {
     old.swap(carry_by_i);
   }
 
+  // Skins (SystemOptions::skin_steps): 2 skin_steps v dt for a grain moving at v, at least the
+  // base skin. A pair is listed when its gap is below h_i + h_j (the half skins).
+  const float hb = base_half_skin();
+  if (!saved_skins || half_skin.size() != N) {
+    half_skin.assign(N, hb);
+    if (opt.skin_steps > 0.0 && opt.skin_cap > 1.0) {
+      const double k = opt.skin_steps * dt, cap = 0.5 * opt.skin_cap * skin;
+      for (std::size_t i = 0; i < N; ++i) {
+        const Hot& p = hot[i];
+        const double h = std::min(cap, k * std::sqrt(p.vx * p.vx + p.vy * p.vy + p.vz * p.vz));
+        if (h > hb) half_skin[i] = static_cast<float>(h);
+      }
+    }
+  }
+  float hmax = hb;
+  for (float h : half_skin) hmax = std::max(hmax, h);
+  // A fast grain's row: all its neighbours within the wider reach (grid.for_each_near with more
+  // layers), lower indices too, except fast grains of lower index, whose rows list it; slow
+  // rows list only slow grains of higher index, from the 27 cells.
+  long layers = 1;
+  for (int a = 0; a < 3; ++a)
+    layers = std::max(layers, static_cast<long>(std::ceil((2.0 * rmax + 2.0 * hmax) * (1.0 + 1e-9) /
+                                                          grid.width[a])));
+  const float* hs = half_skin.data();
+  const std::vector<std::uint32_t>& first = carry_first;  // after the sort: block ends
+
   const bool fric = friction(), walls = opt.effects.walls;
   td.resize(nthreads);
   for (int t = 0; t < nthreads; ++t) {
     td[t].begin = N * t / nthreads;
     td[t].end = N * (t + 1) / nthreads;
   }
-  const double sk = skin;
   const Vec3 blo = box.lo, bhi = box.hi;
 #pragma omp parallel num_threads(nthreads)
   {
@@ -828,19 +875,38 @@ void System::Impl::rebuild(bool reorder) {
     std::vector<std::pair<double, std::uint32_t>> cand;
     for (std::size_t i = T.begin; i < T.end; ++i) {
       const Hot& pi = hot[i];
+      const double hi = hs[i];
+      const bool fast = hs[i] > hb;
       cand.clear();
-      grid.for_each_near(pi, [&](std::uint32_t j) {
-        if (j <= i) return;
+      auto consider = [&](std::uint32_t j) {
         const Hot& pj = hot[j];
         const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
-        const double d2 = dx * dx + dy * dy + dz * dz, rc = pi.r + pj.r + sk;
+        const double d2 = dx * dx + dy * dy + dz * dz, rc = pi.r + pj.r + (hi + hs[j]);
         if (d2 < rc * rc) cand.push_back({std::sqrt(d2) - pi.r - pj.r, j});
-      });
+      };
+      if (fast) {
+        grid.for_each_near(
+            pi,
+            [&](std::uint32_t j) {
+              if (j != i && (j > i || !(hs[j] > hb))) consider(j);
+            },
+            layers);
+      } else {
+        grid.for_each_near(pi, [&](std::uint32_t j) {
+          if (j > i && !(hs[j] > hb)) consider(j);
+        });
+      }
       std::sort(cand.begin(), cand.end());
       while (it != old.end() && it->i < i) ++it;
       auto find_old = [&](std::uint32_t j) -> Vec3 {
-        for (auto q = it; q != old.end() && q->i == i; ++q)
-          if (q->j == j) return q->h;
+        if (j > i) {
+          for (auto q = it; q != old.end() && q->i == i; ++q)
+            if (q->j == j) return q->h;
+          return {};
+        }
+        // A lower index (a fast grain's row): the pair is kept under (j, i), the other sense.
+        for (std::uint32_t q = j ? first[j - 1] : 0; q < first[j]; ++q)
+          if (old[q].j == i) return {-old[q].h.x, -old[q].h.y, -old[q].h.z};
         return {};
       };
       for (const auto& [gap, j] : cand) {
@@ -852,7 +918,7 @@ void System::Impl::rebuild(bool reorder) {
         const double dist[5] = {pi.z - blo.z, pi.x - blo.x, bhi.x - pi.x, pi.y - blo.y,
                                 bhi.y - pi.y};
         for (std::uint32_t w = 0; w < 5; ++w) {
-          if (dist[w] < pi.r + sk) {
+          if (dist[w] < pi.r + (hi + hb)) {
             T.walls.push_back({static_cast<std::uint32_t>(i), w});
             if (fric) T.wall_hist.push_back(find_old(kWallKey - w));
           }
@@ -1156,14 +1222,17 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   }
 }
 
-// Whether a pair left out of the lists (or a wall) may now be touching. Since the last rebuild
-// a pair's distance changed by at most |d_i - d_j| <= min(|d_i| + |d_j|, the diagonal of the
-// displacements' bounding box): the lists hold while both the two largest displacements together
-// and that diagonal stay below the skin. (The usual test, max |d| < skin / 2, rebuilds twice as
-// often when a few grains, or a projectile's grains together, move through resting ones.) Walls
-// do not move: a zero displacement is in the box when they are on.
+// Whether a pair left out of the lists (or a wall) may now be touching. A pair was left out
+// with a gap of at least h_i + h_j (the half skins), and since the last rebuild its distance
+// changed by at most |d_i - d_j| <= min(|d_i| + |d_j|, the diagonal of the displacements'
+// bounding box): the lists hold while the two largest |d_i| - h_i add up to less than zero and
+// that diagonal stays below the smallest listing distance, twice the base half skin. (The usual
+// test, max |d| < skin / 2, rebuilds twice as often when a few grains, or a projectile's grains
+// together, move through resting ones.) Walls do not move: a zero displacement with the base
+// half skin is in both tests (it also stands for any resting grain).
 bool System::Impl::needs_rebuild() const {
-  double m1 = 0.0, m2 = 0.0;
+  const double hb = base_half_skin();
+  double m1 = -hb, m2 = -hb;
   const double z = opt.effects.walls ? 0.0 : 1e300;
   double lo[3] = {z, z, z}, hi[3] = {-z, -z, -z};
   for (const ThreadData& T : td) {
@@ -1173,7 +1242,7 @@ bool System::Impl::needs_rebuild() const {
   }
   double box2 = 0.0;
   for (int a = 0; a < 3; ++a) box2 += hi[a] > lo[a] ? (hi[a] - lo[a]) * (hi[a] - lo[a]) : 0.0;
-  return std::sqrt(m1) + std::sqrt(m2) >= skin && box2 >= skin * skin;
+  return m1 + m2 >= 0.0 && box2 >= 4.0 * hb * hb;
 }
 
 StepRules System::Impl::step_rules(double v_contact, double v_move) const {
@@ -1359,7 +1428,13 @@ TimeStepReport System::start() {
       std::swap(s.hot[i].y, s.restart_xb[i].y);
       std::swap(s.hot[i].z, s.restart_xb[i].z);
     }
-    s.rebuild(false);
+    // With their skins, when the base skin is the one they were built with (files before v6:
+    // one skin for all, as they were built).
+    if (s.restart_hs.size() == s.n() && s.restart_hb == s.base_half_skin())
+      s.half_skin = s.restart_hs;
+    else
+      s.half_skin.assign(s.n(), s.base_half_skin());
+    s.rebuild(false, true);
     for (std::size_t i = 0; i < s.n(); ++i) {
       std::swap(s.hot[i].x, s.restart_xb[i].x);
       std::swap(s.hot[i].y, s.restart_xb[i].y);
@@ -1369,6 +1444,7 @@ TimeStepReport System::start() {
     s.rebuild(s.opt.reorder_every > 0 && !exact);
   }
   s.restart_xb.clear();
+  s.restart_hs.clear();
   s.restart_v_bound = 0.0;
   if (exact) {  // the forces of the saved instant (recomputing them would move the histories)
     s.force = s.restart_f;
@@ -1651,8 +1727,9 @@ std::size_t System::bytes_per_particle() const {
   std::size_t b = s.hot.capacity() * sizeof(Hot) + s.vh.capacity() * sizeof(Vec3) +
                   s.force.capacity() * sizeof(Vec3) + s.rot.capacity() * sizeof(Rot) +
                   s.torque.capacity() * sizeof(Vec3) + s.x_build.capacity() * sizeof(Vec3) +
-                  s.ids.capacity() * 4 + s.types.capacity() * 4 + s.mat.capacity() * 4 +
-                  s.state.capacity() + s.sleep_aux.capacity() * sizeof(SleepAux);
+                  s.half_skin.capacity() * sizeof(float) + s.ids.capacity() * 4 +
+                  s.types.capacity() * 4 + s.mat.capacity() * 4 + s.state.capacity() +
+                  s.sleep_aux.capacity() * sizeof(SleepAux);
   for (const ThreadData& T : s.td)
     b += T.offsets.capacity() * 4 + T.nbr.capacity() * 4 + T.hist.capacity() * sizeof(Vec3) +
          T.walls.capacity() * sizeof(WallEntry) + T.wall_hist.capacity() * sizeof(Vec3) +
@@ -1674,7 +1751,8 @@ double System::mean_list_length() const {
 // had, whose rows (ordered by gap when built) set the order of the force sums.
 
 namespace {
-constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '5'};
+constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '6'};
+constexpr char kMagic5[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '5'};  // read: one skin for all
 constexpr char kMagic4[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '4'};  // read: no list-only flag
 constexpr char kMagic3[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '3'};  // read: no adaptive state
 template <class T>
@@ -1732,8 +1810,12 @@ void System::save(const std::filesystem::path& file) const {
       put(os, s.v_bound);
       put(os, s.v_start);
     }
-    if (adaptive || lists)
+    if (adaptive || lists) {
       for (const Vec3& x : s.x_build) put(os, x);
+      put(os, s.base_half_skin());
+      for (std::size_t i = 0; i < s.n(); ++i)
+        put(os, i < s.half_skin.size() ? s.half_skin[i] : s.base_half_skin());
+    }
     if (!os) throw InputError(file.string() + ": write failed");
   }
   std::filesystem::rename(tmp, file);
@@ -1748,10 +1830,11 @@ void System::load(const std::filesystem::path& file) {
   std::int32_t nmat = 0;
   std::uint8_t fric = 0;
   if (!is.read(magic, 8) ||
-      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic4, 8) != 0 &&
-       std::memcmp(magic, kMagic3, 8) != 0))
+      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic5, 8) != 0 &&
+       std::memcmp(magic, kMagic4, 8) != 0 && std::memcmp(magic, kMagic3, 8) != 0))
     throw InputError(file.string() + ": not an ejecta DEM state file");
-  const bool v5 = std::memcmp(magic, kMagic, 8) == 0;
+  const bool v6 = std::memcmp(magic, kMagic, 8) == 0;
+  const bool v5 = v6 || std::memcmp(magic, kMagic5, 8) == 0;
   const bool v4 = v5 || std::memcmp(magic, kMagic4, 8) == 0;
   double t = 0, dt = 0;
   long nstep = 0;
@@ -1803,10 +1886,18 @@ void System::load(const std::filesystem::path& file) {
   if (adaptive > (v5 ? 2 : 1)) throw InputError(file.string() + ": bad list state flag");
   if (adaptive == 1 && (!get(is, s.restart_v_bound) || !get(is, s.restart_v_start)))
     throw InputError(file.string() + ": truncated adaptive state");
+  s.restart_hs.clear();
   if (adaptive) {
     s.restart_xb.resize(n);
     for (Vec3& x : s.restart_xb)
       if (!get(is, x)) throw InputError(file.string() + ": truncated adaptive state");
+    if (v6) {
+      if (!get(is, s.restart_hb)) throw InputError(file.string() + ": truncated list skins");
+      s.restart_hs.resize(n);
+      for (float& h : s.restart_hs)
+        if (!get(is, h) || !(h > 0.0f) || !std::isfinite(h))
+          throw InputError(file.string() + ": truncated or bad list skins");
+    }
   }
   s.t = t;
   s.nstep = nstep;

@@ -77,6 +77,14 @@ struct SystemOptions {
   // Hooke only: the speed at which the linear spring gives Hertz's maximum overlap (0 = max_speed).
   double hooke_characteristic_speed = 0.0;
   double skin = 0.0;               // Verlet skin (m); 0 = 0.3 * the largest radius
+  // Wider skins for fast grains: at each rebuild a grain moving at v gets the skin
+  // 2 skin_steps v dt (at least skin, at most skin_cap x skin), so that the few fast grains of an
+  // impact (ejecta in flight, the projectile) no longer trigger a rebuild of every list every
+  // few steps. A pair is listed when its gap is below the mean of its two skins; the lists are
+  // rebuilt when the two largest |d_i| - skin_i / 2 add up to zero (exact: no pair left out can
+  // have closed). 0 = one skin for all.
+  double skin_steps = 50.0;
+  double skin_cap = 6.0;
   int reorder_every = 10;          // rebuilds between spatial reorderings (0 = never)
   int threads = 0;                 // 0 = omp_get_max_threads()
   double overlap_warning = 0.1;    // report contacts whose overlap exceeds this fraction of R
