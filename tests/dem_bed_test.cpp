@@ -361,7 +361,14 @@ TEST(Scene, BadKeysAreNamed) {
   EXPECT_THROW(parse_scene("[simulation]\nmodel = \"lj\"\n", "x.toml"), ejecta::InputError);
   EXPECT_THROW(parse_scene("[simulation]\nsleep_speed = -1.0\n", "x.toml"), ejecta::InputError);
   EXPECT_THROW(parse_scene("[simulation]\nsleep_steps = 0\n", "x.toml"), ejecta::InputError);
+  EXPECT_THROW(parse_scene("[simulation]\nskin_steps = -1\n", "x.toml"), ejecta::InputError);
+  EXPECT_THROW(parse_scene("[simulation]\nskin_cap = 0.5\n", "x.toml"), ejecta::InputError);
   EXPECT_THROW(parse_scene("[bed]\nmethod = \"rain\"\n", "x.toml"), ejecta::InputError);
+  const Scene skins =
+      parse_scene("[simulation]\nskin_steps = 0\nskin_cap = 3\n[projectile]\n", "x.toml");
+  EXPECT_EQ(skins.system.skin_steps, 0.0);
+  EXPECT_EQ(skins.system.skin_cap, 3.0);
+  EXPECT_EQ(parse_scene("[projectile]\n", "x.toml").system.skin_steps, SystemOptions{}.skin_steps);
 }
 
 TEST(Scene, CohesionSleepingAndDepositKeysReachTheSystem) {

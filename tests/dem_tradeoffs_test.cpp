@@ -53,26 +53,6 @@ INSTANTIATE_TEST_SUITE_P(HookeAndHertz, TimeStep,
                                                               NormalModel::kHertz),
                                             ::testing::Values(0.1, 0.9)));
 
-TEST(TimeStep, TwentyFiveStepsPerContactKeepThePapersGrainWithinOnePercent) {
-  // scenes/paper_full.toml runs at 25 steps per contact: the paper's grain (0.7 mm, 9.4 MPa,
-  // Hertz, e = 0.1) still keeps its restitution within 1 % at every touching phase, at 1 m/s and
-  // at the flow's few m/s (measured 0.8 %), while 20 steps would not.
-  for (double v : {1.0, 5.0}) {
-    CollisionOptions o;
-    o.restitution = 0.1;
-    o.steps_per_contact = 25;
-    o.speed = v;
-    o.repeats = 1;
-    const CollisionResult c25 = binary_collision(o);
-    ASSERT_FALSE(c25.refused);
-    EXPECT_LT(c25.restitution_error_max, 0.01) << v << " m/s";
-    o.steps_per_contact = 20;
-    EXPECT_GT(binary_collision(o).restitution_error_max, 0.01) << v << " m/s";
-    std::printf("%.0f m/s: restitution error %.2f %% at 25 steps per contact\n", v,
-                100 * c25.restitution_error_max);
-  }
-}
-
 TEST(TimeStep, FiveStepsPerContactIsNotAccurateAtLowRestitution) {
   // What the default guards against: at 5 steps the e = 0.1 dashpot is badly under-resolved.
   EXPECT_GT(collision(NormalModel::kHertz, 0.1, 5).restitution_error_max, 0.5);

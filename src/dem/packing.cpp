@@ -168,7 +168,15 @@ RelaxReport relax_bed(System& s, const RelaxOptions& o) {
   const double start = s.time();
   const long steps0 = s.steps();
   double rms = 0.0;
+  auto report = [&] {
+    if (!o.on_progress) return;
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double ps = static_cast<double>(s.steps() - steps0) * static_cast<double>(s.size());
+    o.on_progress(s.time() - start, o.max_time, wall > 0.0 ? ps / wall : 0.0);
+  };
   auto fastest = [&] {
+    report();
     double v2 = 0.0, sum = 0.0;
     for (std::size_t i = 0; i < s.size(); ++i) {
       const Vec3 v = s.velocity(i);

@@ -148,10 +148,26 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
   if (const toml::table* t = table(root, "simulation", file)) {
     const std::string w = "[simulation].";
     check_keys(*t, w,
-               {"model", "effects", "steps_per_contact", "threads", "seed", "skin",
-                "reorder_every", "overlap_warning", "dt", "max_step_fraction",
-                "hooke_characteristic_speed", "sleep_speed", "sleep_steps", "adaptive_dt",
-                "adapt_every", "adapt_margin", "adapt_growth", "adapt_min_speed"},
+               {"model",
+                "effects",
+                "steps_per_contact",
+                "threads",
+                "seed",
+                "skin",
+                "reorder_every",
+                "overlap_warning",
+                "dt",
+                "max_step_fraction",
+                "hooke_characteristic_speed",
+                "sleep_speed",
+                "sleep_steps",
+                "adaptive_dt",
+                "adapt_every",
+                "adapt_margin",
+                "adapt_growth",
+                "adapt_min_speed",
+                "skin_steps",
+                "skin_cap"},
                file);
     const std::string model = text(*t, "model", "hertz", w, file);
     if (model == "hertz") sc.system.model = NormalModel::kHertz;
@@ -178,6 +194,10 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     sc.system.threads = static_cast<int>(number(*t, "threads", 0, w, file));
     sc.seed = static_cast<std::uint64_t>(number(*t, "seed", 1, w, file));
     sc.system.skin = number(*t, "skin", 0.0, w, file);
+    sc.system.skin_steps = number(*t, "skin_steps", 50.0, w, file);
+    if (!(sc.system.skin_steps >= 0.0)) fail(file, w + "skin_steps must be >= 0 (0: one skin)");
+    sc.system.skin_cap = number(*t, "skin_cap", 6.0, w, file);
+    if (!(sc.system.skin_cap >= 1.0)) fail(file, w + "skin_cap must be >= 1");
     sc.system.dt = number(*t, "dt", 0.0, w, file);
     sc.system.reorder_every = static_cast<int>(number(*t, "reorder_every", 10, w, file));
     sc.system.overlap_warning = number(*t, "overlap_warning", 0.1, w, file);
@@ -624,6 +644,10 @@ PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
       RelaxOptions relax;
       relax.max_time = b.settle_time;
       relax.settle_speed = b.settle_speed;
+      if (ro.on_progress)
+        relax.on_progress = [&ro](double t, double end, double rate) {
+          ro.on_progress("bed", t, end, rate);
+        };
       const RelaxReport rr = relax_bed(s, relax);
       ph.time_step = rep;
       ph.steps = rr.steps;

@@ -3,7 +3,8 @@
 //
 //   [simulation] model = "hertz" | "hooke"; effects = ["gravity", "friction", "rolling",
 //                "walls", "cohesion"] (only these are simulated); steps_per_contact, threads,
-//                seed, skin, reorder_every, overlap_warning, sleep_speed (m/s, 0 = off),
+//                seed, skin, skin_steps, skin_cap (wider skins for fast grains; 0 = one
+//                skin), reorder_every, overlap_warning, sleep_speed (m/s, 0 = off),
 //                sleep_steps, adaptive_dt (true: the step follows the speeds present),
 //                adapt_every, adapt_margin, adapt_growth, adapt_min_speed (system.hpp)
 //   [[materials]] name, density, youngs_modulus, poisson_ratio, restitution, friction,
