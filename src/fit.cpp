@@ -71,6 +71,27 @@ Seed log_linear_seed(const std::vector<double>& u, const std::vector<double>& q)
   return seed;
 }
 
+// Both fits' solve: (log A', log B') within the bounds above, the options' stopping rules.
+ceres::Solver::Summary solve_bounded(ceres::Problem& problem, double& log_a, double& log_b,
+                                     const GaussianFitOptions& options) {
+  problem.SetParameterLowerBound(&log_a, 0, kLogAMin);
+  problem.SetParameterUpperBound(&log_a, 0, kLogAMax);
+  problem.SetParameterLowerBound(&log_b, 0, kLogBMin);
+  problem.SetParameterUpperBound(&log_b, 0, kLogBMax);
+  ceres::Solver::Options solver;
+  solver.linear_solver_type = ceres::DENSE_QR;
+  solver.max_num_iterations = options.max_iterations;
+  solver.function_tolerance = options.function_tolerance;
+  solver.gradient_tolerance = options.gradient_tolerance;
+  solver.parameter_tolerance = options.parameter_tolerance;
+  solver.logging_type = ceres::SILENT;
+  solver.minimizer_progress_to_stdout = false;
+  solver.num_threads = 1;
+  ceres::Solver::Summary summary;
+  ceres::Solve(solver, &problem, &summary);
+  return summary;
+}
+
 }  // namespace
 
 const char* to_string(FitStatus status) {
@@ -143,21 +164,7 @@ GaussianFit fit_gaussian(std::span<const double> k, std::span<const double> powe
       auto* cost = new ceres::AutoDiffCostFunction<GaussianResidual, 1, 1, 1>(new GaussianResidual(u[i], q[i]));
       problem.AddResidualBlock(cost, loss, &log_a, &log_b);
     }
-    problem.SetParameterLowerBound(&log_a, 0, kLogAMin);
-    problem.SetParameterUpperBound(&log_a, 0, kLogAMax);
-    problem.SetParameterLowerBound(&log_b, 0, kLogBMin);
-    problem.SetParameterUpperBound(&log_b, 0, kLogBMax);
-    ceres::Solver::Options solver;
-    solver.linear_solver_type = ceres::DENSE_QR;
-    solver.max_num_iterations = options.max_iterations;
-    solver.function_tolerance = options.function_tolerance;
-    solver.gradient_tolerance = options.gradient_tolerance;
-    solver.parameter_tolerance = options.parameter_tolerance;
-    solver.logging_type = ceres::SILENT;
-    solver.minimizer_progress_to_stdout = false;
-    solver.num_threads = 1;
-    ceres::Solver::Summary summary;
-    ceres::Solve(solver, &problem, &summary);
+    ceres::Solver::Summary summary = solve_bounded(problem, log_a, log_b, options);
     fit.iterations = static_cast<int>(summary.iterations.size());
     if (summary.termination_type != ceres::CONVERGENCE || !std::isfinite(log_a) || !std::isfinite(log_b)) {
       fit.status = FitStatus::NoConvergence;
@@ -338,21 +345,7 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
   for (std::size_t i = 0; i < n; ++i)
     problem.AddResidualBlock(new WhittleResidual(u[i], q[i], z[i], averages[i]), nullptr, &log_a,
                              &log_b);
-  problem.SetParameterLowerBound(&log_a, 0, kLogAMin);
-  problem.SetParameterUpperBound(&log_a, 0, kLogAMax);
-  problem.SetParameterLowerBound(&log_b, 0, kLogBMin);
-  problem.SetParameterUpperBound(&log_b, 0, kLogBMax);
-  ceres::Solver::Options solver;
-  solver.linear_solver_type = ceres::DENSE_QR;
-  solver.max_num_iterations = options.max_iterations;
-  solver.function_tolerance = options.function_tolerance;
-  solver.gradient_tolerance = options.gradient_tolerance;
-  solver.parameter_tolerance = options.parameter_tolerance;
-  solver.logging_type = ceres::SILENT;
-  solver.minimizer_progress_to_stdout = false;
-  solver.num_threads = 1;
-  ceres::Solver::Summary summary;
-  ceres::Solve(solver, &problem, &summary);
+  ceres::Solver::Summary summary = solve_bounded(problem, log_a, log_b, options);
   fit.iterations = static_cast<int>(summary.iterations.size());
   if (summary.termination_type != ceres::CONVERGENCE || !std::isfinite(log_a) ||
       !std::isfinite(log_b)) {

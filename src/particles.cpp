@@ -550,6 +550,30 @@ void set_velocities(ParticleAnalysis& r, const BandSample& b) {
   }
 }
 
+// The fit's outcome into `r`: no_fit, unresolved (theta_c outside [2 boxes, 2 pi]) or ok.
+void set_fit_result(ParticleAnalysis& r, const GaussianFit& fit, double box_width) {
+  r.fit_status = to_string(fit.status);
+  if (!fit.ok() || !finite(fit.lambda) || !finite(fit.sigma_lambda)) {
+    r.status = "no_fit";
+    r.message = fit.message.empty() ? r.fit_status : fit.message;
+    return;
+  }
+  r.A = fit.A;
+  r.B_rad2 = fit.B;
+  r.B_err_rad2 = fit.sigma_B;
+  if (fit.lambda < 2.0 * box_width || fit.lambda > 2.0 * kPi) {
+    r.status = "unresolved";
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "theta_c = %.3g rad is outside [2 boxes, 2 pi] = [%.3g, %.3g]",
+                  fit.lambda, 2.0 * box_width, 2.0 * kPi);
+    r.message = buf;
+    return;
+  }
+  r.status = "ok";
+  r.theta_rad = fit.lambda;
+  r.theta_err_rad = fit.sigma_lambda;
+}
+
 // The Whittle side (particles.hpp, "Whittle"): S_n = N + A exp(-B k_n^2) on the raw power, nu from
 // the snapshots' own spectra (a window), significance sqrt(LR) against S = N.
 void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double floor,
@@ -629,26 +653,7 @@ void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double f
       return;
     }
   }
-  r.fit_status = to_string(fit.status);
-  if (!fit.ok() || !finite(fit.lambda) || !finite(fit.sigma_lambda)) {
-    r.status = "no_fit";
-    r.message = fit.message.empty() ? r.fit_status : fit.message;
-    return;
-  }
-  r.A = fit.A;
-  r.B_rad2 = fit.B;
-  r.B_err_rad2 = fit.sigma_B;
-  if (fit.lambda < 2.0 * box_width || fit.lambda > 2.0 * kPi) {
-    r.status = "unresolved";
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "theta_c = %.3g rad is outside [2 boxes, 2 pi] = [%.3g, %.3g]",
-                  fit.lambda, 2.0 * box_width, 2.0 * kPi);
-    r.message = buf;
-    return;
-  }
-  r.status = "ok";
-  r.theta_rad = fit.lambda;
-  r.theta_err_rad = fit.sigma_lambda;
+  set_fit_result(r, fit, box_width);
 }
 
 // The spectrum side of the analysis, from the raw power P_n (n = 0 .. bins/2) and the Poisson
@@ -701,26 +706,7 @@ void fit_band_power(ParticleAnalysis& r, std::vector<double> power, double floor
 
   const BandData data = band_data(r.k, power, band);
   const GaussianFit fit = fit_gaussian(data.k, data.power, o.fit);
-  r.fit_status = to_string(fit.status);
-  if (!fit.ok() || !finite(fit.lambda) || !finite(fit.sigma_lambda)) {
-    r.status = "no_fit";
-    r.message = fit.message.empty() ? r.fit_status : fit.message;
-    return;
-  }
-  r.A = fit.A;
-  r.B_rad2 = fit.B;
-  r.B_err_rad2 = fit.sigma_B;
-  if (fit.lambda < 2.0 * box_width || fit.lambda > 2.0 * kPi) {
-    r.status = "unresolved";
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "theta_c = %.3g rad is outside [2 boxes, 2 pi] = [%.3g, %.3g]",
-                  fit.lambda, 2.0 * box_width, 2.0 * kPi);
-    r.message = buf;
-    return;
-  }
-  r.status = "ok";
-  r.theta_rad = fit.lambda;
-  r.theta_err_rad = fit.sigma_lambda;
+  set_fit_result(r, fit, box_width);
 }
 
 // Source, step, box floor and time of snapshot `s` into `r`.

@@ -442,6 +442,20 @@ TEST(AdaptiveStep, EnergyOfAnElasticGasNeverGrows) {
               "changes\n", drift, rise, collisions, changes);
 }
 
+namespace {
+// Flies grain 0 onto grain 1 and on until they are 4 r apart: the rebuilds done when they first
+// touched (-1: never).
+long rebuilds_at_first_touch(System& s, double r) {
+  long touched_at = -1;
+  for (long k = 0; k < 100000; ++k) {
+    s.step();
+    if (touched_at < 0 && s.contacts() > 0) touched_at = s.diagnostics().rebuilds;
+    if (touched_at >= 0 && s.position(1).x - s.position(0).x > 4 * r) break;
+  }
+  return touched_at;
+}
+}  // namespace
+
 TEST(VerletList, OneFastGrainRebuildsOncePerSkinAndMissesNoContact) {
   // A grain flying 20 mm at 10 m/s onto a resting one: a pair's distance changes by at most
   // |d_i| + |d_j|, so with one grain moving the lists hold until it has moved a whole skin
@@ -456,12 +470,7 @@ TEST(VerletList, OneFastGrainRebuildsOncePerSkinAndMissesNoContact) {
   s.add_particle({-0.02, 0, 0}, {10.0, 0, 0}, r, 0, 1);
   s.add_particle({2 * r, 0, 0}, {0, 0, 0}, r, 0, 1);
   const TimeStepReport rep = s.start();
-  long touched_at = -1;
-  for (long k = 0; k < 100000; ++k) {
-    s.step();
-    if (touched_at < 0 && s.contacts() > 0) touched_at = s.diagnostics().rebuilds;
-    if (touched_at >= 0 && s.position(1).x - s.position(0).x > 4 * r) break;
-  }
+  const long touched_at = rebuilds_at_first_touch(s, r);
   ASSERT_GE(touched_at, 0);
   const double flight = 0.02;  // the flyer's travel to first touch (centres 2 r apart)
   // A rebuild at the first step whose displacement reaches the skin: every ceil(skin / v dt) steps.
@@ -485,12 +494,7 @@ TEST(VerletList, AFastGrainsWiderSkinRebuildsLessAndMissesNoContact) {
   s.add_particle({-0.02, 0, 0}, {10.0, 0, 0}, r, 0, 1);
   s.add_particle({2 * r, 0, 0}, {0, 0, 0}, r, 0, 1);
   const TimeStepReport rep = s.start();
-  long touched_at = -1;
-  for (long k = 0; k < 100000; ++k) {
-    s.step();
-    if (touched_at < 0 && s.contacts() > 0) touched_at = s.diagnostics().rebuilds;
-    if (touched_at >= 0 && s.position(1).x - s.position(0).x > 4 * r) break;
-  }
+  const long touched_at = rebuilds_at_first_touch(s, r);
   ASSERT_GE(touched_at, 0);
   const double flyer_skin = std::min(o.skin_cap * rep.skin, 2 * o.skin_steps * 10.0 * rep.dt);
   ASSERT_GT(flyer_skin, 2 * rep.skin);
