@@ -332,12 +332,8 @@ GaussianFit whittle_window_fit(const LineWindow& lw, const NoiseSubtracted& spec
     frames.push_back(std::move(b));
   }
   noise_averages = effective_averages(frames, model);
-  std::vector<double> pattern(band.k.size());
-  for (std::size_t i = 0; i < pattern.size(); ++i)
-    pattern[i] = fit.A * std::exp(-fit.B * band.k[i] * band.k[i]);
-  const std::vector<double> nu = pattern_averages(pattern, band_noise.power, noise_averages);
-  fit = fit_gaussian_whittle(band.k, band.power, band_noise.power, std::span<const double>(nu),
-                             opt.fit);
+  fit = refit_whittle_shared_pattern(band.k, band.power, band_noise.power, fit, noise_averages,
+                                     opt.fit);
   const double mean_nu = fit.averages;
   if (!fit.likelihood_ratio) {
     no_signal = "the noise level is 0 at some fit-band harmonic: no test against the noise";

@@ -446,4 +446,13 @@ double effective_averages(std::span<const std::vector<double>> frames,
   return fd / (1.0 + (fd - 1.0) * rho);
 }
 
+GaussianFit refit_whittle_shared_pattern(std::span<const double> k, std::span<const double> power,
+                                         std::span<const double> noise, const GaussianFit& first,
+                                         double noise_averages, const GaussianFitOptions& options) {
+  std::vector<double> pattern(k.size());
+  for (std::size_t i = 0; i < k.size(); ++i) pattern[i] = first.A * std::exp(-first.B * k[i] * k[i]);
+  const std::vector<double> nu = pattern_averages(pattern, noise, noise_averages);
+  return fit_gaussian_whittle(k, power, noise, std::span<const double>(nu), options);
+}
+
 }  // namespace ejecta

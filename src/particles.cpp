@@ -550,6 +550,14 @@ void set_velocities(ParticleAnalysis& r, const BandSample& b) {
   }
 }
 
+// "sparse" when the band holds fewer grains (floor) than boxes: no spectrum to fit.
+bool too_few_particles(ParticleAnalysis& r, double floor, int bins, const std::string& count) {
+  if (floor >= bins) return false;
+  r.status = "sparse";
+  r.message = count + " particles in the band, fewer than the " + std::to_string(bins) + " boxes";
+  return true;
+}
+
 // The fit's outcome into `r`: no_fit, unresolved (theta_c outside [2 boxes, 2 pi]) or ok.
 void set_fit_result(ParticleAnalysis& r, const GaussianFit& fit, double box_width) {
   r.fit_status = to_string(fit.status);
@@ -597,12 +605,7 @@ void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double f
     noise[n] /= t;
   }
   r.power = power;
-  if (floor < bins) {
-    r.status = "sparse";
-    r.message =
-        sparse_count + " particles in the band, fewer than the " + std::to_string(bins) + " boxes";
-    return;
-  }
+  if (too_few_particles(r, floor, bins, sparse_count)) return;
   const BandData data = band_data(r.k, power, band);
   const BandData data_noise = band_data(r.k, noise, band);
   GaussianFit fit = fit_gaussian_whittle(data.k, data.power, data_noise.power, 1.0, o.fit);
@@ -631,12 +634,7 @@ void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double f
       frames.push_back(std::move(b));
     }
     const double noise_nu = effective_averages(frames, model);
-    std::vector<double> pattern(data.k.size());
-    for (std::size_t i = 0; i < pattern.size(); ++i)
-      pattern[i] = fit.A * std::exp(-fit.B * data.k[i] * data.k[i]);
-    const std::vector<double> nu_n = pattern_averages(pattern, data_noise.power, noise_nu);
-    fit = fit_gaussian_whittle(data.k, data.power, data_noise.power, std::span<const double>(nu_n),
-                               o.fit);
+    fit = refit_whittle_shared_pattern(data.k, data.power, data_noise.power, fit, noise_nu, o.fit);
     const double nu = fit.averages;
     r.noise_averages = noise_nu;
     r.averages = fit.averages;
@@ -688,12 +686,7 @@ void fit_band_power(ParticleAnalysis& r, std::vector<double> power, double floor
   }
   r.power = power;
 
-  if (floor < bins) {
-    r.status = "sparse";
-    r.message =
-        sparse_count + " particles in the band, fewer than the " + std::to_string(bins) + " boxes";
-    return;
-  }
+  if (too_few_particles(r, floor, bins, sparse_count)) return;
   if (!r.significance || *r.significance < o.significance_sigma) {
     r.status = "sparse";
     char buf[160];

@@ -112,6 +112,14 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
 std::vector<double> pattern_averages(std::span<const double> pattern, std::span<const double> noise,
                                      double noise_averages);
 
+// The second Whittle pass for frames that share one realization of the pattern: nu_n from the
+// first fit's pattern A exp(-B k_n^2) and the noise's effective averages (pattern_averages),
+// then the fit again with them.
+GaussianFit refit_whittle_shared_pattern(std::span<const double> k, std::span<const double> power,
+                                         std::span<const double> noise, const GaussianFit& first,
+                                         double noise_averages,
+                                         const GaussianFitOptions& options = {});
+
 // Kish's effective number of independent periodograms in a mean of F: nu = F / (1 + (F - 1) rho),
 // rho the mean correlation between two frames' normalised fluctuations P_in / S_n - 1 over the
 // band's harmonics (each frame's `frames[i][n]` against the model `model[n]`, e.g. a Whittle fit
