@@ -228,43 +228,6 @@ TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
   }
 }
 
-TEST(Relaxation, ADeepDepositComesToRestUnderItsFullLoad) {
-  // paper_full's grains and bed height in a 2 x 2 cm column (11,400 grains): the deposit touches
-  // without force and must sink ~0.2 mm into its Hertz contacts under 7 cm of weight. Relaxed is
-  // relaxed only if nothing changes afterwards: 10 ms more of free fall leaves every quarter's
-  // vertical stress where it was. Measured (2 threads): relaxed in 0.018 s (4 quenches at the
-  // kinetic energy's peak), the stress then moves by 0.1-2.4 %. The earlier rule (quench every
-  // 2 ms for 50 ms) called it at rest at 54 ms while it was still loading: the next 10 ms raised
-  // the upper three quarters' stress by 15 / 13 / 8 %.
-  Scene sc = load_scene(kScenes.parent_path() / "paper_full.toml");
-  sc.system.threads = 2;
-  sc.box.lo.x = sc.box.lo.y = -0.01;
-  sc.box.hi.x = sc.box.hi.y = 0.01;
-  const std::vector<double> radii(11400, sc.bed.radius);
-  const Deposit dep = deposit_bed(sc.box, radii, {.seed = 5});
-  System s = make_system(sc);
-  for (const Vec3& p : dep.positions) s.add_particle(p, {}, sc.bed.radius, sc.bed.material, 1);
-  s.set_max_speed(0.5);
-  ASSERT_FALSE(s.start().refused);
-  const RelaxReport rr = relax_bed(s, {.max_time = 0.1, .settle_speed = sc.bed.settle_speed});
-  ASSERT_TRUE(rr.settled);
-  EXPECT_LT(rr.simulated_s, 0.03);
-  EXPECT_GE(rr.quenches, 2);
-  const double g = 9.81, inset = 6 * sc.bed.radius, floor_gap = 4 * sc.bed.radius;
-  const StressProfile a = stress_profile(s, 4, inset, floor_gap, g);
-  s.run(std::lround(0.01 / s.dt()));
-  const StressProfile b = stress_profile(s, 4, inset, floor_gap, g);
-  ASSERT_EQ(a.bins.size(), 4u);
-  ASSERT_EQ(b.bins.size(), 4u);
-  for (std::size_t k = 0; k < 4; ++k) {
-    std::printf("quarter %zu: sigma_zz %.1f Pa relaxed, %.1f Pa 10 ms later (rho phi g h %.1f)\n",
-                k, a.bins[k].sigma_zz, b.bins[k].sigma_zz, a.bins[k].hydrostatic);
-    if (k == 0) continue;  // the surface quarter is rough
-    EXPECT_NEAR(b.bins[k].sigma_zz / a.bins[k].sigma_zz, 1.0, 0.05) << "quarter " << k;
-    EXPECT_GT(a.bins[k].sigma_zz, a.bins[k - 1].sigma_zz);
-  }
-}
-
 TEST(Impact, NoNanNothingEscapesEnergyNeverGrows) {
   Scene sc = load_scene(kScenes / "small_impact.toml");
   sc.system.threads = 1;

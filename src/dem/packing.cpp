@@ -162,34 +162,12 @@ Deposit deposit_bed(const Box& box, const std::vector<double>& radii, const Depo
   return out;
 }
 
-namespace {
-struct Speeds {
-  double max = 0.0;     // fastest grain (m/s)
-  double rms = 0.0;     // over grains (m/s)
-  double energy = 0.0;  // sum of m v^2 (twice the kinetic energy, J)
-};
-Speeds speeds(const System& s) {
-  Speeds out;
-  double v2max = 0.0, sum = 0.0, e = 0.0;
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    const Vec3 v = s.velocity(i);
-    const double q = v.x * v.x + v.y * v.y + v.z * v.z;
-    v2max = std::max(v2max, q);
-    sum += q;
-    e += s.mass(i) * q;
-  }
-  out.max = std::sqrt(v2max);
-  out.rms = std::sqrt(sum / static_cast<double>(std::max<std::size_t>(1, s.size())));
-  out.energy = e;
-  return out;
-}
-}  // namespace
-
 RelaxReport relax_bed(System& s, const RelaxOptions& o) {
   RelaxReport rep;
   const auto t0 = std::chrono::steady_clock::now();
   const double start = s.time();
   const long steps0 = s.steps();
+  double rms = 0.0;
   auto report = [&] {
     if (!o.on_progress) return;
     const double wall =
@@ -197,46 +175,59 @@ RelaxReport relax_bed(System& s, const RelaxOptions& o) {
     const double ps = static_cast<double>(s.steps() - steps0) * static_cast<double>(s.size());
     o.on_progress(s.time() - start, o.max_time, wall > 0.0 ? ps / wall : 0.0);
   };
+  auto fastest = [&] {
+    report();
+    double v2 = 0.0, sum = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      const Vec3 v = s.velocity(i);
+      const double q = v.x * v.x + v.y * v.y + v.z * v.z;
+      v2 = std::max(v2, q);
+      sum += q;
+    }
+    rms = std::sqrt(sum / static_cast<double>(std::max<std::size_t>(1, s.size())));
+    return std::sqrt(v2);
+  };
   if (s.size() == 0 || !(s.dt() > 0.0)) return rep;
-  const long chunk = std::max(1L, std::lround(0.002 / s.dt()));  // progress and checks: 2 ms
-  if (o.quench && o.quench_time > 0.0) {
-    const long every = std::max(1, o.peak_check_steps);
-    double last = 0.0;
-    long since_report = 0;
+  if (o.quench_every > 0.0 && o.quench_time > 0.0) {
+    const long every = std::max(1L, std::lround(o.quench_every / s.dt()));
     while (s.time() - start < std::min(o.quench_time, o.max_time)) {
       s.run(every);
       if (s.diagnostics().nonfinite > 0) break;
-      if ((since_report += every) >= chunk) since_report = 0, report();
-      const Speeds v = speeds(s);
-      rep.max_speed = v.max;
-      if (v.energy >= last) {
-        last = v.energy;
-        continue;
+      rep.max_speed = fastest();
+      // At rest: stopped quench_every ago, nothing has started moving again, and the bed as a
+      // whole hardly (a bed still creeping into its load would pass the first test alone).
+      if (s.time() - start >= o.min_time && rep.max_speed < o.settle_speed &&
+          rms < o.rest_rms_fraction * o.settle_speed) {
+        rep.settled = true;
+        break;
       }
-      // Past the peak: at rest there. A bed whose peak was already slow is relaxed.
       s.quench();
-      ++rep.quenches;
-      rep.last_peak_rms = v.rms;
-      rep.max_speed = 0.0;
-      last = 0.0;
-      if (s.time() - start >= o.min_time && v.rms < o.rest_rms_fraction * o.settle_speed) {
+    }
+  }
+  if (rep.settled && o.free_time > 0.0) {  // then free, under the same criterion
+    rep.settled = false;
+    const double quenched = s.time();
+    const long chunk = std::max(1L, std::lround(0.002 / s.dt()));
+    while (s.time() - start < o.max_time) {
+      s.run(chunk);
+      if (s.diagnostics().nonfinite > 0) break;
+      rep.max_speed = fastest();
+      if (s.time() - quenched >= o.free_time && rep.max_speed < o.settle_speed) {
         rep.settled = true;
         break;
       }
     }
   }
-  auto run_free = [&](double from, double at_least) {
-    while (s.time() - start < o.max_time) {
-      s.run(chunk);
-      if (s.diagnostics().nonfinite > 0) return false;
-      report();
-      rep.max_speed = speeds(s).max;
-      if (s.time() - from >= at_least && rep.max_speed < o.settle_speed) return true;
+  const long chunk = std::max(1L, std::lround(0.002 / s.dt()));  // checked every 2 ms
+  while (!rep.settled && s.time() - start < o.max_time) {
+    s.run(chunk);
+    if (s.diagnostics().nonfinite > 0) break;
+    rep.max_speed = fastest();
+    if (s.time() - start >= o.min_time && rep.max_speed < o.settle_speed) {
+      rep.settled = true;
+      break;
     }
-    return false;
-  };
-  if (rep.settled && o.free_time > 0.0) rep.settled = run_free(s.time(), o.free_time);
-  else if (!rep.settled) rep.settled = run_free(start, o.min_time);
+  }
   rep.simulated_s = s.time() - start;
   rep.steps = s.steps() - steps0;
   rep.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -42,19 +42,16 @@ struct RelaxOptions {
   double max_time = 0.1;       // s of simulated time at most
   double settle_speed = 0.01;  // m/s: relaxed when the fastest grain is slower
   double min_time = 0.005;     // s: at least (the contacts load within a few contact times)
-  // Kinetic energy quenching at the peak: every peak_check_steps steps the bed's kinetic energy
-  // is compared with the previous check's; once it has stopped growing (the grains have run as
-  // far down the potential as their momentum takes them) all velocities are set to zero. The
-  // deposit falls into its load in a few such cycles instead of creeping there (a quench at
-  // fixed intervals of 2 ms, the earlier rule, lets a grain fall only g (2 ms)^2 / 2 = 20 um per
-  // interval: a 7 cm bed took 54 ms and was still loading). Relaxed at a quench whose peak rms
-  // speed is below rest_rms_fraction * settle_speed; if that has not happened by quench_time
-  // the run goes on freely until the fastest grain is slower than settle_speed.
-  bool quench = true;
-  int peak_check_steps = 10;
+  // Kinetic energy quenching: every quench_every seconds, for quench_time seconds at most, all
+  // velocities are set to zero, which takes the deposit to a static equilibrium without
+  // waiting for its rattlers to roll to rest. Relaxed when, quench_every after a quench, the
+  // fastest grain is still slower than settle_speed (nothing started moving again) and the
+  // rms speed below rest_rms_fraction of it (the bed is not creeping into its load); if that
+  // has not happened by quench_time the run goes on freely under the same criterion.
+  double quench_every = 0.002;
   double quench_time = 0.05;
-  double rest_rms_fraction = 0.1;
-  double free_time = 0.0;  // s of free run after the quenched rest (0: none)
+  double rest_rms_fraction = 0.1;  // ... and the rms speed below this fraction of settle_speed
+  double free_time = 0.0;          // s of free run after the quenched rest (0: none)
   // Called after each check: simulated time so far, max_time, particle-steps per second.
   std::function<void(double, double, double)> on_progress{};
 };
@@ -64,8 +61,6 @@ struct RelaxReport {
   long steps = 0;
   double wall_s = 0.0;
   double max_speed = 0.0;  // at the end
-  long quenches = 0;
-  double last_peak_rms = 0.0;  // m/s: the rms speed at the last quench
   bool settled = false;
 };
 
