@@ -8,6 +8,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -48,6 +49,24 @@ TEST(Simulate, WritesSnapshotsAndCurtainJson) {
   EXPECT_NEAR(j["times"][0]["t_ms"].get<double>(), 1.0, 0.01);
   EXPECT_TRUE(j["times"][0]["theta_rad"].is_null());
   const std::string dump = j["times"][0]["snapshot"];
+  {  // curtain.csv: `ejecta particles`' columns, one row per snapshot, the JSON's values
+    std::ifstream csv(out / "curtain.csv");
+    std::string header, row, extra;
+    ASSERT_TRUE(std::getline(csv, header));
+    EXPECT_EQ(header.rfind("step,t_ms,t_over_tau,particles,grains_per_box,theta_rad,", 0), 0u)
+        << header;
+    ASSERT_TRUE(std::getline(csv, row));
+    EXPECT_FALSE(std::getline(csv, extra));
+    std::vector<std::string> f;
+    std::stringstream ss(row);
+    for (std::string c; std::getline(ss, c, ',');) f.push_back(c);
+    ASSERT_GE(f.size(), 15u) << row;
+    EXPECT_EQ(std::stol(f[0]), j["times"][0]["step"].get<long>());
+    EXPECT_NEAR(std::stod(f[1]), j["times"][0]["t_ms"].get<double>(), 1e-9);
+    EXPECT_EQ(f[5], "");  // theta_rad: null in the JSON, empty here
+    EXPECT_EQ(f[13], j["times"][0]["status"].get<std::string>());
+    EXPECT_EQ(f[14], dump);
+  }
   std::ifstream d(out / dump);
   std::string line;
   std::getline(d, line);

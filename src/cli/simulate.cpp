@@ -93,43 +93,33 @@ int run(const Opts& o) {
   // A stopped run resumes when the same command is given again (scene.hpp, RunOptions).
   if (!o.no_checkpoint) ro.checkpoint = out / "checkpoint.state";
   ro.checkpoint_every_s = o.checkpoint_every_s;
-  nlohmann::json times = nlohmann::json::array();
   // The paper's particle-based analysis (METHOD.md 6) of each snapshot as it is written: the same
-  // reader, spectrum and fit as `ejecta particles`, about the scene's own axis and bed top.
+  // reader, spectrum and fit as `ejecta particles`, about the scene's own axis and bed top, kept
+  // as the same CurtainSeries so curtain.json's entries and curtain.csv are written by the same
+  // code as theirs.
   const ejecta::ParticleAnalysisOptions particle_options;
   const double tau_ms = ejecta::crater_time_ms(
       particle_options.crater_diameter_mm.value_or(ejecta::kSimulationCraterMm), particle_options.gravity_m_s2);
+  ejecta::CurtainSeries series;
+  series.options = particle_options;
   std::filesystem::path last_snapshot;
   ejecta::ImpactAxis last_axis;
   ro.on_snapshot = [&](const SnapshotInfo& info, const System& /*s*/) {
+    ejecta::ParticleAnalysis a;
+    a.status = "not_analysed";
+    a.particles = static_cast<int>(info.band_particles);
     if (!info.file.empty()) {
       last_snapshot = info.file;
       last_axis = {info.axis_x, info.axis_y, info.bed_top_z};
-    }
-    nlohmann::json entry = {{"t_ms", num(info.t_s * 1e3)},
-                            {"t_over_tau", tau_ms > 0 ? num(info.t_s * 1e3 / tau_ms) : nlohmann::json(nullptr)},
-                            {"theta_rad", nullptr},
-                            {"theta_err_rad", nullptr},
-                            {"va_over_vr", nullptr},
-                            {"particles", info.band_particles},
-                            {"status", "not_analysed"},
-                            {"step", info.step},
-                            {"snapshot", info.file.filename().string()}};
-    if (!info.file.empty()) {
       const auto snapshots = ejecta::read_dump(info.file);
-      const ejecta::ImpactAxis axis{info.axis_x, info.axis_y, info.bed_top_z};
-      const ejecta::ParticleAnalysis a = ejecta::analyse_particles(snapshots.front(), axis, particle_options);
-      auto opt = [](const std::optional<double>& v) { return v ? num(*v) : nlohmann::json(nullptr); };
-      entry["theta_rad"] = opt(a.theta_rad);
-      entry["theta_err_rad"] = opt(a.theta_err_rad);
-      entry["va_over_vr"] = opt(a.va_over_vr);
-      entry["va_over_vr_err"] = opt(a.va_over_vr_err);
-      entry["particles"] = a.particles;
-      entry["grains_per_box"] = num(a.grains_per_box);
-      entry["status"] = a.status;
-      if (!a.message.empty()) entry["message"] = a.message;
+      a = ejecta::analyse_particles(snapshots.front(), last_axis, particle_options);
     }
-    times.push_back(entry);
+    // The run's own clock (a dump holds steps, and an adaptive step has no single dt).
+    a.source = info.file.filename().string();
+    a.step = info.step;
+    a.t_ms = info.t_s * 1e3;
+    a.t_over_tau = tau_ms > 0 ? std::optional<double>(info.t_s * 1e3 / tau_ms) : std::nullopt;
+    series.times.push_back(std::move(a));
   };
   if (tty) {
     auto t0 = std::make_shared<std::chrono::steady_clock::time_point>();
@@ -177,11 +167,17 @@ int run(const Opts& o) {
       crater_mm = *c.diameter_mm;
       crater_note = "measured from the bed surface of " + last_snapshot.filename().string();
       const double tau = ejecta::crater_time_ms(crater_mm, particle_options.gravity_m_s2);
-      for (auto& e : times)
-        if (e["t_ms"].is_number() && tau > 0) e["t_over_tau"] = num(e["t_ms"].get<double>() / tau);
+      for (ejecta::ParticleAnalysis& a : series.times)
+        if (a.t_ms && tau > 0) a.t_over_tau = *a.t_ms / tau;
     } else if (o.crater_from_bed) {
       crater_note = "not measured (" + c.status + ": " + c.message + "); " + crater_note;
     }
+  }
+  nlohmann::json times = nlohmann::json::array();
+  for (const ejecta::ParticleAnalysis& a : series.times) {
+    nlohmann::json e = ejecta::particle_analysis_to_json(a);
+    e["snapshot"] = a.source;  // the dump's file name in DIR
+    times.push_back(std::move(e));
   }
   const Diagnostics& d = res.diagnostics;
   nlohmann::json j = {
@@ -226,6 +222,7 @@ int run(const Opts& o) {
         {"nonfinite", d.nonfinite}}},
       {"warnings", res.warnings}};
   std::filesystem::create_directories(out);
+  ejecta::write_file_atomic(out / "curtain.csv", ejecta::curtain_to_csv(series));
   ejecta::write_file_atomic(out / "curtain.json", j.dump(2) + "\n");
   std::fprintf(stderr,
                "ejecta simulate: %s: %ld particles, %ld impact steps (dt %.3g s), %.3g "
