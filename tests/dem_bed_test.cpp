@@ -475,6 +475,29 @@ void check_resume(const Scene& sc, const std::string& dir) {
   EXPECT_EQ(b.snapshots[1].band_particles, a.snapshots[1].band_particles);
   const std::string last = a.snapshots[1].file.filename().string();
   EXPECT_EQ(slurp_file(tmp / "stopped" / last), slurp_file(tmp / "plain" / last));
+  // ... and reports the whole impact's diagnostics and step history, not the resumed part's.
+  const Diagnostics& da = a.diagnostics;
+  const Diagnostics& db = b.diagnostics;
+  EXPECT_EQ(db.steps, da.steps);
+  EXPECT_EQ(db.steps, a.snapshots[1].step);
+  EXPECT_GE(db.rebuilds, da.rebuilds);
+  EXPECT_LE(db.rebuilds, da.rebuilds + 1);  // the restart's own rebuild, if any
+  EXPECT_EQ(db.overlap_events, da.overlap_events);
+  EXPECT_EQ(db.worst_overlap, da.worst_overlap);
+  EXPECT_GT(da.worst_overlap, 0.0);  // the impact did press grains together
+  EXPECT_EQ(db.supersonic_events, da.supersonic_events);
+  EXPECT_EQ(db.fastest_approach, da.fastest_approach);
+  EXPECT_EQ(db.fast_moves, da.fast_moves);
+  EXPECT_EQ(db.dt_updates, da.dt_updates);
+  EXPECT_EQ(db.over_bound, da.over_bound);
+  EXPECT_EQ(db.dt_min, da.dt_min);
+  EXPECT_EQ(db.dt_median, da.dt_median);
+  EXPECT_EQ(db.dt_max, da.dt_max);
+  ASSERT_EQ(b.dt_history.size(), a.dt_history.size());
+  for (std::size_t k = 0; k < a.dt_history.size(); ++k) {
+    EXPECT_EQ(b.dt_history[k].step, a.dt_history[k].step) << k;
+    EXPECT_EQ(b.dt_history[k].dt, a.dt_history[k].dt) << k;
+  }
   EXPECT_FALSE(std::filesystem::exists(ro.checkpoint));
   EXPECT_FALSE(std::filesystem::exists(ro.checkpoint.string() + ".json"));
 

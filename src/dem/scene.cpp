@@ -708,6 +708,12 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(PhaseReport, name, time_step, steps, particle
                                    particle_steps_per_s, simulated_s)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(SnapshotInfo, t_s, step, file, axis_x, axis_y, bed_top_z,
                                    band_particles)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(Diagnostics, steps, rebuilds, reorders, overlap_events,
+                                   worst_overlap, supersonic_events, fastest_approach, fast_moves,
+                                   nonfinite, asleep, wakeups, asleep_particle_steps, wall_s,
+                                   rebuild_s, dt_min, dt_median, dt_max, dt_updates, over_bound,
+                                   worst_over_bound)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(StepChange, step, time, dt, speed)
 
 namespace {
 
@@ -731,10 +737,52 @@ struct Checkpoint {
   bool has_settle = false;
   PhaseReport impact;  // accumulated so far
   std::vector<SnapshotInfo> snapshots;
+  // The impact's diagnostics and step history so far (System clock), so that a resumed run
+  // reports the whole impact's. Absent from older records: read as none.
+  Diagnostics impact_diagnostics;
+  std::vector<StepChange> impact_dt_history;
 };
-NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(Checkpoint, scene, state_time, state_steps, phase, t_release,
-                                   step_release, bed_top, settled_packing, impact_max_speed,
-                                   settle, has_settle, impact, snapshots)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(Checkpoint, scene, state_time, state_steps, phase,
+                                                t_release, step_release, bed_top, settled_packing,
+                                                impact_max_speed, settle, has_settle, impact,
+                                                snapshots, impact_diagnostics, impact_dt_history)
+
+// The impact's diagnostics and step history so far: `before` (saved with the checkpoint the run
+// resumed from; none otherwise), then what `s` counted since `at_start`, its diagnostics just
+// after the impact's start(): a System's steps, rebuilds and wall time add up over its life, its
+// per-contact counts and its step history restart at start().
+Diagnostics impact_diagnostics(const Diagnostics& before,
+                               const std::vector<StepChange>& before_history,
+                               const Diagnostics& at_start, const System& s,
+                               std::vector<StepChange>& history) {
+  const Diagnostics& now = s.diagnostics();
+  Diagnostics d = now;
+  d.steps = before.steps + now.steps - at_start.steps;
+  d.rebuilds = before.rebuilds + now.rebuilds - at_start.rebuilds;
+  d.reorders = before.reorders + now.reorders - at_start.reorders;
+  d.wall_s = before.wall_s + now.wall_s - at_start.wall_s;
+  d.rebuild_s = before.rebuild_s + now.rebuild_s - at_start.rebuild_s;
+  d.overlap_events += before.overlap_events;
+  d.worst_overlap = std::max(d.worst_overlap, before.worst_overlap);
+  d.supersonic_events += before.supersonic_events;
+  d.fastest_approach = std::max(d.fastest_approach, before.fastest_approach);
+  d.fast_moves += before.fast_moves;
+  d.nonfinite += before.nonfinite;
+  d.wakeups += before.wakeups;
+  d.asleep_particle_steps += before.asleep_particle_steps;
+  d.dt_updates += before.dt_updates;
+  d.over_bound += before.over_bound;
+  d.worst_over_bound = std::max(d.worst_over_bound, before.worst_over_bound);
+  history = before_history;
+  const std::vector<StepChange>& since = s.dt_history();
+  for (std::size_t k = 0; k < since.size(); ++k)  // the resumed start() repeats the step it had
+    if (k > 0 || history.empty() || since[k].dt != history.back().dt) history.push_back(since[k]);
+  const StepLengths l = step_lengths(history, s.steps(), s.dt());
+  d.dt_min = l.min;
+  d.dt_median = l.median;
+  d.dt_max = l.max;
+  return d;
+}
 
 // Identifies the scene a checkpoint belongs to: its file's text (or name and path).
 std::string scene_key(const Scene& sc) {
@@ -875,6 +923,14 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
   // The same speed bound on resume: the same time step, so the run continues the same trajectory.
   s.set_max_speed(cp.impact_max_speed);
   const TimeStepReport rep = s.start();
+  const Diagnostics at_start = s.diagnostics();
+  const Diagnostics before = cp.impact_diagnostics;
+  const std::vector<StepChange> before_history = cp.impact_dt_history;
+  auto checkpoint = [&] {
+    cp.impact_diagnostics = impact_diagnostics(before, before_history, at_start, s,
+                                               cp.impact_dt_history);
+    save_checkpoint(sc, s, cp, ro.checkpoint);
+  };
   for (const std::string& w : rep.warnings) res.warnings.push_back(w);
   if (rep.refused) {
     if (checkpointing) remove_checkpoint(ro.checkpoint);  // a refused run leaves nothing behind
@@ -910,7 +966,7 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
       impact.wall_s += part.wall_s;
       impact.simulated_s += part.simulated_s;
       if (checkpointing && s.time() < until - 0.5 * s.dt() && s.diagnostics().nonfinite == 0)
-        save_checkpoint(sc, s, cp, ro.checkpoint);
+        checkpoint();
     }
     if (s.diagnostics().nonfinite > 0) {
       res.status = "nonfinite";
@@ -922,14 +978,13 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
     if (ro.on_snapshot) ro.on_snapshot(info, s);
     res.snapshots.push_back(info);
     cp.snapshots.push_back(info);
-    if (checkpointing && k + 1 < times.size()) save_checkpoint(sc, s, cp, ro.checkpoint);
+    if (checkpointing && k + 1 < times.size()) checkpoint();
   }
   if (checkpointing) remove_checkpoint(ro.checkpoint);
   impact.particle_steps_per_s =
       impact.wall_s > 0 ? impact.steps * static_cast<double>(s.size()) / impact.wall_s : 0.0;
   res.phases.push_back(impact);
-  res.diagnostics = s.diagnostics();
-  res.dt_history = s.dt_history();
+  res.diagnostics = impact_diagnostics(before, before_history, at_start, s, res.dt_history);
   for (StepChange& c : res.dt_history) c.time -= t_release, c.step -= step_release;
   return res;
 }

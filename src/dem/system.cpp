@@ -1538,12 +1538,35 @@ const std::vector<Material>& System::materials() const { return impl_->mats; }
 const Box& System::box() const { return impl_->box; }
 const std::vector<StepChange>& System::dt_history() const { return impl_->dt_log; }
 
+StepLengths step_lengths(const std::vector<StepChange>& history, long end_step, double current) {
+  std::vector<std::pair<double, long>> taken;  // step length, steps taken at it
+  for (std::size_t k = 0; k < history.size(); ++k) {
+    const long until = k + 1 < history.size() ? history[k + 1].step : end_step;
+    if (until > history[k].step) taken.push_back({history[k].dt, until - history[k].step});
+  }
+  StepLengths out{current, current, current};
+  if (taken.empty()) return out;
+  std::sort(taken.begin(), taken.end());
+  long total = 0;
+  for (const auto& [d, c] : taken) total += c;
+  out.min = taken.front().first;
+  out.max = taken.back().first;
+  long seen = 0;
+  for (const auto& [d, c] : taken)
+    if ((seen += c) * 2 >= total) {
+      out.median = d;
+      break;
+    }
+  return out;
+}
+
 const Diagnostics& System::diagnostics() const {
   Impl& s = *impl_;
   s.diag.overlap_events = 0;
   s.diag.supersonic_events = 0;
   s.diag.fast_moves = 0;
   s.diag.nonfinite = 0;
+  s.diag.over_bound = 0;  // summed afresh from the threads' counts at every call
   for (const ThreadData& T : s.td) {
     s.diag.overlap_events += T.overlap_events;
     s.diag.worst_overlap = std::max(s.diag.worst_overlap, T.worst_overlap);
@@ -1555,26 +1578,10 @@ const Diagnostics& System::diagnostics() const {
     s.diag.worst_over_bound = std::max(s.diag.worst_over_bound, T.worst_over);
   }
   s.diag.dt_updates = s.dt_updates;
-  // Steps taken at each step length since start(): min, steps-weighted median, max.
-  std::vector<std::pair<double, long>> taken;
-  for (std::size_t k = 0; k < s.dt_log.size(); ++k) {
-    const long until = k + 1 < s.dt_log.size() ? s.dt_log[k + 1].step : s.nstep;
-    if (until > s.dt_log[k].step) taken.push_back({s.dt_log[k].dt, until - s.dt_log[k].step});
-  }
-  std::sort(taken.begin(), taken.end());
-  long total = 0;
-  for (const auto& [d, c] : taken) total += c;
-  s.diag.dt_min = s.diag.dt_median = s.diag.dt_max = s.dt;
-  if (!taken.empty()) {
-    s.diag.dt_min = taken.front().first;
-    s.diag.dt_max = taken.back().first;
-    long seen = 0;
-    for (const auto& [d, c] : taken)
-      if ((seen += c) * 2 >= total) {
-        s.diag.dt_median = d;
-        break;
-      }
-  }
+  const StepLengths l = step_lengths(s.dt_log, s.nstep, s.dt);
+  s.diag.dt_min = l.min;
+  s.diag.dt_median = l.median;
+  s.diag.dt_max = l.max;
   if (s.sleeping()) {
     s.diag.asleep = s.diag.wakeups = s.diag.asleep_particle_steps = 0;
     for (const ThreadData& T : s.td) {

@@ -141,6 +141,8 @@ struct SceneResult {
   bool resumed = false;       // went on from RunOptions::checkpoint
   std::vector<PhaseReport> phases;
   std::vector<SnapshotInfo> snapshots;
+  // The impact's, from its start to the last snapshot, across resumes: a resumed run reports
+  // what an uninterrupted one would (its rebuild count may differ by the restart's rebuild).
   Diagnostics diagnostics;
   // The impact's time steps (System::dt_history; time and step counted from the release).
   std::vector<StepChange> dt_history;

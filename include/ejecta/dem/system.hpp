@@ -168,6 +168,14 @@ struct StepChange {
   double speed = 0.0;  // adaptive: the relative speed the step was set for (bound incl. margin)
 };
 
+// The step lengths of a step history (entries as System::dt_history, the last running to
+// end_step): shortest, steps-weighted median and longest step taken; all `current` when no step
+// was taken.
+struct StepLengths {
+  double min = 0.0, median = 0.0, max = 0.0;
+};
+StepLengths step_lengths(const std::vector<StepChange>& history, long end_step, double current);
+
 // One touching contact now (System::contact_samples), for stress and coordination measurements.
 struct ContactSample {
   std::size_t i = 0;  // particle index
