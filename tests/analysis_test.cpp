@@ -61,6 +61,19 @@ cv::Mat exact_pattern_frame(double R, double B, double base = 1000.0, double con
   return img;
 }
 
+// f() must throw an InputError of one line naming each of `names` (the file, the key).
+template <class F>
+void expect_one_line_error(F&& f, std::initializer_list<const char*> names) {
+  try {
+    f();
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    const std::string m = e.what();
+    for (const char* n : names) EXPECT_NE(m.find(n), std::string::npos) << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+  }
+}
+
 }  // namespace
 
 TEST(CraterTime, IsSqrtDOverG) { EXPECT_NEAR(crater_time_ms(200.0, 9.81), 142.784, 1e-3); }
@@ -359,15 +372,7 @@ TEST(AnalyseShotBand, BandLeavingTheImageIsBadInput) {
   MemorySource src(frames);
   Shot shot = paper_shot();
   shot.lines[0].band_px = 303;  // rows 150 +- 151: above the top row
-  try {
-    analyse_shot(shot, src);
-    FAIL() << "no error";
-  } catch (const InputError& e) {
-    const std::string m = e.what();
-    EXPECT_NE(m.find("test/shot.toml"), std::string::npos) << m;
-    EXPECT_NE(m.find("band_px"), std::string::npos) << m;
-    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
-  }
+  expect_one_line_error([&] { analyse_shot(shot, src); }, {"test/shot.toml", "band_px"});
 }
 
 TEST(AnalyseShotBand, PerspectiveBandKeepsTheAnswer) {
@@ -462,15 +467,9 @@ TEST(AnalyseShotWhittle, ShotTomlKeyAndBadValueInOneLine) {
                 .analysis.fit.method,
             FitMethod::Whittle);
   EXPECT_EQ(parse_shot(kWhittleShot, "w/shot.toml").analysis.fit.method, FitMethod::LeastSquares);
-  try {
-    parse_shot(std::string(kWhittleShot) + "fit = \"whitle\"\n", "w/shot.toml");
-    FAIL() << "a bad fit method was accepted";
-  } catch (const InputError& e) {
-    const std::string m = e.what();
-    EXPECT_NE(m.find("w/shot.toml"), std::string::npos) << m;
-    EXPECT_NE(m.find("fit"), std::string::npos) << m;
-    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
-  }
+  expect_one_line_error(
+      [] { parse_shot(std::string(kWhittleShot) + "fit = \"whitle\"\n", "w/shot.toml"); },
+      {"w/shot.toml", "fit"});
 }
 
 // A pattern with pixel noise on a band of 31 rows (rows noise): the Whittle fit finds it, within

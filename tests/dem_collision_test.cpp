@@ -443,6 +443,16 @@ TEST(AdaptiveStep, EnergyOfAnElasticGasNeverGrows) {
 }
 
 namespace {
+// A grain of radius r at 10 m/s, 20 mm from a resting one, on one thread.
+System flyer_onto_resting_grain(SystemOptions o, double r) {
+  o.max_speed = 10.0;
+  o.threads = 1;
+  System s(o, {paper_grain(0.5)}, Box{});
+  s.add_particle({-0.02, 0, 0}, {10.0, 0, 0}, r, 0, 1);
+  s.add_particle({2 * r, 0, 0}, {0, 0, 0}, r, 0, 1);
+  return s;
+}
+
 // Flies grain 0 onto grain 1 and on until they are 4 r apart: the rebuilds done when they first
 // touched (-1: never).
 long rebuilds_at_first_touch(System& s, double r) {
@@ -462,13 +472,9 @@ TEST(VerletList, OneFastGrainRebuildsOncePerSkinAndMissesNoContact) {
   // (the usual max |d| < skin / 2 test rebuilt twice as often); the collision is still found
   // at first touch (restitution within 1%).
   SystemOptions o;
-  o.max_speed = 10.0;
-  o.threads = 1;
   o.skin_steps = 0.0;  // one skin for all (the next test: the flyer's own wider skin)
-  System s(o, {paper_grain(0.5)}, Box{});
   const double r = 0.7e-3;
-  s.add_particle({-0.02, 0, 0}, {10.0, 0, 0}, r, 0, 1);
-  s.add_particle({2 * r, 0, 0}, {0, 0, 0}, r, 0, 1);
+  System s = flyer_onto_resting_grain(o, r);
   const TimeStepReport rep = s.start();
   const long touched_at = rebuilds_at_first_touch(s, r);
   ASSERT_GE(touched_at, 0);
@@ -486,13 +492,9 @@ TEST(VerletList, AFastGrainsWiderSkinRebuildsLessAndMissesNoContact) {
   // at skin_cap skins. Its pair with the resting grain was listed below half the two skins
   // together, and the resting grain has not moved: a rebuild when the flyer has moved
   // (its skin + the base skin) / 2, and the collision still found at first touch.
-  SystemOptions o;
-  o.max_speed = 10.0;
-  o.threads = 1;
-  System s(o, {paper_grain(0.5)}, Box{});
+  const SystemOptions o;
   const double r = 0.7e-3;
-  s.add_particle({-0.02, 0, 0}, {10.0, 0, 0}, r, 0, 1);
-  s.add_particle({2 * r, 0, 0}, {0, 0, 0}, r, 0, 1);
+  System s = flyer_onto_resting_grain(o, r);
   const TimeStepReport rep = s.start();
   const long touched_at = rebuilds_at_first_touch(s, r);
   ASSERT_GE(touched_at, 0);
