@@ -847,6 +847,7 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
     layers = std::max(layers, static_cast<long>(std::ceil((2.0 * rmax + 2.0 * hmax) * (1.0 + 1e-9) /
                                                           grid.width[a])));
   const float* hs = half_skin.data();
+  auto fast = [hs, hb](std::size_t j) { return hs[j] > hb; };  // a wider skin than the base
   const std::vector<std::uint32_t>& first = carry_first;  // after the sort: block ends
 
   const bool fric = friction(), walls = opt.effects.walls;
@@ -876,7 +877,6 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
     for (std::size_t i = T.begin; i < T.end; ++i) {
       const Hot& pi = hot[i];
       const double hi = hs[i];
-      const bool fast = hs[i] > hb;
       cand.clear();
       auto consider = [&](std::uint32_t j) {
         const Hot& pj = hot[j];
@@ -884,16 +884,16 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
         const double d2 = dx * dx + dy * dy + dz * dz, rc = pi.r + pj.r + (hi + hs[j]);
         if (d2 < rc * rc) cand.push_back({std::sqrt(d2) - pi.r - pj.r, j});
       };
-      if (fast) {
+      if (fast(i)) {
         grid.for_each_near(
             pi,
             [&](std::uint32_t j) {
-              if (j != i && (j > i || !(hs[j] > hb))) consider(j);
+              if (j != i && (j > i || !fast(j))) consider(j);
             },
             layers);
       } else {
         grid.for_each_near(pi, [&](std::uint32_t j) {
-          if (j > i && !(hs[j] > hb)) consider(j);
+          if (j > i && !fast(j)) consider(j);
         });
       }
       std::sort(cand.begin(), cand.end());
