@@ -342,6 +342,12 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   const double warn = s.opt.overlap_warning;
   const double vbound = s.v_bound;
   const std::size_t begin = T.begin, end = T.end;
+  // The neighbour records are fetched kAhead list entries (~4 rows) before use: once the grains
+  // outgrow the cache much of the loop waits for hot[j] (17 % of its profile at that one load on
+  // paper_full's 1.14e6 grains). Measured interleaved there: 6-11 % less time per step; a 50k
+  // bed, which fits the cache: no change.
+  const std::size_t n_nbr = T.nbr.size();
+  constexpr std::size_t kAhead = 16;
 
   for (std::size_t i = begin; i < end; ++i) {
     f[i] = {};
@@ -359,6 +365,11 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     if constexpr (kSleep) sleeper = st[i] & kAsleep;
     for (std::uint32_t k = k0; k < k1; ++k) {
       const std::uint32_t j = T.nbr[k];
+      if (k + kAhead < n_nbr) {
+        const std::uint32_t ja = T.nbr[k + kAhead];
+        __builtin_prefetch(&hot[ja]);
+        if constexpr (kFric) __builtin_prefetch(&rot[ja]);
+      }
       // Two sleepers: frozen against each other, nothing to compute (their history is kept).
       if constexpr (kSleep)
         if (sleeper && (st[j] & kAsleep)) continue;
