@@ -127,6 +127,34 @@ TEST(OverlapWarning, PaperSoftGrainsAt100mpsAreReported) {
   EXPECT_NEAR(c.diag.fastest_approach, 100.0, 1.0);
 }
 
+TEST(OverlapWarning, CountsStartAgainWithEachPhase) {
+  // A deep, supersonic contact, then the system started again (as a scene does when it adds its
+  // projectile): the new phase's diagnostics hold none of the first phase's events or extremes.
+  SystemOptions o;
+  o.max_speed = 100.0;
+  o.threads = 1;
+  System s(o, {paper_grain(0.1)}, Box{});
+  const double r = 0.7e-3;
+  s.add_particle({-r - 1e-6, 0, 0}, {50, 0, 0}, r, 0, 1);
+  s.add_particle({r + 1e-6, 0, 0}, {-50, 0, 0}, r, 0, 1);
+  s.start();
+  s.run(4000);
+  const Diagnostics first = s.diagnostics();
+  ASSERT_GT(first.overlap_events, 0);
+  ASSERT_GT(first.worst_overlap, 1.0);
+  ASSERT_GT(first.supersonic_events, 0);
+  ASSERT_GT(s.position(1).x - s.position(0).x, 2 * r);  // apart again
+  s.add_particle({0, 1.0, 0}, {}, r, 0, 1);  // far from both
+  s.start();
+  s.run(100);
+  const Diagnostics second = s.diagnostics();
+  EXPECT_EQ(second.overlap_events, 0);
+  EXPECT_EQ(second.worst_overlap, 0.0);
+  EXPECT_EQ(second.supersonic_events, 0);
+  EXPECT_EQ(second.fastest_approach, 0.0);
+  EXPECT_EQ(second.steps, first.steps + 100);  // the lifetime sums go on
+}
+
 TEST(TimeStep, GivenStepThatWouldTunnelIsRefused) {
   SystemOptions o;
   o.max_speed = 100.0;

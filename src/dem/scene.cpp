@@ -750,7 +750,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(Checkpoint, scene, state_time, s
 // The impact's diagnostics and step history so far: `before` (saved with the checkpoint the run
 // resumed from; none otherwise), then what `s` counted since `at_start`, its diagnostics just
 // after the impact's start(): a System's steps, rebuilds and wall time add up over its life, its
-// per-contact counts and its step history restart at start().
+// per-contact counts, their extremes and its step history restart at start() (Diagnostics).
 Diagnostics impact_diagnostics(const Diagnostics& before,
                                const std::vector<StepChange>& before_history,
                                const Diagnostics& at_start, const System& s,

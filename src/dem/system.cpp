@@ -83,6 +83,12 @@ struct alignas(64) ThreadData {
   double vrel2 = 0.0, vabs2 = 0.0;  // adaptive step: the speeds of this range (adapt())
   // Sleeping (only when on): counters.
   long asleep = 0, wakeups = 0, slept = 0;
+
+  // The counts and extremes a phase reports (Diagnostics), from zero at each start().
+  void clear_counts() {
+    overlap_events = supersonic = fast_moves = nonfinite = over_bound = wakeups = slept = 0;
+    worst_overlap = fastest = worst_over = 0.0;
+  }
 };
 
 // Sleeping state bits (System::Impl::state) and the per-particle bookkeeping behind them.
@@ -1386,6 +1392,11 @@ TimeStepReport System::start() {
   s.kernel = s.opt.model == NormalModel::kHertz
                  ? pick_kernel<HertzNormal>(s.opt.effects, s.sleeping())
                  : pick_kernel<HookeNormal>(s.opt.effects, s.sleeping());
+  // A start() begins a phase: its per-contact counts and their extremes count from here, so a
+  // projectile's overlaps are not mixed with the bed's (the lifetime sums, steps, rebuilds and
+  // wall time, go on).
+  for (ThreadData& T : s.td) T.clear_counts();
+  s.diag.worst_overlap = s.diag.fastest_approach = s.diag.worst_over_bound = 0.0;
   // Everything starts awake (a restart or a new projectile re-examines the whole bed).
   if (s.sleeping()) {
     s.state.assign(s.n(), 0);
