@@ -138,9 +138,10 @@ struct TimeStepReport {
   double rest_dt = 0.0;            // adaptive: the at-rest step, the most it grows to
 };
 
-// steps, rebuilds, reorders, wall_s and rebuild_s add up over a System's life; the per-contact
-// and per-particle-step counts and their extremes (overlap_events .. nonfinite, wakeups,
-// asleep_particle_steps, over_bound, worst_over_bound) count from the last start(), the phase.
+// steps, rebuilds, reorders, wall_s and rebuild_s add up over a System's life; the rest counts
+// from the last start(), the phase: the per-contact and per-particle-step counts and their
+// extremes (overlap_events .. nonfinite, wakeups, asleep_particle_steps, over_bound,
+// worst_over_bound), the step lengths and dt_updates.
 struct Diagnostics {
   long steps = 0;
   long rebuilds = 0;
