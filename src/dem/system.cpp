@@ -1396,7 +1396,6 @@ TimeStepReport System::start() {
   // projectile's overlaps are not mixed with the bed's (the lifetime sums, steps, rebuilds and
   // wall time, go on).
   for (ThreadData& T : s.td) T.clear_counts();
-  s.diag.worst_overlap = s.diag.fastest_approach = s.diag.worst_over_bound = 0.0;
   // Everything starts awake (a restart or a new projectile re-examines the whole bed).
   if (s.sleeping()) {
     s.state.assign(s.n(), 0);
@@ -1584,11 +1583,10 @@ StepLengths step_lengths(const std::vector<StepChange>& history, long end_step, 
 
 const Diagnostics& System::diagnostics() const {
   Impl& s = *impl_;
-  s.diag.overlap_events = 0;
-  s.diag.supersonic_events = 0;
-  s.diag.fast_moves = 0;
-  s.diag.nonfinite = 0;
-  s.diag.over_bound = 0;  // summed afresh from the threads' counts at every call
+  // The phase's counts and extremes, afresh from the threads' at every call.
+  s.diag.overlap_events = s.diag.supersonic_events = s.diag.fast_moves = s.diag.nonfinite = 0;
+  s.diag.over_bound = 0;
+  s.diag.worst_overlap = s.diag.fastest_approach = s.diag.worst_over_bound = 0.0;
   for (const ThreadData& T : s.td) {
     s.diag.overlap_events += T.overlap_events;
     s.diag.worst_overlap = std::max(s.diag.worst_overlap, T.worst_overlap);
