@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <sstream>
 #include <stdexcept>
 #include <numbers>
 
@@ -155,21 +156,20 @@ TEST_F(SettledBed, IsAtRestWithARandomPackingFraction) {
 }
 
 TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
-  // The same grains deposited geometrically (packing.hpp) and relaxed briefly under gravity,
-  // against the poured-and-settled bed of the fixture. A quarter of this 2578-grain bed holds
-  // ~600 grains and its stress varies from one realization to the next by up to ~10 % (seed, or
-  // only the rounding of the force sums: the poured bed's third quarter is 171 Pa in a generic
-  // build, 181 Pa with fused multiply-adds), so the deposit is made with three seeds and their
-  // mean compared. Measured (1 thread), deposits of seeds 5 / 6 / 7: packing 0.586 vs 0.592;
-  // coordination 5.4 vs 4.9 (the deposit's three-point supports close more contacts under load);
-  // relaxed in 0.016-0.022 s of simulated time vs 0.23-0.26 s for the pour. Vertical stress:
-  // the upper middle quarter is the poured bed's (104 / 102 / 93 Pa vs 102 Pa, rho phi g depth
-  // 101 Pa); the lower half carries less: the third quarter 156 / 149 / 139 Pa vs 171 Pa (mean
-  // 0.86 of it), the bottom one 185 / 198 / 191 Pa vs 231 Pa (0.83). (An earlier version of this
-  // test, one seed, claimed the third quarter within 10 %: only seed 5 gives that.) Why: the
-  // quenched deposit comes to rest with more of its weight on the side walls' friction (Janssen
-  // arching depends on the history); without quenching (RelaxOptions::quench_every = 0) the
-  // bottom quarter is within 6 %, but the relaxation then waits ~0.12 s for the rattlers.
+  // The same grains deposited geometrically (packing.hpp), pre-compressed by the scene's
+  // default (precompress_deposit) and relaxed briefly under gravity, against the poured-and-
+  // settled bed of the fixture; and the same deposits relaxed without the pre-compression. A
+  // quarter of this 2578-grain bed holds ~600 grains and its stress varies from one realization
+  // to the next by up to ~10 % (seed, or only the rounding of the force sums), so each is made
+  // with three seeds and their means compared. Measured (1 thread, seeds 5 / 6 / 7): packing
+  // 0.586 vs 0.592; coordination 5.4 vs 4.9 (the deposit's three-point supports close more
+  // contacts under load); relaxed in 0.008-0.014 s of simulated time (0.016-0.022 s without the
+  // pre-compression) vs 0.25 s for the pour. Vertical stress against the poured bed's (174 /
+  // 250 Pa in the lower two quarters): the third quarter 0.95 of it (0.85 without), the bottom
+  // one 0.87 (0.76 without); the upper middle quarter matches either way. The rest of the lower
+  // half's weight is on the side walls' friction (Janssen arching depends on the history);
+  // without quenching (RelaxOptions::quench_every = 0) the bottom quarter is within 6 %, but the
+  // relaxation then waits ~0.12 s for the rattlers.
   const System& poured = *system_;
   const Scene& sc = *scene_;
   const std::vector<double> radii(poured.size(), sc.bed.radius);
@@ -180,8 +180,10 @@ TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
     EXPECT_NEAR(a.bins[k].sigma_zz / a.bins[k].hydrostatic, 1.0, 0.1) << "quarter " << k;
     EXPECT_GT(a.bins[k].mean_force, a.bins[k - 1].mean_force);  // load grows with depth
   }
+  ASSERT_GT(sc.bed.precompress, 0.0);
   const std::uint64_t seeds[] = {5, 6, 7};
-  std::vector<double> mean_sigma(4, 0.0);
+  std::vector<double> mean_sigma(4, 0.0), plain_sigma(4, 0.0);
+  double relax_time = 0.0, plain_time = 0.0;
   for (const std::uint64_t seed : seeds) {
     const auto t0 = std::chrono::steady_clock::now();
     const Deposit dep = deposit_bed(sc.box, radii, {.seed = seed});
@@ -189,43 +191,121 @@ TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     EXPECT_LT(dep.unrested, static_cast<long>(radii.size() / 100));
     EXPECT_LT(dep.worst_overlap, 1e-6);
-    System s = make_system(sc);
-    for (const Vec3& p : dep.positions) s.add_particle(p, {}, sc.bed.radius, sc.bed.material, 1);
-    s.set_max_speed(0.5);
-    ASSERT_FALSE(s.start().refused);
-    const RelaxReport relax = relax_bed(s, {.max_time = 0.3, .settle_speed = sc.bed.settle_speed});
-    EXPECT_TRUE(relax.settled);
-    EXPECT_LT(relax.simulated_s, 0.75 * settle_->simulated_s);
-
-    const StressProfile b = stress_profile(s, 4, inset, floor_gap, g);
-    EXPECT_NEAR(b.bulk_packing, a.bulk_packing, 0.015);
-    EXPECT_GT(b.bulk_packing, 0.57);
-    EXPECT_LT(b.bulk_packing, 0.61);
-    EXPECT_NEAR(b.coordination / a.coordination, 1.0, 0.15);
-    EXPECT_NEAR(b.surface, a.surface, 2 * sc.bed.radius);
-    ASSERT_EQ(b.bins.size(), 4u);
-    for (std::size_t k = 1; k < 4; ++k)
-      EXPECT_GT(b.bins[k].mean_force, b.bins[k - 1].mean_force) << "seed " << seed;
-    EXPECT_NEAR(b.bins[1].sigma_zz / b.bins[1].hydrostatic, 1.0, 0.1) << "seed " << seed;
-    for (std::size_t k = 0; k < 4; ++k) mean_sigma[k] += b.bins[k].sigma_zz / std::size(seeds);
-    std::printf(
-        "deposit seed %d, %zu grains, 1 thread: deposit %.2f s + relax %.2f s (%.3f s "
-        "simulated, %ld steps) vs pour and settle %.2f s (%.3f s simulated, %ld steps)\n",
-        static_cast<int>(seed), radii.size(), deposit_s, relax.wall_s, relax.simulated_s,
-        relax.steps, settle_->wall_s, settle_->simulated_s, settle_->steps);
-    for (std::size_t k = 0; k < 4; ++k)
-      std::printf("  depth %.1f mm: sigma_zz %.1f poured / %.1f deposited Pa (rho phi g h %.1f), "
-                  "Z %.2f / %.2f\n",
-                  1e3 * a.bins[k].depth, a.bins[k].sigma_zz, b.bins[k].sigma_zz,
-                  a.bins[k].hydrostatic, a.bins[k].coordination, b.bins[k].coordination);
+    for (const double scale : {0.0, sc.bed.precompress}) {
+      std::vector<Vec3> pos = dep.positions;
+      const double drop = precompress_deposit(pos, sc.box, sc.bed.radius,
+                                              sc.materials[sc.bed.material],
+                                              {.scale = scale, .gravity = g});
+      EXPECT_EQ(drop > 0.0, scale > 0.0);
+      System s = make_system(sc);
+      for (const Vec3& p : pos) s.add_particle(p, {}, sc.bed.radius, sc.bed.material, 1);
+      s.set_max_speed(0.5);
+      ASSERT_FALSE(s.start().refused);
+      const RelaxReport relax =
+          relax_bed(s, {.max_time = 0.3, .settle_speed = sc.bed.settle_speed});
+      EXPECT_TRUE(relax.settled);
+      EXPECT_LT(relax.simulated_s, 0.75 * settle_->simulated_s);
+      const StressProfile b = stress_profile(s, 4, inset, floor_gap, g);
+      ASSERT_EQ(b.bins.size(), 4u);
+      if (scale == 0.0) {
+        for (std::size_t k = 0; k < 4; ++k) plain_sigma[k] += b.bins[k].sigma_zz / std::size(seeds);
+        plain_time += relax.simulated_s;
+        continue;
+      }
+      relax_time += relax.simulated_s;
+      EXPECT_NEAR(b.bulk_packing, a.bulk_packing, 0.015);
+      EXPECT_GT(b.bulk_packing, 0.57);
+      EXPECT_LT(b.bulk_packing, 0.61);
+      EXPECT_NEAR(b.coordination / a.coordination, 1.0, 0.15);
+      EXPECT_NEAR(b.surface, a.surface, 2 * sc.bed.radius);
+      for (std::size_t k = 1; k < 4; ++k)
+        EXPECT_GT(b.bins[k].mean_force, b.bins[k - 1].mean_force) << "seed " << seed;
+      EXPECT_NEAR(b.bins[1].sigma_zz / b.bins[1].hydrostatic, 1.0, 0.1) << "seed " << seed;
+      for (std::size_t k = 0; k < 4; ++k) mean_sigma[k] += b.bins[k].sigma_zz / std::size(seeds);
+      std::printf(
+          "deposit seed %d, %zu grains, 1 thread: deposit %.2f s + relax %.2f s (%.3f s "
+          "simulated, %ld steps) vs pour and settle %.2f s (%.3f s simulated, %ld steps)\n",
+          static_cast<int>(seed), radii.size(), deposit_s, relax.wall_s, relax.simulated_s,
+          relax.steps, settle_->wall_s, settle_->simulated_s, settle_->steps);
+      for (std::size_t k = 0; k < 4; ++k)
+        std::printf("  depth %.1f mm: sigma_zz %.1f poured / %.1f deposited Pa (rho phi g h "
+                    "%.1f), Z %.2f / %.2f\n",
+                    1e3 * a.bins[k].depth, a.bins[k].sigma_zz, b.bins[k].sigma_zz,
+                    a.bins[k].hydrostatic, a.bins[k].coordination, b.bins[k].coordination);
+    }
   }
-  // The upper middle quarter: the deposits' mean stress is the poured bed's; the lower half
-  // carries less (the arching above).
+  for (std::size_t k = 0; k < 4; ++k)
+    std::printf("  quarter %zu: deposited / poured stress %.3f pre-compressed, %.3f plain\n", k,
+                mean_sigma[k] / a.bins[k].sigma_zz, plain_sigma[k] / a.bins[k].sigma_zz);
+  // The pre-compressed deposit relaxes sooner and carries more of the lower half's load than the
+  // plain one: the upper middle and third quarters within 10 % of the poured bed, the bottom
+  // short of it (the arching above).
+  EXPECT_LT(relax_time, 0.8 * plain_time);
   EXPECT_NEAR(mean_sigma[1] / a.bins[1].sigma_zz, 1.0, 0.1);
-  for (std::size_t k = 2; k < 4; ++k) {
-    EXPECT_GT(mean_sigma[k] / a.bins[k].sigma_zz, 0.7) << "quarter " << k;
-    EXPECT_LT(mean_sigma[k] / a.bins[k].sigma_zz, 0.95) << "quarter " << k;
+  EXPECT_NEAR(mean_sigma[2] / a.bins[2].sigma_zz, 1.0, 0.1);
+  EXPECT_GT(mean_sigma[3] / a.bins[3].sigma_zz, 0.8);
+  EXPECT_LT(mean_sigma[3] / a.bins[3].sigma_zz, 0.95);
+  for (std::size_t k = 2; k < 4; ++k)
+    EXPECT_GT(mean_sigma[k], 1.05 * plain_sigma[k]) << "quarter " << k;
+}
+
+TEST(Precompress, SettlesEachGrainByTheHertzOverburdenStrain) {
+  // A column of grains 1 mm apart: each moves down by scale * 3c/5 (H^(5/3) - (H - z)^(5/3)),
+  // c from the Hertz law (packing.hpp); the floor's grain hardly, the top one the most; the
+  // settlement scales as E^(-2/3) and with `scale`; scale 0 leaves the deposit as it is.
+  const Box box{{-0.01, -0.01, 0.0}, {0.01, 0.01, 0.2}};
+  const double r = 0.5e-3;
+  std::vector<Vec3> col;
+  for (int k = 0; k < 50; ++k) col.push_back({0.0, 0.0, r + 1e-3 * k});
+  Material m;  // the paper's grain: 2700 kg/m^3, 9.4 MPa, nu 0.17
+  auto settle = [&](const Material& mat, double scale) {
+    std::vector<Vec3> p = col;
+    const double top = precompress_deposit(p, box, r, mat, {.scale = scale, .gravity = 9.81});
+    std::vector<double> u(p.size());
+    for (std::size_t i = 0; i < p.size(); ++i) u[i] = col[i].z - p[i].z;
+    EXPECT_NEAR(top, u.back(), 1e-12 * top);
+    return u;
+  };
+  const std::vector<double> u = settle(m, 1.0);
+  const double h = col.back().z;
+  const double k = 4.0 / 3.0 * m.youngs_modulus / (2 * (1 - m.poisson_ratio * m.poisson_ratio)) *
+                   std::sqrt(r / 2);
+  const double c =
+      std::pow(8 * std::numbers::pi * r * r * m.density * 9.81 / (5.4 * k), 2.0 / 3.0) / (2 * r);
+  for (std::size_t i = 0; i < u.size(); ++i) {
+    const double z = col[i].z;
+    EXPECT_NEAR(u[i], 0.6 * c * (std::pow(h, 5.0 / 3) - std::pow(h - z, 5.0 / 3)), 1e-15);
+    if (i > 0) {
+      EXPECT_GT(u[i], u[i - 1]);  // the column shortens: every gap closes
+    }
   }
+  EXPECT_LT(u.front(), 0.02 * u.back());
+  // Order of magnitude: ~1 % strain at the bottom of this 5 cm column of soft grains.
+  EXPECT_GT(u.back() / h, 1e-3);
+  EXPECT_LT(u.back() / h, 1e-2);
+  Material stiff = m;
+  stiff.youngs_modulus *= 8.0;
+  EXPECT_NEAR(settle(stiff, 1.0).back() / u.back(), 0.25, 1e-12);
+  EXPECT_NEAR(settle(m, 1.5).back() / u.back(), 1.5, 1e-12);
+  for (double v : settle(m, 0.0)) EXPECT_EQ(v, 0.0);
+}
+
+TEST(Precompress, SceneKeyOutOfRangeIsRefusedNamingIt) {
+  const auto dir = std::filesystem::temp_directory_path() / "dem_bed_precompress";
+  std::filesystem::create_directories(dir);
+  std::ifstream src(kScenes / "settling_column.toml");
+  std::stringstream text;
+  text << src.rdbuf();
+  std::string scene = text.str();
+  scene.insert(scene.find("[bed]\n") + 6, "precompress = -1\n");
+  std::ofstream(dir / "scene.toml") << scene;
+  try {
+    load_scene(dir / "scene.toml");
+    ADD_FAILURE() << "accepted precompress = -1";
+  } catch (const ejecta::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("[bed].precompress"), std::string::npos) << e.what();
+  }
+  std::filesystem::remove_all(dir);
 }
 
 TEST(Impact, NoNanNothingEscapesEnergyNeverGrows) {

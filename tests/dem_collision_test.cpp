@@ -7,6 +7,7 @@
 #include <numbers>
 #include <random>
 
+#include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
 #include "ejecta/error.hpp"
 
@@ -36,13 +37,16 @@ struct Collision {
   double dt = 0;
   TimeStepReport report;
   Diagnostics diag;
+  double contact_steps() const { return report.contact_time / dt; }
 };
 
 // Two 0.7 mm spheres approaching head-on at relative speed v, first touch `offset` of a step
 // after the start (the restitution must not depend on where in a step they meet).
-Collision collide(NormalModel model, const Material& m, double v, double offset = 0.0) {
+Collision collide(NormalModel model, const Material& m, double v, double offset = 0.0,
+                  double steps_per_contact = SystemOptions{}.steps_per_contact) {
   SystemOptions o;
   o.model = model;
+  o.steps_per_contact = steps_per_contact;
   o.max_speed = v;
   o.threads = 1;
   System s(o, {m}, Box{});
@@ -102,6 +106,24 @@ TEST_P(Restitution, ContactDurationMatchesTheCalibratedContact) {
   const Collision c = collide(model, paper_grain(e), 1.0, 0.5);
   // Counted in whole steps: within a step and a half of the analytic (clamped) duration.
   EXPECT_NEAR(c.duration, c.report.contact_time, 1.5 * c.dt) << model_name(model) << " e " << e;
+}
+
+TEST_P(Restitution, WithinOnePercentAtPaperFullsStepsPerContact) {
+  // scenes/paper_full.toml takes fewer steps per contact than the default (the error grows as
+  // its inverse square, README "DEM knobs"); its own value must keep e within 1 %.
+  const auto [model, e] = GetParam();
+  const double spc =
+      load_scene(std::filesystem::path(EJECTA_SOURCE_DIR) / "scenes/paper_full.toml")
+          .system.steps_per_contact;
+  double worst = 0.0;
+  for (double offset : {0.0, 0.37, 0.81}) {
+    const Collision c = collide(model, paper_grain(e), 1.0, offset, spc);
+    worst = std::max(worst, std::abs(c.restitution / e - 1.0));
+    EXPECT_NEAR(c.contact_steps(), spc, 1.5);
+  }
+  EXPECT_LT(worst, 0.01) << model_name(model) << " e " << e << " at " << spc << " steps per contact";
+  std::printf("%s e %.1f, %.0f steps per contact: worst restitution error %.2f %%\n",
+              model_name(model), e, spc, 100 * worst);
 }
 
 INSTANTIATE_TEST_SUITE_P(HookeAndHertz, Restitution,

@@ -40,6 +40,25 @@ struct Opts {
 
 nlohmann::json num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 
+// The prepared bed by depth quarter: its vertical stress next to rho phi g depth (a poured bed's,
+// dem_bed_test), so a run shows the stress state its impact starts in.
+nlohmann::json bed_stress_json(const ejecta::dem::StressProfile& p) {
+  if (p.bins.empty()) return nullptr;
+  nlohmann::json quarters = nlohmann::json::array();
+  for (const ejecta::dem::StressBin& b : p.bins)
+    quarters.push_back({{"depth_m", num(b.depth)},
+                        {"grains", b.grains},
+                        {"coordination", num(b.coordination)},
+                        {"sigma_zz_pa", num(b.sigma_zz)},
+                        {"hydrostatic_pa", num(b.hydrostatic)},
+                        {"sigma_over_hydrostatic",
+                         b.hydrostatic > 0.0 ? num(b.sigma_zz / b.hydrostatic) : nullptr}});
+  return {{"surface_z_m", num(p.surface)},
+          {"bulk_packing", num(p.bulk_packing)},
+          {"coordination", num(p.coordination)},
+          {"layers", quarters}};
+}
+
 nlohmann::json time_step_json(const ejecta::dem::TimeStepReport& r) {
   return {{"dt_s", num(r.dt)},
           {"limited_by", r.limited_by},
@@ -209,6 +228,7 @@ int run(const Opts& o) {
       {"model", model_name(scene.system.model)},
       {"phases", phases},
       {"settled_packing", num(res.settled_packing)},
+      {"bed_stress", bed_stress_json(res.bed_profile)},
       {"bed_top_z_m", num(res.bed_top_z)},
       {"axis_m", {num(scene.projectile.impact_x), num(scene.projectile.impact_y)}},
       {"diagnostics",

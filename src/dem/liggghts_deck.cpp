@@ -50,10 +50,12 @@ struct RadiusStats {
 // `max_speed`: System::start on a few probe particles that reproduce each material's smallest,
 // largest and mean radius (what derive_parameters reads), far enough apart not to touch.
 DeckTimeStep probe_time_step(const Scene& sc, const std::vector<RadiusStats>& per_material,
-                             double max_speed, const std::string& phase) {
+                             double max_speed, const std::string& phase,
+                             double steps_per_contact = 0.0) {
   SystemOptions o = sc.system;
   o.threads = 1;
   o.max_speed = max_speed;
+  if (steps_per_contact > 0.0) o.steps_per_contact = steps_per_contact;  // the bed's own
   System s(o, sc.materials, sc.box);
   const double cx = 0.5 * (sc.box.lo.x + sc.box.hi.x), cy = 0.5 * (sc.box.lo.y + sc.box.hi.y);
   double z = sc.box.lo.z;
@@ -252,7 +254,7 @@ LiggghtsDeck liggghts_deck(const Scene& sc, const LiggghtsDeckOptions& opt) {
     }
     d.pour_top_z = top;
     const double v_land = std::max(0.5, 1.5 * std::sqrt(2.0 * gmag * htop));
-    d.settle = probe_time_step(sc, bed_stats, v_land, "[bed]");
+    d.settle = probe_time_step(sc, bed_stats, v_land, "[bed]", b.steps_per_contact);
     d.settle_steps = std::max(1L, std::lround(b.settle_time / d.settle.dt));
     if (b.radius_spread > 0.0) {
       const int k = opt.size_classes;

@@ -162,6 +162,31 @@ Deposit deposit_bed(const Box& box, const std::vector<double>& radii, const Depo
   return out;
 }
 
+double precompress_deposit(std::vector<Vec3>& positions, const Box& box, double radius,
+                           const Material& material, const PrecompressOptions& o) {
+  if (positions.empty() || !(o.scale > 0.0) || !(radius > 0.0) || !(o.coordination > 0.0) ||
+      !(o.gravity > 0.0))
+    return 0.0;
+  const double nu = material.poisson_ratio;
+  const double e_star = material.youngs_modulus / (2.0 * (1.0 - nu * nu));  // two equal grains
+  const double k = 4.0 / 3.0 * e_star * std::sqrt(0.5 * radius);
+  if (!(k > 0.0)) return 0.0;
+  // eps(d) = c d^(2/3); u(z) = scale * 3c/5 (H^(5/3) - (H - z)^(5/3)), H the highest centre.
+  const double c = std::pow(8.0 * std::numbers::pi * radius * radius * material.density *
+                                o.gravity / (o.coordination * k),
+                            2.0 / 3.0) /
+                   (2.0 * radius);
+  double top = box.lo.z;
+  for (const Vec3& p : positions) top = std::max(top, p.z);
+  const double h = top - box.lo.z;
+  const double a = o.scale * 0.6 * c, h53 = std::pow(h, 5.0 / 3.0);
+  for (Vec3& p : positions) {
+    const double z = std::clamp(p.z - box.lo.z, 0.0, h);
+    p.z -= a * (h53 - std::pow(h - z, 5.0 / 3.0));
+  }
+  return a * h53;
+}
+
 RelaxReport relax_bed(System& s, const RelaxOptions& o) {
   RelaxReport rep;
   const auto t0 = std::chrono::steady_clock::now();

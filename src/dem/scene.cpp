@@ -243,7 +243,8 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     const std::string w = "[bed].";
     check_keys(*t, w,
                {"material", "radius", "radius_spread", "height", "count", "method", "file",
-                "save", "pour_packing", "settle_time", "settle_speed", "settled_packing"},
+                "save", "pour_packing", "settle_time", "settle_speed", "settled_packing",
+                "precompress", "steps_per_contact"},
                file);
     BedSpec& b = sc.bed;
     b.material = material(*t, w);
@@ -272,6 +273,12 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     positive(b.height, w + "height", file);
     positive(b.settle_time, w + "settle_time", file);
     positive(b.settle_speed, w + "settle_speed", file);
+    b.precompress = number(*t, "precompress", b.precompress, w, file);
+    if (!(b.precompress >= 0.0 && b.precompress <= 5.0))
+      fail(file, w + "precompress must lie in [0, 5] (0: none)");
+    b.steps_per_contact = number(*t, "steps_per_contact", 0.0, w, file);
+    if (!(b.steps_per_contact == 0.0 || b.steps_per_contact >= 5.0))
+      fail(file, w + "steps_per_contact must be 0 (the [simulation] value) or at least 5");
     if (!sc.system.effects.gravity && (b.method == "pour" || b.method == "deposit"))
       fail(file, w + "method = \"" + b.method + "\" needs the \"gravity\" effect");
   } else {
@@ -610,6 +617,13 @@ PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
   const BedSpec& b = sc.bed;
   const Vec3 gv = sc.system.gravity;
   const double g = std::sqrt(gv.x * gv.x + gv.y * gv.y + gv.z * gv.z);
+  // The bed's own steps per contact, the scene's again for what follows (the impact).
+  struct RestoreStepsPerContact {
+    System& s;
+    double value;
+    ~RestoreStepsPerContact() { s.set_steps_per_contact(value); }
+  } restore{s, sc.system.steps_per_contact};
+  if (b.steps_per_contact > 0.0) s.set_steps_per_contact(b.steps_per_contact);
   auto check = [&](const TimeStepReport& rep) {
     if (warnings)
       for (const std::string& w : rep.warnings) warnings->push_back(w);
@@ -636,7 +650,11 @@ PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
       // Placed geometrically (ballistic deposition with rolling), then loaded under gravity:
       // packing and stress profile as a poured bed's, ~17x cheaper (packing.hpp, dem_bed_test).
       const auto t0 = std::chrono::steady_clock::now();
-      const Deposit dep = deposit_bed(sc.box, radii, {.seed = sc.seed + 1});
+      Deposit dep = deposit_bed(sc.box, radii, {.seed = sc.seed + 1});
+      double rmean = 0.0;
+      for (double r : radii) rmean += r / static_cast<double>(n);
+      precompress_deposit(dep.positions, sc.box, rmean, sc.materials[b.material],
+                          {.scale = b.precompress, .gravity = g});
       for (long i = 0; i < n; ++i) s.add_particle(dep.positions[i], {}, radii[i], b.material, 1);
       s.set_max_speed(0.5);
       const TimeStepReport rep = s.start();
@@ -714,6 +732,10 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(Diagnostics, steps, rebuilds, reorders, overl
                                    rebuild_s, dt_min, dt_median, dt_max, dt_updates, over_bound,
                                    worst_over_bound)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(StepChange, step, time, dt, speed)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(StressBin, depth, grains, coordination, sigma_zz,
+                                                mean_force, hydrostatic)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(StressProfile, surface, bulk_packing,
+                                                coordination, bins)
 
 namespace {
 
@@ -741,11 +763,13 @@ struct Checkpoint {
   // reports the whole impact's. Absent from older records: read as none.
   Diagnostics impact_diagnostics;
   std::vector<StepChange> impact_dt_history;
+  StressProfile bed_profile;  // absent from older records: none
 };
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(Checkpoint, scene, state_time, state_steps, phase,
                                                 t_release, step_release, bed_top, settled_packing,
                                                 impact_max_speed, settle, has_settle, impact,
-                                                snapshots, impact_diagnostics, impact_dt_history)
+                                                snapshots, impact_diagnostics, impact_dt_history,
+                                                bed_profile)
 
 // The impact's diagnostics and step history so far: `before` (saved with the checkpoint the run
 // resumed from; none otherwise), then what `s` counted since `at_start`, its diagnostics just
@@ -881,6 +905,7 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
     res.resumed = true;
     if (cp.has_settle) res.phases.push_back(cp.settle);
     res.settled_packing = cp.settled_packing;
+    res.bed_profile = cp.bed_profile;
   } else {
     try {
       const PhaseReport settle = prepare_bed(sc, s, ro, &res.warnings);
@@ -901,9 +926,13 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
       for (std::size_t i = 0; i < s.size(); ++i) top = std::max(top, s.position(i).z);
       const double d = 2.0 * sc.bed.radius;
       res.settled_packing = packing_fraction(s, sc.box.lo.z + 3 * d, top - 3 * d, 3 * d);
+      const Vec3 gv = sc.system.effects.gravity ? sc.system.gravity : Vec3{};
+      res.bed_profile =
+          stress_profile(s, 4, 3 * d, 2 * d, std::sqrt(gv.x * gv.x + gv.y * gv.y + gv.z * gv.z));
     }
     cp.phase = "bed";
     cp.settled_packing = res.settled_packing;
+    cp.bed_profile = res.bed_profile;
     cp.t_release = s.time();
     cp.step_release = s.steps();
     if (checkpointing) save_checkpoint(sc, s, cp, ro.checkpoint);

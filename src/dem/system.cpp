@@ -1501,6 +1501,11 @@ void System::set_time_step(double dt) {
 
 void System::set_max_speed(double v) { impl_->opt.max_speed = v; }
 
+void System::set_steps_per_contact(double n) {
+  if (!(n > 0.0 && std::isfinite(n))) throw InputError("steps_per_contact must be > 0");
+  impl_->opt.steps_per_contact = n;
+}
+
 void System::step() {
   Impl& s = *impl_;
   if (!s.started || s.pending_from != s.n()) throw InputError("System::step() before start()");

@@ -38,6 +38,27 @@ struct Deposit {
 // Throws InputError when the box is narrower than a sphere.
 Deposit deposit_bed(const Box& box, const std::vector<double>& radii, const DepositOptions& o);
 
+// A deposit touches without force: under gravity it then settles until its contacts carry the
+// overburden, which is most of relax_bed()'s time in a deep bed (54 ms of simulated time for
+// paper_full's 7 cm). precompress_deposit() moves every grain down by that settlement first.
+// The elastic part from the Hertz law in mean field: at depth d the vertical stress rho phi g d
+// is carried by `coordination` contacts per grain, isotropically oriented and closed by the
+// affine strain eps, which gives eps(d) = (8 pi R^2 rho g d / (Z K))^(2/3) / (2 R) with
+// K = 4/3 E* sqrt(R / 2) (phi cancels); a grain at height z above the floor moves down by
+// u(z) = scale * integral of eps from the floor to z. The deposit settles more than that (its
+// grains also rearrange): measured on a 5 x 5 cm cut of paper_full's bed (README, DEM), the
+// default 1.5 brings it to rest in 6 ms instead of 54, at 0.86-0.93 of rho phi g d by depth
+// quarter against 0.56-0.73 without (the rest is on the side walls' friction).
+struct PrecompressOptions {
+  double scale = 1.5;         // settlement in units of the mean-field elastic one (0: none)
+  double coordination = 5.4;  // load-bearing contacts per grain (a relaxed deposit's)
+  double gravity = 9.81;      // m/s^2
+};
+
+// Returns the settlement given to the highest grain (m). radius is the grains' mean radius.
+double precompress_deposit(std::vector<Vec3>& positions, const Box& box, double radius,
+                           const Material& material, const PrecompressOptions& o);
+
 struct RelaxOptions {
   double max_time = 0.1;       // s of simulated time at most
   double settle_speed = 0.01;  // m/s: relaxed when the fastest grain is slower

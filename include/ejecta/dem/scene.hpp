@@ -40,6 +40,7 @@
 #include <vector>
 
 #include "ejecta/dem/kinematic.hpp"
+#include "ejecta/dem/packing.hpp"
 #include "ejecta/dem/system.hpp"
 
 namespace ejecta::dem {
@@ -57,6 +58,14 @@ struct BedSpec {
   double settled_packing = 0.6;  // assumed to turn `height` into a grain count
   double settle_time = 0.5;
   double settle_speed = 0.01;
+  // method = "deposit": the settlement given before relaxing, in units of the Hertz mean-field
+  // elastic one (packing.hpp precompress_deposit; 0: none).
+  double precompress = 1.5;
+  // Steps per contact while the bed settles (0: [simulation]'s). A deep bed of soft grains has
+  // a stability limit of its own: its static contacts are stiffer than the collision the step is
+  // chosen for, and a grain's whole contact network damps a mode faster than one contact; past
+  // the limit the bottom of the bed comes to rest carrying less of its weight (README, DEM).
+  double steps_per_contact = 0.0;
 };
 
 struct ProjectileSpec {
@@ -150,6 +159,9 @@ struct SceneResult {
   long particles = 0;
   double bed_top_z = 0.0;
   double settled_packing = 0.0;  // bulk packing fraction of the bed after settling
+  // The prepared bed's packing, coordination and vertical stress by depth quarter (packing.hpp
+  // stress_profile: 3 diameters in from the side walls, 2 above the floor).
+  StressProfile bed_profile;
 };
 
 // Runs the scene: the DEM (bed, projectile, impact), or the kinematic curtain mode when

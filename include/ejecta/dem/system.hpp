@@ -214,6 +214,9 @@ class System {
   // Changes the time step keeping positions and full-step velocities (e.g. settle -> impact).
   void set_time_step(double dt);
   void set_max_speed(double max_speed);  // for the next start()
+  // For the next start() and the adaptive step's updates after it (a scene's bed may need more
+  // steps per contact than its impact: scene.hpp BedSpec::steps_per_contact).
+  void set_steps_per_contact(double steps_per_contact);
 
   void step();
   void run(long steps);
