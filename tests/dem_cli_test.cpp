@@ -173,3 +173,45 @@ TEST(Simulate, AdaptiveStepIsReportedInCurtainJson) {
   EXPECT_NEAR(vz / 0.5, 1.0, 0.01);  // bounced off the floor with e = 0.5
   std::filesystem::remove_all(dir);
 }
+
+TEST(Simulate, ProgressLinesIntoALogGiveStepsTimeRateAndEta) {
+  // stderr is a file here: one line per report with --progress-every 0. The pour's line says its
+  // end is at most (it stops at rest); the impact's counts toward the last snapshot (2 ms) across
+  // its segments, and its steps only grow.
+  const auto out = std::filesystem::temp_directory_path() / "dem_cli_test_progress";
+  std::filesystem::remove_all(out);
+  std::string err;
+  ASSERT_EQ(run("simulate " + (kRepo / "scenes/dem/small_impact.toml").string() + " --out " +
+                    out.string() + " --progress-every 0 --checkpoint-every 1 > /dev/null",
+                &err),
+            0)
+      << err;
+  std::istringstream lines(err);
+  std::string line;
+  int settle = 0, impact = 0;
+  long last_step = -1;
+  double last_t = -1.0;
+  while (std::getline(lines, line)) {
+    long step = 0;
+    double t = 0.0, end = 0.0, rate = 0.0;
+    if (std::sscanf(line.c_str(), "impact: step %ld, %lf / %lf s simulated, %lf", &step, &t, &end,
+                    &rate) == 4) {
+      ++impact;
+      EXPECT_DOUBLE_EQ(end, 0.002) << line;
+      EXPECT_GT(step, last_step) << line;
+      EXPECT_GE(t, last_t) << line;
+      EXPECT_LE(t, end * (1 + 1e-9)) << line;
+      EXPECT_GT(rate, 0.0) << line;
+      EXPECT_NE(line.find(", ETA "), std::string::npos) << line;
+      EXPECT_EQ(line.find("at most"), std::string::npos) << line;
+      last_step = step, last_t = t;
+    } else if (std::sscanf(line.c_str(), "settle: step %ld, %lf / %lf", &step, &t, &end) == 3) {
+      ++settle;
+      EXPECT_DOUBLE_EQ(end, 0.15) << line;  // the scene's settle_time
+      EXPECT_NE(line.find("ETA at most "), std::string::npos) << line;
+    }
+  }
+  EXPECT_GT(settle, 0) << err;
+  EXPECT_GT(impact, 1) << err;
+  std::filesystem::remove_all(out);
+}

@@ -36,6 +36,7 @@ struct Opts {
   bool no_checkpoint = false;
   bool crater_from_bed = false;
   double checkpoint_every_s = 300.0;
+  double progress_every_s = 60.0;  // between progress lines when stderr is not a terminal
 };
 
 nlohmann::json num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
@@ -140,16 +141,41 @@ int run(const Opts& o) {
     a.t_over_tau = tau_ms > 0 ? std::optional<double>(info.t_s * 1e3 / tau_ms) : std::nullopt;
     series.times.push_back(std::move(a));
   };
-  if (tty) {
-    auto t0 = std::make_shared<std::chrono::steady_clock::time_point>();
-    auto last = std::make_shared<std::string>();
-    ro.on_progress = [t0, last](const std::string& phase, double t, double end, double rate) {
+  // Progress on stderr: rewritten in place on a terminal, a line every --progress-every seconds
+  // (default a minute) into a log. The ETA
+  // is from the pace of simulated time since this run first reported the phase, so a resumed
+  // run or a phase run in checkpoint slices gets the phase's own.
+  {
+    struct Pace {
+      std::string phase;
+      double t0 = 0.0;
+      std::chrono::steady_clock::time_point wall0, last_line;
+    };
+    auto pace = std::make_shared<Pace>();
+    const auto every = std::chrono::duration<double>(o.progress_every_s);
+    if (!tty) ro.progress_every_s = std::min(ro.progress_every_s, o.progress_every_s);
+    ro.on_progress = [pace, tty, every](const Progress& p) {
       const auto now = std::chrono::steady_clock::now();
-      if (*last != phase) *last = phase, *t0 = now;  // ETA of this phase (segment)
-      const double el = std::chrono::duration<double>(now - *t0).count();
-      const double eta = t > 0 ? el * (end - t) / t : 0.0;
-      std::fprintf(stderr, "\r%s: %.4f / %.4f s simulated, %.3g particle-steps/s, ETA %.0f s   ",
-                   phase.c_str(), t, end, rate, eta);
+      if (pace->phase != p.phase) {
+        *pace = {p.phase, p.t, now, now};
+        if (!tty && every.count() > 0.0) return;  // a log's first line after `every` of the phase
+      }
+      if (!tty && now - pace->last_line < every) return;
+      pace->last_line = now;
+      const double wall = std::chrono::duration<double>(now - pace->wall0).count();
+      const double done = p.t - pace->t0;
+      char eta[32] = "?";
+      if (done > 0.0 && wall > 0.0) {
+        const double left = std::max(0.0, p.end - p.t) * wall / done;
+        if (left < 120.0)
+          std::snprintf(eta, sizeof eta, "%.0f s", left);
+        else
+          std::snprintf(eta, sizeof eta, "%.0f min", left / 60.0);
+      }
+      std::fprintf(stderr,
+                   "%s%s: step %ld, %.4f / %.4f s simulated, %.3g particle-steps/s, ETA %s%s%s",
+                   tty ? "\r" : "", p.phase.c_str(), p.steps, p.t, p.end, p.particle_steps_per_s,
+                   p.until_at_rest ? "at most " : "", eta, tty ? "   " : "\n");
       std::fflush(stderr);
     };
   }
@@ -275,6 +301,10 @@ const bool registered = ejecta::cli::register_command(
                       "run resumes when run again)")
            ->check(CLI::PositiveNumber);
        sub.add_flag("--no-checkpoint", opts->no_checkpoint, "write no checkpoint");
+       sub.add_option("--progress-every", opts->progress_every_s,
+                      "seconds between progress lines when stderr is not a terminal (default 60; "
+                      "on a terminal the line is rewritten in place)")
+           ->check(CLI::NonNegativeNumber);
        sub.add_flag("--crater-from-bed", opts->crater_from_bed,
                     "t/tau from D_c measured rim to rim on the last snapshot's bed surface "
                     "(curtain.json \"crater\", reported either way) instead of the paper's 155 mm");

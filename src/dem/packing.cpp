@@ -198,7 +198,7 @@ RelaxReport relax_bed(System& s, const RelaxOptions& o) {
     const double wall =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const double ps = static_cast<double>(s.steps() - steps0) * static_cast<double>(s.size());
-    o.on_progress(s.time() - start, o.max_time, wall > 0.0 ? ps / wall : 0.0);
+    o.on_progress(s.time() - start, o.max_time, s.steps() - steps0, wall > 0.0 ? ps / wall : 0.0);
   };
   auto fastest = [&] {
     report();

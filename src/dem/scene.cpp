@@ -575,8 +575,17 @@ struct Clock {
   }
 };
 
+// A phase run in segments (checkpoint slices, snapshots) reports its progress as a whole: the
+// time from `origin` towards `goal`, the steps after `steps_before`.
+struct ProgressFrame {
+  double origin = 0.0, goal = 0.0;
+  long steps_before = 0;
+  bool until_at_rest = false;
+};
+
 PhaseReport run_phase(System& s, const std::string& name, const TimeStepReport& rep, double until,
-                      const RunOptions& ro, const std::function<bool()>& done) {
+                      const RunOptions& ro, const std::function<bool()>& done,
+                      const ProgressFrame& frame) {
   PhaseReport ph;
   ph.name = name;
   ph.time_step = rep;
@@ -592,10 +601,11 @@ PhaseReport run_phase(System& s, const std::string& name, const TimeStepReport& 
     s.run(std::min<long>(200, std::max<long>(1, std::lround(chunk))));
     if (s.diagnostics().nonfinite > 0) break;
     if (done && done()) break;
-    if (ro.on_progress && clock.seconds() - last_report > 0.5) {
+    if (ro.on_progress && clock.seconds() - last_report >= ro.progress_every_s) {
       last_report = clock.seconds();
-      ro.on_progress(name, s.time() - t_start, until - t_start,
-                     (s.steps() - steps0) * static_cast<double>(s.size()) / clock.seconds());
+      ro.on_progress({name, s.time() - frame.origin, frame.goal - frame.origin,
+                      frame.until_at_rest, frame.steps_before + s.steps() - steps0,
+                      (s.steps() - steps0) * static_cast<double>(s.size()) / clock.seconds()});
     }
   }
   ph.steps = s.steps() - steps0;
@@ -663,8 +673,8 @@ PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
       relax.max_time = b.settle_time;
       relax.settle_speed = b.settle_speed;
       if (ro.on_progress)
-        relax.on_progress = [&ro](double t, double end, double rate) {
-          ro.on_progress("bed", t, end, rate);
+        relax.on_progress = [&ro](double t, double end, long steps, double rate) {
+          ro.on_progress({"bed", t, end, true, steps, rate});
         };
       const RelaxReport rr = relax_bed(s, relax);
       ph.time_step = rep;
@@ -690,10 +700,14 @@ PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
     const TimeStepReport rep = s.start();
     check(rep);
     long checks = 0;
-    ph = run_phase(s, "settle", rep, s.time() + b.settle_time, ro, [&] {
-      // Settled: the fastest grain slower than settle_speed (checked every 1000 steps).
-      return (++checks % 5 == 0) && s.time() > 0.05 && max_speed(s) < b.settle_speed;
-    });
+    const double t0 = s.time();
+    ph = run_phase(
+        s, "settle", rep, t0 + b.settle_time, ro,
+        [&] {
+          // Settled: the fastest grain slower than settle_speed (checked every 1000 steps).
+          return (++checks % 5 == 0) && s.time() > 0.05 && max_speed(s) < b.settle_speed;
+        },
+        {t0, t0 + b.settle_time, 0, true});
   }
   if (!b.save.empty()) s.save(b.save);
   return ph;
@@ -988,9 +1002,10 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
     // In slices of checkpoint_every_s of wall time, the state saved after each.
     while (s.time() < until - 0.5 * s.dt() && s.diagnostics().nonfinite == 0) {
       Clock slice;
-      const PhaseReport part = run_phase(s, "impact", rep, until, ro, [&] {
-        return checkpointing && slice.seconds() > ro.checkpoint_every_s;
-      });
+      const PhaseReport part = run_phase(
+          s, "impact", rep, until, ro,
+          [&] { return checkpointing && slice.seconds() > ro.checkpoint_every_s; },
+          {t_release, t_release + times.back() * 1e-3, impact.steps});
       impact.steps += part.steps;
       impact.wall_s += part.wall_s;
       impact.simulated_s += part.simulated_s;

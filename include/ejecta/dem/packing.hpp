@@ -73,8 +73,9 @@ struct RelaxOptions {
   double quench_time = 0.05;
   double rest_rms_fraction = 0.1;  // ... and the rms speed below this fraction of settle_speed
   double free_time = 0.0;          // s of free run after the quenched rest (0: none)
-  // Called after each check: simulated time so far, max_time, particle-steps per second.
-  std::function<void(double, double, double)> on_progress{};
+  // Called after each check: simulated time so far, max_time, steps so far, particle-steps per
+  // second.
+  std::function<void(double, double, long, double)> on_progress{};
 };
 
 struct RelaxReport {

@@ -117,13 +117,25 @@ struct SnapshotInfo {
   long band_particles = 0;            // grains with 83 mm <= z - z_floor < 120 mm
 };
 
+// Where a running phase stands, for a progress line.
+struct Progress {
+  std::string phase;               // "bed" (deposit relaxing), "settle" (pour), "impact"
+  double t = 0.0;                  // simulated time into the phase (s)
+  double end = 0.0;                // the phase's end from the same origin (s)
+  bool until_at_rest = false;      // the phase stops when the bed is at rest: `end` is at most
+  long steps = 0;                  // steps into the phase (a resumed impact: since the release)
+  double particle_steps_per_s = 0.0;  // since the last checkpoint or snapshot
+};
+
 struct RunOptions {
   std::filesystem::path out_dir;        // snapshots go here (empty: none written)
   bool write_snapshots = true;
   // Called after each snapshot is written (the particle analysis hooks in here).
   std::function<void(const SnapshotInfo&, const System&)> on_snapshot;
-  // Called every ~0.5 s of wall time with (phase, sim time, end time, particle-steps/s).
-  std::function<void(const std::string&, double, double, double)> on_progress;
+  // Called every progress_every_s of wall time (at most every 200 steps; the bed's relaxation:
+  // at each of its 2 ms checks).
+  std::function<void(const Progress&)> on_progress;
+  double progress_every_s = 0.5;
   // Checkpoint and restart (empty: none). The state goes to `checkpoint` (System::save) and what
   // the run needs to go on to `checkpoint` + ".json": once the bed is prepared, every
   // checkpoint_every_s of wall time during the impact and after each snapshot. A run that finds
