@@ -290,6 +290,29 @@ TEST(Precompress, SettlesEachGrainByTheHertzOverburdenStrain) {
   for (double v : settle(m, 0.0)) EXPECT_EQ(v, 0.0);
 }
 
+TEST(BedStepsPerContact, TheBedSettlesAtItsOwnAndTheImpactGetsTheScenes) {
+  // A small deposited bed with [bed] steps_per_contact = 40 under [simulation]'s 30: the bed's
+  // step is the 40-step one (3/4 of the other, the contact time being the same), and after
+  // prepare_bed the System chooses its steps at 30 per contact again.
+  Scene sc = load_scene(kScenes / "settling_column.toml");
+  sc.system.threads = 1;
+  sc.bed.method = "deposit";
+  sc.bed.count = 300;
+  sc.bed.settle_time = 0.02;
+  ASSERT_EQ(sc.system.steps_per_contact, 30.0);
+  System plain = make_system(sc);
+  const PhaseReport a = prepare_bed(sc, plain, {}, nullptr);
+  sc.bed.steps_per_contact = 40.0;
+  System own = make_system(sc);
+  const PhaseReport b = prepare_bed(sc, own, {}, nullptr);
+  EXPECT_EQ(a.time_step.steps_per_contact, 30.0);
+  EXPECT_EQ(b.time_step.steps_per_contact, 40.0);
+  ASSERT_EQ(a.time_step.limited_by, "contact");
+  EXPECT_NEAR(b.time_step.dt / a.time_step.dt, 0.75, 1e-9);
+  EXPECT_EQ(own.options().steps_per_contact, 30.0);
+  EXPECT_EQ(own.start().steps_per_contact, 30.0);
+}
+
 TEST(Precompress, SceneKeyOutOfRangeIsRefusedNamingIt) {
   const auto dir = std::filesystem::temp_directory_path() / "dem_bed_precompress";
   std::filesystem::create_directories(dir);

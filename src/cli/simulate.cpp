@@ -142,9 +142,8 @@ int run(const Opts& o) {
     series.times.push_back(std::move(a));
   };
   // Progress on stderr: rewritten in place on a terminal, a line every --progress-every seconds
-  // (default a minute) into a log. The ETA
-  // is from the pace of simulated time since this run first reported the phase, so a resumed
-  // run or a phase run in checkpoint slices gets the phase's own.
+  // (default a minute) into a log. The ETA is from the pace of simulated time since this run
+  // first reported the phase, so a resumed run or a phase run in checkpoint slices gets its own.
   {
     struct Pace {
       std::string phase;

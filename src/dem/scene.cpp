@@ -627,13 +627,18 @@ PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
   const BedSpec& b = sc.bed;
   const Vec3 gv = sc.system.gravity;
   const double g = std::sqrt(gv.x * gv.x + gv.y * gv.y + gv.z * gv.z);
-  // The bed's own steps per contact, the scene's again for what follows (the impact).
+  // The bed's own steps per contact, the System's again for what follows (the impact).
   struct RestoreStepsPerContact {
-    System& s;
-    double value;
-    ~RestoreStepsPerContact() { s.set_steps_per_contact(value); }
-  } restore{s, sc.system.steps_per_contact};
-  if (b.steps_per_contact > 0.0) s.set_steps_per_contact(b.steps_per_contact);
+    System* s = nullptr;
+    double value = 0.0;
+    ~RestoreStepsPerContact() {
+      if (s) s->set_steps_per_contact(value);
+    }
+  } restore;
+  if (b.steps_per_contact > 0.0) {
+    restore = {&s, s.options().steps_per_contact};
+    s.set_steps_per_contact(b.steps_per_contact);
+  }
   auto check = [&](const TimeStepReport& rep) {
     if (warnings)
       for (const std::string& w : rep.warnings) warnings->push_back(w);

@@ -46,9 +46,10 @@ Deposit deposit_bed(const Box& box, const std::vector<double>& radii, const Depo
 // affine strain eps, which gives eps(d) = (8 pi R^2 rho g d / (Z K))^(2/3) / (2 R) with
 // K = 4/3 E* sqrt(R / 2) (phi cancels); a grain at height z above the floor moves down by
 // u(z) = scale * integral of eps from the floor to z. The deposit settles more than that (its
-// grains also rearrange): measured on a 5 x 5 cm cut of paper_full's bed (README, DEM), the
-// default 1.5 brings it to rest in 6 ms instead of 54, at 0.86-0.93 of rho phi g d by depth
-// quarter against 0.56-0.73 without (the rest is on the side walls' friction).
+// grains also rearrange): on a 5 x 5 cm cut of paper_full's bed (README, DEM; three seeds) the
+// default 1.5 brings it to rest in 6-8 ms instead of 54, at 0.86-0.96 of rho phi g d by depth
+// quarter against 0.56-0.73 without (the rest is on the side walls' friction); paper_full's
+// whole bed in 10 ms at 0.91-0.93.
 struct PrecompressOptions {
   double scale = 1.5;         // settlement in units of the mean-field elastic one (0: none)
   double coordination = 5.4;  // load-bearing contacts per grain (a relaxed deposit's)
