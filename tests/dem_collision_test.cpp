@@ -37,7 +37,6 @@ struct Collision {
   double dt = 0;
   TimeStepReport report;
   Diagnostics diag;
-  double contact_steps() const { return report.contact_time / dt; }
 };
 
 // Two 0.7 mm spheres approaching head-on at relative speed v, first touch `offset` of a step
@@ -119,7 +118,8 @@ TEST_P(Restitution, WithinOnePercentAtPaperFullsStepsPerContact) {
   for (double offset : {0.0, 0.37, 0.81}) {
     const Collision c = collide(model, paper_grain(e), 1.0, offset, spc);
     worst = std::max(worst, std::abs(c.restitution / e - 1.0));
-    EXPECT_NEAR(c.contact_steps(), spc, 1.5);
+    ASSERT_EQ(c.report.limited_by, "contact");  // so the step is the contact time / spc
+    EXPECT_NEAR(c.report.contact_time / c.dt, spc, 1e-9 * spc);
   }
   EXPECT_LT(worst, 0.01) << model_name(model) << " e " << e << " at " << spc << " steps per contact";
   std::printf("%s e %.1f, %.0f steps per contact: worst restitution error %.2f %%\n",

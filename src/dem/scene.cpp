@@ -276,7 +276,7 @@ Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
     b.precompress = number(*t, "precompress", b.precompress, w, file);
     if (!(b.precompress >= 0.0 && b.precompress <= 5.0))
       fail(file, w + "precompress must lie in [0, 5] (0: none)");
-    b.steps_per_contact = number(*t, "steps_per_contact", 0.0, w, file);
+    b.steps_per_contact = number(*t, "steps_per_contact", b.steps_per_contact, w, file);
     if (!(b.steps_per_contact == 0.0 || b.steps_per_contact >= 5.0))
       fail(file, w + "steps_per_contact must be 0 (the [simulation] value) or at least 5");
     if (!sc.system.effects.gravity && (b.method == "pour" || b.method == "deposit"))
@@ -615,6 +615,13 @@ PhaseReport run_phase(System& s, const std::string& name, const TimeStepReport& 
   return ph;
 }
 
+// The magnitude of the scene's gravity (0 without the effect).
+double gravity_of(const Scene& sc) {
+  if (!sc.system.effects.gravity) return 0.0;
+  const Vec3& g = sc.system.gravity;
+  return std::sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
+}
+
 }  // namespace
 
 System make_system(const Scene& sc) { return System(sc.system, sc.materials, sc.box); }
@@ -625,8 +632,7 @@ PhaseReport prepare_bed(const Scene& sc, System& s, const RunOptions& ro,
   ph.name = "settle";
   if (sc.bed.count < 0) return ph;
   const BedSpec& b = sc.bed;
-  const Vec3 gv = sc.system.gravity;
-  const double g = std::sqrt(gv.x * gv.x + gv.y * gv.y + gv.z * gv.z);
+  const double g = gravity_of(sc);
   // The bed's own steps per contact, the System's again for what follows (the impact).
   struct RestoreStepsPerContact {
     System* s = nullptr;
@@ -945,9 +951,7 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
       for (std::size_t i = 0; i < s.size(); ++i) top = std::max(top, s.position(i).z);
       const double d = 2.0 * sc.bed.radius;
       res.settled_packing = packing_fraction(s, sc.box.lo.z + 3 * d, top - 3 * d, 3 * d);
-      const Vec3 gv = sc.system.effects.gravity ? sc.system.gravity : Vec3{};
-      res.bed_profile =
-          stress_profile(s, 4, 3 * d, 2 * d, std::sqrt(gv.x * gv.x + gv.y * gv.y + gv.z * gv.z));
+      res.bed_profile = stress_profile(s, 4, 3 * d, 2 * d, gravity_of(sc));
     }
     cp.phase = "bed";
     cp.settled_packing = res.settled_packing;
