@@ -395,6 +395,52 @@ TEST(Determinism, SameSeedSameResultBitwise) {
   }
 }
 
+// run() fuses steps into one parallel region (two barriers a step); step() does each in its own
+// regions. The same operations in the same order: bitwise the same state, over list rebuilds,
+// adaptive updates, sleeping and the non-finite checks every 256 steps.
+TEST(Determinism, RunAndStepAreBitwiseTheSame) {
+  struct Case {
+    int threads;
+    bool adaptive, sleeping;
+  };
+  for (const Case c : {Case{1, false, false}, Case{2, false, false}, Case{2, true, false},
+                       Case{2, false, true}, Case{2, true, true}}) {
+    auto state = [c](bool fused) {
+      Scene sc = load_scene(kScenes / "small_impact.toml");
+      sc.system.threads = c.threads;
+      sc.system.adaptive_dt = c.adaptive;
+      if (c.sleeping) sc.system.sleep_speed = 0.02;
+      sc.bed.count = 400;
+      sc.bed.settle_time = 0.01;
+      System s = make_system(sc);
+      prepare_bed(sc, s, {}, nullptr);
+      add_projectile(sc, s);
+      s.set_max_speed(100.0);
+      s.start();
+      const long steps = 520;  // past two of run()'s 256-step region ends
+      if (fused) {
+        s.run(150);
+        s.run(steps - 150);
+      } else {
+        for (long k = 0; k < steps; ++k) s.step();
+      }
+      const Diagnostics d = s.diagnostics();
+      std::vector<double> out = {s.time(), s.dt(), static_cast<double>(d.steps),
+                                 static_cast<double>(d.rebuilds),
+                                 static_cast<double>(d.dt_updates)};
+      for (std::size_t i = 0; i < s.size(); ++i) {
+        const Vec3 p = s.position(i), v = s.velocity(i);
+        out.insert(out.end(), {static_cast<double>(s.id(i)), p.x, p.y, p.z, v.x, v.y, v.z});
+      }
+      return out;
+    };
+    const std::vector<double> fused = state(true), stepped = state(false);
+    EXPECT_EQ(fused, stepped) << c.threads << " threads, adaptive " << c.adaptive
+                              << ", sleeping " << c.sleeping;
+    EXPECT_GT(fused[3], 2.0) << "the lists were rebuilt during the run";
+  }
+}
+
 TEST(Restart, SaveAndLoadContinueIdentically) {
   // Without reordering both runs keep the file's particle order, so a faithful restart
   // (positions, integrator velocities, spins, tangential histories, the lists' reference

@@ -49,6 +49,11 @@ struct Carried {
 };
 constexpr std::uint32_t kWallKey = std::numeric_limits<std::uint32_t>::max();
 
+// The pair loop's cost model (balance_ranges), in list entries: a touching pair or wall costs
+// kTouchCost more than an entry that only checks the distance; a row costs kRowCost besides.
+constexpr std::uint32_t kTouchCost = 2;
+constexpr double kRowCost = 1.0;
+
 bool operator<(const Carried& a, const Carried& b) { return a.i < b.i || (a.i == b.i && a.j < b.j); }
 
 template <class N>
@@ -262,6 +267,10 @@ struct System::Impl {
 
   std::vector<ThreadData> td;
   int nthreads = 1;
+  // Thread ranges of equal pair-loop cost (balance_ranges): each row's cost as counted at the last
+  // rebuild, and the lists the moved ranges are copied into (kept, like the rebuild's scratch).
+  std::vector<std::uint32_t> row_cost;
+  std::vector<ThreadData> spare;
   std::vector<Carried> carry;  // histories loaded from a file, used at the next rebuild
   // The rebuild's scratch, kept between rebuilds: a 1e6-grain bed carries ~100 MB of histories,
   // and fresh buffers each time cost more in page faults than the rebuild's own work.
@@ -314,9 +323,14 @@ struct System::Impl {
   template <class N>
   InitialOverlap initial_overlaps(const std::vector<PairParam<N>>& pp) const;
   void rebuild(bool reorder, bool saved_skins = false);
+  void balance_ranges();
   float base_half_skin() const;
   void compute_forces();
+  void merge_reactions(int tid);
   void kick_drift();
+  void kick_drift_range(ThreadData& T);
+  long run_fused(long max_steps, bool& rebuild_due);
+  void finish_step();
   StepRules step_rules(double v_contact, double v_move) const;
   bool needs_rebuild() const;
   void change_dt(double new_dt);
@@ -619,48 +633,60 @@ void System::Impl::compute_forces() {
 #pragma omp parallel num_threads(nthreads)
   {
     const int tid = omp_get_thread_num();
-    ThreadData& T = td[tid];
-    kernel(*this, T);
+    kernel(*this, td[tid]);
 #pragma omp barrier
-    // Reactions queued by the other ranges, in thread order: deterministic.
-    for (int u = 0; u < nthreads; ++u) {
-      if (u == tid) continue;
-      for (const Remote& r : td[u].remote) {
-        if (r.j < T.begin || r.j >= T.end) continue;
-        if (r.hot) sleep_aux[r.j].hot = 1;
-        force[r.j].x += r.f[0];
-        force[r.j].y += r.f[1];
-        force[r.j].z += r.f[2];
-        if (friction()) {
-          torque[r.j].x += r.t[0];
-          torque[r.j].y += r.t[1];
-          torque[r.j].z += r.t[2];
-        }
+    merge_reactions(tid);
+  }
+}
+
+// After every range's pair loop: the reactions the other ranges queued for this one.
+void System::Impl::merge_reactions(int tid) {
+  ThreadData& T = td[tid];
+  // Reactions queued by the other ranges, in thread order: deterministic.
+  for (int u = 0; u < nthreads; ++u) {
+    if (u == tid) continue;
+    for (const Remote& r : td[u].remote) {
+      if (r.j < T.begin || r.j >= T.end) continue;
+      if (r.hot) sleep_aux[r.j].hot = 1;
+      force[r.j].x += r.f[0];
+      force[r.j].y += r.f[1];
+      force[r.j].z += r.f[2];
+      if (friction()) {
+        torque[r.j].x += r.t[0];
+        torque[r.j].y += r.t[1];
+        torque[r.j].z += r.t[2];
       }
     }
-    // Sleeping: a sleeper's force (from its awake neighbours only) against the one it had when
-    // it fell asleep; a change that would take it past sleep_speed within sleep_steps steps
-    // wakes it at the next drift.
-    if (sleeping()) {
-      const double rate = opt.sleep_speed / (std::max(1, opt.sleep_steps) * dt);
-      for (std::size_t i = T.begin; i < T.end; ++i) {
-        if (!(state[i] & kAsleep)) continue;
-        SleepAux& a = sleep_aux[i];
-        if (a.fresh) {
-          a.f_ref = force[i];
-          a.fresh = 0;
-          continue;
-        }
-        const double dx = force[i].x - a.f_ref.x, dy = force[i].y - a.f_ref.y,
-                     dz = force[i].z - a.f_ref.z;
-        const double limit = rate / hot[i].inv_m;
-        if (dx * dx + dy * dy + dz * dz > limit * limit) a.wake = 1;
+  }
+  // Sleeping: a sleeper's force (from its awake neighbours only) against the one it had when
+  // it fell asleep; a change that would take it past sleep_speed within sleep_steps steps
+  // wakes it at the next drift.
+  if (sleeping()) {
+    const double rate = opt.sleep_speed / (std::max(1, opt.sleep_steps) * dt);
+    for (std::size_t i = T.begin; i < T.end; ++i) {
+      if (!(state[i] & kAsleep)) continue;
+      SleepAux& a = sleep_aux[i];
+      if (a.fresh) {
+        a.f_ref = force[i];
+        a.fresh = 0;
+        continue;
       }
+      const double dx = force[i].x - a.f_ref.x, dy = force[i].y - a.f_ref.y,
+                   dz = force[i].z - a.f_ref.z;
+      const double limit = rate / hot[i].inv_m;
+      if (dx * dx + dy * dy + dz * dz > limit * limit) a.wake = 1;
     }
   }
 }
 
 void System::Impl::kick_drift() {
+#pragma omp parallel num_threads(nthreads)
+  kick_drift_range(td[omp_get_thread_num()]);
+}
+
+// One range's kick and drift: it reads and writes only its own particles (and the forces of
+// its own range, complete once merge_reactions has run for it).
+void System::Impl::kick_drift_range(ThreadData& T) {
   const double fast2 = std::pow(opt.max_step_fraction, 2);
   const Vec3 g = opt.effects.gravity ? opt.gravity : Vec3{};
   const bool fric = friction();
@@ -669,9 +695,7 @@ void System::Impl::kick_drift() {
   const int sleep_steps = opt.sleep_steps;
   const double hbase = base_half_skin();
   const float* hs = half_skin.data();
-#pragma omp parallel num_threads(nthreads)
   {
-    ThreadData& T = td[omp_get_thread_num()];
     double m1 = -hbase, m2 = -hbase;
     double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
     auto displaced = [&](std::size_t i) {
@@ -874,6 +898,7 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
     td[t].end = N * (t + 1) / nthreads;
   }
   const Vec3 blo = box.lo, bhi = box.hi;
+  row_cost.resize(N);
 #pragma omp parallel num_threads(nthreads)
   {
     ThreadData& T = td[omp_get_thread_num()];
@@ -926,9 +951,11 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
           if (old[q].j == i) return {-old[q].h.x, -old[q].h.y, -old[q].h.z};
         return {};
       };
+      std::uint32_t touching = 0;
       for (const auto& [gap, j] : cand) {
         T.nbr.push_back(j);
         if (fric) T.hist.push_back(find_old(j));
+        touching += gap < 0.0;
       }
       T.offsets[i - T.begin + 1] = static_cast<std::uint32_t>(T.nbr.size());
       if (walls) {
@@ -938,14 +965,78 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
           if (dist[w] < pi.r + (hi + hb)) {
             T.walls.push_back({static_cast<std::uint32_t>(i), w});
             if (fric) T.wall_hist.push_back(find_old(kWallKey - w));
+            touching += dist[w] < pi.r;
           }
         }
       }
+      row_cost[i] = static_cast<std::uint32_t>(cand.size()) + kTouchCost * touching;
     }
   }
+  balance_ranges();
   x_build.resize(N);
   for (std::size_t i = 0; i < N; ++i) x_build[i] = {hot[i].x, hot[i].y, hot[i].z};
   ++diag.rebuilds;
+}
+
+// The ranges rebuild() built its lists in hold equal numbers of grains; their pair loops do not
+// cost the same (in a settled bed the lower range holds the compressed bottom and the floor:
+// measured on the 50k bench bed, 5 % more list entries and 8 % more touching pairs, and its
+// thread spent 5-10 % longer in the pair loop while the other waited). Here the ranges are
+// moved to equal estimated cost, list entries plus kTouchCost per touching pair or wall, as
+// counted at this rebuild, and the rows are moved with them (in parallel, into the spare lists).
+// The cost depends on the positions alone: the same state gives the same ranges, so results
+// stay deterministic for a fixed thread count.
+void System::Impl::balance_ranges() {
+  const std::size_t N = n();
+  if (nthreads < 2 || N == 0) return;
+  std::vector<std::size_t> bound(nthreads + 1, N);
+  bound[0] = 0;
+  {
+    double total = 0.0;
+    for (std::size_t i = 0; i < N; ++i) total += kRowCost + row_cost[i];
+    double acc = 0.0;
+    int t = 1;
+    for (std::size_t i = 0; i < N && t < nthreads; ++i) {
+      while (t < nthreads && acc >= total * t / nthreads) bound[t++] = i;
+      acc += kRowCost + row_cost[i];
+    }
+  }
+  bool same = true;
+  for (int t = 0; t < nthreads; ++t) same = same && td[t].begin == bound[t];
+  if (same) return;
+  spare.resize(nthreads);
+  const bool fric = friction();
+#pragma omp parallel num_threads(nthreads)
+  {
+    const int t = omp_get_thread_num();
+    ThreadData& S = spare[t];
+    const std::size_t b = bound[t], e = bound[t + 1];
+    S.offsets.assign(e - b + 1, 0);
+    S.nbr.clear(), S.hist.clear(), S.walls.clear(), S.wall_hist.clear();
+    for (const ThreadData& U : td) {  // the old ranges overlapping [b, e), in order
+      const std::size_t lo = std::max(b, U.begin), hi = std::min(e, U.end);
+      if (lo >= hi) continue;
+      const std::uint32_t k0 = U.offsets[lo - U.begin], k1 = U.offsets[hi - U.begin];
+      const std::uint32_t shift = static_cast<std::uint32_t>(S.nbr.size()) - k0;
+      for (std::size_t i = lo; i < hi; ++i) S.offsets[i - b + 1] = U.offsets[i - U.begin + 1] + shift;
+      S.nbr.insert(S.nbr.end(), U.nbr.begin() + k0, U.nbr.begin() + k1);
+      if (fric) S.hist.insert(S.hist.end(), U.hist.begin() + k0, U.hist.begin() + k1);
+      auto by_i = [](const WallEntry& w, std::size_t i) { return w.i < i; };
+      const auto w0 = std::lower_bound(U.walls.begin(), U.walls.end(), lo, by_i);
+      const auto w1 = std::lower_bound(w0, U.walls.end(), hi, by_i);
+      S.walls.insert(S.walls.end(), w0, w1);
+      if (fric)
+        S.wall_hist.insert(S.wall_hist.end(), U.wall_hist.begin() + (w0 - U.walls.begin()),
+                           U.wall_hist.begin() + (w1 - U.walls.begin()));
+    }
+  }
+  for (int t = 0; t < nthreads; ++t) {
+    ThreadData& T = td[t];
+    ThreadData& S = spare[t];
+    T.begin = bound[t], T.end = bound[t + 1];
+    T.offsets.swap(S.offsets), T.nbr.swap(S.nbr), T.hist.swap(S.hist);
+    T.walls.swap(S.walls), T.wall_hist.swap(S.wall_hist);
+  }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1506,37 +1597,102 @@ void System::set_steps_per_contact(double n) {
   impl_->opt.steps_per_contact = n;
 }
 
+// The rest of a step whose kick and drift are done: the lists if they no longer hold, the forces,
+// the clock, and the adaptive step when it is due.
+void System::Impl::finish_step() {
+  if (needs_rebuild()) {
+    const bool reorder = opt.reorder_every > 0 && (diag.rebuilds % opt.reorder_every) == 0;
+    const auto r0 = std::chrono::steady_clock::now();
+    rebuild(reorder);
+    rebuilt = true;
+    diag.rebuild_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
+  }
+  compute_forces();
+  t += dt;
+  ++nstep;
+  ++diag.steps;
+  if (opt.adaptive_dt && opt.dt <= 0.0 &&
+      (rebuilt || nstep % std::max(1, opt.adapt_every) == 0)) {
+    adapt();
+    rebuilt = false;
+  }
+}
+
+// Up to max_steps whole steps in one parallel region, two barriers each: after the drift (the
+// forces read every position) and after the pair loops (reactions cross ranges); each range's
+// merge of its reactions runs straight into its next kick and drift, which touch only that
+// range. (step()'s separate regions meet five times a step.) It stops before a step that needs
+// new lists (its kick and drift done: rebuild_due, finished by finish_step) and after a step
+// that is due an adaptive update. The same operations in the same order as step(): bitwise the
+// same results.
+long System::Impl::run_fused(long max_steps, bool& rebuild_due) {
+  const bool adaptive = opt.adaptive_dt && opt.dt <= 0.0;
+  const long every = std::max(1, opt.adapt_every);
+  long done = 0;
+  bool due = false;
+#pragma omp parallel num_threads(nthreads)
+  {
+    const int tid = omp_get_thread_num();
+    ThreadData& T = td[tid];
+    for (long k = 0;;) {
+      kick_drift_range(T);
+#pragma omp barrier
+      if (needs_rebuild()) {  // every thread reads the same displacements: all stop here
+        if (tid == 0) due = true, done = k;
+        break;
+      }
+      kernel(*this, T);
+#pragma omp barrier
+      merge_reactions(tid);
+      ++k;
+      if (k == max_steps || (adaptive && (nstep + k) % every == 0)) {
+        if (tid == 0) done = k;
+        break;
+      }
+    }
+  }
+  rebuild_due = due;
+  return done;
+}
+
 void System::step() {
   Impl& s = *impl_;
   if (!s.started || s.pending_from != s.n()) throw InputError("System::step() before start()");
   if (s.n() == 0) return;
   const auto t0 = std::chrono::steady_clock::now();
   s.kick_drift();
-  if (s.needs_rebuild()) {
-    const bool reorder = s.opt.reorder_every > 0 && (s.diag.rebuilds % s.opt.reorder_every) == 0;
-    const auto r0 = std::chrono::steady_clock::now();
-    s.rebuild(reorder);
-    s.rebuilt = true;
-    s.diag.rebuild_s +=
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
-  }
-  s.compute_forces();
-  s.t += s.dt;
-  ++s.nstep;
-  ++s.diag.steps;
-  if (s.opt.adaptive_dt && s.opt.dt <= 0.0 &&
-      (s.rebuilt || s.nstep % std::max(1, s.opt.adapt_every) == 0)) {
-    s.adapt();
-    s.rebuilt = false;
-  }
+  s.finish_step();
   s.diag.wall_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+// step() repeated, in fused regions (run_fused). A non-finite position stops the run at the
+// next step whose index is a multiple of 256, as it always has: the regions end there.
 void System::run(long steps) {
-  for (long k = 0; k < steps; ++k) {
-    step();
-    if ((k & 255) == 0 && diagnostics().nonfinite > 0) break;
+  Impl& s = *impl_;
+  if (!s.started || s.pending_from != s.n()) throw InputError("System::run() before start()");
+  if (s.n() == 0) return;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (long k = 0; k < steps;) {
+    const long check = (k + 255) / 256 * 256;  // the next step index checked for non-finite
+    bool rebuild_due = false;
+    const long done = s.run_fused(std::min(steps, check + 1) - k, rebuild_due);
+    for (long q = 0; q < done; ++q) {
+      s.t += s.dt;
+      ++s.nstep;
+      ++s.diag.steps;
+    }
+    k += done;
+    if (rebuild_due) {
+      s.finish_step();
+      ++k;
+    } else if (s.opt.adaptive_dt && s.opt.dt <= 0.0 &&
+               s.nstep % std::max(1, s.opt.adapt_every) == 0) {
+      s.adapt();
+      s.rebuilt = false;
+    }
+    if (((k - 1) & 255) == 0 && diagnostics().nonfinite > 0) break;
   }
+  s.diag.wall_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 void System::quench() {
