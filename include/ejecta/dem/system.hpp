@@ -21,9 +21,11 @@
 // reordered by cell every few rebuilds for locality; ids stay with them.
 //
 // Parallel and deterministic: the particles are split into one contiguous (spatially sorted)
-// range per thread; a thread writes forces only into its own range and queues the few
-// reactions on other ranges, which their owners add in a fixed order after a barrier. No
-// atomics; the result is bitwise reproducible for a fixed thread count.
+// range per thread, of equal estimated pair-loop cost as counted at each list rebuild; a thread
+// writes forces only into its own range and queues the few reactions on other ranges, which
+// their owners add in a fixed order after a barrier. run() keeps the threads in one parallel
+// region across steps (two barriers a step). No atomics; the result is bitwise reproducible for
+// a fixed thread count, and run(n) equals n step() calls.
 //
 // Velocities seen by the dashpot are predicted full-step velocities v(t) ~ v(t - dt/2) + a dt/2
 // (not the half-step ones) and a contact's first, partial step gets the dashpot's exact impulse
