@@ -23,12 +23,17 @@ struct CameraAxes {
 
 CameraAxes axes(const Camera& c) {
   const double p = c.pitch_deg * M_PI / 180.0;
-  return {Vec3(1, 0, 0), Vec3(0, -std::sin(p), -std::cos(p)), Vec3(0, std::cos(p), -std::sin(p))};
+  // Straight down (the view from above) exactly: cos(pi / 2) is 6e-17, not 0.
+  const double cp = c.pitch_deg == 90.0 ? 0.0 : std::cos(p);
+  const double sp = c.pitch_deg == 90.0 ? 1.0 : std::sin(p);
+  return {Vec3(1, 0, 0), Vec3(0, -sp, -cp), Vec3(0, cp, -sp)};
 }
 
 double azimuth(const Vec3& p) { return std::atan2(p[0], -p[1]); }  // 0 toward the camera (-y)
 
 }  // namespace
+
+Vec3 viewing_direction(const Camera& camera) { return axes(camera).forward; }
 
 double azimuth_rad(const Vec3& point) {
   return azimuth(point);
@@ -177,6 +182,136 @@ std::vector<cv::Point2d> line_samples(cv::Point2d from, cv::Point2d to, int n) {
     out.emplace_back(from.x + (to.x - from.x) * f, from.y + (to.y - from.y) * f);
   }
   return out;
+}
+
+std::vector<cv::Point2d> circle_samples(cv::Point2d center, double radius_px,
+                                        std::span<const double> angles_rad) {
+  std::vector<cv::Point2d> out;
+  out.reserve(angles_rad.size());
+  for (double a : angles_rad)
+    out.emplace_back(center.x + radius_px * std::sin(a), center.y - radius_px * std::cos(a));
+  return out;
+}
+
+std::vector<cv::Point2d> circle_samples(cv::Point2d center, double radius_px, int n) {
+  std::vector<double> angles(std::max(n, 0));
+  for (int j = 0; j < n; ++j) angles[j] = 2.0 * M_PI * j / n;
+  return circle_samples(center, radius_px, angles);
+}
+
+std::optional<Cone> ring_cone(const Camera& camera, cv::Point2d center, double radius_px,
+                              double height_mm, double half_angle_rad, int dense) {
+  const auto px = circle_samples(center, radius_px, std::max(dense, 8));
+  double sum = 0.0;
+  for (const cv::Point2d& p : px) {
+    const Ray ray = pixel_ray(camera, p);
+    // Where the ray crosses the height: forward along it only.
+    if (!(std::abs(ray.direction[2]) > 1e-12)) return std::nullopt;
+    const double t = (height_mm - ray.origin[2]) / ray.direction[2];
+    if (!(t > 0.0)) return std::nullopt;
+    const Vec3 q = ray.origin + ray.direction * t;
+    sum += std::hypot(q[0], q[1]);
+  }
+  Cone cone;
+  cone.radius_mm = sum / px.size();
+  cone.ref_height_mm = height_mm;
+  cone.half_angle_rad = half_angle_rad;
+  if (!(cone.radius_mm > 0.0)) return std::nullopt;
+  return cone;
+}
+
+RingMapping map_ring(const Camera& camera, const Cone& cone, cv::Point2d center, double radius_px,
+                     std::span<const double> azimuths, int n, int dense) {
+  RingMapping m;
+  dense = std::max(dense, 16);
+  // The circle's azimuths at `dense` image angles, unwrapped, closed by the first point + 2 pi.
+  std::vector<double> a(dense + 1), phi(dense + 1);
+  for (int i = 0; i <= dense; ++i) a[i] = 2.0 * M_PI * i / dense;
+  const auto px = circle_samples(center, radius_px, std::span<const double>(a).first(dense));
+  for (int i = 0; i < dense; ++i) {
+    const auto hit = intersect_front_sheet(pixel_ray(camera, px[i]), cone);
+    if (!hit) {
+      m.status = RingMapping::Status::Missed;
+      m.message = "the ring's ray at (" + std::to_string(px[i].x) + ", " + std::to_string(px[i].y) +
+                  ") px misses the curtain";
+      return m;
+    }
+    phi[i] = azimuth(*hit);
+    if (i > 0) {
+      double d = phi[i] - phi[i - 1];
+      d -= 2.0 * M_PI * std::round(d / (2.0 * M_PI));  // the nearest turn: |d| <= pi
+      phi[i] = phi[i - 1] + d;
+    }
+  }
+  const double turn = phi[dense - 1] - phi[0];
+  const double sign = turn > 0.0 ? 1.0 : -1.0;
+  phi[dense] = phi[0] + sign * 2.0 * M_PI;
+  for (int i = 1; i <= dense; ++i) {
+    if (!(sign * (phi[i] - phi[i - 1]) > 0.0)) {
+      m.status = RingMapping::Status::Degenerate;
+      m.message = "the azimuth does not turn once, monotonically, around the ring (does the ring "
+                  "enclose the axis?)";
+      return m;
+    }
+  }
+  if (azimuths.empty()) {
+    m.azimuths.resize(std::max(n, 1));
+    for (std::size_t k = 0; k < m.azimuths.size(); ++k)
+      m.azimuths[k] = phi[0] + 2.0 * M_PI * k / m.azimuths.size();
+  } else {
+    m.azimuths.assign(azimuths.begin(), azimuths.end());
+  }
+  // Invert phi(a): each azimuth's offset from phi[0] in the direction of travel, in [0, 2 pi).
+  std::vector<double> at(m.azimuths.size());
+  for (std::size_t k = 0; k < at.size(); ++k) {
+    double d = sign * (m.azimuths[k] - phi[0]);
+    d -= 2.0 * M_PI * std::floor(d / (2.0 * M_PI));
+    auto it = std::upper_bound(phi.begin(), phi.end(), d,
+                               [&](double v, double p) { return v < sign * (p - phi[0]); });
+    const std::size_t j = static_cast<std::size_t>(
+        std::clamp<std::ptrdiff_t>(it - phi.begin(), 1, dense));
+    const double p0 = sign * (phi[j - 1] - phi[0]), p1 = sign * (phi[j] - phi[0]);
+    at[k] = a[j - 1] + (d - p0) / (p1 - p0) * (a[j] - a[j - 1]);
+  }
+  m.positions = circle_samples(center, radius_px, at);
+  m.points.resize(m.positions.size());
+  double r_sum = 0.0, rho_sum = 0.0;
+  for (std::size_t k = 0; k < m.positions.size(); ++k) {
+    const auto hit = intersect_front_sheet(pixel_ray(camera, m.positions[k]), cone);
+    if (!hit) {
+      m.status = RingMapping::Status::Missed;
+      m.message = "a ring position's ray misses the curtain";
+      return m;
+    }
+    m.points[k] = *hit;
+    r_sum += cv::norm(*hit);
+    rho_sum += std::hypot((*hit)[0], (*hit)[1]);
+  }
+  if (!m.points.empty()) {
+    m.mean_r_mm = r_sum / m.points.size();
+    m.mean_radius_mm = rho_sum / m.points.size();
+  }
+  return m;
+}
+
+double ring_blur_gain(const Camera& camera, const Cone& cone, std::span<const cv::Point2d> positions) {
+  // Central differences of the azimuth over one pixel in each image direction.
+  auto phi_at = [&](cv::Point2d p) -> std::optional<double> {
+    const auto hit = intersect_front_sheet(pixel_ray(camera, p), cone);
+    return hit ? std::optional<double>(azimuth(*hit)) : std::nullopt;
+  };
+  auto wrapped = [](double d) { return d - 2.0 * M_PI * std::round(d / (2.0 * M_PI)); };
+  double sum = 0.0;
+  int used = 0;
+  for (const cv::Point2d& p : positions) {
+    const auto xm = phi_at(p - cv::Point2d(0.5, 0.0)), xp = phi_at(p + cv::Point2d(0.5, 0.0));
+    const auto ym = phi_at(p - cv::Point2d(0.0, 0.5)), yp = phi_at(p + cv::Point2d(0.0, 0.5));
+    if (!xm || !xp || !ym || !yp) continue;
+    const double du = wrapped(*xp - *xm), dv = wrapped(*yp - *ym);
+    sum += du * du + dv * dv;
+    ++used;
+  }
+  return used > 0 ? sum / used : 0.0;
 }
 
 double row_height_mm(const Camera& camera, double y) { return (camera.impact_px.y - y) * camera.mm_per_px; }

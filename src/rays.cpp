@@ -14,6 +14,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "ejecta/error.hpp"
+#include "ejecta/geometry.hpp"
 #include "ejecta/io.hpp"
 #include "toml_support.hpp"
 
@@ -557,15 +558,10 @@ double RayMap::sample(cv::Point2d px, Interpolation method) const {
 
 std::vector<cv::Point2d> ring_pixels(const RayMap& map, const CraterSpec& crater,
                                      double distance_km, int azimuths) {
+  // A plain map is a view from above: the ring is the image circle (geometry.hpp), north up.
+  if (map.spec().projection == MapProjection::Plain)
+    return circle_samples(crater.center_px, distance_km / map.spec().km_per_px, azimuths);
   std::vector<cv::Point2d> px(azimuths);
-  if (map.spec().projection == MapProjection::Plain) {
-    const double r = distance_km / map.spec().km_per_px;
-    for (int j = 0; j < azimuths; ++j) {
-      const double az = 2.0 * kPi * j / azimuths;
-      px[j] = {crater.center_px.x + r * std::sin(az), crater.center_px.y - r * std::cos(az)};
-    }
-    return px;
-  }
   const LonLat centre{crater.lon_deg * kDeg, crater.lat_deg * kDeg};
   const double delta = distance_km / map.body_radius_km();
   for (int j = 0; j < azimuths; ++j)

@@ -308,3 +308,127 @@ TEST(BandSilhouettes, StraightEdgeFitAveragesTheRowsNoise) {
   cv::Mat empty(h, w, CV_32F, cv::Scalar(5.0f));
   EXPECT_FALSE(measure_band_silhouettes(empty, ys).front().found);
 }
+
+// The view from above (rings, analysis.hpp): a perspective camera 1000 mm above the impact point
+// looking straight down. pitch_deg = 90 is exact: the optical axis is -z, image right +x, image
+// down -y, so the impact point lands on the principal point and a world point's pixel is
+// principal + f (x, -y) / (H - z).
+namespace {
+Camera from_above(double x_mm = 0.0, double y_mm = 0.0) {
+  Camera c;
+  c.projection = Projection::Perspective;
+  c.focal_px = 800.0;
+  c.principal_px = {199.5, 199.5};
+  c.position_mm = Vec3(x_mm, y_mm, 1000.0);
+  c.pitch_deg = 90.0;
+  return c;
+}
+}  // namespace
+
+TEST(ViewFromAbove, PitchNinetyLooksStraightDown) {
+  const Camera cam = from_above();
+  const Ray axis = pixel_ray(cam, cam.principal_px);
+  EXPECT_EQ(axis.direction, Vec3(0.0, 0.0, -1.0));  // exactly: no cos(pi / 2) residue
+  const auto p = project_to_image(cam, Vec3(30.0, 40.0, 200.0));
+  ASSERT_TRUE(p.has_value());
+  EXPECT_NEAR(p->x, 199.5 + 800.0 * 30.0 / 800.0, 1e-12);
+  EXPECT_NEAR(p->y, 199.5 - 800.0 * 40.0 / 800.0, 1e-12);
+  // Round trip: the pixel's ray passes through the point.
+  const Ray r = pixel_ray(cam, *p);
+  const double t = (200.0 - r.origin[2]) / r.direction[2];
+  const Vec3 q = r.origin + r.direction * t;
+  EXPECT_NEAR(q[0], 30.0, 1e-9);
+  EXPECT_NEAR(q[1], 40.0, 1e-9);
+}
+
+TEST(CircleSamples, ClockwiseFromImageUp) {
+  const auto px = circle_samples({10.0, 20.0}, 5.0, 4);
+  ASSERT_EQ(px.size(), 4u);
+  EXPECT_NEAR(px[0].x, 10.0, 1e-12);  // up
+  EXPECT_NEAR(px[0].y, 15.0, 1e-12);
+  EXPECT_NEAR(px[1].x, 15.0, 1e-12);  // right
+  EXPECT_NEAR(px[1].y, 20.0, 1e-12);
+  EXPECT_NEAR(px[2].y, 25.0, 1e-12);  // down
+  EXPECT_NEAR(px[3].x, 5.0, 1e-12);   // left
+}
+
+TEST(RingCone, PassesThroughTheRingsRaysAtItsHeight) {
+  const Camera cam = from_above();
+  // A ring of 100 px about the impact pixel: at height 30 mm its rays are 100 (1000 - 30) / 800
+  // = 121.25 mm from the axis.
+  const auto cone = ring_cone(cam, cam.principal_px, 100.0, 30.0, M_PI / 4.0);
+  ASSERT_TRUE(cone.has_value());
+  EXPECT_NEAR(cone->radius_mm, 121.25, 1e-9);
+  EXPECT_EQ(cone->ref_height_mm, 30.0);
+  // A height above the camera is not reached looking down.
+  EXPECT_FALSE(ring_cone(cam, cam.principal_px, 100.0, 1500.0, M_PI / 4.0).has_value());
+}
+
+TEST(MapRing, AzimuthsAreExactAndTheRingIsOneHeightCircle) {
+  const Camera cam = from_above();
+  const Cone cone = *ring_cone(cam, cam.principal_px, 100.0, 30.0, M_PI / 4.0);
+  const RingMapping m = map_ring(cam, cone, cam.principal_px, 100.0, {}, 512, 2048);
+  ASSERT_TRUE(m.ok()) << m.message;
+  ASSERT_EQ(m.positions.size(), 512u);
+  for (std::size_t k = 0; k < m.positions.size(); ++k) {
+    // Each position's ray meets the cone at the asked azimuth, at the ring's height and radius.
+    const auto hit = intersect_front_sheet(pixel_ray(cam, m.positions[k]), cone);
+    ASSERT_TRUE(hit.has_value());
+    double d = azimuth_rad(*hit) - m.azimuths[k];
+    d -= 2.0 * M_PI * std::round(d / (2.0 * M_PI));
+    EXPECT_NEAR(d, 0.0, 1e-9) << k;
+    EXPECT_NEAR((*hit)[2], 30.0, 1e-6);
+    EXPECT_NEAR(std::hypot((*hit)[0], (*hit)[1]), 121.25, 1e-6);
+    EXPECT_NEAR(cv::norm(m.positions[k] - cam.principal_px), 100.0, 1e-9);
+    if (k > 0) {
+      EXPECT_NEAR(m.azimuths[k] - m.azimuths[k - 1], 2.0 * M_PI / 512, 1e-12);
+    }
+  }
+  EXPECT_NEAR(m.mean_radius_mm, 121.25, 1e-6);
+  EXPECT_NEAR(m.mean_r_mm, std::hypot(121.25, 30.0), 1e-6);
+  // A band's other ring at the centre's azimuths: the same azimuths, on a lower height circle.
+  const RingMapping inner = map_ring(cam, cone, cam.principal_px, 90.0, m.azimuths, 512, 2048);
+  ASSERT_TRUE(inner.ok());
+  for (std::size_t k = 0; k < 512; k += 37) {
+    double d = azimuth_rad(inner.points[k]) - m.azimuths[k];
+    d -= 2.0 * M_PI * std::round(d / (2.0 * M_PI));
+    EXPECT_NEAR(d, 0.0, 1e-9);
+    EXPECT_LT(inner.points[k][2], 30.0);
+  }
+}
+
+TEST(MapRing, OffAxisCameraStillGivesExactAzimuths) {
+  // The camera 60 mm off the axis: image circles are no longer height circles, but every
+  // position's ray meets the cone at its asked azimuth (the inversion of the dense mapping).
+  const Camera cam = from_above(60.0, -40.0);
+  const auto centre = *project_to_image(cam, Vec3(0.0, 0.0, 0.0));
+  const Cone cone = *ring_cone(cam, centre, 100.0, 30.0, M_PI / 4.0);
+  const RingMapping m = map_ring(cam, cone, centre, 100.0, {}, 256, 4096);
+  ASSERT_TRUE(m.ok()) << m.message;
+  double worst = 0.0;
+  for (std::size_t k = 0; k < m.positions.size(); ++k) {
+    const auto hit = intersect_front_sheet(pixel_ray(cam, m.positions[k]), cone);
+    ASSERT_TRUE(hit.has_value());
+    double d = azimuth_rad(*hit) - m.azimuths[k];
+    d -= 2.0 * M_PI * std::round(d / (2.0 * M_PI));
+    worst = std::max(worst, std::abs(d));
+  }
+  EXPECT_LT(worst, 1e-5);  // linear inversion between 4096 points around the circle
+}
+
+TEST(MapRing, ARingBesideTheAxisIsDegenerate) {
+  const Camera cam = from_above();
+  const Cone cone = *ring_cone(cam, cam.principal_px, 100.0, 30.0, M_PI / 4.0);
+  // A small ring that does not enclose the impact pixel: its azimuth swings, never turns once.
+  const RingMapping m = map_ring(cam, cone, cam.principal_px + cv::Point2d(120.0, 0.0), 10.0, {});
+  EXPECT_EQ(m.status, RingMapping::Status::Degenerate);
+  EXPECT_FALSE(m.message.empty());
+}
+
+TEST(RingBlurGain, IsOneOverTheRadiusSquaredOnAxis) {
+  const Camera cam = from_above();
+  const Cone cone = *ring_cone(cam, cam.principal_px, 100.0, 30.0, M_PI / 4.0);
+  const RingMapping m = map_ring(cam, cone, cam.principal_px, 100.0, {}, 64, 1024);
+  ASSERT_TRUE(m.ok());
+  EXPECT_NEAR(ring_blur_gain(cam, cone, m.positions), 1.0 / (100.0 * 100.0), 1e-8);
+}

@@ -35,6 +35,10 @@ struct Camera {
   double pitch_deg = 0.0;
 };
 
+// The perspective camera's viewing axis in the world frame: (0, cos p, -sin p) for pitch p, and
+// exactly (0, 0, -1) at pitch_deg = 90 (the view from above).
+Vec3 viewing_direction(const Camera& camera);
+
 // A ray in the world frame; `direction` has unit length.
 struct Ray {
   Vec3 origin;
@@ -125,6 +129,51 @@ AzimuthPositions positions_at_azimuths(const Camera& camera, const Cone& cone, c
 
 // Evenly spaced sample positions from `from` to `to`, both included (n >= 2).
 std::vector<cv::Point2d> line_samples(cv::Point2d from, cv::Point2d to, int n);
+
+// Positions on the image circle of radius `radius_px` about `center` at angles a clockwise from
+// image up: (cx + r sin a, cy - r cos a). The second form takes a_j = 2 pi j / n, j = 0 .. n-1.
+// (The crater rings of rays.hpp on plain maps use the same circle.)
+std::vector<cv::Point2d> circle_samples(cv::Point2d center, double radius_px,
+                                        std::span<const double> angles_rad);
+std::vector<cv::Point2d> circle_samples(cv::Point2d center, double radius_px, int n);
+
+// A ring of the image seen from above (a perspective camera on the axis looking down, pitch_deg
+// = 90): a cone opening upward maps one-to-one onto an annulus, and an image circle about the
+// impact pixel is one height circle on the curtain, the whole 360 deg, no front and back sheets.
+//
+// The view from above gives no depth: the curtain's height on the ring is given (height_mm), and
+// the cone is the one of half-angle alpha through the centre ring's rays at that height
+// (ring_cone: R = the mean horizontal distance from the axis of those rays at height_mm). Every
+// position is mapped through pixel_ray and intersect_front_sheet, so the azimuths are exact
+// under perspective and for a camera off the axis too (where an image circle is no longer quite a
+// height circle).
+//
+// map_ring: the positions on the image circle whose rays meet the cone at the given azimuths
+// (radians, any order; the circle is mapped at `dense` points and the image angle inverted
+// linearly in the unwrapped azimuth). Empty `azimuths`: n even azimuths 2 pi / n apart starting
+// at the azimuth of the circle's top point (a = 0), increasing. "missed" when a ray misses the
+// cone; "degenerate" when the azimuth is not strictly monotonic around the circle or does not
+// turn once (the circle does not enclose the axis).
+struct RingMapping {
+  enum class Status { Ok, Missed, Degenerate };
+  Status status = Status::Ok;
+  std::vector<double> azimuths;        // rad, one per position
+  std::vector<cv::Point2d> positions;  // image positions (px)
+  std::vector<Vec3> points;            // their curtain points (world, mm)
+  double mean_r_mm = 0.0;              // mean distance of the points from the impact point
+  double mean_radius_mm = 0.0;         // mean horizontal distance from the axis
+  std::string message;
+  bool ok() const { return status == Status::Ok; }
+};
+std::optional<Cone> ring_cone(const Camera& camera, cv::Point2d center, double radius_px,
+                              double height_mm, double half_angle_rad, int dense = 512);
+RingMapping map_ring(const Camera& camera, const Cone& cone, cv::Point2d center, double radius_px,
+                     std::span<const double> azimuths, int n = 512, int dense = 2048);
+
+// How an isotropic blur of 1 px maps onto azimuth at image positions: the mean of |grad_px phi|^2
+// (rad^2 per px^2), phi the azimuth of the pixel's curtain point (1 / r_px^2 on a circle of r_px
+// about the axis, for the camera on it). 0 when no position is usable.
+double ring_blur_gain(const Camera& camera, const Cone& cone, std::span<const cv::Point2d> positions);
 
 // Height above the target surface (mm) of image row y for the orthographic camera.
 double row_height_mm(const Camera& camera, double y);
