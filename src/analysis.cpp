@@ -41,7 +41,20 @@ double median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
+// A ring and its band of rings must lie in the image (io checks the rest of a ring's keys).
+void check_ring_inside(const Shot& shot, const LineSpec& line, int w, int h) {
+  const double outer = *line.ring_px + (line.band_px - 1) / 2.0;
+  const cv::Point2d c = line.center_px;
+  if (!(c.x - outer >= 0.0 && c.x + outer <= w - 1.0 && c.y - outer >= 0.0 &&
+        c.y + outer <= h - 1.0))
+    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' ring_px: the ring" +
+                     (line.band_px > 1 ? " band" : "") + " of " + fmt(outer) + " px about (" +
+                     fmt(c.x) + ", " + fmt(c.y) + ") leaves the " + std::to_string(w) + "x" +
+                     std::to_string(h) + " image");
+}
+
 void check_line_inside(const Shot& shot, const LineSpec& line, int w, int h) {
+  if (line.is_ring()) return check_ring_inside(shot, line, w, h);
   for (const auto& [label, p] : {std::pair{"from_px", line.from_px}, std::pair{"to_px", line.to_px}}) {
     if (!(p.x >= 0.0 && p.x <= w - 1.0 && p.y >= 0.0 && p.y <= h - 1.0)) {
       throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' " + label + " (" +
@@ -160,9 +173,87 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
   return FrameUse::Used;
 }
 
+// Adds one frame's profile (and a band's noise from its rows, if any) to the line's window: its
+// spectrum over `period` (n ds: mm for a line, 2 pi rad for a ring), ds, r, R and blur gain.
+void add_frame(const AnalysisOptions& opt, const std::vector<double>& profile,
+               const std::vector<double>& noise_power, double period, double ds, double r_mm,
+               double radius_mm, double blur_gain, double t_ms, LineWindow& lw) {
+  const int n = static_cast<int>(profile.size());
+  double mean = 0.0, var = 0.0;
+  for (double v : profile) mean += v;
+  mean /= n;
+  for (double v : profile) var += (v - mean) * (v - mean);
+  var /= n;
+  if (var <= 1e-12 * mean * mean) ++lw.flat;
+
+  std::vector<double> power = power_spectrum(profile, opt.spectrum);
+  if (opt.fit.method == FitMethod::Whittle) lw.frame_power.push_back(power);
+  lw.spectra.add(power, period);
+  if (!noise_power.empty()) lw.noise.add(noise_power, period);
+  lw.r_sum += r_mm;
+  lw.radius_sum += radius_mm;
+  lw.ds_sum += ds;
+  lw.blur_gain_sum += blur_gain;
+  if (opt.keep_diagnostics) {
+    lw.diagnostics.profiles.push_back(profile);
+    lw.diagnostics.frame_times_ms.push_back(t_ms);
+  }
+}
+
+// One frame of a ring (analysis.hpp, "Rings"): the centre ring at even azimuths on the cone
+// through its rays at the ring's height, a band's other rings at the same azimuths, averaged.
+FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSpec& line,
+                            const cv::Mat& grey, double t_ms, LineWindow& lw, std::string& reason) {
+  const AnalysisOptions& opt = shot.analysis;
+  const int n = line.samples;
+  const double radius_px = *line.ring_px;
+  const auto cone = ring_cone(camera, line.center_px, radius_px, line.ring_height_mm,
+                              opt.half_angle_deg * M_PI / 180.0);
+  if (!cone) {
+    reason = "the ring's rays do not reach the height " + fmt(line.ring_height_mm) + " mm";
+    return FrameUse::Degenerate;
+  }
+  const RingMapping centre = map_ring(camera, *cone, line.center_px, radius_px, {}, n, 4 * n);
+  if (!centre.ok()) {
+    reason = centre.message;
+    return centre.status == RingMapping::Status::Missed ? FrameUse::Limb : FrameUse::Degenerate;
+  }
+  const int half = line.band_px / 2;
+  std::vector<std::vector<double>> rows;  // each ring's samples, inner to outer (rows noise only)
+  std::vector<double> sum(n, 0.0);
+  for (int k = -half; k <= half; ++k) {
+    const RingMapping ring =
+        k == 0 ? centre
+               : map_ring(camera, *cone, line.center_px, radius_px + k, centre.azimuths, n, 4 * n);
+    if (!ring.ok()) {
+      reason = "band ring " + fmt(radius_px + k) + " px: " + ring.message;
+      return ring.status == RingMapping::Status::Missed ? FrameUse::Limb : FrameUse::Degenerate;
+    }
+    const std::vector<double> values = sample_image(grey, ring.positions, opt.profile.sampling);
+    for (int j = 0; j < n; ++j) {
+      if (!std::isfinite(values[j])) {
+        reason = "non-finite pixel values on the ring";
+        return FrameUse::BadPixels;
+      }
+      sum[j] += values[j];
+    }
+    if (line.band_noise_rows) rows.push_back(values);
+  }
+  std::vector<double> profile(n);
+  for (int j = 0; j < n; ++j) profile[j] = sum[j] / line.band_px;
+  std::vector<double> noise_power;
+  if (line.band_noise_rows) noise_power = rows_noise_power(rows, profile, opt.spectrum);
+  const double blur =
+      opt.psf_sigma_px > 0.0 ? ring_blur_gain(camera, *cone, centre.positions) : 0.0;
+  add_frame(opt, profile, noise_power, 2.0 * M_PI, 2.0 * M_PI / n, centre.mean_r_mm,
+            centre.mean_radius_mm, blur, t_ms, lw);
+  return FrameUse::Used;
+}
+
 // Processes one frame for one line; returns how it was used.
 FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& line, const cv::Mat& grey,
                        double t_ms, LineWindow& lw, std::string& reason) {
+  if (line.is_ring()) return process_ring_frame(shot, camera, line, grey, t_ms, lw, reason);
   const AnalysisOptions& opt = shot.analysis;
   const double alpha = opt.half_angle_deg * M_PI / 180.0;
   const auto samples = line_samples(line.from_px, line.to_px, line.samples);
@@ -236,24 +327,9 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
     if (band != FrameUse::Used) return band;
   }
 
-  double mean = 0.0, var = 0.0;
-  for (double v : profile) mean += v;
-  mean /= n;
-  for (double v : profile) var += (v - mean) * (v - mean);
-  var /= n;
-  if (var <= 1e-12 * mean * mean) ++lw.flat;
-
-  std::vector<double> power = power_spectrum(profile, opt.spectrum);
-  if (opt.fit.method == FitMethod::Whittle) lw.frame_power.push_back(power);
-  lw.spectra.add(power, n * ds);
-  if (!noise_power.empty()) lw.noise.add(noise_power, n * ds);
-  lw.r_sum += arc.mean_r_mm;
-  lw.radius_sum += cone.radius_mm;
-  lw.ds_sum += ds;
-  if (opt.psf_sigma_px > 0.0) lw.blur_gain_sum += arc_blur_gain(camera, cone, samples, axis_px);
+  add_frame(opt, profile, noise_power, n * ds, ds, arc.mean_r_mm, cone.radius_mm,
+            opt.psf_sigma_px > 0.0 ? arc_blur_gain(camera, cone, samples, axis_px) : 0.0, t_ms, lw);
   if (opt.keep_diagnostics) {
-    lw.diagnostics.profiles.push_back(profile);
-    lw.diagnostics.frame_times_ms.push_back(t_ms);
     if (!shot.radius_mm) {
       lw.diagnostics.silhouette_left_px.push_back(sil.left_px);
       lw.diagnostics.silhouette_right_px.push_back(sil.right_px);
@@ -345,8 +421,20 @@ GaussianFit whittle_window_fit(const LineWindow& lw, const NoiseSubtracted& spec
   return fit;
 }
 
-WindowResult finish_window(const Shot& shot, LineWindow& lw, double tau_ms) {
-  const AnalysisOptions& opt = shot.analysis;
+// The analysis options of one line: a ring fits and subtracts noise over its own bands.
+AnalysisOptions options_for(const AnalysisOptions& analysis, const LineSpec& line) {
+  AnalysisOptions opt = analysis;
+  if (line.is_ring()) {
+    opt.fit_band = line.fit_band.value_or(kRingFitBand);
+    opt.noise_band = line.noise_band.value_or(ring_noise_band(line.samples));
+  }
+  return opt;
+}
+
+WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& lw, double tau_ms) {
+  const AnalysisOptions opt = options_for(shot.analysis, line);
+  const bool ring = line.is_ring();
+  const char* unit = ring ? " rad" : " mm";
   WindowResult w;
   w.frames = lw.frames;
   w.frames_used = lw.used;
@@ -408,10 +496,25 @@ WindowResult finish_window(const Shot& shot, LineWindow& lw, double tau_ms) {
   const double lambda = std::sqrt(b);
   const double period = spectrum.period;
   if (lambda < 2.0 * ds)
-    return fail("unresolved", "lambda_c = " + fmt(lambda) + " mm is below two samples (" + fmt(2 * ds) + " mm)");
+    return fail("unresolved", "lambda_c = " + fmt(lambda) + unit + " is below two samples (" +
+                                  fmt(2 * ds) + unit + ")");
   if (lambda > period)
-    return fail("unresolved", "lambda_c = " + fmt(lambda) + " mm exceeds the line (" + fmt(period) + " mm)");
+    return fail("unresolved", "lambda_c = " + fmt(lambda) + unit + " exceeds the " +
+                                  (ring ? "circle (" : "line (") + fmt(period) + unit + ")");
   const double sigma_lambda = fit.sigma_B / (2.0 * lambda);
+  if (ring) {
+    // k in rad^-1: sqrt(B) is the azimuthal angle itself; lengths on the circle of radius R.
+    const double R = *w.radius_mm;
+    w.theta_rad = lambda;
+    w.theta_err_rad = sigma_lambda;
+    w.lambda_mm = lambda * R;
+    w.lambda_err_mm = sigma_lambda * R;
+    w.B_rad2 = fit.B;
+    w.B_err_rad2 = fit.sigma_B;
+    w.B_mm2 = fit.B * R * R;
+    w.B_err_mm2 = fit.sigma_B * R * R;
+    return w;
+  }
   w.lambda_mm = lambda;
   w.lambda_err_mm = sigma_lambda;
   if (r > 0.0) {
@@ -484,7 +587,7 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const Progres
   auto flush = [&]() {
     if (current_window < 0) return;
     for (std::size_t l = 0; l < shot.lines.size(); ++l) {
-      if (state[l].frames > 0) result.lines[l].windows.push_back(finish_window(shot, state[l], result.tau_ms));
+      if (state[l].frames > 0) result.lines[l].windows.push_back(finish_window(shot, shot.lines[l], state[l], result.tau_ms));
       state[l].reset();
     }
   };
@@ -508,6 +611,7 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const Progres
     }
     const cv::Mat grey = to_grey(frames.read(i));
     for (std::size_t l = 0; l < shot.lines.size(); ++l) {
+      if (!shot.lines[l].sees(t)) continue;
       LineWindow& lw = state[l];
       ++lw.frames;
       lw.times.push_back(t);

@@ -8,7 +8,11 @@
 //   [camera]   principal_px                               -> Shot::principal_px (nullopt = centre)
 //   [curtain]  half_angle_deg (45), limb_threshold (0.999)
 //   [[lines]]  band_px (1: the paper's single row; an odd K averages K rows in azimuth,
-//              analysis.hpp), band_noise ("noise_band", the paper's; or "rows")
+//              analysis.hpp), band_noise ("noise_band", the paper's; or "rows"); a ring instead
+//              of from_px / to_px: ring_px, center_px (impact_px), height_mm, samples (512),
+//              fit_band ([10, 80]), noise_band ([3N/8, N/2]); the camera then looks down
+//              (analysis.hpp "Rings"); during_ms ([first, last]: the frames a line sees)
+//   [camera]   pitch_deg = 90: the view from above (position_mm z > 0 instead of y < 0)
 //   [analysis] psf_sigma_px, interpolation, sampling, resampling, taper, detrend,
 //              arc_correction, fit ("least_squares", the paper's; "robust", "log_linear",
 //              "whittle": the Whittle likelihood with its own significance test, analysis.hpp)
@@ -291,6 +295,48 @@ const std::initializer_list<std::pair<std::string_view, Interpolation>> kInterpo
     {"nearest", Interpolation::Nearest},
     {"lanczos", Interpolation::Lanczos}};
 
+// A ring line ([[lines]] ring_px, analysis.hpp "Rings"): the image circle about center_px (default
+// the camera's impact_px), seen by a perspective camera looking straight down (pitch_deg = 90:
+// only then is an image circle one height circle on the curtain), at the curtain's height
+// height_mm (the view from above cannot tell it); 512 samples by default (the particle
+// analysis' boxes) and its own bands. The camera is parsed before the lines.
+void parse_ring(const Section& s, const Shot& shot, bool impact_given, LineSpec& line) {
+  const Camera& c = shot.camera;
+  if (c.projection != Projection::Perspective || c.pitch_deg != 90.0)
+    s.fail("ring_px", "a ring needs the view from above ([camera] projection = \"perspective\" "
+                      "with pitch_deg = 90): a side view sees no height circle as a circle");
+  for (const char* key : {"from_px", "to_px"})
+    if (s.has(key)) s.fail(key, "a ring (ring_px) takes no " + std::string(key));
+  line.ring_px = s.positive("ring_px", *s.number("ring_px"));
+  if (auto p = s.point("center_px")) line.center_px = *p;
+  else if (impact_given) line.center_px = c.impact_px;
+  else s.fail("center_px", "missing, and [camera] gives no impact_px to default to");
+  if (!s.has("height_mm")) s.missing("height_mm");
+  line.ring_height_mm = *s.number("height_mm");
+  line.samples = 512;
+  line.fit_band = s.band("fit_band");
+  line.noise_band = s.band("noise_band");
+}
+
+// After samples and band_px: the ring's bands within N/2 and its inner band ring of positive radius.
+void check_ring_band(const Section& s, const LineSpec& line) {
+  const int half_n = line.samples / 2;
+  const Band fit = line.fit_band.value_or(kRingFitBand);
+  const Band noise = line.noise_band.value_or(ring_noise_band(line.samples));
+  if (fit.hi > half_n)
+    s.fail(line.fit_band ? "fit_band" : "samples",
+           "the ring's fit band ends at n = " + std::to_string(fit.hi) + ", beyond N/2 = " +
+               std::to_string(half_n) + " (samples = " + std::to_string(line.samples) + ")");
+  if (noise.hi > half_n || noise.lo <= fit.hi)
+    s.fail(line.noise_band ? "noise_band" : "samples",
+           "the ring's noise band [" + std::to_string(noise.lo) + ", " + std::to_string(noise.hi) +
+               "] must lie above its fit band and within N/2 = " + std::to_string(half_n));
+  const double inner = *line.ring_px - (line.band_px - 1) / 2.0;
+  if (!(inner > 0.0))
+    s.fail("band_px", std::to_string(line.band_px) + " rings about ring_px = " +
+                          format_number(*line.ring_px) + " reach the centre");
+}
+
 }  // namespace
 
 // -----------------------------------------------------------------------------------------------
@@ -372,6 +418,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
   }
 
   // [camera]
+  bool impact_given = false;  // a ring's centre defaults to it
   {
     const Section s(origin, sub_table(origin, root, "camera"), "[camera]",
                     {"projection", "mm_per_px", "impact_px", "focal_px", "principal_px",
@@ -387,7 +434,10 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     if (ortho && !s.has("mm_per_px")) s.missing("mm_per_px");
     if (ortho && !s.has("impact_px")) s.missing("impact_px");
     if (auto v = s.number("mm_per_px")) c.mm_per_px = s.positive("mm_per_px", *v);
-    if (auto p = s.point("impact_px")) c.impact_px = *p;
+    if (auto p = s.point("impact_px")) {
+      c.impact_px = *p;
+      impact_given = true;
+    }
     if (!ortho) {
       if (!s.has("focal_px")) s.missing("focal_px");
       if (!s.has("position_mm")) s.missing("position_mm");
@@ -395,18 +445,25 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     if (auto v = s.number("focal_px")) c.focal_px = s.positive("focal_px", *v);
     shot.principal_px = s.point("principal_px");
     if (shot.principal_px) c.principal_px = *shot.principal_px;
+    // Ours: pitch_deg = 90 exactly is the view from above (straight down, image up = +y), for
+    // rings ([[lines]] ring_px); otherwise the camera sits on the -y side looking along +y.
+    if (auto v = s.number("pitch_deg")) {
+      if (!(std::abs(*v) < 90.0) && *v != 90.0)
+        s.fail("pitch_deg",
+               "must be in (-90, 90), or 90 (the view from above), got " + format_number(*v));
+      c.pitch_deg = *v;
+    }
     if (auto v = s.numbers("position_mm", 3)) {
       c.position_mm = Vec3((*v)[0], (*v)[1], (*v)[2]);
-      if (!ortho && !((*v)[1] < 0.0)) {
+      if (!ortho && c.pitch_deg == 90.0) {
+        if (!((*v)[2] > 0.0))
+          s.fail("position_mm", "z must be > 0 (a camera looking down from above the target), got " +
+                                    format_number((*v)[2]));
+      } else if (!ortho && !((*v)[1] < 0.0)) {
         s.fail("position_mm",
                "y must be < 0 (the camera is on the -y side looking along +y), got " +
                    format_number((*v)[1]));
       }
-    }
-    if (auto v = s.number("pitch_deg")) {
-      if (!(std::abs(*v) < 90.0))
-        s.fail("pitch_deg", "must be in (-90, 90), got " + format_number(*v));
-      c.pitch_deg = *v;
     }
   }
 
@@ -453,18 +510,26 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     if (array->empty()) throw InputError(origin + ": [[lines]]: at least one line is required");
     for (std::size_t i = 0; i < array->size(); ++i) {
       const Section s(origin, array->get(i)->as_table(), "[[lines]] #" + std::to_string(i + 1),
-                      {"name", "from_px", "to_px", "samples", "band_px", "band_noise"}, warnings);
+                      {"name", "from_px", "to_px", "samples", "band_px", "band_noise", "ring_px",
+                       "center_px", "height_mm", "fit_band", "noise_band", "during_ms"},
+                      warnings);
       LineSpec line;
       line.name = s.string("name").value_or("line" + std::to_string(i + 1));
       if (line.name.empty()) s.fail("name", "must not be empty");
       for (const LineSpec& other : shot.lines) {
         if (other.name == line.name) s.fail("name", "\"" + line.name + "\" is used by two lines");
       }
-      if (!s.has("from_px")) s.missing("from_px");
-      if (!s.has("to_px")) s.missing("to_px");
-      line.from_px = *s.point("from_px");
-      line.to_px = *s.point("to_px");
-      if (line.from_px == line.to_px) s.fail("to_px", "equals from_px (a line needs a length)");
+      if (s.has("ring_px")) {
+        parse_ring(s, shot, impact_given, line);
+      } else {
+        for (const char* key : {"center_px", "height_mm", "fit_band", "noise_band"})
+          if (s.has(key)) s.fail(key, "is a ring's key: give ring_px too, or leave it out");
+        if (!s.has("from_px")) s.missing("from_px");
+        if (!s.has("to_px")) s.missing("to_px");
+        line.from_px = *s.point("from_px");
+        line.to_px = *s.point("to_px");
+        if (line.from_px == line.to_px) s.fail("to_px", "equals from_px (a line needs a length)");
+      }
       if (auto v = s.integer("samples")) {
         if (*v < 8) s.fail("samples", "must be >= 8, got " + std::to_string(*v));
         if (*v > 1'000'000) s.fail("samples", "must be <= 1000000, got " + std::to_string(*v));
@@ -488,6 +553,15 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
                      std::to_string(line.band_px));
         }
         line.band_noise_rows = *v;
+      }
+      if (line.is_ring()) check_ring_band(s, line);
+      // Ours: the frames this line sees, [first, last] ms inclusive (a ring placed for one
+      // snapshot's curtain sees that snapshot only).
+      if (auto v = s.numbers("during_ms", 2)) {
+        if (!((*v)[0] <= (*v)[1]))
+          s.fail("during_ms", "must be [first, last] with first <= last, got [" +
+                                  format_number((*v)[0]) + ", " + format_number((*v)[1]) + "]");
+        line.during_ms = std::pair((*v)[0], (*v)[1]);
       }
       shot.lines.push_back(line);
     }
@@ -781,8 +855,22 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
   for (const LineResult& line : result.lines) {
     json jl;
     jl["name"] = line.name;
-    jl["from_px"] = point_json(line.spec.from_px);
-    jl["to_px"] = point_json(line.spec.to_px);
+    if (line.spec.is_ring()) {
+      // A ring (analysis.hpp "Rings"): no ends; its circle, height and bands instead.
+      jl["from_px"] = nullptr;
+      jl["to_px"] = nullptr;
+      jl["ring_px"] = finite_or_null(*line.spec.ring_px);
+      jl["center_px"] = point_json(line.spec.center_px);
+      jl["height_mm"] = finite_or_null(line.spec.ring_height_mm);
+      const Band fit = line.spec.fit_band.value_or(kRingFitBand);
+      const Band noise = line.spec.noise_band.value_or(ring_noise_band(line.spec.samples));
+      jl["fit_band"] = {fit.lo, fit.hi};
+      jl["noise_band"] = {noise.lo, noise.hi};
+      jl["k_unit"] = "rad^-1";
+    } else {
+      jl["from_px"] = point_json(line.spec.from_px);
+      jl["to_px"] = point_json(line.spec.to_px);
+    }
     jl["samples"] = line.spec.samples;
     jl["band_px"] = line.spec.band_px;
     jl["band_noise"] = line.spec.band_noise_rows ? "rows" : "noise_band";
@@ -804,6 +892,10 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
       jw["B_mm2"] = optional_json(w.B_mm2);
       jw["B_err_mm2"] = optional_json(w.B_err_mm2);
       jw["A"] = optional_json(w.A);
+      if (line.spec.is_ring()) {
+        jw["B_rad2"] = optional_json(w.B_rad2);
+        jw["B_err_rad2"] = optional_json(w.B_err_rad2);
+      }
       // Whittle only (absent otherwise, so the default output is unchanged).
       if (w.significance) jw["significance"] = finite_or_null(*w.significance);
       if (w.averages) jw["averages"] = finite_or_null(*w.averages);

@@ -545,3 +545,215 @@ TEST(AnalyseShotWhittle, NoPatternIsNoSignal) {
   one.analysis.fit.method = FitMethod::Whittle;
   EXPECT_EQ(analyse_shot(one, flat_src).lines[0].windows.at(0).status, "no_signal");
 }
+
+// ------------------------------------------------------------------------------------------------
+// Rings seen from above (analysis.hpp "Rings"). The camera: 1000 mm above the impact point looking
+// straight down, focal 800 px, the impact point on the principal point (199.5, 199.5) of a 400 x
+// 400 frame. Seen from it a pixel (u, v) lies at the world azimuth phi = atan2(u - c, v - c)
+// (image right = +x, image down = -y; azimuth_rad = atan2(x, -y)), whatever the curtain's shape.
+namespace {
+
+constexpr double kC = 199.5;
+
+Shot ring_shot(double ring_px = 150.0, int band_px = 1) {
+  Shot s;
+  s.name = "ring";
+  s.config_path = "ring/shot.toml";
+  s.interval_ms = 2.0;
+  s.first_ms = 30.0;
+  s.crater_diameter_mm = 155.0;
+  s.camera.projection = Projection::Perspective;
+  s.camera.focal_px = 800.0;
+  s.camera.principal_px = {kC, kC};
+  s.principal_px = cv::Point2d(kC, kC);
+  s.camera.position_mm = Vec3(0.0, 0.0, 1000.0);
+  s.camera.pitch_deg = 90.0;
+  s.camera.impact_px = {kC, kC};
+  LineSpec ring;
+  ring.name = "ring";
+  ring.ring_px = ring_px;
+  ring.center_px = {kC, kC};
+  ring.ring_height_mm = 30.0;
+  ring.samples = 512;
+  ring.band_px = band_px;
+  s.lines.push_back(ring);
+  return s;
+}
+
+// A frame whose every pixel holds g(phi), phi its azimuth: harmonics n = 1 .. 256 with amplitudes
+// sqrt(exp(-B k_n^2)), k_n = n / 2 pi, fixed random phases (seed 3): the ring's spectrum is
+// exp(-B k^2) and sqrt(B) = theta_c, in rad.
+cv::Mat azimuthal_pattern_frame(double theta, double base = 1000.0, double contrast = 40.0) {
+  const int n_max = 256;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> ph(0.0, 2 * M_PI);
+  std::vector<double> psi(n_max + 1), amp(n_max + 1);
+  for (int n = 1; n <= n_max; ++n) {
+    psi[n] = ph(rng);
+    const double k = n / (2 * M_PI);
+    amp[n] = std::sqrt(std::exp(-theta * theta * k * k));
+  }
+  cv::Mat img(400, 400, CV_32F);
+  for (int v = 0; v < 400; ++v)
+    for (int u = 0; u < 400; ++u) {
+      const double phi = std::atan2(u - kC, v - kC);
+      double g = 0.0;
+      for (int n = 1; n <= n_max && amp[n] > 1e-6; ++n) g += amp[n] * std::cos(n * phi + psi[n]);
+      img.at<float>(v, u) = static_cast<float>(base + contrast * g);
+    }
+  return img;
+}
+
+}  // namespace
+
+TEST(AnalyseShotRing, OneAzimuthalHarmonicIsTheRingsSpectralPeak) {
+  // 400 + 100 cos(20 phi + 0.3): all the ring's power (but the mean) at n = 20.
+  cv::Mat img(400, 400, CV_32F);
+  for (int v = 0; v < 400; ++v)
+    for (int u = 0; u < 400; ++u)
+      img.at<float>(v, u) =
+          static_cast<float>(400.0 + 100.0 * std::cos(20.0 * std::atan2(u - kC, v - kC) + 0.3));
+  MemorySource src(std::vector<cv::Mat>(5, img));
+  Shot shot = ring_shot();
+  shot.analysis.keep_diagnostics = true;
+  const auto res = analyse_shot(shot, src);
+  const WindowResult& w = res.lines.at(0).windows.at(0);
+  ASSERT_TRUE(w.diagnostics.has_value());
+  const NoiseSubtracted& sp = w.diagnostics->spectrum;
+  EXPECT_NEAR(sp.period, 2 * M_PI, 1e-12);  // k_n = n / 2 pi, rad^-1
+  std::size_t peak = 1;
+  for (std::size_t n = 1; n < sp.power.size(); ++n)
+    if (sp.power[n] > sp.power[peak]) peak = n;
+  EXPECT_EQ(peak, 20u);
+  double rest = 0.0;
+  for (std::size_t n = 1; n < sp.power.size(); ++n)
+    if (n != 20) rest = std::max(rest, std::abs(sp.power[n]));
+  EXPECT_LT(rest, 1e-4 * sp.power[20]);
+  // The ring's radius and r: the cone through the ring's rays at 30 mm, 150 (1000 - 30) / 800.
+  EXPECT_NEAR(*w.radius_mm, 181.875, 1e-6);
+  EXPECT_NEAR(*w.r_mm, std::hypot(181.875, 30.0), 1e-6);
+}
+
+TEST(AnalyseShotRing, KnownThetaIsTheAzimuthalAngleItself) {
+  const double theta = 0.08;
+  MemorySource src(std::vector<cv::Mat>(10, azimuthal_pattern_frame(theta)));
+  const auto res = analyse_shot(ring_shot(), src);
+  ASSERT_EQ(res.lines.at(0).windows.size(), 2u);
+  for (const WindowResult& w : res.lines[0].windows) {
+    ASSERT_EQ(w.status, "ok") << w.message;
+    EXPECT_NEAR(*w.theta_rad / theta, 1.0, 0.02);
+    EXPECT_NEAR(*w.B_rad2, *w.theta_rad * *w.theta_rad, 1e-12);
+    EXPECT_NEAR(*w.lambda_mm, *w.theta_rad * *w.radius_mm, 1e-9);
+    EXPECT_GT(*w.theta_err_rad, 0.0);
+  }
+}
+
+TEST(AnalyseShotRing, BandOfRingsAtTheCentresAzimuthsKeepsTheAnswer) {
+  // 21 rings of 140 .. 160 px, each sampled at the centre ring's azimuths: a pattern of azimuth
+  // alone is the same on every ring, so the band's mean is the centre's (within interpolation).
+  const double theta = 0.08;
+  MemorySource src(std::vector<cv::Mat>(5, azimuthal_pattern_frame(theta)));
+  Shot one = ring_shot(150.0, 1), band = ring_shot(150.0, 21);
+  const auto a = analyse_shot(one, src);
+  const auto b = analyse_shot(band, src);
+  const WindowResult &wa = a.lines[0].windows.at(0), &wb = b.lines[0].windows.at(0);
+  ASSERT_EQ(wa.status, "ok") << wa.message;
+  ASSERT_EQ(wb.status, "ok") << wb.message;
+  EXPECT_NEAR(*wb.theta_rad / *wa.theta_rad, 1.0, 0.01);
+}
+
+TEST(AnalyseShotRing, FlatFrameIsNoSignalAndRingOutsideIsBadInput) {
+  MemorySource flat(std::vector<cv::Mat>(5, cv::Mat(400, 400, CV_32F, cv::Scalar(500.0f))));
+  const auto res = analyse_shot(ring_shot(), flat);
+  EXPECT_EQ(res.lines.at(0).windows.at(0).status, "no_signal");
+  EXPECT_FALSE(res.lines[0].windows[0].theta_rad.has_value());
+  expect_one_line_error([&] { analyse_shot(ring_shot(190.0, 21), flat); },
+                        {"ring/shot.toml", "ring_px", "'ring'", "400x400"});
+}
+
+TEST(AnalyseShotRing, DuringMsRestrictsTheFramesALineSees) {
+  MemorySource src(std::vector<cv::Mat>(10, azimuthal_pattern_frame(0.08)));
+  Shot shot = ring_shot();
+  shot.lines[0].during_ms = std::pair(40.0, 44.0);  // frames at 40, 42, 44 of 30 .. 48
+  const auto res = analyse_shot(shot, src);
+  ASSERT_EQ(res.lines[0].windows.size(), 1u);
+  EXPECT_EQ(res.lines[0].windows[0].frames, 3);
+  EXPECT_DOUBLE_EQ(res.lines[0].windows[0].t_ms, 42.0);
+}
+
+// shot.toml's ring keys: the view from above required, one line naming the file and the key.
+namespace {
+constexpr const char* kRingCamera =
+    "[frames]\nsource = \"f\"\ninterval_ms = 2.0\nfirst_ms = 30.0\n"
+    "[target]\ncrater_diameter_mm = 155.0\n";
+std::string ring_toml(const std::string& camera, const std::string& line) {
+  return std::string(kRingCamera) + "[camera]\n" + camera + "\n[[lines]]\n" + line + "\n";
+}
+const std::string kAbove =
+    "projection = \"perspective\"\nfocal_px = 800.0\nposition_mm = [0.0, 0.0, 1000.0]\n"
+    "pitch_deg = 90.0\nimpact_px = [199.5, 199.5]";
+}  // namespace
+
+TEST(ShotTomlRing, ParsesWithDefaultsAndRefusesWhatMakesNoSense) {
+  const Shot s = parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0"), "r/shot.toml");
+  ASSERT_EQ(s.lines.size(), 1u);
+  const LineSpec& l = s.lines[0];
+  ASSERT_TRUE(l.is_ring());
+  EXPECT_EQ(*l.ring_px, 120.0);
+  EXPECT_EQ(l.center_px, cv::Point2d(199.5, 199.5));  // the impact pixel
+  EXPECT_EQ(l.samples, 512);
+  EXPECT_FALSE(l.fit_band.has_value());
+  EXPECT_EQ(s.camera.pitch_deg, 90.0);
+  // A side view: no ring.
+  expect_one_line_error(
+      [] {
+        parse_shot(ring_toml("mm_per_px = 1.0\nimpact_px = [10.0, 10.0]",
+                             "ring_px = 120.0\nheight_mm = 30.0"),
+                   "r/shot.toml");
+      },
+      {"r/shot.toml", "ring_px", "pitch_deg = 90"});
+  expect_one_line_error(
+      [] { parse_shot(ring_toml(kAbove, "ring_px = 120.0"), "r/shot.toml"); },
+      {"r/shot.toml", "height_mm", "missing"});
+  expect_one_line_error(
+      [] {
+        parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0\nfrom_px = [1.0, 1.0]"),
+                   "r/shot.toml");
+      },
+      {"r/shot.toml", "from_px"});
+  expect_one_line_error(
+      [] {
+        parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0\nsamples = 128"),
+                   "r/shot.toml");
+      },
+      {"r/shot.toml", "samples", "N/2 = 64"});
+  expect_one_line_error(
+      [] {
+        parse_shot(ring_toml(kAbove, "ring_px = 10.0\nheight_mm = 30.0\nband_px = 31"),
+                   "r/shot.toml");
+      },
+      {"r/shot.toml", "band_px"});
+  expect_one_line_error(
+      [] {
+        parse_shot(ring_toml(kAbove, "from_px = [1.0, 1.0]\nto_px = [9.0, 1.0]\nheight_mm = 3.0"),
+                   "r/shot.toml");
+      },
+      {"r/shot.toml", "height_mm", "ring"});
+  // pitch_deg beyond 90, or a camera from above below the surface.
+  expect_one_line_error(
+      [] {
+        parse_shot(ring_toml("projection = \"perspective\"\nfocal_px = 800.0\n"
+                             "position_mm = [0.0, -10.0, 100.0]\npitch_deg = 91.0",
+                             "from_px = [1.0, 1.0]\nto_px = [9.0, 1.0]"),
+                   "r/shot.toml");
+      },
+      {"r/shot.toml", "pitch_deg"});
+  expect_one_line_error(
+      [] {
+        parse_shot(ring_toml("projection = \"perspective\"\nfocal_px = 800.0\n"
+                             "position_mm = [0.0, 0.0, -5.0]\npitch_deg = 90.0",
+                             "from_px = [1.0, 1.0]\nto_px = [9.0, 1.0]"),
+                   "r/shot.toml");
+      },
+      {"r/shot.toml", "position_mm", "z must be > 0"});
+}

@@ -283,3 +283,28 @@ TEST_F(CliAnalyse, BandPxOfOneIsTheDefault) {
   ASSERT_EQ(band.status, 0) << band.err;
   EXPECT_EQ(slurp(root_ / "band" / "results.json").find("NaN"), std::string::npos);
 }
+
+// [[lines]] ring_px (ours, analysis.hpp "Rings"): a ring needs the view from above, and the ring
+// must lie in the image; either is bad input (exit 2, one line naming shot.toml and the key,
+// nothing written). The same frames seen from above analyse (exit 0) with a ring that fits.
+TEST_F(CliAnalyse, RingNeedsTheViewFromAboveAndTheImage) {
+  const std::string ring = "[[lines]]\nname = \"r\"\nring_px = 60.0\nheight_mm = 30.0\n";
+  // The shot's side view.
+  edit_shot("[[lines]]\nname = \"h90\"\nfrom_px = [64.0, 100.0]\nto_px = [191.0, 100.0]\n", ring);
+  expect_bad_input({"shot.toml", "[[lines]] #1 ring_px", "pitch_deg = 90"});
+  // From above, 1000 mm up; impact pixel (128, 100) in the 256 x 200 frames.
+  std::string above = kShot;
+  const std::string side = "mm_per_px = 1.0\nimpact_px = [128.0, 190.0]";
+  above.replace(above.find(side), side.size(),
+                "projection = \"perspective\"\nfocal_px = 800.0\nposition_mm = [0.0, 0.0, "
+                "1000.0]\npitch_deg = 90.0\nimpact_px = [128.0, 100.0]");
+  const std::string line = "[[lines]]\nname = \"h90\"\nfrom_px = [64.0, 100.0]\nto_px = [191.0, 100.0]\n";
+  above.replace(above.find(line), line.size(), ring);
+  write_shot(above);
+  EXPECT_EQ(analyse("--out " + shell_quote(out_dir().string())).status, 0);
+  ASSERT_TRUE(fs::exists(out_dir() / "results.json"));
+  EXPECT_NE(slurp(out_dir() / "results.json").find("\"ring_px\""), std::string::npos);
+  fs::remove_all(out_dir());
+  write_shot(std::string(above).replace(above.find("ring_px = 60.0"), 14, "ring_px = 120.0"));
+  expect_bad_input({"shot.toml", "'r' ring_px", "256x200"});
+}

@@ -48,6 +48,22 @@
 // fit-band harmonics exceed N_n. results.json then also gives each window's "significance"
 // (sqrt(LR)), "averages" (the mean nu_n over the fit band) and "noise_averages" (F_N).
 //
+// Rings (LineSpec::ring_px, shot.toml [[lines]] ring_px; a perspective camera on the axis looking
+// straight down, pitch_deg = 90): seen from above the curtain is an annulus and an image circle
+// about the impact pixel is one height circle, the whole 360 deg, no front and back sheets, so
+// the image sees what the particle analysis counts (METHOD.md 6). The ring's cone is the one
+// through its rays at ring_height_mm (ring_cone, geometry.hpp); `samples` positions (default
+// 512, the particle analysis' boxes) are placed where the rays meet the curtain at even azimuths
+// (map_ring: pixel_ray and the cone, exact under perspective) and sampled; no resampling is
+// needed. The spectrum is periodic (no window), k_n = n / 2 pi in rad^-1 as the particles', so
+// sqrt(B) is the azimuthal angle theta_c itself (not divided by r), lambda_mm = theta_c R (arc on
+// the horizontal circle of radius R = radius_mm), B_mm2 = B R^2, r_mm the points' distance from
+// the impact point; "unresolved" below two azimuth steps or beyond 2 pi. Bands: the ring's own
+// fit_band / noise_band (default n = 10 .. 80, the particles', and 3N/8 .. N/2), not [analysis]'s,
+// whose n count a 128-sample line's L. band_px > 1: rings of ring_px + k (k = -K/2 .. K/2), each
+// sampled at the centre ring's azimuths on the same cone and averaged (band_noise = "rows" as
+// for a line). psf_sigma_px: B loses 4 pi^2 sigma^2 times ring_blur_gain (rad^2 per px^2).
+//
 // Frames are streamed: one frame is in memory at a time, and per-window state is bounded.
 #pragma once
 
@@ -56,6 +72,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "ejecta/fit.hpp"
@@ -75,7 +92,28 @@ struct LineSpec {
   // A band's noise estimate: false = the paper's noise band (white noise assumed); true = from the
   // band's own rows (analysis header: "Noise from the rows").
   bool band_noise_rows = false;
+  // A ring (shot.toml [[lines]] ring_px, header "Rings"): the image circle of ring_px about
+  // center_px, seen from above; from_px / to_px are unused. nullopt: a straight line.
+  std::optional<double> ring_px = std::nullopt;
+  cv::Point2d center_px{0.0, 0.0};         // default (io): the camera's impact_px
+  double ring_height_mm = 0.0;              // the curtain's height on the ring (required)
+  std::optional<Band> fit_band = std::nullopt;    // a ring's own (default kRingFitBand)
+  std::optional<Band> noise_band = std::nullopt;  // a ring's own (default ring_noise_band)
+  // Frames analysed on this line: those with lo <= t_ms <= hi (shot.toml [[lines]] during_ms;
+  // e.g. a ring placed for one snapshot's curtain); nullopt: every frame.
+  std::optional<std::pair<double, double>> during_ms = std::nullopt;
+  bool is_ring() const { return ring_px.has_value(); }
+  bool sees(double t_ms) const {
+    return !during_ms || (t_ms >= during_ms->first - 1e-9 && t_ms <= during_ms->second + 1e-9);
+  }
 };
+
+// A ring's default bands, in n of k_n = n / 2 pi (rad^-1): the fit band of the particle analysis
+// (METHOD.md 6: n = 10 .. 80 of 512 boxes over the full circle, the same angular harmonics), and
+// the noise band the top quarter of the spectrum, n = 3N/8 .. N/2 (the straight line's 49 .. 64
+// of 64; rays.hpp's 192 .. 256 for N = 512).
+inline constexpr Band kRingFitBand{10, 80};
+inline Band ring_noise_band(int samples) { return {3 * samples / 8, samples / 2}; }
 
 struct AnalysisOptions {
   std::optional<double> start_ms;    // default: the first frame's time
@@ -132,6 +170,7 @@ struct WindowResult {
   int frames_used = 0;        // of those, usable (not at the limb)
   std::optional<double> r_mm, radius_mm, lambda_mm, lambda_err_mm, theta_rad, theta_err_rad;
   std::optional<double> A, B_mm2, B_err_mm2;
+  std::optional<double> B_rad2, B_err_rad2;  // rings only: B in rad^2 (k in rad^-1)
   // Whittle only (header): sqrt(LR), the fit band's mean nu_n, F_N.
   std::optional<double> significance, averages, noise_averages;
   std::string status = "ok";  // "ok", "no_signal", "unresolved", "no_fit", "limb"
