@@ -28,6 +28,22 @@ Box small_box() {
   return b;
 }
 
+// small_impact.toml with a 400-grain bed settled for 10 ms and its projectile, started.
+System small_impact_started(int threads, bool adaptive, double sleep_speed = 0.0) {
+  Scene sc = load_scene(kScenes / "small_impact.toml");
+  sc.system.threads = threads;
+  sc.system.adaptive_dt = adaptive;
+  sc.system.sleep_speed = sleep_speed;
+  sc.bed.count = 400;
+  sc.bed.settle_time = 0.01;
+  System s = make_system(sc);
+  prepare_bed(sc, s, {}, nullptr);
+  add_projectile(sc, s);
+  s.set_max_speed(100.0);
+  s.start();
+  return s;
+}
+
 }  // namespace
 
 TEST(Friction, SlidingSphereRollsAtFiveSevenths) {
@@ -372,16 +388,7 @@ TEST(Determinism, SameSeedSameResultBitwise) {
   for (int threads : {1, 2}) {
    for (bool adaptive : {false, true}) {
     auto run = [threads, adaptive] {
-      Scene sc = load_scene(kScenes / "small_impact.toml");
-      sc.system.threads = threads;
-      sc.system.adaptive_dt = adaptive;
-      sc.bed.count = 400;
-      sc.bed.settle_time = 0.01;
-      System s = make_system(sc);
-      prepare_bed(sc, s, {}, nullptr);
-      add_projectile(sc, s);
-      s.set_max_speed(100.0);
-      s.start();
+      System s = small_impact_started(threads, adaptive);
       s.run(300);
       std::vector<double> out;
       for (std::size_t i = 0; i < s.size(); ++i) {
@@ -406,17 +413,7 @@ TEST(Determinism, RunAndStepAreBitwiseTheSame) {
   for (const Case c : {Case{1, false, false}, Case{2, false, false}, Case{2, true, false},
                        Case{2, false, true}, Case{2, true, true}}) {
     auto state = [c](bool fused) {
-      Scene sc = load_scene(kScenes / "small_impact.toml");
-      sc.system.threads = c.threads;
-      sc.system.adaptive_dt = c.adaptive;
-      if (c.sleeping) sc.system.sleep_speed = 0.02;
-      sc.bed.count = 400;
-      sc.bed.settle_time = 0.01;
-      System s = make_system(sc);
-      prepare_bed(sc, s, {}, nullptr);
-      add_projectile(sc, s);
-      s.set_max_speed(100.0);
-      s.start();
+      System s = small_impact_started(c.threads, c.adaptive, c.sleeping ? 0.02 : 0.0);
       const long steps = 520;  // past two of run()'s 256-step region ends
       if (fused) {
         s.run(150);
