@@ -54,9 +54,7 @@ std::string fmt(double v) {
 // focal length over the depth along the viewing axis (perspective); 0 behind the camera.
 double px_per_mm_at(const Camera& cam, double z_mm) {
   if (cam.projection == Projection::Orthographic) return 1.0 / cam.mm_per_px;
-  const double p = cam.pitch_deg * M_PI / 180.0;
-  const double depth =
-      (Vec3(0.0, 0.0, z_mm) - cam.position_mm).dot(Vec3(0.0, std::cos(p), -std::sin(p)));
+  const double depth = (Vec3(0.0, 0.0, z_mm) - cam.position_mm).dot(viewing_direction(cam));
   return depth > 0.0 ? cam.focal_px / depth : 0.0;
 }
 
@@ -108,8 +106,7 @@ OpticalDepth splat_optical_depth(const std::vector<Vec3>& points, const std::vec
   out.tau = cv::Mat::zeros(o.height, o.width, CV_64F);
   const Camera& cam = o.camera;
   const bool ortho = cam.projection == Projection::Orthographic;
-  const double pitch = cam.pitch_deg * M_PI / 180.0;
-  const Vec3 forward(0.0, std::cos(pitch), -std::sin(pitch));  // geometry.cpp's viewing axis
+  const Vec3 forward = viewing_direction(cam);
   std::vector<double> wx, wy;
   const std::size_t n = std::min(points.size(), radii.size());
   for (std::size_t k = 0; k < n; ++k) {
@@ -177,8 +174,7 @@ double phase_factor(const ParticleRenderOptions& o) {
   const Vec3 l = *o.light_dir / cv::norm(*o.light_dir);
   Vec3 to_camera(0.0, -1.0, 0.0);  // orthographic: toward -y
   if (o.camera.projection == Projection::Perspective) {
-    const double p = o.camera.pitch_deg * M_PI / 180.0;
-    to_camera = -Vec3(0.0, std::cos(p), -std::sin(p));
+    to_camera = -viewing_direction(o.camera);
   }
   const double a = std::acos(std::clamp(l.dot(to_camera), -1.0, 1.0));  // phase angle
   return (std::sin(a) + (M_PI - a) * std::cos(a)) / M_PI;
@@ -374,6 +370,11 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
     if (!(*v > 0.0)) r.fail("[particles] default_radius_mm", "must be > 0");
     s.default_radius_mm = *v;
   }
+  // Ours, a diagnostic: "band" draws only the grains the particle analysis counts (header).
+  if (auto v = r.text("particles", "draw")) {
+    if (*v == "band") s.draw_band_only = true;
+    else if (*v != "all") r.fail("[particles] draw", "must be \"all\" or \"band\", got \"" + *v + "\"");
+  }
 
   // [camera]
   Camera& cam = s.render.camera;
@@ -541,6 +542,107 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
   return line;
 }
 
+Snapshot band_grains(const Snapshot& s, const ParticleAnalysisOptions& options) {
+  Snapshot out;
+  out.step = s.step;
+  out.time_s = s.time_s;
+  out.box_lo = s.box_lo;
+  out.box_hi = s.box_hi;
+  out.source = s.source;
+  const double zf = s.box_lo[2] * 1000.0;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const double h = s.z[i] * 1000.0 - zf;
+    if (h >= options.band_lo_mm && h < options.band_hi_mm)
+      out.add(i < s.id.size() ? s.id[i] : 0, i < s.type.size() ? s.type[i] : 1, s.x[i], s.y[i],
+              s.z[i], i < s.vx.size() ? s.vx[i] : 0.0, i < s.vy.size() ? s.vy[i] : 0.0,
+              i < s.vz.size() ? s.vz[i] : 0.0, i < s.radius.size() ? s.radius[i] : 0.0);
+  }
+  return out;
+}
+
+bool is_view_from_above(const Camera& camera) {
+  return camera.projection == Projection::Perspective && camera.pitch_deg == 90.0;
+}
+
+std::vector<ParticleRing> choose_rings(const ParticleScene& scene,
+                                       const std::vector<Snapshot>& snapshots,
+                                       const std::vector<double>& times_ms,
+                                       const ImpactAxis& axis) {
+  const std::string file = scene.scene_path.string();
+  if (snapshots.empty()) throw InputError(file + ": [particles]: no snapshot");
+  const Camera& cam = scene.render.camera;
+  const auto centre = project_to_image(cam, Vec3(0.0, 0.0, 0.0));
+  if (!centre) throw InputError(file + ": [camera]: the impact point is behind the camera");
+  const double lo = scene.analysis.band_lo_mm, hi = scene.analysis.band_hi_mm;
+  const double tenth = 0.1 * (hi - lo);
+  const double surface_above_floor = axis.z0 * 1000.0 - snapshots.front().box_lo[2] * 1000.0;
+  const double height = scene.line_height_mm.value_or(0.5 * (lo + hi) - surface_above_floor);
+  const int per_window = scene.frames_per_window;
+  auto median = [](std::vector<double>& v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  std::vector<ParticleRing> rings;
+  for (std::size_t w = 0; w < snapshots.size(); w += per_window) {
+    const std::size_t last = std::min(snapshots.size(), w + per_window) - 1;
+    const Snapshot& s = snapshots[w + (last - w) / 2];
+    const double zf = s.box_lo[2] * 1000.0;
+    std::vector<double> inner, outer;  // image radii of the band's lowest and highest tenths
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      const double h = s.z[i] * 1000.0 - zf;
+      const Vec3 p((s.x[i] - axis.x) * 1000.0, (s.y[i] - axis.y) * 1000.0,
+                   (s.z[i] - axis.z0) * 1000.0);
+      if (!(h >= lo && h < hi) || !(std::hypot(p[0], p[1]) > scene.analysis.projectile_radius_mm))
+        continue;
+      const auto px = project_to_image(cam, p);
+      if (!px) continue;
+      const double r = cv::norm(*px - *centre);
+      if (h < lo + tenth) inner.push_back(r);
+      if (h >= hi - tenth) outer.push_back(r);
+    }
+    ParticleRing ring;
+    ring.first_ms = times_ms[w];
+    ring.last_ms = times_ms[last];
+    ring.grains_inner = static_cast<int>(inner.size());
+    ring.grains_outer = static_cast<int>(outer.size());
+    if (inner.size() < 16 || outer.size() < 16)
+      throw InputError(file + ": [camera] pitch_deg = 90: the snapshot at " + fmt(times_ms[w]) +
+                       " ms has " + std::to_string(inner.size()) + " and " +
+                       std::to_string(outer.size()) +
+                       " grains in the band's lowest and highest tenths (16 each are needed to "
+                       "place its ring)");
+    ring.inner_px = median(inner);
+    ring.outer_px = median(outer);
+    int band = 1;
+    if (scene.line_band_px) {
+      band = *scene.line_band_px;
+    } else {
+      const double rows = std::abs(ring.outer_px - ring.inner_px) / 0.9;
+      band = rows > 1.0 ? 2 * static_cast<int>(std::lround((rows - 1.0) / 2.0)) + 1 : 1;
+    }
+    LineSpec& l = ring.spec;
+    l.name = "ring_" + fmt(times_ms[w]) + "ms";
+    l.ring_px = 0.5 * (ring.inner_px + ring.outer_px);
+    l.center_px = *centre;
+    l.ring_height_mm = height;
+    l.samples = scene.analysis.bins;
+    l.band_px = band;
+    l.band_noise_rows = false;  // the header: the pattern changes over the band's height
+    l.during_ms = std::pair(ring.first_ms, ring.last_ms);
+    const double half = (band - 1) / 2.0, outer_edge = *l.ring_px + half;
+    if (!(*l.ring_px - half > 0.0) || centre->x - outer_edge < 0.0 ||
+        centre->x + outer_edge > scene.render.width - 1.0 || centre->y - outer_edge < 0.0 ||
+        centre->y + outer_edge > scene.render.height - 1.0)
+      throw InputError(file + ": [camera]: the ring of the band at " + fmt(times_ms[w]) + " ms (" +
+                       fmt(*l.ring_px) + " +- " + fmt(half) + " px about (" + fmt(centre->x) +
+                       ", " + fmt(centre->y) + ")) leaves the " +
+                       std::to_string(scene.render.width) + " x " +
+                       std::to_string(scene.render.height) + " image");
+    rings.push_back(std::move(ring));
+  }
+  return rings;
+}
+
 ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs::path& dir,
                                            const ProgressCallback& progress) {
   const std::string file = scene.scene_path.string();
@@ -569,7 +671,9 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   const CurtainSeries series = analyse_series(snaps, scene.analysis);
   const ImpactAxis axis = series.axis;
   ParticleRenderSummary sum;
-  sum.line = choose_line(scene, snaps, axis);
+  const bool above = is_view_from_above(scene.render.camera);
+  if (above) sum.rings = choose_rings(scene, snaps, times, axis);
+  else sum.line = choose_line(scene, snaps, axis);
   sum.times_ms = times;
 
   // The frame interval: the smallest gap (one frame per window), or the regular interval.
@@ -599,7 +703,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     median_r = radii[radii.size() / 2];
   }
   const Camera& cam = scene.render.camera;
-  const double px_per_mm = px_per_mm_at(cam, sum.line.height_mm);
+  const double px_per_mm =
+      px_per_mm_at(cam, above ? sum.rings.front().spec.ring_height_mm : sum.line.height_mm);
   const double psf_px = std::max(0.5 * median_r * px_per_mm, scene.render.min_sigma_px);
 
   // Frames.
@@ -615,7 +720,9 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   for (std::size_t i = 0; i < snaps.size(); ++i) {
     char name[32];
     std::snprintf(name, sizeof name, "f%04zu.png", i);
-    const cv::Mat frame = render_particles(snaps[i], axis, scene.render, i);
+    const cv::Mat frame = render_particles(
+        scene.draw_band_only ? band_grains(snaps[i], scene.analysis) : snaps[i], axis,
+        scene.render, i);
     if (!cv::imwrite((frames_dir / name).string(), frame))
       throw InputError((frames_dir / name).string() + ": cannot be written");
     csv << name << "," << fmt(times[i]) << "\n";
@@ -654,12 +761,25 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   if (scene.shot_radius_mm) t << fmt(*scene.shot_radius_mm) << "\n\n";
   else t << "\"auto\"\n\n";
   const LineSpec& l = sum.line.spec;
-  t << "[[lines]]\nname = \"" << l.name << "\"\nfrom_px = [" << fmt(l.from_px.x) << ", "
-    << fmt(l.from_px.y) << "]\nto_px = [" << fmt(l.to_px.x) << ", " << fmt(l.to_px.y)
-    << "]\nsamples = " << l.samples << "\nband_px = " << l.band_px << "\n";
-  // The grains' shot noise is coloured by their footprints: a band measures it from its rows.
-  if (l.band_noise_rows) t << "band_noise = \"rows\"\n";
-  t << "\n";
+  if (above) {
+    // One ring per window, at its band (particle_render.hpp, "The view from above").
+    for (const ParticleRing& ring : sum.rings) {
+      const LineSpec& r = ring.spec;
+      t << "[[lines]]\nname = \"" << r.name << "\"\nring_px = " << fmt(*r.ring_px)
+        << "\ncenter_px = [" << fmt(r.center_px.x) << ", " << fmt(r.center_px.y)
+        << "]\nheight_mm = " << fmt(r.ring_height_mm) << "\nsamples = " << r.samples
+        << "\nband_px = " << r.band_px << "\n";
+      if (r.band_noise_rows) t << "band_noise = \"rows\"\n";
+      t << "during_ms = [" << fmt(ring.first_ms) << ", " << fmt(ring.last_ms) << "]\n\n";
+    }
+  } else {
+    t << "[[lines]]\nname = \"" << l.name << "\"\nfrom_px = [" << fmt(l.from_px.x) << ", "
+      << fmt(l.from_px.y) << "]\nto_px = [" << fmt(l.to_px.x) << ", " << fmt(l.to_px.y)
+      << "]\nsamples = " << l.samples << "\nband_px = " << l.band_px << "\n";
+    // The grains' shot noise is coloured by their footprints: a band measures it from its rows.
+    if (l.band_noise_rows) t << "band_noise = \"rows\"\n";
+    t << "\n";
+  }
   // Window k holds frames k F .. k F + F - 1 and is centred on its median frame: it starts half
   // an interval before its first frame (F = 1: one frame per window, centred in it).
   t << "[analysis]\nstart_ms = " << fmt((times.empty() ? 0.0 : times[0]) - 0.5 * min_gap)
@@ -671,14 +791,37 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   // truth.json: the particle-based analysis, last.
   nlohmann::json truth = curtain_to_json(series);
   truth["source"] = "particles";
-  truth["line"] = {{"name", l.name},
-                   {"height_mm", finite_or_null(sum.line.height_mm)},
-                   {"width_radius_mm", finite_or_null(sum.line.radius_mm)},
-                   {"fraction", finite_or_null(scene.line_fraction)},
-                   {"from_px", {l.from_px.x, l.from_px.y}},
-                   {"to_px", {l.to_px.x, l.to_px.y}},
-                   {"band_px", l.band_px},
-                   {"band_noise", l.band_noise_rows ? "rows" : "noise_band"}};
+  if (scene.draw_band_only) truth["draw"] = "band";
+  if (above) {
+    truth["view"] = "above";
+    nlohmann::json rj = nlohmann::json::array();
+    for (const ParticleRing& ring : sum.rings) {
+      const LineSpec& r = ring.spec;
+      rj.push_back({{"name", r.name},
+                    {"first_ms", finite_or_null(ring.first_ms)},
+                    {"last_ms", finite_or_null(ring.last_ms)},
+                    {"ring_px", finite_or_null(*r.ring_px)},
+                    {"center_px", {finite_or_null(r.center_px.x), finite_or_null(r.center_px.y)}},
+                    {"inner_px", finite_or_null(ring.inner_px)},
+                    {"outer_px", finite_or_null(ring.outer_px)},
+                    {"grains_inner", ring.grains_inner},
+                    {"grains_outer", ring.grains_outer},
+                    {"height_mm", finite_or_null(r.ring_height_mm)},
+                    {"samples", r.samples},
+                    {"band_px", r.band_px},
+                    {"band_noise", r.band_noise_rows ? "rows" : "noise_band"}});
+    }
+    truth["rings"] = rj;
+  } else {
+    truth["line"] = {{"name", l.name},
+                     {"height_mm", finite_or_null(sum.line.height_mm)},
+                     {"width_radius_mm", finite_or_null(sum.line.radius_mm)},
+                     {"fraction", finite_or_null(scene.line_fraction)},
+                     {"from_px", {l.from_px.x, l.from_px.y}},
+                     {"to_px", {l.to_px.x, l.to_px.y}},
+                     {"band_px", l.band_px},
+                     {"band_noise", l.band_noise_rows ? "rows" : "noise_band"}};
+  }
   truth["psf_sigma_px"] = finite_or_null(psf_px);
   nlohmann::json frames = nlohmann::json::array();
   for (std::size_t i = 0; i < times.size(); ++i) {

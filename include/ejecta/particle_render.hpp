@@ -104,6 +104,9 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 //   band_mm = [83.0, 120.0]          # default; the particle analysis' band above the box floor
 //   bins = 512                       # default
 //   default_radius_mm = 0.7          # default 0.7; for dumps without a radius column
+//   draw = "all"                     # default; "band" (ours, a diagnostic): only the grains the
+//                                    # particle analysis counts (band_mm) are drawn, so the frames
+//                                    # hold what it counts and nothing else (band_grains)
 //   [camera]                         # shot.toml's [camera] keys (CONTRACT.md)
 //   [image]
 //   width = 400                      # default 400
@@ -171,6 +174,7 @@ struct ParticleScene {
   std::optional<double> shot_radius_mm;  // nullopt: "auto"
   std::optional<int> line_band_px;       // nullopt: "particles" (the band's height in rows)
   int frames_per_window = 1;             // [analysis]; odd
+  bool draw_band_only = false;           // [particles] draw = "band"
   std::filesystem::path scene_path;
 };
 
@@ -190,11 +194,46 @@ struct ParticleLine {
 ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>& snapshots,
                          const ImpactAxis& axis);
 
+// The view from above (analysis.hpp "Rings"): a perspective camera with pitch_deg = 90. The
+// shot.toml then holds, instead of the one line, one ring per analysis window (one snapshot, or
+// the window's frames_per_window), at that window's particle band: seen from above, the band's
+// heights are an annulus whose radius grows with the curtain, so each ring sees only its window
+// (during_ms = [first, last] frame time). Its annulus comes from the band's grains in the window's
+// median snapshot projected into the image: the median image radius r_lo of those in the band's
+// lowest tenth of height and r_hi of its highest tenth; the ring is at (r_lo + r_hi) / 2 about
+// the impact pixel, band_px the band's full height in rings, |r_hi - r_lo| / 0.9 (the two tenths'
+// middles are 0.9 of the band apart), to the nearest odd number ([line] band overrides it);
+// height_mm the [line] height (default the band's middle); samples = the particle analysis'
+// bins, so both sides have the same harmonics. The noise: the ring's noise band (n = 192 .. 256),
+// not the rings' scatter (band_noise = "rows"): the band's azimuthal pattern changes over its
+// height (paper_scaled, 40-80 ms: over n = 10 .. 80 the grain counts of the band's thirds each
+// hold 0.9-2.1 Poisson floors of pattern, but their coherence with each other is -0.24 .. +0.32,
+// 1 for one pattern), so groups of rings differ by pattern and their scatter removed it (the
+// rings gave "no_signal" or "unresolved" at all three snapshots of seed 1).
+bool is_view_from_above(const Camera& camera);
+
+// The grains of a snapshot in the particle analysis' band (band_lo_mm <= z - z_f < band_hi_mm,
+// every type), for [particles] draw = "band".
+Snapshot band_grains(const Snapshot& snapshot, const ParticleAnalysisOptions& options);
+
+struct ParticleRing {
+  double first_ms = 0.0, last_ms = 0.0;  // the frames it sees
+  double inner_px = 0.0, outer_px = 0.0;  // r_lo, r_hi
+  int grains_inner = 0, grains_outer = 0;  // band grains in the two tenths
+  LineSpec spec;                           // ring_px, center_px, ring_height_mm, band_px, ...
+};
+// InputError naming the scene's key when a window's median snapshot has fewer than 16 band
+// grains in either tenth, or its ring leaves the image.
+std::vector<ParticleRing> choose_rings(const ParticleScene& scene,
+                                       const std::vector<Snapshot>& snapshots,
+                                       const std::vector<double>& times_ms, const ImpactAxis& axis);
+
 struct ParticleRenderSummary {
   int frames = 0;
   std::filesystem::path shot_toml, truth_json;
   std::vector<double> times_ms;
-  ParticleLine line;
+  ParticleLine line;                // a side view's line
+  std::vector<ParticleRing> rings;  // the view from above
   double seconds_per_frame = 0.0;
 };
 
