@@ -656,3 +656,74 @@ TEST(ParticleWindow, InconsistentWindowsAreRefusedBeforeAnythingIsWritten) {
   }
   fs::remove_all(dir);
 }
+
+// The view from above (particle_render.hpp): one ring per snapshot at the band's annulus. The
+// synthetic cone rho = 60 mm + z, the band 33-70 mm above the surface; the camera 1000 mm above
+// the impact point, focal 1000 px: the band's lowest tenth (33-36.7 mm, rho ~94.85 mm) lands at
+// ~98.3 px from the impact pixel, its highest (66.3-70 mm, rho ~128.15 mm) at ~137.5 px, so the
+// ring sits at ~117.9 px with (137.5 - 98.3) / 0.9 = 43.6 -> 43 or 45 rings.
+TEST(ParticleRender, ViewFromAbovePlacesOneRingPerSnapshotAtTheBand) {
+  const Snapshot snap = synthetic_curtain(0.06, 20000, 9);
+  const ImpactAxis axis{0.0, 0.0, kBedZ};
+  ParticleScene scene;
+  scene.render.width = scene.render.height = 500;
+  Camera& cam = scene.render.camera;
+  cam.projection = Projection::Perspective;
+  cam.focal_px = 1000.0;
+  cam.principal_px = {249.5, 249.5};
+  cam.position_mm = Vec3(0.0, 0.0, 1000.0);
+  cam.pitch_deg = 90.0;
+  ASSERT_TRUE(is_view_from_above(cam));
+  scene.analysis.bed_height_mm = kBedZ * 1000.0;
+  const std::vector<ParticleRing> rings = choose_rings(scene, {snap, snap}, {40.0, 60.0}, axis);
+  ASSERT_EQ(rings.size(), 2u);
+  const LineSpec& l = rings[0].spec;
+  ASSERT_TRUE(l.is_ring());
+  EXPECT_NEAR(*l.ring_px, 117.9, 1.0);
+  EXPECT_NEAR(rings[0].inner_px, 98.3, 1.0);
+  EXPECT_NEAR(rings[0].outer_px, 137.5, 1.0);
+  EXPECT_EQ(l.band_px % 2, 1);
+  EXPECT_NEAR(l.band_px, 43.6, 2.0);
+  EXPECT_EQ(l.center_px, cv::Point2d(249.5, 249.5));
+  EXPECT_NEAR(l.ring_height_mm, (83.0 + 120.0) / 2.0 - 50.0, 1e-9);
+  EXPECT_EQ(l.samples, 512);
+  EXPECT_FALSE(l.band_noise_rows);
+  ASSERT_TRUE(l.during_ms.has_value());
+  EXPECT_EQ(l.during_ms->first, 40.0);
+  EXPECT_EQ(rings[1].spec.during_ms->first, 60.0);
+  EXPECT_EQ(rings[1].spec.name, "ring_60ms");
+  // A frame too small for the ring: refused, naming the scene's key.
+  ParticleScene small = scene;
+  small.render.width = small.render.height = 200;
+  small.render.camera.principal_px = {99.5, 99.5};
+  try {
+    choose_rings(small, {snap}, {40.0}, axis);
+    ADD_FAILURE() << "a ring of 118 px in a 200 x 200 frame was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("[camera]: the ring of the band at 40 ms"),
+              std::string::npos)
+        << e.what();
+  }
+  // [particles] draw: "all" (default) or "band", which keeps only the band's grains.
+  const std::string head = "[particles]\nsources = [\"a.gz\"]\n[camera]\nmm_per_px = 1.0\n"
+                           "impact_px = [200, 250]\n";
+  const fs::path file = "scenes/particles/draw.toml";
+  EXPECT_FALSE(parse_particle_scene(head, file).draw_band_only);
+  const std::string draw_band = "[particles]\nsources = [\"a.gz\"]\ndraw = \"band\"\n[camera]\n"
+                                "mm_per_px = 1.0\nimpact_px = [200, 250]\n";
+  EXPECT_TRUE(parse_particle_scene(draw_band, file).draw_band_only);
+  const Snapshot band = band_grains(snap, scene.analysis);
+  EXPECT_GT(band.size(), 0u);
+  EXPECT_LT(band.size(), snap.size());
+  for (std::size_t i = 0; i < band.size(); ++i) {
+    EXPECT_GE(band.z[i] * 1000.0, 83.0);
+    EXPECT_LT(band.z[i] * 1000.0, 120.0);
+  }
+  try {
+    std::string bad = draw_band;
+    parse_particle_scene(bad.replace(bad.find("\"band\""), 6, "\"bands\""), file);
+    ADD_FAILURE() << "draw = \"bands\" was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("[particles] draw"), std::string::npos) << e.what();
+  }
+}
