@@ -485,11 +485,9 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
   double R = 0.0;
   for (const Snapshot& s : snapshots) {
     std::vector<double> rho;
-    const double zf = s.box_lo[2] * 1000.0;
     for (std::size_t i = 0; i < s.size(); ++i) {
-      const double h = s.z[i] * 1000.0 - zf;
       const double r = std::hypot(s.x[i] - axis.x, s.y[i] - axis.y) * 1000.0;
-      if (h >= scene.analysis.band_lo_mm && h < scene.analysis.band_hi_mm &&
+      if (in_band(height_above_floor_mm(s, i), scene.analysis) &&
           r > scene.analysis.projectile_radius_mm)
         rho.push_back(r);
     }
@@ -549,10 +547,8 @@ Snapshot band_grains(const Snapshot& s, const ParticleAnalysisOptions& options) 
   out.box_lo = s.box_lo;
   out.box_hi = s.box_hi;
   out.source = s.source;
-  const double zf = s.box_lo[2] * 1000.0;
   for (std::size_t i = 0; i < s.size(); ++i) {
-    const double h = s.z[i] * 1000.0 - zf;
-    if (h >= options.band_lo_mm && h < options.band_hi_mm)
+    if (in_band(height_above_floor_mm(s, i), options))
       out.add(i < s.id.size() ? s.id[i] : 0, i < s.type.size() ? s.type[i] : 1, s.x[i], s.y[i],
               s.z[i], i < s.vx.size() ? s.vx[i] : 0.0, i < s.vy.size() ? s.vy[i] : 0.0,
               i < s.vz.size() ? s.vz[i] : 0.0, i < s.radius.size() ? s.radius[i] : 0.0);
@@ -586,13 +582,13 @@ std::vector<ParticleRing> choose_rings(const ParticleScene& scene,
   for (std::size_t w = 0; w < snapshots.size(); w += per_window) {
     const std::size_t last = std::min(snapshots.size(), w + per_window) - 1;
     const Snapshot& s = snapshots[w + (last - w) / 2];
-    const double zf = s.box_lo[2] * 1000.0;
     std::vector<double> inner, outer;  // image radii of the band's lowest and highest tenths
     for (std::size_t i = 0; i < s.size(); ++i) {
-      const double h = s.z[i] * 1000.0 - zf;
+      const double h = height_above_floor_mm(s, i);
       const Vec3 p((s.x[i] - axis.x) * 1000.0, (s.y[i] - axis.y) * 1000.0,
                    (s.z[i] - axis.z0) * 1000.0);
-      if (!(h >= lo && h < hi) || !(std::hypot(p[0], p[1]) > scene.analysis.projectile_radius_mm))
+      if (!in_band(h, scene.analysis) ||
+          !(std::hypot(p[0], p[1]) > scene.analysis.projectile_radius_mm))
         continue;
       const auto px = project_to_image(cam, p);
       if (!px) continue;

@@ -501,11 +501,9 @@ BandSample band_sample(const Snapshot& s, const ImpactAxis& axis,
   const int bins = o.bins;
   BandSample b;
   b.counts.assign(static_cast<std::size_t>(bins), 0);
-  const double floor_z = s.box_lo[2];
   const double box_width = 2.0 * kPi / bins;
   for (std::size_t i = 0; i < s.size(); ++i) {
-    const double h_mm = (s.z[i] - floor_z) * 1e3;
-    if (!(h_mm >= o.band_lo_mm - kEdgeMm && h_mm < o.band_hi_mm - kEdgeMm)) continue;
+    if (!in_band(height_above_floor_mm(s, i), o)) continue;
     const double dx = s.x[i] - axis.x, dy = s.y[i] - axis.y, dz = s.z[i] - axis.z0;
     const double phi = std::atan2(dy, dx);  // in [-pi, pi]; 0 on the axis itself
     int box = static_cast<int>(std::floor((phi + kPi) / box_width));
@@ -721,6 +719,12 @@ void set_identity(ParticleAnalysis& r, const Snapshot& s, const ImpactAxis& axis
 }
 
 }  // namespace
+
+double height_above_floor_mm(const Snapshot& s, std::size_t i) { return (s.z[i] - s.box_lo[2]) * 1e3; }
+
+bool in_band(double h_mm, const ParticleAnalysisOptions& o) {
+  return h_mm >= o.band_lo_mm - kEdgeMm && h_mm < o.band_hi_mm - kEdgeMm;
+}
 
 ParticleAnalysis analyse_particles(const Snapshot& s, const ImpactAxis& axis,
                                    const ParticleAnalysisOptions& o) {

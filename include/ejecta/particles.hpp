@@ -136,6 +136,12 @@ struct ParticleAnalysisOptions {
 // fit band beyond bins / 2, a non-positive dt or crater diameter, a non-finite axis ...).
 void validate(const ParticleAnalysisOptions& options, const std::string& what = "particles");
 
+// Grain i's centre height above the snapshot's box floor (mm), and whether such a height lies in
+// the analysis' band: the one band test of the particle analysis and of everything that draws
+// or places its band (particle_render).
+double height_above_floor_mm(const Snapshot& snapshot, std::size_t i);
+bool in_band(double height_mm, const ParticleAnalysisOptions& options);
+
 // The highest bed-grain centre within the projectile radius of (x_i, y_i); nullopt when none.
 std::optional<double> bed_surface_z(const Snapshot& snapshot, double x_i, double y_i,
                                     const ParticleAnalysisOptions& options);
