@@ -303,6 +303,12 @@ struct System::Impl {
   void (*kernel)(Impl&, ThreadData&) = nullptr;
 
   bool friction() const { return opt.effects.friction; }
+  // The adaptive step (SystemOptions::adaptive_dt, dt = 0 only), and whether this step ends with
+  // its update: after a rebuild, or every adapt_every steps.
+  bool adaptive_on() const { return opt.adaptive_dt && opt.dt <= 0.0; }
+  bool adapt_due() const {
+    return adaptive_on() && (rebuilt || nstep % std::max(1, opt.adapt_every) == 0);
+  }
   bool sleeping() const { return opt.sleep_speed > 0.0; }
   bool asleep(std::size_t i) const { return sleeping() && (state[i] & kAsleep); }
   std::size_t n() const { return hot.size(); }
@@ -1298,7 +1304,7 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   }
   rep.steps_per_contact = rules.contact_time / rep.dt;
   rep.max_step_over_radius = vmax * rep.dt / rmin;
-  rep.adaptive = opt.adaptive_dt && opt.dt <= 0.0;
+  rep.adaptive = adaptive_on();
   if (rep.adaptive) {
     const double v0 = std::max(opt.adapt_min_speed, 1e-6);
     rep.rest_dt = std::max(rep.dt, step_rules(v0, v0).dt);
@@ -1611,8 +1617,7 @@ void System::Impl::finish_step() {
   t += dt;
   ++nstep;
   ++diag.steps;
-  if (opt.adaptive_dt && opt.dt <= 0.0 &&
-      (rebuilt || nstep % std::max(1, opt.adapt_every) == 0)) {
+  if (adapt_due()) {
     adapt();
     rebuilt = false;
   }
@@ -1626,7 +1631,7 @@ void System::Impl::finish_step() {
 // that is due an adaptive update. The same operations in the same order as step(): bitwise the
 // same results.
 long System::Impl::run_fused(long max_steps, bool& rebuild_due) {
-  const bool adaptive = opt.adaptive_dt && opt.dt <= 0.0;
+  const bool adaptive = adaptive_on();
   const long every = std::max(1, opt.adapt_every);
   long done = 0;
   bool due = false;
@@ -1685,8 +1690,7 @@ void System::run(long steps) {
     if (rebuild_due) {
       s.finish_step();
       ++k;
-    } else if (s.opt.adaptive_dt && s.opt.dt <= 0.0 &&
-               s.nstep % std::max(1, s.opt.adapt_every) == 0) {
+    } else if (s.adapt_due()) {
       s.adapt();
       s.rebuilt = false;
     }
@@ -1989,7 +1993,7 @@ void System::save(const std::filesystem::path& file) const {
     const std::vector<Carried> h = s.started ? s.collect_histories() : s.carry;
     put(os, static_cast<std::uint64_t>(h.size()));
     for (const Carried& c : h) put(os, c);
-    const bool adaptive = s.started && s.opt.adaptive_dt && s.opt.dt <= 0.0 &&
+    const bool adaptive = s.started && s.adaptive_on() &&
                           s.pending_from == s.n() && std::isfinite(s.v_bound) &&
                           s.x_build.size() == s.n();
     const bool lists = s.started && s.pending_from == s.n() && s.x_build.size() == s.n();
