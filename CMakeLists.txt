@@ -46,13 +46,17 @@ target_link_libraries(ejecta
   PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB TIFF::TIFF)
 target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
+# The pair forces are evaluated in vectorised batches (system.cpp evaluate_batch): sqrt must not
+# set errno for that loop to vectorise (nothing in the engine reads errno).
+set(EJECTA_DEM_OPTIONS -fno-math-errno)
 if(EJECTA_NATIVE_DEM)
   include(CheckCXXCompilerFlag)
   check_cxx_compiler_flag(-march=native EJECTA_HAS_MARCH_NATIVE)
   if(EJECTA_HAS_MARCH_NATIVE)
-    set_source_files_properties(src/dem/system.cpp PROPERTIES COMPILE_OPTIONS -march=native)
+    list(APPEND EJECTA_DEM_OPTIONS -march=native)
   endif()
 endif()
+set_source_files_properties(src/dem/system.cpp PROPERTIES COMPILE_OPTIONS "${EJECTA_DEM_OPTIONS}")
 # Figures and reports (src/plot.cpp): PLplot with its cairo (PNG) and SVG drivers.
 pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot-c++)
 target_link_libraries(ejecta PRIVATE PkgConfig::PLPLOT)

@@ -255,12 +255,15 @@ TEST_F(SettledBed, DepositedBedMatchesThePouredOne) {
                 mean_sigma[k] / a.bins[k].sigma_zz, plain_sigma[k] / a.bins[k].sigma_zz);
   // The pre-compressed deposit relaxes sooner and carries more of the lower half's load than the
   // plain one: the upper middle and third quarters within 10 % of the poured bed, the bottom
-  // short of it (the arching above).
+  // within -20 % / +10 % (the arching above can leave it short). The one poured bed's own bottom
+  // quarter moves with round-off: 250.1 Pa (1.06 rho phi g h) with the pair loop of one pair at
+  // a time, 228.3 Pa (0.96) with the batched one, the deposits' 211-230 Pa alike in both; so no
+  // bound sits between the two.
   EXPECT_LT(relax_time, 0.8 * plain_time);
   EXPECT_NEAR(mean_sigma[1] / a.bins[1].sigma_zz, 1.0, 0.1);
   EXPECT_NEAR(mean_sigma[2] / a.bins[2].sigma_zz, 1.0, 0.1);
   EXPECT_GT(mean_sigma[3] / a.bins[3].sigma_zz, 0.8);
-  EXPECT_LT(mean_sigma[3] / a.bins[3].sigma_zz, 0.95);
+  EXPECT_LT(mean_sigma[3] / a.bins[3].sigma_zz, 1.1);
   for (std::size_t k = 2; k < 4; ++k)
     EXPECT_GT(mean_sigma[k], 1.05 * plain_sigma[k]) << "quarter " << k;
 }

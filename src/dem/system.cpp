@@ -348,6 +348,140 @@ struct System::Impl {
 // ---------------------------------------------------------------------------------------------
 // The one neighbour loop, instantiated per contact law and effect set.
 
+// Touching pairs between the pair loop's search and their forces: what each pair's force needs,
+// copied from the two grains' records, and what the force pass gives back. kBatch pairs of
+// ~40 doubles: 20 kB, in the first-level cache.
+constexpr int kBatch = 64;
+struct alignas(64) PairBatch {
+  int n = 0;
+  alignas(64) std::uint32_t k[kBatch], i[kBatch], j[kBatch], param[kBatch];
+  // In: centre offset i - j, relative velocity, radii, inv_m_i + inv_m_j; with friction
+  // r_i w_i + r_j w_j and the history (out: the new one); with rolling w_i - w_j and
+  // inv_I_i + inv_I_j.
+  alignas(64) double dx[kBatch], dy[kBatch], dz[kBatch];
+  alignas(64) double vx[kBatch], vy[kBatch], vz[kBatch];
+  alignas(64) double ri[kBatch], rj[kBatch], inv_m[kBatch];
+  alignas(64) double ax[kBatch], ay[kBatch], az[kBatch];
+  alignas(64) double hx[kBatch], hy[kBatch], hz[kBatch];
+  alignas(64) double wx[kBatch], wy[kBatch], wz[kBatch], inv_i[kBatch];
+  // Out: the force on i (j gets minus it) and the torques on i and on j.
+  alignas(64) double fx[kBatch], fy[kBatch], fz[kBatch];
+  alignas(64) double tix[kBatch], tiy[kBatch], tiz[kBatch];
+  alignas(64) double tjx[kBatch], tjy[kBatch], tjz[kBatch];
+};
+
+struct StepConstants {
+  double dt, inv_dt, dt_hist, warn, vbound;
+};
+
+// The forces of a batch of touching pairs, lane by lane (no branches: both sides of each choice
+// are computed and one kept), and the overlap, wave-speed and step-bound counts.
+template <class N, bool kFric, bool kRoll, bool kCoh>
+void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc, ThreadData& T) {
+  const double dt = sc.dt, inv_dt = sc.inv_dt, dt_hist = sc.dt_hist, warn = sc.warn,
+               vbound = sc.vbound;
+  long n_over = 0, n_super = 0, n_bound = 0;
+  double w_over = T.worst_overlap, w_fast = T.fastest, w_bound = T.worst_over;
+  const int n = B.n;
+#pragma omp simd reduction(+ : n_over, n_super, n_bound) reduction(max : w_over, w_fast, w_bound)
+  for (int q = 0; q < n; ++q) {
+    const PairParam<N>& P = pp[B.param[q]];
+    const double dx = B.dx[q], dy = B.dy[q], dz = B.dz[q];
+    const double ri = B.ri[q], rj = B.rj[q], rs = ri + rj;
+    const double d = std::sqrt(dx * dx + dy * dy + dz * dz);
+    const double invd = d > 0.0 ? 1.0 / d : 0.0;
+    const double nx = dx * invd, ny = dy * invd, nz = dz * invd;  // from j to i
+    const double delta = rs - d;
+    const double vrx = B.vx[q], vry = B.vy[q], vrz = B.vz[q];
+    const double vn = -(vrx * nx + vry * ny + vrz * nz);  // approach speed
+    const double m_eff = 1.0 / B.inv_m[q];
+    const double r_eff = ri * rj / rs;
+    const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, r_eff);
+    const bool entry = delta < vn * dt;  // first touch within this step (so vn > 0)
+    const double vn_entry = entry ? vn : 1.0;
+    const double fd_entry =
+        N::entry_impulse(P.n, vn_entry, m_eff, r_eff, delta / vn_entry + 0.5 * dt) * inv_dt;
+    const double fd = entry ? fd_entry : c.fd;
+    const double fn = c.fe + fd > 0.0 ? c.fe + fd : 0.0;
+
+    const double rmin = ri < rj ? ri : rj;
+    const bool over = delta > warn * rmin;
+    n_over += over;
+    w_over = std::max(w_over, over ? delta / rmin : 0.0);
+    const bool super = vn > P.bar_speed;
+    n_super += super;
+    w_fast = std::max(w_fast, super ? vn : 0.0);
+    const bool bound = vn > vbound;
+    n_bound += bound;
+    w_bound = std::max(w_bound, bound ? vn / vbound : 0.0);
+
+    // Cohesion (SJKR): an attraction k A over the contact area A = pi a^2 of the two spheres'
+    // intersection circle, added after the clamp (so the pair may pull); friction is capped
+    // by the repulsive force alone.
+    double fnet = fn;
+    if constexpr (kCoh) fnet -= P.cohesion * contact_area(d, ri, rj);
+    double Fx = fnet * nx, Fy = fnet * ny, Fz = fnet * nz;
+    if constexpr (kFric) {
+      // Relative velocity of the contact points: v_i - v_j - (r_i w_i + r_j w_j) x n.
+      const double ax = B.ax[q], ay = B.ay[q], az = B.az[q];
+      const double vcx = vrx - (ay * nz - az * ny), vcy = vry - (az * nx - ax * nz),
+                   vcz = vrz - (ax * ny - ay * nx);
+      const double vcn = vcx * nx + vcy * ny + vcz * nz;
+      const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
+      double hx = B.hx[q], hy = B.hy[q], hz = B.hz[q];
+      const double hn = hx * nx + hy * ny + hz * nz;  // keep the history in the tangent plane
+      hx += vtx * dt_hist - hn * nx;
+      hy += vty * dt_hist - hn * ny;
+      hz += vtz * dt_hist - hn * nz;
+      double ftx = -c.kt * hx - c.ct * vtx, fty = -c.kt * hy - c.ct * vty,
+             ftz = -c.kt * hz - c.ct * vtz;
+      const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
+      const double fmax = P.mu * fn;
+      // Sliding: cap at mu Fn, the spring holds what the cap allows.
+      const bool slide = ft2 > fmax * fmax;
+      const double scale = slide ? fmax / std::sqrt(slide ? ft2 : 1.0) : 1.0;
+      ftx *= scale;
+      fty *= scale;
+      ftz *= scale;
+      const double ikt = c.kt > 0.0 ? 1.0 / c.kt : 0.0;
+      B.hx[q] = slide ? -(ftx + c.ct * vtx) * ikt : hx;
+      B.hy[q] = slide ? -(fty + c.ct * vty) * ikt : hy;
+      B.hz[q] = slide ? -(ftz + c.ct * vtz) * ikt : hz;
+      Fx += ftx;
+      Fy += fty;
+      Fz += ftz;
+      // Torques: on i (-r_i n) x Ft, on j (r_j n) x (-Ft).
+      const double cx = ny * ftz - nz * fty, cy = nz * ftx - nx * ftz, cz = nx * fty - ny * ftx;
+      double tix = -ri * cx, tiy = -ri * cy, tiz = -ri * cz;
+      double tjx = -rj * cx, tjy = -rj * cy, tjz = -rj * cz;
+      if constexpr (kRoll) {
+        // Constant-torque rolling resistance, limited so it can stop but never reverse the
+        // relative rotation within one step.
+        const double wrx = B.wx[q], wry = B.wy[q], wrz = B.wz[q];
+        const double wr = std::sqrt(wrx * wrx + wry * wry + wrz * wrz);
+        const double i_eff = 1.0 / B.inv_i[q];
+        const double cap = std::min(P.mu_r * r_eff * fn, wr * i_eff / dt);
+        const double m = wr > 0.0 ? cap / (wr > 0.0 ? wr : 1.0) : 0.0;
+        tix -= m * wrx;
+        tiy -= m * wry;
+        tiz -= m * wrz;
+        tjx += m * wrx;
+        tjy += m * wry;
+        tjz += m * wrz;
+      }
+      B.tix[q] = tix, B.tiy[q] = tiy, B.tiz[q] = tiz;
+      B.tjx[q] = tjx, B.tjy[q] = tjy, B.tjz[q] = tjz;
+    }
+    B.fx[q] = Fx, B.fy[q] = Fy, B.fz[q] = Fz;
+  }
+  T.overlap_events += n_over;
+  T.supersonic += n_super;
+  T.over_bound += n_bound;
+  T.worst_overlap = w_over;
+  T.fastest = w_fast;
+  T.worst_over = w_bound;
+}
+
 template <class N, bool kFric, bool kRoll, bool kSleep, bool kCoh>
 void force_kernel(System::Impl& s, ThreadData& T) {
   Hot* hot = s.hot.data();
@@ -381,14 +515,52 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   }
   T.remote.clear();
 
+  // The touching pairs go through in batches (PairBatch): found and copied row by row, their
+  // forces evaluated for the whole batch in one vectorised loop (evaluate_batch), then added to
+  // the grains in the batch's order. One pair at a time, the loop waited on its chain of three
+  // square roots and three divisions.
+  PairBatch B;
+  auto flush = [&] {
+    evaluate_batch<N, kFric, kRoll, kCoh>(B, pp.data(), {dt, inv_dt, dt_hist, warn, vbound}, T);
+    for (int q = 0; q < B.n; ++q) {
+      const std::uint32_t i = B.i[q], j = B.j[q];
+      f[i].x += B.fx[q];
+      f[i].y += B.fy[q];
+      f[i].z += B.fz[q];
+      if constexpr (kFric) {
+        T.hist[B.k[q]] = {B.hx[q], B.hy[q], B.hz[q]};
+        tq[i].x += B.tix[q];
+        tq[i].y += B.tiy[q];
+        tq[i].z += B.tiz[q];
+      }
+      if (j >= begin && j < end) {
+        f[j].x -= B.fx[q];
+        f[j].y -= B.fy[q];
+        f[j].z -= B.fz[q];
+        if constexpr (kFric) {
+          tq[j].x += B.tjx[q];
+          tq[j].y += B.tjy[q];
+          tq[j].z += B.tjz[q];
+        }
+      } else {
+        std::uint32_t hot_j = 0;
+        if constexpr (kSleep) hot_j = (st[i] & kFast) != 0;
+        Remote r{j, hot_j, {-B.fx[q], -B.fy[q], -B.fz[q]}, {0, 0, 0}};
+        if constexpr (kFric) r.t[0] = B.tjx[q], r.t[1] = B.tjy[q], r.t[2] = B.tjz[q];
+        T.remote.push_back(r);
+      }
+    }
+    B.n = 0;
+  };
+
   for (std::size_t i = begin; i < end; ++i) {
     const Hot pi = hot[i];
-    double fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
     Rot wi{};
     if constexpr (kFric) wi = rot[i];
     const std::uint32_t k0 = T.offsets[i - begin], k1 = T.offsets[i - begin + 1];
     bool sleeper = false;
     if constexpr (kSleep) sleeper = st[i] & kAsleep;
+    const int mi = uniform ? 0 : mat[i] * nmat;
     for (std::uint32_t k = k0; k < k1; ++k) {
       const std::uint32_t j = T.nbr[k];
       if (k + kAhead < n_nbr) {
@@ -411,125 +583,29 @@ void force_kernel(System::Impl& s, ThreadData& T) {
         if (st[j] & kFast) s.sleep_aux[i].hot = 1;
         if ((st[i] & kFast) && j >= begin && j < end) s.sleep_aux[j].hot = 1;
       }
-      const double d = std::sqrt(d2);
-      const double invd = d > 0.0 ? 1.0 / d : 0.0;
-      const double nx = dx * invd, ny = dy * invd, nz = dz * invd;  // from j to i
-      const double delta = rs - d;
-      const double vrx = pi.vx - pj.vx, vry = pi.vy - pj.vy, vrz = pi.vz - pj.vz;
-      const double vn = -(vrx * nx + vry * ny + vrz * nz);  // approach speed
-      const double m_eff = 1.0 / (pi.inv_m + pj.inv_m);
-      const double r_eff = pi.r * pj.r / rs;
-      const PairParam<N>& P = pp[uniform ? 0 : mat[i] * nmat + mat[j]];
-      const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, r_eff);
-      const double fd = delta < vn * dt  // first touch within this step
-                            ? N::entry_impulse(P.n, vn, m_eff, r_eff, delta / vn + 0.5 * dt) * inv_dt
-                            : c.fd;
-      const double fn = c.fe + fd > 0.0 ? c.fe + fd : 0.0;
-
-      const double rmin = pi.r < pj.r ? pi.r : pj.r;
-      if (delta > warn * rmin) {
-        ++T.overlap_events;
-        if (delta > T.worst_overlap * rmin) T.worst_overlap = delta / rmin;
-      }
-      if (vn > P.bar_speed) {
-        ++T.supersonic;
-        if (vn > T.fastest) T.fastest = vn;
-      }
-      if (vn > vbound) {
-        ++T.over_bound;
-        if (vn > T.worst_over * vbound) T.worst_over = vn / vbound;
-      }
-
-      // Cohesion (SJKR): an attraction k A over the contact area A = pi a^2 of the two spheres'
-      // intersection circle, added after the clamp (so the pair may pull); friction is capped
-      // by the repulsive force alone.
-      double fnet = fn;
-      if constexpr (kCoh) fnet -= P.cohesion * contact_area(d, pi.r, pj.r);
-      double Fx = fnet * nx, Fy = fnet * ny, Fz = fnet * nz;
-      double tjx = 0, tjy = 0, tjz = 0;
+      const int q = B.n++;
+      B.k[q] = k, B.i[q] = static_cast<std::uint32_t>(i), B.j[q] = j;
+      B.param[q] = uniform ? 0 : mi + mat[j];
+      B.dx[q] = dx, B.dy[q] = dy, B.dz[q] = dz;
+      B.vx[q] = pi.vx - pj.vx, B.vy[q] = pi.vy - pj.vy, B.vz[q] = pi.vz - pj.vz;
+      B.ri[q] = pi.r, B.rj[q] = pj.r;
+      B.inv_m[q] = pi.inv_m + pj.inv_m;
       if constexpr (kFric) {
-        const Rot wj = rot[j];
-        // Relative velocity of the contact points: v_i - v_j - (r_i w_i + r_j w_j) x n.
-        const double ax = pi.r * wi.x + pj.r * wj.x, ay = pi.r * wi.y + pj.r * wj.y,
-                     az = pi.r * wi.z + pj.r * wj.z;
-        const double vcx = vrx - (ay * nz - az * ny), vcy = vry - (az * nx - ax * nz),
-                     vcz = vrz - (ax * ny - ay * nx);
-        const double vcn = vcx * nx + vcy * ny + vcz * nz;
-        const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
-        Vec3& h = T.hist[k];
-        const double hn = h.x * nx + h.y * ny + h.z * nz;  // keep the history in the tangent plane
-        h.x += vtx * dt_hist - hn * nx;
-        h.y += vty * dt_hist - hn * ny;
-        h.z += vtz * dt_hist - hn * nz;
-        double ftx = -c.kt * h.x - c.ct * vtx, fty = -c.kt * h.y - c.ct * vty,
-               ftz = -c.kt * h.z - c.ct * vtz;
-        const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
-        const double fmax = P.mu * fn;
-        if (ft2 > fmax * fmax) {  // sliding: cap at mu Fn, the spring holds what the cap allows
-          const double scale = fmax / std::sqrt(ft2);
-          ftx *= scale;
-          fty *= scale;
-          ftz *= scale;
-          const double ikt = c.kt > 0.0 ? 1.0 / c.kt : 0.0;
-          h.x = -(ftx + c.ct * vtx) * ikt;
-          h.y = -(fty + c.ct * vty) * ikt;
-          h.z = -(ftz + c.ct * vtz) * ikt;
-        }
-        Fx += ftx;
-        Fy += fty;
-        Fz += ftz;
-        // Torques: on i (-r_i n) x Ft, on j (r_j n) x (-Ft).
-        const double cx = ny * ftz - nz * fty, cy = nz * ftx - nx * ftz, cz = nx * fty - ny * ftx;
-        tx -= pi.r * cx;
-        ty -= pi.r * cy;
-        tz -= pi.r * cz;
-        tjx = -pj.r * cx;
-        tjy = -pj.r * cy;
-        tjz = -pj.r * cz;
+        const Rot& wj = rot[j];
+        B.ax[q] = pi.r * wi.x + pj.r * wj.x;
+        B.ay[q] = pi.r * wi.y + pj.r * wj.y;
+        B.az[q] = pi.r * wi.z + pj.r * wj.z;
+        const Vec3& h = T.hist[k];
+        B.hx[q] = h.x, B.hy[q] = h.y, B.hz[q] = h.z;
         if constexpr (kRoll) {
-          const double wrx = wi.x - wj.x, wry = wi.y - wj.y, wrz = wi.z - wj.z;
-          const double wr = std::sqrt(wrx * wrx + wry * wry + wrz * wrz);
-          if (wr > 0.0) {
-            // Constant-torque rolling resistance, limited so it can stop but never reverse
-            // the relative rotation within one step.
-            const double i_eff = 1.0 / (wi.inv_i + wj.inv_i);
-            const double m = std::min(P.mu_r * r_eff * fn, wr * i_eff / dt) / wr;
-            tx -= m * wrx;
-            ty -= m * wry;
-            tz -= m * wrz;
-            tjx += m * wrx;
-            tjy += m * wry;
-            tjz += m * wrz;
-          }
+          B.wx[q] = wi.x - wj.x, B.wy[q] = wi.y - wj.y, B.wz[q] = wi.z - wj.z;
+          B.inv_i[q] = wi.inv_i + wj.inv_i;
         }
       }
-      fx += Fx;
-      fy += Fy;
-      fz += Fz;
-      if (j >= begin && j < end) {
-        f[j].x -= Fx;
-        f[j].y -= Fy;
-        f[j].z -= Fz;
-        if constexpr (kFric) {
-          tq[j].x += tjx;
-          tq[j].y += tjy;
-          tq[j].z += tjz;
-        }
-      } else {
-        std::uint32_t hot_j = 0;
-        if constexpr (kSleep) hot_j = (st[i] & kFast) != 0;
-        T.remote.push_back({j, hot_j, {-Fx, -Fy, -Fz}, {tjx, tjy, tjz}});
-      }
-    }
-    f[i].x += fx;
-    f[i].y += fy;
-    f[i].z += fz;
-    if constexpr (kFric) {
-      tq[i].x += tx;
-      tq[i].y += ty;
-      tq[i].z += tz;
+      if (B.n == kBatch) flush();
     }
   }
+  flush();
 
   // Walls: the grain against an infinitely heavy flat of the wall material.
   for (std::size_t k = 0; k < T.walls.size(); ++k) {
