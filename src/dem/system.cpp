@@ -368,6 +368,8 @@ struct alignas(64) PairBatch {
   alignas(64) double fx[kBatch], fy[kBatch], fz[kBatch];
   alignas(64) double tix[kBatch], tiy[kBatch], tiz[kBatch];
   alignas(64) double tjx[kBatch], tjy[kBatch], tjz[kBatch];
+  // Each pair's overlap / R_min, approach speed and speed / bound where it counts, else 0.
+  alignas(64) double overlap[kBatch], supersonic[kBatch], over_bound[kBatch];
 };
 
 struct StepConstants {
@@ -381,9 +383,10 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
   const double dt = sc.dt, inv_dt = sc.inv_dt, dt_hist = sc.dt_hist, warn = sc.warn,
                vbound = sc.vbound;
   long n_over = 0, n_super = 0, n_bound = 0;
-  double w_over = T.worst_overlap, w_fast = T.fastest, w_bound = T.worst_over;
   const int n = B.n;
-#pragma omp simd reduction(+ : n_over, n_super, n_bound) reduction(max : w_over, w_fast, w_bound)
+  // (The extremes are taken in a loop of their own: clang vectorises no floating-point maximum
+  // without -ffinite-math-only.)
+#pragma omp simd reduction(+ : n_over, n_super, n_bound)
   for (int q = 0; q < n; ++q) {
     const PairParam<N>& P = pp[B.param[q]];
     const double dx = B.dx[q], dy = B.dy[q], dz = B.dz[q];
@@ -407,13 +410,13 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
     const double rmin = ri < rj ? ri : rj;
     const bool over = delta > warn * rmin;
     n_over += over;
-    w_over = std::max(w_over, over ? delta / rmin : 0.0);
+    B.overlap[q] = over ? delta / rmin : 0.0;
     const bool super = vn > P.bar_speed;
     n_super += super;
-    w_fast = std::max(w_fast, super ? vn : 0.0);
+    B.supersonic[q] = super ? vn : 0.0;
     const bool bound = vn > vbound;
     n_bound += bound;
-    w_bound = std::max(w_bound, bound ? vn / vbound : 0.0);
+    B.over_bound[q] = bound ? vn / vbound : 0.0;
 
     // Cohesion (SJKR): an attraction k A over the contact area A = pi a^2 of the two spheres'
     // intersection circle, added after the clamp (so the pair may pull); friction is capped
@@ -477,9 +480,11 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
   T.overlap_events += n_over;
   T.supersonic += n_super;
   T.over_bound += n_bound;
-  T.worst_overlap = w_over;
-  T.fastest = w_fast;
-  T.worst_over = w_bound;
+  for (int q = 0; q < n; ++q) {
+    T.worst_overlap = std::max(T.worst_overlap, B.overlap[q]);
+    T.fastest = std::max(T.fastest, B.supersonic[q]);
+    T.worst_over = std::max(T.worst_over, B.over_bound[q]);
+  }
 }
 
 template <class N, bool kFric, bool kRoll, bool kSleep, bool kCoh>
