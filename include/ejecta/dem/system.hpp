@@ -18,7 +18,9 @@
 // Storage is a structure of arrays, grouped by access: the pair loop reads one 64-byte record per
 // neighbour (position, radius, velocity, inverse mass); the integrator's half-step velocities,
 // the forces and the reference positions for the rebuild test are separate arrays. Particles are
-// reordered by cell every few rebuilds for locality; ids stay with them.
+// reordered by cell every few rebuilds for locality; ids stay with them. The pair loop finds the
+// touching pairs row by row and evaluates their forces in batches of 64, one vectorised loop per
+// batch (system.cpp evaluate_batch).
 //
 // Parallel and deterministic: the particles are split into one contiguous (spatially sorted)
 // range per thread, of equal estimated pair-loop cost as counted at each list rebuild; a thread
