@@ -90,6 +90,14 @@ void write_above_scene(const fs::path& dir, const std::string& name,
 }
 
 // Replaces the line of `scene` that starts with `key` (after a newline) by `line`.
+// An empty directory of that name under the system's temporary directory.
+fs::path fresh_dir(const char* name) {
+  const fs::path dir = fs::temp_directory_path() / name;
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir;
+}
+
 void set_line(std::string& scene, const std::string& key, const std::string& line) {
   const auto at = scene.find("\n" + key);
   ASSERT_NE(at, std::string::npos) << key;
@@ -99,9 +107,7 @@ void set_line(std::string& scene, const std::string& key, const std::string& lin
 }  // namespace
 
 TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_test";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const fs::path dir = fresh_dir("ejecta_paper_test");
   const fs::path scene = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml";
 
   // 1. simulate: the particle-based theta_c of each snapshot.
@@ -222,9 +228,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
 // azimuthal pattern; the particles see the Poisson floor ("sparse") and the image, with its noise
 // measured from the band's rows, must not report a pattern at any snapshot.
 TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_control_test";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const fs::path dir = fresh_dir("ejecta_paper_control_test");
   std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
   const std::string key = "\ncorrelated_fraction = ";
   const auto at = scene.find(key);
@@ -271,9 +275,7 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
 // frames) but not the fit band's, so the significance test admits more. Printed, not asserted,
 // beyond at least one window agreeing (seeds 1-6: 1-4 each).
 TEST(Paper, FiveFrameWindowsAverageOneRealization) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_windows_test";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const fs::path dir = fresh_dir("ejecta_paper_windows_test");
   std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
   set_line(scene, "# cluster_angle = ", "cluster_angle = 0.0693");
   set_line(scene, "# cluster_grains = ", "cluster_grains = 12");
@@ -395,9 +397,7 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
 // noise band's scatter only; the likelihood ratio with nu_n from the frames' own spectra does
 // not; seeds 1-3: 0 of 15), the particles "sparse". A bad fit value is refused in one line.
 TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_whittle_control_test";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const fs::path dir = fresh_dir("ejecta_paper_whittle_control_test");
   std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
   set_line(scene, "correlated_fraction = ", "correlated_fraction = 0.0");
   std::string times = "times_ms = [";
@@ -464,9 +464,7 @@ TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
 // 9). Seeds 1-6 (README "Seen from above"): (1) agrees at 7 of the 12 snapshots ok on both sides
 // (the image reads high, median 1.6x), (2) at 10 of 11 (median 1.07x).
 TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_above_test";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const fs::path dir = fresh_dir("ejecta_paper_above_test");
   const fs::path scene = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml";
   const auto sim = run_into(dir, "simulate", scene, "sim");
   ASSERT_EQ(sim.status, 0) << sim.err;
@@ -566,9 +564,7 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
 // leaves some of it in the fit band; what is left falls no faster than the footprint's own blur,
 // and the blur correction leaves nothing ("unresolved").
 TEST(Paper, CurtainWithoutPatternSeenFromAboveReportsNoPattern) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_paper_above_control_test";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const fs::path dir = fresh_dir("ejecta_paper_above_control_test");
   std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
   set_line(scene, "correlated_fraction = ", "correlated_fraction = 0.0");
   std::ofstream(dir / "control.toml") << scene;
