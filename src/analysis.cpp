@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <sstream>
 
 #include "ejecta/error.hpp"
@@ -22,7 +23,7 @@ enum class FrameUse { Used, Limb, NoSilhouette, BadPixels, Degenerate };
 // Running state of one line over the current window.
 struct LineWindow {
   SpectrumAverager spectra;
-  SpectrumAverager noise;  // a band's noise from its rows (band_noise_rows)
+  SpectrumAverager noise;  // a band's noise from its rows (BandNoise::Rows)
   double r_sum = 0.0, radius_sum = 0.0, ds_sum = 0.0, blur_gain_sum = 0.0;
   int frames = 0, used = 0, flat = 0;
   int limb = 0, no_silhouette = 0, bad_pixels = 0, degenerate = 0;
@@ -30,8 +31,15 @@ struct LineWindow {
   std::vector<double> times;
   std::vector<std::vector<double>> frame_power;  // each frame's P_n (Whittle's nu only)
   WindowDiagnostics diagnostics;
+  // BandNoise::Psf: the noise's shape through the PSF (psf_noise_shape), made at the line's first
+  // frame and kept across windows (it depends on the ring's geometry only).
+  std::vector<double> psf_shape;
 
-  void reset() { *this = LineWindow{}; }
+  void reset() {
+    std::vector<double> shape = std::move(psf_shape);
+    *this = LineWindow{};
+    psf_shape = std::move(shape);
+  }
 };
 
 double median(std::vector<double> v) {
@@ -39,6 +47,66 @@ double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const std::size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+// 64 random bits, a fixed sequence (splitmix64): the same shape on every machine and run.
+std::uint64_t next_bits(std::uint64_t& state) {
+  std::uint64_t z = (state += 0x9E3779B97F4A7C15ULL);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+double next_uniform(std::uint64_t& state) { return (next_bits(state) >> 11) * 0x1.0p-53; }
+
+// The noise's shape through the PSF (analysis.hpp, "Noise through the PSF"): the mean power of
+// the band's profile of one point source imaged through a Gaussian PSF of psf_sigma px onto square
+// pixels and sampled like the frames (the same sample_image and power_spectrum), over `sources`
+// sources spread evenly in area over the rings' annulus and a margin the PSF and the interpolation
+// reach across; normalised to 1 at n = 1. rings[k]: ring k's positions, all at the same azimuths.
+constexpr int kPsfSources = 2048;
+constexpr double kMinPsfTransfer = 1e-3;
+
+std::vector<double> psf_noise_shape(const std::vector<std::vector<cv::Point2d>>& rings,
+                                    cv::Point2d centre, double psf_sigma, const AnalysisOptions& opt) {
+  const std::size_t n = rings.front().size();
+  double r_lo = 1e300, r_hi = 0.0;
+  for (const auto& ring : rings)
+    for (const cv::Point2d& p : ring) {
+      const double r = cv::norm(p - centre);
+      r_lo = std::min(r_lo, r);
+      r_hi = std::max(r_hi, r);
+    }
+  const int reach = static_cast<int>(std::ceil(4.0 * psf_sigma)) + 4;  // spot + interpolation
+  const int half = reach + 4, size = 2 * half + 2;
+  const double a2 = std::pow(std::max(0.0, r_lo - reach), 2), b2 = std::pow(r_hi + reach, 2);
+  std::uint64_t state = 0x5EED;
+  std::vector<double> shape, wx, wy, profile(n);
+  cv::Mat patch(size, size, CV_32F);
+  for (int s = 0; s < kPsfSources; ++s) {
+    const double r = std::sqrt(a2 + (b2 - a2) * next_uniform(state));
+    const double phi = 2.0 * M_PI * next_uniform(state);
+    const cv::Point2d q = centre + r * cv::Point2d(std::cos(phi), std::sin(phi));
+    const int x0 = static_cast<int>(std::floor(q.x)) - half, y0 = static_cast<int>(std::floor(q.y)) - half;
+    pixel_integrated_gaussian(q.x, psf_sigma, x0, size, wx);
+    pixel_integrated_gaussian(q.y, psf_sigma, y0, size, wy);
+    for (int j = 0; j < size; ++j) {
+      float* row = patch.ptr<float>(j);
+      for (int i = 0; i < size; ++i) row[i] = static_cast<float>(wy[j] * wx[i]);
+    }
+    std::fill(profile.begin(), profile.end(), 0.0);
+    for (const auto& ring : rings)
+      for (std::size_t j = 0; j < n; ++j) {
+        const cv::Point2d d = ring[j] - q;
+        if (std::abs(d.x) < reach && std::abs(d.y) < reach)
+          profile[j] += sample_image(patch, ring[j] - cv::Point2d(x0, y0), opt.profile.sampling);
+      }
+    const std::vector<double> p = power_spectrum(profile, opt.spectrum);
+    if (shape.empty()) shape.assign(p.size(), 0.0);
+    for (std::size_t i = 0; i < p.size(); ++i) shape[i] += p[i];
+  }
+  const double unit = shape.size() > 1 ? shape[1] : 0.0;
+  for (double& v : shape) v = unit > 0.0 ? v / unit : 0.0;
+  return shape;
 }
 
 // A ring and its band of rings must lie in the image (io checks the rest of a ring's keys).
@@ -104,7 +172,7 @@ std::vector<double> rows_noise_power(const std::vector<std::vector<double>>& row
 // centre row's azimuths at the centre's even arc samples, added to the centre's profile, then all K
 // averaged. `centre` is the centre row's cone.
 FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& line,
-                       const cv::Mat& grey, const Cone& centre, std::optional<double> centre_axis,
+                       const cv::Mat& signal, const Cone& centre, std::optional<double> centre_axis,
                        const std::vector<Silhouette>& band_sil, const ArcMapping& arc,
                        std::vector<double>& profile, std::vector<double>& noise_power,
                        std::string& reason) {
@@ -119,8 +187,8 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
   std::vector<double> sum = profile;
   const int half = line.band_px / 2;
   std::vector<std::vector<double>> rows;  // each row's profile, top to bottom (rows noise only)
-  if (line.band_noise_rows) rows.resize(line.band_px);
-  if (line.band_noise_rows) rows[half] = profile;
+  if (line.band_noise == BandNoise::Rows) rows.resize(line.band_px);
+  if (line.band_noise == BandNoise::Rows) rows[half] = profile;
   for (int k = -half; k <= half; ++k) {
     if (k == 0) continue;
     const cv::Point2d off(0.0, static_cast<double>(k));
@@ -148,7 +216,7 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
                                                                : FrameUse::Limb;
     }
     for (const cv::Point2d& p : at.positions) {
-      if (!(p.x >= 0.0 && p.x <= grey.cols - 1.0)) {
+      if (!(p.x >= 0.0 && p.x <= signal.cols - 1.0)) {
         reason = row + ": the line's azimuths need x = " + fmt(p.x) + " px, outside the image";
         return FrameUse::Limb;
       }
@@ -158,7 +226,7 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
         return FrameUse::Limb;
       }
     }
-    const std::vector<double> values = sample_image(grey, at.positions, opt.profile.sampling);
+    const std::vector<double> values = sample_image(signal, at.positions, opt.profile.sampling);
     for (int j = 0; j < n; ++j) {
       if (!std::isfinite(values[j])) {
         reason = row + ": non-finite pixel values";
@@ -166,15 +234,16 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
       }
       sum[j] += values[j];
     }
-    if (line.band_noise_rows) rows[k + half] = values;
+    if (line.band_noise == BandNoise::Rows) rows[k + half] = values;
   }
   for (int j = 0; j < n; ++j) profile[j] = sum[j] / line.band_px;
-  if (line.band_noise_rows) noise_power = rows_noise_power(rows, profile, opt.spectrum);
+  if (line.band_noise == BandNoise::Rows) noise_power = rows_noise_power(rows, profile, opt.spectrum);
   return FrameUse::Used;
 }
 
 // Adds one frame's profile (and a band's noise from its rows, if any) to the line's window: its
 // spectrum over `period` (n ds: mm for a line, 2 pi rad for a ring), ds, r, R and blur gain.
+// With a PSF noise shape (BandNoise::Psf) each P_n is divided by it (whitened) first.
 void add_frame(const AnalysisOptions& opt, const std::vector<double>& profile,
                const std::vector<double>& noise_power, double period, double ds, double r_mm,
                double radius_mm, double blur_gain, double t_ms, LineWindow& lw) {
@@ -187,6 +256,9 @@ void add_frame(const AnalysisOptions& opt, const std::vector<double>& profile,
   if (var <= 1e-12 * mean * mean) ++lw.flat;
 
   std::vector<double> power = power_spectrum(profile, opt.spectrum);
+  if (!lw.psf_shape.empty())
+    for (std::size_t i = 1; i < power.size() && i < lw.psf_shape.size(); ++i)
+      power[i] /= lw.psf_shape[i];
   if (opt.fit.method == FitMethod::Whittle) lw.frame_power.push_back(power);
   lw.spectra.add(power, period);
   if (!noise_power.empty()) lw.noise.add(noise_power, period);
@@ -203,7 +275,7 @@ void add_frame(const AnalysisOptions& opt, const std::vector<double>& profile,
 // One frame of a ring (analysis.hpp, "Rings"): the centre ring at even azimuths on the cone
 // through its rays at the ring's height, a band's other rings at the same azimuths, averaged.
 FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSpec& line,
-                            const cv::Mat& grey, double t_ms, LineWindow& lw, std::string& reason) {
+                            const cv::Mat& signal, double t_ms, LineWindow& lw, std::string& reason) {
   const AnalysisOptions& opt = shot.analysis;
   const int n = line.samples;
   const double radius_px = *line.ring_px;
@@ -220,6 +292,8 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
   }
   const int half = line.band_px / 2;
   std::vector<std::vector<double>> rows;  // each ring's samples, inner to outer (rows noise only)
+  std::vector<std::vector<cv::Point2d>> positions;  // each ring's (PSF noise shape only)
+  const bool psf_noise = line.band_noise == BandNoise::Psf && lw.psf_shape.empty();
   std::vector<double> sum(n, 0.0);
   for (int k = -half; k <= half; ++k) {
     const RingMapping ring =
@@ -229,7 +303,8 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
       reason = "band ring " + fmt(radius_px + k) + " px: " + ring.message;
       return ring.status == RingMapping::Status::Missed ? FrameUse::Limb : FrameUse::Degenerate;
     }
-    const std::vector<double> values = sample_image(grey, ring.positions, opt.profile.sampling);
+    if (psf_noise) positions.push_back(ring.positions);
+    const std::vector<double> values = sample_image(signal, ring.positions, opt.profile.sampling);
     for (int j = 0; j < n; ++j) {
       if (!std::isfinite(values[j])) {
         reason = "non-finite pixel values on the ring";
@@ -237,12 +312,29 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
       }
       sum[j] += values[j];
     }
-    if (line.band_noise_rows) rows.push_back(values);
+    if (line.band_noise == BandNoise::Rows) rows.push_back(values);
   }
   std::vector<double> profile(n);
   for (int j = 0; j < n; ++j) profile[j] = sum[j] / line.band_px;
   std::vector<double> noise_power;
-  if (line.band_noise_rows) noise_power = rows_noise_power(rows, profile, opt.spectrum);
+  if (line.band_noise == BandNoise::Rows) noise_power = rows_noise_power(rows, profile, opt.spectrum);
+  if (psf_noise) {
+    std::vector<double> shape = psf_noise_shape(positions, line.center_px, opt.psf_sigma_px, opt);
+    // Whitening divides by the shape: where it passes almost nothing, noise and pattern are gone.
+    const Band fit = line.fit_band.value_or(kRingFitBand);
+    const Band noise = line.noise_band.value_or(ring_noise_band(n));
+    const int lo = std::max(1, std::min(fit.lo, noise.lo));
+    const int hi = std::min(static_cast<int>(shape.size()) - 1, std::max(fit.hi, noise.hi));
+    for (int i = lo; i <= hi; ++i) {
+      if (!(shape[i] >= kMinPsfTransfer)) {
+        reason = "band_noise = \"psf\": the PSF of " + fmt(opt.psf_sigma_px) + " px passes " +
+                 fmt(shape[i]) + " of the noise power at n = " + std::to_string(i) +
+                 " (needs >= " + fmt(kMinPsfTransfer) + " over the fit and noise bands)";
+        return FrameUse::Degenerate;
+      }
+    }
+    lw.psf_shape = std::move(shape);
+  }
   const double blur =
       opt.psf_sigma_px > 0.0 ? ring_blur_gain(camera, *cone, centre.positions) : 0.0;
   add_frame(opt, profile, noise_power, 2.0 * M_PI, 2.0 * M_PI / n, centre.mean_r_mm,
@@ -250,10 +342,11 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
   return FrameUse::Used;
 }
 
-// Processes one frame for one line; returns how it was used.
+// Processes one frame for one line; returns how it was used. Silhouettes come from `grey`, the
+// profiles from `signal` (grey itself, or its optical depth: AnalysisOptions::optical_depth).
 FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& line, const cv::Mat& grey,
-                       double t_ms, LineWindow& lw, std::string& reason) {
-  if (line.is_ring()) return process_ring_frame(shot, camera, line, grey, t_ms, lw, reason);
+                       const cv::Mat& signal, double t_ms, LineWindow& lw, std::string& reason) {
+  if (line.is_ring()) return process_ring_frame(shot, camera, line, signal, t_ms, lw, reason);
   const AnalysisOptions& opt = shot.analysis;
   const double alpha = opt.half_angle_deg * M_PI / 180.0;
   const auto samples = line_samples(line.from_px, line.to_px, line.samples);
@@ -304,7 +397,7 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
     }
   }
 
-  std::vector<double> values = sample_image(grey, samples, opt.profile.sampling);
+  std::vector<double> values = sample_image(signal, samples, opt.profile.sampling);
   for (double v : values) {
     if (!std::isfinite(v)) {
       reason = "non-finite pixel values on the line";
@@ -322,7 +415,7 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   std::vector<double> profile = resample_even(s, values, n, opt.profile.resampling);
   const double ds = (s.back() - s.front()) / (n - 1);
   if (line.band_px > 1) {
-    const FrameUse band = add_band_rows(shot, camera, line, grey, cone, axis_px, band_sil, arc,
+    const FrameUse band = add_band_rows(shot, camera, line, signal, cone, axis_px, band_sil, arc,
                                         profile, noise_power, reason);
     if (band != FrameUse::Used) return band;
   }
@@ -488,7 +581,8 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
   // Blur adds 4 pi^2 sigma_psf^2 to B (METHOD.md 3), sigma_psf in mm of arc on the curtain: the
   // image-plane PSF mapped through the local geometry in both image directions (arc_blur_gain).
   double b = fit.B;
-  if (opt.psf_sigma_px > 0.0) {
+  // (A PSF-whitened ring's spectrum has the blur divided out already.)
+  if (opt.psf_sigma_px > 0.0 && line.band_noise != BandNoise::Psf) {
     const double sigma2_mm = opt.psf_sigma_px * opt.psf_sigma_px * lw.blur_gain_sum / lw.used;
     b -= 4.0 * M_PI * M_PI * sigma2_mm;
     if (!(b > 0.0)) return fail("unresolved", "the blur correction exceeds the fitted B");
@@ -525,6 +619,15 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
 }
 
 }  // namespace
+
+const char* to_string(BandNoise b) {
+  switch (b) {
+    case BandNoise::NoiseBand: return "noise_band";
+    case BandNoise::Rows: return "rows";
+    case BandNoise::Psf: return "psf";
+  }
+  return "noise_band";
+}
 
 double crater_time_ms(double crater_diameter_mm, double gravity_m_s2) {
   if (!(crater_diameter_mm > 0.0) || !(gravity_m_s2 > 0.0)) return 0.0;
@@ -610,13 +713,17 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const Progres
       current_window = window;
     }
     const cv::Mat grey = to_grey(frames.read(i));
+    const cv::Mat signal = shot.analysis.optical_depth
+                               ? optical_depth_image(grey, shot.analysis.optical_depth->background,
+                                                     shot.analysis.optical_depth->opaque)
+                               : grey;
     for (std::size_t l = 0; l < shot.lines.size(); ++l) {
       if (!shot.lines[l].sees(t)) continue;
       LineWindow& lw = state[l];
       ++lw.frames;
       lw.times.push_back(t);
       std::string reason;
-      switch (process_frame(shot, camera, shot.lines[l], grey, t, lw, reason)) {
+      switch (process_frame(shot, camera, shot.lines[l], grey, signal, t, lw, reason)) {
         case FrameUse::Used: ++lw.used; break;
         case FrameUse::Limb: ++lw.limb; break;
         case FrameUse::NoSilhouette: ++lw.no_silhouette; break;

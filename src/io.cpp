@@ -8,12 +8,12 @@
 //   [camera]   principal_px                               -> Shot::principal_px (nullopt = centre)
 //   [curtain]  half_angle_deg (45), limb_threshold (0.999)
 //   [[lines]]  band_px (1: the paper's single row; an odd K averages K rows in azimuth,
-//              analysis.hpp), band_noise ("noise_band", the paper's; or "rows"); a ring instead
+//              analysis.hpp), band_noise ("noise_band", the paper's; "rows"; a ring's "psf"); a ring instead
 //              of from_px / to_px: ring_px, center_px (impact_px), height_mm, samples (512),
 //              fit_band ([10, 80]), noise_band ([3N/8, N/2]); the camera then looks down
 //              (analysis.hpp "Rings"); during_ms ([first, last]: the frames a line sees)
 //   [camera]   pitch_deg = 90: the view from above (position_mm z > 0 instead of y < 0)
-//   [analysis] psf_sigma_px, interpolation, sampling, resampling, taper, detrend,
+//   [analysis] psf_sigma_px, optical_depth ([background, opaque] counts), interpolation, sampling, resampling, taper, detrend,
 //              arc_correction, fit ("least_squares", the paper's; "robust", "log_linear",
 //              "whittle": the Whittle likelihood with its own significance test, analysis.hpp)
 //   [metadata] free keys (strings, numbers, booleans) kept as strings in Shot::metadata
@@ -545,14 +545,20 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
         if (*v > 100'001) s.fail("band_px", "must be <= 100001, got " + std::to_string(*v));
         line.band_px = static_cast<int>(*v);
       }
-      // Ours: "noise_band" (the paper's) or "rows" (from the band's own rows, analysis.hpp).
-      if (auto v = s.choice<bool>("band_noise", {{"noise_band", false}, {"rows", true}})) {
-        if (*v && line.band_px < 11) {
+      // Ours: "noise_band" (the paper's), "rows" (from the band's own rows) or, for a ring, "psf"
+      // (the noise's colour through the PSF), analysis.hpp.
+      if (auto v = s.choice<BandNoise>("band_noise", {{"noise_band", BandNoise::NoiseBand},
+                                                      {"rows", BandNoise::Rows},
+                                                      {"psf", BandNoise::Psf}})) {
+        if (*v == BandNoise::Rows && line.band_px < 11) {
           s.fail("band_noise",
                  "\"rows\" needs band_px >= 11 (two groups of 5 rows), got band_px = " +
                      std::to_string(line.band_px));
         }
-        line.band_noise_rows = *v;
+        if (*v == BandNoise::Psf && !line.is_ring())
+          s.fail("band_noise", "\"psf\" is for rings (ring_px); a straight line has \"noise_band\" "
+                               "or \"rows\"");
+        line.band_noise = *v;
       }
       if (line.is_ring()) check_ring_band(s, line);
       // Ours: the frames this line sees, [first, last] ms inclusive (a ring placed for one
@@ -571,8 +577,8 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
   {
     const Section s(
         origin, sub_table(origin, root, "analysis"), "[analysis]",
-        {"start_ms", "window_ms", "noise_band", "fit_band", "psf_sigma_px", "interpolation",
-         "sampling", "resampling", "taper", "detrend", "arc_correction", "fit"},
+        {"start_ms", "window_ms", "noise_band", "fit_band", "psf_sigma_px", "optical_depth",
+         "interpolation", "sampling", "resampling", "taper", "detrend", "arc_correction", "fit"},
         warnings);
     AnalysisOptions& a = shot.analysis;
     a.start_ms = s.number("start_ms");
@@ -611,6 +617,13 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     if (auto v = s.number("psf_sigma_px")) {
       if (*v < 0.0) s.fail("psf_sigma_px", "must be >= 0, got " + format_number(*v));
       a.psf_sigma_px = *v;
+    }
+    // Ours: [background, opaque] counts; profiles of optical depth (profile.hpp).
+    if (auto v = s.numbers("optical_depth", 2)) {
+      if ((*v)[0] == (*v)[1])
+        s.fail("optical_depth", "[background, opaque] counts must differ, got " +
+                                    format_number((*v)[0]) + " twice");
+      a.optical_depth = AnalysisOptions::Levels{(*v)[0], (*v)[1]};
     }
     // Ours: the interpolation of both steps (image sampling and arc-length resampling); the
     // keys sampling / resampling override one step each.
@@ -873,7 +886,7 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
     }
     jl["samples"] = line.spec.samples;
     jl["band_px"] = line.spec.band_px;
-    jl["band_noise"] = line.spec.band_noise_rows ? "rows" : "noise_band";
+    jl["band_noise"] = to_string(line.spec.band_noise);
     jl["windows"] = json::array();
     for (const WindowResult& w : line.windows) {
       json jw;
@@ -943,6 +956,9 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
                      {"noise_band", {a.noise_band.lo, a.noise_band.hi}},
                      {"fit_band", {a.fit_band.lo, a.fit_band.hi}},
                      {"psf_sigma_px", finite_or_null(a.psf_sigma_px)},
+                     {"optical_depth", a.optical_depth ? json::array({a.optical_depth->background,
+                                                                      a.optical_depth->opaque})
+                                                       : json()},
                      {"sampling", interpolation_name(a.profile.sampling)},
                      {"resampling", interpolation_name(a.profile.resampling)},
                      {"taper", a.spectrum.taper == Taper::Hann ? "hann" : "none"},

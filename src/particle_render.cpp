@@ -24,25 +24,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// Standard normal CDF.
-double normal_cdf(double t) { return 0.5 * std::erfc(-t * M_SQRT1_2); }
-
-// Pixel-integrated Gaussian weights of pixels first .. first + n - 1 about centre c (px),
-// renormalised to sum 1 (the truncation at 4 sigma loses < 1e-4 otherwise).
-void footprint_weights(double c, double sigma, int first, int n, std::vector<double>& w) {
-  w.resize(n);
-  double prev = normal_cdf((first - 0.5 - c) / sigma);
-  double sum = 0.0;
-  for (int i = 0; i < n; ++i) {
-    const double next = normal_cdf((first + i + 0.5 - c) / sigma);
-    w[i] = next - prev;
-    sum += w[i];
-    prev = next;
-  }
-  if (sum > 0.0)
-    for (double& v : w) v /= sum;
-}
-
 std::string fmt(double v) {
   std::ostringstream o;
   o.precision(10);
@@ -139,8 +120,8 @@ OpticalDepth splat_optical_depth(const std::vector<Vec3>& points, const std::vec
       out.lost_area_px += area;
       continue;
     }
-    footprint_weights(c->x, sigma, x0, span, wx);
-    footprint_weights(c->y, sigma, y0, span, wy);
+    pixel_integrated_gaussian(c->x, sigma, x0, span, wx);
+    pixel_integrated_gaussian(c->y, sigma, y0, span, wy);
     const int ia = std::max(0, -x0), ib = std::min(span, o.width - x0);
     const int ja = std::max(0, -y0), jb = std::min(span, o.height - y0);
     double inside_x = 0.0, inside_y = 0.0;
@@ -252,6 +233,12 @@ class SceneReader {
     if (!n) return std::nullopt;
     if (!n->is_integer()) fail(name(table, key), "must be an integer");
     return n->value<std::int64_t>();
+  }
+  std::optional<bool> flag(const std::string& table, const std::string& key) const {
+    const toml::node* n = node(table, key);
+    if (!n) return std::nullopt;
+    if (!n->is_boolean()) fail(name(table, key), "must be true or false");
+    return n->value<bool>();
   }
   std::optional<std::string> text(const std::string& table, const std::string& key) const {
     const toml::node* n = node(table, key);
@@ -465,6 +452,8 @@ ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path&
       r.fail("[analysis] fit", "must be \"least_squares\" or \"whittle\", got \"" + *v + "\"");
   }
 
+  s.optical_depth = r.flag("analysis", "optical_depth");
+
   validate(s.render, file);
   validate(s.analysis, file);
   return s;
@@ -536,7 +525,7 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
   line.spec.band_px = band;
   // The footprints colour the grains' shot noise (analysis.hpp, "Noise from the rows"): a band
   // tall enough for two groups of 5 rows measures its noise from its rows.
-  line.spec.band_noise_rows = band >= 11;
+  line.spec.band_noise = band >= 11 ? BandNoise::Rows : BandNoise::NoiseBand;
   return line;
 }
 
@@ -623,7 +612,7 @@ std::vector<ParticleRing> choose_rings(const ParticleScene& scene,
     l.ring_height_mm = height;
     l.samples = scene.analysis.bins;
     l.band_px = band;
-    l.band_noise_rows = false;  // the header: the pattern changes over the band's height
+    l.band_noise = BandNoise::Psf;  // the header: the noise through the footprints (not the rows)
     l.during_ms = std::pair(ring.first_ms, ring.last_ms);
     const double half = (band - 1) / 2.0, outer_edge = *l.ring_px + half;
     if (!(*l.ring_px - half > 0.0) || centre->x - outer_edge < 0.0 ||
@@ -765,7 +754,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
         << "\ncenter_px = [" << fmt(r.center_px.x) << ", " << fmt(r.center_px.y)
         << "]\nheight_mm = " << fmt(r.ring_height_mm) << "\nsamples = " << r.samples
         << "\nband_px = " << r.band_px << "\n";
-      if (r.band_noise_rows) t << "band_noise = \"rows\"\n";
+      if (r.band_noise != BandNoise::NoiseBand) t << "band_noise = \"" << to_string(r.band_noise) << "\"\n";
       t << "during_ms = [" << fmt(ring.first_ms) << ", " << fmt(ring.last_ms) << "]\n\n";
     }
   } else {
@@ -773,13 +762,20 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
       << fmt(l.from_px.y) << "]\nto_px = [" << fmt(l.to_px.x) << ", " << fmt(l.to_px.y)
       << "]\nsamples = " << l.samples << "\nband_px = " << l.band_px << "\n";
     // The grains' shot noise is coloured by their footprints: a band measures it from its rows.
-    if (l.band_noise_rows) t << "band_noise = \"rows\"\n";
+    if (l.band_noise != BandNoise::NoiseBand) t << "band_noise = \"" << to_string(l.band_noise) << "\"\n";
     t << "\n";
   }
   // Window k holds frames k F .. k F + F - 1 and is centred on its median frame: it starts half
   // an interval before its first frame (F = 1: one frame per window, centred in it).
   t << "[analysis]\nstart_ms = " << fmt((times.empty() ? 0.0 : times[0]) - 0.5 * min_gap)
     << "\nwindow_ms = " << fmt(per_window * min_gap) << "\npsf_sigma_px = " << fmt(psf_px) << "\n";
+  // The brightness law's two levels (header, "Optical depth"): the analysis inverts
+  // 1 - exp(-tau), so its profiles count grains where the curtain is thick too.
+  if (scene.optical_depth.value_or(above)) {
+    const ParticleRenderOptions& light = scene.render;
+    t << "optical_depth = [" << fmt(light.background) << ", "
+      << fmt(light.background + light.level * light.exposure * phase_factor(light)) << "]\n";
+  }
   if (scene.analysis.fit.method == FitMethod::Whittle) t << "fit = \"whittle\"\n";
   sum.shot_toml = dir / "shot.toml";
   write_file_atomic(sum.shot_toml, t.str());
@@ -805,7 +801,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
                     {"height_mm", finite_or_null(r.ring_height_mm)},
                     {"samples", r.samples},
                     {"band_px", r.band_px},
-                    {"band_noise", r.band_noise_rows ? "rows" : "noise_band"}});
+                    {"band_noise", to_string(r.band_noise)}});
     }
     truth["rings"] = rj;
   } else {
@@ -816,7 +812,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
                      {"from_px", {l.from_px.x, l.from_px.y}},
                      {"to_px", {l.to_px.x, l.to_px.y}},
                      {"band_px", l.band_px},
-                     {"band_noise", l.band_noise_rows ? "rows" : "noise_band"}};
+                     {"band_noise", to_string(l.band_noise)}};
   }
   truth["psf_sigma_px"] = finite_or_null(psf_px);
   nlohmann::json frames = nlohmann::json::array();

@@ -95,6 +95,43 @@ std::vector<double> sample_image(const cv::Mat& grey, std::span<const cv::Point2
   return out;
 }
 
+void pixel_integrated_gaussian(double c, double sigma, int first, int n, std::vector<double>& w) {
+  w.assign(n, 0.0);
+  if (!(sigma > 0.0)) {
+    const long i = std::lround(std::floor(c + 0.5)) - first;
+    if (i >= 0 && i < n) w[i] = 1.0;
+    return;
+  }
+  auto cdf = [&](double x) { return 0.5 * std::erfc(-((x - c) / sigma) * M_SQRT1_2); };
+  double prev = cdf(first - 0.5), sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double next = cdf(first + i + 0.5);
+    w[i] = next - prev;
+    sum += w[i];
+    prev = next;
+  }
+  if (sum > 0.0)
+    for (double& v : w) v /= sum;
+}
+
+cv::Mat optical_depth_image(const cv::Mat& grey, double background, double opaque) {
+  if (grey.type() != CV_32FC1) throw std::invalid_argument("optical_depth_image: expects CV_32FC1");
+  const double range = opaque - background;
+  if (!(std::abs(range) > 0.0)) throw std::invalid_argument("optical_depth_image: opaque == background");
+  const double floor = 0.5 / std::abs(range);  // half a count of transmission
+  cv::Mat out(grey.size(), CV_32F);
+  for (int y = 0; y < grey.rows; ++y) {
+    const float* g = grey.ptr<float>(y);
+    float* t = out.ptr<float>(y);
+    for (int x = 0; x < grey.cols; ++x) {
+      const double transmission = 1.0 - (g[x] - background) / range;
+      t[x] = std::isnan(transmission) ? g[x]
+                                      : static_cast<float>(-std::log(std::max(transmission, floor)));
+    }
+  }
+  return out;
+}
+
 std::vector<double> resample_even(std::span<const double> s, std::span<const double> values, int n,
                                   Interpolation method) {
   const std::size_t m = s.size();

@@ -328,7 +328,7 @@ TEST(AnalyseShotBand, BandBeatsTheNoiseOfOneRow) {
   band.lines[0].band_px = 31;
   MemorySource a(frames), b(frames);
   Shot rows = band;
-  rows.lines[0].band_noise_rows = true;
+  rows.lines[0].band_noise = BandNoise::Rows;
   MemorySource c(frames);
   const auto r1 = analyse_shot(line, a), rk = analyse_shot(band, b), rr = analyse_shot(rows, c);
   ASSERT_EQ(r1.lines[0].windows.size(), 8u);
@@ -420,7 +420,7 @@ TEST(AnalyseShotBand, RowsNoiseRemovesColouredNoiseTheNoiseBandLeaves) {
   band.lines[0].band_px = 31;
   band.analysis.keep_diagnostics = true;
   Shot rows = band;
-  rows.lines[0].band_noise_rows = true;
+  rows.lines[0].band_noise = BandNoise::Rows;
   MemorySource a(frames), b(frames);
   const auto rb = analyse_shot(band, a), rr = analyse_shot(rows, b);
   for (std::size_t i = 0; i < 2; ++i) {
@@ -484,7 +484,7 @@ TEST(AnalyseShotWhittle, FindsAPatternInNoiseWithItsErrorAndAverages) {
   Shot ls = paper_shot();
   ls.radius_mm = R;
   ls.lines[0].band_px = 31;
-  ls.lines[0].band_noise_rows = true;
+  ls.lines[0].band_noise = BandNoise::Rows;
   Shot wh = ls;
   wh.analysis.fit.method = FitMethod::Whittle;
   MemorySource a(frames), b(frames);
@@ -526,7 +526,7 @@ TEST(AnalyseShotWhittle, NoPatternIsNoSignal) {
   Shot shot = paper_shot();
   shot.radius_mm = 140.0;
   shot.lines[0].band_px = 31;
-  shot.lines[0].band_noise_rows = true;
+  shot.lines[0].band_noise = BandNoise::Rows;
   shot.analysis.fit.method = FitMethod::Whittle;
   MemorySource src(frames);
   const auto res = analyse_shot(shot, src);
@@ -756,4 +756,134 @@ TEST(ShotTomlRing, ParsesWithDefaultsAndRefusesWhatMakesNoSense) {
                    "r/shot.toml");
       },
       {"r/shot.toml", "position_mm", "z must be > 0"});
+}
+
+// The noise through the PSF (analysis.hpp, "Noise through the PSF"): frames of point sources (the
+// grains) spread over an annulus, each imaged as a Gaussian spot of 1.5 px integrated over the
+// pixels; seen on a ring of 150 px that is 0.01 rad of azimuth, so the spots' shot noise falls
+// like exp(-n^2 0.01^2) (x 0.53 at n = 80, x 0.03 at n = 192 .. 256, the noise band) and the
+// paper's noise band leaves most of it in the fit band. Without a pattern the PSF model must see
+// no signal; with a pattern of known theta it must measure it, the spots' own blur removed.
+namespace {
+
+// Five frames of `spots` point sources each (fresh positions per frame, seed 11 + frame), their
+// azimuths drawn from a density 1 + g(phi), g the Gaussian-spectrum pattern of
+// azimuthal_pattern_frame scaled to |g| <= g_max (0: uniform), radii uniform in area over
+// 135 .. 165 px about the frame centre.
+std::vector<cv::Mat> spot_frames(double theta, double g_max, int spots = 60000) {
+  const int n_max = 256, grid = 4096;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> ph(0.0, 2 * M_PI);
+  std::vector<double> g(grid, 0.0);
+  for (int n = 1; n <= n_max; ++n) {
+    const double psi = ph(rng), k = n / (2 * M_PI), amp = std::sqrt(std::exp(-theta * theta * k * k));
+    for (int i = 0; i < grid; ++i) g[i] += amp * std::cos(n * (2 * M_PI * i / grid - M_PI) + psi);
+  }
+  double top = 0.0;
+  for (double v : g) top = std::max(top, std::abs(v));
+  for (double& v : g) v *= top > 0.0 ? g_max / top : 0.0;
+  std::vector<cv::Mat> frames;
+  std::vector<double> wx, wy;
+  const double sigma = 1.5;
+  const int half = 8;
+  for (int f = 0; f < 5; ++f) {
+    std::mt19937_64 r(11 + f);
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    cv::Mat img(400, 400, CV_32F, cv::Scalar(100.0f));
+    for (int s = 0; s < spots;) {
+      const double phi = -M_PI + 2 * M_PI * u(r);
+      const double gi = g[std::min(grid - 1, static_cast<int>((phi + M_PI) / (2 * M_PI) * grid))];
+      if (u(r) * (1.0 + g_max) > 1.0 + gi) continue;  // accept with probability (1 + g) / (1 + g_max)
+      ++s;
+      const double rad = std::sqrt(135.0 * 135.0 + (165.0 * 165.0 - 135.0 * 135.0) * u(r));
+      // Image azimuth phi = atan2(x - c, y - c) (the ring_shot camera's convention).
+      const double x = kC + rad * std::sin(phi), y = kC + rad * std::cos(phi);
+      const int x0 = static_cast<int>(std::floor(x)) - half, y0 = static_cast<int>(std::floor(y)) - half;
+      pixel_integrated_gaussian(x, sigma, x0, 2 * half + 2, wx);
+      pixel_integrated_gaussian(y, sigma, y0, 2 * half + 2, wy);
+      for (int j = 0; j < 2 * half + 2; ++j)
+        for (int i = 0; i < 2 * half + 2; ++i)
+          img.at<float>(y0 + j, x0 + i) += static_cast<float>(50.0 * wx[i] * wy[j]);
+    }
+    frames.push_back(img);
+  }
+  return frames;
+}
+
+Shot spot_ring_shot(BandNoise noise) {
+  Shot s = ring_shot(150.0, 21);
+  s.analysis.psf_sigma_px = 1.5;
+  s.analysis.window_ms = 10.0;  // the five frames in one window
+  s.lines[0].band_noise = noise;
+  return s;
+}
+
+}  // namespace
+
+TEST(AnalyseShotRing, PsfNoiseShapeSeesNoPatternInSpotsWithoutOne) {
+  MemorySource src(spot_frames(0.08, 0.0));
+  const WindowResult psf = analyse_shot(spot_ring_shot(BandNoise::Psf), src).lines.at(0).windows.at(0);
+  const WindowResult band =
+      analyse_shot(spot_ring_shot(BandNoise::NoiseBand), src).lines.at(0).windows.at(0);
+  std::printf("no pattern: psf %s (%s); noise band %s, theta %.4f\n", psf.status.c_str(),
+              psf.message.c_str(), band.status.c_str(), band.theta_rad.value_or(-1.0));
+  EXPECT_EQ(psf.status, "no_signal") << psf.message;
+  EXPECT_FALSE(psf.theta_rad.has_value());
+  // The paper's noise band alone takes the spots' coloured noise for a pattern: its significance
+  // test passes (the blur correction then leaves nothing, "unresolved").
+  EXPECT_NE(band.status, "no_signal") << band.message;
+}
+
+TEST(AnalyseShotRing, PsfNoiseShapeMeasuresAKnownPatternWithoutTheBlur) {
+  const double theta = 0.08;
+  MemorySource src(spot_frames(theta, 0.3));
+  const WindowResult psf = analyse_shot(spot_ring_shot(BandNoise::Psf), src).lines.at(0).windows.at(0);
+  const WindowResult band =
+      analyse_shot(spot_ring_shot(BandNoise::NoiseBand), src).lines.at(0).windows.at(0);
+  std::printf("theta %.3f: psf %s %.4f +- %.4f; noise band (blur subtracted) %s %.4f +- %.4f\n",
+              theta, psf.status.c_str(), psf.theta_rad.value_or(-1.0),
+              psf.theta_err_rad.value_or(-1.0), band.status.c_str(), band.theta_rad.value_or(-1.0),
+              band.theta_err_rad.value_or(-1.0));
+  ASSERT_EQ(psf.status, "ok") << psf.message;
+  EXPECT_NEAR(*psf.theta_rad / theta, 1.0, 0.1);
+  EXPECT_LT(std::abs(*psf.theta_rad - theta), 2.0 * *psf.theta_err_rad);
+}
+
+TEST(AnalyseShotRing, PsfNoiseShapeThatPassesNothingIsDegenerate) {
+  // A 6 px PSF on a 150 px ring passes exp(-(256 x 0.04)^2) of the noise at n = 256: nothing.
+  MemorySource src(std::vector<cv::Mat>(1, azimuthal_pattern_frame(0.08)));
+  Shot shot = spot_ring_shot(BandNoise::Psf);
+  shot.analysis.psf_sigma_px = 6.0;
+  const WindowResult w = analyse_shot(shot, src).lines.at(0).windows.at(0);
+  EXPECT_EQ(w.status, "degenerate") << w.message;
+  EXPECT_NE(w.message.find("band_noise = \"psf\""), std::string::npos) << w.message;
+}
+
+TEST(ShotTomlRing, BandNoisePsfAndOpticalDepthKeys) {
+  const Shot s = parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0\nband_noise = \"psf\"") +
+                                "[analysis]\noptical_depth = [200.0, 3200]\n",
+                            "r/shot.toml");
+  EXPECT_EQ(s.lines.at(0).band_noise, BandNoise::Psf);
+  ASSERT_TRUE(s.analysis.optical_depth.has_value());
+  EXPECT_EQ(s.analysis.optical_depth->background, 200.0);
+  EXPECT_EQ(s.analysis.optical_depth->opaque, 3200.0);
+  EXPECT_FALSE(parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0"), "r/shot.toml")
+                   .analysis.optical_depth.has_value());
+  // "psf" is a ring's: a straight line's noise has no PSF model.
+  expect_one_line_error(
+      [] {
+        parse_shot(ring_toml(kAbove, "from_px = [1.0, 1.0]\nto_px = [9.0, 1.0]\nband_noise = \"psf\""),
+                   "r/shot.toml");
+      },
+      {"r/shot.toml", "band_noise", "rings"});
+  for (const char* bad : {"optical_depth = [200.0, 200.0]", "optical_depth = [200.0]",
+                          "optical_depth = 200.0", "optical_depth = [200.0, \"x\"]"}) {
+    expect_one_line_error(
+        [&] {
+          parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0") + "[analysis]\n" + bad +
+                         "\n",
+                     "r/shot.toml");
+        },
+        {"r/shot.toml", "optical_depth"});
+  }
 }

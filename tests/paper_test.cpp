@@ -1,32 +1,32 @@
 // The paper's experiment end to end on scenes/paper_scaled.toml (the kinematic curtain mode):
-// `ejecta simulate` -> curtain.json (particle theta_c at 40/60/80 ms, status ok, several grains per
-// box), `ejecta render` of the snapshots (a particle scene) -> frames + shot.toml + truth.json (the
+// `ejecta simulate` -> curtain.json (particle theta_c at 40/60/80 ms, several grains per box),
+// `ejecta render` of the snapshots (a particle scene) -> frames + shot.toml + truth.json (the
 // same particle analysis as curtain.json), `ejecta analyse` of the frames -> theta_c from images,
 // compared like for like with the particles'.
 //
-// Geometry of the comparison: the image measures lambda_c along the arc of radius R (the curtain
-// at the line's height h) and divides by r = sqrt(R^2 + h^2); the particles give the angle phi
-// about the axis, lambda_c = theta_particles R. So theta_image = theta_particles R / r, and the
-// like-for-like number is theta_image r / R.
+// Issue 4's end-to-end test is the view from above on the shipped scene (the cluster curtain):
+// ScaledSceneSeenFromAboveAgreesWithTheParticles and its pattern-free control, at the end of this
+// file. Every snapshot is ok on both sides there and they agree at every one.
 //
-// What holds, and what does not (measured; see the [particles] report): the scene is the
-// documented derivation (f = 0.02 from the paper's <v_a>/<v_r>, l = 1.73 mm scaled by the grain
-// radius), rendered with the line's band covering the particle band (47 rows at 0.8 mm/px) and the
-// noise measured from the band's rows. Wherever both sides are ok they must agree (10 %, or the two
-// errors combined), and at least one snapshot must be ok on both sides; the issue's "every
-// snapshot ok on both sides" does not hold on this scene: the curtain's azimuthal spectrum is not a
-// Gaussian about k = 0 but peaks at n ~ 40-60 (the density of a drift field is its divergence,
-// P ~ k^2 exp(-k^2 l_phi^2)), about 1-3 Poisson floors high at f = 0.02, so the particles' fit over
-// n = 10..80 finds no falling Gaussian at 60 ms ("unresolved"), and the image's fit band (n
-// = 10..48 over a 73-95 deg arc: particle harmonics ~40-240, one frame per window) holds no
-// significant pattern at 40 ms ("no_signal"). A control with the same launches but independent
-// fluctuations (correlated_fraction = 0) checks that the image does not report a pattern made of
-// shot noise: the grains' footprints colour their noise, and the noise band's subtraction alone
-// left 3.5-4.5x its level in the fit band, fitted as "ok" (theta 0.025-0.065 rad) before the rows'
-// estimate.
-//
-// Seen from above (issue 4, the view that sees the whole circle): ScaledSceneSeenFromAboveAgreesWithTheParticles
-// and CurtainWithoutPatternSeenFromAboveReportsNoPattern, at the end of this file.
+// The side view (the paper's camera: a line across the curtain, which sees one arc of it, both
+// sheets overlapping) is measured on the drift curtain (paper_scaled_text(false): the scene's
+// clusters off, the scene shipped before), where its tests were written. Geometry of that
+// comparison: the image measures lambda_c along the arc of radius R (the curtain at the line's
+// height h) and divides by r = sqrt(R^2 + h^2); the particles give the angle phi about the axis,
+// lambda_c = theta_particles R. So theta_image = theta_particles R / r, and the like-for-like
+// number is theta_image r / R. What holds, and what does not: rendered with the line's band
+// covering the particle band (47 rows at 0.8 mm/px) and the noise measured from the band's rows,
+// wherever both sides are ok they agree (10 %, or the two errors combined), and at least one
+// snapshot is ok on both sides; "every snapshot ok on both sides" does not hold there: the drift
+// curtain's azimuthal spectrum is not a Gaussian about k = 0 but peaks at n ~ 40-60 (the density
+// of a drift field is its divergence, P ~ k^2 exp(-k^2 l_phi^2)), about 1-3 Poisson floors high at
+// f = 0.02, so the particles' fit over n = 10..80 finds no falling Gaussian at 60 ms
+// ("unresolved"), and the image's fit band (n = 10..48 over a 73-95 deg arc: particle harmonics
+// ~40-240, one frame per window) holds no significant pattern at 40 ms ("no_signal"). A control
+// with the same launches but independent fluctuations (correlated_fraction = 0) checks that the
+// image does not report a pattern made of shot noise: the grains' footprints colour their noise,
+// and the noise band's subtraction alone left 3.5-4.5x its level in the fit band, fitted as "ok"
+// (theta 0.025-0.065 rad) before the rows' estimate.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -74,22 +74,19 @@ void write_frames_scene(const fs::path& dir, const std::string& name,
 // DIR/above.toml: the particle scene of write_frames_scene seen from above (particle_render.hpp,
 // "The view from above"): a perspective camera 1000 mm above the impact point looking straight
 // down (pitch_deg = 90), focal 1000 px on a 500 x 500 frame (1.03 px per mm at the band's middle,
-// the side view's 0.8 mm per px within 20 %; the frame spans +-242 mm there).
-// `draw` and `extinction`: [particles] draw and [light] extinction (particle_render.hpp).
-void write_above_scene(const fs::path& dir, const std::string& name,
-                       const std::string& glob = "sim/dump.*.txt.gz",
-                       const std::string& draw = "all", double extinction = 1.0) {
+// the side view's 0.8 mm per px within 20 %; the frame spans +-242 mm there), every grain drawn at
+// extinction 1.
+void write_above_scene(const fs::path& dir, const std::string& name) {
   std::ofstream(dir / "above.toml")
-      << "name = \"" << name << "\"\n[particles]\nglob = \"" << glob << "\"\n"
-      << "dt_s = 1e-6\nbed_height_mm = 70.0\ndraw = \"" << draw << "\"\n"
+      << "name = \"" << name << "\"\n[particles]\nglob = \"sim/dump.*.txt.gz\"\n"
+      << "dt_s = 1e-6\nbed_height_mm = 70.0\n"
       << "[camera]\nprojection = \"perspective\"\nfocal_px = 1000.0\n"
       << "position_mm = [0.0, 0.0, 1000.0]\npitch_deg = 90.0\n"
       << "[image]\nwidth = 500\nheight = 500\nbits = 16\nbits_used = 12\n"
-      << "[light]\nbackground = 200.0\nlevel = 3000.0\nextinction = " << extinction << "\n"
+      << "[light]\nbackground = 200.0\nlevel = 3000.0\n"
       << "[target]\ncrater_diameter_mm = 155.0\n";
 }
 
-// Replaces the line of `scene` that starts with `key` (after a newline) by `line`.
 // An empty directory of that name under the system's temporary directory.
 fs::path fresh_dir(const char* name) {
   const fs::path dir = fs::temp_directory_path() / name;
@@ -98,17 +95,43 @@ fs::path fresh_dir(const char* name) {
   return dir;
 }
 
+// Replaces the line of `scene` that starts with `key` (after a newline) by `line`.
 void set_line(std::string& scene, const std::string& key, const std::string& line) {
   const auto at = scene.find("\n" + key);
   ASSERT_NE(at, std::string::npos) << key;
   scene.replace(at + 1, scene.find('\n', at + 1) - at - 1, line);
 }
 
+// scenes/paper_scaled.toml as text: the shipped cluster curtain, or (clusters = false) the drift
+// curtain without clusters (its cluster keys commented out: the scene shipped before session 11,
+// which the side-view tests below measure).
+std::string paper_scaled_text(bool clusters = true) {
+  std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
+  if (!clusters) {
+    for (const char* key : {"cluster_angle = ", "cluster_grains = "}) {
+      const auto at = scene.find(std::string("\n") + key);
+      EXPECT_NE(at, std::string::npos) << key;
+      if (at != std::string::npos) scene.insert(at + 1, "# ");
+    }
+  }
+  return scene;
+}
+
+// The pattern-free control: no clusters and independent launch fluctuations
+// (correlated_fraction = 0).
+std::string pattern_free_text() {
+  std::string scene = paper_scaled_text(false);
+  set_line(scene, "correlated_fraction = ", "correlated_fraction = 0.0");
+  return scene;
+}
+
 }  // namespace
 
+// The side view of the paper's method on the drift curtain (paper_scaled_text(false)).
 TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   const fs::path dir = fresh_dir("ejecta_paper_test");
-  const fs::path scene = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml";
+  const fs::path scene = dir / "drift.toml";
+  std::ofstream(scene) << paper_scaled_text(false);
 
   // 1. simulate: the particle-based theta_c of each snapshot.
   const auto sim = run_into(dir, "simulate", scene, "sim");
@@ -169,6 +192,8 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   EXPECT_EQ(truth["line"]["band_noise"], "rows");
   EXPECT_NE(slurp(dir / "shot" / "shot.toml").find("band_px = 47\nband_noise = \"rows\""),
             std::string::npos);
+  // From the side the frames are read as brightness (particle_render.hpp, "Optical depth").
+  EXPECT_EQ(slurp(dir / "shot" / "shot.toml").find("optical_depth"), std::string::npos);
 
   // 3. analyse the frames.
   const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
@@ -229,12 +254,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
 // measured from the band's rows, must not report a pattern at any snapshot.
 TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
   const fs::path dir = fresh_dir("ejecta_paper_control_test");
-  std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
-  const std::string key = "\ncorrelated_fraction = ";
-  const auto at = scene.find(key);
-  ASSERT_NE(at, std::string::npos);
-  scene.replace(at, scene.find('\n', at + 1) - at, key + "0.0");
-  std::ofstream(dir / "control.toml") << scene;
+  std::ofstream(dir / "control.toml") << pattern_free_text();
   const auto sim = run_into(dir, "simulate", dir / "control.toml", "sim");
   ASSERT_EQ(sim.status, 0) << sim.err;
   const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
@@ -276,9 +296,7 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
 // beyond at least one window agreeing (seeds 1-6: 1-4 each).
 TEST(Paper, FiveFrameWindowsAverageOneRealization) {
   const fs::path dir = fresh_dir("ejecta_paper_windows_test");
-  std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
-  set_line(scene, "# cluster_angle = ", "cluster_angle = 0.0693");
-  set_line(scene, "# cluster_grains = ", "cluster_grains = 12");
+  std::string scene = paper_scaled_text();  // the cluster curtain
   std::string times = "times_ms = [";
   for (int i = 0; i < 25; ++i) times += (i ? ", " : "") + std::to_string(36 + 2 * i) + ".0";
   set_line(scene, "times_ms = ", times + "]");
@@ -398,8 +416,7 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
 // not; seeds 1-3: 0 of 15), the particles "sparse". A bad fit value is refused in one line.
 TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
   const fs::path dir = fresh_dir("ejecta_paper_whittle_control_test");
-  std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
-  set_line(scene, "correlated_fraction = ", "correlated_fraction = 0.0");
+  std::string scene = pattern_free_text();
   std::string times = "times_ms = [";
   for (int i = 0; i < 25; ++i) times += (i ? ", " : "") + std::to_string(36 + 2 * i) + ".0";
   set_line(scene, "times_ms = ", times + "]");
@@ -435,34 +452,23 @@ TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
   fs::remove_all(dir);
 }
 
-// Issue 4's end-to-end test, seen from above: the same scene and snapshots as
-// ScaledSceneSimulatesRendersAndAnalyses, rendered by a camera on the axis looking straight down.
-// There the curtain is an annulus and the particle band one ring of it, the whole 360 deg with no
-// front and back sheets: the image's ring covers the band's azimuths as the particles do, at the
-// same harmonics (512 samples, k_n = n / 2 pi, fit n = 10 .. 80 on both sides), and its theta_c is
-// the azimuthal angle itself, compared with the particles' as it is (no r / R). One ring per
-// snapshot, at that snapshot's band (the annulus grows with the curtain), band_px rings covering
-// the band's height, the noise from the ring's noise band (particle_render.hpp: not the rings'
-// scatter, the pattern changes over the band's height).
-//
-// Two renderings of the same snapshots. (1) The camera's: every grain, extinction 1. Seen from
-// above the line of sight runs along the steep curtain, so the ring's annulus also holds the
-// grains below and above the band that project onto it (at 40 / 60 / 80 ms 16170 / 21785 / 22689
-// band grains and 23708 / 20909 / 4192 others, measured) and is nearly opaque (the control ring at
-// 40 ms: 0.81 of the opaque brightness, optical depth ~1.7):
-// its pattern is the column's, not only the band's. (2) [particles] draw = "band", extinction
-// 0.1: the frames hold only the band's grains, optically thin, so the ring sees exactly what the
-// particle analysis counts (blurred by the grains' footprints, which psf_sigma_px removes): the
-// test of the measurement itself, meant to be. Asserted for (1): the snapshots' statuses (the
-// particles "ok" or "unresolved", their fit of a spectrum that is not a Gaussian about k = 0; the
-// image "ok" at every snapshot), at least two snapshots ok on both sides, and agreement (10 %, or
-// the two errors combined) at every snapshot ok on both sides. (2) is printed, not asserted: its
-// pattern-free control reports a pattern ("ok", 0.034-0.069 rad) at 4 of 9 snapshots of seeds 1-3
-// (the noise band does not remove the footprint-coloured shot noise of a thin image, and what is
-// left falls like a Gaussian of a few hundredths of a radian), so its agreement proves little;
-// (1)'s control reports none (CurtainWithoutPatternSeenFromAboveReportsNoPattern; seeds 1-3: 0 of
-// 9). Seeds 1-6 (README "Seen from above"): (1) agrees at 7 of the 12 snapshots ok on both sides
-// (the image reads high, median 1.6x), (2) at 10 of 11 (median 1.07x).
+// Issue 4's end-to-end test, seen from above, on the shipped scene (the cluster curtain): the
+// snapshots of `ejecta simulate scenes/paper_scaled.toml`, rendered by a camera on the axis
+// looking straight down. There the curtain is an annulus and the particle band one ring of it,
+// the whole 360 deg with no front and back sheets: the image's ring covers the band's azimuths as
+// the particles do, at the same harmonics (512 samples, k_n = n / 2 pi, fit n = 10 .. 80 on both
+// sides), and its theta_c is the azimuthal angle itself, compared with the particles' as it is
+// (no r / R). One ring per snapshot, at that snapshot's band (the annulus grows with the curtain),
+// band_px rings covering the band's height. Every grain is drawn at extinction 1 (the camera's
+// view: the annulus also holds the grains below and above the band that project onto it, and is
+// nearly opaque), and the renderer's shot.toml has the analysis read it as it should be read:
+// profiles of optical depth (optical_depth = [background, opaque]: brightness saturates as
+// 1 - exp(-tau)) and the noise through the PSF (band_noise = "psf": the grains' footprints colour
+// their shot noise, so the noise band alone under-subtracts the fit band's; analysis.hpp).
+// Asserted: every snapshot ok on both sides, agreeing (10 %, or the two errors combined) at every
+// one, as the issue asks. Seeds 1-6 (README "Seen from above", tools/paper_fig7 --above --seed N):
+// 17 of 18 snapshots agree, image / particles median 1.06; the pattern-free control reports no
+// pattern at any of its 18 (CurtainWithoutPatternSeenFromAboveReportsNoPattern is seed 1's).
 TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
   const fs::path dir = fresh_dir("ejecta_paper_above_test");
   const fs::path scene = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml";
@@ -472,102 +478,73 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
   ASSERT_EQ(curtain["times"].size(), 3u);
   const double expected_ms[3] = {40.0, 60.0, 80.0};
 
-  // Renders DIR/above.toml (+ `extra` lines in [particles] / [light]) into OUT, analyses it, and
-  // compares ring by ring with the particles; returns the snapshots ok on both sides.
-  auto render_and_compare = [&](const std::string& label, const std::string& out,
-                                const std::string& draw, double extinction,
-                                const std::vector<std::string>& image_statuses, bool asserted) {
-    write_above_scene(dir, "paper_scaled_above", "sim/dump.*.txt.gz", draw, extinction);
-    const auto ren = run_into(dir, "render", dir / "above.toml", out);
-    EXPECT_EQ(ren.status, 0) << ren.err;
-    const json truth = json::parse(slurp(dir / out / "truth.json"));
-    EXPECT_EQ(truth["view"], "above");
-    EXPECT_EQ(truth["rings"].size(), 3u);
-    const std::string shot_toml = slurp(dir / out / "shot.toml");
-    EXPECT_NE(shot_toml.find("pitch_deg = 90\n"), std::string::npos) << shot_toml;
-    const auto ana = run_into(dir, "analyse", dir / out / "shot.toml", out + "_analysis");
-    EXPECT_EQ(ana.status, 0) << ana.err;
-    const json res = json::parse(slurp(dir / (out + "_analysis") / "results.json"));
-    EXPECT_EQ(res["lines"].size(), 3u);
-    int both_ok = 0, agree = 0;
-    for (int i = 0; i < 3 && i < static_cast<int>(res["lines"].size()); ++i) {
-      const json &ring = truth["rings"][i], &line = res["lines"][i], &p = curtain["times"][i];
-      // Each ring at its snapshot's band: only that snapshot's frame, the band's middle height,
-      // rings covering the band, its own bands (the particles' fit band).
-      EXPECT_NEAR(ring["first_ms"].get<double>(), expected_ms[i], 1e-9);
-      EXPECT_NEAR(ring["last_ms"].get<double>(), expected_ms[i], 1e-9);
-      EXPECT_NEAR(ring["height_mm"].get<double>(), (83.0 + 120.0) / 2.0 - 70.0, 1e-9);
-      EXPECT_EQ(ring["samples"], 512);
-      EXPECT_EQ(ring["band_noise"], "noise_band");
-      EXPECT_GE(ring["band_px"].get<int>(), 11);
-      if (i > 0) {  // the annulus grows with the curtain
-        EXPECT_GT(ring["ring_px"].get<double>(), truth["rings"][i - 1]["ring_px"].get<double>());
-      }
-      EXPECT_EQ(line["name"], ring["name"]);
-      EXPECT_NEAR(line["ring_px"].get<double>(), ring["ring_px"].get<double>(), 1e-6);
-      EXPECT_EQ(line["fit_band"], json::array({10, 80}));
-      EXPECT_EQ(line["noise_band"], json::array({192, 256}));
-      EXPECT_EQ(line["windows"].size(), 1u) << line.dump();
-      if (line["windows"].empty()) continue;
-      const json& w = line["windows"][0];
-      EXPECT_NEAR(w["t_ms"].get<double>(), expected_ms[i], 1e-9);
-      EXPECT_EQ(w["frames"], 1);
-      const std::string st = w["status"].get<std::string>(), sp = p["status"].get<std::string>();
-      EXPECT_TRUE(sp == "ok" || sp == "unresolved") << sp;
-      if (asserted) {
-        EXPECT_NE(std::find(image_statuses.begin(), image_statuses.end(), st), image_statuses.end())
-            << label << " " << expected_ms[i] << " ms: " << st << " (" << w.value("message", "")
-            << ")";
-      }
-      std::printf("%s %4.0f ms: ring %.1f px (%d rings, %.1f .. %.1f px), R %.1f mm: image %s "
-                  "%.4f +- %.4f vs particles %s %.4f +- %.4f",
-                  label.c_str(), expected_ms[i], ring["ring_px"].get<double>(),
-                  ring["band_px"].get<int>(), ring["inner_px"].get<double>(),
-                  ring["outer_px"].get<double>(),
-                  w["radius_mm"].is_number() ? w["radius_mm"].get<double>() : -1.0, st.c_str(),
-                  w["theta_rad"].is_number() ? w["theta_rad"].get<double>() : -1.0,
-                  w["theta_err_rad"].is_number() ? w["theta_err_rad"].get<double>() : -1.0,
-                  sp.c_str(), p["theta_rad"].is_number() ? p["theta_rad"].get<double>() : -1.0,
-                  p["theta_err_rad"].is_number() ? p["theta_err_rad"].get<double>() : -1.0);
-      if (st == "ok" && sp == "ok") {
-        ++both_ok;
-        const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
-        const double ti = w["theta_rad"].get<double>(), ei = w["theta_err_rad"].get<double>();
-        const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
-        const bool ok = std::abs(ti - tp) <= allowed;
-        agree += ok;
-        std::printf(": |diff| %.4f, allowed %.4f: %s", std::abs(ti - tp), allowed,
-                    ok ? "agree" : "DISAGREE");
-        if (asserted) {
-          EXPECT_LE(std::abs(ti - tp), allowed) << label << " " << expected_ms[i] << " ms";
-        }
-      } else if (st != "ok") {
-        std::printf(" (%s)", w.value("message", "").c_str());
-      }
-      std::printf("\n");
+  write_above_scene(dir, "paper_scaled_above");
+  const auto ren = run_into(dir, "render", dir / "above.toml", "shot");
+  ASSERT_EQ(ren.status, 0) << ren.err;
+  const json truth = json::parse(slurp(dir / "shot" / "truth.json"));
+  EXPECT_EQ(truth["view"], "above");
+  ASSERT_EQ(truth["rings"].size(), 3u);
+  const std::string shot_toml = slurp(dir / "shot" / "shot.toml");
+  EXPECT_NE(shot_toml.find("pitch_deg = 90\n"), std::string::npos) << shot_toml;
+  // The brightness law's levels: background 200, opaque 200 + level 3000 (phase 1, exposure 1).
+  EXPECT_NE(shot_toml.find("optical_depth = [200, 3200]\n"), std::string::npos) << shot_toml;
+  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
+  ASSERT_EQ(ana.status, 0) << ana.err;
+  const json res = json::parse(slurp(dir / "analysis" / "results.json"));
+  ASSERT_EQ(res["lines"].size(), 3u);
+  EXPECT_EQ(res["settings"]["optical_depth"], json::array({200.0, 3200.0}));
+  int agree = 0;
+  for (int i = 0; i < 3; ++i) {
+    const json &ring = truth["rings"][i], &line = res["lines"][i], &p = curtain["times"][i];
+    // Each ring at its snapshot's band: only that snapshot's frame, the band's middle height,
+    // rings covering the band, its own bands (the particles' fit band), the noise through the PSF.
+    EXPECT_NEAR(ring["first_ms"].get<double>(), expected_ms[i], 1e-9);
+    EXPECT_NEAR(ring["last_ms"].get<double>(), expected_ms[i], 1e-9);
+    EXPECT_NEAR(ring["height_mm"].get<double>(), (83.0 + 120.0) / 2.0 - 70.0, 1e-9);
+    EXPECT_EQ(ring["samples"], 512);
+    EXPECT_EQ(ring["band_noise"], "psf");
+    EXPECT_GE(ring["band_px"].get<int>(), 11);
+    if (i > 0) {  // the annulus grows with the curtain
+      EXPECT_GT(ring["ring_px"].get<double>(), truth["rings"][i - 1]["ring_px"].get<double>());
     }
-    std::printf("%s: both sides ok at %d of 3 snapshots, agreeing at %d\n", label.c_str(),
-                both_ok, agree);
-    if (asserted) {
-      EXPECT_GE(both_ok, 2) << label;
-    }
-  };
-  render_and_compare("from above", "shot", "all", 1.0, {"ok"}, true);
-  render_and_compare("from above, band only", "band_shot", "band", 0.1, {"ok", "unresolved"}, false);
+    EXPECT_EQ(line["name"], ring["name"]);
+    EXPECT_NEAR(line["ring_px"].get<double>(), ring["ring_px"].get<double>(), 1e-6);
+    EXPECT_EQ(line["band_noise"], "psf");
+    EXPECT_EQ(line["fit_band"], json::array({10, 80}));
+    EXPECT_EQ(line["noise_band"], json::array({192, 256}));
+    ASSERT_EQ(line["windows"].size(), 1u) << line.dump();
+    const json& w = line["windows"][0];
+    EXPECT_NEAR(w["t_ms"].get<double>(), expected_ms[i], 1e-9);
+    EXPECT_EQ(w["frames"], 1);
+    const std::string st = w["status"].get<std::string>(), sp = p["status"].get<std::string>();
+    EXPECT_EQ(sp, "ok") << expected_ms[i] << " ms: " << p.value("message", "");
+    EXPECT_EQ(st, "ok") << expected_ms[i] << " ms: " << w.value("message", "");
+    if (st != "ok" || sp != "ok") continue;
+    const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
+    const double ti = w["theta_rad"].get<double>(), ei = w["theta_err_rad"].get<double>();
+    const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
+    const bool ok = std::abs(ti - tp) <= allowed;
+    agree += ok;
+    std::printf("from above %4.0f ms: ring %.1f px (%d rings, %.1f .. %.1f px): image %.4f +- "
+                "%.4f vs particles %.4f +- %.4f: |diff| %.4f, allowed %.4f: %s\n",
+                expected_ms[i], ring["ring_px"].get<double>(), ring["band_px"].get<int>(),
+                ring["inner_px"].get<double>(), ring["outer_px"].get<double>(), ti, ei, tp, ep,
+                std::abs(ti - tp), allowed, ok ? "agree" : "DISAGREE");
+    EXPECT_LE(std::abs(ti - tp), allowed) << expected_ms[i] << " ms";
+  }
+  std::printf("from above: agreeing at %d of 3 snapshots\n", agree);
   fs::remove_all(dir);
 }
 
-// The pattern-free control seen from above (correlated_fraction = 0, as
-// CurtainWithoutPatternGivesNoImageSignal): the particles are "sparse" and the rings must not
-// report a pattern (no theta_c at any snapshot). What the rings report is printed: the grains'
-// footprints colour their shot noise, so the noise band (n = 192 .. 256, damped by the footprint)
-// leaves some of it in the fit band; what is left falls no faster than the footprint's own blur,
-// and the blur correction leaves nothing ("unresolved").
+// The pattern-free control seen from above (no clusters, correlated_fraction = 0, as
+// CurtainWithoutPatternGivesNoImageSignal), read as the test above reads its frames (optical
+// depth, noise through the PSF): the particles are "sparse" and every ring "no_signal". The
+// noise band alone (band_noise = "noise_band") under-subtracts the footprint-coloured shot noise:
+// with the optical depth it reported "ok" at 9 of the 18 snapshots of seeds 1-6, theta_c
+// 0.03-0.07 rad, the size of the pattern's own (README "Seen from above").
 TEST(Paper, CurtainWithoutPatternSeenFromAboveReportsNoPattern) {
   const fs::path dir = fresh_dir("ejecta_paper_above_control_test");
-  std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
-  set_line(scene, "correlated_fraction = ", "correlated_fraction = 0.0");
-  std::ofstream(dir / "control.toml") << scene;
+  std::ofstream(dir / "control.toml") << pattern_free_text();
   const auto sim = run_into(dir, "simulate", dir / "control.toml", "sim");
   ASSERT_EQ(sim.status, 0) << sim.err;
   const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
@@ -586,7 +563,8 @@ TEST(Paper, CurtainWithoutPatternSeenFromAboveReportsNoPattern) {
                 w["t_ms"].get<double>(), p["status"].get<std::string>().c_str(),
                 w["status"].get<std::string>().c_str(), w.value("message", "").c_str());
     EXPECT_EQ(p["status"], "sparse") << p.value("message", "");
-    EXPECT_NE(w["status"], "ok") << w.dump();
+    EXPECT_EQ(res["lines"][i]["band_noise"], "psf");
+    EXPECT_EQ(w["status"], "no_signal") << w.dump();
     EXPECT_TRUE(w["theta_rad"].is_null()) << w.dump();
   }
   fs::remove_all(dir);

@@ -687,7 +687,7 @@ TEST(ParticleRender, ViewFromAbovePlacesOneRingPerSnapshotAtTheBand) {
   EXPECT_EQ(l.center_px, cv::Point2d(249.5, 249.5));
   EXPECT_NEAR(l.ring_height_mm, (83.0 + 120.0) / 2.0 - 50.0, 1e-9);
   EXPECT_EQ(l.samples, 512);
-  EXPECT_FALSE(l.band_noise_rows);
+  EXPECT_EQ(l.band_noise, BandNoise::Psf);  // the noise through the grains' footprints
   ASSERT_TRUE(l.during_ms.has_value());
   EXPECT_EQ(l.during_ms->first, 40.0);
   EXPECT_EQ(rings[1].spec.during_ms->first, 60.0);
@@ -726,4 +726,29 @@ TEST(ParticleRender, ViewFromAbovePlacesOneRingPerSnapshotAtTheBand) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("[particles] draw"), std::string::npos) << e.what();
   }
+  // [analysis] optical_depth: absent (the view decides), true or false; nothing else.
+  EXPECT_FALSE(parse_particle_scene(head, file).optical_depth.has_value());
+  EXPECT_EQ(parse_particle_scene(head + "[analysis]\noptical_depth = false\n", file).optical_depth,
+            std::optional<bool>(false));
+  try {
+    parse_particle_scene(head + "[analysis]\noptical_depth = 1\n", file);
+    ADD_FAILURE() << "optical_depth = 1 was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("draw.toml: [analysis] optical_depth"), std::string::npos)
+        << e.what();
+  }
+}
+
+TEST(ParticleRender, OpticalDepthOfTheFramesIsTheSplattedOne) {
+  // The analysis' inversion (profile.hpp optical_depth_image) undoes the renderer's brightness
+  // law with the levels render writes into shot.toml: background, background + level.
+  ParticleRenderOptions o = ortho_options();
+  o.background = 200.0;
+  o.level = 3000.0;
+  cv::Mat tau(1, 5, CV_64F);
+  const double taus[5] = {0.0, 0.01, 0.3, 1.7, 4.0};
+  for (int i = 0; i < 5; ++i) tau.at<double>(0, i) = taus[i];
+  const cv::Mat back = optical_depth_image(brightness_from_tau(tau, o), 200.0, 3200.0);
+  for (int i = 0; i < 5; ++i)
+    EXPECT_NEAR(back.at<float>(0, i), taus[i], 1e-6 * std::exp(taus[i]) * 3200.0 / 3000.0) << i;
 }

@@ -20,7 +20,7 @@
 // cover (limb, beyond its silhouette, outside the image) makes the frame unusable, as for a line.
 // Requires arc_correction (io refuses band_px > 1 without it).
 //
-// Noise from the rows (band_noise_rows, shot.toml [[lines]] band_noise = "rows"): the noise band
+// Noise from the rows (BandNoise::Rows, shot.toml [[lines]] band_noise = "rows"): the noise band
 // assumes white noise, but the grains' shot noise in an image is coloured by the grains' own
 // footprint, the pixels, the image interpolation and (in a band) the rows' azimuth mapping, so it
 // holds more power in the fit band than in the noise band and the paper's subtraction leaves a
@@ -64,6 +64,26 @@
 // sampled at the centre ring's azimuths on the same cone and averaged (band_noise = "rows" as
 // for a line). psf_sigma_px: B loses 4 pi^2 sigma^2 times ring_blur_gain (rad^2 per px^2).
 //
+// Noise through the PSF (BandNoise::Psf, shot.toml [[lines]] band_noise = "psf", rings only): the
+// grains are point sources imaged through the optics' PSF (psf_sigma_px, a Gaussian) onto square
+// pixels, so their shot noise reaches the ring's spectrum coloured by what a point source gives:
+// E P_n = N w_n + pattern. w_n (psf_noise_shape) is computed once per line from the line's own
+// sampling: the mean power of the band's profile of one point source, the spot integrated over
+// the pixels and sampled with the frames' interpolation at the rings' positions, over 2048 sources
+// spread evenly over the annulus (a fixed sequence: the same w every run), normalised to w_1 = 1.
+// Each frame's P_n is divided by w_n: the noise is then white, so the noise band's mean is its
+// level at every n and the paper's subtraction and significance test hold as they assume; the
+// pattern, blurred by the same PSF, comes out deblurred (so psf_sigma_px's B correction is not
+// applied again). Where w_n < 1e-3 over the fit and noise bands the division would only amplify
+// rounding: such a frame is "degenerate", saying so. Measured (README "Seen from above"): on
+// rendered curtains without a pattern the noise band alone took the footprints' noise for one
+// (theta_c 0.03-0.07 rad at 9 of 18 snapshots, with optical_depth), w_n leaves none (0 of 18).
+//
+// Optical depth (AnalysisOptions::optical_depth, shot.toml [analysis] optical_depth = [background,
+// opaque]): profiles are sampled from -ln(1 - (I - background) / (opaque - background)) instead of
+// the brightness I (profile.hpp optical_depth_image), linear in the grains' number where the
+// curtain is thick; silhouettes still come from the brightness.
+//
 // Frames are streamed: one frame is in memory at a time, and per-window state is bounded.
 #pragma once
 
@@ -83,15 +103,19 @@
 
 namespace ejecta {
 
+enum class BandNoise { NoiseBand, Rows, Psf };
+const char* to_string(BandNoise b);
+
 struct LineSpec {
   std::string name;
   cv::Point2d from_px;
   cv::Point2d to_px;
   int samples = 128;
   int band_px = 1;  // rows averaged in azimuth about the line (odd); 1 = the paper's single line
-  // A band's noise estimate: false = the paper's noise band (white noise assumed); true = from the
-  // band's own rows (analysis header: "Noise from the rows").
-  bool band_noise_rows = false;
+  // The noise estimate (shot.toml [[lines]] band_noise): the paper's noise band (white noise
+  // assumed), a band's own rows (header: "Noise from the rows"), or a ring's noise coloured by the
+  // PSF (header: "Noise through the PSF").
+  BandNoise band_noise = BandNoise::NoiseBand;
   // A ring (shot.toml [[lines]] ring_px, header "Rings"): the image circle of ring_px about
   // center_px, seen from above; from_px / to_px are unused. nullopt: a straight line.
   std::optional<double> ring_px = std::nullopt;
@@ -121,6 +145,12 @@ struct AnalysisOptions {
   Band noise_band{49, 64};           // the paper's noise band (n of k_n = n / L)
   Band fit_band{10, 48};             // the paper's fit band
   double psf_sigma_px = 0.0;         // Gaussian blur of the optics; 0 = no correction
+  // Profiles of optical depth instead of brightness (optical_depth_image, profile.hpp): the
+  // counts of no curtain and of an opaque curtain; nullopt: brightness as it is (the paper's).
+  struct Levels {
+    double background = 0.0, opaque = 0.0;
+  };
+  std::optional<Levels> optical_depth;
   double half_angle_deg = 45.0;      // the curtain's opening half-angle (METHOD.md 1)
   bool arc_correction = true;        // false: treat pixels as evenly spaced in s (for comparison)
   ProfileOptions profile;

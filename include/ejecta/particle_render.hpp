@@ -145,6 +145,20 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 //   frames_per_window = 5            # default 1; odd: the paper's windows of several frames
 //   fit = "whittle"                  # default "least_squares"; the Whittle likelihood on both
 //                                    # sides (fit.hpp): the particle analysis and the shot.toml
+//   optical_depth = true             # default: true seen from above, false from the side; the
+//                                    # shot.toml gets [analysis] optical_depth = [background,
+//                                    # background + level exposure phase] ("Optical depth")
+//
+// Optical depth. Brightness saturates as 1 - exp(-tau), so where the curtain is thick its
+// fluctuations are damped and the image's spectrum is not the grains' (seen from above the annulus
+// holds every grain over the band's heights and is nearly opaque at extinction 1: there the image
+// read 1.48x the particles' theta_c, median of 18 snapshots, seeds 1-6). The shot.toml then tells
+// the analysis the law's two levels and its profiles are of -ln(1 - (I - b) / level) (profile.hpp
+// optical_depth_image): median 1.04x, 16 of 18 agreeing (README). From the side it is off by
+// default: the side view's band rows were measured worse with it (seeds 1-2, the drift curtain:
+// agreeing at 1 of 4 snapshots both ok, against 1 of 3), 12-bit codes of a curtain whose line of
+// sight crosses both sheets leave the log of the transmission dominated by rounding where it is
+// thick, and the rows' noise estimate was built for brightness.
 //
 // Frame times: t = step * dt_s (or the snapshot's own time). The frames directory always holds a
 // times.csv (`file,t_ms`), so uneven snapshot spacing (LIGGGHTS: 0, 10, 20, 30, 40, 60, 80 ms) is
@@ -175,6 +189,7 @@ struct ParticleScene {
   std::optional<int> line_band_px;       // nullopt: "particles" (the band's height in rows)
   int frames_per_window = 1;             // [analysis]; odd
   bool draw_band_only = false;           // [particles] draw = "band"
+  std::optional<bool> optical_depth;     // [analysis]; nullopt: true from above, else false
   std::filesystem::path scene_path;
 };
 
