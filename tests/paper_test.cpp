@@ -278,7 +278,7 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
   fs::remove_all(dir);
 }
 
-// The paper's windows (METHOD.md 3: five 2 ms frames per 10 ms window) on the cluster alternative
+// The paper's windows (METHOD.md 3: five 2 ms frames per 10 ms window) on the cluster curtain
 // of scenes/paper_scaled.toml (its header: theta_k = f sqrt(m), the documented derivation),
 // snapshots every 2 ms from 36 to 84 ms, rendered with [analysis] frames_per_window = 5: windows
 // centred on 40, 50, .. 80 ms on both sides. What holds and is asserted: the windows line up (five
@@ -286,7 +286,7 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
 // window, and it is the median snapshot's within half that snapshot's error: the five frames show
 // nearly the same grains (84-98 % of the median snapshot's band grains are in the band at the
 // window's first and last frame), so their averaged spectrum is one realization seen five times.
-// What does not hold (measured, seeds 1-6, tools/paper_fig7 --clusters --times 36:2:84 --images 5
+// What does not hold (measured, seeds 1-6, tools/paper_fig7 --times 36:2:84 --images 5
 // --seed N): the image agreeing at every window; it agrees at 15 of the 30 windows (one frame per
 // window on the same snapshots: 16 of 30), since its fit of one realization over the line's arc
 // follows single large harmonics (scenes/paper_scaled.toml's header). Nor does the pattern-free
@@ -541,7 +541,7 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
 // depth, noise through the PSF): the particles are "sparse" and every ring "no_signal". The
 // noise band alone (band_noise = "noise_band") under-subtracts the footprint-coloured shot noise:
 // with the optical depth it reported "ok" at 9 of the 18 snapshots of seeds 1-6, theta_c
-// 0.03-0.07 rad, the size of the pattern's own (README "Seen from above").
+// 0.03-0.09 rad, the size of the pattern's own (README "Seen from above").
 TEST(Paper, CurtainWithoutPatternSeenFromAboveReportsNoPattern) {
   const fs::path dir = fresh_dir("ejecta_paper_above_control_test");
   std::ofstream(dir / "control.toml") << pattern_free_text();

@@ -77,7 +77,7 @@
 // applied again). Where w_n < 1e-3 over the fit and noise bands the division would only amplify
 // rounding: such a frame is "degenerate", saying so. Measured (README "Seen from above"): on
 // rendered curtains without a pattern the noise band alone took the footprints' noise for one
-// (theta_c 0.03-0.07 rad at 9 of 18 snapshots, with optical_depth), w_n leaves none (0 of 18).
+// (theta_c 0.03-0.09 rad at 9 of 18 snapshots, with optical_depth), w_n leaves none (0 of 18).
 //
 // Optical depth (AnalysisOptions::optical_depth, shot.toml [analysis] optical_depth = [background,
 // opaque]): profiles are sampled from -ln(1 - (I - background) / (opaque - background)) instead of

@@ -150,15 +150,18 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 //                                    # background + level exposure phase] ("Optical depth")
 //
 // Optical depth. Brightness saturates as 1 - exp(-tau), so where the curtain is thick its
-// fluctuations are damped and the image's spectrum is not the grains' (seen from above the annulus
-// holds every grain over the band's heights and is nearly opaque at extinction 1: there the image
-// read 1.48x the particles' theta_c, median of 18 snapshots, seeds 1-6). The shot.toml then tells
-// the analysis the law's two levels and its profiles are of -ln(1 - (I - b) / level) (profile.hpp
-// optical_depth_image): median 1.04x, 16 of 18 agreeing (README). From the side it is off by
-// default: the side view's band rows were measured worse with it (seeds 1-2, the drift curtain:
-// agreeing at 1 of 4 snapshots both ok, against 1 of 3), 12-bit codes of a curtain whose line of
-// sight crosses both sheets leave the log of the transmission dominated by rounding where it is
-// thick, and the rows' noise estimate was built for brightness.
+// fluctuations are damped and the image's spectrum is not the grains'. Seen from above the ring's
+// annulus holds every grain over the band's heights and is nearly opaque at extinction 1; the
+// shot.toml then gives the analysis the law's two levels (profiles of optical depth, profile.hpp
+// optical_depth_image) and band_noise = "psf" (analysis.hpp, "Noise through the PSF"). Measured on
+// paper_scaled, seeds 1-6, 18 snapshots (tools/paper_fig7 --above [--optical-depth false]):
+// brightness and the noise band 14 agreeing (image / particles median 1.25), optical depth and the
+// noise band 16 (1.04) but its pattern-free control "ok" at 9 of 18, brightness and "psf" 12
+// (1.27), optical depth and "psf" 17 (1.06), control 0 of 18. From the side it is off by default:
+// on the drift curtain the side view's band agreed at 6 of 8 snapshots ok on both sides with
+// brightness and at 3 of 10 with optical depth (tools/paper_fig7 --drift --images 1
+// [--optical-depth true]; the cluster curtain 9 of 13 and 10 of 15): there the line of sight
+// crosses both sheets and the rows' noise estimate was built for brightness.
 //
 // Frame times: t = step * dt_s (or the snapshot's own time). The frames directory always holds a
 // times.csv (`file,t_ms`), so uneven snapshot spacing (LIGGGHTS: 0, 10, 20, 30, 40, 60, 80 ms) is
@@ -219,12 +222,14 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
 // the impact pixel, band_px the band's full height in rings, |r_hi - r_lo| / 0.9 (the two tenths'
 // middles are 0.9 of the band apart), to the nearest odd number ([line] band overrides it);
 // height_mm the [line] height (default the band's middle); samples = the particle analysis'
-// bins, so both sides have the same harmonics. The noise: the ring's noise band (n = 192 .. 256),
-// not the rings' scatter (band_noise = "rows"): the band's azimuthal pattern changes over its
-// height (paper_scaled, 40-80 ms: over n = 10 .. 80 the grain counts of the band's thirds each
-// hold 0.9-2.1 Poisson floors of pattern, but their coherence with each other is -0.24 .. +0.32,
-// 1 for one pattern), so groups of rings differ by pattern and their scatter removed it (the
-// rings gave "no_signal" or "unresolved" at all three snapshots of seed 1).
+// bins, so both sides have the same harmonics. The noise: band_noise = "psf" (the grains' shot
+// noise through their footprints, whitened; its level from the ring's noise band, n = 192 .. 256;
+// "Optical depth" above), not the rings' scatter (band_noise = "rows"): the band's azimuthal
+// pattern changes over its height (the drift curtain, 40-80 ms: over n = 10 .. 80 the grain
+// counts of the band's thirds each hold 0.9-2.1 Poisson floors of pattern, but their coherence
+// with each other is -0.24 .. +0.32, 1 for one pattern), so groups of rings differ by pattern and
+// their scatter removed it (the rings gave "no_signal" or "unresolved" at all three snapshots of
+// seed 1).
 bool is_view_from_above(const Camera& camera);
 
 // The grains of a snapshot in the particle analysis' band (band_lo_mm <= z - z_f < band_hi_mm,
