@@ -569,3 +569,67 @@ TEST(Paper, CurtainWithoutPatternSeenFromAboveReportsNoPattern) {
   }
   fs::remove_all(dir);
 }
+
+// The same pipeline over seeds 1-6 (README "Seen from above"): not one lucky realization. Each
+// seed's curtain and its pattern-free control are simulated, rendered from above and analysed.
+// Asserted: the particles and the image ok at all 18 snapshots, agreeing (10 %, or the two errors
+// combined) at 16 or more (measured: 17; one combined error lets about a third of independent
+// pairs through, and the two sides share the band's grains but not the column above and below
+// it), the image's median over the particles' within 10 % (measured 1.06), and no pattern at any
+// of the control's 18.
+TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
+  int snapshots = 0, particles_ok = 0, image_ok = 0, agree = 0, control_signal = 0;
+  std::vector<double> ratios;
+  for (int seed = 1; seed <= 6; ++seed) {
+    for (const bool control : {false, true}) {
+      const fs::path dir = fresh_dir("ejecta_paper_above_seeds_test");
+      std::string scene = control ? pattern_free_text() : paper_scaled_text();
+      set_line(scene, "seed = ", "seed = " + std::to_string(seed));
+      std::ofstream(dir / "scene.toml") << scene;
+      const auto sim = run_into(dir, "simulate", dir / "scene.toml", "sim");
+      ASSERT_EQ(sim.status, 0) << sim.err;
+      write_above_scene(dir, "seeds_above");
+      const auto ren = run_into(dir, "render", dir / "above.toml", "shot");
+      ASSERT_EQ(ren.status, 0) << ren.err;
+      const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
+      ASSERT_EQ(ana.status, 0) << ana.err;
+      const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
+      const json res = json::parse(slurp(dir / "analysis" / "results.json"));
+      ASSERT_EQ(curtain["times"].size(), 3u);
+      ASSERT_EQ(res["lines"].size(), 3u);
+      for (int i = 0; i < 3; ++i) {
+        ASSERT_EQ(res["lines"][i]["windows"].size(), 1u);
+        const json &w = res["lines"][i]["windows"][0], &p = curtain["times"][i];
+        if (control) {
+          EXPECT_EQ(p["status"], "sparse") << "seed " << seed;
+          control_signal += w["status"] != "no_signal";
+          continue;
+        }
+        ++snapshots;
+        particles_ok += p["status"] == "ok";
+        image_ok += w["status"] == "ok";
+        if (p["status"] != "ok" || w["status"] != "ok") continue;
+        const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
+        const double ti = w["theta_rad"].get<double>(), ei = w["theta_err_rad"].get<double>();
+        const bool ok = std::abs(ti - tp) <= std::max(0.1 * tp, std::hypot(ei, ep));
+        agree += ok;
+        ratios.push_back(ti / tp);
+        std::printf("seed %d %4.0f ms: image %.4f +- %.4f vs particles %.4f +- %.4f: %s\n", seed,
+                    p["t_ms"].get<double>(), ti, ei, tp, ep, ok ? "agree" : "DISAGREE");
+      }
+      fs::remove_all(dir);
+    }
+  }
+  std::sort(ratios.begin(), ratios.end());
+  const double median =
+      ratios.empty() ? 0.0 : 0.5 * (ratios[(ratios.size() - 1) / 2] + ratios[ratios.size() / 2]);
+  std::printf("seeds 1-6: particles ok %d, image ok %d of %d, agreeing %d, median image / "
+              "particles %.3f; control: a pattern at %d of 18\n",
+              particles_ok, image_ok, snapshots, agree, median, control_signal);
+  EXPECT_EQ(snapshots, 18);
+  EXPECT_EQ(particles_ok, 18);
+  EXPECT_EQ(image_ok, 18);
+  EXPECT_GE(agree, 16);
+  EXPECT_NEAR(median, 1.0, 0.1);
+  EXPECT_EQ(control_signal, 0);
+}
