@@ -333,6 +333,8 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
         return FrameUse::Degenerate;
       }
     }
+    // Outside those bands (n < lo, n > hi: the figures' spectrum only) no more than 1 / 1e-3.
+    for (double& v : shape) v = std::max(v, kMinPsfTransfer);
     lw.psf_shape = std::move(shape);
   }
   const double blur =
