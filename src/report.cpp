@@ -259,11 +259,16 @@ Figure tradeoff_figure(const std::vector<TradeoffRow>& rows) {
   return f;
 }
 
+bool WindowView::ring() const {
+  return line_json && line_json->contains("ring_px") && (*line_json)["ring_px"].is_number();
+}
+
 Figure profiles_figure(const WindowView& view) {
   Figure f;
   const double t_ms = number_or_nan(*view.window, "t_ms");
-  f.title = "Profiles along the arc: " + view.line + ", window at " + fmt(t_ms, 1) + " ms";
-  f.x_label = "arc length s (mm)";
+  f.title = std::string(view.ring() ? "Profiles around the ring: " : "Profiles along the arc: ") +
+            view.line + ", window at " + fmt(t_ms, 1) + " ms";
+  f.x_label = view.ring() ? "azimuth #gf (rad)" : "arc length s (mm)";
   f.y_label = "I / #fi<I>#fn + offset";
   f.legend = true;
   if (!view.diagnostics) return f;
@@ -303,7 +308,8 @@ Figure spectrum_figure(const WindowView& view, const json& settings) {
   const json& w = *view.window;
   const double t_ms = number_or_nan(w, "t_ms");
   f.title = "Spectrum: " + view.line + ", window at " + fmt(t_ms, 1) + " ms";
-  f.x_label = "k (mm#u-1#d)";
+  const bool ring = view.ring();  // k in rad^-1, B in rad^2, the ring's own bands
+  f.x_label = ring ? "k (rad#u-1#d)" : "k (mm#u-1#d)";
   f.y_label = "(P - noise) / max P";
   if (!view.diagnostics) return f;
   const json& d = *view.diagnostics;
@@ -326,6 +332,17 @@ Figure spectrum_figure(const WindowView& view, const json& settings) {
   if (settings.contains("noise_band") && settings["noise_band"].size() == 2) {
     noise_lo = settings["noise_band"][0].get<int>();
     noise_hi = settings["noise_band"][1].get<int>();
+  }
+  if (ring) {
+    const json& l = *view.line_json;
+    if (l.contains("fit_band") && l["fit_band"].size() == 2) {
+      fit_lo = l["fit_band"][0].get<int>();
+      fit_hi = l["fit_band"][1].get<int>();
+    }
+    if (l.contains("noise_band") && l["noise_band"].size() == 2) {
+      noise_lo = l["noise_band"][0].get<int>();
+      noise_hi = l["noise_band"][1].get<int>();
+    }
   }
   // Band edges halfway between wavenumbers, so a shaded band covers exactly its points.
   if (std::isfinite(period) && period > 0.0) {
@@ -358,11 +375,13 @@ Figure spectrum_figure(const WindowView& view, const json& settings) {
   }
   f.series.push_back(data);
 
-  const double A = number_or_nan(w, "A") / unit, B = number_or_nan(w, "B_mm2");
+  const double A = number_or_nan(w, "A") / unit, B = number_or_nan(w, ring ? "B_rad2" : "B_mm2");
   if (std::isfinite(A) && std::isfinite(B) && !k.empty()) {
     Series fit;
-    fit.label = "Gaussian fit, #gl#dc#u = " + fmt(number_or_nan(w, "lambda_mm"), 2) + " #(2233) " +
-                fmt(number_or_nan(w, "lambda_err_mm"), 2) + " mm";
+    fit.label = ring ? "Gaussian fit, #gh#dc#u = " + fmt(number_or_nan(w, "theta_rad"), 4) +
+                           " #(2233) " + fmt(number_or_nan(w, "theta_err_rad"), 4) + " rad"
+                     : "Gaussian fit, #gl#dc#u = " + fmt(number_or_nan(w, "lambda_mm"), 2) +
+                           " #(2233) " + fmt(number_or_nan(w, "lambda_err_mm"), 2) + " mm";
     fit.colour = 1;
     fit.line_width = 2.0;
     const double k_max = k.back();
@@ -421,6 +440,32 @@ cv::Mat frame_overlay(const cv::Mat& frame, const json& results,
   for (const json& line : results.value("lines", json::array())) {
     if (!line.is_object()) continue;
     const json from = line.value("from_px", json::array()), to = line.value("to_px", json::array());
+    const json centre = line.value("center_px", json::array());
+    if (line.contains("ring_px") && line["ring_px"].is_number() && centre.size() == 2 &&
+        centre[0].is_number() && centre[1].is_number()) {
+      // A ring seen from above: its circle, and its band of rings' edges thin; only the rings
+      // that see this frame (a ring per snapshot, during_ms).
+      const std::string name = line.value("name", std::string());
+      const bool sees = std::any_of(windows_at_frame.begin(), windows_at_frame.end(),
+                                    [&](const WindowView& v) { return v.line == name; });
+      if (!sees && !windows_at_frame.empty()) {
+        ++li;
+        continue;
+      }
+      const cv::Scalar colour = bgr(li == 0 ? 4 : li + 1);
+      const double r = line["ring_px"].get<double>(), half = (line.value("band_px", 1) - 1) / 2.0;
+      const cv::Point c = at(centre[0].get<double>(), centre[1].get<double>());
+      cv::circle(out, c, static_cast<int>(std::lround(r * scale)), colour, thick, cv::LINE_AA);
+      if (half > 0.0)
+        for (const double edge : {r - half, r + half})
+          cv::circle(out, c, static_cast<int>(std::lround(edge * scale)), colour, 1, cv::LINE_AA);
+      cv::putText(out, line.value("name", std::string()),
+                  c + cv::Point(static_cast<int>(std::lround((r + half) * scale * 0.72)) + 4,
+                                -static_cast<int>(std::lround((r + half) * scale * 0.72))),
+                  cv::FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv::LINE_AA);
+      ++li;
+      continue;
+    }
     if (from.size() != 2 || to.size() != 2 || !from[0].is_number() || !to[0].is_number()) continue;
     const cv::Scalar colour = bgr(li == 0 ? 4 : li + 1);
     const double y_row = from[1].get<double>();
@@ -577,7 +622,7 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
     // By reference: the views point into `results`.
     for (const json& w : line["windows"]) {
       if (!w.is_object()) continue;
-      WindowView v{name, &w, nullptr};
+      WindowView v{name, &w, nullptr, &line};
       const double t = number_or_nan(w, "t_ms");
       for (const json& d : diagnostics) {
         if (!d.is_object()) continue;

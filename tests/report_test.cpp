@@ -655,3 +655,53 @@ TEST(Report, TradeoffPageWritesTheParetoPlotAndTable) {
   EXPECT_NE(html.find("<td>0/6</td><td>—</td><td>—</td>"), std::string::npos);
   EXPECT_NE(html.find("ratio 1.07"), std::string::npos);
 }
+
+TEST(Report, RingSpectrumIsInRadiansWithTheRingsOwnBands) {
+  // A ring seen from above (analysis.hpp "Rings"): k in rad^-1 over the period 2 pi, B in rad^2,
+  // its own fit band n = 10 .. 80 and noise band 192 .. 256, not [analysis]'s.
+  const json line = {{"name", "ring_40ms"}, {"ring_px", 79.2}, {"fit_band", {10, 80}},
+                     {"noise_band", {192, 256}}};
+  const json window = {{"t_ms", 40.0}, {"A", 2.0},       {"B_mm2", 30.0},
+                       {"B_rad2", 0.0049}, {"theta_rad", 0.07}, {"theta_err_rad", 0.02}};
+  std::vector<double> k, p;
+  for (int n = 0; n <= 256; ++n) {
+    k.push_back(n / (2 * M_PI));
+    p.push_back(2.0 * std::exp(-0.0049 * k.back() * k.back()));
+  }
+  const json diag = {{"line", "ring_40ms"}, {"t_ms", 40.0}, {"k_per_mm", k}, {"power", p},
+                     {"period_mm", 2 * M_PI}};
+  const json settings = {{"fit_band", {10, 48}}, {"noise_band", {49, 64}}};
+  const Figure f = spectrum_figure(WindowView{"ring_40ms", &window, &diag, &line}, settings);
+  EXPECT_NE(f.x_label.find("rad"), std::string::npos) << f.x_label;
+  ASSERT_EQ(f.bands.size(), 3u);
+  EXPECT_NEAR(f.bands[0].x_hi, 9.5 / (2 * M_PI), 1e-12);   // excluded: n < 10
+  EXPECT_NEAR(f.bands[1].x_lo, 191.5 / (2 * M_PI), 1e-12);  // the ring's noise band
+  EXPECT_NEAR(f.bands[2].x_lo, 80.5 / (2 * M_PI), 1e-12);   // excluded: n > 80
+  // The fit drawn with B in rad^2 (relative to the largest P_n, n >= 1: p[1]), as the data.
+  ASSERT_EQ(f.series.size(), 2u);
+  const Series& fit = f.series[1];
+  const std::size_t at = std::lower_bound(fit.x.begin(), fit.x.end(), 10.0) - fit.x.begin();
+  ASSERT_LT(at, fit.x.size());
+  EXPECT_NEAR(fit.y[at], 2.0 / p[1] * std::exp(-0.0049 * fit.x[at] * fit.x[at]), 1e-12);
+  EXPECT_NE(fit.label.find("0.0700"), std::string::npos) << fit.label;
+  // The same window as a straight line keeps mm and [analysis]'s bands.
+  const Figure g = spectrum_figure(WindowView{"ring_40ms", &window, &diag, nullptr}, settings);
+  EXPECT_NE(g.x_label.find("mm"), std::string::npos);
+  EXPECT_NEAR(g.bands[1].x_lo, 48.5 / (2 * M_PI), 1e-12);
+}
+
+TEST(Report, FrameOverlayDrawsTheRingsThatSeeTheFrame) {
+  const cv::Mat frame(200, 200, CV_32F, cv::Scalar(100.0f));
+  const json results = {
+      {"lines",
+       {{{"name", "ring_40ms"}, {"ring_px", 50.0}, {"center_px", {99.5, 99.5}}, {"band_px", 1}},
+        {{"name", "ring_60ms"}, {"ring_px", 80.0}, {"center_px", {99.5, 99.5}}, {"band_px", 1}}}}};
+  const json window = {{"t_ms", 40.0}};
+  const cv::Mat out = frame_overlay(frame, results, {WindowView{"ring_40ms", &window}}, 0);
+  auto coloured = [&](int x, int y) {
+    const cv::Vec3b p = out.at<cv::Vec3b>(y, x);
+    return p[0] != p[1] || p[1] != p[2];
+  };
+  EXPECT_TRUE(coloured(150, 100));   // ring_40ms at 50 px right of the centre pixel (100, 100)
+  EXPECT_FALSE(coloured(180, 100));  // ring_60ms does not see this frame
+}

@@ -33,6 +33,8 @@ struct WindowView {
   std::string line;
   const nlohmann::json* window = nullptr;       // results.json lines[i].windows[j]
   const nlohmann::json* diagnostics = nullptr;  // diagnostics.json entry, or null
+  const nlohmann::json* line_json = nullptr;    // results.json lines[i] (a ring's own bands)
+  bool ring() const;                             // a ring seen from above: azimuth in rad
 };
 
 // Fig. 5: theta_c vs t/tau with error bars, one series per line ("ok" windows only).
@@ -56,11 +58,13 @@ Figure profiles_figure(const WindowView& view);
 
 // Fig. 4: the window's averaged, noise-subtracted spectrum with the bands excluded from the fit
 // shaded (n < fit_band.lo and the noise band) and the Gaussian fit A exp(-B k^2) drawn, lambda_c
-// in the legend. `settings` is results.json's "settings" (for the bands).
+// in the legend. `settings` is results.json's "settings" (for the bands; a ring's own bands, k in
+// rad^-1 and B in rad^2 when view.line_json is a ring's).
 Figure spectrum_figure(const WindowView& view, const nlohmann::json& settings);
 
 // The frame (grey, scaled to 8 bits, BGR) with each line, the silhouette edges found on its row
-// (when the diagnostics hold them) and the impact point drawn on it. Upscaled so that the
+// (when the diagnostics hold them) and the impact point drawn on it; a ring (seen from above) as
+// its circle and its band's edges, only when it sees the frame (one of windows_at_frame's lines). Upscaled so that the
 // shorter side is at least min_side_px.
 cv::Mat frame_overlay(const cv::Mat& frame, const nlohmann::json& results,
                       const std::vector<WindowView>& windows_at_frame, int min_side_px = 480);
