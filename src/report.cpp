@@ -325,25 +325,15 @@ Figure spectrum_figure(const WindowView& view, const json& settings) {
   const double period = number_or_nan(d, "period_mm");
 
   int fit_lo = 10, fit_hi = 48, noise_lo = 49, noise_hi = 64;
-  if (settings.contains("fit_band") && settings["fit_band"].size() == 2) {
-    fit_lo = settings["fit_band"][0].get<int>();
-    fit_hi = settings["fit_band"][1].get<int>();
-  }
-  if (settings.contains("noise_band") && settings["noise_band"].size() == 2) {
-    noise_lo = settings["noise_band"][0].get<int>();
-    noise_hi = settings["noise_band"][1].get<int>();
-  }
-  if (ring) {
-    const json& l = *view.line_json;
-    if (l.contains("fit_band") && l["fit_band"].size() == 2) {
-      fit_lo = l["fit_band"][0].get<int>();
-      fit_hi = l["fit_band"][1].get<int>();
-    }
-    if (l.contains("noise_band") && l["noise_band"].size() == 2) {
-      noise_lo = l["noise_band"][0].get<int>();
-      noise_hi = l["noise_band"][1].get<int>();
-    }
-  }
+  // [lo, hi] of `key` in `from`, when it holds one.
+  auto read_band = [](const json& from, const char* key, int& lo, int& hi) {
+    if (!from.contains(key) || from[key].size() != 2) return;
+    lo = from[key][0].get<int>();
+    hi = from[key][1].get<int>();
+  };
+  const json& bands = ring ? *view.line_json : settings;
+  read_band(bands, "fit_band", fit_lo, fit_hi);
+  read_band(bands, "noise_band", noise_lo, noise_hi);
   // Band edges halfway between wavenumbers, so a shaded band covers exactly its points.
   if (std::isfinite(period) && period > 0.0) {
     f.bands.push_back(

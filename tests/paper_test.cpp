@@ -125,6 +125,21 @@ std::string pattern_free_text() {
   return scene;
 }
 
+// `ejecta simulate SCENE --out DIR/sim`, `ejecta render DIR/RENDER --out DIR/shot` (a particle
+// scene over sim's dumps, written before) and `ejecta analyse DIR/shot/shot.toml --out
+// DIR/analysis`, each exiting 0; curtain.json and results.json parsed into `curtain` and `res`.
+void simulate_render_analyse(const fs::path& dir, const fs::path& scene, const std::string& render,
+                             json& curtain, json& res) {
+  const auto sim = run_into(dir, "simulate", scene, "sim");
+  ASSERT_EQ(sim.status, 0) << sim.err;
+  const auto ren = run_into(dir, "render", dir / render, "shot");
+  ASSERT_EQ(ren.status, 0) << ren.err;
+  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
+  ASSERT_EQ(ana.status, 0) << ana.err;
+  curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
+  res = json::parse(slurp(dir / "analysis" / "results.json"));
+}
+
 }  // namespace
 
 // The side view of the paper's method on the drift curtain (paper_scaled_text(false)).
@@ -255,16 +270,11 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
 TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
   const fs::path dir = fresh_dir("ejecta_paper_control_test");
   std::ofstream(dir / "control.toml") << pattern_free_text();
-  const auto sim = run_into(dir, "simulate", dir / "control.toml", "sim");
-  ASSERT_EQ(sim.status, 0) << sim.err;
-  const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
-  ASSERT_EQ(curtain["times"].size(), 3u);
   write_frames_scene(dir, "control_frames");
-  const auto ren = run_into(dir, "render", dir / "frames.toml", "shot");
-  ASSERT_EQ(ren.status, 0) << ren.err;
-  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
-  ASSERT_EQ(ana.status, 0) << ana.err;
-  const json res = json::parse(slurp(dir / "analysis" / "results.json"));
+  json curtain, res;
+  ASSERT_NO_FATAL_FAILURE(
+      simulate_render_analyse(dir, dir / "control.toml", "frames.toml", curtain, res));
+  ASSERT_EQ(curtain["times"].size(), 3u);
   const json& windows = res["lines"][0]["windows"];
   ASSERT_EQ(windows.size(), 3u);
   for (int i = 0; i < 3; ++i) {
@@ -468,19 +478,15 @@ TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
 // Asserted: every snapshot ok on both sides, agreeing (10 %, or the two errors combined) at every
 // one, as the issue asks. Seeds 1-6 (README "Seen from above", tools/paper_fig7 --above --seed N):
 // 17 of 18 snapshots agree, image / particles median 1.06; the pattern-free control reports no
-// pattern at any of its 18 (CurtainWithoutPatternSeenFromAboveReportsNoPattern is seed 1's).
+// pattern at any of its 18 (SeenFromAboveAgreesAcrossSeeds asserts both).
 TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
   const fs::path dir = fresh_dir("ejecta_paper_above_test");
   const fs::path scene = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml";
-  const auto sim = run_into(dir, "simulate", scene, "sim");
-  ASSERT_EQ(sim.status, 0) << sim.err;
-  const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
+  write_above_scene(dir, "paper_scaled_above");
+  json curtain, res;
+  ASSERT_NO_FATAL_FAILURE(simulate_render_analyse(dir, scene, "above.toml", curtain, res));
   ASSERT_EQ(curtain["times"].size(), 3u);
   const double expected_ms[3] = {40.0, 60.0, 80.0};
-
-  write_above_scene(dir, "paper_scaled_above");
-  const auto ren = run_into(dir, "render", dir / "above.toml", "shot");
-  ASSERT_EQ(ren.status, 0) << ren.err;
   const json truth = json::parse(slurp(dir / "shot" / "truth.json"));
   EXPECT_EQ(truth["view"], "above");
   ASSERT_EQ(truth["rings"].size(), 3u);
@@ -488,9 +494,6 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
   EXPECT_NE(shot_toml.find("pitch_deg = 90\n"), std::string::npos) << shot_toml;
   // The brightness law's levels: background 200, opaque 200 + level 3000 (phase 1, exposure 1).
   EXPECT_NE(shot_toml.find("optical_depth = [200, 3200]\n"), std::string::npos) << shot_toml;
-  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
-  ASSERT_EQ(ana.status, 0) << ana.err;
-  const json res = json::parse(slurp(dir / "analysis" / "results.json"));
   ASSERT_EQ(res["lines"].size(), 3u);
   EXPECT_EQ(res["settings"]["optical_depth"], json::array({200.0, 3200.0}));
   int agree = 0;
@@ -536,47 +539,17 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
   fs::remove_all(dir);
 }
 
-// The pattern-free control seen from above (no clusters, correlated_fraction = 0, as
-// CurtainWithoutPatternGivesNoImageSignal), read as the test above reads its frames (optical
-// depth, noise through the PSF): the particles are "sparse" and every ring "no_signal". The
-// noise band alone (band_noise = "noise_band") under-subtracts the footprint-coloured shot noise:
-// with the optical depth it reported "ok" at 9 of the 18 snapshots of seeds 1-6, theta_c
-// 0.03-0.09 rad, the size of the pattern's own (README "Seen from above").
-TEST(Paper, CurtainWithoutPatternSeenFromAboveReportsNoPattern) {
-  const fs::path dir = fresh_dir("ejecta_paper_above_control_test");
-  std::ofstream(dir / "control.toml") << pattern_free_text();
-  const auto sim = run_into(dir, "simulate", dir / "control.toml", "sim");
-  ASSERT_EQ(sim.status, 0) << sim.err;
-  const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
-  ASSERT_EQ(curtain["times"].size(), 3u);
-  write_above_scene(dir, "control_above");
-  const auto ren = run_into(dir, "render", dir / "above.toml", "shot");
-  ASSERT_EQ(ren.status, 0) << ren.err;
-  const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
-  ASSERT_EQ(ana.status, 0) << ana.err;
-  const json res = json::parse(slurp(dir / "analysis" / "results.json"));
-  ASSERT_EQ(res["lines"].size(), 3u);
-  for (int i = 0; i < 3; ++i) {
-    ASSERT_EQ(res["lines"][i]["windows"].size(), 1u);
-    const json &w = res["lines"][i]["windows"][0], &p = curtain["times"][i];
-    std::printf("control from above %4.0f ms: particles %s, image %s (%s)\n",
-                w["t_ms"].get<double>(), p["status"].get<std::string>().c_str(),
-                w["status"].get<std::string>().c_str(), w.value("message", "").c_str());
-    EXPECT_EQ(p["status"], "sparse") << p.value("message", "");
-    EXPECT_EQ(res["lines"][i]["band_noise"], "psf");
-    EXPECT_EQ(w["status"], "no_signal") << w.dump();
-    EXPECT_TRUE(w["theta_rad"].is_null()) << w.dump();
-  }
-  fs::remove_all(dir);
-}
-
 // The same pipeline over seeds 1-6 (README "Seen from above"): not one lucky realization. Each
-// seed's curtain and its pattern-free control are simulated, rendered from above and analysed.
-// Asserted: the particles and the image ok at all 18 snapshots, agreeing (10 %, or the two errors
-// combined) at 16 or more (measured: 17; one combined error lets about a third of independent
-// pairs through, and the two sides share the band's grains but not the column above and below
-// it), the image's median over the particles' within 10 % (measured 1.06), and no pattern at any
-// of the control's 18.
+// seed's curtain and its pattern-free control (no clusters, correlated_fraction = 0, as
+// CurtainWithoutPatternGivesNoImageSignal) are simulated, rendered from above and analysed as
+// ScaledSceneSeenFromAboveAgreesWithTheParticles reads its frames. Asserted: the particles and
+// the image ok at all 18 snapshots, agreeing (10 %, or the two errors combined) at 16 or more
+// (measured: 17; one combined error lets about a third of independent pairs through, and the two
+// sides share the band's grains but not the column above and below it), the image's median over
+// the particles' within 10 % (measured 1.06); in the control the particles "sparse" and every ring
+// "no_signal" with no theta_c. The noise band alone (band_noise = "noise_band") under-subtracts
+// the footprint-coloured shot noise: with the optical depth its control reported "ok" at 9 of the
+// 18, theta_c 0.03-0.09 rad, the size of the pattern's own.
 TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
   int snapshots = 0, particles_ok = 0, image_ok = 0, agree = 0, control_signal = 0;
   std::vector<double> ratios;
@@ -586,15 +559,10 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
       std::string scene = control ? pattern_free_text() : paper_scaled_text();
       set_line(scene, "seed = ", "seed = " + std::to_string(seed));
       std::ofstream(dir / "scene.toml") << scene;
-      const auto sim = run_into(dir, "simulate", dir / "scene.toml", "sim");
-      ASSERT_EQ(sim.status, 0) << sim.err;
       write_above_scene(dir, "seeds_above");
-      const auto ren = run_into(dir, "render", dir / "above.toml", "shot");
-      ASSERT_EQ(ren.status, 0) << ren.err;
-      const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
-      ASSERT_EQ(ana.status, 0) << ana.err;
-      const json curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
-      const json res = json::parse(slurp(dir / "analysis" / "results.json"));
+      json curtain, res;
+      ASSERT_NO_FATAL_FAILURE(
+          simulate_render_analyse(dir, dir / "scene.toml", "above.toml", curtain, res));
       ASSERT_EQ(curtain["times"].size(), 3u);
       ASSERT_EQ(res["lines"].size(), 3u);
       for (int i = 0; i < 3; ++i) {
@@ -602,7 +570,13 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
         const json &w = res["lines"][i]["windows"][0], &p = curtain["times"][i];
         if (control) {
           EXPECT_EQ(p["status"], "sparse") << "seed " << seed;
+          EXPECT_EQ(res["lines"][i]["band_noise"], "psf");
+          EXPECT_TRUE(w["theta_rad"].is_null()) << w.dump();
           control_signal += w["status"] != "no_signal";
+          if (w["status"] != "no_signal")
+            std::printf("seed %d control %4.0f ms: image %s (%s)\n", seed,
+                        p["t_ms"].get<double>(), w["status"].get<std::string>().c_str(),
+                        w.value("message", "").c_str());
           continue;
         }
         ++snapshots;
