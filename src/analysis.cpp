@@ -56,7 +56,9 @@ std::uint64_t next_bits(std::uint64_t& state) {
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
   return z ^ (z >> 31);
 }
-double next_uniform(std::uint64_t& state) { return (next_bits(state) >> 11) * 0x1.0p-53; }
+double next_uniform(std::uint64_t& state) {
+  return (next_bits(state) >> 11) * 0x1.0p-53;
+}
 
 // The noise's shape through the PSF (analysis.hpp, "Noise through the PSF"): the mean power of
 // the band's profile of one point source imaged through a Gaussian PSF of psf_sigma px onto square
@@ -67,7 +69,8 @@ constexpr int kPsfSources = 2048;
 constexpr double kMinPsfTransfer = 1e-3;
 
 std::vector<double> psf_noise_shape(const std::vector<std::vector<cv::Point2d>>& rings,
-                                    cv::Point2d centre, double psf_sigma, const AnalysisOptions& opt) {
+                                    cv::Point2d centre, double psf_sigma,
+                                    const AnalysisOptions& opt) {
   const std::size_t n = rings.front().size();
   double r_lo = 1e300, r_hi = 0.0;
   for (const auto& ring : rings)
@@ -86,7 +89,8 @@ std::vector<double> psf_noise_shape(const std::vector<std::vector<cv::Point2d>>&
     const double r = std::sqrt(a2 + (b2 - a2) * next_uniform(state));
     const double phi = 2.0 * M_PI * next_uniform(state);
     const cv::Point2d q = centre + r * cv::Point2d(std::cos(phi), std::sin(phi));
-    const int x0 = static_cast<int>(std::floor(q.x)) - half, y0 = static_cast<int>(std::floor(q.y)) - half;
+    const int x0 = static_cast<int>(std::floor(q.x)) - half,
+              y0 = static_cast<int>(std::floor(q.y)) - half;
     pixel_integrated_gaussian(q.x, psf_sigma, x0, size, wx);
     pixel_integrated_gaussian(q.y, psf_sigma, y0, size, wy);
     for (int j = 0; j < size; ++j) {
@@ -237,7 +241,8 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
     if (line.band_noise == BandNoise::Rows) rows[k + half] = values;
   }
   for (int j = 0; j < n; ++j) profile[j] = sum[j] / line.band_px;
-  if (line.band_noise == BandNoise::Rows) noise_power = rows_noise_power(rows, profile, opt.spectrum);
+  if (line.band_noise == BandNoise::Rows)
+    noise_power = rows_noise_power(rows, profile, opt.spectrum);
   return FrameUse::Used;
 }
 
@@ -275,7 +280,8 @@ void add_frame(const AnalysisOptions& opt, const std::vector<double>& profile,
 // One frame of a ring (analysis.hpp, "Rings"): the centre ring at even azimuths on the cone
 // through its rays at the ring's height, a band's other rings at the same azimuths, averaged.
 FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSpec& line,
-                            const cv::Mat& signal, double t_ms, LineWindow& lw, std::string& reason) {
+                            const cv::Mat& signal, double t_ms, LineWindow& lw,
+                            std::string& reason) {
   const AnalysisOptions& opt = shot.analysis;
   const int n = line.samples;
   const double radius_px = *line.ring_px;
@@ -317,7 +323,8 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
   std::vector<double> profile(n);
   for (int j = 0; j < n; ++j) profile[j] = sum[j] / line.band_px;
   std::vector<double> noise_power;
-  if (line.band_noise == BandNoise::Rows) noise_power = rows_noise_power(rows, profile, opt.spectrum);
+  if (line.band_noise == BandNoise::Rows)
+    noise_power = rows_noise_power(rows, profile, opt.spectrum);
   if (psf_noise) {
     std::vector<double> shape = psf_noise_shape(positions, line.center_px, opt.psf_sigma_px, opt);
     // Whitening divides by the shape: where it passes almost nothing, noise and pattern are gone.
@@ -346,8 +353,9 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
 
 // Processes one frame for one line; returns how it was used. Silhouettes come from `grey`, the
 // profiles from `signal` (grey itself, or its optical depth: AnalysisOptions::optical_depth).
-FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& line, const cv::Mat& grey,
-                       const cv::Mat& signal, double t_ms, LineWindow& lw, std::string& reason) {
+FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& line,
+                       const cv::Mat& grey, const cv::Mat& signal, double t_ms, LineWindow& lw,
+                       std::string& reason) {
   if (line.is_ring()) return process_ring_frame(shot, camera, line, signal, t_ms, lw, reason);
   const AnalysisOptions& opt = shot.analysis;
   const double alpha = opt.half_angle_deg * M_PI / 180.0;
@@ -624,9 +632,12 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
 
 const char* to_string(BandNoise b) {
   switch (b) {
-    case BandNoise::NoiseBand: return "noise_band";
-    case BandNoise::Rows: return "rows";
-    case BandNoise::Psf: return "psf";
+    case BandNoise::NoiseBand:
+      return "noise_band";
+    case BandNoise::Rows:
+      return "rows";
+    case BandNoise::Psf:
+      return "psf";
   }
   return "noise_band";
 }

@@ -8,13 +8,14 @@
 //   [camera]   principal_px                               -> Shot::principal_px (nullopt = centre)
 //   [curtain]  half_angle_deg (45), limb_threshold (0.999)
 //   [[lines]]  band_px (1: the paper's single row; an odd K averages K rows in azimuth,
-//              analysis.hpp), band_noise ("noise_band", the paper's; "rows"; a ring's "psf"); a ring instead
-//              of from_px / to_px: ring_px, center_px (impact_px), height_mm, samples (512),
-//              fit_band ([10, 80]), noise_band ([3N/8, N/2]); the camera then looks down
+//              analysis.hpp), band_noise ("noise_band", the paper's; "rows"; a ring's "psf"); a
+//              ring instead of from_px / to_px: ring_px, center_px (impact_px), height_mm, samples
+//              (512), fit_band ([10, 80]), noise_band ([3N/8, N/2]); the camera then looks down
 //              (analysis.hpp "Rings"); during_ms ([first, last]: the frames a line sees)
 //   [camera]   pitch_deg = 90: the view from above (position_mm z > 0 instead of y < 0)
-//   [analysis] psf_sigma_px, optical_depth ([background, opaque] counts), interpolation, sampling, resampling, taper, detrend,
-//              arc_correction, fit ("least_squares", the paper's; "robust", "log_linear",
+//   [analysis] psf_sigma_px, optical_depth ([background, opaque] counts), interpolation,
+//              sampling, resampling, taper, detrend, arc_correction, fit ("least_squares", the
+//              paper's; "robust", "log_linear",
 //              "whittle": the Whittle likelihood with its own significance test, analysis.hpp)
 //   [metadata] free keys (strings, numbers, booleans) kept as strings in Shot::metadata
 #include "ejecta/io.hpp"
@@ -556,8 +557,9 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
                      std::to_string(line.band_px));
         }
         if (*v == BandNoise::Psf && !line.is_ring())
-          s.fail("band_noise", "\"psf\" is for rings (ring_px); a straight line has \"noise_band\" "
-                               "or \"rows\"");
+          s.fail("band_noise",
+                 "\"psf\" is for rings (ring_px); a straight line has \"noise_band\" "
+                 "or \"rows\"");
         line.band_noise = *v;
       }
       if (line.is_ring()) check_ring_band(s, line);
@@ -621,8 +623,8 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
     // Ours: [background, opaque] counts; profiles of optical depth (profile.hpp).
     if (auto v = s.numbers("optical_depth", 2)) {
       if ((*v)[0] == (*v)[1])
-        s.fail("optical_depth", "[background, opaque] counts must differ, got " +
-                                    format_number((*v)[0]) + " twice");
+        s.fail("optical_depth",
+               "[background, opaque] counts must differ, got " + format_number((*v)[0]) + " twice");
       a.optical_depth = AnalysisOptions::Levels{(*v)[0], (*v)[1]};
     }
     // Ours: the interpolation of both steps (image sampling and arc-length resampling); the

@@ -754,7 +754,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
         << "\ncenter_px = [" << fmt(r.center_px.x) << ", " << fmt(r.center_px.y)
         << "]\nheight_mm = " << fmt(r.ring_height_mm) << "\nsamples = " << r.samples
         << "\nband_px = " << r.band_px << "\n";
-      if (r.band_noise != BandNoise::NoiseBand) t << "band_noise = \"" << to_string(r.band_noise) << "\"\n";
+      if (r.band_noise != BandNoise::NoiseBand)
+        t << "band_noise = \"" << to_string(r.band_noise) << "\"\n";
       t << "during_ms = [" << fmt(ring.first_ms) << ", " << fmt(ring.last_ms) << "]\n\n";
     }
   } else {
@@ -762,7 +763,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
       << fmt(l.from_px.y) << "]\nto_px = [" << fmt(l.to_px.x) << ", " << fmt(l.to_px.y)
       << "]\nsamples = " << l.samples << "\nband_px = " << l.band_px << "\n";
     // The grains' shot noise is coloured by their footprints: a band measures it from its rows.
-    if (l.band_noise != BandNoise::NoiseBand) t << "band_noise = \"" << to_string(l.band_noise) << "\"\n";
+    if (l.band_noise != BandNoise::NoiseBand)
+      t << "band_noise = \"" << to_string(l.band_noise) << "\"\n";
     t << "\n";
   }
   // Window k holds frames k F .. k F + F - 1 and is centred on its median frame: it starts half

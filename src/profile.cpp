@@ -117,7 +117,8 @@ void pixel_integrated_gaussian(double c, double sigma, int first, int n, std::ve
 cv::Mat optical_depth_image(const cv::Mat& grey, double background, double opaque) {
   if (grey.type() != CV_32FC1) throw std::invalid_argument("optical_depth_image: expects CV_32FC1");
   const double range = opaque - background;
-  if (!(std::abs(range) > 0.0)) throw std::invalid_argument("optical_depth_image: opaque == background");
+  if (!(std::abs(range) > 0.0))
+    throw std::invalid_argument("optical_depth_image: opaque == background");
   const double floor = 0.5 / std::abs(range);  // half a count of transmission
   cv::Mat out(grey.size(), CV_32F);
   for (int y = 0; y < grey.rows; ++y) {
@@ -125,8 +126,9 @@ cv::Mat optical_depth_image(const cv::Mat& grey, double background, double opaqu
     float* t = out.ptr<float>(y);
     for (int x = 0; x < grey.cols; ++x) {
       const double transmission = 1.0 - (g[x] - background) / range;
-      t[x] = std::isnan(transmission) ? g[x]
-                                      : static_cast<float>(-std::log(std::max(transmission, floor)));
+      t[x] = std::isnan(transmission)
+                 ? g[x]
+                 : static_cast<float>(-std::log(std::max(transmission, floor)));
     }
   }
   return out;

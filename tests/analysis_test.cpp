@@ -776,7 +776,8 @@ std::vector<cv::Mat> spot_frames(double theta, double g_max, int spots = 60000) 
   std::uniform_real_distribution<double> ph(0.0, 2 * M_PI);
   std::vector<double> g(grid, 0.0);
   for (int n = 1; n <= n_max; ++n) {
-    const double psi = ph(rng), k = n / (2 * M_PI), amp = std::sqrt(std::exp(-theta * theta * k * k));
+    const double psi = ph(rng), k = n / (2 * M_PI),
+                 amp = std::sqrt(std::exp(-theta * theta * k * k));
     for (int i = 0; i < grid; ++i) g[i] += amp * std::cos(n * (2 * M_PI * i / grid - M_PI) + psi);
   }
   double top = 0.0;
@@ -793,12 +794,14 @@ std::vector<cv::Mat> spot_frames(double theta, double g_max, int spots = 60000) 
     for (int s = 0; s < spots;) {
       const double phi = -M_PI + 2 * M_PI * u(r);
       const double gi = g[std::min(grid - 1, static_cast<int>((phi + M_PI) / (2 * M_PI) * grid))];
-      if (u(r) * (1.0 + g_max) > 1.0 + gi) continue;  // accept with probability (1 + g) / (1 + g_max)
+      if (u(r) * (1.0 + g_max) > 1.0 + gi)
+        continue;  // accept with probability (1 + g) / (1 + g_max)
       ++s;
       const double rad = std::sqrt(135.0 * 135.0 + (165.0 * 165.0 - 135.0 * 135.0) * u(r));
       // Image azimuth phi = atan2(x - c, y - c) (the ring_shot camera's convention).
       const double x = kC + rad * std::sin(phi), y = kC + rad * std::cos(phi);
-      const int x0 = static_cast<int>(std::floor(x)) - half, y0 = static_cast<int>(std::floor(y)) - half;
+      const int x0 = static_cast<int>(std::floor(x)) - half,
+                y0 = static_cast<int>(std::floor(y)) - half;
       pixel_integrated_gaussian(x, sigma, x0, 2 * half + 2, wx);
       pixel_integrated_gaussian(y, sigma, y0, 2 * half + 2, wy);
       for (int j = 0; j < 2 * half + 2; ++j)
@@ -822,7 +825,8 @@ Shot spot_ring_shot(BandNoise noise) {
 
 TEST(AnalyseShotRing, PsfNoiseShapeSeesNoPatternInSpotsWithoutOne) {
   MemorySource src(spot_frames(0.08, 0.0));
-  const WindowResult psf = analyse_shot(spot_ring_shot(BandNoise::Psf), src).lines.at(0).windows.at(0);
+  const WindowResult psf =
+      analyse_shot(spot_ring_shot(BandNoise::Psf), src).lines.at(0).windows.at(0);
   const WindowResult band =
       analyse_shot(spot_ring_shot(BandNoise::NoiseBand), src).lines.at(0).windows.at(0);
   std::printf("no pattern: psf %s (%s); noise band %s, theta %.4f\n", psf.status.c_str(),
@@ -837,7 +841,8 @@ TEST(AnalyseShotRing, PsfNoiseShapeSeesNoPatternInSpotsWithoutOne) {
 TEST(AnalyseShotRing, PsfNoiseShapeMeasuresAKnownPatternWithoutTheBlur) {
   const double theta = 0.08;
   MemorySource src(spot_frames(theta, 0.3));
-  const WindowResult psf = analyse_shot(spot_ring_shot(BandNoise::Psf), src).lines.at(0).windows.at(0);
+  const WindowResult psf =
+      analyse_shot(spot_ring_shot(BandNoise::Psf), src).lines.at(0).windows.at(0);
   const WindowResult band =
       analyse_shot(spot_ring_shot(BandNoise::NoiseBand), src).lines.at(0).windows.at(0);
   std::printf("theta %.3f: psf %s %.4f +- %.4f; noise band (blur subtracted) %s %.4f +- %.4f\n",
@@ -860,9 +865,10 @@ TEST(AnalyseShotRing, PsfNoiseShapeThatPassesNothingIsDegenerate) {
 }
 
 TEST(ShotTomlRing, BandNoisePsfAndOpticalDepthKeys) {
-  const Shot s = parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0\nband_noise = \"psf\"") +
-                                "[analysis]\noptical_depth = [200.0, 3200]\n",
-                            "r/shot.toml");
+  const Shot s =
+      parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0\nband_noise = \"psf\"") +
+                     "[analysis]\noptical_depth = [200.0, 3200]\n",
+                 "r/shot.toml");
   EXPECT_EQ(s.lines.at(0).band_noise, BandNoise::Psf);
   ASSERT_TRUE(s.analysis.optical_depth.has_value());
   EXPECT_EQ(s.analysis.optical_depth->background, 200.0);
@@ -872,17 +878,18 @@ TEST(ShotTomlRing, BandNoisePsfAndOpticalDepthKeys) {
   // "psf" is a ring's: a straight line's noise has no PSF model.
   expect_one_line_error(
       [] {
-        parse_shot(ring_toml(kAbove, "from_px = [1.0, 1.0]\nto_px = [9.0, 1.0]\nband_noise = \"psf\""),
-                   "r/shot.toml");
+        parse_shot(
+            ring_toml(kAbove, "from_px = [1.0, 1.0]\nto_px = [9.0, 1.0]\nband_noise = \"psf\""),
+            "r/shot.toml");
       },
       {"r/shot.toml", "band_noise", "rings"});
   for (const char* bad : {"optical_depth = [200.0, 200.0]", "optical_depth = [200.0]",
                           "optical_depth = 200.0", "optical_depth = [200.0, \"x\"]"}) {
     expect_one_line_error(
         [&] {
-          parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0") + "[analysis]\n" + bad +
-                         "\n",
-                     "r/shot.toml");
+          parse_shot(
+              ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0") + "[analysis]\n" + bad + "\n",
+              "r/shot.toml");
         },
         {"r/shot.toml", "optical_depth"});
   }

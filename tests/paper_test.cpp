@@ -528,11 +528,12 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
     const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
     const bool ok = std::abs(ti - tp) <= allowed;
     agree += ok;
-    std::printf("from above %4.0f ms: ring %.1f px (%d rings, %.1f .. %.1f px): image %.4f +- "
-                "%.4f vs particles %.4f +- %.4f: |diff| %.4f, allowed %.4f: %s\n",
-                expected_ms[i], ring["ring_px"].get<double>(), ring["band_px"].get<int>(),
-                ring["inner_px"].get<double>(), ring["outer_px"].get<double>(), ti, ei, tp, ep,
-                std::abs(ti - tp), allowed, ok ? "agree" : "DISAGREE");
+    std::printf(
+        "from above %4.0f ms: ring %.1f px (%d rings, %.1f .. %.1f px): image %.4f +- "
+        "%.4f vs particles %.4f +- %.4f: |diff| %.4f, allowed %.4f: %s\n",
+        expected_ms[i], ring["ring_px"].get<double>(), ring["band_px"].get<int>(),
+        ring["inner_px"].get<double>(), ring["outer_px"].get<double>(), ti, ei, tp, ep,
+        std::abs(ti - tp), allowed, ok ? "agree" : "DISAGREE");
     EXPECT_LE(std::abs(ti - tp), allowed) << expected_ms[i] << " ms";
   }
   std::printf("from above: agreeing at %d of 3 snapshots\n", agree);
@@ -574,9 +575,8 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
           EXPECT_TRUE(w["theta_rad"].is_null()) << w.dump();
           control_signal += w["status"] != "no_signal";
           if (w["status"] != "no_signal")
-            std::printf("seed %d control %4.0f ms: image %s (%s)\n", seed,
-                        p["t_ms"].get<double>(), w["status"].get<std::string>().c_str(),
-                        w.value("message", "").c_str());
+            std::printf("seed %d control %4.0f ms: image %s (%s)\n", seed, p["t_ms"].get<double>(),
+                        w["status"].get<std::string>().c_str(), w.value("message", "").c_str());
           continue;
         }
         ++snapshots;
@@ -597,9 +597,10 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
   std::sort(ratios.begin(), ratios.end());
   const double median =
       ratios.empty() ? 0.0 : 0.5 * (ratios[(ratios.size() - 1) / 2] + ratios[ratios.size() / 2]);
-  std::printf("seeds 1-6: particles ok %d, image ok %d of %d, agreeing %d, median image / "
-              "particles %.3f; control: a pattern at %d of 18\n",
-              particles_ok, image_ok, snapshots, agree, median, control_signal);
+  std::printf(
+      "seeds 1-6: particles ok %d, image ok %d of %d, agreeing %d, median image / "
+      "particles %.3f; control: a pattern at %d of 18\n",
+      particles_ok, image_ok, snapshots, agree, median, control_signal);
   EXPECT_EQ(snapshots, 18);
   EXPECT_EQ(particles_ok, 18);
   EXPECT_EQ(image_ok, 18);

@@ -90,18 +90,21 @@ TEST(OpticalDepthImage, InvertsBeerLambertAndClipsAtOpaque) {
   // background 200, opaque 3200: I = 200 + 3000 (1 - exp(-tau)).
   cv::Mat grey(1, 6, CV_32F);
   const double taus[4] = {0.0, 0.5, 2.0, 5.0};
-  for (int i = 0; i < 4; ++i) grey.at<float>(0, i) = static_cast<float>(200.0 - 3000.0 * std::expm1(-taus[i]));
+  for (int i = 0; i < 4; ++i)
+    grey.at<float>(0, i) = static_cast<float>(200.0 - 3000.0 * std::expm1(-taus[i]));
   grey.at<float>(0, 4) = 3300.0f;  // beyond opaque: clipped half a count short of it
   grey.at<float>(0, 5) = std::nanf("");
   const cv::Mat tau = optical_depth_image(grey, 200.0, 3200.0);
-  for (int i = 0; i < 4; ++i) EXPECT_NEAR(tau.at<float>(0, i), taus[i], 2e-4 * (1.0 + std::exp(taus[i])));
+  for (int i = 0; i < 4; ++i)
+    EXPECT_NEAR(tau.at<float>(0, i), taus[i], 2e-4 * (1.0 + std::exp(taus[i])));
   EXPECT_NEAR(tau.at<float>(0, 4), std::log(6000.0), 1e-5);
   EXPECT_TRUE(std::isnan(tau.at<float>(0, 5)));
   // Below the background (sensor noise) tau goes negative, as a linear signal would.
   cv::Mat dark(1, 1, CV_32F, cv::Scalar(170.0f));
   EXPECT_NEAR(optical_depth_image(dark, 200.0, 3200.0).at<float>(0, 0), -std::log(1.01), 1e-6);
   // A back-lit shadowgraph: opaque below the background, the same law.
-  cv::Mat shadow(1, 1, CV_32F, cv::Scalar(static_cast<float>(3000.0 - 2800.0 * (1.0 - std::exp(-1.0)))));
+  cv::Mat shadow(1, 1, CV_32F,
+                 cv::Scalar(static_cast<float>(3000.0 - 2800.0 * (1.0 - std::exp(-1.0)))));
   EXPECT_NEAR(optical_depth_image(shadow, 3000.0, 200.0).at<float>(0, 0), 1.0, 1e-5);
   EXPECT_THROW(optical_depth_image(grey, 200.0, 200.0), std::invalid_argument);
 }

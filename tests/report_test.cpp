@@ -659,22 +659,25 @@ TEST(Report, TradeoffPageWritesTheParetoPlotAndTable) {
 TEST(Report, RingSpectrumIsInRadiansWithTheRingsOwnBands) {
   // A ring seen from above (analysis.hpp "Rings"): k in rad^-1 over the period 2 pi, B in rad^2,
   // its own fit band n = 10 .. 80 and noise band 192 .. 256, not [analysis]'s.
-  const json line = {{"name", "ring_40ms"}, {"ring_px", 79.2}, {"fit_band", {10, 80}},
-                     {"noise_band", {192, 256}}};
-  const json window = {{"t_ms", 40.0}, {"A", 2.0},       {"B_mm2", 30.0},
+  const json line = {
+      {"name", "ring_40ms"}, {"ring_px", 79.2}, {"fit_band", {10, 80}}, {"noise_band", {192, 256}}};
+  const json window = {{"t_ms", 40.0},     {"A", 2.0},          {"B_mm2", 30.0},
                        {"B_rad2", 0.0049}, {"theta_rad", 0.07}, {"theta_err_rad", 0.02}};
   std::vector<double> k, p;
   for (int n = 0; n <= 256; ++n) {
     k.push_back(n / (2 * M_PI));
     p.push_back(2.0 * std::exp(-0.0049 * k.back() * k.back()));
   }
-  const json diag = {{"line", "ring_40ms"}, {"t_ms", 40.0}, {"k_per_mm", k}, {"power", p},
+  const json diag = {{"line", "ring_40ms"},
+                     {"t_ms", 40.0},
+                     {"k_per_mm", k},
+                     {"power", p},
                      {"period_mm", 2 * M_PI}};
   const json settings = {{"fit_band", {10, 48}}, {"noise_band", {49, 64}}};
   const Figure f = spectrum_figure(WindowView{"ring_40ms", &window, &diag, &line}, settings);
   EXPECT_NE(f.x_label.find("rad"), std::string::npos) << f.x_label;
   ASSERT_EQ(f.bands.size(), 3u);
-  EXPECT_NEAR(f.bands[0].x_hi, 9.5 / (2 * M_PI), 1e-12);   // excluded: n < 10
+  EXPECT_NEAR(f.bands[0].x_hi, 9.5 / (2 * M_PI), 1e-12);    // excluded: n < 10
   EXPECT_NEAR(f.bands[1].x_lo, 191.5 / (2 * M_PI), 1e-12);  // the ring's noise band
   EXPECT_NEAR(f.bands[2].x_lo, 80.5 / (2 * M_PI), 1e-12);   // excluded: n > 80
   // The fit drawn with B in rad^2 (relative to the largest P_n, n >= 1: p[1]), as the data.

@@ -34,7 +34,7 @@ struct WindowView {
   const nlohmann::json* window = nullptr;       // results.json lines[i].windows[j]
   const nlohmann::json* diagnostics = nullptr;  // diagnostics.json entry, or null
   const nlohmann::json* line_json = nullptr;    // results.json lines[i] (a ring's own bands)
-  bool ring() const;                             // a ring seen from above: azimuth in rad
+  bool ring() const;                            // a ring seen from above: azimuth in rad
 };
 
 // Fig. 5: theta_c vs t/tau with error bars, one series per line ("ok" windows only).
@@ -64,8 +64,8 @@ Figure spectrum_figure(const WindowView& view, const nlohmann::json& settings);
 
 // The frame (grey, scaled to 8 bits, BGR) with each line, the silhouette edges found on its row
 // (when the diagnostics hold them) and the impact point drawn on it; a ring (seen from above) as
-// its circle and its band's edges, only when it sees the frame (one of windows_at_frame's lines). Upscaled so that the
-// shorter side is at least min_side_px.
+// its circle and its band's edges, only when it sees the frame (one of windows_at_frame's lines).
+// Upscaled so that the shorter side is at least min_side_px.
 cv::Mat frame_overlay(const cv::Mat& frame, const nlohmann::json& results,
                       const std::vector<WindowView>& windows_at_frame, int min_side_px = 480);
 
