@@ -125,6 +125,12 @@ std::string pattern_free_text() {
   return scene;
 }
 
+// Issue 4's criterion: image and particles agree when they differ by no more than 10 % of the
+// particles' theta_c or the two errors combined (in quadrature), whichever is larger.
+double allowed_difference(double theta_particles, double err_image, double err_particles) {
+  return std::max(0.1 * theta_particles, std::hypot(err_image, err_particles));
+}
+
 // `ejecta simulate SCENE --out DIR/sim`, `ejecta render DIR/RENDER --out DIR/shot` (a particle
 // scene over sim's dumps, written before) and `ejecta analyse DIR/shot/shot.toml --out
 // DIR/analysis`, each exiting 0; curtain.json and results.json parsed into `curtain` and `res`.
@@ -241,7 +247,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
       const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
       const double ti = w["theta_rad"].get<double>() * r / R;
       const double ei = w["theta_err_rad"].get<double>() * r / R;
-      const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
+      const double allowed = allowed_difference(tp, ei, ep);
       const bool ok = std::abs(ti - tp) <= allowed;
       agree += ok;
       std::printf(
@@ -366,7 +372,7 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
       ++both_ok;
       const double ti = w["theta_rad"].get<double>() * r / R;
       const double ei = w["theta_err_rad"].get<double>() * r / R;
-      const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
+      const double allowed = allowed_difference(tp, ei, ep);
       agree += std::abs(ti - tp) <= allowed;
       std::printf(
           "window %4.0f ms: image theta_c r/R = %.4f +- %.4f vs particles (5 snapshots) "
@@ -405,7 +411,7 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
     if (w["status"] == "ok") {
       const double ti = w["theta_rad"].get<double>() * r / R;
       const double ei = w["theta_err_rad"].get<double>() * r / R;
-      const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
+      const double allowed = allowed_difference(tp, ei, ep);
       std::printf("whittle window %4.0f ms: image %.4f +- %.4f (%.1f sigma) vs particles %.4f +- "
                   "%.4f: %s\n",
                   40.0 + 10.0 * k, ti, ei, w["significance"].get<double>(), tp, ep,
@@ -525,7 +531,7 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
     if (st != "ok" || sp != "ok") continue;
     const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
     const double ti = w["theta_rad"].get<double>(), ei = w["theta_err_rad"].get<double>();
-    const double allowed = std::max(0.1 * tp, std::sqrt(ei * ei + ep * ep));
+    const double allowed = allowed_difference(tp, ei, ep);
     const bool ok = std::abs(ti - tp) <= allowed;
     agree += ok;
     std::printf(
@@ -585,7 +591,7 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
         if (p["status"] != "ok" || w["status"] != "ok") continue;
         const double tp = p["theta_rad"].get<double>(), ep = p["theta_err_rad"].get<double>();
         const double ti = w["theta_rad"].get<double>(), ei = w["theta_err_rad"].get<double>();
-        const bool ok = std::abs(ti - tp) <= std::max(0.1 * tp, std::hypot(ei, ep));
+        const bool ok = std::abs(ti - tp) <= allowed_difference(tp, ei, ep);
         agree += ok;
         ratios.push_back(ti / tp);
         std::printf("seed %d %4.0f ms: image %.4f +- %.4f vs particles %.4f +- %.4f: %s\n", seed,
