@@ -32,13 +32,17 @@ struct LineWindow {
   std::vector<std::vector<double>> frame_power;  // each frame's P_n (Whittle's nu only)
   WindowDiagnostics diagnostics;
   // BandNoise::Psf: the noise's shape through the PSF (psf_noise_shape), made at the line's first
-  // frame and kept across windows (it depends on the ring's geometry only).
+  // frame and kept across windows (it depends on the ring's geometry only), or why it cannot be
+  // used (then every frame of the line is degenerate, without making it again).
   std::vector<double> psf_shape;
+  std::string psf_unusable;
 
   void reset() {
     std::vector<double> shape = std::move(psf_shape);
+    std::string unusable = std::move(psf_unusable);
     *this = LineWindow{};
     psf_shape = std::move(shape);
+    psf_unusable = std::move(unusable);
   }
 };
 
@@ -62,10 +66,10 @@ double next_uniform(std::uint64_t& state) {
 
 // The noise's shape through the PSF (analysis.hpp, "Noise through the PSF"): the mean power of
 // the band's profile of one point source imaged through a Gaussian PSF of psf_sigma px onto square
-// pixels and sampled like the frames (the same sample_image and power_spectrum), over `sources`
-// sources spread evenly in area over the rings' annulus and a margin the PSF and the interpolation
+// pixels and sampled like the frames (the same sample_image and power_spectrum), over kPsfSources
+// positions spread evenly in area over the rings' annulus and a margin the PSF and the interpolation
 // reach across; normalised to 1 at n = 1. rings[k]: ring k's positions, all at the same azimuths.
-constexpr int kPsfSources = 2048;
+constexpr int kPsfSources = 2048;  // the sources
 constexpr double kMinPsfTransfer = 1e-3;
 
 std::vector<double> psf_noise_shape(const std::vector<std::vector<cv::Point2d>>& rings,
@@ -111,6 +115,12 @@ std::vector<double> psf_noise_shape(const std::vector<std::vector<cv::Point2d>>&
   const double unit = shape.size() > 1 ? shape[1] : 0.0;
   for (double& v : shape) v = unit > 0.0 ? v / unit : 0.0;
   return shape;
+}
+
+// Whether finish_window takes the PSF's blur off B: a PSF is given and the spectrum was not
+// whitened through it (which divides the blur out already).
+bool corrects_blur(const AnalysisOptions& opt, const LineSpec& line) {
+  return opt.psf_sigma_px > 0.0 && line.band_noise != BandNoise::Psf;
 }
 
 // A ring and its band of rings must lie in the image (io checks the rest of a ring's keys).
@@ -285,6 +295,10 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
   const AnalysisOptions& opt = shot.analysis;
   const int n = line.samples;
   const double radius_px = *line.ring_px;
+  if (!lw.psf_unusable.empty()) {
+    reason = lw.psf_unusable;
+    return FrameUse::Degenerate;
+  }
   const auto cone = ring_cone(camera, line.center_px, radius_px, line.ring_height_mm,
                               opt.half_angle_deg * M_PI / 180.0);
   if (!cone) {
@@ -334,9 +348,11 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
     const int hi = std::min(static_cast<int>(shape.size()) - 1, std::max(fit.hi, noise.hi));
     for (int i = lo; i <= hi; ++i) {
       if (!(shape[i] >= kMinPsfTransfer)) {
-        reason = "band_noise = \"psf\": the PSF of " + fmt(opt.psf_sigma_px) + " px passes " +
-                 fmt(shape[i]) + " of the noise power at n = " + std::to_string(i) +
-                 " (needs >= " + fmt(kMinPsfTransfer) + " over the fit and noise bands)";
+        lw.psf_unusable = "band_noise = \"psf\": the PSF of " + fmt(opt.psf_sigma_px) +
+                          " px passes " + fmt(shape[i]) + " of the noise power at n = " +
+                          std::to_string(i) + " (needs >= " + fmt(kMinPsfTransfer) +
+                          " over the fit and noise bands)";
+        reason = lw.psf_unusable;
         return FrameUse::Degenerate;
       }
     }
@@ -345,7 +361,7 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
     lw.psf_shape = std::move(shape);
   }
   const double blur =
-      opt.psf_sigma_px > 0.0 ? ring_blur_gain(camera, *cone, centre.positions) : 0.0;
+      corrects_blur(opt, line) ? ring_blur_gain(camera, *cone, centre.positions) : 0.0;
   add_frame(opt, profile, noise_power, 2.0 * M_PI, 2.0 * M_PI / n, centre.mean_r_mm,
             centre.mean_radius_mm, blur, t_ms, lw);
   return FrameUse::Used;
@@ -431,7 +447,8 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   }
 
   add_frame(opt, profile, noise_power, n * ds, ds, arc.mean_r_mm, cone.radius_mm,
-            opt.psf_sigma_px > 0.0 ? arc_blur_gain(camera, cone, samples, axis_px) : 0.0, t_ms, lw);
+            corrects_blur(opt, line) ? arc_blur_gain(camera, cone, samples, axis_px) : 0.0, t_ms,
+            lw);
   if (opt.keep_diagnostics) {
     if (!shot.radius_mm) {
       lw.diagnostics.silhouette_left_px.push_back(sil.left_px);
@@ -591,8 +608,7 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
   // Blur adds 4 pi^2 sigma_psf^2 to B (METHOD.md 3), sigma_psf in mm of arc on the curtain: the
   // image-plane PSF mapped through the local geometry in both image directions (arc_blur_gain).
   double b = fit.B;
-  // (A PSF-whitened ring's spectrum has the blur divided out already.)
-  if (opt.psf_sigma_px > 0.0 && line.band_noise != BandNoise::Psf) {
+  if (corrects_blur(opt, line)) {
     const double sigma2_mm = opt.psf_sigma_px * opt.psf_sigma_px * lw.blur_gain_sum / lw.used;
     b -= 4.0 * M_PI * M_PI * sigma2_mm;
     if (!(b > 0.0)) return fail("unresolved", "the blur correction exceeds the fitted B");

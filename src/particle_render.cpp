@@ -161,9 +161,11 @@ double phase_factor(const ParticleRenderOptions& o) {
   return (std::sin(a) + (M_PI - a) * std::cos(a)) / M_PI;
 }
 
+double opaque_gain(const ParticleRenderOptions& o) { return o.level * o.exposure * phase_factor(o); }
+
 cv::Mat brightness_from_tau(const cv::Mat& tau, const ParticleRenderOptions& o) {
   cv::Mat out(tau.rows, tau.cols, CV_32F);
-  const double gain = o.level * o.exposure * phase_factor(o);
+  const double gain = opaque_gain(o);
   for (int y = 0; y < tau.rows; ++y) {
     const double* t = tau.ptr<double>(y);
     float* r = out.ptr<float>(y);
@@ -776,7 +778,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   if (scene.optical_depth.value_or(above)) {
     const ParticleRenderOptions& light = scene.render;
     t << "optical_depth = [" << fmt(light.background) << ", "
-      << fmt(light.background + light.level * light.exposure * phase_factor(light)) << "]\n";
+      << fmt(light.background + opaque_gain(light)) << "]\n";
   }
   if (scene.analysis.fit.method == FitMethod::Whittle) t << "fit = \"whittle\"\n";
   sum.shot_toml = dir / "shot.toml";

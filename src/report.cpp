@@ -259,9 +259,14 @@ Figure tradeoff_figure(const std::vector<TradeoffRow>& rows) {
   return f;
 }
 
-bool WindowView::ring() const {
-  return line_json && line_json->contains("ring_px") && (*line_json)["ring_px"].is_number();
+namespace {
+// A results.json line that is a ring seen from above (analysis.hpp "Rings").
+bool is_ring_line(const json& line) {
+  return line.contains("ring_px") && line["ring_px"].is_number();
 }
+}  // namespace
+
+bool WindowView::ring() const { return line_json && is_ring_line(*line_json); }
 
 Figure profiles_figure(const WindowView& view) {
   Figure f;
@@ -431,8 +436,8 @@ cv::Mat frame_overlay(const cv::Mat& frame, const json& results,
     if (!line.is_object()) continue;
     const json from = line.value("from_px", json::array()), to = line.value("to_px", json::array());
     const json centre = line.value("center_px", json::array());
-    if (line.contains("ring_px") && line["ring_px"].is_number() && centre.size() == 2 &&
-        centre[0].is_number() && centre[1].is_number()) {
+    if (is_ring_line(line) && centre.size() == 2 && centre[0].is_number() &&
+        centre[1].is_number()) {
       // A ring seen from above: its circle, and its band of rings' edges thin; only the rings
       // that see this frame (a ring per snapshot, during_ms).
       const std::string name = line.value("name", std::string());

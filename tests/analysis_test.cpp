@@ -856,11 +856,15 @@ TEST(AnalyseShotRing, PsfNoiseShapeMeasuresAKnownPatternWithoutTheBlur) {
 
 TEST(AnalyseShotRing, PsfNoiseShapeThatPassesNothingIsDegenerate) {
   // A 6 px PSF on a 150 px ring passes exp(-(256 x 0.04)^2) of the noise at n = 256: nothing.
-  MemorySource src(std::vector<cv::Mat>(1, azimuthal_pattern_frame(0.08)));
+  // Three frames: the shape is made once, each frame is refused with its reason.
+  MemorySource src(std::vector<cv::Mat>(3, azimuthal_pattern_frame(0.08)));
   Shot shot = spot_ring_shot(BandNoise::Psf);
   shot.analysis.psf_sigma_px = 6.0;
   const WindowResult w = analyse_shot(shot, src).lines.at(0).windows.at(0);
   EXPECT_EQ(w.status, "degenerate") << w.message;
+  EXPECT_EQ(w.frames, 3);
+  EXPECT_EQ(w.frames_used, 0);
+  EXPECT_NE(w.message.find("3 of 3 frames unusable"), std::string::npos) << w.message;
   EXPECT_NE(w.message.find("band_noise = \"psf\""), std::string::npos) << w.message;
 }
 

@@ -81,6 +81,8 @@ void snapshot_to_world(const Snapshot& snapshot, const ImpactAxis& axis, std::ve
 
 // Lambertian-sphere phase factor (1 when no light direction is given).
 double phase_factor(const ParticleRenderOptions& options);
+// The counts an opaque curtain adds above the background: level * exposure * phase.
+double opaque_gain(const ParticleRenderOptions& options);
 
 // Brightness from optical depth, before noise (CV_32F counts), and the stored frame (8U / 16U).
 cv::Mat brightness_from_tau(const cv::Mat& tau, const ParticleRenderOptions& options);
