@@ -1,4 +1,4 @@
-// DEM hard cases (issue 6): inputs at the edges of what the engine accepts, each with the exact
+// DEM hard cases: inputs at the edges of what the engine accepts, each with the exact
 // behaviour expected of it. Restitution exactly 0 and 1, friction effect with mu = 0, glass
 // stiffness at the automatic step, grains placed overlapping, a grain in a wall corner, a 1 km/s
 // projectile, one particle, no particles.

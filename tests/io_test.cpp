@@ -776,7 +776,7 @@ TEST(ParseShot, FuzzFoundNonAsciiOutsideStringsIsRefusedFirst) {
   EXPECT_THROW(ejecta::check_toml_text("a = 1 \xc2\xa0\n", "x"), ejecta::InputError);
 }
 
-// Found by fuzz/run.sh shot (second session): toml++ 3.3.0 reaches the same TOML_UNREACHABLE when
+// Found by fuzz/run.sh shot: toml++ 3.3.0 reaches the same TOML_UNREACHABLE when
 // a backslash in a multi-line basic string is followed, directly or after ASCII whitespace and
 // line breaks (a line-ending backslash), by a non-ASCII character. Refused before toml++ sees it.
 TEST(ParseShot, FuzzFoundNonAsciiAfterABackslashInAMultiLineStringIsRefused) {
@@ -810,7 +810,7 @@ TEST(ParseShot, FuzzFoundNonAsciiAfterABackslashInAMultiLineStringIsRefused) {
   }
 }
 
-// Found by fuzz/run.sh shot (second session, after the fix above): toml++ 3.3.0 reads a value
+// Found by fuzz/run.sh shot, after the fix above: toml++ 3.3.0 reads a value
 // that starts like a number or a date up to the next space, comma or bracket, testing every
 // character for non-ASCII whitespace, quotes included; a quote there starts no string.
 TEST(ParseShot, FuzzFoundNonAsciiInANumberTokenIsRefused) {

@@ -4,7 +4,7 @@
 // same particle analysis as curtain.json), `ejecta analyse` of the frames -> theta_c from images,
 // compared like for like with the particles'.
 //
-// Issue 4's end-to-end test is the view from above on the shipped scene (the cluster curtain):
+// The end-to-end test is the view from above on the shipped scene (the cluster curtain):
 // ScaledSceneSeenFromAboveAgreesWithTheParticles and its pattern-free control, at the end of this
 // file. Every snapshot is ok on both sides there and they agree at every one.
 //
@@ -103,8 +103,8 @@ void set_line(std::string& scene, const std::string& key, const std::string& lin
 }
 
 // scenes/paper_scaled.toml as text: the shipped cluster curtain, or (clusters = false) the drift
-// curtain without clusters (its cluster keys commented out: the scene shipped before session 11,
-// which the side-view tests below measure).
+// curtain without clusters (its cluster keys commented out),
+// which the side-view tests below measure.
 std::string paper_scaled_text(bool clusters = true) {
   std::string scene = slurp(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
   if (!clusters) {
@@ -125,7 +125,7 @@ std::string pattern_free_text() {
   return scene;
 }
 
-// Issue 4's criterion: image and particles agree when they differ by no more than 10 % of the
+// The agreement criterion: image and particles agree when they differ by no more than 10 % of the
 // particles' theta_c or the two errors combined (in quadrature), whichever is larger.
 double allowed_difference(double theta_particles, double err_image, double err_particles) {
   return std::max(0.1 * theta_particles, std::hypot(err_image, err_particles));
@@ -264,7 +264,7 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
                   p["theta_rad"].is_number() ? p["theta_rad"].get<double>() : -1.0);
     }
   }
-  std::printf("both sides ok at %d of 3 snapshots, agreeing at %d (issue 4 asks for 3 of 3)\n",
+  std::printf("both sides ok at %d of 3 snapshots, agreeing at %d (of 3)\n",
               both_ok, agree);
   EXPECT_GE(both_ok, 1) << "no snapshot is ok on both sides: the comparison would be vacuous";
   fs::remove_all(dir);
@@ -468,7 +468,7 @@ TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
   fs::remove_all(dir);
 }
 
-// Issue 4's end-to-end test, seen from above, on the shipped scene (the cluster curtain): the
+// The end-to-end test, seen from above, on the shipped scene (the cluster curtain): the
 // snapshots of `ejecta simulate scenes/paper_scaled.toml`, rendered by a camera on the axis
 // looking straight down. There the curtain is an annulus and the particle band one ring of it,
 // the whole 360 deg with no front and back sheets: the image's ring covers the band's azimuths as

@@ -1,4 +1,4 @@
-// Batch re-analysis of archived shots: `ejecta batch MANIFEST --out DIR` (CONTRACT.md, issue 5).
+// Batch re-analysis of archived shots: `ejecta batch MANIFEST --out DIR` (docs/manifest.md, docs/results.md).
 //
 // A manifest names shot.toml files. Each shot is analysed exactly as `ejecta analyse` does it
 // (load_shot / parse_shot, analyse_shot, write_results), into DIR/<shot name>/, by a pool of

@@ -1,4 +1,4 @@
-// Rendering particles into camera frames (issue 4, "Rendering particles into frames"): the
+// Rendering particles into camera frames: the
 // particles of a snapshot (the DEM's, or LIGGGHTS dumps) seen through the same Camera models the
 // analysis uses, so that `ejecta analyse` of the frames can be compared with the particle-based
 // theta_c of the same snapshots (particles.hpp).

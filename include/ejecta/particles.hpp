@@ -154,8 +154,8 @@ std::optional<double> bed_surface_z(const Snapshot& snapshot, double x_i, double
 ImpactAxis resolve_axis(std::span<const Snapshot> snapshots, const ParticleAnalysisOptions& options,
                         std::string* how = nullptr);
 
-// The crater in the bed surface of one snapshot (issue 4: D_c "measured from the bed surface at
-// the end of a run long enough for the crater to form"). The surface: grains slower than
+// The crater in the bed surface of one snapshot (D_c measured from the bed surface at
+// the end of a run long enough for the crater to form). The surface: grains slower than
 // rest_speed (ejecta in flight are not surface), binned in rings about the axis and in azimuthal
 // sectors; a ring's surface height is the median over its sectors of each sector's highest centre
 // (the median keeps a lone grain on top, or a sector still flowing, from making a rim), relative

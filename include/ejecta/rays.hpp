@@ -1,4 +1,4 @@
-// Rays — the curtain measurement on real craters, in two dimensions (issue [rays]).
+// Rays — the curtain measurement on real craters, in two dimensions.
 //
 // A ray system seen from orbit is the curtain's pattern frozen on the ground: bright streaks
 // leaving the crater at fixed azimuths. For each crater we sample rings on the sphere at

@@ -1,5 +1,5 @@
 // Synthetic shots with a known answer: an analytic ejecta curtain rendered through the cameras of
-// the analysis, so that render -> analyse measures the pipeline's own error (issue 2).
+// the analysis, so that render -> analyse measures the pipeline's own error.
 //
 // The curtain is the cone of METHOD.md section 1 about the vertical axis through the impact
 // point, opening upward with half-angle alpha, whose base follows the crater rim:

@@ -1,5 +1,4 @@
-// Kinematic curtain mode (issue 3, "kinematic curtain mode"; issue 4, "A curtain dense enough to
-// measure"): ballistic ejecta launched from an excavation-flow model instead of a granular bed,
+// Kinematic curtain mode: ballistic ejecta launched from an excavation-flow model instead of a granular bed,
 // so that a curtain of the paper's grain size and ejected mass costs seconds, not hours.
 //
 // Model. Frame of the scene: the bed surface is the plane z = z_s, the impact point (x_i, y_i),
