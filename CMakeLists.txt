@@ -82,7 +82,7 @@ if(EJECTA_BUILD_TESTS)
     target_compile_options(${name} PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
     target_compile_definitions(${name} PRIVATE
       EJECTA_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
-      EJECTA_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
+      EJECTA_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
       EJECTA_CLI="$<TARGET_FILE:ejecta_cli>")
     add_dependencies(${name} ejecta_cli)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120
@@ -107,7 +107,7 @@ if(EJECTA_BUILD_BENCH)
     target_link_libraries(${name} PRIVATE ejecta benchmark::benchmark)
     target_compile_definitions(${name} PRIVATE
       EJECTA_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
-      EJECTA_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
+      EJECTA_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
       EJECTA_CLI="$<TARGET_FILE:ejecta_cli>")
     set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
   endforeach()

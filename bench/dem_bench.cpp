@@ -4,9 +4,10 @@
 //   build-dem/bench/dem_bench [--grains N] [--radius R] [--settle S] [--steps K] [--bed FILE]
 //                             [--cases 0,2,...]
 //
-// Defaults match shared/PERFORMANCE.md's LIGGGHTS runs: 50,000 grains of 2 mm in the 20 x 20 cm
-// box (the paper's material), so the rows compare side by side with its table. The bed is poured
-// and settled once (S simulated seconds), saved, and every row starts from that saved state.
+// Defaults match the LIGGGHTS runs of bench/liggghts_compare.sh: 50,000 grains of 2 mm in the
+// 20 x 20 cm box (the paper's material), so the rows compare side by side with its table. The bed
+// is poured and settled once (S simulated seconds), saved, and every row starts from that saved
+// state.
 // --bed FILE keeps that state: a later run (another build, for an A/B comparison) loads it instead
 // of pouring again. --cases picks rows of the table by index (0-based).
 #include <algorithm>

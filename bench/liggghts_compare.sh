@@ -15,9 +15,9 @@
 # overrides only: the bed is poured and settled once (2 ranks, settle_only 1), then each rank
 # count reads it back (from_restart 1) and runs STEPS steps at rest (rest_steps) and, after the
 # projectile, STEPS/4 then STEPS steps of the impact (bench_steps), at dt = 5e-6 s and skin 1.2 mm
-# as in shared/PERFORMANCE.md. Its own "Loop time" lines give the rates. Ours: dem_bench's rows
-# (its own settled bed, its own time step: chosen for accuracy, so the last column compares
-# simulated time per wall second, not only steps).
+# as in the run of data/liggghts (its README). Its own "Loop time" lines give the rates. Ours:
+# dem_bench's rows (its own settled bed, its own time step: chosen for accuracy, so the last
+# column compares simulated time per wall second, not only steps).
 set -euo pipefail
 
 repo=$(cd "$(dirname "$0")/.." && pwd)

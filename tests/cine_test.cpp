@@ -1,6 +1,6 @@
-// The .cine reader against the twelve real files of ../shared/realdata/cine (their README and
-// expected_frames.csv, computed by an independent reader, and the DICe / hypercine gold images),
-// against tiny synthetic files built here with known pixels, and against broken files.
+// The .cine reader against the real files of data/cine (one per storage the reader supports; their
+// README and expected_frames.csv, computed by an independent reader, and the DICe / hypercine gold
+// images), against tiny synthetic files built here with known pixels, and against broken files.
 #include "ejecta/cine.hpp"
 
 #include <gtest/gtest.h>
@@ -12,6 +12,7 @@
 #include <fstream>
 #include <map>
 #include <numeric>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -27,13 +28,7 @@ using ejecta::InputError;
 
 namespace {
 
-const fs::path kCineDir = fs::path(EJECTA_SHARED_DIR) / "realdata" / "cine";
-
-#define REQUIRE_SHARED()                                               \
-  do {                                                                 \
-    if (!fs::exists(kCineDir / "expected_frames.csv"))                 \
-      GTEST_SKIP() << kCineDir << " is absent (the shared real data)"; \
-  } while (0)
+const fs::path kCineDir = fs::path(EJECTA_DATA_DIR) / "cine";
 
 std::vector<std::uint8_t> slurp(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
@@ -360,11 +355,10 @@ TEST(CineSynthetic, FrameOutOfRangeIsAnInputError) {
 // ---------------------------------------------------------------------------------------------
 // The real files.
 TEST(CineReal, EveryExpectedFrameMatchesExactly) {
-  REQUIRE_SHARED();
   const auto rows = load_expected();
-  ASSERT_EQ(rows.size(), 43u);
+  ASSERT_EQ(rows.size(), 30u);  // six frames of each of five files
   CineOptions raw;
-  raw.raw_colour = true;  // invalid_color and chart1 are colour: their rows are raw Bayer codes
+  raw.raw_colour = true;  // invalid_color is colour: its rows are raw Bayer codes
   std::map<std::string, std::unique_ptr<CineSource>> open;
   std::size_t matched = 0;
   for (const auto& r : rows) {
@@ -394,8 +388,7 @@ TEST(CineReal, EveryExpectedFrameMatchesExactly) {
           << r.px[k];
     const auto t = src->frame_time_ms(r.index);
     ASSERT_TRUE(t.has_value());
-    // 9 decimals of seconds in the CSV; chart1's -4.4e8 s also carries double rounding (~1e-7 s).
-    const double tol = 1e-9 + 1e-15 * std::abs(r.t_minus_trigger_s);
+    const double tol = 1e-9;  // 9 decimals of seconds in the CSV
     EXPECT_TRUE(check(std::abs(*t / 1000.0 - r.t_minus_trigger_s) <= tol))
         << *t / 1000.0 << " vs " << r.t_minus_trigger_s;
     if (r.lut12_sum) {
@@ -406,11 +399,10 @@ TEST(CineReal, EveryExpectedFrameMatchesExactly) {
     }
     if (ok) ++matched;
   }
-  EXPECT_EQ(matched, 43u) << matched << "/43 frames match";
+  EXPECT_EQ(matched, rows.size()) << matched << "/" << rows.size() << " frames match";
 }
 
-TEST(CineReal, HeaderFactsOfAllTwelveFiles) {
-  REQUIRE_SHARED();
+TEST(CineReal, HeaderFactsOfEveryFile) {
   struct Fact {
     const char* file;
     std::size_t frames;
@@ -421,17 +413,20 @@ TEST(CineReal, HeaderFactsOfAllTwelveFiles) {
   const Fact facts[] = {
       {"dice/invalid_color.cine", 6, 256, 128, 8, 8, 104814, 100},
       {"dice/packed_12bpp.cine", 6, 256, 128, 16, 10, 60, 100},
-      {"dice/phantom_v12_raw_16bpp.cine", 6, 256, 128, 16, 12, 237684, 100},
       {"dice/phantom_v1610.cine", 6, 256, 128, 8, 8, -85, 100},
       {"dice/phantom_v1610_16bpp.cine", 6, 256, 128, 16, 12, -85, 100},
-      {"dice/phantom_v2511_raw_16bpp.cine", 6, 256, 128, 16, 12, 209, 100},
-      {"dice/phantom_v611_raw_16bpp.cine", 6, 256, 128, 16, 12, 151325, 2000},
       {"dice/phantom_v7_raw_16bpp.cine", 6, 256, 128, 16, 12, 238292, 80},
       {"dice/phantom_v9_raw_16bpp.cine", 6, 256, 128, 8, 8, 237439, 300},
       {"pims/cine_781.cine", 15, 256, 256, 16, 12, -5417, 9000},  // 90 000 fps / decimation 10
       {"pims/cine_legacy.cine", 97, 128, 128, 16, 14, -7722, 35087},
-      {"pycine/chart1.cine", 1, 2048, 1080, 16, 10, -123, 25},
   };
+  // The table names every .cine file of data/cine: a file added there without its facts fails.
+  std::set<std::string> listed, present;
+  for (const auto& f : facts) listed.insert(f.file);
+  for (const auto& e : fs::recursive_directory_iterator(kCineDir))
+    if (e.path().extension() == ".cine")
+      present.insert(e.path().lexically_relative(kCineDir).generic_string());
+  EXPECT_EQ(listed, present);
   CineOptions raw;
   raw.raw_colour = true;
   for (const auto& f : facts) {
@@ -455,7 +450,6 @@ TEST(CineReal, HeaderFactsOfAllTwelveFiles) {
 }
 
 TEST(CineReal, DecimationAndTimeStampsOfCine781) {
-  REQUIRE_SHARED();
   auto src = open_real("pims/cine_781.cine");
   const auto& meta = src->metadata();
   ASSERT_TRUE(meta.recording_rate_hz.has_value());
@@ -471,7 +465,6 @@ TEST(CineReal, DecimationAndTimeStampsOfCine781) {
 }
 
 TEST(CineReal, LegacySetupEndsAfterDescription) {
-  REQUIRE_SHARED();
   auto src = open_real("pims/cine_legacy.cine");
   const auto& meta = src->metadata();
   EXPECT_EQ(meta.setup_length, 5692u);
@@ -491,7 +484,6 @@ TEST(CineReal, LegacySetupEndsAfterDescription) {
 }
 
 TEST(CineReal, BlackAndWhiteLevelsFromSetup) {
-  REQUIRE_SHARED();
   auto src = open_real("dice/packed_12bpp.cine");
   EXPECT_EQ(src->metadata().black_level, 64);
   EXPECT_EQ(src->metadata().white_level, 1014);
@@ -501,7 +493,6 @@ TEST(CineReal, BlackAndWhiteLevelsFromSetup) {
 
 // DICe gold images (README section 3): the 8-bit-converted full frames and 12-bit windows.
 TEST(CineReal, DiceGoldFullFrames) {
-  REQUIRE_SHARED();
   const auto& lut = ejecta::cine_linlut();
   struct Case {
     const char* cine;
@@ -532,7 +523,6 @@ TEST(CineReal, DiceGoldFullFrames) {
 }
 
 TEST(CineReal, DiceGoldMotionWindows) {
-  REQUIRE_SHARED();
   const auto& lut = ejecta::cine_linlut();
   struct Case {
     const char* cine;
@@ -572,7 +562,6 @@ TEST(CineReal, DiceGoldMotionWindows) {
 // hypercine's golds: packed frame 60 as round(raw * 255 / 1023), v7 frame 238292 as
 // floor(raw * 255 / 4095). The v7 file has no row in expected_frames.csv: this covers it.
 TEST(CineReal, HypercineGoldFrames) {
-  REQUIRE_SHARED();
   {
     const cv::Mat gold = cv::imread(
         (kCineDir / "gold/hypercine/packed_12bpp_frame_60.tiff").string(), cv::IMREAD_UNCHANGED);
@@ -600,17 +589,15 @@ TEST(CineReal, HypercineGoldFrames) {
 }
 
 TEST(CineReal, ColourFilesAreRefused) {
-  REQUIRE_SHARED();
-  for (const char* f : {"dice/invalid_color.cine", "pycine/chart1.cine"}) {
-    try {
-      ejecta::open_cine(kCineDir / f);
-      ADD_FAILURE() << f << " was not refused";
-    } catch (const InputError& e) {
-      const std::string what = e.what();
-      EXPECT_NE(what.find("colour .cine files are not supported"), std::string::npos) << what;
-      EXPECT_NE(what.find(f), std::string::npos) << what;
-      EXPECT_EQ(what.find('\n'), std::string::npos) << what;
-    }
+  const char* f = "dice/invalid_color.cine";
+  try {
+    ejecta::open_cine(kCineDir / f);
+    ADD_FAILURE() << f << " was not refused";
+  } catch (const InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("colour .cine files are not supported"), std::string::npos) << what;
+    EXPECT_NE(what.find(f), std::string::npos) << what;
+    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
   }
 }
 
@@ -658,7 +645,6 @@ TEST(CineBroken, ZeroByteAndWrongMagic) {
 }
 
 TEST(CineBroken, TruncatedCopiesOfARealFile) {
-  REQUIRE_SHARED();
   TempDir tmp;
   const auto whole = slurp(kCineDir / "dice/phantom_v1610_16bpp.cine");
   ASSERT_EQ(whole.size(), 403932u);

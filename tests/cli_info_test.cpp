@@ -1,5 +1,5 @@
 // `ejecta info` (CONTRACT.md) run as a user runs it: the built executable, its stdout JSON, its
-// exit status and its stderr. Numbers are checked against ../shared/realdata/cine's
+// exit status and its stderr. Numbers are checked against data/cine's
 // expected_frames.csv (computed by an independent reader) and against a tiny PNG directory made
 // here with known pixels.
 #include <gtest/gtest.h>
@@ -29,7 +29,7 @@ namespace {
 using ejecta::test::CliRun;
 using ejecta::test::slurp;
 
-const fs::path kCineDir = fs::path(EJECTA_SHARED_DIR) / "realdata" / "cine";
+const fs::path kCineDir = fs::path(EJECTA_DATA_DIR) / "cine";
 
 struct TempDir {
   fs::path path;
@@ -116,26 +116,17 @@ void expect_frame_matches_csv(const std::string& file, int index, long long firs
   EXPECT_EQ(f["pixel_xy"]["W/2,H/2"], Json::array({128, 64}));
 }
 
-#define REQUIRE_SHARED()                                               \
-  do {                                                                 \
-    if (!fs::exists(kCineDir / "expected_frames.csv"))                 \
-      GTEST_SKIP() << kCineDir << " is absent (the shared real data)"; \
-  } while (0)
-
 }  // namespace
 
 TEST(CliInfo, PackedTenBitFrameMatchesTheCsv) {
-  REQUIRE_SHARED();
   expect_frame_matches_csv("dice/packed_12bpp.cine", 0, 60, 10, 100.0);
 }
 
 TEST(CliInfo, SixteenBitFrameMatchesTheCsv) {
-  REQUIRE_SHARED();
-  expect_frame_matches_csv("dice/phantom_v611_raw_16bpp.cine", 4, 151325, 12, 2000.0);
+  expect_frame_matches_csv("dice/phantom_v1610_16bpp.cine", 4, -85, 12, 100.0);
 }
 
 TEST(CliInfo, MetadataWithoutFrameAndTheDecimatedRate) {
-  REQUIRE_SHARED();
   TempDir tmp;
   const CliRun r = run_info(quoted(kCineDir / "pims/cine_781.cine"), tmp.path);
   ASSERT_EQ(r.status, 0) << r.err;
@@ -151,7 +142,6 @@ TEST(CliInfo, MetadataWithoutFrameAndTheDecimatedRate) {
 }
 
 TEST(CliInfo, ColourCineExitsTwoWithOneLine) {
-  REQUIRE_SHARED();
   TempDir tmp;
   const CliRun r = run_info(quoted(kCineDir / "dice/invalid_color.cine") + " --frame 0", tmp.path);
   EXPECT_EQ(r.status, 2);
@@ -171,7 +161,7 @@ TEST(CliInfo, UnreadableSourcesAndBadFrameExitTwo) {
     EXPECT_NE(r.err.find("zero.cine"), std::string::npos) << r.err;
     EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << r.err;
   }
-  if (fs::exists(kCineDir / "dice/phantom_v1610.cine")) {
+  {
     const CliRun r =
         run_info(quoted(kCineDir / "dice/phantom_v1610.cine") + " --frame 6", tmp.path);
     EXPECT_EQ(r.status, 2);

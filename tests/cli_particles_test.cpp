@@ -25,7 +25,7 @@ using ejecta::test::slurp;
 const auto quote = ejecta::test::shell_quote;
 
 const fs::path kData = fs::path(EJECTA_SOURCE_DIR) / "tests/data/particles";
-const fs::path kLiggghts = fs::path(EJECTA_SHARED_DIR) / "liggghts";
+const fs::path kLiggghts = fs::path(EJECTA_DATA_DIR) / "liggghts";
 
 class CliParticles : public ::testing::Test {
  protected:
@@ -58,9 +58,10 @@ class CliParticles : public ::testing::Test {
 }  // namespace
 
 TEST_F(CliParticles, RealDumpsGiveSparseEntriesInTimeOrder) {
+  // Step 8000 holds only the grains above 75 mm (data/liggghts/README.md): every one the curtain
+  // band (83-120 mm) counts.
   const fs::path t0 = kLiggghts / "dump_50k_v100.000000.txt.gz";
-  const fs::path t40 = kLiggghts / "dump_50k_v100.008000.txt.gz";
-  if (!fs::exists(t0) || !fs::exists(t40)) GTEST_SKIP() << "no " << kLiggghts;
+  const fs::path t40 = kLiggghts / "above_75mm" / "dump_50k_v100.008000.txt.gz";
   // Given out of order: the entries come back sorted by step.
   const CliRun run = particles(quote(t40.string()) + " " + quote(t0.string()) + " --dt-s 5e-6");
   ASSERT_EQ(run.status, 0) << run.err;

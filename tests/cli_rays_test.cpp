@@ -32,8 +32,6 @@ fs::path scratch_dir(const std::string& name) {
 }
 
 TEST(CliRays, WritesResultsWithoutNaNOnAShippedSite) {
-  if (!fs::exists(fs::path(EJECTA_SHARED_DIR) / "realdata"))
-    GTEST_SKIP() << "../shared/realdata is absent";
   const fs::path dir = scratch_dir("ok");
   const fs::path site = fs::path(EJECTA_SOURCE_DIR) / "sites" / "mercury_sss_debussy.toml";
   const CliRun r =

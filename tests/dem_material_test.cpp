@@ -140,7 +140,7 @@ TEST(Material, ValidateNamesTheField) {
 }
 
 TEST(Material, WaveSpeedsAndRayleighTime) {
-  Material m;  // 9.4 MPa, 2700 kg/m^3: 59 m/s (shared/liggghts/README.md)
+  Material m;  // 9.4 MPa, 2700 kg/m^3: 59 m/s (data/liggghts/README.md)
   EXPECT_NEAR(bar_wave_speed(m), 59.0, 0.1);
   const double G = m.youngs_modulus / (2 * 1.17);
   EXPECT_NEAR(rayleigh_time(m, 0.7e-3),

@@ -155,12 +155,17 @@ TEST(Kinematic, LaunchFitRecoversAKnownLaw) {
 }
 
 TEST(Kinematic, LiggghtsLaunchStatisticsAreTheSceneDefaults) {
-  const fs::path dir = fs::path(EJECTA_SHARED_DIR) / "liggghts";
-  if (!fs::exists(dir / "dump_50k_v100.016000.txt.gz")) GTEST_SKIP() << "no " << dir;
+  // The whole run at 0 and 80 ms; at the steps between only the grains above 75 mm
+  // (data/liggghts/README.md): the fit reads a grain only once it is min_height (5 mm) above the
+  // 71.1 mm surface, so it sees every grain it would see in the whole dumps.
+  const fs::path dir = fs::path(EJECTA_DATA_DIR) / "liggghts";
   std::vector<Snapshot> snaps;
-  for (const char* step : {"000000", "002000", "004000", "006000", "008000", "012000", "016000"})
-    for (Snapshot& s : read_dump(dir / ("dump_50k_v100." + std::string(step) + ".txt.gz")))
-      snaps.push_back(std::move(s));
+  for (const char* file :
+       {"dump_50k_v100.000000.txt.gz", "above_75mm/dump_50k_v100.002000.txt.gz",
+        "above_75mm/dump_50k_v100.004000.txt.gz", "above_75mm/dump_50k_v100.006000.txt.gz",
+        "above_75mm/dump_50k_v100.008000.txt.gz", "above_75mm/dump_50k_v100.012000.txt.gz",
+        "dump_50k_v100.016000.txt.gz"})
+    for (Snapshot& s : read_dump(dir / file)) snaps.push_back(std::move(s));
   const ImpactAxis axis = resolve_axis(snaps, ParticleAnalysisOptions{});
   const LaunchStatistics st = fit_launch_statistics(snaps, axis.x, axis.y, axis.z0, 5e-6);
   std::printf(

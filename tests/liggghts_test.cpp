@@ -365,7 +365,7 @@ TEST(LiggghtsRun, HeadOnWallCollisionRestitution) {
   // Ours: within 1% of e at its chosen step (~30 steps per contact), the [dem] requirement.
   EXPECT_NEAR(e_ours / e, 1.0, 0.01) << e_ours;
   // LIGGGHTS at the same step: its textbook dashpot, sampled at half-step velocities, loses
-  // energy to first order in dt (5.1% low measured here; shared/liggghts/README.md: 6-11% at
+  // energy to first order in dt (5.1% low measured here; data/liggghts/README.md: 6-11% at
   // 25-53 steps per contact, e = 0.1). It must be low and within 7%.
   EXPECT_LT(e_liggghts, e);
   EXPECT_NEAR(e_liggghts / e, 1.0, 0.07) << e_liggghts;

@@ -30,7 +30,7 @@ using namespace ejecta;
 namespace {
 
 constexpr double kPi = std::numbers::pi;
-const fs::path kLiggghts = fs::path(EJECTA_SHARED_DIR) / "liggghts";
+const fs::path kLiggghts = fs::path(EJECTA_DATA_DIR) / "liggghts";
 
 ParticleRenderOptions ortho_options() {
   ParticleRenderOptions o;
@@ -296,8 +296,7 @@ TEST(ParticleRender, RenderedCurtainGivesTheParticleThetaC) {
 
 TEST(ParticleRender, RealLiggghtsDumpRendersWithCurtainWhereExpected) {
   const fs::path d0 = kLiggghts / "dump_50k_v100.000000.txt.gz";
-  const fs::path d1 = kLiggghts / "dump_50k_v100.008000.txt.gz";
-  if (!fs::exists(d0) || !fs::exists(d1)) GTEST_SKIP() << "no " << d1;
+  const fs::path d1 = kLiggghts / "dump_50k_v100.016000.txt.gz";
   const fs::path dir = fs::temp_directory_path() / "ejecta_particle_render_test";
   fs::remove_all(dir);
   fs::create_directories(dir);
@@ -312,7 +311,7 @@ TEST(ParticleRender, RealLiggghtsDumpRendersWithCurtainWhereExpected) {
   const ParticleScene scene = load_particle_scene(scene_file);
   const ParticleRenderSummary sum = render_particle_shot(scene, dir / "out");
   ASSERT_EQ(sum.frames, 2);
-  EXPECT_NEAR(sum.times_ms[1], 40.0, 1e-9);
+  EXPECT_NEAR(sum.times_ms[1], 80.0, 1e-9);
   std::printf("render: %.3f s per 50k-grain frame (PNG write included); line at %.1f mm, R %.1f mm\n",
               sum.seconds_per_frame, sum.line.height_mm, sum.line.radius_mm);
   // Bed top ~73.4 mm above the floor, so the band's middle is ~28 mm above the surface.
@@ -321,7 +320,7 @@ TEST(ParticleRender, RealLiggghtsDumpRendersWithCurtainWhereExpected) {
   ASSERT_TRUE(z0);
   EXPECT_NEAR(sum.line.height_mm, 101.5 - (*z0 - s0.box_lo[2]) * 1000.0, 1e-6);
   EXPECT_NEAR(sum.line.height_mm, 101.5 - 73.4, 4.0);
-  EXPECT_GT(sum.line.radius_mm, 30.0);  // the curtain at 40 ms, not the projectile at t = 0
+  EXPECT_GT(sum.line.radius_mm, 30.0);  // the curtain at 80 ms, not the projectile at t = 0
 
   const cv::Mat f0 = cv::imread((dir / "out/frames/f0000.png").string(), cv::IMREAD_UNCHANGED);
   const cv::Mat f1 = cv::imread((dir / "out/frames/f0001.png").string(), cv::IMREAD_UNCHANGED);
@@ -330,7 +329,7 @@ TEST(ParticleRender, RealLiggghtsDumpRendersWithCurtainWhereExpected) {
   EXPECT_GT(f0.at<std::uint16_t>(215, 100), 2500);
   EXPECT_EQ(f0.at<std::uint16_t>(150, 100), 200);
   EXPECT_GT(f0.at<std::uint16_t>(190, 200), 500);  // the projectile sits on the axis
-  // t = 40 ms: the curtain crosses the line's row near x = axis +- R; the line's ends are inside.
+  // t = 80 ms: the curtain crosses the line's row near x = axis +- R; the line's ends are inside.
   const int row = static_cast<int>(std::lround(sum.line.spec.from_px.y));
   double on_line = 0.0;
   for (int x = static_cast<int>(sum.line.spec.from_px.x); x <= sum.line.spec.to_px.x; ++x)
@@ -349,7 +348,7 @@ TEST(ParticleRender, RealLiggghtsDumpRendersWithCurtainWhereExpected) {
   std::ifstream tj(sum.truth_json);
   const nlohmann::json truth = nlohmann::json::parse(tj);
   ASSERT_EQ(truth["times"].size(), 2u);
-  EXPECT_EQ(truth["times"][1]["t_ms"].get<double>(), 40.0);
+  EXPECT_EQ(truth["times"][1]["t_ms"].get<double>(), 80.0);
   fs::remove_all(dir);
 }
 

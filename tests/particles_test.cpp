@@ -2,7 +2,7 @@
 //
 // Conventions are checked on tiny purpose-built snapshots with exact answers; the spectrum and fit
 // on synthetic azimuthal densities with a known theta_c; the reader on the real LIGGGHTS dumps of
-// ../shared/liggghts (skipped when absent) and on crafted files in tests/data/particles/.
+// data/liggghts and on crafted files in tests/data/particles/.
 #include "ejecta/particles.hpp"
 
 #include <gtest/gtest.h>
@@ -32,12 +32,18 @@ namespace {
 constexpr double kPi = std::numbers::pi;
 
 const fs::path kData = fs::path(EJECTA_SOURCE_DIR) / "tests/data/particles";
-const fs::path kLiggghts = fs::path(EJECTA_SHARED_DIR) / "liggghts";
+const fs::path kLiggghts = fs::path(EJECTA_DATA_DIR) / "liggghts";
 
-fs::path real_dump(int step) {
+std::string dump_name(int step) {
   char name[64];
   std::snprintf(name, sizeof name, "dump_50k_v100.%06d.txt.gz", step);
-  return kLiggghts / name;
+  return name;
+}
+// The whole run at steps 0 and 16000; the steps between only above 75 mm (data/liggghts/README.md),
+// which holds every grain the curtain band (83-120 mm) counts.
+fs::path real_dump(int step) {
+  return step == 0 || step == 16000 ? kLiggghts / dump_name(step)
+                                    : kLiggghts / "above_75mm" / dump_name(step);
 }
 
 // A snapshot with a 20 x 20 cm box, floor z_f, no particles yet.
@@ -182,19 +188,18 @@ TEST(DumpReader, MalformedTextNamesLine) {
 }
 
 TEST(DumpReader, RealLiggghtsDumps) {
-  if (!fs::exists(real_dump(8000))) GTEST_SKIP() << "no " << real_dump(8000);
-  const auto snaps = ejecta::read_dump(real_dump(8000));
+  const auto snaps = ejecta::read_dump(real_dump(16000));
   ASSERT_EQ(snaps.size(), 1u);
   const Snapshot& s = snaps[0];
-  EXPECT_EQ(s.step, 8000);
+  EXPECT_EQ(s.step, 16000);
   ASSERT_EQ(s.size(), 50043u);
   EXPECT_EQ(s.box_lo, (std::array<double, 3>{-0.101, -0.101, 0.0}));
-  EXPECT_EQ(s.box_hi, (std::array<double, 3>{0.101, 0.101, 0.160918}));
+  EXPECT_EQ(s.box_hi, (std::array<double, 3>{0.101, 0.101, 0.241233}));
   EXPECT_EQ(s.id.front(), 1);
   EXPECT_EQ(s.id.back(), 50043);
-  // The README's first line: "1 1 -0.04448 0.04783 0.04971 -0.002 -0.000 -0.043 0.0020".
-  EXPECT_EQ(s.x[0], -0.04448);
-  EXPECT_EQ(s.vz[0], -0.043);
+  // The file's first atom line: "1 1 -0.04433 0.04766 0.04951 0.001 -0.002 0.012 0.0020".
+  EXPECT_EQ(s.x[0], -0.04433);
+  EXPECT_EQ(s.vz[0], 0.012);
   EXPECT_EQ(s.radius[0], 0.002);
   int projectile = 0;
   for (std::size_t i = 0; i < s.size(); ++i) projectile += s.type[i] == 2;
@@ -532,7 +537,6 @@ TEST(ParticleTheta, RecoveredFromPoissonSampledGrains) {
 // The real LIGGGHTS run: the README's band counts, all sparse
 
 TEST(ParticleSeries, RealDumpsGiveTheReadmeCountsAndSparse) {
-  if (!fs::exists(real_dump(0))) GTEST_SKIP() << "no " << real_dump(0);
   std::vector<Snapshot> snaps;
   for (int step : {16000, 8000, 0, 12000}) {
     for (auto& s : ejecta::read_dump(real_dump(step))) snaps.push_back(std::move(s));
@@ -653,7 +657,6 @@ TEST(ParticleCrater, SeriesUsesTheMeasuredDiameterForTauOnlyWhenAsked) {
 // The 2 mm LIGGGHTS run at 80 ms: a crater, smaller than the paper's 15.5 cm (its launch radii
 // were 14-46 mm, kinematic_test), inside the 20 cm box.
 TEST(ParticleCrater, RealDumpAtEightyMilliseconds) {
-  if (!fs::exists(real_dump(16000))) GTEST_SKIP() << "no " << real_dump(16000);
   std::vector<Snapshot> snaps;
   for (int step : {0, 16000})
     for (auto& s : ejecta::read_dump(real_dump(step))) snaps.push_back(std::move(s));

@@ -348,8 +348,6 @@ TEST(RaysSite, AMissingMapFileIsAnInputError) {
 // ---- the shipped real sites ---------------------------------------------------------------------
 
 TEST(RaysReal, ShippedSitesGiveFiniteResultsAndAStatusPerRing) {
-  if (!std::filesystem::exists(std::filesystem::path(EJECTA_SHARED_DIR) / "realdata"))
-    GTEST_SKIP() << "../shared/realdata is absent";
   const std::set<std::string> statuses = {"ok", "no_signal", "unresolved", "no_fit", "outside"};
   for (const char* name : {"moon_lroc", "mercury_mdis_debussy", "mercury_sss_debussy"}) {
     const Site site = load_site(std::filesystem::path(EJECTA_SOURCE_DIR) / "sites" /
@@ -362,7 +360,7 @@ TEST(RaysReal, ShippedSitesGiveFiniteResultsAndAStatusPerRing) {
       int ok = 0;
       for (const RingResult& r : c.rings) {
         EXPECT_TRUE(statuses.count(r.status)) << r.status;
-        EXPECT_NE(r.status, "outside");  // global maps
+        EXPECT_NE(r.status, "outside");  // each crop holds every ring of its site
         EXPECT_TRUE(std::isfinite(r.mean) && r.stddev > 0.0);
         if (r.status == "ok") {
           ++ok;

@@ -285,7 +285,7 @@ TEST(Report, MissingResultsIsInputError) {
 
 TEST(Report, SyntheticShotWithDiagnostics) {
   const fs::path shot_toml = fs::path(EJECTA_SOURCE_DIR) / "data_synthetic/default/shot.toml";
-  if (!fs::exists(shot_toml)) GTEST_SKIP() << "no " << shot_toml;
+  ASSERT_TRUE(fs::exists(shot_toml)) << shot_toml;
   Shot shot = load_shot(shot_toml);
   shot.analysis.keep_diagnostics = true;
   const AnalysisResult result = analyse_shot(shot);
@@ -374,7 +374,7 @@ TEST(Report, ProgressBarTextCarriesNoteAndGivenEta) {
 // A batch of the synthetic shot twice (one renamed, with metadata) and a shot.toml that fails.
 TEST(Report, BatchPageHoldsTheSummaryLinksAndFailures) {
   const fs::path shot_toml = fs::path(EJECTA_SOURCE_DIR) / "data_synthetic/default/shot.toml";
-  if (!fs::exists(shot_toml)) GTEST_SKIP() << "no " << shot_toml;
+  ASSERT_TRUE(fs::exists(shot_toml)) << shot_toml;
   const fs::path root = scratch("batch");
   fs::create_directories(root / "bad");
   std::ofstream(root / "bad" / "shot.toml")
@@ -438,7 +438,7 @@ TEST(Report, BatchPageHoldsTheSummaryLinksAndFailures) {
 // --report page has; a complete shot without diagnostics.json is analysed again when asked.
 TEST(Report, BatchWithDiagnosticsGivesShotPagesTheirFigures) {
   const fs::path shot_toml = fs::path(EJECTA_SOURCE_DIR) / "data_synthetic/default/shot.toml";
-  if (!fs::exists(shot_toml)) GTEST_SKIP() << "no " << shot_toml;
+  ASSERT_TRUE(fs::exists(shot_toml)) << shot_toml;
   const fs::path root = scratch("batch_diagnostics");
   std::ofstream(root / "batch.toml") << "[[shot]]\npath = \"" << shot_toml.string() << "\"\n";
   const Manifest manifest = load_manifest(root / "batch.toml");

@@ -335,7 +335,7 @@ LiggghtsDeck liggghts_deck(const Scene& sc, const LiggghtsDeckOptions& opt) {
   os << "# ejecta keeps its restitution within 1% at these steps (its dashpot is calibrated for "
         "the\n"
         "# clamped force and the first partial step of a contact is integrated exactly); "
-        "LIGGGHTS'\n# textbook dashpot loses more at the same step (shared/liggghts/README.md: "
+        "LIGGGHTS'\n# textbook dashpot loses more at the same step (data/liggghts/README.md: "
         "6-11% at 25-53\n# steps per contact). LIGGGHTS keeps its default limitForce off: turning "
         "it on changes e.\n#\n"
      << "# Variables (override with -var NAME VALUE):\n"

@@ -91,7 +91,7 @@
 namespace ejecta::dem {
 
 // The excavation flow: where, when, how fast and at what angle grains leave the surface.
-// Defaults: fitted to shared/liggghts/dump_50k_v100 (see fit_launch_statistics and the report).
+// Defaults: fitted to data/liggghts/dump_50k_v100 (see fit_launch_statistics and the report).
 struct LaunchLaw {
   double crater_radius = 0.0775;   // R = D / 2 (m)
   double inner_radius = 0.013;     // r_in (m)

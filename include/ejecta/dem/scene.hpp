@@ -27,7 +27,7 @@
 //                [bed].height), collisions (ejecta-ejecta contacts through the System), batch_s.
 //                [projectile] impact_point is the axis; [bed] and the projectile are not simulated.
 //   [output]     times_ms = [...] after release (t = 0 when the projectile is placed, `gap`
-//                above the bed, as in shared/liggghts/in.impact_dump), gzip = true|false
+//                above the bed, as in data/liggghts/in.impact_dump), gzip = true|false
 //
 // load_scene validates everything and throws InputError naming the file and the key.
 #pragma once
