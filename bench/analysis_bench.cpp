@@ -21,6 +21,7 @@
 #include "ejecta/io.hpp"
 #include "ejecta/profile.hpp"
 #include "ejecta/spectrum.hpp"
+#include "ejecta/stats.hpp"
 
 using namespace ejecta;
 
@@ -28,11 +29,6 @@ namespace {
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
 }
 
 // Decoding as the analysis does it: open, read every frame, convert to float grey.

@@ -25,6 +25,7 @@
 #include "ejecta/io.hpp"
 #include "ejecta/plot.hpp"
 #include "ejecta/report.hpp"
+#include "ejecta/stats.hpp"
 #include "ejecta/tradeoffs.hpp"
 
 using namespace ejecta;
@@ -183,9 +184,8 @@ int main(int argc, char** argv) {
       }
     for (int m = 0; m < 2; ++m) {
       const NormalModel model = m == 0 ? NormalModel::kHertz : NormalModel::kHooke;
-      std::sort(ns[m].begin(), ns[m].end());
       DemScalingResult cost;
-      cost.ns_per_particle_step = ns[m][ns[m].size() / 2];
+      cost.ns_per_particle_step = ejecta::upper_median(ns[m]);
       for (double e : {0.1, 0.9}) {
         CollisionOptions o;
         o.model = model;

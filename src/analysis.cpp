@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "ejecta/error.hpp"
+#include "ejecta/stats.hpp"
 
 namespace ejecta {
 namespace {
@@ -45,13 +46,6 @@ struct LineWindow {
     psf_unusable = std::move(unusable);
   }
 };
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 // 64 random bits, a fixed sequence (splitmix64): the same shape on every machine and run.
 std::uint64_t next_bits(std::uint64_t& state) {

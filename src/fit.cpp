@@ -8,6 +8,8 @@
 #include <cmath>
 #include <vector>
 
+#include "ejecta/stats.hpp"
+
 namespace ejecta {
 namespace {
 
@@ -156,8 +158,7 @@ GaussianFit fit_gaussian(std::span<const double> k, std::span<const double> powe
       std::vector<double> abs_res(n);
       for (std::size_t i = 0; i < n; ++i)
         abs_res[i] = std::abs(std::exp(log_a - std::exp(log_b) * u[i] * u[i]) - q[i]);
-      std::nth_element(abs_res.begin(), abs_res.begin() + n / 2, abs_res.end());
-      double scale = std::max(abs_res[n / 2], 1e-12);
+      double scale = std::max(upper_median(abs_res), 1e-12);
       loss = new ceres::CauchyLoss(scale);
     }
     for (std::size_t i = 0; i < n; ++i) {

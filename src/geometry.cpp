@@ -6,6 +6,8 @@
 #include <limits>
 #include <vector>
 
+#include "ejecta/stats.hpp"
+
 namespace ejecta {
 namespace {
 
@@ -429,8 +431,7 @@ Silhouette measure_silhouette(const cv::Mat& grey, double row, const SilhouetteO
     outer.push_back(profile[x]);
     outer.push_back(profile[w - 1 - x]);
   }
-  std::nth_element(outer.begin(), outer.begin() + outer.size() / 2, outer.end());
-  s.background = outer[outer.size() / 2];
+  s.background = upper_median(outer);
   // Curtain level: the median of what rises above a first threshold halfway to the maximum.
   const double peak = *std::max_element(profile.begin(), profile.end());
   std::vector<double> inner;
@@ -440,8 +441,7 @@ Silhouette measure_silhouette(const cv::Mat& grey, double row, const SilhouetteO
     s.message = "no curtain on row " + std::to_string(y_mid);
     return s;
   }
-  std::nth_element(inner.begin(), inner.begin() + inner.size() / 2, inner.end());
-  s.level = inner[inner.size() / 2];
+  s.level = upper_median(inner);
   s.threshold = 0.5 * (s.background + s.level);
   int left = -1, right = -1;
   for (int x = 1; x < w; ++x)

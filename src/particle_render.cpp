@@ -17,6 +17,7 @@
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/stats.hpp"
 
 namespace ejecta {
 
@@ -483,8 +484,7 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
         rho.push_back(r);
     }
     if (rho.size() < 16) continue;
-    std::nth_element(rho.begin(), rho.begin() + rho.size() / 2, rho.end());
-    R = rho[rho.size() / 2];
+    R = upper_median(rho);
     break;
   }
   if (!(R > 0.0))
@@ -565,10 +565,6 @@ std::vector<ParticleRing> choose_rings(const ParticleScene& scene,
   const double surface_above_floor = axis.z0 * 1000.0 - snapshots.front().box_lo[2] * 1000.0;
   const double height = scene.line_height_mm.value_or(0.5 * (lo + hi) - surface_above_floor);
   const int per_window = scene.frames_per_window;
-  auto median = [](std::vector<double>& v) {
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    return v[v.size() / 2];
-  };
   std::vector<ParticleRing> rings;
   for (std::size_t w = 0; w < snapshots.size(); w += per_window) {
     const std::size_t last = std::min(snapshots.size(), w + per_window) - 1;
@@ -598,8 +594,8 @@ std::vector<ParticleRing> choose_rings(const ParticleScene& scene,
                        std::to_string(outer.size()) +
                        " grains in the band's lowest and highest tenths (16 each are needed to "
                        "place its ring)");
-    ring.inner_px = median(inner);
-    ring.outer_px = median(outer);
+    ring.inner_px = upper_median(inner);
+    ring.outer_px = upper_median(outer);
     int band = 1;
     if (scene.line_band_px) {
       band = *scene.line_band_px;
@@ -684,11 +680,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   std::vector<double> radii;
   for (const Snapshot& s : snaps)
     for (double r : s.radius) radii.push_back(r * 1000.0);
-  double median_r = 0.0;
-  if (!radii.empty()) {
-    std::nth_element(radii.begin(), radii.begin() + radii.size() / 2, radii.end());
-    median_r = radii[radii.size() / 2];
-  }
+  const double median_r = upper_median(radii);
   const Camera& cam = scene.render.camera;
   const double px_per_mm =
       px_per_mm_at(cam, above ? sum.rings.front().spec.ring_height_mm : sum.line.height_mm);

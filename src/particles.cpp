@@ -15,6 +15,7 @@
 #include "ejecta/analysis.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/stats.hpp"
 
 namespace ejecta {
 
@@ -805,8 +806,7 @@ CraterMeasurement measure_crater(const Snapshot& s, const ImpactAxis& axis,
     m.message = "no grain slower than " + std::to_string(o.rest_speed) + " m/s";
     return m;
   }
-  std::nth_element(radii.begin(), radii.begin() + radii.size() / 2, radii.end());
-  const double grain_mm = radii[radii.size() / 2] * 1e3;
+  const double grain_mm = upper_median(radii) * 1e3;
   m.ring_mm = o.ring_mm > 0.0 ? o.ring_mm : 4.0 * grain_mm;
   const double relief = o.min_relief_mm > 0.0 ? o.min_relief_mm : grain_mm;
   if (!(m.ring_mm > 0.0)) {
@@ -840,11 +840,8 @@ CraterMeasurement measure_crater(const Snapshot& s, const ImpactAxis& axis,
       if (t > lowest) in_ring.push_back(t);
     }
     if (2 * in_ring.size() < static_cast<std::size_t>(o.sectors)) continue;
-    std::sort(in_ring.begin(), in_ring.end());
-    const std::size_t h = in_ring.size() / 2;
-    const double median = in_ring.size() % 2 ? in_ring[h] : 0.5 * (in_ring[h - 1] + in_ring[h]);
     m.ring_centre_mm.push_back((ring + 0.5) * m.ring_mm);
-    m.surface_mm.push_back(median);
+    m.surface_mm.push_back(median(in_ring));
   }
   if (m.surface_mm.size() < 3) {
     m.message = "fewer than three rings hold a surface";

@@ -16,6 +16,7 @@
 #include "ejecta/error.hpp"
 #include "ejecta/geometry.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/stats.hpp"
 #include "toml_support.hpp"
 
 namespace ejecta {
@@ -162,13 +163,6 @@ MeanStd mean_std(const std::vector<double>& v) {
   m.variance = ss / v.size();
   m.stddev = std::sqrt(m.variance);
   return m;
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const std::size_t h = v.size() / 2;
-  return v.size() % 2 ? v[h] : 0.5 * (v[h - 1] + v[h]);
 }
 
 // 8-bit stretch of the finite values between their 1st and 99th percentiles; NaN -> 0.

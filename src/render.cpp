@@ -17,6 +17,7 @@
 
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/stats.hpp"
 
 namespace ejecta {
 namespace {
@@ -193,10 +194,7 @@ std::vector<std::vector<int>> analysis_windows(const RenderScene& scene) {
 double median_time(const RenderScene& scene, const std::vector<int>& frames) {
   std::vector<double> t;
   for (int i : frames) t.push_back(scene.frame_time_ms(i));
-  std::sort(t.begin(), t.end());
-  const std::size_t n = t.size();
-  if (n == 0) return 0.0;
-  return n % 2 ? t[n / 2] : 0.5 * (t[n / 2 - 1] + t[n / 2]);
+  return median(std::move(t));
 }
 
 // The angular width (rad of azimuth) of the random pattern, lambda_c / R = theta_c r_ref / R_ref:

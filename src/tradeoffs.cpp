@@ -12,6 +12,7 @@
 #include "ejecta/io.hpp"
 #include "ejecta/memory_frames.hpp"
 #include "ejecta/render.hpp"
+#include "ejecta/stats.hpp"
 
 namespace ejecta {
 namespace {
@@ -28,12 +29,6 @@ struct Variant {
 double now_ms() {
   using namespace std::chrono;
   return duration<double, std::milli>(steady_clock::now().time_since_epoch()).count();
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
 }
 
 Variant render_variant(const RenderScene& scene) {

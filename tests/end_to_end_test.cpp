@@ -17,6 +17,7 @@
 #include "ejecta/analysis.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/render.hpp"
+#include "ejecta/stats.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;
@@ -152,11 +153,6 @@ TEST(EndToEnd, RandomPatternsScatterAsTheirErrorBarsSay) {
     dev.push_back(*r.rows[0].deviation);
     z.push_back(std::abs(*r.rows[0].theta_rad - r.rows[0].truth_rad) / *r.rows[0].theta_err_rad);
   }
-  auto median = [](std::vector<double> v) {
-    std::sort(v.begin(), v.end());
-    const std::size_t n = v.size();
-    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-  };
   const double med = median(dev);
   std::vector<double> spread;
   for (double d : dev) spread.push_back(std::abs(d - med));

@@ -9,6 +9,8 @@
 #include <random>
 #include <vector>
 
+#include "ejecta/stats.hpp"
+
 using namespace ejecta;
 
 namespace {
@@ -200,8 +202,7 @@ Scatter scatter(std::vector<double> b, std::vector<double> sigma) {
   for (double v : b) sc.mean += v / b.size();
   for (double v : b) sc.sd += (v - sc.mean) * (v - sc.mean);
   sc.sd = std::sqrt(sc.sd / (b.size() - 1));
-  std::sort(sigma.begin(), sigma.end());
-  sc.median_sigma = sigma.empty() ? 0.0 : sigma[sigma.size() / 2];
+  sc.median_sigma = upper_median(sigma);
   return sc;
 }
 }  // namespace

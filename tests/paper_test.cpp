@@ -40,6 +40,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_support.hpp"
+#include "ejecta/stats.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::test::run_cli;
@@ -600,9 +601,7 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
       fs::remove_all(dir);
     }
   }
-  std::sort(ratios.begin(), ratios.end());
-  const double median =
-      ratios.empty() ? 0.0 : 0.5 * (ratios[(ratios.size() - 1) / 2] + ratios[ratios.size() / 2]);
+  const double median = ejecta::median(ratios);
   std::printf(
       "seeds 1-6: particles ok %d, image ok %d of %d, agreeing %d, median image / "
       "particles %.3f; control: a pattern at %d of 18\n",

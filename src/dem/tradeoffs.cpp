@@ -9,6 +9,7 @@
 #include <random>
 
 #include "ejecta/dem/contact.hpp"
+#include "ejecta/stats.hpp"
 
 namespace ejecta::dem {
 
@@ -16,13 +17,6 @@ namespace {
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
 double norm(Vec3 v) {
