@@ -27,8 +27,10 @@
 
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
+using ejecta::test::slurp;
 using json = nlohmann::json;
 
 namespace {
@@ -45,21 +47,9 @@ std::vector<std::string> split(const std::string& line) {
   return out;
 }
 
-std::string read_text(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
-class TempDir : public ::testing::Test {
+// Each test's shots and manifests in a directory of its own.
+class BatchFiles : public ::testing::Test {
  protected:
-  void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    root_ = fs::temp_directory_path() / ("ejecta_batch_" + std::string(info->test_suite_name()) +
-                                         "_" + info->name() + "_" + std::to_string(::getpid()));
-    fs::remove_all(root_);
-    fs::create_directories(root_);
-  }
-  void TearDown() override { fs::remove_all(root_); }
   void write(const fs::path& rel, const std::string& text) {
     fs::create_directories((root_ / rel).parent_path());
     std::ofstream(root_ / rel) << text;
@@ -95,7 +85,8 @@ to_px = [143.0, 50.0]
 window_ms = 4.0
 )");
   }
-  fs::path root_;
+  const ejecta::test::TempDir dir_;
+  const fs::path& root_ = dir_.path;
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -245,7 +236,7 @@ TEST(MergeToml, SyntaxErrorNamesTheFile) {
 // ---------------------------------------------------------------------------------------------
 // Globs and manifests
 
-class Glob : public TempDir {};
+class Glob : public BatchFiles {};
 
 TEST_F(Glob, StarQuestionAndDoubleStar) {
   write("a/s1/shot.toml", "");
@@ -274,7 +265,7 @@ TEST_F(Glob, StarQuestionAndDoubleStar) {
   EXPECT_EQ(ejecta::glob_files((root_ / "a/s2/shot.toml").string(), "/nowhere").size(), 1u);
 }
 
-class ManifestTest : public TempDir {};
+class ManifestTest : public BatchFiles {};
 
 TEST_F(ManifestTest, EntriesOverridesAndDuplicates) {
   write("x/A/shot.toml", "");
@@ -345,7 +336,7 @@ TEST_F(ManifestTest, AFolderIsSearchedRecursively) {
 // ---------------------------------------------------------------------------------------------
 // Fingerprint
 
-class Fingerprint : public TempDir {};
+class Fingerprint : public BatchFiles {};
 
 TEST_F(Fingerprint, ChangesWithConfigFramesSizesAndTimes) {
   write("f/a1.png", "x");
@@ -387,7 +378,7 @@ TEST_F(Fingerprint, ChangesWithConfigFramesSizesAndTimes) {
 // ---------------------------------------------------------------------------------------------
 // Running
 
-class RunBatch : public TempDir {};
+class RunBatch : public BatchFiles {};
 
 TEST_F(RunBatch, FourThreadsGiveTheResultsOfOne) {
   for (int i = 0; i < 6; ++i) make_shot("s" + std::to_string(i), 3 + i);
@@ -410,18 +401,18 @@ TEST_F(RunBatch, FourThreadsGiveTheResultsOfOne) {
   EXPECT_EQ(progress_calls, 6u);
   for (int i = 0; i < 6; ++i) {
     const std::string s = "s" + std::to_string(i);
-    const std::string a = read_text(root_ / "one" / s / "results.json");
+    const std::string a = slurp(root_ / "one" / s / "results.json");
     EXPECT_FALSE(a.empty());
-    EXPECT_EQ(a, read_text(root_ / "four" / s / "results.json")) << s;
+    EXPECT_EQ(a, slurp(root_ / "four" / s / "results.json")) << s;
   }
-  EXPECT_EQ(read_text(root_ / "one" / "summary.csv"), read_text(root_ / "four" / "summary.csv"));
+  EXPECT_EQ(slurp(root_ / "one" / "summary.csv"), slurp(root_ / "four" / "summary.csv"));
   EXPECT_EQ(r1.brief().rfind("batch: 6 shots: analysed 6, skipped 0, failed 0", 0), 0u);
   // Again: all skipped.
   last_done = 0;
   const ejecta::BatchResult again = ejecta::run_batch(m, root_ / "four", four);
   EXPECT_EQ(again.skipped, 6u);
   EXPECT_EQ(progress_calls, 12u);
-  EXPECT_EQ(read_text(root_ / "one" / "summary.csv"), read_text(root_ / "four" / "summary.csv"));
+  EXPECT_EQ(slurp(root_ / "one" / "summary.csv"), slurp(root_ / "four" / "summary.csv"));
 }
 
 TEST_F(RunBatch, ShardsPartitionTheShotsByName) {
@@ -451,7 +442,7 @@ TEST_F(RunBatch, ShardsPartitionTheShotsByName) {
   ejecta::BatchOptions all;
   all.jobs = 2;
   ejecta::run_batch(m, root_ / "all", all);
-  EXPECT_EQ(read_text(root_ / "merged" / "summary.csv"), read_text(root_ / "all" / "summary.csv"));
+  EXPECT_EQ(slurp(root_ / "merged" / "summary.csv"), slurp(root_ / "all" / "summary.csv"));
 }
 
 TEST_F(RunBatch, AShotThatFailsLosesItsOldResults) {

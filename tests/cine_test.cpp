@@ -19,6 +19,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "ejecta/error.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::CineOptions;
@@ -63,19 +64,7 @@ std::uint64_t get64(const std::vector<std::uint8_t>& b, std::size_t at) {
   return get32(b, at) | std::uint64_t(get32(b, at + 4)) << 32;
 }
 
-// A temporary directory removed at the end of the test.
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    path =
-        fs::temp_directory_path() /
-        ("ejecta_cine_test_" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()) +
-         "_" + ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(path);
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
+using ejecta::test::TempDir;
 
 // ---------------------------------------------------------------------------------------------
 // A synthetic .cine built from the public layout: file header (44), bitmap header (40), a SETUP of

@@ -24,6 +24,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include "cli_support.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 
@@ -72,17 +73,10 @@ cv::Mat texture(int width, int height, unsigned seed) {
 class CliAnalyse : public ::testing::Test {
  protected:
   void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    root_ = fs::temp_directory_path() /
-            ("ejecta_cli_analyse_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
-    fs::remove_all(root_);
-    shot_dir_ = root_ / "cli_shot";
     fs::create_directories(shot_dir_ / "frames");
     for (int i = 0; i < 5; ++i) write_frame(i, texture(256, 200, 7 + i));
     write_shot(kShot);
   }
-  void TearDown() override { fs::remove_all(root_); }
-
   void write_frame(int i, const cv::Mat& image) {
     ASSERT_TRUE(cv::imwrite((shot_dir_ / "frames" / frame_file(i)).string(), image));
   }
@@ -117,7 +111,9 @@ class CliAnalyse : public ::testing::Test {
     EXPECT_EQ(run.out, "");
   }
 
-  fs::path root_, shot_dir_;
+  const ejecta::test::TempDir dir_;
+  const fs::path& root_ = dir_.path;
+  const fs::path shot_dir_ = root_ / "cli_shot";
 };
 
 }  // namespace

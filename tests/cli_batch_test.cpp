@@ -33,6 +33,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include "cli_support.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -97,10 +98,6 @@ velocity_km_s = )" + std::to_string(velocity) + "\n";
 class CliBatch : public ::testing::Test {
  protected:
   void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    root_ = fs::temp_directory_path() /
-            ("ejecta_cli_batch_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
-    fs::remove_all(root_);
     make_shot("GB50_1", "glass beads", 4.1, 11);
     make_shot("GB50_2", "glass beads", 5.2, 23);
     make_shot("SS70_1", "silica sand", 3.3, 37);
@@ -109,7 +106,6 @@ class CliBatch : public ::testing::Test {
     std::ofstream(root_ / "archive" / "XX_bad" / "frames" / "f3.png") << "not a png at all";
     std::ofstream(root_ / "batch.toml") << "shots = [\"archive/*/shot.toml\"]\n";
   }
-  void TearDown() override { fs::remove_all(root_); }
 
   void make_shot(const std::string& name, const std::string& material, double v, unsigned seed) {
     const fs::path dir = root_ / "archive" / name;
@@ -126,7 +122,8 @@ class CliBatch : public ::testing::Test {
     return ejecta("batch batch.toml --out " + shell_quote((root_ / out).string()) + " " + extra);
   }
 
-  fs::path root_;
+  const ejecta::test::TempDir dir_;
+  const fs::path& root_ = dir_.path;
 };
 
 const std::vector<std::string> kGood = {"GB50_1", "GB50_2", "SS70_1"};

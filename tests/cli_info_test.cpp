@@ -20,6 +20,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "cli_support.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
@@ -31,24 +32,14 @@ using ejecta::test::slurp;
 
 const fs::path kCineDir = fs::path(EJECTA_SHARED_DIR) / "realdata" / "cine";
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    path = fs::temp_directory_path() /
-           ("ejecta_cli_info_test_" + std::to_string(::getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(path);
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
+using ejecta::test::TempDir;
 
 CliRun run_info(const std::string& args, const fs::path& tmp) {
   return ejecta::test::run_cli("info " + args, tmp);
 }
 
 std::string quoted(const fs::path& p) {
-  return "'" + p.string() + "'";
+  return ejecta::test::shell_quote(p.string());
 }
 
 // The CSV row of `file` (e.g. "dice/packed_12bpp.cine") and frame `index`, as named strings.

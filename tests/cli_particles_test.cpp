@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_support.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 
@@ -29,15 +30,6 @@ const fs::path kLiggghts = fs::path(EJECTA_SHARED_DIR) / "liggghts";
 
 class CliParticles : public ::testing::Test {
  protected:
-  void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::temp_directory_path() /
-           ("ejecta_cli_particles_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
   fs::path out_dir() const { return dir_ / "out"; }
 
   CliRun particles(const std::string& args) const {
@@ -52,7 +44,8 @@ class CliParticles : public ::testing::Test {
     EXPECT_FALSE(fs::exists(out_dir() / "curtain.csv"));
   }
 
-  fs::path dir_;
+  const ejecta::test::TempDir tmp_;
+  const fs::path& dir_ = tmp_.path;
 };
 
 }  // namespace

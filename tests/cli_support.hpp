@@ -9,19 +9,14 @@
 #include <sstream>
 #include <string>
 
+#include "test_support.hpp"
+
 namespace ejecta::test {
 
 struct CliRun {
   int status = -1;  // the exit code; -1 when the process did not exit normally
   std::string out, err;
 };
-
-inline std::string slurp(const std::filesystem::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 // `s` as one shell word: single-quoted, embedded quotes escaped.
 inline std::string shell_quote(const std::string& s) {

@@ -14,6 +14,7 @@
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
 #include "ejecta/error.hpp"
+#include "test_support.hpp"
 
 using namespace ejecta::dem;
 
@@ -333,8 +334,7 @@ TEST(BedStepsPerContact, TheBedSettlesAtItsOwnAndTheImpactGetsTheScenes) {
 }
 
 TEST(Precompress, SceneKeyOutOfRangeIsRefusedNamingIt) {
-  const auto dir = std::filesystem::temp_directory_path() / "dem_bed_precompress";
-  std::filesystem::create_directories(dir);
+  const ejecta::test::TempDir dir;
   std::ifstream src(kScenes / "settling_column.toml");
   std::stringstream text;
   text << src.rdbuf();
@@ -347,7 +347,6 @@ TEST(Precompress, SceneKeyOutOfRangeIsRefusedNamingIt) {
   } catch (const ejecta::InputError& e) {
     EXPECT_NE(std::string(e.what()).find("[bed].precompress"), std::string::npos) << e.what();
   }
-  std::filesystem::remove_all(dir);
 }
 
 TEST(Impact, NoNanNothingEscapesEnergyNeverGrows) {
@@ -457,8 +456,8 @@ TEST(Restart, SaveAndLoadContinueIdentically) {
     a.set_max_speed(100.0);
     a.start();
     a.run(150);
-    const std::filesystem::path file =
-        std::filesystem::temp_directory_path() / "dem_restart.bin";
+    const ejecta::test::TempDir tmp;
+    const std::filesystem::path file = tmp / "restart.bin";
     a.save(file);
     System b = make_system(sc);
     b.load(file);
@@ -474,7 +473,6 @@ TEST(Restart, SaveAndLoadContinueIdentically) {
       worst = std::max(worst, std::abs(a.position(i).z - b.position(j).z));
     }
     EXPECT_EQ(worst, 0.0) << threads << " threads";
-    std::filesystem::remove(file);
   }
 }
 
@@ -488,14 +486,14 @@ TEST(Restart, ParticlesAddedAfterLoadGetTheNextId) {
   System a = make_system(sc);
   prepare_bed(sc, a, {}, nullptr);
   ASSERT_GT(a.diagnostics().reorders, 0);
-  const std::filesystem::path file = std::filesystem::temp_directory_path() / "dem_ids.bin";
+  const ejecta::test::TempDir tmp;
+  const std::filesystem::path file = tmp / "ids.bin";
   a.save(file);
   System b = make_system(sc);
   b.load(file);
   const std::size_t n = b.size();
   const std::size_t k = b.add_particle({0.0, 0.0, 0.1}, {}, sc.bed.radius, 0, 2);
   EXPECT_EQ(b.id(k), n);
-  std::filesystem::remove(file);
 }
 
 TEST(Scene, BadKeysAreNamed) {
@@ -585,14 +583,10 @@ Scene resume_scene(bool adaptive) {
   return sc;
 }
 
-void check_resume(const Scene& sc, const std::string& dir) {
+void check_resume(const Scene& sc) {
   const bool adaptive = sc.system.adaptive_dt;
-  const auto tmp = std::filesystem::temp_directory_path() / dir;
-  std::filesystem::remove_all(tmp);
-  auto slurp_file = [](const std::filesystem::path& f) {
-    std::ifstream in(f, std::ios::binary);
-    return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-  };
+  const ejecta::test::TempDir scratch;
+  const std::filesystem::path& tmp = scratch.path;
 
   RunOptions plain;
   plain.out_dir = tmp / "plain";
@@ -623,7 +617,7 @@ void check_resume(const Scene& sc, const std::string& dir) {
   EXPECT_EQ(b.snapshots[1].step, a.snapshots[1].step);
   EXPECT_EQ(b.snapshots[1].band_particles, a.snapshots[1].band_particles);
   const std::string last = a.snapshots[1].file.filename().string();
-  EXPECT_EQ(slurp_file(tmp / "stopped" / last), slurp_file(tmp / "plain" / last));
+  EXPECT_EQ(ejecta::test::slurp(tmp / "stopped" / last), ejecta::test::slurp(tmp / "plain" / last));
   // ... and reports the whole impact's diagnostics and step history, not the resumed part's.
   const Diagnostics& da = a.diagnostics;
   const Diagnostics& db = b.diagnostics;
@@ -657,22 +651,21 @@ void check_resume(const Scene& sc, const std::string& dir) {
   sliced.checkpoint_every_s = 0.0;
   const SceneResult d = run_scene(sc, sliced);
   EXPECT_EQ(d.status, "ok");
-  EXPECT_EQ(slurp_file(tmp / "sliced" / last), slurp_file(tmp / "plain" / last));
+  EXPECT_EQ(ejecta::test::slurp(tmp / "sliced" / last), ejecta::test::slurp(tmp / "plain" / last));
   if (adaptive) {  // the step did change, and the resumed runs took the same steps
     EXPECT_GT(a.diagnostics.dt_max, a.diagnostics.dt_min);
     EXPECT_GT(d.diagnostics.dt_updates, 10);
     EXPECT_EQ(d.snapshots.back().step, a.snapshots.back().step);
   }
-  std::filesystem::remove_all(tmp);
 }
 
 }  // namespace
 
 TEST(Checkpoint, AStoppedRunResumesAndEndsAsAnUninterruptedOne) {
   const Scene sc = resume_scene(false);
-  check_resume(sc, "dem_checkpoint_test");
-  const auto tmp = std::filesystem::temp_directory_path() / "dem_checkpoint_test_edited";
-  std::filesystem::remove_all(tmp);
+  check_resume(sc);
+  const ejecta::test::TempDir scratch;
+  const std::filesystem::path& tmp = scratch.path;
   RunOptions ro;
   ro.out_dir = tmp / "stopped";
   ro.checkpoint = tmp / "stopped" / "checkpoint.state";
@@ -695,11 +688,10 @@ TEST(Checkpoint, AStoppedRunResumesAndEndsAsAnUninterruptedOne) {
   bool warned = false;
   for (const std::string& w : c.warnings) warned |= w.find("another scene") != std::string::npos;
   EXPECT_TRUE(warned);
-  std::filesystem::remove_all(tmp);
 }
 
 TEST(Checkpoint, AnAdaptiveStepRunResumesByteIdentical) {
   // The same with the adaptive step: the state file keeps the step, its speed bound and the
   // lists' reference positions, so the resumed run re-chooses the same steps at the same times.
-  check_resume(resume_scene(true), "dem_checkpoint_test_adaptive");
+  check_resume(resume_scene(true));
 }

@@ -12,15 +12,15 @@
 
 #include <nlohmann/json.hpp>
 
+#include "test_support.hpp"
+
 namespace {
 
 const std::filesystem::path kRepo = EJECTA_SOURCE_DIR;
 
 int run(const std::string& args, std::string* err) {
-  // One stderr file per test: ctest runs the tests of this file in parallel processes.
-  const auto log = std::filesystem::temp_directory_path() /
-                   (std::string("dem_cli_test.") +
-                    ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".err");
+  const ejecta::test::TempDir tmp;
+  const auto log = tmp / "stderr.txt";
   const int rc = std::system((std::string(EJECTA_CLI) + " " + args + " 2> " + log.string()).c_str());
   std::ifstream in(log);
   std::stringstream ss;
@@ -32,8 +32,8 @@ int run(const std::string& args, std::string* err) {
 }  // namespace
 
 TEST(Simulate, WritesSnapshotsAndCurtainJson) {
-  const auto out = std::filesystem::temp_directory_path() / "dem_cli_test_out";
-  std::filesystem::remove_all(out);
+  const ejecta::test::TempDir tmp;
+  const auto out = tmp / "out";
   std::string err;
   ASSERT_EQ(run("simulate " + (kRepo / "scenes/dem/sphere_on_wall.toml").string() + " --out " +
                     out.string(),
@@ -96,13 +96,10 @@ TEST(Simulate, WritesSnapshotsAndCurtainJson) {
   EXPECT_EQ(k["crater_diameter_note"].get<std::string>().rfind("not measured (no_bed", 0), 0u)
       << k["crater_diameter_note"];
   EXPECT_EQ(k["times"][0]["t_over_tau"], j["times"][0]["t_over_tau"]);  // the default D_c kept
-  std::filesystem::remove_all(out);
 }
 
 TEST(Simulate, BadSceneIsOneLineExitTwoNothingWritten) {
-  const auto dir = std::filesystem::temp_directory_path() / "dem_cli_bad";
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
+  const ejecta::test::TempDir dir;
   std::ofstream(dir / "bad.toml") << "[bed]\nradius = -1\n";
   std::string err;
   EXPECT_EQ(run("simulate " + (dir / "bad.toml").string() + " --out " + (dir / "out").string(),
@@ -111,14 +108,13 @@ TEST(Simulate, BadSceneIsOneLineExitTwoNothingWritten) {
   EXPECT_NE(err.find("radius"), std::string::npos) << err;
   EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
   EXPECT_FALSE(std::filesystem::exists(dir / "out" / "curtain.json"));
-  std::filesystem::remove_all(dir);
 }
 
 TEST(Simulate, ReportAndNoCheckpointLeftBehind) {
   // --report writes the simulation page; a finished run leaves no checkpoint and says it did not
   // resume.
-  const auto out = std::filesystem::temp_directory_path() / "dem_cli_test_report";
-  std::filesystem::remove_all(out);
+  const ejecta::test::TempDir tmp;
+  const auto out = tmp / "out";
   std::string err;
   ASSERT_EQ(run("simulate " + (kRepo / "scenes/dem/sphere_on_wall.toml").string() + " --out " +
                     out.string() + " --report > /dev/null",
@@ -131,15 +127,12 @@ TEST(Simulate, ReportAndNoCheckpointLeftBehind) {
   std::ifstream in(out / "curtain.json");
   const nlohmann::json j = nlohmann::json::parse(in);
   EXPECT_EQ(j["resumed"], false);
-  std::filesystem::remove_all(out);
 }
 
 TEST(Simulate, AdaptiveStepIsReportedInCurtainJson) {
   // sphere_on_wall with the adaptive step: the bounce keeps e = 0.5, curtain.json gives the
   // steps taken (dt_stats) and no single dt_s (t = step * dt_s would be wrong).
-  const auto dir = std::filesystem::temp_directory_path() / "dem_cli_test_adaptive";
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
+  const ejecta::test::TempDir dir;
   std::ifstream src(kRepo / "scenes/dem/sphere_on_wall.toml");
   std::stringstream text;
   text << src.rdbuf();
@@ -171,15 +164,14 @@ TEST(Simulate, AdaptiveStepIsReportedInCurtainJson) {
   double x, y, z, vx, vy, vz, r;
   row >> id >> type >> x >> y >> z >> vx >> vy >> vz >> r;
   EXPECT_NEAR(vz / 0.5, 1.0, 0.01);  // bounced off the floor with e = 0.5
-  std::filesystem::remove_all(dir);
 }
 
 TEST(Simulate, ProgressLinesIntoALogGiveStepsTimeRateAndEta) {
   // stderr is a file here: one line per report with --progress-every 0. The pour's line says its
   // end is at most (it stops at rest); the impact's counts toward the last snapshot (2 ms) across
   // its segments, and its steps only grow.
-  const auto out = std::filesystem::temp_directory_path() / "dem_cli_test_progress";
-  std::filesystem::remove_all(out);
+  const ejecta::test::TempDir tmp;
+  const auto out = tmp / "out";
   std::string err;
   ASSERT_EQ(run("simulate " + (kRepo / "scenes/dem/small_impact.toml").string() + " --out " +
                     out.string() + " --progress-every 0 --checkpoint-every 1 > /dev/null",
@@ -213,5 +205,4 @@ TEST(Simulate, ProgressLinesIntoALogGiveStepsTimeRateAndEta) {
   }
   EXPECT_GT(settle, 0) << err;
   EXPECT_GT(impact, 1) << err;
-  std::filesystem::remove_all(out);
 }

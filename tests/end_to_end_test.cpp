@@ -18,6 +18,7 @@
 #include "ejecta/io.hpp"
 #include "ejecta/render.hpp"
 #include "ejecta/stats.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;
@@ -27,18 +28,7 @@ namespace {
 const fs::path kSource = EJECTA_SOURCE_DIR;
 const fs::path kScenes = kSource / "scenes" / "synthetic";
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string pattern = (fs::temp_directory_path() / "ejecta-e2e-test-XXXXXX").string();
-    if (!::mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
-    path = pattern;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
+using ejecta::test::TempDir;
 
 // Renders, analyses, prints the table, and checks every window is ok.
 ValidationReport run(const RenderScene& scene, const std::function<void(Shot&)>& adjust = {}) {

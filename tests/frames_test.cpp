@@ -24,32 +24,14 @@
 #include <opencv2/videoio.hpp>
 
 #include "ejecta/error.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::InputError;
 
 namespace {
 
-// A fresh directory per test, removed afterwards.
-class TempDir {
- public:
-  TempDir() {
-    const auto* t = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = fs::temp_directory_path() / ("ejecta_frames_" + std::string(t->test_suite_name()) +
-                                         "_" + t->name() + "_" + std::to_string(::getpid()));
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  const fs::path& path() const { return path_; }
-  fs::path operator/(const std::string& name) const { return path_ / name; }
-
- private:
-  fs::path path_;
-};
+using ejecta::test::TempDir;
 
 // The message of the InputError `f` throws ("" when it throws none; other exceptions fail).
 std::string input_error_of(const std::function<void()>& f) {
@@ -164,7 +146,7 @@ TEST(ListImageFiles, IgnoresNonImagesHiddenFilesAndFolders) {
   write_text(dir / "notes.txt", "x");
   write_text(dir / "times.csv", "1\n");
   fs::create_directories(dir / "sub.png");
-  const auto files = ejecta::list_image_files(dir.path());
+  const auto files = ejecta::list_image_files(dir.path);
   std::vector<std::string> names;
   for (const auto& f : files) names.push_back(f.filename().string());
   EXPECT_EQ(names, (std::vector<std::string>{"f1.tif", "f2.PNG", "f10.png"}));
@@ -176,7 +158,7 @@ TEST(DirectorySource, ReadsInNaturalOrderAndIgnoresOtherFiles) {
   for (int v : {10, 1, 2})
     cv::imwrite((dir / cv::format("f%d.png", v)).string(), cv::Mat(6, 8, CV_8U, cv::Scalar(v)));
   write_text(dir / "readme.txt", "not a frame");
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   ASSERT_EQ(src->size(), 3u);
   EXPECT_EQ(src->info().format, "directory");
   EXPECT_EQ(src->info().width, 8);
@@ -195,7 +177,7 @@ TEST(DirectorySource, Png16BitKeepsExactCodes) {
   TempDir dir;
   for (int i = 0; i < 3; ++i)
     ASSERT_TRUE(cv::imwrite((dir / cv::format("f%d.png", i)).string(), frame16(32, 24, i)));
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   EXPECT_EQ(src->info().bits_stored, 16);
   EXPECT_EQ(src->info().bits_used, 16);  // estimated from frame 0's maximum, 65535
   const cv::Mat f = src->read(2);
@@ -216,7 +198,7 @@ TEST(DirectorySource, Tiff16BitSequenceWithTwelveBitsUsed) {
     m.at<std::uint16_t>(0, 0) = 1234;
     ASSERT_TRUE(cv::imwrite((dir / cv::format("img_%d.tif", i)).string(), m));
   }
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   EXPECT_EQ(src->info().bits_stored, 16);
   EXPECT_EQ(src->info().bits_used, 12);  // estimate: frame 0's maximum is 4095
   const cv::Mat g = ejecta::to_grey(src->read(1));
@@ -234,7 +216,7 @@ TEST(DirectorySource, TiffTagsGiveSignificantBits) {
   ASSERT_NE(tif, nullptr);
   write_tiff_page(tif, w, h, 16, codes, COMPRESSION_LZW, 4, std::uint16_t{1023});
   TIFFClose(tif);
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   EXPECT_EQ(src->info().bits_used, 10);
   const cv::Mat f = src->read(0);
   ASSERT_EQ(f.type(), CV_16UC1);
@@ -418,7 +400,7 @@ TEST(DirectorySource, ColourFrameGivesExactLuma) {
   cv::Mat bgr(4, 5, CV_8UC3, cv::Scalar(1, 2, 3));
   bgr.at<cv::Vec3b>(2, 1) = cv::Vec3b(30, 60, 90);
   ASSERT_TRUE(cv::imwrite((dir / "c0.png").string(), bgr));
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   EXPECT_EQ(src->info().channels, 3);
   EXPECT_FLOAT_EQ(grey_at(src->read(0), 1, 2),
                   static_cast<float>(0.114 * 30 + 0.587 * 60 + 0.299 * 90));
@@ -457,7 +439,7 @@ TEST(DirectorySource, FrameOfAnotherSizeIsNamed) {
   TempDir dir;
   for (int i = 0; i < 13; ++i)
     cv::imwrite((dir / cv::format("f%04d.png", i)).string(), frame16(i == 12 ? 300 : 320, 200, i));
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   EXPECT_NO_THROW(src->read(11));
   const std::string msg = input_error_of([&] { src->read(12); });
   EXPECT_EQ(msg, (dir / "f0012.png").string() + ": 300x200 16-bit, but frame 0 (" +
@@ -469,7 +451,7 @@ TEST(DirectorySource, FrameOfAnotherDepthOrChannelsIsNamed) {
   cv::imwrite((dir / "f0.png").string(), frame16(8, 8, 0));
   cv::imwrite((dir / "f1.png").string(), cv::Mat(8, 8, CV_8U, cv::Scalar(1)));
   cv::imwrite((dir / "f2.png").string(), cv::Mat(8, 8, CV_16UC3, cv::Scalar(1, 2, 3)));
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   std::string msg = input_error_of([&] { src->read(1); });
   EXPECT_NE(msg.find("f1.png: 8x8 8-bit, but frame 0"), std::string::npos) << msg;
   msg = input_error_of([&] { src->read(2); });
@@ -485,7 +467,7 @@ TEST(DirectorySource, CorruptFrameIsNamed) {
   for (char& c : junk) c = static_cast<char>(rng() & 0xff);
   write_text(dir / "f1.png", junk);
   write_text(dir / "f2.png", "");  // zero bytes
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   std::string msg = input_error_of([&] { src->read(1); });
   EXPECT_EQ(msg.rfind((dir / "f1.png").string() + ": cannot be read as an image", 0), 0u) << msg;
   msg = input_error_of([&] { src->read(2); });
@@ -493,7 +475,7 @@ TEST(DirectorySource, CorruptFrameIsNamed) {
 
   // A corrupt frame 0 fails at opening; so does a corrupt .tif (libtiff's reason is kept).
   write_text(dir / "f0.png", junk);
-  msg = input_error_of([&] { ejecta::open_frames(dir.path()); });
+  msg = input_error_of([&] { ejecta::open_frames(dir.path); });
   EXPECT_EQ(msg.rfind((dir / "f0.png").string() + ": ", 0), 0u) << msg;
   write_text(dir / "bad.tif", junk);
   msg = input_error_of([&] { ejecta::open_frames(dir / "bad.tif"); });
@@ -502,10 +484,10 @@ TEST(DirectorySource, CorruptFrameIsNamed) {
 
 TEST(OpenFrames, EmptyDirectoryMissingPathAndUnknownKindAreInputErrors) {
   TempDir dir;
-  std::string msg = input_error_of([&] { ejecta::open_frames(dir.path()); });
-  EXPECT_NE(msg.find(dir.path().string() + ": no image files"), std::string::npos) << msg;
+  std::string msg = input_error_of([&] { ejecta::open_frames(dir.path); });
+  EXPECT_NE(msg.find(dir.path.string() + ": no image files"), std::string::npos) << msg;
   write_text(dir / "notes.txt", "x");  // only non-images: still empty
-  msg = input_error_of([&] { ejecta::open_frames(dir.path()); });
+  msg = input_error_of([&] { ejecta::open_frames(dir.path); });
   EXPECT_NE(msg.find("no image files"), std::string::npos) << msg;
   msg = input_error_of([&] { ejecta::open_frames(dir / "nope"); });
   EXPECT_NE(msg.find((dir / "nope").string() + ": no such file"), std::string::npos) << msg;
@@ -534,7 +516,7 @@ TEST(DirectorySource, PngSignificantBitsChunk) {
   png.insert(png.begin() + 33, chunk.begin(), chunk.end());
   std::ofstream(dir / "f.png", std::ios::binary)
       .write(reinterpret_cast<const char*>(png.data()), static_cast<std::streamsize>(png.size()));
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   EXPECT_EQ(src->info().bits_used, 12);  // the file's word, not the 10-bit estimate
   EXPECT_FLOAT_EQ(grey_at(src->read(0), 0, 0), static_cast<float>(1234 & 0x3ff));
 }
@@ -544,7 +526,7 @@ TEST(TimesCsv, OneColumnWithHeader) {
   for (int i = 0; i < 3; ++i)
     cv::imwrite((dir / cv::format("f%d.png", i)).string(), cv::Mat::zeros(4, 4, CV_8U));
   write_text(dir / "times.csv", "t_ms\r\n30.0\r\n# a comment\r\n32.5\r\n\r\n34.75\r\n");
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   ASSERT_TRUE(src->frame_time_ms(2));
   EXPECT_DOUBLE_EQ(*src->frame_time_ms(0), 30.0);
   EXPECT_DOUBLE_EQ(*src->frame_time_ms(1), 32.5);
@@ -555,7 +537,7 @@ TEST(TimesCsv, OneColumnWithHeader) {
   write_text(dir / "times.csv",
              "\xEF\xBB\xBF"
              "1.5\n2.5\n3.5\n");
-  EXPECT_DOUBLE_EQ(*ejecta::open_frames(dir.path())->frame_time_ms(0), 1.5);
+  EXPECT_DOUBLE_EQ(*ejecta::open_frames(dir.path)->frame_time_ms(0), 1.5);
 }
 
 TEST(TimesCsv, FileColumnMatchesByName) {
@@ -564,7 +546,7 @@ TEST(TimesCsv, FileColumnMatchesByName) {
     cv::imwrite((dir / cv::format("f%d.png", i)).string(), cv::Mat::zeros(4, 4, CV_8U));
   // Listed in byte-wise order, which is not the frames' natural order.
   write_text(dir / "times.csv", "f1.png,1.0\n\"f10.png\", 9.5\nf2.png,2.0\n");
-  auto src = ejecta::open_frames(dir.path());
+  auto src = ejecta::open_frames(dir.path);
   EXPECT_DOUBLE_EQ(*src->frame_time_ms(0), 1.0);
   EXPECT_DOUBLE_EQ(*src->frame_time_ms(1), 2.0);
   EXPECT_DOUBLE_EQ(*src->frame_time_ms(2), 9.5);
@@ -577,7 +559,7 @@ TEST(TimesCsv, BadFilesAreRejectedNamingTheLine) {
   const std::string csv = (dir / "times.csv").string();
   const auto error_for = [&](const std::string& text) {
     write_text(dir / "times.csv", text);
-    return input_error_of([&] { ejecta::open_frames(dir.path()); });
+    return input_error_of([&] { ejecta::open_frames(dir.path); });
   };
   EXPECT_EQ(error_for("t_ms\n30\n3x2\n34\n").rfind(csv + ":3: '3x2' is not a time", 0), 0u);
   EXPECT_EQ(error_for("30\n32\n").rfind(csv + ":2: 2 time rows, but the directory has 3", 0), 0u);

@@ -41,11 +41,13 @@
 
 #include "cli_support.hpp"
 #include "ejecta/stats.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::test::run_cli;
 using ejecta::test::shell_quote;
 using ejecta::test::slurp;
+using ejecta::test::TempDir;
 using nlohmann::json;
 
 namespace {
@@ -86,14 +88,6 @@ void write_above_scene(const fs::path& dir, const std::string& name) {
       << "[image]\nwidth = 500\nheight = 500\nbits = 16\nbits_used = 12\n"
       << "[light]\nbackground = 200.0\nlevel = 3000.0\n"
       << "[target]\ncrater_diameter_mm = 155.0\n";
-}
-
-// An empty directory of that name under the system's temporary directory.
-fs::path fresh_dir(const char* name) {
-  const fs::path dir = fs::temp_directory_path() / name;
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir;
 }
 
 // Replaces the line of `scene` that starts with `key` (after a newline) by `line`.
@@ -151,7 +145,8 @@ void simulate_render_analyse(const fs::path& dir, const fs::path& scene, const s
 
 // The side view of the paper's method on the drift curtain (paper_scaled_text(false)).
 TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
-  const fs::path dir = fresh_dir("ejecta_paper_test");
+  const TempDir tmp;
+  const fs::path& dir = tmp.path;
   const fs::path scene = dir / "drift.toml";
   std::ofstream(scene) << paper_scaled_text(false);
 
@@ -268,14 +263,14 @@ TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
   std::printf("both sides ok at %d of 3 snapshots, agreeing at %d (of 3)\n",
               both_ok, agree);
   EXPECT_GE(both_ok, 1) << "no snapshot is ok on both sides: the comparison would be vacuous";
-  fs::remove_all(dir);
 }
 
 // The control: the same launches with independent fluctuations (correlated_fraction = 0) have no
 // azimuthal pattern; the particles see the Poisson floor ("sparse") and the image, with its noise
 // measured from the band's rows, must not report a pattern at any snapshot.
 TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
-  const fs::path dir = fresh_dir("ejecta_paper_control_test");
+  const TempDir tmp;
+  const fs::path& dir = tmp.path;
   std::ofstream(dir / "control.toml") << pattern_free_text();
   write_frames_scene(dir, "control_frames");
   json curtain, res;
@@ -292,7 +287,6 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
     EXPECT_EQ(p["status"], "sparse") << p.value("message", "");
     EXPECT_EQ(w["status"], "no_signal") << w.dump();
   }
-  fs::remove_all(dir);
 }
 
 // The paper's windows (METHOD.md 3: five 2 ms frames per 10 ms window) on the cluster curtain
@@ -312,7 +306,8 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
 // frames) but not the fit band's, so the significance test admits more. Printed, not asserted,
 // beyond at least one window agreeing (seeds 1-6: 1-4 each).
 TEST(Paper, FiveFrameWindowsAverageOneRealization) {
-  const fs::path dir = fresh_dir("ejecta_paper_windows_test");
+  const TempDir tmp;
+  const fs::path& dir = tmp.path;
   std::string scene = paper_scaled_text();  // the cluster curtain
   std::string times = "times_ms = [";
   for (int i = 0; i < 25; ++i) times += (i ? ", " : "") + std::to_string(36 + 2 * i) + ".0";
@@ -423,7 +418,6 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
                   w.value("message", "").c_str(), tp, ep);
     }
   }
-  fs::remove_all(dir);
 }
 
 // The pattern-free control (correlated_fraction = 0) in five-frame windows, fit = "whittle" on
@@ -432,7 +426,8 @@ TEST(Paper, FiveFrameWindowsAverageOneRealization) {
 // noise band's scatter only; the likelihood ratio with nu_n from the frames' own spectra does
 // not; seeds 1-3: 0 of 15), the particles "sparse". A bad fit value is refused in one line.
 TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
-  const fs::path dir = fresh_dir("ejecta_paper_whittle_control_test");
+  const TempDir tmp;
+  const fs::path& dir = tmp.path;
   std::string scene = pattern_free_text();
   std::string times = "times_ms = [";
   for (int i = 0; i < 25; ++i) times += (i ? ", " : "") + std::to_string(36 + 2 * i) + ".0";
@@ -466,7 +461,6 @@ TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
     EXPECT_EQ(p["status"], "sparse") << p.value("message", "");
     EXPECT_EQ(w["status"], "no_signal") << w.dump();
   }
-  fs::remove_all(dir);
 }
 
 // The end-to-end test, seen from above, on the shipped scene (the cluster curtain): the
@@ -487,7 +481,8 @@ TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
 // 17 of 18 snapshots agree, image / particles median 1.06; the pattern-free control reports no
 // pattern at any of its 18 (SeenFromAboveAgreesAcrossSeeds asserts both).
 TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
-  const fs::path dir = fresh_dir("ejecta_paper_above_test");
+  const TempDir tmp;
+  const fs::path& dir = tmp.path;
   const fs::path scene = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml";
   write_above_scene(dir, "paper_scaled_above");
   json curtain, res;
@@ -544,7 +539,6 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
     EXPECT_LE(std::abs(ti - tp), allowed) << expected_ms[i] << " ms";
   }
   std::printf("from above: agreeing at %d of 3 snapshots\n", agree);
-  fs::remove_all(dir);
 }
 
 // The same pipeline over seeds 1-6 (README "Seen from above"): not one lucky realization. Each
@@ -563,7 +557,8 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
   std::vector<double> ratios;
   for (int seed = 1; seed <= 6; ++seed) {
     for (const bool control : {false, true}) {
-      const fs::path dir = fresh_dir("ejecta_paper_above_seeds_test");
+      const TempDir tmp;
+      const fs::path& dir = tmp.path;
       std::string scene = control ? pattern_free_text() : paper_scaled_text();
       set_line(scene, "seed = ", "seed = " + std::to_string(seed));
       std::ofstream(dir / "scene.toml") << scene;
@@ -598,7 +593,6 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
         std::printf("seed %d %4.0f ms: image %.4f +- %.4f vs particles %.4f +- %.4f: %s\n", seed,
                     p["t_ms"].get<double>(), ti, ei, tp, ep, ok ? "agree" : "DISAGREE");
       }
-      fs::remove_all(dir);
     }
   }
   const double median = ejecta::median(ratios);

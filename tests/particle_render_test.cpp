@@ -23,6 +23,7 @@
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/memory_frames.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;
@@ -380,9 +381,8 @@ TEST(ParticleRender, BadScenesNameTheFileAndKey) {
   EXPECT_EQ(s.name, "bad");
   EXPECT_EQ(s.sources.front(), fs::path("scenes/particles/a.gz"));
   // A snapshot without time and no dt_s: refused before anything is written.
-  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_render_bad";
-  fs::remove_all(dir);
-  const fs::path dump = fs::temp_directory_path() / "ejecta_particle_render_bad.txt";
+  const ejecta::test::TempDir tmp;
+  const fs::path dir = tmp / "out", dump = tmp / "bad.txt";
   std::ofstream(dump) << "ITEM: TIMESTEP\n5\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS ff ff ff\n"
                          "-0.1 0.1\n-0.1 0.1\n0 0.2\nITEM: ATOMS id type x y z vx vy vz radius\n"
                          "1 1 0 0 0.05 0 0 0 0.001\n";
@@ -391,7 +391,6 @@ TEST(ParticleRender, BadScenesNameTheFileAndKey) {
   t.analysis.bed_height_mm = 50.0;
   EXPECT_THROW(render_particle_shot(t, dir), InputError);
   EXPECT_FALSE(fs::exists(dir));
-  fs::remove(dump);
 }
 
 TEST(ParticleRender, LineBandCoversTheParticleBandByDefault) {
@@ -506,8 +505,8 @@ void expect_same_analysis(const ParticleAnalysis& a, const ParticleAnalysis& b) 
 }  // namespace
 
 TEST(ParticleWindow, AveragesTheSnapshotsSpectraAndReportsTheMedianSnapshot) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_window_lib";
-  fs::remove_all(dir);
+  const ejecta::test::TempDir tmp;
+  const fs::path dir = tmp / "snapshots";
   const std::vector<Snapshot> snaps = window_snapshots(dir, 3);
   ParticleAnalysisOptions o;
   o.dt_s = 1e-6;
@@ -562,12 +561,11 @@ TEST(ParticleWindow, AveragesTheSnapshotsSpectraAndReportsTheMedianSnapshot) {
   EXPECT_THROW(analyse_particle_window(std::span<const Snapshot>(), axis, o), InputError);
   const std::vector<Snapshot> backwards{snaps[2], snaps[1], snaps[0]};
   EXPECT_THROW(analyse_particle_window(backwards, axis, o), InputError);
-  fs::remove_all(dir);
 }
 
 TEST(ParticleWindow, RenderWritesWindowsOfFramesCentredOnTheirMedianFrame) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_window_render";
-  fs::remove_all(dir);
+  const ejecta::test::TempDir tmp;
+  const fs::path dir = tmp / "snapshots";
   const std::vector<Snapshot> snaps = window_snapshots(dir);
   const ParticleScene scene = window_scene(dir, "[analysis]\nframes_per_window = 3\n");
   EXPECT_EQ(scene.frames_per_window, 3);
@@ -611,11 +609,11 @@ TEST(ParticleWindow, RenderWritesWindowsOfFramesCentredOnTheirMedianFrame) {
   EXPECT_FALSE(nlohmann::json::parse(ejecta::test::slurp(one.truth_json)).contains("windows"));
   EXPECT_NE(ejecta::test::slurp(one.shot_toml).find("start_ms = 39\nwindow_ms = 2\n"),
             std::string::npos);
-  fs::remove_all(dir);
 }
 
 TEST(ParticleWindow, InconsistentWindowsAreRefusedBeforeAnythingIsWritten) {
-  const fs::path dir = fs::temp_directory_path() / "ejecta_particle_window_bad";
+  const ejecta::test::TempDir tmp;
+  const fs::path dir = tmp / "snapshots";
   auto refused = [&](const ParticleScene& scene) -> std::string {
     try {
       render_particle_shot(scene, dir / "shot");
@@ -654,7 +652,6 @@ TEST(ParticleWindow, InconsistentWindowsAreRefusedBeforeAnythingIsWritten) {
       EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos);
     }
   }
-  fs::remove_all(dir);
 }
 
 // The view from above (particle_render.hpp): one ring per snapshot at the band's annulus. The

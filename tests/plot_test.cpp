@@ -3,7 +3,6 @@
 #include "ejecta/plot.hpp"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <cmath>
 #include <filesystem>
@@ -16,17 +15,14 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "ejecta/error.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;
+using ejecta::test::slurp;
+using ejecta::test::TempDir;
 
 namespace {
-
-fs::path scratch(const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / ("ejecta-plot-test-" + std::to_string(getpid()));
-  fs::create_directories(dir);
-  return dir / name;
-}
 
 // A Gaussian spectrum with a fit and two shaded bands, like the spectrum figure.
 Figure sample_figure() {
@@ -71,17 +67,11 @@ std::string decode_char_refs(const std::string& s) {
   return out;
 }
 
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 }  // namespace
 
 TEST(Plot, PngHasRequestedSizeAndIsNotBlank) {
-  const fs::path png = scratch("spectrum.png");
+  const TempDir tmp;
+  const fs::path png = tmp / "spectrum.png";
   write_figure(sample_figure(), png);
   const cv::Mat img = cv::imread(png.string(), cv::IMREAD_COLOR);
   ASSERT_FALSE(img.empty());
@@ -99,7 +89,8 @@ TEST(Plot, PngHasRequestedSizeAndIsNotBlank) {
 }
 
 TEST(Plot, SvgCarriesLegendAndAxisText) {
-  const fs::path svg = scratch("spectrum.svg");
+  const TempDir tmp;
+  const fs::path svg = tmp / "spectrum.svg";
   write_figure(sample_figure(), svg);
   const std::string raw = slurp(svg);
   EXPECT_NE(raw.find("<svg"), std::string::npos);
@@ -120,10 +111,11 @@ TEST(Plot, SvgDecodesWithTheRequestedViewport) {
 }
 
 TEST(Plot, FailedWriteLeavesNoFile) {
-  const fs::path missing = scratch("no-such-dir") / "sub" / "figure.png";
+  const TempDir tmp;
+  const fs::path missing = tmp / "no-such-dir" / "sub" / "figure.png";
   EXPECT_THROW(write_figure(sample_figure(), missing), InputError);
   EXPECT_FALSE(fs::exists(missing));
-  const fs::path bad_ext = scratch("figure.gif");
+  const fs::path bad_ext = tmp / "figure.gif";
   EXPECT_THROW(write_figure(sample_figure(), bad_ext), InputError);
   EXPECT_FALSE(fs::exists(bad_ext));
 }

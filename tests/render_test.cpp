@@ -15,6 +15,7 @@
 
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;
@@ -23,18 +24,7 @@ namespace {
 
 const fs::path kScenes = fs::path(EJECTA_SOURCE_DIR) / "scenes" / "synthetic";
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string pattern = (fs::temp_directory_path() / "ejecta-render-test-XXXXXX").string();
-    if (!::mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
-    path = pattern;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
+using ejecta::test::TempDir;
 
 // The default scene without noise, one ray per pixel at its centre, all 16 bits: pixel values
 // are then the closed form rounded to an integer.

@@ -32,6 +32,7 @@
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 using namespace ejecta;
+using ejecta::test::slurp;
 
 namespace {
 
@@ -41,13 +42,6 @@ fs::path scratch(const std::string& name) {
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir;
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
 }
 
 std::string base64_decode(const std::string& in) {
