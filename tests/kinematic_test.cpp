@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -363,20 +364,80 @@ TEST(Kinematic, SceneTableErrorsNameTheKey) {
 
 namespace {
 
-// FNV-1a over every launch's time, position and velocity, bit for bit.
-std::uint64_t hash_launches(const std::vector<Launch>& ls) {
-  std::uint64_t h = 1469598103934665603ULL;
-  auto mix = [&](double v) {
-    unsigned char b[8];
-    std::memcpy(b, &v, 8);
-    for (unsigned char c : b) h = (h ^ c) * 1099511628211ULL;
+// Every launch's time, position, velocity and cluster the same, bit for bit.
+bool same_launches(const std::vector<Launch>& a, const std::vector<Launch>& b) {
+  auto bits = [](const Launch& l) {
+    const double v[7] = {l.t,          l.position.x, l.position.y, l.position.z,
+                         l.velocity.x, l.velocity.y, l.velocity.z};
+    std::array<unsigned char, sizeof v> out;
+    std::memcpy(out.data(), v, sizeof v);
+    return out;
   };
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (bits(a[i]) != bits(b[i]) || a[i].cluster != b[i].cluster) return false;
+  return true;
+}
+
+// The largest distance between the empirical distribution of `u` and the uniform one on [0, 1]
+// (Kolmogorov-Smirnov): above 2 / sqrt(n) with probability 7e-4 for uniform draws.
+double uniform_ks_distance(std::vector<double> u) {
+  std::sort(u.begin(), u.end());
+  double d = 0.0;
+  const double n = static_cast<double>(u.size());
+  for (std::size_t i = 0; i < u.size(); ++i)
+    d = std::max({d, std::abs((i + 1) / n - u[i]), std::abs(u[i] - i / n)});
+  return d;
+}
+
+// The drift model's launches (kinematic.hpp, "Model") checked against it: no cluster, on the
+// surface, x in [r_in, R], t = t_L(x) and in launch order (exactly, to rounding); the launch
+// radii follow N(<x) and the azimuths are uniform (Kolmogorov-Smirnov). Returns each grain's
+// fluctuation dv = v - v0(x) over sigma(x) = f sqrt(pi / 2) v(x), three components per grain
+// (radial, azimuthal, vertical), for the caller's statistics.
+std::vector<double> drift_fluctuations(const KinematicSpec& k, const std::vector<Launch>& ls,
+                                       double xi, double yi) {
+  const LaunchLaw& law = k.law;
+  const double g = 9.81, alpha = law.angle_deg * kPi / 180.0;
+  const double m = law.number_exponent, a = std::pow(law.inner_radius, m),
+               b = std::pow(law.crater_radius, m);
+  std::vector<double> z, u_radius, u_azimuth;
+  long in_cluster = 0, off_surface = 0, outside = 0, off_time = 0, out_of_order = 0;
+  double previous_t = -1.0;
   for (const Launch& l : ls) {
-    mix(l.t);
-    mix(l.position.x), mix(l.position.y), mix(l.position.z);
-    mix(l.velocity.x), mix(l.velocity.y), mix(l.velocity.z);
+    in_cluster += l.cluster != -1;
+    off_surface += l.position.z != k.surface_z;
+    const double dx = l.position.x - xi, dy = l.position.y - yi, x = std::hypot(dx, dy);
+    outside += x < law.inner_radius * (1.0 - 1e-12) || x > law.crater_radius * (1.0 + 1e-12);
+    off_time += std::abs(l.t - launch_time(law, x)) > 1e-12 * l.t;
+    out_of_order += l.t < previous_t;
+    previous_t = l.t;
+    u_radius.push_back((std::pow(x, m) - a) / (b - a));
+    u_azimuth.push_back((std::atan2(dy, dx) + kPi) / (2.0 * kPi));
+    const double ex = dx / x, ey = dy / x, v = launch_speed(law, x, g);
+    const double sigma = k.fluctuation_ratio * std::sqrt(kPi / 2.0) * v;
+    const double wx = l.velocity.x - v * std::cos(alpha) * ex,
+                 wy = l.velocity.y - v * std::cos(alpha) * ey,
+                 wz = l.velocity.z - v * std::sin(alpha);
+    z.push_back((wx * ex + wy * ey) / sigma);
+    z.push_back((wy * ex - wx * ey) / sigma);
+    z.push_back(wz / sigma);
   }
-  return h;
+  EXPECT_EQ(in_cluster, 0);
+  EXPECT_EQ(off_surface, 0);
+  EXPECT_EQ(outside, 0);
+  EXPECT_EQ(off_time, 0);
+  EXPECT_EQ(out_of_order, 0);
+  const double n = static_cast<double>(ls.size());
+  const double ks_radius = uniform_ks_distance(u_radius),
+               ks_azimuth = uniform_ks_distance(u_azimuth);
+  std::printf(
+      "drift model: Kolmogorov-Smirnov distance of launch radii %.4f, azimuths %.4f "
+      "(bound %.4f)\n",
+      ks_radius, ks_azimuth, 2.0 / std::sqrt(n));
+  EXPECT_LT(ks_radius, 2.0 / std::sqrt(n));
+  EXPECT_LT(ks_azimuth, 2.0 / std::sqrt(n));
+  return z;
 }
 
 // paper_scaled's launch law (scenes/paper_scaled.toml) with clusters.
@@ -402,19 +463,44 @@ KinematicSpec paper_law_spec(double cluster_angle, double cluster_grains) {
 }  // namespace
 
 TEST(Kinematic, ClusterKeysAbsentAreBitwiseTheDriftModel) {
-  // The hashes of draw_launches before clusters existed (commit f886f86's kinematic.cpp, this
-  // compiler): the drift model must not move by a bit when the cluster keys are absent.
+  // Without cluster_angle the launches are the drift model's: cluster_grains alone is not read
+  // (the same launches, bit for bit, as without it), and they are what the model says.
   KinematicSpec k;
   k.grains = 3000;
-  EXPECT_EQ(hash_launches(draw_launches(k, 0.001, -0.002, kGravity, 7)), 6224524918029262389ULL);
-  k.cluster_grains = 5.0;  // without cluster_angle it is not read
-  EXPECT_EQ(hash_launches(draw_launches(k, 0.001, -0.002, kGravity, 7)), 6224524918029262389ULL);
+  k.correlation_length = 0.0;  // independent fluctuations only (a = 0)
+  const auto indep = draw_launches(k, 0.001, -0.002, kGravity, 7);
+  ASSERT_EQ(indep.size(), 3000u);
+  k.cluster_grains = 5.0;
+  EXPECT_TRUE(same_launches(draw_launches(k, 0.001, -0.002, kGravity, 7), indep));
+  // Three independent standard normals per grain, in its radial / azimuthal / vertical frame:
+  // mean 0, variance 1 and mean |xi| = sqrt(2 / pi) (the last makes <|dv_a|> = f v), each within
+  // 5 standard errors of 9000 draws.
+  const std::vector<double> z = drift_fluctuations(k, indep, 0.001, -0.002);
+  double mean = 0.0, mean_abs = 0.0, var = 0.0;
+  for (double v : z) mean += v / z.size(), mean_abs += std::abs(v) / z.size();
+  for (double v : z) var += (v - mean) * (v - mean) / (z.size() - 1);
+  const double n = static_cast<double>(z.size());
+  std::printf(
+      "drift model, independent: fluctuation / sigma mean %.4f, variance %.4f, mean |.| "
+      "%.4f (sqrt(2 / pi) = %.4f)\n",
+      mean, var, mean_abs, std::sqrt(2.0 / kPi));
+  EXPECT_NEAR(mean, 0.0, 5.0 / std::sqrt(n));
+  EXPECT_NEAR(var, 1.0, 5.0 * std::sqrt(2.0 / n));
+  EXPECT_NEAR(mean_abs, std::sqrt(2.0 / kPi), 5.0 * std::sqrt((1.0 - 2.0 / kPi) / n));
+
+  // With the correlated field (a^2 = 0.4) as well: the same, and the fluctuation's variance
+  // a^2 var(G) + (1 - a^2), var(G) ~0.97 as the field is read between its grid points.
   k.cluster_grains = 0.0;
   k.correlated_fraction = 0.4;
   k.correlation_length = 0.002;
   const auto drift = draw_launches(k, 0.0, 0.0, kGravity, 11);
-  EXPECT_EQ(hash_launches(drift), 8168935875751167934ULL);
-  for (const Launch& l : drift) ASSERT_EQ(l.cluster, -1);
+  k.cluster_grains = 5.0;
+  EXPECT_TRUE(same_launches(draw_launches(k, 0.0, 0.0, kGravity, 11), drift));
+  const std::vector<double> zc = drift_fluctuations(k, drift, 0.0, 0.0);
+  double var_c = 0.0;
+  for (double v : zc) var_c += v * v / zc.size();
+  std::printf("drift model, a^2 = 0.4: fluctuation / sigma mean square %.4f\n", var_c);
+  EXPECT_NEAR(var_c, 0.4 * 0.97 + 0.6, 0.1);
   // A scene without the keys has them off.
   const Scene sc = kinematic_scene("grains = 10\n");
   EXPECT_EQ(sc.kinematic.cluster_angle, 0.0);
@@ -424,7 +510,7 @@ TEST(Kinematic, ClusterKeysAbsentAreBitwiseTheDriftModel) {
   k.cluster_grains = 8.0;
   const auto cl = draw_launches(k, 0.0, 0.0, kGravity, 11);
   ASSERT_EQ(cl.size(), drift.size());
-  EXPECT_NE(hash_launches(cl), hash_launches(drift));
+  EXPECT_FALSE(same_launches(cl, drift));
   for (const Launch& l : cl) ASSERT_GE(l.cluster, 0);
 }
 
