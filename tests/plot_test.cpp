@@ -10,6 +10,7 @@
 #include <limits>
 #include <regex>
 #include <sstream>
+#include <utility>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -67,6 +68,16 @@ std::string decode_char_refs(const std::string& s) {
   return out;
 }
 
+// The value of attribute `name` of the document's root <svg> element ("" when absent).
+std::string svg_root_attribute(const std::string& svg, const std::string& name) {
+  const std::size_t open = svg.find("<svg");
+  if (open == std::string::npos) return "";
+  const std::string root = svg.substr(open, svg.find('>', open) - open);
+  std::smatch m;
+  if (!std::regex_search(root, m, std::regex("\\s" + name + "=\"([^\"]*)\""))) return "";
+  return m[1].str();
+}
+
 }  // namespace
 
 TEST(Plot, PngHasRequestedSizeAndIsNotBlank) {
@@ -104,10 +115,35 @@ TEST(Plot, SvgCarriesLegendAndAxisText) {
 }
 
 TEST(Plot, SvgDecodesWithTheRequestedViewport) {
-  const std::string bytes = render_figure(sample_figure(), PlotFormat::Svg);
-  // PLplot's svg driver states the page size in its root element.
-  EXPECT_NE(bytes.find("width=\""), std::string::npos);
-  EXPECT_NE(bytes.find("height=\""), std::string::npos);
+  // PLplot's svg driver states the page in its root element: width and height in points, the
+  // viewBox in user units, one per requested pixel; every drawn point lies inside that box.
+  for (const auto& [w, h] : {std::pair{640, 480}, std::pair{1000, 300}}) {
+    Figure f = sample_figure();
+    f.width_px = w;
+    f.height_px = h;
+    const std::string bytes = render_figure(f, PlotFormat::Svg);
+    const std::string size = std::to_string(w) + " x " + std::to_string(h);
+    EXPECT_EQ(svg_root_attribute(bytes, "width"), std::to_string(w) + "pt") << size;
+    EXPECT_EQ(svg_root_attribute(bytes, "height"), std::to_string(h) + "pt") << size;
+    EXPECT_EQ(svg_root_attribute(bytes, "viewBox"),
+              "0 0 " + std::to_string(w) + " " + std::to_string(h))
+        << size;
+    const std::regex points("points=\"([^\"]*)\"");
+    const std::regex pair("(-?[0-9.e+-]+),(-?[0-9.e+-]+)");
+    int drawn = 0, outside = 0;
+    for (auto p = std::sregex_iterator(bytes.begin(), bytes.end(), points);
+         p != std::sregex_iterator(); ++p) {
+      const std::string list = (*p)[1].str();
+      for (auto q = std::sregex_iterator(list.begin(), list.end(), pair);
+           q != std::sregex_iterator(); ++q) {
+        const double x = std::stod((*q)[1].str()), y = std::stod((*q)[2].str());
+        ++drawn;
+        outside += !(x >= 0.0 && x <= w && y >= 0.0 && y <= h);
+      }
+    }
+    EXPECT_GT(drawn, 100) << size;  // axes, ticks, both series and the bands
+    EXPECT_EQ(outside, 0) << size;
+  }
 }
 
 TEST(Plot, FailedWriteLeavesNoFile) {
