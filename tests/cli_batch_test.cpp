@@ -219,8 +219,9 @@ TEST_F(CliBatch, SecondRunSkipsWhatIsCompleteAndRedoesWhatChanged) {
 }
 
 TEST_F(CliBatch, KilledMidwayLosesNothingFinished) {
-  // Kill the batch (SIGKILL) as soon as its first shot is complete; every shot folder then holds
-  // either a complete result or no results.json, and the next run only does what is missing.
+  // Kill the batch (SIGKILL) as soon as its first shot is complete (its inputs.json, written
+  // last, appears); every shot folder then holds either a complete result or no results.json, and
+  // the next run only does what is missing.
   for (int i = 0; i < 6; ++i) make_shot("more_" + std::to_string(i), "glass beads", 4.0, 50 + i);
   const std::string command = "exec " + shell_quote(EJECTA_CLI) + " batch " +
                               shell_quote((root_ / "batch.toml").string()) + " --jobs 1 --out " +
@@ -231,14 +232,26 @@ TEST_F(CliBatch, KilledMidwayLosesNothingFinished) {
     ::execl("/bin/sh", "sh", "-c", command.c_str(), static_cast<char*>(nullptr));
     ::_exit(127);
   }
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
-  while (!fs::exists(root_ / "out" / "GB50_1" / "inputs.json") &&
-         std::chrono::steady_clock::now() < deadline) {
+  // Wait for that event, or for the batch to end on its own; the bound only keeps a hung batch
+  // from hanging the test.
+  const fs::path first_complete = root_ / "out" / "GB50_1" / "inputs.json";
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::minutes(5);
+  int status = 0;
+  bool ended = false;
+  while (!fs::exists(first_complete) && std::chrono::steady_clock::now() < give_up) {
+    ended = ::waitpid(pid, &status, WNOHANG) == pid;
+    if (ended) break;
     ::usleep(2000);
   }
-  ::kill(pid, SIGKILL);
-  int status = 0;
-  ::waitpid(pid, &status, 0);
+  const bool seen = fs::exists(first_complete);
+  if (!ended) {
+    ::kill(pid, SIGKILL);
+    ::waitpid(pid, &status, 0);
+  }
+  ASSERT_TRUE(seen) << (ended ? "the batch ended before its first shot was complete"
+                              : "no shot was complete after 5 minutes");
+  // It was killed mid-run, not finished before the kill.
+  ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL) << "wait status " << status;
   std::size_t complete = 0;
   for (const auto& e : fs::directory_iterator(root_ / "out")) {
     if (!e.is_directory()) continue;
