@@ -146,9 +146,8 @@ TEST(FitGaussian, RisingAndFlatSpectraPinBAtItsFloor) {
   for (auto* p : {&rising, &flat}) {
     auto f = fit_gaussian(k, *p);
     EXPECT_TRUE(std::isfinite(f.B) && std::isfinite(f.lambda) && std::isfinite(f.sigma_B));
-    if (f.ok()) {
-      EXPECT_LT(f.lambda, 1e-4);  // far below any sample spacing: "unresolved"
-    }
+    ASSERT_TRUE(f.ok()) << to_string(f.status);
+    EXPECT_LT(f.lambda, 1e-4);  // far below any sample spacing: "unresolved"
   }
 }
 
