@@ -25,9 +25,9 @@ inline std::string slurp(const std::filesystem::path& p) {
 }
 
 // A fresh, empty directory of its own under the system's temporary directory, removed with all
-// it holds when the object goes. The name carries the running test's suite and name (for a look
-// at what a failed test left, until it is removed) and a unique suffix (mkdtemp), so that tests
-// run in parallel, or two checkouts' suites on one machine, never share a directory.
+// it holds when the object goes. Its name carries the running test's suite and name (whose folder
+// it is) and a unique suffix (mkdtemp), so that tests run in parallel, or the suites of two
+// checkouts on one machine, never share a directory.
 class TempDir {
  public:
   TempDir() : path(make()) {}
