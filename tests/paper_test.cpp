@@ -143,8 +143,10 @@ void simulate_render_analyse(const fs::path& dir, const fs::path& scene, const s
 
 }  // namespace
 
-// The side view of the paper's method on the drift curtain (paper_scaled_text(false)).
-TEST(Paper, ScaledSceneSimulatesRendersAndAnalyses) {
+// The side view of the paper's method on the drift curtain (paper_scaled_text(false)): simulate,
+// render and analyse run; the renderer's particle analysis is simulate's; the line's arc lies at
+// r = sqrt(R^2 + h^2); wherever both sides are ok they agree, and at least one snapshot is.
+TEST(Paper, SideViewOfTheDriftCurtainAgreesWhereBothSidesAreOk) {
   const TempDir tmp;
   const fs::path& dir = tmp.path;
   const fs::path scene = dir / "drift.toml";
