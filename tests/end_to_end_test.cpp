@@ -17,6 +17,8 @@
 #include "ejecta/analysis.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/render.hpp"
+#include "ejecta/stats.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;
@@ -26,18 +28,7 @@ namespace {
 const fs::path kSource = EJECTA_SOURCE_DIR;
 const fs::path kScenes = kSource / "scenes" / "synthetic";
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string pattern = (fs::temp_directory_path() / "ejecta-e2e-test-XXXXXX").string();
-    if (!::mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
-    path = pattern;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
+using ejecta::test::TempDir;
 
 // Renders, analyses, prints the table, and checks every window is ok.
 ValidationReport run(const RenderScene& scene, const std::function<void(Shot&)>& adjust = {}) {
@@ -152,11 +143,6 @@ TEST(EndToEnd, RandomPatternsScatterAsTheirErrorBarsSay) {
     dev.push_back(*r.rows[0].deviation);
     z.push_back(std::abs(*r.rows[0].theta_rad - r.rows[0].truth_rad) / *r.rows[0].theta_err_rad);
   }
-  auto median = [](std::vector<double> v) {
-    std::sort(v.begin(), v.end());
-    const std::size_t n = v.size();
-    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-  };
   const double med = median(dev);
   std::vector<double> spread;
   for (double d : dev) spread.push_back(std::abs(d - med));

@@ -9,6 +9,8 @@
 #include <random>
 #include <vector>
 
+#include "ejecta/stats.hpp"
+
 using namespace ejecta;
 
 namespace {
@@ -144,9 +146,8 @@ TEST(FitGaussian, RisingAndFlatSpectraPinBAtItsFloor) {
   for (auto* p : {&rising, &flat}) {
     auto f = fit_gaussian(k, *p);
     EXPECT_TRUE(std::isfinite(f.B) && std::isfinite(f.lambda) && std::isfinite(f.sigma_B));
-    if (f.ok()) {
-      EXPECT_LT(f.lambda, 1e-4);  // far below any sample spacing: "unresolved"
-    }
+    ASSERT_TRUE(f.ok()) << to_string(f.status);
+    EXPECT_LT(f.lambda, 1e-4);  // far below any sample spacing: "unresolved"
   }
 }
 
@@ -200,8 +201,7 @@ Scatter scatter(std::vector<double> b, std::vector<double> sigma) {
   for (double v : b) sc.mean += v / b.size();
   for (double v : b) sc.sd += (v - sc.mean) * (v - sc.mean);
   sc.sd = std::sqrt(sc.sd / (b.size() - 1));
-  std::sort(sigma.begin(), sigma.end());
-  sc.median_sigma = sigma.empty() ? 0.0 : sigma[sigma.size() / 2];
+  sc.median_sigma = upper_median(sigma);
   return sc;
 }
 }  // namespace
