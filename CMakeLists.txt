@@ -46,8 +46,10 @@ target_link_libraries(ejecta
   PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB TIFF::TIFF)
 target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
-# The pair forces are evaluated in vectorised batches (system.cpp evaluate_batch): sqrt must not
-# set errno for that loop to vectorise (nothing in the engine reads errno).
+# The pair forces are evaluated in vectorised batches (pair_forces.cpp evaluate_batch): sqrt must
+# not set errno for that loop to vectorise (nothing in the engine reads errno). The engine's files
+# (those that include src/dem/system_impl.hpp, which refuses to compile without
+# EJECTA_DEM_ENGINE) share the options, so that a step computes the same wherever its code lies.
 set(EJECTA_DEM_OPTIONS -fno-math-errno)
 if(EJECTA_NATIVE_DEM)
   include(CheckCXXCompilerFlag)
@@ -56,7 +58,10 @@ if(EJECTA_NATIVE_DEM)
     list(APPEND EJECTA_DEM_OPTIONS -march=native)
   endif()
 endif()
-set_source_files_properties(src/dem/system.cpp PROPERTIES COMPILE_OPTIONS "${EJECTA_DEM_OPTIONS}")
+set(EJECTA_DEM_ENGINE_SOURCES src/dem/system.cpp src/dem/pair_forces.cpp src/dem/neighbours.cpp
+    src/dem/time_step.cpp src/dem/run_loop.cpp src/dem/diagnostics.cpp src/dem/restart.cpp)
+set_source_files_properties(${EJECTA_DEM_ENGINE_SOURCES} PROPERTIES
+  COMPILE_OPTIONS "${EJECTA_DEM_OPTIONS}" COMPILE_DEFINITIONS EJECTA_DEM_ENGINE)
 # Figures and reports (src/plot.cpp): PLplot with its cairo (PNG) and SVG drivers.
 pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot-c++)
 target_link_libraries(ejecta PRIVATE PkgConfig::PLPLOT)

@@ -1,8 +1,8 @@
 // Normal contact laws as small evaluator types (HOOMD-blue style).
 //
-// The one neighbour loop of system.cpp is a template over an evaluator; instantiating it is the
-// same as inlining the law, so a scene pays only for the law and the effects it names. The
-// contract between loop and evaluator:
+// The one neighbour loop (src/dem/pair_forces.cpp) is a template over an evaluator; instantiating
+// it is the same as inlining the law, so a scene pays only for the law and the effects it names.
+// The contract between loop and evaluator:
 //   - the loop calls evaluate() only for touching pairs: delta > 0 (no need to check);
 //   - vn is the normal approach speed (> 0 while the grains close in), m_eff and r_eff are the
 //     pair's reduced mass and radius (a wall: the grain's own);

@@ -20,7 +20,7 @@
 // the forces and the reference positions for the rebuild test are separate arrays. Particles are
 // reordered by cell every few rebuilds for locality; ids stay with them. The pair loop finds the
 // touching pairs row by row and evaluates their forces in batches of 64, one vectorised loop per
-// batch (system.cpp evaluate_batch).
+// batch (pair_forces.cpp evaluate_batch).
 //
 // Parallel and deterministic: the particles are split into one contiguous (spatially sorted)
 // range per thread, of equal estimated pair-loop cost as counted at each list rebuild; a thread

@@ -1,0 +1,446 @@
+// The contact forces: the one neighbour loop (force_kernel), instantiated per contact law and
+// effect set, its vectorised batches of touching pairs (evaluate_batch), and the merge of the
+// reactions queued across thread ranges.
+#include "system_impl.hpp"
+
+#include <omp.h>
+
+#include <cmath>
+#include <numbers>
+#include <type_traits>
+
+namespace ejecta::dem {
+
+// The pair loop and its helpers have internal linkage: GCC then inlines each kernel's batch code
+// into it as local code (with the COMDAT linkage of a template it would keep the sleeping
+// kernels' flush out of line).
+namespace {
+
+// Area of the circle where spheres of radii a and b at centre distance d < a + b intersect:
+// pi a_c^2 with a_c^2 = (d - a - b)(d + a - b)(d - a + b)(d + a + b) / (-4 d^2).
+inline double contact_area(double d, double a, double b) {
+  if (!(d > 0.0)) return std::numbers::pi * std::min(a, b) * std::min(a, b);
+  const double q = (d - a - b) * (d + a - b) * (d - a + b) * (d + a + b);
+  return std::max(0.0, -0.25 * std::numbers::pi * q / (d * d));
+}
+
+// Touching pairs between the pair loop's search and their forces: what each pair's force needs,
+// copied from the two grains' records, and what the force pass gives back. kBatch pairs of
+// ~40 doubles: 20 kB, in the first-level cache.
+constexpr int kBatch = 64;
+struct alignas(64) PairBatch {
+  int n = 0;
+  alignas(64) std::uint32_t k[kBatch], i[kBatch], j[kBatch], param[kBatch];
+  // In: centre offset i - j, relative velocity, radii, inv_m_i + inv_m_j; with friction
+  // r_i w_i + r_j w_j and the history (out: the new one); with rolling w_i - w_j and
+  // inv_I_i + inv_I_j.
+  alignas(64) double dx[kBatch], dy[kBatch], dz[kBatch];
+  alignas(64) double vx[kBatch], vy[kBatch], vz[kBatch];
+  alignas(64) double ri[kBatch], rj[kBatch], inv_m[kBatch];
+  alignas(64) double ax[kBatch], ay[kBatch], az[kBatch];
+  alignas(64) double hx[kBatch], hy[kBatch], hz[kBatch];
+  alignas(64) double wx[kBatch], wy[kBatch], wz[kBatch], inv_i[kBatch];
+  // Out: the force on i (j gets minus it) and the torques on i and on j.
+  alignas(64) double fx[kBatch], fy[kBatch], fz[kBatch];
+  alignas(64) double tix[kBatch], tiy[kBatch], tiz[kBatch];
+  alignas(64) double tjx[kBatch], tjy[kBatch], tjz[kBatch];
+  // Each pair's overlap / R_min, approach speed and speed / bound where it counts, else 0.
+  alignas(64) double overlap[kBatch], supersonic[kBatch], over_bound[kBatch];
+};
+
+struct StepConstants {
+  double dt, inv_dt, dt_hist, warn, vbound;
+};
+
+// The forces of a batch of touching pairs, lane by lane (no branches: both sides of each choice
+// are computed and one kept), and the overlap, wave-speed and step-bound counts.
+template <class N, bool kFric, bool kRoll, bool kCoh>
+void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc, ThreadData& T) {
+  const double dt = sc.dt, inv_dt = sc.inv_dt, dt_hist = sc.dt_hist, warn = sc.warn,
+               vbound = sc.vbound;
+  long n_over = 0, n_super = 0, n_bound = 0;
+  const int n = B.n;
+  // (The extremes are taken in a loop of their own: clang vectorises no floating-point maximum
+  // without -ffinite-math-only.)
+#pragma omp simd reduction(+ : n_over, n_super, n_bound)
+  for (int q = 0; q < n; ++q) {
+    const PairParam<N>& P = pp[B.param[q]];
+    const double dx = B.dx[q], dy = B.dy[q], dz = B.dz[q];
+    const double ri = B.ri[q], rj = B.rj[q], rs = ri + rj;
+    const double d = std::sqrt(dx * dx + dy * dy + dz * dz);
+    const double invd = d > 0.0 ? 1.0 / d : 0.0;
+    const double nx = dx * invd, ny = dy * invd, nz = dz * invd;  // from j to i
+    const double delta = rs - d;
+    const double vrx = B.vx[q], vry = B.vy[q], vrz = B.vz[q];
+    const double vn = -(vrx * nx + vry * ny + vrz * nz);  // approach speed
+    const double m_eff = 1.0 / B.inv_m[q];
+    const double r_eff = ri * rj / rs;
+    const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, r_eff);
+    const bool entry = delta < vn * dt;  // first touch within this step (so vn > 0)
+    const double vn_entry = entry ? vn : 1.0;
+    const double fd_entry =
+        N::entry_impulse(P.n, vn_entry, m_eff, r_eff, delta / vn_entry + 0.5 * dt) * inv_dt;
+    const double fd = entry ? fd_entry : c.fd;
+    const double fn = c.fe + fd > 0.0 ? c.fe + fd : 0.0;
+
+    const double rmin = ri < rj ? ri : rj;
+    const bool over = delta > warn * rmin;
+    n_over += over;
+    B.overlap[q] = over ? delta / rmin : 0.0;
+    const bool super = vn > P.bar_speed;
+    n_super += super;
+    B.supersonic[q] = super ? vn : 0.0;
+    const bool bound = vn > vbound;
+    n_bound += bound;
+    B.over_bound[q] = bound ? vn / vbound : 0.0;
+
+    // Cohesion (SJKR): an attraction k A over the contact area A = pi a^2 of the two spheres'
+    // intersection circle, added after the clamp (so the pair may pull); friction is capped
+    // by the repulsive force alone.
+    double fnet = fn;
+    if constexpr (kCoh) fnet -= P.cohesion * contact_area(d, ri, rj);
+    double Fx = fnet * nx, Fy = fnet * ny, Fz = fnet * nz;
+    if constexpr (kFric) {
+      // Relative velocity of the contact points: v_i - v_j - (r_i w_i + r_j w_j) x n.
+      const double ax = B.ax[q], ay = B.ay[q], az = B.az[q];
+      const double vcx = vrx - (ay * nz - az * ny), vcy = vry - (az * nx - ax * nz),
+                   vcz = vrz - (ax * ny - ay * nx);
+      const double vcn = vcx * nx + vcy * ny + vcz * nz;
+      const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
+      double hx = B.hx[q], hy = B.hy[q], hz = B.hz[q];
+      const double hn = hx * nx + hy * ny + hz * nz;  // keep the history in the tangent plane
+      hx += vtx * dt_hist - hn * nx;
+      hy += vty * dt_hist - hn * ny;
+      hz += vtz * dt_hist - hn * nz;
+      double ftx = -c.kt * hx - c.ct * vtx, fty = -c.kt * hy - c.ct * vty,
+             ftz = -c.kt * hz - c.ct * vtz;
+      const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
+      const double fmax = P.mu * fn;
+      // Sliding: cap at mu Fn, the spring holds what the cap allows.
+      const bool slide = ft2 > fmax * fmax;
+      const double scale = slide ? fmax / std::sqrt(slide ? ft2 : 1.0) : 1.0;
+      ftx *= scale;
+      fty *= scale;
+      ftz *= scale;
+      const double ikt = c.kt > 0.0 ? 1.0 / c.kt : 0.0;
+      B.hx[q] = slide ? -(ftx + c.ct * vtx) * ikt : hx;
+      B.hy[q] = slide ? -(fty + c.ct * vty) * ikt : hy;
+      B.hz[q] = slide ? -(ftz + c.ct * vtz) * ikt : hz;
+      Fx += ftx;
+      Fy += fty;
+      Fz += ftz;
+      // Torques: on i (-r_i n) x Ft, on j (r_j n) x (-Ft).
+      const double cx = ny * ftz - nz * fty, cy = nz * ftx - nx * ftz, cz = nx * fty - ny * ftx;
+      double tix = -ri * cx, tiy = -ri * cy, tiz = -ri * cz;
+      double tjx = -rj * cx, tjy = -rj * cy, tjz = -rj * cz;
+      if constexpr (kRoll) {
+        // Constant-torque rolling resistance, limited so it can stop but never reverse the
+        // relative rotation within one step.
+        const double wrx = B.wx[q], wry = B.wy[q], wrz = B.wz[q];
+        const double wr = std::sqrt(wrx * wrx + wry * wry + wrz * wrz);
+        const double i_eff = 1.0 / B.inv_i[q];
+        const double cap = std::min(P.mu_r * r_eff * fn, wr * i_eff / dt);
+        const double m = wr > 0.0 ? cap / (wr > 0.0 ? wr : 1.0) : 0.0;
+        tix -= m * wrx;
+        tiy -= m * wry;
+        tiz -= m * wrz;
+        tjx += m * wrx;
+        tjy += m * wry;
+        tjz += m * wrz;
+      }
+      B.tix[q] = tix, B.tiy[q] = tiy, B.tiz[q] = tiz;
+      B.tjx[q] = tjx, B.tjy[q] = tjy, B.tjz[q] = tjz;
+    }
+    B.fx[q] = Fx, B.fy[q] = Fy, B.fz[q] = Fz;
+  }
+  T.overlap_events += n_over;
+  T.supersonic += n_super;
+  T.over_bound += n_bound;
+  for (int q = 0; q < n; ++q) {
+    T.worst_overlap = std::max(T.worst_overlap, B.overlap[q]);
+    T.fastest = std::max(T.fastest, B.supersonic[q]);
+    T.worst_over = std::max(T.worst_over, B.over_bound[q]);
+  }
+}
+
+template <class N, bool kFric, bool kRoll, bool kSleep, bool kCoh>
+void force_kernel(System::Impl& s, ThreadData& T) {
+  Hot* hot = s.hot.data();
+  const std::uint8_t* st = kSleep ? s.state.data() : nullptr;
+  Vec3* f = s.force.data();
+  Rot* rot = kFric ? s.rot.data() : nullptr;
+  Vec3* tq = kFric ? s.torque.data() : nullptr;
+  const auto& pp = [&]() -> const std::vector<PairParam<N>>& {
+    if constexpr (std::is_same_v<N, HertzNormal>) return s.hertz;
+    else return s.hooke;
+  }();
+  const bool uniform = s.uniform;
+  const std::int32_t* mat = s.mat.data();
+  const int nmat = s.nmat;
+  const double dt = s.dt, inv_dt = 1.0 / s.dt;
+  // Re-evaluating forces at an unchanged instant (start()) must not stretch the springs again.
+  const double dt_hist = s.advance_history ? dt : 0.0;
+  const double warn = s.opt.overlap_warning;
+  const double vbound = s.v_bound;
+  const std::size_t begin = T.begin, end = T.end;
+  // The neighbour records are fetched kAhead list entries (~4 rows) before use: once the grains
+  // outgrow the cache much of the loop waits for hot[j] (17 % of its profile at that one load on
+  // paper_full's 1.14e6 grains). Measured interleaved there: 6-11 % less time per step; a 50k
+  // bed, which fits the cache: no change.
+  const std::size_t n_nbr = T.nbr.size();
+  constexpr std::size_t kAhead = 16;
+
+  for (std::size_t i = begin; i < end; ++i) {
+    f[i] = {};
+    if constexpr (kFric) tq[i] = {};
+  }
+  T.remote.clear();
+
+  // The touching pairs go through in batches (PairBatch): found and copied row by row, their
+  // forces evaluated for the whole batch in one vectorised loop (evaluate_batch), then added to
+  // the grains in the batch's order. One pair at a time, the loop waited on its chain of three
+  // square roots and three divisions.
+  PairBatch B;
+  auto flush = [&] {
+    evaluate_batch<N, kFric, kRoll, kCoh>(B, pp.data(), {dt, inv_dt, dt_hist, warn, vbound}, T);
+    for (int q = 0; q < B.n; ++q) {
+      const std::uint32_t i = B.i[q], j = B.j[q];
+      f[i].x += B.fx[q];
+      f[i].y += B.fy[q];
+      f[i].z += B.fz[q];
+      if constexpr (kFric) {
+        T.hist[B.k[q]] = {B.hx[q], B.hy[q], B.hz[q]};
+        tq[i].x += B.tix[q];
+        tq[i].y += B.tiy[q];
+        tq[i].z += B.tiz[q];
+      }
+      if (j >= begin && j < end) {
+        f[j].x -= B.fx[q];
+        f[j].y -= B.fy[q];
+        f[j].z -= B.fz[q];
+        if constexpr (kFric) {
+          tq[j].x += B.tjx[q];
+          tq[j].y += B.tjy[q];
+          tq[j].z += B.tjz[q];
+        }
+      } else {
+        std::uint32_t hot_j = 0;
+        if constexpr (kSleep) hot_j = (st[i] & kFast) != 0;
+        Remote r{j, hot_j, {-B.fx[q], -B.fy[q], -B.fz[q]}, {0, 0, 0}};
+        if constexpr (kFric) r.t[0] = B.tjx[q], r.t[1] = B.tjy[q], r.t[2] = B.tjz[q];
+        T.remote.push_back(r);
+      }
+    }
+    B.n = 0;
+  };
+
+  for (std::size_t i = begin; i < end; ++i) {
+    const Hot pi = hot[i];
+    Rot wi{};
+    if constexpr (kFric) wi = rot[i];
+    const std::uint32_t k0 = T.offsets[i - begin], k1 = T.offsets[i - begin + 1];
+    bool sleeper = false;
+    if constexpr (kSleep) sleeper = st[i] & kAsleep;
+    const int mi = uniform ? 0 : mat[i] * nmat;
+    for (std::uint32_t k = k0; k < k1; ++k) {
+      const std::uint32_t j = T.nbr[k];
+      if (k + kAhead < n_nbr) {
+        const std::uint32_t ja = T.nbr[k + kAhead];
+        __builtin_prefetch(&hot[ja]);
+        if constexpr (kFric) __builtin_prefetch(&rot[ja]);
+      }
+      // Two sleepers: frozen against each other, nothing to compute (their history is kept).
+      if constexpr (kSleep)
+        if (sleeper && (st[j] & kAsleep)) continue;
+      const Hot& pj = hot[j];
+      const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+      const double d2 = dx * dx + dy * dy + dz * dz;
+      const double rs = pi.r + pj.r;
+      if (d2 >= rs * rs) {
+        if constexpr (kFric) T.hist[k] = {};
+        continue;
+      }
+      if constexpr (kSleep) {  // touches of fast grains, for the next step's sleep decisions
+        if (st[j] & kFast) s.sleep_aux[i].hot = 1;
+        if ((st[i] & kFast) && j >= begin && j < end) s.sleep_aux[j].hot = 1;
+      }
+      const int q = B.n++;
+      B.k[q] = k, B.i[q] = static_cast<std::uint32_t>(i), B.j[q] = j;
+      B.param[q] = uniform ? 0 : mi + mat[j];
+      B.dx[q] = dx, B.dy[q] = dy, B.dz[q] = dz;
+      B.vx[q] = pi.vx - pj.vx, B.vy[q] = pi.vy - pj.vy, B.vz[q] = pi.vz - pj.vz;
+      B.ri[q] = pi.r, B.rj[q] = pj.r;
+      B.inv_m[q] = pi.inv_m + pj.inv_m;
+      if constexpr (kFric) {
+        const Rot& wj = rot[j];
+        B.ax[q] = pi.r * wi.x + pj.r * wj.x;
+        B.ay[q] = pi.r * wi.y + pj.r * wj.y;
+        B.az[q] = pi.r * wi.z + pj.r * wj.z;
+        const Vec3& h = T.hist[k];
+        B.hx[q] = h.x, B.hy[q] = h.y, B.hz[q] = h.z;
+        if constexpr (kRoll) {
+          B.wx[q] = wi.x - wj.x, B.wy[q] = wi.y - wj.y, B.wz[q] = wi.z - wj.z;
+          B.inv_i[q] = wi.inv_i + wj.inv_i;
+        }
+      }
+      if (B.n == kBatch) flush();
+    }
+  }
+  flush();
+
+  // Walls: the grain against an infinitely heavy flat of the wall material.
+  for (std::size_t k = 0; k < T.walls.size(); ++k) {
+    const std::uint32_t i = T.walls[k].i, w = T.walls[k].w;
+    if constexpr (kSleep)
+      if (st[i] & kAsleep) continue;  // a sleeper against a wall: frozen too
+    const Hot& pi = hot[i];
+    const double dist = wall_distance(pi, w, s.box);
+    const double delta = pi.r - dist;
+    if (delta <= 0.0) {
+      if constexpr (kFric) T.wall_hist[k] = {};
+      continue;
+    }
+    const Vec3 n = wall_normal(w);
+    const double vn = -(pi.vx * n.x + pi.vy * n.y + pi.vz * n.z);
+    const double m_eff = 1.0 / pi.inv_m;
+    const PairParam<N>& P = pp[uniform ? 0 : mat[i] * nmat + s.box.wall_material];
+    const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, pi.r);
+    const double fd = delta < vn * dt
+                          ? N::entry_impulse(P.n, vn, m_eff, pi.r, delta / vn + 0.5 * dt) * inv_dt
+                          : c.fd;
+    const double fn = c.fe + fd > 0.0 ? c.fe + fd : 0.0;
+    if (delta > warn * pi.r) {
+      ++T.overlap_events;
+      if (delta > T.worst_overlap * pi.r) T.worst_overlap = delta / pi.r;
+    }
+    if (vn > P.bar_speed) {
+      ++T.supersonic;
+      if (vn > T.fastest) T.fastest = vn;
+    }
+    if (vn > vbound) {
+      ++T.over_bound;
+      if (vn > T.worst_over * vbound) T.worst_over = vn / vbound;
+    }
+    double fnet = fn;
+    if constexpr (kCoh) fnet -= P.cohesion * std::numbers::pi * (pi.r * pi.r - dist * dist);
+    double Fx = fnet * n.x, Fy = fnet * n.y, Fz = fnet * n.z;
+    if constexpr (kFric) {
+      const Rot wi = rot[i];
+      const double ax = pi.r * wi.x, ay = pi.r * wi.y, az = pi.r * wi.z;
+      const double vcx = pi.vx - (ay * n.z - az * n.y), vcy = pi.vy - (az * n.x - ax * n.z),
+                   vcz = pi.vz - (ax * n.y - ay * n.x);
+      const double vcn = vcx * n.x + vcy * n.y + vcz * n.z;
+      const double vtx = vcx - vcn * n.x, vty = vcy - vcn * n.y, vtz = vcz - vcn * n.z;
+      Vec3& h = T.wall_hist[k];
+      const double hn = h.x * n.x + h.y * n.y + h.z * n.z;
+      h.x += vtx * dt_hist - hn * n.x;
+      h.y += vty * dt_hist - hn * n.y;
+      h.z += vtz * dt_hist - hn * n.z;
+      double ftx = -c.kt * h.x - c.ct * vtx, fty = -c.kt * h.y - c.ct * vty,
+             ftz = -c.kt * h.z - c.ct * vtz;
+      const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
+      const double fmax = P.mu * fn;
+      if (ft2 > fmax * fmax) {
+        const double scale = fmax / std::sqrt(ft2);
+        ftx *= scale;
+        fty *= scale;
+        ftz *= scale;
+        const double ikt = c.kt > 0.0 ? 1.0 / c.kt : 0.0;
+        h.x = -(ftx + c.ct * vtx) * ikt;
+        h.y = -(fty + c.ct * vty) * ikt;
+        h.z = -(ftz + c.ct * vtz) * ikt;
+      }
+      Fx += ftx;
+      Fy += fty;
+      Fz += ftz;
+      const double cx = n.y * ftz - n.z * fty, cy = n.z * ftx - n.x * ftz,
+                   cz = n.x * fty - n.y * ftx;
+      tq[i].x -= pi.r * cx;
+      tq[i].y -= pi.r * cy;
+      tq[i].z -= pi.r * cz;
+      if constexpr (kRoll) {
+        const double wr = std::sqrt(wi.x * wi.x + wi.y * wi.y + wi.z * wi.z);
+        if (wr > 0.0) {
+          const double m = std::min(P.mu_r * pi.r * fn, wr / (wi.inv_i * dt)) / wr;
+          tq[i].x -= m * wi.x;
+          tq[i].y -= m * wi.y;
+          tq[i].z -= m * wi.z;
+        }
+      }
+    }
+    f[i].x += Fx;
+    f[i].y += Fy;
+    f[i].z += Fz;
+  }
+}
+
+template <class N, bool kSleep, bool kCoh>
+Kernel pick_kernel(const Effects& e) {
+  if (!e.friction) return &force_kernel<N, false, false, kSleep, kCoh>;
+  if (!e.rolling) return &force_kernel<N, true, false, kSleep, kCoh>;
+  return &force_kernel<N, true, true, kSleep, kCoh>;
+}
+
+}  // namespace
+
+template <class N>
+Kernel pick_kernel(const Effects& e, bool sleeping) {
+  if (e.cohesion)
+    return sleeping ? pick_kernel<N, true, true>(e) : pick_kernel<N, false, true>(e);
+  return sleeping ? pick_kernel<N, true, false>(e) : pick_kernel<N, false, false>(e);
+}
+
+template Kernel pick_kernel<HertzNormal>(const Effects& e, bool sleeping);
+template Kernel pick_kernel<HookeNormal>(const Effects& e, bool sleeping);
+
+void System::Impl::compute_forces() {
+#pragma omp parallel num_threads(nthreads)
+  {
+    const int tid = omp_get_thread_num();
+    kernel(*this, td[tid]);
+#pragma omp barrier
+    merge_reactions(tid);
+  }
+}
+
+// After every range's pair loop: the reactions the other ranges queued for this one.
+void System::Impl::merge_reactions(int tid) {
+  ThreadData& T = td[tid];
+  // Reactions queued by the other ranges, in thread order: deterministic.
+  for (int u = 0; u < nthreads; ++u) {
+    if (u == tid) continue;
+    for (const Remote& r : td[u].remote) {
+      if (r.j < T.begin || r.j >= T.end) continue;
+      if (r.hot) sleep_aux[r.j].hot = 1;
+      force[r.j].x += r.f[0];
+      force[r.j].y += r.f[1];
+      force[r.j].z += r.f[2];
+      if (friction()) {
+        torque[r.j].x += r.t[0];
+        torque[r.j].y += r.t[1];
+        torque[r.j].z += r.t[2];
+      }
+    }
+  }
+  // Sleeping: a sleeper's force (from its awake neighbours only) against the one it had when
+  // it fell asleep; a change that would take it past sleep_speed within sleep_steps steps
+  // wakes it at the next drift.
+  if (sleeping()) {
+    const double rate = opt.sleep_speed / (std::max(1, opt.sleep_steps) * dt);
+    for (std::size_t i = T.begin; i < T.end; ++i) {
+      if (!(state[i] & kAsleep)) continue;
+      SleepAux& a = sleep_aux[i];
+      if (a.fresh) {
+        a.f_ref = force[i];
+        a.fresh = 0;
+        continue;
+      }
+      const double dx = force[i].x - a.f_ref.x, dy = force[i].y - a.f_ref.y,
+                   dz = force[i].z - a.f_ref.z;
+      const double limit = rate / hot[i].inv_m;
+      if (dx * dx + dy * dy + dz * dz > limit * limit) a.wake = 1;
+    }
+  }
+}
+
+}  // namespace ejecta::dem
