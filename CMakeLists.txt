@@ -36,8 +36,9 @@ find_package(OpenMP REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TIFF REQUIRED)  # frames.cpp reads TIFF stacks page by page through libtiff
 
-# The library: one source per stage in src/, the DEM in src/dem/, public headers in include/ejecta/.
-file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/*.cpp src/dem/*.cpp src/rays/*.cpp)
+# The library: one source per stage in src/, the DEM in src/dem/, the report pages in src/report/,
+# public headers in include/ejecta/.
+file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/*.cpp src/dem/*.cpp src/rays/*.cpp src/report/*.cpp)
 add_library(ejecta STATIC ${EJECTA_LIB_SOURCES})
 target_include_directories(ejecta PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ejecta
