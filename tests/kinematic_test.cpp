@@ -18,6 +18,7 @@
 
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/error.hpp"
+#include "ejecta/launch_statistics.hpp"
 #include "ejecta/particles.hpp"
 
 namespace fs = std::filesystem;
