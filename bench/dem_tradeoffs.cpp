@@ -47,6 +47,43 @@ std::string pct(const std::optional<double>& v) {
   return b;
 }
 
+// The engine's results in TradeoffRow form (group, setting, error, time) for mark_pareto and
+// tradeoff_figure.
+TradeoffRow collision_row(const std::string& group, const std::string& setting, bool is_default,
+                          const CollisionResult& r) {
+  TradeoffRow row;
+  row.group = group;
+  row.setting = setting;
+  row.is_default = is_default;
+  row.time_ms = r.wall_ms;
+  if (r.refused) {
+    row.note = "refused by the engine (would tunnel)";
+    return row;
+  }
+  row.mean_abs_error = r.restitution_error_mean;
+  row.max_abs_error = r.restitution_error_max;
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%.1f steps/contact, duration error %.2g", r.steps_per_contact,
+                r.duration_error_max);
+  row.note = buf;
+  return row;
+}
+
+TradeoffRow gas_row(const std::string& group, const std::string& setting, bool is_default,
+                    const GasResult& r) {
+  TradeoffRow row;
+  row.group = group;
+  row.setting = setting;
+  row.is_default = is_default;
+  row.time_ms = r.wall_ms;
+  row.mean_abs_error = r.energy_error;
+  row.max_abs_error = r.energy_error;
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%ld steps, ~%ld collisions", r.steps, r.collisions);
+  row.note = buf;
+  return row;
+}
+
 struct Args {
   std::filesystem::path out = "dem_tradeoffs";
   int repeats = 3;

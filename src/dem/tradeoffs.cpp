@@ -480,41 +480,4 @@ DemScalingResult scaling_point(long particles, const ScalingOptions& o) {
   return res;
 }
 
-// --- rows ------------------------------------------------------------------------------------
-
-TradeoffRow collision_row(const std::string& group, const std::string& setting, bool is_default,
-                          const CollisionResult& r) {
-  TradeoffRow row;
-  row.group = group;
-  row.setting = setting;
-  row.is_default = is_default;
-  row.time_ms = r.wall_ms;
-  if (r.refused) {
-    row.note = "refused by the engine (would tunnel)";
-    return row;
-  }
-  row.mean_abs_error = r.restitution_error_mean;
-  row.max_abs_error = r.restitution_error_max;
-  char buf[96];
-  std::snprintf(buf, sizeof buf, "%.1f steps/contact, duration error %.2g", r.steps_per_contact,
-                r.duration_error_max);
-  row.note = buf;
-  return row;
-}
-
-TradeoffRow gas_row(const std::string& group, const std::string& setting, bool is_default,
-                    const GasResult& r) {
-  TradeoffRow row;
-  row.group = group;
-  row.setting = setting;
-  row.is_default = is_default;
-  row.time_ms = r.wall_ms;
-  row.mean_abs_error = r.energy_error;
-  row.max_abs_error = r.energy_error;
-  char buf[96];
-  std::snprintf(buf, sizeof buf, "%ld steps, ~%ld collisions", r.steps, r.collisions);
-  row.note = buf;
-  return row;
-}
-
 }  // namespace ejecta::dem

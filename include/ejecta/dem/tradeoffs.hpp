@@ -1,7 +1,7 @@
 // What DEM accuracy costs in time: each knob of the engine varied alone on a setting with a known
 // answer, the error against that answer and the wall time side by side (medians over repeats),
-// and how the cost grows with the particle count. bench/dem_tradeoffs prints the tables; the
-// rows convert to TradeoffRow (ejecta/tradeoffs.hpp) for the Pareto front and its figure.
+// and how the cost grows with the particle count. bench/dem_tradeoffs prints the tables (and
+// turns the results into the trade-off page's rows for the Pareto front and its figure).
 //
 // The known answers:
 //   - a head-on binary collision must come out with the restitution the material sets and last
@@ -24,7 +24,6 @@
 
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
-#include "ejecta/tradeoffs.hpp"
 
 namespace ejecta::dem {
 
@@ -203,13 +202,5 @@ std::vector<Vec3> lattice_bed(const Box& box, double radius, long count, std::ui
 // neighbours like a settled bed's coordination of ~5-6) with +-0.005 R jitter, `layers` grains
 // high, gravity, friction and walls (paper_scaled's effects), `steps` steps after start().
 DemScalingResult scaling_point(long particles, const ScalingOptions& options);
-
-// --- rows ------------------------------------------------------------------------------------
-
-// TradeoffRow form (group, setting, error, time) for mark_pareto and tradeoff_figure.
-TradeoffRow collision_row(const std::string& group, const std::string& setting, bool is_default,
-                          const CollisionResult& r);
-TradeoffRow gas_row(const std::string& group, const std::string& setting, bool is_default,
-                    const GasResult& r);
 
 }  // namespace ejecta::dem
