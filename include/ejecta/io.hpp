@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 
 #include "ejecta/analysis.hpp"
+#include "ejecta/atomic_file.hpp"
 
 namespace ejecta {
 
@@ -46,15 +47,6 @@ void write_results(const AnalysisResult& result, const Shot& shot,
 // Removes what write_results puts in DIR (results.json first, then results.csv, diagnostics.json),
 // so a failed run leaves no earlier run's numbers to be mistaken for its own. Errors are ignored.
 void remove_results(const std::filesystem::path& dir);
-
-// Writes `content` to `path` through a temporary file and a rename.
-void write_file_atomic(const std::filesystem::path& path, const std::string& content);
-
-// Removes from DIR (not below it) the temporaries of write_file_atomic (".NAME.tmp-PID-N") whose
-// process no longer runs on this machine: what a run killed mid-write leaves. Another live
-// process's are kept. Returns how many were removed; errors are ignored. write_results,
-// remove_results and run_batch call it.
-std::size_t remove_stale_temporaries(const std::filesystem::path& dir);
 
 // TOML allows non-ASCII characters only inside strings and comments. toml++ 3.3.0 reaches
 // undefined behaviour (TOML_UNREACHABLE in is_non_ascii_horizontal_whitespace) on some of them
