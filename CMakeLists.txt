@@ -36,8 +36,9 @@ find_package(OpenMP REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TIFF REQUIRED)  # frames.cpp reads TIFF stacks page by page through libtiff
 
-# The library: one source per stage in src/, the DEM in src/dem/, public headers in include/ejecta/.
-file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/*.cpp src/dem/*.cpp src/rays/*.cpp)
+# The library: one source per stage in src/, the DEM in src/dem/, the report pages in src/report/,
+# public headers in include/ejecta/.
+file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/*.cpp src/dem/*.cpp src/rays/*.cpp src/report/*.cpp)
 add_library(ejecta STATIC ${EJECTA_LIB_SOURCES})
 target_include_directories(ejecta PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ejecta
@@ -46,8 +47,10 @@ target_link_libraries(ejecta
   PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB TIFF::TIFF)
 target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
-# The pair forces are evaluated in vectorised batches (system.cpp evaluate_batch): sqrt must not
-# set errno for that loop to vectorise (nothing in the engine reads errno).
+# The pair forces are evaluated in vectorised batches (pair_forces.cpp evaluate_batch): sqrt must
+# not set errno for that loop to vectorise (nothing in the engine reads errno). The engine's files
+# (those that include src/dem/system_impl.hpp, which refuses to compile without
+# EJECTA_DEM_ENGINE) share the options, so that a step computes the same wherever its code lies.
 set(EJECTA_DEM_OPTIONS -fno-math-errno)
 if(EJECTA_NATIVE_DEM)
   include(CheckCXXCompilerFlag)
@@ -56,7 +59,10 @@ if(EJECTA_NATIVE_DEM)
     list(APPEND EJECTA_DEM_OPTIONS -march=native)
   endif()
 endif()
-set_source_files_properties(src/dem/system.cpp PROPERTIES COMPILE_OPTIONS "${EJECTA_DEM_OPTIONS}")
+set(EJECTA_DEM_ENGINE_SOURCES src/dem/system.cpp src/dem/pair_forces.cpp src/dem/neighbours.cpp
+    src/dem/time_step.cpp src/dem/run_loop.cpp src/dem/diagnostics.cpp src/dem/restart.cpp)
+set_source_files_properties(${EJECTA_DEM_ENGINE_SOURCES} PROPERTIES
+  COMPILE_OPTIONS "${EJECTA_DEM_OPTIONS}" COMPILE_DEFINITIONS EJECTA_DEM_ENGINE)
 # Figures and reports (src/plot.cpp): PLplot with its cairo (PNG) and SVG drivers.
 pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot-c++)
 target_link_libraries(ejecta PRIVATE PkgConfig::PLPLOT)
