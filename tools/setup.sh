@@ -38,6 +38,11 @@ ejecta_build() {
   jobs=$(nproc 2>/dev/null || echo 2)
   if [ ! -f "$dir/CMakeCache.txt" ]; then
     cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=Release ${CMAKE_EXTRA:-} >/dev/null
+  elif command -v chromium >/dev/null &&
+    grep -q '^CHROMIUM:FILEPATH=CHROMIUM-NOTFOUND$' "$dir/CMakeCache.txt"; then
+    # Configured before chromium was installed (tools/demo runs before tools/test installs it):
+    # configure again, with the cached settings, so that the browser test is added.
+    cmake "$dir" >/dev/null
   fi
   local targets=()
   for t in ${EJECTA_TARGETS:-}; do targets+=(--target "$t"); done
