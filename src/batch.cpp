@@ -26,6 +26,7 @@
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
 #include "ejecta/io.hpp"
+#include "ejecta/provenance.hpp"
 
 namespace ejecta {
 namespace {
@@ -111,37 +112,8 @@ void glob_walk(const fs::path& dir, const std::vector<std::string>& parts, std::
   }
 }
 
-// FNV-1a, 64 bit: a change detector for resume, not a cryptographic hash.
-struct Fnv1a {
-  std::uint64_t h = 14695981039346656037ull;
-  void add(const void* data, std::size_t n) {
-    const auto* p = static_cast<const unsigned char*>(data);
-    for (std::size_t i = 0; i < n; ++i) {
-      h ^= p[i];
-      h *= 1099511628211ull;
-    }
-  }
-  void add(const std::string& s) {
-    add(s.data(), s.size());
-    add("\0", 1);  // separator: ("ab", "c") differs from ("a", "bc")
-  }
-  void add(std::uint64_t v) { add(&v, sizeof v); }
-  std::string hex() const {
-    char buf[17];
-    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-    return buf;
-  }
-};
-
-void add_file_stat(Fnv1a& hash, const fs::path& file) {
-  std::error_code ec;
-  const auto size = fs::file_size(file, ec);
-  if (ec) throw InputError(file.string() + ": cannot read its size (" + ec.message() + ")");
-  const auto mtime = fs::last_write_time(file, ec);
-  if (ec) throw InputError(file.string() + ": cannot read its time (" + ec.message() + ")");
-  hash.add(file.filename().string());
-  hash.add(static_cast<std::uint64_t>(size));
-  hash.add(static_cast<std::uint64_t>(mtime.time_since_epoch().count()));
+json text_or_null(const std::string& text) {
+  return text.empty() ? json(nullptr) : json(text);
 }
 
 // Shortest text that reads back as the same double (the summaries are compared exactly).
@@ -222,12 +194,18 @@ void write_failures_csv(const fs::path& out, const std::vector<BatchFailure>& fa
   write_file_atomic(out / "failures.csv", csv);
 }
 
-void write_summaries(const fs::path& out, const BatchResult& result, const TauRange& range) {
+// `provenance`: what the batch itself read (the manifest file, or the merged shards' summaries);
+// each shot's own is in its entry of "shots", as its results.json has it.
+void write_summaries(const fs::path& out, const BatchResult& result, const TauRange& range,
+                     const Provenance& provenance) {
   json j = summary_json(result.summary, range);
+  j["made_from"] = json(provenance_to_json(provenance));
   json shots = json::array();
   for (const BatchShot& s : result.shots) {
-    shots.push_back({{"name", s.name}, {"shot_toml", s.shot_toml.string()},
-                     {"status", status_name(s.status)}});
+    shots.push_back({{"name", s.name},
+                     {"shot_toml", s.shot_toml.string()},
+                     {"status", status_name(s.status)},
+                     {"made_from", s.provenance}});
   }
   json failures = json::array();
   for (const BatchFailure& f : result.failures) {
@@ -395,27 +373,13 @@ Manifest load_manifest(const fs::path& path) {
 
 json input_fingerprint(const std::string& config_text, const std::string& overrides,
                        const fs::path& source) {
-  Fnv1a config;
-  config.add(config_text);
-  config.add(overrides);
-  Fnv1a frames;
+  Fnv1a64 config;
+  config.add_field(config_text);
+  config.add_field(overrides);
   std::uint64_t files = 0;
-  std::error_code ec;
-  if (fs::is_directory(source, ec)) {
-    for (const fs::path& f : list_image_files(source)) {
-      add_file_stat(frames, f);
-      ++files;
-    }
-    const fs::path times = source / "times.csv";
-    if (fs::exists(times, ec)) add_file_stat(frames, times);
-  } else if (fs::exists(source, ec)) {
-    add_file_stat(frames, source);
-    files = 1;
-  } else {
-    throw InputError(source.string() + ": no such file or folder (the shot's frames)");
-  }
+  const std::string frames = frames_stat_fnv1a64(source, &files);
   return {{"config_fnv1a64", config.hex()},
-          {"frames_fnv1a64", frames.hex()},
+          {"frames_fnv1a64", frames},
           {"frame_files", files},
           {"source", source.string()}};
 }
@@ -457,6 +421,26 @@ ThetaStats theta_statistics(const std::vector<double>& theta, const std::vector<
   return s;
 }
 
+SummaryProvenance summary_provenance(const json& results) {
+  SummaryProvenance p;
+  auto text = [](const json& j, const char* key) {
+    auto it = j.find(key);
+    return it != j.end() && it->is_string() ? it->get<std::string>() : std::string();
+  };
+  const auto it = results.find("made_from");
+  if (it == results.end() || !it->is_object()) return p;
+  p.tool_version = text(*it, "tool_version");
+  if (auto inputs = it->find("inputs"); inputs != it->end() && inputs->is_array()) {
+    for (const json& f : *inputs) {
+      if (f.is_object() && text(f, "role") == "shot") p.shot_toml_fnv1a64 = text(f, "fnv1a64");
+    }
+  }
+  if (auto frames = it->find("frames"); frames != it->end() && frames->is_object()) {
+    p.frames_stat_fnv1a64 = text(*frames, "stat_fnv1a64");
+  }
+  return p;
+}
+
 std::vector<SummaryRow> summarise_results(const json& results, const TauRange& range) {
   std::vector<SummaryRow> rows;
   const std::string shot = results.value("shot", std::string());
@@ -464,11 +448,13 @@ std::vector<SummaryRow> summarise_results(const json& results, const TauRange& r
   if (auto it = results.find("metadata"); it != results.end() && it->is_object()) {
     for (const auto& [k, v] : it->items()) metadata[k] = v.is_string() ? v.get<std::string>() : v.dump();
   }
+  const SummaryProvenance provenance = summary_provenance(results);
   auto lines = results.find("lines");
   if (lines == results.end() || !lines->is_array()) return rows;
   for (const json& line : *lines) {
     SummaryRow row;
     row.shot = shot;
+    row.provenance = provenance;
     row.line = line.value("name", std::string());
     row.tau_ms = json_number(results, "tau_ms");
     row.metadata = metadata;
@@ -497,7 +483,8 @@ std::string summary_csv(const std::vector<SummaryRow>& rows, const TauRange& ran
   }
   std::string out =
       "shot,line,tau_ms,t_over_tau_lo,t_over_tau_hi,windows_total,windows,theta_mean_rad,"
-      "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad";
+      "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,tool_version,"
+      "shot_toml_fnv1a64,frames_stat_fnv1a64";
   for (const std::string& k : keys) {
     out += ',';
     out += csv_field(k);
@@ -510,7 +497,9 @@ std::string summary_csv(const std::vector<SummaryRow>& rows, const TauRange& ran
            std::to_string(r.windows_total) + "," + std::to_string(s.windows) + "," +
            csv_number(s.mean_rad) + "," + csv_number(s.sd_rad) + "," +
            std::to_string(s.weighted_windows) + "," + csv_number(s.weighted_mean_rad) + "," +
-           csv_number(s.weighted_err_rad);
+           csv_number(s.weighted_err_rad) + "," + csv_field(r.provenance.tool_version) + "," +
+           csv_field(r.provenance.shot_toml_fnv1a64) + "," +
+           csv_field(r.provenance.frames_stat_fnv1a64);
     for (const std::string& k : keys) {
       auto it = r.metadata.find(k);
       out += ',';
@@ -539,6 +528,9 @@ json summary_json(const std::vector<SummaryRow>& rows, const TauRange& range) {
                            {"weighted_windows", s.weighted_windows},
                            {"theta_wmean_rad", optional_json(s.weighted_mean_rad)},
                            {"theta_wmean_err_rad", optional_json(s.weighted_err_rad)},
+                           {"tool_version", text_or_null(r.provenance.tool_version)},
+                           {"shot_toml_fnv1a64", text_or_null(r.provenance.shot_toml_fnv1a64)},
+                           {"frames_stat_fnv1a64", text_or_null(r.provenance.frames_stat_fnv1a64)},
                            {"metadata", std::move(meta)}});
   }
   return out;
@@ -572,6 +564,13 @@ std::vector<SummaryRow> summary_rows_from_json(const json& summary, const std::s
     row.stats.weighted_windows = j.value("weighted_windows", 0);
     row.stats.weighted_mean_rad = json_number(j, "theta_wmean_rad");
     row.stats.weighted_err_rad = json_number(j, "theta_wmean_err_rad");
+    auto text = [&](const char* key) {
+      auto it = j.find(key);
+      return it != j.end() && it->is_string() ? it->get<std::string>() : std::string();
+    };
+    row.provenance.tool_version = text("tool_version");
+    row.provenance.shot_toml_fnv1a64 = text("shot_toml_fnv1a64");
+    row.provenance.frames_stat_fnv1a64 = text("frames_stat_fnv1a64");
     if (auto m = j.find("metadata"); m != j.end() && m->is_object()) {
       for (const auto& [k, v] : m->items()) {
         row.metadata[k] = v.is_string() ? v.get<std::string>() : v.dump();
@@ -627,6 +626,12 @@ BatchResult run_batch(const Manifest& manifest, const fs::path& out, const Batch
     }
   }
   make_out_dir(out);
+  // The manifest file as read now (a folder of shots has none: each shot names its shot.toml).
+  Provenance batch_provenance;
+  std::error_code manifest_ec;
+  if (fs::is_regular_file(manifest.path, manifest_ec)) {
+    batch_provenance.inputs.push_back(hash_input_file(manifest.path, "manifest"));
+  }
 
   BatchResult result;
   result.shots.resize(mine.size());
@@ -700,8 +705,12 @@ BatchResult run_batch(const Manifest& manifest, const fs::path& out, const Batch
       fs::remove(dir / "inputs.json", ec);  // incomplete from here until the new one is written
       Shot shot = *p.shot;
       shot.analysis.keep_diagnostics = shot.analysis.keep_diagnostics || options.keep_diagnostics;
-      const AnalysisResult analysis = analyse_shot(shot);
-      write_results(analysis, shot, dir);
+      const auto frames = open_frames(shot.source);
+      Provenance provenance = shot_provenance(shot, frames->info());
+      provenance.inputs.insert(provenance.inputs.end(), batch_provenance.inputs.begin(),
+                               batch_provenance.inputs.end());
+      const AnalysisResult analysis = analyse_shot(shot, *frames);
+      write_results(analysis, shot, dir, provenance);
       write_file_atomic(dir / "inputs.json", fingerprint.dump(2) + "\n");
       report(i, BatchShot::Status::Analysed, "",
              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
@@ -739,6 +748,7 @@ BatchResult run_batch(const Manifest& manifest, const fs::path& out, const Batch
     }
     try {
       const json results = json::parse(read_text(out / s.name / "results.json"));
+      s.provenance = results.value("made_from", json(nullptr));
       for (SummaryRow& row : summarise_results(results, options.range)) {
         result.summary.push_back(std::move(row));
       }
@@ -753,7 +763,7 @@ BatchResult run_batch(const Manifest& manifest, const fs::path& out, const Batch
     if (s.status == BatchShot::Status::Skipped) ++result.skipped;
     if (s.status == BatchShot::Status::Failed) ++result.failed;
   }
-  write_summaries(out, result, options.range);
+  write_summaries(out, result, options.range, batch_provenance);
   result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;
 }
@@ -765,11 +775,14 @@ BatchResult merge_batches(const std::vector<fs::path>& shard_dirs, const fs::pat
   std::optional<TauRange> range;
   fs::path range_from;
   std::map<std::string, fs::path> seen;  // shot name -> shard folder
+  Provenance merge_provenance;           // the shards' summaries
   for (const fs::path& dir : shard_dirs) {
     const fs::path file = dir / "summary.json";
     json j;
     try {
-      j = json::parse(read_text(file));
+      const std::string text = read_text(file);
+      merge_provenance.inputs.push_back(hash_input_text(file, text, "summary"));
+      j = json::parse(text);
     } catch (const json::exception& e) {
       throw InputError(file.string() + ": not valid JSON (" + one_line(e.what()) + ")");
     }
@@ -791,6 +804,7 @@ BatchResult merge_batches(const std::vector<fs::path>& shard_dirs, const fs::pat
         shot.status = status == "analysed"  ? BatchShot::Status::Analysed
                       : status == "skipped" ? BatchShot::Status::Skipped
                                             : BatchShot::Status::Failed;
+        shot.provenance = s.value("made_from", json(nullptr));
         if (auto [it, fresh] = seen.emplace(shot.name, dir); !fresh) {
           throw InputError("shot \"" + shot.name + "\" is in two shards: " + it->second.string() +
                            " and " + dir.string());
@@ -817,7 +831,7 @@ BatchResult merge_batches(const std::vector<fs::path>& shard_dirs, const fs::pat
     if (s.status == BatchShot::Status::Failed) ++result.failed;
   }
   make_out_dir(out);
-  write_summaries(out, result, *range);
+  write_summaries(out, result, *range, merge_provenance);
   result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;
 }

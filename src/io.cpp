@@ -854,7 +854,8 @@ namespace {
 // results.json as a JSON value of type Json: nlohmann::json (keys sorted) or nlohmann::ordered_json
 // (keys in CONTRACT.md's order, for the file people read).
 template <typename Json>
-Json build_results_json(const AnalysisResult& result, const Shot& shot) {
+Json build_results_json(const AnalysisResult& result, const Shot& shot,
+                        const Provenance* provenance) {
   using json = Json;
   auto finite_or_null = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
   auto optional_json = [&](const std::optional<double>& v) {
@@ -921,6 +922,8 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
   }
 
   out["tool"] = {{"name", "ejecta"}, {"version", EJECTA_VERSION}};
+  // What was read: the shot.toml's hash and the frames' fingerprint (provenance.hpp).
+  if (provenance) out["made_from"] = json(provenance_to_json(*provenance));
 
   // What produced these numbers, so a results.json can be re-run or compared.
   const AnalysisOptions& a = shot.analysis;
@@ -976,12 +979,21 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot) {
 
 }  // namespace
 
-nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot) {
-  return build_results_json<nlohmann::json>(result, shot);
+nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot,
+                               const Provenance* provenance) {
+  return build_results_json<nlohmann::json>(result, shot, provenance);
 }
 
-std::string results_json_text(const AnalysisResult& result, const Shot& shot) {
-  return build_results_json<nlohmann::ordered_json>(result, shot).dump(2) + "\n";
+std::string results_json_text(const AnalysisResult& result, const Shot& shot,
+                              const Provenance* provenance) {
+  return build_results_json<nlohmann::ordered_json>(result, shot, provenance).dump(2) + "\n";
+}
+
+Provenance shot_provenance(const Shot& shot, const FrameInfo& frames) {
+  Provenance p;
+  p.inputs.push_back(hash_input_file(shot.config_path, "shot"));
+  p.frames = fingerprint_frames(shot.source, frames);
+  return p;
 }
 
 std::string results_to_csv(const AnalysisResult& result) {
@@ -1151,6 +1163,11 @@ void remove_results(const fs::path& dir) {
 }
 
 void write_results(const AnalysisResult& result, const Shot& shot, const fs::path& dir) {
+  write_results(result, shot, dir, shot_provenance(shot, open_frames(shot.source)->info()));
+}
+
+void write_results(const AnalysisResult& result, const Shot& shot, const fs::path& dir,
+                   const Provenance& provenance) {
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (ec || !fs::is_directory(dir)) {
@@ -1188,7 +1205,7 @@ void write_results(const AnalysisResult& result, const Shot& shot, const fs::pat
   if (!diagnostics.empty()) write_file_atomic(dir / "diagnostics.json", diagnostics.dump() + "\n");
   write_file_atomic(dir / "results.csv", results_to_csv(result));
   // results.json last: its presence means the run completed.
-  write_file_atomic(dir / "results.json", results_json_text(result, shot));
+  write_file_atomic(dir / "results.json", results_json_text(result, shot, &provenance));
 }
 
 }  // namespace ejecta

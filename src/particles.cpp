@@ -1018,11 +1018,14 @@ std::string curtain_to_csv(const CurtainSeries& series) {
   return out.str();
 }
 
-void write_curtain(const CurtainSeries& series, const fs::path& dir, const nlohmann::json& extra) {
+void write_curtain(const CurtainSeries& series, const fs::path& dir, const Provenance& provenance,
+                   const nlohmann::json& extra) {
   nlohmann::json j = curtain_to_json(series);
   if (extra.is_object()) {
     for (const auto& [key, value] : extra.items()) j[key] = value;
   }
+  j["tool"] = {{"name", "ejecta"}, {"version", EJECTA_VERSION}};
+  j["made_from"] = nlohmann::json(provenance_to_json(provenance));
   const std::string json_text = j.dump(2) + "\n";
   const std::string csv = curtain_to_csv(series);
   std::error_code ec;

@@ -1315,7 +1315,7 @@ ReportSummary write_simulation_report(const fs::path& dir, const ReportOptions& 
     if (!message.empty()) h << " (" << html_escape(message) << ")";
     h << " &middot; ";
   }
-  // `ejecta simulate` writes no tau_ms: then it is t / (t/tau) of the first timed entry.
+  // A curtain.json without tau_ms: t / (t/tau) of the first timed entry.
   json tau = curtain.value("tau_ms", json());
   for (const json& t : times) {
     if (tau.is_number()) break;

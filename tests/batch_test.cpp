@@ -148,6 +148,12 @@ TEST(ThetaStatistics, TooFewWindowsGiveNoValueNotNaN) {
 TEST(SummariseResults, UsesOkWindowsInTheRangeOnly) {
   const json results = json::parse(R"({
     "shot": "S", "tau_ms": 140.0, "metadata": {"material": "sand", "velocity_km_s": "4.5"},
+    "made_from": {"tool_version": "9.8.7",
+                   "inputs": [{"role": "shot", "path": "S/shot.toml", "bytes": 3,
+                               "fnv1a64": "00000000000000aa"},
+                              {"role": "manifest", "path": "m.toml", "bytes": 4,
+                               "fnv1a64": "00000000000000bb"}],
+                   "frames": {"stat_fnv1a64": "00000000000000cc"}},
     "lines": [
       {"name": "a", "windows": [
         {"t_over_tau": 0.25, "theta_rad": 0.5,  "theta_err_rad": 0.01, "status": "ok"},
@@ -166,6 +172,11 @@ TEST(SummariseResults, UsesOkWindowsInTheRangeOnly) {
   EXPECT_NEAR(*rows[0].stats.mean_rad, 0.06, 1e-15);
   EXPECT_EQ(rows[0].stats.weighted_windows, 1);  // 0.70 has no error
   EXPECT_EQ(rows[0].metadata.at("material"), "sand");
+  for (const auto& row : rows) {  // the shot's provenance on each of its rows
+    EXPECT_EQ(row.provenance.tool_version, "9.8.7");
+    EXPECT_EQ(row.provenance.shot_toml_fnv1a64, "00000000000000aa");
+    EXPECT_EQ(row.provenance.frames_stat_fnv1a64, "00000000000000cc");
+  }
   EXPECT_EQ(rows[1].stats.windows, 0);
   EXPECT_FALSE(rows[1].stats.mean_rad);
 
@@ -178,10 +189,10 @@ TEST(SummariseResults, UsesOkWindowsInTheRangeOnly) {
   EXPECT_FALSE(std::getline(in, extra));
   EXPECT_EQ(header,
             "shot,line,tau_ms,t_over_tau_lo,t_over_tau_hi,windows_total,windows,theta_mean_rad,"
-            "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,material,"
-            "velocity_km_s");
+            "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,tool_version,"
+            "shot_toml_fnv1a64,frames_stat_fnv1a64,material,velocity_km_s");
   const std::vector<std::string> fa = split(a);
-  ASSERT_EQ(fa.size(), 14u) << a;
+  ASSERT_EQ(fa.size(), 17u) << a;
   EXPECT_EQ(std::vector<std::string>(fa.begin(), fa.begin() + 7),
             (std::vector<std::string>{"S", "a", "140", "0.3", "0.8", "6", "2"}));
   EXPECT_NEAR(std::stod(fa[7]), 0.06, 1e-15);
@@ -189,9 +200,24 @@ TEST(SummariseResults, UsesOkWindowsInTheRangeOnly) {
   EXPECT_EQ(fa[9], "1");
   EXPECT_NEAR(std::stod(fa[10]), 0.05, 1e-15);
   EXPECT_NEAR(std::stod(fa[11]), 0.01, 1e-15);
-  EXPECT_EQ(fa[12], "sand");
-  EXPECT_EQ(fa[13], "4.5");
-  EXPECT_EQ(b, "S,b,140,0.3,0.8,0,0,,,0,,,sand,4.5");
+  EXPECT_EQ(fa[12], "9.8.7");
+  EXPECT_EQ(fa[13], "00000000000000aa");
+  EXPECT_EQ(fa[14], "00000000000000cc");
+  EXPECT_EQ(fa[15], "sand");
+  EXPECT_EQ(fa[16], "4.5");
+  EXPECT_EQ(b, "S,b,140,0.3,0.8,0,0,,,0,,,9.8.7,00000000000000aa,00000000000000cc,sand,4.5");
+  // A results.json without provenance (an older one): empty cells.
+  json old = results;
+  old.erase("made_from");
+  const auto plain = ejecta::summarise_results(old, {0.3, 0.8});
+  std::istringstream plain_csv(ejecta::summary_csv(plain, {0.3, 0.8}));
+  std::string plain_header, plain_row;
+  std::getline(plain_csv, plain_header);
+  std::getline(plain_csv, plain_row);
+  EXPECT_EQ(plain_header, header);
+  const std::vector<std::string> fp = split(plain_row);
+  ASSERT_EQ(fp.size(), 17u) << plain_row;
+  EXPECT_EQ(fp[12] + fp[13] + fp[14], "");
   // JSON: null for the missing values, and it reads back to the same CSV (the merge relies on it).
   const json j = ejecta::summary_json(rows, {0.3, 0.8});
   EXPECT_TRUE(j["rows"][1]["theta_mean_rad"].is_null());

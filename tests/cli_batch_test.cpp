@@ -174,8 +174,28 @@ TEST_F(CliBatch, ResultsAreExactlyThoseOfAnalyse) {
     const CliRun run = ejecta("analyse archive/" + s + "/shot.toml --quiet --out " +
                               shell_quote(single.string()));
     ASSERT_EQ(run.status, 0) << run.err;
-    EXPECT_EQ(slurp(root_ / "out" / s / "results.json"), slurp(single / "results.json"));
+    // The same text but for the provenance, which names the files as each was given them
+    // (batch: absolute paths) and, for batch, the manifest too.
+    auto parsed = [](const fs::path& file) { return nlohmann::ordered_json::parse(slurp(file)); };
+    nlohmann::ordered_json in_batch = parsed(root_ / "out" / s / "results.json");
+    nlohmann::ordered_json alone = parsed(single / "results.json");
+    const nlohmann::ordered_json batch_p = in_batch["made_from"], alone_p = alone["made_from"];
+    in_batch.erase("made_from");
+    alone.erase("made_from");
+    EXPECT_EQ(in_batch.dump(2), alone.dump(2));
     EXPECT_EQ(slurp(root_ / "out" / s / "results.csv"), slurp(single / "results.csv"));
+    ASSERT_EQ(alone_p["inputs"].size(), 1u);
+    ASSERT_EQ(batch_p["inputs"].size(), 2u);
+    EXPECT_EQ(batch_p["inputs"][0]["role"], "shot");
+    EXPECT_EQ(batch_p["inputs"][0]["fnv1a64"], alone_p["inputs"][0]["fnv1a64"]);
+    EXPECT_EQ(fs::path(batch_p["inputs"][0]["path"].get<std::string>()),
+              fs::absolute(root_ / "archive" / s / "shot.toml").lexically_normal());
+    EXPECT_EQ(batch_p["inputs"][1]["role"], "manifest");
+    EXPECT_EQ(batch_p["inputs"][1]["path"], "batch.toml");
+    nlohmann::ordered_json frames_b = batch_p["frames"], frames_a = alone_p["frames"];
+    frames_b.erase("source");
+    frames_a.erase("source");
+    EXPECT_EQ(frames_b, frames_a);
   }
 }
 
@@ -369,8 +389,8 @@ TEST_F(CliBatch, SummaryIsTheMeanAndSdOfTheWindowsInRange) {
     std::getline(csv, header);
     EXPECT_EQ(header,
               "shot,line,tau_ms,t_over_tau_lo,t_over_tau_hi,windows_total,windows,theta_mean_rad,"
-              "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,material,"
-              "velocity_km_s");
+              "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,tool_version,"
+              "shot_toml_fnv1a64,frames_stat_fnv1a64,material,velocity_km_s");
   }
 }
 
@@ -390,7 +410,7 @@ TEST_F(CliBatch, FewWindowsGiveEmptyCellsNotNaN) {
   std::string line;
   std::getline(csv, line);
   while (std::getline(csv, line)) {
-    EXPECT_NE(line.find(",5,0,,,0,,,"), std::string::npos) << line;
+    EXPECT_NE(line.find(",5,0,,,0,,," EJECTA_VERSION ","), std::string::npos) << line;
   }
 }
 

@@ -85,6 +85,19 @@ TEST(Simulate, WritesSnapshotsAndCurtainJson) {
   // The crater of the last snapshot is reported either way: one bouncing grain has no bed at rest.
   EXPECT_EQ(j["crater"]["status"], "no_bed");
   EXPECT_EQ(j["crater_diameter_mm"], 155.0);
+  // Written by `ejecta particles`'s writer: its analysis settings, the tool and what was read.
+  EXPECT_EQ(j["bins"], 512);
+  EXPECT_EQ(j["tool"]["version"], EJECTA_VERSION);
+  EXPECT_EQ(j["made_from"]["tool_version"], EJECTA_VERSION);
+  ASSERT_EQ(j["made_from"]["inputs"].size(), 1u);
+  EXPECT_EQ(j["made_from"]["inputs"][0]["role"], "scene");
+  {
+    std::ifstream scene(kRepo / "scenes/dem/sphere_on_wall.toml", std::ios::binary);
+    std::stringstream text;
+    text << scene.rdbuf();
+    EXPECT_EQ(j["made_from"]["inputs"][0]["bytes"], text.str().size());
+  }
+  EXPECT_EQ(j["made_from"]["inputs"][0]["fnv1a64"].get<std::string>().size(), 16u);
   std::filesystem::remove_all(out);
   ASSERT_EQ(run("simulate " + (kRepo / "scenes/dem/sphere_on_wall.toml").string() + " --out " +
                     out.string() + " --crater-from-bed",

@@ -710,7 +710,7 @@ TEST(WriteFileAtomic, StaleTemporariesOfDeadWritersAreRemoved) {
   const Shot shot = ejecta::parse_shot(kMinimal, kOrigin);
   const std::string stale = ".results.json.tmp-" + dead + "-5";
   std::ofstream(dir / stale) << "{";
-  ejecta::write_results(sample_result(), shot, dir);
+  ejecta::write_results(sample_result(), shot, dir, ejecta::Provenance{});
   EXPECT_FALSE(fs::exists(dir / stale));
   EXPECT_TRUE(fs::exists(dir / "results.json"));
   std::ofstream(dir / stale) << "{";
@@ -723,16 +723,24 @@ TEST(WriteFileAtomic, StaleTemporariesOfDeadWritersAreRemoved) {
 TEST(WriteResults, CreatesFolderWithJsonAndCsv) {
   const fs::path dir = temp_dir("results") / "deeper" / "GB100_2";
   const Shot shot = ejecta::parse_shot(kMinimal, kOrigin);
-  ejecta::write_results(sample_result(), shot, dir);
+  ejecta::Provenance provenance;
+  provenance.inputs.push_back(ejecta::hash_input_text(kOrigin, kMinimal, "shot"));
+  ejecta::write_results(sample_result(), shot, dir, provenance);
   EXPECT_EQ(listing(dir), (std::vector<std::string>{"results.csv", "results.json"}));
   std::ifstream in(dir / "results.json");
-  const nlohmann::json j = nlohmann::json::parse(in);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const nlohmann::json j = nlohmann::json::parse(text);
   EXPECT_EQ(j["lines"][0]["windows"][1]["status"], "no_signal");
+  // The provenance beside the tool's version, what the file was made from.
+  EXPECT_EQ(j["made_from"], nlohmann::json(ejecta::provenance_to_json(provenance)));
+  EXPECT_EQ(j["made_from"]["inputs"][0]["fnv1a64"], ejecta::fnv1a64_hex(kMinimal));
+  EXPECT_LT(text.find("\"tool\""), text.find("\"made_from\""));
+  EXPECT_FALSE(ejecta::results_to_json(sample_result(), shot).contains("made_from"));
   // DIR is a file: an error naming it, and the file is left as it was.
   const fs::path file = dir.parent_path() / "plain_file";
   std::ofstream(file) << "keep";
   try {
-    ejecta::write_results(sample_result(), shot, file);
+    ejecta::write_results(sample_result(), shot, file, provenance);
     ADD_FAILURE() << "no error";
   } catch (const InputError& e) {
     EXPECT_EQ(std::string(e.what()).rfind(file.string() + ": cannot create the results folder", 0),

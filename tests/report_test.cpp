@@ -220,7 +220,10 @@ CurtainSeries particle_run(const fs::path& dir) {
   o.bed_height_mm = 70.0;
   o.dt_s = 1e-4;
   const CurtainSeries series = analyse_series(snaps, o);
-  write_curtain(series, dir);
+  Provenance provenance;
+  for (const char* f : {"a.dump", "b.dump"})
+    provenance.inputs.push_back(hash_input_file(dir / f, "snapshot"));
+  write_curtain(series, dir, provenance);
   return series;
 }
 
@@ -561,9 +564,10 @@ TEST(Report, ParticlePageShowsEachSnapshotsDistributionAndFit) {
 }
 
 TEST(Report, SimulationPageTablesWarningsAndNotes) {
-  // curtain.json as `ejecta simulate` writes it: snapshots named relative to DIR, the axis in m,
-  // phases with their time step, diagnostics and warnings. Step 800's theta_c is deliberately not
-  // what its dump gives, and a third snapshot is missing: both are notes, the page is written.
+  // curtain.json with `ejecta simulate`'s run fields: snapshots named relative to DIR, the axis
+  // in m only (axis_m, bed_top_z_m), no tau_ms, phases with their time step, diagnostics and
+  // warnings. Step 800's theta_c is deliberately not what its dump gives, and a third snapshot is
+  // missing: both are notes, the page is written.
   const fs::path dir = scratch("simulate");
   const CurtainSeries series = particle_run(dir);
   json times = json::array();
@@ -617,7 +621,7 @@ TEST(Report, SimulationPageTablesWarningsAndNotes) {
   expect_self_contained(html, dir);
   EXPECT_EQ(check_images(html), 1 + 2 * 2);
   EXPECT_NE(html.find("Simulation tiny &lt;bed&gt;"), std::string::npos);
-  // The phases side by side, a row per field; tau from the entries (simulate writes no tau_ms).
+  // The phases side by side, a row per field; tau from the entries (there is no tau_ms).
   EXPECT_NE(html.find("<th>settle</th><th>impact</th>"), std::string::npos);
   EXPECT_NE(html.find("<td class=\"l\">steps</td><td>1000</td><td>1234</td>"), std::string::npos);
   EXPECT_NE(

@@ -35,10 +35,11 @@
 // matching no file, an unknown key, or two shots with one name (after overrides) is bad input to
 // the batch itself (InputError, exit 2), with the manifest named; the two shot.toml are named.
 //
-// DIR/<shot>/ holds what `ejecta analyse --out DIR/<shot>` writes (results.json, results.csv),
-// then `inputs.json`, written LAST and atomically: a fingerprint of the effective configuration
-// (the shot.toml text and the overrides) and of the frame list (for a directory: each image's
-// name, size and mtime, and times.csv's; for a single-file source: its size and mtime). A shot is
+// DIR/<shot>/ holds what `ejecta analyse --out DIR/<shot>` writes (results.json, results.csv;
+// the "made_from" of results.json also lists the manifest file), then `inputs.json`, written
+// LAST and atomically: a fingerprint of the effective configuration (the shot.toml text and the
+// overrides) and of the frame list (the frames' stat hash, provenance.hpp: for a directory each
+// image's name, size and mtime, and times.csv's; for a single-file source its own). A shot is
 // complete when inputs.json exists and matches the current fingerprint; otherwise (or with
 // `force`) it is redone: inputs.json is removed first, so a batch killed mid-way leaves every
 // finished shot complete and every unfinished one incomplete (write_results writes atomically).
@@ -111,12 +112,25 @@ struct ThetaStats {
 // theta values and their errors (error <= 0 or non-finite: not weighted).
 ThetaStats theta_statistics(const std::vector<double>& theta, const std::vector<double>& err);
 
+// Where a summary row's numbers came from, from its shot's results.json "made_from"
+// (provenance.hpp): the version that analysed the shot, its shot.toml's content hash and its
+// frames' stat hash. Empty when the results.json has none.
+struct SummaryProvenance {
+  std::string tool_version;
+  std::string shot_toml_fnv1a64;
+  std::string frames_stat_fnv1a64;
+};
+
+// The compact provenance of a results.json (empty fields where it has none).
+SummaryProvenance summary_provenance(const nlohmann::json& results);
+
 struct SummaryRow {
   std::string shot;
   std::string line;
   std::optional<double> tau_ms;
   int windows_total = 0;  // the line's windows, any status, any time
   ThetaStats stats;
+  SummaryProvenance provenance;
   std::map<std::string, std::string> metadata;  // shot.toml's free [metadata] keys
 };
 
@@ -129,10 +143,15 @@ struct TauRange {
 std::vector<SummaryRow> summarise_results(const nlohmann::json& results, const TauRange& range);
 
 // summary.csv: shot, line, tau_ms, t_over_tau_lo, t_over_tau_hi, windows_total, windows,
-// theta_mean_rad, theta_sd_rad, weighted_windows, theta_wmean_rad, theta_wmean_err_rad, then one
-// column per metadata key (sorted; the union over all rows). Empty cells where a value is missing.
+// theta_mean_rad, theta_sd_rad, weighted_windows, theta_wmean_rad, theta_wmean_err_rad,
+// tool_version, shot_toml_fnv1a64, frames_stat_fnv1a64 (SummaryProvenance), then one column per
+// metadata key (sorted; the union over all rows). Empty cells where a value is missing.
 std::string summary_csv(const std::vector<SummaryRow>& rows, const TauRange& range);
-// summary.json: {"t_over_tau_range": [lo, hi], "rows": [...]} with null where a value is missing.
+// summary.json: {"t_over_tau_range": [lo, hi], "rows": [...]} with null where a value is missing;
+// each row has the CSV's fields (its metadata as an object). The file DIR/summary.json adds
+// "made_from" (what the batch read: the manifest file, or the merged shards' summary.json),
+// "shots" (name, shot_toml, status and each shot's results.json "made_from", null for a failed
+// shot) and "failures".
 nlohmann::json summary_json(const std::vector<SummaryRow>& rows, const TauRange& range);
 // Reads summary.json back (for merge). Throws InputError naming `origin`.
 std::vector<SummaryRow> summary_rows_from_json(const nlohmann::json& summary, const std::string& origin,
@@ -174,6 +193,7 @@ struct BatchShot {
   std::filesystem::path shot_toml;
   enum class Status { Analysed, Skipped, Failed } status = Status::Failed;
   std::string reason;  // when failed
+  nlohmann::json provenance;  // its results.json "made_from"; null when failed or absent
 };
 
 struct BatchResult {

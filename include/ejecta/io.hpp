@@ -15,6 +15,8 @@
 #include <nlohmann/json.hpp>
 
 #include "ejecta/analysis.hpp"
+#include "ejecta/frames.hpp"
+#include "ejecta/provenance.hpp"
 
 namespace ejecta {
 
@@ -27,11 +29,19 @@ Shot load_shot(const std::filesystem::path& shot_toml,
 Shot parse_shot(const std::string& toml_text, const std::filesystem::path& origin,
                 std::vector<std::string>* warnings = nullptr);
 
-// results.json (CONTRACT.md fields, null for what could not be computed, never NaN or Infinity).
-nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot);
+// results.json (CONTRACT.md fields, null for what could not be computed, never NaN or Infinity),
+// with "made_from" (provenance.hpp) when one is given.
+nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot,
+                               const Provenance* provenance = nullptr);
 
 // The text of results.json: the same fields, keys in CONTRACT.md's order ("shot" first).
-std::string results_json_text(const AnalysisResult& result, const Shot& shot);
+std::string results_json_text(const AnalysisResult& result, const Shot& shot,
+                              const Provenance* provenance = nullptr);
+
+// What an analysis of `shot` read: its shot.toml (hashed, provenance.hpp) and the frames, whose
+// count and size are `frames`, the opened source's info. Throws InputError when the shot.toml or
+// a frame file cannot be read or stat'ed.
+Provenance shot_provenance(const Shot& shot, const FrameInfo& frames);
 
 // One row per (line, window).
 std::string results_to_csv(const AnalysisResult& result);
@@ -39,7 +49,11 @@ std::string results_to_csv(const AnalysisResult& result);
 // The table printed on stdout.
 std::string results_table(const AnalysisResult& result);
 
-// Writes DIR/results.json and DIR/results.csv atomically; creates DIR.
+// Writes DIR/results.json (with `provenance`) and DIR/results.csv atomically; creates DIR.
+void write_results(const AnalysisResult& result, const Shot& shot, const std::filesystem::path& dir,
+                   const Provenance& provenance);
+// The same with shot_provenance(shot, ...) of the shot's files as they are now (the frame source
+// is opened again for its count and size).
 void write_results(const AnalysisResult& result, const Shot& shot,
                    const std::filesystem::path& dir);
 

@@ -58,6 +58,7 @@
 #include <nlohmann/json.hpp>
 
 #include "ejecta/fit.hpp"
+#include "ejecta/provenance.hpp"
 #include "ejecta/spectrum.hpp"
 
 namespace ejecta {
@@ -265,8 +266,10 @@ nlohmann::json particle_analysis_to_json(const ParticleAnalysis& analysis);
 // One row per snapshot; empty fields for null.
 std::string curtain_to_csv(const CurtainSeries& series);
 // Writes DIR/curtain.json and DIR/curtain.csv atomically (creates DIR). `extra` keys are merged
-// into the top level of the JSON (e.g. `ejecta simulate`'s performance counters).
+// into the top level of the JSON (e.g. `ejecta simulate`'s performance counters); then "tool"
+// (name, version) and "made_from" (provenance.hpp: the snapshots or the scene the run read).
 void write_curtain(const CurtainSeries& series, const std::filesystem::path& dir,
+                   const Provenance& provenance,
                    const nlohmann::json& extra = nlohmann::json::object());
 
 }  // namespace ejecta

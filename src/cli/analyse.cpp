@@ -15,6 +15,7 @@
 
 #include "command.hpp"
 #include "ejecta/analysis.hpp"
+#include "ejecta/frames.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/progress.hpp"
 #include "ejecta/report.hpp"
@@ -58,8 +59,12 @@ int run_analyse(const Opts& opts) {
     };
   }
   ejecta::AnalysisResult result;
+  ejecta::Provenance provenance;
   try {
-    result = ejecta::analyse_shot(shot, progress);
+    // The frames' fingerprint from the source the analysis reads (opened once).
+    const auto frames = ejecta::open_frames(shot.source);
+    provenance = ejecta::shot_provenance(shot, frames->info());
+    result = ejecta::analyse_shot(shot, *frames, progress);
     if (bar) bar->finish();
   } catch (...) {
     // CONTRACT.md: no results.json at all when the run failed, not even an earlier run's.
@@ -70,7 +75,7 @@ int run_analyse(const Opts& opts) {
   std::error_code ec;
   const bool existed = fs::exists(dir, ec);
   try {
-    ejecta::write_results(result, shot, dir);
+    ejecta::write_results(result, shot, dir, provenance);
   } catch (...) {
     if (existed) {
       ejecta::remove_results(dir);

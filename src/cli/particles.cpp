@@ -80,12 +80,14 @@ int run(const Opts& o) {
 
   // Everything is read and analysed before anything is written: a bad file leaves no output.
   std::vector<ejecta::Snapshot> snapshots;
+  ejecta::Provenance provenance;
   for (const auto& path : o.snapshots) {
     auto read = ejecta::read_dump(path);
     for (auto& s : read) snapshots.push_back(std::move(s));
+    provenance.inputs.push_back(ejecta::hash_input_file(path, "snapshot"));
   }
   const ejecta::CurtainSeries series = ejecta::analyse_series(snapshots, options);
-  ejecta::write_curtain(series, o.out);
+  ejecta::write_curtain(series, o.out, provenance);
 
   std::printf("%8s %9s %9s %6s %8s %9s %9s %s\n", "step", "t_ms", "t/tau", "grains", "per_box",
               "theta_rad", "va/vr", "status");

@@ -106,6 +106,13 @@ int run(const Opts& o) {
     throw ejecta::InputError("ejecta simulate: --out DIR is required (or --export-liggghts DIR)");
   Scene scene = load_scene(o.scene);
   if (o.threads > 0) scene.system.threads = o.threads;
+  // What the run reads, hashed before it starts: the scene and the bed it loads (a missing bed
+  // file is the run's to report).
+  ejecta::Provenance provenance;
+  provenance.inputs.push_back(ejecta::hash_input_file(o.scene, "scene"));
+  std::error_code bed_ec;
+  if (scene.bed.method == "file" && std::filesystem::is_regular_file(scene.bed.file, bed_ec))
+    provenance.inputs.push_back(ejecta::hash_input_file(scene.bed.file, "bed"));
   const std::filesystem::path out(o.out);
   const bool tty = isatty(fileno(stderr));
   RunOptions ro;
@@ -207,8 +214,10 @@ int run(const Opts& o) {
     const auto snaps = ejecta::read_dump(last_snapshot);
     const ejecta::CraterMeasurement c = ejecta::measure_crater(snaps.front(), last_axis);
     crater = ejecta::crater_to_json(c);
+    series.crater = c;
     if (o.crater_from_bed && c.status == "ok") {
       crater_mm = *c.diameter_mm;
+      series.options.crater_diameter_mm = crater_mm;
       crater_note = "measured from the bed surface of " + last_snapshot.filename().string();
       const double tau = ejecta::crater_time_ms(crater_mm, particle_options.gravity_m_s2);
       for (ejecta::ParticleAnalysis& a : series.times)
@@ -266,9 +275,14 @@ int run(const Opts& o) {
         {"fast_moves", d.fast_moves},
         {"nonfinite", d.nonfinite}}},
       {"warnings", res.warnings}};
-  std::filesystem::create_directories(out);
-  ejecta::write_file_atomic(out / "curtain.csv", ejecta::curtain_to_csv(series));
-  ejecta::write_file_atomic(out / "curtain.json", j.dump(2) + "\n");
+  // One writer for curtain.json and curtain.csv, `ejecta particles`'s: its fields are the particle
+  // analysis's options and axis (the same for every snapshot), the run's are `j` on top.
+  series.axis = last_snapshot.empty() ? ejecta::ImpactAxis{scene.projectile.impact_x,
+                                                           scene.projectile.impact_y, res.bed_top_z}
+                                      : last_axis;
+  series.axis_note = "the scene's impact point and the prepared bed's top";
+  series.crater_note = crater_note;
+  ejecta::write_curtain(series, out, provenance, j);
   std::fprintf(stderr,
                "ejecta simulate: %s: %ld particles, %ld impact steps (dt %.3g s), %.3g "
                "particle-steps/s, %.1f s wall, %zu snapshots, status %s\n",
