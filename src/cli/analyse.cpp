@@ -101,6 +101,10 @@ const bool registered = ejecta::cli::register_command(
     {"analyse", "Measure theta_c in a shot's frames (SHOT.toml -> DIR/results.json)", 10,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
+       sub.footer(ejecta::cli::help_footer(
+           "", {"ejecta analyse data_synthetic/default/shot.toml --out results/default",
+                "ejecta analyse data_synthetic/default/shot.toml --report   # and "
+                "results/default/report.html"}));
        sub.add_option("SHOT", opts->shot, "the shot's shot.toml")->required();
        sub.add_option("--out", opts->out, "output folder (default: results/<shot name>)");
        sub.add_flag("--quiet,-q", opts->quiet, "print only where the results went");

@@ -137,10 +137,13 @@ const bool registered = ejecta::cli::register_command(
     {"batch", "Re-analyse many shots (MANIFEST -> DIR/<shot>/, DIR/summary.csv); resumes", 15,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
-       sub.footer(
+       sub.footer(ejecta::cli::help_footer(
            "MANIFEST: a TOML file (shots = [globs], [override], [[shot]] path + override) or a "
            "folder searched for shot.toml files.\nExit status: 0 all shots succeeded; 3 some "
-           "failed (DIR/failures.csv: shot,file,reason); 2 bad input to the batch itself.");
+           "failed (DIR/failures.csv: shot,file,reason); 2 bad input to the batch itself.",
+           {"ejecta batch data_synthetic --out results/batch",
+            "ejecta batch data_synthetic --out results/batch --report   # and "
+            "results/batch/report.html"}));
        sub.add_option("MANIFEST", opts->manifest, "manifest TOML or a folder of shots");
        sub.add_option("--out", opts->out, "output folder: DIR/<shot>/, summary.csv, summary.json")
            ->required();

@@ -4,7 +4,9 @@
 #pragma once
 
 #include <functional>
+#include <initializer_list>
 #include <string>
+#include <string_view>
 
 #include <CLI/CLI.hpp>
 
@@ -20,6 +22,21 @@ struct Command {
 };
 
 bool register_command(Command command);
+
+// The end of a sub-command's --help (CLI::App::footer): `text` (may be empty), then "Examples:"
+// and one command per line, each run from the repository's root on the files it ships. Outputs
+// go under results/ (tests/cli_help_test.cpp checks every other path an example names).
+inline std::string help_footer(std::string_view text,
+                               std::initializer_list<std::string_view> examples) {
+  std::string out(text);
+  if (!out.empty()) out += "\n\n";
+  out += "Examples:";
+  for (std::string_view e : examples) {
+    out += "\n  ";
+    out += e;
+  }
+  return out;
+}
 
 // Exit codes (CONTRACT.md).
 inline constexpr int kExitOk = 0;

@@ -177,6 +177,9 @@ const bool registered = ejecta::cli::register_command(
     {"info", "Print a frame source's metadata (and one frame's statistics) as JSON", 60,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
+       sub.footer(
+           ejecta::cli::help_footer("", {"ejecta info data_synthetic/default/frames",
+                                         "ejecta info data_synthetic/default/frames --frame 0"}));
        sub.add_option("SOURCE", opts->source,
                       "a directory of images, a video, a TIFF stack or a .cine file")
            ->required();

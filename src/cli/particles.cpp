@@ -116,6 +116,12 @@ const bool registered = ejecta::cli::register_command(
     {"particles", "Particle-based theta_c of snapshots / LIGGGHTS dumps (METHOD.md 6)", 40,
      [](CLI::App& sub) {
        auto o = std::make_shared<Opts>();
+       sub.footer(ejecta::cli::help_footer(
+           "", {"ejecta particles tests/data/particles/two_steps.dump.gz --bed-height-mm 90 "
+                "--dt-s 1e-5 --out results/two_steps",
+                "ejecta particles results/small_impact/dump.*.txt --bed-height-mm 13.9 --out "
+                "results/small_impact_particles   # after ejecta simulate (its --help); the bed "
+                "top is its curtain.json bed_height_mm"}));
        sub.add_option("SNAPSHOT", o->snapshots,
                       "LIGGGHTS `dump custom` files (plain or .gz; several timesteps per file "
                       "allowed)")

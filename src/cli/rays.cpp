@@ -34,6 +34,9 @@ const bool registered = ejecta::cli::register_command(
     {"rays", "Measure theta_c of real crater rays on an orbital map (rings on the sphere)", 60,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
+       sub.footer(ejecta::cli::help_footer(
+           "", {"ejecta rays sites/moon_lroc.toml --out results/moon_lroc",
+                "ejecta rays sites/mercury_mdis_debussy.toml --out results/debussy"}));
        sub.add_option("SITE", opts->site, "SITE.toml: the map, the body and the craters")
            ->required();
        sub.add_option("--out", opts->out, "output directory (default: results/<site name>)");

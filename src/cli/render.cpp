@@ -15,10 +15,22 @@ struct Opts {
 };
 
 const bool registered = ejecta::cli::register_command(
-    {"render", "Render a synthetic shot with a known theta_c (frames, shot.toml, truth.json)", 20,
-     [](CLI::App& sub) {
+    {"render",
+     "Render a synthetic shot with a known theta_c from an analytic curtain or particle "
+     "snapshots (frames, shot.toml, truth.json)",
+     20, [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
-       sub.add_option("SCENE", opts->scene, "scene TOML (see scenes/synthetic/default.toml)")
+       sub.footer(ejecta::cli::help_footer(
+           "Renders both kinds of scene: an analytic curtain (a cone with a ray pattern of known "
+           "theta_c, scenes/synthetic/*.toml) or particle snapshots (LIGGGHTS or `ejecta "
+           "simulate` dumps drawn through the camera, scenes/particles/*.toml). A scene with a "
+           "[particles] table is particles, any other an analytic curtain; truth.json holds the "
+           "known theta_c (particles: the particle-based analysis of each snapshot).",
+           {"ejecta render scenes/synthetic/default.toml --out results/default_shot",
+            "ejecta render scenes/particles/liggghts_50k.toml --out results/liggghts_50k_frames"}));
+       sub.add_option("SCENE", opts->scene,
+                      "scene TOML: an analytic curtain (scenes/synthetic/default.toml) or, with a "
+                      "[particles] table, particle snapshots (scenes/particles/liggghts_50k.toml)")
            ->required();
        sub.add_option("--out", opts->out, "output folder")->required();
        return std::function<int()>([opts] {

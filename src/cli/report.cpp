@@ -23,6 +23,11 @@ const bool registered = ejecta::cli::register_command(
      "Write DIR/report.html (figures and tables) for an analysed shot, a batch or a simulation", 15,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
+       sub.footer(ejecta::cli::help_footer(
+           "", {"ejecta report results/default   # after ejecta analyse "
+                "data_synthetic/default/shot.toml",
+                "ejecta report results/batch --link-only   # after ejecta batch "
+                "data_synthetic --out results/batch"}));
        sub.add_option("DIR", opts->dir,
                       "a folder written by `ejecta analyse`, `ejecta batch`, `ejecta simulate` or "
                       "`ejecta particles`")

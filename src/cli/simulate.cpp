@@ -301,6 +301,12 @@ const bool registered = ejecta::cli::register_command(
     {"simulate", "Run the embedded DEM on a scene (snapshots + curtain.json)", 40,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
+       sub.footer(ejecta::cli::help_footer(
+           "Exit status: 0 when the run finished, 1 when it stopped on non-finite values, 2 for "
+           "bad input.",
+           {"ejecta simulate scenes/dem/small_impact.toml --out results/small_impact --report",
+            "ejecta simulate scenes/paper_scaled_dem.toml --export-liggghts "
+            "results/paper_scaled_deck"}));
        sub.add_option("SCENE", opts->scene, "scene TOML (scenes/*.toml)")->required();
        sub.add_option("--out", opts->out, "output directory (required unless --export-liggghts)");
        sub.add_option("--export-liggghts", opts->export_liggghts,

@@ -26,6 +26,10 @@ const bool registered = ejecta::cli::register_command(
      "Accuracy against time for each analysis knob, on synthetic shots with a known answer", 80,
      [](CLI::App& sub) {
        auto o = std::make_shared<Options>();
+       sub.footer(ejecta::cli::help_footer(
+           "", {"ejecta tradeoffs --quick",
+                "ejecta tradeoffs --scene scenes/synthetic/default.toml --noisy-scene "
+                "scenes/synthetic/noisy_blurred.toml --out results/tradeoffs"}));
        sub.add_option("--scene", o->scene, "exact-pattern render scene (accuracy reference)");
        sub.add_option("--noisy-scene", o->noisy,
                       "the same with noise (frames per window, estimators, fits)");

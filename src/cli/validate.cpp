@@ -34,7 +34,13 @@ const bool registered = ejecta::cli::register_command(
     {"validate", "Render a scene, analyse it, compare theta_c with the truth", 21,
      [](CLI::App& sub) {
        auto opts = std::make_shared<Opts>();
-       sub.add_option("SCENE", opts->scene, "scene TOML")->required();
+       sub.footer(ejecta::cli::help_footer(
+           "Exit status: 0 when every ok window is within the tolerance, 1 otherwise, 2 for bad "
+           "input.",
+           {"ejecta validate scenes/synthetic/default.toml",
+            "ejecta validate scenes/synthetic/noisy_blurred.toml --out results/noisy_blurred"}));
+       sub.add_option("SCENE", opts->scene, "analytic render scene TOML (scenes/synthetic/)")
+           ->required();
        sub.add_option("--out", opts->out,
                       "keep the rendered shot here (default: a temporary folder)");
        sub.add_option("--tolerance", opts->tolerance,
