@@ -80,12 +80,14 @@ int run(const Opts& o) {
 
   // Everything is read and analysed before anything is written: a bad file leaves no output.
   std::vector<ejecta::Snapshot> snapshots;
+  ejecta::Provenance provenance;
   for (const auto& path : o.snapshots) {
     auto read = ejecta::read_dump(path);
     for (auto& s : read) snapshots.push_back(std::move(s));
+    provenance.inputs.push_back(ejecta::hash_input_file(path, "snapshot"));
   }
   const ejecta::CurtainSeries series = ejecta::analyse_series(snapshots, options);
-  ejecta::write_curtain(series, o.out);
+  ejecta::write_curtain(series, o.out, provenance);
 
   std::printf("%8s %9s %9s %6s %8s %9s %9s %s\n", "step", "t_ms", "t/tau", "grains", "per_box",
               "theta_rad", "va/vr", "status");
@@ -114,6 +116,12 @@ const bool registered = ejecta::cli::register_command(
     {"particles", "Particle-based theta_c of snapshots / LIGGGHTS dumps (METHOD.md 6)", 40,
      [](CLI::App& sub) {
        auto o = std::make_shared<Opts>();
+       sub.footer(ejecta::cli::help_footer(
+           "", {"ejecta particles tests/data/particles/two_steps.dump.gz --bed-height-mm 90 "
+                "--dt-s 1e-5 --out results/two_steps",
+                "ejecta particles results/small_impact/dump.*.txt --bed-height-mm 13.9 --out "
+                "results/small_impact_particles   # after ejecta simulate (its --help); the bed "
+                "top is its curtain.json bed_height_mm"}));
        sub.add_option("SNAPSHOT", o->snapshots,
                       "LIGGGHTS `dump custom` files (plain or .gz; several timesteps per file "
                       "allowed)")
