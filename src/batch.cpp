@@ -23,6 +23,7 @@
 #include <toml++/toml.h>
 
 #include "ejecta/analysis.hpp"
+#include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
 #include "ejecta/io.hpp"

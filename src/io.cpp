@@ -41,6 +41,7 @@
 
 #include <toml++/toml.h>
 
+#include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 
 namespace ejecta {
@@ -703,125 +704,6 @@ std::string one_line(std::string text) {
   }
   while (!text.empty() && text.back() == ' ') text.pop_back();
   return text;
-}
-
-void check_toml_text(std::string_view text, const std::string& origin) {
-  enum class In { Code, Comment, Basic, Literal, MultiBasic, MultiLiteral };
-  In in = In::Code;
-  int line = 1, col = 0;
-  // toml++ reads a value that starts like a number or a date (a digit, + or -) up to the next
-  // space, line break, comma, bracket or '#', testing every character for (non-ASCII)
-  // whitespace, quotes included (found by fuzz/run.sh shot: `a = 1'\u00e9'`). Such a token holds
-  // no string, whatever quotes it has. A value starts after '=', ',' or an array's '['; a '['
-  // first on a line outside brackets is a table header.
-  bool in_number = false;
-  char last = '\n';          // the last character of code (not of strings or comments)
-  bool last_header = false;  // `last` is a table header's '['
-  bool line_start = true;    // no code yet on this line
-  int depth = 0;             // open arrays and inline tables
-  for (std::size_t i = 0; i < text.size(); ++i) {
-    const char c = text[i];
-    ++col;
-    if (c == '\n') {
-      ++line;
-      col = 0;
-      if (in == In::Comment || in == In::Basic || in == In::Literal) in = In::Code;
-      in_number = false;
-      line_start = true;
-      continue;
-    }
-    const auto starts = [&](std::string_view what) { return text.substr(i, what.size()) == what; };
-    if (in == In::Code && in_number) {
-      if (c == ' ' || c == '\t' || c == '\r' || c == ',' || c == ']' || c == '}' || c == '#') {
-        in_number = false;  // and c is read as code below
-      } else if (static_cast<unsigned char>(c) >= 0x80) {
-        throw InputError(origin + ":" + std::to_string(line) + ":" + std::to_string(col) +
-                         ": TOML syntax error: non-ASCII character in a number or date");
-      } else {
-        continue;
-      }
-    }
-    if (in == In::Code && c != ' ' && c != '\t' && c != '\r') {
-      // (A digit after a digit and a space: the time of a date-time written with a space.)
-      const bool value_start = last == '=' || last == ',' || (last == '[' && !last_header) ||
-                               (last >= '0' && last <= '9' && c >= '0' && c <= '9' &&
-                                (text[i - 1] == ' ' || text[i - 1] == '\t'));
-      if (value_start && ((c >= '0' && c <= '9') || c == '+' || c == '-')) in_number = true;
-      if (c == '[') {
-        last_header = depth == 0 && (line_start || (last == '[' && last_header));
-        if (!last_header) ++depth;
-      } else {
-        last_header = false;
-        if (c == '{') ++depth;
-        if ((c == ']' || c == '}') && depth > 0) --depth;
-      }
-      if (c != '#') last = c;
-      line_start = false;
-    }
-    switch (in) {
-      case In::Code:
-        if (static_cast<unsigned char>(c) >= 0x80)
-          throw InputError(origin + ":" + std::to_string(line) + ":" + std::to_string(col) +
-                           ": TOML syntax error: non-ASCII character outside a string or comment");
-        if (c == '#') {
-          in = In::Comment;
-        } else if (starts("\"\"\"")) {
-          in = In::MultiBasic;
-          i += 2;
-          col += 2;
-        } else if (starts("'''")) {
-          in = In::MultiLiteral;
-          i += 2;
-          col += 2;
-        } else if (c == '"') {
-          in = In::Basic;
-        } else if (c == '\'') {
-          in = In::Literal;
-        }
-        break;
-      case In::Basic:
-      case In::MultiBasic:
-        if (c == '\\') {
-          // toml++ 3.3.0 tests what follows a backslash in a multi-line string for non-ASCII
-          // whitespace and reaches the same TOML_UNREACHABLE (io.hpp; found by fuzz/run.sh
-          // shot): refused when the first character after the backslash and any ASCII
-          // whitespace is non-ASCII.
-          std::size_t j = i + 1;
-          while (in == In::MultiBasic && j < text.size() &&
-                 (text[j] == ' ' || text[j] == '\t' || text[j] == '\r' || text[j] == '\n')) {
-            ++j;
-          }
-          if (in == In::MultiBasic && j < text.size() &&
-              static_cast<unsigned char>(text[j]) >= 0x80)
-            throw InputError(origin + ":" + std::to_string(line) + ":" + std::to_string(col) +
-                             ": TOML syntax error: non-ASCII character after a backslash in a "
-                             "multi-line string");
-          if (i + 1 < text.size() && text[i + 1] != '\n') {  // escaped: part of the string
-            ++i;
-            ++col;
-          }
-        } else if (in == In::Basic && c == '"') {
-          in = In::Code;
-        } else if (in == In::MultiBasic && starts("\"\"\"")) {
-          in = In::Code;
-          i += 2;
-          col += 2;
-        }
-        break;
-      case In::Literal:
-        if (c == '\'') in = In::Code;
-        break;
-      case In::MultiLiteral:
-        if (starts("'''")) {
-          in = In::Code;
-          i += 2;
-          col += 2;
-        }
-        break;
-      case In::Comment:
-        break;
-    }
-  }
 }
 
 std::string format_number(double v) {

@@ -14,6 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <toml++/toml.h>
 
+#include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
 #include "ejecta/io.hpp"

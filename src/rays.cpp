@@ -13,6 +13,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/geometry.hpp"
 #include "ejecta/io.hpp"

@@ -15,6 +15,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
 

@@ -14,6 +14,7 @@
 #include <regex>
 #include <sstream>
 
+#include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 
 namespace fs = std::filesystem;

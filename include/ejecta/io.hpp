@@ -56,12 +56,6 @@ void write_file_atomic(const std::filesystem::path& path, const std::string& con
 // remove_results and run_batch call it.
 std::size_t remove_stale_temporaries(const std::filesystem::path& dir);
 
-// TOML allows non-ASCII characters only inside strings and comments. toml++ 3.3.0 reaches
-// undefined behaviour (TOML_UNREACHABLE in is_non_ascii_horizontal_whitespace) on some of them
-// elsewhere (found by fuzz/run.sh shot), so every TOML text is checked with this first.
-// Throws InputError "<origin>:LINE:COL: TOML syntax error: non-ASCII character outside ...".
-void check_toml_text(std::string_view text, const std::string& origin);
-
 // `text` on one line: line breaks and tabs become spaces, trailing spaces go (for messages and
 // CSV cells, which must never span lines).
 std::string one_line(std::string text);

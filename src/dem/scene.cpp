@@ -18,6 +18,7 @@
 #include <toml++/toml.h>
 
 #include "ejecta/dem/packing.hpp"
+#include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
 

@@ -1,0 +1,245 @@
+// The configuration reader (config.hpp): the key check, the typed getters and their messages.
+#include "ejecta/config.hpp"
+
+#include <gtest/gtest.h>
+
+#include <stdexcept>
+#include <string>
+
+namespace {
+
+using ejecta::InputError;
+using ejecta::config::Document;
+using ejecta::config::Range;
+using ejecta::config::Schema;
+using ejecta::config::Table;
+
+const Schema& schema() {
+  static const Schema s = {
+      {"", {"name", "count"}},
+      {"[camera]", {"mm_per_px", "impact_px", "projection", "flag", "label"}},
+      {"[[lines]]", {"name", "band_px", "band_noise", "fit_band"}},
+      {"[metadata]", {"*"}},
+      {"[[shot]]", {"path"}},
+      {"[shot.override]", {"*"}},
+  };
+  return s;
+}
+
+// The message of the InputError that loading `text` throws ("no error" when it loads).
+std::string load_error(const std::string& text) {
+  try {
+    const Document doc(text, "dir/file.toml", schema());
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "no error";
+}
+
+// The message of the InputError that `read` throws on the loaded text.
+template <typename Read>
+std::string read_error(const std::string& text, Read read) {
+  try {
+    const Document doc(text, "dir/file.toml", schema());
+    read(doc.root());
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "no error";
+}
+
+TEST(ConfigSchema, ListsEveryKeyDotted) {
+  const std::vector<std::string> expected = {"name",
+                                             "count",
+                                             "[camera].mm_per_px",
+                                             "[camera].impact_px",
+                                             "[camera].projection",
+                                             "[camera].flag",
+                                             "[camera].label",
+                                             "[[lines]].name",
+                                             "[[lines]].band_px",
+                                             "[[lines]].band_noise",
+                                             "[[lines]].fit_band",
+                                             "[metadata].*",
+                                             "[[shot]].path",
+                                             "[shot.override].*"};
+  EXPECT_EQ(schema().keys(), expected);
+}
+
+TEST(ConfigSchema, RefusesMalformedDeclarations) {
+  EXPECT_THROW(Schema({{"camera", {"a"}}}), std::logic_error);                 // no brackets
+  EXPECT_THROW(Schema({{"[a.b]", {"x"}}}), std::logic_error);                  // parent missing
+  EXPECT_THROW(Schema({{"[a]", {"x"}}, {"[a]", {"y"}}}), std::logic_error);    // twice
+  EXPECT_THROW(Schema({{"[a]", {"*"}}, {"[a.b]", {"y"}}}), std::logic_error);  // under free-form
+}
+
+TEST(ConfigDocument, UnknownKeysAreErrorsWithTheNearMiss) {
+  EXPECT_EQ(load_error("nmae = \"x\"\n"), "dir/file.toml: nmae: unknown key (did you mean name?)");
+  EXPECT_EQ(load_error("[camera]\nmm_per_pix = 1.0\n"),
+            "dir/file.toml: [camera].mm_per_pix: unknown key (did you mean mm_per_px?)");
+  EXPECT_EQ(load_error("[[lines]]\nname = \"a\"\n[[lines]]\nband_pz = 3\n"),
+            "dir/file.toml: [[lines]][2].band_pz: unknown key (did you mean band_px?)");
+  // No suggestion when nothing declared is within two edits.
+  EXPECT_EQ(load_error("[camera]\nvelocity = 3\n"),
+            "dir/file.toml: [camera].velocity: unknown key");
+  // Tables are suggested as they are written.
+  EXPECT_EQ(load_error("[camrea]\nmm_per_px = 1.0\n"),
+            "dir/file.toml: [camrea]: unknown table (did you mean [camera]?)");
+  EXPECT_EQ(load_error("[[line]]\nname = \"a\"\n"),
+            "dir/file.toml: [[line]]: unknown table (did you mean [[lines]]?)");
+}
+
+TEST(ConfigDocument, TablesMustBeTablesAndArraysArrays) {
+  EXPECT_EQ(load_error("camera = 3\n"),
+            "dir/file.toml: camera: expected a table ([camera]), got an integer");
+  EXPECT_EQ(
+      load_error("lines = [1, 2]\n"),
+      "dir/file.toml: lines: expected an array of tables ([[lines]]), got an array of values");
+  EXPECT_EQ(load_error("[lines]\nname = \"a\"\n"),
+            "dir/file.toml: lines: expected an array of tables ([[lines]]), got a table");
+}
+
+TEST(ConfigDocument, FreeFormTablesTakeAnyKey) {
+  EXPECT_EQ(load_error("[metadata]\nvelocity_km_s = 6.2\nmaterial = \"sand\"\n"
+                       "nested = { a = 1, b = [1, 2] }\n[metadata.deeper]\nx = true\n"),
+            "no error");
+  EXPECT_EQ(load_error("[[shot]]\npath = \"a\"\n[shot.override.analysis]\nwindow_ms = 20.0\n"
+                       "anything = 1\n"),
+            "no error");
+  // A free-form table is still a table.
+  EXPECT_EQ(load_error("metadata = 1\n"),
+            "dir/file.toml: metadata: expected a table ([metadata]), got an integer");
+}
+
+TEST(ConfigDocument, SyntaxErrorsNameLineAndColumn) {
+  const std::string e = load_error("name = \"x\"\ncount = = 3\n");
+  EXPECT_EQ(e.rfind("dir/file.toml:2:", 0), 0u) << e;
+  EXPECT_NE(e.find("TOML syntax error"), std::string::npos) << e;
+  EXPECT_EQ(e.find('\n'), std::string::npos) << e;
+}
+
+TEST(ConfigTable, WrongTypesNameTheKeyTheTypeAndTheUnit) {
+  auto mm = [](const Table& t) { t.table("camera").number("mm_per_px", {}, "mm/px"); };
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = \"1.27\"\n", mm),
+            "dir/file.toml: [camera].mm_per_px: expected a number (mm/px), got a string");
+  auto count = [](const Table& t) { t.integer("count"); };
+  EXPECT_EQ(read_error("count = 2.5\n", count),
+            "dir/file.toml: count: expected an integer, got a float");
+  auto flag = [](const Table& t) { t.table("camera").boolean("flag"); };
+  EXPECT_EQ(read_error("[camera]\nflag = 1\n", flag),
+            "dir/file.toml: [camera].flag: expected a boolean (true or false), got an integer");
+  auto label = [](const Table& t) { t.table("camera").string("label"); };
+  EXPECT_EQ(read_error("[camera]\nlabel = [1]\n", label),
+            "dir/file.toml: [camera].label: expected a string, got an array");
+  auto impact = [](const Table& t) { t.table("camera").array<2>("impact_px", "px"); };
+  EXPECT_EQ(read_error("[camera]\nimpact_px = [1.0]\n", impact),
+            "dir/file.toml: [camera].impact_px: expected an array of 2 numbers (px), got an "
+            "array of 1");
+  EXPECT_EQ(read_error("[camera]\nimpact_px = [1.0, \"y\"]\n", impact),
+            "dir/file.toml: [camera].impact_px: expected an array of 2 numbers (px), got an "
+            "array holding a string");
+}
+
+TEST(ConfigTable, RangesAreCheckedAndSaid) {
+  auto positive = [](const Table& t) {
+    t.table("camera").number("mm_per_px", Range::positive(), "mm/px");
+  };
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = -1\n", positive),
+            "dir/file.toml: [camera].mm_per_px: must be > 0 (mm/px), got -1");
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = 0.0\n", positive),
+            "dir/file.toml: [camera].mm_per_px: must be > 0 (mm/px), got 0");
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = nan\n", positive),
+            "dir/file.toml: [camera].mm_per_px: must be finite, got nan");
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = 2\n", positive), "no error");  // integers are numbers
+  auto count = [](const Table& t) { t.integer("count", Range::closed(8, 1000)); };
+  EXPECT_EQ(read_error("count = 4\n", count), "dir/file.toml: count: must be in [8, 1000], got 4");
+  EXPECT_EQ(read_error("count = 1000\n", count), "no error");
+  EXPECT_EQ(Range::open(0, 90).text(), "in (0, 90)");
+  EXPECT_EQ(Range::closed_open(0, 0.5).text(), "in [0, 0.5)");
+  EXPECT_EQ(Range::at_least(1).text(), ">= 1");
+  EXPECT_EQ(Range::at_most(50).text(), "<= 50");
+  EXPECT_TRUE(Range::open_closed(-90, 90).contains(90.0));
+  EXPECT_FALSE(Range::open_closed(-90, 90).contains(-90.0));
+}
+
+TEST(ConfigTable, DefaultsRequiredKeysAndBands) {
+  const Document doc("[camera]\nmm_per_px = 1.5\n[[lines]]\nfit_band = [10, 48]\n", "dir/file.toml",
+                     schema());
+  const Table root = doc.root();
+  EXPECT_EQ(root.table("camera").number_or("mm_per_px", 9.0), 1.5);
+  EXPECT_EQ(root.number_or("count", 7.0), 7.0);
+  EXPECT_FALSE(root.table("metadata").present());
+  const std::vector<Table> lines = root.tables("lines");
+  ASSERT_EQ(lines.size(), 1u);
+  EXPECT_EQ(lines[0].label(), "[[lines]][1]");
+  EXPECT_EQ(*lines[0].index_band("fit_band"), (std::array<int, 2>{10, 48}));
+  EXPECT_EQ(read_error("[camera]\n",
+                       [](const Table& t) { t.table("camera").required_number("mm_per_px"); }),
+            "dir/file.toml: [camera].mm_per_px: missing (required)");
+  auto band = [](const Table& t) { t.tables("lines").front().index_band("fit_band"); };
+  EXPECT_EQ(
+      read_error("[[lines]]\nfit_band = [0, 5]\n", band),
+      "dir/file.toml: [[lines]][1].fit_band: lo must be >= 1 (n = 0 is the mean), got [0, 5]");
+  EXPECT_EQ(read_error("[[lines]]\nfit_band = [10.0, 48]\n", band),
+            "dir/file.toml: [[lines]][1].fit_band: expected an array of 2 integers [lo, hi], got "
+            "an array holding a float");
+}
+
+enum class Noise { Band, Rows };
+constexpr ejecta::config::Name<Noise> kNoiseNames[] = {{"noise_band", Noise::Band},
+                                                       {"rows", Noise::Rows}};
+
+TEST(ConfigTable, EnumsByName) {
+  const Document doc("[[lines]]\nband_noise = \"rows\"\n", "f.toml", schema());
+  EXPECT_EQ(doc.root().tables("lines")[0].choice("band_noise", kNoiseNames), Noise::Rows);
+  EXPECT_EQ(ejecta::config::name_of(kNoiseNames, Noise::Band), "noise_band");
+  auto noise = [](const Table& t) { t.tables("lines")[0].choice("band_noise", kNoiseNames); };
+  EXPECT_EQ(read_error("[[lines]]\nband_noise = \"row\"\n", noise),
+            "dir/file.toml: [[lines]][1].band_noise: expected one of \"noise_band\", \"rows\", "
+            "got \"row\"");
+}
+
+TEST(ConfigTable, WordOrNumber) {
+  auto radius = [](const Table& t) {
+    t.table("camera").number_or_word("mm_per_px", "auto", Range::positive(), "mm");
+  };
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = \"auto\"\n", radius), "no error");
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = \"big\"\n", radius),
+            "dir/file.toml: [camera].mm_per_px: expected \"auto\" or a number (mm), got \"big\"");
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = true\n", radius),
+            "dir/file.toml: [camera].mm_per_px: expected \"auto\" or a number (mm), got a boolean");
+  EXPECT_EQ(read_error("[camera]\nmm_per_px = -3\n", radius),
+            "dir/file.toml: [camera].mm_per_px: must be > 0 (mm), got -3");
+}
+
+TEST(ConfigTable, ReadingAnUndeclaredKeyIsAProgrammingError) {
+  const Document doc("", "f.toml", schema());
+  EXPECT_THROW(doc.root().number("velocity"), std::logic_error);
+  EXPECT_THROW(doc.root().table("optics"), std::logic_error);
+  EXPECT_THROW(doc.root().table("lines"), std::logic_error);         // an array of tables
+  EXPECT_NO_THROW(doc.root().table("metadata").number("anything"));  // free-form
+}
+
+TEST(ConfigDocument, ReadsFilesAndSaysWhyNot) {
+  try {
+    Document::load("/nonexistent/dir/f.toml", schema());
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_EQ(std::string(e.what()), "/nonexistent/dir/f.toml: cannot read (no such file)");
+  }
+  try {
+    Document::load("/", schema());
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_EQ(std::string(e.what()), "/: is a directory (expected a file)");
+  }
+}
+
+TEST(ConfigEditDistance, CountsEdits) {
+  EXPECT_EQ(ejecta::config::edit_distance("band_px", "band_px"), 0u);
+  EXPECT_EQ(ejecta::config::edit_distance("band_pz", "band_px"), 1u);
+  EXPECT_EQ(ejecta::config::edit_distance("fit_bnd", "fit_band"), 1u);
+  EXPECT_EQ(ejecta::config::edit_distance("", "abc"), 3u);
+}
+
+}  // namespace
