@@ -103,13 +103,23 @@ bool Range::contains(double v) const {
   return above_lo && below_hi;
 }
 
+namespace {
+
+// A bound as a user writes it: whole numbers in full ("1000000", not "1e+06").
+std::string bound_text(double v) {
+  if (v == std::floor(v) && std::abs(v) < 1e15) return std::to_string(static_cast<long long>(v));
+  return format_number(v);
+}
+
+}  // namespace
+
 std::string Range::text() const {
   const bool has_lo = std::isfinite(lo), has_hi = std::isfinite(hi);
   if (has_lo && has_hi)
-    return std::string("in ") + (lo_open ? "(" : "[") + format_number(lo) + ", " +
-           format_number(hi) + (hi_open ? ")" : "]");
-  if (has_lo) return (lo_open ? "> " : ">= ") + format_number(lo);
-  if (has_hi) return (hi_open ? "< " : "<= ") + format_number(hi);
+    return std::string("in ") + (lo_open ? "(" : "[") + bound_text(lo) + ", " + bound_text(hi) +
+           (hi_open ? ")" : "]");
+  if (has_lo) return (lo_open ? "> " : ">= ") + bound_text(lo);
+  if (has_hi) return (hi_open ? "< " : "<= ") + bound_text(hi);
   return "";
 }
 
@@ -461,7 +471,7 @@ std::optional<std::vector<double>> Table::numbers(std::string_view key, std::siz
   for (const toml::node& item : *a) {
     if (!item.is_number()) fail(key, expected + "an array holding " + type_phrase(item));
     const double v = *item.value<double>();
-    if (!std::isfinite(v)) fail(key, "must hold finite numbers, got " + value_phrase(item));
+    if (!std::isfinite(v)) fail(key, "must be finite, got " + value_phrase(item));
     if (!range.contains(v))
       fail(key, with_unit("each must be " + range.text(), unit) + ", got " + value_phrase(item));
     out.push_back(v);

@@ -1,25 +1,9 @@
-// Stage 7 — io: shot.toml in (validated), results.json / results.csv / a table out.
+// Stage 7 — io: shot.toml in (read through config.hpp; every key is in docs/shot-toml.md),
+// results.json / results.csv / a table out.
 //
 // Every message names the shot.toml as given and the key, on one line:
-//   "shots/a/shot.toml: [camera] mm_per_px: expected a number, got a string".
-//
-// Keys beyond CONTRACT.md (ours; each documented where it is read below):
-//   [frames]   first_index, last_index, stride           -> Shot::range
-//   [camera]   principal_px                               -> Shot::principal_px (nullopt = centre)
-//   [curtain]  half_angle_deg (45), limb_threshold (0.999)
-//   [[lines]]  band_px (1: the paper's single row; an odd K averages K rows in azimuth,
-//              analysis.hpp), band_noise ("noise_band", the paper's; "rows"; a ring's "psf"); a
-//              ring instead of from_px / to_px: ring_px, center_px (impact_px), height_mm, samples
-//              (512), fit_band ([10, 80]), noise_band ([3N/8, N/2]); the camera then looks down
-//              (analysis.hpp "Rings"); during_ms ([first, last]: the frames a line sees)
-//   [camera]   pitch_deg = 90: the view from above (position_mm z > 0 instead of y < 0)
-//   [analysis] psf_sigma_px, optical_depth ([background, opaque] counts), interpolation,
-//              sampling, resampling, taper, detrend, arc_correction, fit ("least_squares", the
-//              paper's; "robust", "log_linear",
-//              "whittle": the Whittle likelihood with its own significance test, analysis.hpp)
-//   [metadata] free keys (strings, numbers, booleans) kept as strings in Shot::metadata
+//   "shots/a/shot.toml: [camera].mm_per_px: expected a number (mm/px), got a string".
 #include "ejecta/io.hpp"
-#include "toml_support.hpp"
 
 #include <fcntl.h>
 #include <signal.h>
@@ -43,6 +27,7 @@
 
 #include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
+#include "enum_names.hpp"
 
 namespace ejecta {
 namespace {
@@ -50,207 +35,29 @@ namespace {
 namespace fs = std::filesystem;
 
 // ---------------------------------------------------------------------------------------------
-// Small helpers
+// shot.toml: the keys (config.hpp checks every key of the file against them) and one reader per
+// table.
 
-std::string value_phrase(const toml::node& node) {
-  if (auto s = node.value_exact<std::string>()) return "\"" + *s + "\"";
-  if (auto i = node.value_exact<std::int64_t>()) return std::to_string(*i);
-  if (auto d = node.value_exact<double>()) return format_number(*d);
-  if (auto b = node.value_exact<bool>()) return *b ? "true" : "false";
-  return toml_type_phrase(node);
-}
+using config::Range;
 
-// Levenshtein distance, for "did you mean" on unknown keys.
-std::size_t edit_distance(std::string_view a, std::string_view b) {
-  std::vector<std::size_t> row(b.size() + 1);
-  for (std::size_t j = 0; j <= b.size(); ++j) row[j] = j;
-  for (std::size_t i = 1; i <= a.size(); ++i) {
-    std::size_t diagonal = row[0];
-    row[0] = i;
-    for (std::size_t j = 1; j <= b.size(); ++j) {
-      const std::size_t up = row[j];
-      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] == b[j - 1] ? 0 : 1)});
-      diagonal = up;
-    }
-  }
-  return row[b.size()];
-}
-
-// ---------------------------------------------------------------------------------------------
-// A table of the shot.toml with its known keys: typed accessors that throw InputError naming the
-// file and the key, and warnings for every key that is not known.
-
-class Section {
- public:
-  Section(std::string origin, const toml::table* table, std::string label,
-          std::initializer_list<std::string_view> known, std::vector<std::string>* warnings)
-      : origin_(std::move(origin)), table_(table), label_(std::move(label)), known_(known) {
-    if (!table_) return;
-    for (const auto& [key, node] : *table_) {
-      const std::string_view name = key.str();
-      if (std::find(known_.begin(), known_.end(), name) != known_.end()) continue;
-      unknown_.emplace_back(name);
-      if (!warnings) continue;
-      std::string where =
-          label_.empty() ? (node.is_table() ? "[" + std::string(name) + "]" : std::string(name))
-                         : label_ + " " + std::string(name);
-      std::string note = "ignored";
-      if (auto guess = closest_known(name)) note += "; did you mean " + *guess + "?";
-      warnings->push_back(origin_ + ": unknown key " + where + " (" + note + ")");
-    }
-  }
-
-  bool has(std::string_view key) const { return node(key) != nullptr; }
-
-  [[noreturn]] void fail(std::string_view key, const std::string& what) const {
-    throw InputError(one_line(origin_ + ": " + where(key) + ": " + what));
-  }
-
-  [[noreturn]] void missing(std::string_view key) const {
-    std::string what = "missing (required)";
-    if (!unknown_.empty()) {
-      what += "; unknown key(s) here:";
-      for (const auto& u : unknown_) what += " " + u;
-    }
-    fail(key, what);
-  }
-
-  const toml::node* node(std::string_view key) const { return table_ ? table_->get(key) : nullptr; }
-
-  std::optional<double> number(std::string_view key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    if (!n->is_number()) fail(key, "expected a number, got " + toml_type_phrase(*n));
-    const double v = *n->value<double>();  // integers are accepted where numbers are expected
-    if (!std::isfinite(v)) fail(key, "must be finite, got " + value_phrase(*n));
-    return v;
-  }
-
-  double required_number(std::string_view key) const {
-    if (!has(key)) missing(key);
-    return *number(key);
-  }
-
-  // Range checks: "must be > 0, got -1".
-  double positive(std::string_view key, double v) const {
-    if (!(v > 0.0)) fail(key, "must be > 0, got " + format_number(v));
-    return v;
-  }
-
-  std::optional<std::int64_t> integer(std::string_view key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    if (!n->is_integer()) fail(key, "expected an integer, got " + toml_type_phrase(*n));
-    return *n->value_exact<std::int64_t>();
-  }
-
-  std::optional<std::string> string(std::string_view key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    if (!n->is_string()) fail(key, "expected a string, got " + toml_type_phrase(*n));
-    return *n->value_exact<std::string>();
-  }
-
-  std::optional<bool> boolean(std::string_view key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    if (!n->is_boolean()) fail(key, "expected a boolean (true or false), got " + toml_type_phrase(*n));
-    return *n->value_exact<bool>();
-  }
-
-  // An array of `size` finite numbers.
-  std::optional<std::vector<double>> numbers(std::string_view key, std::size_t size) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    const std::string expected = "expected an array of " + std::to_string(size) + " numbers, got ";
-    const toml::array* array = n->as_array();
-    if (!array) fail(key, expected + toml_type_phrase(*n));
-    if (array->size() != size) fail(key, expected + "an array of " + std::to_string(array->size()));
-    std::vector<double> out;
-    for (const toml::node& item : *array) {
-      if (!item.is_number()) fail(key, expected + "an array holding " + toml_type_phrase(item));
-      const double v = *item.value<double>();
-      if (!std::isfinite(v)) fail(key, "must be finite, got " + value_phrase(item));
-      out.push_back(v);
-    }
-    return out;
-  }
-
-  std::optional<cv::Point2d> point(std::string_view key) const {
-    auto v = numbers(key, 2);
-    if (!v) return std::nullopt;
-    return cv::Point2d((*v)[0], (*v)[1]);
-  }
-
-  // [lo, hi] indices n of k_n, inclusive; 1 <= lo <= hi.
-  std::optional<Band> band(std::string_view key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    const std::string expected = "expected an array of 2 integers [lo, hi], got ";
-    const toml::array* array = n->as_array();
-    if (!array) fail(key, expected + toml_type_phrase(*n));
-    if (array->size() != 2) fail(key, expected + "an array of " + std::to_string(array->size()));
-    for (const toml::node& item : *array) {
-      if (!item.is_integer()) fail(key, expected + "an array holding " + toml_type_phrase(item));
-    }
-    const std::int64_t lo = *array->get(0)->value_exact<std::int64_t>();
-    const std::int64_t hi = *array->get(1)->value_exact<std::int64_t>();
-    const std::string text = "[" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
-    if (lo < 1) fail(key, "lo must be >= 1 (n = 0 is the mean), got " + text);
-    if (lo > hi) fail(key, "lo must be <= hi, got " + text);
-    if (hi > 1'000'000) fail(key, "hi is implausibly large, got " + text);
-    return Band{static_cast<int>(lo), static_cast<int>(hi)};
-  }
-
-  // One of a fixed set of strings.
-  template <typename T>
-  std::optional<T> choice(std::string_view key,
-                          std::initializer_list<std::pair<std::string_view, T>> options) const {
-    auto s = string(key);
-    if (!s) return std::nullopt;
-    std::string list;
-    for (const auto& [name, value] : options) {
-      if (name == *s) return value;
-      list += (list.empty() ? "\"" : ", \"") + std::string(name) + "\"";
-    }
-    fail(key, "expected one of " + list + ", got \"" + *s + "\"");
-  }
-
-  const toml::table* table() const { return table_; }
-  const std::string& label() const { return label_; }
-
- private:
-  std::string where(std::string_view key) const {
-    return label_.empty() ? std::string(key) : label_ + " " + std::string(key);
-  }
-
-  std::optional<std::string> closest_known(std::string_view name) const {
-    std::optional<std::string> best;
-    std::size_t best_distance = 3;  // suggest only near misses (<= 2 edits)
-    for (std::string_view k : known_) {
-      const std::size_t d = edit_distance(name, k);
-      if (d < best_distance) best_distance = d, best = std::string(k);
-    }
-    return best;
-  }
-
-  std::string origin_;
-  const toml::table* table_;
-  std::string label_;
-  std::vector<std::string_view> known_;
-  std::vector<std::string> unknown_;
-};
-
-// The table under `key` of the document (nullptr when absent); an error when it is not a table.
-const toml::table* sub_table(const std::string& origin, const toml::table& root,
-                             std::string_view key) {
-  const toml::node* n = root.get(key);
-  if (!n) return nullptr;
-  if (!n->is_table()) {
-    throw InputError(origin + ": " + std::string(key) + ": expected a table ([" + std::string(key) +
-                     "]), got " + toml_type_phrase(*n));
-  }
-  return n->as_table();
+const config::Schema& shot_schema() {
+  static const config::Schema schema = {
+      {"", {"name"}},
+      {"[frames]", {"source", "interval_ms", "first_ms", "first_index", "last_index", "stride"}},
+      {"[target]", {"crater_diameter_mm", "gravity_m_s2"}},
+      {"[camera]",
+       {"projection", "mm_per_px", "impact_px", "focal_px", "principal_px", "position_mm",
+        "pitch_deg"}},
+      {"[curtain]", {"radius", "half_angle_deg", "limb_threshold"}},
+      {"[[lines]]",
+       {"name", "from_px", "to_px", "samples", "band_px", "band_noise", "ring_px", "center_px",
+        "height_mm", "fit_band", "noise_band", "during_ms"}},
+      {"[analysis]",
+       {"start_ms", "window_ms", "noise_band", "fit_band", "psf_sigma_px", "optical_depth",
+        "interpolation", "sampling", "resampling", "taper", "detrend", "arc_correction", "fit"}},
+      {"[metadata]", {"*"}},
+  };
+  return schema;
 }
 
 bool ends_with_cine(const fs::path& p) {
@@ -260,68 +67,145 @@ bool ends_with_cine(const fs::path& p) {
   return ext == ".cine";
 }
 
+cv::Point2d to_point(const std::array<double, 2>& p) {
+  return {p[0], p[1]};
+}
+
+Band to_band(const std::array<int, 2>& b) {
+  return Band{b[0], b[1]};
+}
+
+std::optional<Band> band(const config::Table& s, std::string_view key) {
+  if (auto b = s.index_band(key)) return to_band(*b);
+  return std::nullopt;
+}
+
 // ---------------------------------------------------------------------------------------------
-// Names for the settings block of results.json
+// Names for the settings block of results.json (the name tables are literals, so data() ends
+// with the name).
 
 const char* interpolation_name(Interpolation m) {
-  switch (m) {
-    case Interpolation::Nearest:
-      return "nearest";
-    case Interpolation::Linear:
-      return "linear";
-    case Interpolation::Cubic:
-      return "cubic";
-    case Interpolation::Lanczos:
-      return "lanczos";
-  }
-  return "?";
+  return config::name_of(kInterpolationNames, m).data();
 }
 
 const char* fit_method_name(FitMethod m) {
-  switch (m) {
-    case FitMethod::LeastSquares:
-      return "least_squares";
-    case FitMethod::Robust:
-      return "robust";
-    case FitMethod::LogLinear:
-      return "log_linear";
-    case FitMethod::Whittle:
-      return "whittle";
-  }
-  return "?";
+  return config::name_of(kFitMethodNames, m).data();
 }
 
-const std::initializer_list<std::pair<std::string_view, Interpolation>> kInterpolations = {
-    {"cubic", Interpolation::Cubic},
-    {"linear", Interpolation::Linear},
-    {"nearest", Interpolation::Nearest},
-    {"lanczos", Interpolation::Lanczos}};
+// The top level: the shot's name, by default its folder's.
+void read_name(const config::Table& top, const fs::path& folder, Shot& shot) {
+  if (!top.has("name") && folder.filename().empty()) {
+    top.fail("name", "missing, and the shot.toml's folder has no name to default to");
+  }
+  shot.name = top.string_or("name", folder.filename().string());
+  if (shot.name.empty() || shot.name == "." || shot.name == ".." ||
+      shot.name.find_first_of("/\\") != std::string::npos) {
+    top.fail("name",
+             "must be a plain name (it names the results folder), got \"" + shot.name + "\"");
+  }
+}
+
+void read_frames(const config::Table& s, const fs::path& folder, Shot& shot) {
+  const std::string source = s.required_string("source");
+  if (source.empty()) s.fail("source", "must not be empty");
+  shot.source = fs::path(source).is_absolute() ? fs::path(source) : folder / source;
+  shot.source = shot.source.lexically_normal();
+  // A .cine file records its frame rate and trigger time; other sources need both keys.
+  const bool from_source = ends_with_cine(shot.source);
+  if (!from_source && !s.has("interval_ms")) s.missing("interval_ms");
+  if (!from_source && !s.has("first_ms")) s.missing("first_ms");
+  shot.interval_ms = s.number("interval_ms", Range::positive(), "ms");
+  shot.first_ms = s.number("first_ms", {}, "ms");
+  // Ours: which frames of the source to use (0-based indices, last included).
+  if (auto v = s.integer("first_index", Range::at_least(0)))
+    shot.range.first_index = static_cast<std::size_t>(*v);
+  if (auto v = s.integer("last_index")) {
+    if (*v < static_cast<std::int64_t>(shot.range.first_index)) {
+      s.fail("last_index", "must be >= first_index (" + std::to_string(shot.range.first_index) +
+                               "), got " + std::to_string(*v));
+    }
+    shot.range.last_index = static_cast<std::size_t>(*v);
+  }
+  if (auto v = s.integer("stride", Range::at_least(1)))
+    shot.range.stride = static_cast<std::size_t>(*v);
+}
+
+void read_target(const config::Table& s, Shot& shot) {
+  shot.crater_diameter_mm = s.required_number("crater_diameter_mm", Range::positive(), "mm");
+  shot.gravity_m_s2 = s.number_or("gravity_m_s2", shot.gravity_m_s2, Range::positive(), "m/s^2");
+}
+
+// Returns whether impact_px was given (a ring's centre defaults to it).
+bool read_camera(const config::Table& s, Shot& shot) {
+  Camera& c = shot.camera;
+  c.projection = s.choice_or("projection", Projection::Orthographic, kProjectionNames);
+  const bool ortho = c.projection == Projection::Orthographic;
+  // The orthographic camera needs its scale and the impact point's pixel; the perspective
+  // camera is placed by position_mm in the world frame, whose origin is the impact point.
+  if (ortho && !s.has("mm_per_px")) s.missing("mm_per_px");
+  if (ortho && !s.has("impact_px")) s.missing("impact_px");
+  c.mm_per_px = s.number_or("mm_per_px", c.mm_per_px, Range::positive(), "mm/px");
+  const auto impact = s.array<2>("impact_px", "px");
+  if (impact) c.impact_px = to_point(*impact);
+  if (!ortho) {
+    if (!s.has("focal_px")) s.missing("focal_px");
+    if (!s.has("position_mm")) s.missing("position_mm");
+  }
+  c.focal_px = s.number_or("focal_px", c.focal_px, Range::positive(), "px");
+  if (auto p = s.array<2>("principal_px", "px")) shot.principal_px = to_point(*p);
+  if (shot.principal_px) c.principal_px = *shot.principal_px;
+  // Ours: pitch_deg = 90 exactly is the view from above (straight down, image up = +y), for
+  // rings ([[lines]] ring_px); otherwise the camera sits on the -y side looking along +y.
+  c.pitch_deg = s.number_or("pitch_deg", c.pitch_deg, Range::open_closed(-90.0, 90.0), "deg");
+  if (auto v = s.array<3>("position_mm", "mm")) {
+    c.position_mm = Vec3((*v)[0], (*v)[1], (*v)[2]);
+    if (!ortho && c.pitch_deg == 90.0) {
+      if (!((*v)[2] > 0.0))
+        s.fail("position_mm", "z must be > 0 (a camera looking down from above the target), got " +
+                                  format_number((*v)[2]));
+    } else if (!ortho && !((*v)[1] < 0.0)) {
+      s.fail("position_mm", "y must be < 0 (the camera is on the -y side looking along +y), got " +
+                                format_number((*v)[1]));
+    }
+  }
+  return impact.has_value();
+}
+
+void read_curtain(const config::Table& s, Shot& shot) {
+  shot.radius_mm = s.number_or_word("radius", "auto", Range::positive(), "mm");
+  // Ours: the cone's opening half-angle from vertical (about 45 deg).
+  shot.analysis.half_angle_deg =
+      s.number_or("half_angle_deg", shot.analysis.half_angle_deg, Range::open(0.0, 90.0), "deg");
+  // Ours: |x|/R at or beyond which a sample counts as at the limb (0.999).
+  shot.analysis.arc.limb_threshold =
+      s.number_or("limb_threshold", shot.analysis.arc.limb_threshold, Range::open_closed(0.0, 1.0));
+}
 
 // A ring line ([[lines]] ring_px, analysis.hpp "Rings"): the image circle about center_px (default
 // the camera's impact_px), seen by a perspective camera looking straight down (pitch_deg = 90:
 // only then is an image circle one height circle on the curtain), at the curtain's height
 // height_mm (the view from above cannot tell it); 512 samples by default (the particle
-// analysis' boxes) and its own bands. The camera is parsed before the lines.
-void parse_ring(const Section& s, const Shot& shot, bool impact_given, LineSpec& line) {
+// analysis' boxes) and its own bands. The camera is read before the lines.
+void read_ring(const config::Table& s, const Shot& shot, bool impact_given, LineSpec& line) {
   const Camera& c = shot.camera;
   if (c.projection != Projection::Perspective || c.pitch_deg != 90.0)
     s.fail("ring_px", "a ring needs the view from above ([camera] projection = \"perspective\" "
                       "with pitch_deg = 90): a side view sees no height circle as a circle");
   for (const char* key : {"from_px", "to_px"})
     if (s.has(key)) s.fail(key, "a ring (ring_px) takes no " + std::string(key));
-  line.ring_px = s.positive("ring_px", *s.number("ring_px"));
-  if (auto p = s.point("center_px")) line.center_px = *p;
+  line.ring_px = s.number("ring_px", Range::positive(), "px");
+  if (auto p = s.array<2>("center_px", "px"))
+    line.center_px = to_point(*p);
   else if (impact_given) line.center_px = c.impact_px;
   else s.fail("center_px", "missing, and [camera] gives no impact_px to default to");
-  if (!s.has("height_mm")) s.missing("height_mm");
-  line.ring_height_mm = *s.number("height_mm");
+  line.ring_height_mm = s.required_number("height_mm", {}, "mm");
   line.samples = 512;
-  line.fit_band = s.band("fit_band");
-  line.noise_band = s.band("noise_band");
+  line.fit_band = band(s, "fit_band");
+  line.noise_band = band(s, "noise_band");
 }
 
 // After samples and band_px: the ring's bands within N/2 and its inner band ring of positive radius.
-void check_ring_band(const Section& s, const LineSpec& line) {
+void check_ring_band(const config::Table& s, const LineSpec& line) {
   const int half_n = line.samples / 2;
   const Band fit = line.fit_band.value_or(kRingFitBand);
   const Band noise = line.noise_band.value_or(ring_noise_band(line.samples));
@@ -339,360 +223,177 @@ void check_ring_band(const Section& s, const LineSpec& line) {
                           format_number(*line.ring_px) + " reach the centre");
 }
 
+LineSpec read_line(const config::Table& s, std::size_t index, const Shot& shot, bool impact_given) {
+  LineSpec line;
+  line.name = s.string_or("name", "line" + std::to_string(index + 1));
+  if (line.name.empty()) s.fail("name", "must not be empty");
+  for (const LineSpec& other : shot.lines) {
+    if (other.name == line.name) s.fail("name", "\"" + line.name + "\" is used by two lines");
+  }
+  if (s.has("ring_px")) {
+    read_ring(s, shot, impact_given, line);
+  } else {
+    for (const char* key : {"center_px", "height_mm", "fit_band", "noise_band"})
+      if (s.has(key)) s.fail(key, "is a ring's key: give ring_px too, or leave it out");
+    if (!s.has("from_px")) s.missing("from_px");
+    if (!s.has("to_px")) s.missing("to_px");
+    line.from_px = to_point(*s.array<2>("from_px", "px"));
+    line.to_px = to_point(*s.array<2>("to_px", "px"));
+    if (line.from_px == line.to_px) s.fail("to_px", "equals from_px (a line needs a length)");
+  }
+  line.samples =
+      static_cast<int>(s.integer_or("samples", line.samples, Range::closed(8, 1'000'000)));
+  // Ours: the height in pixels of a band of rows centred on the line, averaged in azimuth
+  // (analysis.hpp); odd, so the rows sit at whole-pixel offsets about the line's own.
+  if (auto v = s.integer("band_px", Range::closed(1, 100'001), "rows")) {
+    if (*v % 2 == 0)
+      s.fail("band_px", "must be odd (rows centred on the line), got " + std::to_string(*v));
+    line.band_px = static_cast<int>(*v);
+  }
+  // Ours: "noise_band" (the paper's), "rows" (from the band's own rows) or, for a ring, "psf"
+  // (the noise's colour through the PSF), analysis.hpp.
+  if (auto v = s.choice("band_noise", kBandNoiseNames)) {
+    if (*v == BandNoise::Rows && line.band_px < 11) {
+      s.fail("band_noise", "\"rows\" needs band_px >= 11 (two groups of 5 rows), got band_px = " +
+                               std::to_string(line.band_px));
+    }
+    if (*v == BandNoise::Psf && !line.is_ring())
+      s.fail("band_noise",
+             "\"psf\" is for rings (ring_px); a straight line has \"noise_band\" or \"rows\"");
+    line.band_noise = *v;
+  }
+  if (line.is_ring()) check_ring_band(s, line);
+  // Ours: the frames this line sees, [first, last] ms inclusive (a ring placed for one
+  // snapshot's curtain sees that snapshot only).
+  if (auto v = s.array<2>("during_ms", "ms")) {
+    if (!((*v)[0] <= (*v)[1]))
+      s.fail("during_ms", "must be [first, last] with first <= last, got [" +
+                              format_number((*v)[0]) + ", " + format_number((*v)[1]) + "]");
+    line.during_ms = std::pair((*v)[0], (*v)[1]);
+  }
+  return line;
+}
+
+void read_analysis(const config::Table& s, const std::vector<config::Table>& line_tables,
+                   Shot& shot, std::vector<std::string>* warnings) {
+  AnalysisOptions& a = shot.analysis;
+  a.start_ms = s.number("start_ms", {}, "ms");
+  a.window_ms = s.number_or("window_ms", a.window_ms, Range::positive(), "ms");
+  a.noise_band = band(s, "noise_band").value_or(a.noise_band);
+  a.fit_band = band(s, "fit_band").value_or(a.fit_band);
+  // Every line must leave the fit band something: n <= N/2 exist.
+  int shortest = shot.lines.front().samples;
+  for (const LineSpec& line : shot.lines) shortest = std::min(shortest, line.samples);
+  if (a.fit_band.lo > shortest / 2) {
+    s.fail("fit_band", "starts at n = " + std::to_string(a.fit_band.lo) +
+                           ", beyond N/2 = " + std::to_string(shortest / 2) +
+                           " of the shortest line (samples = " + std::to_string(shortest) + ")");
+  }
+  // Bands past N/2 are clipped by the spectrum stage; say so, since the defaults are the
+  // paper's for N = 128 and a shorter line quietly changes the method.
+  if (warnings) {
+    const std::string head = s.origin() + ": ";
+    const std::string n_half = std::to_string(shortest / 2);
+    const auto band_text = [](Band b) {
+      return "[" + std::to_string(b.lo) + ", " + std::to_string(b.hi) + "]";
+    };
+    if (a.noise_band.lo > shortest / 2) {
+      warnings->push_back(head + s.where("noise_band") + ": " + band_text(a.noise_band) +
+                          " lies beyond N/2 = " + n_half +
+                          " of the shortest line: no noise is subtracted");
+    } else if (a.noise_band.hi > shortest / 2) {
+      warnings->push_back(head + s.where("noise_band") + ": " + band_text(a.noise_band) +
+                          " is clipped to N/2 = " + n_half + " of the shortest line");
+    }
+    if (a.fit_band.hi > shortest / 2) {
+      warnings->push_back(head + s.where("fit_band") + ": " + band_text(a.fit_band) +
+                          " is clipped to N/2 = " + n_half + " of the shortest line");
+    }
+  }
+  // Ours: Gaussian blur of the optics, in pixels; its term is removed from B.
+  a.psf_sigma_px = s.number_or("psf_sigma_px", a.psf_sigma_px, Range::non_negative(), "px");
+  // Ours: [background, opaque] counts; profiles of optical depth (profile.hpp).
+  if (auto v = s.array<2>("optical_depth", "counts")) {
+    if ((*v)[0] == (*v)[1])
+      s.fail("optical_depth",
+             "[background, opaque] counts must differ, got " + format_number((*v)[0]) + " twice");
+    a.optical_depth = AnalysisOptions::Levels{(*v)[0], (*v)[1]};
+  }
+  // Ours: the interpolation of both steps (image sampling and arc-length resampling); the
+  // keys sampling / resampling override one step each.
+  if (auto m = s.choice("interpolation", kInterpolationNames)) {
+    a.profile.sampling = a.profile.resampling = *m;
+  }
+  a.profile.sampling = s.choice_or("sampling", a.profile.sampling, kInterpolationNames);
+  a.profile.resampling = s.choice_or("resampling", a.profile.resampling, kInterpolationNames);
+  // Ours: spectrum options (the paper uses neither).
+  a.spectrum.taper = s.choice_or("taper", a.spectrum.taper, kTaperNames);
+  a.spectrum.detrend = s.boolean_or("detrend", a.spectrum.detrend);
+  // Ours: false treats the pixels as evenly spaced in s (to show what the correction does).
+  a.arc_correction = s.boolean_or("arc_correction", a.arc_correction);
+  // A band's rows are brought to common azimuths through the arc mapping: without it the rows
+  // have no common coordinate.
+  if (!a.arc_correction) {
+    for (std::size_t i = 0; i < shot.lines.size(); ++i) {
+      if (shot.lines[i].band_px > 1) {
+        line_tables[i].fail("band_px", std::to_string(shot.lines[i].band_px) +
+                                           " needs [analysis] arc_correction = true");
+      }
+    }
+  }
+  // Ours: the fit method (least squares on P is the paper's).
+  a.fit.method = s.choice_or("fit", a.fit.method, kFitMethodNames);
+}
+
+// [metadata]: ours, free keys (velocity_km_s, grain_um, material, ...) kept as text.
+void read_metadata(const config::Table& s, Shot& shot, std::vector<std::string>* warnings) {
+  if (!s.present()) return;
+  for (const auto& [key, node] : *s.raw()) {
+    const std::string name(key.str());
+    if (auto text = node.value_exact<std::string>()) {
+      shot.metadata[name] = *text;
+    } else if (node.is_number() || node.is_boolean()) {
+      shot.metadata[name] = config::value_phrase(node);
+    } else if (warnings) {
+      warnings->push_back(s.origin() + ": " + s.where(name) + ": " + config::type_phrase(node) +
+                          " is not kept (only strings, numbers and booleans)");
+    }
+  }
+}
+
 }  // namespace
 
 // -----------------------------------------------------------------------------------------------
 // shot.toml
 
+std::vector<std::string> shot_toml_keys() {
+  return shot_schema().keys();
+}
+
 Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
                 std::vector<std::string>* warnings) {
-  const std::string origin = origin_path.string();
-  toml::table root;
-  try {
-    check_toml_text(toml_text, origin);
-    root = toml::parse(toml_text, origin);
-  } catch (const toml::parse_error& e) {
-    const auto& begin = e.source().begin;
-    throw InputError(one_line(origin + ":" + std::to_string(begin.line) + ":" +
-                              std::to_string(begin.column) +
-                              ": TOML syntax error: " + std::string(e.description())));
-  }
-
+  const config::Document doc(toml_text, origin_path.string(), shot_schema());
+  const config::Table top = doc.root();
   // Relative paths are relative to the shot.toml's folder; the default name is that folder's.
   const fs::path folder = fs::absolute(origin_path).lexically_normal().parent_path();
   Shot shot;
   shot.config_path = origin_path;
-
-  const Section top(
-      origin, &root, "",
-      {"name", "frames", "target", "camera", "curtain", "lines", "analysis", "metadata"}, warnings);
-  if (!top.has("name") && folder.filename().empty()) {
-    top.fail("name", "missing, and the shot.toml's folder has no name to default to");
-  }
-  shot.name = top.string("name").value_or(folder.filename().string());
-  if (shot.name.empty() || shot.name == "." || shot.name == ".." ||
-      shot.name.find_first_of("/\\") != std::string::npos) {
-    top.fail("name",
-             "must be a plain name (it names the results folder), got \"" + shot.name + "\"");
-  }
-
-  // [frames]
-  {
-    const Section s(origin, sub_table(origin, root, "frames"), "[frames]",
-                    {"source", "interval_ms", "first_ms", "first_index", "last_index", "stride"},
-                    warnings);
-    if (!s.has("source")) s.missing("source");
-    const std::string source = *s.string("source");
-    if (source.empty()) s.fail("source", "must not be empty");
-    shot.source = fs::path(source).is_absolute() ? fs::path(source) : folder / source;
-    shot.source = shot.source.lexically_normal();
-    // A .cine file records its frame rate and trigger time; other sources need both keys.
-    const bool from_source = ends_with_cine(shot.source);
-    if (!from_source && !s.has("interval_ms")) s.missing("interval_ms");
-    if (!from_source && !s.has("first_ms")) s.missing("first_ms");
-    if (auto v = s.number("interval_ms")) shot.interval_ms = s.positive("interval_ms", *v);
-    shot.first_ms = s.number("first_ms");
-    // Ours: which frames of the source to use (0-based indices, last included).
-    if (auto v = s.integer("first_index")) {
-      if (*v < 0) s.fail("first_index", "must be >= 0, got " + std::to_string(*v));
-      shot.range.first_index = static_cast<std::size_t>(*v);
-    }
-    if (auto v = s.integer("last_index")) {
-      if (*v < static_cast<std::int64_t>(shot.range.first_index)) {
-        s.fail("last_index", "must be >= first_index (" + std::to_string(shot.range.first_index) +
-                                 "), got " + std::to_string(*v));
-      }
-      shot.range.last_index = static_cast<std::size_t>(*v);
-    }
-    if (auto v = s.integer("stride")) {
-      if (*v < 1) s.fail("stride", "must be >= 1, got " + std::to_string(*v));
-      shot.range.stride = static_cast<std::size_t>(*v);
-    }
-  }
-
-  // [target]
-  {
-    const Section s(origin, sub_table(origin, root, "target"), "[target]",
-                    {"crater_diameter_mm", "gravity_m_s2"}, warnings);
-    shot.crater_diameter_mm =
-        s.positive("crater_diameter_mm", s.required_number("crater_diameter_mm"));
-    if (auto g = s.number("gravity_m_s2")) shot.gravity_m_s2 = s.positive("gravity_m_s2", *g);
-  }
-
-  // [camera]
-  bool impact_given = false;  // a ring's centre defaults to it
-  {
-    const Section s(origin, sub_table(origin, root, "camera"), "[camera]",
-                    {"projection", "mm_per_px", "impact_px", "focal_px", "principal_px",
-                     "position_mm", "pitch_deg"},
-                    warnings);
-    Camera& c = shot.camera;
-    c.projection = s.choice<Projection>("projection", {{"orthographic", Projection::Orthographic},
-                                                       {"perspective", Projection::Perspective}})
-                       .value_or(Projection::Orthographic);
-    const bool ortho = c.projection == Projection::Orthographic;
-    // The orthographic camera needs its scale and the impact point's pixel; the perspective
-    // camera is placed by position_mm in the world frame, whose origin is the impact point.
-    if (ortho && !s.has("mm_per_px")) s.missing("mm_per_px");
-    if (ortho && !s.has("impact_px")) s.missing("impact_px");
-    if (auto v = s.number("mm_per_px")) c.mm_per_px = s.positive("mm_per_px", *v);
-    if (auto p = s.point("impact_px")) {
-      c.impact_px = *p;
-      impact_given = true;
-    }
-    if (!ortho) {
-      if (!s.has("focal_px")) s.missing("focal_px");
-      if (!s.has("position_mm")) s.missing("position_mm");
-    }
-    if (auto v = s.number("focal_px")) c.focal_px = s.positive("focal_px", *v);
-    shot.principal_px = s.point("principal_px");
-    if (shot.principal_px) c.principal_px = *shot.principal_px;
-    // Ours: pitch_deg = 90 exactly is the view from above (straight down, image up = +y), for
-    // rings ([[lines]] ring_px); otherwise the camera sits on the -y side looking along +y.
-    if (auto v = s.number("pitch_deg")) {
-      if (!(std::abs(*v) < 90.0) && *v != 90.0)
-        s.fail("pitch_deg",
-               "must be in (-90, 90), or 90 (the view from above), got " + format_number(*v));
-      c.pitch_deg = *v;
-    }
-    if (auto v = s.numbers("position_mm", 3)) {
-      c.position_mm = Vec3((*v)[0], (*v)[1], (*v)[2]);
-      if (!ortho && c.pitch_deg == 90.0) {
-        if (!((*v)[2] > 0.0))
-          s.fail("position_mm", "z must be > 0 (a camera looking down from above the target), got " +
-                                    format_number((*v)[2]));
-      } else if (!ortho && !((*v)[1] < 0.0)) {
-        s.fail("position_mm",
-               "y must be < 0 (the camera is on the -y side looking along +y), got " +
-                   format_number((*v)[1]));
-      }
-    }
-  }
-
-  // [curtain]
-  {
-    const Section s(origin, sub_table(origin, root, "curtain"), "[curtain]",
-                    {"radius", "half_angle_deg", "limb_threshold"}, warnings);
-    if (const toml::node* n = s.node("radius")) {
-      if (n->is_string()) {
-        if (*n->value_exact<std::string>() != "auto") {
-          s.fail("radius", "expected \"auto\" or a number (mm), got " + value_phrase(*n));
-        }
-      } else if (n->is_number()) {
-        shot.radius_mm = s.positive("radius", *s.number("radius"));
-      } else {
-        s.fail("radius", "expected \"auto\" or a number (mm), got " + toml_type_phrase(*n));
-      }
-    }
-    // Ours: the cone's opening half-angle from vertical (METHOD.md 1: about 45 deg).
-    if (auto v = s.number("half_angle_deg")) {
-      if (!(*v > 0.0 && *v < 90.0)) {
-        s.fail("half_angle_deg", "must be in (0, 90), got " + format_number(*v));
-      }
-      shot.analysis.half_angle_deg = *v;
-    }
-    // Ours: |x|/R at or beyond which a sample counts as at the limb (METHOD.md 2: 0.999).
-    if (auto v = s.number("limb_threshold")) {
-      if (!(*v > 0.0 && *v <= 1.0)) {
-        s.fail("limb_threshold", "must be in (0, 1], got " + format_number(*v));
-      }
-      shot.analysis.arc.limb_threshold = *v;
-    }
-  }
-
-  // [[lines]]
-  {
-    const toml::node* n = root.get("lines");
-    if (!n) throw InputError(origin + ": [[lines]]: missing (at least one line is required)");
-    const toml::array* array = n->as_array();
-    if (!array || !array->is_array_of_tables()) {
-      throw InputError(origin + ": lines: expected an array of tables ([[lines]]), got " +
-                       (array ? std::string("an array of values") : toml_type_phrase(*n)));
-    }
-    if (array->empty()) throw InputError(origin + ": [[lines]]: at least one line is required");
-    for (std::size_t i = 0; i < array->size(); ++i) {
-      const Section s(origin, array->get(i)->as_table(), "[[lines]] #" + std::to_string(i + 1),
-                      {"name", "from_px", "to_px", "samples", "band_px", "band_noise", "ring_px",
-                       "center_px", "height_mm", "fit_band", "noise_band", "during_ms"},
-                      warnings);
-      LineSpec line;
-      line.name = s.string("name").value_or("line" + std::to_string(i + 1));
-      if (line.name.empty()) s.fail("name", "must not be empty");
-      for (const LineSpec& other : shot.lines) {
-        if (other.name == line.name) s.fail("name", "\"" + line.name + "\" is used by two lines");
-      }
-      if (s.has("ring_px")) {
-        parse_ring(s, shot, impact_given, line);
-      } else {
-        for (const char* key : {"center_px", "height_mm", "fit_band", "noise_band"})
-          if (s.has(key)) s.fail(key, "is a ring's key: give ring_px too, or leave it out");
-        if (!s.has("from_px")) s.missing("from_px");
-        if (!s.has("to_px")) s.missing("to_px");
-        line.from_px = *s.point("from_px");
-        line.to_px = *s.point("to_px");
-        if (line.from_px == line.to_px) s.fail("to_px", "equals from_px (a line needs a length)");
-      }
-      if (auto v = s.integer("samples")) {
-        if (*v < 8) s.fail("samples", "must be >= 8, got " + std::to_string(*v));
-        if (*v > 1'000'000) s.fail("samples", "must be <= 1000000, got " + std::to_string(*v));
-        line.samples = static_cast<int>(*v);
-      }
-      // Ours: the height in pixels of a band of rows centred on the line, averaged in azimuth
-      // (analysis.hpp); odd, so the rows sit at whole-pixel offsets about the line's own.
-      if (auto v = s.integer("band_px")) {
-        if (*v < 1)
-          s.fail("band_px", "must be >= 1 (1 = the single line), got " + std::to_string(*v));
-        if (*v % 2 == 0)
-          s.fail("band_px", "must be odd (rows centred on the line), got " + std::to_string(*v));
-        if (*v > 100'001) s.fail("band_px", "must be <= 100001, got " + std::to_string(*v));
-        line.band_px = static_cast<int>(*v);
-      }
-      // Ours: "noise_band" (the paper's), "rows" (from the band's own rows) or, for a ring, "psf"
-      // (the noise's colour through the PSF), analysis.hpp.
-      if (auto v = s.choice<BandNoise>("band_noise", {{"noise_band", BandNoise::NoiseBand},
-                                                      {"rows", BandNoise::Rows},
-                                                      {"psf", BandNoise::Psf}})) {
-        if (*v == BandNoise::Rows && line.band_px < 11) {
-          s.fail("band_noise",
-                 "\"rows\" needs band_px >= 11 (two groups of 5 rows), got band_px = " +
-                     std::to_string(line.band_px));
-        }
-        if (*v == BandNoise::Psf && !line.is_ring())
-          s.fail("band_noise",
-                 "\"psf\" is for rings (ring_px); a straight line has \"noise_band\" "
-                 "or \"rows\"");
-        line.band_noise = *v;
-      }
-      if (line.is_ring()) check_ring_band(s, line);
-      // Ours: the frames this line sees, [first, last] ms inclusive (a ring placed for one
-      // snapshot's curtain sees that snapshot only).
-      if (auto v = s.numbers("during_ms", 2)) {
-        if (!((*v)[0] <= (*v)[1]))
-          s.fail("during_ms", "must be [first, last] with first <= last, got [" +
-                                  format_number((*v)[0]) + ", " + format_number((*v)[1]) + "]");
-        line.during_ms = std::pair((*v)[0], (*v)[1]);
-      }
-      shot.lines.push_back(line);
-    }
-  }
-
-  // [analysis]
-  {
-    const Section s(
-        origin, sub_table(origin, root, "analysis"), "[analysis]",
-        {"start_ms", "window_ms", "noise_band", "fit_band", "psf_sigma_px", "optical_depth",
-         "interpolation", "sampling", "resampling", "taper", "detrend", "arc_correction", "fit"},
-        warnings);
-    AnalysisOptions& a = shot.analysis;
-    a.start_ms = s.number("start_ms");
-    if (auto v = s.number("window_ms")) a.window_ms = s.positive("window_ms", *v);
-    if (auto b = s.band("noise_band")) a.noise_band = *b;
-    if (auto b = s.band("fit_band")) a.fit_band = *b;
-    // Every line must leave the fit band something: n <= N/2 exist.
-    int shortest = shot.lines.front().samples;
-    for (const LineSpec& line : shot.lines) shortest = std::min(shortest, line.samples);
-    if (a.fit_band.lo > shortest / 2) {
-      s.fail("fit_band", "starts at n = " + std::to_string(a.fit_band.lo) +
-                             ", beyond N/2 = " + std::to_string(shortest / 2) +
-                             " of the shortest line (samples = " + std::to_string(shortest) + ")");
-    }
-    // Bands past N/2 are clipped by the spectrum stage; say so, since the defaults are the
-    // paper's for N = 128 and a shorter line quietly changes the method.
-    if (warnings) {
-      const std::string n_half = std::to_string(shortest / 2);
-      const auto band_text = [](Band b) {
-        return "[" + std::to_string(b.lo) + ", " + std::to_string(b.hi) + "]";
-      };
-      if (a.noise_band.lo > shortest / 2) {
-        warnings->push_back(origin + ": [analysis] noise_band: " + band_text(a.noise_band) +
-                            " lies beyond N/2 = " + n_half +
-                            " of the shortest line: no noise is subtracted");
-      } else if (a.noise_band.hi > shortest / 2) {
-        warnings->push_back(origin + ": [analysis] noise_band: " + band_text(a.noise_band) +
-                            " is clipped to N/2 = " + n_half + " of the shortest line");
-      }
-      if (a.fit_band.hi > shortest / 2) {
-        warnings->push_back(origin + ": [analysis] fit_band: " + band_text(a.fit_band) +
-                            " is clipped to N/2 = " + n_half + " of the shortest line");
-      }
-    }
-    // Ours: Gaussian blur of the optics, in pixels; its term is removed from B (METHOD.md 3).
-    if (auto v = s.number("psf_sigma_px")) {
-      if (*v < 0.0) s.fail("psf_sigma_px", "must be >= 0, got " + format_number(*v));
-      a.psf_sigma_px = *v;
-    }
-    // Ours: [background, opaque] counts; profiles of optical depth (profile.hpp).
-    if (auto v = s.numbers("optical_depth", 2)) {
-      if ((*v)[0] == (*v)[1])
-        s.fail("optical_depth",
-               "[background, opaque] counts must differ, got " + format_number((*v)[0]) + " twice");
-      a.optical_depth = AnalysisOptions::Levels{(*v)[0], (*v)[1]};
-    }
-    // Ours: the interpolation of both steps (image sampling and arc-length resampling); the
-    // keys sampling / resampling override one step each.
-    if (auto m = s.choice<Interpolation>("interpolation", kInterpolations)) {
-      a.profile.sampling = a.profile.resampling = *m;
-    }
-    if (auto m = s.choice<Interpolation>("sampling", kInterpolations)) a.profile.sampling = *m;
-    if (auto m = s.choice<Interpolation>("resampling", kInterpolations)) a.profile.resampling = *m;
-    // Ours: spectrum options (the paper uses neither).
-    if (auto t = s.choice<Taper>("taper", {{"none", Taper::None}, {"hann", Taper::Hann}})) {
-      a.spectrum.taper = *t;
-    }
-    if (auto b = s.boolean("detrend")) a.spectrum.detrend = *b;
-    // Ours: false treats the pixels as evenly spaced in s (to show what the correction does).
-    if (auto b = s.boolean("arc_correction")) a.arc_correction = *b;
-    // A band's rows are brought to common azimuths through the arc mapping: without it the rows
-    // have no common coordinate.
-    if (!a.arc_correction) {
-      for (std::size_t i = 0; i < shot.lines.size(); ++i) {
-        if (shot.lines[i].band_px > 1) {
-          throw InputError(one_line(origin + ": [[lines]] #" + std::to_string(i + 1) +
-                                    " band_px: " + std::to_string(shot.lines[i].band_px) +
-                                    " needs [analysis] arc_correction = true"));
-        }
-      }
-    }
-    // Ours: the fit method (METHOD.md 4: least squares on P is the paper's).
-    if (auto f = s.choice<FitMethod>("fit", {{"least_squares", FitMethod::LeastSquares},
-                                             {"robust", FitMethod::Robust},
-                                             {"log_linear", FitMethod::LogLinear},
-                                             {"whittle", FitMethod::Whittle}})) {
-      a.fit.method = *f;
-    }
-  }
-
-  // [metadata]: ours, free keys (velocity_km_s, grain_um, material, ...) kept as text.
-  if (const toml::table* meta = sub_table(origin, root, "metadata")) {
-    for (const auto& [key, node] : *meta) {
-      const std::string name(key.str());
-      if (auto s = node.value_exact<std::string>()) {
-        shot.metadata[name] = *s;
-      } else if (node.is_number() || node.is_boolean()) {
-        shot.metadata[name] = value_phrase(node);
-      } else if (warnings) {
-        warnings->push_back(origin + ": [metadata] " + name + ": " + toml_type_phrase(node) +
-                            " is not kept (only strings, numbers and booleans)");
-      }
-    }
-  }
+  read_name(top, folder, shot);
+  read_frames(top.table("frames"), folder, shot);
+  read_target(top.table("target"), shot);
+  const bool impact_given = read_camera(top.table("camera"), shot);
+  read_curtain(top.table("curtain"), shot);
+  const std::vector<config::Table> lines = top.tables("lines");
+  if (lines.empty()) top.fail("[[lines]]", "missing (at least one line is required)");
+  for (std::size_t i = 0; i < lines.size(); ++i)
+    shot.lines.push_back(read_line(lines[i], i, shot, impact_given));
+  read_analysis(top.table("analysis"), lines, shot, warnings);
+  read_metadata(top.table("metadata"), shot, warnings);
   return shot;
 }
 
 Shot load_shot(const fs::path& shot_toml, std::vector<std::string>* warnings) {
-  std::error_code ec;
-  if (fs::is_directory(shot_toml, ec)) {
-    throw InputError(shot_toml.string() + ": is a directory (expected a shot.toml file)");
-  }
-  std::ifstream in(shot_toml, std::ios::binary);
-  if (!in) {
-    throw InputError(shot_toml.string() + ": cannot read (" +
-                     (fs::exists(shot_toml, ec) ? "permission denied" : "no such file") + ")");
-  }
-  std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) throw InputError(shot_toml.string() + ": cannot read");
-  return parse_shot(text.str(), shot_toml, warnings);
+  return parse_shot(config::Document::read_text(shot_toml), shot_toml, warnings);
 }
 
 // -----------------------------------------------------------------------------------------------

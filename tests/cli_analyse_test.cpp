@@ -178,13 +178,9 @@ TEST_F(CliAnalyse, DefaultOutputIsResultsShotNameUnderTheCwd) {
   EXPECT_EQ(d[0]["power"].size(), 65u);
 }
 
-TEST_F(CliAnalyse, UnknownKeyIsAWarningNotAFailure) {
-  edit_shot("window_ms = 10.0", "window_ms = 10.0\nwindow_size = 3");
-  const CliRun run = analyse("--out " + shell_quote(out_dir().string()));
-  EXPECT_EQ(run.status, 0) << run.err;
-  EXPECT_NE(run.err.find("unknown key [analysis] window_size (ignored"), std::string::npos)
-      << run.err;
-  EXPECT_TRUE(fs::exists(out_dir() / "results.json"));
+TEST_F(CliAnalyse, UnknownKeyIsBadInput) {
+  edit_shot("window_ms = 10.0", "window_ms = 10.0\nwindow_msx = 3");
+  expect_bad_input({"shot.toml: [analysis].window_msx: unknown key (did you mean window_ms?)"});
 }
 
 TEST_F(CliAnalyse, CorruptFrame) {
@@ -210,12 +206,12 @@ TEST_F(CliAnalyse, LineOutsideTheImage) {
 
 TEST_F(CliAnalyse, MissingKey) {
   edit_shot("mm_per_px = 1.0", "");
-  expect_bad_input({"shot.toml", "[camera] mm_per_px", "missing"});
+  expect_bad_input({"shot.toml", "[camera].mm_per_px", "missing"});
 }
 
 TEST_F(CliAnalyse, MistypedKey) {
   edit_shot("mm_per_px = 1.0", "mm_per_px = \"1.0\"");
-  expect_bad_input({"shot.toml", "[camera] mm_per_px", "expected a number, got a string"});
+  expect_bad_input({"shot.toml", "[camera].mm_per_px", "expected a number (mm/px), got a string"});
 }
 
 TEST_F(CliAnalyse, SyntaxError) {
@@ -243,10 +239,10 @@ TEST_F(CliAnalyse, FailedRunLeavesNoEarlierResultsBehind) {
 TEST_F(CliAnalyse, BandPxOutOfRangeIsBadInput) {
   for (const char* bad : {"0", "-3", "4"}) {
     edit_shot("to_px = [191.0, 100.0]", std::string("to_px = [191.0, 100.0]\nband_px = ") + bad);
-    expect_bad_input({"shot.toml", "[[lines]] #1 band_px", bad});
+    expect_bad_input({"shot.toml", "[[lines]][1].band_px", bad});
   }
   edit_shot("to_px = [191.0, 100.0]", "to_px = [191.0, 100.0]\nband_px = 2.5");
-  expect_bad_input({"shot.toml", "[[lines]] #1 band_px", "expected an integer"});
+  expect_bad_input({"shot.toml", "[[lines]][1].band_px", "expected an integer"});
   // 203 rows about row 100 of a 200-row image: outside.
   edit_shot("to_px = [191.0, 100.0]", "to_px = [191.0, 100.0]\nband_px = 203");
   expect_bad_input({"shot.toml", "[[lines]] 'h90' band_px", "outside the 256x200 image"});
@@ -257,13 +253,13 @@ TEST_F(CliAnalyse, BandPxOutOfRangeIsBadInput) {
     text.replace(text.find("to_px = [191.0, 100.0]"), 22, "to_px = [191.0, 100.0]\nband_px = 5");
     write_shot(text);
   }
-  expect_bad_input({"shot.toml", "[[lines]] #1 band_px", "arc_correction = true"});
+  expect_bad_input({"shot.toml", "[[lines]][1].band_px", "arc_correction = true"});
   // band_noise: "noise_band" or "rows"; "rows" needs two groups of 5 rows.
   edit_shot("to_px = [191.0, 100.0]", "to_px = [191.0, 100.0]\nband_px = 9\nband_noise = \"rows\"");
-  expect_bad_input({"shot.toml", "[[lines]] #1 band_noise", "band_px >= 11"});
+  expect_bad_input({"shot.toml", "[[lines]][1].band_noise", "band_px >= 11"});
   edit_shot("to_px = [191.0, 100.0]",
             "to_px = [191.0, 100.0]\nband_px = 11\nband_noise = \"pixels\"");
-  expect_bad_input({"shot.toml", "[[lines]] #1 band_noise"});
+  expect_bad_input({"shot.toml", "[[lines]][1].band_noise"});
 }
 
 TEST_F(CliAnalyse, BandPxOfOneIsTheDefault) {
@@ -291,7 +287,7 @@ TEST_F(CliAnalyse, RingNeedsTheViewFromAboveAndTheImage) {
   const std::string ring = "[[lines]]\nname = \"r\"\nring_px = 60.0\nheight_mm = 30.0\n";
   // The shot's side view.
   edit_shot("[[lines]]\nname = \"h90\"\nfrom_px = [64.0, 100.0]\nto_px = [191.0, 100.0]\n", ring);
-  expect_bad_input({"shot.toml", "[[lines]] #1 ring_px", "pitch_deg = 90"});
+  expect_bad_input({"shot.toml", "[[lines]][1].ring_px", "pitch_deg = 90"});
   // From above, 1000 mm up; impact pixel (128, 100) in the 256 x 200 frames.
   std::string above = kShot;
   const std::string side = "mm_per_px = 1.0\nimpact_px = [128.0, 190.0]";

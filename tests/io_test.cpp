@@ -246,38 +246,38 @@ TEST(ParseShot, RadiusAutoOrNumber) {
   const std::string integer = std::string(kMinimal) + "[curtain]\nradius = 150\n";
   EXPECT_DOUBLE_EQ(*ejecta::parse_shot(integer, kOrigin).radius_mm, 150.0);
   EXPECT_EQ(error_of(std::string(kMinimal) + "[curtain]\nradius = \"big\"\n"),
-            "/data/GB100_2/shot.toml: [curtain] radius: expected \"auto\" or a number (mm), got "
+            "/data/GB100_2/shot.toml: [curtain].radius: expected \"auto\" or a number (mm), got "
             "\"big\"");
   EXPECT_EQ(error_of(std::string(kMinimal) + "[curtain]\nradius = -3\n"),
-            "/data/GB100_2/shot.toml: [curtain] radius: must be > 0, got -3");
+            "/data/GB100_2/shot.toml: [curtain].radius: must be > 0 (mm), got -3");
 }
 
 TEST(ParseShot, MissingRequiredKeyNamesIt) {
   EXPECT_EQ(error_of(replace(kMinimal, "mm_per_px = 1.27", "")),
-            "/data/GB100_2/shot.toml: [camera] mm_per_px: missing (required)");
+            "/data/GB100_2/shot.toml: [camera].mm_per_px: missing (required)");
   EXPECT_EQ(error_of(replace(kMinimal, "source = \"frames\"", "")),
-            "/data/GB100_2/shot.toml: [frames] source: missing (required)");
+            "/data/GB100_2/shot.toml: [frames].source: missing (required)");
   EXPECT_EQ(error_of(replace(kMinimal, "interval_ms = 2.0", "")),
-            "/data/GB100_2/shot.toml: [frames] interval_ms: missing (required)");
+            "/data/GB100_2/shot.toml: [frames].interval_ms: missing (required)");
   EXPECT_EQ(error_of(replace(kMinimal, "first_ms = 30.0", "")),
-            "/data/GB100_2/shot.toml: [frames] first_ms: missing (required)");
+            "/data/GB100_2/shot.toml: [frames].first_ms: missing (required)");
   EXPECT_EQ(error_of(replace(kMinimal, "crater_diameter_mm = 200.0", "")),
-            "/data/GB100_2/shot.toml: [target] crater_diameter_mm: missing (required)");
+            "/data/GB100_2/shot.toml: [target].crater_diameter_mm: missing (required)");
   EXPECT_EQ(error_of(replace(kMinimal, "impact_px = [200.0, 230.0]", "")),
-            "/data/GB100_2/shot.toml: [camera] impact_px: missing (required)");
+            "/data/GB100_2/shot.toml: [camera].impact_px: missing (required)");
   EXPECT_EQ(error_of(replace(kMinimal, "to_px = [263.0, 150.0]", "")),
-            "/data/GB100_2/shot.toml: [[lines]] #1 to_px: missing (required)");
+            "/data/GB100_2/shot.toml: [[lines]][1].to_px: missing (required)");
   const std::string no_lines = kMinimal;
   EXPECT_EQ(error_of(no_lines.substr(0, no_lines.find("[[lines]]"))),
             "/data/GB100_2/shot.toml: [[lines]]: missing (at least one line is required)");
   // A whole missing table reads the same as its missing key.
   const std::string no_target = replace(kMinimal, "[target]\ncrater_diameter_mm = 200.0", "");
   EXPECT_EQ(error_of(no_target),
-            "/data/GB100_2/shot.toml: [target] crater_diameter_mm: missing (required)");
-  // A misspelt required key: the error says what was found instead.
+            "/data/GB100_2/shot.toml: [target].crater_diameter_mm: missing (required)");
+  // A misspelt required key: the unknown key is the error, with the key that was meant.
   EXPECT_EQ(error_of(replace(kMinimal, "mm_per_px = 1.27", "mm_per_pix = 1.27")),
-            "/data/GB100_2/shot.toml: [camera] mm_per_px: missing (required); unknown key(s) "
-            "here: mm_per_pix");
+            "/data/GB100_2/shot.toml: [camera].mm_per_pix: unknown key (did you mean "
+            "mm_per_px?)");
 }
 
 TEST(ParseShot, CineSourceMayOmitFrameTimes) {
@@ -290,11 +290,11 @@ TEST(ParseShot, CineSourceMayOmitFrameTimes) {
 
 TEST(ParseShot, PerspectiveNeedsFocalAndPosition) {
   std::string text = replace(kMinimal, "mm_per_px = 1.27", "projection = \"perspective\"");
-  EXPECT_EQ(error_of(text), "/data/GB100_2/shot.toml: [camera] focal_px: missing (required)");
+  EXPECT_EQ(error_of(text), "/data/GB100_2/shot.toml: [camera].focal_px: missing (required)");
   text = replace(text, "projection", "focal_px = 2000.0\nprojection");
-  EXPECT_EQ(error_of(text), "/data/GB100_2/shot.toml: [camera] position_mm: missing (required)");
+  EXPECT_EQ(error_of(text), "/data/GB100_2/shot.toml: [camera].position_mm: missing (required)");
   const std::string behind = replace(text, "projection", "position_mm = [0, 100, 0]\nprojection");
-  EXPECT_NE(error_of(behind).find("[camera] position_mm: y must be < 0"), std::string::npos);
+  EXPECT_NE(error_of(behind).find("[camera].position_mm: y must be < 0"), std::string::npos);
   text = replace(text, "projection", "position_mm = [0, -1500, 100]\nprojection");
   const Shot shot = ejecta::parse_shot(text, kOrigin);
   EXPECT_EQ(shot.camera.projection, ejecta::Projection::Perspective);
@@ -304,26 +304,28 @@ TEST(ParseShot, PerspectiveNeedsFocalAndPosition) {
 
 TEST(ParseShot, WrongTypeNamesKeyAndTypes) {
   EXPECT_EQ(error_of(replace(kMinimal, "mm_per_px = 1.27", "mm_per_px = \"1.27\"")),
-            "/data/GB100_2/shot.toml: [camera] mm_per_px: expected a number, got a string");
-  EXPECT_EQ(error_of(replace(kMinimal, "impact_px = [200.0, 230.0]", "impact_px = [200.0]")),
-            "/data/GB100_2/shot.toml: [camera] impact_px: expected an array of 2 numbers, got an "
-            "array of 1");
-  EXPECT_EQ(error_of(replace(kMinimal, "impact_px = [200.0, 230.0]", "impact_px = 200")),
-            "/data/GB100_2/shot.toml: [camera] impact_px: expected an array of 2 numbers, got an "
-            "integer");
+            "/data/GB100_2/shot.toml: [camera].mm_per_px: expected a number (mm/px), got a string");
+  EXPECT_EQ(
+      error_of(replace(kMinimal, "impact_px = [200.0, 230.0]", "impact_px = [200.0]")),
+      "/data/GB100_2/shot.toml: [camera].impact_px: expected an array of 2 numbers (px), got an "
+      "array of 1");
+  EXPECT_EQ(
+      error_of(replace(kMinimal, "impact_px = [200.0, 230.0]", "impact_px = 200")),
+      "/data/GB100_2/shot.toml: [camera].impact_px: expected an array of 2 numbers (px), got an "
+      "integer");
   EXPECT_EQ(error_of(replace(kMinimal, "source = \"frames\"", "source = 3")),
-            "/data/GB100_2/shot.toml: [frames] source: expected a string, got an integer");
+            "/data/GB100_2/shot.toml: [frames].source: expected a string, got an integer");
   EXPECT_EQ(error_of(std::string(kMinimal) + "[analysis]\nfit_band = [10.0, 48]\n"),
-            "/data/GB100_2/shot.toml: [analysis] fit_band: expected an array of 2 integers [lo, "
+            "/data/GB100_2/shot.toml: [analysis].fit_band: expected an array of 2 integers [lo, "
             "hi], got an array holding a float");
   EXPECT_EQ(error_of(replace(kMinimal, "to_px = [263.0, 150.0]",
                              "to_px = [263.0, 150.0]\nsamples = 128.0")),
-            "/data/GB100_2/shot.toml: [[lines]] #1 samples: expected an integer, got a float");
+            "/data/GB100_2/shot.toml: [[lines]][1].samples: expected an integer, got a float");
   EXPECT_EQ(error_of(std::string(kMinimal) + "[analysis]\ndetrend = \"yes\"\n"),
-            "/data/GB100_2/shot.toml: [analysis] detrend: expected a boolean (true or false), got "
+            "/data/GB100_2/shot.toml: [analysis].detrend: expected a boolean (true or false), got "
             "a string");
   EXPECT_EQ(error_of(std::string(kMinimal) + "[analysis]\ninterpolation = \"bicubic\"\n"),
-            "/data/GB100_2/shot.toml: [analysis] interpolation: expected one of \"cubic\", "
+            "/data/GB100_2/shot.toml: [analysis].interpolation: expected one of \"cubic\", "
             "\"linear\", \"nearest\", \"lanczos\", got \"bicubic\"");
 }
 
@@ -342,21 +344,21 @@ TEST(ParseShot, OutOfRangeValuesNameTheKey) {
     std::string from, to, expected;
   };
   const std::vector<Case> cases = {
-      {"mm_per_px = 1.27", "mm_per_px = 0", "[camera] mm_per_px: must be > 0, got 0"},
-      {"mm_per_px = 1.27", "mm_per_px = -1.5", "[camera] mm_per_px: must be > 0, got -1.5"},
-      {"mm_per_px = 1.27", "mm_per_px = nan", "[camera] mm_per_px: must be finite, got nan"},
-      {"mm_per_px = 1.27", "mm_per_px = inf", "[camera] mm_per_px: must be finite, got inf"},
-      {"interval_ms = 2.0", "interval_ms = 0.0", "[frames] interval_ms: must be > 0, got 0"},
+      {"mm_per_px = 1.27", "mm_per_px = 0", "[camera].mm_per_px: must be > 0 (mm/px), got 0"},
+      {"mm_per_px = 1.27", "mm_per_px = -1.5", "[camera].mm_per_px: must be > 0 (mm/px), got -1.5"},
+      {"mm_per_px = 1.27", "mm_per_px = nan", "[camera].mm_per_px: must be finite, got nan"},
+      {"mm_per_px = 1.27", "mm_per_px = inf", "[camera].mm_per_px: must be finite, got inf"},
+      {"interval_ms = 2.0", "interval_ms = 0.0", "[frames].interval_ms: must be > 0 (ms), got 0"},
       {"crater_diameter_mm = 200.0", "crater_diameter_mm = -200",
-       "[target] crater_diameter_mm: must be > 0, got -200"},
+       "[target].crater_diameter_mm: must be > 0 (mm), got -200"},
       {"crater_diameter_mm = 200.0", "crater_diameter_mm = 200.0\ngravity_m_s2 = 0",
-       "[target] gravity_m_s2: must be > 0, got 0"},
+       "[target].gravity_m_s2: must be > 0 (m/s^2), got 0"},
       {"to_px = [263.0, 150.0]", "to_px = [263.0, 150.0]\nsamples = 4",
-       "[[lines]] #1 samples: must be >= 8, got 4"},
+       "[[lines]][1].samples: must be in [8, 1000000], got 4"},
       {"to_px = [263.0, 150.0]", "to_px = [136.0, 150.0]",
-       "[[lines]] #1 to_px: equals from_px (a line needs a length)"},
+       "[[lines]][1].to_px: equals from_px (a line needs a length)"},
       {"impact_px = [200.0, 230.0]", "impact_px = [200.0, -inf]",
-       "[camera] impact_px: must be finite, got -inf"},
+       "[camera].impact_px: must be finite, got -inf"},
   };
   for (const Case& c : cases) {
     EXPECT_EQ(error_of(replace(kMinimal, c.from, c.to)), "/data/GB100_2/shot.toml: " + c.expected)
@@ -365,9 +367,9 @@ TEST(ParseShot, OutOfRangeValuesNameTheKey) {
   auto analysis = [](const std::string& body) {
     return error_of(std::string(kMinimal) + "[analysis]\n" + body + "\n");
   };
-  const std::string head = "/data/GB100_2/shot.toml: [analysis] ";
-  EXPECT_EQ(analysis("window_ms = 0"), head + "window_ms: must be > 0, got 0");
-  EXPECT_EQ(analysis("window_ms = -10"), head + "window_ms: must be > 0, got -10");
+  const std::string head = "/data/GB100_2/shot.toml: [analysis].";
+  EXPECT_EQ(analysis("window_ms = 0"), head + "window_ms: must be > 0 (ms), got 0");
+  EXPECT_EQ(analysis("window_ms = -10"), head + "window_ms: must be > 0 (ms), got -10");
   EXPECT_EQ(analysis("fit_band = [48, 10]"), head + "fit_band: lo must be <= hi, got [48, 10]");
   EXPECT_EQ(analysis("noise_band = [0, 64]"),
             head + "noise_band: lo must be >= 1 (n = 0 is the mean), got [0, 64]");
@@ -375,13 +377,13 @@ TEST(ParseShot, OutOfRangeValuesNameTheKey) {
             head +
                 "fit_band: starts at n = 70, beyond N/2 = 64 of the shortest line (samples = "
                 "128)");
-  EXPECT_EQ(analysis("psf_sigma_px = -1"), head + "psf_sigma_px: must be >= 0, got -1");
+  EXPECT_EQ(analysis("psf_sigma_px = -1"), head + "psf_sigma_px: must be >= 0 (px), got -1");
 }
 
 TEST(ParseShot, SyntaxErrorGivesFileLineOnOneLine) {
   const std::string text = replace(kMinimal, "mm_per_px = 1.27", "mm_per_px = = 1.27");
   const std::string message = error_of(text);
-  // kMinimal's [camera] mm_per_px is on line 11.
+  // kMinimal's [camera].mm_per_px is on line 11.
   EXPECT_EQ(message.rfind("/data/GB100_2/shot.toml:11:", 0), 0u) << message;
   EXPECT_NE(message.find("TOML syntax error: "), std::string::npos) << message;
   EXPECT_EQ(message.find('\n'), std::string::npos);
@@ -391,26 +393,30 @@ TEST(ParseShot, SyntaxErrorGivesFileLineOnOneLine) {
   EXPECT_EQ(error_of(twice).rfind("/data/GB100_2/shot.toml:12:", 0), 0u) << error_of(twice);
 }
 
-TEST(ParseShot, UnknownKeysWarnNotFail) {
-  std::string text = replace(kMinimal, "mm_per_px = 1.27", "mm_per_px = 1.27\nfoo = 1");
-  text += "velocity = 4.0\n[extras]\na = 1\n[analysis]\nfit_bnd = [10, 48]\n";
-  std::vector<std::string> warnings;
-  const Shot shot = ejecta::parse_shot(text, kOrigin, &warnings);
-  EXPECT_DOUBLE_EQ(shot.camera.mm_per_px, 1.27);
-  ASSERT_EQ(warnings.size(), 4u);
-  const std::string head = "/data/GB100_2/shot.toml: unknown key ";
+TEST(ParseShot, UnknownKeysAreErrorsNamingTheKey) {
+  const std::string head = "/data/GB100_2/shot.toml: ";
+  EXPECT_EQ(error_of(replace(kMinimal, "mm_per_px = 1.27", "mm_per_px = 1.27\nfoo = 1")),
+            head + "[camera].foo: unknown key");
   // "velocity" follows [[lines]] in the text, so TOML puts it in that table.
-  EXPECT_NE(std::find(warnings.begin(), warnings.end(), head + "[extras] (ignored)"),
-            warnings.end());
-  EXPECT_NE(std::find(warnings.begin(), warnings.end(), head + "[camera] foo (ignored)"),
-            warnings.end());
-  EXPECT_NE(std::find(warnings.begin(), warnings.end(), head + "[[lines]] #1 velocity (ignored)"),
-            warnings.end());
-  EXPECT_NE(std::find(warnings.begin(), warnings.end(),
-                      head + "[analysis] fit_bnd (ignored; did you mean fit_band?)"),
-            warnings.end());
-  // Without a sink, unknown keys are still not errors.
-  EXPECT_NO_THROW(ejecta::parse_shot(text, kOrigin));
+  EXPECT_EQ(error_of(std::string(kMinimal) + "velocity = 4.0\n"),
+            head + "[[lines]][1].velocity: unknown key");
+  EXPECT_EQ(error_of(std::string(kMinimal) + "[[lines]]\nfrom_px = [1, 2]\nto_px = [3, 2]\n"
+                                             "band_pz = 5\n"),
+            head + "[[lines]][2].band_pz: unknown key (did you mean band_px?)");
+  EXPECT_EQ(error_of(std::string(kMinimal) + "[extras]\na = 1\n"),
+            head + "[extras]: unknown table");
+  EXPECT_EQ(error_of(std::string(kMinimal) + "[analysys]\nwindow_ms = 10.0\n"),
+            head + "[analysys]: unknown table (did you mean [analysis]?)");
+  EXPECT_EQ(error_of(std::string(kMinimal) + "[analysis]\nfit_bnd = [10, 48]\n"),
+            head + "[analysis].fit_bnd: unknown key (did you mean fit_band?)");
+  // [metadata] is free-form: any key, any value.
+  std::vector<std::string> warnings;
+  const Shot shot = ejecta::parse_shot(
+      std::string(kMinimal) + "[metadata]\nanything_at_all = 1\nfit_bnd = \"x\"\n", kOrigin,
+      &warnings);
+  EXPECT_EQ(shot.metadata.at("anything_at_all"), "1");
+  EXPECT_EQ(shot.metadata.at("fit_bnd"), "x");
+  EXPECT_TRUE(warnings.empty()) << warnings.front();
 }
 
 TEST(ParseShot, BandsPastHalfTheSamplesWarn) {
@@ -422,10 +428,10 @@ TEST(ParseShot, BandsPastHalfTheSamplesWarn) {
   EXPECT_EQ(shot.lines[0].samples, 64);
   ASSERT_EQ(warnings.size(), 2u);
   EXPECT_EQ(warnings[0],
-            "/data/GB100_2/shot.toml: [analysis] noise_band: [49, 64] lies beyond N/2 = 32 of the "
+            "/data/GB100_2/shot.toml: [analysis].noise_band: [49, 64] lies beyond N/2 = 32 of the "
             "shortest line: no noise is subtracted");
   EXPECT_EQ(warnings[1],
-            "/data/GB100_2/shot.toml: [analysis] fit_band: [10, 48] is clipped to N/2 = 32 of the "
+            "/data/GB100_2/shot.toml: [analysis].fit_band: [10, 48] is clipped to N/2 = 32 of the "
             "shortest line");
   warnings.clear();
   ejecta::parse_shot(text + "[analysis]\nnoise_band = [25, 40]\nfit_band = [4, 24]\n", kOrigin,
@@ -433,7 +439,7 @@ TEST(ParseShot, BandsPastHalfTheSamplesWarn) {
   ASSERT_EQ(warnings.size(), 1u);
   EXPECT_EQ(
       warnings[0],
-      "/data/GB100_2/shot.toml: [analysis] noise_band: [25, 40] is clipped to N/2 = 32 of the "
+      "/data/GB100_2/shot.toml: [analysis].noise_band: [25, 40] is clipped to N/2 = 32 of the "
       "shortest line");
   warnings.clear();
   ejecta::parse_shot(kMinimal, kOrigin, &warnings);  // N = 128: the paper's bands fit exactly
@@ -445,7 +451,7 @@ TEST(ParseShot, NamesMustBeUsable) {
                           "[[lines]]\nname = \"line1\"\nfrom_px = [1, 2]\n"
                           "to_px = [3, 2]\n";
   EXPECT_EQ(error_of(two),
-            "/data/GB100_2/shot.toml: [[lines]] #2 name: \"line1\" is used by two lines");
+            "/data/GB100_2/shot.toml: [[lines]][2].name: \"line1\" is used by two lines");
   try {
     ejecta::parse_shot(kMinimal, "/shot.toml");
     ADD_FAILURE() << "a shot.toml at / has no folder name to default to";

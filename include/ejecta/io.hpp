@@ -1,8 +1,8 @@
 // Stage 7 — io: shot.toml in, results.json / results.csv and a table out (CONTRACT.md).
 //
-// Parsing validates: a missing required key or a value of the wrong type is an InputError naming
-// SHOT.toml and the key ("shots/a/shot.toml: [camera] mm_per_px: expected a number, got a
-// string"); an unknown key is a warning, not an error. Results are written atomically (to a
+// Parsing validates (config.hpp): a missing required key, a value of the wrong type or an unknown
+// key is an InputError naming SHOT.toml and the key ("shots/a/shot.toml: [camera].mm_per_px:
+// expected a number (mm/px), got a string"). Results are written atomically (to a
 // temporary file in the same directory, then renamed), so a failed run leaves nothing half-written.
 #pragma once
 
@@ -19,13 +19,17 @@
 namespace ejecta {
 
 // Reads and validates a shot.toml. Paths inside are resolved relative to its folder. Warnings
-// (unknown keys) are appended to `warnings` when given.
+// (bands clipped to a short line's N/2, [metadata] values that are not kept) are appended to
+// `warnings` when given.
 Shot load_shot(const std::filesystem::path& shot_toml,
                std::vector<std::string>* warnings = nullptr);
 
 // Same, from TOML text; `origin` names the file in messages and anchors relative paths.
 Shot parse_shot(const std::string& toml_text, const std::filesystem::path& origin,
                 std::vector<std::string>* warnings = nullptr);
+
+// The keys parse_shot accepts, dotted as config::Schema::keys() writes them.
+std::vector<std::string> shot_toml_keys();
 
 // results.json (CONTRACT.md fields, null for what could not be computed, never NaN or Infinity).
 nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot);
