@@ -21,13 +21,21 @@ bool is_free_form(const std::vector<std::string>& keys) {
   return keys.size() == 1 && keys.front() == "*";
 }
 
-// "the suggestion" for an unknown key: the declared name nearest to it, within two edits.
+// Whether `a` is `b` with a "_suffix" (a unit left out or added: height / height_mm).
+bool differ_by_suffix(std::string_view a, std::string_view b) {
+  if (a.size() < b.size()) std::swap(a, b);
+  return !b.empty() && a.starts_with(b) && a[b.size()] == '_';
+}
+
+// The suggestion for an unknown key: the declared name nearest to it, if within two edits or
+// differing by a suffix such as a unit.
 std::optional<std::string> nearest(std::string_view name, const std::vector<std::string>& names) {
   std::optional<std::string> best;
-  std::size_t best_distance = 3;
+  std::size_t best_distance = std::string::npos;
   for (const std::string& candidate : names) {
     const std::size_t d = edit_distance(name, candidate);
-    if (d < best_distance) best_distance = d, best = candidate;
+    if ((d <= 2 || differ_by_suffix(name, candidate)) && d < best_distance)
+      best_distance = d, best = candidate;
   }
   return best;
 }

@@ -9,7 +9,6 @@
 #include <set>
 #include <sstream>
 
-#include <toml++/toml.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -17,7 +16,7 @@
 #include "ejecta/error.hpp"
 #include "ejecta/geometry.hpp"
 #include "ejecta/io.hpp"
-#include "toml_support.hpp"
+#include "enum_names.hpp"
 
 namespace ejecta {
 namespace {
@@ -28,124 +27,30 @@ constexpr int kPad = 4;  // padding for the cubic / Lanczos kernels (3 taps each
 constexpr double kMaxLambdaKLo = 2.0;  // fit_spectrum: B k_lo^2 <= 4
 
 // ---------------------------------------------------------------------------------------------
-// SITE.toml: typed accessors that name the file and the key in every message.
+// SITE.toml: its keys (config.hpp checks every key of the file against them).
 
-class Section {
- public:
-  Section(std::string origin, const toml::table* table, std::string label)
-      : origin_(std::move(origin)), table_(table), label_(std::move(label)) {}
+using config::Range;
 
-  [[noreturn]] void fail(std::string_view key, const std::string& what) const {
-    throw InputError(one_line(origin_ + ": " + where(key) + ": " + what));
-  }
-  std::string where(std::string_view key) const {
-    return label_.empty() ? std::string(key) : label_ + " " + std::string(key);
-  }
-  const toml::node* node(std::string_view key) {
-    known_.insert(std::string(key));
-    return table_ ? table_->get(key) : nullptr;
-  }
-  std::optional<double> number(std::string_view key) {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    double v;
-    if (auto i = n->value_exact<int64_t>()) {
-      v = static_cast<double>(*i);
-    } else if (auto f = n->value_exact<double>()) {
-      v = *f;
-    } else {
-      fail(key, "expected a number, got " + toml_type_phrase(*n));
-    }
-    if (!std::isfinite(v)) fail(key, "expected a finite number, got " + format_number(v));
-    return v;
-  }
-  double required_number(std::string_view key) {
-    auto v = number(key);
-    if (!v) fail(key, "missing (a number is required)");
-    return *v;
-  }
-  double positive(std::string_view key, std::optional<double> v) {
-    if (v && !(*v > 0.0)) fail(key, "must be > 0, got " + format_number(*v));
-    return v.value_or(0.0);
-  }
-  std::optional<int64_t> integer(std::string_view key) {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    auto i = n->value_exact<int64_t>();
-    if (!i) fail(key, "expected an integer, got " + toml_type_phrase(*n));
-    return *i;
-  }
-  std::optional<std::string> string(std::string_view key) {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    auto s = n->value_exact<std::string>();
-    if (!s) fail(key, "expected a string, got " + toml_type_phrase(*n));
-    return *s;
-  }
-  std::optional<std::vector<double>> numbers(std::string_view key) {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    const toml::array* a = n->as_array();
-    if (!a) fail(key, "expected an array of numbers, got " + toml_type_phrase(*n));
-    std::vector<double> out;
-    for (const toml::node& item : *a) {
-      if (auto i = item.value_exact<int64_t>()) {
-        out.push_back(static_cast<double>(*i));
-      } else if (auto f = item.value_exact<double>()) {
-        if (!std::isfinite(*f)) fail(key, "expected finite numbers");
-        out.push_back(*f);
-      } else {
-        fail(key, "expected an array of numbers, found " + toml_type_phrase(item) + " in it");
-      }
-    }
-    return out;
-  }
-  std::optional<Band> band(std::string_view key) {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    const toml::array* a = n->as_array();
-    if (!a || a->size() != 2 || !(*a)[0].value_exact<int64_t>() || !(*a)[1].value_exact<int64_t>())
-      fail(key, "expected two integers [lo, hi]");
-    Band b{static_cast<int>(*(*a)[0].value_exact<int64_t>()),
-           static_cast<int>(*(*a)[1].value_exact<int64_t>())};
-    if (b.lo < 1 || b.hi < b.lo)
-      fail(key, "expected 1 <= lo <= hi, got [" + std::to_string(b.lo) + ", " +
-                    std::to_string(b.hi) + "]");
-    return b;
-  }
-  void warn_unknown(std::vector<std::string>* warnings) const {
-    if (!warnings || !table_) return;
-    for (const auto& [k, v] : *table_) {
-      (void)v;
-      if (!known_.count(std::string(k.str())))
-        warnings->push_back(origin_ + ": " + where(k.str()) + ": unknown key (ignored)");
-    }
-  }
-
- private:
-  std::string origin_;
-  const toml::table* table_;
-  std::string label_;
-  std::set<std::string> known_;
-};
-
-Interpolation parse_interpolation(Section& s, std::string_view key, const std::string& v) {
-  if (v == "cubic") return Interpolation::Cubic;
-  if (v == "linear") return Interpolation::Linear;
-  if (v == "nearest") return Interpolation::Nearest;
-  if (v == "lanczos") return Interpolation::Lanczos;
-  s.fail(key, "expected \"cubic\", \"linear\", \"nearest\" or \"lanczos\", got \"" + v + "\"");
+const config::Schema& site_schema() {
+  static const config::Schema schema = {
+      {"", {"name", "body_radius_km"}},
+      {"[map]",
+       {"file", "projection", "lon_min", "lon_max", "lat_min", "lat_max", "km_per_px", "channel"}},
+      {"[rings]",
+       {"distances_rim", "from_rim", "to_rim", "step_rim", "azimuths", "fit_band", "noise_band",
+        "interpolation", "unwrap_inner_rim", "unwrap_rows"}},
+      {"[[craters]]", {"name", "lon", "lat", "rim_radius_km", "center_px"}},
+  };
+  return schema;
 }
 
-const toml::table* sub_table(const std::string& origin, const toml::table& root,
-                             std::string_view key) {
-  const toml::node* n = root.get(key);
-  if (!n) return nullptr;
-  if (!n->as_table())
-    throw InputError(origin + ": " + std::string(key) + ": expected a table ([" + std::string(key) +
-                     "]), got " + toml_type_phrase(*n));
-  return n->as_table();
-}
+constexpr config::Name<MapProjection> kMapProjectionNames[] = {
+    {"equirectangular", MapProjection::Equirectangular}, {"plain", MapProjection::Plain}};
+
+constexpr config::Name<MapChannel> kMapChannelNames[] = {{"luminance", MapChannel::Luminance},
+                                                         {"red", MapChannel::Red},
+                                                         {"green", MapChannel::Green},
+                                                         {"blue", MapChannel::Blue}};
 
 // ---------------------------------------------------------------------------------------------
 // Numbers and figures.
@@ -223,68 +128,32 @@ nlohmann::json opt_json(const std::optional<double>& v) {
 // -----------------------------------------------------------------------------------------------
 
 const char* to_string(MapProjection projection) {
-  return projection == MapProjection::Plain ? "plain" : "equirectangular";
+  return config::name_of(kMapProjectionNames, projection).data();
 }
 
 const char* to_string(MapChannel channel) {
-  switch (channel) {
-    case MapChannel::Red:
-      return "red";
-    case MapChannel::Green:
-      return "green";
-    case MapChannel::Blue:
-      return "blue";
-    default:
-      return "luminance";
-  }
+  return config::name_of(kMapChannelNames, channel).data();
 }
 
-Site parse_site(const std::string& toml_text, const std::filesystem::path& origin_path,
-                std::vector<std::string>* warnings) {
-  const std::string origin = origin_path.string();
-  toml::table root;
-  try {
-    check_toml_text(toml_text, origin);
-    root = toml::parse(toml_text, origin);
-  } catch (const toml::parse_error& e) {
-    const auto& begin = e.source().begin;
-    throw InputError(one_line(origin + ":" + std::to_string(begin.line) + ":" +
-                              std::to_string(begin.column) + ": " + std::string(e.description())));
-  }
+namespace {
 
-  Site site;
-  site.config_path = origin_path;
-  Section top(origin, &root, "");
-  site.name = top.string("name").value_or(origin_path.stem().string());
-  if (site.name.empty()) top.fail("name", "must not be empty");
-  auto radius = top.number("body_radius_km");
-  top.positive("body_radius_km", radius);
-  top.node("map");
-  top.node("rings");
-  top.node("craters");
-
-  // [map]
-  const toml::table* map_table = sub_table(origin, root, "map");
-  if (!map_table) throw InputError(origin + ": [map]: missing (the map file and its projection)");
-  Section map(origin, map_table, "[map]");
+// [map]: the image, its projection and extent; the body's radius is needed by equirectangular
+// maps only.
+void read_map(const config::Table& map, const config::Table& top,
+              const std::filesystem::path& origin_path, Site& site) {
+  if (!map.present()) map.fail_table("missing (the map file and its projection)");
   MapSpec& spec = site.map;
-  auto file = map.string("file");
-  if (!file || file->empty()) map.fail("file", "missing (the map image, relative to SITE.toml)");
-  spec.file = std::filesystem::path(*file);
+  const std::string file = map.string_or("file", "");
+  if (file.empty()) map.fail("file", "missing (the map image, relative to SITE.toml)");
+  spec.file = std::filesystem::path(file);
   if (spec.file.is_relative()) spec.file = origin_path.parent_path() / spec.file;
-  const std::string projection = map.string("projection").value_or("equirectangular");
-  if (projection == "equirectangular") {
-    spec.projection = MapProjection::Equirectangular;
-  } else if (projection == "plain") {
-    spec.projection = MapProjection::Plain;
-  } else {
-    map.fail("projection", "expected \"equirectangular\" or \"plain\", got \"" + projection + "\"");
-  }
-  spec.lon_min_deg = map.number("lon_min").value_or(-180.0);
-  spec.lon_max_deg = map.number("lon_max").value_or(180.0);
-  spec.lat_min_deg = map.number("lat_min").value_or(-90.0);
-  spec.lat_max_deg = map.number("lat_max").value_or(90.0);
-  auto km_per_px = map.number("km_per_px");
+  spec.projection =
+      map.choice_or("projection", MapProjection::Equirectangular, kMapProjectionNames);
+  spec.lon_min_deg = map.number_or("lon_min", spec.lon_min_deg, {}, "deg");
+  spec.lon_max_deg = map.number_or("lon_max", spec.lon_max_deg, {}, "deg");
+  spec.lat_min_deg = map.number_or("lat_min", spec.lat_min_deg, {}, "deg");
+  spec.lat_max_deg = map.number_or("lat_max", spec.lat_max_deg, {}, "deg");
+  const auto km_per_px = map.number("km_per_px", {}, "km/px");
   if (spec.projection == MapProjection::Equirectangular) {
     const double span = spec.lon_max_deg - spec.lon_min_deg;
     if (!(span > 0.0) || span > 360.0 + 1e-9)
@@ -296,123 +165,111 @@ Site parse_site(const std::string& toml_text, const std::filesystem::path& origi
       map.fail("lat_max", "expected -90 <= lat_min < lat_max <= 90, got " +
                               format_number(spec.lat_min_deg) + " .. " +
                               format_number(spec.lat_max_deg));
-    if (!radius) top.fail("body_radius_km", "missing (needed for an equirectangular map)");
+    if (!site.body_radius_km) top.missing("body_radius_km", "needed for an equirectangular map");
   } else {
-    if (!km_per_px) map.fail("km_per_px", "missing (needed for a plain map)");
-    spec.km_per_px = map.positive("km_per_px", km_per_px);
+    if (!km_per_px) map.missing("km_per_px", "needed for a plain map");
+    spec.km_per_px = *map.number("km_per_px", Range::positive(), "km/px");
   }
-  site.body_radius_km = radius.value_or(0.0);
-  const std::string channel = map.string("channel").value_or("luminance");
-  if (channel == "luminance") {
-    spec.channel = MapChannel::Luminance;
-  } else if (channel == "red") {
-    spec.channel = MapChannel::Red;
-  } else if (channel == "green") {
-    spec.channel = MapChannel::Green;
-  } else if (channel == "blue") {
-    spec.channel = MapChannel::Blue;
-  } else {
-    map.fail("channel",
-             "expected \"luminance\", \"red\", \"green\" or \"blue\", got \"" + channel + "\"");
-  }
-  map.warn_unknown(warnings);
+  spec.channel = map.choice_or("channel", MapChannel::Luminance, kMapChannelNames);
+}
 
-  // [rings]
-  RingOptions& rings = site.rings;
-  Section rs(origin, sub_table(origin, root, "rings"), "[rings]");
-  if (auto list = rs.numbers("distances_rim")) {
+// [rings]: the distances (a list, or from / to / step), the azimuths and the bands.
+void read_rings(const config::Table& rs, RingOptions& rings) {
+  if (auto list = rs.numbers("distances_rim", 0, Range::positive(), "rim radii")) {
+    if (list->empty()) rs.fail("distances_rim", "must not be empty");
+    for (std::size_t i = 1; i < list->size(); ++i)
+      if (!((*list)[i] > (*list)[i - 1])) rs.fail("distances_rim", "must be increasing");
     rings.distances_rim = *list;
-    if (rings.distances_rim.empty()) rs.fail("distances_rim", "must not be empty");
-    for (std::size_t i = 0; i < list->size(); ++i) {
-      if (!((*list)[i] > 0.0)) rs.fail("distances_rim", "distances must be > 0");
-      if (i && !((*list)[i] > (*list)[i - 1])) rs.fail("distances_rim", "must be increasing");
-    }
     for (const char* k : {"from_rim", "to_rim", "step_rim"})
-      if (rs.node(k)) rs.fail(k, "give either distances_rim or from_rim/to_rim/step_rim, not both");
-  } else if (rs.node("from_rim") || rs.node("to_rim") || rs.node("step_rim")) {
-    const double from = rs.positive("from_rim", rs.number("from_rim").value_or(1.5));
-    const double to = rs.number("to_rim").value_or(5.0);
-    const double step = rs.positive("step_rim", rs.number("step_rim").value_or(0.5));
+      if (rs.has(k)) rs.fail(k, "give either distances_rim or from_rim/to_rim/step_rim, not both");
+  } else if (rs.has("from_rim") || rs.has("to_rim") || rs.has("step_rim")) {
+    const double from = rs.number_or("from_rim", 1.5, Range::positive(), "rim radii");
+    const double to = rs.number_or("to_rim", 5.0, {}, "rim radii");
+    const double step = rs.number_or("step_rim", 0.5, Range::positive(), "rim radii");
     if (!(to >= from)) rs.fail("to_rim", "must be >= from_rim");
     const int count = static_cast<int>(std::floor((to - from) / step + 1e-9)) + 1;
     if (count > 1000) rs.fail("step_rim", "more than 1000 rings");
     rings.distances_rim.clear();
     for (int i = 0; i < count; ++i) rings.distances_rim.push_back(from + i * step);
   }
-  if (auto n = rs.integer("azimuths")) {
-    if (*n < 16 || *n > (1 << 16) || *n % 2)
-      rs.fail("azimuths", "expected an even integer in 16 .. 65536, got " + std::to_string(*n));
+  if (auto n = rs.integer("azimuths", Range::closed(16, 1 << 16))) {
+    if (*n % 2) rs.fail("azimuths", "must be even, got " + std::to_string(*n));
     rings.azimuths = static_cast<int>(*n);
   }
   const int half = rings.azimuths / 2;
-  if (auto b = rs.band("fit_band")) rings.fit_band = *b;
-  if (auto b = rs.band("noise_band")) rings.noise_band = *b;
+  if (auto b = rs.index_band("fit_band")) rings.fit_band = Band{(*b)[0], (*b)[1]};
+  if (auto b = rs.index_band("noise_band")) rings.noise_band = Band{(*b)[0], (*b)[1]};
   if (rings.fit_band.hi > half)
     rs.fail("fit_band", "reaches past N/2 = " + std::to_string(half) +
                             " (azimuths = " + std::to_string(rings.azimuths) + ")");
   if (rings.noise_band.hi > half)
     rs.fail("noise_band", "reaches past N/2 = " + std::to_string(half) +
                               " (azimuths = " + std::to_string(rings.azimuths) + ")");
-  if (auto s = rs.string("interpolation"))
-    rings.sampling = parse_interpolation(rs, "interpolation", *s);
-  if (auto v = rs.number("unwrap_inner_rim"))
-    rings.unwrap_inner_rim = rs.positive("unwrap_inner_rim", v);
-  if (auto v = rs.integer("unwrap_rows")) {
-    if (*v < 2 || *v > 4096) rs.fail("unwrap_rows", "expected 2 .. 4096");
-    rings.unwrap_rows = static_cast<int>(*v);
-  }
-  rs.warn_unknown(warnings);
+  rings.sampling = rs.choice_or("interpolation", rings.sampling, kInterpolationNames);
+  rings.unwrap_inner_rim =
+      rs.number_or("unwrap_inner_rim", rings.unwrap_inner_rim, Range::positive(), "rim radii");
+  rings.unwrap_rows =
+      static_cast<int>(rs.integer_or("unwrap_rows", rings.unwrap_rows, Range::closed(2, 4096)));
+}
 
-  // [[craters]]
-  const toml::node* cn = root.get("craters");
-  if (!cn) throw InputError(origin + ": [[craters]]: missing (at least one crater is required)");
-  const toml::array* craters = cn->as_array();
-  if (!craters || !craters->is_array_of_tables())
-    throw InputError(origin + ": craters: expected an array of tables ([[craters]]), got " +
-                     toml_type_phrase(*cn));
-  if (craters->empty()) throw InputError(origin + ": [[craters]]: at least one crater is required");
-  std::set<std::string> names, stems;
-  for (std::size_t i = 0; i < craters->size(); ++i) {
-    Section c(origin, (*craters)[i].as_table(), "[[craters]] #" + std::to_string(i + 1));
-    CraterSpec crater;
-    crater.name = c.string("name").value_or("crater" + std::to_string(i + 1));
-    if (!stems.insert(file_stem_for(crater.name)).second)
-      c.fail("name", "\"" + crater.name + "\" is used twice (or maps to the same file name)");
-    crater.rim_radius_km = c.positive("rim_radius_km", c.number("rim_radius_km"));
-    if (!c.node("rim_radius_km")) c.fail("rim_radius_km", "missing (the rim radius in km)");
-    if (spec.projection == MapProjection::Equirectangular) {
-      crater.lon_deg = c.required_number("lon");
-      crater.lat_deg = c.required_number("lat");
-      if (crater.lat_deg < -90.0 || crater.lat_deg > 90.0)
-        c.fail("lat", "expected -90 .. 90, got " + format_number(crater.lat_deg));
-      const double outer = rings.distances_rim.back() * crater.rim_radius_km;
-      if (outer >= 0.5 * kPi * site.body_radius_km)
-        c.fail("rim_radius_km", "the outermost ring (" + format_number(outer) +
-                                    " km) reaches past a quarter of the globe");
-    } else {
-      auto p = c.numbers("center_px");
-      if (!p) c.fail("center_px", "missing (the crater centre [x, y] in pixels)");
-      if (p->size() != 2) c.fail("center_px", "expected [x, y]");
-      crater.center_px = {(*p)[0], (*p)[1]};
-    }
-    c.warn_unknown(warnings);
-    site.craters.push_back(crater);
+// One [[craters]] table: its name (unique as a file name: `stems` holds those taken), where the
+// crater is (longitude and latitude on an equirectangular map, the centre pixel on a plain one)
+// and its rim radius.
+CraterSpec read_crater(const config::Table& c, std::size_t index, const Site& site,
+                       std::set<std::string>& stems) {
+  CraterSpec crater;
+  crater.name = c.string_or("name", "crater" + std::to_string(index + 1));
+  if (!stems.insert(file_stem_for(crater.name)).second)
+    c.fail("name", "\"" + crater.name + "\" is used twice (or maps to the same file name)");
+  if (!c.has("rim_radius_km")) c.missing("rim_radius_km", "the rim radius in km");
+  crater.rim_radius_km = *c.number("rim_radius_km", Range::positive(), "km");
+  if (site.map.projection == MapProjection::Equirectangular) {
+    if (c.has("center_px"))
+      c.fail("center_px", "is for a plain map; a crater on an equirectangular map has lon, lat");
+    crater.lon_deg = c.required_number("lon", {}, "deg");
+    crater.lat_deg = c.required_number("lat", Range::closed(-90.0, 90.0), "deg");
+    const double outer = site.rings.distances_rim.back() * crater.rim_radius_km;
+    if (outer >= 0.5 * kPi * site.body_radius_km)
+      c.fail("rim_radius_km", "the outermost ring (" + format_number(outer) +
+                                  " km) reaches past a quarter of the globe");
+  } else {
+    for (const char* key : {"lon", "lat"})
+      if (c.has(key))
+        c.fail(key, "is for an equirectangular map; a crater on a plain map has center_px");
+    const auto p = c.array<2>("center_px", "px");
+    if (!p) c.missing("center_px", "the crater centre [x, y] in pixels");
+    crater.center_px = {(*p)[0], (*p)[1]};
   }
-  top.warn_unknown(warnings);
+  return crater;
+}
+
+}  // namespace
+
+std::vector<std::string> site_keys() {
+  return site_schema().keys();
+}
+
+Site parse_site(const std::string& toml_text, const std::filesystem::path& origin_path,
+                std::vector<std::string>* /*warnings*/) {
+  const config::Document doc(toml_text, origin_path.string(), site_schema());
+  const config::Table top = doc.root();
+  Site site;
+  site.config_path = origin_path;
+  site.name = top.string_or("name", origin_path.stem().string());
+  if (site.name.empty()) top.fail("name", "must not be empty");
+  site.body_radius_km = top.number_or("body_radius_km", 0.0, Range::positive(), "km");
+  read_map(top.table("map"), top, origin_path, site);
+  read_rings(top.table("rings"), site.rings);
+  const std::vector<config::Table> craters = top.tables("craters");
+  if (craters.empty()) top.fail("[[craters]]", "missing (at least one crater is required)");
+  std::set<std::string> stems;
+  for (std::size_t i = 0; i < craters.size(); ++i)
+    site.craters.push_back(read_crater(craters[i], i, site, stems));
   return site;
 }
 
 Site load_site(const std::filesystem::path& site_toml, std::vector<std::string>* warnings) {
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(site_toml, ec))
-    throw InputError(site_toml.string() + ": cannot read (no such file)");
-  std::FILE* f = std::fopen(site_toml.c_str(), "rb");
-  if (!f) throw InputError(site_toml.string() + ": cannot read");
-  std::string text;
-  char buf[65536];
-  for (std::size_t got; (got = std::fread(buf, 1, sizeof buf, f)) > 0;) text.append(buf, got);
-  std::fclose(f);
-  return parse_site(text, site_toml, warnings);
+  return parse_site(config::Document::read_text(site_toml), site_toml, warnings);
 }
 
 // -----------------------------------------------------------------------------------------------

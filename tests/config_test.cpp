@@ -1,5 +1,6 @@
 // The configuration reader (config.hpp): the key check, the typed getters and their messages.
 #include "ejecta/config.hpp"
+#include "ejecta/rays.hpp"
 
 #include <gtest/gtest.h>
 
@@ -79,6 +80,9 @@ TEST(ConfigDocument, UnknownKeysAreErrorsWithTheNearMiss) {
             "dir/file.toml: [camera].mm_per_pix: unknown key (did you mean mm_per_px?)");
   EXPECT_EQ(load_error("[[lines]]\nname = \"a\"\n[[lines]]\nband_pz = 3\n"),
             "dir/file.toml: [[lines]][2].band_pz: unknown key (did you mean band_px?)");
+  // A unit left out is a near miss however many letters it has.
+  EXPECT_EQ(load_error("[camera]\nmm_per = 1.0\n"),
+            "dir/file.toml: [camera].mm_per: unknown key (did you mean mm_per_px?)");
   // No suggestion when nothing declared is within two edits.
   EXPECT_EQ(load_error("[camera]\nvelocity = 3\n"),
             "dir/file.toml: [camera].velocity: unknown key");
@@ -243,3 +247,46 @@ TEST(ConfigEditDistance, CountsEdits) {
 }
 
 }  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Every kind of input file goes through the reader: a typo'd key is an InputError naming the file,
+// the dotted key and the key that was meant; a value of the wrong type names its key.
+
+namespace {
+
+template <typename Parse>
+std::string parse_error(Parse parse) {
+  try {
+    parse();
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "no error";
+}
+
+}  // namespace
+
+TEST(ConfigKinds, SiteToml) {
+  const std::string site = R"(body_radius_km = 1737.4
+[map]
+file = "maps/moon.jpg"
+[rings]
+azimuths = 512
+[[craters]]
+name = "Tycho"
+lat = -43.31
+lon = -11.36
+rim_radius_km = 42.5
+)";
+  auto error = [](const std::string& text) {
+    return parse_error([&] { ejecta::parse_site(text, "sites/moon.toml"); });
+  };
+  EXPECT_EQ(error(site), "no error");
+  EXPECT_EQ(error(site + "[[craters]]\nname = \"C\"\nlat = 1\nlon = 2\nrim_radius = 3\n"),
+            "sites/moon.toml: [[craters]][2].rim_radius: unknown key (did you mean "
+            "rim_radius_km?)");
+  EXPECT_EQ(error("body_radius = 1.0\n" + site.substr(site.find('\n') + 1)),
+            "sites/moon.toml: body_radius: unknown key (did you mean body_radius_km?)");
+  EXPECT_EQ(error(std::string(site).replace(site.find("azimuths = 512"), 14, "azimuths = 512.0")),
+            "sites/moon.toml: [rings].azimuths: expected an integer, got a float");
+}

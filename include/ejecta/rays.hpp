@@ -114,12 +114,16 @@ struct Site {
   std::filesystem::path config_path;  // the SITE.toml, for messages
 };
 
-// Reads and validates a SITE.toml (see sites/*.toml). A missing key or a bad value is an
-// InputError naming the file and the key; unknown keys are warnings.
+// Reads and validates a SITE.toml (docs/site-toml.md; sites/*.toml). A missing key, a bad value or
+// an unknown key is an InputError naming the file and the key (config.hpp); every problem in a
+// SITE.toml is an error, so nothing is appended to `warnings` at present.
 Site load_site(const std::filesystem::path& site_toml,
                std::vector<std::string>* warnings = nullptr);
 Site parse_site(const std::string& toml_text, const std::filesystem::path& origin,
                 std::vector<std::string>* warnings = nullptr);
+
+// The keys parse_site accepts, dotted as config::Schema::keys() writes them.
+std::vector<std::string> site_keys();
 
 // A point on the sphere, radians.
 struct LonLat {
