@@ -11,13 +11,13 @@
 #include <sstream>
 #include <system_error>
 
-#include <toml++/toml.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
+#include "enum_names.hpp"
 
 namespace ejecta {
 namespace {
@@ -40,118 +40,147 @@ std::string toml_point(cv::Point2d p) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Scene parsing: every message names the file and the key; unknown keys are errors (a typo in a
-// scene would silently change the known answer).
+// Scene parsing (config.hpp): every key of the file is checked against the schema, so a typo in
+// a scene cannot silently change the known answer.
 
-class Table {
- public:
-  Table(const fs::path& origin, const toml::table* table, std::string section,
-        std::initializer_list<const char*> known)
-      : origin_(origin), table_(table), section_(std::move(section)) {
-    if (!table_) return;
-    std::set<std::string> names(known.begin(), known.end());
-    for (const auto& [key, node] : *table_) {
-      if (!names.count(std::string(key.str()))) fail(std::string(key.str()), "unknown key");
-    }
-  }
-  [[noreturn]] void fail(const std::string& key, const std::string& what) const {
-    throw InputError(origin_.string() + ": " + (section_.empty() ? "" : section_ + " ") + key +
-                     ": " + what);
-  }
-  const toml::node* node(const std::string& key) const {
-    return table_ ? table_->get(key) : nullptr;
-  }
-  bool has(const std::string& key) const { return node(key) != nullptr; }
-  std::optional<double> number(const std::string& key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    if (auto d = n->value_exact<double>()) {
-      if (!std::isfinite(*d)) fail(key, "must be finite");
-      return *d;
-    }
-    if (auto i = n->value_exact<int64_t>()) return static_cast<double>(*i);
-    fail(key, "expected a number");
-  }
-  double number_or(const std::string& key, double fallback) const {
-    return number(key).value_or(fallback);
-  }
-  double required(const std::string& key) const {
-    auto v = number(key);
-    if (!v) fail(key, "missing");
-    return *v;
-  }
-  std::optional<int64_t> integer(const std::string& key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    if (auto i = n->value_exact<int64_t>()) return *i;
-    fail(key, "expected an integer");
-  }
-  std::optional<std::string> string(const std::string& key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    if (auto s = n->value_exact<std::string>()) return *s;
-    fail(key, "expected a string");
-  }
-  std::optional<bool> boolean(const std::string& key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    if (auto b = n->value_exact<bool>()) return *b;
-    fail(key, "expected true or false");
-  }
-  std::optional<std::vector<double>> numbers(const std::string& key, std::size_t count) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    const toml::array* a = n->as_array();
-    if (!a || a->size() != count)
-      fail(key, "expected an array of " + std::to_string(count) + " numbers");
-    std::vector<double> out;
-    for (const auto& e : *a) {
-      if (auto d = e.value_exact<double>())
-        out.push_back(*d);
-      else if (auto i = e.value_exact<int64_t>())
-        out.push_back(static_cast<double>(*i));
-      else
-        fail(key, "expected an array of " + std::to_string(count) + " numbers");
-      if (!std::isfinite(out.back())) fail(key, "must be finite");
-    }
-    return out;
-  }
-  std::optional<cv::Point2d> point(const std::string& key) const {
-    auto v = numbers(key, 2);
-    if (!v) return std::nullopt;
-    return cv::Point2d((*v)[0], (*v)[1]);
-  }
-  std::optional<Band> band(const std::string& key) const {
-    const toml::node* n = node(key);
-    if (!n) return std::nullopt;
-    const toml::array* a = n->as_array();
-    if (!a || a->size() != 2 || !(*a)[0].value_exact<int64_t>() || !(*a)[1].value_exact<int64_t>())
-      fail(key, "expected [lo, hi], two integers");
-    Band b{static_cast<int>(*(*a)[0].value_exact<int64_t>()),
-           static_cast<int>(*(*a)[1].value_exact<int64_t>())};
-    if (b.lo < 1 || b.hi < b.lo) fail(key, "expected 1 <= lo <= hi");
-    return b;
-  }
-  double positive(const std::string& key, double v) const {
-    if (!(v > 0.0)) fail(key, "must be > 0, got " + toml_number(v));
-    return v;
-  }
-  double non_negative(const std::string& key, double v) const {
-    if (!(v >= 0.0)) fail(key, "must be >= 0, got " + toml_number(v));
-    return v;
-  }
+using config::Range;
 
- private:
-  const fs::path& origin_;
-  const toml::table* table_;
-  std::string section_;
-};
+const config::Schema& render_scene_schema() {
+  static const config::Schema schema = {
+      {"", {"name"}},
+      {"[camera]",
+       {"projection", "mm_per_px", "impact_px", "focal_px", "principal_px", "position_mm",
+        "pitch_deg"}},
+      {"[image]", {"width", "height", "bits", "bits_used"}},
+      {"[frames]", {"first_ms", "interval_ms", "count"}},
+      {"[target]", {"crater_diameter_mm", "gravity_m_s2"}},
+      {"[[lines]]", {"name", "from_px", "to_px", "samples"}},
+      {"[curtain]",
+       {"half_angle_deg", "growth_exponent", "growth_end_ms", "top_mm", "background", "level",
+        "brightness", "optical_depth", "obliquity"}},
+      {"[pattern]", {"mode", "theta_c_rad", "contrast", "seed", "harmonics", "reference_ms"}},
+      {"[sensor]", {"noise_sigma", "seed", "blur_sigma_px", "supersample"}},
+      {"[analysis]", {"start_ms", "window_ms", "noise_band", "fit_band"}},
+      {"[shot]", {"radius", "psf"}},
+      {"[validate]", {"tolerance"}},
+  };
+  return schema;
+}
 
-const toml::table* sub_table(const fs::path& origin, const toml::table& root, const char* name) {
-  const toml::node* n = root.get(name);
-  if (!n) return nullptr;
-  if (!n->is_table()) throw InputError(origin.string() + ": [" + name + "]: expected a table");
-  return n->as_table();
+constexpr config::Name<BrightnessLaw> kBrightnessNames[] = {
+    {"linear", BrightnessLaw::Linear}, {"optical_depth", BrightnessLaw::OpticalDepth}};
+
+constexpr config::Name<PatternMode> kPatternModeNames[] = {{"exact", PatternMode::Exact},
+                                                           {"random", PatternMode::Random}};
+
+cv::Point2d to_point(const std::array<double, 2>& p) {
+  return {p[0], p[1]};
+}
+
+std::optional<Band> band(const config::Table& s, std::string_view key) {
+  if (auto b = s.index_band(key)) return Band{(*b)[0], (*b)[1]};
+  return std::nullopt;
+}
+
+void read_image(const config::Table& s, RenderScene& sc) {
+  sc.width = static_cast<int>(s.required_integer("width", Range::closed(16, 8192), "px"));
+  sc.height = static_cast<int>(s.required_integer("height", Range::closed(16, 8192), "px"));
+  sc.bits = static_cast<int>(s.integer_or("bits", 16));
+  if (sc.bits != 8 && sc.bits != 16)
+    s.fail("bits", "must be 8 or 16, got " + std::to_string(sc.bits));
+  sc.bits_used = static_cast<int>(s.integer_or("bits_used", sc.bits));
+  if (sc.bits == 8 && sc.bits_used != 8) s.fail("bits_used", "must be 8 for 8-bit output");
+  if (sc.bits_used < 8 || sc.bits_used > 16)
+    s.fail("bits_used", "must be in [8, 16], got " + std::to_string(sc.bits_used));
+}
+
+// The camera as shot.toml's [camera] has it (the orthographic camera's scale and impact pixel,
+// or the perspective camera's focal length and position); the principal point defaults to the
+// image centre, so [image] comes first.
+void read_camera(const config::Table& s, RenderScene& sc) {
+  Camera& c = sc.camera;
+  c.projection = s.choice_or("projection", Projection::Orthographic, kProjectionNames);
+  if (c.projection == Projection::Orthographic) {
+    c.mm_per_px = s.required_number("mm_per_px", Range::positive(), "mm/px");
+    if (!s.has("impact_px")) s.missing("impact_px");
+    c.impact_px = to_point(*s.array<2>("impact_px", "px"));
+  } else {
+    c.focal_px = s.required_number("focal_px", Range::positive(), "px");
+    const auto pos = s.array<3>("position_mm", "mm");
+    if (!pos) s.missing("position_mm");
+    if (!((*pos)[1] < 0.0)) s.fail("position_mm", "y must be < 0 (the camera is on the -y side)");
+    c.position_mm = Vec3((*pos)[0], (*pos)[1], (*pos)[2]);
+    c.pitch_deg = s.number_or("pitch_deg", 0.0, Range::open(-90.0, 90.0), "deg");
+    if (auto p = s.array<2>("principal_px", "px")) sc.principal_px = to_point(*p);
+    if (auto p = s.array<2>("impact_px", "px")) c.impact_px = to_point(*p);
+    c.mm_per_px = s.number_or("mm_per_px", c.mm_per_px, Range::positive(), "mm/px");
+  }
+  c.principal_px =
+      sc.principal_px.value_or(cv::Point2d((sc.width - 1) / 2.0, (sc.height - 1) / 2.0));
+}
+
+void read_frames(const config::Table& s, RenderScene& sc) {
+  sc.first_ms = s.required_number("first_ms", {}, "ms");
+  sc.interval_ms = s.required_number("interval_ms", Range::positive(), "ms");
+  sc.frame_count = static_cast<int>(s.required_integer("count", Range::closed(1, 100000)));
+}
+
+void read_target(const config::Table& s, RenderScene& sc) {
+  sc.crater_diameter_mm = s.required_number("crater_diameter_mm", Range::positive(), "mm");
+  sc.gravity_m_s2 = s.number_or("gravity_m_s2", 9.81, Range::positive(), "m/s^2");
+}
+
+LineSpec read_line(const config::Table& s, std::size_t index, const RenderScene& sc) {
+  LineSpec line;
+  line.name = s.string_or("name", "line" + std::to_string(index + 1));
+  if (!s.has("from_px")) s.missing("from_px");
+  if (!s.has("to_px")) s.missing("to_px");
+  line.from_px = to_point(*s.array<2>("from_px", "px"));
+  line.to_px = to_point(*s.array<2>("to_px", "px"));
+  if (line.from_px == line.to_px) s.fail("to_px", "equals from_px");
+  line.samples = static_cast<int>(s.integer_or("samples", 128, Range::closed(8, 100000)));
+  for (cv::Point2d p : {line.from_px, line.to_px}) {
+    if (p.x < 0 || p.y < 0 || p.x > sc.width - 1 || p.y > sc.height - 1)
+      s.fail(p == line.from_px ? "from_px" : "to_px", "outside the image");
+  }
+  return line;
+}
+
+// After the lines: the curtain's top defaults to 1.5 x the highest line's height.
+void read_curtain(const config::Table& s, RenderScene& sc) {
+  double highest_line_mm = 0.0;
+  for (const LineSpec& line : sc.lines) {
+    const cv::Point2d mid = 0.5 * (line.from_px + line.to_px);
+    highest_line_mm = std::max(highest_line_mm, line_reference_height_mm(sc.camera, mid));
+  }
+  CurtainModel& c = sc.curtain;
+  c.half_angle_deg = s.number_or("half_angle_deg", 45.0, Range::open(0.0, 90.0), "deg");
+  c.growth_exponent = s.number_or("growth_exponent", 0.4, Range::non_negative());
+  c.growth_end_ms = s.number("growth_end_ms", Range::positive(), "ms");
+  c.top_mm = s.number_or("top_mm", 1.5 * std::max(highest_line_mm, 1.0), Range::positive(), "mm");
+  c.background = s.number_or("background", 0.1 * sc.full_scale(), Range::non_negative(), "counts");
+  c.level = s.number_or("level", 0.5 * sc.full_scale(), Range::positive(), "counts");
+  c.brightness = s.choice_or("brightness", BrightnessLaw::Linear, kBrightnessNames);
+  c.optical_depth = s.number_or("optical_depth", 1.0, Range::positive());
+  c.obliquity = s.boolean_or("obliquity", false);
+}
+
+void read_pattern(const config::Table& s, RenderScene& sc) {
+  PatternSpec& p = sc.pattern;
+  p.mode = s.choice_or("mode", PatternMode::Exact, kPatternModeNames);
+  p.theta_c_rad = s.required_number("theta_c_rad", Range::open_closed(0.0, 1.0), "rad");
+  p.contrast = s.number_or("contrast", 0.2, Range::non_negative());
+  if (auto v = s.integer("seed", Range::non_negative())) p.seed = static_cast<std::uint64_t>(*v);
+  if (auto v = s.integer("harmonics", Range::closed(0, 100000))) p.harmonics = static_cast<int>(*v);
+  p.reference_ms = s.number("reference_ms", {}, "ms");
+}
+
+void read_sensor(const config::Table& s, RenderScene& sc) {
+  SensorSpec& p = sc.sensor;
+  p.noise_sigma = s.number_or("noise_sigma", 0.0, Range::non_negative(), "counts");
+  if (auto v = s.integer("seed", Range::non_negative())) p.seed = static_cast<std::uint64_t>(*v);
+  p.blur_sigma_px = s.number_or("blur_sigma_px", 0.0, Range::closed(0.0, 50.0), "px");
+  p.supersample = static_cast<int>(s.integer_or("supersample", 3, Range::closed(1, 16)));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -221,213 +250,45 @@ double RenderScene::tau_ms() const {
   return crater_time_ms(crater_diameter_mm, gravity_m_s2);
 }
 
+std::vector<std::string> render_scene_keys() {
+  return render_scene_schema().keys();
+}
+
 RenderScene load_render_scene(const fs::path& scene_toml) {
-  std::ifstream in(scene_toml, std::ios::binary);
-  if (!in) throw InputError(scene_toml.string() + ": cannot read the scene");
-  std::stringstream text;
-  text << in.rdbuf();
-  return parse_render_scene(text.str(), scene_toml);
+  return parse_render_scene(config::Document::read_text(scene_toml), scene_toml);
 }
 
 RenderScene parse_render_scene(const std::string& toml_text, const fs::path& origin) {
-  toml::table root;
-  try {
-    check_toml_text(toml_text, origin.string());
-    root = toml::parse(toml_text, origin.string());
-  } catch (const toml::parse_error& e) {
-    std::string what(e.description());
-    throw InputError(origin.string() + ":" + std::to_string(e.source().begin.line) + ": " + what);
-  }
+  const config::Document doc(toml_text, origin.string(), render_scene_schema());
+  const config::Table top = doc.root();
   RenderScene sc;
   sc.scene_path = origin;
-  const Table top(origin, &root, "",
-                  {"name", "camera", "image", "frames", "target", "curtain", "pattern", "sensor",
-                   "lines", "analysis", "shot", "validate"});
-  sc.name = top.string("name").value_or(origin.stem().string());
+  sc.name = top.string_or("name", origin.stem().string());
   if (sc.name.empty() || sc.name.find('/') != std::string::npos)
     top.fail("name", "must be a plain name");
-
+  read_image(top.table("image"), sc);
+  read_camera(top.table("camera"), sc);
+  read_frames(top.table("frames"), sc);
+  read_target(top.table("target"), sc);
+  const std::vector<config::Table> lines = top.tables("lines");
+  if (lines.empty()) top.fail("[[lines]]", "missing (one or more lines)");
+  for (std::size_t i = 0; i < lines.size(); ++i) sc.lines.push_back(read_line(lines[i], i, sc));
+  read_curtain(top.table("curtain"), sc);
+  read_pattern(top.table("pattern"), sc);
+  read_sensor(top.table("sensor"), sc);
   {
-    const Table s(origin, sub_table(origin, root, "image"), "[image]",
-                  {"width", "height", "bits", "bits_used"});
-    auto w = s.integer("width"), h = s.integer("height");
-    if (!w) s.fail("width", "missing");
-    if (!h) s.fail("height", "missing");
-    if (*w < 16 || *w > 8192) s.fail("width", "must be in 16 .. 8192");
-    if (*h < 16 || *h > 8192) s.fail("height", "must be in 16 .. 8192");
-    sc.width = static_cast<int>(*w);
-    sc.height = static_cast<int>(*h);
-    sc.bits = static_cast<int>(s.integer("bits").value_or(16));
-    if (sc.bits != 8 && sc.bits != 16) s.fail("bits", "must be 8 or 16");
-    sc.bits_used = static_cast<int>(s.integer("bits_used").value_or(sc.bits));
-    if (sc.bits == 8 && sc.bits_used != 8) s.fail("bits_used", "must be 8 for 8-bit output");
-    if (sc.bits_used < 8 || sc.bits_used > 16) s.fail("bits_used", "must be in 8 .. 16");
-  }
-  {
-    const Table s(origin, sub_table(origin, root, "camera"), "[camera]",
-                  {"projection", "mm_per_px", "impact_px", "focal_px", "principal_px",
-                   "position_mm", "pitch_deg"});
-    Camera& c = sc.camera;
-    const std::string projection = s.string("projection").value_or("orthographic");
-    if (projection == "orthographic")
-      c.projection = Projection::Orthographic;
-    else if (projection == "perspective")
-      c.projection = Projection::Perspective;
-    else
-      s.fail("projection", "expected \"orthographic\" or \"perspective\"");
-    if (c.projection == Projection::Orthographic) {
-      c.mm_per_px = s.positive("mm_per_px", s.required("mm_per_px"));
-      auto p = s.point("impact_px");
-      if (!p) s.fail("impact_px", "missing");
-      c.impact_px = *p;
-    } else {
-      c.focal_px = s.positive("focal_px", s.required("focal_px"));
-      auto pos = s.numbers("position_mm", 3);
-      if (!pos) s.fail("position_mm", "missing");
-      if (!((*pos)[1] < 0.0)) s.fail("position_mm", "y must be < 0 (the camera is on the -y side)");
-      c.position_mm = Vec3((*pos)[0], (*pos)[1], (*pos)[2]);
-      c.pitch_deg = s.number_or("pitch_deg", 0.0);
-      if (!(std::abs(c.pitch_deg) < 90.0)) s.fail("pitch_deg", "must be in (-90, 90)");
-      sc.principal_px = s.point("principal_px");
-      if (auto p = s.point("impact_px")) c.impact_px = *p;
-      if (auto v = s.number("mm_per_px")) c.mm_per_px = s.positive("mm_per_px", *v);
-    }
-    c.principal_px =
-        sc.principal_px.value_or(cv::Point2d((sc.width - 1) / 2.0, (sc.height - 1) / 2.0));
+    const config::Table s = top.table("analysis");
+    sc.start_ms = s.number("start_ms", {}, "ms");
+    sc.window_ms = s.number("window_ms", Range::positive(), "ms");
+    sc.noise_band = band(s, "noise_band");
+    sc.fit_band = band(s, "fit_band");
   }
   {
-    const Table s(origin, sub_table(origin, root, "frames"), "[frames]",
-                  {"first_ms", "interval_ms", "count"});
-    sc.first_ms = s.required("first_ms");
-    sc.interval_ms = s.positive("interval_ms", s.required("interval_ms"));
-    auto n = s.integer("count");
-    if (!n) s.fail("count", "missing");
-    if (*n < 1 || *n > 100000) s.fail("count", "must be in 1 .. 100000");
-    sc.frame_count = static_cast<int>(*n);
+    const config::Table s = top.table("shot");
+    sc.shot_radius_mm = s.number_or_word("radius", "auto", Range::positive(), "mm");
+    sc.shot_psf = s.boolean_or("psf", true);
   }
-  {
-    const Table s(origin, sub_table(origin, root, "target"), "[target]",
-                  {"crater_diameter_mm", "gravity_m_s2"});
-    sc.crater_diameter_mm = s.positive("crater_diameter_mm", s.required("crater_diameter_mm"));
-    sc.gravity_m_s2 = s.positive("gravity_m_s2", s.number_or("gravity_m_s2", 9.81));
-  }
-  {
-    const toml::node* n = root.get("lines");
-    if (!n) throw InputError(origin.string() + ": [[lines]]: missing (one or more lines)");
-    const toml::array* lines = n->as_array();
-    if (!lines || lines->empty())
-      throw InputError(origin.string() + ": [[lines]]: expected an array of tables");
-    for (std::size_t i = 0; i < lines->size(); ++i) {
-      const toml::table* t = (*lines)[i].as_table();
-      const std::string section = "[[lines]] #" + std::to_string(i + 1);
-      if (!t) throw InputError(origin.string() + ": " + section + ": expected a table");
-      const Table s(origin, t, section, {"name", "from_px", "to_px", "samples"});
-      LineSpec line;
-      line.name = s.string("name").value_or("line" + std::to_string(i + 1));
-      auto from = s.point("from_px"), to = s.point("to_px");
-      if (!from) s.fail("from_px", "missing");
-      if (!to) s.fail("to_px", "missing");
-      line.from_px = *from;
-      line.to_px = *to;
-      if (line.from_px == line.to_px) s.fail("to_px", "equals from_px");
-      line.samples = static_cast<int>(s.integer("samples").value_or(128));
-      if (line.samples < 8 || line.samples > 100000) s.fail("samples", "must be in 8 .. 100000");
-      for (cv::Point2d p : {line.from_px, line.to_px}) {
-        if (p.x < 0 || p.y < 0 || p.x > sc.width - 1 || p.y > sc.height - 1)
-          s.fail(p == line.from_px ? "from_px" : "to_px", "outside the image");
-      }
-      sc.lines.push_back(line);
-    }
-  }
-  double highest_line_mm = 0.0;
-  for (const LineSpec& line : sc.lines) {
-    const cv::Point2d mid = 0.5 * (line.from_px + line.to_px);
-    highest_line_mm = std::max(highest_line_mm, line_reference_height_mm(sc.camera, mid));
-  }
-  {
-    const Table s(origin, sub_table(origin, root, "curtain"), "[curtain]",
-                  {"half_angle_deg", "growth_exponent", "growth_end_ms", "top_mm", "background",
-                   "level", "brightness", "optical_depth", "obliquity"});
-    CurtainModel& c = sc.curtain;
-    c.half_angle_deg = s.number_or("half_angle_deg", 45.0);
-    if (!(c.half_angle_deg > 0.0 && c.half_angle_deg < 90.0))
-      s.fail("half_angle_deg", "must be in (0, 90)");
-    c.growth_exponent = s.non_negative("growth_exponent", s.number_or("growth_exponent", 0.4));
-    if (auto v = s.number("growth_end_ms")) c.growth_end_ms = s.positive("growth_end_ms", *v);
-    c.top_mm = s.positive("top_mm", s.number_or("top_mm", 1.5 * std::max(highest_line_mm, 1.0)));
-    c.background = s.non_negative("background", s.number_or("background", 0.1 * sc.full_scale()));
-    c.level = s.positive("level", s.number_or("level", 0.5 * sc.full_scale()));
-    const std::string law = s.string("brightness").value_or("linear");
-    if (law == "linear")
-      c.brightness = BrightnessLaw::Linear;
-    else if (law == "optical_depth")
-      c.brightness = BrightnessLaw::OpticalDepth;
-    else
-      s.fail("brightness", "expected \"linear\" or \"optical_depth\"");
-    c.optical_depth = s.positive("optical_depth", s.number_or("optical_depth", 1.0));
-    c.obliquity = s.boolean("obliquity").value_or(false);
-  }
-  {
-    const Table s(origin, sub_table(origin, root, "pattern"), "[pattern]",
-                  {"mode", "theta_c_rad", "contrast", "seed", "harmonics", "reference_ms"});
-    PatternSpec& p = sc.pattern;
-    const std::string mode = s.string("mode").value_or("exact");
-    if (mode == "exact")
-      p.mode = PatternMode::Exact;
-    else if (mode == "random")
-      p.mode = PatternMode::Random;
-    else
-      s.fail("mode", "expected \"exact\" or \"random\"");
-    p.theta_c_rad = s.positive("theta_c_rad", s.required("theta_c_rad"));
-    if (p.theta_c_rad > 1.0) s.fail("theta_c_rad", "must be <= 1 rad");
-    p.contrast = s.non_negative("contrast", s.number_or("contrast", 0.2));
-    if (auto v = s.integer("seed")) {
-      if (*v < 0) s.fail("seed", "must be >= 0");
-      p.seed = static_cast<std::uint64_t>(*v);
-    }
-    if (auto v = s.integer("harmonics")) {
-      if (*v < 0 || *v > 100000) s.fail("harmonics", "must be in 0 .. 100000");
-      p.harmonics = static_cast<int>(*v);
-    }
-    p.reference_ms = s.number("reference_ms");
-  }
-  {
-    const Table s(origin, sub_table(origin, root, "sensor"), "[sensor]",
-                  {"noise_sigma", "seed", "blur_sigma_px", "supersample"});
-    SensorSpec& p = sc.sensor;
-    p.noise_sigma = s.non_negative("noise_sigma", s.number_or("noise_sigma", 0.0));
-    if (auto v = s.integer("seed")) {
-      if (*v < 0) s.fail("seed", "must be >= 0");
-      p.seed = static_cast<std::uint64_t>(*v);
-    }
-    p.blur_sigma_px = s.non_negative("blur_sigma_px", s.number_or("blur_sigma_px", 0.0));
-    if (p.blur_sigma_px > 50.0) s.fail("blur_sigma_px", "must be <= 50");
-    p.supersample = static_cast<int>(s.integer("supersample").value_or(3));
-    if (p.supersample < 1 || p.supersample > 16) s.fail("supersample", "must be in 1 .. 16");
-  }
-  {
-    const Table s(origin, sub_table(origin, root, "analysis"), "[analysis]",
-                  {"start_ms", "window_ms", "noise_band", "fit_band"});
-    sc.start_ms = s.number("start_ms");
-    if (auto v = s.number("window_ms")) sc.window_ms = s.positive("window_ms", *v);
-    sc.noise_band = s.band("noise_band");
-    sc.fit_band = s.band("fit_band");
-  }
-  {
-    const Table s(origin, sub_table(origin, root, "shot"), "[shot]", {"radius", "psf"});
-    if (const toml::node* n = s.node("radius")) {
-      if (auto str = n->value_exact<std::string>()) {
-        if (*str != "auto") s.fail("radius", "expected \"auto\" or a number (mm)");
-      } else {
-        sc.shot_radius_mm = s.positive("radius", *s.number("radius"));
-      }
-    }
-    sc.shot_psf = s.boolean("psf").value_or(true);
-  }
-  {
-    const Table s(origin, sub_table(origin, root, "validate"), "[validate]", {"tolerance"});
-    sc.tolerance = s.positive("tolerance", s.number_or("tolerance", 0.03));
-  }
+  sc.tolerance = top.table("validate").number_or("tolerance", 0.03, Range::positive());
   return sc;
 }
 

@@ -1,6 +1,7 @@
 // The configuration reader (config.hpp): the key check, the typed getters and their messages.
 #include "ejecta/config.hpp"
 #include "ejecta/rays.hpp"
+#include "ejecta/render.hpp"
 
 #include <gtest/gtest.h>
 
@@ -289,4 +290,38 @@ rim_radius_km = 42.5
             "sites/moon.toml: body_radius: unknown key (did you mean body_radius_km?)");
   EXPECT_EQ(error(std::string(site).replace(site.find("azimuths = 512"), 14, "azimuths = 512.0")),
             "sites/moon.toml: [rings].azimuths: expected an integer, got a float");
+}
+
+TEST(ConfigKinds, SyntheticScene) {
+  const std::string scene = R"(name = "s"
+[camera]
+mm_per_px = 1.27
+impact_px = [175.5, 118.0]
+[image]
+width = 352
+height = 130
+[frames]
+first_ms = 30.0
+interval_ms = 2.0
+count = 5
+[target]
+crater_diameter_mm = 200.0
+[pattern]
+theta_c_rad = 0.06
+[[lines]]
+from_px = [112.0, 55.0]
+to_px = [239.0, 55.0]
+)";
+  auto error = [](const std::string& text) {
+    return parse_error([&] { ejecta::parse_render_scene(text, "scenes/s.toml"); });
+  };
+  EXPECT_EQ(error(scene), "no error");
+  EXPECT_EQ(error(scene + "[sensor]\nnoise_sigm = 4.0\n"),
+            "scenes/s.toml: [sensor].noise_sigm: unknown key (did you mean noise_sigma?)");
+  EXPECT_EQ(
+      error(scene + "[[lines]]\nfrom_px = [112.0, 60.0]\nto_px = [239.0, 60.0]\nsample = 64\n"),
+      "scenes/s.toml: [[lines]][2].sample: unknown key (did you mean samples?)");
+  EXPECT_EQ(error(scene + "[curtain]\nobliquity = 1\n"),
+            "scenes/s.toml: [curtain].obliquity: expected a boolean (true or false), got an "
+            "integer");
 }

@@ -276,15 +276,15 @@ TEST(Render, BadScenesNameTheFileAndKey) {
     return t;
   };
   EXPECT_EQ(message(replace("theta_c_rad = 0.06", "")),
-            "/scenes/bad.toml: [pattern] theta_c_rad: missing");
+            "/scenes/bad.toml: [pattern].theta_c_rad: missing (required)");
   EXPECT_EQ(message(replace("mm_per_px = 1.27", "mm_per_px = \"x\"")),
-            "/scenes/bad.toml: [camera] mm_per_px: expected a number");
+            "/scenes/bad.toml: [camera].mm_per_px: expected a number (mm/px), got a string");
   EXPECT_EQ(message(replace("bits = 16", "bits = 12")),
-            "/scenes/bad.toml: [image] bits: must be 8 or 16");
+            "/scenes/bad.toml: [image].bits: must be 8 or 16, got 12");
   EXPECT_EQ(message(replace("supersample = 3", "supersampel = 3")),
-            "/scenes/bad.toml: [sensor] supersampel: unknown key");
+            "/scenes/bad.toml: [sensor].supersampel: unknown key (did you mean supersample?)");
   EXPECT_EQ(message(replace("to_px = [239.0, 55.0]", "to_px = [400.0, 55.0]")),
-            "/scenes/bad.toml: [[lines]] #1 to_px: outside the image");
+            "/scenes/bad.toml: [[lines]][1].to_px: outside the image");
   EXPECT_NE(message(replace("\n[image]\n", "\n[image\n")).find("/scenes/bad.toml:"),
             std::string::npos);
 }
@@ -327,7 +327,7 @@ TEST(RenderCli, WritesTheShotAndRejectsBadScenes) {
   std::ifstream e(err);
   std::string first, second;
   std::getline(e, first);
-  EXPECT_NE(first.find("scene.toml: bogus: unknown key"), std::string::npos) << first;
+  EXPECT_NE(first.find("scene.toml: [bogus]: unknown table"), std::string::npos) << first;
   EXPECT_FALSE(std::getline(e, second)) << "one line only";
   EXPECT_FALSE(fs::exists(dir.path / "bad" / "truth.json"));
 }

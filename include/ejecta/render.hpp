@@ -179,9 +179,13 @@ struct RenderScene {
   double analysis_window_ms() const { return window_ms.value_or(AnalysisOptions{}.window_ms); }
 };
 
-// Reads and validates a scene; InputError naming the file and key for a missing or mistyped key.
+// Reads and validates a scene; InputError naming the file and key for a missing, mistyped or
+// unknown key (config.hpp).
 RenderScene load_render_scene(const std::filesystem::path& scene_toml);
 RenderScene parse_render_scene(const std::string& toml_text, const std::filesystem::path& origin);
+
+// The keys parse_render_scene accepts, dotted as config::Schema::keys() writes them.
+std::vector<std::string> render_scene_keys();
 
 // r_rim(t) = (D_c / 2) min(1, (t / t_end)^p); 0 for t <= 0.
 double rim_radius_mm(const RenderScene& scene, double t_ms);
