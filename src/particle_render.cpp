@@ -12,12 +12,12 @@
 #include <system_error>
 
 #include <opencv2/imgcodecs.hpp>
-#include <toml++/toml.h>
 
 #include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
 #include "ejecta/io.hpp"
+#include "enum_names.hpp"
 
 namespace ejecta {
 
@@ -43,7 +43,7 @@ double px_per_mm_at(const Camera& cam, double z_mm) {
 // Windows of F > 1 frames need regular frame times and a whole number of windows (the image
 // analysis cuts windows of F intervals from the first frame). Returns the interval (ms).
 double window_interval(const std::vector<double>& times, int per_window, const std::string& file) {
-  const std::string key = file + ": [analysis] frames_per_window = " + std::to_string(per_window);
+  const std::string key = file + ": [analysis].frames_per_window = " + std::to_string(per_window);
   if (times.empty() || times.size() % static_cast<std::size_t>(per_window) != 0)
     throw InputError(key + ": " + std::to_string(times.size()) +
                      " snapshots are not a whole number of windows");
@@ -209,86 +209,36 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 
 namespace {
 
-class SceneReader {
- public:
-  SceneReader(const toml::table& root, std::string file) : root_(root), file_(std::move(file)) {}
-  [[noreturn]] void fail(const std::string& key, const std::string& what) const {
-    throw InputError(file_ + ": " + key + ": " + what);
-  }
-  const toml::node* node(const std::string& table, const std::string& key) const {
-    const toml::node* t = table.empty() ? &root_ : root_.get(table);
-    if (!t) return nullptr;
-    if (!t->is_table()) fail("[" + table + "]", "must be a table");
-    return t->as_table()->get(key);
-  }
-  std::string name(const std::string& table, const std::string& key) const {
-    return table.empty() ? key : "[" + table + "] " + key;
-  }
-  std::optional<double> number(const std::string& table, const std::string& key) const {
-    const toml::node* n = node(table, key);
-    if (!n) return std::nullopt;
-    auto v = n->value<double>();
-    if (!v || !std::isfinite(*v)) fail(name(table, key), "must be a finite number");
-    return v;
-  }
-  std::optional<std::int64_t> integer(const std::string& table, const std::string& key) const {
-    const toml::node* n = node(table, key);
-    if (!n) return std::nullopt;
-    if (!n->is_integer()) fail(name(table, key), "must be an integer");
-    return n->value<std::int64_t>();
-  }
-  std::optional<bool> flag(const std::string& table, const std::string& key) const {
-    const toml::node* n = node(table, key);
-    if (!n) return std::nullopt;
-    if (!n->is_boolean()) fail(name(table, key), "must be true or false");
-    return n->value<bool>();
-  }
-  std::optional<std::string> text(const std::string& table, const std::string& key) const {
-    const toml::node* n = node(table, key);
-    if (!n) return std::nullopt;
-    if (!n->is_string()) fail(name(table, key), "must be a string");
-    return n->value<std::string>();
-  }
-  std::optional<std::vector<double>> numbers(const std::string& table, const std::string& key,
-                                             std::size_t count) const {
-    const toml::node* n = node(table, key);
-    if (!n) return std::nullopt;
-    const toml::array* a = n->as_array();
-    if (!a || a->size() != count)
-      fail(name(table, key), "must be an array of " + std::to_string(count) + " numbers");
-    std::vector<double> out;
-    for (const auto& e : *a) {
-      auto v = e.value<double>();
-      if (!v || !std::isfinite(*v)) fail(name(table, key), "must hold finite numbers");
-      out.push_back(*v);
-    }
-    return out;
-  }
-  std::optional<std::vector<std::string>> strings(const std::string& table,
-                                                  const std::string& key) const {
-    const toml::node* n = node(table, key);
-    if (!n) return std::nullopt;
-    const toml::array* a = n->as_array();
-    if (!a) fail(name(table, key), "must be an array of strings");
-    std::vector<std::string> out;
-    for (const auto& e : *a) {
-      if (!e.is_string()) fail(name(table, key), "must be an array of strings");
-      out.push_back(*e.value<std::string>());
-    }
-    return out;
-  }
+using config::Range;
 
- private:
-  const toml::table& root_;
-  std::string file_;
-};
+const config::Schema& particle_scene_schema() {
+  static const config::Schema schema = {
+      {"", {"name"}},
+      {"[particles]",
+       {"sources", "glob", "dt_s", "axis_mm", "bed_height_mm", "band_mm", "bins",
+        "default_radius_mm", "draw"}},
+      {"[camera]",
+       {"projection", "mm_per_px", "impact_px", "focal_px", "principal_px", "position_mm",
+        "pitch_deg"}},
+      {"[image]", {"width", "height", "bits", "bits_used"}},
+      {"[light]", {"background", "level", "exposure", "extinction", "min_sigma_px", "direction"}},
+      {"[sensor]", {"noise_sigma", "seed"}},
+      {"[target]", {"crater_diameter_mm", "gravity_m_s2"}},
+      {"[line]", {"height_mm", "fraction", "samples", "radius", "band"}},
+      {"[analysis]", {"frames_per_window", "fit", "optical_depth"}},
+  };
+  return schema;
+}
 
-std::vector<fs::path> expand_glob(const fs::path& pattern, const std::string& file) {
+// [particles] draw: every grain, or only the band's (a diagnostic: the frames then hold what the
+// particle analysis counts and nothing else).
+constexpr config::Name<bool> kDrawBandOnlyNames[] = {{"all", false}, {"band", true}};
+
+std::vector<fs::path> expand_glob(const fs::path& pattern, const config::Table& particles) {
   const fs::path dir = pattern.parent_path().empty() ? fs::path(".") : pattern.parent_path();
   const std::string name = pattern.filename().string();
   std::error_code ec;
-  if (!fs::is_directory(dir, ec))
-    throw InputError(file + ": [particles] glob: no directory " + dir.string());
+  if (!fs::is_directory(dir, ec)) particles.fail("glob", "no directory " + dir.string());
   std::vector<std::string> names;
   for (const auto& e : fs::directory_iterator(dir, ec)) {
     const std::string n = e.path().filename().string();
@@ -300,162 +250,143 @@ std::vector<fs::path> expand_glob(const fs::path& pattern, const std::string& fi
   return out;
 }
 
-}  // namespace
-
-bool is_particle_scene(const fs::path& scene_toml) {
-  try {
-    const toml::table t = toml::parse_file(scene_toml.string());
-    return t.contains("particles");
-  } catch (const std::exception&) {
-    return false;  // the scene loader reports the parse error
-  }
-}
-
-ParticleScene load_particle_scene(const fs::path& scene_toml) {
-  std::ifstream in(scene_toml, std::ios::binary);
-  if (!in) throw InputError(scene_toml.string() + ": cannot be opened");
-  std::ostringstream text;
-  text << in.rdbuf();
-  return parse_particle_scene(text.str(), scene_toml);
-}
-
-ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path& origin) {
-  const std::string file = origin.string();
-  toml::table root;
-  try {
-    check_toml_text(toml_text, file);
-    root = toml::parse(toml_text, file);
-  } catch (const toml::parse_error& e) {
-    throw InputError(file + ":" + std::to_string(e.source().begin.line) + ": " +
-                     std::string(e.description()));
-  }
-  const SceneReader r(root, file);
-  ParticleScene s;
-  s.scene_path = origin;
-  s.name = r.text("", "name").value_or(origin.stem().string());
-  const fs::path base = origin.parent_path();
-
-  // [particles]
-  if (!root.get("particles")) r.fail("[particles]", "missing");
-  if (auto v = r.strings("particles", "sources"))
+// [particles]: the dump files (sources and / or glob, relative to the scene) and the particle
+// analysis' options.
+void read_particles(const config::Table& r, const fs::path& base, ParticleScene& s) {
+  if (!r.present()) r.fail_table("missing");
+  if (auto v = r.strings("sources"))
     for (const auto& p : *v) s.sources.push_back(base / p);
-  if (auto g = r.text("particles", "glob")) {
-    auto found = expand_glob(base / *g, file);
-    if (found.empty()) r.fail("[particles] glob", "\"" + *g + "\" matches no file");
+  if (auto g = r.string("glob")) {
+    auto found = expand_glob(base / *g, r);
+    if (found.empty()) r.fail("glob", "\"" + *g + "\" matches no file");
     s.sources.insert(s.sources.end(), found.begin(), found.end());
   }
-  if (s.sources.empty()) r.fail("[particles]", "needs sources or glob");
-  if (auto v = r.number("particles", "dt_s")) {
-    if (!(*v > 0.0)) r.fail("[particles] dt_s", "must be > 0");
-    s.analysis.dt_s = *v;
-  }
-  if (auto v = r.numbers("particles", "axis_mm", 2)) s.analysis.axis_mm = {(*v)[0], (*v)[1]};
-  s.analysis.bed_height_mm = r.number("particles", "bed_height_mm");
-  if (auto v = r.numbers("particles", "band_mm", 2)) {
+  if (s.sources.empty()) r.fail_table("needs sources or glob");
+  s.analysis.dt_s = r.number("dt_s", Range::positive(), "s");
+  if (auto v = r.array<2>("axis_mm", "mm")) s.analysis.axis_mm = {(*v)[0], (*v)[1]};
+  s.analysis.bed_height_mm = r.number("bed_height_mm", {}, "mm");
+  if (auto v = r.array<2>("band_mm", "mm")) {
     s.analysis.band_lo_mm = (*v)[0];
     s.analysis.band_hi_mm = (*v)[1];
   }
-  if (auto v = r.integer("particles", "bins")) s.analysis.bins = static_cast<int>(*v);
-  if (auto v = r.number("particles", "default_radius_mm")) {
-    if (!(*v > 0.0)) r.fail("[particles] default_radius_mm", "must be > 0");
-    s.default_radius_mm = *v;
-  }
-  // Ours, a diagnostic: "band" draws only the grains the particle analysis counts (header).
-  if (auto v = r.text("particles", "draw")) {
-    if (*v == "band") s.draw_band_only = true;
-    else if (*v != "all") r.fail("[particles] draw", "must be \"all\" or \"band\", got \"" + *v + "\"");
-  }
+  s.analysis.bins = static_cast<int>(r.integer_or("bins", s.analysis.bins));
+  s.default_radius_mm =
+      r.number_or("default_radius_mm", s.default_radius_mm, Range::positive(), "mm");
+  s.draw_band_only = r.choice_or("draw", s.draw_band_only, kDrawBandOnlyNames);
+}
 
-  // [camera]
+// [camera] (shot.toml's keys) and [image]; validate() checks the values.
+void read_camera_and_image(const config::Table& r, const config::Table& image, ParticleScene& s) {
   Camera& cam = s.render.camera;
-  const std::string proj = r.text("camera", "projection").value_or("orthographic");
-  if (proj == "orthographic") cam.projection = Projection::Orthographic;
-  else if (proj == "perspective") cam.projection = Projection::Perspective;
-  else r.fail("[camera] projection", "must be \"orthographic\" or \"perspective\"");
-  if (auto v = r.number("camera", "mm_per_px")) cam.mm_per_px = *v;
-  if (auto v = r.numbers("camera", "impact_px", 2)) cam.impact_px = {(*v)[0], (*v)[1]};
-  else if (cam.projection == Projection::Orthographic) r.fail("[camera] impact_px", "missing");
-  if (auto v = r.number("camera", "focal_px")) cam.focal_px = *v;
-  if (auto v = r.numbers("camera", "principal_px", 2)) s.principal_px = cv::Point2d((*v)[0], (*v)[1]);
-  if (auto v = r.numbers("camera", "position_mm", 3)) cam.position_mm = Vec3((*v)[0], (*v)[1], (*v)[2]);
-  if (auto v = r.number("camera", "pitch_deg")) cam.pitch_deg = *v;
+  cam.projection = r.choice_or("projection", Projection::Orthographic, kProjectionNames);
+  cam.mm_per_px = r.number_or("mm_per_px", cam.mm_per_px, {}, "mm/px");
+  if (auto v = r.array<2>("impact_px", "px"))
+    cam.impact_px = {(*v)[0], (*v)[1]};
+  else if (cam.projection == Projection::Orthographic)
+    r.missing("impact_px");
+  cam.focal_px = r.number_or("focal_px", cam.focal_px, {}, "px");
+  if (auto v = r.array<2>("principal_px", "px")) s.principal_px = cv::Point2d((*v)[0], (*v)[1]);
+  if (auto v = r.array<3>("position_mm", "mm")) cam.position_mm = Vec3((*v)[0], (*v)[1], (*v)[2]);
+  cam.pitch_deg = r.number_or("pitch_deg", cam.pitch_deg, {}, "deg");
 
-  // [image]
-  if (auto v = r.integer("image", "width")) s.render.width = static_cast<int>(*v);
-  if (auto v = r.integer("image", "height")) s.render.height = static_cast<int>(*v);
-  if (auto v = r.integer("image", "bits")) s.render.bits = static_cast<int>(*v);
-  if (auto v = r.integer("image", "bits_used")) s.render.bits_used = static_cast<int>(*v);
+  s.render.width = static_cast<int>(image.integer_or("width", s.render.width, {}, "px"));
+  s.render.height = static_cast<int>(image.integer_or("height", s.render.height, {}, "px"));
+  s.render.bits = static_cast<int>(image.integer_or("bits", s.render.bits));
+  s.render.bits_used = static_cast<int>(image.integer_or("bits_used", s.render.bits_used));
   if (s.render.bits == 8) s.render.bits_used = 8;
   cam.principal_px =
       s.principal_px.value_or(cv::Point2d((s.render.width - 1) / 2.0, (s.render.height - 1) / 2.0));
+}
 
-  // [light], [sensor]
-  const double full = (s.render.bits == 8 || s.render.bits == 16) ? s.render.full_scale() : 255.0;
-  s.render.background = r.number("light", "background").value_or(0.1 * full);
-  s.render.level = r.number("light", "level").value_or(0.5 * full);
-  if (auto v = r.number("light", "exposure")) s.render.exposure = *v;
-  if (auto v = r.number("light", "extinction")) s.render.extinction = *v;
-  if (auto v = r.number("light", "min_sigma_px")) s.render.min_sigma_px = *v;
-  if (auto v = r.numbers("light", "direction", 3)) s.render.light_dir = Vec3((*v)[0], (*v)[1], (*v)[2]);
-  if (auto v = r.number("sensor", "noise_sigma")) s.render.noise_sigma = *v;
-  if (auto v = r.integer("sensor", "seed")) s.render.seed = static_cast<std::uint64_t>(*v);
+// [light] and [sensor]; the levels' defaults are fractions of the full scale.
+void read_light_and_sensor(const config::Table& light, const config::Table& sensor,
+                           ParticleScene& s) {
+  ParticleRenderOptions& o = s.render;
+  const double full = (o.bits == 8 || o.bits == 16) ? o.full_scale() : 255.0;
+  o.background = light.number_or("background", 0.1 * full, {}, "counts");
+  o.level = light.number_or("level", 0.5 * full, {}, "counts");
+  o.exposure = light.number_or("exposure", o.exposure);
+  o.extinction = light.number_or("extinction", o.extinction);
+  o.min_sigma_px = light.number_or("min_sigma_px", o.min_sigma_px, {}, "px");
+  if (auto v = light.array<3>("direction")) o.light_dir = Vec3((*v)[0], (*v)[1], (*v)[2]);
+  o.noise_sigma = sensor.number_or("noise_sigma", o.noise_sigma, {}, "counts");
+  if (auto v = sensor.integer("seed")) o.seed = static_cast<std::uint64_t>(*v);
+}
 
-  // [target]
-  if (auto v = r.number("target", "crater_diameter_mm")) {
-    if (!(*v > 0.0)) r.fail("[target] crater_diameter_mm", "must be > 0");
-    s.crater_diameter_mm = *v;
+// [line]: the one analysis line of the shot.toml written.
+void read_line(const config::Table& r, ParticleScene& s) {
+  s.line_height_mm = r.number("height_mm", {}, "mm");
+  s.line_fraction = r.number_or("fraction", s.line_fraction, Range::open(0.0, 1.0));
+  s.line_samples = static_cast<int>(r.integer_or("samples", s.line_samples, Range::at_least(8)));
+  s.shot_radius_mm = r.number_or_word("radius", "auto", Range::positive(), "mm");
+  if (r.has("band")) {
+    s.line_band_px = r.integer_or_word("band", "particles", Range::closed(1, 100001), "rows");
+    if (s.line_band_px && *s.line_band_px % 2 == 0)
+      r.fail("band", "must be \"particles\" or an odd number of rows, got " +
+                         std::to_string(*s.line_band_px));
   }
-  if (auto v = r.number("target", "gravity_m_s2")) {
-    if (!(*v > 0.0)) r.fail("[target] gravity_m_s2", "must be > 0");
-    s.gravity_m_s2 = *v;
-  }
-  s.analysis.crater_diameter_mm = s.crater_diameter_mm;
-  s.analysis.gravity_m_s2 = s.gravity_m_s2;
+}
 
-  // [line]
-  s.line_height_mm = r.number("line", "height_mm");
-  if (auto v = r.number("line", "fraction")) {
-    if (!(*v > 0.0 && *v < 1.0)) r.fail("[line] fraction", "must be in (0, 1)");
-    s.line_fraction = *v;
-  }
-  if (auto v = r.integer("line", "samples")) {
-    if (*v < 8) r.fail("[line] samples", "must be >= 8");
-    s.line_samples = static_cast<int>(*v);
-  }
-  if (const toml::node* n = r.node("line", "radius")) {
-    if (n->is_string() && *n->value<std::string>() == "auto") s.shot_radius_mm.reset();
-    else if (auto v = n->value<double>(); v && *v > 0.0) s.shot_radius_mm = *v;
-    else r.fail("[line] radius", "must be \"auto\" or a positive number (mm)");
-  }
-  if (const toml::node* n = r.node("line", "band")) {
-    if (n->is_string() && *n->value<std::string>() == "particles")
-      s.line_band_px.reset();
-    else if (auto v = n->is_integer() ? n->value<std::int64_t>() : std::nullopt;
-             v && *v >= 1 && *v % 2 == 1 && *v <= 100001)
-      s.line_band_px = static_cast<int>(*v);
-    else
-      r.fail("[line] band", "must be \"particles\" or an odd number of rows >= 1");
-  }
-
-  // [analysis]
-  if (auto v = r.integer("analysis", "frames_per_window")) {
-    if (*v < 1 || *v % 2 == 0 || *v > 999)
-      r.fail("[analysis] frames_per_window",
-             "must be an odd number of frames 1 .. 999 (a window is reported at its median "
-             "frame), got " +
+// [analysis]: the frames per window, the fit of both sides, and the optical-depth profiles.
+void read_analysis(const config::Table& r, ParticleScene& s) {
+  if (auto v = r.integer("frames_per_window", Range::closed(1, 999))) {
+    if (*v % 2 == 0)
+      r.fail("frames_per_window",
+             "must be an odd number of frames (a window is reported at its median frame), got " +
                  std::to_string(*v));
     s.frames_per_window = static_cast<int>(*v);
   }
   // The fit of both sides: "least_squares" (default, the paper's) or "whittle" (fit.hpp): the
   // particle analysis uses it and the shot.toml written says it, so the image analysis does too.
-  if (auto v = r.text("analysis", "fit")) {
-    if (*v == "whittle")
-      s.analysis.fit.method = FitMethod::Whittle;
-    else if (*v != "least_squares")
-      r.fail("[analysis] fit", "must be \"least_squares\" or \"whittle\", got \"" + *v + "\"");
+  if (auto name = r.string("fit")) {
+    const std::string_view both[] = {config::name_of(kFitMethodNames, FitMethod::LeastSquares),
+                                     config::name_of(kFitMethodNames, FitMethod::Whittle)};
+    if (*name != both[0] && *name != both[1])
+      r.fail("fit", "expected \"" + std::string(both[0]) + "\" or \"" + std::string(both[1]) +
+                        "\" (the fits both analyses have), got \"" + *name + "\"");
+    s.analysis.fit.method = *r.choice("fit", kFitMethodNames);
   }
+  s.optical_depth = r.boolean("optical_depth");
+}
 
-  s.optical_depth = r.flag("analysis", "optical_depth");
+}  // namespace
+
+std::vector<std::string> particle_scene_keys() {
+  return particle_scene_schema().keys();
+}
+
+bool is_particle_scene(const fs::path& scene_toml) {
+  try {
+    return config::parse_toml(config::Document::read_text(scene_toml), scene_toml.string())
+        .contains("particles");
+  } catch (const InputError&) {
+    return false;  // the scene loader reports the error
+  }
+}
+
+ParticleScene load_particle_scene(const fs::path& scene_toml) {
+  return parse_particle_scene(config::Document::read_text(scene_toml), scene_toml);
+}
+
+ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path& origin) {
+  const std::string file = origin.string();
+  const config::Document doc(toml_text, file, particle_scene_schema());
+  const config::Table top = doc.root();
+  ParticleScene s;
+  s.scene_path = origin;
+  s.name = top.string_or("name", origin.stem().string());
+  read_particles(top.table("particles"), origin.parent_path(), s);
+  read_camera_and_image(top.table("camera"), top.table("image"), s);
+  read_light_and_sensor(top.table("light"), top.table("sensor"), s);
+  // [target]
+  const config::Table target = top.table("target");
+  s.crater_diameter_mm =
+      target.number_or("crater_diameter_mm", s.crater_diameter_mm, Range::positive(), "mm");
+  s.gravity_m_s2 = target.number_or("gravity_m_s2", s.gravity_m_s2, Range::positive(), "m/s^2");
+  s.analysis.crater_diameter_mm = s.crater_diameter_mm;
+  s.analysis.gravity_m_s2 = s.gravity_m_s2;
+  read_line(top.table("line"), s);
+  read_analysis(top.table("analysis"), s);
 
   validate(s.render, file);
   validate(s.analysis, file);
@@ -522,7 +453,7 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
   }
   const double half_band = (band - 1) / 2.0;
   if (mid->y - half_band < 0.0 || mid->y + half_band > h - 1)
-    throw InputError(file + ": [line] band: " + std::to_string(band) + " rows about row " +
+    throw InputError(file + ": [line].band: " + std::to_string(band) + " rows about row " +
                      fmt(mid->y) + " leave the " + std::to_string(scene.render.width) + " x " +
                      std::to_string(scene.render.height) + " image");
   line.spec.band_px = band;
@@ -594,7 +525,7 @@ std::vector<ParticleRing> choose_rings(const ParticleScene& scene,
     ring.grains_inner = static_cast<int>(inner.size());
     ring.grains_outer = static_cast<int>(outer.size());
     if (inner.size() < 16 || outer.size() < 16)
-      throw InputError(file + ": [camera] pitch_deg = 90: the snapshot at " + fmt(times_ms[w]) +
+      throw InputError(file + ": [camera].pitch_deg = 90: the snapshot at " + fmt(times_ms[w]) +
                        " ms has " + std::to_string(inner.size()) + " and " +
                        std::to_string(outer.size()) +
                        " grains in the band's lowest and highest tenths (16 each are needed to "
@@ -648,7 +579,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   for (const Snapshot& s : snaps) {
     if (scene.analysis.dt_s) times.push_back(static_cast<double>(s.step) * *scene.analysis.dt_s * 1e3);
     else if (s.time_s) times.push_back(*s.time_s * 1e3);
-    else throw InputError(file + ": [particles] dt_s: needed, " + s.source + " has no time");
+    else
+      throw InputError(file + ": [particles].dt_s: needed, " + s.source + " has no time");
   }
   for (std::size_t i = 1; i < times.size(); ++i)
     if (!(times[i] > times[i - 1]))

@@ -236,7 +236,7 @@ double random_angular_width(const RenderScene& scene) {
       scene.frame_time_ms(std::max(0, scene.frame_count - 1) / 2));
   const LineGeometry g = line_geometry(scene, scene.lines.front(), t_ref);
   if (!g.ok || !(g.R_mm > 0.0))
-    throw InputError(scene.scene_path.string() + ": [pattern] reference_ms: the first line does " +
+    throw InputError(scene.scene_path.string() + ": [pattern].reference_ms: the first line does " +
                      "not meet the curtain at " + toml_number(t_ref) + " ms");
   return scene.pattern.theta_c_rad * g.r_mm / g.R_mm;
 }

@@ -1,5 +1,6 @@
 // The configuration reader (config.hpp): the key check, the typed getters and their messages.
 #include "ejecta/config.hpp"
+#include "ejecta/particle_render.hpp"
 #include "ejecta/rays.hpp"
 #include "ejecta/render.hpp"
 
@@ -324,4 +325,29 @@ to_px = [239.0, 55.0]
   EXPECT_EQ(error(scene + "[curtain]\nobliquity = 1\n"),
             "scenes/s.toml: [curtain].obliquity: expected a boolean (true or false), got an "
             "integer");
+}
+
+TEST(ConfigKinds, ParticleScene) {
+  const std::string scene = R"([particles]
+sources = ["dump.0.txt.gz"]
+dt_s = 5e-6
+[camera]
+mm_per_px = 0.8
+impact_px = [199.5, 200.0]
+[line]
+fraction = 0.8
+)";
+  auto error = [](const std::string& text) {
+    return parse_error([&] { ejecta::parse_particle_scene(text, "scenes/p.toml"); });
+  };
+  EXPECT_EQ(error(scene), "no error");
+  EXPECT_EQ(error(scene + "sample = 64\n"),
+            "scenes/p.toml: [line].sample: unknown key (did you mean samples?)");
+  EXPECT_EQ(error(scene + "[light]\nlevl = 3000.0\n"),
+            "scenes/p.toml: [light].levl: unknown key (did you mean level?)");
+  EXPECT_EQ(error(scene + "[analysis]\nfit = \"robust\"\n"),
+            "scenes/p.toml: [analysis].fit: expected \"least_squares\" or \"whittle\" (the fits "
+            "both analyses have), got \"robust\"");
+  EXPECT_EQ(error(scene + "[image]\nwidth = 400.0\n"),
+            "scenes/p.toml: [image].width: expected an integer (px), got a float");
 }

@@ -444,7 +444,7 @@ TEST(Paper, WhittleFiveFrameControlGivesNoImageSignal) {
                      "[analysis]\nframes_per_window = 5\nfit = \"whitle\"\n");
   const auto bad = run_into(dir, "render", dir / "frames.toml", "bad");
   EXPECT_EQ(bad.status, 2);
-  EXPECT_NE(bad.err.find("[analysis] fit"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("[analysis].fit"), std::string::npos) << bad.err;
   EXPECT_FALSE(fs::exists(dir / "bad" / "shot.toml"));
   write_frames_scene(dir, "control_frames", "sim/dump.*.txt",
                      "[analysis]\nframes_per_window = 5\nfit = \"whittle\"\n");

@@ -368,11 +368,11 @@ TEST(ParticleRender, BadScenesNameTheFileAndKey) {
   EXPECT_NE(message("[particles]\ndt_s = 1e-5\n").find("needs sources or glob"), std::string::npos);
   EXPECT_NE(message(ok_head + "dt_s = -1\n[camera]\nimpact_px = [1, 2]\n").find("dt_s"),
             std::string::npos);
-  EXPECT_NE(message(ok_head).find("[camera] impact_px: missing"), std::string::npos);
+  EXPECT_NE(message(ok_head).find("[camera].impact_px: missing"), std::string::npos);
   EXPECT_NE(message(ok_head + "[camera]\nimpact_px = [1, 2]\n[image]\nbits = 12\n").find("bits"),
             std::string::npos);
   EXPECT_NE(message(ok_head + "[camera]\nimpact_px = [1, 2]\n[line]\nfraction = 1.5\n")
-                .find("[line] fraction"),
+                .find("[line].fraction"),
             std::string::npos);
   EXPECT_NE(message("[particles]\nglob = \"nothing_*.gz\"\n").find("glob"), std::string::npos);
   EXPECT_NE(message("[particles\n").find("bad.toml:1"), std::string::npos);
@@ -428,7 +428,7 @@ TEST(ParticleRender, LineBandCoversTheParticleBandByDefault) {
       parse_particle_scene(head + bad + "\n", file);
       ADD_FAILURE() << bad << ": accepted";
     } catch (const InputError& e) {
-      EXPECT_NE(std::string(e.what()).find("band.toml: [line] band: "), std::string::npos)
+      EXPECT_NE(std::string(e.what()).find("band.toml: [line].band: "), std::string::npos)
           << e.what();
     }
   }
@@ -439,7 +439,7 @@ TEST(ParticleRender, LineBandCoversTheParticleBandByDefault) {
     choose_line(tall, {snap}, axis);
     ADD_FAILURE() << "a 301-row band in a 300-row image was accepted";
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("[line] band: 301 rows"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("[line].band: 301 rows"), std::string::npos) << e.what();
   }
 }
 
@@ -629,7 +629,7 @@ TEST(ParticleWindow, InconsistentWindowsAreRefusedBeforeAnythingIsWritten) {
   fs::remove_all(dir);
   window_snapshots(dir, 4);
   std::string m = refused(window_scene(dir, "[analysis]\nframes_per_window = 3\n"));
-  EXPECT_NE(m.find("scene.toml: [analysis] frames_per_window = 3: 4 snapshots are not a whole "
+  EXPECT_NE(m.find("scene.toml: [analysis].frames_per_window = 3: 4 snapshots are not a whole "
                    "number of windows"),
             std::string::npos)
       << m;
@@ -648,7 +648,7 @@ TEST(ParticleWindow, InconsistentWindowsAreRefusedBeforeAnythingIsWritten) {
       window_scene(dir, std::string("[analysis]\nframes_per_window = ") + bad + "\n");
       ADD_FAILURE() << bad << ": accepted";
     } catch (const InputError& e) {
-      EXPECT_NE(std::string(e.what()).find("scene.toml: [analysis] frames_per_window: "),
+      EXPECT_NE(std::string(e.what()).find("scene.toml: [analysis].frames_per_window: "),
                 std::string::npos)
           << e.what();
       EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos);
@@ -724,7 +724,7 @@ TEST(ParticleRender, ViewFromAbovePlacesOneRingPerSnapshotAtTheBand) {
     parse_particle_scene(bad.replace(bad.find("\"band\""), 6, "\"bands\""), file);
     ADD_FAILURE() << "draw = \"bands\" was accepted";
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("[particles] draw"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("[particles].draw"), std::string::npos) << e.what();
   }
   // [analysis] optical_depth: absent (the view decides), true or false; nothing else.
   EXPECT_FALSE(parse_particle_scene(head, file).optical_depth.has_value());
@@ -734,7 +734,7 @@ TEST(ParticleRender, ViewFromAbovePlacesOneRingPerSnapshotAtTheBand) {
     parse_particle_scene(head + "[analysis]\noptical_depth = 1\n", file);
     ADD_FAILURE() << "optical_depth = 1 was accepted";
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("draw.toml: [analysis] optical_depth"), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("draw.toml: [analysis].optical_depth"), std::string::npos)
         << e.what();
   }
 }

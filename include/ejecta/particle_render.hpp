@@ -201,9 +201,14 @@ struct ParticleScene {
 // True when the TOML text has a [particles] table (then `ejecta render` renders particles).
 bool is_particle_scene(const std::filesystem::path& scene_toml);
 
+// Reads and validates a particle scene: a missing, mistyped or unknown key is an InputError
+// naming the file and the key (config.hpp).
 ParticleScene load_particle_scene(const std::filesystem::path& scene_toml);
 ParticleScene parse_particle_scene(const std::string& toml_text,
                                    const std::filesystem::path& origin);
+
+// The keys parse_particle_scene accepts, dotted as config::Schema::keys() writes them.
+std::vector<std::string> particle_scene_keys();
 
 // The analysis line: height above the target surface, its image row, and its pixel ends.
 struct ParticleLine {
