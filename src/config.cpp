@@ -197,7 +197,7 @@ toml::table parse_toml(std::string_view text, const std::string& origin) {
   }
 }
 
-std::string Document::read_text(const fs::path& file) {
+std::string read_text(const fs::path& file) {
   std::error_code ec;
   if (fs::is_directory(file, ec))
     throw InputError(file.string() + ": is a directory (expected a file)");
@@ -282,6 +282,10 @@ void check_keys(const std::string& origin, const Schema& schema, const toml::tab
 Document::Document(std::string_view text, std::string origin, const Schema& schema)
     : origin_(std::move(origin)), schema_(schema), root_(parse_toml(text, origin_)) {
   check_keys(origin_, schema_, root_, schema_.root(), "");
+}
+
+Document Document::load(const fs::path& file, const Schema& schema) {
+  return Document(read_text(file), file.string(), schema);
 }
 
 Table Document::root() const {

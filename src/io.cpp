@@ -393,7 +393,7 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
 }
 
 Shot load_shot(const fs::path& shot_toml, std::vector<std::string>* warnings) {
-  return parse_shot(config::Document::read_text(shot_toml), shot_toml, warnings);
+  return parse_shot(config::read_text(shot_toml), shot_toml, warnings);
 }
 
 // -----------------------------------------------------------------------------------------------

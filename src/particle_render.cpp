@@ -357,7 +357,7 @@ std::vector<std::string> particle_scene_keys() {
 
 bool is_particle_scene(const fs::path& scene_toml) {
   try {
-    return config::parse_toml(config::Document::read_text(scene_toml), scene_toml.string())
+    return config::parse_toml(config::read_text(scene_toml), scene_toml.string())
         .contains("particles");
   } catch (const InputError&) {
     return false;  // the scene loader reports the error
@@ -365,7 +365,7 @@ bool is_particle_scene(const fs::path& scene_toml) {
 }
 
 ParticleScene load_particle_scene(const fs::path& scene_toml) {
-  return parse_particle_scene(config::Document::read_text(scene_toml), scene_toml);
+  return parse_particle_scene(config::read_text(scene_toml), scene_toml);
 }
 
 ParticleScene parse_particle_scene(const std::string& toml_text, const fs::path& origin) {

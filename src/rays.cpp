@@ -269,7 +269,7 @@ Site parse_site(const std::string& toml_text, const std::filesystem::path& origi
 }
 
 Site load_site(const std::filesystem::path& site_toml, std::vector<std::string>* warnings) {
-  return parse_site(config::Document::read_text(site_toml), site_toml, warnings);
+  return parse_site(config::read_text(site_toml), site_toml, warnings);
 }
 
 // -----------------------------------------------------------------------------------------------

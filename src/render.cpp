@@ -255,7 +255,7 @@ std::vector<std::string> render_scene_keys() {
 }
 
 RenderScene load_render_scene(const fs::path& scene_toml) {
-  return parse_render_scene(config::Document::read_text(scene_toml), scene_toml);
+  return parse_render_scene(config::read_text(scene_toml), scene_toml);
 }
 
 RenderScene parse_render_scene(const std::string& toml_text, const fs::path& origin) {

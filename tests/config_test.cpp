@@ -1,16 +1,22 @@
 // The configuration reader (config.hpp): the key check, the typed getters and their messages.
 #include "ejecta/config.hpp"
+#include "ejecta/dem/scene.hpp"
 #include "ejecta/particle_render.hpp"
 #include "ejecta/rays.hpp"
 #include "ejecta/render.hpp"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
 
 #include <stdexcept>
 #include <string>
 
 namespace {
 
+namespace fs = std::filesystem;
 using ejecta::InputError;
 using ejecta::config::Document;
 using ejecta::config::Range;
@@ -350,4 +356,32 @@ fraction = 0.8
             "both analyses have), got \"robust\"");
   EXPECT_EQ(error(scene + "[image]\nwidth = 400.0\n"),
             "scenes/p.toml: [image].width: expected an integer (px), got a float");
+}
+
+TEST(ConfigKinds, DemScene) {
+  const std::string scene = R"(name = "drop"
+[simulation]
+effects = ["gravity", "walls"]
+[[materials]]
+name = "grain"
+[box]
+size = [0.05, 0.05, 0.1]
+[projectile]
+radius = 0.005
+grains = 1
+velocity = [0.0, 0.0, -1.0]
+[output]
+times_ms = [1.0]
+)";
+  auto error = [](const std::string& text) {
+    return parse_error([&] { ejecta::dem::parse_scene(text, "scenes/dem/drop.toml"); });
+  };
+  EXPECT_EQ(error(scene), "no error");
+  EXPECT_EQ(error(scene + "[[materials]]\nname = \"wall\"\nrestitutoin = 0.5\n"),
+            "scenes/dem/drop.toml: [[materials]][2].restitutoin: unknown key (did you mean "
+            "restitution?)");
+  EXPECT_EQ(error(std::string(scene).replace(scene.find("grains = 1"), 10, "grain = 1")),
+            "scenes/dem/drop.toml: [projectile].grain: unknown key (did you mean grains?)");
+  EXPECT_EQ(error(scene + "[bed]\nmethod = 3\n"),
+            "scenes/dem/drop.toml: [bed].method: expected a string, got an integer");
 }

@@ -342,13 +342,14 @@ TEST(Kinematic, CollisionsGoThroughTheSystemAndDissipate) {
 
 TEST(Kinematic, SceneTableErrorsNameTheKey) {
   const auto message = kinematic_scene_error;
-  EXPECT_NE(message("mu = -1.0\n").find("[kinematic].mu must be > 0"), std::string::npos);
+  EXPECT_NE(message("mu = -1.0\n").find("[kinematic].mu: must be > 0, got -1"), std::string::npos);
   EXPECT_NE(message("inner_radius = 0.1\n").find("[kinematic].inner_radius"), std::string::npos);
   EXPECT_NE(message("angle_deg = 90.0\n").find("[kinematic].angle_deg"), std::string::npos);
   EXPECT_NE(message("grains = 0\n").find("[kinematic].grains"), std::string::npos);
-  EXPECT_NE(message("collisions = 1\n").find("[kinematic].collisions must be true or false"),
+  EXPECT_NE(message("collisions = 1\n")
+                .find("[kinematic].collisions: expected a boolean (true or false), got an integer"),
             std::string::npos);
-  EXPECT_NE(message("speed = 1.0\n").find("unknown key [kinematic].speed"), std::string::npos);
+  EXPECT_NE(message("speed = 1.0\n").find("[kinematic].speed: unknown key"), std::string::npos);
   EXPECT_NE(message("correlated_fraction = 1.5\n").find("[kinematic].correlated_fraction"),
             std::string::npos);
   EXPECT_EQ(message("grains = 10\n"), "no error");
@@ -528,18 +529,18 @@ TEST(Kinematic, ClusterSpectrumIsTheThomasProcessClosedForm) {
 TEST(Kinematic, ClusterKeysErrorsNameTheKey) {
   const auto message = kinematic_scene_error;
   EXPECT_NE(
-      message("cluster_angle = 0.05\n").find("[kinematic].cluster_angle needs cluster_grains"),
+      message("cluster_angle = 0.05\n").find("[kinematic].cluster_angle: needs cluster_grains"),
       std::string::npos);
-  EXPECT_NE(message("cluster_grains = 5\n").find("[kinematic].cluster_grains needs cluster_angle"),
+  EXPECT_NE(message("cluster_grains = 5\n").find("[kinematic].cluster_grains: needs cluster_angle"),
             std::string::npos);
   EXPECT_NE(message("cluster_angle = 0.0\ncluster_grains = 5\n")
-                .find("[kinematic].cluster_angle must lie in (0, pi]"),
+                .find("[kinematic].cluster_angle: must be in (0, pi] (rad), got 0"),
             std::string::npos);
   EXPECT_NE(message("cluster_angle = 0.05\ncluster_grains = 0.5\n")
-                .find("[kinematic].cluster_grains must lie in [1, 1e5]"),
+                .find("[kinematic].cluster_grains: must be in [1, 100000], got 0.5"),
             std::string::npos);
   EXPECT_NE(message("cluster_angle = \"wide\"\ncluster_grains = 5\n")
-                .find("[kinematic].cluster_angle must be a number"),
+                .find("[kinematic].cluster_angle: expected a number (rad), got a string"),
             std::string::npos);
   const Scene sc = kinematic_scene("cluster_angle = 0.07\ncluster_grains = 12\n");
   EXPECT_DOUBLE_EQ(sc.kinematic.cluster_angle, 0.07);

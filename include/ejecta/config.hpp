@@ -233,16 +233,11 @@ class Document {
   Document& operator=(const Document&) = delete;
 
   // Reads and parses a file (read_text's errors, then the constructor's).
-  static Document load(const std::filesystem::path& file, const Schema& schema) {
-    return Document(read_text(file), file.string(), schema);
-  }
+  static Document load(const std::filesystem::path& file, const Schema& schema);
 
   Table root() const;
   const std::string& origin() const { return origin_; }
   const toml::table& toml() const { return root_; }
-
-  // A file's text: InputError "FILE: is a directory ...", "FILE: cannot read (no such file)".
-  static std::string read_text(const std::filesystem::path& file);
 
  private:
   friend class Table;
@@ -250,6 +245,10 @@ class Document {
   const Schema& schema_;
   toml::table root_;
 };
+
+// A file's text: InputError "FILE: is a directory (expected a file)", "FILE: cannot read (no such
+// file)", "FILE: cannot read (permission denied)".
+std::string read_text(const std::filesystem::path& file);
 
 // Parses TOML text without a schema (for merging texts): syntax errors as Document's.
 toml::table parse_toml(std::string_view text, const std::string& origin);

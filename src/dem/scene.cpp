@@ -15,7 +15,6 @@
 #include <unordered_map>
 
 #include <nlohmann/json.hpp>
-#include <toml++/toml.h>
 
 #include "ejecta/dem/packing.hpp"
 #include "ejecta/config.hpp"
@@ -26,381 +25,272 @@ namespace ejecta::dem {
 
 namespace {
 
-[[noreturn]] void fail(const std::filesystem::path& file, const std::string& what) {
-  throw InputError(file.string() + ": " + what);
+using config::Range;
+
+const config::Schema& scene_schema() {
+  static const config::Schema schema = {
+      {"", {"name"}},
+      {"[simulation]",
+       {"model",
+        "effects",
+        "steps_per_contact",
+        "threads",
+        "seed",
+        "skin",
+        "reorder_every",
+        "overlap_warning",
+        "dt",
+        "max_step_fraction",
+        "hooke_characteristic_speed",
+        "sleep_speed",
+        "sleep_steps",
+        "adaptive_dt",
+        "adapt_every",
+        "adapt_margin",
+        "adapt_growth",
+        "adapt_min_speed",
+        "skin_steps",
+        "skin_cap"}},
+      {"[[materials]]",
+       {"name", "density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
+        "rolling_friction", "cohesion_energy_density"}},
+      {"[box]", {"size", "wall_material"}},
+      {"[bed]",
+       {"material", "radius", "radius_spread", "height", "count", "method", "file", "save",
+        "pour_packing", "settle_time", "settle_speed", "settled_packing", "precompress",
+        "steps_per_contact"}},
+      {"[projectile]",
+       {"material", "radius", "grain_radius", "grains", "velocity", "impact_point", "gap"}},
+      {"[output]", {"times_ms", "gzip"}},
+      {"[kinematic]",
+       {"crater_diameter", "inner_radius", "speed_coefficient", "mu", "angle_deg",
+        "time_coefficient", "time_exponent", "number_exponent", "fluctuation_ratio",
+        "correlated_fraction", "correlation_length", "grains", "grain_radius", "material",
+        "surface_height", "collisions", "batch_s", "cluster_angle", "cluster_grains"}},
+  };
+  return schema;
 }
 
-void check_keys(const toml::table& t, const std::string& where, std::set<std::string> allowed,
-                const std::filesystem::path& file) {
-  for (const auto& [k, v] : t) {
-    if (!allowed.count(std::string(k.str())))
-      fail(file, "unknown key " + where + std::string(k.str()));
+constexpr config::Name<NormalModel> kModelNames[] = {{"hertz", NormalModel::kHertz},
+                                                     {"hooke", NormalModel::kHooke}};
+
+// [simulation] effects: each name turns one on.
+constexpr config::Name<bool Effects::*> kEffectNames[] = {{"gravity", &Effects::gravity},
+                                                          {"friction", &Effects::friction},
+                                                          {"rolling", &Effects::rolling},
+                                                          {"walls", &Effects::walls},
+                                                          {"cohesion", &Effects::cohesion}};
+
+// The index of the material that key `key` of `t` names (default: the first material).
+int material_index(const config::Table& t, std::string_view key,
+                   const std::vector<Material>& materials) {
+  const std::string name = t.string_or(key, materials.front().name);
+  for (std::size_t i = 0; i < materials.size(); ++i)
+    if (materials[i].name == name) return static_cast<int>(i);
+  t.fail(key, "'" + name + "' is not among [[materials]]");
+}
+
+std::vector<Material> read_materials(const std::vector<config::Table>& tables) {
+  std::vector<Material> materials;
+  for (const config::Table& t : tables) {
+    Material m;
+    m.name = t.string_or("name", "material" + std::to_string(materials.size()));
+    m.density = t.number_or("density", m.density, {}, "kg/m^3");
+    m.youngs_modulus = t.number_or("youngs_modulus", m.youngs_modulus, {}, "Pa");
+    m.poisson_ratio = t.number_or("poisson_ratio", m.poisson_ratio);
+    m.restitution = t.number_or("restitution", m.restitution);
+    m.friction = t.number_or("friction", m.friction);
+    m.rolling_friction = t.number_or("rolling_friction", m.rolling_friction);
+    m.cohesion_energy_density =
+        t.number_or("cohesion_energy_density", m.cohesion_energy_density, {}, "J/m^3");
+    const std::string err = validate(m);
+    if (!err.empty()) t.fail_table("material '" + m.name + "': " + err);
+    for (const Material& other : materials)
+      if (other.name == m.name) t.fail_table("material '" + m.name + "' defined twice");
+    materials.push_back(m);
   }
+  if (materials.empty()) materials.push_back(Material{});
+  return materials;
 }
 
-double number(const toml::table& t, const std::string& key, double def, const std::string& where,
-              const std::filesystem::path& file) {
-  const toml::node* n = t.get(key);
-  if (!n) return def;
-  if (auto v = n->value<double>()) {
-    if (!std::isfinite(*v)) fail(file, where + key + " must be finite");
-    return *v;
+void read_simulation(const config::Table& t, Scene& sc) {
+  SystemOptions& o = sc.system;
+  o.model = t.choice_or("model", o.model, kModelNames);
+  if (auto names = t.strings("effects")) {
+    for (const std::string& name : *names) {
+      auto it = std::find_if(std::begin(kEffectNames), std::end(kEffectNames),
+                             [&](const auto& e) { return e.name == name; });
+      if (it == std::end(kEffectNames)) t.fail("effects", "unknown effect \"" + name + "\"");
+      o.effects.*(it->value) = true;
+    }
+    if (o.effects.rolling && !o.effects.friction)
+      t.fail("effects", "\"rolling\" needs \"friction\"");
   }
-  fail(file, where + key + " must be a number");
+  // Counts are read as numbers (an integer or a float with whole value) and truncated.
+  o.steps_per_contact = t.number_or("steps_per_contact", o.steps_per_contact, Range::at_least(5));
+  o.threads = static_cast<int>(t.number_or("threads", o.threads));
+  sc.seed = static_cast<std::uint64_t>(t.number_or("seed", static_cast<double>(sc.seed)));
+  o.skin = t.number_or("skin", o.skin, {}, "m");
+  o.skin_steps = t.number_or("skin_steps", o.skin_steps, Range::non_negative());
+  o.skin_cap = t.number_or("skin_cap", o.skin_cap, Range::at_least(1));
+  o.dt = t.number_or("dt", o.dt, {}, "s");
+  o.reorder_every = static_cast<int>(t.number_or("reorder_every", o.reorder_every));
+  o.overlap_warning = t.number_or("overlap_warning", o.overlap_warning);
+  o.max_step_fraction = t.number_or("max_step_fraction", o.max_step_fraction);
+  o.hooke_characteristic_speed =
+      t.number_or("hooke_characteristic_speed", o.hooke_characteristic_speed, {}, "m/s");
+  o.sleep_speed = t.number_or("sleep_speed", o.sleep_speed, Range::non_negative(), "m/s");
+  o.sleep_steps = static_cast<int>(t.number_or("sleep_steps", o.sleep_steps, Range::at_least(1)));
+  o.adaptive_dt = t.boolean_or("adaptive_dt", o.adaptive_dt);
+  o.adapt_every = static_cast<int>(t.number_or("adapt_every", o.adapt_every, Range::at_least(1)));
+  o.adapt_margin = t.number_or("adapt_margin", o.adapt_margin, Range::at_least(1));
+  o.adapt_growth = t.number_or("adapt_growth", o.adapt_growth, Range::closed(1, 2));
+  o.adapt_min_speed = t.number_or("adapt_min_speed", o.adapt_min_speed, Range::positive(), "m/s");
 }
 
-std::string text(const toml::table& t, const std::string& key, const std::string& def,
-                 const std::string& where, const std::filesystem::path& file) {
-  const toml::node* n = t.get(key);
-  if (!n) return def;
-  if (auto v = n->value<std::string>()) return *v;
-  fail(file, where + key + " must be a string");
-}
-
-std::vector<double> numbers(const toml::table& t, const std::string& key, std::size_t size,
-                            const std::string& where, const std::filesystem::path& file) {
-  const toml::node* n = t.get(key);
-  if (!n) return {};
-  const toml::array* a = n->as_array();
-  if (!a) fail(file, where + key + " must be an array of numbers");
-  std::vector<double> out;
-  for (const auto& e : *a) {
-    auto v = e.value<double>();
-    if (!v || !std::isfinite(*v)) fail(file, where + key + " must hold finite numbers");
-    out.push_back(*v);
+void read_box(const config::Table& t, const std::vector<Material>& materials, Scene& sc) {
+  if (auto size = t.numbers("size", 3, Range::positive(), "m")) {
+    sc.box.lo = {-(*size)[0] / 2, -(*size)[1] / 2, 0.0};
+    sc.box.hi = {(*size)[0] / 2, (*size)[1] / 2, (*size)[2]};
   }
-  if (size && out.size() != size)
-    fail(file, where + key + " must hold " + std::to_string(size) + " numbers");
-  return out;
+  if (t.has("wall_material")) sc.box.wall_material = material_index(t, "wall_material", materials);
 }
 
-const toml::table* table(const toml::table& t, const std::string& key,
-                         const std::filesystem::path& file) {
-  const toml::node* n = t.get(key);
-  if (!n) return nullptr;
-  if (!n->as_table()) fail(file, "[" + key + "] must be a table");
-  return n->as_table();
+void read_bed(const config::Table& t, const std::vector<Material>& materials,
+              const std::filesystem::path& folder, Scene& sc) {
+  BedSpec& b = sc.bed;
+  b.material = material_index(t, "material", materials);
+  b.radius = t.number_or("radius", b.radius, Range::positive(), "m");
+  b.radius_spread = t.number_or("radius_spread", 0.0, Range::closed_open(0.0, 0.5));
+  b.height = t.number_or("height", b.height, Range::positive(), "m");
+  b.count = static_cast<long>(t.number_or("count", 0));
+  b.method = t.string_or("method", "pour");
+  if (b.method != "pour" && b.method != "deposit" && b.method != "file")
+    t.fail("method", "expected one of \"pour\", \"deposit\", \"file\", got \"" + b.method + "\"");
+  if (b.method == "file") {
+    const std::string f = t.string_or("file", "");
+    if (f.empty()) t.missing("file", "required with method = \"file\"");
+    b.file = folder / f;
+  }
+  if (auto save = t.string("save")) b.save = folder / *save;
+  b.pour_packing = t.number_or("pour_packing", b.pour_packing, Range::open_closed(0.0, 0.35));
+  b.settled_packing = t.number_or("settled_packing", b.settled_packing);
+  b.settle_time = t.number_or("settle_time", b.settle_time, Range::positive(), "s");
+  b.settle_speed = t.number_or("settle_speed", b.settle_speed, Range::positive(), "m/s");
+  b.precompress = t.number_or("precompress", b.precompress, Range::closed(0.0, 5.0));
+  b.steps_per_contact = t.number_or("steps_per_contact", b.steps_per_contact);
+  if (!(b.steps_per_contact == 0.0 || b.steps_per_contact >= 5.0))
+    t.fail("steps_per_contact", "must be 0 (the [simulation] value) or at least 5, got " +
+                                    format_number(b.steps_per_contact));
+  if (!sc.system.effects.gravity && (b.method == "pour" || b.method == "deposit"))
+    t.fail("method", "\"" + b.method + "\" needs the \"gravity\" effect");
 }
 
-void positive(double v, const std::string& key, const std::filesystem::path& file) {
-  if (!(v > 0.0)) fail(file, key + " must be > 0");
+void read_projectile(const config::Table& t, const std::vector<Material>& materials, Scene& sc) {
+  ProjectileSpec& p = sc.projectile;
+  p.material = material_index(t, "material", materials);
+  p.radius = t.number_or("radius", p.radius, Range::positive(), "m");
+  p.grain_radius = t.number_or("grain_radius", p.grain_radius, Range::positive(), "m");
+  p.grains =
+      static_cast<long>(t.number_or("grains", static_cast<double>(p.grains), Range::at_least(1)));
+  if (p.grains > 1 && p.grain_radius >= p.radius)
+    t.fail("grain_radius", "must be smaller than radius");
+  if (auto v = t.array<3>("velocity", "m/s")) p.velocity = {(*v)[0], (*v)[1], (*v)[2]};
+  if (auto ip = t.array<2>("impact_point", "m")) p.impact_x = (*ip)[0], p.impact_y = (*ip)[1];
+  p.gap = t.number_or("gap", p.gap, Range::non_negative(), "m");
+}
+
+void read_output(const config::Table& t, Scene& sc) {
+  if (auto times = t.numbers("times_ms", 0, Range::non_negative(), "ms")) sc.times_ms = *times;
+  std::sort(sc.times_ms.begin(), sc.times_ms.end());
+  sc.gzip = t.boolean_or("gzip", sc.gzip);
+}
+
+// [kinematic]: the launch law and the ejecta (kinematic.hpp).
+void read_kinematic(const config::Table& t, const std::vector<Material>& materials, Scene& sc) {
+  KinematicSpec& k = sc.kinematic;
+  LaunchLaw& law = k.law;
+  k.enabled = true;
+  law.crater_radius =
+      0.5 * t.number_or("crater_diameter", 2.0 * law.crater_radius, Range::positive(), "m");
+  law.inner_radius = t.number_or("inner_radius", law.inner_radius, {}, "m");
+  if (!(law.inner_radius > 0.0 && law.inner_radius < law.crater_radius))
+    t.fail("inner_radius",
+           "must lie in (0, crater_diameter / 2), got " + format_number(law.inner_radius));
+  law.speed_coefficient =
+      t.number_or("speed_coefficient", law.speed_coefficient, Range::positive());
+  law.mu = t.number_or("mu", law.mu, Range::positive());
+  law.angle_deg = t.number_or("angle_deg", law.angle_deg, Range::open(0.0, 90.0), "deg");
+  law.time_coefficient =
+      t.number_or("time_coefficient", law.time_coefficient, Range::non_negative(), "s");
+  law.time_exponent = t.number_or("time_exponent", law.time_exponent);
+  law.number_exponent = t.number_or("number_exponent", law.number_exponent, Range::positive());
+  k.fluctuation_ratio = t.number_or("fluctuation_ratio", k.fluctuation_ratio, Range::closed(0, 1));
+  k.correlated_fraction =
+      t.number_or("correlated_fraction", k.correlated_fraction, Range::closed(0, 1));
+  k.correlation_length = t.number_or("correlation_length", k.correlation_length, {}, "m");
+  if (!(k.correlation_length >= 0.0 && k.correlation_length < law.crater_radius))
+    t.fail("correlation_length",
+           "must lie in [0, crater_diameter / 2), got " + format_number(k.correlation_length));
+  k.grains =
+      std::lround(t.number_or("grains", static_cast<double>(k.grains), Range::closed(1.0, 2e7)));
+  k.grain_radius = t.number_or("grain_radius", k.grain_radius, Range::positive(), "m");
+  k.material = material_index(t, "material", materials);
+  k.surface_z =
+      sc.box.lo.z + t.number_or("surface_height", sc.bed.height, Range::non_negative(), "m");
+  k.collisions = t.boolean_or("collisions", k.collisions);
+  k.batch_s = t.number_or("batch_s", k.batch_s, Range::positive(), "s");
+  // Clusters: both keys or neither (kinematic.hpp).
+  const bool has_angle = t.has("cluster_angle"), has_grains = t.has("cluster_grains");
+  if (has_angle != has_grains)
+    t.fail(has_angle ? "cluster_angle" : "cluster_grains",
+           has_angle ? "needs cluster_grains" : "needs cluster_angle");
+  if (has_angle) {
+    k.cluster_angle = *t.number("cluster_angle", {}, "rad");
+    if (!(k.cluster_angle > 0.0 && k.cluster_angle <= std::numbers::pi))
+      t.fail("cluster_angle", "must be in (0, pi] (rad), got " + format_number(k.cluster_angle));
+    k.cluster_grains = *t.number("cluster_grains", Range::closed(1.0, 1e5));
+  }
+  if (!(sc.system.gravity.z < 0.0)) t.fail_table("needs gravity pointing down");
 }
 
 }  // namespace
 
+std::vector<std::string> scene_keys() {
+  return scene_schema().keys();
+}
+
 Scene parse_scene(const std::string& src, const std::filesystem::path& file) {
-  toml::table root;
-  try {
-    ejecta::check_toml_text(src, file.string());
-    root = toml::parse(src, file.string());
-  } catch (const toml::parse_error& e) {
-    std::ostringstream os;
-    os << "line " << e.source().begin.line << ": " << e.description();
-    fail(file, os.str());
-  }
+  const config::Document doc(src, file.string(), scene_schema());
+  const config::Table top = doc.root();
   Scene sc;
   sc.path = file;
-  sc.name = file.stem().string();
-  check_keys(root, "", {"simulation", "materials", "box", "bed", "projectile", "output", "name", "kinematic"},
-             file);
-  sc.name = text(root, "name", sc.name, "", file);
-
+  sc.name = top.string_or("name", file.stem().string());
   // Materials first: other tables refer to them by name.
-  std::map<std::string, int> by_name;
-  if (const toml::node* n = root.get("materials")) {
-    const toml::array* a = n->as_array();
-    if (!a) fail(file, "[[materials]] must be an array of tables");
-    for (const auto& e : *a) {
-      const toml::table* t = e.as_table();
-      if (!t) fail(file, "[[materials]] must be an array of tables");
-      const std::string w = "[[materials]].";
-      check_keys(*t, w,
-                 {"name", "density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
-                  "rolling_friction", "cohesion_energy_density"},
-                 file);
-      Material m;
-      m.name = text(*t, "name", "material" + std::to_string(sc.materials.size()), w, file);
-      m.density = number(*t, "density", m.density, w, file);
-      m.youngs_modulus = number(*t, "youngs_modulus", m.youngs_modulus, w, file);
-      m.poisson_ratio = number(*t, "poisson_ratio", m.poisson_ratio, w, file);
-      m.restitution = number(*t, "restitution", m.restitution, w, file);
-      m.friction = number(*t, "friction", m.friction, w, file);
-      m.rolling_friction = number(*t, "rolling_friction", m.rolling_friction, w, file);
-      m.cohesion_energy_density =
-          number(*t, "cohesion_energy_density", m.cohesion_energy_density, w, file);
-      const std::string err = validate(m);
-      if (!err.empty()) fail(file, "material '" + m.name + "': " + err);
-      if (by_name.count(m.name)) fail(file, "material '" + m.name + "' defined twice");
-      by_name[m.name] = static_cast<int>(sc.materials.size());
-      sc.materials.push_back(m);
-    }
-  }
-  if (sc.materials.empty()) sc.materials.push_back(Material{});
-  auto material = [&](const toml::table& t, const std::string& w) {
-    const std::string name = text(t, "material", sc.materials.front().name, w, file);
-    auto it = by_name.find(name);
-    if (it == by_name.end()) {
-      if (by_name.empty() && name == sc.materials.front().name) return 0;
-      fail(file, w + "material '" + name + "' is not among [[materials]]");
-    }
-    return it->second;
-  };
-
-  if (const toml::table* t = table(root, "simulation", file)) {
-    const std::string w = "[simulation].";
-    check_keys(*t, w,
-               {"model",
-                "effects",
-                "steps_per_contact",
-                "threads",
-                "seed",
-                "skin",
-                "reorder_every",
-                "overlap_warning",
-                "dt",
-                "max_step_fraction",
-                "hooke_characteristic_speed",
-                "sleep_speed",
-                "sleep_steps",
-                "adaptive_dt",
-                "adapt_every",
-                "adapt_margin",
-                "adapt_growth",
-                "adapt_min_speed",
-                "skin_steps",
-                "skin_cap"},
-               file);
-    const std::string model = text(*t, "model", "hertz", w, file);
-    if (model == "hertz") sc.system.model = NormalModel::kHertz;
-    else if (model == "hooke") sc.system.model = NormalModel::kHooke;
-    else fail(file, w + "model must be \"hertz\" or \"hooke\" (got \"" + model + "\")");
-    if (const toml::node* n = t->get("effects")) {
-      const toml::array* a = n->as_array();
-      if (!a) fail(file, w + "effects must be an array of strings");
-      for (const auto& e : *a) {
-        auto s = e.value<std::string>();
-        if (!s) fail(file, w + "effects must be an array of strings");
-        if (*s == "gravity") sc.system.effects.gravity = true;
-        else if (*s == "friction") sc.system.effects.friction = true;
-        else if (*s == "rolling") sc.system.effects.rolling = true;
-        else if (*s == "walls") sc.system.effects.walls = true;
-        else if (*s == "cohesion") sc.system.effects.cohesion = true;
-        else fail(file, w + "effects: unknown effect \"" + *s + "\"");
-      }
-      if (sc.system.effects.rolling && !sc.system.effects.friction)
-        fail(file, w + "effects: \"rolling\" needs \"friction\"");
-    }
-    sc.system.steps_per_contact = number(*t, "steps_per_contact", 30.0, w, file);
-    if (!(sc.system.steps_per_contact >= 5.0)) fail(file, w + "steps_per_contact must be >= 5");
-    sc.system.threads = static_cast<int>(number(*t, "threads", 0, w, file));
-    sc.seed = static_cast<std::uint64_t>(number(*t, "seed", 1, w, file));
-    sc.system.skin = number(*t, "skin", 0.0, w, file);
-    sc.system.skin_steps = number(*t, "skin_steps", 50.0, w, file);
-    if (!(sc.system.skin_steps >= 0.0)) fail(file, w + "skin_steps must be >= 0 (0: one skin)");
-    sc.system.skin_cap = number(*t, "skin_cap", 6.0, w, file);
-    if (!(sc.system.skin_cap >= 1.0)) fail(file, w + "skin_cap must be >= 1");
-    sc.system.dt = number(*t, "dt", 0.0, w, file);
-    sc.system.reorder_every = static_cast<int>(number(*t, "reorder_every", 10, w, file));
-    sc.system.overlap_warning = number(*t, "overlap_warning", 0.1, w, file);
-    sc.system.max_step_fraction = number(*t, "max_step_fraction", 0.3, w, file);
-    sc.system.hooke_characteristic_speed =
-        number(*t, "hooke_characteristic_speed", 0.0, w, file);
-    sc.system.sleep_speed = number(*t, "sleep_speed", 0.0, w, file);
-    if (!(sc.system.sleep_speed >= 0.0)) fail(file, w + "sleep_speed must be >= 0");
-    sc.system.sleep_steps = static_cast<int>(number(*t, "sleep_steps", 100, w, file));
-    if (sc.system.sleep_steps < 1) fail(file, w + "sleep_steps must be >= 1");
-    if (const toml::node* n = t->get("adaptive_dt")) {
-      if (!n->is_boolean()) fail(file, w + "adaptive_dt must be true or false");
-      sc.system.adaptive_dt = n->as_boolean()->get();
-    }
-    sc.system.adapt_every = static_cast<int>(number(*t, "adapt_every", 10, w, file));
-    if (sc.system.adapt_every < 1) fail(file, w + "adapt_every must be >= 1");
-    sc.system.adapt_margin = number(*t, "adapt_margin", 2.0, w, file);
-    if (!(sc.system.adapt_margin >= 1.0)) fail(file, w + "adapt_margin must be >= 1");
-    sc.system.adapt_growth = number(*t, "adapt_growth", 1.1, w, file);
-    if (!(sc.system.adapt_growth >= 1.0 && sc.system.adapt_growth <= 2.0))
-      fail(file, w + "adapt_growth must lie in [1, 2]");
-    sc.system.adapt_min_speed = number(*t, "adapt_min_speed", 0.5, w, file);
-    positive(sc.system.adapt_min_speed, w + "adapt_min_speed", file);
-  }
-
-  if (const toml::table* t = table(root, "box", file)) {
-    const std::string w = "[box].";
-    check_keys(*t, w, {"size", "wall_material"}, file);
-    const auto size = numbers(*t, "size", 3, w, file);
-    if (!size.empty()) {
-      for (double v : size) positive(v, w + "size", file);
-      sc.box.lo = {-size[0] / 2, -size[1] / 2, 0.0};
-      sc.box.hi = {size[0] / 2, size[1] / 2, size[2]};
-    }
-    if (t->get("wall_material")) {
-      toml::table tmp;
-      tmp.insert("material", text(*t, "wall_material", "", w, file));
-      sc.box.wall_material = material(tmp, w + "wall_");
-    }
-  }
-
-  if (const toml::table* t = table(root, "bed", file)) {
-    const std::string w = "[bed].";
-    check_keys(*t, w,
-               {"material", "radius", "radius_spread", "height", "count", "method", "file",
-                "save", "pour_packing", "settle_time", "settle_speed", "settled_packing",
-                "precompress", "steps_per_contact"},
-               file);
-    BedSpec& b = sc.bed;
-    b.material = material(*t, w);
-    b.radius = number(*t, "radius", b.radius, w, file);
-    positive(b.radius, w + "radius", file);
-    b.radius_spread = number(*t, "radius_spread", 0.0, w, file);
-    if (!(b.radius_spread >= 0.0 && b.radius_spread < 0.5))
-      fail(file, w + "radius_spread must lie in [0, 0.5)");
-    b.height = number(*t, "height", b.height, w, file);
-    b.count = static_cast<long>(number(*t, "count", 0, w, file));
-    b.method = text(*t, "method", "pour", w, file);
-    if (b.method != "pour" && b.method != "deposit" && b.method != "file")
-      fail(file, w + "method must be \"pour\", \"deposit\" or \"file\"");
-    if (b.method == "file") {
-      const std::string f = text(*t, "file", "", w, file);
-      if (f.empty()) fail(file, w + "file is required with method = \"file\"");
-      b.file = file.parent_path() / f;
-    }
-    if (t->get("save")) b.save = file.parent_path() / text(*t, "save", "", w, file);
-    b.pour_packing = number(*t, "pour_packing", b.pour_packing, w, file);
-    if (!(b.pour_packing > 0.0 && b.pour_packing <= 0.35))
-      fail(file, w + "pour_packing must lie in (0, 0.35]");
-    b.settled_packing = number(*t, "settled_packing", b.settled_packing, w, file);
-    b.settle_time = number(*t, "settle_time", b.settle_time, w, file);
-    b.settle_speed = number(*t, "settle_speed", b.settle_speed, w, file);
-    positive(b.height, w + "height", file);
-    positive(b.settle_time, w + "settle_time", file);
-    positive(b.settle_speed, w + "settle_speed", file);
-    b.precompress = number(*t, "precompress", b.precompress, w, file);
-    if (!(b.precompress >= 0.0 && b.precompress <= 5.0))
-      fail(file, w + "precompress must lie in [0, 5] (0: none)");
-    b.steps_per_contact = number(*t, "steps_per_contact", b.steps_per_contact, w, file);
-    if (!(b.steps_per_contact == 0.0 || b.steps_per_contact >= 5.0))
-      fail(file, w + "steps_per_contact must be 0 (the [simulation] value) or at least 5");
-    if (!sc.system.effects.gravity && (b.method == "pour" || b.method == "deposit"))
-      fail(file, w + "method = \"" + b.method + "\" needs the \"gravity\" effect");
-  } else {
+  sc.materials = read_materials(top.tables("materials"));
+  const std::vector<Material>& materials = sc.materials;
+  read_simulation(top.table("simulation"), sc);
+  read_box(top.table("box"), materials, sc);
+  if (const config::Table bed = top.table("bed"); bed.present())
+    read_bed(bed, materials, file.parent_path(), sc);
+  else
     sc.bed.count = -1;  // no bed
-  }
-
-  if (const toml::table* t = table(root, "projectile", file)) {
-    const std::string w = "[projectile].";
-    check_keys(*t, w,
-               {"material", "radius", "grain_radius", "grains", "velocity", "impact_point", "gap"},
-               file);
-    ProjectileSpec& p = sc.projectile;
-    p.material = material(*t, w);
-    p.radius = number(*t, "radius", p.radius, w, file);
-    p.grain_radius = number(*t, "grain_radius", p.grain_radius, w, file);
-    p.grains = static_cast<long>(number(*t, "grains", static_cast<double>(p.grains), w, file));
-    positive(p.radius, w + "radius", file);
-    positive(p.grain_radius, w + "grain_radius", file);
-    if (p.grains < 1) fail(file, w + "grains must be >= 1");
-    if (p.grains > 1 && p.grain_radius >= p.radius)
-      fail(file, w + "grain_radius must be smaller than radius");
-    const auto v = numbers(*t, "velocity", 3, w, file);
-    if (!v.empty()) p.velocity = {v[0], v[1], v[2]};
-    const auto ip = numbers(*t, "impact_point", 2, w, file);
-    if (!ip.empty()) p.impact_x = ip[0], p.impact_y = ip[1];
-    p.gap = number(*t, "gap", p.gap, w, file);
-    if (!(p.gap >= 0.0)) fail(file, w + "gap must be >= 0");
-  } else {
+  if (const config::Table projectile = top.table("projectile"); projectile.present())
+    read_projectile(projectile, materials, sc);
+  else
     sc.projectile.enabled = false;
-  }
-
-  if (const toml::table* t = table(root, "output", file)) {
-    const std::string w = "[output].";
-    check_keys(*t, w, {"times_ms", "gzip"}, file);
-    sc.times_ms = numbers(*t, "times_ms", 0, w, file);
-    for (double v : sc.times_ms)
-      if (!(v >= 0.0)) fail(file, w + "times_ms must be >= 0");
-    std::sort(sc.times_ms.begin(), sc.times_ms.end());
-    if (const toml::node* n = t->get("gzip")) {
-      auto b = n->value<bool>();
-      if (!b) fail(file, w + "gzip must be true or false");
-      sc.gzip = *b;
-    }
-  }
-  if (const toml::table* t = table(root, "kinematic", file)) {
-    const std::string w = "[kinematic].";
-    check_keys(*t, w,
-               {"crater_diameter", "inner_radius", "speed_coefficient", "mu", "angle_deg",
-                "time_coefficient", "time_exponent", "number_exponent", "fluctuation_ratio",
-                "correlated_fraction", "correlation_length", "grains", "grain_radius", "material",
-                "surface_height", "collisions", "batch_s", "cluster_angle", "cluster_grains"},
-               file);
-    KinematicSpec& k = sc.kinematic;
-    LaunchLaw& law = k.law;
-    k.enabled = true;
-    law.crater_radius = 0.5 * number(*t, "crater_diameter", 2.0 * law.crater_radius, w, file);
-    positive(law.crater_radius, w + "crater_diameter", file);
-    law.inner_radius = number(*t, "inner_radius", law.inner_radius, w, file);
-    if (!(law.inner_radius > 0.0 && law.inner_radius < law.crater_radius))
-      fail(file, w + "inner_radius must lie in (0, crater_diameter / 2)");
-    law.speed_coefficient = number(*t, "speed_coefficient", law.speed_coefficient, w, file);
-    positive(law.speed_coefficient, w + "speed_coefficient", file);
-    law.mu = number(*t, "mu", law.mu, w, file);
-    positive(law.mu, w + "mu", file);
-    law.angle_deg = number(*t, "angle_deg", law.angle_deg, w, file);
-    if (!(law.angle_deg > 0.0 && law.angle_deg < 90.0))
-      fail(file, w + "angle_deg must lie in (0, 90)");
-    law.time_coefficient = number(*t, "time_coefficient", law.time_coefficient, w, file);
-    if (!(law.time_coefficient >= 0.0)) fail(file, w + "time_coefficient must be >= 0");
-    law.time_exponent = number(*t, "time_exponent", law.time_exponent, w, file);
-    law.number_exponent = number(*t, "number_exponent", law.number_exponent, w, file);
-    positive(law.number_exponent, w + "number_exponent", file);
-    k.fluctuation_ratio = number(*t, "fluctuation_ratio", k.fluctuation_ratio, w, file);
-    if (!(k.fluctuation_ratio >= 0.0 && k.fluctuation_ratio <= 1.0))
-      fail(file, w + "fluctuation_ratio must lie in [0, 1]");
-    k.correlated_fraction = number(*t, "correlated_fraction", k.correlated_fraction, w, file);
-    if (!(k.correlated_fraction >= 0.0 && k.correlated_fraction <= 1.0))
-      fail(file, w + "correlated_fraction must lie in [0, 1]");
-    k.correlation_length = number(*t, "correlation_length", k.correlation_length, w, file);
-    if (!(k.correlation_length >= 0.0 && k.correlation_length < law.crater_radius))
-      fail(file, w + "correlation_length must lie in [0, crater_diameter / 2)");
-    const double grains = number(*t, "grains", static_cast<double>(k.grains), w, file);
-    if (!(grains >= 1.0 && grains <= 2e7)) fail(file, w + "grains must lie in [1, 2e7]");
-    k.grains = std::lround(grains);
-    k.grain_radius = number(*t, "grain_radius", k.grain_radius, w, file);
-    positive(k.grain_radius, w + "grain_radius", file);
-    k.material = material(*t, w);
-    k.surface_z = sc.box.lo.z + number(*t, "surface_height", sc.bed.height, w, file);
-    if (!(k.surface_z - sc.box.lo.z >= 0.0)) fail(file, w + "surface_height must be >= 0");
-    if (const toml::node* n = t->get("collisions")) {
-      if (!n->is_boolean()) fail(file, w + "collisions must be true or false");
-      k.collisions = n->as_boolean()->get();
-    }
-    k.batch_s = number(*t, "batch_s", k.batch_s, w, file);
-    positive(k.batch_s, w + "batch_s", file);
-    // Clusters: both keys or neither (kinematic.hpp).
-    const bool has_angle = t->contains("cluster_angle"), has_grains = t->contains("cluster_grains");
-    if (has_angle != has_grains)
-      fail(file, w + (has_angle ? "cluster_angle needs cluster_grains" :
-                                  "cluster_grains needs cluster_angle"));
-    if (has_angle) {
-      k.cluster_angle = number(*t, "cluster_angle", 0.0, w, file);
-      if (!(k.cluster_angle > 0.0 && k.cluster_angle <= std::numbers::pi))
-        fail(file, w + "cluster_angle must lie in (0, pi] (rad)");
-      k.cluster_grains = number(*t, "cluster_grains", 0.0, w, file);
-      if (!(k.cluster_grains >= 1.0 && k.cluster_grains <= 1e5))
-        fail(file, w + "cluster_grains must lie in [1, 1e5]");
-    }
-    if (!(sc.system.gravity.z < 0.0)) fail(file, w + "needs gravity pointing down");
+  read_output(top.table("output"), sc);
+  if (const config::Table kinematic = top.table("kinematic"); kinematic.present()) {
+    read_kinematic(kinematic, materials, sc);
     return sc;
   }
-  if (sc.bed.count < 0 && !sc.projectile.enabled) fail(file, "the scene has neither bed nor projectile");
+  if (sc.bed.count < 0 && !sc.projectile.enabled)
+    top.fail_table("the scene has neither bed nor projectile");
   return sc;
 }
 
 Scene load_scene(const std::filesystem::path& file) {
-  std::ifstream in(file);
-  if (!in) throw InputError(file.string() + ": cannot read the scene file");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return parse_scene(ss.str(), file);
+  return parse_scene(config::read_text(file), file);
 }
 
 // ---------------------------------------------------------------------------------------------

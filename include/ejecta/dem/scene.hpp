@@ -29,7 +29,8 @@
 //   [output]     times_ms = [...] after release (t = 0 when the projectile is placed, `gap`
 //                above the bed, as in shared/liggghts/in.impact_dump), gzip = true|false
 //
-// load_scene validates everything and throws InputError naming the file and the key.
+// load_scene validates everything (config.hpp) and throws InputError naming the file and the key,
+// an unknown key among them.
 #pragma once
 
 #include <cstdint>
@@ -95,6 +96,9 @@ struct Scene {
 
 Scene load_scene(const std::filesystem::path& file);
 Scene parse_scene(const std::string& text, const std::filesystem::path& origin);
+
+// The keys parse_scene accepts, dotted as config::Schema::keys() writes them.
+std::vector<std::string> scene_keys();
 
 // Grains of a random loose column: non-overlapping, inside the box walls, z from the floor up,
 // placed by random sequential addition at `packing` (<= 0.35).
