@@ -295,7 +295,9 @@ void read_analysis(const config::Table& s, const std::vector<config::Table>& lin
     const std::string head = s.origin() + ": ";
     const std::string n_half = std::to_string(shortest / 2);
     const auto band_text = [](Band b) {
-      return "[" + std::to_string(b.lo) + ", " + std::to_string(b.hi) + "]";
+      std::string text = "[";  // appended, not "[" + ...: GCC 12 misreads that (bug 105329)
+      text += std::to_string(b.lo) + ", " + std::to_string(b.hi) + "]";
+      return text;
     };
     if (a.noise_band.lo > shortest / 2) {
       warnings->push_back(head + s.where("noise_band") + ": " + band_text(a.noise_band) +
