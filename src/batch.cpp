@@ -34,18 +34,6 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
-toml::table parse_toml(const std::string& text, const std::string& origin) {
-  try {
-    check_toml_text(text, origin);
-    return toml::parse(text, origin);
-  } catch (const toml::parse_error& e) {
-    const auto& begin = e.source().begin;
-    throw InputError(one_line(origin + ":" + std::to_string(begin.line) + ":" +
-                              std::to_string(begin.column) + ": TOML syntax error: " +
-                              std::string(e.description())));
-  }
-}
-
 std::string toml_text(const toml::table& table) {
   std::ostringstream out;
   out << toml::toml_formatter(table);
@@ -64,21 +52,7 @@ void merge_into(toml::table& base, const toml::table& over) {
   }
 }
 
-std::string read_text(const fs::path& file) {
-  std::error_code ec;
-  if (fs::is_directory(file, ec)) {
-    throw InputError(file.string() + ": is a directory (expected a file)");
-  }
-  std::ifstream in(file, std::ios::binary);
-  if (!in) {
-    throw InputError(file.string() + ": cannot read (" +
-                     (fs::exists(file, ec) ? "permission denied" : "no such file") + ")");
-  }
-  std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) throw InputError(file.string() + ": cannot read");
-  return text.str();
-}
+using config::read_text;
 
 bool has_wildcard(const std::string& s) { return s.find_first_of("*?[") != std::string::npos; }
 
@@ -196,8 +170,7 @@ Planned plan_shot(const BatchEntry& entry) {
         merge_toml(p.config_text, entry.overrides, origin, entry.origin + " override");
     if (!entry.overrides.empty()) {
       // The name as the overrides leave it, for the failure record if parse_shot throws.
-      check_toml_text(merged, origin);
-      toml::table root = toml::parse(merged, origin);
+      const toml::table root = config::parse_toml(merged, origin);
       if (auto n = root["name"].value<std::string>()) p.name = *n;
     }
     try {
@@ -209,8 +182,6 @@ Planned plan_shot(const BatchEntry& entry) {
     p.name = p.shot->name;
   } catch (const InputError& e) {
     p.error = e.what();
-  } catch (const toml::parse_error& e) {
-    p.error = one_line(origin + ": " + std::string(e.description()));
   }
   return p;
 }
@@ -259,8 +230,8 @@ void make_out_dir(const fs::path& out) {
 std::string merge_toml(const std::string& base, const std::string& overrides,
                        const std::string& base_origin, const std::string& overrides_origin) {
   if (overrides.empty()) return base;  // byte for byte what `ejecta analyse` parses
-  toml::table root = parse_toml(base, base_origin);
-  const toml::table over = parse_toml(overrides, overrides_origin);
+  toml::table root = config::parse_toml(base, base_origin);
+  const toml::table over = config::parse_toml(overrides, overrides_origin);
   merge_into(root, over);
   return toml_text(root);
 }
@@ -276,6 +247,33 @@ std::vector<fs::path> glob_files(const std::string& pattern, const fs::path& bas
   std::set<fs::path> found;
   glob_walk(start, parts, 0, found);
   return {found.begin(), found.end()};
+}
+
+namespace {
+
+// A manifest file's keys; its overrides are free-form here and checked as shot.toml once merged.
+const config::Schema& manifest_schema() {
+  static const config::Schema schema = {
+      {"", {"shots"}},
+      {"[override]", {"*"}},
+      {"[[shot]]", {"path"}},
+      {"[shot.override]", {"*"}},
+  };
+  return schema;
+}
+
+// `key` of `t`: a path or glob, or an array of them.
+std::vector<std::string> patterns_of(const config::Table& t, std::string_view key) {
+  const toml::node* node = t.node(key);
+  if (auto s = node->value_exact<std::string>()) return {*s};
+  if (!node->is_array()) t.fail(key, "expected a string or an array of strings");
+  return *t.strings(key);
+}
+
+}  // namespace
+
+std::vector<std::string> manifest_keys() {
+  return manifest_schema().keys();
 }
 
 Manifest load_manifest(const fs::path& path) {
@@ -304,82 +302,41 @@ Manifest load_manifest(const fs::path& path) {
     return m;
   }
 
-  const toml::table root = parse_toml(read_text(path), origin);
+  const config::Document doc = config::Document::load(path, manifest_schema());
+  const config::Table top = doc.root();
   const fs::path base = fs::absolute(path).lexically_normal().parent_path();
-  for (const auto& [key, node] : root) {
-    if (key != "shots" && key != "override" && key != "shot") {
-      throw InputError(origin + ": " + std::string(key.str()) +
-                       ": unknown key (expected shots, [override], [[shot]])");
-    }
-  }
-  auto patterns_of = [&](const toml::node& node, const std::string& label) {
-    std::vector<std::string> patterns;
-    if (auto s = node.value_exact<std::string>()) {
-      patterns.push_back(*s);
-    } else if (const toml::array* a = node.as_array()) {
-      for (const toml::node& e : *a) {
-        auto s = e.value_exact<std::string>();
-        if (!s) throw InputError(origin + ": " + label + ": expected strings (paths or globs)");
-        patterns.push_back(*s);
-      }
-    } else {
-      throw InputError(origin + ": " + label + ": expected a string or an array of strings");
-    }
-    return patterns;
-  };
-  auto match = [&](const std::string& pattern, const std::string& label) {
-    if (pattern.empty()) throw InputError(origin + ": " + label + ": empty path");
+  auto match = [&](const std::string& pattern, const std::string& where) {
+    if (pattern.empty()) throw InputError(origin + ": " + where + ": empty path");
     std::vector<fs::path> files = glob_files(pattern, base);
     if (files.empty()) {
-      throw InputError(origin + ": " + label + ": \"" + pattern + "\" matches no file");
+      throw InputError(origin + ": " + where + ": \"" + pattern + "\" matches no file");
     }
     for (fs::path& f : files) f = fs::absolute(f).lexically_normal();
     return files;
   };
 
   toml::table global;
-  if (const toml::node* n = root.get("override")) {
-    if (!n->is_table()) throw InputError(origin + ": override: expected a table ([override])");
-    global = *n->as_table();
-  }
+  if (const config::Table over = top.table("override"); over.present()) global = *over.raw();
   const std::string global_text = global.empty() ? "" : toml_text(global);
 
   // [[shot]] entries first: a file they name is not run again by `shots`.
   std::set<fs::path> with_entry;
   std::vector<BatchEntry> entries;
-  if (const toml::node* n = root.get("shot")) {
-    const toml::array* a = n->as_array();
-    if (!a || !a->is_array_of_tables()) {
-      throw InputError(origin + ": shot: expected an array of tables ([[shot]])");
-    }
-    for (std::size_t i = 0; i < a->size(); ++i) {
-      const std::string label = "[[shot]] #" + std::to_string(i + 1);
-      const toml::table& t = *a->get(i)->as_table();
-      for (const auto& [key, node] : t) {
-        if (key != "path" && key != "override") {
-          throw InputError(origin + ": " + label + " " + std::string(key.str()) +
-                           ": unknown key (expected path, override)");
-        }
-      }
-      const toml::node* pn = t.get("path");
-      if (!pn) throw InputError(origin + ": " + label + " path: missing");
-      toml::table over = global;
-      if (const toml::node* o = t.get("override")) {
-        if (!o->is_table()) throw InputError(origin + ": " + label + " override: expected a table");
-        merge_into(over, *o->as_table());
-      }
-      const std::string over_text = over.empty() ? "" : toml_text(over);
-      for (const std::string& pattern : patterns_of(*pn, label + " path")) {
-        for (const fs::path& f : match(pattern, label + " path")) {
-          with_entry.insert(f);
-          entries.push_back({f, over_text, origin + " " + label});
-        }
+  for (const config::Table& t : top.tables("shot")) {
+    if (!t.has("path")) t.missing("path");
+    toml::table over = global;
+    if (const config::Table own = t.table("override"); own.present()) merge_into(over, *own.raw());
+    const std::string over_text = over.empty() ? "" : toml_text(over);
+    for (const std::string& pattern : patterns_of(t, "path")) {
+      for (const fs::path& f : match(pattern, t.where("path"))) {
+        with_entry.insert(f);
+        entries.push_back({f, over_text, origin + " " + t.label()});
       }
     }
   }
   std::set<fs::path> listed;
-  if (const toml::node* n = root.get("shots")) {
-    for (const std::string& pattern : patterns_of(*n, "shots")) {
+  if (top.has("shots")) {
+    for (const std::string& pattern : patterns_of(top, "shots")) {
       for (const fs::path& f : match(pattern, "shots")) {
         if (with_entry.count(f) || !listed.insert(f).second) continue;
         entries.push_back({f, global_text, origin});

@@ -295,7 +295,7 @@ override = { name = "B2" }
   EXPECT_EQ(b["analysis"]["window_ms"].value<double>(), 20.0);  // [override] applies to all
   const toml::table a = toml::parse(m.entries[1].overrides);
   EXPECT_FALSE(a["name"]);
-  EXPECT_NE(m.entries[0].origin.find("[[shot]] #1"), std::string::npos);
+  EXPECT_NE(m.entries[0].origin.find("[[shot]][1]"), std::string::npos);
 }
 
 TEST_F(ManifestTest, ErrorsNameTheManifestAndTheKey) {
@@ -309,9 +309,10 @@ TEST_F(ManifestTest, ErrorsNameTheManifestAndTheKey) {
     return std::string("no error");
   };
   write("x/A/shot.toml", "");
-  EXPECT_NE(error_of("shotz = []").find("shotz: unknown key"), std::string::npos);
+  EXPECT_NE(error_of("shotz = []").find("shotz: unknown key (did you mean shots?)"),
+            std::string::npos);
   EXPECT_NE(error_of("shots = [\"y/*/shot.toml\"]").find("matches no file"), std::string::npos);
-  EXPECT_NE(error_of("shots = [1]").find("expected strings"), std::string::npos);
+  EXPECT_NE(error_of("shots = [1]").find("shots: expected an array of strings"), std::string::npos);
   EXPECT_NE(error_of("[[shot]]\noverride = {}\n").find("path: missing"), std::string::npos);
   EXPECT_NE(error_of("[[shot]]\npath = \"x/A/shot.toml\"\nwindow = 1\n").find("window: unknown"),
             std::string::npos);

@@ -1,5 +1,6 @@
 // The configuration reader (config.hpp): the key check, the typed getters and their messages.
 #include "ejecta/config.hpp"
+#include "ejecta/batch.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/particle_render.hpp"
 #include "ejecta/rays.hpp"
@@ -384,4 +385,29 @@ times_ms = [1.0]
             "scenes/dem/drop.toml: [projectile].grain: unknown key (did you mean grains?)");
   EXPECT_EQ(error(scene + "[bed]\nmethod = 3\n"),
             "scenes/dem/drop.toml: [bed].method: expected a string, got an integer");
+}
+
+TEST(ConfigKinds, BatchManifest) {
+  const fs::path dir =
+      fs::temp_directory_path() / ("ejecta_config_test_" + std::to_string(getpid()));
+  fs::create_directories(dir / "A");
+  std::ofstream(dir / "A" / "shot.toml") << "";
+  auto error = [&](const std::string& text) {
+    std::ofstream(dir / "batch.toml") << text;
+    return parse_error([&] { ejecta::load_manifest(dir / "batch.toml"); });
+  };
+  const std::string file = (dir / "batch.toml").string();
+  EXPECT_EQ(error("shots = [\"A/shot.toml\"]\n"), "no error");
+  EXPECT_EQ(error("shot = [\"A/shot.toml\"]\n"),
+            file + ": shot: expected an array of tables ([[shot]]), got an array of values");
+  EXPECT_EQ(error("[[shot]]\npaht = \"A/shot.toml\"\n"),
+            file + ": [[shot]][1].paht: unknown key (did you mean path?)");
+  EXPECT_EQ(error("[overide]\nname = \"x\"\nshots = \"A/shot.toml\"\n"),
+            file + ": [overide]: unknown table (did you mean [override]?)");
+  EXPECT_EQ(error("shots = 3\n"), file + ": shots: expected a string or an array of strings");
+  // The overrides are free-form here: parse_shot checks them once merged into each shot.toml.
+  EXPECT_EQ(error("shots = \"A/shot.toml\"\n[override]\nanything = 1\n[override.analysis]\n"
+                  "window_ms = 20.0\n"),
+            "no error");
+  fs::remove_all(dir);
 }

@@ -69,7 +69,7 @@ inline constexpr int kBatchExitSomeFailed = 3;
 struct BatchEntry {
   std::filesystem::path shot_toml;  // absolute, normalised
   std::string overrides;            // TOML text merged over shot.toml; empty: none
-  std::string origin;               // where the manifest names it ("batch.toml: [[shot]] #2")
+  std::string origin;               // where the manifest names it ("batch.toml [[shot]][2]")
 };
 
 struct Manifest {
@@ -77,8 +77,11 @@ struct Manifest {
   std::vector<BatchEntry> entries;
 };
 
-// Reads a manifest (file or directory, see above). Throws InputError naming it.
+// Reads a manifest (file or directory, see above). Throws InputError naming it (config.hpp).
 Manifest load_manifest(const std::filesystem::path& path);
+
+// The keys a manifest file may hold, dotted as config::Schema::keys() writes them.
+std::vector<std::string> manifest_keys();
 
 // Merges the TOML table `overrides` over `base` (tables recursively, other values replaced).
 // Both are TOML text; returns the merged document as TOML text. Throws InputError on a syntax
