@@ -93,63 +93,8 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
                          const ParticleRenderOptions& options, std::uint64_t frame_index = 0);
 
 // ------------------------------------------------------------------------------------------------
-// Scene files (scenes/particles/*.toml). Every key; *default* values may be left out. Paths are
-// relative to the scene file.
-//
-//   name = "liggghts_50k"            # default: the scene file's stem
-//   [particles]
-//   sources = ["a.txt.gz", "b.gz"]   # dump files (LIGGGHTS dump custom, plain or gzip), and/or
-//   glob = "../dumps/dump_*.txt.gz"  # a wildcard in the file name only (fnmatch), natural order
-//   dt_s = 5e-6                      # time step: t = step * dt_s (required unless DEM snapshots)
-//   axis_mm = [0.0, 0.0]             # default: the box centre (particles.hpp)
-//   bed_height_mm = 73.4             # z_0 as a z coordinate; default: from the step-0 snapshot
-//   band_mm = [83.0, 120.0]          # default; the particle analysis' band above the box floor
-//   bins = 512                       # default
-//   default_radius_mm = 0.7          # default 0.7; for dumps without a radius column
-//   draw = "all"                     # default; "band" (ours, a diagnostic): only the grains the
-//                                    # particle analysis counts (band_mm) are drawn, so the frames
-//                                    # hold what it counts and nothing else (band_grains)
-//   [camera]                         # shot.toml's [camera] keys (CONTRACT.md)
-//   [image]
-//   width = 400                      # default 400
-//   height = 300                     # default 300
-//   bits = 16                        # default 16; or 8
-//   bits_used = 12                   # default 16
-//   [light]
-//   background = 300.0               # default 0.1 full scale
-//   level = 2000.0                   # default 0.5 full scale
-//   exposure = 1.0                   # default
-//   extinction = 1.0                 # default Q
-//   direction = [0.0, -1.0, 1.0]     # default none (phase 1); toward the light, world frame
-//   min_sigma_px = 0.5               # default
-//   [sensor]
-//   noise_sigma = 0.0                # default
-//   seed = 7                         # default
-//   [target]
-//   crater_diameter_mm = 155.0       # default: the paper's simulation, kSimulationCraterMm
-//   gravity_m_s2 = 9.81              # default
-//   [line]                           # the one analysis line
-//   height_mm = 28.0                 # above the target surface; default: the middle of the band,
-//                                    # (band_lo + band_hi) / 2 - (z_0 - z_f)
-//   fraction = 0.8                   # default; of the curtain's width 2 R at that height, R the
-//                                    # median horizontal radius of the band's particles in the
-//                                    # earliest snapshot that has at least 64 of them
-//   samples = 128                    # default
-//   radius = "auto"                  # default; shot.toml's [curtain] radius
-//   band = "particles"               # default: shot.toml's [[lines]] band_px covers the particle
-//                                    # band's height (band_mm at the camera's scale at the line,
-//                                    # rounded to the nearest odd number of rows), so the image
-//                                    # averages the grains the particle analysis counts; or an odd
-//                                    # number of rows (1 = the paper's single line); a band of
-//                                    # >= 11 rows also gets band_noise = "rows" (the footprints
-//                                    # colour the grains' shot noise, analysis.hpp)
-//   [analysis]
-//   frames_per_window = 5            # default 1; odd: the paper's windows of several frames
-//   fit = "whittle"                  # default "least_squares"; the Whittle likelihood on both
-//                                    # sides (fit.hpp): the particle analysis and the shot.toml
-//   optical_depth = true             # default: true seen from above, false from the side; the
-//                                    # shot.toml gets [analysis] optical_depth = [background,
-//                                    # background + level exposure phase] ("Optical depth")
+// Scene files (scenes/particles/*.toml): every key, with its type, default and range, is in
+// docs/scene-toml.md.
 //
 // Optical depth. Brightness saturates as 1 - exp(-tau), so where the curtain is thick its
 // fluctuations are damped and the image's spectrum is not the grains'. Seen from above the ring's

@@ -46,60 +46,7 @@
 // psf_sigma_px accounts for (see write_shot). Then an optional Gaussian blur (sigma_px), Gaussian
 // sensor noise (sigma in counts, seeded per frame), rounding and clipping to the output range.
 //
-// Scene TOML (every key; *default* values may be left out):
-//
-//   name = "default"                 # the shot's name (default: the scene file's stem)
-//   [camera]                         # the keys of shot.toml's [camera] (CONTRACT.md):
-//   projection = "orthographic"      # default; or "perspective"
-//   mm_per_px = 1.27                 # orthographic
-//   impact_px = [175.5, 118.0]       # (x, y) of the impact point; y grows down
-//   # perspective: focal_px, principal_px (default the image centre), position_mm, pitch_deg
-//   [image]
-//   width = 352                      # pixels
-//   height = 130
-//   bits = 16                        # 8 or 16 (PNG)
-//   bits_used = 12                   # 16-bit only: codes 0 .. 2^bits_used - 1 (default 16)
-//   [frames]
-//   first_ms = 30.0                  # time of frame 0 after impact
-//   interval_ms = 2.0
-//   count = 30
-//   [target]
-//   crater_diameter_mm = 200.0       # D_c: final rim radius D_c / 2, tau = sqrt(D_c / g)
-//   gravity_m_s2 = 9.81              # default
-//   [curtain]
-//   half_angle_deg = 45.0            # default; opening half-angle from vertical
-//   growth_exponent = 0.4            # default; p of the rim growth law
-//   growth_end_ms = 142.8            # default tau; t_end of the rim growth law
-//   top_mm = 120.0                   # top height of the curtain (default 1.5 x the highest line)
-//   background = 300.0               # counts off the curtain (default 0.1 full scale)
-//   level = 2000.0                   # counts of the curtain above background (default 0.5 full)
-//   brightness = "linear"            # default; or "optical_depth"
-//   optical_depth = 1.0              # tau0 of "optical_depth" (default 1)
-//   obliquity = false                # default; 1 / cos brightening
-//   [pattern]
-//   mode = "exact"                   # default; or "random"
-//   theta_c_rad = 0.06               # the known answer
-//   contrast = 0.2                   # default; relative RMS modulation
-//   seed = 1                         # default; the phases
-//   harmonics = 0                    # random mode: M (default 0 = until a_m < 1e-9)
-//   reference_ms = 60.0              # random mode: time of r_ref, R_ref (default: middle frame)
-//   [sensor]
-//   noise_sigma = 0.0                # default; Gaussian noise, counts
-//   seed = 7                         # default; noise of frame i uses seed + i
-//   blur_sigma_px = 0.0              # default; Gaussian blur before the noise
-//   supersample = 3                  # default; ss x ss rays per pixel (1 = pixel centres)
-//   [[lines]]                        # one or more: the keys of shot.toml's [[lines]]
-//   name = "h80"
-//   from_px = [112.0, 55.0]
-//   to_px = [239.0, 55.0]
-//   samples = 128                    # default
-//   [analysis]                       # optional, copied to shot.toml's [analysis]:
-//   # start_ms, window_ms, noise_band, fit_band (defaults: those of AnalysisOptions)
-//   [shot]
-//   radius = "auto"                  # default; shot.toml's [curtain] radius ("auto" or mm)
-//   psf = true                       # default; write psf_sigma_px (blur and pixel footprint)
-//   [validate]
-//   tolerance = 0.03                 # default; largest |theta / truth - 1| per ok window
+// The scene file's keys, with their types, defaults and ranges: docs/scene-toml.md.
 #pragma once
 
 #include <cstdint>

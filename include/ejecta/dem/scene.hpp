@@ -1,33 +1,7 @@
 // DEM scenes: a TOML file that names the materials, the box, the bed, the projectile, the
 // effects to simulate and the snapshot times (scenes/paper_scaled.toml is the annotated example).
 //
-//   [simulation] model = "hertz" | "hooke"; effects = ["gravity", "friction", "rolling",
-//                "walls", "cohesion"] (only these are simulated); steps_per_contact, threads,
-//                seed, skin, skin_steps, skin_cap (wider skins for fast grains; 0 = one
-//                skin), reorder_every, overlap_warning, sleep_speed (m/s, 0 = off),
-//                sleep_steps, adaptive_dt (true: the step follows the speeds present),
-//                adapt_every, adapt_margin, adapt_growth, adapt_min_speed (system.hpp)
-//   [[materials]] name, density, youngs_modulus, poisson_ratio, restitution, friction,
-//                rolling_friction, cohesion_energy_density (J/m^3, with the "cohesion" effect)
-//   [box]        size = [x, y, z] (m; centred on x = y = 0, floor at z = 0), wall_material
-//   [bed]        material, radius, radius_spread (relative, uniform +-), height (settled, m) or
-//                count; method = "pour" (random loose column, settled under gravity),
-//                "deposit" (placed geometrically and loaded under gravity: packing.hpp) or
-//                "file" (a state saved by an earlier run: file = "..."); settle_time (s, the most),
-//                settle_speed (m/s: settled when the fastest grain is slower), save = "..."
-//   [projectile] material, radius (of the clump), grain_radius, grains (1 = one sphere of
-//                `radius`), velocity = [vx, vy, vz], impact_point = [x, y], gap (m, above the
-//                highest bed grain near the axis)
-//   [kinematic]  the kinematic curtain mode (kinematic.hpp): when present, no bed is simulated;
-//                ballistic ejecta launched by an excavation-flow law. crater_diameter (m, rim to
-//                rim; R = D / 2), inner_radius, speed_coefficient (C), mu, angle_deg,
-//                time_coefficient (T, s), time_exponent (q), number_exponent (m),
-//                fluctuation_ratio (f), correlated_fraction (a^2), correlation_length (l, m),
-//                grains, grain_radius, material, surface_height (z_s above the floor; default
-//                [bed].height), collisions (ejecta-ejecta contacts through the System), batch_s.
-//                [projectile] impact_point is the axis; [bed] and the projectile are not simulated.
-//   [output]     times_ms = [...] after release (t = 0 when the projectile is placed, `gap`
-//                above the bed, as in shared/liggghts/in.impact_dump), gzip = true|false
+// Every key, with its type, default, unit and range, is in docs/scene-toml.md ("DEM scene").
 //
 // load_scene validates everything (config.hpp) and throws InputError naming the file and the key,
 // an unknown key among them.
