@@ -491,13 +491,15 @@ PhaseReport run_phase(System& s, const std::string& name, const TimeStepReport& 
     const double chunk = s.options().adaptive_dt ? 0.5 * left : left;
     s.run(std::min<long>(200, std::max<long>(1, std::lround(chunk))));
     if (s.diagnostics().nonfinite > 0) break;
-    if (done && done()) break;
+    // Progress before the stop test: a slice that ends on its first chunk (a slow machine, a
+    // short checkpoint interval) still reports where it got to.
     if (ro.on_progress && clock.seconds() - last_report >= ro.progress_every_s) {
       last_report = clock.seconds();
       ro.on_progress({name, s.time() - frame.origin, frame.goal - frame.origin,
                       frame.until_at_rest, frame.steps_before + s.steps() - steps0,
                       (s.steps() - steps0) * static_cast<double>(s.size()) / clock.seconds()});
     }
+    if (done && done()) break;
   }
   ph.steps = s.steps() - steps0;
   ph.wall_s = clock.seconds();
