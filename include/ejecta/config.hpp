@@ -5,8 +5,10 @@
 // parses the text (a syntax error is "FILE:LINE:COL: TOML syntax error: ...") and checks every key
 // of the file against the schema before anything is read: a key the schema does not name, or a
 // table where a value belongs (or the reverse), is an InputError naming the file and the key as a
-// dotted path ("shot.toml: [[lines]][2].band_pz: unknown key (did you mean band_px?)"). Tables
-// declared free-form ("*") take any key. The reader then takes values through Table's typed
+// dotted path ("shot.toml: [[lines]][2].band_pz: unknown key (did you mean band_px?)"). The
+// check covers the whole file up front, so a typo is reported even in a key the reader reads only
+// in some cases (a ring's keys, a plain map's) and before any error of value. Tables declared
+// free-form ("*") take any key. The reader then takes values through Table's typed
 // getters, which name the key, the expected type and unit, and the allowed range in every
 // message; reading a key its schema does not declare is a programming error (std::logic_error).
 // Schema::keys() lists what a reader accepts, for the documentation test.
