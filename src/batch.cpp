@@ -87,14 +87,8 @@ void glob_walk(const fs::path& dir, const std::vector<std::string>& parts, std::
   }
 }
 
-json text_or_null(const std::string& text) {
-  return text.empty() ? json(nullptr) : json(text);
-}
-
 // Shortest text that reads back as the same double (the summaries are compared exactly).
-json optional_json(const std::optional<double>& v) {
-  return v && std::isfinite(*v) ? json(*v) : json(nullptr);
-}
+json optional_json(const std::optional<double>& v) { return finite_or_null(v); }
 
 std::optional<double> json_number(const json& j, const char* key) {
   auto it = j.find(key);

@@ -430,10 +430,6 @@ std::string csv_number(const std::optional<double>& v) {
   return v && std::isfinite(*v) ? format_number(*v) : std::string();
 }
 
-nlohmann::json finite_or_null(double value) {
-  return std::isfinite(value) ? nlohmann::json(value) : nlohmann::json(nullptr);
-}
-
 namespace {
 
 // results.json as a JSON value of type Json: nlohmann::json (keys sorted) or nlohmann::ordered_json
@@ -442,16 +438,13 @@ template <typename Json>
 Json build_results_json(const AnalysisResult& result, const Shot& shot,
                         const Provenance* provenance) {
   using json = Json;
-  auto finite_or_null = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
-  auto optional_json = [&](const std::optional<double>& v) {
-    return v ? finite_or_null(*v) : json(nullptr);
-  };
-  auto point_json = [&](cv::Point2d p) {
-    return json::array({finite_or_null(p.x), finite_or_null(p.y)});
+  auto optional_json = [](const std::optional<double>& v) { return finite_or_null<json>(v); };
+  auto point_json = [](cv::Point2d p) {
+    return json::array({finite_or_null<json>(p.x), finite_or_null<json>(p.y)});
   };
   json out;
   out["shot"] = result.shot.empty() ? shot.name : result.shot;
-  out["tau_ms"] = finite_or_null(result.tau_ms);
+  out["tau_ms"] = finite_or_null<json>(result.tau_ms);
   out["lines"] = json::array();
   for (const LineResult& line : result.lines) {
     json jl;
@@ -460,9 +453,9 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot,
       // A ring (analysis.hpp "Rings"): no ends; its circle, height and bands instead.
       jl["from_px"] = nullptr;
       jl["to_px"] = nullptr;
-      jl["ring_px"] = finite_or_null(*line.spec.ring_px);
+      jl["ring_px"] = finite_or_null<json>(*line.spec.ring_px);
       jl["center_px"] = point_json(line.spec.center_px);
-      jl["height_mm"] = finite_or_null(line.spec.ring_height_mm);
+      jl["height_mm"] = finite_or_null<json>(line.spec.ring_height_mm);
       const Band fit = line.spec.fit_band.value_or(kRingFitBand);
       const Band noise = line.spec.noise_band.value_or(ring_noise_band(line.spec.samples));
       jl["fit_band"] = {fit.lo, fit.hi};
@@ -478,8 +471,8 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot,
     jl["windows"] = json::array();
     for (const WindowResult& w : line.windows) {
       json jw;
-      jw["t_ms"] = finite_or_null(w.t_ms);
-      jw["t_over_tau"] = finite_or_null(w.t_over_tau);
+      jw["t_ms"] = finite_or_null<json>(w.t_ms);
+      jw["t_over_tau"] = finite_or_null<json>(w.t_over_tau);
       jw["frames"] = w.frames;
       jw["r_mm"] = optional_json(w.r_mm);
       jw["lambda_mm"] = optional_json(w.lambda_mm);
@@ -498,9 +491,9 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot,
         jw["B_err_rad2"] = optional_json(w.B_err_rad2);
       }
       // Whittle only (absent otherwise, so the default output is unchanged).
-      if (w.significance) jw["significance"] = finite_or_null(*w.significance);
-      if (w.averages) jw["averages"] = finite_or_null(*w.averages);
-      if (w.noise_averages) jw["noise_averages"] = finite_or_null(*w.noise_averages);
+      if (w.significance) jw["significance"] = finite_or_null<json>(*w.significance);
+      if (w.averages) jw["averages"] = finite_or_null<json>(*w.averages);
+      if (w.noise_averages) jw["noise_averages"] = finite_or_null<json>(*w.noise_averages);
       jl["windows"].push_back(std::move(jw));
     }
     out["lines"].push_back(std::move(jl));
@@ -516,36 +509,36 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot,
   json camera = {
       {"projection", c.projection == Projection::Orthographic ? "orthographic" : "perspective"}};
   if (c.projection == Projection::Orthographic) {
-    camera["mm_per_px"] = finite_or_null(c.mm_per_px);
+    camera["mm_per_px"] = finite_or_null<json>(c.mm_per_px);
     camera["impact_px"] = point_json(c.impact_px);
   } else {
-    camera["focal_px"] = finite_or_null(c.focal_px);
+    camera["focal_px"] = finite_or_null<json>(c.focal_px);
     camera["principal_px"] = shot.principal_px ? point_json(*shot.principal_px) : json("centre");
-    camera["position_mm"] = {finite_or_null(c.position_mm[0]), finite_or_null(c.position_mm[1]),
-                             finite_or_null(c.position_mm[2])};
-    camera["pitch_deg"] = finite_or_null(c.pitch_deg);
+    camera["position_mm"] = {finite_or_null<json>(c.position_mm[0]), finite_or_null<json>(c.position_mm[1]),
+                             finite_or_null<json>(c.position_mm[2])};
+    camera["pitch_deg"] = finite_or_null<json>(c.pitch_deg);
   }
   json frames = {{"source", shot.source.string()},
-                 {"interval_ms", shot.interval_ms ? finite_or_null(*shot.interval_ms)
-                                                  : finite_or_null(result.interval_ms)},
+                 {"interval_ms", shot.interval_ms ? finite_or_null<json>(*shot.interval_ms)
+                                                  : finite_or_null<json>(result.interval_ms)},
                  {"first_ms",
-                  shot.first_ms ? finite_or_null(*shot.first_ms) : finite_or_null(result.first_ms)},
+                  shot.first_ms ? finite_or_null<json>(*shot.first_ms) : finite_or_null<json>(result.first_ms)},
                  {"frames_read", result.frames_read},
                  {"first_index", shot.range.first_index},
                  {"last_index", shot.range.last_index ? json(*shot.range.last_index) : json()},
                  {"stride", shot.range.stride}};
   out["settings"] = {{"frames", frames},
-                     {"crater_diameter_mm", finite_or_null(shot.crater_diameter_mm)},
-                     {"gravity_m_s2", finite_or_null(shot.gravity_m_s2)},
+                     {"crater_diameter_mm", finite_or_null<json>(shot.crater_diameter_mm)},
+                     {"gravity_m_s2", finite_or_null<json>(shot.gravity_m_s2)},
                      {"camera", camera},
-                     {"radius", shot.radius_mm ? finite_or_null(*shot.radius_mm) : json("auto")},
-                     {"half_angle_deg", finite_or_null(a.half_angle_deg)},
-                     {"limb_threshold", finite_or_null(a.arc.limb_threshold)},
+                     {"radius", shot.radius_mm ? finite_or_null<json>(*shot.radius_mm) : json("auto")},
+                     {"half_angle_deg", finite_or_null<json>(a.half_angle_deg)},
+                     {"limb_threshold", finite_or_null<json>(a.arc.limb_threshold)},
                      {"start_ms", optional_json(a.start_ms)},
-                     {"window_ms", finite_or_null(a.window_ms)},
+                     {"window_ms", finite_or_null<json>(a.window_ms)},
                      {"noise_band", {a.noise_band.lo, a.noise_band.hi}},
                      {"fit_band", {a.fit_band.lo, a.fit_band.hi}},
-                     {"psf_sigma_px", finite_or_null(a.psf_sigma_px)},
+                     {"psf_sigma_px", finite_or_null<json>(a.psf_sigma_px)},
                      {"optical_depth", a.optical_depth ? json::array({a.optical_depth->background,
                                                                       a.optical_depth->opaque})
                                                        : json()},

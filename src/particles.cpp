@@ -910,13 +910,9 @@ CurtainSeries analyse_series(std::span<const Snapshot> snapshots,
 
 namespace {
 
-nlohmann::json value_or_null(const std::optional<double>& v) {
-  if (v && finite(*v)) return *v;
-  return nullptr;
-}
-
-nlohmann::json value_or_null(double v) {
-  return finite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+template <typename T>
+nlohmann::json value_or_null(const T& v) {
+  return finite_or_null(v);
 }
 
 }  // namespace

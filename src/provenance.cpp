@@ -10,6 +10,7 @@
 
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
+#include "ejecta/json_values.hpp"
 
 namespace ejecta {
 
@@ -163,14 +164,6 @@ FramesFingerprint fingerprint_frames(const fs::path& source, const FrameInfo& in
   return fp;
 }
 
-namespace {
-
-nlohmann::ordered_json text_or_null(const std::string& text) {
-  return text.empty() ? nlohmann::ordered_json(nullptr) : nlohmann::ordered_json(text);
-}
-
-}  // namespace
-
 nlohmann::ordered_json provenance_to_json(const Provenance& p) {
   nlohmann::ordered_json j;
   j["tool_version"] = p.tool_version;
@@ -186,10 +179,10 @@ nlohmann::ordered_json provenance_to_json(const Provenance& p) {
                    {"count", f.count},
                    {"width", f.width},
                    {"height", f.height},
-                   {"first", text_or_null(f.first)},
-                   {"last", text_or_null(f.last)},
+                   {"first", text_or_null<nlohmann::ordered_json>(f.first)},
+                   {"last", text_or_null<nlohmann::ordered_json>(f.last)},
                    {"bytes", f.bytes},
-                   {"modified", text_or_null(f.modified)},
+                   {"modified", text_or_null<nlohmann::ordered_json>(f.modified)},
                    {"stat_fnv1a64", f.stat_fnv1a64}};
   }
   return j;

@@ -113,9 +113,7 @@ std::string png_bytes(const cv::Mat& image, const std::filesystem::path& path) {
   return std::string(buf.begin(), buf.end());
 }
 
-nlohmann::json opt_json(const std::optional<double>& v) {
-  return v ? finite_or_null(*v) : nlohmann::json(nullptr);
-}
+nlohmann::json opt_json(const std::optional<double>& v) { return finite_or_null(v); }
 
 }  // namespace
 

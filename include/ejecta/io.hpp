@@ -17,6 +17,7 @@
 #include "ejecta/analysis.hpp"
 #include "ejecta/atomic_file.hpp"
 #include "ejecta/frames.hpp"
+#include "ejecta/json_values.hpp"
 #include "ejecta/provenance.hpp"
 
 namespace ejecta {
@@ -79,8 +80,5 @@ std::string csv_field(const std::string& text);
 
 // A CSV number: empty when absent or not finite, else format_number.
 std::string csv_number(const std::optional<double>& value);
-
-// A finite double as JSON, or null.
-nlohmann::json finite_or_null(double value);
 
 }  // namespace ejecta

@@ -21,6 +21,7 @@
 #include "ejecta/cine.hpp"
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
+#include "ejecta/json_values.hpp"
 
 namespace {
 
@@ -40,9 +41,6 @@ Json or_null(const std::optional<T>& v) {
   return *v;
 }
 
-Json finite_or_null(double v) {
-  return std::isfinite(v) ? Json(v) : Json(nullptr);
-}
 
 bool integer_depth(int depth) {
   return depth == CV_8U || depth == CV_16U || depth == CV_8S || depth == CV_16S || depth == CV_32S;
@@ -51,7 +49,7 @@ bool integer_depth(int depth) {
 // One sample as JSON: an integer for integer images, a number (or null) for float ones.
 Json sample_json(double v, bool integer) {
   if (integer) return static_cast<long long>(v);
-  return finite_or_null(v);
+  return ejecta::finite_or_null<Json>(v);
 }
 
 Json pixel_json(const cv::Mat& m64, int x, int y, bool integer) {
@@ -92,12 +90,12 @@ Json frame_json(const cv::Mat& frame, std::size_t index, std::optional<double> t
   if (integer) {
     j["sum"] = isum;
   } else {
-    j["sum"] = finite_or_null(fsum);
+    j["sum"] = ejecta::finite_or_null<Json>(fsum);
   }
   j["min"] = finite ? sample_json(lo, integer) : Json(nullptr);
   j["max"] = finite ? sample_json(hi, integer) : Json(nullptr);
   j["mean"] =
-      finite ? finite_or_null((integer ? double(isum) : fsum) / double(finite)) : Json(nullptr);
+      finite ? ejecta::finite_or_null<Json>((integer ? double(isum) : fsum) / double(finite)) : Json(nullptr);
   if (non_finite) j["non_finite_samples"] = non_finite;
 
   const int w = frame.cols, h = frame.rows;
@@ -128,7 +126,7 @@ Json cine_json(const ejecta::CineSource& cine) {
   j["software_version"] = m.software_version;
   j["storage"] = m.packed10 ? "packed10" : (m.bit_count == 8 ? "8bit" : "16bit");
   j["recording_rate_hz"] = or_null(m.recording_rate_hz);
-  j["decimation"] = finite_or_null(m.decimation);
+  j["decimation"] = ejecta::finite_or_null<Json>(m.decimation);
   j["timestamp_rate_hz"] = or_null(m.timestamp_rate_hz);
   j["black_level"] = or_null(m.black_level);
   j["white_level"] = or_null(m.white_level);

@@ -131,7 +131,7 @@ json read_json(const fs::path& path) {
 }
 
 std::string fmt(double v, int precision) {
-  return format_cell(std::isfinite(v) ? json(v) : json(nullptr), precision);
+  return format_cell(finite_or_null(v), precision);
 }
 
 FigureOut emit(const Figure& f, const std::string& stem, const std::string& caption,
@@ -172,9 +172,7 @@ std::string page_tail() {
   return std::string(kImageCheckScript) + "\n</body></html>\n";
 }
 
-json optional_json(const std::optional<double>& v) {
-  return v && std::isfinite(*v) ? json(*v) : json(nullptr);
-}
+json optional_json(const std::optional<double>& v) { return finite_or_null(v); }
 
 std::string cell(const std::optional<double>& v, int precision) {
   return format_cell(optional_json(v), precision);

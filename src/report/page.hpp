@@ -11,6 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "ejecta/json_values.hpp"
 #include "ejecta/plot.hpp"
 #include "ejecta/report.hpp"
 
