@@ -88,7 +88,9 @@ void glob_walk(const fs::path& dir, const std::vector<std::string>& parts, std::
 }
 
 // Shortest text that reads back as the same double (the summaries are compared exactly).
-json optional_json(const std::optional<double>& v) { return finite_or_null(v); }
+json optional_json(const std::optional<double>& v) {
+  return finite_or_null(v);
+}
 
 std::optional<double> json_number(const json& j, const char* key) {
   auto it = j.find(key);

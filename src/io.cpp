@@ -514,40 +514,42 @@ Json build_results_json(const AnalysisResult& result, const Shot& shot,
   } else {
     camera["focal_px"] = finite_or_null<json>(c.focal_px);
     camera["principal_px"] = shot.principal_px ? point_json(*shot.principal_px) : json("centre");
-    camera["position_mm"] = {finite_or_null<json>(c.position_mm[0]), finite_or_null<json>(c.position_mm[1]),
+    camera["position_mm"] = {finite_or_null<json>(c.position_mm[0]),
+                             finite_or_null<json>(c.position_mm[1]),
                              finite_or_null<json>(c.position_mm[2])};
     camera["pitch_deg"] = finite_or_null<json>(c.pitch_deg);
   }
   json frames = {{"source", shot.source.string()},
                  {"interval_ms", shot.interval_ms ? finite_or_null<json>(*shot.interval_ms)
                                                   : finite_or_null<json>(result.interval_ms)},
-                 {"first_ms",
-                  shot.first_ms ? finite_or_null<json>(*shot.first_ms) : finite_or_null<json>(result.first_ms)},
+                 {"first_ms", shot.first_ms ? finite_or_null<json>(*shot.first_ms)
+                                            : finite_or_null<json>(result.first_ms)},
                  {"frames_read", result.frames_read},
                  {"first_index", shot.range.first_index},
                  {"last_index", shot.range.last_index ? json(*shot.range.last_index) : json()},
                  {"stride", shot.range.stride}};
-  out["settings"] = {{"frames", frames},
-                     {"crater_diameter_mm", finite_or_null<json>(shot.crater_diameter_mm)},
-                     {"gravity_m_s2", finite_or_null<json>(shot.gravity_m_s2)},
-                     {"camera", camera},
-                     {"radius", shot.radius_mm ? finite_or_null<json>(*shot.radius_mm) : json("auto")},
-                     {"half_angle_deg", finite_or_null<json>(a.half_angle_deg)},
-                     {"limb_threshold", finite_or_null<json>(a.arc.limb_threshold)},
-                     {"start_ms", optional_json(a.start_ms)},
-                     {"window_ms", finite_or_null<json>(a.window_ms)},
-                     {"noise_band", {a.noise_band.lo, a.noise_band.hi}},
-                     {"fit_band", {a.fit_band.lo, a.fit_band.hi}},
-                     {"psf_sigma_px", finite_or_null<json>(a.psf_sigma_px)},
-                     {"optical_depth", a.optical_depth ? json::array({a.optical_depth->background,
-                                                                      a.optical_depth->opaque})
-                                                       : json()},
-                     {"sampling", interpolation_name(a.profile.sampling)},
-                     {"resampling", interpolation_name(a.profile.resampling)},
-                     {"taper", a.spectrum.taper == Taper::Hann ? "hann" : "none"},
-                     {"detrend", a.spectrum.detrend},
-                     {"arc_correction", a.arc_correction},
-                     {"fit", fit_method_name(a.fit.method)}};
+  out["settings"] = {
+      {"frames", frames},
+      {"crater_diameter_mm", finite_or_null<json>(shot.crater_diameter_mm)},
+      {"gravity_m_s2", finite_or_null<json>(shot.gravity_m_s2)},
+      {"camera", camera},
+      {"radius", shot.radius_mm ? finite_or_null<json>(*shot.radius_mm) : json("auto")},
+      {"half_angle_deg", finite_or_null<json>(a.half_angle_deg)},
+      {"limb_threshold", finite_or_null<json>(a.arc.limb_threshold)},
+      {"start_ms", optional_json(a.start_ms)},
+      {"window_ms", finite_or_null<json>(a.window_ms)},
+      {"noise_band", {a.noise_band.lo, a.noise_band.hi}},
+      {"fit_band", {a.fit_band.lo, a.fit_band.hi}},
+      {"psf_sigma_px", finite_or_null<json>(a.psf_sigma_px)},
+      {"optical_depth", a.optical_depth
+                            ? json::array({a.optical_depth->background, a.optical_depth->opaque})
+                            : json()},
+      {"sampling", interpolation_name(a.profile.sampling)},
+      {"resampling", interpolation_name(a.profile.resampling)},
+      {"taper", a.spectrum.taper == Taper::Hann ? "hann" : "none"},
+      {"detrend", a.spectrum.detrend},
+      {"arc_correction", a.arc_correction},
+      {"fit", fit_method_name(a.fit.method)}};
 
   json metadata = json::object();
   for (const auto& [key, value] : shot.metadata) metadata[key] = value;

@@ -113,7 +113,9 @@ std::string png_bytes(const cv::Mat& image, const std::filesystem::path& path) {
   return std::string(buf.begin(), buf.end());
 }
 
-nlohmann::json opt_json(const std::optional<double>& v) { return finite_or_null(v); }
+nlohmann::json opt_json(const std::optional<double>& v) {
+  return finite_or_null(v);
+}
 
 }  // namespace
 

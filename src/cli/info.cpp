@@ -41,7 +41,6 @@ Json or_null(const std::optional<T>& v) {
   return *v;
 }
 
-
 bool integer_depth(int depth) {
   return depth == CV_8U || depth == CV_16U || depth == CV_8S || depth == CV_16S || depth == CV_32S;
 }
@@ -94,8 +93,9 @@ Json frame_json(const cv::Mat& frame, std::size_t index, std::optional<double> t
   }
   j["min"] = finite ? sample_json(lo, integer) : Json(nullptr);
   j["max"] = finite ? sample_json(hi, integer) : Json(nullptr);
-  j["mean"] =
-      finite ? ejecta::finite_or_null<Json>((integer ? double(isum) : fsum) / double(finite)) : Json(nullptr);
+  j["mean"] = finite
+                  ? ejecta::finite_or_null<Json>((integer ? double(isum) : fsum) / double(finite))
+                  : Json(nullptr);
   if (non_finite) j["non_finite_samples"] = non_finite;
 
   const int w = frame.cols, h = frame.rows;

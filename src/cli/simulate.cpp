@@ -39,7 +39,9 @@ struct Opts {
   double progress_every_s = 60.0;  // between progress lines when stderr is not a terminal
 };
 
-nlohmann::json num(double v) { return ejecta::finite_or_null(v); }
+nlohmann::json num(double v) {
+  return ejecta::finite_or_null(v);
+}
 
 // The prepared bed by depth quarter: its vertical stress next to rho phi g depth (a poured bed's,
 // dem_bed_test), so a run shows the stress state its impact starts in.

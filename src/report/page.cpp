@@ -172,7 +172,9 @@ std::string page_tail() {
   return std::string(kImageCheckScript) + "\n</body></html>\n";
 }
 
-json optional_json(const std::optional<double>& v) { return finite_or_null(v); }
+json optional_json(const std::optional<double>& v) {
+  return finite_or_null(v);
+}
 
 std::string cell(const std::optional<double>& v, int precision) {
   return format_cell(optional_json(v), precision);
