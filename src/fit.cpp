@@ -6,6 +6,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <vector>
 
 namespace ejecta {
@@ -18,6 +19,13 @@ constexpr double kLogBMin = -27.631021115928547;  // log(1e-12)
 constexpr double kLogBMax = 18.420680743952367;   // log(1e8)
 constexpr double kLogAMin = -27.631021115928547;
 constexpr double kLogAMax = 27.631021115928547;
+// The weighted fit's noise dispersion: from the harmonics where the pattern is below this share
+// of S_n, when they leave at least kMinNoiseHarmonics degrees of freedom (else the dispersion of
+// all harmonics).
+constexpr double kNoiseDominated = 0.05;
+constexpr int kMinNoiseHarmonics = 8;
+// A fitted noise level stays within this factor (in log) of the one given.
+constexpr double kLogNoiseRange = 4.605170185988091;  // log(100)
 
 struct GaussianResidual {
   GaussianResidual(double u, double q) : u2(u * u), q(q) {}
@@ -109,8 +117,10 @@ const char* to_string(FitStatus status) {
 GaussianFit fit_gaussian(std::span<const double> k, std::span<const double> power,
                          const GaussianFitOptions& options) {
   const std::size_t n = std::min(k.size(), power.size());
-  if (options.method == FitMethod::Whittle) {  // P taken as signal alone (fit.hpp)
-    const std::vector<double> zero(n, 0.0);
+  if (options.method == FitMethod::Whittle || options.method == FitMethod::Weighted) {
+    const std::vector<double> zero(n, 0.0);  // P taken as signal alone (fit.hpp)
+    if (options.method == FitMethod::Weighted)
+      return fit_gaussian_weighted(k.first(n), power.first(n), zero, options);
     return fit_gaussian_whittle(k.first(n), power.first(n), zero, 1.0, options);
   }
   GaussianFit fit;
@@ -398,6 +408,211 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
     return fit;
   }
   fit.status = FitStatus::Ok;
+  return fit;
+}
+
+namespace {
+
+// One harmonic of the weighted fit, as the deviance residual of its Whittle likelihood with
+// nu = 1 (WhittleResidual's) in the scaled unknowns a = log A', b = log B', c = log of the noise's
+// factor: S = A' exp(-B' u^2) + exp(c) z.
+class WeightedResidual : public ceres::SizedCostFunction<1, 1, 1, 1> {
+ public:
+  WeightedResidual(double u, double q, double z) : u2_(u * u), q_(std::max(q, 1e-300)), z_(z) {}
+  bool Evaluate(double const* const* p, double* residual, double** jacobians) const override {
+    const double e = std::exp(p[1][0]) * u2_;
+    const double g = std::exp(p[0][0] - e);
+    const double noise = std::exp(p[2][0]) * z_;
+    const double s = g + noise;
+    if (!(s > 0.0) || !std::isfinite(s)) return false;
+    const double x = q_ / s, d = x - 1.0;
+    const double root = std::sqrt(2.0 * whittle_gap(x));
+    residual[0] = d < 0.0 ? -root : root;
+    const double dr_dx = std::abs(d) < 1e-4 || !(root > 0.0)
+                             ? 1.0 / ((1.0 + d) * std::sqrt(1.0 - 2.0 * d / 3.0))
+                             : std::abs(d) / (x * root);
+    const double dr_ds = -dr_dx * x / s;
+    if (jacobians) {
+      if (jacobians[0]) jacobians[0][0] = dr_ds * g;
+      if (jacobians[1]) jacobians[1][0] = -dr_ds * g * e;
+      if (jacobians[2]) jacobians[2][0] = dr_ds * noise;
+    }
+    return std::isfinite(residual[0]) && std::isfinite(dr_ds);
+  }
+
+ private:
+  double u2_, q_, z_;
+};
+
+}  // namespace
+
+GaussianFit fit_gaussian_weighted(std::span<const double> k, std::span<const double> power,
+                                  std::span<const double> noise,
+                                  const GaussianFitOptions& options) {
+  const std::size_t n = std::min({k.size(), power.size(), noise.size()});
+  GaussianFit fit;
+  fit.points = static_cast<int>(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!(noise[i] >= 0.0) || !std::isfinite(noise[i])) {
+      fit.status = std::isfinite(noise[i]) ? FitStatus::BadInput : FitStatus::NotFinite;
+      fit.message = "the weighted fit needs noise >= 0 (harmonic " + std::to_string(i) + ")";
+      return fit;
+    }
+  }
+  // The unweighted fit of P - N (the paper's): the first start.
+  std::vector<double> excess(n);
+  for (std::size_t i = 0; i < n; ++i) excess[i] = power[i] - noise[i];
+  GaussianFitOptions first = options;
+  first.method = FitMethod::LeastSquares;
+  fit = fit_gaussian(k.first(n), excess, first);
+  if (fit.status != FitStatus::Ok && fit.status != FitStatus::RankDeficient) return fit;
+  double k_max = 0.0, p_max = 0.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    k_max = std::max(k_max, std::abs(k[i]));
+    p_max = std::max(p_max, std::abs(power[i]));
+  }
+  std::vector<double> u(n), q(n), z(n), scaled_excess(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    u[i] = k[i] / k_max;
+    q[i] = power[i] / p_max;
+    z[i] = noise[i] / p_max;
+    scaled_excess[i] = excess[i] / p_max;
+  }
+  const bool free_noise = options.fit_noise_level;
+  // The Whittle likelihood's maximum (nu = 1): the fixed point of least squares weighted by
+  // 1 / S_n^2 (header). It may have more than one local maximum (a narrow pattern and a wide
+  // one), so the solver starts from the unweighted fit, the log-linear seed and widths putting
+  // the pattern's half power at a quarter and at half the band's largest k, and the largest
+  // likelihood (smallest deviance) is kept.
+  struct Start {
+    double log_a, log_b;
+  };
+  std::vector<Start> starts;
+  auto add_start = [&](double a_scaled, double b_scaled) {
+    if (!(a_scaled > 0.0) || !(b_scaled > 0.0) || !std::isfinite(a_scaled) ||
+        !std::isfinite(b_scaled))
+      return;
+    starts.push_back({std::clamp(std::log(a_scaled), kLogAMin, kLogAMax),
+                      std::clamp(std::log(b_scaled), kLogBMin, kLogBMax)});
+  };
+  add_start(fit.A / p_max, fit.B * k_max * k_max);
+  if (const Seed seed = log_linear_seed(u, scaled_excess); seed.ok)
+    add_start(std::exp(seed.log_a), std::exp(seed.log_b));
+  double a0 = 0.0;  // the excess over the band's lowest quarter (at least 3 harmonics)
+  int low = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    if (u[i] <= 0.25 || i < 3) {
+      a0 += scaled_excess[i];
+      ++low;
+    }
+  a0 = low > 0 ? a0 / low : 0.0;
+  add_start(a0, std::log(2.0) / (0.25 * 0.25));
+  add_start(a0, std::log(2.0) / (0.5 * 0.5));
+  fit.iterations = 0;
+  double best = std::numeric_limits<double>::infinity();
+  double log_a = 0.0, log_b = 0.0, log_c = 0.0;
+  std::string failure = "no start for the solver (no excess over the noise)";
+  for (const Start& st : starts) {
+    double a = st.log_a, b = st.log_b, c = 0.0;
+    ceres::Problem problem;
+    for (std::size_t i = 0; i < n; ++i)
+      problem.AddResidualBlock(new WeightedResidual(u[i], q[i], z[i]), nullptr, &a, &b, &c);
+    if (free_noise) {
+      problem.SetParameterLowerBound(&c, 0, -kLogNoiseRange);
+      problem.SetParameterUpperBound(&c, 0, kLogNoiseRange);
+    } else {
+      problem.SetParameterBlockConstant(&c);
+    }
+    const ceres::Solver::Summary summary = solve_bounded(problem, a, b, options);
+    fit.iterations += static_cast<int>(summary.iterations.size());
+    if (summary.termination_type != ceres::CONVERGENCE || !std::isfinite(a) || !std::isfinite(b) ||
+        !std::isfinite(c)) {
+      failure = "solver: " + summary.message;
+      continue;
+    }
+    if (summary.final_cost < best) {
+      best = summary.final_cost;
+      log_a = a;
+      log_b = b;
+      log_c = c;
+    }
+  }
+  if (!std::isfinite(best)) {
+    fit.status = FitStatus::NoConvergence;
+    fit.message = failure;
+    return fit;
+  }
+
+  // The errors (header): the harmonics' variance V_n = G_n^2 + (2 G_n N_n + N_n^2) phi_N, one
+  // realisation of the pattern and the noise as the noise-dominated harmonics' residuals show it,
+  // through the sandwich M^-1 (sum j j^T V_n / S_n^4) M^-1, M = sum j j^T / S_n^2, j = grad S_n
+  // in (A', B'[, c]).
+  const double a_s = std::exp(log_a), b_s = std::exp(log_b), c_s = std::exp(log_c);
+  const int np = free_noise ? 3 : 2;
+  std::vector<double> pattern(n), floor(n), total(n);
+  double pearson = 0.0, pearson_noise = 0.0;
+  int noise_harmonics = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    pattern[i] = a_s * std::exp(-b_s * u[i] * u[i]);
+    floor[i] = c_s * z[i];
+    total[i] = std::max(pattern[i] + floor[i], 1e-300);
+    const double r = (q[i] - total[i]) / total[i];
+    pearson += r * r;
+    if (pattern[i] < kNoiseDominated * total[i]) {
+      pearson_noise += r * r;
+      ++noise_harmonics;
+    }
+  }
+  fit.A = a_s * p_max;
+  fit.B = b_s / (k_max * k_max);
+  fit.lambda = std::sqrt(fit.B);
+  fit.noise_scale = c_s;
+  if (n <= static_cast<std::size_t>(np)) {
+    fit.status = FitStatus::TooFewPoints;
+    fit.message = "no more harmonics than parameters: no error bar";
+    return fit;
+  }
+  const int noise_dof = noise_harmonics - (free_noise ? 1 : 0);
+  const double phi_noise = noise_dof >= kMinNoiseHarmonics ? pearson_noise / noise_dof
+                                                           : pearson / static_cast<double>(n - np);
+  fit.residual_variance = phi_noise;
+  Eigen::MatrixXd info = Eigen::MatrixXd::Zero(np, np), meat = Eigen::MatrixXd::Zero(np, np);
+  for (std::size_t i = 0; i < n; ++i) {
+    const double e = std::exp(-b_s * u[i] * u[i]);
+    Eigen::VectorXd j(np);
+    j(0) = e;
+    j(1) = -a_s * u[i] * u[i] * e;
+    if (free_noise) j(2) = z[i];
+    const double s2 = total[i] * total[i];
+    const double v =
+        pattern[i] * pattern[i] + (2.0 * pattern[i] * floor[i] + floor[i] * floor[i]) * phi_noise;
+    info += j * j.transpose() / s2;
+    meat += j * j.transpose() * (v / (s2 * s2));
+  }
+  Eigen::VectorXd d(np);
+  for (int i = 0; i < np; ++i) d(i) = info(i, i) > 0 ? 1.0 / std::sqrt(info(i, i)) : 0.0;
+  const Eigen::MatrixXd c = d.asDiagonal() * info * d.asDiagonal();
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(c);
+  const double ev_min = eig.eigenvalues()(0), ev_max = eig.eigenvalues()(np - 1);
+  if (d.minCoeff() == 0.0 || !(ev_max > 0.0) ||
+      ev_min / ev_max < options.min_reciprocal_condition) {
+    fit.status = FitStatus::RankDeficient;
+    fit.message = "the covariance is singular (reciprocal condition " +
+                  std::to_string(ev_max > 0 ? ev_min / ev_max : 0.0) + ")";
+    return fit;
+  }
+  const Eigen::MatrixXd bread = d.asDiagonal() * c.inverse() * d.asDiagonal();
+  const Eigen::MatrixXd cov = bread * meat * bread;
+  fit.sigma_A = std::sqrt(std::max(0.0, cov(0, 0))) * p_max;
+  fit.sigma_B = std::sqrt(std::max(0.0, cov(1, 1))) / (k_max * k_max);
+  fit.sigma_lambda = fit.lambda > 0.0 ? fit.sigma_B / (2.0 * fit.lambda) : 0.0;
+  if (!std::isfinite(fit.sigma_A) || !std::isfinite(fit.sigma_B)) {
+    fit.status = FitStatus::RankDeficient;
+    fit.message = "the covariance is not finite";
+    return fit;
+  }
+  fit.status = FitStatus::Ok;
+  fit.message.clear();
   return fit;
 }
 

@@ -9,6 +9,8 @@
 #include <random>
 #include <vector>
 
+#include "binomial_support.hpp"
+
 using namespace ejecta;
 
 namespace {
@@ -418,4 +420,168 @@ TEST(FitWhittle, PatternAveragesOfFramesSharingOnePattern) {
   const std::vector<double> bad =
       pattern_averages(std::vector<double>{-1.0, 0.0}, std::vector<double>{0.0, 0.0}, 0.2);
   for (double v : bad) EXPECT_EQ(v, 1.0);
+}
+
+// ---- The weighted fit (fit.hpp, fit_gaussian_weighted) ----
+namespace {
+// A straight line's harmonics: n = 10..64 of 128 samples over L = 110 mm, k_n = n / L; the noise
+// flat at N = 1; a pattern of lambda_c = 5.9 mm (B = 35 mm^2) at A = 3 N, gone (< 0.003 N) above
+// n = 48, so n = 49..64 hold the noise alone, as the noise band does.
+Spectrum line_spectrum(double A = 3.0, double B = 35.0) {
+  Spectrum sp;
+  for (int n = 10; n <= 64; ++n) {
+    const double k = n / 110.0;
+    sp.k.push_back(k);
+    sp.noise.push_back(1.0);
+    sp.s.push_back(1.0 + A * std::exp(-B * k * k));
+  }
+  return sp;
+}
+}  // namespace
+
+TEST(FitWeighted, RecoversAnExactSpectrumAndItsNoiseLevel) {
+  const Spectrum sp = line_spectrum();
+  GaussianFitOptions o;
+  o.fit_noise_level = true;
+  std::vector<double> low(sp.noise);  // the noise given 20 % low: its level is fitted
+  for (double& v : low) v *= 0.8;
+  const GaussianFit f = fit_gaussian_weighted(sp.k, sp.s, low, o);
+  ASSERT_TRUE(f.ok()) << f.message;
+  EXPECT_NEAR(f.B, 35.0, 1e-6 * 35.0);
+  EXPECT_NEAR(f.A, 3.0, 1e-6 * 3.0);
+  EXPECT_NEAR(f.noise_scale, 1.25, 1e-6);
+  EXPECT_NEAR(f.residual_variance, 0.0, 1e-12);
+  // The noise known: its level stays.
+  const GaussianFit known = fit_gaussian_weighted(sp.k, sp.s, sp.noise);
+  ASSERT_TRUE(known.ok()) << known.message;
+  EXPECT_NEAR(known.B, 35.0, 1e-6 * 35.0);
+  EXPECT_EQ(known.noise_scale, 1.0);
+}
+
+TEST(FitWeighted, IsTheWhittleEstimateWhenTheNoiseIsKnown) {
+  // Its fixed point solves the Whittle score at nu = 1 (fit.hpp): the Whittle likelihood's
+  // maximum. From several starts it finds that maximum at least as well as the Whittle fit (the
+  // likelihood of one realisation can have a narrow and a wide maximum), and where both find the
+  // same one, the same B.
+  const Spectrum sp = line_spectrum();
+  auto deviance = [&](const std::vector<double>& p, const GaussianFit& f) {
+    double d = 0.0;
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      const double x = p[i] / (sp.noise[i] + f.A * std::exp(-f.B * sp.k[i] * sp.k[i]));
+      d += 2.0 * (x - 1.0 - std::log(x));
+    }
+    return d;
+  };
+  int same = 0;
+  for (int seed = 1; seed <= 40; ++seed) {
+    std::mt19937 rng(seed);
+    const std::vector<double> p = draw(sp.s, 1.0, rng);
+    const GaussianFit w = fit_gaussian_whittle(sp.k, p, sp.noise, 1.0);
+    const GaussianFit f = fit_gaussian_weighted(sp.k, p, sp.noise);
+    ASSERT_TRUE(f.ok()) << seed << ": " << f.message;
+    if (!w.ok()) continue;
+    EXPECT_LE(deviance(p, f), deviance(p, w) + 1e-6) << seed;
+    same += std::abs(f.B - w.B) <= 1e-5 * w.B;
+  }
+  EXPECT_GE(same, 30);
+}
+
+// A window's spectrum as the analysis sees it: F frames of one realisation of the pattern (a
+// complex Gaussian of variance G_n, the same in every frame) plus independent noise (variance
+// N_n per frame), P_n the mean of |s + w_f|^2 over the frames.
+std::vector<double> draw_frames(const Spectrum& sp, int frames, std::mt19937& rng) {
+  std::normal_distribution<double> z(0.0, std::sqrt(0.5));
+  std::vector<double> p(sp.s.size(), 0.0);
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    const double g = std::sqrt(sp.s[i] - sp.noise[i]), w = std::sqrt(sp.noise[i]);
+    const double sr = g * z(rng), si = g * z(rng);
+    for (int f = 0; f < frames; ++f) {
+      const double re = sr + w * z(rng), im = si + w * z(rng);
+      p[i] += (re * re + im * im) / frames;
+    }
+  }
+  return p;
+}
+
+// Windows of 1 and 5 frames (draw_frames), 400 seeds, the noise level fitted with the pattern (at
+// most 1 % refused as rank deficient). With ~15 harmonics holding the pattern, B's distribution
+// has a long tail (a realisation's pattern can look much narrower; the mean is 3.3 x the truth
+// in one frame), so its bias is judged as the analysis' is (docs/validation.md): the median
+// within half the median error. B +- sigma_B holds the truth as often as a standard deviation
+// should: the count within the 99.9 % binomial interval of p = 0.683; the noise's dispersion finds
+// the frames (median 1 / F within 20 %). The paper's least squares of P - N, the noise known,
+// covers less than that interval's lower end.
+TEST(FitWeighted, HonestErrorsOnExponentialPeriodogramsWithTheNoiseLevelFitted) {
+  using ejecta::test::binomial_interval;
+  const double B = 35.0;
+  const Spectrum sp = line_spectrum();
+  GaussianFitOptions o;
+  o.fit_noise_level = true;
+  for (int nu : {1, 5}) {
+    std::vector<double> b, sigma, phi;
+    int within = 0, ls_ok = 0, ls_within = 0, refused = 0;
+    for (int seed = 1; seed <= 400; ++seed) {
+      std::mt19937 rng(1000 + seed);
+      const std::vector<double> p = draw_frames(sp, nu, rng);
+      const GaussianFit f = fit_gaussian_weighted(sp.k, p, sp.noise, o);
+      if (!f.ok()) {
+        // A realisation whose pattern the noise level absorbs: no error bar, said so.
+        EXPECT_EQ(f.status, FitStatus::RankDeficient) << f.message;
+        ++refused;
+        continue;
+      }
+      b.push_back(f.B);
+      sigma.push_back(f.sigma_B);
+      phi.push_back(f.residual_variance);
+      within += std::abs(f.B - B) <= f.sigma_B;
+      std::vector<double> sub(p);
+      for (std::size_t i = 0; i < sub.size(); ++i) sub[i] -= sp.noise[i];
+      const GaussianFit l = fit_gaussian(sp.k, sub);
+      if (l.ok()) {
+        ++ls_ok;
+        ls_within += std::abs(l.B - B) <= l.sigma_B;
+      }
+    }
+    const Scatter sc = scatter(b, sigma);
+    std::sort(phi.begin(), phi.end());
+    std::cout << "nu " << nu << ": weighted B mean " << sc.mean / B << " x truth, scatter "
+              << sc.sd / B << " x B, median sigma_B / scatter " << sc.median_sigma / sc.sd
+              << ", within 1 sigma " << within << " of " << b.size() << " (" << refused
+              << " refused), median dispersion " << phi[phi.size() / 2]
+              << "; least squares within 1 sigma " << ls_within << " of " << ls_ok << "\n";
+    EXPECT_LE(refused, 4) << "nu " << nu;
+    const int fitted = static_cast<int>(b.size());
+    std::vector<double> sorted_b(b), sorted_sigma(sigma);
+    std::sort(sorted_b.begin(), sorted_b.end());
+    std::sort(sorted_sigma.begin(), sorted_sigma.end());
+    const double median_b = sorted_b[fitted / 2], median_sigma = sorted_sigma[fitted / 2];
+    std::cout << "  median B " << median_b / B << " x truth, median sigma_B " << median_sigma / B
+              << " x B\n";
+    EXPECT_LT(std::abs(median_b - B), 0.5 * median_sigma) << "nu " << nu;
+    const auto one = binomial_interval(fitted, ejecta::test::kOneSigma, 1e-3);
+    EXPECT_GE(within, one.first) << "nu " << nu;
+    EXPECT_LE(within, one.second) << "nu " << nu;
+    EXPECT_NEAR(phi[phi.size() / 2] * nu, 1.0, 0.2) << "nu " << nu;
+    ASSERT_GT(ls_ok, 300);
+    EXPECT_LT(ls_within, binomial_interval(ls_ok, ejecta::test::kOneSigma, 1e-3).first);
+  }
+}
+
+TEST(FitWeighted, BadInputIsAStatusNeverNaN) {
+  const Spectrum sp = line_spectrum();
+  std::vector<double> n(sp.noise);
+  n[2] = -1.0;
+  EXPECT_EQ(fit_gaussian_weighted(sp.k, sp.s, n).status, FitStatus::BadInput);
+  n[2] = NAN;
+  EXPECT_EQ(fit_gaussian_weighted(sp.k, sp.s, n).status, FitStatus::NotFinite);
+  std::vector<double> p(sp.s);
+  p[4] = NAN;
+  EXPECT_EQ(fit_gaussian_weighted(sp.k, p, sp.noise).status, FitStatus::NotFinite);
+  // fit_gaussian with the weighted method takes P as signal alone, like the Whittle's.
+  GaussianFitOptions o;
+  o.method = FitMethod::Weighted;
+  auto d = gaussian(3.7e5, 92.16);
+  const GaussianFit f = fit_gaussian(d.k, d.p, o);
+  ASSERT_TRUE(f.ok()) << f.message;
+  EXPECT_NEAR(f.B, 92.16, 1e-6 * 92.16);
 }

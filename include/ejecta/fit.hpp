@@ -54,6 +54,9 @@ enum class FitMethod {
   // Whittle likelihood (header). fit_gaussian with it treats P as signal only (N = 0, nu = 1);
   // the analyses call fit_gaussian_whittle with their noise and effective averages.
   Whittle,
+  // Least squares weighted by each harmonic's expected scatter (fit_gaussian_weighted); the
+  // analyses call it with their noise. fit_gaussian with it treats P as signal only (N = 0).
+  Weighted,
 };
 
 struct GaussianFitOptions {
@@ -67,6 +70,10 @@ struct GaussianFitOptions {
   double parameter_tolerance = 1e-12;
   // Reciprocal condition number of the scaled J^T J below which the covariance is refused.
   double min_reciprocal_condition = 1e-12;
+  // Weighted: the noise N_n is scaled by a fitted factor (GaussianFit::noise_scale, within a
+  // factor 100 of 1) instead of taken as known, so its own uncertainty enters the errors (the
+  // caller passes the harmonics that fix it, e.g. the noise band's, with the fit band's).
+  bool fit_noise_level = false;
 };
 
 struct GaussianFit {
@@ -83,6 +90,7 @@ struct GaussianFit {
   // Whittle only: the averages nu used, and LR against S = N (nullopt when some N_n is 0).
   double averages = 0.0;
   std::optional<double> likelihood_ratio;
+  double noise_scale = 1.0;  // Weighted with fit_noise_level: the fitted factor on N_n
   std::string message;
   bool ok() const { return status == FitStatus::Ok; }
 };
@@ -103,6 +111,24 @@ GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const doub
 GaussianFit fit_gaussian_whittle(std::span<const double> k, std::span<const double> power,
                                  std::span<const double> noise, std::span<const double> averages,
                                  const GaussianFitOptions& options = {});
+
+// The fit of S_n = N_n + A exp(-B k_n^2) to the raw averaged power P_n weighted by each
+// harmonic's expected scatter (FitMethod::Weighted): a harmonic of one realization scatters like
+// an exponential, its standard deviation its mean S_n, so least squares with weights 1 / S_n^2 at
+// the solution's own S_n. That fixed point solves sum (P_n - S_n) grad S_n / S_n^2 = 0, the
+// score of the Whittle likelihood with nu = 1, and is found as that likelihood's maximum (one
+// Ceres solve from the unweighted fit of P - N; deviance residuals as fit_gaussian_whittle's).
+// Its errors: each harmonic's variance is V_n = G_n^2 + (2 G_n N_n + N_n^2) phi_N
+// (pattern_averages' variance with F_N = 1 / phi_N), G_n = A exp(-B k_n^2): the pattern one
+// realization (the frames of a window see the same rays), the noise as its scatter shows, phi_N
+// the Pearson dispersion sum ((P_n - S_n) / S_n)^2 / (m - c) over the m harmonics where G_n <
+// 0.05 S_n, c the noise levels fitted (1 for one draw, 1 / F for the mean of F independent ones;
+// residual_variance; the dispersion of every harmonic when m - c < 8); the covariance the
+// sandwich M^-1 (sum grad S grad S^T V_n / S_n^4) M^-1, M = sum grad S grad S^T / S_n^2. It
+// assumes the harmonics independent and S_n's shape right.
+GaussianFit fit_gaussian_weighted(std::span<const double> k, std::span<const double> power,
+                                  std::span<const double> noise,
+                                  const GaussianFitOptions& options = {});
 
 // nu_n for frames that share one realization of the pattern G_n and see F_N effective
 // independent draws of the noise N_n (the noise's effective_averages, e.g. over the noise band):
