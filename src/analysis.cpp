@@ -31,11 +31,13 @@ struct LineWindow {
   std::vector<double> times;
   std::vector<std::vector<double>> frame_power;  // each frame's P_n (Whittle's nu only)
   WindowDiagnostics diagnostics;
-  // BandNoise::Psf: the noise's shape through the PSF (psf_noise_shape), made at the line's first
-  // frame and kept across windows (it depends on the ring's geometry only), or why it cannot be
-  // used (then every frame of the line is degenerate, without making it again).
+  // BandNoise::Psf: the noise's shape through the PSF (psf_noise_shape). A ring's is made at the
+  // line's first frame and kept across windows (it depends on the ring's geometry only), or why
+  // it cannot be used (then every frame of the line is degenerate, without making it again).
+  // A straight line's shape is made again in each window (psf_stale: not yet made in this one).
   std::vector<double> psf_shape;
   std::string psf_unusable;
+  bool psf_stale = true;
 
   void reset() {
     std::vector<double> shape = std::move(psf_shape);
@@ -65,34 +67,36 @@ double next_uniform(std::uint64_t& state) {
 }
 
 // The noise's shape through the PSF (analysis.hpp, "Noise through the PSF"): the mean power of
-// the band's profile of one point source imaged through a Gaussian PSF of psf_sigma px onto square
-// pixels and sampled like the frames (the same sample_image and power_spectrum), over kPsfSources
-// positions spread evenly in area over the rings' annulus and a margin the PSF and the interpolation
-// reach across; normalised to 1 at n = 1. rings[k]: ring k's positions, all at the same azimuths.
+// the profile of one point source imaged through a Gaussian PSF of psf_sigma px onto square
+// pixels and sampled like the frames (the same sample_image, resample_even and power_spectrum),
+// over kPsfSources positions spread evenly in area over where the PSF and the interpolation reach
+// the samples (a fixed sequence: the same shape every run); normalised to 1 at n = 1.
 constexpr int kPsfSources = 2048;  // the sources
 constexpr double kMinPsfTransfer = 1e-3;
 
-std::vector<double> psf_noise_shape(const std::vector<std::vector<cv::Point2d>>& rings,
-                                    cv::Point2d centre, double psf_sigma,
-                                    const AnalysisOptions& opt) {
-  const std::size_t n = rings.front().size();
-  double r_lo = 1e300, r_hi = 0.0;
-  for (const auto& ring : rings)
-    for (const cv::Point2d& p : ring) {
-      const double r = cv::norm(p - centre);
-      r_lo = std::min(r_lo, r);
-      r_hi = std::max(r_hi, r);
-    }
-  const int reach = static_cast<int>(std::ceil(4.0 * psf_sigma)) + 4;  // spot + interpolation
+// One row of the profile: the image positions it samples, and for a line's centre row the arc
+// positions of those samples, resampled to the even arc grid (empty: the samples are the grid).
+struct ShapeRow {
+  std::vector<cv::Point2d> positions;
+  std::vector<double> s;
+};
+
+// How far from a sample a point source still reaches it: the spot and the interpolation kernel.
+int psf_reach_px(double psf_sigma) {
+  return static_cast<int>(std::ceil(4.0 * psf_sigma)) + 4;
+}
+
+// `next_source(state)` draws the next source position from the splitmix state.
+template <typename Source>
+std::vector<double> psf_noise_shape(const std::vector<ShapeRow>& rows, int n, double psf_sigma,
+                                    const AnalysisOptions& opt, Source next_source) {
+  const int reach = psf_reach_px(psf_sigma);
   const int half = reach + 4, size = 2 * half + 2;
-  const double a2 = std::pow(std::max(0.0, r_lo - reach), 2), b2 = std::pow(r_hi + reach, 2);
   std::uint64_t state = 0x5EED;
-  std::vector<double> shape, wx, wy, profile(n);
+  std::vector<double> shape, wx, wy, profile(n), values;
   cv::Mat patch(size, size, CV_32F);
   for (int s = 0; s < kPsfSources; ++s) {
-    const double r = std::sqrt(a2 + (b2 - a2) * next_uniform(state));
-    const double phi = 2.0 * M_PI * next_uniform(state);
-    const cv::Point2d q = centre + r * cv::Point2d(std::cos(phi), std::sin(phi));
+    const cv::Point2d q = next_source(state);
     const int x0 = static_cast<int>(std::floor(q.x)) - half,
               y0 = static_cast<int>(std::floor(q.y)) - half;
     pixel_integrated_gaussian(q.x, psf_sigma, x0, size, wx);
@@ -102,12 +106,21 @@ std::vector<double> psf_noise_shape(const std::vector<std::vector<cv::Point2d>>&
       for (int i = 0; i < size; ++i) row[i] = static_cast<float>(wy[j] * wx[i]);
     }
     std::fill(profile.begin(), profile.end(), 0.0);
-    for (const auto& ring : rings)
-      for (std::size_t j = 0; j < n; ++j) {
-        const cv::Point2d d = ring[j] - q;
-        if (std::abs(d.x) < reach && std::abs(d.y) < reach)
-          profile[j] += sample_image(patch, ring[j] - cv::Point2d(x0, y0), opt.profile.sampling);
+    for (const ShapeRow& row : rows) {
+      values.assign(row.positions.size(), 0.0);
+      bool reached = false;
+      for (std::size_t j = 0; j < row.positions.size(); ++j) {
+        const cv::Point2d d = row.positions[j] - q;
+        if (std::abs(d.x) < reach && std::abs(d.y) < reach) {
+          values[j] =
+              sample_image(patch, row.positions[j] - cv::Point2d(x0, y0), opt.profile.sampling);
+          reached = true;
+        }
       }
+      if (!reached) continue;
+      if (!row.s.empty()) values = resample_even(row.s, values, n, opt.profile.resampling);
+      for (int j = 0; j < n; ++j) profile[j] += values[j];
+    }
     const std::vector<double> p = power_spectrum(profile, opt.spectrum);
     if (shape.empty()) shape.assign(p.size(), 0.0);
     for (std::size_t i = 0; i < p.size(); ++i) shape[i] += p[i];
@@ -115,6 +128,63 @@ std::vector<double> psf_noise_shape(const std::vector<std::vector<cv::Point2d>>&
   const double unit = shape.size() > 1 ? shape[1] : 0.0;
   for (double& v : shape) v = unit > 0.0 ? v / unit : 0.0;
   return shape;
+}
+
+// A ring's band (every ring at the same azimuths): sources over the annulus the rings span, the
+// margin the PSF and the interpolation reach across.
+std::vector<double> ring_psf_noise_shape(const std::vector<ShapeRow>& rings, cv::Point2d centre,
+                                         double psf_sigma, const AnalysisOptions& opt) {
+  double r_lo = 1e300, r_hi = 0.0;
+  for (const ShapeRow& ring : rings)
+    for (const cv::Point2d& p : ring.positions) {
+      const double r = cv::norm(p - centre);
+      r_lo = std::min(r_lo, r);
+      r_hi = std::max(r_hi, r);
+    }
+  const int reach = psf_reach_px(psf_sigma);
+  const double a2 = std::pow(std::max(0.0, r_lo - reach), 2), b2 = std::pow(r_hi + reach, 2);
+  const int n = static_cast<int>(rings.front().positions.size());
+  return psf_noise_shape(rings, n, psf_sigma, opt, [&](std::uint64_t& state) {
+    const double r = std::sqrt(a2 + (b2 - a2) * next_uniform(state));
+    const double phi = 2.0 * M_PI * next_uniform(state);
+    return centre + r * cv::Point2d(std::cos(phi), std::sin(phi));
+  });
+}
+
+// A straight line and its band's rows: sources over the rectangle the rows' samples span, with
+// the same margin; n the even arc grid's samples.
+std::vector<double> line_psf_noise_shape(const std::vector<ShapeRow>& rows, int n, double psf_sigma,
+                                         const AnalysisOptions& opt) {
+  double x_lo = 1e300, x_hi = -1e300, y_lo = 1e300, y_hi = -1e300;
+  for (const ShapeRow& row : rows)
+    for (const cv::Point2d& p : row.positions) {
+      x_lo = std::min(x_lo, p.x);
+      x_hi = std::max(x_hi, p.x);
+      y_lo = std::min(y_lo, p.y);
+      y_hi = std::max(y_hi, p.y);
+    }
+  const int reach = psf_reach_px(psf_sigma);
+  x_lo -= reach, x_hi += reach, y_lo -= reach, y_hi += reach;
+  return psf_noise_shape(rows, n, psf_sigma, opt, [&](std::uint64_t& state) {
+    const double x = x_lo + (x_hi - x_lo) * next_uniform(state);
+    return cv::Point2d(x, y_lo + (y_hi - y_lo) * next_uniform(state));
+  });
+}
+
+// Whitening divides by the shape: where it passes almost nothing over the fit and noise bands,
+// noise and pattern are gone, and the line's frames are refused with the reason (empty when
+// usable). Outside those bands (the figures' spectrum only) the shape is floored at 1e-3.
+std::string check_psf_shape(std::vector<double>& shape, Band fit, Band noise, double psf_sigma) {
+  const int lo = std::max(1, std::min(fit.lo, noise.lo));
+  const int hi = std::min(static_cast<int>(shape.size()) - 1, std::max(fit.hi, noise.hi));
+  for (int i = lo; i <= hi; ++i) {
+    if (!(shape[i] >= kMinPsfTransfer))
+      return "band_noise = \"psf\": the PSF of " + fmt(psf_sigma) + " px passes " + fmt(shape[i]) +
+             " of the noise power at n = " + std::to_string(i) +
+             " (needs >= " + fmt(kMinPsfTransfer) + " over the fit and noise bands)";
+  }
+  for (double& v : shape) v = std::max(v, kMinPsfTransfer);
+  return {};
 }
 
 // Whether finish_window takes the PSF's blur off B: a PSF is given and the spectrum was not
@@ -189,7 +259,7 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
                        const cv::Mat& signal, const Cone& centre, std::optional<double> centre_axis,
                        const std::vector<Silhouette>& band_sil, const ArcMapping& arc,
                        std::vector<double>& profile, std::vector<double>& noise_power,
-                       std::string& reason) {
+                       std::vector<ShapeRow>* shape_rows, std::string& reason) {
   const AnalysisOptions& opt = shot.analysis;
   const int n = static_cast<int>(profile.size());
   std::vector<double> phi(arc.points.size());
@@ -240,6 +310,7 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
         return FrameUse::Limb;
       }
     }
+    if (shape_rows) shape_rows->push_back({at.positions, {}});
     const std::vector<double> values = sample_image(signal, at.positions, opt.profile.sampling);
     for (int j = 0; j < n; ++j) {
       if (!std::isfinite(values[j])) {
@@ -312,7 +383,7 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
   }
   const int half = line.band_px / 2;
   std::vector<std::vector<double>> rows;  // each ring's samples, inner to outer (rows noise only)
-  std::vector<std::vector<cv::Point2d>> positions;  // each ring's (PSF noise shape only)
+  std::vector<ShapeRow> positions;        // each ring's (PSF noise shape only)
   const bool psf_noise = line.band_noise == BandNoise::Psf && lw.psf_shape.empty();
   std::vector<double> sum(n, 0.0);
   for (int k = -half; k <= half; ++k) {
@@ -323,7 +394,7 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
       reason = "band ring " + fmt(radius_px + k) + " px: " + ring.message;
       return ring.status == RingMapping::Status::Missed ? FrameUse::Limb : FrameUse::Degenerate;
     }
-    if (psf_noise) positions.push_back(ring.positions);
+    if (psf_noise) positions.push_back({ring.positions, {}});
     const std::vector<double> values = sample_image(signal, ring.positions, opt.profile.sampling);
     for (int j = 0; j < n; ++j) {
       if (!std::isfinite(values[j])) {
@@ -340,24 +411,15 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
   if (line.band_noise == BandNoise::Rows)
     noise_power = rows_noise_power(rows, profile, opt.spectrum);
   if (psf_noise) {
-    std::vector<double> shape = psf_noise_shape(positions, line.center_px, opt.psf_sigma_px, opt);
-    // Whitening divides by the shape: where it passes almost nothing, noise and pattern are gone.
-    const Band fit = line.fit_band.value_or(kRingFitBand);
-    const Band noise = line.noise_band.value_or(ring_noise_band(n));
-    const int lo = std::max(1, std::min(fit.lo, noise.lo));
-    const int hi = std::min(static_cast<int>(shape.size()) - 1, std::max(fit.hi, noise.hi));
-    for (int i = lo; i <= hi; ++i) {
-      if (!(shape[i] >= kMinPsfTransfer)) {
-        lw.psf_unusable = "band_noise = \"psf\": the PSF of " + fmt(opt.psf_sigma_px) +
-                          " px passes " + fmt(shape[i]) + " of the noise power at n = " +
-                          std::to_string(i) + " (needs >= " + fmt(kMinPsfTransfer) +
-                          " over the fit and noise bands)";
-        reason = lw.psf_unusable;
-        return FrameUse::Degenerate;
-      }
+    std::vector<double> shape =
+        ring_psf_noise_shape(positions, line.center_px, opt.psf_sigma_px, opt);
+    lw.psf_unusable =
+        check_psf_shape(shape, line.fit_band.value_or(kRingFitBand),
+                        line.noise_band.value_or(ring_noise_band(n)), opt.psf_sigma_px);
+    if (!lw.psf_unusable.empty()) {
+      reason = lw.psf_unusable;
+      return FrameUse::Degenerate;
     }
-    // Outside those bands (n < lo, n > hi: the figures' spectrum only) no more than 1 / 1e-3.
-    for (double& v : shape) v = std::max(v, kMinPsfTransfer);
     lw.psf_shape = std::move(shape);
   }
   const double blur =
@@ -440,10 +502,40 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   std::vector<double> noise_power;  // a band's noise from its rows, when asked
   std::vector<double> profile = resample_even(s, values, n, opt.profile.resampling);
   const double ds = (s.back() - s.front()) / (n - 1);
+  // The PSF noise shape of a straight line: once per window, from its first usable frame (the
+  // arc mapping, hence the resampling, follows the curtain's radius). The weighted fit on the
+  // noise band's level whitens by white pixel noise's shape (sigma 0; analysis.hpp "The fit").
+  const bool psf_noise = line.band_noise == BandNoise::Psf && lw.psf_stale;
+  const bool white_noise = line.band_noise == BandNoise::NoiseBand &&
+                           opt.fit.method == FitMethod::Weighted && lw.psf_stale;
+  std::vector<ShapeRow> shape_rows;
+  if (psf_noise || white_noise) shape_rows.push_back({samples, s});
   if (line.band_px > 1) {
-    const FrameUse band = add_band_rows(shot, camera, line, signal, cone, axis_px, band_sil, arc,
-                                        profile, noise_power, reason);
+    const FrameUse band =
+        add_band_rows(shot, camera, line, signal, cone, axis_px, band_sil, arc, profile,
+                      noise_power, psf_noise || white_noise ? &shape_rows : nullptr, reason);
     if (band != FrameUse::Used) return band;
+  }
+  if (white_noise) {
+    std::vector<double> shape = line_psf_noise_shape(shape_rows, n, 0.0, opt);
+    const std::string unusable = check_psf_shape(shape, opt.fit_band, opt.noise_band, 0.0);
+    if (!unusable.empty()) {
+      reason = unusable;
+      return FrameUse::Degenerate;
+    }
+    lw.psf_shape = std::move(shape);
+    lw.psf_stale = false;
+  }
+  if (psf_noise) {
+    std::vector<double> shape = line_psf_noise_shape(shape_rows, n, opt.psf_sigma_px, opt);
+    const std::string unusable =
+        check_psf_shape(shape, opt.fit_band, opt.noise_band, opt.psf_sigma_px);
+    if (!unusable.empty()) {
+      reason = unusable;
+      return FrameUse::Degenerate;
+    }
+    lw.psf_shape = std::move(shape);
+    lw.psf_stale = false;
   }
 
   add_frame(opt, profile, noise_power, n * ds, ds, arc.mean_r_mm, cone.radius_mm,
@@ -598,7 +690,27 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
     if (!fit_band_significant(spectrum, opt.fit_band))
       return fail("no_signal", "the fit band's power is not significant above the noise band");
     BandData band = band_data(spectrum.k, spectrum.power, opt.fit_band);
-    fit = fit_gaussian(band.k, band.power, opt.fit);
+    if (opt.fit.method == FitMethod::Weighted) {
+      // The raw power and what the noise subtraction removed (fit.hpp, fit_gaussian_weighted).
+      const std::vector<double> raw = lw.spectra.mean_power();
+      std::vector<double> noise(raw.size(), 0.0);
+      for (std::size_t i = 0; i < raw.size() && i < spectrum.power.size(); ++i)
+        noise[i] = std::max(0.0, raw[i] - spectrum.power[i]);
+      BandData band_raw = band_data(spectrum.k, raw, opt.fit_band);
+      BandData band_noise = band_data(spectrum.k, noise, opt.fit_band);
+      if (opt.fit.fit_noise_level) {
+        // The noise band's harmonics fix the noise level's factor with the fit band's.
+        const BandData extra_raw = band_data(spectrum.k, raw, opt.noise_band);
+        const BandData extra_noise = band_data(spectrum.k, noise, opt.noise_band);
+        band_raw.k.insert(band_raw.k.end(), extra_raw.k.begin(), extra_raw.k.end());
+        band_raw.power.insert(band_raw.power.end(), extra_raw.power.begin(), extra_raw.power.end());
+        band_noise.power.insert(band_noise.power.end(), extra_noise.power.begin(),
+                                extra_noise.power.end());
+      }
+      fit = fit_gaussian_weighted(band_raw.k, band_raw.power, band_noise.power, opt.fit);
+    } else {
+      fit = fit_gaussian(band.k, band.power, opt.fit);
+    }
   }
   if (!fit.ok()) return fail("no_fit", std::string(to_string(fit.status)) + ": " + fit.message);
   w.A = fit.A;

@@ -8,14 +8,15 @@
 //   [camera]   principal_px                               -> Shot::principal_px (nullopt = centre)
 //   [curtain]  half_angle_deg (45), limb_threshold (0.999)
 //   [[lines]]  band_px (1: the paper's single row; an odd K averages K rows in azimuth,
-//              analysis.hpp), band_noise ("noise_band", the paper's; "rows"; a ring's "psf"); a
+//              analysis.hpp), band_noise ("noise_band", the paper's; "rows"; "psf"); a
 //              ring instead of from_px / to_px: ring_px, center_px (impact_px), height_mm, samples
 //              (512), fit_band ([10, 80]), noise_band ([3N/8, N/2]); the camera then looks down
 //              (analysis.hpp "Rings"); during_ms ([first, last]: the frames a line sees)
 //   [camera]   pitch_deg = 90: the view from above (position_mm z > 0 instead of y < 0)
 //   [analysis] psf_sigma_px, optical_depth ([background, opaque] counts), interpolation,
-//              sampling, resampling, taper, detrend, arc_correction, fit ("least_squares", the
-//              paper's; "robust", "log_linear",
+//              sampling, resampling, taper, detrend, arc_correction, fit ("weighted", the
+//              default: weighted by each harmonic's scatter, noise levels fitted;
+//              "least_squares", the paper's; "robust", "log_linear",
 //              "whittle": the Whittle likelihood with its own significance test, analysis.hpp)
 //   [metadata] free keys (strings, numbers, booleans) kept as strings in Shot::metadata
 #include "ejecta/io.hpp"
@@ -286,6 +287,8 @@ const char* fit_method_name(FitMethod m) {
       return "log_linear";
     case FitMethod::Whittle:
       return "whittle";
+    case FitMethod::Weighted:
+      return "weighted";
   }
   return "?";
 }
@@ -546,8 +549,8 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
         if (*v > 100'001) s.fail("band_px", "must be <= 100001, got " + std::to_string(*v));
         line.band_px = static_cast<int>(*v);
       }
-      // Ours: "noise_band" (the paper's), "rows" (from the band's own rows) or, for a ring, "psf"
-      // (the noise's colour through the PSF), analysis.hpp.
+      // Ours: "noise_band" (the paper's), "rows" (from the band's own rows) or "psf" (the noise's
+      // colour through the PSF and the line's own sampling), analysis.hpp.
       if (auto v = s.choice<BandNoise>("band_noise", {{"noise_band", BandNoise::NoiseBand},
                                                       {"rows", BandNoise::Rows},
                                                       {"psf", BandNoise::Psf}})) {
@@ -556,10 +559,6 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
                  "\"rows\" needs band_px >= 11 (two groups of 5 rows), got band_px = " +
                      std::to_string(line.band_px));
         }
-        if (*v == BandNoise::Psf && !line.is_ring())
-          s.fail("band_noise",
-                 "\"psf\" is for rings (ring_px); a straight line has \"noise_band\" "
-                 "or \"rows\"");
         line.band_noise = *v;
       }
       if (line.is_ring()) check_ring_band(s, line);
@@ -652,11 +651,13 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
         }
       }
     }
-    // Ours: the fit method (METHOD.md 4: least squares on P is the paper's).
+    // Ours: the fit method (METHOD.md 4: least squares on P is the paper's; the default is the
+    // weighted fit, analysis.hpp "The fit").
     if (auto f = s.choice<FitMethod>("fit", {{"least_squares", FitMethod::LeastSquares},
                                              {"robust", FitMethod::Robust},
                                              {"log_linear", FitMethod::LogLinear},
-                                             {"whittle", FitMethod::Whittle}})) {
+                                             {"whittle", FitMethod::Whittle},
+                                             {"weighted", FitMethod::Weighted}})) {
       a.fit.method = *f;
     }
   }

@@ -525,9 +525,10 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
                      fmt(mid->y) + " leave the " + std::to_string(scene.render.width) + " x " +
                      std::to_string(scene.render.height) + " image");
   line.spec.band_px = band;
-  // The footprints colour the grains' shot noise (analysis.hpp, "Noise from the rows"): a band
-  // tall enough for two groups of 5 rows measures its noise from its rows.
-  line.spec.band_noise = band >= 11 ? BandNoise::Rows : BandNoise::NoiseBand;
+  // The footprints colour the grains' shot noise: a band tall enough for two groups of 5 rows
+  // measures its noise from its rows (analysis.hpp, "Noise from the rows"), a narrower one gets
+  // its shape through the PSF (analysis.hpp, "Noise through the PSF").
+  line.spec.band_noise = band >= 11 ? BandNoise::Rows : BandNoise::Psf;
   return line;
 }
 

@@ -32,21 +32,49 @@
 // profile of m_g rows, X the band's (the variance of the mean of K rows, from the groups' scatter),
 // averaged over the window's frames and over +-4 harmonics (noise spectra are smooth), is
 // subtracted at each n instead of the noise band's mean. noise_level reports N's mean over the
-// noise band; the significance test uses the standard deviation of P_n - N_n over it.
+// noise band; the significance test uses the standard deviation of P_n - N_n over it. The rows'
+// scatter measures the noise only: the rows see the same rays, so it cannot see the pattern's own
+// scatter (one realisation), which the fit's errors must carry ("The fit").
 //
-// Whittle (shot.toml [analysis] fit = "whittle"; default "least_squares", the paper's): the
-// window's RAW mean power P_n is fitted with S_n = N_n + A exp(-B k_n^2) by the Whittle
-// likelihood (fit.hpp), N_n what the noise subtraction would remove (the noise band's mean, or a
-// band's rows' smoothed N_n). nu_n: the window's frames show largely the same grains, so the
-// pattern is one realization seen F times (its part of P_n scatters like one periodogram), while
-// the noise may refresh between frames (grains shift against the pixels as the curtain expands):
-// F_N = Kish's effective number of the frames' noise (effective_averages over the noise band,
-// about the nu = 1 fit) and nu_n = pattern_averages(G_n, N_n, F_N), 1 where the pattern
-// dominates, F_N where the noise does; then the fit again with nu_n.
-// Significance replaces the noise band's sigma test: "no_signal" unless the likelihood ratio
-// against S = N reaches 5^2 (sqrt(LR) >= 5, METHOD.md 4's 5 sigma), or when fewer than two
-// fit-band harmonics exceed N_n. results.json then also gives each window's "significance"
-// (sqrt(LR)), "averages" (the mean nu_n over the fit band) and "noise_averages" (F_N).
+// The fit (shot.toml [analysis] fit): "weighted" by default, "least_squares" the paper's
+// (unweighted least squares on P_n - N, errors from the residual variance, as if every harmonic
+// were equally noisy), "whittle" (below), "robust", "log_linear". The weighted fit (fit.hpp,
+// fit_gaussian_weighted) fits S_n = A exp(-B k_n^2) + noise to the window's RAW mean power over
+// the fit band and the noise band together, each harmonic weighted by its expected scatter
+// 1 / S_n^2 (a periodogram harmonic of one realisation scatters like an exponential, spread =
+// mean), the noise's level fitted with the pattern (AnalysisOptions::fit.fit_noise_level), so
+// that its own uncertainty enters sigma_B, and the errors scaled by the scatter the residuals
+// show (the Pearson dispersion): the window's frames, and the windows of one shot, see the same
+// rays, and the errors of one window carry the exponential scatter of that one realisation.
+// The noise is what the noise subtraction would remove (the noise band's level, a band's rows'
+// N_n, for band_noise = "psf" the whitened spectra's flat level) times the fitted factor. On a
+// straight line with band_noise = "noise_band" the weighted fit takes the noise for white pixel
+// noise (a camera's) seen through the line's own sampling: the spectra are whitened by that
+// shape, psf_noise_shape at sigma 0 ("Noise through the PSF"), whose division also undoes the
+// sampling's damping of the pattern, and psf_sigma_px's blur correction applies as before (the
+// weights give the fit band's top, where that damping is, a say the unweighted fit's absolute
+// residuals do not: without it the clean synthetic scene default.toml read 3.5 % high). The
+// errors take each harmonic's variance as one realisation of the pattern plus the noise as the
+// noise-dominated harmonics' scatter shows it (fit.hpp). The significance test is METHOD.md 4's,
+// as for least squares. Measured (docs/validation.md "Error bars on grainy
+// curtains", tools/coverage_study.cpp): on curtains of grains seen from the side with
+// band_noise = "psf", +-1 sigma holds the truth in 0.61-0.66 of the ok windows and +-2 sigma in
+// 0.92-0.94, where least squares on the noise band's level covers 0.10-0.17 and 0.33-0.39.
+//
+// Whittle (shot.toml [analysis] fit = "whittle"): the window's RAW mean power P_n is fitted with
+// S_n = N_n + A exp(-B k_n^2) by the Whittle likelihood (fit.hpp), N_n what the noise subtraction
+// would remove (the noise band's mean, or a band's rows' smoothed N_n). nu_n: the window's frames
+// show largely the same grains, so the pattern is one realization seen F times (its part of P_n
+// scatters like one periodogram), while the noise may refresh between frames (grains shift against
+// the pixels as the curtain expands): F_N = Kish's effective number of the frames' noise
+// (effective_averages over the noise band, about the nu = 1 fit) and nu_n = pattern_averages(G_n,
+// N_n, F_N), 1 where the pattern dominates, F_N where the noise does; then the fit again with nu_n.
+// F_N comes from the frames' scatter, which sees the noise only: the frames show the same rays, so
+// the pattern's own scatter is in nu = 1, not in anything measured between frames. Significance
+// replaces the noise band's sigma test: "no_signal" unless the likelihood ratio against S = N
+// reaches 5^2 (sqrt(LR) >= 5, METHOD.md 4's 5 sigma), or when fewer than two fit-band harmonics
+// exceed N_n. results.json then also gives each window's "significance" (sqrt(LR)), "averages" (the
+// mean nu_n over the fit band) and "noise_averages" (F_N).
 //
 // Rings (LineSpec::ring_px, shot.toml [[lines]] ring_px; a perspective camera on the axis looking
 // straight down, pitch_deg = 90): seen from above the curtain is an annulus and an image circle
@@ -64,20 +92,30 @@
 // sampled at the centre ring's azimuths on the same cone and averaged (band_noise = "rows" as
 // for a line). psf_sigma_px: B loses 4 pi^2 sigma^2 times ring_blur_gain (rad^2 per px^2).
 //
-// Noise through the PSF (BandNoise::Psf, shot.toml [[lines]] band_noise = "psf", rings only): the
-// grains are point sources imaged through the optics' PSF (psf_sigma_px, a Gaussian) onto square
-// pixels, so their shot noise reaches the ring's spectrum coloured by what a point source gives:
-// E P_n = N w_n + pattern. w_n (psf_noise_shape) is computed once per line from the line's own
-// sampling: the mean power of the band's profile of one point source, the spot integrated over
-// the pixels and sampled with the frames' interpolation at the rings' positions, over 2048 sources
-// spread evenly over the annulus (a fixed sequence: the same w every run), normalised to w_1 = 1.
-// Each frame's P_n is divided by w_n: the noise is then white, so the noise band's mean is its
-// level at every n and the paper's subtraction and significance test hold as they assume; the
-// pattern, blurred by the same PSF, comes out deblurred (so psf_sigma_px's B correction is not
-// applied again). Where w_n < 1e-3 over the fit and noise bands the division would only amplify
-// rounding: such a frame is "degenerate", saying so. Measured (README "Seen from above"): on
-// rendered curtains without a pattern the noise band alone took the footprints' noise for one
-// (theta_c 0.03-0.09 rad at 9 of 18 snapshots, with optical_depth), w_n leaves none (0 of 18).
+// Noise through the PSF (BandNoise::Psf, shot.toml [[lines]] band_noise = "psf"): the grains are
+// point sources imaged through the optics' PSF (psf_sigma_px, a Gaussian) onto square pixels, so
+// their shot noise reaches the spectrum coloured by what a point source gives and by the line's
+// own sampling (the cubic kernel at sub-pixel positions, on a straight line the resampling to
+// even arc length, whose stretch is uneven): E P_n = N w_n + pattern. w_n (psf_noise_shape) is
+// computed from the line's own sampling: the mean power of the line's profile of one point
+// source, the spot integrated over the pixels and sampled with the frames' interpolation at the
+// line's positions (and resampled as the frames are), over 2048 sources spread evenly over where
+// they reach the samples (a ring's annulus; a straight line's rectangle of rows), a fixed
+// sequence (the same w every run), normalised to w_1 = 1. A ring's is made once per line; a
+// straight line's once per window at its first usable frame (its arc mapping follows the
+// curtain's radius). Each frame's P_n is divided by w_n: the noise is then white, so the noise
+// band's mean is its level at every n and the paper's subtraction and significance test hold as
+// they assume; the pattern, blurred by the same PSF, comes out deblurred (so psf_sigma_px's B
+// correction is not applied again). Where w_n < 1e-3 over the fit and noise bands the division
+// would only amplify rounding: such a frame is "degenerate", saying so. Measured (README "Seen
+// from above"): on rendered curtains without a pattern the noise band alone took the footprints'
+// noise for one (theta_c 0.03-0.09 rad at 9 of 18 snapshots, with optical_depth), w_n leaves none
+// (0 of 18); from the side (docs/validation.md) the noise band's level under-subtracts the fit
+// band several times over and every estimator "finds" theta_c ~0.4 of the truth in pattern-free
+// windows, while with w_n none of 20 is ok. psf_sigma_px = 0 is white pixel noise (a camera's).
+// For a straight line the whitening does not undo one blur the pattern has and the noise has
+// not: a ray is the same at every height, and the cone's slope maps the sampling's vertical reach
+// into arc (arc_blur_gain's tan^2 term), ~+3 % in theta_c at the paper's settings.
 //
 // Optical depth (AnalysisOptions::optical_depth, shot.toml [analysis] optical_depth = [background,
 // opaque]): profiles are sampled from -ln(1 - (I - background) / (opaque - background)) instead of
@@ -113,8 +151,8 @@ struct LineSpec {
   int samples = 128;
   int band_px = 1;  // rows averaged in azimuth about the line (odd); 1 = the paper's single line
   // The noise estimate (shot.toml [[lines]] band_noise): the paper's noise band (white noise
-  // assumed), a band's own rows (header: "Noise from the rows"), or a ring's noise coloured by the
-  // PSF (header: "Noise through the PSF").
+  // assumed), a band's own rows (header: "Noise from the rows"), or the grains' noise coloured by
+  // the PSF and the line's sampling (header: "Noise through the PSF").
   BandNoise band_noise = BandNoise::NoiseBand;
   // A ring (shot.toml [[lines]] ring_px, header "Rings"): the image circle of ring_px about
   // center_px, seen from above; from_px / to_px are unused. nullopt: a straight line.
@@ -139,6 +177,14 @@ struct LineSpec {
 inline constexpr Band kRingFitBand{10, 80};
 inline Band ring_noise_band(int samples) { return {3 * samples / 8, samples / 2}; }
 
+// The analysis' default fit: the weighted fit with the noise levels fitted (header, "The fit").
+inline GaussianFitOptions default_analysis_fit() {
+  GaussianFitOptions f;
+  f.method = FitMethod::Weighted;
+  f.fit_noise_level = true;
+  return f;
+}
+
 struct AnalysisOptions {
   std::optional<double> start_ms;    // default: the first frame's time
   double window_ms = 10.0;           // the paper's 10 ms = five 2 ms frames
@@ -155,7 +201,9 @@ struct AnalysisOptions {
   bool arc_correction = true;        // false: treat pixels as evenly spaced in s (for comparison)
   ProfileOptions profile;
   SpectrumOptions spectrum;
-  GaussianFitOptions fit;
+  // The fit (header, "The fit"): by default the weighted fit with the noise levels fitted; the
+  // paper's unweighted least squares is shot.toml's fit = "least_squares".
+  GaussianFitOptions fit = default_analysis_fit();
   ArcOptions arc;
   SilhouetteOptions silhouette;
   bool keep_diagnostics = false;     // keep per-window profiles and spectra (figures, reports)

@@ -140,9 +140,10 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 //                                    # band's height (band_mm at the camera's scale at the line,
 //                                    # rounded to the nearest odd number of rows), so the image
 //                                    # averages the grains the particle analysis counts; or an odd
-//                                    # number of rows (1 = the paper's single line); a band of
-//                                    # >= 11 rows also gets band_noise = "rows" (the footprints
-//                                    # colour the grains' shot noise, analysis.hpp)
+//                                    # number of rows (1 = the paper's single line); the
+//                                    # footprints colour the grains' shot noise (analysis.hpp): a
+//                                    # band of >= 11 rows gets band_noise = "rows", a narrower
+//                                    # one band_noise = "psf"
 //   [analysis]
 //   frames_per_window = 5            # default 1; odd: the paper's windows of several frames
 //   fit = "whittle"                  # default "least_squares"; the Whittle likelihood on both
