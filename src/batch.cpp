@@ -423,6 +423,19 @@ json input_fingerprint(const std::string& config_text, const std::string& overri
 // -----------------------------------------------------------------------------------------------
 // Summary
 
+std::optional<double> correlated_mean_error(std::span<const double> sigma, double rho) {
+  if (sigma.empty() || !(rho >= 0.0 && rho <= 1.0)) return std::nullopt;
+  double sum = 0.0, squares = 0.0;
+  for (double v : sigma) {
+    if (!(v > 0.0) || !std::isfinite(v)) return std::nullopt;
+    sum += v;
+    squares += v * v;
+  }
+  // sum_{i != j} sigma_i sigma_j = (sum sigma)^2 - sum sigma^2.
+  const double var = squares + rho * (sum * sum - squares);
+  return std::sqrt(var) / static_cast<double>(sigma.size());
+}
+
 ThetaStats theta_statistics(const std::vector<double>& theta, const std::vector<double>& err) {
   ThetaStats s;
   double sum = 0.0;
@@ -443,6 +456,10 @@ ThetaStats theta_statistics(const std::vector<double>& theta, const std::vector<
   }
   s.windows = static_cast<int>(used.size());
   if (s.windows >= 1) s.mean_rad = sum / s.windows;
+  std::vector<double> used_err;
+  for (std::size_t i = 0; i < theta.size(); ++i)
+    if (std::isfinite(theta[i])) used_err.push_back(i < err.size() ? err[i] : 0.0);
+  s.mean_err_rad = correlated_mean_error(used_err, kWindowCorrelation);
   if (s.windows >= 2) {
     double ss = 0.0;  // two-pass: no cancellation
     for (double x : used) ss += (x - *s.mean_rad) * (x - *s.mean_rad);
@@ -497,7 +514,7 @@ std::string summary_csv(const std::vector<SummaryRow>& rows, const TauRange& ran
   }
   std::string out =
       "shot,line,tau_ms,t_over_tau_lo,t_over_tau_hi,windows_total,windows,theta_mean_rad,"
-      "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad";
+      "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,theta_mean_err_rad";
   for (const std::string& k : keys) {
     out += ',';
     out += csv_field(k);
@@ -510,7 +527,7 @@ std::string summary_csv(const std::vector<SummaryRow>& rows, const TauRange& ran
            std::to_string(r.windows_total) + "," + std::to_string(s.windows) + "," +
            csv_number(s.mean_rad) + "," + csv_number(s.sd_rad) + "," +
            std::to_string(s.weighted_windows) + "," + csv_number(s.weighted_mean_rad) + "," +
-           csv_number(s.weighted_err_rad);
+           csv_number(s.weighted_err_rad) + "," + csv_number(s.mean_err_rad);
     for (const std::string& k : keys) {
       auto it = r.metadata.find(k);
       out += ',';
@@ -539,6 +556,7 @@ json summary_json(const std::vector<SummaryRow>& rows, const TauRange& range) {
                            {"weighted_windows", s.weighted_windows},
                            {"theta_wmean_rad", optional_json(s.weighted_mean_rad)},
                            {"theta_wmean_err_rad", optional_json(s.weighted_err_rad)},
+                           {"theta_mean_err_rad", optional_json(s.mean_err_rad)},
                            {"metadata", std::move(meta)}});
   }
   return out;
@@ -572,6 +590,7 @@ std::vector<SummaryRow> summary_rows_from_json(const json& summary, const std::s
     row.stats.weighted_windows = j.value("weighted_windows", 0);
     row.stats.weighted_mean_rad = json_number(j, "theta_wmean_rad");
     row.stats.weighted_err_rad = json_number(j, "theta_wmean_err_rad");
+    row.stats.mean_err_rad = json_number(j, "theta_mean_err_rad");
     if (auto m = j.find("metadata"); m != j.end() && m->is_object()) {
       for (const auto& [k, v] : m->items()) {
         row.metadata[k] = v.is_string() ? v.get<std::string>() : v.dump();

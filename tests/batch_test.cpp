@@ -125,6 +125,35 @@ TEST(ThetaStatistics, WeightsAreInverseVariances) {
   EXPECT_NEAR(*s.weighted_err_rad, 1.0 / std::sqrt(12500.0), 1e-15);
 }
 
+TEST(ThetaStatistics, MeanErrorTakesTheWindowsAsSeeingTheSameRays) {
+  // Fully correlated errors (the summary's assumption): the mean's error is the mean error,
+  // (0.01 + 0.02 + 0.03) / 3 = 0.02, not the independent 0.0374 / 3 = 0.0125.
+  const ThetaStats s = theta_statistics({0.05, 0.06, 0.07}, {0.01, 0.02, 0.03});
+  ASSERT_TRUE(s.mean_err_rad);
+  EXPECT_NEAR(*s.mean_err_rad, 0.02, 1e-15);
+  // A window without an error leaves the mean's error unknown, not smaller.
+  EXPECT_FALSE(theta_statistics({0.05, 0.06}, {0.01, 0.0}).mean_err_rad);
+}
+
+TEST(CorrelatedMeanError, SpansIndependentToFullyCorrelated) {
+  using ejecta::correlated_mean_error;
+  const std::vector<double> sigma{0.01, 0.02, 0.02};
+  // rho = 0: sqrt(1 + 4 + 4) 0.01 / 3 = 0.01; rho = 1: 0.05 / 3.
+  EXPECT_NEAR(*correlated_mean_error(sigma, 0.0), 0.01, 1e-15);
+  EXPECT_NEAR(*correlated_mean_error(sigma, 1.0), 0.05 / 3.0, 1e-15);
+  // rho = 0.5: sqrt(9e-4 + 0.5 (25e-4 - 9e-4)) / 3 = sqrt(17e-4) / 3.
+  EXPECT_NEAR(*correlated_mean_error(sigma, 0.5), std::sqrt(17e-4) / 3.0, 1e-15);
+  // Four equal errors: the independent mean shrinks by 2, the correlated one not at all.
+  const std::vector<double> four(4, 0.01);
+  EXPECT_NEAR(*correlated_mean_error(four, 0.0), 0.005, 1e-15);
+  EXPECT_NEAR(*correlated_mean_error(four, 1.0), 0.01, 1e-15);
+  // Nothing to say: no values, a missing error, a correlation outside [0, 1].
+  EXPECT_FALSE(correlated_mean_error({}, 1.0));
+  EXPECT_FALSE(correlated_mean_error(std::vector<double>{0.01, NAN}, 1.0));
+  EXPECT_FALSE(correlated_mean_error(std::vector<double>{0.01, -0.01}, 1.0));
+  EXPECT_FALSE(correlated_mean_error(sigma, 1.5));
+}
+
 TEST(ThetaStatistics, TooFewWindowsGiveNoValueNotNaN) {
   const ThetaStats none = theta_statistics({}, {});
   EXPECT_EQ(none.windows, 0);
@@ -178,10 +207,10 @@ TEST(SummariseResults, UsesOkWindowsInTheRangeOnly) {
   EXPECT_FALSE(std::getline(in, extra));
   EXPECT_EQ(header,
             "shot,line,tau_ms,t_over_tau_lo,t_over_tau_hi,windows_total,windows,theta_mean_rad,"
-            "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,material,"
-            "velocity_km_s");
+            "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,"
+            "theta_mean_err_rad,material,velocity_km_s");
   const std::vector<std::string> fa = split(a);
-  ASSERT_EQ(fa.size(), 14u) << a;
+  ASSERT_EQ(fa.size(), 15u) << a;
   EXPECT_EQ(std::vector<std::string>(fa.begin(), fa.begin() + 7),
             (std::vector<std::string>{"S", "a", "140", "0.3", "0.8", "6", "2"}));
   EXPECT_NEAR(std::stod(fa[7]), 0.06, 1e-15);
@@ -189,9 +218,10 @@ TEST(SummariseResults, UsesOkWindowsInTheRangeOnly) {
   EXPECT_EQ(fa[9], "1");
   EXPECT_NEAR(std::stod(fa[10]), 0.05, 1e-15);
   EXPECT_NEAR(std::stod(fa[11]), 0.01, 1e-15);
-  EXPECT_EQ(fa[12], "sand");
-  EXPECT_EQ(fa[13], "4.5");
-  EXPECT_EQ(b, "S,b,140,0.3,0.8,0,0,,,0,,,sand,4.5");
+  EXPECT_EQ(fa[12], "");  // one of the two windows has no error: the mean's is unknown
+  EXPECT_EQ(fa[13], "sand");
+  EXPECT_EQ(fa[14], "4.5");
+  EXPECT_EQ(b, "S,b,140,0.3,0.8,0,0,,,0,,,,sand,4.5");
   // JSON: null for the missing values, and it reads back to the same CSV (the merge relies on it).
   const json j = ejecta::summary_json(rows, {0.3, 0.8});
   EXPECT_TRUE(j["rows"][1]["theta_mean_rad"].is_null());

@@ -369,8 +369,8 @@ TEST_F(CliBatch, SummaryIsTheMeanAndSdOfTheWindowsInRange) {
     std::getline(csv, header);
     EXPECT_EQ(header,
               "shot,line,tau_ms,t_over_tau_lo,t_over_tau_hi,windows_total,windows,theta_mean_rad,"
-              "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,material,"
-              "velocity_km_s");
+              "theta_sd_rad,weighted_windows,theta_wmean_rad,theta_wmean_err_rad,"
+              "theta_mean_err_rad,material,velocity_km_s");
   }
 }
 

@@ -54,6 +54,7 @@
 #include <functional>
 #include <map>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -102,11 +103,28 @@ struct ThetaStats {
   std::optional<double> sd_rad;          // sample standard deviation (n - 1), >= 2 windows
   // Inverse-variance weighted mean over the used windows with a finite positive error, and its
   // error 1 / sqrt(sum w). It ignores the scatter between windows: when that exceeds the fit
-  // errors (as in the paper, 0.009 vs ~0.004), the plain sd is the honest spread.
+  // errors (as in the paper, 0.009 vs ~0.004), the plain sd is the honest spread. It also takes
+  // the windows as independent, which they are not (mean_err_rad).
   int weighted_windows = 0;
   std::optional<double> weighted_mean_rad;
   std::optional<double> weighted_err_rad;
+  // The error of mean_rad with the windows' errors fully correlated (correlated_mean_error with
+  // rho = kWindowCorrelation): the mean of their errors; nullopt unless every window used has a
+  // finite positive error.
+  std::optional<double> mean_err_rad;
 };
+
+// The windows of one line see the same rays (the pattern persists while the curtain grows), so
+// their errors are not independent measurements of the ensemble's theta_c: the summary assumes
+// them fully correlated. Their scatter (sd_rad) shows only what changes from window to window.
+inline constexpr double kWindowCorrelation = 1.0;
+
+// The error of the plain mean of n values whose errors sigma_i are correlated with coefficient
+// rho between any two: sqrt(sum_i sigma_i^2 + rho sum_{i != j} sigma_i sigma_j) / n, the mean of
+// the errors at rho = 1 (more windows do not shrink it), sqrt(sum sigma_i^2) / n at rho = 0.
+// nullopt when sigma is empty or holds a value that is not finite and positive, or rho is
+// outside [0, 1].
+std::optional<double> correlated_mean_error(std::span<const double> sigma, double rho);
 
 // theta values and their errors (error <= 0 or non-finite: not weighted).
 ThetaStats theta_statistics(const std::vector<double>& theta, const std::vector<double>& err);
@@ -129,8 +147,9 @@ struct TauRange {
 std::vector<SummaryRow> summarise_results(const nlohmann::json& results, const TauRange& range);
 
 // summary.csv: shot, line, tau_ms, t_over_tau_lo, t_over_tau_hi, windows_total, windows,
-// theta_mean_rad, theta_sd_rad, weighted_windows, theta_wmean_rad, theta_wmean_err_rad, then one
-// column per metadata key (sorted; the union over all rows). Empty cells where a value is missing.
+// theta_mean_rad, theta_sd_rad, weighted_windows, theta_wmean_rad, theta_wmean_err_rad,
+// theta_mean_err_rad (ThetaStats::mean_err_rad), then one column per metadata key (sorted; the
+// union over all rows). Empty cells where a value is missing.
 std::string summary_csv(const std::vector<SummaryRow>& rows, const TauRange& range);
 // summary.json: {"t_over_tau_range": [lo, hi], "rows": [...]} with null where a value is missing.
 nlohmann::json summary_json(const std::vector<SummaryRow>& rows, const TauRange& range);
