@@ -68,6 +68,13 @@ add_executable(ejecta_cli ${EJECTA_CLI_SOURCES})
 set_target_properties(ejecta_cli PROPERTIES OUTPUT_NAME ejecta RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 target_link_libraries(ejecta_cli PRIVATE ejecta CLI11::CLI11)
 
+# The coverage study of theta_c's error bars on grainy curtains (tools/coverage_study.cpp,
+# docs/validation.md "Error bars on grainy curtains").
+add_executable(coverage_study tools/coverage_study.cpp)
+set_target_properties(coverage_study PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_link_libraries(coverage_study PRIVATE ejecta)
+target_compile_definitions(coverage_study PRIVATE EJECTA_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+
 if(EJECTA_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
