@@ -69,10 +69,14 @@ double next_uniform(std::uint64_t& state) {
 // The noise's shape through the PSF (analysis.hpp, "Noise through the PSF"): the mean power of
 // the profile of one point source imaged through a Gaussian PSF of psf_sigma px onto square
 // pixels and sampled like the frames (the same sample_image, resample_even and power_spectrum),
-// over kPsfSources positions spread evenly in area over where the PSF and the interpolation reach
-// the samples (a fixed sequence: the same shape every run); normalised to 1 at n = 1.
+// over positions spread evenly in area over where the PSF and the interpolation reach the samples
+// (kPsfSources of a fixed sequence, the same shape every run; for white pixel noise on a straight
+// line every pixel once); normalised to 1 at n = 1.
 constexpr int kPsfSources = 2048;  // the sources
 constexpr double kMinPsfTransfer = 1e-3;
+// The weighted fit whitens a line by white pixel noise's shape where it is at least this over the
+// fit and noise bands (of its value at n = 1).
+constexpr double kMinWhiteTransfer = 0.05;
 
 // One row of the profile: the image positions it samples, and for a line's centre row the arc
 // positions of those samples, resampled to the even arc grid (empty: the samples are the grid).
@@ -86,16 +90,16 @@ int psf_reach_px(double psf_sigma) {
   return static_cast<int>(std::ceil(4.0 * psf_sigma)) + 4;
 }
 
-// `next_source(state)` draws the next source position from the splitmix state.
+// `next_source(state)` draws the next of `sources` source positions from the splitmix state.
 template <typename Source>
 std::vector<double> psf_noise_shape(const std::vector<ShapeRow>& rows, int n, double psf_sigma,
-                                    const AnalysisOptions& opt, Source next_source) {
+                                    const AnalysisOptions& opt, int sources, Source next_source) {
   const int reach = psf_reach_px(psf_sigma);
   const int half = reach + 4, size = 2 * half + 2;
   std::uint64_t state = 0x5EED;
   std::vector<double> shape, wx, wy, profile(n), values;
   cv::Mat patch(size, size, CV_32F);
-  for (int s = 0; s < kPsfSources; ++s) {
+  for (int s = 0; s < sources; ++s) {
     const cv::Point2d q = next_source(state);
     const int x0 = static_cast<int>(std::floor(q.x)) - half,
               y0 = static_cast<int>(std::floor(q.y)) - half;
@@ -144,7 +148,7 @@ std::vector<double> ring_psf_noise_shape(const std::vector<ShapeRow>& rings, cv:
   const int reach = psf_reach_px(psf_sigma);
   const double a2 = std::pow(std::max(0.0, r_lo - reach), 2), b2 = std::pow(r_hi + reach, 2);
   const int n = static_cast<int>(rings.front().positions.size());
-  return psf_noise_shape(rings, n, psf_sigma, opt, [&](std::uint64_t& state) {
+  return psf_noise_shape(rings, n, psf_sigma, opt, kPsfSources, [&](std::uint64_t& state) {
     const double r = std::sqrt(a2 + (b2 - a2) * next_uniform(state));
     const double phi = 2.0 * M_PI * next_uniform(state);
     return centre + r * cv::Point2d(std::cos(phi), std::sin(phi));
@@ -152,7 +156,9 @@ std::vector<double> ring_psf_noise_shape(const std::vector<ShapeRow>& rings, cv:
 }
 
 // A straight line and its band's rows: sources over the rectangle the rows' samples span, with
-// the same margin; n the even arc grid's samples.
+// the same margin; n the even arc grid's samples. White pixel noise (psf_sigma 0: a source is
+// one pixel) takes every pixel of the rectangle once, so its shape is exact (and mirrors with the
+// line's geometry).
 std::vector<double> line_psf_noise_shape(const std::vector<ShapeRow>& rows, int n, double psf_sigma,
                                          const AnalysisOptions& opt) {
   double x_lo = 1e300, x_hi = -1e300, y_lo = 1e300, y_hi = -1e300;
@@ -165,7 +171,16 @@ std::vector<double> line_psf_noise_shape(const std::vector<ShapeRow>& rows, int 
     }
   const int reach = psf_reach_px(psf_sigma);
   x_lo -= reach, x_hi += reach, y_lo -= reach, y_hi += reach;
-  return psf_noise_shape(rows, n, psf_sigma, opt, [&](std::uint64_t& state) {
+  if (!(psf_sigma > 0.0)) {
+    std::vector<cv::Point2d> pixels;
+    for (int y = static_cast<int>(std::ceil(y_lo)); y <= static_cast<int>(std::floor(y_hi)); ++y)
+      for (int x = static_cast<int>(std::ceil(x_lo)); x <= static_cast<int>(std::floor(x_hi)); ++x)
+        pixels.emplace_back(x, y);
+    std::size_t next = 0;
+    return psf_noise_shape(rows, n, 0.0, opt, static_cast<int>(pixels.size()),
+                           [&](std::uint64_t&) { return pixels[next++]; });
+  }
+  return psf_noise_shape(rows, n, psf_sigma, opt, kPsfSources, [&](std::uint64_t& state) {
     const double x = x_lo + (x_hi - x_lo) * next_uniform(state);
     return cv::Point2d(x, y_lo + (y_hi - y_lo) * next_uniform(state));
   });
@@ -517,13 +532,19 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
     if (band != FrameUse::Used) return band;
   }
   if (white_noise) {
+    // Only where the sampling passes the pixels' noise over both bands: a line sampled more
+    // densely than its pixels holds nothing but interpolation above their Nyquist, and its
+    // spectrum is left as it is (the noise band's flat level, as the paper takes it).
     std::vector<double> shape = line_psf_noise_shape(shape_rows, n, 0.0, opt);
-    const std::string unusable = check_psf_shape(shape, opt.fit_band, opt.noise_band, 0.0);
-    if (!unusable.empty()) {
-      reason = unusable;
-      return FrameUse::Degenerate;
-    }
-    lw.psf_shape = std::move(shape);
+    const Band fb = opt.fit_band, nb = opt.noise_band;
+    bool passes = shape.size() > 1;
+    for (int i = std::max(1, std::min(fb.lo, nb.lo));
+         i <= std::min(static_cast<int>(shape.size()) - 1, std::max(fb.hi, nb.hi)); ++i)
+      passes = passes && shape[i] >= kMinWhiteTransfer;
+    if (passes)
+      lw.psf_shape = std::move(shape);
+    else
+      lw.psf_shape.clear();
     lw.psf_stale = false;
   }
   if (psf_noise) {

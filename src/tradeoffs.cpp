@@ -196,11 +196,14 @@ TradeoffReport measure_tradeoffs(const TradeoffOptions& options, const std::func
     report.rows.push_back(row_from("estimator", "hann", false, measure(ref_noisy, shot, repeats)));
     step();
   }
-  for (auto [method, name] : {std::pair{FitMethod::LeastSquares, "least_squares"}, std::pair{FitMethod::Robust, "robust_cauchy"},
+  for (auto [method, name] : {std::pair{FitMethod::Weighted, "weighted"},
+                              std::pair{FitMethod::LeastSquares, "least_squares"},
+                              std::pair{FitMethod::Robust, "robust_cauchy"},
                               std::pair{FitMethod::LogLinear, "log_linear"}}) {
     Shot shot = ref_noisy.shot;
     shot.analysis.fit.method = method;
-    report.rows.push_back(row_from("fit", name, method == FitMethod::LeastSquares, measure(ref_noisy, shot, repeats)));
+    report.rows.push_back(row_from("fit", name, method == AnalysisOptions{}.fit.method,
+                                   measure(ref_noisy, shot, repeats)));
   }
   step();
   for (double tol : {1e-4, 1e-8, 1e-14}) {

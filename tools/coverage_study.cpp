@@ -1,6 +1,6 @@
 // The coverage study of theta_c's error bars on grainy curtains (coverage.hpp), as a table.
-//   build/coverage_study [--cox N] [--control N] [--seeds N] [--windows N] [--scene SCENE]
-//                        [--csv FILE] [--no-clusters]
+//   build/coverage_study [--cox N] [--control N] [--seeds N] [--windows N] [--first-seed N]
+//                        [--scene SCENE] [--csv FILE] [--no-clusters]
 // Defaults (CoverageOptions): 600 Cox windows, 40 pattern-free ones, the cluster curtain of
 // scenes/paper_scaled.toml (the source tree's, or --scene) over 60 seeds of 5 windows. Prints the
 // Markdown table of docs/validation.md; --csv writes every window's record.
@@ -18,7 +18,7 @@ namespace {
 int usage(const char* why) {
   std::fprintf(stderr,
                "coverage_study: %s\nusage: coverage_study [--cox N] [--control N] [--seeds N] "
-               "[--windows N] [--scene SCENE] [--csv FILE] [--no-clusters]\n",
+               "[--windows N] [--first-seed N] [--scene SCENE] [--csv FILE] [--no-clusters]\n",
                why);
   return 2;
 }
@@ -49,6 +49,10 @@ int main(int argc, char** argv) {
       if (!count(o.cluster_seeds)) return usage("--seeds needs a count");
     } else if (a == "--windows") {
       if (!count(o.cluster_windows)) return usage("--windows needs a count");
+    } else if (a == "--first-seed") {
+      int first = 0;
+      if (!count(first) || first < 1) return usage("--first-seed needs a seed >= 1");
+      o.first_seed = static_cast<std::uint64_t>(first);
     } else if (a == "--scene") {
       const char* v = value();
       if (!v) return usage("--scene needs a file");

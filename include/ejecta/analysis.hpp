@@ -53,13 +53,13 @@
 // shape, psf_noise_shape at sigma 0 ("Noise through the PSF"), whose division also undoes the
 // sampling's damping of the pattern, and psf_sigma_px's blur correction applies as before (the
 // weights give the fit band's top, where that damping is, a say the unweighted fit's absolute
-// residuals do not: without it the clean synthetic scene default.toml read 3.5 % high). The
+// residuals do not). The
 // errors take each harmonic's variance as one realisation of the pattern plus the noise as the
 // noise-dominated harmonics' scatter shows it (fit.hpp). The significance test is METHOD.md 4's,
 // as for least squares. Measured (docs/validation.md "Error bars on grainy
 // curtains", tools/coverage_study.cpp): on curtains of grains seen from the side with
-// band_noise = "psf", +-1 sigma holds the truth in 0.61-0.66 of the ok windows and +-2 sigma in
-// 0.92-0.94, where least squares on the noise band's level covers 0.10-0.17 and 0.33-0.39.
+// band_noise = "psf", +-1 sigma holds the truth in 0.62-0.66 of the ok windows and +-2 sigma in
+// 0.91-0.97, where least squares on the noise band's level covers 0.16 and 0.36-0.41.
 //
 // Whittle (shot.toml [analysis] fit = "whittle"): the window's RAW mean power P_n is fitted with
 // S_n = N_n + A exp(-B k_n^2) by the Whittle likelihood (fit.hpp), N_n what the noise subtraction
