@@ -85,6 +85,9 @@ TEST(AnalyseShot, KnownAnswerThroughTheWholeChain) {
   MemorySource src(frames);
   Shot shot = paper_shot();
   shot.radius_mm = R;
+  // The paper's fit: on noise-free frames the noise band holds the interpolation's residue, which
+  // the default weighted fit's 1 / S_n^2 weights follow at the fit band's top (1.0 % high here).
+  shot.analysis.fit.method = FitMethod::LeastSquares;
   auto res = analyse_shot(shot, src);
   ASSERT_EQ(res.lines.size(), 1u);
   ASSERT_EQ(res.lines[0].windows.size(), 2u);
@@ -290,6 +293,7 @@ TEST(AnalyseShotBand, RowsOnAConeAveragedInAzimuthKeepTheSingleLineAnswer) {
   std::vector<cv::Mat> frames(5, cone_pattern_frame(R, lambda * lambda, 0.0, 0));
   auto theta_of = [&](bool given, int band_px, double shift_px) {
     Shot shot = paper_shot();
+    shot.analysis.fit.method = FitMethod::LeastSquares;  // the losses above are its (noise-free)
     if (given) shot.radius_mm = R;
     shot.lines[0].band_px = band_px;
     shot.lines[0].from_px.x += shift_px;
@@ -324,6 +328,9 @@ TEST(AnalyseShotBand, BandBeatsTheNoiseOfOneRow) {
   const std::vector<cv::Mat> frames = with_pixel_noise(clean, 40, 150.0, 100);
   Shot line = paper_shot();
   line.radius_mm = R;
+  // Least squares' errors, which scale with the noise: the default's carry the pattern's own
+  // realisation scatter too, which the band's rows share and cannot beat down.
+  line.analysis.fit.method = FitMethod::LeastSquares;
   Shot band = line;
   band.lines[0].band_px = 31;
   MemorySource a(frames), b(frames);
@@ -419,6 +426,8 @@ TEST(AnalyseShotBand, RowsNoiseRemovesColouredNoiseTheNoiseBandLeaves) {
   band.radius_mm = 140.0;
   band.lines[0].band_px = 31;
   band.analysis.keep_diagnostics = true;
+  // The paper's subtraction (the default weighted fit whitens the noise band's spectra first).
+  band.analysis.fit.method = FitMethod::LeastSquares;
   Shot rows = band;
   rows.lines[0].band_noise = BandNoise::Rows;
   MemorySource a(frames), b(frames);
@@ -466,7 +475,13 @@ TEST(AnalyseShotWhittle, ShotTomlKeyAndBadValueInOneLine) {
   EXPECT_EQ(parse_shot(std::string(kWhittleShot) + "fit = \"whittle\"\n", "w/shot.toml")
                 .analysis.fit.method,
             FitMethod::Whittle);
-  EXPECT_EQ(parse_shot(kWhittleShot, "w/shot.toml").analysis.fit.method, FitMethod::LeastSquares);
+  EXPECT_EQ(parse_shot(kWhittleShot, "w/shot.toml").analysis.fit.method, FitMethod::Weighted);
+  EXPECT_EQ(parse_shot(std::string(kWhittleShot) + "fit = \"least_squares\"\n", "w/shot.toml")
+                .analysis.fit.method,
+            FitMethod::LeastSquares);
+  EXPECT_EQ(parse_shot(std::string(kWhittleShot) + "fit = \"weighted\"\n", "w/shot.toml")
+                .analysis.fit.method,
+            FitMethod::Weighted);
   expect_one_line_error(
       [] { parse_shot(std::string(kWhittleShot) + "fit = \"whitle\"\n", "w/shot.toml"); },
       {"w/shot.toml", "fit"});
@@ -879,14 +894,14 @@ TEST(ShotTomlRing, BandNoisePsfAndOpticalDepthKeys) {
   EXPECT_EQ(s.analysis.optical_depth->opaque, 3200.0);
   EXPECT_FALSE(parse_shot(ring_toml(kAbove, "ring_px = 120.0\nheight_mm = 30.0"), "r/shot.toml")
                    .analysis.optical_depth.has_value());
-  // "psf" is a ring's: a straight line's noise has no PSF model.
-  expect_one_line_error(
-      [] {
-        parse_shot(
-            ring_toml(kAbove, "from_px = [1.0, 1.0]\nto_px = [9.0, 1.0]\nband_noise = \"psf\""),
-            "r/shot.toml");
-      },
-      {"r/shot.toml", "band_noise", "rings"});
+  // A straight line has the PSF model too (its shape through the line's own sampling).
+  EXPECT_EQ(parse_shot(ring_toml(kAbove,
+                                 "from_px = [1.0, 1.0]\nto_px = [9.0, 1.0]\n"
+                                 "band_noise = \"psf\""),
+                       "r/shot.toml")
+                .lines.at(0)
+                .band_noise,
+            BandNoise::Psf);
   for (const char* bad : {"optical_depth = [200.0, 200.0]", "optical_depth = [200.0]",
                           "optical_depth = 200.0", "optical_depth = [200.0, \"x\"]"}) {
     expect_one_line_error(

@@ -131,43 +131,65 @@ TEST(EndToEnd, ShippedDefaultShotMatchesItsTruth) {
 }
 
 // Random ray patterns: one realisation per seed (the rays are fixed in azimuth, so a window's five
-// frames see nearly the same one). The scatter has heavy tails (a realisation with little fine
-// structure fits a much wider Gaussian), so the checks are robust: over 12 seeds the median
-// deviation is within 3 robust standard errors of 0, the scatter (1.4826 MAD) is far beyond the
-// exact mode's 3%, and the median |deviation / reported error| is within a factor 2 of 0.674, its
-// value for honest Gaussian errors. Measured: median -6.4 %, scatter 16.6 %, median |z| 1.23: the
-// fit's errors are about 1.8 times too small for a single realisation (its residuals are neither
-// independent nor of equal variance).
+// frames see nearly the same one; render.hpp's "random" mode gives each harmonic of the circle a
+// fixed amplitude and a random phase, so the line's harmonics scatter less than a Gaussian
+// field's). The scatter has heavy tails (a realisation with little fine structure fits a much
+// wider Gaussian), so the checks are robust. The paper's least squares (fit = "least_squares"):
+// over 12 seeds the median deviation is within 3 robust standard errors of 0, the scatter (1.4826
+// MAD) is far beyond the exact mode's 3%, and the median |deviation / reported error| is within a
+// factor 2 of 0.674, its value for honest Gaussian errors. Measured: median -6.4 %, scatter
+// 16.6 %, median |z| 1.23: its errors are about 1.8 times too small for a single realisation (its
+// residuals are neither independent nor of equal variance). The default weighted fit on the same
+// seeds: median +1.8 %, scatter 2.3 %, median |z| 0.34: it scatters less than least squares and its
+// errors, made for a Gaussian field's exponential scatter, do not understate these patterns'.
 TEST(EndToEnd, RandomPatternsScatterAsTheirErrorBarsSay) {
   RenderScene scene = load_render_scene(kScenes / "random.toml");
   scene.frame_count = 5;
-  std::vector<double> dev, z;
-  for (std::uint64_t seed = 1; seed <= 12; ++seed) {
-    scene.pattern.seed = seed;
-    TempDir dir;
-    const ValidationReport r = validate_scene(scene, dir.path, 1.0);
-    ASSERT_EQ(r.rows.size(), 1u);
-    ASSERT_TRUE(r.rows[0].deviation.has_value()) << "seed " << seed << ": " << r.rows[0].status;
-    ASSERT_GT(*r.rows[0].theta_err_rad, 0.0);
-    dev.push_back(*r.rows[0].deviation);
-    z.push_back(std::abs(*r.rows[0].theta_rad - r.rows[0].truth_rad) / *r.rows[0].theta_err_rad);
-  }
   auto median = [](std::vector<double> v) {
     std::sort(v.begin(), v.end());
     const std::size_t n = v.size();
     return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
   };
-  const double med = median(dev);
-  std::vector<double> spread;
-  for (double d : dev) spread.push_back(std::abs(d - med));
-  const double sd = 1.4826 * median(spread);
-  const double med_z = median(z);
-  std::cout << "random: median deviation " << 100 * med << " %, robust scatter " << 100 * sd
-            << " %, median |z| " << med_z << " (0.674 for honest errors)\n";
-  EXPECT_LT(std::abs(med), 3.0 * 1.2533 * sd / std::sqrt(dev.size()));
-  EXPECT_GT(sd, 0.06);
-  EXPECT_GT(med_z, 0.674 / 2.0);
-  EXPECT_LT(med_z, 0.674 * 2.0);
+  struct Scatter {
+    double median, sd, median_z;
+    std::size_t n;
+  };
+  auto run = [&](bool least_squares) {
+    std::vector<double> dev, z;
+    for (std::uint64_t seed = 1; seed <= 12; ++seed) {
+      scene.pattern.seed = seed;
+      TempDir dir;
+      const ValidationReport r = validate_scene(scene, dir.path, 1.0, [&](Shot& shot) {
+        if (least_squares) shot.analysis.fit.method = FitMethod::LeastSquares;
+      });
+      EXPECT_EQ(r.rows.size(), 1u);
+      if (r.rows.size() != 1 || !r.rows[0].deviation) {
+        ADD_FAILURE() << "seed " << seed << ": " << (r.rows.empty() ? "" : r.rows[0].status);
+        continue;
+      }
+      EXPECT_GT(*r.rows[0].theta_err_rad, 0.0);
+      dev.push_back(*r.rows[0].deviation);
+      z.push_back(std::abs(*r.rows[0].theta_rad - r.rows[0].truth_rad) / *r.rows[0].theta_err_rad);
+    }
+    const double med = median(dev);
+    std::vector<double> spread;
+    for (double d : dev) spread.push_back(std::abs(d - med));
+    const Scatter sc{med, 1.4826 * median(spread), median(z), dev.size()};
+    std::cout << (least_squares ? "least squares" : "default") << ": median deviation "
+              << 100 * sc.median << " %, robust scatter " << 100 * sc.sd << " %, median |z| "
+              << sc.median_z << " (0.674 for honest errors)\n";
+    return sc;
+  };
+  const Scatter ls = run(true), def = run(false);
+  ASSERT_EQ(ls.n, 12u);
+  ASSERT_EQ(def.n, 12u);
+  EXPECT_LT(std::abs(ls.median), 3.0 * 1.2533 * ls.sd / std::sqrt(12.0));
+  EXPECT_GT(ls.sd, 0.06);
+  EXPECT_GT(ls.median_z, 0.674 / 2.0);
+  EXPECT_LT(ls.median_z, 0.674 * 2.0);
+  EXPECT_LT(std::abs(def.median), 3.0 * 1.2533 * def.sd / std::sqrt(12.0));
+  EXPECT_LT(def.sd, ls.sd);
+  EXPECT_LT(def.median_z, 0.674);
 }
 
 // `ejecta validate`: exit 0 within the tolerance, 1 beyond it; prints the table.

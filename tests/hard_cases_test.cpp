@@ -44,8 +44,13 @@ cv::Mat pattern_frame(const Pattern& p, int w = 400, int h = 260) {
   return img;
 }
 
+// The paper's fit (fit = "least_squares"): these frames are exact and noise-free, so their noise
+// band holds only the interpolation's residue, and the default weighted fit, whose weights are
+// 1 / S_n^2, follows that residue at the fit band's top (1-8 % off, shifts of the pattern moving
+// it by up to 3 %); least squares weights by the pattern's own power and gives its answer.
 Shot shot_for(const Pattern& p, std::optional<double> radius) {
   Shot s;
+  s.analysis.fit.method = FitMethod::LeastSquares;
   s.name = "hard";
   s.config_path = "hard/shot.toml";
   s.interval_ms = 2.0;

@@ -218,7 +218,10 @@ TEST(ParseShot, DefaultsAreThePapers) {
   EXPECT_EQ(shot.analysis.spectrum.taper, ejecta::Taper::None);
   EXPECT_FALSE(shot.analysis.spectrum.detrend);
   EXPECT_TRUE(shot.analysis.arc_correction);
-  EXPECT_EQ(shot.analysis.fit.method, ejecta::FitMethod::LeastSquares);
+  // The one default that is not the paper's: the weighted fit (analysis.hpp "The fit"; the
+  // paper's is fit = "least_squares").
+  EXPECT_EQ(shot.analysis.fit.method, ejecta::FitMethod::Weighted);
+  EXPECT_TRUE(shot.analysis.fit.fit_noise_level);
   EXPECT_DOUBLE_EQ(shot.analysis.half_angle_deg, 45.0);
   EXPECT_DOUBLE_EQ(shot.analysis.arc.limb_threshold, 0.999);
   EXPECT_DOUBLE_EQ(shot.analysis.psf_sigma_px, 0.0);

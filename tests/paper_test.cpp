@@ -134,12 +134,16 @@ double allowed_difference(double theta_particles, double err_image, double err_p
 // `ejecta simulate SCENE --out DIR/sim`, `ejecta render DIR/RENDER --out DIR/shot` (a particle
 // scene over sim's dumps, written before) and `ejecta analyse DIR/shot/shot.toml --out
 // DIR/analysis`, each exiting 0; curtain.json and results.json parsed into `curtain` and `res`.
+// `analysis_keys` are appended to the shot.toml the renderer wrote (its last table is
+// [analysis]).
 void simulate_render_analyse(const fs::path& dir, const fs::path& scene, const std::string& render,
-                             json& curtain, json& res) {
+                             json& curtain, json& res, const std::string& analysis_keys = "") {
   const auto sim = run_into(dir, "simulate", scene, "sim");
   ASSERT_EQ(sim.status, 0) << sim.err;
   const auto ren = run_into(dir, "render", dir / render, "shot");
   ASSERT_EQ(ren.status, 0) << ren.err;
+  if (!analysis_keys.empty())
+    std::ofstream(dir / "shot" / "shot.toml", std::ios::app) << analysis_keys;
   const auto ana = run_into(dir, "analyse", dir / "shot" / "shot.toml", "analysis");
   ASSERT_EQ(ana.status, 0) << ana.err;
   curtain = json::parse(slurp(dir / "sim" / "curtain.json"));
@@ -554,9 +558,11 @@ TEST(Paper, ScaledSceneSeenFromAboveAgreesWithTheParticles) {
 // (measured: 17; one combined error lets about a third of independent pairs through, and the two
 // sides share the band's grains but not the column above and below it), the image's median over
 // the particles' within 10 % (measured 1.06); in the control the particles "sparse" and every ring
-// "no_signal" with no theta_c. The noise band alone (band_noise = "noise_band") under-subtracts
-// the footprint-coloured shot noise: with the optical depth its control reported "ok" at 9 of the
-// 18, theta_c 0.03-0.09 rad, the size of the pattern's own.
+// "no_signal" with no theta_c. Like for like: the particle analysis fits by the paper's least
+// squares, so the image does too (fit = "least_squares"); with the default weighted fit on the
+// image all 18 agree, the median 1.12, the control 0 of 18. The noise band alone (band_noise =
+// "noise_band") under-subtracts the footprint-coloured shot noise: with the optical depth its
+// control reported "ok" at 9 of the 18, theta_c 0.03-0.09 rad, the size of the pattern's own.
 TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
   int snapshots = 0, particles_ok = 0, image_ok = 0, agree = 0, control_signal = 0;
   std::vector<double> ratios;
@@ -568,8 +574,8 @@ TEST(Paper, SeenFromAboveAgreesAcrossSeeds) {
       std::ofstream(dir / "scene.toml") << scene;
       write_above_scene(dir, "seeds_above");
       json curtain, res;
-      ASSERT_NO_FATAL_FAILURE(
-          simulate_render_analyse(dir, dir / "scene.toml", "above.toml", curtain, res));
+      ASSERT_NO_FATAL_FAILURE(simulate_render_analyse(dir, dir / "scene.toml", "above.toml",
+                                                      curtain, res, "fit = \"least_squares\"\n"));
       ASSERT_EQ(curtain["times"].size(), 3u);
       ASSERT_EQ(res["lines"].size(), 3u);
       for (int i = 0; i < 3; ++i) {
