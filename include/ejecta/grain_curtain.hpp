@@ -16,7 +16,7 @@
 // Clipping the Cox intensity at 0 adds to the pattern's power the Hermite terms of order >= 2 of
 // max(0, 1 + c g), a_2^2 / 2 = (c phi(1 / c))^2 / 2 against a_1^2 = (c Phi(1 / c))^2 for the
 // Gaussian part (phi, Phi the standard normal density and distribution), with spectra of width
-// theta sqrt(k) at order k: clip_power_fraction gives their share (2.3e-4 at c = 0.4).
+// theta sqrt(k) at order k: clip_power_fraction gives their share (1.2e-3 at c = 0.4).
 //
 // Camera: orthographic from the side (the paper's), a strip of `rows` image rows about the line
 // (every row the analysis reads: the line, its cubic kernel, the silhouette's rows), the line
