@@ -21,7 +21,8 @@ inline constexpr config::Name<FitMethod> kFitMethodNames[] = {
     {"least_squares", FitMethod::LeastSquares},
     {"robust", FitMethod::Robust},
     {"log_linear", FitMethod::LogLinear},
-    {"whittle", FitMethod::Whittle}};
+    {"whittle", FitMethod::Whittle},
+    {"weighted", FitMethod::Weighted}};
 
 inline constexpr config::Name<Taper> kTaperNames[] = {{"none", Taper::None}, {"hann", Taper::Hann}};
 

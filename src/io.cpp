@@ -257,9 +257,6 @@ LineSpec read_line(const config::Table& s, std::size_t index, const Shot& shot, 
       s.fail("band_noise", "\"rows\" needs band_px >= 11 (two groups of 5 rows), got band_px = " +
                                std::to_string(line.band_px));
     }
-    if (*v == BandNoise::Psf && !line.is_ring())
-      s.fail("band_noise",
-             "\"psf\" is for rings (ring_px); a straight line has \"noise_band\" or \"rows\"");
     line.band_noise = *v;
   }
   if (line.is_ring()) check_ring_band(s, line);
