@@ -421,7 +421,9 @@ TEST_F(CliBatch, FewWindowsGiveEmptyCellsNotNaN) {
   std::string line;
   std::getline(csv, line);
   while (std::getline(csv, line)) {
-    EXPECT_NE(line.find(",5,0,,,0,,," EJECTA_VERSION ","), std::string::npos) << line;
+    // windows_total 5, windows 0, no mean or sd, weighted_windows 0, no weighted mean, no error of
+    // either mean, then the version.
+    EXPECT_NE(line.find(",5,0,,,0,,,," EJECTA_VERSION ","), std::string::npos) << line;
   }
 }
 
