@@ -190,7 +190,7 @@ TEST(ValidateCli, ExitStatusFollowsTheTolerance) {
   std::stringstream text;
   text << in.rdbuf();
   EXPECT_NE(text.str().find("PASS"), std::string::npos) << text.str();
-  // The wide line's +2.5% (seed 1) is beyond a tolerance of 0.1%.
+  // The wide line's +0.39 % (seed 1) is beyond a tolerance of 0.1 %.
   rc = std::system((cli + " validate " + scene + " --tolerance 0.001 --out " +
                     (dir.path / "kept").string() + " > /dev/null")
                        .c_str());
