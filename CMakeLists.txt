@@ -36,9 +36,9 @@ find_package(OpenMP REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TIFF REQUIRED)  # frames.cpp reads TIFF stacks page by page through libtiff
 
-# The library: one source per stage in src/, the DEM in src/dem/, the report pages in src/report/,
-# public headers in include/ejecta/.
-file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/*.cpp src/dem/*.cpp src/rays/*.cpp src/report/*.cpp)
+# The library: one folder per layer under src/ and include/ejecta/.
+file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/core/*.cpp src/stages/*.cpp src/analysis/*.cpp
+     src/io/*.cpp src/dem/*.cpp src/render/*.cpp src/studies/*.cpp src/report/*.cpp)
 add_library(ejecta STATIC ${EJECTA_LIB_SOURCES})
 target_include_directories(ejecta PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ejecta
@@ -63,7 +63,7 @@ set(EJECTA_DEM_ENGINE_SOURCES src/dem/system.cpp src/dem/pair_forces.cpp src/dem
     src/dem/time_step.cpp src/dem/run_loop.cpp src/dem/diagnostics.cpp src/dem/restart.cpp)
 set_source_files_properties(${EJECTA_DEM_ENGINE_SOURCES} PROPERTIES
   COMPILE_OPTIONS "${EJECTA_DEM_OPTIONS}" COMPILE_DEFINITIONS EJECTA_DEM_ENGINE)
-# Figures and reports (src/plot.cpp): PLplot with its cairo (PNG) and SVG drivers.
+# Figures and reports (src/report/plot.cpp): PLplot with its cairo (PNG) and SVG drivers.
 pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot-c++)
 target_link_libraries(ejecta PRIVATE PkgConfig::PLPLOT)
 

@@ -14,14 +14,14 @@
 #include <string>
 #include <vector>
 
-#include "ejecta/analysis.hpp"
-#include "ejecta/fit.hpp"
-#include "ejecta/frames.hpp"
-#include "ejecta/geometry.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/profile.hpp"
-#include "ejecta/spectrum.hpp"
-#include "ejecta/stats.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/core/stats.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/stages/fit.hpp"
+#include "ejecta/stages/frames.hpp"
+#include "ejecta/stages/geometry.hpp"
+#include "ejecta/stages/profile.hpp"
+#include "ejecta/stages/spectrum.hpp"
 
 using namespace ejecta;
 

@@ -25,8 +25,8 @@
 #include <string>
 #include <vector>
 
+#include "ejecta/analysis/particles.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/particles.hpp"
 
 using namespace ejecta::dem;
 

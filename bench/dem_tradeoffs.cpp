@@ -20,13 +20,13 @@
 #include <string>
 #include <vector>
 
+#include "ejecta/core/stats.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/tradeoffs.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/plot.hpp"
-#include "ejecta/report.hpp"
-#include "ejecta/stats.hpp"
-#include "ejecta/tradeoffs.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/report/plot.hpp"
+#include "ejecta/report/report.hpp"
+#include "ejecta/studies/tradeoffs.hpp"
 
 using namespace ejecta;
 using namespace ejecta::dem;

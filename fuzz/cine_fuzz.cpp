@@ -7,8 +7,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "ejecta/cine.hpp"
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/stages/cine.hpp"
 
 namespace {
 

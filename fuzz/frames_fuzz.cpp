@@ -10,8 +10,8 @@
 #include <fstream>
 #include <string>
 
-#include "ejecta/error.hpp"
-#include "ejecta/frames.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/stages/frames.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size < 1) return 0;

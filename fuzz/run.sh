@@ -32,10 +32,11 @@ flags=(-std=c++20 -g -O1 -fno-omit-frame-pointer -DNDEBUG
        -I"$root/include" $opencv_cflags -DEJECTA_VERSION="\"fuzz\"")
 
 # target name -> sources (besides fuzz/<name>_fuzz.cpp) and libraries.
-# shot and frames link the whole library's sources (parse_shot and open_frames reach most stages).
-lib_sources="src/analysis.cpp src/cine.cpp src/fit.cpp src/frames.cpp src/geometry.cpp src/io.cpp src/profile.cpp src/spectrum.cpp"
+# shot and frames link the core and stages targets' sources, the analysis driver and io
+# (parse_shot and open_frames reach most stages).
+lib_sources="$(cd "$root" && echo src/core/*.cpp src/stages/*.cpp) src/analysis/analysis.cpp src/io/io.cpp"
 lib_libs="$(pkg-config --libs opencv4 fftw3) -lceres -lglog -ltiff -lz"
-declare -A sources=( [cine]="src/cine.cpp" [shot]="$lib_sources" [frames]="$lib_sources" )
+declare -A sources=( [cine]="src/stages/cine.cpp" [shot]="$lib_sources" [frames]="$lib_sources" )
 declare -A libs=( [cine]="-lopencv_core" [shot]="$lib_libs" [frames]="$lib_libs" )
 
 targets=("$@")

@@ -5,8 +5,8 @@
 #include <cstdint>
 #include <string>
 
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);

@@ -1,6 +1,6 @@
 // Analysis stage on frames made in memory: windows, statuses, and a known answer through the
 // whole chain (geometry -> profile -> spectrum -> fit), independent of the renderer.
-#include "ejecta/analysis.hpp"
+#include "ejecta/analysis/analysis.hpp"
 
 #include <gtest/gtest.h>
 
@@ -8,9 +8,9 @@
 #include <cstdio>
 #include <random>
 
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/memory_frames.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/stages/memory_frames.hpp"
 
 #include <opencv2/imgproc.hpp>
 

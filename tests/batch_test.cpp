@@ -1,4 +1,4 @@
-// The batch library (ejecta/batch.hpp) on tiny exact inputs: the summary statistics, the TOML
+// The batch library (ejecta/io/batch.hpp) on tiny exact inputs: the summary statistics, the TOML
 // override merge, globs, manifests, the resume fingerprint, and run_batch's worker pool (results
 // with 4 threads byte-identical to those with 1; the FFTW plan cache is shared between them).
 //
@@ -6,7 +6,7 @@
 // (cv::RNG seeded per shot and frame, blur sigma 2 px, around 20000), orthographic 1 mm/px, curtain
 // radius 120 mm, one 128-sample line: a texture with a Gaussian-like spectrum so the fit has
 // something to fit. Its theta_c is not asserted (other tests do); only the batch's bookkeeping.
-#include "ejecta/batch.hpp"
+#include "ejecta/io/batch.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -25,8 +25,8 @@
 #include <opencv2/imgproc.hpp>
 #include <toml++/toml.h>
 
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

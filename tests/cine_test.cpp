@@ -1,7 +1,7 @@
 // The .cine reader against the real files of data/cine (one per storage the reader supports; their
 // README and expected_frames.csv, computed by an independent reader, and the DICe / hypercine gold
 // images), against tiny synthetic files built here with known pixels, and against broken files.
-#include "ejecta/cine.hpp"
+#include "ejecta/stages/cine.hpp"
 
 #include <gtest/gtest.h>
 
@@ -19,7 +19,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

@@ -1,10 +1,10 @@
 // The configuration reader (config.hpp): the key check, the typed getters and their messages.
-#include "ejecta/config.hpp"
-#include "ejecta/batch.hpp"
+#include "ejecta/core/config.hpp"
+#include "ejecta/analysis/rays.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/particle_render.hpp"
-#include "ejecta/rays.hpp"
-#include "ejecta/render.hpp"
+#include "ejecta/io/batch.hpp"
+#include "ejecta/render/particle_render.hpp"
+#include "ejecta/render/render.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>

@@ -12,7 +12,7 @@
 #include <utility>
 
 #include "binomial_support.hpp"
-#include "ejecta/coverage.hpp"
+#include "ejecta/studies/coverage.hpp"
 
 namespace {
 

@@ -10,10 +10,10 @@
 #include <stdexcept>
 #include <numbers>
 
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/packing.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
-#include "ejecta/error.hpp"
 #include "test_support.hpp"
 
 using namespace ejecta::dem;

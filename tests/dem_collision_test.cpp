@@ -7,9 +7,9 @@
 #include <numbers>
 #include <random>
 
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
-#include "ejecta/error.hpp"
 
 using namespace ejecta::dem;
 

@@ -11,10 +11,10 @@
 #include <numbers>
 #include <vector>
 
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/contact.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
-#include "ejecta/error.hpp"
 
 using namespace ejecta::dem;
 

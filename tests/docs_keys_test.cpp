@@ -19,14 +19,14 @@
 #include <string>
 #include <vector>
 
-#include "ejecta/batch.hpp"
-#include "ejecta/config.hpp"
+#include "ejecta/analysis/rays.hpp"
+#include "ejecta/core/config.hpp"
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/particle_render.hpp"
-#include "ejecta/rays.hpp"
-#include "ejecta/render.hpp"
+#include "ejecta/io/batch.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/render/particle_render.hpp"
+#include "ejecta/render/render.hpp"
 
 namespace {
 

@@ -14,10 +14,10 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "ejecta/analysis.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/render.hpp"
-#include "ejecta/stats.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/core/stats.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/render/render.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

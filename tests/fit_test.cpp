@@ -1,5 +1,5 @@
 // Fit stage: exact recovery, honest errors, and a status for every hard case.
-#include "ejecta/fit.hpp"
+#include "ejecta/stages/fit.hpp"
 
 #include <gtest/gtest.h>
 
@@ -9,8 +9,8 @@
 #include <random>
 #include <vector>
 
-#include "ejecta/stats.hpp"
 #include "binomial_support.hpp"
+#include "ejecta/core/stats.hpp"
 
 using namespace ejecta;
 

@@ -1,5 +1,5 @@
 // Stage 1 — frames: every source type on tiny images made here, with exact expected values.
-#include "ejecta/frames.hpp"
+#include "ejecta/stages/frames.hpp"
 
 #include <gtest/gtest.h>
 #include <tiffio.h>
@@ -23,7 +23,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

@@ -1,5 +1,5 @@
 // Geometry stage: arc length against closed forms, ray-cone intersections, limb, silhouette.
-#include "ejecta/geometry.hpp"
+#include "ejecta/stages/geometry.hpp"
 
 #include <gtest/gtest.h>
 

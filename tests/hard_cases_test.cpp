@@ -5,8 +5,8 @@
 #include <cmath>
 #include <random>
 
-#include "ejecta/analysis.hpp"
-#include "ejecta/memory_frames.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/stages/memory_frames.hpp"
 
 using namespace ejecta;
 

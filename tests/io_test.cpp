@@ -2,7 +2,7 @@
 //
 // Every input is a small TOML text written here; the origin "/data/GB100_2/shot.toml" need not
 // exist (parse_shot does not touch the disk), which pins the default name and relative paths.
-#include "ejecta/io.hpp"
+#include "ejecta/io/io.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -14,8 +14,8 @@
 #include <regex>
 #include <sstream>
 
-#include "ejecta/config.hpp"
-#include "ejecta/error.hpp"
+#include "ejecta/core/config.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::InputError;

@@ -17,10 +17,10 @@
 #include <unordered_map>
 #include <vector>
 
+#include "ejecta/analysis/launch_statistics.hpp"
+#include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/launch_statistics.hpp"
-#include "ejecta/particles.hpp"
 
 namespace fs = std::filesystem;
 using namespace ejecta;

@@ -13,10 +13,10 @@
 #include <string>
 
 #include "cli_support.hpp"
+#include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/liggghts_deck.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/particles.hpp"
 
 using namespace ejecta::dem;
 

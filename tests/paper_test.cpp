@@ -40,7 +40,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_support.hpp"
-#include "ejecta/stats.hpp"
+#include "ejecta/core/stats.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

@@ -1,7 +1,7 @@
 // Particles into frames (particle_render.hpp): footprints where project_to_image puts them, optical
 // depth conserved, and render -> analyse_shot agreeing with analyse_particles on a synthetic
 // curtain of known angular spectrum; a real LIGGGHTS dump rendered end to end.
-#include "ejecta/particle_render.hpp"
+#include "ejecta/render/particle_render.hpp"
 
 #include <gtest/gtest.h>
 
@@ -20,9 +20,9 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "cli_support.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/memory_frames.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/stages/memory_frames.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

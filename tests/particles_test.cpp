@@ -3,7 +3,7 @@
 // Conventions are checked on tiny purpose-built snapshots with exact answers; the spectrum and fit
 // on synthetic azimuthal densities with a known theta_c; the reader on the real LIGGGHTS dumps of
 // data/liggghts and on crafted files in tests/data/particles/.
-#include "ejecta/particles.hpp"
+#include "ejecta/analysis/particles.hpp"
 
 #include <gtest/gtest.h>
 
@@ -16,9 +16,9 @@
 #include <string>
 #include <vector>
 
-#include "ejecta/analysis.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/fit.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/stages/fit.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::CraterMeasurement;

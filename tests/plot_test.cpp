@@ -1,6 +1,6 @@
 // The plotting layer: PNG and SVG figures are written, decode to the requested size, are not
 // blank, carry their legend text, and a failed write leaves no file.
-#include "ejecta/plot.hpp"
+#include "ejecta/report/plot.hpp"
 
 #include <gtest/gtest.h>
 
@@ -15,7 +15,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

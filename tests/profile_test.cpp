@@ -1,5 +1,5 @@
 // Profile stage: exact values at pixel centres, exact polynomials, resampling accuracy.
-#include "ejecta/profile.hpp"
+#include "ejecta/stages/profile.hpp"
 
 #include <gtest/gtest.h>
 

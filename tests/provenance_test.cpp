@@ -20,10 +20,10 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "cli_support.hpp"
-#include "ejecta/batch.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/frames.hpp"
-#include "ejecta/provenance.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/batch.hpp"
+#include "ejecta/stages/frames.hpp"
+#include "ejecta/stages/provenance.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;

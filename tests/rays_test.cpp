@@ -1,6 +1,6 @@
 // Rays: sphere geometry, map sampling (seam, poles), SITE.toml validation, and the ring analysis
 // on synthetic sphere maps with a known answer and on the shipped real maps.
-#include "ejecta/rays.hpp"
+#include "ejecta/analysis/rays.hpp"
 
 #include <gtest/gtest.h>
 
@@ -10,7 +10,7 @@
 #include <random>
 #include <set>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace {
 

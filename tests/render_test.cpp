@@ -1,7 +1,7 @@
 // Synthetic shots (render.hpp): the rendered intensities against the closed form, output depth,
 // truth.json, the silhouette, bad scenes. The scenes are scenes/synthetic/*.toml, changed in the
 // struct where a test needs it (noise off, one ray per pixel, ...).
-#include "ejecta/render.hpp"
+#include "ejecta/render/render.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -13,8 +13,8 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

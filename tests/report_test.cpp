@@ -6,7 +6,7 @@
 // with diagnostics and in a two-shot batch with a failing third; hand-made results.json and
 // summary.json with failed windows (null numbers); particle dumps of a known azimuthal pattern
 // (two snapshots of ~10k grains, built here), analysed as `ejecta particles` does.
-#include "ejecta/report.hpp"
+#include "ejecta/report/report.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -22,12 +22,12 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "cli_support.hpp"
-#include "ejecta/analysis.hpp"
-#include "ejecta/batch.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/particles.hpp"
-#include "ejecta/progress.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/core/progress.hpp"
+#include "ejecta/io/batch.hpp"
+#include "ejecta/io/io.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;

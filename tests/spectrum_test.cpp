@@ -1,5 +1,5 @@
 // Spectrum stage: exact answers on tiny inputs.
-#include "ejecta/spectrum.hpp"
+#include "ejecta/stages/spectrum.hpp"
 
 #include <gtest/gtest.h>
 

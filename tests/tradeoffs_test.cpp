@@ -1,5 +1,5 @@
 // The Pareto front of the tradeoffs table.
-#include "ejecta/tradeoffs.hpp"
+#include "ejecta/studies/tradeoffs.hpp"
 
 #include <gtest/gtest.h>
 

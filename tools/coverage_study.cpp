@@ -10,8 +10,8 @@
 #include <iostream>
 #include <string>
 
-#include "ejecta/coverage.hpp"
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/studies/coverage.hpp"
 
 namespace {
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The pixel boxes of data/maps' crops, their [map] extents and the commands that cut them.
 
-A crop holds every pixel `ejecta rays` reads or draws for its site (src/rays.cpp): the bounding
+A crop holds every pixel `ejecta rays` reads or draws for its site (src/analysis/rays.cpp): the bounding
 box of the outermost ring (5 rim radii) in the global map's pixels, widened like the crater map
 figure (crop_figure: 8 % of the box's longer side + 3 px) and by 2 px for cubic sampling. Boxes of
 a site's craters are joined. Pixel edges are multiples of 360 / W degrees, exact in binary, so the

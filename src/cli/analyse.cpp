@@ -14,11 +14,11 @@
 #include <vector>
 
 #include "command.hpp"
-#include "ejecta/analysis.hpp"
-#include "ejecta/frames.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/progress.hpp"
-#include "ejecta/report.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/core/progress.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/report/report.hpp"
+#include "ejecta/stages/frames.hpp"
 
 namespace {
 

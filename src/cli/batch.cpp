@@ -1,4 +1,4 @@
-// `ejecta batch MANIFEST --out DIR` (CONTRACT.md): re-analyses many shots; see ejecta/batch.hpp.
+// `ejecta batch MANIFEST --out DIR` (CONTRACT.md): re-analyses many shots; see ejecta/io/batch.hpp.
 //
 // Thin: parse the options, load the manifest, run (or merge), print progress on a terminal
 // (ejecta::Progress: a bar with the batch's own ETA and the failures so far) and one summary line
@@ -15,10 +15,10 @@
 #include <vector>
 
 #include "command.hpp"
-#include "ejecta/batch.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/progress.hpp"
-#include "ejecta/report.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/core/progress.hpp"
+#include "ejecta/io/batch.hpp"
+#include "ejecta/report/report.hpp"
 
 namespace {
 

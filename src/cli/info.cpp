@@ -18,10 +18,10 @@
 #include <opencv2/core.hpp>
 
 #include "command.hpp"
-#include "ejecta/cine.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/frames.hpp"
-#include "ejecta/json_values.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/core/json_values.hpp"
+#include "ejecta/stages/cine.hpp"
+#include "ejecta/stages/frames.hpp"
 
 namespace {
 

@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "command.hpp"
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace ejecta::cli {
 

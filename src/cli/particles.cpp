@@ -7,9 +7,9 @@
 #include <vector>
 
 #include "command.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/particles.hpp"
-#include "ejecta/report.hpp"
+#include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/report/report.hpp"
 
 namespace {
 

@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "command.hpp"
-#include "ejecta/rays.hpp"
+#include "ejecta/analysis/rays.hpp"
 
 namespace {
 

@@ -3,9 +3,9 @@
 #include <memory>
 
 #include "command.hpp"
-#include "ejecta/particle_render.hpp"
-#include "ejecta/progress.hpp"
-#include "ejecta/render.hpp"
+#include "ejecta/core/progress.hpp"
+#include "ejecta/render/particle_render.hpp"
+#include "ejecta/render/render.hpp"
 
 namespace {
 

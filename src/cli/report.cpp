@@ -7,7 +7,7 @@
 #include <string>
 
 #include "command.hpp"
-#include "ejecta/report.hpp"
+#include "ejecta/report/report.hpp"
 
 namespace {
 

@@ -17,13 +17,13 @@
 #include <nlohmann/json.hpp>
 
 #include "command.hpp"
-#include "ejecta/analysis.hpp"
-#include "ejecta/particles.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/liggghts_deck.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/report.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/report/report.hpp"
 
 namespace {
 

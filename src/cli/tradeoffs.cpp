@@ -5,10 +5,10 @@
 #include <memory>
 
 #include "command.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/progress.hpp"
-#include "ejecta/report.hpp"
-#include "ejecta/tradeoffs.hpp"
+#include "ejecta/core/progress.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/report/report.hpp"
+#include "ejecta/studies/tradeoffs.hpp"
 
 namespace {
 

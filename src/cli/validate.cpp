@@ -9,8 +9,8 @@
 #include <optional>
 
 #include "command.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/render.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/render/render.hpp"
 
 namespace {
 

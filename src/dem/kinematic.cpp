@@ -10,8 +10,8 @@
 #include <random>
 #include <unordered_map>
 
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/error.hpp"
 
 namespace ejecta::dem {
 

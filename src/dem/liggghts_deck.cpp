@@ -7,8 +7,8 @@
 #include <random>
 #include <sstream>
 
-#include "ejecta/atomic_file.hpp"
-#include "ejecta/error.hpp"
+#include "ejecta/core/atomic_file.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace ejecta::dem {
 

@@ -6,8 +6,8 @@
 #include <numbers>
 #include <random>
 
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/error.hpp"
 
 namespace ejecta::dem {
 

@@ -7,7 +7,7 @@
 #include <limits>
 #include <string>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace ejecta::dem {
 

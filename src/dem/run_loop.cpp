@@ -8,7 +8,7 @@
 #include <chrono>
 #include <cmath>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace ejecta::dem {
 

@@ -16,10 +16,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include "ejecta/core/config.hpp"
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/packing.hpp"
-#include "ejecta/config.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
+#include "ejecta/io/io.hpp"
 
 namespace ejecta::dem {
 

@@ -7,7 +7,7 @@
 #include <cmath>
 #include <numbers>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 #include "system_impl.hpp"
 
 namespace ejecta::dem {

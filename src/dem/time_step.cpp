@@ -10,7 +10,7 @@
 #include <sstream>
 #include <string>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace ejecta::dem {
 

@@ -8,8 +8,8 @@
 #include <map>
 #include <random>
 
+#include "ejecta/core/stats.hpp"
 #include "ejecta/dem/contact.hpp"
-#include "ejecta/stats.hpp"
 
 namespace ejecta::dem {
 

@@ -1,15 +1,15 @@
 // The batch page: the summary of `ejecta batch`, theta_c of every shot, links to the shots'
 // own pages, the failures.
-#include "ejecta/report.hpp"
+#include "ejecta/report/report.hpp"
 
 #include <algorithm>
 #include <cctype>
 #include <cstdio>
 #include <sstream>
 
-#include "ejecta/batch.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/batch.hpp"
+#include "ejecta/io/io.hpp"
 #include "page.hpp"
 
 namespace ejecta {

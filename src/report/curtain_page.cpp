@@ -1,7 +1,7 @@
 // The simulation page: a curtain.json of `ejecta simulate` or `ejecta particles` (the paper's
 // Fig. 7), each snapshot re-read and re-analysed for its azimuthal distribution and spectrum,
 // and the run's time-step, performance and diagnostics tables.
-#include "ejecta/report.hpp"
+#include "ejecta/report/report.hpp"
 
 #include <algorithm>
 #include <array>
@@ -9,9 +9,9 @@
 #include <map>
 #include <sstream>
 
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/particles.hpp"
+#include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
 #include "page.hpp"
 
 namespace ejecta {

@@ -1,5 +1,5 @@
 // The pieces every report page shares (page.hpp) and the public formatting helpers.
-#include "ejecta/report.hpp"
+#include "ejecta/report/report.hpp"
 
 #include <cmath>
 #include <cstdio>
@@ -7,8 +7,8 @@
 #include <sstream>
 #include <system_error>
 
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
 #include "page.hpp"
 
 namespace ejecta {

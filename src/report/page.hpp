@@ -11,9 +11,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "ejecta/json_values.hpp"
-#include "ejecta/plot.hpp"
-#include "ejecta/report.hpp"
+#include "ejecta/core/json_values.hpp"
+#include "ejecta/report/plot.hpp"
+#include "ejecta/report/report.hpp"
 
 namespace ejecta::report_page {
 

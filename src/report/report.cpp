@@ -1,7 +1,7 @@
 // `ejecta report DIR`: which page a folder gets, from what the tools wrote there.
-#include "ejecta/report.hpp"
+#include "ejecta/report/report.hpp"
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace ejecta {
 

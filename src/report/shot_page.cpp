@@ -1,6 +1,6 @@
 // The shot page: figures from results.json / diagnostics.json (the paper's Figs. 3-5 and a frame
 // overlay), one self-contained HTML page.
-#include "ejecta/report.hpp"
+#include "ejecta/report/report.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -10,9 +10,9 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "ejecta/error.hpp"
-#include "ejecta/frames.hpp"
-#include "ejecta/io.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/stages/frames.hpp"
 #include "page.hpp"
 
 namespace ejecta {

@@ -1,12 +1,12 @@
 // The trade-off page of `ejecta tradeoffs`: accuracy against time per analysis knob, the
 // Pareto fronts, the table of rows and the error-bar check.
-#include "ejecta/report.hpp"
+#include "ejecta/report/report.hpp"
 
 #include <algorithm>
 #include <sstream>
 #include <utility>
 
-#include "ejecta/io.hpp"
+#include "ejecta/io/io.hpp"
 #include "page.hpp"
 
 namespace ejecta {

@@ -1,0 +1,84 @@
+// Stage 7 — io: shot.toml in, results.json / results.csv and a table out (CONTRACT.md).
+//
+// Parsing validates (config.hpp): a missing required key, a value of the wrong type or an unknown
+// key is an InputError naming SHOT.toml and the key ("shots/a/shot.toml: [camera].mm_per_px:
+// expected a number (mm/px), got a string"). Results are written atomically (to a
+// temporary file in the same directory, then renamed), so a failed run leaves nothing half-written.
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/core/atomic_file.hpp"
+#include "ejecta/core/json_values.hpp"
+#include "ejecta/stages/frames.hpp"
+#include "ejecta/stages/provenance.hpp"
+
+namespace ejecta {
+
+// Reads and validates a shot.toml. Paths inside are resolved relative to its folder. Warnings
+// (bands clipped to a short line's N/2, [metadata] values that are not kept) are appended to
+// `warnings` when given.
+Shot load_shot(const std::filesystem::path& shot_toml,
+               std::vector<std::string>* warnings = nullptr);
+
+// Same, from TOML text; `origin` names the file in messages and anchors relative paths.
+Shot parse_shot(const std::string& toml_text, const std::filesystem::path& origin,
+                std::vector<std::string>* warnings = nullptr);
+
+// The keys parse_shot accepts, dotted as config::Schema::keys() writes them.
+std::vector<std::string> shot_toml_keys();
+
+// results.json (CONTRACT.md fields, null for what could not be computed, never NaN or Infinity),
+// with "made_from" (provenance.hpp) when one is given.
+nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot,
+                               const Provenance* provenance = nullptr);
+
+// The text of results.json: the same fields, keys in CONTRACT.md's order ("shot" first).
+std::string results_json_text(const AnalysisResult& result, const Shot& shot,
+                              const Provenance* provenance = nullptr);
+
+// What an analysis of `shot` read: its shot.toml (hashed, provenance.hpp) and the frames, whose
+// count and size are `frames`, the opened source's info. Throws InputError when the shot.toml or
+// a frame file cannot be read or stat'ed.
+Provenance shot_provenance(const Shot& shot, const FrameInfo& frames);
+
+// One row per (line, window).
+std::string results_to_csv(const AnalysisResult& result);
+
+// The table printed on stdout.
+std::string results_table(const AnalysisResult& result);
+
+// Writes DIR/results.json (with `provenance`) and DIR/results.csv atomically; creates DIR.
+void write_results(const AnalysisResult& result, const Shot& shot, const std::filesystem::path& dir,
+                   const Provenance& provenance);
+// The same with shot_provenance(shot, ...) of the shot's files as they are now (the frame source
+// is opened again for its count and size).
+void write_results(const AnalysisResult& result, const Shot& shot,
+                   const std::filesystem::path& dir);
+
+// Removes what write_results puts in DIR (results.json first, then results.csv, diagnostics.json),
+// so a failed run leaves no earlier run's numbers to be mistaken for its own. Errors are ignored.
+void remove_results(const std::filesystem::path& dir);
+
+
+// `text` on one line: line breaks and tabs become spaces, trailing spaces go (for messages and
+// CSV cells, which must never span lines).
+std::string one_line(std::string text);
+
+// Shortest text that reads back as the same double ("0.1", "1e-300"): messages, CSV, tables.
+std::string format_number(double value);
+
+// A CSV field: quoted (with doubled quotes) when it holds a comma, quote or line break.
+std::string csv_field(const std::string& text);
+
+// A CSV number: empty when absent or not finite, else format_number.
+std::string csv_number(const std::optional<double>& value);
+
+}  // namespace ejecta
