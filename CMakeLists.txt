@@ -36,17 +36,46 @@ find_package(OpenMP REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TIFF REQUIRED)  # frames.cpp reads TIFF stacks page by page through libtiff
 
-# The library: one folder per layer under src/ and include/ejecta/.
-file(GLOB EJECTA_LIB_SOURCES CONFIGURE_DEPENDS src/core/*.cpp src/stages/*.cpp src/analysis/*.cpp
-     src/io/*.cpp src/dem/*.cpp src/render/*.cpp src/studies/*.cpp src/report/*.cpp)
-add_library(ejecta STATIC ${EJECTA_LIB_SOURCES})
-target_include_directories(ejecta PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(ejecta
-  PUBLIC ${OpenCV_LIBS} Eigen3::Eigen nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus
-         OpenMP::OpenMP_CXX
-  PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB TIFF::TIFF)
-target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
-target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
+# The library: one static target per layer, each with its folder src/LAYER/ and its public headers
+# include/ejecta/LAYER/. The link dependencies are the architecture:
+#
+#   core      errors, the TOML reader, atomic files, statistics, JSON and text helpers
+#   stages    the measurement stages: frames (and provenance of a frame source), geometry,
+#             profile, spectrum, fit                                   <- core
+#   dem       the DEM engine and its scenes                             <- core
+#   analysis  the analysis driver, the particle analysis, crater-ray maps, launch statistics of
+#             DEM snapshots                                            <- stages, dem
+#   io        shot.toml in, results out; batch                          <- analysis
+#   render    synthetic curtains (analytic, from particles, grainy)     <- io
+#   studies   trade-offs and the coverage study                         <- render
+#   report    figures and the HTML reports                              <- studies
+#
+# A layer sees only its own headers and those of the layers it links: each target's include
+# directory is a folder of the build tree holding one link, ejecta/LAYER -> include/ejecta/LAYER,
+# and the others reach it only through the link dependencies (PUBLIC). An #include against the
+# layering (a DEM file including an analysis header) then fails to compile: "No such file".
+# `ejecta` (INTERFACE) is all of them, for the CLI, tests, benchmarks and tools.
+function(ejecta_layer layer)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/${layer}/*.cpp)
+  add_library(ejecta_${layer} STATIC ${sources})
+  set(root ${CMAKE_BINARY_DIR}/layers/${layer})
+  file(MAKE_DIRECTORY ${root}/ejecta)
+  file(CREATE_LINK ${CMAKE_CURRENT_SOURCE_DIR}/include/ejecta/${layer} ${root}/ejecta/${layer}
+       SYMBOLIC)
+  target_include_directories(ejecta_${layer} PUBLIC ${root})
+endfunction()
+
+ejecta_layer(core)
+target_link_libraries(ejecta_core PUBLIC nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
+target_compile_definitions(ejecta_core PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
+
+ejecta_layer(stages)
+target_link_libraries(ejecta_stages PUBLIC ejecta_core ${OpenCV_LIBS}
+                      PRIVATE Eigen3::Eigen PkgConfig::FFTW3 Ceres::ceres TIFF::TIFF)
+target_include_directories(ejecta_stages PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+ejecta_layer(dem)
+target_link_libraries(ejecta_dem PUBLIC ejecta_core OpenMP::OpenMP_CXX PRIVATE ZLIB::ZLIB)
 # The pair forces are evaluated in vectorised batches (pair_forces.cpp evaluate_batch): sqrt must
 # not set errno for that loop to vectorise (nothing in the engine reads errno). The engine's files
 # (those that include src/dem/system_impl.hpp, which refuses to compile without
@@ -63,9 +92,26 @@ set(EJECTA_DEM_ENGINE_SOURCES src/dem/system.cpp src/dem/pair_forces.cpp src/dem
     src/dem/time_step.cpp src/dem/run_loop.cpp src/dem/diagnostics.cpp src/dem/restart.cpp)
 set_source_files_properties(${EJECTA_DEM_ENGINE_SOURCES} PROPERTIES
   COMPILE_OPTIONS "${EJECTA_DEM_OPTIONS}" COMPILE_DEFINITIONS EJECTA_DEM_ENGINE)
+
+ejecta_layer(analysis)
+target_link_libraries(ejecta_analysis PUBLIC ejecta_stages ejecta_dem PRIVATE ZLIB::ZLIB)
+
+ejecta_layer(io)
+target_link_libraries(ejecta_io PUBLIC ejecta_analysis)
+
+ejecta_layer(render)
+target_link_libraries(ejecta_render PUBLIC ejecta_io PRIVATE OpenMP::OpenMP_CXX)
+
+ejecta_layer(studies)
+target_link_libraries(ejecta_studies PUBLIC ejecta_render)
+
 # Figures and reports (src/report/plot.cpp): PLplot with its cairo (PNG) and SVG drivers.
 pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot-c++)
-target_link_libraries(ejecta PRIVATE PkgConfig::PLPLOT)
+ejecta_layer(report)
+target_link_libraries(ejecta_report PUBLIC ejecta_studies PRIVATE PkgConfig::PLPLOT)
+
+add_library(ejecta INTERFACE)
+target_link_libraries(ejecta INTERFACE ejecta_report)
 
 # The CLI: thin sub-commands that parse, call the library, write. Each src/cli/*.cpp registers
 # itself, so the sources are linked into the executable directly (not through an archive).
@@ -101,6 +147,16 @@ if(EJECTA_BUILD_TESTS)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120
       WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR} PROPERTIES TIMEOUT 900)
   endforeach()
+  # The layering holds when compiling: a source built against ejecta_dem alone finds the core
+  # layer's headers and not the analysis' (the layers' include folders, above).
+  foreach(probe dem_includes_core dem_includes_analysis)
+    add_library(layering_${probe} OBJECT EXCLUDE_FROM_ALL tests/layering/${probe}.cpp)
+    target_link_libraries(layering_${probe} PRIVATE ejecta_dem)
+    add_test(NAME layering_${probe}
+      COMMAND ${CMAKE_COMMAND} --build ${CMAKE_BINARY_DIR} --target layering_${probe})
+  endforeach()
+  set_tests_properties(layering_dem_includes_analysis PROPERTIES
+    PASS_REGULAR_EXPRESSION "ejecta/analysis/analysis.hpp: No such file")
   # The report in a real browser (tests/browser/screenshot.sh), only where chromium is installed.
   find_program(CHROMIUM chromium)
   if(CHROMIUM)

@@ -1,6 +1,6 @@
 // The adaptive time step against the fixed one on a whole impact: wall time, steps, rebuilds, the
 // step's history and the outcome (ejected mass, crater depth, theta_c and grains per box of the
-// METHOD.md 6 analysis at the scene's snapshot times), side by side from one prepared bed.
+// docs/method.md 12 analysis at the scene's snapshot times), side by side from one prepared bed.
 //
 //   build-dem/bench/dem_adaptive_bench [--scene FILE] [--ms T] [--threads K] [--bed deposit|scene]
 //                                      [--cases fixed,adaptive,shifted] [--window MS] [--skin M]

@@ -20,10 +20,11 @@
 #include <string>
 #include <vector>
 
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/stats.hpp"
+#include "ejecta/core/text.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/tradeoffs.hpp"
-#include "ejecta/io/io.hpp"
 #include "ejecta/report/plot.hpp"
 #include "ejecta/report/report.hpp"
 #include "ejecta/studies/tradeoffs.hpp"

@@ -25,8 +25,9 @@
 #include <opencv2/imgproc.hpp>
 #include <toml++/toml.h>
 
+#include <nlohmann/json.hpp>
+
 #include "ejecta/core/error.hpp"
-#include "ejecta/io/io.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;

@@ -1,6 +1,6 @@
 // `ejecta analyse` end to end through the built executable (EJECTA_CLI): bad input gives exit 2,
 // exactly one line on stderr naming the file / key / frame, and no results.json; good input gives
-// exit 0, results.json with CONTRACT.md's fields, and the table on stdout.
+// exit 0, results.json with docs/results.md's fields, and the table on stdout.
 //
 // The shots are made here in a temporary folder: 5 frames of 256 x 200 pixels, 16-bit PNG, of
 // Gaussian-blurred uniform noise (seed 7, blur sigma 3 px) around a mean of 20000 — a texture

@@ -1,4 +1,4 @@
-// `ejecta info` (CONTRACT.md) run as a user runs it: the built executable, its stdout JSON, its
+// `ejecta info` (docs/results.md) run as a user runs it: the built executable, its stdout JSON, its
 // exit status and its stderr. Numbers are checked against data/cine's
 // expected_frames.csv (computed by an independent reader) and against a tiny PNG directory made
 // here with known pixels.

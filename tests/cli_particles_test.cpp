@@ -1,6 +1,6 @@
 // `ejecta particles` end to end through the built executable (EJECTA_CLI): curtain.json with
-// CONTRACT.md's fields for valid input (sparse or not: exit 0), and for bad input exit 2, one line
-// on stderr naming the file (and line), and no curtain.json.
+// docs/results.md's fields for valid input (sparse or not: exit 0), and for bad input exit 2, one
+// line on stderr naming the file (and line), and no curtain.json.
 #include <sys/wait.h>
 
 #include <gtest/gtest.h>

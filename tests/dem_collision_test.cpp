@@ -16,7 +16,7 @@ using namespace ejecta::dem;
 namespace {
 
 Material paper_grain(double e) {
-  Material m;  // METHOD.md section 6: 2700 kg/m^3, 9.4 MPa, nu 0.17
+  Material m;  // docs/dem.md: 2700 kg/m^3, 9.4 MPa, nu 0.17
   m.restitution = e;
   return m;
 }

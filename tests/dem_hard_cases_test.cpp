@@ -23,7 +23,7 @@ namespace {
 constexpr double kR = 0.7e-3;
 
 Material paper_grain(double e, double mu = 0.5) {
-  Material m;  // METHOD.md section 6: 2700 kg/m^3, 9.4 MPa, nu 0.17
+  Material m;  // docs/dem.md: 2700 kg/m^3, 9.4 MPa, nu 0.17
   m.restitution = e;
   m.friction = mu;
   return m;

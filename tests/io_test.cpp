@@ -596,7 +596,7 @@ TEST(ResultsJson, FileTextKeepsContractOrder) {
   EXPECT_EQ(nlohmann::json::parse(text), ejecta::results_to_json(result, shot));
   EXPECT_EQ(text.rfind("{\n  \"shot\": \"GB100_2\",\n  \"tau_ms\": 142.8,\n  \"lines\": [", 0), 0u)
       << text.substr(0, 80);
-  // Window fields in CONTRACT.md's order.
+  // Window fields in docs/results.md's order.
   std::size_t at = 0;
   for (const char* key :
        {"\"t_ms\"", "\"t_over_tau\"", "\"frames\"", "\"r_mm\"", "\"lambda_mm\"",

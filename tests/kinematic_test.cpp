@@ -196,7 +196,7 @@ TEST(Kinematic, LiggghtsLaunchStatisticsAreTheSceneDefaults) {
   // scenes/paper_scaled.toml carries the derivation its header documents (rounded as written
   // there): the fit's angle and correlated fraction; the fit's correlation length scaled from the
   // run's grain radius to the scene's (the same number of grains); and not the fit's f but the
-  // paper's <v_a>/<v_r> ratio (f = 0.02, METHOD.md 6: 1/3 .. 1/4 of theta_c ~ 0.06).
+  // paper's <v_a>/<v_r> ratio (f = 0.02, docs/method.md 12: 1/3 .. 1/4 of theta_c ~ 0.06).
   const Scene sc = load_scene(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "paper_scaled.toml");
   ASSERT_TRUE(sc.kinematic.enabled);
   EXPECT_NEAR(sc.kinematic.law.angle_deg, st.law.angle_deg, 0.5);

@@ -295,7 +295,7 @@ TEST(Paper, CurtainWithoutPatternGivesNoImageSignal) {
   }
 }
 
-// The paper's windows (METHOD.md 3: five 2 ms frames per 10 ms window) on the cluster curtain
+// The paper's windows (docs/method.md 5: five 2 ms frames per 10 ms window) on the cluster curtain
 // of scenes/paper_scaled.toml (its header: theta_k = f sqrt(m), the documented derivation),
 // snapshots every 2 ms from 36 to 84 ms, rendered with [analysis] frames_per_window = 5: windows
 // centred on 40, 50, .. 80 ms on both sides. What holds and is asserted: the windows line up (five

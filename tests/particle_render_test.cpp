@@ -66,7 +66,7 @@ Moments moments(const cv::Mat& tau) {
 
 // The synthetic curtain: a cone shell rho = rim + z (45 deg) between world heights 20 and 90 mm,
 // azimuthal density 1 + c sum_n a_n cos(n phi + psi_n), a_n = exp(-w^2 k_n^2 / 2), k_n = n / 2 pi:
-// the counts' power spectrum is then Gaussian, exp(-w^2 k^2), theta_c = w (METHOD.md 6).
+// the counts' power spectrum is then Gaussian, exp(-w^2 k^2), theta_c = w (docs/method.md 12).
 constexpr double kBedZ = 0.050;  // z_0 (m); the floor is z_f = 0
 constexpr double kRimMm = 60.0;
 constexpr double kGrainMm = 0.03;  // sub-pixel grains: tau < 0.1, brightness ~linear in tau

@@ -1,4 +1,4 @@
-// The dump reader and the particle-based analysis (METHOD.md section 6).
+// The dump reader and the particle-based analysis (docs/method.md section 12).
 //
 // Conventions are checked on tiny purpose-built snapshots with exact answers; the spectrum and fit
 // on synthetic azimuthal densities with a known theta_c; the reader on the real LIGGGHTS dumps of
@@ -207,7 +207,7 @@ TEST(DumpReader, RealLiggghtsDumps) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Conventions (METHOD.md 6), each on a tiny input
+// Conventions (docs/method.md 12), each on a tiny input
 
 TEST(ParticleBand, EdgesAreInclusiveBelowExclusiveAboveRelativeToTheFloor) {
   const double zf = -0.0125;  // a floor below z = 0: heights count from it, not from z = 0

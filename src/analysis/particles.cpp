@@ -1,4 +1,4 @@
-// Particle snapshots and the particle-based theta_c (METHOD.md section 6); see particles.hpp.
+// Particle snapshots and the particle-based theta_c (docs/method.md section 12); see particles.hpp.
 #include "ejecta/analysis/particles.hpp"
 
 #include <zlib.h>
@@ -12,10 +12,14 @@
 #include <numeric>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
 #include "ejecta/analysis/analysis.hpp"
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/error.hpp"
+#include "ejecta/core/json_values.hpp"
 #include "ejecta/core/stats.hpp"
-#include "ejecta/io/io.hpp"
+#include "ejecta/core/text.hpp"
 
 namespace ejecta {
 
@@ -892,12 +896,12 @@ CurtainSeries analyse_series(std::span<const Snapshot> snapshots,
       series.options.crater_diameter_mm = series.crater->diameter_mm;
       series.crater_note = "measured from the bed surface of " + series.crater->source;
     } else {
-      series.crater_note = "not measured (" + series.crater->status + ": " +
-                           series.crater->message +
-                           "); default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm";
+      series.crater_note =
+          "not measured (" + series.crater->status + ": " + series.crater->message +
+          "); default: docs/method.md 12, the paper's simulated crater D_c ~ 15.5 cm";
     }
   } else {
-    series.crater_note = "default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm";
+    series.crater_note = "default: docs/method.md 12, the paper's simulated crater D_c ~ 15.5 cm";
   }
   series.times.reserve(order.size());
   for (std::size_t i : order)
@@ -965,7 +969,7 @@ nlohmann::json particle_analysis_to_json(const ParticleAnalysis& t) {
 nlohmann::json curtain_to_json(const CurtainSeries& series) {
   const auto& o = series.options;
   nlohmann::json j;
-  j["analysis"] = "particles (METHOD.md 6)";
+  j["analysis"] = "particles (docs/method.md 12)";
   j["axis_mm"] = {value_or_null(series.axis.x * 1e3), value_or_null(series.axis.y * 1e3)};
   j["bed_height_mm"] = value_or_null(series.axis.z0 * 1e3);
   j["axis_note"] = series.axis_note;
@@ -980,8 +984,9 @@ nlohmann::json curtain_to_json(const CurtainSeries& series) {
   j["crater_diameter_note"] =
       !series.crater_note.empty()
           ? series.crater_note
-          : (o.crater_diameter_mm ? "given"
-                                  : "default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm");
+          : (o.crater_diameter_mm
+                 ? "given"
+                 : "default: docs/method.md 12, the paper's simulated crater D_c ~ 15.5 cm");
   if (series.crater) j["crater"] = crater_to_json(*series.crater);
   j["gravity_m_s2"] = o.gravity_m_s2;
   j["tau_ms"] = value_or_null(tau_ms(o));

@@ -1,4 +1,4 @@
-// `ejecta analyse SHOT.toml [--out DIR]` (CONTRACT.md): theta_c per window for every line.
+// `ejecta analyse SHOT.toml [--out DIR]` (docs/results.md): theta_c per window for every line.
 //
 // Thin: load the shot (warnings to stderr), analyse it, then write DIR/results.json and
 // DIR/results.csv and print the table. DIR is created only after the analysis succeeded, so a
@@ -67,7 +67,7 @@ int run_analyse(const Opts& opts) {
     result = ejecta::analyse_shot(shot, *frames, progress);
     if (bar) bar->finish();
   } catch (...) {
-    // CONTRACT.md: no results.json at all when the run failed, not even an earlier run's.
+    // docs/results.md: no results.json at all when the run failed, not even an earlier run's.
     ejecta::remove_results(dir);
     throw;
   }

@@ -1,4 +1,5 @@
-// `ejecta batch MANIFEST --out DIR` (CONTRACT.md): re-analyses many shots; see ejecta/io/batch.hpp.
+// `ejecta batch MANIFEST --out DIR` (docs/results.md): re-analyses many shots; see
+// ejecta/io/batch.hpp.
 //
 // Thin: parse the options, load the manifest, run (or merge), print progress on a terminal
 // (ejecta::Progress: a bar with the batch's own ETA and the failures so far) and one summary line

@@ -38,7 +38,7 @@ inline std::string help_footer(std::string_view text,
   return out;
 }
 
-// Exit codes (CONTRACT.md).
+// Exit codes (docs/results.md, "Exit status").
 inline constexpr int kExitOk = 0;
 inline constexpr int kExitBadInput = 2;
 

@@ -1,5 +1,5 @@
-// `ejecta info SOURCE [--frame I]` (CONTRACT.md): a frame source's metadata as JSON on stdout and,
-// with --frame, one frame's statistics, so a user can check a file before analysing it.
+// `ejecta info SOURCE [--frame I]` (docs/results.md): a frame source's metadata as JSON on stdout
+// and, with --frame, one frame's statistics, so a user can check a file before analysing it.
 //
 // Any source open_frames() takes (directory, video, TIFF stack, .cine). Values are as stored: no
 // scaling, no linearisation (packed 10-bit .cine gives its 10-bit codes), row 0 at the top.

@@ -1,4 +1,4 @@
-// ejecta: one executable, one sub-command per job (CONTRACT.md).
+// ejecta: one executable, one sub-command per job (docs/results.md).
 #include <algorithm>
 #include <cstdio>
 #include <exception>

@@ -1,5 +1,5 @@
-// `ejecta particles SNAPSHOT... --out DIR`: the particle-based theta_c of METHOD.md section 6 on
-// LIGGGHTS `dump custom` files or the project's own snapshots (CONTRACT.md).
+// `ejecta particles SNAPSHOT... --out DIR`: the particle-based theta_c of docs/method.md section 12
+// on LIGGGHTS `dump custom` files or the project's own snapshots (docs/results.md).
 #include <cstdio>
 #include <iostream>
 #include <memory>
@@ -113,7 +113,7 @@ int run(const Opts& o) {
 }
 
 const bool registered = ejecta::cli::register_command(
-    {"particles", "Particle-based theta_c of snapshots / LIGGGHTS dumps (METHOD.md 6)", 40,
+    {"particles", "Particle-based theta_c of snapshots / LIGGGHTS dumps (docs/method.md 12)", 40,
      [](CLI::App& sub) {
        auto o = std::make_shared<Opts>();
        sub.footer(ejecta::cli::help_footer(
@@ -141,7 +141,7 @@ const bool registered = ejecta::cli::register_command(
        sub.add_option("--bins", o->bins, "azimuthal boxes (default 512)");
        sub.add_option("--fit-band", o->fit_band, "LO,HI harmonics fitted (default 10,80)");
        o->crater = sub.add_option("--crater-mm", o->crater_mm,
-                                  "crater diameter D_c for t/tau (default 155, METHOD.md 6)");
+                                  "crater diameter D_c for t/tau (default 155, docs/method.md 12)");
        sub.add_flag("--crater-from-bed", o->crater_from_bed,
                     "without --crater-mm: measure D_c rim to rim from the latest snapshot's bed "
                     "surface (curtain.json \"crater\"); the default when none is found");

@@ -1,10 +1,11 @@
-// `ejecta simulate SCENE.toml --out DIR` (CONTRACT.md): runs the embedded DEM (or the kinematic
+// `ejecta simulate SCENE.toml --out DIR` (docs/results.md): runs the embedded DEM (or the kinematic
 // curtain), writes LIGGGHTS `dump custom` snapshots at the scene's times, analyses each as it is
-// written (METHOD.md 6, the same code as `ejecta particles`) and writes DIR/curtain.json with the
-// performance counters; --report adds DIR/report.html. While it runs DIR/checkpoint.state(.json)
-// holds a checkpoint: the same command after a stop resumes from it (curtain.json "resumed").
-// `ejecta simulate SCENE.toml --export-liggghts DIR` writes the equivalent LIGGGHTS 3.8 deck
-// (include/ejecta/dem/liggghts_deck.hpp) to DIR and exits without simulating.
+// written (docs/method.md 12, the same code as `ejecta particles`) and writes DIR/curtain.json with
+// the performance counters; --report adds DIR/report.html. While it runs
+// DIR/checkpoint.state(.json) holds a checkpoint: the same command after a stop resumes from it
+// (curtain.json "resumed"). `ejecta simulate SCENE.toml --export-liggghts DIR` writes the
+// equivalent LIGGGHTS 3.8 deck (include/ejecta/dem/liggghts_deck.hpp) to DIR and exits without
+// simulating.
 #include <unistd.h>
 
 #include <chrono>
@@ -20,9 +21,9 @@
 #include "ejecta/analysis/analysis.hpp"
 #include "ejecta/analysis/particles.hpp"
 #include "ejecta/core/error.hpp"
+#include "ejecta/core/json_values.hpp"
 #include "ejecta/dem/liggghts_deck.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/io/io.hpp"
 #include "ejecta/report/report.hpp"
 
 namespace {
@@ -122,10 +123,10 @@ int run(const Opts& o) {
   // A stopped run resumes when the same command is given again (scene.hpp, RunOptions).
   if (!o.no_checkpoint) ro.checkpoint = out / "checkpoint.state";
   ro.checkpoint_every_s = o.checkpoint_every_s;
-  // The paper's particle-based analysis (METHOD.md 6) of each snapshot as it is written: the same
-  // reader, spectrum and fit as `ejecta particles`, about the scene's own axis and bed top, kept
-  // as the same CurtainSeries so curtain.json's entries and curtain.csv are written by the same
-  // code as theirs.
+  // The paper's particle-based analysis (docs/method.md 12) of each snapshot as it is written: the
+  // same reader, spectrum and fit as `ejecta particles`, about the scene's own axis and bed top,
+  // kept as the same CurtainSeries so curtain.json's entries and curtain.csv are written by the
+  // same code as theirs.
   const ejecta::ParticleAnalysisOptions particle_options;
   const double tau_ms = ejecta::crater_time_ms(
       particle_options.crater_diameter_mm.value_or(ejecta::kSimulationCraterMm), particle_options.gravity_m_s2);
@@ -211,7 +212,8 @@ int run(const Opts& o) {
   // always for a bed scene; with --crater-from-bed its D_c also sets t/tau.
   nlohmann::json crater = nullptr;
   double crater_mm = particle_options.crater_diameter_mm.value_or(ejecta::kSimulationCraterMm);
-  std::string crater_note = "default: METHOD.md 6, the paper's simulated crater D_c ~ 15.5 cm";
+  std::string crater_note =
+      "default: docs/method.md 12, the paper's simulated crater D_c ~ 15.5 cm";
   if (!scene.kinematic.enabled && !last_snapshot.empty()) {
     const auto snaps = ejecta::read_dump(last_snapshot);
     const ejecta::CraterMeasurement c = ejecta::measure_crater(snaps.front(), last_axis);

@@ -5,8 +5,8 @@
 #include <memory>
 
 #include "command.hpp"
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/progress.hpp"
-#include "ejecta/io/io.hpp"
 #include "ejecta/report/report.hpp"
 #include "ejecta/studies/tradeoffs.hpp"
 

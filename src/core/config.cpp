@@ -9,7 +9,7 @@
 #include <stdexcept>
 #include <system_error>
 
-#include "ejecta/io/io.hpp"
+#include "ejecta/core/text.hpp"
 
 namespace ejecta {
 namespace config {

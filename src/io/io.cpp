@@ -28,6 +28,7 @@
 #include "ejecta/analysis/enum_names.hpp"
 #include "ejecta/core/config.hpp"
 #include "ejecta/core/error.hpp"
+#include "ejecta/core/text.hpp"
 
 namespace ejecta {
 namespace {
@@ -398,39 +399,10 @@ Shot load_shot(const fs::path& shot_toml, std::vector<std::string>* warnings) {
 // -----------------------------------------------------------------------------------------------
 // Results
 
-std::string one_line(std::string text) {
-  for (char& c : text) {
-    if (c == '\n' || c == '\r' || c == '\t') c = ' ';
-  }
-  while (!text.empty() && text.back() == ' ') text.pop_back();
-  return text;
-}
-
-std::string format_number(double v) {
-  char buffer[64];
-  auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, v);
-  if (ec != std::errc()) return std::to_string(v);
-  return std::string(buffer, end);
-}
-
-std::string csv_field(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"') out += '"';
-    out += c;
-  }
-  return out + "\"";
-}
-
-std::string csv_number(const std::optional<double>& v) {
-  return v && std::isfinite(*v) ? format_number(*v) : std::string();
-}
-
 namespace {
 
 // results.json as a JSON value of type Json: nlohmann::json (keys sorted) or nlohmann::ordered_json
-// (keys in CONTRACT.md's order, for the file people read).
+// (keys in docs/results.md's order, for the file people read).
 template <typename Json>
 Json build_results_json(const AnalysisResult& result, const Shot& shot,
                         const Provenance* provenance) {

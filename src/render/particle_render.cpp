@@ -13,11 +13,14 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <nlohmann/json.hpp>
+
 #include "ejecta/analysis/enum_names.hpp"
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/config.hpp"
 #include "ejecta/core/error.hpp"
+#include "ejecta/core/json_values.hpp"
 #include "ejecta/core/stats.hpp"
-#include "ejecta/io/io.hpp"
 #include "ejecta/stages/frames.hpp"
 
 namespace ejecta {

@@ -581,7 +581,7 @@ nlohmann::json scene_truth(const RenderScene& scene) {
         entry["r_mm"] = finite_or_null(mean_of(r));
         entry["R_mm"] = finite_or_null(mean_of(R));
         entry["lambda_mm"] = finite_or_null(mean_of(lambda));
-        // theta = lambda / r with r averaged over the window (METHOD.md section 4).
+        // theta = lambda / r with r averaged over the window (docs/method.md section 7).
         entry["theta_rad"] =
             random ? finite_or_null(mean_of(lambda) / mean_of(r)) : json(scene.pattern.theta_c_rad);
       }

@@ -7,9 +7,12 @@
 #include <cstdio>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/error.hpp"
+#include "ejecta/core/text.hpp"
 #include "ejecta/io/batch.hpp"
-#include "ejecta/io/io.hpp"
 #include "page.hpp"
 
 namespace ejecta {

@@ -9,9 +9,12 @@
 #include <map>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
 #include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/error.hpp"
-#include "ejecta/io/io.hpp"
+#include "ejecta/core/text.hpp"
 #include "page.hpp"
 
 namespace ejecta {

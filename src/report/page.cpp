@@ -7,8 +7,11 @@
 #include <sstream>
 #include <system_error>
 
+#include <nlohmann/json.hpp>
+
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/error.hpp"
-#include "ejecta/io/io.hpp"
+#include "ejecta/core/json_values.hpp"
 #include "page.hpp"
 
 namespace ejecta {

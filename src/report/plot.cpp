@@ -14,8 +14,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/error.hpp"
-#include "ejecta/io/io.hpp"
 
 namespace ejecta {
 

@@ -10,8 +10,10 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <nlohmann/json.hpp>
+
+#include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/error.hpp"
-#include "ejecta/io/io.hpp"
 #include "ejecta/stages/frames.hpp"
 #include "page.hpp"
 
@@ -162,7 +164,7 @@ Figure spectrum_figure(const WindowView& view, const json& settings) {
   const json& d = *view.diagnostics;
   const std::vector<double> k = numbers(d.value("k_per_mm", json::array()));
   std::vector<double> p = numbers(d.value("power", json::array()));
-  // Shown relative to the largest P_n (n >= 1): the scale is arbitrary (METHOD.md 3).
+  // Shown relative to the largest P_n (n >= 1): the scale is arbitrary (docs/method.md 5).
   double p_max = 0.0;
   for (std::size_t i = 1; i < p.size(); ++i) {
     if (std::isfinite(p[i])) p_max = std::max(p_max, std::abs(p[i]));
@@ -263,7 +265,8 @@ cv::Mat frame_overlay(const cv::Mat& frame, const json& results,
   cv::resize(grey8, big, cv::Size(), scale, scale, cv::INTER_NEAREST);
   cv::Mat out;
   cv::cvtColor(big, out, cv::COLOR_GRAY2BGR);
-  // Pixel centres are integer coordinates (METHOD.md 2): centre of pixel x maps to (x + 0.5) s.
+  // Pixel centres are integer coordinates (docs/method.md 3): centre of pixel x maps to (x + 0.5)
+  // s.
   auto at = [&](double x, double y) {
     return cv::Point(static_cast<int>(std::lround((x + 0.5) * scale)),
                      static_cast<int>(std::lround((y + 0.5) * scale)));

@@ -6,7 +6,9 @@
 #include <sstream>
 #include <utility>
 
-#include "ejecta/io/io.hpp"
+#include <nlohmann/json.hpp>
+
+#include "ejecta/core/atomic_file.hpp"
 #include "page.hpp"
 
 namespace ejecta {

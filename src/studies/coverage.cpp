@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <map>
 
+#include "ejecta/core/text.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/io/io.hpp"
 #include "ejecta/stages/memory_frames.hpp"

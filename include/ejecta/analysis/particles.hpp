@@ -1,5 +1,5 @@
 // Stage — particles: particle snapshots (LIGGGHTS `dump custom`, the embedded DEM) and the
-// paper's particle-based theta_c (METHOD.md section 6).
+// paper's particle-based theta_c (docs/method.md section 12).
 //
 // Reading. `read_dump` reads a LIGGGHTS/LAMMPS `dump custom` text file, plain or gzip (detected
 // from the content, not the name). Columns come in the order the `ITEM: ATOMS` line names them;
@@ -12,10 +12,12 @@
 // the wrong number of values, a value that is not a finite number, a missing header) throws
 // InputError naming the file and the 1-based line: "dump.gz:12: ...".
 //
-// Analysis (METHOD.md 6; *(ours)* marks a convention the paper leaves open). For one snapshot:
+// Analysis (docs/method.md 12; *(ours)* marks a convention the paper leaves open). For one
+// snapshot:
 //   - band: every particle, all types, with 83 mm <= z - z_f < 120 mm, z_f the box floor (the
 //     snapshot's lower z bound). Edges are decided to 1 nm, far below a dump's printed precision,
-//     so a grain printed exactly on an edge falls where METHOD.md says despite binary rounding;
+//     so a grain printed exactly on an edge falls where docs/method.md 12 says despite binary
+//     rounding;
 //   - axis: the vertical line through (x_i, y_i); c = (x_i, y_i, z_0), z_0 the bed surface;
 //   - phi = atan2(y - y_i, x - x_i), counted in `bins` equal boxes over [-pi, pi) (phi = pi, the
 //     same direction as -pi, goes to box 0);
@@ -27,8 +29,8 @@
 //     band's mean power does not exceed the Poisson floor N by `significance_sigma` standard
 //     errors: under pure Poisson noise each P_n (0 < n < bins/2) is exponential with mean and
 //     standard deviation N, so the mean of n_fit of them has standard error N / sqrt(n_fit);
-//     "unresolved" when theta_c < 2 boxes or > 2 pi *(ours, as METHOD.md 4)*; "no_fit" when the
-//     fit fails;
+//     "unresolved" when theta_c < 2 boxes or > 2 pi *(ours, as docs/method.md 8)*; "no_fit" when
+//     the fit fails;
 //   - v_r = v . (p - c) / |p - c| (spherical, away from c), v_a = v . phi_hat with
 //     phi_hat = (-sin phi, cos phi, 0); va_over_vr = mean |v_a| / mean v_r, its error the two
 //     standard errors of the means propagated as if independent *(ours)*; null unless mean v_r > 0.
@@ -101,7 +103,7 @@ struct ImpactAxis {
   double z0 = 0.0;          // bed-surface height at the impact point (a z coordinate, m)
 };
 
-// METHOD.md 6: the crater of the paper's simulation, D_c ~ 15.5 cm (the default D_c).
+// docs/method.md 12: the crater of the paper's simulation, D_c ~ 15.5 cm (the default D_c).
 inline constexpr double kSimulationCraterMm = 155.0;
 
 struct ParticleAnalysisOptions {
@@ -110,7 +112,7 @@ struct ParticleAnalysisOptions {
   // z_0 as a z coordinate in mm (the dump's frame; = height above the floor when z_f = 0);
   // default: from the step-0 snapshot (see the header comment).
   std::optional<double> bed_height_mm;
-  double band_lo_mm = 83.0;            // METHOD.md 6: 8.3 cm above the box floor, inclusive
+  double band_lo_mm = 83.0;            // docs/method.md 12: 8.3 cm above the box floor, inclusive
   double band_hi_mm = 120.0;           // 12 cm, exclusive
   int bins = 512;                      // azimuthal boxes over [-pi, pi)
   Band fit_band{10, 80};               // n of k_n = n / 2 pi: k 1.5 .. 12.8 rad^-1 (the paper's)
@@ -122,7 +124,7 @@ struct ParticleAnalysisOptions {
   bool box_size_correction = false;     // divide P_n by sinc^2(pi n / bins), the boxes' smoothing
   // Time: t = step * dt_s when given, else the snapshot's own time_s (DEM), else unknown (null).
   std::optional<double> dt_s;
-  // D_c for tau = sqrt(D_c / g); nullopt: kSimulationCraterMm, METHOD.md 6's ~15.5 cm.
+  // D_c for tau = sqrt(D_c / g); nullopt: kSimulationCraterMm, docs/method.md 12's ~15.5 cm.
   std::optional<double> crater_diameter_mm;
   // Without a given D_c: measure it from the bed surface of the latest snapshot (measure_crater)
   // and use that when its status is "ok"; else kSimulationCraterMm (curtain.json says which).
@@ -220,10 +222,10 @@ ParticleAnalysis analyse_particles(const Snapshot& snapshot, const ImpactAxis& a
                                    const ParticleAnalysisOptions& options = {});
 
 // A window of snapshots analysed together, like the image analysis' windows of several frames
-// (METHOD.md 3: spectra averaged over the window, one fit): the snapshots' raw P_n are averaged
-// index by index (the boxes are the same at every time, so n is the same k_n), the Poisson floor
-// is the mean band count N, and the averaged power goes through the one snapshot's steps above
-// (significance, options, fit, status). Conventions *(ours)*:
+// (docs/method.md 5: spectra averaged over the window, one fit): the snapshots' raw P_n are
+// averaged index by index (the boxes are the same at every time, so n is the same k_n), the Poisson
+// floor is the mean band count N, and the averaged power goes through the one snapshot's steps
+// above (significance, options, fit, status). Conventions *(ours)*:
 //   - time, step, source, box floor: the median snapshot's (an odd count is required; the image
 //     analysis reports a window at its median frame time);
 //   - particles: the mean band count (rounded), grains_per_box its exact mean over bins; counts:
@@ -257,7 +259,7 @@ CurtainSeries analyse_series(std::span<const Snapshot> snapshots,
 // The measurement as curtain.json's "crater" (null for what is missing).
 nlohmann::json crater_to_json(const CraterMeasurement& crater);
 
-// curtain.json (CONTRACT.md's fields for `ejecta simulate` / `ejecta particles`, plus ours);
+// curtain.json (docs/results.md's fields for `ejecta simulate` / `ejecta particles`, plus ours);
 // null wherever a value is missing, never NaN or Infinity.
 nlohmann::json curtain_to_json(const CurtainSeries& series);
 // One analysis as an entry of curtain.json's "times" (curtain_to_json writes these), null for

@@ -34,12 +34,12 @@
 // (rho = d).
 //
 // Statuses per ring (as the curtain pipeline's windows): "ok"; "no_signal" (no variation on the
-// ring, or the fit band is not significant above the noise band, METHOD.md 4); "unresolved"
-// (lambda_c < 2 max(ds, map pixel) or lambda_c > L, METHOD.md 4 with the map's pixel as a second
-// floor because the rings oversample coarse maps; or lambda_c k_lo > 2, k_lo the fit band's first
-// wavenumber: the Gaussian is below exp(-4) of its peak before the band starts, so A and B would be
-// an extrapolation (ours)); "no_fit" (the fit failed); "outside" (the ring leaves a map that does
-// not cover the globe). Failed values are nullopt (JSON null).
+// ring, or the fit band is not significant above the noise band, docs/method.md 5); "unresolved"
+// (lambda_c < 2 max(ds, map pixel) or lambda_c > L, docs/method.md 8 with the map's pixel as a
+// second floor because the rings oversample coarse maps; or lambda_c k_lo > 2, k_lo the fit band's
+// first wavenumber: the Gaussian is below exp(-4) of its peak before the band starts, so A and B
+// would be an extrapolation (ours)); "no_fit" (the fit failed); "outside" (the ring leaves a map
+// that does not cover the globe). Failed values are nullopt (JSON null).
 #pragma once
 
 #include <filesystem>

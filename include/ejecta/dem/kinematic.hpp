@@ -1,5 +1,6 @@
-// Kinematic curtain mode: ballistic ejecta launched from an excavation-flow model instead of a granular bed,
-// so that a curtain of the paper's grain size and ejected mass costs seconds, not hours.
+// Kinematic curtain mode: ballistic ejecta launched from an excavation-flow model instead of a
+// granular bed, so that a curtain of the paper's grain size and ejected mass costs seconds, not
+// hours.
 //
 // Model. Frame of the scene: the bed surface is the plane z = z_s, the impact point (x_i, y_i),
 // gravity g = |g| pointing down, x the horizontal distance of a launch point from the axis.
@@ -43,14 +44,14 @@
 //     alpha and t_L(x_j), plus the correlated part a G (at its own launch point) as above, but the
 //     independent part is the cluster's: sigma(x_c) sqrt(1 - a^2) (xi_r e_r + xi_a e_phi + xi_z
 //     e_z), one xi per cluster, in each member's own radial / azimuthal / vertical frame. The
-//     reading (METHOD.md 5, the paper's 4.1): inelastic collisions have dissipated the members'
-//     relative velocities, so a cluster moves as one; in its own frame a member's flight is the
-//     centre's rotated about the axis, and a cluster keeps its angular size as the curtain expands.
-//     Azimuthal spectrum of the band (counts in `bins` boxes, P_n = |sum_j exp(-i n phi_j)|^2 over
-//     the boxes' centres): for the N band grains, Q = sum over clusters of m_c (m_c - 1) (m_c its
-//     members in the band), two members' azimuths differ by sigma_c sqrt(2) xi (plus the drift of
-//     their common velocity over slightly different radii, negligible), different clusters are
-//     independent and uniform, hence for 0 < n < bins / 2
+//     reading (docs/method.md 13, the paper's 4.1): inelastic collisions have dissipated the
+//     members' relative velocities, so a cluster moves as one; in its own frame a member's flight
+//     is the centre's rotated about the axis, and a cluster keeps its angular size as the curtain
+//     expands. Azimuthal spectrum of the band (counts in `bins` boxes, P_n = |sum_j exp(-i n
+//     phi_j)|^2 over the boxes' centres): for the N band grains, Q = sum over clusters of m_c (m_c
+//     - 1) (m_c its members in the band), two members' azimuths differ by sigma_c sqrt(2) xi (plus
+//     the drift of their common velocity over slightly different radii, negligible), different
+//     clusters are independent and uniform, hence for 0 < n < bins / 2
 //       E P_n = N + Q exp(-n^2 sigma_c^2) sinc^2(pi n / bins)
 //     (the sinc^2: a grain's place inside its box, uniform and independent; a stationary Thomas
 //     process gives Q = N mbar, all members in the band together). The Gaussian in k_n = n / 2 pi

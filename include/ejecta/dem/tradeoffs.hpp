@@ -27,7 +27,7 @@
 
 namespace ejecta::dem {
 
-// The paper's soft grain (METHOD.md section 6: 2700 kg/m^3, 9.4 MPa, nu 0.17) with restitution e.
+// The paper's soft grain (docs/dem.md: 2700 kg/m^3, 9.4 MPa, nu 0.17) with restitution e.
 Material paper_grain(double e);
 
 // --- time step -------------------------------------------------------------------------------

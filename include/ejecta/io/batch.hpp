@@ -156,7 +156,7 @@ struct SummaryRow {
 };
 
 struct TauRange {
-  double lo = 0.3;  // the paper's comparison of SS70 and GB50 (METHOD.md 5)
+  double lo = 0.3;  // the paper's comparison of SS70 and GB50 (docs/method.md 13)
   double hi = 0.8;
 };
 

@@ -1,4 +1,5 @@
-// Stage 7 — io: shot.toml in, results.json / results.csv and a table out (CONTRACT.md).
+// Stage 7 — io: shot.toml in, results.json / results.csv and a table out (docs/shot-toml.md,
+// docs/results.md).
 //
 // Parsing validates (config.hpp): a missing required key, a value of the wrong type or an unknown
 // key is an InputError naming SHOT.toml and the key ("shots/a/shot.toml: [camera].mm_per_px:
@@ -35,12 +36,12 @@ Shot parse_shot(const std::string& toml_text, const std::filesystem::path& origi
 // The keys parse_shot accepts, dotted as config::Schema::keys() writes them.
 std::vector<std::string> shot_toml_keys();
 
-// results.json (CONTRACT.md fields, null for what could not be computed, never NaN or Infinity),
-// with "made_from" (provenance.hpp) when one is given.
+// results.json (docs/results.md fields, null for what could not be computed, never NaN or
+// Infinity), with "made_from" (provenance.hpp) when one is given.
 nlohmann::json results_to_json(const AnalysisResult& result, const Shot& shot,
                                const Provenance* provenance = nullptr);
 
-// The text of results.json: the same fields, keys in CONTRACT.md's order ("shot" first).
+// The text of results.json: the same fields, keys in docs/results.md's order ("shot" first).
 std::string results_json_text(const AnalysisResult& result, const Shot& shot,
                               const Provenance* provenance = nullptr);
 
@@ -66,19 +67,5 @@ void write_results(const AnalysisResult& result, const Shot& shot,
 // Removes what write_results puts in DIR (results.json first, then results.csv, diagnostics.json),
 // so a failed run leaves no earlier run's numbers to be mistaken for its own. Errors are ignored.
 void remove_results(const std::filesystem::path& dir);
-
-
-// `text` on one line: line breaks and tabs become spaces, trailing spaces go (for messages and
-// CSV cells, which must never span lines).
-std::string one_line(std::string text);
-
-// Shortest text that reads back as the same double ("0.1", "1e-300"): messages, CSV, tables.
-std::string format_number(double value);
-
-// A CSV field: quoted (with doubled quotes) when it holds a comma, quote or line break.
-std::string csv_field(const std::string& text);
-
-// A CSV number: empty when absent or not finite, else format_number.
-std::string csv_number(const std::optional<double>& value);
 
 }  // namespace ejecta

@@ -3,7 +3,7 @@
 // analysis uses, so that `ejecta analyse` of the frames can be compared with the particle-based
 // theta_c of the same snapshots (particles.hpp).
 //
-// World frame (METHOD.md 1): origin at the impact point on the target surface, z up, mm. A
+// World frame (docs/method.md 1): origin at the impact point on the target surface, z up, mm. A
 // snapshot (SI metres) maps as world = (p - (x_i, y_i, z_0)) * 1000, the axis of particles.hpp.
 //
 // Splatting. Each grain of radius a (mm) at world point p lands at project_to_image(camera, p)
@@ -13,9 +13,9 @@
 // removes the light falling on its cross-section; diffraction is ignored) spread over a Gaussian
 // footprint of sigma = max(a_px / 2, min_sigma_px): a / 2 is the RMS extent of the disc along each
 // axis, so the footprint keeps the disc's area and second moments; the floor keeps sub-pixel grains
-// from aliasing (the footprint is integrated over each pixel's area with erf, so the centroid is the
-// projected centre and, with the footprint inside the image, the optical depths sum exactly to the
-// projected area / pixel area, renormalised after truncating at 4 sigma). Grains behind a
+// from aliasing (the footprint is integrated over each pixel's area with erf, so the centroid is
+// the projected centre and, with the footprint inside the image, the optical depths sum exactly to
+// the projected area / pixel area, renormalised after truncating at 4 sigma). Grains behind a
 // perspective camera, or whose footprint misses the image, add nothing (the lost optical depth is
 // counted in the result).
 //
@@ -114,7 +114,7 @@ cv::Mat render_particles(const Snapshot& snapshot, const ImpactAxis& axis,
 // times.csv (`file,t_ms`), so uneven snapshot spacing (LIGGGHTS: 0, 10, 20, 30, 40, 60, 80 ms) is
 // exact. With frames_per_window = 1, shot.toml's [analysis] window_ms is the smallest gap between
 // snapshot times and start_ms half a gap before the first, so every window holds exactly one
-// frame, centred in it. With F = frames_per_window > 1 (METHOD.md 3: the paper averages the
+// frame, centred in it. With F = frames_per_window > 1 (docs/method.md 5: the paper averages the
 // spectra of five 2 ms frames per 10 ms window) the snapshot times must be evenly spaced, at
 // interval dt, and come in whole windows (a count divisible by F), else InputError before anything
 // is written; window_ms = F dt and start_ms half an interval before the first frame, so window k

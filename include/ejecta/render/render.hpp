@@ -1,7 +1,7 @@
 // Synthetic shots with a known answer: an analytic ejecta curtain rendered through the cameras of
 // the analysis, so that render -> analyse measures the pipeline's own error.
 //
-// The curtain is the cone of METHOD.md section 1 about the vertical axis through the impact
+// The curtain is the cone of docs/method.md section 1 about the vertical axis through the impact
 // point, opening upward with half-angle alpha, whose base follows the crater rim:
 //
 //   rho(z, t) = r_rim(t) + z tan(alpha),   r_rim(t) = (D_c / 2) min(1, (t / t_end)^p)
@@ -16,7 +16,7 @@
 //   s(phi) the arc length along the 3-D curve where that line's pixel rays meet the front sheet
 //   (for the orthographic camera s = R phi, R the cone's radius on the line's row), s_a, s_b the
 //   arc positions of the line's first and last samples, ds = (s_b - s_a) / (N - 1), L = N ds
-//   (METHOD.md section 3), a_n = exp(-B k_n^2 / 2), k_n = n / L, B = lambda_c^2,
+//   (docs/method.md section 5), a_n = exp(-B k_n^2 / 2), k_n = n / L, B = lambda_c^2,
 //   lambda_c = theta_c r with r the mean distance of the line's arc from the impact point, and
 //   psi_n phases drawn from the seed. Every frame's profile resampled evenly in s then has exactly
 //   the power spectrum exp(-B k_n^2) on that line, so any deviation of the recovered theta_c is
@@ -147,7 +147,7 @@ struct LineGeometry {
   double R_mm = 0.0;            // the cone's radius at that height
   double r_mm = 0.0;            // mean distance of the samples' points from the impact point
   double s_a = 0.0, s_b = 0.0;  // arc positions of the first and last sample (s(phi) below)
-  double ds = 0.0, L = 0.0;     // METHOD.md section 3
+  double ds = 0.0, L = 0.0;     // docs/method.md section 4
   double max_limb_fraction = 0.0;
   // s(phi) along the curve where the line's image line (extended) meets the front sheet:
   // increasing tables, s = 0 at phi = 0 (or the curve's point nearest to it).

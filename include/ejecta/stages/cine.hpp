@@ -9,8 +9,8 @@
 //   ImageCount 64-bit image offsets; per image a uint32 AnnotationSize, the annotation (ending
 //   with ImageSize), then the pixels.
 //
-// What read(i) returns (CONTRACT.md, `ejecta info`): one channel, the STORED codes, row 0 at the
-// top of the picture, x to the right.
+// What read(i) returns (docs/results.md, `ejecta info`): one channel, the STORED codes, row 0 at
+// the top of the picture, x to the right.
 //   - 8-bit  (biBitCount 8,  biCompression 0): CV_8U, stored bottom-up, flipped here.
 //   - 16-bit (biBitCount 16, biCompression 0): CV_16U little-endian, RealBPP (12, 14) bits used,
 //     stored bottom-up, flipped here.

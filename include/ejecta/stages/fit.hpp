@@ -1,4 +1,4 @@
-// Stage 5 — fit: P(k) = A exp(-B k^2) by unweighted least squares on P itself (METHOD.md 4).
+// Stage 5 — fit: P(k) = A exp(-B k^2) by unweighted least squares on P itself (docs/method.md 6).
 //
 // Conditioning: k is scaled by the band's largest |k| and P by its largest |P| before fitting, so
 // the solver sees numbers of order one whatever the units (1e-300 or 1e+300 both work). Positivity:
@@ -50,7 +50,7 @@ const char* to_string(FitStatus status);
 enum class FitMethod {
   LeastSquares,  // Ceres, plain squared loss: the paper's fit (default)
   Robust,        // Ceres with a Cauchy loss (scale: the median absolute residual of the seed)
-  LogLinear,     // the closed-form seed alone (biased by 6-23%, METHOD.md 4; for comparison)
+  LogLinear,     // the closed-form seed alone (biased by 6-23%, docs/method.md 6; for comparison)
   // Whittle likelihood (header). fit_gaussian with it treats P as signal only (N = 0, nu = 1);
   // the analyses call fit_gaussian_whittle with their noise and effective averages.
   Whittle,

@@ -49,7 +49,7 @@
 
 namespace ejecta {
 
-// What a source says about itself; the fields of `ejecta info` (CONTRACT.md).
+// What a source says about itself; the fields of `ejecta info` (docs/results.md).
 struct FrameInfo {
   std::size_t frames = 0;
   int width = 0;

@@ -1,9 +1,9 @@
-// Stage 2 — geometry: from pixels on a line to arc length on the curtain (METHOD.md section 2).
+// Stage 2 — geometry: from pixels on a line to arc length on the curtain (docs/method.md 3).
 //
-// World frame (METHOD.md): origin at the impact point on the target surface, z up, the camera on
-// the -y side looking along +y; lengths in mm. The curtain is a cone about the z axis whose
-// horizontal radius at height z is rho(z) = R + (z - h_ref) tan(alpha): R is the radius on the
-// analysed line (given, or measured from the silhouette), alpha the opening half-angle.
+// World frame (docs/method.md section 1): origin at the impact point on the target surface, z up,
+// the camera on the -y side looking along +y; lengths in mm. The curtain is a cone about the z axis
+// whose horizontal radius at height z is rho(z) = R + (z - h_ref) tan(alpha): R is the radius on
+// the analysed line (given, or measured from the silhouette), alpha the opening half-angle.
 //
 // Pixel coordinates are OpenCV's: 0-based, integer = pixel centre, y grows down.
 #pragma once
@@ -54,7 +54,7 @@ std::optional<cv::Point2d> project_to_image(const Camera& camera, const Vec3& p)
 struct Cone {
   double radius_mm = 100.0;      // R: horizontal radius at h_ref
   double ref_height_mm = 0.0;    // h_ref: height (above the target surface) where R holds
-  double half_angle_rad = M_PI / 4.0;  // alpha, from vertical; METHOD.md: about 45 deg
+  double half_angle_rad = M_PI / 4.0;  // alpha, from vertical; docs/method.md 1: about 45 deg
   double radius_at(double z) const { return radius_mm + (z - ref_height_mm) * std::tan(half_angle_rad); }
 };
 
@@ -69,7 +69,7 @@ double limb_fraction(const Vec3& point, const Vec3& direction);
 
 struct ArcOptions {
   // A sample with limb_fraction >= limb_threshold (or that misses the curtain) makes the frame's
-  // line unusable ("limb"): near the limb d(phi)/dx diverges (METHOD.md section 2).
+  // line unusable ("limb"): near the limb d(phi)/dx diverges (docs/method.md section 3).
   double limb_threshold = 0.999;
 };
 
@@ -184,7 +184,7 @@ struct SilhouetteOptions {
 };
 
 // The curtain's outline on one image row: its two edges to sub-pixel precision (the interpolated
-// crossing of the threshold halfway between background and curtain level, METHOD.md section 2).
+// crossing of the threshold halfway between background and curtain level, docs/method.md 3).
 struct Silhouette {
   bool found = false;
   double left_px = 0.0;

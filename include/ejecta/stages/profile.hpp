@@ -1,8 +1,8 @@
-// Stage 3 — profile: intensities along a line, evenly spaced in arc length (METHOD.md 2-3).
+// Stage 3 — profile: intensities along a line, evenly spaced in arc length (docs/method.md 3-4).
 //
 // Two interpolations happen: sampling the image at sub-pixel positions, then resampling the
 // samples (uneven in arc length s) to N points evenly spaced in s. Both default to cubic: linear
-// interpolation damps high wavenumbers and inflates lambda_c by 3-10% (METHOD.md section 3).
+// interpolation damps high wavenumbers and inflates lambda_c by 3-10% (docs/method.md section 4).
 //
 // Border: image sampling clamps to the nearest edge pixel (replicate); callers check first that a
 // line lies inside the image.

@@ -1,4 +1,4 @@
-// Stage 4 — spectrum: power spectra, averaged over a window, noise subtracted (METHOD.md 3).
+// Stage 4 — spectrum: power spectra, averaged over a window, noise subtracted (docs/method.md 5).
 //
 // One mechanism for every analysis in the project: the curtain lines (k in cycles/mm), the DEM's
 // azimuthal particle counts (k in cycles/rad), the rings around real craters (cycles/km).
@@ -61,7 +61,7 @@ struct NoiseSubtracted {
 // empty band subtracts nothing.
 NoiseSubtracted subtract_noise(std::span<const double> mean_power, double period, Band noise_band);
 
-// METHOD.md section 4: the fit band is significant when the sum of its noise-subtracted P_n
+// docs/method.md section 5: the fit band is significant when the sum of its noise-subtracted P_n
 // reaches 5 sigma_noise sqrt(n_fit). With sigma_noise = 0 (no noise band) any positive sum passes.
 bool fit_band_significant(const NoiseSubtracted& spectrum, Band fit_band, double n_sigma = 5.0);
 
