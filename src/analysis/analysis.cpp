@@ -6,6 +6,8 @@
 #include <cstdint>
 #include <sstream>
 
+#include "ejecta/analysis/enum_names.hpp"
+#include "ejecta/core/config.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/stats.hpp"
 
@@ -485,7 +487,7 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
     reason = arc.message;
     return arc.status == ArcMapping::Status::Limb ? FrameUse::Limb : FrameUse::Degenerate;
   }
-  // Outside the silhouette is beyond the curtain (METHOD.md 2).
+  // Outside the silhouette is beyond the curtain (docs/method.md 3).
   if (!shot.radius_mm) {
     const double lo = std::min(line.from_px.x, line.to_px.x), hi = std::max(line.from_px.x, line.to_px.x);
     if (lo < sil.left_px || hi > sil.right_px) {
@@ -602,7 +604,7 @@ void subtract_row_noise(const std::vector<double>& power, const std::vector<doub
 // removed, nu_n from the frames' spectra about the nu = 1 fit. `no_signal` receives why when the
 // window shows no pattern (empty otherwise); the fit's status says the rest; `noise_averages`
 // receives F_N.
-constexpr double kWhittleSigma = 5.0;  // METHOD.md 4's 5 sigma, as sqrt(LR)
+constexpr double kWhittleSigma = 5.0;  // docs/method.md 5's 5 sigma, as sqrt(LR)
 
 GaussianFit whittle_window_fit(const LineWindow& lw, const NoiseSubtracted& spectrum,
                                const AnalysisOptions& opt, std::string& no_signal,
@@ -732,8 +734,8 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
   w.B_mm2 = fit.B;
   w.B_err_mm2 = fit.sigma_B;
 
-  // Blur adds 4 pi^2 sigma_psf^2 to B (METHOD.md 3), sigma_psf in mm of arc on the curtain: the
-  // image-plane PSF mapped through the local geometry in both image directions (arc_blur_gain).
+  // Blur adds 4 pi^2 sigma_psf^2 to B (docs/method.md 5), sigma_psf in mm of arc on the curtain:
+  // the image-plane PSF mapped through the local geometry in both image directions (arc_blur_gain).
   double b = fit.B;
   if (corrects_blur(opt, line)) {
     const double sigma2_mm = opt.psf_sigma_px * opt.psf_sigma_px * lw.blur_gain_sum / lw.used;
@@ -773,16 +775,9 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
 
 }  // namespace
 
+// The name table is a literal, so data() ends with the name.
 const char* to_string(BandNoise b) {
-  switch (b) {
-    case BandNoise::NoiseBand:
-      return "noise_band";
-    case BandNoise::Rows:
-      return "rows";
-    case BandNoise::Psf:
-      return "psf";
-  }
-  return "noise_band";
+  return config::name_of(kBandNoiseNames, b).data();
 }
 
 double crater_time_ms(double crater_diameter_mm, double gravity_m_s2) {

@@ -8,6 +8,8 @@
 #include <sstream>
 
 #include "ejecta/analysis/analysis.hpp"
+#include "ejecta/analysis/enum_names.hpp"
+#include "ejecta/core/config.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/stats.hpp"
 #include "ejecta/io/io.hpp"
@@ -89,16 +91,6 @@ TradeoffRow row_from(const std::string& group, const std::string& setting, bool 
   return row;
 }
 
-const char* interpolation_name(Interpolation i) {
-  switch (i) {
-    case Interpolation::Nearest: return "nearest";
-    case Interpolation::Linear: return "linear";
-    case Interpolation::Cubic: return "cubic";
-    case Interpolation::Lanczos: return "lanczos3";
-  }
-  return "?";
-}
-
 // The paper's bands scaled to N samples so they cover the same k range (k_n = n / L, L fixed).
 void scale_bands(Shot& shot, int samples) {
   const double f = samples / 128.0;
@@ -163,7 +155,9 @@ TradeoffReport measure_tradeoffs(const TradeoffOptions& options, const std::func
   for (auto i : interps) {
     Shot shot = ref.shot;
     shot.analysis.profile = {i, i};
-    report.rows.push_back(row_from("interpolation", interpolation_name(i), i == Interpolation::Cubic, measure(ref, shot, repeats)));
+    report.rows.push_back(row_from("interpolation",
+                                   std::string(config::name_of(kInterpolationNames, i)),
+                                   i == Interpolation::Cubic, measure(ref, shot, repeats)));
     step();
   }
   // Samples per line: the scene's line re-rendered with N samples (exact pattern on its bins).
@@ -191,13 +185,12 @@ TradeoffReport measure_tradeoffs(const TradeoffOptions& options, const std::func
     report.rows.push_back(row_from("estimator", "hann", false, measure(ref_noisy, shot, repeats)));
     step();
   }
-  for (auto [method, name] : {std::pair{FitMethod::Weighted, "weighted"},
-                              std::pair{FitMethod::LeastSquares, "least_squares"},
-                              std::pair{FitMethod::Robust, "robust_cauchy"},
-                              std::pair{FitMethod::LogLinear, "log_linear"}}) {
+  for (FitMethod method :
+       {FitMethod::Weighted, FitMethod::LeastSquares, FitMethod::Robust, FitMethod::LogLinear}) {
     Shot shot = ref_noisy.shot;
     shot.analysis.fit.method = method;
-    report.rows.push_back(row_from("fit", name, method == AnalysisOptions{}.fit.method,
+    report.rows.push_back(row_from("fit", std::string(config::name_of(kFitMethodNames, method)),
+                                   method == AnalysisOptions{}.fit.method,
                                    measure(ref_noisy, shot, repeats)));
   }
   step();
