@@ -20,13 +20,14 @@
 #include <string>
 #include <vector>
 
+#include "ejecta/core/atomic_file.hpp"
+#include "ejecta/core/stats.hpp"
+#include "ejecta/core/text.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/tradeoffs.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/plot.hpp"
-#include "ejecta/report.hpp"
-#include "ejecta/stats.hpp"
-#include "ejecta/tradeoffs.hpp"
+#include "ejecta/report/plot.hpp"
+#include "ejecta/report/report.hpp"
+#include "ejecta/studies/tradeoffs.hpp"
 
 using namespace ejecta;
 using namespace ejecta::dem;

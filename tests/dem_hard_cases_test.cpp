@@ -11,10 +11,10 @@
 #include <numbers>
 #include <vector>
 
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/contact.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/dem/system.hpp"
-#include "ejecta/error.hpp"
 
 using namespace ejecta::dem;
 
@@ -23,7 +23,7 @@ namespace {
 constexpr double kR = 0.7e-3;
 
 Material paper_grain(double e, double mu = 0.5) {
-  Material m;  // METHOD.md section 6: 2700 kg/m^3, 9.4 MPa, nu 0.17
+  Material m;  // docs/dem.md: 2700 kg/m^3, 9.4 MPa, nu 0.17
   m.restitution = e;
   m.friction = mu;
   return m;

@@ -2,7 +2,7 @@
 //
 // Every input is a small TOML text written here; the origin "/data/GB100_2/shot.toml" need not
 // exist (parse_shot does not touch the disk), which pins the default name and relative paths.
-#include "ejecta/io.hpp"
+#include "ejecta/io/io.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -14,8 +14,8 @@
 #include <regex>
 #include <sstream>
 
-#include "ejecta/config.hpp"
-#include "ejecta/error.hpp"
+#include "ejecta/core/config.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::InputError;
@@ -596,7 +596,7 @@ TEST(ResultsJson, FileTextKeepsContractOrder) {
   EXPECT_EQ(nlohmann::json::parse(text), ejecta::results_to_json(result, shot));
   EXPECT_EQ(text.rfind("{\n  \"shot\": \"GB100_2\",\n  \"tau_ms\": 142.8,\n  \"lines\": [", 0), 0u)
       << text.substr(0, 80);
-  // Window fields in CONTRACT.md's order.
+  // Window fields in docs/results.md's order.
   std::size_t at = 0;
   for (const char* key :
        {"\"t_ms\"", "\"t_over_tau\"", "\"frames\"", "\"r_mm\"", "\"lambda_mm\"",

@@ -1,7 +1,7 @@
 // Particles into frames (particle_render.hpp): footprints where project_to_image puts them, optical
 // depth conserved, and render -> analyse_shot agreeing with analyse_particles on a synthetic
 // curtain of known angular spectrum; a real LIGGGHTS dump rendered end to end.
-#include "ejecta/particle_render.hpp"
+#include "ejecta/render/particle_render.hpp"
 
 #include <gtest/gtest.h>
 
@@ -20,9 +20,9 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "cli_support.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/memory_frames.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/stages/memory_frames.hpp"
 #include "test_support.hpp"
 
 namespace fs = std::filesystem;
@@ -66,7 +66,7 @@ Moments moments(const cv::Mat& tau) {
 
 // The synthetic curtain: a cone shell rho = rim + z (45 deg) between world heights 20 and 90 mm,
 // azimuthal density 1 + c sum_n a_n cos(n phi + psi_n), a_n = exp(-w^2 k_n^2 / 2), k_n = n / 2 pi:
-// the counts' power spectrum is then Gaussian, exp(-w^2 k^2), theta_c = w (METHOD.md 6).
+// the counts' power spectrum is then Gaussian, exp(-w^2 k^2), theta_c = w (docs/method.md 12).
 constexpr double kBedZ = 0.050;  // z_0 (m); the floor is z_f = 0
 constexpr double kRimMm = 60.0;
 constexpr double kGrainMm = 0.03;  // sub-pixel grains: tau < 0.1, brightness ~linear in tau

@@ -1,9 +1,9 @@
-// The dump reader and the particle-based analysis (METHOD.md section 6).
+// The dump reader and the particle-based analysis (docs/method.md section 12).
 //
 // Conventions are checked on tiny purpose-built snapshots with exact answers; the spectrum and fit
 // on synthetic azimuthal densities with a known theta_c; the reader on the real LIGGGHTS dumps of
 // data/liggghts and on crafted files in tests/data/particles/.
-#include "ejecta/particles.hpp"
+#include "ejecta/analysis/particles.hpp"
 
 #include <gtest/gtest.h>
 
@@ -16,9 +16,9 @@
 #include <string>
 #include <vector>
 
-#include "ejecta/analysis.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/fit.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/stages/fit.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::CraterMeasurement;
@@ -207,7 +207,7 @@ TEST(DumpReader, RealLiggghtsDumps) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Conventions (METHOD.md 6), each on a tiny input
+// Conventions (docs/method.md 12), each on a tiny input
 
 TEST(ParticleBand, EdgesAreInclusiveBelowExclusiveAboveRelativeToTheFloor) {
   const double zf = -0.0125;  // a floor below z = 0: heights count from it, not from z = 0
