@@ -8,6 +8,7 @@
 
 #include "ejecta/error.hpp"
 #include "ejecta/stats.hpp"
+#include "ejecta/window_status.hpp"
 
 namespace ejecta {
 namespace {
@@ -648,6 +649,42 @@ GaussianFit whittle_window_fit(const LineWindow& lw, const NoiseSubtracted& spec
   return fit;
 }
 
+// The status of a window with too few usable frames: what refused them, when that was one thing
+// only (bad pixels, or a geometry without a usable mapping); "limb" otherwise.
+std::string unusable_status(const LineWindow& lw) {
+  const bool limb = lw.limb > 0 || lw.no_silhouette > 0;
+  if (lw.bad_pixels > 0 && !limb) return "bad_pixels";
+  if (lw.degenerate > 0 && !limb && lw.bad_pixels == 0) return "degenerate";
+  return "limb";
+}
+
+// The fit of a window's spectrum by a method other than Whittle's: the weighted fit on the raw
+// power and what the noise subtraction removed (fit.hpp, fit_gaussian_weighted), or least
+// squares (and its robust and log-linear variants) on the noise-subtracted power.
+GaussianFit line_window_fit(const LineWindow& lw, const NoiseSubtracted& spectrum,
+                            const AnalysisOptions& opt) {
+  if (opt.fit.method != FitMethod::Weighted) {
+    const BandData band = band_data(spectrum.k, spectrum.power, opt.fit_band);
+    return fit_gaussian(band.k, band.power, opt.fit);
+  }
+  const std::vector<double> raw = lw.spectra.mean_power();
+  std::vector<double> noise(raw.size(), 0.0);
+  for (std::size_t i = 0; i < raw.size() && i < spectrum.power.size(); ++i)
+    noise[i] = std::max(0.0, raw[i] - spectrum.power[i]);
+  BandData band_raw = band_data(spectrum.k, raw, opt.fit_band);
+  BandData band_noise = band_data(spectrum.k, noise, opt.fit_band);
+  if (opt.fit.fit_noise_level) {
+    // The noise band's harmonics fix the noise level's factor with the fit band's.
+    const BandData extra_raw = band_data(spectrum.k, raw, opt.noise_band);
+    const BandData extra_noise = band_data(spectrum.k, noise, opt.noise_band);
+    band_raw.k.insert(band_raw.k.end(), extra_raw.k.begin(), extra_raw.k.end());
+    band_raw.power.insert(band_raw.power.end(), extra_raw.power.begin(), extra_raw.power.end());
+    band_noise.power.insert(band_noise.power.end(), extra_noise.power.begin(),
+                            extra_noise.power.end());
+  }
+  return fit_gaussian_weighted(band_raw.k, band_raw.power, band_noise.power, opt.fit);
+}
+
 // The analysis options of one line: a ring fits and subtracts noise over its own bands.
 AnalysisOptions options_for(const AnalysisOptions& analysis, const LineSpec& line) {
   AnalysisOptions opt = analysis;
@@ -667,17 +704,16 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
   w.frames_used = lw.used;
   w.t_ms = median(lw.times);
   w.t_over_tau = tau_ms > 0.0 ? w.t_ms / tau_ms : 0.0;
-  auto fail = [&](std::string status, std::string message) {
-    w.status = std::move(status);
-    w.message = std::move(message);
+  StatusLadder ladder;
+  auto finish = [&] {
+    w.status = ladder.status();
+    w.message = ladder.message();
     return w;
   };
-  if (lw.used == 0 || 2 * lw.used < lw.frames) {
-    std::string status = lw.bad_pixels > 0 && lw.limb == 0 && lw.no_silhouette == 0 ? "bad_pixels" : "limb";
-    if (lw.degenerate > 0 && lw.limb == 0 && lw.no_silhouette == 0 && lw.bad_pixels == 0) status = "degenerate";
-    return fail(status, std::to_string(lw.frames - lw.used) + " of " + std::to_string(lw.frames) +
-                            " frames unusable: " + lw.last_reason);
-  }
+  if (!ladder.data(lw.used > 0 && 2 * lw.used >= lw.frames, unusable_status(lw),
+                   std::to_string(lw.frames - lw.used) + " of " + std::to_string(lw.frames) +
+                       " frames unusable: " + lw.last_reason))
+    return finish();
   const double r = lw.r_sum / lw.used;
   const double ds = lw.ds_sum / lw.used;
   w.r_mm = r;
@@ -691,7 +727,7 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
     lw.diagnostics.ds_mm = ds;
     w.diagnostics = std::move(lw.diagnostics);
   }
-  if (lw.flat == lw.used) return fail("no_signal", "the profile has no variation");
+  if (!ladder.varies(lw.flat != lw.used, "the profile has no variation")) return finish();
   GaussianFit fit;
   if (opt.fit.method == FitMethod::Whittle) {
     std::string why;
@@ -700,34 +736,14 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
     if (fit.likelihood_ratio) w.significance = std::sqrt(*fit.likelihood_ratio);
     if (fit.averages > 0.0) w.averages = fit.averages;
     if (noise_averages > 0.0) w.noise_averages = noise_averages;
-    if (!why.empty()) return fail("no_signal", why);
+    if (!ladder.significant(why.empty(), why)) return finish();
   } else {
-    if (!fit_band_significant(spectrum, opt.fit_band))
-      return fail("no_signal", "the fit band's power is not significant above the noise band");
-    BandData band = band_data(spectrum.k, spectrum.power, opt.fit_band);
-    if (opt.fit.method == FitMethod::Weighted) {
-      // The raw power and what the noise subtraction removed (fit.hpp, fit_gaussian_weighted).
-      const std::vector<double> raw = lw.spectra.mean_power();
-      std::vector<double> noise(raw.size(), 0.0);
-      for (std::size_t i = 0; i < raw.size() && i < spectrum.power.size(); ++i)
-        noise[i] = std::max(0.0, raw[i] - spectrum.power[i]);
-      BandData band_raw = band_data(spectrum.k, raw, opt.fit_band);
-      BandData band_noise = band_data(spectrum.k, noise, opt.fit_band);
-      if (opt.fit.fit_noise_level) {
-        // The noise band's harmonics fix the noise level's factor with the fit band's.
-        const BandData extra_raw = band_data(spectrum.k, raw, opt.noise_band);
-        const BandData extra_noise = band_data(spectrum.k, noise, opt.noise_band);
-        band_raw.k.insert(band_raw.k.end(), extra_raw.k.begin(), extra_raw.k.end());
-        band_raw.power.insert(band_raw.power.end(), extra_raw.power.begin(), extra_raw.power.end());
-        band_noise.power.insert(band_noise.power.end(), extra_noise.power.begin(),
-                                extra_noise.power.end());
-      }
-      fit = fit_gaussian_weighted(band_raw.k, band_raw.power, band_noise.power, opt.fit);
-    } else {
-      fit = fit_gaussian(band.k, band.power, opt.fit);
-    }
+    if (!ladder.significant(fit_band_significant(spectrum, opt.fit_band),
+                            "the fit band's power is not significant above the noise band"))
+      return finish();
+    fit = line_window_fit(lw, spectrum, opt);
   }
-  if (!fit.ok()) return fail("no_fit", std::string(to_string(fit.status)) + ": " + fit.message);
+  if (!ladder.fit(fit)) return finish();
   w.A = fit.A;
   w.B_mm2 = fit.B;
   w.B_err_mm2 = fit.sigma_B;
@@ -738,16 +754,15 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
   if (corrects_blur(opt, line)) {
     const double sigma2_mm = opt.psf_sigma_px * opt.psf_sigma_px * lw.blur_gain_sum / lw.used;
     b -= 4.0 * M_PI * M_PI * sigma2_mm;
-    if (!(b > 0.0)) return fail("unresolved", "the blur correction exceeds the fitted B");
   }
+  if (!ladder.resolved(b > 0.0, "the blur correction exceeds the fitted B")) return finish();
   const double lambda = std::sqrt(b);
-  const double period = spectrum.period;
-  if (lambda < 2.0 * ds)
-    return fail("unresolved", "lambda_c = " + fmt(lambda) + unit + " is below two samples (" +
-                                  fmt(2 * ds) + unit + ")");
-  if (lambda > period)
-    return fail("unresolved", "lambda_c = " + fmt(lambda) + unit + " exceeds the " +
-                                  (ring ? "circle (" : "line (") + fmt(period) + unit + ")");
+  if (!ladder.resolved(lambda, {.min = 2.0 * ds,
+                                .max = spectrum.period,
+                                .unit = unit,
+                                .max_name = ring ? "the circle" : "the line"}))
+    return finish();
+  w.status = ladder.status();
   const double sigma_lambda = fit.sigma_B / (2.0 * lambda);
   if (ring) {
     // k in rad^-1: sqrt(B) is the azimuthal angle itself; lengths on the circle of radius R.

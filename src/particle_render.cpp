@@ -226,7 +226,7 @@ const config::Schema& particle_scene_schema() {
       {"[sensor]", {"noise_sigma", "seed"}},
       {"[target]", {"crater_diameter_mm", "gravity_m_s2"}},
       {"[line]", {"height_mm", "fraction", "samples", "radius", "band"}},
-      {"[analysis]", {"frames_per_window", "fit", "optical_depth"}},
+      {"[analysis]", {"frames_per_window", "fit", "optical_depth", "significance_gate"}},
   };
   return schema;
 }
@@ -348,6 +348,7 @@ void read_analysis(const config::Table& r, ParticleScene& s) {
     s.analysis.fit.method = *r.choice("fit", kFitMethodNames);
   }
   s.optical_depth = r.boolean("optical_depth");
+  if (auto gate = r.boolean("significance_gate")) s.analysis.significance_gate = *gate;
 }
 
 }  // namespace

@@ -16,6 +16,7 @@
 #include "ejecta/error.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/stats.hpp"
+#include "ejecta/window_status.hpp"
 
 namespace ejecta {
 
@@ -549,36 +550,49 @@ void set_velocities(ParticleAnalysis& r, const BandSample& b) {
   }
 }
 
-// "sparse" when the band holds fewer grains (floor) than boxes: no spectrum to fit.
-bool too_few_particles(ParticleAnalysis& r, double floor, int bins, const std::string& count) {
-  if (floor >= bins) return false;
-  r.status = "sparse";
-  r.message = count + " particles in the band, fewer than the " + std::to_string(bins) + " boxes";
-  return true;
+// The status ladder of the particle analysis (window_status.hpp): "sparse" for no pattern above
+// the Poisson floor, "below_poisson_floor" for a fit made without the significance gate.
+StatusLadder particle_ladder(const ParticleAnalysisOptions& o) {
+  return StatusLadder({.no_signal = "sparse",
+                       .significance_gate = o.significance_gate,
+                       .below_noise = "below_poisson_floor",
+                       .max_lambda_k_lo = std::nullopt});
 }
 
-// The fit's outcome into `r`: no_fit, unresolved (theta_c outside [2 boxes, 2 pi]) or ok.
-void set_fit_result(ParticleAnalysis& r, const GaussianFit& fit, double box_width) {
+// The ladder's verdict into `r`; without the gate, also what the gate says.
+void set_status(ParticleAnalysis& r, const StatusLadder& ladder) {
+  r.status = ladder.status();
+  r.message = ladder.message();
+  if (!ladder.options().significance_gate) r.gate_status = ladder.gate_status();
+}
+
+// Rung 1: the band holds at least as many grains (floor) as boxes, else no spectrum to fit.
+bool enough_particles(StatusLadder& ladder, double floor, int bins, const std::string& count) {
+  return ladder.data(floor >= bins, "sparse",
+                     count + " particles in the band, fewer than the " + std::to_string(bins) +
+                         " boxes");
+}
+
+// The fit's rungs into `r`: no_fit, unresolved (theta_c outside [2 boxes, 2 pi]), or the ladder's
+// final status.
+void set_fit_result(ParticleAnalysis& r, StatusLadder& ladder, const GaussianFit& fit,
+                    double box_width) {
   r.fit_status = to_string(fit.status);
-  if (!fit.ok() || !finite(fit.lambda) || !finite(fit.sigma_lambda)) {
-    r.status = "no_fit";
-    r.message = fit.message.empty() ? r.fit_status : fit.message;
-    return;
+  if (ladder.fit(fit)) {
+    r.A = fit.A;
+    r.B_rad2 = fit.B;
+    r.B_err_rad2 = fit.sigma_B;
+    if (ladder.resolved(fit.lambda, {.min = 2.0 * box_width,
+                                     .max = 2.0 * kPi,
+                                     .quantity = "theta_c",
+                                     .unit = " rad",
+                                     .min_name = "two boxes",
+                                     .max_name = "the circle"})) {
+      r.theta_rad = fit.lambda;
+      r.theta_err_rad = fit.sigma_lambda;
+    }
   }
-  r.A = fit.A;
-  r.B_rad2 = fit.B;
-  r.B_err_rad2 = fit.sigma_B;
-  if (fit.lambda < 2.0 * box_width || fit.lambda > 2.0 * kPi) {
-    r.status = "unresolved";
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "theta_c = %.3g rad is outside [2 boxes, 2 pi] = [%.3g, %.3g]",
-                  fit.lambda, 2.0 * box_width, 2.0 * kPi);
-    r.message = buf;
-    return;
-  }
-  r.status = "ok";
-  r.theta_rad = fit.lambda;
-  r.theta_err_rad = fit.sigma_lambda;
+  set_status(r, ladder);
 }
 
 // The Whittle side (particles.hpp, "Whittle"): S_n = N + A exp(-B k_n^2) on the raw power, nu from
@@ -604,15 +618,16 @@ void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double f
     noise[n] /= t;
   }
   r.power = power;
-  if (too_few_particles(r, floor, bins, sparse_count)) return;
+  StatusLadder ladder = particle_ladder(o);
+  if (!enough_particles(ladder, floor, bins, sparse_count)) return set_status(r, ladder);
   const BandData data = band_data(r.k, power, band);
   const BandData data_noise = band_data(r.k, noise, band);
   GaussianFit fit = fit_gaussian_whittle(data.k, data.power, data_noise.power, 1.0, o.fit);
-  if (fit.status == FitStatus::TooFewPoints) {
+  if (fit.status == FitStatus::TooFewPoints &&
+      !ladder.significant(false, "fewer than two fit-band harmonics above the Poisson floor (" +
+                                     fit.message + ")")) {
     r.fit_status = to_string(fit.status);
-    r.status = "sparse";
-    r.message = "fewer than two fit-band harmonics above the Poisson floor (" + fit.message + ")";
-    return;
+    return set_status(r, ladder);
   }
   if (fit.ok() || fit.status == FitStatus::RankDeficient) {
     // nu_n (particles.hpp): the noise's effective number F_N of the snapshots from their spectra
@@ -638,19 +653,17 @@ void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double f
     r.noise_averages = noise_nu;
     r.averages = fit.averages;
     if (fit.likelihood_ratio) r.significance = std::sqrt(*fit.likelihood_ratio);
-    if (!r.significance || *r.significance < o.significance_sigma) {
+    char buf[200];
+    std::snprintf(buf, sizeof buf,
+                  "Whittle likelihood ratio against the Poisson floor %.3g sigma (needs %.3g, "
+                  "mean averages %.3g)",
+                  r.significance.value_or(0.0), o.significance_sigma, nu);
+    if (!ladder.significant(r.significance && *r.significance >= o.significance_sigma, buf)) {
       r.fit_status = to_string(fit.status);
-      r.status = "sparse";
-      char buf[200];
-      std::snprintf(buf, sizeof buf,
-                    "Whittle likelihood ratio against the Poisson floor %.3g sigma (needs %.3g, "
-                    "mean averages %.3g)",
-                    r.significance.value_or(0.0), o.significance_sigma, nu);
-      r.message = buf;
-      return;
+      return set_status(r, ladder);
     }
   }
-  set_fit_result(r, fit, box_width);
+  set_fit_result(r, ladder, fit, box_width);
 }
 
 // The spectrum side of the analysis, from the raw power P_n (n = 0 .. bins/2) and the Poisson
@@ -685,20 +698,18 @@ void fit_band_power(ParticleAnalysis& r, std::vector<double> power, double floor
   }
   r.power = power;
 
-  if (too_few_particles(r, floor, bins, sparse_count)) return;
-  if (!r.significance || *r.significance < o.significance_sigma) {
-    r.status = "sparse";
-    char buf[160];
-    std::snprintf(buf, sizeof buf,
-                  "fit-band power %.3g standard errors above the Poisson floor (needs %.3g)",
-                  r.significance.value_or(0.0), o.significance_sigma);
-    r.message = buf;
-    return;
-  }
+  StatusLadder ladder = particle_ladder(o);
+  if (!enough_particles(ladder, floor, bins, sparse_count)) return set_status(r, ladder);
+  char buf[160];
+  std::snprintf(buf, sizeof buf,
+                "fit-band power %.3g standard errors above the Poisson floor (needs %.3g)",
+                r.significance.value_or(0.0), o.significance_sigma);
+  if (!ladder.significant(r.significance && *r.significance >= o.significance_sigma, buf))
+    return set_status(r, ladder);
 
   const BandData data = band_data(r.k, power, band);
   const GaussianFit fit = fit_gaussian(data.k, data.power, o.fit);
-  set_fit_result(r, fit, box_width);
+  set_fit_result(r, ladder, fit, box_width);
 }
 
 // Source, step, box floor and time of snapshot `s` into `r`.
@@ -944,6 +955,7 @@ nlohmann::json particle_analysis_to_json(const ParticleAnalysis& t) {
   e["grains_per_box"] = value_or_null(t.grains_per_box);
   e["status"] = t.status;
   e["message"] = t.message;
+  if (t.gate_status) e["gate_status"] = *t.gate_status;  // without the significance gate only
   e["A"] = value_or_null(t.A);
   e["B_rad2"] = value_or_null(t.B_rad2);
   e["B_err_rad2"] = value_or_null(t.B_err_rad2);
@@ -987,6 +999,7 @@ nlohmann::json curtain_to_json(const CurtainSeries& series) {
   j["tau_ms"] = value_or_null(tau_ms(o));
   j["dt_s"] = value_or_null(o.dt_s);
   j["poisson_floor_subtracted"] = o.subtract_poisson_floor;
+  j["significance_gate"] = o.significance_gate;
   j["box_size_corrected"] = o.box_size_correction;
   j["significance_sigma"] = o.significance_sigma;
   if (o.fit.method == FitMethod::Whittle) j["fit"] = "whittle";  // absent: least squares

@@ -25,7 +25,6 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = kPi / 180.0;
 constexpr int kPad = 4;  // padding for the cubic / Lanczos kernels (3 taps each side at most)
-constexpr double kMaxLambdaKLo = 2.0;  // fit_spectrum: B k_lo^2 <= 4
 
 // ---------------------------------------------------------------------------------------------
 // SITE.toml: its keys (config.hpp checks every key of the file against them).
@@ -431,45 +430,28 @@ double ring_radius_km(const RayMap& map, double distance_km) {
 // Spectra and fits: the curtain pipeline's stages.
 
 SpectrumFitResult fit_spectrum(const NoiseSubtracted& spectrum, Band fit_band,
-                               const GaussianFitOptions& options, double min_lambda,
-                               double max_lambda) {
+                               const GaussianFitOptions& options, const ResolvedRange& range,
+                               StatusLadder& ladder) {
   SpectrumFitResult out;
-  if (!fit_band_significant(spectrum, fit_band)) {
-    out.status = "no_signal";
-    out.message = "the fit band's power is not significant above the noise band";
+  auto finish = [&] {
+    out.status = ladder.status();
+    out.message = ladder.message();
     return out;
-  }
+  };
+  if (!ladder.significant(fit_band_significant(spectrum, fit_band),
+                          "the fit band's power is not significant above the noise band"))
+    return finish();
   const BandData band = band_data(spectrum.k, spectrum.power, fit_band);
   out.fit = fit_gaussian(band.k, band.power, options);
-  if (!out.fit.ok()) {
-    out.status = "no_fit";
-    out.message = std::string("Gaussian fit failed (") + to_string(out.fit.status) + ")" +
-                  (out.fit.message.empty() ? "" : ": " + out.fit.message);
-    return out;
-  }
+  if (!ladder.fit(out.fit)) return finish();
   out.B = out.fit.B;
   out.B_err = out.fit.sigma_B;
   out.A = out.fit.A;
-  const double lambda = out.fit.lambda;
-  if (!(lambda >= min_lambda) || !(lambda <= max_lambda)) {
-    out.status = "unresolved";
-    out.message = "lambda_c = " + format_number(lambda) + " outside the resolved range " +
-                  format_number(min_lambda) + " .. " + format_number(max_lambda);
-    return out;
-  }
-  // A Gaussian already below exp(-4) of its peak at the band's first point: the fit sees only a
-  // tail, and A and B are an extrapolation below the band (ours).
   const double k_lo = band.k.empty() ? 0.0 : band.k.front();
-  if (lambda * k_lo > kMaxLambdaKLo) {
-    out.status = "unresolved";
-    out.message = "lambda_c = " + format_number(lambda) +
-                  ": the Gaussian has decayed before the fit band starts (lambda k_lo = " +
-                  format_number(lambda * k_lo) + " > 2)";
-    return out;
-  }
-  out.lambda = lambda;
+  if (!ladder.resolved(out.fit.lambda, range, k_lo)) return finish();
+  out.lambda = out.fit.lambda;
   out.lambda_err = out.fit.sigma_lambda;
-  return out;
+  return finish();
 }
 
 CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater,
@@ -490,9 +472,12 @@ CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater,
     ring.ds_km = ring.circumference_km / N;
     ring.map_pixel_km = map.pixel_km();
     const std::vector<cv::Point2d> px = ring_pixels(map, crater, ring.distance_km, N);
-    if (!std::all_of(px.begin(), px.end(), [&](cv::Point2d p) { return map.contains(p); })) {
-      ring.status = "outside";
-      ring.message = "the ring leaves the map";
+    StatusLadder ladder(options.status);
+    if (!ladder.data(
+            std::all_of(px.begin(), px.end(), [&](cv::Point2d p) { return map.contains(p); }),
+            "outside", "the ring leaves the map")) {
+      ring.status = ladder.status();
+      ring.message = ladder.message();
       result.rings.push_back(std::move(ring));
       continue;
     }
@@ -508,9 +493,10 @@ CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater,
     const double resolution_km = std::max(ring.ds_km, map.pixel_km());
     angular_resolution.push_back(resolution_km / ring.rho_km);
 
-    if (!(ms.variance > 1e-12 * ms.mean * ms.mean) || ms.variance == 0.0) {
-      ring.status = "no_signal";
-      ring.message = "no variation along the ring";
+    if (!ladder.varies(ms.variance > 1e-12 * ms.mean * ms.mean && ms.variance != 0.0,
+                       "no variation along the ring")) {
+      ring.status = ladder.status();
+      ring.message = ladder.message();
       result.rings.push_back(std::move(ring));
       continue;
     }
@@ -518,8 +504,14 @@ CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater,
     one.add(power, ring.circumference_km);
     const NoiseSubtracted spectrum =
         subtract_noise(one.mean_power(), one.mean_period(), options.noise_band);
-    const SpectrumFitResult fit = fit_spectrum(spectrum, options.fit_band, options.fit,
-                                               2.0 * resolution_km, ring.circumference_km);
+    const SpectrumFitResult fit =
+        fit_spectrum(spectrum, options.fit_band, options.fit,
+                     {.min = 2.0 * resolution_km,
+                      .max = ring.circumference_km,
+                      .unit = " km",
+                      .min_name = "two samples or map pixels, whichever is coarser",
+                      .max_name = "the ring"},
+                     ladder);
     ring.status = fit.status;
     ring.message = fit.message;
     ring.B_km2 = fit.B;
@@ -535,13 +527,21 @@ CraterResult analyse_crater(const RayMap& map, const CraterSpec& crater,
 
   AzimuthalResult& az = result.azimuthal;
   az.rings_used = angular.count();
-  if (angular.empty()) {
-    az.status = "outside";
-    az.message = "no ring lies inside the map";
+  StatusLadder ladder(options.status);
+  if (!ladder.data(!angular.empty(), "outside", "no ring lies inside the map")) {
+    az.status = ladder.status();
+    az.message = ladder.message();
   } else {
     az.spectrum = subtract_noise(angular.mean_power(), angular.mean_period(), options.noise_band);
-    const SpectrumFitResult fit = fit_spectrum(az.spectrum, options.fit_band, options.fit,
-                                               2.0 * median(angular_resolution), 2.0 * kPi);
+    const SpectrumFitResult fit =
+        fit_spectrum(az.spectrum, options.fit_band, options.fit,
+                     {.min = 2.0 * median(angular_resolution),
+                      .max = 2.0 * kPi,
+                      .quantity = "theta_c",
+                      .unit = " rad",
+                      .min_name = "two samples or map pixels, whichever is coarser",
+                      .max_name = "the circle"},
+                     ladder);
     az.status = fit.status;
     az.message = fit.message;
     az.B_rad2 = fit.B;

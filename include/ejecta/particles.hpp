@@ -117,6 +117,11 @@ struct ParticleAnalysisOptions {
   int bed_type = 1;                    // the bed's grains (LIGGGHTS dumps: 1 bed, 2 projectile)
   double projectile_radius_mm = 13.0;  // the paper's 1.3 cm: the z_0 search radius
   double significance_sigma = 5.0;     // standard errors above the Poisson floor for "ok"
+  // The significance gate (window_status.hpp). true: a fit band not significance_sigma above the
+  // Poisson floor is "sparse", unfitted. false, the paper's reading: the Gaussian is fitted over
+  // the fit band anyway, and a theta_c that would otherwise be "ok" is reported with the status
+  // "below_poisson_floor"; gate_status says what the gate says.
+  bool significance_gate = true;
   // Options *(ours)*, off by default as in the paper:
   bool subtract_poisson_floor = false;  // fit P_n - N instead of P_n
   bool box_size_correction = false;     // divide P_n by sinc^2(pi n / bins), the boxes' smoothing
@@ -195,8 +200,12 @@ struct ParticleAnalysis {
   double floor_z = 0.0;  // z_f (m)
   int particles = 0;     // in the band
   double grains_per_box = 0.0;
-  std::string status = "sparse";  // "ok", "sparse", "unresolved", "no_fit"
-  std::string message;            // why, when not ok
+  // "ok", "sparse", "unresolved", "no_fit"; "below_poisson_floor" without the significance gate
+  std::string status = "sparse";
+  std::string message;  // why, when not ok
+  // Without the significance gate: "ok" or "sparse", the gate's verdict on the fit band (nullopt
+  // with the gate, or when the band held too few grains to reach it).
+  std::optional<std::string> gate_status;
   std::optional<double> theta_rad, theta_err_rad;
   std::optional<double> A, B_rad2, B_err_rad2;
   std::string fit_status;  // to_string(FitStatus) when the fit ran, else empty

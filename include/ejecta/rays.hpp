@@ -53,6 +53,7 @@
 #include "ejecta/fit.hpp"
 #include "ejecta/profile.hpp"
 #include "ejecta/spectrum.hpp"
+#include "ejecta/window_status.hpp"
 
 namespace ejecta {
 
@@ -99,6 +100,11 @@ struct RingOptions {
   Interpolation sampling = Interpolation::Cubic;  // map pixels at the ring points
   SpectrumOptions spectrum;
   GaussianFitOptions fit;
+  // The status ladder (window_status.hpp) with its one option of the maps: lambda_c k_lo > 2 is
+  // "unresolved". A ring's samples are finer than the map's pixels, so a Gaussian as wide as a
+  // few pixels passes the range test yet has fallen below exp(-4) of its peak at n = 10: the fit
+  // would see only its tail.
+  StatusOptions status{.max_lambda_k_lo = 2.0};
   // Unwrap image: rows evenly spaced from unwrap_inner_rim (or the first ring, if smaller) to
   // the last ring, one column per azimuth.
   double unwrap_inner_rim = 1.0;
@@ -186,7 +192,7 @@ std::vector<cv::Point2d> ring_pixels(const RayMap& map, const CraterSpec& crater
 // plain map.
 double ring_radius_km(const RayMap& map, double distance_km);
 
-// A spectrum's fit, with the status rules of the curtain pipeline.
+// A spectrum's fit, with the status ladder's last rungs (window_status.hpp).
 struct SpectrumFitResult {
   std::string status = "ok";
   std::string message;
@@ -194,12 +200,13 @@ struct SpectrumFitResult {
   GaussianFit fit;
 };
 
-// Fits a noise-subtracted spectrum over `fit_band`: "no_signal" when the band is not
-// significant, "no_fit" when the solver fails, "unresolved" when lambda < min_lambda or
-// lambda > max_lambda.
+// Climbs `ladder` from the signal gate on for a noise-subtracted spectrum fitted over `fit_band`:
+// "no_signal" when the band is not significant, "no_fit" when the solver fails, "unresolved" when
+// lambda is outside `range` (or decayed before the band, the ladder's option). A, B and their
+// errors are set once the fit converged, lambda once the status is "ok".
 SpectrumFitResult fit_spectrum(const NoiseSubtracted& spectrum, Band fit_band,
-                               const GaussianFitOptions& options, double min_lambda,
-                               double max_lambda);
+                               const GaussianFitOptions& options, const ResolvedRange& range,
+                               StatusLadder& ladder);
 
 struct RingResult {
   double distance_km = 0.0;

@@ -22,6 +22,7 @@ struct Opts {
   int bed_type = 1;
   double projectile_radius_mm = 13.0;
   bool subtract_poisson = false, box_correction = false;
+  bool no_significance_gate = false;
   bool report = false;
   bool crater_from_bed = false;
   CLI::Option *bed_height = nullptr, *dt = nullptr, *crater = nullptr;
@@ -76,6 +77,7 @@ int run(const Opts& o) {
   options.projectile_radius_mm = o.projectile_radius_mm;
   options.subtract_poisson_floor = o.subtract_poisson;
   options.box_size_correction = o.box_correction;
+  options.significance_gate = !o.no_significance_gate;
   ejecta::validate(options, "ejecta particles");
 
   // Everything is read and analysed before anything is written: a bad file leaves no output.
@@ -152,6 +154,11 @@ const bool registered = ejecta::cli::register_command(
                     "fit P_n - N (the Poisson floor) instead of P_n");
        sub.add_flag("--box-correction", o->box_correction,
                     "divide P_n by sinc^2(pi n / bins), the boxes' smoothing");
+       sub.add_flag("--no-significance-gate", o->no_significance_gate,
+                    "the paper's reading: fit the Gaussian over the fit band even when its power "
+                    "is not 5 standard errors above the Poisson floor; such a theta_c gets the "
+                    "status below_poisson_floor, and curtain.json's gate_status says what the "
+                    "gate says (ok or sparse)");
        sub.add_flag("--report", o->report,
                     "also write DIR/report.html: Fig. 7, each snapshot's azimuthal distribution "
                     "and spectrum with the fit");
