@@ -28,7 +28,8 @@
 //     errors: under pure Poisson noise each P_n (0 < n < bins/2) is exponential with mean and
 //     standard deviation N, so the mean of n_fit of them has standard error N / sqrt(n_fit);
 //     "unresolved" when theta_c < 2 boxes or > 2 pi *(ours, as METHOD.md 4)*; "no_fit" when the
-//     fit fails;
+//     fit fails (the order of the one ladder, window_status.hpp); without the significance gate
+//     an otherwise ok theta_c is "below_poisson_floor";
 //   - v_r = v . (p - c) / |p - c| (spherical, away from c), v_a = v . phi_hat with
 //     phi_hat = (-sin phi, cos phi, 0); va_over_vr = mean |v_a| / mean v_r, its error the two
 //     standard errors of the means propagated as if independent *(ours)*; null unless mean v_r > 0.

@@ -33,7 +33,7 @@
 // top-down image with a km/px scale and the crater centre in pixels, north up, treated as flat
 // (rho = d).
 //
-// Statuses per ring (as the curtain pipeline's windows): "ok"; "no_signal" (no variation on the
+// Statuses per ring (the one ladder of window_status.hpp, as the curtain pipeline's windows): "ok"; "no_signal" (no variation on the
 // ring, or the fit band is not significant above the noise band, METHOD.md 4); "unresolved"
 // (lambda_c < 2 max(ds, map pixel) or lambda_c > L, METHOD.md 4 with the map's pixel as a second
 // floor because the rings oversample coarse maps; or lambda_c k_lo > 2, k_lo the fit band's first
@@ -100,10 +100,9 @@ struct RingOptions {
   Interpolation sampling = Interpolation::Cubic;  // map pixels at the ring points
   SpectrumOptions spectrum;
   GaussianFitOptions fit;
-  // The status ladder (window_status.hpp) with its one option of the maps: lambda_c k_lo > 2 is
-  // "unresolved". A ring's samples are finer than the map's pixels, so a Gaussian as wide as a
-  // few pixels passes the range test yet has fallen below exp(-4) of its peak at n = 10: the fit
-  // would see only its tail.
+  // The status ladder (window_status.hpp) with the maps' own rule: lambda_c k_lo > 2 is
+  // "unresolved" (a Gaussian wider than a fifth of the ring passes the range test, yet has
+  // fallen below exp(-4) of its peak at n = 10: the fit would see only its tail).
   StatusOptions status{.max_lambda_k_lo = 2.0};
   // Unwrap image: rows evenly spaced from unwrap_inner_rim (or the first ring, if smaller) to
   // the last ring, one column per azimuth.
@@ -130,6 +129,10 @@ Site parse_site(const std::string& toml_text, const std::filesystem::path& origi
 
 // The keys parse_site accepts, dotted as config::Schema::keys() writes them.
 std::vector<std::string> site_keys();
+
+// A crater's name as a file name stem for its figures (letters, digits, '-' and '_'; others
+// become '_'): parse_site refuses two craters with the same stem.
+std::string crater_file_stem(const std::string& name);
 
 // A point on the sphere, radians.
 struct LonLat {
