@@ -7,9 +7,11 @@
 #include <sstream>
 
 #include "ejecta/analysis/enum_names.hpp"
+#include "ejecta/analysis/window_status.hpp"
 #include "ejecta/core/config.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/stats.hpp"
+#include "psf_noise_shape.hpp"
 
 namespace ejecta {
 namespace {
@@ -51,136 +53,10 @@ struct LineWindow {
   }
 };
 
-// 64 random bits, a fixed sequence (splitmix64): the same shape on every machine and run.
-std::uint64_t next_bits(std::uint64_t& state) {
-  std::uint64_t z = (state += 0x9E3779B97F4A7C15ULL);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  return z ^ (z >> 31);
-}
-double next_uniform(std::uint64_t& state) {
-  return (next_bits(state) >> 11) * 0x1.0p-53;
-}
-
-// The noise's shape through the PSF (analysis.hpp, "Noise through the PSF"): the mean power of
-// the profile of one point source imaged through a Gaussian PSF of psf_sigma px onto square
-// pixels and sampled like the frames (the same sample_image, resample_even and power_spectrum),
-// over positions spread evenly in area over where the PSF and the interpolation reach the samples
-// (kPsfSources of a fixed sequence, the same shape every run; for white pixel noise on a straight
-// line every pixel once); normalised to 1 at n = 1.
-constexpr int kPsfSources = 2048;  // the sources
 constexpr double kMinPsfTransfer = 1e-3;
 // The weighted fit whitens a line by white pixel noise's shape where it is at least this over the
 // fit and noise bands (of its value at n = 1).
 constexpr double kMinWhiteTransfer = 0.05;
-
-// One row of the profile: the image positions it samples, and for a line's centre row the arc
-// positions of those samples, resampled to the even arc grid (empty: the samples are the grid).
-struct ShapeRow {
-  std::vector<cv::Point2d> positions;
-  std::vector<double> s;
-};
-
-// How far from a sample a point source still reaches it: the spot and the interpolation kernel.
-int psf_reach_px(double psf_sigma) {
-  return static_cast<int>(std::ceil(4.0 * psf_sigma)) + 4;
-}
-
-// `next_source(state)` draws the next of `sources` source positions from the splitmix state.
-template <typename Source>
-std::vector<double> psf_noise_shape(const std::vector<ShapeRow>& rows, int n, double psf_sigma,
-                                    const AnalysisOptions& opt, int sources, Source next_source) {
-  const int reach = psf_reach_px(psf_sigma);
-  const int half = reach + 4, size = 2 * half + 2;
-  std::uint64_t state = 0x5EED;
-  std::vector<double> shape, wx, wy, profile(n), values;
-  cv::Mat patch(size, size, CV_32F);
-  for (int s = 0; s < sources; ++s) {
-    const cv::Point2d q = next_source(state);
-    const int x0 = static_cast<int>(std::floor(q.x)) - half,
-              y0 = static_cast<int>(std::floor(q.y)) - half;
-    pixel_integrated_gaussian(q.x, psf_sigma, x0, size, wx);
-    pixel_integrated_gaussian(q.y, psf_sigma, y0, size, wy);
-    for (int j = 0; j < size; ++j) {
-      float* row = patch.ptr<float>(j);
-      for (int i = 0; i < size; ++i) row[i] = static_cast<float>(wy[j] * wx[i]);
-    }
-    std::fill(profile.begin(), profile.end(), 0.0);
-    for (const ShapeRow& row : rows) {
-      values.assign(row.positions.size(), 0.0);
-      bool reached = false;
-      for (std::size_t j = 0; j < row.positions.size(); ++j) {
-        const cv::Point2d d = row.positions[j] - q;
-        if (std::abs(d.x) < reach && std::abs(d.y) < reach) {
-          values[j] =
-              sample_image(patch, row.positions[j] - cv::Point2d(x0, y0), opt.profile.sampling);
-          reached = true;
-        }
-      }
-      if (!reached) continue;
-      if (!row.s.empty()) values = resample_even(row.s, values, n, opt.profile.resampling);
-      for (int j = 0; j < n; ++j) profile[j] += values[j];
-    }
-    const std::vector<double> p = power_spectrum(profile, opt.spectrum);
-    if (shape.empty()) shape.assign(p.size(), 0.0);
-    for (std::size_t i = 0; i < p.size(); ++i) shape[i] += p[i];
-  }
-  const double unit = shape.size() > 1 ? shape[1] : 0.0;
-  for (double& v : shape) v = unit > 0.0 ? v / unit : 0.0;
-  return shape;
-}
-
-// A ring's band (every ring at the same azimuths): sources over the annulus the rings span, the
-// margin the PSF and the interpolation reach across.
-std::vector<double> ring_psf_noise_shape(const std::vector<ShapeRow>& rings, cv::Point2d centre,
-                                         double psf_sigma, const AnalysisOptions& opt) {
-  double r_lo = 1e300, r_hi = 0.0;
-  for (const ShapeRow& ring : rings)
-    for (const cv::Point2d& p : ring.positions) {
-      const double r = cv::norm(p - centre);
-      r_lo = std::min(r_lo, r);
-      r_hi = std::max(r_hi, r);
-    }
-  const int reach = psf_reach_px(psf_sigma);
-  const double a2 = std::pow(std::max(0.0, r_lo - reach), 2), b2 = std::pow(r_hi + reach, 2);
-  const int n = static_cast<int>(rings.front().positions.size());
-  return psf_noise_shape(rings, n, psf_sigma, opt, kPsfSources, [&](std::uint64_t& state) {
-    const double r = std::sqrt(a2 + (b2 - a2) * next_uniform(state));
-    const double phi = 2.0 * M_PI * next_uniform(state);
-    return centre + r * cv::Point2d(std::cos(phi), std::sin(phi));
-  });
-}
-
-// A straight line and its band's rows: sources over the rectangle the rows' samples span, with
-// the same margin; n the even arc grid's samples. White pixel noise (psf_sigma 0: a source is
-// one pixel) takes every pixel of the rectangle once, so its shape is exact (and mirrors with the
-// line's geometry).
-std::vector<double> line_psf_noise_shape(const std::vector<ShapeRow>& rows, int n, double psf_sigma,
-                                         const AnalysisOptions& opt) {
-  double x_lo = 1e300, x_hi = -1e300, y_lo = 1e300, y_hi = -1e300;
-  for (const ShapeRow& row : rows)
-    for (const cv::Point2d& p : row.positions) {
-      x_lo = std::min(x_lo, p.x);
-      x_hi = std::max(x_hi, p.x);
-      y_lo = std::min(y_lo, p.y);
-      y_hi = std::max(y_hi, p.y);
-    }
-  const int reach = psf_reach_px(psf_sigma);
-  x_lo -= reach, x_hi += reach, y_lo -= reach, y_hi += reach;
-  if (!(psf_sigma > 0.0)) {
-    std::vector<cv::Point2d> pixels;
-    for (int y = static_cast<int>(std::ceil(y_lo)); y <= static_cast<int>(std::floor(y_hi)); ++y)
-      for (int x = static_cast<int>(std::ceil(x_lo)); x <= static_cast<int>(std::floor(x_hi)); ++x)
-        pixels.emplace_back(x, y);
-    std::size_t next = 0;
-    return psf_noise_shape(rows, n, 0.0, opt, static_cast<int>(pixels.size()),
-                           [&](std::uint64_t&) { return pixels[next++]; });
-  }
-  return psf_noise_shape(rows, n, psf_sigma, opt, kPsfSources, [&](std::uint64_t& state) {
-    const double x = x_lo + (x_hi - x_lo) * next_uniform(state);
-    return cv::Point2d(x, y_lo + (y_hi - y_lo) * next_uniform(state));
-  });
-}
 
 // Whitening divides by the shape: where it passes almost nothing over the fit and noise bands,
 // noise and pattern are gone, and the line's frames are refused with the reason (empty when
@@ -210,25 +86,28 @@ void check_ring_inside(const Shot& shot, const LineSpec& line, int w, int h) {
   const cv::Point2d c = line.center_px;
   if (!(c.x - outer >= 0.0 && c.x + outer <= w - 1.0 && c.y - outer >= 0.0 &&
         c.y + outer <= h - 1.0))
-    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' ring_px: the ring" +
-                     (line.band_px > 1 ? " band" : "") + " of " + fmt(outer) + " px about (" +
-                     fmt(c.x) + ", " + fmt(c.y) + ") leaves the " + std::to_string(w) + "x" +
-                     std::to_string(h) + " image");
+    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name +
+                     "' ring_px: the ring" + (line.band_px > 1 ? " band" : "") + " of " +
+                     fmt(outer) + " px about (" + fmt(c.x) + ", " + fmt(c.y) + ") leaves the " +
+                     std::to_string(w) + "x" + std::to_string(h) + " image");
 }
 
 void check_line_inside(const Shot& shot, const LineSpec& line, int w, int h) {
   if (line.is_ring()) return check_ring_inside(shot, line, w, h);
-  for (const auto& [label, p] : {std::pair{"from_px", line.from_px}, std::pair{"to_px", line.to_px}}) {
+  for (const auto& [label, p] :
+       {std::pair{"from_px", line.from_px}, std::pair{"to_px", line.to_px}}) {
     if (!(p.x >= 0.0 && p.x <= w - 1.0 && p.y >= 0.0 && p.y <= h - 1.0)) {
-      throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' " + label + " (" +
-                       fmt(p.x) + ", " + fmt(p.y) + ") is outside the " + std::to_string(w) + "x" +
-                       std::to_string(h) + " image");
+      throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' " + label +
+                       " (" + fmt(p.x) + ", " + fmt(p.y) + ") is outside the " + std::to_string(w) +
+                       "x" + std::to_string(h) + " image");
     }
   }
   if (line.samples < 2)
-    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' samples: need at least 2");
+    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name +
+                     "' samples: need at least 2");
   if (line.from_px == line.to_px)
-    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "': from_px equals to_px");
+    throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name +
+                     "': from_px equals to_px");
   // A band's rows must lie in the image (its columns depend on the frame: checked per frame).
   const double half = (line.band_px - 1) / 2.0;
   const double top = std::min(line.from_px.y, line.to_px.y) - half;
@@ -489,9 +368,11 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
   }
   // Outside the silhouette is beyond the curtain (docs/method.md 3).
   if (!shot.radius_mm) {
-    const double lo = std::min(line.from_px.x, line.to_px.x), hi = std::max(line.from_px.x, line.to_px.x);
+    const double lo = std::min(line.from_px.x, line.to_px.x),
+                 hi = std::max(line.from_px.x, line.to_px.x);
     if (lo < sil.left_px || hi > sil.right_px) {
-      reason = "the line reaches beyond the silhouette (" + fmt(sil.left_px) + " .. " + fmt(sil.right_px) + " px)";
+      reason = "the line reaches beyond the silhouette (" + fmt(sil.left_px) + " .. " +
+               fmt(sil.right_px) + " px)";
       return FrameUse::Limb;
     }
   }
@@ -650,6 +531,42 @@ GaussianFit whittle_window_fit(const LineWindow& lw, const NoiseSubtracted& spec
   return fit;
 }
 
+// The status of a window with too few usable frames: what refused them, when that was one thing
+// only (bad pixels, or a geometry without a usable mapping); "limb" otherwise.
+std::string unusable_status(const LineWindow& lw) {
+  const bool limb = lw.limb > 0 || lw.no_silhouette > 0;
+  if (lw.bad_pixels > 0 && !limb) return "bad_pixels";
+  if (lw.degenerate > 0 && !limb && lw.bad_pixels == 0) return "degenerate";
+  return "limb";
+}
+
+// The fit of a window's spectrum by a method other than Whittle's: the weighted fit on the raw
+// power and what the noise subtraction removed (fit.hpp, fit_gaussian_weighted), or least
+// squares (and its robust and log-linear variants) on the noise-subtracted power.
+GaussianFit line_window_fit(const LineWindow& lw, const NoiseSubtracted& spectrum,
+                            const AnalysisOptions& opt) {
+  if (opt.fit.method != FitMethod::Weighted) {
+    const BandData band = band_data(spectrum.k, spectrum.power, opt.fit_band);
+    return fit_gaussian(band.k, band.power, opt.fit);
+  }
+  const std::vector<double> raw = lw.spectra.mean_power();
+  std::vector<double> noise(raw.size(), 0.0);
+  for (std::size_t i = 0; i < raw.size() && i < spectrum.power.size(); ++i)
+    noise[i] = std::max(0.0, raw[i] - spectrum.power[i]);
+  BandData band_raw = band_data(spectrum.k, raw, opt.fit_band);
+  BandData band_noise = band_data(spectrum.k, noise, opt.fit_band);
+  if (opt.fit.fit_noise_level) {
+    // The noise band's harmonics fix the noise level's factor with the fit band's.
+    const BandData extra_raw = band_data(spectrum.k, raw, opt.noise_band);
+    const BandData extra_noise = band_data(spectrum.k, noise, opt.noise_band);
+    band_raw.k.insert(band_raw.k.end(), extra_raw.k.begin(), extra_raw.k.end());
+    band_raw.power.insert(band_raw.power.end(), extra_raw.power.begin(), extra_raw.power.end());
+    band_noise.power.insert(band_noise.power.end(), extra_noise.power.begin(),
+                            extra_noise.power.end());
+  }
+  return fit_gaussian_weighted(band_raw.k, band_raw.power, band_noise.power, opt.fit);
+}
+
 // The analysis options of one line: a ring fits and subtracts noise over its own bands.
 AnalysisOptions options_for(const AnalysisOptions& analysis, const LineSpec& line) {
   AnalysisOptions opt = analysis;
@@ -669,23 +586,23 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
   w.frames_used = lw.used;
   w.t_ms = median(lw.times);
   w.t_over_tau = tau_ms > 0.0 ? w.t_ms / tau_ms : 0.0;
-  auto fail = [&](std::string status, std::string message) {
-    w.status = std::move(status);
-    w.message = std::move(message);
+  StatusLadder ladder;
+  auto finish = [&] {
+    w.status = ladder.status();
+    w.message = ladder.message();
     return w;
   };
-  if (lw.used == 0 || 2 * lw.used < lw.frames) {
-    std::string status = lw.bad_pixels > 0 && lw.limb == 0 && lw.no_silhouette == 0 ? "bad_pixels" : "limb";
-    if (lw.degenerate > 0 && lw.limb == 0 && lw.no_silhouette == 0 && lw.bad_pixels == 0) status = "degenerate";
-    return fail(status, std::to_string(lw.frames - lw.used) + " of " + std::to_string(lw.frames) +
-                            " frames unusable: " + lw.last_reason);
-  }
+  if (!ladder.data(lw.used > 0 && 2 * lw.used >= lw.frames, unusable_status(lw),
+                   std::to_string(lw.frames - lw.used) + " of " + std::to_string(lw.frames) +
+                       " frames unusable: " + lw.last_reason))
+    return finish();
   const double r = lw.r_sum / lw.used;
   const double ds = lw.ds_sum / lw.used;
   w.r_mm = r;
   w.radius_mm = lw.radius_sum / lw.used;
 
-  NoiseSubtracted spectrum = subtract_noise(lw.spectra.mean_power(), lw.spectra.mean_period(), opt.noise_band);
+  NoiseSubtracted spectrum =
+      subtract_noise(lw.spectra.mean_power(), lw.spectra.mean_period(), opt.noise_band);
   if (!lw.noise.empty())
     subtract_row_noise(lw.spectra.mean_power(), lw.noise.mean_power(), opt.noise_band, spectrum);
   if (opt.keep_diagnostics) {
@@ -693,7 +610,7 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
     lw.diagnostics.ds_mm = ds;
     w.diagnostics = std::move(lw.diagnostics);
   }
-  if (lw.flat == lw.used) return fail("no_signal", "the profile has no variation");
+  if (!ladder.varies(lw.flat != lw.used, "the profile has no variation")) return finish();
   GaussianFit fit;
   if (opt.fit.method == FitMethod::Whittle) {
     std::string why;
@@ -702,34 +619,14 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
     if (fit.likelihood_ratio) w.significance = std::sqrt(*fit.likelihood_ratio);
     if (fit.averages > 0.0) w.averages = fit.averages;
     if (noise_averages > 0.0) w.noise_averages = noise_averages;
-    if (!why.empty()) return fail("no_signal", why);
+    if (!ladder.significant(why.empty(), why)) return finish();
   } else {
-    if (!fit_band_significant(spectrum, opt.fit_band))
-      return fail("no_signal", "the fit band's power is not significant above the noise band");
-    BandData band = band_data(spectrum.k, spectrum.power, opt.fit_band);
-    if (opt.fit.method == FitMethod::Weighted) {
-      // The raw power and what the noise subtraction removed (fit.hpp, fit_gaussian_weighted).
-      const std::vector<double> raw = lw.spectra.mean_power();
-      std::vector<double> noise(raw.size(), 0.0);
-      for (std::size_t i = 0; i < raw.size() && i < spectrum.power.size(); ++i)
-        noise[i] = std::max(0.0, raw[i] - spectrum.power[i]);
-      BandData band_raw = band_data(spectrum.k, raw, opt.fit_band);
-      BandData band_noise = band_data(spectrum.k, noise, opt.fit_band);
-      if (opt.fit.fit_noise_level) {
-        // The noise band's harmonics fix the noise level's factor with the fit band's.
-        const BandData extra_raw = band_data(spectrum.k, raw, opt.noise_band);
-        const BandData extra_noise = band_data(spectrum.k, noise, opt.noise_band);
-        band_raw.k.insert(band_raw.k.end(), extra_raw.k.begin(), extra_raw.k.end());
-        band_raw.power.insert(band_raw.power.end(), extra_raw.power.begin(), extra_raw.power.end());
-        band_noise.power.insert(band_noise.power.end(), extra_noise.power.begin(),
-                                extra_noise.power.end());
-      }
-      fit = fit_gaussian_weighted(band_raw.k, band_raw.power, band_noise.power, opt.fit);
-    } else {
-      fit = fit_gaussian(band.k, band.power, opt.fit);
-    }
+    if (!ladder.significant(fit_band_significant(spectrum, opt.fit_band),
+                            "the fit band's power is not significant above the noise band"))
+      return finish();
+    fit = line_window_fit(lw, spectrum, opt);
   }
-  if (!fit.ok()) return fail("no_fit", std::string(to_string(fit.status)) + ": " + fit.message);
+  if (!ladder.fit(fit)) return finish();
   w.A = fit.A;
   w.B_mm2 = fit.B;
   w.B_err_mm2 = fit.sigma_B;
@@ -740,16 +637,15 @@ WindowResult finish_window(const Shot& shot, const LineSpec& line, LineWindow& l
   if (corrects_blur(opt, line)) {
     const double sigma2_mm = opt.psf_sigma_px * opt.psf_sigma_px * lw.blur_gain_sum / lw.used;
     b -= 4.0 * M_PI * M_PI * sigma2_mm;
-    if (!(b > 0.0)) return fail("unresolved", "the blur correction exceeds the fitted B");
   }
+  if (!ladder.resolved(b > 0.0, "the blur correction exceeds the fitted B")) return finish();
   const double lambda = std::sqrt(b);
-  const double period = spectrum.period;
-  if (lambda < 2.0 * ds)
-    return fail("unresolved", "lambda_c = " + fmt(lambda) + unit + " is below two samples (" +
-                                  fmt(2 * ds) + unit + ")");
-  if (lambda > period)
-    return fail("unresolved", "lambda_c = " + fmt(lambda) + unit + " exceeds the " +
-                                  (ring ? "circle (" : "line (") + fmt(period) + unit + ")");
+  if (!ladder.resolved(lambda, {.min = 2.0 * ds,
+                                .max = spectrum.period,
+                                .unit = unit,
+                                .max_name = ring ? "the circle" : "the line"}))
+    return finish();
+  w.status = ladder.status();
   const double sigma_lambda = fit.sigma_B / (2.0 * lambda);
   if (ring) {
     // k in rad^-1: sqrt(B) is the azimuthal angle itself; lengths on the circle of radius R.
@@ -785,15 +681,18 @@ double crater_time_ms(double crater_diameter_mm, double gravity_m_s2) {
   return 1000.0 * std::sqrt(crater_diameter_mm * 1e-3 / gravity_m_s2);
 }
 
-AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const ProgressCallback& progress) {
+AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames,
+                            const ProgressCallback& progress) {
   const FrameInfo& info = frames.info();
   const std::string src = shot.source.string();
   if (info.frames == 0) throw InputError(src + ": no frames");
   const std::size_t first = shot.range.first_index;
-  const std::size_t last = std::min(shot.range.last_index.value_or(info.frames - 1), info.frames - 1);
+  const std::size_t last =
+      std::min(shot.range.last_index.value_or(info.frames - 1), info.frames - 1);
   const std::size_t stride = std::max<std::size_t>(1, shot.range.stride);
   if (first >= info.frames)
-    throw InputError(shot.config_path.string() + ": [frames] first_index: " + std::to_string(first) +
+    throw InputError(shot.config_path.string() +
+                     ": [frames] first_index: " + std::to_string(first) +
                      " is past the last frame (" + std::to_string(info.frames - 1) + ")");
   if (last < first)
     throw InputError(shot.config_path.string() + ": [frames] last_index: before first_index");
@@ -801,22 +700,30 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const Progres
 
   Camera camera = shot.camera;
   if (camera.projection == Projection::Perspective)
-    camera.principal_px = shot.principal_px.value_or(cv::Point2d((info.width - 1) / 2.0, (info.height - 1) / 2.0));
+    camera.principal_px =
+        shot.principal_px.value_or(cv::Point2d((info.width - 1) / 2.0, (info.height - 1) / 2.0));
 
   // Frame times: a times.csv beside directory frames; else first_ms + i interval_ms (shot.toml,
   // or the camera's own records for .cine).
   const bool per_frame_times = info.format != "cine" && frames.frame_time_ms(0).has_value();
   double interval = 0.0, first_ms = 0.0;
   if (!per_frame_times) {
-    if (shot.interval_ms) interval = *shot.interval_ms;
-    else if (info.frame_rate_hz && *info.frame_rate_hz > 0.0) interval = 1000.0 / *info.frame_rate_hz;
-    else throw InputError(shot.config_path.string() + ": [frames] interval_ms: missing, and " + src +
-                          " does not record a frame rate");
-    if (shot.first_ms) first_ms = *shot.first_ms;
-    else if (auto t0 = frames.frame_time_ms(0)) first_ms = *t0;
-    else if (info.trigger_ms) first_ms = *info.trigger_ms;
-    else throw InputError(shot.config_path.string() + ": [frames] first_ms: missing, and " + src +
-                          " does not record frame times");
+    if (shot.interval_ms)
+      interval = *shot.interval_ms;
+    else if (info.frame_rate_hz && *info.frame_rate_hz > 0.0)
+      interval = 1000.0 / *info.frame_rate_hz;
+    else
+      throw InputError(shot.config_path.string() + ": [frames] interval_ms: missing, and " + src +
+                       " does not record a frame rate");
+    if (shot.first_ms)
+      first_ms = *shot.first_ms;
+    else if (auto t0 = frames.frame_time_ms(0))
+      first_ms = *t0;
+    else if (info.trigger_ms)
+      first_ms = *info.trigger_ms;
+    else
+      throw InputError(shot.config_path.string() + ": [frames] first_ms: missing, and " + src +
+                       " does not record frame times");
   }
   auto time_of = [&](std::size_t i) {
     if (per_frame_times) {
@@ -841,7 +748,9 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const Progres
   auto flush = [&]() {
     if (current_window < 0) return;
     for (std::size_t l = 0; l < shot.lines.size(); ++l) {
-      if (state[l].frames > 0) result.lines[l].windows.push_back(finish_window(shot, shot.lines[l], state[l], result.tau_ms));
+      if (state[l].frames > 0)
+        result.lines[l].windows.push_back(
+            finish_window(shot, shot.lines[l], state[l], result.tau_ms));
       state[l].reset();
     }
   };
@@ -875,11 +784,21 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const Progres
       lw.times.push_back(t);
       std::string reason;
       switch (process_frame(shot, camera, shot.lines[l], grey, signal, t, lw, reason)) {
-        case FrameUse::Used: ++lw.used; break;
-        case FrameUse::Limb: ++lw.limb; break;
-        case FrameUse::NoSilhouette: ++lw.no_silhouette; break;
-        case FrameUse::BadPixels: ++lw.bad_pixels; break;
-        case FrameUse::Degenerate: ++lw.degenerate; break;
+        case FrameUse::Used:
+          ++lw.used;
+          break;
+        case FrameUse::Limb:
+          ++lw.limb;
+          break;
+        case FrameUse::NoSilhouette:
+          ++lw.no_silhouette;
+          break;
+        case FrameUse::BadPixels:
+          ++lw.bad_pixels;
+          break;
+        case FrameUse::Degenerate:
+          ++lw.degenerate;
+          break;
       }
       if (!reason.empty()) lw.last_reason = frames.frame_name(i) + ": " + reason;
     }

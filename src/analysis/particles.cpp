@@ -1,13 +1,12 @@
-// Particle snapshots and the particle-based theta_c (docs/method.md section 12); see particles.hpp.
+// The particle-based theta_c of snapshots (docs/method.md section 12), the crater in the bed and
+// curtain.json; see particles.hpp. The dump reader is particle_dump.cpp.
 #include "ejecta/analysis/particles.hpp"
-
-#include <zlib.h>
 
 #include <algorithm>
 #include <charconv>
-#include <limits>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <numbers>
 #include <numeric>
 #include <sstream>
@@ -15,6 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "ejecta/analysis/analysis.hpp"
+#include "ejecta/analysis/window_status.hpp"
 #include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/json_values.hpp"
@@ -24,330 +24,6 @@
 namespace ejecta {
 
 namespace fs = std::filesystem;
-
-void Snapshot::add(std::int64_t id_, int type_, double x_, double y_, double z_, double vx_,
-                   double vy_, double vz_, double radius_) {
-  id.push_back(id_);
-  type.push_back(type_);
-  x.push_back(x_);
-  y.push_back(y_);
-  z.push_back(z_);
-  vx.push_back(vx_);
-  vy.push_back(vy_);
-  vz.push_back(vz_);
-  radius.push_back(radius_);
-}
-
-// ---------------------------------------------------------------------------------------------
-// Reading `dump custom` files.
-
-namespace {
-
-// The whole file, inflated when it is gzip (zlib reads plain files through the same calls).
-std::string read_all(const fs::path& path) {
-  std::error_code ec;
-  if (!fs::exists(path, ec)) throw InputError(path.string() + ": no such file");
-  if (fs::is_directory(path, ec)) throw InputError(path.string() + ": is a directory, not a dump");
-  gzFile file = gzopen(path.c_str(), "rb");
-  if (!file) throw InputError(path.string() + ": cannot open");
-  gzbuffer(file, 1 << 17);
-  std::string text;
-  std::vector<char> buffer(1 << 17);
-  for (;;) {
-    const int n = gzread(file, buffer.data(), static_cast<unsigned>(buffer.size()));
-    if (n <= 0) break;
-    text.append(buffer.data(), static_cast<std::size_t>(n));
-  }
-  int err = Z_OK;
-  const std::string message = gzerror(file, &err);
-  const int close = gzclose(file);
-  if (err != Z_OK || close != Z_OK) {
-    // Z_BUF_ERROR: the gzip stream stops in the middle (a file cut short).
-    const bool cut = err == Z_BUF_ERROR || close == Z_BUF_ERROR;
-    throw InputError(path.string() + ": cannot read: " +
-                     (cut               ? std::string("compressed data ends early (truncated file)")
-                      : message.empty() ? std::string("read error")
-                                        : message));
-  }
-  return text;
-}
-
-bool is_space(char c) {
-  return c == ' ' || c == '\t' || c == '\r' || c == '\f' || c == '\v';
-}
-
-std::string_view trim(std::string_view s) {
-  while (!s.empty() && is_space(s.front())) s.remove_prefix(1);
-  while (!s.empty() && is_space(s.back())) s.remove_suffix(1);
-  return s;
-}
-
-void split(std::string_view s, std::vector<std::string_view>& out) {
-  out.clear();
-  std::size_t i = 0;
-  while (i < s.size()) {
-    while (i < s.size() && is_space(s[i])) ++i;
-    const std::size_t start = i;
-    while (i < s.size() && !is_space(s[i])) ++i;
-    if (i > start) out.push_back(s.substr(start, i - start));
-  }
-}
-
-bool parse_double(std::string_view s, double& value) {
-  if (!s.empty() && s.front() == '+') s.remove_prefix(1);
-  const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), value);
-  return ec == std::errc() && end == s.data() + s.size() && std::isfinite(value);
-}
-
-template <class Int>
-bool parse_int(std::string_view s, Int& value) {
-  if (!s.empty() && s.front() == '+') s.remove_prefix(1);
-  const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), value);
-  return ec == std::errc() && end == s.data() + s.size();
-}
-
-std::string shorten(std::string_view s) {
-  s = trim(s);
-  return s.size() > 60 ? std::string(s.substr(0, 57)) + "..." : std::string(s);
-}
-
-// Lines of a text with their 1-based numbers; messages name "origin:line".
-class LineReader {
- public:
-  LineReader(std::string_view text, const std::string& origin) : text_(text), origin_(origin) {}
-
-  // The next line (without its end), or nullopt at the end of the text.
-  std::optional<std::string_view> next() {
-    if (pos_ >= text_.size()) return std::nullopt;
-    const std::size_t end = text_.find('\n', pos_);
-    const std::size_t stop = end == std::string_view::npos ? text_.size() : end;
-    std::string_view line = text_.substr(pos_, stop - pos_);
-    pos_ = end == std::string_view::npos ? text_.size() : end + 1;
-    ++line_;
-    return line;
-  }
-
-  // The next line that is not blank, or nullopt at the end.
-  std::optional<std::string_view> next_nonblank() {
-    while (auto line = next()) {
-      if (!trim(*line).empty()) return line;
-    }
-    return std::nullopt;
-  }
-
-  [[noreturn]] void fail(const std::string& what, int line = -1) const {
-    throw InputError(origin_ + ":" + std::to_string(line < 0 ? line_ : line) + ": " + what);
-  }
-
-  // The next line; at the end of the text, an error saying what was expected.
-  std::string_view require(const std::string& expected) {
-    auto line = next();
-    if (!line) {
-      ++line_;
-      fail("file ends where " + expected + " was expected (truncated?)");
-    }
-    return *line;
-  }
-
-  // The item name after "ITEM:" on the next line, which must be an ITEM line.
-  std::string_view require_item(const std::string& expected) {
-    const std::string_view line = trim(require("'ITEM: " + expected + "'"));
-    if (line.substr(0, 5) != "ITEM:") {
-      fail("expected 'ITEM: " + expected + "', got '" + shorten(line) + "'");
-    }
-    return trim(line.substr(5));
-  }
-
-  int line() const { return line_; }
-
- private:
-  std::string_view text_;
-  const std::string& origin_;
-  std::size_t pos_ = 0;
-  int line_ = 0;
-};
-
-bool starts_with(std::string_view s, std::string_view prefix) {
-  return s.substr(0, prefix.size()) == prefix;
-}
-
-// Column indices of the quantities we read; -1 when absent.
-struct Columns {
-  int id = -1, type = -1, x = -1, y = -1, z = -1, vx = -1, vy = -1, vz = -1, radius = -1,
-      diameter = -1;
-  int count = 0;
-  std::string names;              // as written, for messages
-  std::vector<std::string> name;  // each column's name
-};
-
-Columns parse_columns(std::string_view spec, LineReader& reader) {
-  std::vector<std::string_view> names;
-  split(spec, names);
-  Columns c;
-  c.count = static_cast<int>(names.size());
-  bool scaled = false;
-  for (int i = 0; i < c.count; ++i) {
-    const std::string_view n = names[i];
-    c.name.emplace_back(n);
-    if (i) c.names += ' ';
-    c.names += n;
-    int* slot = nullptr;
-    if (n == "id")
-      slot = &c.id;
-    else if (n == "type")
-      slot = &c.type;
-    else if (n == "x" || n == "xu")
-      slot = &c.x;
-    else if (n == "y" || n == "yu")
-      slot = &c.y;
-    else if (n == "z" || n == "zu")
-      slot = &c.z;
-    else if (n == "vx")
-      slot = &c.vx;
-    else if (n == "vy")
-      slot = &c.vy;
-    else if (n == "vz")
-      slot = &c.vz;
-    else if (n == "radius")
-      slot = &c.radius;
-    else if (n == "diameter")
-      slot = &c.diameter;
-    else if (n == "xs" || n == "ys" || n == "zs" || n == "xsu" || n == "ysu" || n == "zsu")
-      scaled = true;
-    if (!slot) continue;
-    if (*slot >= 0) reader.fail("column '" + std::string(n) + "' appears twice in 'ITEM: ATOMS'");
-    *slot = i;
-  }
-  std::string missing;
-  const std::pair<int, const char*> required[] = {{c.x, "x"},   {c.y, "y"},   {c.z, "z"},
-                                                  {c.vx, "vx"}, {c.vy, "vy"}, {c.vz, "vz"}};
-  for (const auto& [index, name] : required) {
-    if (index < 0) missing += std::string(missing.empty() ? "" : " ") + name;
-  }
-  if (!missing.empty()) {
-    reader.fail("'ITEM: ATOMS' lacks column(s) " + missing + " (needs x y z vx vy vz" +
-                (scaled ? ", unscaled: dump x y z, not xs ys zs)" : ")"));
-  }
-  return c;
-}
-
-}  // namespace
-
-std::vector<Snapshot> parse_dump(std::string_view text, const std::string& origin,
-                                 const DumpReadOptions& options) {
-  LineReader reader(text, origin);
-  std::vector<Snapshot> snapshots;
-  std::vector<std::string_view> tokens;
-  for (;;) {
-    auto first = reader.next_nonblank();
-    if (!first) break;
-    std::string_view line = trim(*first);
-    if (!starts_with(line, "ITEM:")) {
-      reader.fail("expected 'ITEM: TIMESTEP', got '" + shorten(line) + "'" +
-                  (snapshots.empty() ? "" : " (more atom lines than NUMBER OF ATOMS?)"));
-    }
-    std::string_view item = trim(line.substr(5));
-    // Optional blocks LAMMPS may write before the timestep.
-    while (item == "UNITS" || item == "TIME") {
-      reader.require("the value of ITEM: " + std::string(item));
-      item = reader.require_item("TIMESTEP");
-    }
-    if (item != "TIMESTEP")
-      reader.fail("expected 'ITEM: TIMESTEP', got 'ITEM: " + shorten(item) + "'");
-
-    Snapshot snap;
-    snap.source = origin;
-    {
-      const std::string_view value = trim(reader.require("the timestep"));
-      if (!parse_int(value, snap.step))
-        reader.fail("timestep '" + shorten(value) + "' is not an integer");
-    }
-    if (reader.require_item("NUMBER OF ATOMS") != "NUMBER OF ATOMS") {
-      reader.fail("expected 'ITEM: NUMBER OF ATOMS'");
-    }
-    std::int64_t count = 0;
-    {
-      const std::string_view value = trim(reader.require("the number of atoms"));
-      if (!parse_int(value, count) || count < 0) {
-        reader.fail("number of atoms '" + shorten(value) + "' is not a non-negative integer");
-      }
-    }
-    if (!starts_with(reader.require_item("BOX BOUNDS"), "BOX BOUNDS")) {
-      reader.fail("expected 'ITEM: BOX BOUNDS'");
-    }
-    for (int axis = 0; axis < 3; ++axis) {
-      const std::string_view value = reader.require("a box bounds line");
-      split(value, tokens);
-      // Two numbers, or three for a triclinic box (the tilt factor, ignored).
-      if (tokens.size() != 2 && tokens.size() != 3) {
-        reader.fail("box bounds line needs 2 numbers (lo hi), got " +
-                    std::to_string(tokens.size()));
-      }
-      double lo = 0.0, hi = 0.0;
-      if (!parse_double(tokens[0], lo) || !parse_double(tokens[1], hi)) {
-        reader.fail("box bounds '" + shorten(value) + "' are not finite numbers");
-      }
-      if (lo > hi) reader.fail("box bounds lo > hi");
-      snap.box_lo[axis] = lo;
-      snap.box_hi[axis] = hi;
-    }
-    const std::string_view atoms = reader.require_item("ATOMS");
-    if (!starts_with(atoms, "ATOMS")) reader.fail("expected 'ITEM: ATOMS ...'");
-    const Columns c = parse_columns(atoms.substr(5), reader);
-
-    const auto n = static_cast<std::size_t>(count);
-    for (auto* v : {&snap.x, &snap.y, &snap.z, &snap.vx, &snap.vy, &snap.vz, &snap.radius}) {
-      v->reserve(n);
-    }
-    snap.id.reserve(n);
-    snap.type.reserve(n);
-    std::vector<double> values(static_cast<std::size_t>(c.count));
-    for (std::size_t i = 0; i < n; ++i) {
-      auto data = reader.next();
-      if (!data) {
-        reader.fail("file ends after " + std::to_string(i) + " of " + std::to_string(n) +
-                        " atoms of timestep " + std::to_string(snap.step) + " (truncated?)",
-                    reader.line() + 1);
-      }
-      split(*data, tokens);
-      if (static_cast<int>(tokens.size()) != c.count) {
-        reader.fail("expected " + std::to_string(c.count) + " values (" + c.names + "), got " +
-                    std::to_string(tokens.size()));
-      }
-      std::int64_t id = static_cast<std::int64_t>(i) + 1;
-      int type = options.default_type;
-      for (int j = 0; j < c.count; ++j) {
-        if (j == c.id || j == c.type) continue;
-        if (j != c.x && j != c.y && j != c.z && j != c.vx && j != c.vy && j != c.vz &&
-            j != c.radius && j != c.diameter) {
-          continue;  // a column we do not use: not checked
-        }
-        if (!parse_double(tokens[j], values[j])) {
-          reader.fail(c.name[j] + " '" + shorten(tokens[j]) + "' (column " + std::to_string(j + 1) +
-                      ") is not a finite number");
-        }
-      }
-      if (c.id >= 0 && !parse_int(tokens[c.id], id)) {
-        reader.fail("id '" + shorten(tokens[c.id]) + "' is not an integer");
-      }
-      if (c.type >= 0 && !parse_int(tokens[c.type], type)) {
-        reader.fail("type '" + shorten(tokens[c.type]) + "' is not an integer");
-      }
-      const double radius = c.radius >= 0     ? values[c.radius]
-                            : c.diameter >= 0 ? 0.5 * values[c.diameter]
-                                              : options.default_radius_m;
-      snap.add(id, type, values[c.x], values[c.y], values[c.z], values[c.vx], values[c.vy],
-               values[c.vz], radius);
-    }
-    snapshots.push_back(std::move(snap));
-  }
-  if (snapshots.empty()) throw InputError(origin + ": no 'ITEM: TIMESTEP' found (empty dump?)");
-  return snapshots;
-}
-
-std::vector<Snapshot> read_dump(const fs::path& path, const DumpReadOptions& options) {
-  return parse_dump(read_all(path), path.string(), options);
-}
 
 // ---------------------------------------------------------------------------------------------
 // The analysis.
@@ -553,36 +229,49 @@ void set_velocities(ParticleAnalysis& r, const BandSample& b) {
   }
 }
 
-// "sparse" when the band holds fewer grains (floor) than boxes: no spectrum to fit.
-bool too_few_particles(ParticleAnalysis& r, double floor, int bins, const std::string& count) {
-  if (floor >= bins) return false;
-  r.status = "sparse";
-  r.message = count + " particles in the band, fewer than the " + std::to_string(bins) + " boxes";
-  return true;
+// The status ladder of the particle analysis (window_status.hpp): "sparse" for no pattern above
+// the Poisson floor, "below_poisson_floor" for a fit made without the significance gate.
+StatusLadder particle_ladder(const ParticleAnalysisOptions& o) {
+  return StatusLadder({.no_signal = "sparse",
+                       .significance_gate = o.significance_gate,
+                       .below_noise = "below_poisson_floor",
+                       .max_lambda_k_lo = std::nullopt});
 }
 
-// The fit's outcome into `r`: no_fit, unresolved (theta_c outside [2 boxes, 2 pi]) or ok.
-void set_fit_result(ParticleAnalysis& r, const GaussianFit& fit, double box_width) {
+// The ladder's verdict into `r`; without the gate, also what the gate says.
+void set_status(ParticleAnalysis& r, const StatusLadder& ladder) {
+  r.status = ladder.status();
+  r.message = ladder.message();
+  if (!ladder.options().significance_gate) r.gate_status = ladder.gate_status();
+}
+
+// Rung 1: the band holds at least as many grains (floor) as boxes, else no spectrum to fit.
+bool enough_particles(StatusLadder& ladder, double floor, int bins, const std::string& count) {
+  return ladder.data(
+      floor >= bins, "sparse",
+      count + " particles in the band, fewer than the " + std::to_string(bins) + " boxes");
+}
+
+// The fit's rungs into `r`: no_fit, unresolved (theta_c outside [2 boxes, 2 pi]), or the ladder's
+// final status.
+void set_fit_result(ParticleAnalysis& r, StatusLadder& ladder, const GaussianFit& fit,
+                    double box_width) {
   r.fit_status = to_string(fit.status);
-  if (!fit.ok() || !finite(fit.lambda) || !finite(fit.sigma_lambda)) {
-    r.status = "no_fit";
-    r.message = fit.message.empty() ? r.fit_status : fit.message;
-    return;
+  if (ladder.fit(fit)) {
+    r.A = fit.A;
+    r.B_rad2 = fit.B;
+    r.B_err_rad2 = fit.sigma_B;
+    if (ladder.resolved(fit.lambda, {.min = 2.0 * box_width,
+                                     .max = 2.0 * kPi,
+                                     .quantity = "theta_c",
+                                     .unit = " rad",
+                                     .min_name = "two boxes",
+                                     .max_name = "the circle"})) {
+      r.theta_rad = fit.lambda;
+      r.theta_err_rad = fit.sigma_lambda;
+    }
   }
-  r.A = fit.A;
-  r.B_rad2 = fit.B;
-  r.B_err_rad2 = fit.sigma_B;
-  if (fit.lambda < 2.0 * box_width || fit.lambda > 2.0 * kPi) {
-    r.status = "unresolved";
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "theta_c = %.3g rad is outside [2 boxes, 2 pi] = [%.3g, %.3g]",
-                  fit.lambda, 2.0 * box_width, 2.0 * kPi);
-    r.message = buf;
-    return;
-  }
-  r.status = "ok";
-  r.theta_rad = fit.lambda;
-  r.theta_err_rad = fit.sigma_lambda;
+  set_status(r, ladder);
 }
 
 // The Whittle side (particles.hpp, "Whittle"): S_n = N + A exp(-B k_n^2) on the raw power, nu from
@@ -608,15 +297,16 @@ void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double f
     noise[n] /= t;
   }
   r.power = power;
-  if (too_few_particles(r, floor, bins, sparse_count)) return;
+  StatusLadder ladder = particle_ladder(o);
+  if (!enough_particles(ladder, floor, bins, sparse_count)) return set_status(r, ladder);
   const BandData data = band_data(r.k, power, band);
   const BandData data_noise = band_data(r.k, noise, band);
   GaussianFit fit = fit_gaussian_whittle(data.k, data.power, data_noise.power, 1.0, o.fit);
-  if (fit.status == FitStatus::TooFewPoints) {
+  if (fit.status == FitStatus::TooFewPoints &&
+      !ladder.significant(false, "fewer than two fit-band harmonics above the Poisson floor (" +
+                                     fit.message + ")")) {
     r.fit_status = to_string(fit.status);
-    r.status = "sparse";
-    r.message = "fewer than two fit-band harmonics above the Poisson floor (" + fit.message + ")";
-    return;
+    return set_status(r, ladder);
   }
   if (fit.ok() || fit.status == FitStatus::RankDeficient) {
     // nu_n (particles.hpp): the noise's effective number F_N of the snapshots from their spectra
@@ -642,19 +332,17 @@ void whittle_band_power(ParticleAnalysis& r, std::vector<double> power, double f
     r.noise_averages = noise_nu;
     r.averages = fit.averages;
     if (fit.likelihood_ratio) r.significance = std::sqrt(*fit.likelihood_ratio);
-    if (!r.significance || *r.significance < o.significance_sigma) {
+    char buf[200];
+    std::snprintf(buf, sizeof buf,
+                  "Whittle likelihood ratio against the Poisson floor %.3g sigma (needs %.3g, "
+                  "mean averages %.3g)",
+                  r.significance.value_or(0.0), o.significance_sigma, nu);
+    if (!ladder.significant(r.significance && *r.significance >= o.significance_sigma, buf)) {
       r.fit_status = to_string(fit.status);
-      r.status = "sparse";
-      char buf[200];
-      std::snprintf(buf, sizeof buf,
-                    "Whittle likelihood ratio against the Poisson floor %.3g sigma (needs %.3g, "
-                    "mean averages %.3g)",
-                    r.significance.value_or(0.0), o.significance_sigma, nu);
-      r.message = buf;
-      return;
+      return set_status(r, ladder);
     }
   }
-  set_fit_result(r, fit, box_width);
+  set_fit_result(r, ladder, fit, box_width);
 }
 
 // The spectrum side of the analysis, from the raw power P_n (n = 0 .. bins/2) and the Poisson
@@ -689,20 +377,18 @@ void fit_band_power(ParticleAnalysis& r, std::vector<double> power, double floor
   }
   r.power = power;
 
-  if (too_few_particles(r, floor, bins, sparse_count)) return;
-  if (!r.significance || *r.significance < o.significance_sigma) {
-    r.status = "sparse";
-    char buf[160];
-    std::snprintf(buf, sizeof buf,
-                  "fit-band power %.3g standard errors above the Poisson floor (needs %.3g)",
-                  r.significance.value_or(0.0), o.significance_sigma);
-    r.message = buf;
-    return;
-  }
+  StatusLadder ladder = particle_ladder(o);
+  if (!enough_particles(ladder, floor, bins, sparse_count)) return set_status(r, ladder);
+  char buf[160];
+  std::snprintf(buf, sizeof buf,
+                "fit-band power %.3g standard errors above the Poisson floor (needs %.3g)",
+                r.significance.value_or(0.0), o.significance_sigma);
+  if (!ladder.significant(r.significance && *r.significance >= o.significance_sigma, buf))
+    return set_status(r, ladder);
 
   const BandData data = band_data(r.k, power, band);
   const GaussianFit fit = fit_gaussian(data.k, data.power, o.fit);
-  set_fit_result(r, fit, box_width);
+  set_fit_result(r, ladder, fit, box_width);
 }
 
 // Source, step, box floor and time of snapshot `s` into `r`.
@@ -725,7 +411,9 @@ void set_identity(ParticleAnalysis& r, const Snapshot& s, const ImpactAxis& axis
 
 }  // namespace
 
-double height_above_floor_mm(const Snapshot& s, std::size_t i) { return (s.z[i] - s.box_lo[2]) * 1e3; }
+double height_above_floor_mm(const Snapshot& s, std::size_t i) {
+  return (s.z[i] - s.box_lo[2]) * 1e3;
+}
 
 bool in_band(double h_mm, const ParticleAnalysisOptions& o) {
   return h_mm >= o.band_lo_mm - kEdgeMm && h_mm < o.band_hi_mm - kEdgeMm;
@@ -788,10 +476,12 @@ ParticleAnalysis analyse_particle_window(std::span<const Snapshot> snapshots,
 CraterMeasurement measure_crater(const Snapshot& s, const ImpactAxis& axis,
                                  const CraterOptions& o) {
   const bool ring_ok = o.ring_mm == 0.0 || (o.ring_mm > 0.0 && finite(o.ring_mm));
-  const bool relief_ok = o.min_relief_mm == 0.0 || (o.min_relief_mm > 0.0 && finite(o.min_relief_mm));
+  const bool relief_ok =
+      o.min_relief_mm == 0.0 || (o.min_relief_mm > 0.0 && finite(o.min_relief_mm));
   if (!ring_ok || !relief_ok || !(o.rest_speed > 0.0) || !finite(o.rest_speed) || o.sectors < 4) {
-    throw InputError("crater: ring and relief must be >= 0 mm, the rest speed > 0 m/s and the "
-                     "sectors >= 4");
+    throw InputError(
+        "crater: ring and relief must be >= 0 mm, the rest speed > 0 m/s and the "
+        "sectors >= 4");
   }
   CraterMeasurement m;
   m.source = s.source;
@@ -856,7 +546,8 @@ CraterMeasurement measure_crater(const Snapshot& s, const ImpactAxis& axis,
   const double floor = *std::min_element(m.surface_mm.begin(), m.surface_mm.begin() + rim + 1);
   if (m.surface_mm[rim] < relief || floor > -relief || rim == 0) {
     m.status = "no_crater";
-    m.message = "no rim " + std::to_string(relief) + " mm above the bed height with a floor as far "
+    m.message = "no rim " + std::to_string(relief) +
+                " mm above the bed height with a floor as far "
                 "below it inside";
     return m;
   }
@@ -948,6 +639,7 @@ nlohmann::json particle_analysis_to_json(const ParticleAnalysis& t) {
   e["grains_per_box"] = value_or_null(t.grains_per_box);
   e["status"] = t.status;
   e["message"] = t.message;
+  if (t.gate_status) e["gate_status"] = *t.gate_status;  // without the significance gate only
   e["A"] = value_or_null(t.A);
   e["B_rad2"] = value_or_null(t.B_rad2);
   e["B_err_rad2"] = value_or_null(t.B_err_rad2);
@@ -992,6 +684,7 @@ nlohmann::json curtain_to_json(const CurtainSeries& series) {
   j["tau_ms"] = value_or_null(tau_ms(o));
   j["dt_s"] = value_or_null(o.dt_s);
   j["poisson_floor_subtracted"] = o.subtract_poisson_floor;
+  j["significance_gate"] = o.significance_gate;
   j["box_size_corrected"] = o.box_size_correction;
   j["significance_sigma"] = o.significance_sigma;
   if (o.fit.method == FitMethod::Whittle) j["fit"] = "whittle";  // absent: least squares

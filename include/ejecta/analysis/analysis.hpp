@@ -41,8 +41,8 @@ struct LineSpec {
   // A ring (shot.toml [[lines]] ring_px, header "Rings"): the image circle of ring_px about
   // center_px, seen from above; from_px / to_px are unused. nullopt: a straight line.
   std::optional<double> ring_px = std::nullopt;
-  cv::Point2d center_px{0.0, 0.0};         // default (io): the camera's impact_px
-  double ring_height_mm = 0.0;              // the curtain's height on the ring (required)
+  cv::Point2d center_px{0.0, 0.0};                // default (io): the camera's impact_px
+  double ring_height_mm = 0.0;                    // the curtain's height on the ring (required)
   std::optional<Band> fit_band = std::nullopt;    // a ring's own (default kRingFitBand)
   std::optional<Band> noise_band = std::nullopt;  // a ring's own (default ring_noise_band)
   // Frames analysed on this line: those with lo <= t_ms <= hi (shot.toml [[lines]] during_ms;
@@ -59,7 +59,9 @@ struct LineSpec {
 // and the noise band the top quarter of the spectrum, n = 3N/8 .. N/2 (the straight line's 49 .. 64
 // of 64; rays.hpp's 192 .. 256 for N = 512).
 inline constexpr Band kRingFitBand{10, 80};
-inline Band ring_noise_band(int samples) { return {3 * samples / 8, samples / 2}; }
+inline Band ring_noise_band(int samples) {
+  return {3 * samples / 8, samples / 2};
+}
 
 // The analysis' default fit: the weighted fit with the noise levels fitted (header, "The fit").
 inline GaussianFitOptions default_analysis_fit() {
@@ -70,19 +72,19 @@ inline GaussianFitOptions default_analysis_fit() {
 }
 
 struct AnalysisOptions {
-  std::optional<double> start_ms;    // default: the first frame's time
-  double window_ms = 10.0;           // the paper's 10 ms = five 2 ms frames
-  Band noise_band{49, 64};           // the paper's noise band (n of k_n = n / L)
-  Band fit_band{10, 48};             // the paper's fit band
-  double psf_sigma_px = 0.0;         // Gaussian blur of the optics; 0 = no correction
+  std::optional<double> start_ms;  // default: the first frame's time
+  double window_ms = 10.0;         // the paper's 10 ms = five 2 ms frames
+  Band noise_band{49, 64};         // the paper's noise band (n of k_n = n / L)
+  Band fit_band{10, 48};           // the paper's fit band
+  double psf_sigma_px = 0.0;       // Gaussian blur of the optics; 0 = no correction
   // Profiles of optical depth instead of brightness (optical_depth_image, profile.hpp): the
   // counts of no curtain and of an opaque curtain; nullopt: brightness as it is (the paper's).
   struct Levels {
     double background = 0.0, opaque = 0.0;
   };
   std::optional<Levels> optical_depth;
-  double half_angle_deg = 45.0;      // the curtain's opening half-angle (docs/method.md 1)
-  bool arc_correction = true;        // false: treat pixels as evenly spaced in s (for comparison)
+  double half_angle_deg = 45.0;  // the curtain's opening half-angle (docs/method.md 1)
+  bool arc_correction = true;    // false: treat pixels as evenly spaced in s (for comparison)
   ProfileOptions profile;
   SpectrumOptions spectrum;
   // The fit (header, "The fit"): by default the weighted fit with the noise levels fitted; the
@@ -90,14 +92,14 @@ struct AnalysisOptions {
   GaussianFitOptions fit = default_analysis_fit();
   ArcOptions arc;
   SilhouetteOptions silhouette;
-  bool keep_diagnostics = false;     // keep per-window profiles and spectra (figures, reports)
+  bool keep_diagnostics = false;  // keep per-window profiles and spectra (figures, reports)
 };
 
 // Everything a shot.toml says (docs/shot-toml.md), resolved: paths absolute, defaults applied.
 struct Shot {
   std::string name;
-  std::filesystem::path source;          // directory, video, TIFF stack or .cine
-  std::optional<double> interval_ms;     // may come from the source (.cine)
+  std::filesystem::path source;       // directory, video, TIFF stack or .cine
+  std::optional<double> interval_ms;  // may come from the source (.cine)
   std::optional<double> first_ms;
   FrameRange range;
   double crater_diameter_mm = 0.0;
@@ -106,11 +108,11 @@ struct Shot {
   // Perspective: the principal point when shot.toml gives it; nullopt means the image centre
   // ((w-1)/2, (h-1)/2), which only the analysis knows (it fills camera.principal_px).
   std::optional<cv::Point2d> principal_px;
-  std::optional<double> radius_mm;       // nullopt: "auto" (from the silhouette)
+  std::optional<double> radius_mm;  // nullopt: "auto" (from the silhouette)
   std::vector<LineSpec> lines;
   AnalysisOptions analysis;
   std::map<std::string, std::string> metadata;  // free keys kept for batch summaries
-  std::filesystem::path config_path;     // the shot.toml itself, for messages
+  std::filesystem::path config_path;            // the shot.toml itself, for messages
 };
 
 // tau = sqrt(D_c / g) in ms.
@@ -126,10 +128,10 @@ struct WindowDiagnostics {
 };
 
 struct WindowResult {
-  double t_ms = 0.0;          // median of the window's frame times
+  double t_ms = 0.0;  // median of the window's frame times
   double t_over_tau = 0.0;
-  int frames = 0;             // frames in the window
-  int frames_used = 0;        // of those, usable (not at the limb)
+  int frames = 0;       // frames in the window
+  int frames_used = 0;  // of those, usable (not at the limb)
   std::optional<double> r_mm, radius_mm, lambda_mm, lambda_err_mm, theta_rad, theta_err_rad;
   std::optional<double> A, B_mm2, B_err_mm2;
   std::optional<double> B_rad2, B_err_rad2;  // rings only: B in rad^2 (k in rad^-1)

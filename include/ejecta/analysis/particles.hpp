@@ -30,7 +30,8 @@
 //     errors: under pure Poisson noise each P_n (0 < n < bins/2) is exponential with mean and
 //     standard deviation N, so the mean of n_fit of them has standard error N / sqrt(n_fit);
 //     "unresolved" when theta_c < 2 boxes or > 2 pi *(ours, as docs/method.md 8)*; "no_fit" when
-//     the fit fails;
+//     the fit fails (the order of the one ladder, window_status.hpp); without the significance
+//     gate an otherwise ok theta_c is "below_poisson_floor";
 //   - v_r = v . (p - c) / |p - c| (spherical, away from c), v_a = v . phi_hat with
 //     phi_hat = (-sin phi, cos phi, 0); va_over_vr = mean |v_a| / mean v_r, its error the two
 //     standard errors of the means propagated as if independent *(ours)*; null unless mean v_r > 0.
@@ -119,6 +120,11 @@ struct ParticleAnalysisOptions {
   int bed_type = 1;                    // the bed's grains (LIGGGHTS dumps: 1 bed, 2 projectile)
   double projectile_radius_mm = 13.0;  // the paper's 1.3 cm: the z_0 search radius
   double significance_sigma = 5.0;     // standard errors above the Poisson floor for "ok"
+  // The significance gate (window_status.hpp). true: a fit band not significance_sigma above the
+  // Poisson floor is "sparse", unfitted. false, the paper's reading: the Gaussian is fitted over
+  // the fit band anyway, and a theta_c that would otherwise be "ok" is reported with the status
+  // "below_poisson_floor"; gate_status says what the gate says.
+  bool significance_gate = true;
   // Options *(ours)*, off by default as in the paper:
   bool subtract_poisson_floor = false;  // fit P_n - N instead of P_n
   bool box_size_correction = false;     // divide P_n by sinc^2(pi n / bins), the boxes' smoothing
@@ -178,8 +184,8 @@ struct CraterOptions {
 struct CraterMeasurement {
   std::string source;
   std::int64_t step = 0;
-  std::string status = "no_bed";  // "ok", "no_bed", "no_crater"
-  std::string message;            // why, when not ok
+  std::string status = "no_bed";                               // "ok", "no_bed", "no_crater"
+  std::string message;                                         // why, when not ok
   std::optional<double> diameter_mm, depth_mm, rim_height_mm;  // rim to rim; below / above z_0
   double ring_mm = 0.0;
   std::vector<double> ring_centre_mm, surface_mm;  // rings with a surface only, from the axis out
@@ -197,8 +203,12 @@ struct ParticleAnalysis {
   double floor_z = 0.0;  // z_f (m)
   int particles = 0;     // in the band
   double grains_per_box = 0.0;
-  std::string status = "sparse";  // "ok", "sparse", "unresolved", "no_fit"
-  std::string message;            // why, when not ok
+  // "ok", "sparse", "unresolved", "no_fit"; "below_poisson_floor" without the significance gate
+  std::string status = "sparse";
+  std::string message;  // why, when not ok
+  // Without the significance gate: "ok" or "sparse", the gate's verdict on the fit band (nullopt
+  // with the gate, or when the band held too few grains to reach it).
+  std::optional<std::string> gate_status;
   std::optional<double> theta_rad, theta_err_rad;
   std::optional<double> A, B_rad2, B_err_rad2;
   std::string fit_status;  // to_string(FitStatus) when the fit ran, else empty

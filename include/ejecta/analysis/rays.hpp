@@ -33,13 +33,14 @@
 // top-down image with a km/px scale and the crater centre in pixels, north up, treated as flat
 // (rho = d).
 //
-// Statuses per ring (as the curtain pipeline's windows): "ok"; "no_signal" (no variation on the
-// ring, or the fit band is not significant above the noise band, docs/method.md 5); "unresolved"
-// (lambda_c < 2 max(ds, map pixel) or lambda_c > L, docs/method.md 8 with the map's pixel as a
-// second floor because the rings oversample coarse maps; or lambda_c k_lo > 2, k_lo the fit band's
-// first wavenumber: the Gaussian is below exp(-4) of its peak before the band starts, so A and B
-// would be an extrapolation (ours)); "no_fit" (the fit failed); "outside" (the ring leaves a map
-// that does not cover the globe). Failed values are nullopt (JSON null).
+// Statuses per ring (the one ladder of window_status.hpp, as the curtain pipeline's windows):
+// "ok"; "no_signal" (no variation on the ring, or the fit band is not significant above the noise
+// band, docs/method.md 5); "unresolved" (lambda_c < 2 max(ds, map pixel) or lambda_c > L,
+// docs/method.md 8 with the map's pixel as a second floor because the rings oversample coarse
+// maps; or lambda_c k_lo > 2, k_lo the fit band's first wavenumber: the Gaussian is below exp(-4)
+// of its peak before the band starts, so A and B would be an extrapolation (ours)); "no_fit" (the
+// fit failed); "outside" (the ring leaves a map that does not cover the globe). Failed values are
+// nullopt (JSON null).
 #pragma once
 
 #include <filesystem>
@@ -50,6 +51,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
+#include "ejecta/analysis/window_status.hpp"
 #include "ejecta/stages/fit.hpp"
 #include "ejecta/stages/profile.hpp"
 #include "ejecta/stages/spectrum.hpp"
@@ -99,6 +101,10 @@ struct RingOptions {
   Interpolation sampling = Interpolation::Cubic;  // map pixels at the ring points
   SpectrumOptions spectrum;
   GaussianFitOptions fit;
+  // The status ladder (window_status.hpp) with the maps' own rule: lambda_c k_lo > 2 is
+  // "unresolved" (a Gaussian wider than a fifth of the ring passes the range test, yet has
+  // fallen below exp(-4) of its peak at n = 10: the fit would see only its tail).
+  StatusOptions status{.max_lambda_k_lo = 2.0};
   // Unwrap image: rows evenly spaced from unwrap_inner_rim (or the first ring, if smaller) to
   // the last ring, one column per azimuth.
   double unwrap_inner_rim = 1.0;
@@ -124,6 +130,10 @@ Site parse_site(const std::string& toml_text, const std::filesystem::path& origi
 
 // The keys parse_site accepts, dotted as config::Schema::keys() writes them.
 std::vector<std::string> site_keys();
+
+// A crater's name as a file name stem for its figures (letters, digits, '-' and '_'; others
+// become '_'): parse_site refuses two craters with the same stem.
+std::string crater_file_stem(const std::string& name);
 
 // A point on the sphere, radians.
 struct LonLat {
@@ -186,7 +196,7 @@ std::vector<cv::Point2d> ring_pixels(const RayMap& map, const CraterSpec& crater
 // plain map.
 double ring_radius_km(const RayMap& map, double distance_km);
 
-// A spectrum's fit, with the status rules of the curtain pipeline.
+// A spectrum's fit, with the status ladder's last rungs (window_status.hpp).
 struct SpectrumFitResult {
   std::string status = "ok";
   std::string message;
@@ -194,12 +204,13 @@ struct SpectrumFitResult {
   GaussianFit fit;
 };
 
-// Fits a noise-subtracted spectrum over `fit_band`: "no_signal" when the band is not
-// significant, "no_fit" when the solver fails, "unresolved" when lambda < min_lambda or
-// lambda > max_lambda.
+// Climbs `ladder` from the signal gate on for a noise-subtracted spectrum fitted over `fit_band`:
+// "no_signal" when the band is not significant, "no_fit" when the solver fails, "unresolved" when
+// lambda is outside `range` (or decayed before the band, the ladder's option). A, B and their
+// errors are set once the fit converged, lambda once the status is "ok".
 SpectrumFitResult fit_spectrum(const NoiseSubtracted& spectrum, Band fit_band,
-                               const GaussianFitOptions& options, double min_lambda,
-                               double max_lambda);
+                               const GaussianFitOptions& options, const ResolvedRange& range,
+                               StatusLadder& ladder);
 
 struct RingResult {
   double distance_km = 0.0;
