@@ -284,6 +284,11 @@ Document::Document(std::string_view text, std::string origin, const Schema& sche
   check_keys(origin_, schema_, root_, schema_.root(), "");
 }
 
+Document::Document(toml::table table, std::string origin, const Schema& schema)
+    : origin_(std::move(origin)), schema_(schema), root_(std::move(table)) {
+  check_keys(origin_, schema_, root_, schema_.root(), "");
+}
+
 Document Document::load(const fs::path& file, const Schema& schema) {
   return Document(read_text(file), file.string(), schema);
 }

@@ -105,13 +105,27 @@ void read_name(const config::Table& top, const fs::path& folder, Shot& shot) {
   }
 }
 
-void read_frames(const config::Table& s, const fs::path& folder, Shot& shot) {
-  const std::string source = s.required_string("source");
-  if (source.empty()) s.fail("source", "must not be empty");
-  shot.source = fs::path(source).is_absolute() ? fs::path(source) : folder / source;
-  shot.source = shot.source.lexically_normal();
-  // A .cine file records its frame rate and trigger time; other sources need both keys.
-  const bool from_source = ends_with_cine(shot.source);
+// Frames a caller holds (parse_shot_table): their name, and whether they carry their own times.
+struct GivenFrames {
+  std::string name;
+  bool timed = false;
+};
+
+void read_frames(const config::Table& s, const fs::path& folder, Shot& shot,
+                 const GivenFrames* given = nullptr) {
+  bool from_source = false;
+  if (given) {
+    if (s.has("source")) s.fail("source", "not taken here (the frames are given)");
+    shot.source = given->name;
+    from_source = given->timed;
+  } else {
+    const std::string source = s.required_string("source");
+    if (source.empty()) s.fail("source", "must not be empty");
+    shot.source = fs::path(source).is_absolute() ? fs::path(source) : folder / source;
+    shot.source = shot.source.lexically_normal();
+    // A .cine file records its frame rate and trigger time; other sources need both keys.
+    from_source = ends_with_cine(shot.source);
+  }
   if (!from_source && !s.has("interval_ms")) s.missing("interval_ms");
   if (!from_source && !s.has("first_ms")) s.missing("first_ms");
   shot.interval_ms = s.number("interval_ms", Range::positive(), "ms");
@@ -369,16 +383,17 @@ std::vector<std::string> shot_toml_keys() {
   return shot_schema().keys();
 }
 
-Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
-                std::vector<std::string>* warnings) {
-  const config::Document doc(toml_text, origin_path.string(), shot_schema());
+namespace {
+
+Shot read_shot(const config::Document& doc, const fs::path& origin_path, const GivenFrames* given,
+               std::vector<std::string>* warnings) {
   const config::Table top = doc.root();
   // Relative paths are relative to the shot.toml's folder; the default name is that folder's.
   const fs::path folder = fs::absolute(origin_path).lexically_normal().parent_path();
   Shot shot;
   shot.config_path = origin_path;
   read_name(top, folder, shot);
-  read_frames(top.table("frames"), folder, shot);
+  read_frames(top.table("frames"), folder, shot, given);
   read_target(top.table("target"), shot);
   const bool impact_given = read_camera(top.table("camera"), shot);
   read_curtain(top.table("curtain"), shot);
@@ -389,6 +404,21 @@ Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
   read_analysis(top.table("analysis"), lines, shot, warnings);
   read_metadata(top.table("metadata"), shot, warnings);
   return shot;
+}
+
+}  // namespace
+
+Shot parse_shot(const std::string& toml_text, const fs::path& origin_path,
+                std::vector<std::string>* warnings) {
+  const config::Document doc(toml_text, origin_path.string(), shot_schema());
+  return read_shot(doc, origin_path, nullptr, warnings);
+}
+
+Shot parse_shot_table(toml::table table, const std::string& origin, const std::string& frames_name,
+                      bool frames_timed, std::vector<std::string>* warnings) {
+  const config::Document doc(std::move(table), origin, shot_schema());
+  const GivenFrames given{frames_name, frames_timed};
+  return read_shot(doc, origin, &given, warnings);
 }
 
 Shot load_shot(const fs::path& shot_toml, std::vector<std::string>* warnings) {

@@ -231,6 +231,8 @@ class Document {
  public:
   // `origin` names the file in messages.
   Document(std::string_view text, std::string origin, const Schema& schema);
+  // An already parsed table (built by a caller, e.g. from keyword arguments), checked alike.
+  Document(toml::table table, std::string origin, const Schema& schema);
   Document(const Document&) = delete;
   Document& operator=(const Document&) = delete;
 

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <toml++/toml.h>
 
 #include "ejecta/analysis.hpp"
 #include "ejecta/atomic_file.hpp"
@@ -31,6 +32,14 @@ Shot load_shot(const std::filesystem::path& shot_toml,
 // Same, from TOML text; `origin` names the file in messages and anchors relative paths.
 Shot parse_shot(const std::string& toml_text, const std::filesystem::path& origin,
                 std::vector<std::string>* warnings = nullptr);
+
+// For frames a caller holds in memory (the Python module's analyse_frames): the shot's tables as
+// a TOML table, every key checked and read as in a file, `origin` naming it in messages (relative
+// paths are relative to the current directory). [frames] takes no `source`: the frames are
+// `frames_name`. With `frames_timed` (the frames carry their own times, frame_time_ms)
+// interval_ms and first_ms may be left out.
+Shot parse_shot_table(toml::table table, const std::string& origin, const std::string& frames_name,
+                      bool frames_timed, std::vector<std::string>* warnings = nullptr);
 
 // The keys parse_shot accepts, dotted as config::Schema::keys() writes them.
 std::vector<std::string> shot_toml_keys();
