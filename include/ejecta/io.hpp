@@ -12,8 +12,8 @@
 #include <string_view>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <toml++/toml.h>
+#include <nlohmann/json.hpp>
 
 #include "ejecta/analysis.hpp"
 #include "ejecta/atomic_file.hpp"
