@@ -111,6 +111,22 @@ if(EJECTA_BUILD_TESTS)
   endif()
 endif()
 
+# The Python module (python/, docs/python.md). AUTO (the default): built where pybind11 and
+# Debian's /usr/bin/python3 with its headers are found, decided again at each configure.
+set(EJECTA_BUILD_PYTHON AUTO CACHE STRING "Build the Python module ejecta: ON, OFF or AUTO")
+if(EJECTA_BUILD_PYTHON)  # AUTO or ON
+  if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(Python_EXECUTABLE /usr/bin/python3)
+  endif()
+  find_package(Python 3 COMPONENTS Interpreter Development.Module QUIET)
+  find_package(pybind11 CONFIG QUIET)
+  if(Python_FOUND AND pybind11_FOUND)
+    add_subdirectory(python)
+  elseif(NOT EJECTA_BUILD_PYTHON STREQUAL "AUTO")  # ON: required
+    message(FATAL_ERROR "EJECTA_BUILD_PYTHON=ON needs pybind11 (pybind11-dev) and Python 3 (python3-dev)")
+  endif()
+endif()
+
 if(EJECTA_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   file(GLOB EJECTA_BENCH_SOURCES CONFIGURE_DEPENDS bench/*.cpp)

@@ -9,6 +9,7 @@ EJECTA_PACKAGES=(
   libtomlplusplus-dev nlohmann-json3-dev libcli11-dev
   libtiff-dev zlib1g-dev libomp-dev
   libplplot-dev plplot-driver-cairo
+  pybind11-dev python3-dev python3-numpy python3-pytest
 )
 
 ejecta_install_missing() {
@@ -42,6 +43,10 @@ ejecta_build() {
     grep -q '^CHROMIUM:FILEPATH=CHROMIUM-NOTFOUND$' "$dir/CMakeCache.txt"; then
     # Configured before chromium was installed (tools/demo runs before tools/test installs it):
     # configure again, with the cached settings, so that the browser test is added.
+    cmake "$dir" >/dev/null
+  elif [ -f /usr/lib/cmake/pybind11/pybind11Config.cmake ] &&
+    grep -q '^pybind11_DIR:PATH=pybind11_DIR-NOTFOUND$' "$dir/CMakeCache.txt"; then
+    # Configured before pybind11 was installed: configure again so that the Python module is built.
     cmake "$dir" >/dev/null
   fi
   local targets=()
