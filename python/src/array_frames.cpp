@@ -40,6 +40,11 @@ ArrayFrames::ArrayFrames(py::object frames, std::optional<std::vector<double>> t
         throw InputError("frames: " + dtype_text(a.dtype()) +
                          " samples are not supported (uint8, uint16 or float)");
     }
+    stack_depth_ = depth_of(a.dtype());
+    stack_channels_ = a.ndim() == 4 ? static_cast<int>(a.shape(3)) : 1;
+    if (stack_channels_ != 1 && stack_channels_ != 3 && stack_channels_ != 4)
+      throw InputError("frames: " + std::to_string(stack_channels_) +
+                       " channels are not supported (1, 3 or 4)");
     stack_ = a;
     info_.frames = static_cast<std::size_t>(a.shape(0));
   } else {
@@ -99,14 +104,10 @@ cv::Mat ArrayFrames::read(std::size_t i) {
     const py::ssize_t index = static_cast<py::ssize_t>(i);
     // The stack's memory is read in place; no Python call is needed (nor the GIL).
     const py::array& a = *stack_;
-    const int channels = a.ndim() == 4 ? static_cast<int>(a.shape(3)) : 1;
-    const int depth = depth_of(a.dtype());
+    const int channels = stack_channels_, depth = stack_depth_;
     const py::ssize_t item = a.itemsize();
     const bool rows_contiguous =
         a.strides(2) == item * channels && (channels == 1 || a.strides(3) == item);
-    if (channels != 1 && channels != 3 && channels != 4)
-      throw InputError("frames: " + std::to_string(channels) +
-                       " channels are not supported (1, 3 or 4)");
     const char* base = static_cast<const char*>(a.data()) + index * a.strides(0);
     if (rows_contiguous && a.strides(1) > 0) {
       mat = cv::Mat(static_cast<int>(a.shape(1)), static_cast<int>(a.shape(2)),

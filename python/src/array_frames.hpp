@@ -40,6 +40,9 @@ class ArrayFrames : public FrameSource {
 
   py::object frames_;
   std::optional<py::array> stack_;  // a numpy stack read in place
+  // The stack's cv depth and channels, found under the GIL: read() touches no Python object's
+  // reference count without it.
+  int stack_depth_ = 0, stack_channels_ = 1;
   std::optional<std::vector<double>> times_ms_;
   FrameInfo info_;
   int type_ = 0;             // frame 0's cv type
