@@ -81,6 +81,12 @@ set_target_properties(coverage_study PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE
 target_link_libraries(coverage_study PRIVATE ejecta)
 target_compile_definitions(coverage_study PRIVATE EJECTA_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 
+# The emergence study: colliding curtain patches where nothing is put in (tools/emergence_study.cpp,
+# docs/paper.md "Does mutual collision make the pattern?").
+add_executable(emergence_study tools/emergence_study.cpp)
+set_target_properties(emergence_study PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_link_libraries(emergence_study PRIVATE ejecta)
+
 if(EJECTA_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)

@@ -223,11 +223,18 @@ constexpr double kClock = 1e-6;
 }  // namespace
 
 SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
+  return run_kinematic_launches(
+      sc,
+      draw_launches(sc.kinematic, sc.projectile.impact_x, sc.projectile.impact_y,
+                    sc.system.gravity, sc.seed),
+      ro);
+}
+
+SceneResult run_kinematic_launches(const Scene& sc, const std::vector<Launch>& launches,
+                                   const RunOptions& ro, bool friction) {
   const KinematicSpec& k = sc.kinematic;
   SceneResult res;
   Clock clock;
-  const std::vector<Launch> launches =
-      draw_launches(k, sc.projectile.impact_x, sc.projectile.impact_y, sc.system.gravity, sc.seed);
   res.particles = static_cast<long>(launches.size());
   res.bed_top_z = k.surface_z;
   std::vector<double> times = sc.times_ms;
@@ -246,6 +253,7 @@ SceneResult run_kinematic_scene(const Scene& sc, const RunOptions& ro) {
   SystemOptions so = sc.system;
   so.effects = Effects{};
   so.effects.gravity = true;
+  so.effects.friction = friction;
   std::optional<System> live;
   PhaseReport coll;
   coll.name = "collisions";

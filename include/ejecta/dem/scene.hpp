@@ -160,6 +160,11 @@ struct SceneResult {
 // "collisions" phase reports the System's own time step and throughput).
 SceneResult run_scene(const Scene& scene, const RunOptions& options);
 SceneResult run_kinematic_scene(const Scene& scene, const RunOptions& options);
+// The kinematic flight of given launches (sorted by time) instead of the scene's own draw: the
+// same collisions, snapshots and report. `friction`: the collisions with Coulomb friction (the
+// scene's own kinematic mode collides without it).
+SceneResult run_kinematic_launches(const Scene& scene, const std::vector<Launch>& launches,
+                                   const RunOptions& options, bool friction = false);
 
 // The steps of run_scene, for tests and tools: the empty system of a scene; the bed poured and
 // settled (or loaded) into it, returning the settle phase (steps 0 when loaded); the projectile
