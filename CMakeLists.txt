@@ -192,6 +192,12 @@ endif()
 if(EJECTA_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   file(GLOB EJECTA_BENCH_SOURCES CONFIGURE_DEPENDS bench/*.cpp)
+  # The decode floor (bench/process_floor.sh) links only OpenCV's core and imgcodecs: it is the
+  # process a whole-process analysis is compared with.
+  list(REMOVE_ITEM EJECTA_BENCH_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/bench/decode_floor.cpp)
+  add_executable(decode_floor bench/decode_floor.cpp)
+  target_link_libraries(decode_floor PRIVATE opencv_core opencv_imgcodecs)
+  set_target_properties(decode_floor PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
   foreach(src ${EJECTA_BENCH_SOURCES})
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})

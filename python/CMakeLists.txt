@@ -8,8 +8,12 @@ set_target_properties(ejecta_python PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python/ejecta)
 target_link_libraries(ejecta_python PRIVATE ejecta)
 target_compile_options(ejecta_python PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
-# The extension is a shared object: the static library it links must be position-independent.
-set_target_properties(ejecta PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# The extension is a shared object: the static layers it links must be position-independent.
+# -fno-semantic-interposition keeps calls within the library direct and inlinable, as without PIC.
+foreach(layer core stages dem analysis io render studies report)
+  set_target_properties(ejecta_${layer} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  target_compile_options(ejecta_${layer} PRIVATE $<$<CXX_COMPILER_ID:GNU>:-fno-semantic-interposition>)
+endforeach()
 
 file(GLOB EJECTA_PYTHON_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/ejecta/*.py)
 foreach(py ${EJECTA_PYTHON_SOURCES})

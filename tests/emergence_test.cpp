@@ -5,9 +5,9 @@
 #include <cmath>
 #include <map>
 
-#include "ejecta/emergence.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/fit.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/stages/fit.hpp"
+#include "ejecta/studies/emergence.hpp"
 
 namespace {
 

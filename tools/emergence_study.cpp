@@ -17,10 +17,10 @@
 #include <string>
 #include <vector>
 
-#include "ejecta/atomic_file.hpp"
-#include "ejecta/emergence.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/plot.hpp"
+#include "ejecta/core/atomic_file.hpp"
+#include "ejecta/core/error.hpp"
+#include "ejecta/report/plot.hpp"
+#include "ejecta/studies/emergence.hpp"
 
 namespace {
 

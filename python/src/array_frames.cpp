@@ -1,6 +1,6 @@
 #include "array_frames.hpp"
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace ejecta::python {
 

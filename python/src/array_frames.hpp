@@ -15,7 +15,7 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
-#include "ejecta/frames.hpp"
+#include "ejecta/stages/frames.hpp"
 
 namespace ejecta::python {
 

@@ -4,7 +4,7 @@
 #include <cstring>
 #include <vector>
 
-#include "ejecta/error.hpp"
+#include "ejecta/core/error.hpp"
 
 namespace ejecta::python {
 

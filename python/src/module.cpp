@@ -19,14 +19,14 @@
 
 #include "array_frames.hpp"
 #include "convert.hpp"
-#include "ejecta/analysis.hpp"
+#include "ejecta/analysis/analysis.hpp"
+#include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/error.hpp"
-#include "ejecta/frames.hpp"
-#include "ejecta/io.hpp"
-#include "ejecta/particle_render.hpp"
-#include "ejecta/particles.hpp"
-#include "ejecta/render.hpp"
+#include "ejecta/io/io.hpp"
+#include "ejecta/render/particle_render.hpp"
+#include "ejecta/render/render.hpp"
+#include "ejecta/stages/frames.hpp"
 
 namespace py = pybind11;
 namespace fs = std::filesystem;

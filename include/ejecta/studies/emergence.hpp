@@ -22,9 +22,9 @@
 #include <string>
 #include <vector>
 
+#include "ejecta/analysis/particles.hpp"
 #include "ejecta/dem/kinematic.hpp"
 #include "ejecta/dem/material.hpp"
-#include "ejecta/particles.hpp"
 
 namespace ejecta {
 

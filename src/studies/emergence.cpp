@@ -1,12 +1,12 @@
 // Emergence of the azimuthal pattern in a colliding curtain patch; see emergence.hpp.
-#include "ejecta/emergence.hpp"
+#include "ejecta/studies/emergence.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <numbers>
 
+#include "ejecta/core/error.hpp"
 #include "ejecta/dem/scene.hpp"
-#include "ejecta/error.hpp"
 
 namespace ejecta {
 

@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Whole-process cost of `ejecta analyse` against the floor of decoding the same frames.
+#
+# Renders scenes/bench/analysis_480x300.toml once (300 frames of 480 x 300, 8-bit PNG), then runs,
+# interleaved in each round so that all three see the same machine noise:
+#   floor    build/bench/decode_floor FRAMES   (cv::imread of each file; links only OpenCV)
+#   analyse  build/ejecta analyse SHOT -q      (the whole process: start-up, decode, analysis, write)
+#   help     build/ejecta --help               (start-up alone)
+# and prints each one's median wall time and the ratios analyse / floor and help / floor.
+#   bench/process_floor.sh [BUILD_DIR]         (default build; ROUNDS=N, default 7; KEEP=DIR keeps
+#                                               the rendered shot there and reuses it)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+build=${1:-build}
+rounds=${ROUNDS:-7}
+ejecta=$build/ejecta
+floor=$build/bench/decode_floor
+for exe in "$ejecta" "$floor"; do
+  [[ -x $exe ]] || { echo "process_floor.sh: $exe not built (cmake --build $build --target ejecta_cli decode_floor)" >&2; exit 2; }
+done
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+shot=${KEEP:-$work/shot}
+[[ -f $shot/shot.toml ]] || "$ejecta" render scenes/bench/analysis_480x300.toml --out "$shot" > /dev/null 2>&1
+frames=$shot/frames
+
+now() { date +%s.%N; }
+run() {  # name command...: appends the wall seconds to $work/name
+  local name=$1 t0 t1
+  shift
+  t0=$(now)
+  "$@" > /dev/null 2>&1
+  t1=$(now)
+  echo "$t1 - $t0" | bc -l >> "$work/$name"
+}
+median() { sort -g "$work/$1" | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
+
+"$floor" "$frames" > /dev/null  # the page cache
+for ((i = 0; i < rounds; i++)); do
+  run floor "$floor" "$frames"
+  run analyse "$ejecta" analyse "$shot/shot.toml" -q --out "$work/results"
+  run help "$ejecta" --help
+done
+f=$(median floor) a=$(median analyse) h=$(median help)
+n=$(ls "$frames" | wc -l)
+printf 'shot: %s frames of %s, %d rounds interleaved, medians\n' "$n" \
+  "$(file -b "$(ls -d "$frames"/* | head -1)" | cut -d, -f2 | tr -d ' ')" "$rounds"
+printf '%-28s %8s %12s\n' process "wall (s)" "/ floor"
+printf '%-28s %8.3f %12.2f\n' "decode only (floor)" "$f" 1
+printf '%-28s %8.3f %12.2f\n' "ejecta analyse" "$a" "$(echo "$a / $f" | bc -l)"
+printf '%-28s %8.3f %12.2f\n' "ejecta --help (start-up)" "$h" "$(echo "$h / $f" | bc -l)"
