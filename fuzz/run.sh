@@ -3,7 +3,7 @@
 # sources (not through CMake's library, which is built with g++) and runs each for a bounded time.
 #
 #   fuzz/run.sh                 # every target, 60 s each
-#   FUZZ_SECONDS=300 fuzz/run.sh cine   # targets: cine, shot (shot.toml parser), frames (loader)
+#   FUZZ_SECONDS=300 fuzz/run.sh cine   # targets: cine, mraw, shot (shot.toml parser), frames (loader)
 #
 # Environment: FUZZ_SECONDS (per target, default 60), FUZZ_OUT (build and working corpus, default
 # build-fuzz/ in the repository, ignored by git), CLANGXX (default clang++-14, else clang++),
@@ -33,10 +33,10 @@ flags=(-std=c++20 -g -O1 -fno-omit-frame-pointer -DNDEBUG
 
 # target name -> sources (besides fuzz/<name>_fuzz.cpp) and libraries.
 # shot and frames link the whole library's sources (parse_shot and open_frames reach most stages).
-lib_sources="src/analysis.cpp src/cine.cpp src/fit.cpp src/frames.cpp src/geometry.cpp src/io.cpp src/profile.cpp src/spectrum.cpp"
+lib_sources="src/analysis.cpp src/cine.cpp src/mraw.cpp src/fit.cpp src/frames.cpp src/geometry.cpp src/io.cpp src/profile.cpp src/spectrum.cpp"
 lib_libs="$(pkg-config --libs opencv4 fftw3) -lceres -lglog -ltiff -lz"
-declare -A sources=( [cine]="src/cine.cpp" [shot]="$lib_sources" [frames]="$lib_sources" )
-declare -A libs=( [cine]="-lopencv_core" [shot]="$lib_libs" [frames]="$lib_libs" )
+declare -A sources=( [cine]="src/cine.cpp" [mraw]="src/mraw.cpp" [shot]="$lib_sources" [frames]="$lib_sources" )
+declare -A libs=( [cine]="-lopencv_core" [mraw]="-lopencv_core" [shot]="$lib_libs" [frames]="$lib_libs" )
 
 targets=("$@")
 if [[ ${#targets[@]} -eq 0 ]]; then targets=("${!sources[@]}"); fi

@@ -13,11 +13,16 @@
 #include <system_error>
 #include <utility>
 
+#include "byte_source.hpp"
 #include "ejecta/error.hpp"
 
 namespace ejecta {
 
 namespace {
+
+using detail::ByteSource;
+using detail::FileBytes;
+using detail::MemoryBytes;
 
 // Vision Research's LinLUT (Cine File Format document; the same numbers appear in pycine's
 // linLUT.py). Checked in tests/cine_test.cpp: 1024 entries, monotone, sum 1 398 175, and DICe's
@@ -133,56 +138,6 @@ std::uint64_t le64(const std::uint8_t* p) {
 std::int32_t le32s(const std::uint8_t* p) {
   return std::bit_cast<std::int32_t>(le32(p));
 }
-
-// Random access to the file's bytes: a file on disk, or a buffer (fuzzing, tests).
-class ByteSource {
- public:
-  virtual ~ByteSource() = default;
-  virtual std::uint64_t size() const = 0;
-  // false when [offset, offset + n) is not entirely inside the source or the read failed.
-  virtual bool read_at(std::uint64_t offset, void* dst, std::size_t n) = 0;
-};
-
-class FileBytes final : public ByteSource {
- public:
-  explicit FileBytes(const std::filesystem::path& path) {
-    std::error_code ec;
-    if (!std::filesystem::exists(path, ec)) throw InputError(path.string() + ": no such file");
-    if (!std::filesystem::is_regular_file(path, ec))
-      throw InputError(path.string() + ": not a regular file");
-    size_ = std::filesystem::file_size(path, ec);
-    if (ec) throw InputError(path.string() + ": cannot read its size (" + ec.message() + ")");
-    in_.open(path, std::ios::binary);
-    if (!in_) throw InputError(path.string() + ": cannot open for reading");
-  }
-  std::uint64_t size() const override { return size_; }
-  bool read_at(std::uint64_t offset, void* dst, std::size_t n) override {
-    if (offset > size_ || n > size_ - offset) return false;
-    if (n == 0) return true;
-    in_.clear();
-    in_.seekg(static_cast<std::streamoff>(offset));
-    in_.read(static_cast<char*>(dst), static_cast<std::streamsize>(n));
-    return in_.gcount() == static_cast<std::streamsize>(n);
-  }
-
- private:
-  std::ifstream in_;
-  std::uint64_t size_ = 0;
-};
-
-class MemoryBytes final : public ByteSource {
- public:
-  explicit MemoryBytes(std::vector<std::uint8_t> bytes) : bytes_(std::move(bytes)) {}
-  std::uint64_t size() const override { return bytes_.size(); }
-  bool read_at(std::uint64_t offset, void* dst, std::size_t n) override {
-    if (offset > bytes_.size() || n > bytes_.size() - offset) return false;
-    if (n) std::memcpy(dst, bytes_.data() + offset, n);
-    return true;
-  }
-
- private:
-  std::vector<std::uint8_t> bytes_;
-};
 
 // Read-only view of the SETUP bytes that exist: a field past Length reads as absent.
 class SetupView {

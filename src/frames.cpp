@@ -27,6 +27,7 @@
 
 #include "ejecta/cine.hpp"
 #include "ejecta/error.hpp"
+#include "ejecta/mraw.hpp"
 
 namespace ejecta {
 namespace fs = std::filesystem;
@@ -771,13 +772,14 @@ std::unique_ptr<FrameSource> open_frames(const fs::path& path) {
   }
   const std::string ext = lower_extension(path);
   if (ext == ".cine") return open_cine(path);
+  if (is_mraw_extension(path)) return MrawSource::open(path);
   if (is_tiff_extension(ext)) return std::make_unique<TiffStackSource>(path);
   if (is_video_extension(ext)) return std::make_unique<VideoSource>(path);
   if (is_image_extension(path))
     return std::make_unique<ImageFilesSource>(std::vector<fs::path>{path}, std::vector<double>{},
                                               "image");
   throw InputError(path.string() + ": unsupported kind of frame source (expected a directory of " +
-                   "images, a video, a TIFF stack or a .cine file)");
+                   "images, a video, a TIFF stack, a .cine or a Photron .mraw/.cihx/.cih file)");
 }
 
 cv::Mat to_grey(const cv::Mat& frame) {

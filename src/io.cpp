@@ -27,6 +27,7 @@
 
 #include "ejecta/config.hpp"
 #include "ejecta/error.hpp"
+#include "ejecta/mraw.hpp"
 #include "enum_names.hpp"
 
 namespace ejecta {
@@ -60,11 +61,13 @@ const config::Schema& shot_schema() {
   return schema;
 }
 
-bool ends_with_cine(const fs::path& p) {
+// Camera files that record their frame rate and trigger time: .cine, and an MRAW recording named
+// by any of its files.
+bool records_its_timing(const fs::path& p) {
   std::string ext = p.extension().string();
   std::transform(ext.begin(), ext.end(), ext.begin(),
                  [](unsigned char c) { return std::tolower(c); });
-  return ext == ".cine";
+  return ext == ".cine" || is_mraw_extension(p);
 }
 
 cv::Point2d to_point(const std::array<double, 2>& p) {
@@ -110,8 +113,8 @@ void read_frames(const config::Table& s, const fs::path& folder, Shot& shot) {
   if (source.empty()) s.fail("source", "must not be empty");
   shot.source = fs::path(source).is_absolute() ? fs::path(source) : folder / source;
   shot.source = shot.source.lexically_normal();
-  // A .cine file records its frame rate and trigger time; other sources need both keys.
-  const bool from_source = ends_with_cine(shot.source);
+  // A camera file records its frame rate and trigger time; other sources need both keys.
+  const bool from_source = records_its_timing(shot.source);
   if (!from_source && !s.has("interval_ms")) s.missing("interval_ms");
   if (!from_source && !s.has("first_ms")) s.missing("first_ms");
   shot.interval_ms = s.number("interval_ms", Range::positive(), "ms");

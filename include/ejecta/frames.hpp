@@ -2,7 +2,8 @@
 //
 // A FrameSource is an indexed sequence of equally sized frames read one at a time, so memory does
 // not grow with the number of frames. Sources: a directory of images in natural order (f2 < f10),
-// one video file (OpenCV videoio), one multi-page TIFF, a Phantom .cine file (cine.hpp).
+// one video file (OpenCV videoio), one multi-page TIFF, a Phantom .cine file (cine.hpp), a Photron
+// .mraw recording named by its .mraw, .cihx or .cih file (mraw.hpp).
 //
 // read(i) returns the frame AS STORED (CV_8U, CV_16U or CV_32F; 1 or 3 channels; row 0 at the top),
 // to_grey() turns it into single-channel CV_32F without losing depth (16-bit codes stay exact).
@@ -22,7 +23,8 @@
 // - Video (.avi .mp4 .mov .mkv .m4v .wmv .mpg .mpeg .webm ...): OpenCV videoio, decoded in order;
 //   reading an earlier frame re-opens the file. Frames are counted by a decode pass at opening
 //   (CAP_PROP_FRAME_COUNT is an estimate for many containers). Frames arrive as 8-bit BGR.
-// - .cine: open_cine() (cine.hpp). A single image file of another kind is a one-frame source.
+// - .cine: open_cine() (cine.hpp). .mraw, .cihx, .cih: MrawSource::open() (mraw.hpp). A single
+//   image file of another kind is a one-frame source.
 //
 // Frame times (times.csv): a directory may hold `times.csv` giving each frame's time in ms after
 // impact, for cameras with non-uniform intervals. One row per frame, either `t_ms` (rows in the
@@ -58,9 +60,9 @@ struct FrameInfo {
   int bits_stored = 8;                  // bits per sample in the container (8, 16, 32 for float)
   int bits_used = 8;                    // significant bits (e.g. 12 in a 16-bit container)
   std::optional<double> frame_rate_hz;  // when the source records it
-  std::optional<long long> first_image_no;  // camera's number of frame 0 (.cine)
+  std::optional<long long> first_image_no;  // camera's number of frame 0 (.cine, .mraw)
   std::optional<double> trigger_ms;         // time of frame 0 relative to the trigger, ms
-  std::string format;                       // "directory", "video", "tiff", "cine", "image"
+  std::string format;                       // "directory", "video", "tiff", "cine", "mraw", "image"
 };
 
 // Which frames of a source to use: indices first_index, first_index + stride, ... <= last_index.
@@ -84,8 +86,8 @@ class FrameSource {
   virtual std::optional<double> frame_time_ms(std::size_t /*i*/) const { return std::nullopt; }
 };
 
-// Opens a directory, a video, a TIFF stack or a .cine file. Throws InputError (naming `path`) when
-// it does not exist, is empty, or is of a kind that cannot be read.
+// Opens a directory, a video, a TIFF stack, a .cine or an .mraw recording. Throws InputError
+// (naming `path`) when it does not exist, is empty, or is of a kind that cannot be read.
 std::unique_ptr<FrameSource> open_frames(const std::filesystem::path& path);
 
 // Single-channel CV_32F: grey frames converted as they are, colour (BGR) by Rec. 601 luma

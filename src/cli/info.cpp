@@ -1,7 +1,7 @@
 // `ejecta info SOURCE [--frame I]` (CONTRACT.md): a frame source's metadata as JSON on stdout and,
 // with --frame, one frame's statistics, so a user can check a file before analysing it.
 //
-// Any source open_frames() takes (directory, video, TIFF stack, .cine). Values are as stored: no
+// Any source open_frames() takes (directory, video, TIFF stack, .cine, .mraw). Values are as stored: no
 // scaling, no linearisation (packed 10-bit .cine gives its 10-bit codes), row 0 at the top.
 // The "pixels" keys are the contract's literal names ("W-1,0", "W/2,H/2", ...) so a script reads
 // the same keys for every source; "pixel_xy" gives the (x, y) each name stood for. A point outside
@@ -22,6 +22,7 @@
 #include "ejecta/error.hpp"
 #include "ejecta/frames.hpp"
 #include "ejecta/json_values.hpp"
+#include "ejecta/mraw.hpp"
 
 namespace {
 
@@ -135,6 +136,24 @@ Json cine_json(const ejecta::CineSource& cine) {
   return j;
 }
 
+Json mraw_json(const ejecta::MrawSource& mraw) {
+  const auto& m = mraw.metadata();
+  Json j;
+  j["header"] = m.header_path.string();
+  j["header_format"] = m.header_format;
+  j["camera_model"] = m.camera_model.empty() ? Json(nullptr) : Json(m.camera_model);
+  j["colour_type"] = m.colour_type.empty() ? Json(nullptr) : Json(m.colour_type);
+  j["storage"] = m.colour_bit == 8 ? "8bit" : (m.colour_bit == 12 ? "packed12" : "16bit");
+  j["effective_bits"] = m.effective_bits;
+  j["effective_side"] = m.effective_high ? "higher" : "lower";
+  j["recording_rate_hz"] = ejecta::finite_or_null<Json>(m.record_rate_hz);
+  j["skip_frame"] = m.skip_frame;
+  j["start_frame"] = m.start_frame;
+  j["recorded_frames"] = or_null(m.recorded_frames);
+  j["shutter_speed_per_s"] = or_null(m.shutter_speed_per_s);
+  return j;
+}
+
 int run_info(const Opts& opts) {
   std::unique_ptr<ejecta::FrameSource> src;
   Json out;
@@ -154,6 +173,8 @@ int run_info(const Opts& opts) {
     out["trigger_ms"] = or_null(info.trigger_ms);
     if (const auto* cine = dynamic_cast<const ejecta::CineSource*>(src.get()))
       out["cine"] = cine_json(*cine);
+    if (const auto* mraw = dynamic_cast<const ejecta::MrawSource*>(src.get()))
+      out["mraw"] = mraw_json(*mraw);
     if (opts.frame) {
       const long long i = *opts.frame;
       if (i < 0 || static_cast<unsigned long long>(i) >= info.frames)
@@ -179,7 +200,8 @@ const bool registered = ejecta::cli::register_command(
            ejecta::cli::help_footer("", {"ejecta info data_synthetic/default/frames",
                                          "ejecta info data_synthetic/default/frames --frame 0"}));
        sub.add_option("SOURCE", opts->source,
-                      "a directory of images, a video, a TIFF stack or a .cine file")
+                      "a directory of images, a video, a TIFF stack, a .cine file, or a Photron "
+                      "recording's .mraw, .cihx or .cih")
            ->required();
        sub.add_option("--frame", opts->frame, "also print frame I's statistics (0-based index)");
        return std::function<int()>([opts] { return run_info(*opts); });
