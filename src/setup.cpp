@@ -112,16 +112,16 @@ SetupFrame examine_frame(const cv::Mat& grey, std::size_t index, double full_sca
   f.index = index;
   const auto [background, bright] = brightness_range(grey);
   const double range = bright - background;
+  if (const double share = saturated_share(grey, full_scale); share > o.max_saturated) {
+    std::ostringstream m;
+    m << "saturated (" << std::lround(100.0 * share) << " % of its pixels at full scale)";
+    f.problem = m.str();
+    return f;
+  }
   if (range < o.min_contrast * full_scale) {
     std::ostringstream m;
     m << "too dark (brightness range " << std::lround(range) << " of full scale "
       << std::lround(full_scale) << ")";
-    f.problem = m.str();
-    return f;
-  }
-  if (const double share = saturated_share(grey, full_scale); share > o.max_saturated) {
-    std::ostringstream m;
-    m << "saturated (" << std::lround(100.0 * share) << " % of its pixels at full scale)";
     f.problem = m.str();
     return f;
   }
