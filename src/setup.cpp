@@ -108,6 +108,7 @@ std::optional<double> lower_end(const cv::Mat& grey, int bottom_row, double x_lo
 
 SetupFrame examine_frame(const cv::Mat& grey, std::size_t index, double full_scale,
                          const SetupOptions& o) {
+  const bool perspective = o.focal_px.has_value();
   SetupFrame f;
   f.index = index;
   const auto [background, bright] = brightness_range(grey);
@@ -154,9 +155,14 @@ SetupFrame examine_frame(const cv::Mat& grey, std::size_t index, double full_sca
   }
   f.top_row = best_top;
   f.bottom_row = best_top + best_len - 1;
-  // The edges, fitted away from the silhouette's ends (partly covered rows).
+  // The edges, fitted away from the silhouette's ends: partly covered rows, and in perspective
+  // the images of the top and base circles (ellipses whose sides curve into the generators').
   std::vector<double> ys, ls, rs;
-  for (int y = f.top_row + 2; y <= f.bottom_row - 2; ++y) {
+  const int trim_top = perspective ? std::max(2, int(0.3 * best_len)) : 2;
+  const int trim_bottom = perspective ? std::max(2, int(0.15 * best_len)) : 2;
+  f.fit_top = f.top_row + trim_top;
+  f.fit_bottom = f.bottom_row - trim_bottom;
+  for (int y = f.fit_top; y <= f.fit_bottom; ++y) {
     ys.push_back(y);
     ls.push_back(rows[y].left_px);
     rs.push_back(rows[y].right_px);
@@ -263,13 +269,72 @@ std::string shot_name(const fs::path& shot_toml, const fs::path& source) {
   return name;
 }
 
+// Millimetres on the curtain's front sheet, of radius R, per pixel across the image: the scale
+// on the axis plane for the orthographic camera; the sheet's depth over the focal length for the
+// perspective camera looking horizontally.
+double sheet_mm_per_px(const Camera& camera, double radius_mm) {
+  if (camera.projection == Projection::Orthographic) return camera.mm_per_px;
+  return (-camera.position_mm[1] - radius_mm) / camera.focal_px;
+}
+
 // The edge fraction |x| / R of a line's ends in frame f (R the curtain's radius at the line).
 double edge_fraction(const SetupLine& line, const SetupFrame& f, double half_angle_deg,
-                     double mm_per_px) {
-  const double r_mm =
-      f.base_radius_px * mm_per_px + line.height_mm * std::tan(half_angle_deg * kRad);
-  const double half_span_mm = 0.5 * std::abs(line.to_px.x - line.from_px.x) * mm_per_px;
+                     const Camera& camera) {
+  const double r_mm = f.base_radius_mm + line.height_mm * std::tan(half_angle_deg * kRad);
+  const double half_span_mm =
+      0.5 * std::abs(line.to_px.x - line.from_px.x) * sheet_mm_per_px(camera, r_mm);
   return r_mm > 0.0 ? half_span_mm / r_mm : INFINITY;
+}
+
+// Height above the surface (mm) at which the curtain is seen on image row y, on the axis' column.
+double height_of_row(const Camera& camera, double axis_px, double y) {
+  if (camera.projection == Projection::Orthographic) return row_height_mm(camera, y);
+  return line_reference_height_mm(camera, {axis_px, y});
+}
+
+// The perspective camera from what the frames show: the distance from the scale, the impact
+// point's pixel (the silhouette's lower end is the front of the base circle, nearer the camera
+// than the axis, so it lies below the impact point's image by the ratio of their depths) placing
+// the camera sideways and in height; then in each frame the half-angle and base radius solved
+// through the camera (each edge's ray tangent to the cone, radius_from_silhouette) at two rows.
+void place_perspective(SetupResult& r, std::vector<SetupFrame*>& with, double focal_px,
+                       cv::Point2d principal) {
+  const double d = focal_px * r.mm_per_px;
+  std::vector<double> us, vs;
+  for (const SetupFrame* f : with) {
+    const double w = f->base_radius_px;
+    const double r0 = d * w / std::sqrt(focal_px * focal_px + w * w);
+    us.push_back(f->axis_px);
+    vs.push_back(principal.y + (f->surface_row - principal.y) * (d - r0) / d);
+  }
+  const double u = median(us), v = median(vs);
+  Camera& c = r.camera;
+  c.projection = Projection::Perspective;
+  c.focal_px = focal_px;
+  c.principal_px = principal;
+  c.pitch_deg = 0.0;
+  c.position_mm = Vec3((principal.x - u) * d / focal_px, -d, (v - principal.y) * d / focal_px);
+  r.impact_px = {u, v};
+  r.surface_row_px = v;
+  for (SetupFrame* f : with) {
+    const double y1 = f->fit_top, y2 = f->fit_bottom;
+    const auto silhouette = [&](double y) {
+      Silhouette s;
+      s.found = true;
+      s.left_px = f->left0 + f->left1 * y;
+      s.right_px = f->right0 + f->right1 * y;
+      return s;
+    };
+    const double h1 = height_of_row(c, u, y1), h2 = height_of_row(c, u, y2);
+    double alpha = f->half_angle_deg * kRad, r2 = 0.0;
+    for (int k = 0; k < 20; ++k) {
+      const double r1 = radius_from_silhouette(c, silhouette(y1), y1, h1, alpha);
+      r2 = radius_from_silhouette(c, silhouette(y2), y2, h2, alpha);
+      alpha = std::atan((r1 - r2) / (h1 - h2));
+    }
+    f->half_angle_deg = alpha / kRad;
+    f->base_radius_mm = r2 - h2 * std::tan(alpha);
+  }
 }
 
 std::vector<std::uint8_t> overlay_png(const cv::Mat& grey, const SetupResult& r,
@@ -332,26 +397,39 @@ std::string make_toml(const SetupResult& r, const SetupOptions& o, const fs::pat
   if (r.crater_estimated)
     t << "# ESTIMATED as twice the largest base radius seen: give the measured crater here\n";
   t << "crater_diameter_mm = " << num(r.crater_diameter_mm) << "\n\n[camera]\n";
-  t << "projection = \"orthographic\"\n# " << scale_note << "\n";
-  t << "mm_per_px = " << num(r.mm_per_px, 10) << "\n";
   std::vector<double> xs, ss;
   for (const SetupFrame* f : with) {
     xs.push_back(f->axis_px);
     ss.push_back(f->surface_row);
   }
-  t << "# the surface is row " << num(r.surface_row_px, 5) << " (the silhouette's lower end; "
-    << num(quantile(ss, 0.0), 5) << " .. " << num(quantile(ss, 1.0), 5)
-    << " over the frames), the impact point the curtain's axis on it (columns "
-    << num(quantile(xs, 0.0), 5) << " .. " << num(quantile(xs, 1.0), 5) << ")\n";
-  t << "impact_px = [" << num(r.impact_px.x, 7) << ", " << num(r.impact_px.y, 7) << "]\n\n";
+  const std::string lower_end = "the silhouette's lower end is row " + num(median(ss), 5) + " (" +
+                                num(quantile(ss, 0.0), 5) + " .. " + num(quantile(ss, 1.0), 5) +
+                                " over the frames), the curtain's axis column " +
+                                num(r.impact_px.x, 6) + " (" + num(quantile(xs, 0.0), 5) + " .. " +
+                                num(quantile(xs, 1.0), 5) + ")";
+  const Camera& c = r.camera;
+  if (c.projection == Projection::Orthographic) {
+    t << "projection = \"orthographic\"\n# " << scale_note << "\n";
+    t << "mm_per_px = " << num(r.mm_per_px, 10) << "\n";
+    t << "# " << lower_end << ": the impact point is the axis on the surface\n";
+    t << "impact_px = [" << num(r.impact_px.x, 7) << ", " << num(r.impact_px.y, 7) << "]\n\n";
+  } else {
+    t << "projection = \"perspective\"\nfocal_px = " << num(c.focal_px, 10) << "\n";
+    t << "principal_px = [" << num(c.principal_px.x, 8) << ", " << num(c.principal_px.y, 8)
+      << "]\n";
+    t << "# " << scale_note << " on the axis plane: the camera is " << num(-c.position_mm[1], 6)
+      << " mm from the axis; " << lower_end << ", the front of the base circle, so the impact\n"
+      << "# point's image is [" << num(r.impact_px.x, 6) << ", " << num(r.impact_px.y, 6)
+      << "]\nposition_mm = [" << num(c.position_mm[0], 8) << ", " << num(c.position_mm[1], 8)
+      << ", " << num(c.position_mm[2], 8) << "]\npitch_deg = 0.0\n\n";
+  }
   std::vector<double> angles;
   for (const SetupFrame* f : with) angles.push_back(f->half_angle_deg);
   t << "[curtain]\nradius = \"auto\"\n# the silhouette's opening, median of " << with.size()
     << " frames (" << num(quantile(angles, 0.0), 4) << " .. " << num(quantile(angles, 1.0), 4)
-    << " deg); the base radius grows from " << num(with.front()->base_radius_px * r.mm_per_px, 4)
-    << " mm (frame " << with.front()->index << ") to "
-    << num(with.back()->base_radius_px * r.mm_per_px, 4) << " mm (frame " << with.back()->index
-    << ")\nhalf_angle_deg = " << num(r.half_angle_deg, 6) << "\n";
+    << " deg); the base radius grows from " << num(with.front()->base_radius_mm, 4) << " mm (frame "
+    << with.front()->index << ") to " << num(with.back()->base_radius_mm, 4) << " mm (frame "
+    << with.back()->index << ")\nhalf_angle_deg = " << num(r.half_angle_deg, 6) << "\n";
   for (const SetupLine& l : r.lines) {
     t << "\n[[lines]]\nname = " << toml_string(l.name) << "\n# " << num(l.height_mm, 5)
       << " mm above the surface; |x| / R at its ends " << num(l.edge_fraction_first, 3)
@@ -410,8 +488,8 @@ SetupResult setup_shot(const fs::path& source, const SetupOptions& o) {
     const cv::Mat grey = to_grey(src->read(i));
     r.frames.push_back(examine_frame(grey, i, info.channels == 1 ? full_scale : 255.0, o));
   }
-  std::vector<const SetupFrame*> with;
-  for (const SetupFrame& f : r.frames)
+  std::vector<SetupFrame*> with;
+  for (SetupFrame& f : r.frames)
     if (f.curtain) with.push_back(&f);
   if (with.empty()) {
     const bool surface = std::any_of(r.frames.begin(), r.frames.end(), [](const SetupFrame& f) {
@@ -424,16 +502,29 @@ SetupResult setup_shot(const fs::path& source, const SetupOptions& o) {
   }
   r.first_frame = with.front()->index;
   r.last_frame = with.back()->index;
-  std::vector<double> xs, ss, angles;
-  double largest_base = 0.0;
+  std::vector<double> xs, ss;
   for (const SetupFrame* f : with) {
     xs.push_back(f->axis_px);
     ss.push_back(f->surface_row);
-    angles.push_back(f->half_angle_deg);
-    largest_base = std::max(largest_base, f->base_radius_px * r.mm_per_px);
   }
-  r.surface_row_px = median(ss);
-  r.impact_px = {median(xs), r.surface_row_px};
+  if (o.focal_px) {
+    place_perspective(
+        r, with, *o.focal_px,
+        o.principal_px.value_or(cv::Point2d(0.5 * (r.width - 1), 0.5 * (r.height - 1))));
+  } else {
+    r.surface_row_px = median(ss);
+    r.impact_px = {median(xs), r.surface_row_px};
+    r.camera.projection = Projection::Orthographic;
+    r.camera.mm_per_px = r.mm_per_px;
+    r.camera.impact_px = r.impact_px;
+    for (SetupFrame* f : with) f->base_radius_mm = f->base_radius_px * r.mm_per_px;
+  }
+  std::vector<double> angles;
+  double largest_base = 0.0;
+  for (const SetupFrame* f : with) {
+    angles.push_back(f->half_angle_deg);
+    largest_base = std::max(largest_base, f->base_radius_mm);
+  }
   r.half_angle_deg = median(angles);
   if (!(r.half_angle_deg > 0.0 && r.half_angle_deg < 90.0))
     return refused(
@@ -482,15 +573,20 @@ SetupResult setup_shot(const fs::path& source, const SetupOptions& o) {
   const double half_span_px = 0.5 * double(o.samples - 1);
   std::vector<double> heights = o.heights_mm;
   const double margin_px = 3.0;
+  const Camera& cam = r.camera;
   std::vector<double> tops;
   for (const SetupFrame* f : with)
-    tops.push_back((f->surface_row - f->top_row - margin_px) * r.mm_per_px);
+    tops.push_back(height_of_row(cam, r.impact_px.x, f->top_row + margin_px));
   const double top_mm = median(tops);
   if (heights.empty()) {
-    const double need_mm = half_span_px * r.mm_per_px / o.max_edge_fraction;
+    // The radius at which the line's ends sit at |x| / R = max_edge_fraction.
+    const double q = o.max_edge_fraction;
+    const double need_mm =
+        cam.projection == Projection::Orthographic
+            ? half_span_px * cam.mm_per_px / q
+            : half_span_px * -cam.position_mm[1] / (cam.focal_px * q + half_span_px);
     std::vector<double> h_need;
-    for (const SetupFrame* f : with)
-      h_need.push_back((need_mm - f->base_radius_px * r.mm_per_px) / tan_a);
+    for (const SetupFrame* f : with) h_need.push_back((need_mm - f->base_radius_mm) / tan_a);
     const double lowest = std::max(margin_px * r.mm_per_px, quantile(h_need, o.default_quantile));
     const double h = std::ceil(lowest);
     if (h > top_mm)
@@ -507,7 +603,8 @@ SetupResult setup_shot(const fs::path& source, const SetupOptions& o) {
     l.name = "h" + num(h, 6);
     if (l.name.size() > 2 && l.name.substr(l.name.size() - 2) == ".0")
       l.name.resize(l.name.size() - 2);
-    const double y = r.surface_row_px - h / r.mm_per_px;
+    const auto at = project_to_image(cam, Vec3(0.0, 0.0, h));
+    const double y = at ? at->y : -1.0;
     l.from_px = {r.impact_px.x - half_span_px, y};
     l.to_px = {r.impact_px.x + half_span_px, y};
     if (!(h > 0.0) || y < 0.0 || l.from_px.x < 0.0 || l.to_px.x > r.width - 1.0)
@@ -525,8 +622,8 @@ SetupResult setup_shot(const fs::path& source, const SetupOptions& o) {
                      "the line " + num(h, 5) + " mm above the surface (row " + num(y, 5) +
                          ") lies outside the curtain's silhouette in "
                          "every frame");
-    l.edge_fraction_first = edge_fraction(l, *with.front(), r.half_angle_deg, r.mm_per_px);
-    l.edge_fraction_last = edge_fraction(l, *with.back(), r.half_angle_deg, r.mm_per_px);
+    l.edge_fraction_first = edge_fraction(l, *with.front(), r.half_angle_deg, cam);
+    l.edge_fraction_last = edge_fraction(l, *with.back(), r.half_angle_deg, cam);
     r.lines.push_back(l);
   }
 

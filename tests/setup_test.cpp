@@ -123,6 +123,35 @@ TEST(Setup, EightBitShotWithAnotherOpeningAndSurface) {
   expect_theta_within(dir, scene, r, 0.05);
 }
 
+// The perspective scene (scenes/synthetic/perspective.toml: 800 mm from the axis, 40 mm above the
+// surface, focal 630 px) over ten frames: the impact point's image is (175.5, 89.5 + 630 * 40 /
+// 800) = (175.5, 121.0); the silhouette's lower end is the base circle's front, 2.4 px lower.
+// Measured: impact (175.49, 121.05), half-angle 45.00 deg (the image's straight-edge slope alone
+// would give 40.6), the line at 62 mm; theta_c +1.8 % and +3.8 %.
+TEST(Setup, PerspectiveShotThroughItsCamera) {
+  TempDir dir;
+  std::ifstream in(fs::path(EJECTA_SOURCE_DIR) / "scenes" / "synthetic" / "perspective.toml");
+  std::stringstream text;
+  text << in.rdbuf();
+  std::string toml = text.str();
+  const auto count = toml.find("count = 15");
+  ASSERT_NE(count, std::string::npos);
+  toml.replace(count, 10, "count = 10");
+  const RenderScene scene = render(dir, toml);
+  SetupOptions o = options_for(dir);
+  o.focal_px = 630.0;
+  const SetupResult r = setup_shot(dir / "shot" / "frames", o);
+  ASSERT_EQ(r.status, "ok") << r.message;
+  EXPECT_NEAR(r.impact_px.x, 175.5, 2.0);
+  EXPECT_NEAR(r.impact_px.y, 121.0, 2.0);
+  EXPECT_NEAR(r.half_angle_deg, 45.0, 2.0);
+  EXPECT_EQ(r.camera.projection, Projection::Perspective);
+  EXPECT_NEAR(r.camera.position_mm[1], -800.0, 1.0);
+  EXPECT_NEAR(r.camera.position_mm[2], 40.0, 2.0);
+  EXPECT_NEAR(r.frames.front().base_radius_mm, rim_radius_mm(scene, 30.0), 2.0);
+  expect_theta_within(dir, scene, r, 0.05);
+}
+
 TEST(Setup, AKnownLengthGivesTheScale) {
   TempDir dir;
   render(dir, scene_toml(16, 300.0, 2000.0, 4.0));

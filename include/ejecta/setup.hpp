@@ -1,6 +1,7 @@
 // `ejecta setup`: a shot's geometry found in its frames, written as a shot.toml for `analyse`.
 //
-// From the frames alone (orthographic camera: one scale on the plane through the curtain's axis):
+// From the frames alone (with the scale on the plane through the curtain's axis, and for a
+// perspective camera its focal length):
 // in each frame examined, every row's silhouette (geometry.hpp measure_silhouette), the longest
 // run of rows where the curtain stands out, its two edges fitted as straight lines (a cone's
 // outline), the lower end of the silhouette (the target surface's row), the axis on it (the
@@ -25,6 +26,8 @@
 
 #include <opencv2/core.hpp>
 
+#include "ejecta/geometry.hpp"
+
 namespace ejecta {
 
 struct SetupOptions {
@@ -35,6 +38,12 @@ struct SetupOptions {
     double mm = 0.0;
   };
   std::optional<KnownLength> known_length;
+  // A perspective camera (pinhole, looking horizontally) when focal_px is given. The scale then
+  // holds on the vertical plane through the curtain's axis, which puts the camera
+  // focal_px * mm_per_px from the axis; the impact point's pixel places it sideways and in height.
+  // Without focal_px the camera is orthographic.
+  std::optional<double> focal_px;
+  std::optional<cv::Point2d> principal_px;  // default: the image centre
   // Frame times: interval between frames and frame 0's time after impact (ms). Default: the
   // source's own (a camera file's rate and trigger, a folder's times.csv); required otherwise.
   std::optional<double> interval_ms;
@@ -71,12 +80,14 @@ struct SetupFrame {
   bool curtain = false;
   std::string problem;  // why not, when !curtain ("too dark: ...", "saturated: ...", ...)
   int top_row = 0, bottom_row = 0;  // the silhouette's rows
+  int fit_top = 0, fit_bottom = 0;  // the rows its edges are fitted over
   // The fitted edges: x = left0 + left1 * y, x = right0 + right1 * y.
   double left0 = 0.0, left1 = 0.0, right0 = 0.0, right1 = 0.0;
   double surface_row = 0.0;  // the silhouette's lower end (sub-pixel)
   double axis_px = 0.0;      // the axis' column on the surface row
   double half_angle_deg = 0.0;
-  double base_radius_px = 0.0;
+  double base_radius_px = 0.0;  // half the edges' distance on the surface row
+  double base_radius_mm = 0.0;  // the cone's radius at the surface, through the camera model
 };
 
 struct SetupLine {
@@ -97,6 +108,7 @@ struct SetupResult {
   std::string message;  // one line: what was wrong, naming the frames
   int width = 0, height = 0;
   double mm_per_px = 0.0;
+  Camera camera;  // as written to the shot.toml
   double surface_row_px = 0.0;
   cv::Point2d impact_px;
   double half_angle_deg = 0.0;

@@ -26,9 +26,10 @@ struct Opts {
   std::string source;
   std::string out = "shot.toml";
   std::string overlay;  // default: beside the shot.toml, <stem>_setup.png
-  std::optional<double> mm_per_px, interval_ms, first_ms, crater_mm;
-  std::string scale;    // X1,Y1,X2,Y2=MM
-  std::string heights;  // 60,80,100
+  std::optional<double> mm_per_px, interval_ms, first_ms, crater_mm, focal_px;
+  std::string principal;  // X,Y
+  std::string scale;      // X1,Y1,X2,Y2=MM
+  std::string heights;    // 60,80,100
   int samples = 128;
 };
 
@@ -73,6 +74,12 @@ int run_setup(const Opts& opts) {
   if (!opts.scale.empty()) o.known_length = known_length(opts.scale);
   if (o.mm_per_px && o.known_length)
     throw ejecta::InputError("--mm-per-px and --scale: give one of them, not both");
+  o.focal_px = opts.focal_px;
+  if (!opts.principal.empty()) {
+    const std::vector<double> xy = numbers(opts.principal, "--principal-px");
+    if (xy.size() != 2) throw ejecta::InputError("--principal-px: expected X,Y in px");
+    o.principal_px = cv::Point2d(xy[0], xy[1]);
+  }
   o.interval_ms = opts.interval_ms;
   o.first_ms = opts.first_ms;
   o.crater_diameter_mm = opts.crater_mm;
@@ -119,6 +126,11 @@ const bool registered = ejecta::cli::register_command(
        sub.add_option("--mm-per-px", opts->mm_per_px, "scale on the plane of the curtain's axis");
        sub.add_option("--scale", opts->scale,
                       "scale from a known length: X1,Y1,X2,Y2=MM (two image points, px)");
+       sub.add_option("--focal-px", opts->focal_px,
+                      "a perspective camera's focal length (default: an orthographic camera)")
+           ->check(CLI::PositiveNumber);
+       sub.add_option("--principal-px", opts->principal,
+                      "a perspective camera's principal point X,Y (default: the image centre)");
        sub.add_option("--interval-ms", opts->interval_ms, "time between frames (ms)");
        sub.add_option("--first-ms", opts->first_ms, "time of frame 0 after the impact (ms)");
        sub.add_option("--crater-mm", opts->crater_mm,
