@@ -52,7 +52,7 @@ const config::Schema& shot_schema() {
       {"[curtain]", {"radius", "half_angle_deg", "limb_threshold"}},
       {"[[lines]]",
        {"name", "from_px", "to_px", "samples", "band_px", "band_noise", "ring_px", "center_px",
-        "height_mm", "fit_band", "noise_band", "during_ms"}},
+        "height_mm", "span_mm", "fit_band", "noise_band", "during_ms"}},
       {"[analysis]",
        {"start_ms", "window_ms", "noise_band", "fit_band", "psf_sigma_px", "optical_depth",
         "interpolation", "sampling", "resampling", "taper", "detrend", "arc_correction", "fit"}},
@@ -226,6 +226,32 @@ void check_ring_band(const config::Table& s, const LineSpec& line) {
                           format_number(*line.ring_px) + " reach the centre");
 }
 
+// A line given in physical terms ([[lines]] height_mm, span_mm): horizontal, centred on the
+// curtain's axis at height_mm above the surface, span_mm long on the vertical plane through the
+// axis (default: samples - 1 pixels there, one sample per pixel), its end points the images of
+// (-+span_mm / 2, 0, height_mm) through the camera model. The same shot.toml then places the
+// line on the curtain when the camera is moved or zoomed between shots.
+void place_line(const config::Table& s, const Camera& camera, LineSpec& line) {
+  const double h = s.required_number("height_mm", Range::positive(), "mm");
+  const auto centre = project_to_image(camera, Vec3(0.0, 0.0, h));
+  if (!centre) s.fail("height_mm", "the axis at " + format_number(h) + " mm is behind the camera");
+  double half = 0.0;
+  if (auto span = s.number("span_mm", Range::positive(), "mm")) {
+    half = 0.5 * *span;
+  } else {
+    // One pixel per sample on the axis plane: mm per pixel there, from a unit step along x.
+    const auto step = project_to_image(camera, Vec3(1.0, 0.0, h));
+    const double px_per_mm = step ? std::abs(step->x - centre->x) : 0.0;
+    if (!(px_per_mm > 0.0)) s.fail("height_mm", "the camera gives no scale at the axis");
+    half = 0.5 * double(line.samples - 1) / px_per_mm;
+  }
+  const auto from = project_to_image(camera, Vec3(-half, 0.0, h));
+  const auto to = project_to_image(camera, Vec3(half, 0.0, h));
+  if (!from || !to) s.fail("span_mm", "the line's ends are behind the camera");
+  line.from_px = *from;
+  line.to_px = *to;
+}
+
 LineSpec read_line(const config::Table& s, std::size_t index, const Shot& shot, bool impact_given) {
   LineSpec line;
   line.name = s.string_or("name", "line" + std::to_string(index + 1));
@@ -233,19 +259,35 @@ LineSpec read_line(const config::Table& s, std::size_t index, const Shot& shot, 
   for (const LineSpec& other : shot.lines) {
     if (other.name == line.name) s.fail("name", "\"" + line.name + "\" is used by two lines");
   }
+  const bool physical = !s.has("ring_px") && s.has("height_mm");
   if (s.has("ring_px")) {
     read_ring(s, shot, impact_given, line);
+    if (s.has("span_mm")) s.fail("span_mm", "a ring (ring_px) takes no span_mm");
   } else {
-    for (const char* key : {"center_px", "height_mm", "fit_band", "noise_band"})
+    for (const char* key : {"center_px", "fit_band", "noise_band"})
       if (s.has(key)) s.fail(key, "is a ring's key: give ring_px too, or leave it out");
-    if (!s.has("from_px")) s.missing("from_px");
-    if (!s.has("to_px")) s.missing("to_px");
-    line.from_px = to_point(*s.array<2>("from_px", "px"));
-    line.to_px = to_point(*s.array<2>("to_px", "px"));
-    if (line.from_px == line.to_px) s.fail("to_px", "equals from_px (a line needs a length)");
+    if (physical) {
+      const Camera& c = shot.camera;
+      if (c.projection == Projection::Perspective && c.pitch_deg == 90.0)
+        s.fail("height_mm",
+               "is a ring's key in the view from above: give ring_px too, or leave "
+               "it out (a straight line by height needs a side view)");
+      for (const char* key : {"from_px", "to_px"})
+        if (s.has(key))
+          s.fail(key, "a line placed by height_mm takes no " + std::string(key) +
+                          " (give either height_mm or both end points)");
+    } else {
+      if (s.has("span_mm")) s.fail("span_mm", "needs height_mm (a line placed on the curtain)");
+      if (!s.has("from_px")) s.missing("from_px");
+      if (!s.has("to_px")) s.missing("to_px");
+      line.from_px = to_point(*s.array<2>("from_px", "px"));
+      line.to_px = to_point(*s.array<2>("to_px", "px"));
+      if (line.from_px == line.to_px) s.fail("to_px", "equals from_px (a line needs a length)");
+    }
   }
   line.samples =
       static_cast<int>(s.integer_or("samples", line.samples, Range::closed(8, 1'000'000)));
+  if (physical) place_line(s, shot.camera, line);
   // Ours: the height in pixels of a band of rows centred on the line, averaged in azimuth
   // (analysis.hpp); odd, so the rows sit at whole-pixel offsets about the line's own.
   if (auto v = s.integer("band_px", Range::closed(1, 100'001), "rows")) {
