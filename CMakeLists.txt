@@ -46,6 +46,13 @@ target_link_libraries(ejecta
          OpenMP::OpenMP_CXX
   PRIVATE PkgConfig::FFTW3 Ceres::ceres ZLIB::ZLIB TIFF::TIFF)
 target_include_directories(ejecta PUBLIC ${OpenCV_INCLUDE_DIRS})
+# The script of `setup --html`'s check page (src/setup_page.js), embedded in the library at build
+# time as the string kSetupPageJs; editing the script reconfigures.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/src/setup_page.js EJECTA_SETUP_PAGE_JS)
+file(CONFIGURE OUTPUT ${CMAKE_BINARY_DIR}/generated/setup_page_js.hpp
+  CONTENT "// Generated from src/setup_page.js by CMakeLists.txt.\n#pragma once\nnamespace ejecta {\ninline constexpr const char* kSetupPageJs = R\"js(${EJECTA_SETUP_PAGE_JS})js\";\n}\n")
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS src/setup_page.js)
+target_include_directories(ejecta PRIVATE ${CMAKE_BINARY_DIR}/generated)
 target_compile_definitions(ejecta PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
 # The pair forces are evaluated in vectorised batches (pair_forces.cpp evaluate_batch): sqrt must
 # not set errno for that loop to vectorise (nothing in the engine reads errno). The engine's files
@@ -108,6 +115,11 @@ if(EJECTA_BUILD_TESTS)
       COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/browser/screenshot.sh --ejecta $<TARGET_FILE:ejecta_cli>
       WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
     set_tests_properties(browser_report PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
+    # The check page of `setup --html` (tests/browser/setup_page.sh): loads, draws, drags.
+    add_test(NAME browser_setup_page
+      COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/browser/setup_page.sh $<TARGET_FILE:ejecta_cli>
+      WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+    set_tests_properties(browser_setup_page PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
   endif()
 endif()
 

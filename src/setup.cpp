@@ -5,6 +5,8 @@
 #include <cmath>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -13,6 +15,8 @@
 #include "ejecta/geometry.hpp"
 #include "ejecta/io.hpp"
 #include "ejecta/mraw.hpp"
+#include "ejecta/report.hpp"
+#include "setup_page_js.hpp"  // kSetupPageJs: src/setup_page.js, embedded at build time
 
 namespace ejecta {
 
@@ -446,6 +450,67 @@ std::string make_toml(const SetupResult& r, const SetupOptions& o, const fs::pat
   return t.str();
 }
 
+// A frame as an 8-bit PNG data URI, stretched from its darkest to its brightest value.
+std::string png_data_uri(const cv::Mat& grey) {
+  double lo = 0.0, hi = 0.0;
+  cv::minMaxLoc(grey, &lo, &hi);
+  cv::Mat g8;
+  grey.convertTo(g8, CV_8U, hi > lo ? 255.0 / (hi - lo) : 1.0,
+                 hi > lo ? -lo * 255.0 / (hi - lo) : 0.0);
+  std::vector<std::uint8_t> png;
+  cv::imencode(".png", g8, png);
+  return "data:image/png;base64," + base64_encode(std::string(png.begin(), png.end()));
+}
+
+// The check page: the frames and the geometry as JSON (closing tags escaped so that no string
+// ends the <script> early), the shot.toml, and the page's script.
+std::string check_page(const SetupResult& r,
+                       const std::vector<std::pair<std::size_t, std::string>>& pngs) {
+  nlohmann::json d;
+  d["width"] = r.width;
+  d["height"] = r.height;
+  d["projection"] =
+      r.camera.projection == Projection::Orthographic ? "orthographic" : "perspective";
+  d["impact"] = {r.impact_px.x, r.impact_px.y};
+  d["surface_row"] = r.surface_row_px;
+  d["toml"] = r.shot_toml;
+  d["lines"] = nlohmann::json::array();
+  for (const SetupLine& l : r.lines)
+    d["lines"].push_back(
+        {{"name", l.name}, {"from", {l.from_px.x, l.from_px.y}}, {"to", {l.to_px.x, l.to_px.y}}});
+  d["frames"] = nlohmann::json::array();
+  for (const auto& [k, uri] : pngs) {
+    const SetupFrame& f = r.frames[k];
+    nlohmann::json jf = {{"index", f.index}, {"png", uri}, {"problem", f.problem}};
+    if (f.curtain)
+      jf["edges"] = {{"top", f.top_row}, {"bottom", f.surface_row}, {"l0", f.left0},
+                     {"l1", f.left1},    {"r0", f.right0},          {"r1", f.right1}};
+    else
+      jf["edges"] = nullptr;
+    d["frames"].push_back(jf);
+  }
+  std::string json = d.dump();
+  for (std::size_t at = 0; (at = json.find("</", at)) != std::string::npos; at += 3)
+    json.replace(at, 2, "<\\/");
+  std::ostringstream h;
+  h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+    << "<title>ejecta setup: check the geometry</title><style>"
+    << "body{font-family:sans-serif;margin:1em;background:#fafafa;color:#222}"
+    << "canvas{border:1px solid #888;cursor:crosshair;touch-action:none;max-width:100%}"
+    << "textarea{width:100%;height:28em;font-family:monospace;font-size:12px}"
+    << "</style></head><body>\n<h1>Check the geometry</h1>\n"
+    << "<p>Green: the silhouette's edges; blue: the surface row; red: the impact point; yellow: "
+    << "the lines. Drag the impact point or a line; the shot.toml below follows.</p>\n"
+    << "<p><input type=\"range\" id=\"slider\" min=\"0\" max=\"0\" value=\"0\"> "
+    << "<span id=\"frame-label\"></span></p>\n<canvas id=\"frame\"></canvas>\n"
+    << "<p><button id=\"copy\">Copy</button> <button id=\"download\">Download shot.toml"
+    << "</button></p>\n<textarea id=\"toml\" spellcheck=\"false\"></textarea>\n"
+    << "<script type=\"application/json\" id=\"setup-data\">" << json << "</script>\n"
+    << "<script>\n"
+    << kSetupPageJs << "</script>\n</body></html>\n";
+  return h.str();
+}
+
 SetupResult refused(SetupResult r, std::string status, std::string message) {
   r.status = std::move(status);
   r.message = std::move(message);
@@ -484,8 +549,14 @@ SetupResult setup_shot(const fs::path& source, const SetupOptions& o) {
   const double full_scale = std::ldexp(1.0, info.bits_used) - 1.0;
   const std::size_t n = info.frames;
   const std::size_t step = std::max<std::size_t>(1, (n + o.max_frames - 1) / o.max_frames);
+  const std::size_t examined = (n + step - 1) / step;
+  const std::size_t page_step = std::max<std::size_t>(
+      1, (examined + o.page_frames - 1) / std::max<std::size_t>(1, o.page_frames));
+  std::vector<std::pair<std::size_t, std::string>> pngs;  // (examined frame, data URI)
   for (std::size_t i = 0; i < n; i += step) {
     const cv::Mat grey = to_grey(src->read(i));
+    if (o.check_page && r.frames.size() % page_step == 0)
+      pngs.emplace_back(r.frames.size(), png_data_uri(grey));
     r.frames.push_back(examine_frame(grey, i, info.channels == 1 ? full_scale : 255.0, o));
   }
   std::vector<SetupFrame*> with;
@@ -633,6 +704,7 @@ SetupResult setup_shot(const fs::path& source, const SetupOptions& o) {
 
   const SetupFrame& shown = *with[with.size() / 2];
   r.overlay_png = overlay_png(to_grey(src->read(shown.index)), r, shown);
+  if (o.check_page) r.check_page_html = check_page(r, pngs);
   return r;
 }
 

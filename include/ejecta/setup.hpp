@@ -72,6 +72,11 @@ struct SetupOptions {
   // shot's name defaults to that folder's name.
   std::filesystem::path shot_toml = "shot.toml";
   std::string overlay_name;  // named in the shot.toml's comments when not empty
+  // Also the check page (SetupResult::check_page_html): up to page_frames of the examined
+  // frames, evenly spaced, embedded as PNGs with the geometry over them; the impact point and
+  // the lines draggable, the shot.toml following them (its script: src/setup_page.js).
+  bool check_page = false;
+  std::size_t page_frames = 24;
 };
 
 // One examined frame.
@@ -120,6 +125,7 @@ struct SetupResult {
   bool crater_estimated = false;
   std::string shot_toml;                  // the text, read back through parse_shot
   std::vector<std::uint8_t> overlay_png;  // a frame with what was found drawn over it
+  std::string check_page_html;            // with SetupOptions::check_page: one self-contained page
 };
 
 // Opens `source` (any frame source open_frames() takes) and finds the shot's geometry. Throws

@@ -26,6 +26,7 @@ struct Opts {
   std::string source;
   std::string out = "shot.toml";
   std::string overlay;  // default: beside the shot.toml, <stem>_setup.png
+  std::string html;     // the check page, when given
   std::optional<double> mm_per_px, interval_ms, first_ms, crater_mm, focal_px;
   std::string principal;  // X,Y
   std::string scale;      // X1,Y1,X2,Y2=MM
@@ -91,19 +92,21 @@ int run_setup(const Opts& opts) {
           ? fs::path(opts.out).replace_filename(fs::path(opts.out).stem().string() + "_setup.png")
           : fs::path(opts.overlay);
   o.overlay_name = overlay.filename().string();
+  o.check_page = !opts.html.empty();
 
   const ejecta::SetupResult r = ejecta::setup_shot(opts.source, o);
   if (r.status != "ok") throw ejecta::InputError(opts.source + ": " + r.message);
 
   std::error_code ec;
-  for (const fs::path& p : {fs::path(opts.out), overlay})
+  for (const fs::path& p : {fs::path(opts.out), overlay, fs::path(opts.html)})
     if (p.has_parent_path()) fs::create_directories(p.parent_path(), ec);
   ejecta::write_file_atomic(overlay, std::string(r.overlay_png.begin(), r.overlay_png.end()));
+  if (!opts.html.empty()) ejecta::write_file_atomic(opts.html, r.check_page_html);
   ejecta::write_file_atomic(opts.out, r.shot_toml);
   std::cout << "wrote " << opts.out << " (impact point [" << r.impact_px.x << ", " << r.impact_px.y
             << "] px, half-angle " << r.half_angle_deg << " deg, " << r.lines.size()
             << " line(s), frames " << r.first_frame << " .. " << r.last_frame << ") and "
-            << overlay.string() << "\n";
+            << overlay.string() << (opts.html.empty() ? "" : " and " + opts.html) << "\n";
   return ejecta::cli::kExitOk;
 }
 
@@ -123,6 +126,9 @@ const bool registered = ejecta::cli::register_command(
        sub.add_option("--out", opts->out, "the shot.toml to write (default shot.toml)");
        sub.add_option("--overlay", opts->overlay,
                       "the overlay PNG (default <out stem>_setup.png beside the shot.toml)");
+       sub.add_option("--html", opts->html,
+                      "also write a check page: the frames with the geometry, the impact point "
+                      "and lines draggable, the shot.toml following them");
        sub.add_option("--mm-per-px", opts->mm_per_px, "scale on the plane of the curtain's axis");
        sub.add_option("--scale", opts->scale,
                       "scale from a known length: X1,Y1,X2,Y2=MM (two image points, px)");
