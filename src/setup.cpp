@@ -14,7 +14,6 @@
 #include "ejecta/frames.hpp"
 #include "ejecta/geometry.hpp"
 #include "ejecta/io.hpp"
-#include "ejecta/mraw.hpp"
 #include "ejecta/report.hpp"
 #include "setup_page_js.hpp"  // kSetupPageJs: src/setup_page.js, embedded at build time
 
@@ -610,7 +609,7 @@ SetupResult setup_shot(const fs::path& source, const SetupOptions& o) {
 
   // Times.
   double interval = 0.0, first_time = 0.0;
-  const bool camera_file = source.extension() == ".cine" || is_mraw_extension(source);
+  const bool camera_file = info.format == "cine" || info.format == "mraw";
   bool times_from_source = false;
   if (o.interval_ms) {
     interval = *o.interval_ms;
