@@ -175,6 +175,15 @@ SetupFrame examine_frame(const cv::Mat& grey, std::size_t index, double full_sca
   f.left1 = left.b;
   f.right0 = right.a;
   f.right1 = right.b;
+  const double opening = std::atan(0.5 * (left.b - right.b)) / kRad;
+  if (!(opening >= o.min_half_angle_deg && opening <= o.max_half_angle_deg)) {
+    std::ostringstream m;
+    m.precision(3);
+    m << "no cone (the silhouette opens at " << opening << " deg, outside " << o.min_half_angle_deg
+      << " .. " << o.max_half_angle_deg << ")";
+    f.problem = m.str();
+    return f;
+  }
   if (f.bottom_row >= grey.rows - 4) {
     f.problem = "no surface (the silhouette reaches the image's bottom row)";
     return f;
@@ -192,7 +201,7 @@ SetupFrame examine_frame(const cv::Mat& grey, std::size_t index, double full_sca
   f.axis_px = 0.5 * (sl + sr);
   f.base_radius_px = 0.5 * (sr - sl);
   // Going up (y decreasing) each edge moves out by tan(alpha) per pixel.
-  f.half_angle_deg = std::atan(0.5 * (left.b - right.b)) / kRad;
+  f.half_angle_deg = opening;
   f.curtain = true;
   return f;
 }

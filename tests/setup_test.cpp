@@ -387,3 +387,17 @@ TEST(Setup, CameraRecordingGivesTheFrameTimes) {
   EXPECT_NEAR(result.lines[0].windows[0].t_ms, 34.0, 1e-9);
   expect_theta_within(dir, scene, r, 0.05);
 }
+
+// A real recording without a curtain (data/mraw/beam: a speckled beam across the whole frame):
+// the outline found does not open like a cone, and no shot.toml is made.
+TEST(Setup, ARecordingWithoutACurtainIsRefused) {
+  TempDir dir;
+  SetupOptions o = options_for(dir);
+  o.mm_per_px = 0.1;
+  o.interval_ms.reset();
+  o.first_ms.reset();
+  const SetupResult r = setup_shot(fs::path(EJECTA_DATA_DIR) / "mraw" / "beam.cihx", o);
+  EXPECT_EQ(r.status, "no_curtain");
+  EXPECT_NE(r.message.find("frames 0-3: no cone"), std::string::npos) << r.message;
+  EXPECT_TRUE(r.shot_toml.empty());
+}

@@ -66,7 +66,11 @@ struct SetupOptions {
   // least row_contrast of the frame's brightness range and it is at least min_half_width_px wide.
   double row_contrast = 0.3;
   double min_half_width_px = 2.0;
-  int min_rows = 8;              // rows a silhouette needs
+  int min_rows = 8;  // rows a silhouette needs
+  // A silhouette whose edges open outside this range of half-angles (as the image shows them)
+  // is not taken for an ejecta curtain (the paper's open at about 45 degrees).
+  double min_half_angle_deg = 20.0;
+  double max_half_angle_deg = 70.0;
   std::size_t max_frames = 200;  // frames examined, evenly spaced over the source
   // Where the shot.toml is to be written: the source is written relative to its folder, and the
   // shot's name defaults to that folder's name.
