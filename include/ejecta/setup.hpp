@@ -10,11 +10,11 @@
 // (mm/px, or a known length in the image) and the frame times (the source's metadata, or given),
 // lines are placed at heights above the surface and checked against the image and the limb.
 //
-// Frames are refused one by one with a reason (too dark, saturated, no silhouette); when no frame
-// is left, or the surface is not in view, the result's status says which frames and why. The
-// shot.toml text is read back through parse_shot before it is returned, so a result with status
-// "ok" is always one `analyse` accepts. The steps, the perspective camera's derivation and the
-// choice of the default heights: docs/setup.md.
+// Frames are refused one by one with a reason (too dark, saturated, no silhouette, no cone); when
+// no frame is left, or the surface is not in view, the result's status says which frames and
+// why. The shot.toml text is read back through parse_shot before it is returned, so a result with
+// status "ok" is always one `analyse` accepts. The steps, the perspective camera's derivation and
+// the choice of the default heights: docs/setup.md.
 #pragma once
 
 #include <cstddef>
