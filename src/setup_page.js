@@ -97,7 +97,8 @@
       state.lines.forEach(function (l) {
         if (blocks[b].indexOf('name = "' + l.name + '"') !== 0) return;
         blocks[b] = blocks[b]
-            .replace(/^from_px = \[.*\]$/m, "from_px = [" + fmt(l.from[0]) + ", " + fmt(l.from[1]) + "]")
+            .replace(/^from_px = \[.*\]$/m,
+                     "from_px = [" + fmt(l.from[0]) + ", " + fmt(l.from[1]) + "]")
             .replace(/^to_px = \[.*\]$/m, "to_px = [" + fmt(l.to[0]) + ", " + fmt(l.to[1]) + "]");
       });
     }
@@ -115,7 +116,8 @@
   }
   function distance_to_segment(p, a, b) {
     var dx = b[0] - a[0], dy = b[1] - a[1], len2 = dx * dx + dy * dy;
-    var s = len2 > 0 ? Math.max(0, Math.min(1, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2)) : 0;
+    var along = len2 > 0 ? ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2 : 0;
+    var s = Math.max(0, Math.min(1, along));
     return Math.hypot(p[0] - a[0] - s * dx, p[1] - a[1] - s * dy);
   }
   var drag = null;
@@ -183,7 +185,8 @@
     canvas.dispatchEvent(new PointerEvent("pointermove", at([mid[0], mid[1] + 5])));
     canvas.dispatchEvent(new PointerEvent("pointermove", at([mid[0], mid[1] + 10])));
     canvas.dispatchEvent(new PointerEvent("pointerup", at([mid[0], mid[1] + 10])));
-    document.title += " [check page: frame " + drawn + " drawn, " + lit_percent + " % lit, line moved " +
+    document.title += " [check page: frame " + drawn + " drawn, " + lit_percent +
+                      " % lit, line moved " +
                       fmt(l.from[1] - y0) + " px, toml changed " +
                       (text.value !== before ? "yes" : "no") + "]";
   }
