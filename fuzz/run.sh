@@ -33,7 +33,7 @@ flags=(-std=c++20 -g -O1 -fno-omit-frame-pointer -DNDEBUG
 
 # target name -> sources (besides fuzz/<name>_fuzz.cpp) and libraries.
 # shot and frames link the whole library's sources (parse_shot and open_frames reach most stages).
-lib_sources="src/analysis.cpp src/cine.cpp src/mraw.cpp src/fit.cpp src/frames.cpp src/geometry.cpp src/io.cpp src/profile.cpp src/spectrum.cpp"
+lib_sources="src/analysis.cpp src/atomic_file.cpp src/cine.cpp src/config.cpp src/mraw.cpp src/provenance.cpp src/fit.cpp src/frames.cpp src/geometry.cpp src/io.cpp src/profile.cpp src/spectrum.cpp"
 lib_libs="$(pkg-config --libs opencv4 fftw3) -lceres -lglog -ltiff -lz"
 declare -A sources=( [cine]="src/cine.cpp" [mraw]="src/mraw.cpp" [shot]="$lib_sources" [frames]="$lib_sources" )
 declare -A libs=( [cine]="-lopencv_core" [mraw]="-lopencv_core" [shot]="$lib_libs" [frames]="$lib_libs" )
