@@ -40,14 +40,14 @@ find_package(TIFF REQUIRED)  # frames.cpp reads TIFF stacks page by page through
 # include/ejecta/LAYER/. The link dependencies are the architecture:
 #
 #   core      errors, the TOML reader, atomic files, statistics, JSON and text helpers
-#   stages    the measurement stages: frames (and provenance of a frame source), geometry,
-#             profile, spectrum, fit                                   <- core
+#   stages    the measurement stages: frames (folders, video, TIFF, .cine, .mraw; provenance of a
+#             frame source), geometry, profile, spectrum, fit          <- core
 #   dem       the DEM engine and its scenes                             <- core
 #   analysis  the analysis driver, the particle analysis, crater-ray maps, launch statistics of
 #             DEM snapshots                                            <- stages, dem
-#   io        shot.toml in, results out; batch                          <- analysis
+#   io        shot.toml in, results out; setup (a shot.toml from frames); batch <- analysis
 #   render    synthetic curtains (analytic, from particles, grainy)     <- io
-#   studies   trade-offs and the coverage study                         <- render
+#   studies   trade-offs, the coverage study, the emergence study       <- render
 #   report    figures and the HTML reports                              <- studies
 #
 # A layer sees only its own headers and those of the layers it links: each target's include
@@ -98,6 +98,13 @@ target_link_libraries(ejecta_analysis PUBLIC ejecta_stages ejecta_dem PRIVATE ZL
 
 ejecta_layer(io)
 target_link_libraries(ejecta_io PUBLIC ejecta_analysis)
+# The script of `setup --html`'s check page (src/io/setup_page.js), embedded in the io layer at
+# build time as the string kSetupPageJs; editing the script reconfigures.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/src/io/setup_page.js EJECTA_SETUP_PAGE_JS)
+file(CONFIGURE OUTPUT ${CMAKE_BINARY_DIR}/generated/setup_page_js.hpp
+  CONTENT "// Generated from src/io/setup_page.js by CMakeLists.txt.\n#pragma once\nnamespace ejecta {\ninline constexpr const char* kSetupPageJs = R\"js(${EJECTA_SETUP_PAGE_JS})js\";\n}\n")
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS src/io/setup_page.js)
+target_include_directories(ejecta_io PRIVATE ${CMAKE_BINARY_DIR}/generated)
 
 ejecta_layer(render)
 target_link_libraries(ejecta_render PUBLIC ejecta_io PRIVATE OpenMP::OpenMP_CXX)
@@ -170,6 +177,11 @@ if(EJECTA_BUILD_TESTS)
       COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/browser/screenshot.sh --ejecta $<TARGET_FILE:ejecta_cli>
       WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
     set_tests_properties(browser_report PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
+    # The check page of `setup --html` (tests/browser/setup_page.sh): loads, draws, drags.
+    add_test(NAME browser_setup_page
+      COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/browser/setup_page.sh $<TARGET_FILE:ejecta_cli>
+      WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+    set_tests_properties(browser_setup_page PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
   endif()
 endif()
 

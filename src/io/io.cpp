@@ -29,6 +29,7 @@
 #include "ejecta/core/config.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/text.hpp"
+#include "ejecta/stages/mraw.hpp"
 
 namespace ejecta {
 namespace {
@@ -52,7 +53,7 @@ const config::Schema& shot_schema() {
       {"[curtain]", {"radius", "half_angle_deg", "limb_threshold"}},
       {"[[lines]]",
        {"name", "from_px", "to_px", "samples", "band_px", "band_noise", "ring_px", "center_px",
-        "height_mm", "fit_band", "noise_band", "during_ms"}},
+        "height_mm", "span_mm", "fit_band", "noise_band", "during_ms"}},
       {"[analysis]",
        {"start_ms", "window_ms", "noise_band", "fit_band", "psf_sigma_px", "optical_depth",
         "interpolation", "sampling", "resampling", "taper", "detrend", "arc_correction", "fit"}},
@@ -61,11 +62,13 @@ const config::Schema& shot_schema() {
   return schema;
 }
 
-bool ends_with_cine(const fs::path& p) {
+// Camera files that record their frame rate and trigger time: .cine, and an MRAW recording named
+// by any of its files.
+bool records_its_timing(const fs::path& p) {
   std::string ext = p.extension().string();
   std::transform(ext.begin(), ext.end(), ext.begin(),
                  [](unsigned char c) { return std::tolower(c); });
-  return ext == ".cine";
+  return ext == ".cine" || is_mraw_extension(p);
 }
 
 cv::Point2d to_point(const std::array<double, 2>& p) {
@@ -124,8 +127,8 @@ void read_frames(const config::Table& s, const fs::path& folder, Shot& shot,
     if (source.empty()) s.fail("source", "must not be empty");
     shot.source = fs::path(source).is_absolute() ? fs::path(source) : folder / source;
     shot.source = shot.source.lexically_normal();
-    // A .cine file records its frame rate and trigger time; other sources need both keys.
-    from_source = ends_with_cine(shot.source);
+    // A camera file records its frame rate and trigger time; other sources need both keys.
+    from_source = records_its_timing(shot.source);
   }
   if (!from_source && !s.has("interval_ms")) s.missing("interval_ms");
   if (!from_source && !s.has("first_ms")) s.missing("first_ms");
@@ -204,22 +207,26 @@ void read_curtain(const config::Table& s, Shot& shot) {
 void read_ring(const config::Table& s, const Shot& shot, bool impact_given, LineSpec& line) {
   const Camera& c = shot.camera;
   if (c.projection != Projection::Perspective || c.pitch_deg != 90.0)
-    s.fail("ring_px", "a ring needs the view from above ([camera] projection = \"perspective\" "
-                      "with pitch_deg = 90): a side view sees no height circle as a circle");
+    s.fail("ring_px",
+           "a ring needs the view from above ([camera] projection = \"perspective\" "
+           "with pitch_deg = 90): a side view sees no height circle as a circle");
   for (const char* key : {"from_px", "to_px"})
     if (s.has(key)) s.fail(key, "a ring (ring_px) takes no " + std::string(key));
   line.ring_px = s.number("ring_px", Range::positive(), "px");
   if (auto p = s.array<2>("center_px", "px"))
     line.center_px = to_point(*p);
-  else if (impact_given) line.center_px = c.impact_px;
-  else s.fail("center_px", "missing, and [camera] gives no impact_px to default to");
+  else if (impact_given)
+    line.center_px = c.impact_px;
+  else
+    s.fail("center_px", "missing, and [camera] gives no impact_px to default to");
   line.ring_height_mm = s.required_number("height_mm", {}, "mm");
   line.samples = 512;
   line.fit_band = band(s, "fit_band");
   line.noise_band = band(s, "noise_band");
 }
 
-// After samples and band_px: the ring's bands within N/2 and its inner band ring of positive radius.
+// After samples and band_px: the ring's bands within N/2 and its inner band ring of positive
+// radius.
 void check_ring_band(const config::Table& s, const LineSpec& line) {
   const int half_n = line.samples / 2;
   const Band fit = line.fit_band.value_or(kRingFitBand);
@@ -238,6 +245,32 @@ void check_ring_band(const config::Table& s, const LineSpec& line) {
                           format_number(*line.ring_px) + " reach the centre");
 }
 
+// A line given in physical terms ([[lines]] height_mm, span_mm): horizontal, centred on the
+// curtain's axis at height_mm above the surface, span_mm long on the vertical plane through the
+// axis (default: samples - 1 pixels there, one sample per pixel), its end points the images of
+// (-+span_mm / 2, 0, height_mm) through the camera model. The same shot.toml then places the
+// line on the curtain when the camera is moved or zoomed between shots.
+void place_line(const config::Table& s, const Camera& camera, LineSpec& line) {
+  const double h = s.required_number("height_mm", Range::positive(), "mm");
+  const auto centre = project_to_image(camera, Vec3(0.0, 0.0, h));
+  if (!centre) s.fail("height_mm", "the axis at " + format_number(h) + " mm is behind the camera");
+  double half = 0.0;
+  if (auto span = s.number("span_mm", Range::positive(), "mm")) {
+    half = 0.5 * *span;
+  } else {
+    // One pixel per sample on the axis plane: mm per pixel there, from a unit step along x.
+    const auto step = project_to_image(camera, Vec3(1.0, 0.0, h));
+    const double px_per_mm = step ? std::abs(step->x - centre->x) : 0.0;
+    if (!(px_per_mm > 0.0)) s.fail("height_mm", "the camera gives no scale at the axis");
+    half = 0.5 * double(line.samples - 1) / px_per_mm;
+  }
+  const auto from = project_to_image(camera, Vec3(-half, 0.0, h));
+  const auto to = project_to_image(camera, Vec3(half, 0.0, h));
+  if (!from || !to) s.fail("span_mm", "the line's ends are behind the camera");
+  line.from_px = *from;
+  line.to_px = *to;
+}
+
 LineSpec read_line(const config::Table& s, std::size_t index, const Shot& shot, bool impact_given) {
   LineSpec line;
   line.name = s.string_or("name", "line" + std::to_string(index + 1));
@@ -245,19 +278,35 @@ LineSpec read_line(const config::Table& s, std::size_t index, const Shot& shot, 
   for (const LineSpec& other : shot.lines) {
     if (other.name == line.name) s.fail("name", "\"" + line.name + "\" is used by two lines");
   }
+  const bool physical = !s.has("ring_px") && s.has("height_mm");
   if (s.has("ring_px")) {
     read_ring(s, shot, impact_given, line);
+    if (s.has("span_mm")) s.fail("span_mm", "a ring (ring_px) takes no span_mm");
   } else {
-    for (const char* key : {"center_px", "height_mm", "fit_band", "noise_band"})
+    for (const char* key : {"center_px", "fit_band", "noise_band"})
       if (s.has(key)) s.fail(key, "is a ring's key: give ring_px too, or leave it out");
-    if (!s.has("from_px")) s.missing("from_px");
-    if (!s.has("to_px")) s.missing("to_px");
-    line.from_px = to_point(*s.array<2>("from_px", "px"));
-    line.to_px = to_point(*s.array<2>("to_px", "px"));
-    if (line.from_px == line.to_px) s.fail("to_px", "equals from_px (a line needs a length)");
+    if (physical) {
+      const Camera& c = shot.camera;
+      if (c.projection == Projection::Perspective && c.pitch_deg == 90.0)
+        s.fail("height_mm",
+               "is a ring's key in the view from above: give ring_px too, or leave "
+               "it out (a straight line by height needs a side view)");
+      for (const char* key : {"from_px", "to_px"})
+        if (s.has(key))
+          s.fail(key, "a line placed by height_mm takes no " + std::string(key) +
+                          " (give either height_mm or both end points)");
+    } else {
+      if (s.has("span_mm")) s.fail("span_mm", "needs height_mm (a line placed on the curtain)");
+      if (!s.has("from_px")) s.missing("from_px");
+      if (!s.has("to_px")) s.missing("to_px");
+      line.from_px = to_point(*s.array<2>("from_px", "px"));
+      line.to_px = to_point(*s.array<2>("to_px", "px"));
+      if (line.from_px == line.to_px) s.fail("to_px", "equals from_px (a line needs a length)");
+    }
   }
   line.samples =
       static_cast<int>(s.integer_or("samples", line.samples, Range::closed(8, 1'000'000)));
+  if (physical) place_line(s, shot.camera, line);
   // Ours: the height in pixels of a band of rows centred on the line, averaged in azimuth
   // (analysis.hpp); odd, so the rows sit at whole-pixel offsets about the line's own.
   if (auto v = s.integer("band_px", Range::closed(1, 100'001), "rows")) {
@@ -667,7 +716,8 @@ std::string results_table(const AnalysisResult& result) {
 
 void remove_results(const fs::path& dir) {
   std::error_code ec;
-  for (const char* name : {"results.json", "results.csv", "diagnostics.json"}) fs::remove(dir / name, ec);
+  for (const char* name : {"results.json", "results.csv", "diagnostics.json"})
+    fs::remove(dir / name, ec);
   remove_stale_temporaries(dir);
 }
 

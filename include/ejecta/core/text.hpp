@@ -1,5 +1,5 @@
-// Text for messages, CSV cells and tables: one line, the shortest exact form of a number, CSV
-// quoting. Every layer's messages use these, so they sit in core.
+// Text for messages, CSV cells, tables and pages: one line, the shortest exact form of a number,
+// CSV quoting, base64. Every layer's messages use these, so they sit in core.
 #pragma once
 
 #include <optional>
@@ -19,5 +19,8 @@ std::string csv_field(const std::string& text);
 
 // A CSV number: empty when absent or not finite, else format_number.
 std::string csv_number(const std::optional<double>& value);
+
+// Standard base64 (RFC 4648, with padding): images embedded in self-contained pages.
+std::string base64_encode(const std::string& bytes);
 
 }  // namespace ejecta

@@ -23,6 +23,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
+#include "ejecta/core/text.hpp"  // base64_encode
 #include "ejecta/report/plot.hpp"
 #include "ejecta/studies/tradeoffs.hpp"
 
@@ -73,7 +74,6 @@ cv::Mat frame_overlay(const cv::Mat& frame, const nlohmann::json& results,
 // non-number (never "nan").
 std::string format_cell(const nlohmann::json& value, int precision);
 
-std::string base64_encode(const std::string& bytes);
 std::string html_escape(const std::string& text);
 
 struct ReportOptions {
