@@ -349,24 +349,28 @@ def render(scene, out=None, *, progress=None):
     return summary
 
 
-def simulate(scene, out, *, progress=None, threads=0, checkpoint=True):
-    """Runs a DEM scene (``ejecta simulate``): writes OUT's ``dump custom`` snapshots.
+def simulate(scene, out, *, progress=None, threads=0, checkpoint=True, crater_from_bed=False):
+    """Runs a DEM scene (``ejecta simulate SCENE --out OUT``): writes OUT's ``dump custom``
+    snapshots, analyses each (the particle analysis of ``ejecta particles``) and writes
+    OUT/curtain.json and OUT/curtain.csv, the command line's files.
 
     Args:
         scene: the scene TOML.
-        out: the folder for the snapshots (and the checkpoint while it runs).
+        out: the folder for the snapshots, curtain.json and curtain.csv (and the checkpoint
+            while it runs).
         progress: optional callable(dict) with phase, t_s, end_s, until_at_rest, steps,
             particle_steps_per_s, called about twice a second.
         threads: OpenMP threads (0: the scene's).
         checkpoint: keep OUT/checkpoint.state while running, so that the same call resumes.
+        crater_from_bed: t/tau from D_c measured on the last snapshot's bed surface
+            (``--crater-from-bed``) instead of the paper's 155 mm.
 
-    Returns {"status", "message", "resumed", "phases", "snapshots"}; each snapshot a dict with
-    file, t_s, step, axis_mm, bed_height_mm, band_particles. The particle analysis of them is
-    ejecta.particles(*files, bed_height_mm=..., axis_mm=...); the command line's curtain.json
-    also carries the run's performance counters.
+    Returns {"status", "message", "resumed", "phases", "snapshots", "curtain_json", "curtain"};
+    each snapshot a dict with file, t_s, step, axis_mm, bed_height_mm, band_particles;
+    curtain_json the path of OUT/curtain.json and curtain its content as a dict.
     """
     if progress is not None and not callable(progress):
         raise TypeError("progress must be callable (dict) or None")
     return _ejecta.simulate(_os.fspath(scene), _os.fspath(out), progress, int(threads),
-                            bool(checkpoint))
+                            bool(checkpoint), bool(crater_from_bed))
 

@@ -21,6 +21,7 @@
 #include "convert.hpp"
 #include "ejecta/analysis/analysis.hpp"
 #include "ejecta/analysis/particles.hpp"
+#include "ejecta/analysis/simulation.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/io/io.hpp"
@@ -321,14 +322,17 @@ py::tuple render_frames(const fs::path& scene_toml, const py::object& progress) 
   return py::make_tuple(stack, shot_toml_text(scene), json_to_python(scene_truth(scene)));
 }
 
+// run_simulation (simulation.hpp), the command line's call: the snapshots, OUT/curtain.json and
+// OUT/curtain.csv, the same as `ejecta simulate SCENE --out OUT`.
 py::dict simulate(const fs::path& scene_toml, const fs::path& out, const py::object& progress,
-                  int threads, bool checkpoint) {
-  dem::Scene scene = dem::load_scene(scene_toml);
-  if (threads > 0) scene.system.threads = threads;
-  dem::RunOptions ro;
-  ro.out_dir = out;
-  if (checkpoint) ro.checkpoint = out / "checkpoint.state";
-  ro.on_progress = [progress](const dem::Progress& p) {
+                  int threads, bool checkpoint, bool crater_from_bed) {
+  SimulateOptions so;
+  so.scene = scene_toml;
+  so.out_dir = out;
+  so.threads = threads;
+  so.checkpoint = checkpoint;
+  so.crater_from_bed = crater_from_bed;
+  so.on_progress = [progress](const dem::Progress& p) {
     py::gil_scoped_acquire gil;
     if (PyErr_CheckSignals() != 0) throw py::error_already_set();
     if (progress.is_none()) return;
@@ -341,11 +345,12 @@ py::dict simulate(const fs::path& scene_toml, const fs::path& out, const py::obj
     d["particle_steps_per_s"] = p.particle_steps_per_s;
     progress(d);
   };
-  dem::SceneResult res;
+  SimulationResult sim;
   {
     py::gil_scoped_release release;
-    res = dem::run_scene(scene, ro);
+    sim = run_simulation(so);
   }
+  const dem::SceneResult& res = sim.run;
   warn_all(res.warnings);
   if (res.status == "refused") throw InputError(scene_toml.string() + ": " + res.message);
   py::dict d;
@@ -376,6 +381,8 @@ py::dict simulate(const fs::path& scene_toml, const fs::path& out, const py::obj
     snaps.append(sn);
   }
   d["snapshots"] = snaps;
+  d["curtain_json"] = sim.curtain_json;
+  d["curtain"] = json_to_python(sim.curtain);
   return d;
 }
 
@@ -401,5 +408,5 @@ PYBIND11_MODULE(_ejecta, m) {
   m.def("render", &render, py::arg("scene"), py::arg("out"), py::arg("progress"));
   m.def("render_frames", &render_frames, py::arg("scene"), py::arg("progress"));
   m.def("simulate", &simulate, py::arg("scene"), py::arg("out"), py::arg("progress"),
-        py::arg("threads"), py::arg("checkpoint"));
+        py::arg("threads"), py::arg("checkpoint"), py::arg("crater_from_bed"));
 }

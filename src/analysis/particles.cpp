@@ -709,8 +709,8 @@ std::string curtain_to_csv(const CurtainSeries& series) {
   return out.str();
 }
 
-void write_curtain(const CurtainSeries& series, const fs::path& dir, const Provenance& provenance,
-                   const nlohmann::json& extra) {
+nlohmann::json write_curtain(const CurtainSeries& series, const fs::path& dir,
+                             const Provenance& provenance, const nlohmann::json& extra) {
   nlohmann::json j = curtain_to_json(series);
   if (extra.is_object()) {
     for (const auto& [key, value] : extra.items()) j[key] = value;
@@ -724,6 +724,7 @@ void write_curtain(const CurtainSeries& series, const fs::path& dir, const Prove
   if (ec) throw InputError(dir.string() + ": cannot create the output folder: " + ec.message());
   write_file_atomic(dir / "curtain.csv", csv);
   write_file_atomic(dir / "curtain.json", json_text);
+  return j;
 }
 
 }  // namespace ejecta

@@ -280,8 +280,9 @@ std::string curtain_to_csv(const CurtainSeries& series);
 // Writes DIR/curtain.json and DIR/curtain.csv atomically (creates DIR). `extra` keys are merged
 // into the top level of the JSON (e.g. `ejecta simulate`'s performance counters); then "tool"
 // (name, version) and "made_from" (provenance.hpp: the snapshots or the scene the run read).
-void write_curtain(const CurtainSeries& series, const std::filesystem::path& dir,
-                   const Provenance& provenance,
-                   const nlohmann::json& extra = nlohmann::json::object());
+// Returns the JSON written.
+nlohmann::json write_curtain(const CurtainSeries& series, const std::filesystem::path& dir,
+                             const Provenance& provenance,
+                             const nlohmann::json& extra = nlohmann::json::object());
 
 }  // namespace ejecta
