@@ -86,7 +86,7 @@ std::function<void(const ejecta::dem::Progress&)> progress_printer(bool tty, dou
 int run(const Opts& o) {
   if (!o.export_liggghts.empty()) return export_deck(o);
   if (o.out.empty())
-    throw ejecta::InputError("ejecta simulate: --out DIR is required (or --export-liggghts DIR)");
+    throw ejecta::InputError("--out DIR is required (or --export-liggghts DIR)");
   const bool tty = isatty(fileno(stderr));
   ejecta::SimulateOptions so;
   so.scene = o.scene;
