@@ -1,15 +1,9 @@
 // `ejecta info SOURCE [--frame I]` (docs/results.md): a frame source's metadata as JSON on stdout
 // and, with --frame, one frame's statistics, so a user can check a file before analysing it.
 //
-// Any source open_frames() takes (directory, video, TIFF stack, .cine). Values are as stored: no
-// scaling, no linearisation (packed 10-bit .cine gives its 10-bit codes), row 0 at the top.
-// The "pixels" keys are the contract's literal names ("W-1,0", "W/2,H/2", ...) so a script reads
-// the same keys for every source; "pixel_xy" gives the (x, y) each name stood for. A point outside
-// the image (e.g. "10,20" on a tiny one) is null. Unknown values are null, never NaN.
-#include <cmath>
-#include <cstdint>
+// Any source open_frames() takes (directory, video, TIFF stack, .cine); the JSON is the library's
+// (source_info.hpp).
 #include <iostream>
-#include <limits>
 #include <memory>
 #include <optional>
 #include <string>
@@ -19,149 +13,31 @@
 
 #include "command.hpp"
 #include "ejecta/core/error.hpp"
-#include "ejecta/core/json_values.hpp"
-#include "ejecta/stages/cine.hpp"
 #include "ejecta/stages/frames.hpp"
+#include "ejecta/stages/source_info.hpp"
 
 namespace {
-
-using Json = nlohmann::ordered_json;
 
 struct Opts {
   std::string source;
   std::optional<long long> frame;
 };
 
-template <typename T>
-Json or_null(const std::optional<T>& v) {
-  if (!v) return nullptr;
-  if constexpr (std::is_floating_point_v<T>) {
-    if (!std::isfinite(*v)) return nullptr;
-  }
-  return *v;
-}
-
-bool integer_depth(int depth) {
-  return depth == CV_8U || depth == CV_16U || depth == CV_8S || depth == CV_16S || depth == CV_32S;
-}
-
-// One sample as JSON: an integer for integer images, a number (or null) for float ones.
-Json sample_json(double v, bool integer) {
-  if (integer) return static_cast<long long>(v);
-  return ejecta::finite_or_null<Json>(v);
-}
-
-Json pixel_json(const cv::Mat& m64, int x, int y, bool integer) {
-  if (x < 0 || y < 0 || x >= m64.cols || y >= m64.rows) return nullptr;
-  const double* p = m64.ptr<double>(y) + std::size_t(x) * m64.channels();
-  if (m64.channels() == 1) return sample_json(p[0], integer);
-  Json a = Json::array();
-  for (int c = 0; c < m64.channels(); ++c) a.push_back(sample_json(p[c], integer));
-  return a;
-}
-
-Json frame_json(const cv::Mat& frame, std::size_t index, std::optional<double> time_ms) {
-  const bool integer = integer_depth(frame.depth());
-  cv::Mat m64;
-  frame.convertTo(m64, CV_64F);  // exact for 8/16/32-bit integers and float32
-  // Sum over every sample (all channels); integers are summed exactly.
-  long long isum = 0;
-  double fsum = 0.0, lo = std::numeric_limits<double>::infinity(), hi = -lo;
-  std::size_t finite = 0, non_finite = 0;
-  for (int y = 0; y < m64.rows; ++y) {
-    const double* p = m64.ptr<double>(y);
-    for (std::size_t k = 0, n = std::size_t(m64.cols) * m64.channels(); k < n; ++k) {
-      const double v = p[k];
-      if (!std::isfinite(v)) {
-        ++non_finite;
-        continue;
-      }
-      ++finite;
-      if (integer) isum += static_cast<long long>(v);
-      fsum += v;
-      lo = std::min(lo, v);
-      hi = std::max(hi, v);
-    }
-  }
-  Json j;
-  j["index"] = index;
-  j["time_ms"] = or_null(time_ms);
-  if (integer) {
-    j["sum"] = isum;
-  } else {
-    j["sum"] = ejecta::finite_or_null<Json>(fsum);
-  }
-  j["min"] = finite ? sample_json(lo, integer) : Json(nullptr);
-  j["max"] = finite ? sample_json(hi, integer) : Json(nullptr);
-  j["mean"] = finite
-                  ? ejecta::finite_or_null<Json>((integer ? double(isum) : fsum) / double(finite))
-                  : Json(nullptr);
-  if (non_finite) j["non_finite_samples"] = non_finite;
-
-  const int w = frame.cols, h = frame.rows;
-  const struct {
-    const char* key;
-    int x, y;
-  } points[] = {{"0,0", 0, 0},
-                {"W-1,0", w - 1, 0},
-                {"0,H-1", 0, h - 1},
-                {"W-1,H-1", w - 1, h - 1},
-                {"W/2,H/2", w / 2, h / 2},
-                {"10,20", 10, 20}};
-  Json pixels, xy;
-  for (const auto& p : points) {
-    pixels[p.key] = pixel_json(m64, p.x, p.y, integer);
-    xy[p.key] = Json::array({p.x, p.y});
-  }
-  j["pixels"] = pixels;
-  j["pixel_xy"] = xy;
-  return j;
-}
-
-Json cine_json(const ejecta::CineSource& cine) {
-  const auto& m = cine.metadata();
-  Json j;
-  j["camera_model"] = m.camera_model.empty() ? Json(nullptr) : Json(m.camera_model);
-  j["camera_version"] = m.camera_version;
-  j["software_version"] = m.software_version;
-  j["storage"] = m.packed10 ? "packed10" : (m.bit_count == 8 ? "8bit" : "16bit");
-  j["recording_rate_hz"] = or_null(m.recording_rate_hz);
-  j["decimation"] = ejecta::finite_or_null<Json>(m.decimation);
-  j["timestamp_rate_hz"] = or_null(m.timestamp_rate_hz);
-  j["black_level"] = or_null(m.black_level);
-  j["white_level"] = or_null(m.white_level);
-  j["flip_v_recorded"] = m.flip_v;  // not applied (see cine.hpp)
-  j["setup_length"] = m.setup_length;
-  return j;
-}
-
 int run_info(const Opts& opts) {
-  std::unique_ptr<ejecta::FrameSource> src;
-  Json out;
+  nlohmann::ordered_json out;
   try {
-    src = ejecta::open_frames(opts.source);
-    const ejecta::FrameInfo& info = src->info();
-    out["source"] = opts.source;
-    out["format"] = info.format;
-    out["frames"] = info.frames;
-    out["width"] = info.width;
-    out["height"] = info.height;
-    out["channels"] = info.channels;
-    out["bits_stored"] = info.bits_stored;
-    out["bits_used"] = info.bits_used;
-    out["frame_rate_hz"] = or_null(info.frame_rate_hz);
-    out["first_image_no"] = or_null(info.first_image_no);
-    out["trigger_ms"] = or_null(info.trigger_ms);
-    if (const auto* cine = dynamic_cast<const ejecta::CineSource*>(src.get()))
-      out["cine"] = cine_json(*cine);
+    const std::unique_ptr<ejecta::FrameSource> src = ejecta::open_frames(opts.source);
+    out = ejecta::frame_source_json(*src, opts.source);
     if (opts.frame) {
       const long long i = *opts.frame;
-      if (i < 0 || static_cast<unsigned long long>(i) >= info.frames)
+      const std::size_t frames = src->info().frames;
+      if (i < 0 || static_cast<unsigned long long>(i) >= frames)
         throw ejecta::InputError(opts.source + ": --frame " + std::to_string(i) +
-                                 " is out of range (the source has " + std::to_string(info.frames) +
+                                 " is out of range (the source has " + std::to_string(frames) +
                                  " frames, 0-based)");
       const auto index = static_cast<std::size_t>(i);
-      out["frame"] = frame_json(src->read(index), index, src->frame_time_ms(index));
+      out["frame"] =
+          ejecta::frame_statistics_json(src->read(index), index, src->frame_time_ms(index));
     }
   } catch (const cv::Exception& e) {
     // A codec or container OpenCV cannot read is an unreadable source, not an internal error.
