@@ -277,7 +277,7 @@ def open(source):  # noqa: A001 (the frame reader's natural name, as in PIMS)
 
 
 def particles(*sources, **options):
-    """The particle-based theta_c of snapshots (``ejecta particles``; METHOD.md section 6).
+    """The particle-based theta_c of snapshots (``ejecta particles``; docs/method.md section 12).
 
     Args:
         sources: LIGGGHTS ``dump custom`` files (plain or .gz, several timesteps allowed), or

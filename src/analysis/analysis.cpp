@@ -1,5 +1,6 @@
 // The analysis driver: frames -> per-line profiles -> window spectra -> fits -> theta_c.
 #include "ejecta/analysis/analysis.hpp"
+#include "ejecta/core/text.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -15,12 +16,6 @@
 
 namespace ejecta {
 namespace {
-
-std::string fmt(double v) {
-  std::ostringstream o;
-  o << v;
-  return o.str();
-}
 
 // What one frame contributed to one line's window.
 enum class FrameUse { Used, Limb, NoSilhouette, BadPixels, Degenerate };
@@ -66,9 +61,9 @@ std::string check_psf_shape(std::vector<double>& shape, Band fit, Band noise, do
   const int hi = std::min(static_cast<int>(shape.size()) - 1, std::max(fit.hi, noise.hi));
   for (int i = lo; i <= hi; ++i) {
     if (!(shape[i] >= kMinPsfTransfer))
-      return "band_noise = \"psf\": the PSF of " + fmt(psf_sigma) + " px passes " + fmt(shape[i]) +
-             " of the noise power at n = " + std::to_string(i) +
-             " (needs >= " + fmt(kMinPsfTransfer) + " over the fit and noise bands)";
+      return "band_noise = \"psf\": the PSF of " + format_significant(psf_sigma) + " px passes " +
+             format_significant(shape[i]) + " of the noise power at n = " + std::to_string(i) +
+             " (needs >= " + format_significant(kMinPsfTransfer) + " over the fit and noise bands)";
   }
   for (double& v : shape) v = std::max(v, kMinPsfTransfer);
   return {};
@@ -88,8 +83,9 @@ void check_ring_inside(const Shot& shot, const LineSpec& line, int w, int h) {
         c.y + outer <= h - 1.0))
     throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name +
                      "' ring_px: the ring" + (line.band_px > 1 ? " band" : "") + " of " +
-                     fmt(outer) + " px about (" + fmt(c.x) + ", " + fmt(c.y) + ") leaves the " +
-                     std::to_string(w) + "x" + std::to_string(h) + " image");
+                     format_significant(outer) + " px about (" + format_significant(c.x) + ", " +
+                     format_significant(c.y) + ") leaves the " + std::to_string(w) + "x" +
+                     std::to_string(h) + " image");
 }
 
 void check_line_inside(const Shot& shot, const LineSpec& line, int w, int h) {
@@ -98,8 +94,9 @@ void check_line_inside(const Shot& shot, const LineSpec& line, int w, int h) {
        {std::pair{"from_px", line.from_px}, std::pair{"to_px", line.to_px}}) {
     if (!(p.x >= 0.0 && p.x <= w - 1.0 && p.y >= 0.0 && p.y <= h - 1.0)) {
       throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name + "' " + label +
-                       " (" + fmt(p.x) + ", " + fmt(p.y) + ") is outside the " + std::to_string(w) +
-                       "x" + std::to_string(h) + " image");
+                       " (" + format_significant(p.x) + ", " + format_significant(p.y) +
+                       ") is outside the " + std::to_string(w) + "x" + std::to_string(h) +
+                       " image");
     }
   }
   if (line.samples < 2)
@@ -114,9 +111,9 @@ void check_line_inside(const Shot& shot, const LineSpec& line, int w, int h) {
   const double bottom = std::max(line.from_px.y, line.to_px.y) + half;
   if (line.band_px > 1 && (top < 0.0 || bottom > h - 1.0))
     throw InputError(shot.config_path.string() + ": [[lines]] '" + line.name +
-                     "' band_px: " + std::to_string(line.band_px) + " rows span y " + fmt(top) +
-                     " .. " + fmt(bottom) + ", outside the " + std::to_string(w) + "x" +
-                     std::to_string(h) + " image");
+                     "' band_px: " + std::to_string(line.band_px) + " rows span y " +
+                     format_significant(top) + " .. " + format_significant(bottom) +
+                     ", outside the " + std::to_string(w) + "x" + std::to_string(h) + " image");
 }
 
 // The noise power of a band's mean profile from its rows' scatter (analysis.hpp, "Noise from the
@@ -166,7 +163,7 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
   for (int k = -half; k <= half; ++k) {
     if (k == 0) continue;
     const cv::Point2d off(0.0, static_cast<double>(k));
-    const std::string row = "band row " + fmt(middle.y + k);
+    const std::string row = "band row " + format_significant(middle.y + k);
     Cone cone = centre;
     std::optional<double> axis_px = centre_axis;
     Silhouette sil;
@@ -191,12 +188,14 @@ FrameUse add_band_rows(const Shot& shot, const Camera& camera, const LineSpec& l
     }
     for (const cv::Point2d& p : at.positions) {
       if (!(p.x >= 0.0 && p.x <= signal.cols - 1.0)) {
-        reason = row + ": the line's azimuths need x = " + fmt(p.x) + " px, outside the image";
+        reason = row + ": the line's azimuths need x = " + format_significant(p.x) +
+                 " px, outside the image";
         return FrameUse::Limb;
       }
       if (!shot.radius_mm && (p.x < sil.left_px || p.x > sil.right_px)) {
-        reason = row + ": the line's azimuths reach beyond the silhouette (" + fmt(sil.left_px) +
-                 " .. " + fmt(sil.right_px) + " px)";
+        reason = row + ": the line's azimuths reach beyond the silhouette (" +
+                 format_significant(sil.left_px) + " .. " + format_significant(sil.right_px) +
+                 " px)";
         return FrameUse::Limb;
       }
     }
@@ -263,7 +262,8 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
   const auto cone = ring_cone(camera, line.center_px, radius_px, line.ring_height_mm,
                               opt.half_angle_deg * M_PI / 180.0);
   if (!cone) {
-    reason = "the ring's rays do not reach the height " + fmt(line.ring_height_mm) + " mm";
+    reason = "the ring's rays do not reach the height " + format_significant(line.ring_height_mm) +
+             " mm";
     return FrameUse::Degenerate;
   }
   const RingMapping centre = map_ring(camera, *cone, line.center_px, radius_px, {}, n, 4 * n);
@@ -281,7 +281,7 @@ FrameUse process_ring_frame(const Shot& shot, const Camera& camera, const LineSp
         k == 0 ? centre
                : map_ring(camera, *cone, line.center_px, radius_px + k, centre.azimuths, n, 4 * n);
     if (!ring.ok()) {
-      reason = "band ring " + fmt(radius_px + k) + " px: " + ring.message;
+      reason = "band ring " + format_significant(radius_px + k) + " px: " + ring.message;
       return ring.status == RingMapping::Status::Missed ? FrameUse::Limb : FrameUse::Degenerate;
     }
     if (psf_noise) positions.push_back({ring.positions, {}});
@@ -371,8 +371,8 @@ FrameUse process_frame(const Shot& shot, const Camera& camera, const LineSpec& l
     const double lo = std::min(line.from_px.x, line.to_px.x),
                  hi = std::max(line.from_px.x, line.to_px.x);
     if (lo < sil.left_px || hi > sil.right_px) {
-      reason = "the line reaches beyond the silhouette (" + fmt(sil.left_px) + " .. " +
-               fmt(sil.right_px) + " px)";
+      reason = "the line reaches beyond the silhouette (" + format_significant(sil.left_px) +
+               " .. " + format_significant(sil.right_px) + " px)";
       return FrameUse::Limb;
     }
   }
@@ -525,8 +525,9 @@ GaussianFit whittle_window_fit(const LineWindow& lw, const NoiseSubtracted& spec
     no_signal = "the noise level is 0 at some fit-band harmonic: no test against the noise";
   } else if (!(std::sqrt(*fit.likelihood_ratio) >= kWhittleSigma)) {
     no_signal = "the Whittle likelihood ratio against the noise alone is " +
-                fmt(std::sqrt(*fit.likelihood_ratio)) + " sigma (needs " + fmt(kWhittleSigma) +
-                ", mean averages " + fmt(mean_nu) + ")";
+                format_significant(std::sqrt(*fit.likelihood_ratio)) + " sigma (needs " +
+                format_significant(kWhittleSigma) + ", mean averages " +
+                format_significant(mean_nu) + ")";
   }
   return fit;
 }
@@ -768,7 +769,8 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames,
     const long window = static_cast<long>(std::floor(rel + 1e-9));
     if (window != current_window) {
       if (window < current_window)
-        throw InputError(frames.frame_name(i) + ": frame times go backwards (" + fmt(t) + " ms)");
+        throw InputError(frames.frame_name(i) + ": frame times go backwards (" +
+                         format_significant(t) + " ms)");
       flush();
       current_window = window;
     }

@@ -1,4 +1,5 @@
 #include "ejecta/analysis/window_status.hpp"
+#include "ejecta/core/text.hpp"
 
 #include <cmath>
 #include <sstream>
@@ -8,12 +9,6 @@ namespace ejecta {
 namespace {
 
 // Six significant digits, as the messages have always printed them.
-std::string fmt(double v) {
-  std::ostringstream o;
-  o << v;
-  return o.str();
-}
-
 }  // namespace
 
 StatusLadder::StatusLadder(StatusOptions options) : options_(std::move(options)) {}
@@ -53,17 +48,17 @@ bool StatusLadder::fit(const GaussianFit& fit) {
 
 bool StatusLadder::resolved(double lambda, const ResolvedRange& range, double k_lo) {
   if (!undecided()) return false;
-  const std::string value = range.quantity + " = " + fmt(lambda) + range.unit;
+  const std::string value = range.quantity + " = " + format_significant(lambda) + range.unit;
   if (!(lambda >= range.min))
-    return fail("unresolved",
-                value + " is below " + range.min_name + " (" + fmt(range.min) + range.unit + ")");
+    return fail("unresolved", value + " is below " + range.min_name + " (" +
+                                  format_significant(range.min) + range.unit + ")");
   if (!(lambda <= range.max))
-    return fail("unresolved",
-                value + " exceeds " + range.max_name + " (" + fmt(range.max) + range.unit + ")");
+    return fail("unresolved", value + " exceeds " + range.max_name + " (" +
+                                  format_significant(range.max) + range.unit + ")");
   if (options_.max_lambda_k_lo && lambda * k_lo > *options_.max_lambda_k_lo)
     return fail("unresolved", value + ": the Gaussian has decayed before the fit band starts (" +
-                                  range.quantity + " k_lo = " + fmt(lambda * k_lo) + " > " +
-                                  fmt(*options_.max_lambda_k_lo) + ")");
+                                  range.quantity + " k_lo = " + format_significant(lambda * k_lo) +
+                                  " > " + format_significant(*options_.max_lambda_k_lo) + ")");
   return true;
 }
 

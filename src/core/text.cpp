@@ -2,6 +2,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <sstream>
 #include <system_error>
 
 namespace ejecta {
@@ -29,6 +30,13 @@ std::string csv_field(const std::string& s) {
     out += c;
   }
   return out + "\"";
+}
+
+std::string format_significant(double v, int digits) {
+  std::ostringstream o;
+  o.precision(digits);
+  o << v;
+  return o.str();
 }
 
 std::string csv_number(const std::optional<double>& v) {

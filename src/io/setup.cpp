@@ -249,10 +249,7 @@ std::string frames_by_reason(const std::vector<SetupFrame>& frames) {
 }
 
 std::string num(double v, int digits = 6) {
-  std::ostringstream s;
-  s.precision(digits);
-  s << v;
-  std::string t = s.str();
+  std::string t = format_significant(v, digits);
   if (t.find_first_of(".e") == std::string::npos) t += ".0";
   return t;
 }

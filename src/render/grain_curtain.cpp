@@ -1,5 +1,6 @@
 // Grainy curtains with a known ensemble pattern, seen from the side (grain_curtain.hpp).
 #include "ejecta/render/grain_curtain.hpp"
+#include "ejecta/core/text.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -14,10 +15,7 @@ namespace ejecta {
 namespace {
 
 std::string fmt(double v) {
-  std::ostringstream o;
-  o.precision(10);
-  o << v;
-  return o.str();
+  return format_significant(v, 10);
 }
 
 // The strip's middle row is the line; the impact point lies line_height below it.

@@ -1,5 +1,6 @@
 // Particles into camera frames (particle_render.hpp).
 #include "ejecta/render/particle_render.hpp"
+#include "ejecta/core/text.hpp"
 
 #include <fnmatch.h>
 
@@ -30,10 +31,7 @@ namespace fs = std::filesystem;
 namespace {
 
 std::string fmt(double v) {
-  std::ostringstream o;
-  o.precision(10);
-  o << v;
-  return o.str();
+  return format_significant(v, 10);
 }
 
 // Image pixels per mm of the curtain at height z on the axis: 1 / mm_per_px (orthographic), the
@@ -149,8 +147,8 @@ void snapshot_to_world(const Snapshot& s, const ImpactAxis& axis, std::vector<Ve
   points.resize(s.size());
   radii_mm.resize(s.size());
   for (std::size_t i = 0; i < s.size(); ++i) {
-    points[i] = Vec3((s.x[i] - axis.x) * 1000.0, (s.y[i] - axis.y) * 1000.0,
-                     (s.z[i] - axis.z0) * 1000.0);
+    points[i] =
+        Vec3((s.x[i] - axis.x) * 1000.0, (s.y[i] - axis.y) * 1000.0, (s.z[i] - axis.z0) * 1000.0);
     radii_mm[i] = s.radius[i] * 1000.0;
   }
 }
@@ -166,7 +164,9 @@ double phase_factor(const ParticleRenderOptions& o) {
   return (std::sin(a) + (M_PI - a) * std::cos(a)) / M_PI;
 }
 
-double opaque_gain(const ParticleRenderOptions& o) { return o.level * o.exposure * phase_factor(o); }
+double opaque_gain(const ParticleRenderOptions& o) {
+  return o.level * o.exposure * phase_factor(o);
+}
 
 cv::Mat brightness_from_tau(const cv::Mat& tau, const ParticleRenderOptions& o) {
   cv::Mat out(tau.rows, tau.cols, CV_32F);
@@ -192,8 +192,10 @@ cv::Mat quantise_frame(const cv::Mat& counts, const ParticleRenderOptions& o,
       double v = c[x];
       if (o.noise_sigma > 0.0) v += o.noise_sigma * noise(rng);
       v = std::clamp(std::round(v), 0.0, top);
-      if (o.bits == 8) out.at<std::uint8_t>(y, x) = static_cast<std::uint8_t>(v);
-      else out.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(v);
+      if (o.bits == 8)
+        out.at<std::uint8_t>(y, x) = static_cast<std::uint8_t>(v);
+      else
+        out.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(v);
     }
   }
   return out;
@@ -436,10 +438,10 @@ ParticleLine choose_line(const ParticleScene& scene, const std::vector<Snapshot>
   if (!mid || !left || !right) throw InputError(file + ": [line]: behind the camera");
   const double w = scene.render.width, h = scene.render.height;
   if (left->x < 0.0 || right->x > w - 1 || mid->y < 0.0 || mid->y > h - 1)
-    throw InputError(file + ": [line]: the line at height " + fmt(line.height_mm) +
-                     " mm, x " + fmt(left->x) + " .. " + fmt(right->x) + " px, row " +
-                     fmt(mid->y) + " lies outside the " + std::to_string(scene.render.width) +
-                     " x " + std::to_string(scene.render.height) + " image");
+    throw InputError(file + ": [line]: the line at height " + fmt(line.height_mm) + " mm, x " +
+                     fmt(left->x) + " .. " + fmt(right->x) + " px, row " + fmt(mid->y) +
+                     " lies outside the " + std::to_string(scene.render.width) + " x " +
+                     std::to_string(scene.render.height) + " image");
   line.spec.name = "band_mid";
   line.spec.from_px = cv::Point2d(left->x, mid->y);
   line.spec.to_px = cv::Point2d(right->x, mid->y);
@@ -578,8 +580,10 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
                    [](const Snapshot& a, const Snapshot& b) { return a.step < b.step; });
   std::vector<double> times;
   for (const Snapshot& s : snaps) {
-    if (scene.analysis.dt_s) times.push_back(static_cast<double>(s.step) * *scene.analysis.dt_s * 1e3);
-    else if (s.time_s) times.push_back(*s.time_s * 1e3);
+    if (scene.analysis.dt_s)
+      times.push_back(static_cast<double>(s.step) * *scene.analysis.dt_s * 1e3);
+    else if (s.time_s)
+      times.push_back(*s.time_s * 1e3);
     else
       throw InputError(file + ": [particles].dt_s: needed, " + s.source + " has no time");
   }
@@ -593,15 +597,18 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   const ImpactAxis axis = series.axis;
   ParticleRenderSummary sum;
   const bool above = is_view_from_above(scene.render.camera);
-  if (above) sum.rings = choose_rings(scene, snaps, times, axis);
-  else sum.line = choose_line(scene, snaps, axis);
+  if (above)
+    sum.rings = choose_rings(scene, snaps, times, axis);
+  else
+    sum.line = choose_line(scene, snaps, axis);
   sum.times_ms = times;
 
   // The frame interval: the smallest gap (one frame per window), or the regular interval.
   double min_gap = 10.0;
   if (times.size() > 1) {
     min_gap = times[1] - times[0];
-    for (std::size_t i = 2; i < times.size(); ++i) min_gap = std::min(min_gap, times[i] - times[i - 1]);
+    for (std::size_t i = 2; i < times.size(); ++i)
+      min_gap = std::min(min_gap, times[i] - times[i - 1]);
   }
   if (per_window > 1) min_gap = interval;
   // Windows of per_window frames: the particle analysis of each, spectra averaged over its
@@ -630,16 +637,17 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   fs::create_directories(frames_dir, ec);
   if (ec) throw InputError(frames_dir.string() + ": cannot be created: " + ec.message());
   for (const auto& e : fs::directory_iterator(frames_dir, ec))
-    if (e.path().extension() == ".png" || e.path().filename() == "times.csv") fs::remove(e.path(), ec);
+    if (e.path().extension() == ".png" || e.path().filename() == "times.csv")
+      fs::remove(e.path(), ec);
   std::ostringstream csv;
   csv << "file,t_ms\n";
   const auto t0 = std::chrono::steady_clock::now();
   for (std::size_t i = 0; i < snaps.size(); ++i) {
     char name[32];
     std::snprintf(name, sizeof name, "f%04zu.png", i);
-    const cv::Mat frame = render_particles(
-        scene.draw_band_only ? band_grains(snaps[i], scene.analysis) : snaps[i], axis,
-        scene.render, i);
+    const cv::Mat frame =
+        render_particles(scene.draw_band_only ? band_grains(snaps[i], scene.analysis) : snaps[i],
+                         axis, scene.render, i);
     if (!cv::imwrite((frames_dir / name).string(), frame))
       throw InputError((frames_dir / name).string() + ": cannot be written");
     csv << name << "," << fmt(times[i]) << "\n";
@@ -658,8 +666,9 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     << "# frames/times.csv, "
     << (per_window > 1 ? std::to_string(per_window) + " frames" : std::string("one frame"))
     << " per analysis window.\n";
-  t << "name = \"" << scene.name << "\"\n\n[frames]\nsource = \"frames\"\ninterval_ms = "
-    << fmt(min_gap) << "\nfirst_ms = " << fmt(times.empty() ? 0.0 : times[0]) << "\n\n";
+  t << "name = \"" << scene.name
+    << "\"\n\n[frames]\nsource = \"frames\"\ninterval_ms = " << fmt(min_gap)
+    << "\nfirst_ms = " << fmt(times.empty() ? 0.0 : times[0]) << "\n\n";
   t << "[target]\ncrater_diameter_mm = " << fmt(scene.crater_diameter_mm)
     << "\ngravity_m_s2 = " << fmt(scene.gravity_m_s2) << "\n\n[camera]\n";
   if (cam.projection == Projection::Orthographic) {
@@ -675,8 +684,10 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   const auto impact = project_to_image(cam, Vec3(0.0, 0.0, 0.0));
   const cv::Point2d ip = impact.value_or(cam.impact_px);
   t << "impact_px = [" << fmt(ip.x) << ", " << fmt(ip.y) << "]\n\n[curtain]\nradius = ";
-  if (scene.shot_radius_mm) t << fmt(*scene.shot_radius_mm) << "\n\n";
-  else t << "\"auto\"\n\n";
+  if (scene.shot_radius_mm)
+    t << fmt(*scene.shot_radius_mm) << "\n\n";
+  else
+    t << "\"auto\"\n\n";
   const LineSpec& l = sum.line.spec;
   if (above) {
     // One ring per window, at its band (particle_render.hpp, "The view from above").
@@ -753,7 +764,8 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
   for (std::size_t i = 0; i < times.size(); ++i) {
     char name[32];
     std::snprintf(name, sizeof name, "f%04zu.png", i);
-    frames.push_back({{"file", name}, {"t_ms", finite_or_null(times[i])}, {"source", snaps[i].source}});
+    frames.push_back(
+        {{"file", name}, {"t_ms", finite_or_null(times[i])}, {"source", snaps[i].source}});
   }
   truth["frames"] = frames;
   if (per_window > 1) {

@@ -14,6 +14,10 @@ std::string one_line(std::string text);
 // Shortest text that reads back as the same double ("0.1", "1e-300"): messages, CSV, tables.
 std::string format_number(double value);
 
+// `value` with `digits` significant digits in the stream's general format ("0.0606", "1e-05"):
+// messages and comments that need a short, not an exact, number.
+std::string format_significant(double value, int digits = 6);
+
 // A CSV field: quoted (with doubled quotes) when it holds a comma, quote or line break.
 std::string csv_field(const std::string& text);
 
