@@ -1,17 +1,19 @@
 // The analysis driver: frames -> per-line profiles -> window spectra -> fits -> theta_c.
+// About 800 lines on purpose: the one pipeline, from a frame's line to a window's status, reads
+// top to bottom in the order it runs; the noise models and the status ladder have files of their
+// own (psf_noise_shape.cpp, window_status.cpp).
 #include "ejecta/analysis/analysis.hpp"
-#include "ejecta/core/text.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <sstream>
 
 #include "ejecta/analysis/enum_names.hpp"
 #include "ejecta/analysis/window_status.hpp"
 #include "ejecta/core/config.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/stats.hpp"
+#include "ejecta/core/text.hpp"
 #include "psf_noise_shape.hpp"
 
 namespace ejecta {

@@ -1,15 +1,11 @@
 #include "ejecta/analysis/window_status.hpp"
-#include "ejecta/core/text.hpp"
 
 #include <cmath>
-#include <sstream>
 #include <utility>
 
-namespace ejecta {
-namespace {
+#include "ejecta/core/text.hpp"
 
-// Six significant digits, as the messages have always printed them.
-}  // namespace
+namespace ejecta {
 
 StatusLadder::StatusLadder(StatusOptions options) : options_(std::move(options)) {}
 

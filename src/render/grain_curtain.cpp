@@ -1,6 +1,5 @@
 // Grainy curtains with a known ensemble pattern, seen from the side (grain_curtain.hpp).
 #include "ejecta/render/grain_curtain.hpp"
-#include "ejecta/core/text.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -8,6 +7,7 @@
 #include <sstream>
 
 #include "ejecta/core/error.hpp"
+#include "ejecta/core/text.hpp"
 #include "ejecta/dem/kinematic.hpp"
 #include "ejecta/io/io.hpp"
 

@@ -1,6 +1,5 @@
 // Particles into camera frames (particle_render.hpp).
 #include "ejecta/render/particle_render.hpp"
-#include "ejecta/core/text.hpp"
 
 #include <fnmatch.h>
 
@@ -22,6 +21,7 @@
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/json_values.hpp"
 #include "ejecta/core/stats.hpp"
+#include "ejecta/core/text.hpp"
 #include "ejecta/stages/frames.hpp"
 
 namespace ejecta {
