@@ -212,14 +212,16 @@ def analyse_frames(frames, times_ms=None, *, shot=None, name=None, interval_ms=N
 
 class Frames:
     """A frame source opened by ejecta.open(): a directory of images, a multi-page TIFF, a
-    video, a Phantom .cine file (every format the command line reads).
+    video, a Phantom .cine file, a Photron .mraw (every format the command line reads).
 
     len(frames), frames[i] (a numpy array (H, W) or (H, W, C), as stored: uint8, uint16 or
     float32; colour is BGR), frames[a:b:c] and frames[[i, j]] (a stacked array), iteration.
 
     Attributes:
-        metadata: a dict: format, frames, width, height, channels, bits_stored, bits_used,
-            frame_rate_hz, first_image_no, trigger_ms (None where the file does not say).
+        metadata: a dict, as `ejecta info` prints it: source, format, frames, width, height,
+            channels, bits_stored, bits_used, frame_rate_hz, first_image_no, trigger_ms (None
+            where the file does not say) and, for a .cine or .mraw, its camera header ("cine",
+            "mraw").
         times_ms: each frame's time (ms after impact) when the source records them (times.csv,
             .cine), else None.
     """

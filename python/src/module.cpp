@@ -28,6 +28,7 @@
 #include "ejecta/render/particle_render.hpp"
 #include "ejecta/render/render.hpp"
 #include "ejecta/stages/frames.hpp"
+#include "ejecta/stages/source_info.hpp"
 
 namespace py = pybind11;
 namespace fs = std::filesystem;
@@ -145,7 +146,7 @@ py::tuple analyse_frames(const py::object& frames, std::optional<std::vector<dou
 // ejecta.open(): a frame source of any format the tool reads.
 class Reader {
  public:
-  explicit Reader(const fs::path& path) {
+  explicit Reader(const fs::path& path) : name_(path.string()) {
     py::gil_scoped_release release;
     source_ = open_frames(path);
   }
@@ -161,23 +162,11 @@ class Reader {
   }
   std::optional<double> time_ms(std::size_t i) const { return source_->frame_time_ms(i); }
   std::string frame_name(std::size_t i) const { return source_->frame_name(i); }
-  py::dict metadata() const {
-    const FrameInfo& f = source_->info();
-    py::dict d;
-    d["format"] = f.format;
-    d["frames"] = f.frames;
-    d["width"] = f.width;
-    d["height"] = f.height;
-    d["channels"] = f.channels;
-    d["bits_stored"] = f.bits_stored;
-    d["bits_used"] = f.bits_used;
-    d["frame_rate_hz"] = f.frame_rate_hz ? py::object(py::float_(*f.frame_rate_hz)) : py::none();
-    d["first_image_no"] = f.first_image_no ? py::object(py::int_(*f.first_image_no)) : py::none();
-    d["trigger_ms"] = f.trigger_ms ? py::object(py::float_(*f.trigger_ms)) : py::none();
-    return d;
-  }
+  // The metadata `ejecta info` prints (stages/source_info.hpp), the camera's header included.
+  py::object metadata() const { return json_to_python(frame_source_json(*source_, name_)); }
 
  private:
+  std::string name_;
   std::unique_ptr<FrameSource> source_;
 };
 

@@ -2,6 +2,8 @@
 copying a numpy stack and fetches each frame of a sequence once."""
 
 import gc
+import json
+import subprocess
 
 import numpy as np
 import pytest
@@ -94,3 +96,19 @@ def test_a_numpy_stack_is_read_in_place(root):
     frames = list(stack)
     growth = peak_rss_growth(lambda: ejecta.analyse_frames(frames, shot=tables))
     assert growth < 10 * frame_bytes, (growth, stack.nbytes)
+
+
+def test_open_reads_a_photron_recording_with_its_header(root, cli):
+    frames = ejecta.open(root / "data/mraw/beam.cihx")
+    m = frames.metadata
+    assert (m["format"], m["frames"], m["width"], m["height"]) == ("mraw", 4, 1024, 80)
+    assert m["mraw"]["skip_frame"] == 2500 and m["bits_used"] == 12
+    # frame 0 as data/mraw/expected_frames.csv lists it
+    f0 = frames[0]
+    assert f0.dtype == np.uint16 and int(f0.sum()) == 62998095 and int(f0[0, 0]) == 76
+    assert frames.times_ms == [0.0, 50.0, 100.0, 150.0]
+    # the same metadata `ejecta info` prints
+    info = json.loads(subprocess.run([cli, "info", str(root / "data/mraw/beam.cihx")],
+                                     check=True, capture_output=True, text=True).stdout)
+    assert {k: v for k, v in m.items() if k != "source"} == \
+        {k: v for k, v in info.items() if k != "source"}

@@ -38,7 +38,7 @@ struct StatusOptions {
   // below exp(-max^2) of its peak at the fit band's first harmonic k_lo, so A and B would be an
   // extrapolation below the band. Unset (default) for the curtains and the particles; the crater
   // maps set 2 (exp(-4)), where the rings' coarse pixels let a wide Gaussian pass the other rungs.
-  std::optional<double> max_lambda_k_lo;
+  std::optional<double> max_lambda_k_lo = std::nullopt;
 };
 
 // The range of lambda_c a unit resolves, and how the messages name its ends and unit.
