@@ -55,6 +55,8 @@ find_package(TIFF REQUIRED)  # frames.cpp reads TIFF stacks page by page through
 # and the others reach it only through the link dependencies (PUBLIC). An #include against the
 # layering (a DEM file including an analysis header) then fails to compile: "No such file".
 # `ejecta` (INTERFACE) is all of them, for the CLI, tests, benchmarks and tools.
+# The layers from the bottom (each one's target is ejecta_<layer>).
+set(EJECTA_LAYERS core stages dem analysis io render studies report)
 function(ejecta_layer layer)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/${layer}/*.cpp)
   add_library(ejecta_${layer} STATIC ${sources})

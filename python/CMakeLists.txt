@@ -10,7 +10,7 @@ target_link_libraries(ejecta_python PRIVATE ejecta)
 target_compile_options(ejecta_python PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
 # The extension is a shared object: the static layers it links must be position-independent.
 # -fno-semantic-interposition keeps calls within the library direct and inlinable, as without PIC.
-foreach(layer core stages dem analysis io render studies report)
+foreach(layer ${EJECTA_LAYERS})
   set_target_properties(ejecta_${layer} PROPERTIES POSITION_INDEPENDENT_CODE ON)
   target_compile_options(ejecta_${layer} PRIVATE $<$<CXX_COMPILER_ID:GNU>:-fno-semantic-interposition>)
 endforeach()

@@ -270,27 +270,28 @@ py::object particles(const py::list& sources, const py::dict& options) {
 }
 
 py::dict render(const fs::path& scene_toml, const fs::path& out, const py::object& progress) {
-  py::dict d;
+  // Either renderer's summary (RenderSummary, ParticleRenderSummary) as the same dict.
+  auto summary = [](const auto& s) {
+    py::dict d;
+    d["frames"] = s.frames;
+    d["shot_toml"] = s.shot_toml;
+    d["truth_json"] = s.truth_json;
+    return d;
+  };
   if (is_particle_scene(scene_toml)) {
     ParticleRenderSummary s;
     {
       py::gil_scoped_release release;
       s = render_particle_shot(load_particle_scene(scene_toml), out, frame_progress(progress));
     }
-    d["frames"] = s.frames;
-    d["shot_toml"] = s.shot_toml;
-    d["truth_json"] = s.truth_json;
-    return d;
+    return summary(s);
   }
   RenderSummary s;
   {
     py::gil_scoped_release release;
     s = render_shot(load_render_scene(scene_toml), out, frame_progress(progress));
   }
-  d["frames"] = s.frames;
-  d["shot_toml"] = s.shot_toml;
-  d["truth_json"] = s.truth_json;
-  return d;
+  return summary(s);
 }
 
 // An analytic scene's frames in memory: (frames (T, H, W), shot.toml's text, truth).

@@ -11,12 +11,12 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def root():
     return ROOT
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def cli():
     """The `ejecta` executable: $EJECTA_CLI (ctest sets it), else build/ejecta."""
     path = pathlib.Path(os.environ.get("EJECTA_CLI", ROOT / "build" / "ejecta"))
@@ -41,13 +41,13 @@ def cli_results(cli, shot_toml, out):
         return json.load(f)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def default_cli_results(cli, tmp_path_factory):
     out = tmp_path_factory.mktemp("cli_default")
     return cli_results(cli, ROOT / "data_synthetic/default/shot.toml", out)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def rendered_shot(cli, tmp_path_factory):
     """scenes/synthetic/noisy_blurred.toml rendered by the command line, and its results.json."""
     out = tmp_path_factory.mktemp("rendered")
