@@ -113,3 +113,30 @@ TEST_F(CliParticles, BadFileGivesExit2AndOneLine) {
   expect_bad_input(particles(good + " --bed-height-mm 50 --axis-mm 1"), "--axis-mm");
   expect_bad_input(particles(good + " --bed-height-mm 50 --bins 100"), "fit band");
 }
+
+TEST_F(CliParticles, PoissonTrialsReadCurtainsOfTheSameCounts) {
+  const fs::path t0 = kLiggghts / "dump_50k_v100.000000.txt.gz";
+  const fs::path t40 = kLiggghts / "above_75mm" / "dump_50k_v100.008000.txt.gz";
+  const CliRun run = particles(quote(t0.string()) + " " + quote(t40.string()) +
+                               " --no-significance-gate --poisson-trials 25 --poisson-seed 3");
+  ASSERT_EQ(run.status, 0) << run.err;
+  const auto j = nlohmann::json::parse(slurp(out_dir() / "curtain.json"));
+  ASSERT_EQ(j["times"].size(), 2u);
+  for (const auto& t : j["times"]) {
+    EXPECT_EQ(t["power"].size(), 257u);  // n = 0 .. bins / 2
+    const auto& null = t["poisson_null"];
+    EXPECT_EQ(null["particles"], t["particles"]);
+    EXPECT_EQ(null["trials"], 25);
+    EXPECT_EQ(null["seed"], 3);
+    int counted = 0;
+    for (const auto& [status, count] : null["statuses"].items()) counted += count.get<int>();
+    EXPECT_EQ(counted, 25);
+    // Fewer grains than boxes: every curtain of that count is "sparse", none gives a theta_c.
+    EXPECT_EQ(null["statuses"]["sparse"], 25);
+    EXPECT_EQ(null["fitted"], 0);
+    EXPECT_TRUE(null["theta_median_rad"].is_null());
+  }
+  EXPECT_NE(run.out.find("counting noise alone"), std::string::npos) << run.out;
+  fs::remove_all(out_dir());
+  expect_bad_input(particles(quote(t0.string()) + " --poisson-trials -1"), "--poisson-trials");
+}

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "ejecta/analysis/particles.hpp"
+#include "ejecta/core/error.hpp"
 
 using ejecta::ImpactAxis;
 using ejecta::ParticleAnalysisOptions;
@@ -150,4 +151,61 @@ TEST(ParticleGate, WhittleWithoutTheGate) {
       ejecta::analyse_particles(clustered_curtain(20000, 40, 0.01, 7), ImpactAxis{0, 0, 0.07}, o);
   EXPECT_EQ(c.status, "ok") << c.message;
   EXPECT_EQ(c.gate_status, "ok");
+}
+
+// poisson_null_spread: the same reading on curtains that hold no pattern.
+TEST(ParticleGate, ThePoissonNullOfAClusteredCurtainPutsItBeyondEveryTrial) {
+  // Clusters of 20 grains 0.02 rad wide: far above the floor, so no Poisson curtain of its count
+  // reaches its significance and its p-value is the smallest a run of trials can give.
+  const ImpactAxis axis{0.0, 0.0, 0.07};
+  const auto observed =
+      ejecta::analyse_particles(clustered_curtain(2000, 20, 0.02, 5), axis, ungated());
+  ASSERT_TRUE(observed.significance);
+  const int trials = 49;
+  const ejecta::PoissonNull null = ejecta::poisson_null_spread(observed, ungated(), trials, 7);
+  EXPECT_EQ(null.particles, observed.particles);
+  EXPECT_EQ(null.trials, trials);
+  int counted = 0;
+  for (const auto& [status, count] : null.statuses) counted += count;
+  EXPECT_EQ(counted, trials);
+  ASSERT_TRUE(null.significance_p_value);
+  EXPECT_DOUBLE_EQ(*null.significance_p_value, 1.0 / (1 + trials));
+  ASSERT_TRUE(null.significance_p95);
+  EXPECT_LT(*null.significance_p95, *observed.significance);
+  EXPECT_LT(*null.significance_p95, 5.0);  // the gate's threshold holds for counting noise
+  if (null.fitted > 0) {
+    EXPECT_LE(*null.theta_p05_rad, *null.theta_median_rad);
+    EXPECT_LE(*null.theta_median_rad, *null.theta_p95_rad);
+  }
+  // Deterministic for a seed, and another seed draws other curtains.
+  const ejecta::PoissonNull again = ejecta::poisson_null_spread(observed, ungated(), trials, 7);
+  EXPECT_EQ(again.significance_p95, null.significance_p95);
+  EXPECT_EQ(again.fitted, null.fitted);
+  const ejecta::PoissonNull other = ejecta::poisson_null_spread(observed, ungated(), trials, 8);
+  EXPECT_NE(other.significance_p95, null.significance_p95);
+}
+
+TEST(ParticleGate, PoissonCurtainsHaveUniformPValuesAgainstThePoissonNull) {
+  // A Poisson curtain is a draw from the null itself, so its p-value is uniform: of 40 curtains,
+  // the number with p <= 0.2 is binomial(40, 0.2) (about 0.2 after the p-value's discreteness over
+  // 49 trials). 99.9 % interval: 1 .. 17.
+  const ImpactAxis axis{0.0, 0.0, 0.07};
+  int low = 0;
+  for (std::uint64_t seed = 100; seed < 140; ++seed) {
+    const auto observed = ejecta::analyse_particles(poisson_curtain(1024, seed), axis, ungated());
+    const ejecta::PoissonNull null = ejecta::poisson_null_spread(observed, ungated(), 49, seed);
+    ASSERT_TRUE(null.significance_p_value);
+    if (*null.significance_p_value <= 0.2) ++low;
+  }
+  EXPECT_GE(low, 1);
+  EXPECT_LE(low, 17);
+}
+
+TEST(ParticleGate, ThePoissonNullRefusesNoTrials) {
+  const auto observed = ejecta::analyse_particles(poisson_curtain(1024, 1),
+                                                  ImpactAxis{0.0, 0.0, 0.07}, ungated());
+  EXPECT_THROW(ejecta::poisson_null_spread(observed, ungated(), 0, 1), ejecta::InputError);
+  ParticleAnalysisOptions o = ungated();
+  o.poisson_null_trials = -1;
+  EXPECT_THROW(ejecta::validate(o), ejecta::InputError);
 }

@@ -102,6 +102,8 @@ void validate(const ParticleAnalysisOptions& o, const std::string& what) {
     bad("the crater diameter must be > 0 mm");
   }
   if (!(o.gravity_m_s2 > 0.0) || !finite(o.gravity_m_s2)) bad("gravity must be > 0");
+  if (o.poisson_null_trials < 0)
+    bad("Poisson trials must be >= 0, got " + std::to_string(o.poisson_null_trials));
 }
 
 std::optional<double> bed_surface_z(const Snapshot& s, double x_i, double y_i,
@@ -595,8 +597,14 @@ CurtainSeries analyse_series(std::span<const Snapshot> snapshots,
     series.crater_note = "default: docs/method.md 12, the paper's simulated crater D_c ~ 15.5 cm";
   }
   series.times.reserve(order.size());
-  for (std::size_t i : order)
-    series.times.push_back(analyse_particles(snapshots[i], series.axis, series.options));
+  for (std::size_t i : order) {
+    ParticleAnalysis t = analyse_particles(snapshots[i], series.axis, series.options);
+    if (options.poisson_null_trials > 0) {
+      t.poisson_null = poisson_null_spread(t, series.options, options.poisson_null_trials,
+                                           options.poisson_null_seed);
+    }
+    series.times.push_back(std::move(t));
+  }
   return series;
 }
 
@@ -623,6 +631,21 @@ nlohmann::json crater_to_json(const CraterMeasurement& c) {
           {"ring_mm", value_or_null(c.ring_mm)},
           {"ring_centre_mm", c.ring_centre_mm},
           {"surface_mm", c.surface_mm}};
+}
+
+nlohmann::json poisson_null_to_json(const PoissonNull& p) {
+  nlohmann::json statuses = nlohmann::json::object();
+  for (const auto& [status, count] : p.statuses) statuses[status] = count;
+  return {{"particles", p.particles},
+          {"trials", p.trials},
+          {"seed", p.seed},
+          {"fitted", p.fitted},
+          {"statuses", std::move(statuses)},
+          {"theta_p05_rad", value_or_null(p.theta_p05_rad)},
+          {"theta_median_rad", value_or_null(p.theta_median_rad)},
+          {"theta_p95_rad", value_or_null(p.theta_p95_rad)},
+          {"significance_p95", value_or_null(p.significance_p95)},
+          {"significance_p_value", value_or_null(p.significance_p_value)}};
 }
 
 nlohmann::json particle_analysis_to_json(const ParticleAnalysis& t) {
@@ -655,6 +678,10 @@ nlohmann::json particle_analysis_to_json(const ParticleAnalysis& t) {
   e["mean_vr_m_s"] = value_or_null(t.mean_vr);
   e["mean_vr_err_m_s"] = value_or_null(t.mean_vr_err);
   e["box_floor_mm"] = value_or_null(t.floor_z * 1e3);
+  nlohmann::json power = nlohmann::json::array();  // P_n, n = 0 .. bins / 2 (k_n = n / 2 pi)
+  for (double p : t.power) power.push_back(value_or_null(p));
+  e["power"] = std::move(power);
+  if (t.poisson_null) e["poisson_null"] = poisson_null_to_json(*t.poisson_null);
   return e;
 }
 

@@ -1,5 +1,6 @@
 // `ejecta particles SNAPSHOT... --out DIR`: the particle-based theta_c of docs/method.md section 12
 // on LIGGGHTS `dump custom` files or the project's own snapshots (docs/results.md).
+#include <cstdint>
 #include <cstdio>
 #include <iostream>
 #include <memory>
@@ -23,6 +24,8 @@ struct Opts {
   double projectile_radius_mm = 13.0;
   bool subtract_poisson = false, box_correction = false;
   bool no_significance_gate = false;
+  int poisson_trials = 0;
+  std::uint64_t poisson_seed = 1;
   bool report = false;
   bool crater_from_bed = false;
   CLI::Option *bed_height = nullptr, *dt = nullptr, *crater = nullptr;
@@ -78,6 +81,12 @@ int run(const Opts& o) {
   options.subtract_poisson_floor = o.subtract_poisson;
   options.box_size_correction = o.box_correction;
   options.significance_gate = !o.no_significance_gate;
+  if (o.poisson_trials < 0) {
+    throw ejecta::InputError("--poisson-trials: expected a count >= 0, got " +
+                             std::to_string(o.poisson_trials));
+  }
+  options.poisson_null_trials = o.poisson_trials;
+  options.poisson_null_seed = o.poisson_seed;
   ejecta::validate(options, "ejecta particles");
 
   // Everything is read and analysed before anything is written: a bad file leaves no output.
@@ -98,6 +107,21 @@ int run(const Opts& o) {
                 fmt(t.t_ms, "%.3f").c_str(), fmt(t.t_over_tau, "%.4f").c_str(), t.particles,
                 t.grains_per_box, fmt(t.theta_rad, "%.4f").c_str(),
                 fmt(t.va_over_vr, "%.4f").c_str(), t.status.c_str());
+  }
+  if (o.poisson_trials > 0) {
+    std::printf("\ncounting noise alone: %d Poisson curtains of each band count, seed %llu, no "
+                "gate\n%8s %6s %7s %24s %8s %9s\n",
+                o.poisson_trials, static_cast<unsigned long long>(o.poisson_seed), "step",
+                "grains", "fitted", "theta_rad 5% / 50% / 95%", "sig_p95", "p(sig)");
+    for (const auto& t : series.times) {
+      const ejecta::PoissonNull& p = *t.poisson_null;
+      const std::string thetas = fmt(p.theta_p05_rad, "%.4f") + " / " +
+                                 fmt(p.theta_median_rad, "%.4f") + " / " +
+                                 fmt(p.theta_p95_rad, "%.4f");
+      std::printf("%8lld %6d %7d %24s %8s %9s\n", static_cast<long long>(t.step), p.particles,
+                  p.fitted, thetas.c_str(), fmt(p.significance_p95, "%.2f").c_str(),
+                  fmt(p.significance_p_value, "%.4f").c_str());
+    }
   }
   if (series.crater && series.crater->status == "ok") {
     std::printf("crater: D_c %.1f mm rim to rim, %.1f mm deep, rim %.1f mm high (%s)\n",
@@ -159,6 +183,13 @@ const bool registered = ejecta::cli::register_command(
                     "is not 5 standard errors above the Poisson floor; such a theta_c gets the "
                     "status below_poisson_floor, and curtain.json's gate_status says what the "
                     "gate says (ok or sparse)");
+       sub.add_option("--poisson-trials", o->poisson_trials,
+                      "also analyse this many Poisson curtains of each snapshot's band count "
+                      "(uniform azimuths, no pattern) without the gate: curtain.json's "
+                      "poisson_null says how often counting noise alone gives a theta_c, its "
+                      "spread, and the snapshot's significance p-value (default 0: none)");
+       sub.add_option("--poisson-seed", o->poisson_seed,
+                      "seed of the Poisson curtains (default 1)");
        sub.add_flag("--report", o->report,
                     "also write DIR/report.html: Fig. 7, each snapshot's azimuthal distribution "
                     "and spectrum with the fit");

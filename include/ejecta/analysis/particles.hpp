@@ -56,6 +56,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -139,6 +140,10 @@ struct ParticleAnalysisOptions {
   // The spectrum is always power_spectrum's default (no taper, no detrend): a taper would change
   // the Poisson floor and the counts are periodic in phi, so there is nothing to detrend.
   GaussianFitOptions fit;
+  // What counting noise alone gives (poisson_null_spread): with trials > 0, analyse_series
+  // sets every snapshot's poisson_null from that many Poisson curtains of its band count.
+  int poisson_null_trials = 0;
+  std::uint64_t poisson_null_seed = 1;
 };
 
 // Throws InputError ("<what>: ...") when an option is out of range (bins < 4, an empty band, a
@@ -195,6 +200,24 @@ struct CraterMeasurement {
 CraterMeasurement measure_crater(const Snapshot& snapshot, const ImpactAxis& axis,
                                  const CraterOptions& options = {});
 
+// The spread of the paper's reading over curtains without a pattern: `trials` curtains of the
+// same band count, each grain at its own uniform azimuth (multinomial box counts), analysed like
+// the snapshot but always without the significance gate. It answers whether a theta_c read
+// below the Poisson floor could come from counting noise alone.
+struct PoissonNull {
+  int particles = 0;  // grains per curtain: the snapshot's band count
+  int trials = 0;
+  std::uint64_t seed = 1;
+  int fitted = 0;  // trials whose fit gave a theta_c ("below_poisson_floor", or "ok" by chance)
+  std::vector<std::pair<std::string, int>> statuses;  // how many trials ended in each status
+  // Over the fitted trials (empty when none): 5th, 50th and 95th percentiles of theta_c (linear
+  // interpolation between order statistics).
+  std::optional<double> theta_p05_rad, theta_median_rad, theta_p95_rad;
+  std::optional<double> significance_p95;  // over the trials that reached the fit band
+  // The snapshot's significance against the null: (1 + #{trial >= observed}) / (1 + trials).
+  std::optional<double> significance_p_value;
+};
+
 struct ParticleAnalysis {
   std::string source;
   std::int64_t step = 0;
@@ -224,12 +247,20 @@ struct ParticleAnalysis {
   std::vector<int> counts;       // per box, box j covering [-pi + j w, -pi + (j + 1) w)
   std::vector<double> k, power;  // k_n (rad^-1) and the P_n that were fitted, n = 0 .. bins/2
   int snapshots = 1;             // analysed together (analyse_particle_window)
+  std::optional<PoissonNull> poisson_null;  // with options.poisson_null_trials > 0
 };
 
 // The analysis of one snapshot about a given axis. Throws InputError for invalid options
 // (validate).
 ParticleAnalysis analyse_particles(const Snapshot& snapshot, const ImpactAxis& axis,
                                    const ParticleAnalysisOptions& options = {});
+
+// poisson_null_spread: `observed`'s band count and significance against `trials` Poisson
+// curtains (PoissonNull) analysed with `options` less the significance gate. Deterministic for
+// a seed (mt19937_64). Throws InputError for trials < 1 or invalid options.
+PoissonNull poisson_null_spread(const ParticleAnalysis& observed,
+                                const ParticleAnalysisOptions& options, int trials,
+                                std::uint64_t seed);
 
 // A window of snapshots analysed together, like the image analysis' windows of several frames
 // (docs/method.md 5: spectra averaged over the window, one fit): the snapshots' raw P_n are
@@ -272,6 +303,8 @@ nlohmann::json crater_to_json(const CraterMeasurement& crater);
 // curtain.json (docs/results.md's fields for `ejecta simulate` / `ejecta particles`, plus ours);
 // null wherever a value is missing, never NaN or Infinity.
 nlohmann::json curtain_to_json(const CurtainSeries& series);
+// A PoissonNull as the "poisson_null" object of a curtain.json time entry.
+nlohmann::json poisson_null_to_json(const PoissonNull& null);
 // One analysis as an entry of curtain.json's "times" (curtain_to_json writes these), null for
 // what is missing.
 nlohmann::json particle_analysis_to_json(const ParticleAnalysis& analysis);
