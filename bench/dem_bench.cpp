@@ -4,7 +4,7 @@
 //   build-dem/bench/dem_bench [--grains N] [--radius R] [--settle S] [--steps K] [--bed FILE]
 //                             [--cases 0,2,...]
 //
-// Defaults match the LIGGGHTS runs of bench/liggghts_compare.sh: 50,000 grains of 2 mm in the
+// Defaults match the LIGGGHTS runs of bench/dem_compare.sh: 50,000 grains of 2 mm in the
 // 20 x 20 cm box (the paper's material), so the rows compare side by side with its table. The bed
 // is poured and settled once (S simulated seconds), saved, and every row starts from that saved
 // state.
@@ -33,6 +33,7 @@ struct Row {
   long particles = 0;
   double dt = 0;
   long rebuilds = 0;
+  double rebuild_share = 0;  // of the steps' time, in neighbour-list rebuilds and reorders
   std::size_t bytes = 0;
   double list = 0;
 };
@@ -53,6 +54,7 @@ Row measure(const Scene& sc, const std::filesystem::path& bed, bool impact, int 
   s.start();
   if (impact) s.run(steps / 4);  // into the bed: the crater phase, not the approach
   const long r0 = s.diagnostics().rebuilds;
+  const double rebuild0 = s.diagnostics().rebuild_s, step0 = s.diagnostics().wall_s;
   const auto t0 = std::chrono::steady_clock::now();
   s.run(steps);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -62,6 +64,8 @@ Row measure(const Scene& sc, const std::filesystem::path& bed, bool impact, int 
   r.rate = steps * static_cast<double>(s.size()) / wall;
   r.dt = s.dt();
   r.rebuilds = s.diagnostics().rebuilds - r0;
+  const double stepping = s.diagnostics().wall_s - step0;
+  if (stepping > 0) r.rebuild_share = (s.diagnostics().rebuild_s - rebuild0) / stepping;
   r.bytes = s.bytes_per_particle();
   r.list = s.mean_list_length();
   return r;
@@ -127,15 +131,16 @@ int main(int argc, char** argv) {
       {"settled bed, all effects (+rolling)", false, 2, all},
       {"settled bed, no friction", false, 2, no_friction},
   };
-  std::printf("\n| case | threads | particle-steps/s | dt (s) | rebuilds | list/particle | bytes/particle |\n");
-  std::printf("|---|---|---|---|---|---|---|\n");
+  std::printf("\n| case | threads | particle-steps/s | dt (s) | rebuilds | of the time | "
+              "list/particle | bytes/particle |\n");
+  std::printf("|---|---|---|---|---|---|---|---|\n");
   for (std::size_t k = 0; k < std::size(cases); ++k) {
     const Case& c = cases[k];
     if (!only.empty() && std::find(only.begin(), only.end(), static_cast<long>(k)) == only.end())
       continue;
     const Row r = measure(sc, bed, c.impact, c.threads, steps, c.effects);
-    std::printf("| %s | %d | %.3g | %.3g | %ld | %.2f | %zu |\n", c.name, c.threads, r.rate, r.dt,
-                r.rebuilds, r.list, r.bytes);
+    std::printf("| %s | %d | %.3g | %.3g | %ld | %.0f %% | %.2f | %zu |\n", c.name, c.threads,
+                r.rate, r.dt, r.rebuilds, 100.0 * r.rebuild_share, r.list, r.bytes);
     std::fflush(stdout);
   }
   if (!keep_bed) std::filesystem::remove(bed);

@@ -7,6 +7,8 @@
 #include <utility>
 #include <vector>
 
+#include <sys/resource.h>
+
 #include "ejecta/analysis/analysis.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/json_values.hpp"
@@ -110,7 +112,9 @@ nlohmann::json dt_stats_json(const dem::SceneResult& run) {
 }
 
 nlohmann::json diagnostics_json(const dem::Diagnostics& d) {
-  return {{"rebuilds", d.rebuilds},
+  return {{"wall_s", num(d.wall_s)},
+          {"rebuild_s", num(d.rebuild_s)},
+          {"rebuilds", d.rebuilds},
           {"reorders", d.reorders},
           {"overlap_events", d.overlap_events},
           {"worst_overlap_over_r", num(d.worst_overlap)},
@@ -118,6 +122,13 @@ nlohmann::json diagnostics_json(const dem::Diagnostics& d) {
           {"fastest_approach_m_s", num(d.fastest_approach)},
           {"fast_moves", d.fast_moves},
           {"nonfinite", d.nonfinite}};
+}
+
+// The process' peak resident memory so far (bytes; 0 when the system does not say).
+long long peak_resident_bytes() {
+  rusage usage{};
+  if (getrusage(RUSAGE_SELF, &usage) != 0) return 0;
+  return static_cast<long long>(usage.ru_maxrss) * 1024;  // Linux reports kilobytes
 }
 
 // The run's fields of curtain.json, those write_curtain merges over the particle series's.
@@ -137,6 +148,8 @@ nlohmann::json run_json(const dem::Scene& scene, const dem::SceneResult& run,
           {"steps", impact ? impact->steps : 0},
           {"particles", run.particles},
           {"wall_s", num(total_wall_s(run))},
+          {"bytes_per_particle", run.bytes_per_particle},
+          {"peak_resident_bytes", peak_resident_bytes()},
           // An adaptive step has no single dt (t = step * dt_s would be wrong): null, see dt_stats.
           {"dt_s", impact && impact->time_step.adaptive ? nlohmann::json(nullptr)
                                                         : num(impact ? impact->time_step.dt : 0.0)},

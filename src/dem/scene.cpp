@@ -660,6 +660,7 @@ SceneResult run_scene(const Scene& sc, const RunOptions& ro) {
   res.phases.push_back(impact);
   res.diagnostics = impact_diagnostics(before, before_history, at_start, s, res.dt_history);
   for (StepChange& c : res.dt_history) c.time -= t_release, c.step -= step_release;
+  res.bytes_per_particle = s.bytes_per_particle();
   return res;
 }
 

@@ -147,6 +147,8 @@ struct SceneResult {
   std::vector<StepChange> dt_history;
   std::vector<std::string> warnings;
   long particles = 0;
+  // The System's per-particle and per-neighbour storage over its particles at the end (bytes).
+  std::size_t bytes_per_particle = 0;
   double bed_top_z = 0.0;
   double settled_packing = 0.0;  // bulk packing fraction of the bed after settling
   // The prepared bed's packing, coordination and vertical stress by depth quarter (packing.hpp
