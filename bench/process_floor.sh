@@ -7,8 +7,11 @@
 #   analyse  build/ejecta analyse SHOT -q      (the whole process: start-up, decode, analysis, write)
 #   help     build/ejecta --help               (start-up alone)
 # and prints each one's median wall time and the ratios analyse / floor and help / floor.
+# With BATCH=N it then runs `ejecta batch` over N copies of the shot (a manifest naming it N times)
+# on 1 and on 2 jobs, interleaved, and prints the speed-up of 2 jobs over 1.
 #   bench/process_floor.sh [BUILD_DIR]         (default build; ROUNDS=N, default 7; KEEP=DIR keeps
-#                                               the rendered shot there and reuses it)
+#                                               the rendered shot there and reuses it; BATCH=N,
+#                                               default 0: no batch; BATCH_ROUNDS, default 3)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 build=${1:-build}
@@ -49,3 +52,19 @@ printf '%-28s %8s %12s\n' process "wall (s)" "/ floor"
 printf '%-28s %8.3f %12.2f\n' "decode only (floor)" "$f" 1
 printf '%-28s %8.3f %12.2f\n' "ejecta analyse" "$a" "$(echo "$a / $f" | bc -l)"
 printf '%-28s %8.3f %12.2f\n' "ejecta --help (start-up)" "$h" "$(echo "$h / $f" | bc -l)"
+
+batch=${BATCH:-0}
+if ((batch > 0)); then
+  manifest=$work/batch.toml
+  for ((k = 1; k <= batch; k++)); do
+    printf '[[shot]]\npath = "%s"\noverride = { name = "copy%02d" }\n' "$shot/shot.toml" "$k"
+  done > "$manifest"
+  for ((i = 0; i < ${BATCH_ROUNDS:-3}; i++)); do
+    run jobs1 "$ejecta" batch "$manifest" --out "$work/batch1" --jobs 1 --force -q
+    run jobs2 "$ejecta" batch "$manifest" --out "$work/batch2" --jobs 2 --force -q
+  done
+  b1=$(median jobs1) b2=$(median jobs2)
+  printf '\nbatch of %d copies, %d rounds interleaved, medians\n' "$batch" "${BATCH_ROUNDS:-3}"
+  printf '%-28s %8.3f\n' "ejecta batch --jobs 1" "$b1"
+  printf '%-28s %8.3f %12s\n' "ejecta batch --jobs 2" "$b2" "$(printf '%.2fx' "$(echo "$b1 / $b2" | bc -l)")"
+fi
