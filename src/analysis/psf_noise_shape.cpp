@@ -33,6 +33,23 @@ int psf_reach_px(double psf_sigma) {
   return static_cast<int>(std::ceil(4.0 * psf_sigma)) + 4;
 }
 
+// A row's resampling to the even arc grid as the linear map it is (every interpolation of
+// resample_even is linear in the values): column j, the grid's response to sample j alone. A
+// source reaches a few samples of a row, so adding their columns costs a few grid lengths where
+// resampling the whole row again would cost a spline through every sample.
+std::vector<std::vector<double>> resampling_columns(const ShapeRow& row, int n,
+                                                    Interpolation method) {
+  std::vector<std::vector<double>> columns;
+  if (row.s.empty()) return columns;
+  std::vector<double> unit(row.s.size(), 0.0);
+  for (std::size_t j = 0; j < row.s.size(); ++j) {
+    unit[j] = 1.0;
+    columns.push_back(resample_even(row.s, unit, n, method));
+    unit[j] = 0.0;
+  }
+  return columns;
+}
+
 // `next_source(state)` draws the next of `sources` source positions from the splitmix state.
 template <typename Source>
 std::vector<double> psf_noise_shape(const std::vector<ShapeRow>& rows, int n, double psf_sigma,
@@ -40,7 +57,10 @@ std::vector<double> psf_noise_shape(const std::vector<ShapeRow>& rows, int n, do
   const int reach = psf_reach_px(psf_sigma);
   const int half = reach + 4, size = 2 * half + 2;
   std::uint64_t state = 0x5EED;
-  std::vector<double> shape, wx, wy, profile(n), values;
+  std::vector<double> shape, wx, wy, profile(n);
+  std::vector<std::vector<std::vector<double>>> columns;
+  for (const ShapeRow& row : rows)
+    columns.push_back(resampling_columns(row, n, opt.profile.resampling));
   cv::Mat patch(size, size, CV_32F);
   for (int s = 0; s < sources; ++s) {
     const cv::Point2d q = next_source(state);
@@ -53,20 +73,20 @@ std::vector<double> psf_noise_shape(const std::vector<ShapeRow>& rows, int n, do
       for (int i = 0; i < size; ++i) row[i] = static_cast<float>(wy[j] * wx[i]);
     }
     std::fill(profile.begin(), profile.end(), 0.0);
-    for (const ShapeRow& row : rows) {
-      values.assign(row.positions.size(), 0.0);
-      bool reached = false;
+    for (std::size_t r = 0; r < rows.size(); ++r) {
+      const ShapeRow& row = rows[r];
       for (std::size_t j = 0; j < row.positions.size(); ++j) {
         const cv::Point2d d = row.positions[j] - q;
-        if (std::abs(d.x) < reach && std::abs(d.y) < reach) {
-          values[j] =
-              sample_image(patch, row.positions[j] - cv::Point2d(x0, y0), opt.profile.sampling);
-          reached = true;
+        if (!(std::abs(d.x) < reach && std::abs(d.y) < reach)) continue;
+        const double value =
+            sample_image(patch, row.positions[j] - cv::Point2d(x0, y0), opt.profile.sampling);
+        if (columns[r].empty()) {
+          if (j < profile.size()) profile[j] += value;  // the samples are the grid
+        } else {
+          const std::vector<double>& column = columns[r][j];
+          for (int i = 0; i < n; ++i) profile[i] += value * column[i];
         }
       }
-      if (!reached) continue;
-      if (!row.s.empty()) values = resample_even(row.s, values, n, opt.profile.resampling);
-      for (int j = 0; j < n; ++j) profile[j] += values[j];
     }
     const std::vector<double> p = power_spectrum(profile, opt.spectrum);
     if (shape.empty()) shape.assign(p.size(), 0.0);
