@@ -6,7 +6,9 @@
 #   floor    build/bench/decode_floor FRAMES   (cv::imread of each file; links only OpenCV)
 #   analyse  build/ejecta analyse SHOT -q      (the whole process: start-up, decode, analysis, write)
 #   help     build/ejecta --help               (start-up alone)
-# and prints each one's median wall time and the ratios analyse / floor and help / floor.
+# and prints each one's median wall time and the ratios analyse / floor and help / floor. With
+# NUMPY=1 each round also runs bench/numpy_pipeline.py (the paper's method in numpy and scipy, under
+# /usr/bin/python3 with Pillow) on the same frames, and the table gives numpy / analyse.
 # With BATCH=N it then runs `ejecta batch` over N copies of the shot (a manifest naming it N times)
 # on 1 and on 2 jobs, interleaved, and prints the speed-up of 2 jobs over 1.
 #   bench/process_floor.sh [BUILD_DIR]         (default build; ROUNDS=N, default 7; KEEP=DIR keeps
@@ -43,6 +45,7 @@ for ((i = 0; i < rounds; i++)); do
   run floor "$floor" "$frames"
   run analyse "$ejecta" analyse "$shot/shot.toml" -q --out "$work/results"
   run help "$ejecta" --help
+  if [[ ${NUMPY:-0} == 1 ]]; then run numpy /usr/bin/python3 bench/numpy_pipeline.py "$shot"; fi
 done
 f=$(median floor) a=$(median analyse) h=$(median help)
 n=$(ls "$frames" | wc -l)
@@ -52,6 +55,11 @@ printf '%-28s %8s %12s\n' process "wall (s)" "/ floor"
 printf '%-28s %8.3f %12.2f\n' "decode only (floor)" "$f" 1
 printf '%-28s %8.3f %12.2f\n' "ejecta analyse" "$a" "$(echo "$a / $f" | bc -l)"
 printf '%-28s %8.3f %12.2f\n' "ejecta --help (start-up)" "$h" "$(echo "$h / $f" | bc -l)"
+if [[ ${NUMPY:-0} == 1 ]]; then
+  p=$(median numpy)
+  printf '%-28s %8.3f %12.2f   (%.2fx the analyse time)\n' "numpy/scipy pipeline" "$p" \
+    "$(echo "$p / $f" | bc -l)" "$(echo "$p / $a" | bc -l)"
+fi
 
 batch=${BATCH:-0}
 if ((batch > 0)); then
