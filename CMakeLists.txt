@@ -72,9 +72,20 @@ target_link_libraries(ejecta_core PUBLIC nlohmann_json::nlohmann_json tomlpluspl
 target_compile_definitions(ejecta_core PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
 
 ejecta_layer(stages)
-target_link_libraries(ejecta_stages PUBLIC ejecta_core ${OpenCV_LIBS}
-                      PRIVATE Eigen3::Eigen PkgConfig::FFTW3 Ceres::ceres TIFF::TIFF)
+target_link_libraries(ejecta_stages PUBLIC ejecta_core opencv_core opencv_imgproc opencv_imgcodecs
+                      PRIVATE Eigen3::Eigen PkgConfig::FFTW3 Ceres::ceres TIFF::TIFF ${CMAKE_DL_LIBS})
 target_include_directories(ejecta_stages PUBLIC ${OpenCV_INCLUDE_DIRS})
+# The video decoder (src/stages/video_decoder.hpp): OpenCV's videoio, with FFmpeg and GStreamer
+# behind it, in a module of its own that frames.cpp loads when a video is opened, so that no
+# other command pays for loading it. It is built beside the executable, and the build folder is
+# where a binary elsewhere (the Python module) finds it.
+add_library(ejecta_video MODULE src/stages/video_plugin/opencv_video_decoder.cpp)
+target_link_libraries(ejecta_video PRIVATE opencv_core opencv_videoio)
+target_include_directories(ejecta_video PRIVATE ${OpenCV_INCLUDE_DIRS})
+set_target_properties(ejecta_video PROPERTIES PREFIX "lib" OUTPUT_NAME ejecta_video
+                      LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_compile_definitions(ejecta_stages PRIVATE EJECTA_VIDEO_MODULE_DIR="${CMAKE_BINARY_DIR}")
+add_dependencies(ejecta_stages ejecta_video)
 
 ejecta_layer(dem)
 target_link_libraries(ejecta_dem PUBLIC ejecta_core OpenMP::OpenMP_CXX PRIVATE ZLIB::ZLIB)
@@ -150,7 +161,8 @@ if(EJECTA_BUILD_TESTS)
   foreach(src ${EJECTA_TEST_SOURCES})
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
-    target_link_libraries(${name} PRIVATE ejecta GTest::gtest GTest::gtest_main)
+    # ${OpenCV_LIBS}: frames_test writes its videos with videoio.
+    target_link_libraries(${name} PRIVATE ejecta GTest::gtest GTest::gtest_main ${OpenCV_LIBS})
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
     # GCC 12's -Wrestrict misfires on std::string operator+ inlined at -O2 (GCC bug 105329).
     target_compile_options(${name} PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)

@@ -18,6 +18,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
 
 #include "cli_support.hpp"
 #include "test_support.hpp"
@@ -194,4 +195,24 @@ TEST(CliInfo, DirectoryOfImagesUsesTheSameKeys) {
   EXPECT_EQ(j["frame"]["min"], 100);
   EXPECT_EQ(j["frame"]["max"], 100 + 77 + 24);
   EXPECT_DOUBLE_EQ(j["frame"]["mean"].get<double>(), 45150.0 / 300.0);
+}
+
+TEST(CliInfo, AVideoIsReadThroughTheVideoModule) {
+  // The executable does not link OpenCV's videoio: its first video loads libejecta_video.so.
+  TempDir tmp;
+  const fs::path file = tmp.path / "shot.avi";
+  {
+    cv::VideoWriter writer(file.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 50.0,
+                           cv::Size(64, 48), true);
+    ASSERT_TRUE(writer.isOpened());
+    for (int v = 0; v < 7; ++v) writer.write(cv::Mat(48, 64, CV_8UC3, cv::Scalar::all(30 * v)));
+  }
+  const CliRun r = run_info(quoted(file) + " --frame 3", tmp.path);
+  ASSERT_EQ(r.status, 0) << r.err;
+  const Json j = Json::parse(r.out);
+  EXPECT_EQ(j["format"], "video");
+  EXPECT_EQ(j["frames"], 7);
+  EXPECT_EQ(j["width"], 64);
+  EXPECT_NEAR(j["frame_rate_hz"].get<double>(), 50.0, 1e-6);
+  EXPECT_NEAR(j["frame"]["mean"].get<double>(), 90.0, 4.0) << r.out;
 }

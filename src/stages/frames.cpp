@@ -14,6 +14,7 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <memory>
 #include <sstream>
 #include <stdexcept>
 #include <string_view>
@@ -21,12 +22,12 @@
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "ejecta/core/error.hpp"
 #include "ejecta/stages/cine.hpp"
 #include "ejecta/stages/mraw.hpp"
 #include "times_csv.hpp"
+#include "video_decoder.hpp"
 
 namespace ejecta {
 namespace fs = std::filesystem;
@@ -530,14 +531,15 @@ class TiffStackSource final : public CheckedSource {
 
 class VideoSource final : public CheckedSource {
  public:
-  explicit VideoSource(const fs::path& path) : path_(path) {
+  explicit VideoSource(const fs::path& path)
+      : path_(path), decoder_(make_video_decoder(path.string())) {
     open();
-    const double fps = cap_.get(cv::CAP_PROP_FPS);
+    const double fps = decoder_->frame_rate();
     if (std::isfinite(fps) && fps > 0.0) info_.frame_rate_hz = fps;
-    // CAP_PROP_FRAME_COUNT comes from the container's header and is wrong for many files, so
-    // count what actually decodes (grab() decodes without converting the picture).
+    // The container's frame count is wrong for many files, so count what actually decodes
+    // (grab() decodes without converting the picture).
     std::size_t n = 0;
-    while (cap_.grab()) ++n;
+    while (decoder_->grab()) ++n;
     if (n == 0) throw InputError(path.string() + ": video without decodable frames");
     info_.frames = n;
     info_.format = "video";
@@ -550,7 +552,7 @@ class VideoSource final : public CheckedSource {
     check_index(i);
     if (i < next_) open();
     while (next_ < i) {
-      if (!cap_.grab())
+      if (!decoder_->grab())
         throw InputError(frame_name(next_) + ": cannot be decoded (the video ends early)");
       ++next_;
     }
@@ -565,21 +567,20 @@ class VideoSource final : public CheckedSource {
 
  private:
   void open() {
-    cap_.release();
-    if (!cap_.open(path_.string(), cv::CAP_ANY) || !cap_.isOpened())
+    if (!decoder_->open(path_.string()))
       throw InputError(path_.string() + ": cannot be opened as a video");
     next_ = 0;
   }
   cv::Mat read_next(std::size_t i) {
     cv::Mat m;
-    if (!cap_.read(m) || m.empty()) throw InputError(frame_name(i) + ": cannot be decoded");
+    if (!decoder_->read(m)) throw InputError(frame_name(i) + ": cannot be decoded");
     ++next_;
-    return m.clone();  // the capture may reuse its buffer
+    return m.clone();  // the decoder may reuse its buffer
   }
 
   fs::path path_;
-  cv::VideoCapture cap_;
-  std::size_t next_ = 0;  // index of the frame the next cap_.read() returns
+  std::unique_ptr<VideoDecoder> decoder_;
+  std::size_t next_ = 0;  // index of the frame the next read() returns
 };
 
 }  // namespace

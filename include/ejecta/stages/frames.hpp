@@ -20,7 +20,8 @@
 //   with the pages. 8/16-bit unsigned, 32-bit float and packed 9-15-bit grey, in strips or tiles,
 //   are decoded directly; other layouts go through OpenCV (slower for late pages; it inverts
 //   min-is-white pages so that larger is brighter); signed samples are refused.
-// - Video (.avi .mp4 .mov .mkv .m4v .wmv .mpg .mpeg .webm ...): OpenCV videoio, decoded in order;
+// - Video (.avi .mp4 .mov .mkv .m4v .wmv .mpg .mpeg .webm ...): OpenCV videoio (in the module
+//   libejecta_video.so, loaded when the first video is opened), decoded in order;
 //   reading an earlier frame re-opens the file. Frames are counted by a decode pass at opening
 //   (CAP_PROP_FRAME_COUNT is an estimate for many containers). Frames arrive as 8-bit BGR.
 // - .cine: open_cine() (cine.hpp). .mraw, .cihx, .cih: MrawSource::open() (mraw.hpp). A single
