@@ -18,7 +18,9 @@ constexpr double kPi = 3.14159265358979323846;
 
 // A uniform double in [0, 1) from the generator's top 53 bits (mt19937_64's output is fixed by
 // the standard, so a seed gives the same curtains everywhere).
-double uniform01(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
+double uniform01(std::mt19937_64& rng) {
+  return static_cast<double>(rng() >> 11) * 0x1.0p-53;
+}
 
 // `grains` at independent uniform azimuths on a ring about the axis, all inside the band.
 Snapshot poisson_curtain(int grains, const ParticleAnalysisOptions& o, std::mt19937_64& rng) {
@@ -48,8 +50,7 @@ PoissonNull poisson_null_spread(const ParticleAnalysis& observed,
                                 const ParticleAnalysisOptions& options, int trials,
                                 std::uint64_t seed) {
   if (trials < 1) {
-    throw InputError("particles: Poisson trials must be at least 1, got " +
-                     std::to_string(trials));
+    throw InputError("particles: Poisson trials must be at least 1, got " + std::to_string(trials));
   }
   ParticleAnalysisOptions o = options;
   o.significance_gate = false;
@@ -65,7 +66,8 @@ PoissonNull poisson_null_spread(const ParticleAnalysis& observed,
   std::map<std::string, int> statuses;
   std::vector<double> thetas, significances;
   for (int t = 0; t < trials; ++t) {
-    const ParticleAnalysis r = analyse_particles(poisson_curtain(observed.particles, o, rng), axis, o);
+    const ParticleAnalysis r =
+        analyse_particles(poisson_curtain(observed.particles, o, rng), axis, o);
     ++statuses[r.status];
     if (r.theta_rad) thetas.push_back(*r.theta_rad);
     if (r.significance) significances.push_back(*r.significance);
@@ -82,9 +84,9 @@ PoissonNull poisson_null_spread(const ParticleAnalysis& observed,
     std::sort(significances.begin(), significances.end());
     null.significance_p95 = quantile(significances, 0.95);
     if (observed.significance) {
-      const auto at_least = significances.end() - std::lower_bound(significances.begin(),
-                                                                    significances.end(),
-                                                                    *observed.significance);
+      const auto at_least =
+          significances.end() -
+          std::lower_bound(significances.begin(), significances.end(), *observed.significance);
       null.significance_p_value =
           static_cast<double>(1 + at_least) / static_cast<double>(1 + trials);
     }
