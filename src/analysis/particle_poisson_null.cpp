@@ -3,18 +3,20 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <numbers>
 #include <random>
 #include <string>
 #include <vector>
 
 #include "ejecta/analysis/particles.hpp"
 #include "ejecta/core/error.hpp"
+#include "ejecta/core/stats.hpp"
 
 namespace ejecta {
 
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+constexpr double kPi = std::numbers::pi;
 
 // A uniform double in [0, 1) from the generator's top 53 bits (mt19937_64's output is fixed by
 // the standard, so a seed gives the same curtains everywhere).
@@ -34,14 +36,6 @@ Snapshot poisson_curtain(int grains, const ParticleAnalysisOptions& o, std::mt19
     s.add(i + 1, o.bed_type, 0.1 * std::cos(phi), 0.1 * std::sin(phi), z, 0.0, 0.0, 0.0, 0.0);
   }
   return s;
-}
-
-// The p-th quantile (0 <= p <= 1) of sorted values, interpolated between order statistics.
-double quantile(const std::vector<double>& sorted, double p) {
-  const double at = p * static_cast<double>(sorted.size() - 1);
-  const auto lo = static_cast<std::size_t>(std::floor(at));
-  const std::size_t hi = std::min(lo + 1, sorted.size() - 1);
-  return sorted[lo] + (at - static_cast<double>(lo)) * (sorted[hi] - sorted[lo]);
 }
 
 }  // namespace
@@ -76,13 +70,13 @@ PoissonNull poisson_null_spread(const ParticleAnalysis& observed,
   null.fitted = static_cast<int>(thetas.size());
   if (!thetas.empty()) {
     std::sort(thetas.begin(), thetas.end());
-    null.theta_p05_rad = quantile(thetas, 0.05);
-    null.theta_median_rad = quantile(thetas, 0.5);
-    null.theta_p95_rad = quantile(thetas, 0.95);
+    null.theta_p05_rad = quantile_of_sorted(thetas, 0.05);
+    null.theta_median_rad = quantile_of_sorted(thetas, 0.5);
+    null.theta_p95_rad = quantile_of_sorted(thetas, 0.95);
   }
   if (!significances.empty()) {
     std::sort(significances.begin(), significances.end());
-    null.significance_p95 = quantile(significances, 0.95);
+    null.significance_p95 = quantile_of_sorted(significances, 0.95);
     if (observed.significance) {
       const auto at_least =
           significances.end() -

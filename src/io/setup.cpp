@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "ejecta/core/error.hpp"
+#include "ejecta/core/stats.hpp"
 #include "ejecta/core/text.hpp"
 #include "ejecta/io/io.hpp"
 #include "ejecta/stages/frames.hpp"
@@ -24,15 +25,6 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr double kRad = M_PI / 180.0;
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  const std::size_t m = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + m, v.end());
-  const double hi = v[m];
-  if (v.size() % 2) return hi;
-  return 0.5 * (hi + *std::max_element(v.begin(), v.begin() + m));
-}
 
 // The q-quantile of `v` (nearest rank).
 double quantile(std::vector<double> v, double q) {

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <map>
 
+#include "ejecta/core/stats.hpp"
 #include "ejecta/core/text.hpp"
 #include "ejecta/dem/scene.hpp"
 #include "ejecta/io/io.hpp"
@@ -13,12 +14,6 @@
 
 namespace ejecta {
 namespace {
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 // The shot of `grains` with the estimator's keys, parsed as analyse would.
 Shot shot_for(const GrainShot& grains, const SideView& view, const Estimator& e) {
@@ -131,13 +126,7 @@ std::vector<CoverageRow> summarise_coverage(const std::vector<CoverageRecord>& r
     row.bias_mean = mean;
     std::vector<double> sorted = dev;
     std::sort(sorted.begin(), sorted.end());
-    auto quantile = [&](double q) {
-      const double at = q * (n - 1.0);
-      const std::size_t i = static_cast<std::size_t>(at);
-      return i + 1 < sorted.size() ? sorted[i] + (at - i) * (sorted[i + 1] - sorted[i])
-                                   : sorted.back();
-    };
-    row.spread_68 = 0.5 * (quantile(0.8413) - quantile(0.1587));
+    row.spread_68 = 0.5 * (quantile_of_sorted(sorted, 0.8413) - quantile_of_sorted(sorted, 0.1587));
     row.error_median = median(err);
     if (dev.size() > 1) {
       double ss = 0.0;
