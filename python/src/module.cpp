@@ -343,22 +343,10 @@ py::dict simulate(const fs::path& scene_toml, const fs::path& out, const py::obj
   const dem::SceneResult& res = sim.run;
   warn_all(res.warnings);
   if (res.status == "refused") throw InputError(scene_toml.string() + ": " + res.message);
+  // status, message, resumed and phases as curtain.json has them (simulation.cpp run_json).
+  const py::dict curtain = json_to_python(sim.curtain);
   py::dict d;
-  d["status"] = res.status;
-  d["message"] = res.message;
-  d["resumed"] = res.resumed;
-  py::list phases;
-  for (const dem::PhaseReport& p : res.phases) {
-    py::dict ph;
-    ph["name"] = p.name;
-    ph["steps"] = p.steps;
-    ph["particles"] = p.particles;
-    ph["wall_s"] = p.wall_s;
-    ph["simulated_s"] = p.simulated_s;
-    ph["particle_steps_per_s"] = p.particle_steps_per_s;
-    phases.append(ph);
-  }
-  d["phases"] = phases;
+  for (const char* key : {"status", "message", "resumed", "phases"}) d[key] = curtain[key];
   py::list snaps;
   for (const dem::SnapshotInfo& s : res.snapshots) {
     py::dict sn;
@@ -372,7 +360,7 @@ py::dict simulate(const fs::path& scene_toml, const fs::path& out, const py::obj
   }
   d["snapshots"] = snaps;
   d["curtain_json"] = sim.curtain_json;
-  d["curtain"] = json_to_python(sim.curtain);
+  d["curtain"] = curtain;
   return d;
 }
 
