@@ -35,6 +35,8 @@ find_package(CLI11 REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TIFF REQUIRED)  # frames.cpp reads TIFF stacks page by page through libtiff
+find_package(PNG REQUIRED)   # png_file.cpp reads and writes PNG through libpng
+pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)  # and inflates frames with it
 
 # The library: one static target per layer, each with its folder src/LAYER/ and its public headers
 # include/ejecta/LAYER/. The link dependencies are the architecture:
@@ -72,20 +74,23 @@ target_link_libraries(ejecta_core PUBLIC nlohmann_json::nlohmann_json tomlpluspl
 target_compile_definitions(ejecta_core PUBLIC EJECTA_VERSION="${PROJECT_VERSION}")
 
 ejecta_layer(stages)
-target_link_libraries(ejecta_stages PUBLIC ejecta_core opencv_core opencv_imgproc opencv_imgcodecs
-                      PRIVATE Eigen3::Eigen PkgConfig::FFTW3 Ceres::ceres TIFF::TIFF ${CMAKE_DL_LIBS})
+target_link_libraries(ejecta_stages PUBLIC ejecta_core opencv_core opencv_imgproc
+                      PRIVATE Eigen3::Eigen PkgConfig::FFTW3 Ceres::ceres TIFF::TIFF PNG::PNG
+                              PkgConfig::LIBDEFLATE
+                      ${CMAKE_DL_LIBS})
 target_include_directories(ejecta_stages PUBLIC ${OpenCV_INCLUDE_DIRS})
-# The video decoder (src/stages/video_decoder.hpp): OpenCV's videoio, with FFmpeg and GStreamer
-# behind it, in a module of its own that frames.cpp loads when a video is opened, so that no
-# other command pays for loading it. It is built beside the executable, and the build folder is
-# where a binary elsewhere (the Python module) finds it.
-add_library(ejecta_video MODULE src/stages/video_plugin/opencv_video_decoder.cpp)
-target_link_libraries(ejecta_video PRIVATE opencv_core opencv_videoio)
-target_include_directories(ejecta_video PRIVATE ${OpenCV_INCLUDE_DIRS})
-set_target_properties(ejecta_video PROPERTIES PREFIX "lib" OUTPUT_NAME ejecta_video
+# OpenCV's readers (src/stages/opencv_module.hpp): videoio and imgcodecs, with FFmpeg, GStreamer
+# and GDAL behind them, in a module of their own that the stages load when a video, or an image in
+# a format other than PNG and TIFF, is opened, so that no command pays for loading them at
+# start-up. It is built beside the executable, and the build folder is where a binary elsewhere
+# (the Python module) finds it.
+add_library(ejecta_opencv MODULE src/stages/opencv_plugin/opencv_codecs.cpp)
+target_link_libraries(ejecta_opencv PRIVATE opencv_core opencv_imgcodecs opencv_videoio)
+target_include_directories(ejecta_opencv PRIVATE ${OpenCV_INCLUDE_DIRS})
+set_target_properties(ejecta_opencv PROPERTIES PREFIX "lib" OUTPUT_NAME ejecta_opencv
                       LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
-target_compile_definitions(ejecta_stages PRIVATE EJECTA_VIDEO_MODULE_DIR="${CMAKE_BINARY_DIR}")
-add_dependencies(ejecta_stages ejecta_video)
+target_compile_definitions(ejecta_stages PRIVATE EJECTA_OPENCV_MODULE_DIR="${CMAKE_BINARY_DIR}")
+add_dependencies(ejecta_stages ejecta_opencv)
 
 ejecta_layer(dem)
 target_link_libraries(ejecta_dem PUBLIC ejecta_core OpenMP::OpenMP_CXX PRIVATE ZLIB::ZLIB)
@@ -161,8 +166,10 @@ if(EJECTA_BUILD_TESTS)
   foreach(src ${EJECTA_TEST_SOURCES})
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
-    # ${OpenCV_LIBS}: frames_test writes its videos with videoio.
-    target_link_libraries(${name} PRIVATE ejecta GTest::gtest GTest::gtest_main ${OpenCV_LIBS})
+    # ${OpenCV_LIBS}: frames_test writes its videos with videoio; png_file_test writes PNGs of
+    # every filter with libpng.
+    target_link_libraries(${name} PRIVATE ejecta GTest::gtest GTest::gtest_main ${OpenCV_LIBS}
+                          PNG::PNG ZLIB::ZLIB)
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
     # GCC 12's -Wrestrict misfires on std::string operator+ inlined at -O2 (GCC bug 105329).
     target_compile_options(${name} PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)

@@ -197,8 +197,9 @@ TEST(CliInfo, DirectoryOfImagesUsesTheSameKeys) {
   EXPECT_DOUBLE_EQ(j["frame"]["mean"].get<double>(), 45150.0 / 300.0);
 }
 
-TEST(CliInfo, AVideoIsReadThroughTheVideoModule) {
-  // The executable does not link OpenCV's videoio: its first video loads libejecta_video.so.
+TEST(CliInfo, AVideoIsReadThroughTheOpenCvModule) {
+  // The executable links neither OpenCV's videoio nor imgcodecs: its first video loads
+  // libejecta_opencv.so.
   TempDir tmp;
   const fs::path file = tmp.path / "shot.avi";
   {

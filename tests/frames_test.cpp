@@ -435,6 +435,23 @@ TEST(VideoSource, MjpgAviCountsFramesAndKeepsContent) {
   EXPECT_THROW(src->read(6), std::out_of_range);
 }
 
+TEST(DirectorySource, FormatsOtherThanPngAndTiffGoThroughOpenCvsReader) {
+  // BMP and 16-bit PGM frames are read by OpenCV's imread in libejecta_opencv.so, as stored.
+  TempDir dir;
+  cv::Mat colour(6, 9, CV_8UC3);
+  cv::randu(colour, 0, 256);
+  fs::create_directories(dir / "bmp");
+  ASSERT_TRUE(cv::imwrite((dir / "bmp" / "f0.bmp").string(), colour));
+  auto bmp = ejecta::open_frames(dir / "bmp");
+  EXPECT_EQ(cv::norm(bmp->read(0), colour, cv::NORM_INF), 0.0);
+  fs::create_directories(dir / "pgm");
+  const cv::Mat wide = frame16(7, 5, 3);
+  ASSERT_TRUE(cv::imwrite((dir / "pgm" / "f0.pgm").string(), wide));
+  auto pgm = ejecta::open_frames(dir / "pgm");
+  EXPECT_EQ(pgm->info().bits_stored, 16);
+  EXPECT_EQ(cv::norm(pgm->read(0), wide, cv::NORM_INF), 0.0);
+}
+
 TEST(DirectorySource, FrameOfAnotherSizeIsNamed) {
   TempDir dir;
   for (int i = 0; i < 13; ++i)

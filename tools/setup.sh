@@ -7,7 +7,7 @@ EJECTA_PACKAGES=(
   libopencv-dev libfftw3-dev libceres-dev libeigen3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libtomlplusplus-dev nlohmann-json3-dev libcli11-dev
-  libtiff-dev zlib1g-dev libomp-dev
+  libtiff-dev libpng-dev libdeflate-dev zlib1g-dev libomp-dev
   libplplot-dev plplot-driver-cairo
   pybind11-dev python3-dev python3-numpy python3-pytest
 )

@@ -8,7 +8,6 @@
 #include <numeric>
 #include <sstream>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <nlohmann/json.hpp>
@@ -20,7 +19,9 @@
 #include "ejecta/core/json_values.hpp"
 #include "ejecta/core/stats.hpp"
 #include "ejecta/core/text.hpp"
+#include "ejecta/stages/frames.hpp"
 #include "ejecta/stages/geometry.hpp"
+#include "ejecta/stages/png_file.hpp"
 
 namespace ejecta {
 namespace {
@@ -75,11 +76,9 @@ cv::Mat stretch_to_8u(const cv::Mat& f32) {
   return out;
 }
 
-std::string png_bytes(const cv::Mat& image, const std::filesystem::path& path) {
-  std::vector<uint8_t> buf;
-  if (!cv::imencode(".png", image, buf))
-    throw std::runtime_error("cannot encode " + path.string() + " as PNG");
-  return std::string(buf.begin(), buf.end());
+std::string png_bytes(const cv::Mat& image) {
+  const std::vector<uint8_t> bytes = encode_png(image);
+  return std::string(bytes.begin(), bytes.end());
 }
 
 nlohmann::json opt_json(const std::optional<double>& v) {
@@ -168,8 +167,12 @@ RayMap RayMap::load(const MapSpec& spec, double body_radius_km,
   std::error_code ec;
   if (!std::filesystem::is_regular_file(spec.file, ec))
     throw InputError(where + "no such file " + spec.file.string());
-  cv::Mat image = cv::imread(spec.file.string(), cv::IMREAD_UNCHANGED);
-  if (image.empty()) throw InputError(where + "cannot read " + spec.file.string() + " as an image");
+  cv::Mat image;
+  try {
+    image = read_image(spec.file);
+  } catch (const InputError& e) {
+    throw InputError(where + e.what());
+  }
   if (image.depth() != CV_8U && image.depth() != CV_16U && image.depth() != CV_32F)
     throw InputError(where + spec.file.string() + ": unsupported pixel depth (8, 16 bit or float)");
   // Split at the stored depth (a 4k colour map is 25 MB as 8 bit, 100 MB as float), then combine
@@ -672,16 +675,11 @@ void write_rays(const RaysResult& result, const Site& site, const RayMap& map,
   for (const CraterResult& c : result.craters) {
     const std::string stem = crater_file_stem(c.crater.name);
     const cv::Mat unwrap = unwrap_figure(c);
-    if (!unwrap.empty())
-      write_file_atomic(dir / (stem + "_unwrap.png"),
-                        png_bytes(unwrap, dir / (stem + "_unwrap.png")));
+    if (!unwrap.empty()) write_file_atomic(dir / (stem + "_unwrap.png"), png_bytes(unwrap));
     const cv::Mat crop = crop_figure(map, c, site.rings);
-    if (!crop.empty())
-      write_file_atomic(dir / (stem + "_map.png"), png_bytes(crop, dir / (stem + "_map.png")));
+    if (!crop.empty()) write_file_atomic(dir / (stem + "_map.png"), png_bytes(crop));
     const cv::Mat spectrum = spectrum_figure(c, site.rings);
-    if (!spectrum.empty())
-      write_file_atomic(dir / (stem + "_spectrum.png"),
-                        png_bytes(spectrum, dir / (stem + "_spectrum.png")));
+    if (!spectrum.empty()) write_file_atomic(dir / (stem + "_spectrum.png"), png_bytes(spectrum));
   }
   write_file_atomic(dir / "results.csv", rays_to_csv(result));
   write_file_atomic(dir / "results.json", rays_to_json(result, site).dump(2) + "\n");

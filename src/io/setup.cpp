@@ -7,7 +7,6 @@
 
 #include <nlohmann/json.hpp>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "ejecta/core/error.hpp"
@@ -16,6 +15,7 @@
 #include "ejecta/io/io.hpp"
 #include "ejecta/stages/frames.hpp"
 #include "ejecta/stages/geometry.hpp"
+#include "ejecta/stages/png_file.hpp"
 #include "setup_page_js.hpp"  // kSetupPageJs: src/io/setup_page.js, embedded at build time
 
 namespace ejecta {
@@ -359,9 +359,7 @@ std::vector<std::uint8_t> overlay_png(const cv::Mat& grey, const SetupResult& r,
   cv::drawMarker(img, pt(r.impact_px.x, r.impact_px.y), red, cv::MARKER_CROSS, 9, 1);
   for (const SetupLine& l : r.lines)
     cv::line(img, pt(l.from_px.x, l.from_px.y), pt(l.to_px.x, l.to_px.y), yellow, 1);
-  std::vector<std::uint8_t> png;
-  cv::imencode(".png", img, png);
-  return png;
+  return encode_png(img);
 }
 
 std::string make_toml(const SetupResult& r, const SetupOptions& o, const fs::path& source,
@@ -454,8 +452,7 @@ std::string png_data_uri(const cv::Mat& grey) {
   cv::Mat g8;
   grey.convertTo(g8, CV_8U, hi > lo ? 255.0 / (hi - lo) : 1.0,
                  hi > lo ? -lo * 255.0 / (hi - lo) : 0.0);
-  std::vector<std::uint8_t> png;
-  cv::imencode(".png", g8, png);
+  const std::vector<std::uint8_t> png = encode_png(g8);
   return "data:image/png;base64," + base64_encode(std::string(png.begin(), png.end()));
 }
 

@@ -11,8 +11,6 @@
 #include <sstream>
 #include <system_error>
 
-#include <opencv2/imgcodecs.hpp>
-
 #include <nlohmann/json.hpp>
 
 #include "ejecta/analysis/enum_names.hpp"
@@ -23,6 +21,7 @@
 #include "ejecta/core/stats.hpp"
 #include "ejecta/core/text.hpp"
 #include "ejecta/stages/frames.hpp"
+#include "ejecta/stages/png_file.hpp"
 
 namespace ejecta {
 
@@ -648,8 +647,7 @@ ParticleRenderSummary render_particle_shot(const ParticleScene& scene, const fs:
     const cv::Mat frame =
         render_particles(scene.draw_band_only ? band_grains(snaps[i], scene.analysis) : snaps[i],
                          axis, scene.render, i);
-    if (!cv::imwrite((frames_dir / name).string(), frame))
-      throw InputError((frames_dir / name).string() + ": cannot be written");
+    write_png(frames_dir / name, frame);
     csv << name << "," << fmt(times[i]) << "\n";
     if (progress) progress(i + 1, snaps.size());
   }

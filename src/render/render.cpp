@@ -11,7 +11,6 @@
 #include <sstream>
 #include <system_error>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "ejecta/analysis/enum_names.hpp"
@@ -19,6 +18,7 @@
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/stats.hpp"
 #include "ejecta/io/io.hpp"
+#include "ejecta/stages/png_file.hpp"
 
 namespace ejecta {
 namespace {
@@ -663,14 +663,12 @@ RenderSummary render_shot(const RenderScene& scene, const fs::path& dir,
     if (entry.path().extension() == ".png") fs::remove(entry.path(), ec);
   }
   const int digits = std::max(4, static_cast<int>(std::to_string(scene.frame_count - 1).size()));
-  const std::vector<int> png = {cv::IMWRITE_PNG_COMPRESSION, 9};
   for (int i = 0; i < scene.frame_count; ++i) {
     std::string number = std::to_string(i);
     number.insert(
         0, static_cast<std::size_t>(std::max(0, digits - static_cast<int>(number.size()))), '0');
     const fs::path path = dir / "frames" / ("f" + number + ".png");
-    if (!cv::imwrite(path.string(), render_frame(scene, i), png))
-      throw InputError(path.string() + ": cannot write the frame");
+    write_png(path, render_frame(scene, i), 9);
     summary.bytes += fs::file_size(path);
     ++summary.frames;
     if (progress)

@@ -7,7 +7,6 @@
 #include <cstdio>
 #include <sstream>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <nlohmann/json.hpp>
@@ -15,6 +14,7 @@
 #include "ejecta/core/atomic_file.hpp"
 #include "ejecta/core/error.hpp"
 #include "ejecta/stages/frames.hpp"
+#include "ejecta/stages/png_file.hpp"
 #include "page.hpp"
 
 namespace ejecta {
@@ -32,10 +32,9 @@ std::vector<double> numbers(const json& j) {
   return out;
 }
 
-std::string encode_png(const cv::Mat& img) {
-  std::vector<uchar> buf;
-  if (!cv::imencode(".png", img, buf)) return {};
-  return std::string(buf.begin(), buf.end());
+std::string png_string(const cv::Mat& img) {
+  const std::vector<std::uint8_t> bytes = encode_png(img);
+  return std::string(bytes.begin(), bytes.end());
 }
 
 // "GB100_2 h80 34.0 ms" -> "h80_t034.0" style file stems.
@@ -428,7 +427,7 @@ ReportSummary write_shot_report(const fs::path& dir, const ReportOptions& option
       FigureOut fig{"frame " + std::to_string(index) + " (" + src->frame_name(index) +
                         "): sampled lines, silhouette edges on the line rows (blue ticks), "
                         "impact point (cross)",
-                    encode_png(overlay)};
+                    png_string(overlay)};
       if (options.write_figure_files) {
         write_file_atomic(fig_dir / "frame_overlay.png", fig.png);
         summary.figures.push_back(fig_dir / "frame_overlay.png");

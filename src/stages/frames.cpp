@@ -20,14 +20,14 @@
 #include <string_view>
 #include <system_error>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "ejecta/core/error.hpp"
 #include "ejecta/stages/cine.hpp"
 #include "ejecta/stages/mraw.hpp"
+#include "ejecta/stages/png_file.hpp"
+#include "opencv_module.hpp"
 #include "times_csv.hpp"
-#include "video_decoder.hpp"
 
 namespace ejecta {
 namespace fs = std::filesystem;
@@ -119,42 +119,6 @@ int bits_for_max_code(const cv::Mat& m16) {
   return std::max(1, static_cast<int>(std::bit_width(code)));
 }
 
-// PNG sBIT chunk (significant bits), read from the chunks before the first IDAT. nullopt when the
-// file does not say, is not a 16-bit PNG, or the chunk is malformed.
-std::optional<int> png_significant_bits(const fs::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  unsigned char sig[8];
-  static constexpr unsigned char kSig[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-  if (!in.read(reinterpret_cast<char*>(sig), 8) || std::memcmp(sig, kSig, 8) != 0)
-    return std::nullopt;
-  int bit_depth = 0, colour_type = -1;
-  for (int chunk = 0; chunk < 64; ++chunk) {
-    unsigned char head[8];
-    if (!in.read(reinterpret_cast<char*>(head), 8)) return std::nullopt;
-    const std::uint32_t len = (std::uint32_t{head[0]} << 24) | (std::uint32_t{head[1]} << 16) |
-                              (std::uint32_t{head[2]} << 8) | std::uint32_t{head[3]};
-    const std::string type(reinterpret_cast<char*>(head + 4), 4);
-    if (type == "IDAT" || type == "IEND" || len > (1u << 24)) return std::nullopt;
-    std::string data(len, '\0');
-    if (!in.read(data.data(), len) || !in.ignore(4)) return std::nullopt;  // data, then CRC
-    if (type == "IHDR" && len >= 10) {
-      bit_depth = static_cast<unsigned char>(data[8]);
-      colour_type = static_cast<unsigned char>(data[9]);
-    } else if (type == "sBIT") {
-      if (bit_depth != 16) return std::nullopt;
-      // Grey (0) and grey+alpha (4) give one grey byte first; RGB (2) and RGBA (6) three colours.
-      const std::size_t colours = (colour_type == 2 || colour_type == 6) ? 3 : 1;
-      if (len < colours) return std::nullopt;
-      int bits = 0;
-      for (std::size_t c = 0; c < colours; ++c)
-        bits = std::max(bits, static_cast<int>(static_cast<unsigned char>(data[c])));
-      if (bits < 1 || bits > 16) return std::nullopt;
-      return bits;
-    }
-  }
-  return std::nullopt;
-}
-
 // ------------------------------------------------------------------------------------------------
 // TIFF through libtiff: pages decoded one at a time from an open file, errors captured per handle
 // (never printed) so that they can be put into the one-line InputError.
@@ -240,7 +204,10 @@ void unpack_row(const unsigned char* src, std::uint16_t* dst, std::size_t n, int
 // grey or 3 RGB contiguous samples; 8/16-bit or packed 9-15-bit unsigned, 32-bit float); nullopt
 // for any other layout, which the caller hands to OpenCV. Throws InputError naming `name` when
 // the page is corrupt or truncated.
-std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name) {
+// Only the strips and tiles that reach above row `rows` are decoded when it is >= 0 (the rest
+// stays 0).
+std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name,
+                                        int rows_needed = -1) {
   TIFF* tif = tf.get();
   std::uint32_t w = 0, h = 0;
   if (!TIFFGetField(tif, TIFFTAG_IMAGEWIDTH, &w) || !TIFFGetField(tif, TIFFTAG_IMAGELENGTH, &h) ||
@@ -311,12 +278,14 @@ std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name) {
                      std::to_string(h) + " samples, more than the file holds)");
 
   cv::Mat m(static_cast<int>(h), static_cast<int>(w), CV_MAKETYPE(depth, spp));
+  if (rows_needed >= 0) m.setTo(0);
   std::vector<unsigned char> buf(static_cast<std::size_t>(block_bytes));
   std::vector<std::uint16_t> unpacked(packed ? bw : 0);
   for (std::uint32_t b = 0; b < blocks; ++b) {
     const auto x0 = static_cast<std::uint32_t>((b % across) * bw);
     const auto y0 = static_cast<std::uint32_t>((b / across) * bh);
     const std::uint32_t rows = std::min(bh, h - y0), cols = std::min(bw, w - x0);
+    if (rows_needed >= 0 && y0 >= static_cast<std::uint32_t>(rows_needed)) continue;
     tf.clear_error();
     const tmsize_t got = tiled ? TIFFReadEncodedTile(tif, b, buf.data(), block_bytes)
                                : TIFFReadEncodedStrip(tif, b, buf.data(), block_bytes);
@@ -338,31 +307,29 @@ std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name) {
   return m;
 }
 
-// Reads one image file as stored (IMREAD_UNCHANGED), or throws InputError naming it.
-cv::Mat read_image_file(const fs::path& file) {
+// Reads one image file as stored: PNG through libpng, TIFF through libtiff (other TIFF layouts and
+// other formats through OpenCV's reader, in its module), or throws InputError naming it. With
+// `rows` >= 0, PNG and TIFF decode only the rows above it.
+cv::Mat read_image_file(const fs::path& file, int rows = -1) {
   const std::string name = file.string();
   const std::string ext = lower_extension(file);
+  if (ext == ".png") return read_png(file, rows).image;
   std::string tiff_error;
   if (is_tiff_extension(ext)) {
     TiffFile tf(file);
     if (tf) {
-      if (auto m = decode_tiff_page(tf, name)) return *m;
+      if (auto m = decode_tiff_page(tf, name, rows)) return *m;
     } else {
       tiff_error = tf.error_or("not a TIFF file");
     }
   }
-  cv::Mat m;
-  try {
-    m = cv::imread(name, cv::IMREAD_UNCHANGED);
-  } catch (const cv::Exception& e) {
-    throw InputError(name + ": cannot be read as an image (" + e.err + ")");
-  }
+  std::error_code ec;
+  if (!fs::exists(file, ec)) throw InputError(name + ": cannot be read as an image (no such file)");
+  cv::Mat m = read_image_page_with_opencv(name, 0);
   if (m.empty()) {
     std::string why = "corrupt, truncated or not an image";
     if (!tiff_error.empty()) why = tiff_error;
     if (ext == ".exr") why += "; OpenCV reads EXR only with OPENCV_IO_ENABLE_OPENEXR=1";
-    std::error_code ec;
-    if (!fs::exists(file, ec)) why = "no such file";
     throw InputError(name + ": cannot be read as an image (" + why + ")");
   }
   return m;
@@ -419,10 +386,17 @@ class ImageFilesSource final : public CheckedSource {
       : files_(std::move(files)), times_(std::move(times)) {
     info_.frames = files_.size();
     info_.format = std::move(format);
-    const cv::Mat m0 = read_checked(0);
-    std::optional<int> declared;
     const std::string ext = lower_extension(files_[0]);
-    if (ext == ".png") declared = png_significant_bits(files_[0]);
+    cv::Mat m0;
+    std::optional<int> declared;
+    if (ext == ".png") {
+      PngImage png = read_png(files_[0]);
+      m0 = png.image;
+      declared = png.significant_bits;
+    } else {
+      m0 = read_image_file(files_[0]);
+    }
+    check_sample_type(m0, frame_name(0));
     if (is_tiff_extension(ext)) {
       TiffFile tf(files_[0]);
       if (tf) declared = tiff_significant_bits(tf.get());
@@ -441,16 +415,19 @@ class ImageFilesSource final : public CheckedSource {
     if (i < times_.size()) return times_[i];
     return std::nullopt;
   }
+  void decode_rows_above(int rows) override { rows_ = rows; }
+  bool reads_in_parallel() const override { return true; }
 
  private:
   cv::Mat read_checked(std::size_t i) const {
-    cv::Mat m = read_image_file(files_[i]);
+    cv::Mat m = read_image_file(files_[i], rows_);
     check_sample_type(m, frame_name(i));
     return m;
   }
 
   std::vector<fs::path> files_;
   std::vector<double> times_;  // empty without times.csv
+  int rows_ = -1;              // decode_rows_above
 };
 
 // ------------------------------------------------------------------------------------------------
@@ -489,6 +466,7 @@ class TiffStackSource final : public CheckedSource {
   std::string frame_name(std::size_t i) const override {
     return path_.string() + " frame " + std::to_string(i);
   }
+  void decode_rows_above(int rows) override { rows_ = rows; }
 
  private:
   cv::Mat read_page(std::size_t i) {
@@ -501,7 +479,7 @@ class TiffStackSource final : public CheckedSource {
     if (!ok || TIFFCurrentDirectory(tif) != dir)
       throw InputError(frame_name(i) + ": cannot read its TIFF directory (" +
                        tf_.error_or("unknown error") + ")");
-    std::optional<cv::Mat> m = decode_tiff_page(tf_, frame_name(i));
+    std::optional<cv::Mat> m = decode_tiff_page(tf_, frame_name(i), rows_);
     if (!m) m = read_page_with_opencv(dir, i);
     check_sample_type(*m, frame_name(i));
     return *m;
@@ -510,18 +488,14 @@ class TiffStackSource final : public CheckedSource {
   // Layouts the direct decoder does not handle (tiles, planes, palettes, ...). OpenCV skips the
   // pages before `dir` itself, so this is slower for late pages but still one page in memory.
   cv::Mat read_page_with_opencv(std::uint32_t dir, std::size_t i) const {
-    std::vector<cv::Mat> mats;
-    try {
-      cv::imreadmulti(path_.string(), mats, static_cast<int>(dir), 1, cv::IMREAD_UNCHANGED);
-    } catch (const cv::Exception& e) {
-      throw InputError(frame_name(i) + ": cannot be decoded (" + e.err + ")");
-    }
-    if (mats.size() != 1 || mats[0].empty())
+    const cv::Mat m = read_image_page_with_opencv(path_.string(), static_cast<int>(dir));
+    if (m.empty())
       throw InputError(frame_name(i) + ": cannot be decoded (unsupported TIFF layout or corrupt)");
-    return mats[0];
+    return m;
   }
 
   fs::path path_;
+  int rows_ = -1;  // decode_rows_above
   TiffFile tf_;
   std::vector<std::uint32_t> pages_;  // TIFF directory of each frame
 };
@@ -639,6 +613,10 @@ std::vector<fs::path> list_image_files(const fs::path& dir) {
     return natural_less(x.filename().string(), y.filename().string());
   });
   return files;
+}
+
+cv::Mat read_image(const fs::path& file) {
+  return read_image_file(file);
 }
 
 std::unique_ptr<FrameSource> open_frames(const fs::path& path) {

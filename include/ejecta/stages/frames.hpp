@@ -12,8 +12,10 @@
 // Sources in detail:
 // - Directory: every regular file with an image extension (png, tif/tiff, jpg/jpeg, bmp,
 //   pgm/ppm/pnm, exr; case-insensitive; names starting with '.' skipped), in natural order. Other
-//   files are ignored. Files are read with IMREAD_UNCHANGED (never OpenCV's default 8-bit
-//   conversion); a TIFF in a directory contributes its first page.
+//   files are ignored. Files are read as stored (never converted to 8 bit): PNG through libpng
+//   (png_file.hpp), TIFF through libtiff as below, the other formats through OpenCV's imread
+//   (IMREAD_UNCHANGED, in the module libejecta_opencv.so, loaded when first needed); a TIFF in a
+//   directory contributes its first page.
 // - Multi-page TIFF (.tif/.tiff): one frame per full-resolution page (reduced-resolution pages,
 //   i.e. thumbnails, are skipped). Pages are decoded one at a time through libtiff, reading
 //   forwards without rescanning the file (and without memory-mapping it), so memory does not grow
@@ -21,7 +23,7 @@
 //   are decoded directly; other layouts go through OpenCV (slower for late pages; it inverts
 //   min-is-white pages so that larger is brighter); signed samples are refused.
 // - Video (.avi .mp4 .mov .mkv .m4v .wmv .mpg .mpeg .webm ...): OpenCV videoio (in the module
-//   libejecta_video.so, loaded when the first video is opened), decoded in order;
+//   libejecta_opencv.so, loaded when the first video is opened), decoded in order;
 //   reading an earlier frame re-opens the file. Frames are counted by a decode pass at opening
 //   (CAP_PROP_FRAME_COUNT is an estimate for many containers). Frames arrive as 8-bit BGR.
 // - .cine: open_cine() (cine.hpp). .mraw, .cihx, .cih: MrawSource::open() (mraw.hpp). A single
@@ -85,11 +87,21 @@ class FrameSource {
   virtual std::string frame_name(std::size_t i) const = 0;
   // Optional per-frame times (ms after impact) when the source records them (times.csv, .cine).
   virtual std::optional<double> frame_time_ms(std::size_t /*i*/) const { return std::nullopt; }
+  // From here on only rows 0 .. rows - 1 of each frame are needed (-1: all). Formats that can
+  // stop early (PNG, TIFF strips) leave the rows below 0; the others decode the whole frame.
+  virtual void decode_rows_above(int /*rows*/) {}
+  // True when read() may run on several threads at once (for different frames): a folder of
+  // images, each frame its own file.
+  virtual bool reads_in_parallel() const { return false; }
 };
 
 // Opens a directory, a video, a TIFF stack, a .cine or an .mraw recording. Throws InputError
 // (naming `path`) when it does not exist, is empty, or is of a kind that cannot be read.
 std::unique_ptr<FrameSource> open_frames(const std::filesystem::path& path);
+
+// One image file as stored, read the way a folder's frames are (PNG, TIFF's first page, or a
+// format OpenCV reads). Throws InputError naming the file when it cannot be read.
+cv::Mat read_image(const std::filesystem::path& file);
 
 // Single-channel CV_32F: grey frames converted as they are, colour (BGR) by Rec. 601 luma
 // (0.299 R + 0.587 G + 0.114 B, computed in double), BGRA ignoring alpha. Values keep their stored
