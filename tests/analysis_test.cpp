@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -911,5 +912,111 @@ TEST(ShotTomlRing, BandNoisePsfAndOpticalDepthKeys) {
               "r/shot.toml");
         },
         {"r/shot.toml", "optical_depth"});
+  }
+}
+
+// ------------------------------------------------------------------------------------------------
+// How the frames are read (ReadOptions, FrameSource::decode_rows_above): neither the rows decoded
+// nor the threads decoding change a result.
+namespace {
+
+// Every window's numbers and status, to full precision, for comparing two analyses.
+std::string window_summary(const AnalysisResult& r) {
+  std::string out;
+  auto add = [&](const std::optional<double>& v) {
+    char buf[40];
+    std::snprintf(buf, sizeof buf, " %.17g", v.value_or(-1.0));
+    out += buf;
+  };
+  for (const LineResult& line : r.lines)
+    for (const WindowResult& w : line.windows) {
+      out += line.name + " " + w.status + " " + std::to_string(w.frames_used);
+      for (const auto& v : {w.radius_mm, w.theta_rad, w.theta_err_rad, w.A, w.B_mm2, w.B_rad2}) add(v);
+      out += "\n";
+    }
+  return out;
+}
+
+// A source that decodes only the rows it is told to and fills the others with what a careless
+// decoder might leave there (a bright ramp), remembering the limit it was given.
+struct RowsLimited : MemorySource {
+  using MemorySource::MemorySource;
+  int rows = -1;
+  int smallest_limit = -1;
+  void decode_rows_above(int r) override {
+    rows = r;
+    if (r >= 0) smallest_limit = smallest_limit < 0 ? r : std::min(smallest_limit, r);
+  }
+  cv::Mat read(std::size_t i) override {
+    cv::Mat m = MemorySource::read(i).clone();
+    for (int y = std::max(rows, 0); rows >= 0 && y < m.rows; ++y) m.row(y).setTo(5000.0f + 37.0f * y);
+    return m;
+  }
+};
+
+// A source read by several threads at once; frames in `bad` cannot be read.
+struct ParallelFrames : MemorySource {
+  ParallelFrames(std::vector<cv::Mat> frames, std::vector<std::size_t> bad = {})
+      : MemorySource(std::move(frames)), bad_(std::move(bad)) {}
+  bool reads_in_parallel() const override { return true; }
+  cv::Mat read(std::size_t i) override {
+    if (std::find(bad_.begin(), bad_.end(), i) != bad_.end())
+      throw InputError(frame_name(i) + ": cannot be read as an image (test)");
+    return MemorySource::read(i);
+  }
+
+ private:
+  std::vector<std::size_t> bad_;
+};
+
+}  // namespace
+
+TEST(AnalyseShotReading, RowsBelowWhatTheLinesReachAreNeitherReadNorNeeded) {
+  // A line with its silhouette, a band of 31 rows and a ring band: each analysed from frames
+  // whose rows past the limit hold a ramp, and from the frames whole.
+  const double R = 140.0, lambda = 0.06 * std::hypot(R, 80 * 1.27);
+  const std::vector<cv::Mat> cone =
+      with_pixel_noise(cone_pattern_frame(R, lambda * lambda, 0.0, 0), 10, 4.0, 7);
+  Shot line = paper_shot();
+  Shot band = paper_shot();
+  band.lines[0].band_px = 31;
+  Shot ring = ring_shot(150.0, 21);
+  const std::vector<cv::Mat> rings(10, azimuthal_pattern_frame(0.08));
+  for (const auto& [shot, frames] :
+       {std::pair{line, cone}, std::pair{band, cone}, std::pair{ring, rings}}) {
+    MemorySource whole(frames);
+    RowsLimited limited(frames);
+    const AnalysisResult expected = analyse_shot(shot, whole);
+    ASSERT_EQ(expected.lines.at(0).windows.at(0).status, "ok") << shot.name;
+    EXPECT_EQ(window_summary(analyse_shot(shot, limited)), window_summary(expected)) << shot.name;
+    EXPECT_GT(limited.smallest_limit, 0) << shot.name;
+    EXPECT_LT(limited.smallest_limit, frames[0].rows) << shot.name << ": the test limits nothing";
+    EXPECT_EQ(limited.rows, -1) << "the source is left decoding whole frames";
+  }
+}
+
+TEST(AnalyseShotReading, ThreadsGiveTheSameResultsAndTheFirstBadFrameInOrder) {
+  const double R = 140.0, lambda = 0.06 * std::hypot(R, 80 * 1.27);
+  const std::vector<cv::Mat> frames =
+      with_pixel_noise(cone_pattern_frame(R, lambda * lambda, 0.0, 0), 23, 4.0, 9);
+  Shot shot = paper_shot();
+  shot.analysis.window_ms = 6.0;
+  MemorySource one(frames);
+  const std::string expected = window_summary(analyse_shot(shot, one));
+  ASSERT_GE(std::count(expected.begin(), expected.end(), '\n'), 3);
+  ASSERT_EQ(expected.find(" ok "), 3u) << expected;
+  for (int threads : {2, 3, 8}) {
+    ParallelFrames parallel(frames);
+    ReadOptions reading;
+    reading.threads = threads;
+    EXPECT_EQ(window_summary(analyse_shot(shot, parallel, {}, reading)), expected) << threads;
+    // Frames 6 and 15 cannot be read: the error is frame 6's, however far ahead others were.
+    ParallelFrames broken(frames, {15, 6});
+    try {
+      analyse_shot(shot, broken, {}, reading);
+      ADD_FAILURE() << "no error with " << threads << " threads";
+    } catch (const InputError& e) {
+      EXPECT_EQ(std::string(e.what()), "memory frame 6: cannot be read as an image (test)");
+    }
   }
 }

@@ -300,3 +300,24 @@ TEST_F(CliAnalyse, RingNeedsTheViewFromAboveAndTheImage) {
   write_shot(std::string(above).replace(above.find("ring_px = 60.0"), 14, "ring_px = 120.0"));
   expect_bad_input({"shot.toml", "'r' ring_px", "256x200"});
 }
+
+TEST_F(CliAnalyse, ThreadsDecodingTheFramesDoNotChangeTheResults) {
+  // 12 frames of 16-bit PNG: read in turn, and by three threads (the line at row 100 of 200: the
+  // lower rows are not decoded either way).
+  for (int i = 5; i < 12; ++i) write_frame(i, texture(256, 200, 7 + i));
+  edit_shot("window_ms = 10.0", "window_ms = 6.0");
+  auto lines_of = [&](const std::string& threads) {
+    const fs::path out = root_ / ("out" + threads);
+    const CliRun run = analyse("-q --threads " + threads + " --out " + shell_quote(out.string()));
+    EXPECT_EQ(run.status, 0) << run.err;
+    return nlohmann::json::parse(slurp(out / "results.json"))["lines"];
+  };
+  const nlohmann::json one = lines_of("1");
+  ASSERT_EQ(one[0]["windows"].size(), 4u);
+  EXPECT_EQ(lines_of("3"), one);
+  EXPECT_EQ(lines_of("0"), one);
+  const CliRun bad = analyse("--threads -2 --out " + shell_quote(out_dir().string()));
+  EXPECT_EQ(bad.status, 2) << bad.err;
+  EXPECT_NE(bad.err.find("--threads"), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(out_dir()));
+}

@@ -14,6 +14,7 @@
 #include "ejecta/core/error.hpp"
 #include "ejecta/core/stats.hpp"
 #include "ejecta/core/text.hpp"
+#include "frame_reading.hpp"
 #include "psf_noise_shape.hpp"
 
 namespace ejecta {
@@ -684,8 +685,8 @@ double crater_time_ms(double crater_diameter_mm, double gravity_m_s2) {
   return 1000.0 * std::sqrt(crater_diameter_mm * 1e-3 / gravity_m_s2);
 }
 
-AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames,
-                            const ProgressCallback& progress) {
+AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const ProgressCallback& progress,
+                            const ReadOptions& reading) {
   const FrameInfo& info = frames.info();
   const std::string src = shot.source.string();
   if (info.frames == 0) throw InputError(src + ": no frames");
@@ -759,6 +760,20 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames,
   };
 
   const std::size_t total = (last - first) / stride + 1;
+  // The frames read: those from the start of the first window on.
+  std::vector<std::size_t> wanted;
+  for (std::size_t i = first; i <= last; i += stride)
+    if ((time_of(i) - start) / window_ms >= -1e-9) wanted.push_back(i);
+  const int rows = rows_the_lines_reach(shot, info.height);
+  const RowsDecoded rows_decoded(frames, rows < info.height ? rows : -1);
+  FramesAhead ahead(frames, wanted, reading.threads, [rows](const cv::Mat& frame) {
+    cv::Mat grey = to_grey(frame);
+    if (rows < grey.rows) {
+      if (grey.data == frame.data) grey = grey.clone();
+      grey.rowRange(rows, grey.rows).setTo(std::nanf(""));
+    }
+    return grey;
+  });
   std::size_t done = 0;
   for (std::size_t i = first; i <= last; i += stride) {
     const double t = time_of(i);
@@ -776,7 +791,7 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames,
       flush();
       current_window = window;
     }
-    const cv::Mat grey = to_grey(frames.read(i));
+    const cv::Mat grey = ahead.next();
     const cv::Mat signal = shot.analysis.optical_depth
                                ? optical_depth_image(grey, shot.analysis.optical_depth->background,
                                                      shot.analysis.optical_depth->opaque)
@@ -813,9 +828,10 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames,
   return result;
 }
 
-AnalysisResult analyse_shot(const Shot& shot, const ProgressCallback& progress) {
+AnalysisResult analyse_shot(const Shot& shot, const ProgressCallback& progress,
+                            const ReadOptions& reading) {
   auto frames = open_frames(shot.source);
-  return analyse_shot(shot, *frames, progress);
+  return analyse_shot(shot, *frames, progress, reading);
 }
 
 }  // namespace ejecta

@@ -11,6 +11,7 @@
 #include <memory>
 #include <string>
 #include <system_error>
+#include <thread>
 #include <vector>
 
 #include "command.hpp"
@@ -30,6 +31,7 @@ struct Opts {
   bool quiet = false;
   bool diagnostics = false;
   bool report = false;  // also DIR/report.html (implies diagnostics)
+  int threads = 0;      // frame decoding; 0 = all cores
 };
 
 // The files write_results makes; removed when a run fails so none of them is mistaken for its.
@@ -64,7 +66,10 @@ int run_analyse(const Opts& opts) {
     // The frames' fingerprint from the source the analysis reads (opened once).
     const auto frames = ejecta::open_frames(shot.source);
     provenance = ejecta::shot_provenance(shot, frames->info());
-    result = ejecta::analyse_shot(shot, *frames, progress);
+    ejecta::ReadOptions reading;
+    reading.threads =
+        opts.threads > 0 ? opts.threads : static_cast<int>(std::thread::hardware_concurrency());
+    result = ejecta::analyse_shot(shot, *frames, progress, reading);
     if (bar) bar->finish();
   } catch (...) {
     // docs/results.md: no results.json at all when the run failed, not even an earlier run's.
@@ -108,6 +113,10 @@ const bool registered = ejecta::cli::register_command(
        sub.add_option("SHOT", opts->shot, "the shot's shot.toml")->required();
        sub.add_option("--out", opts->out, "output folder (default: results/<shot name>)");
        sub.add_flag("--quiet,-q", opts->quiet, "print only where the results went");
+       sub.add_option(
+              "--threads", opts->threads,
+              "threads decoding frames (default 0 = all cores; results do not depend on it)")
+           ->check(CLI::NonNegativeNumber);
        sub.add_flag("--diagnostics", opts->diagnostics,
                     "keep per-window profiles and spectra (DIR/diagnostics.json)");
        sub.add_flag("--report", opts->report,

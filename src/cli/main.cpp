@@ -1,4 +1,6 @@
 // ejecta: one executable, one sub-command per job (docs/results.md).
+#include <malloc.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <exception>
@@ -24,6 +26,12 @@ bool register_command(Command command) {
 
 int main(int argc, char** argv) {
   using namespace ejecta::cli;
+  // Frames are decoded on worker threads into buffers of a few hundred kB that the analysis frees
+  // on its own thread. With glibc's defaults each such buffer goes back to the kernel and is
+  // faulted in again for the next frame (bench/process_floor.sh: 0.39 s instead of 0.27 s on two
+  // threads); kept in the heap, they are reused.
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);
+  mallopt(M_TRIM_THRESHOLD, 128 << 20);
   CLI::App app{"ejecta: crater-ray patterns in ejecta curtains (Kadono et al.'s theta_c)"};
   app.set_version_flag("--version", std::string("ejecta ") + EJECTA_VERSION);
   app.require_subcommand(1);

@@ -160,12 +160,21 @@ struct AnalysisResult {
 // Called after each frame with (frames done, frames in all); for progress bars.
 using ProgressCallback = std::function<void(std::size_t, std::size_t)>;
 
+// How analyse_shot reads the frames. The results do not depend on it.
+struct ReadOptions {
+  // Threads decoding frames ahead of the analysis, where the source allows reads in parallel (a
+  // folder of images); 1 reads each frame in turn on the calling thread.
+  int threads = 1;
+};
+
 // Analyses a shot's frames. Throws InputError for inconsistent input (a frame that cannot be read,
-// a line outside the image, no frame times); numerical trouble becomes window statuses.
+// a line outside the image, no frame times); numerical trouble becomes window statuses. Only the
+// rows the lines reach are decoded where the format allows (PNG, TIFF strips).
 AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames,
-                            const ProgressCallback& progress = {});
+                            const ProgressCallback& progress = {}, const ReadOptions& reading = {});
 
 // Opens the shot's frame source and analyses it.
-AnalysisResult analyse_shot(const Shot& shot, const ProgressCallback& progress = {});
+AnalysisResult analyse_shot(const Shot& shot, const ProgressCallback& progress = {},
+                            const ReadOptions& reading = {});
 
 }  // namespace ejecta
