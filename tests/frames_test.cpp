@@ -31,17 +31,8 @@ using ejecta::InputError;
 
 namespace {
 
+using ejecta::test::input_error_of;
 using ejecta::test::TempDir;
-
-// The message of the InputError `f` throws ("" when it throws none; other exceptions fail).
-std::string input_error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const InputError& e) {
-    return e.what();
-  }
-  return "";
-}
 
 void write_text(const fs::path& p, const std::string& text) {
   std::ofstream(p, std::ios::binary) << text;

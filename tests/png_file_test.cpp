@@ -21,6 +21,7 @@
 namespace fs = std::filesystem;
 using ejecta::InputError;
 using ejecta::read_png;
+using ejecta::test::input_error_of;
 using ejecta::test::TempDir;
 
 namespace {
@@ -96,15 +97,6 @@ std::vector<std::vector<std::uint8_t>> png_rows(const cv::Mat& m) {
 double max_difference(const cv::Mat& a, const cv::Mat& b) {
   if (a.size() != b.size() || a.type() != b.type()) return -1.0;
   return cv::norm(a, b, cv::NORM_INF);
-}
-
-std::string input_error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const InputError& e) {
-    return e.what();
-  }
-  return "";
 }
 
 }  // namespace

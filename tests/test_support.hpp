@@ -9,12 +9,25 @@
 #include <cstddef>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <stdexcept>
 #include <string>
 #include <system_error>
 
+#include "ejecta/core/error.hpp"
+
 namespace ejecta::test {
+
+// The message of the InputError `f` throws ("" when it throws none; other exceptions fail).
+inline std::string input_error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "";
+}
 
 // The bytes of file `p` ("" when it cannot be read).
 inline std::string slurp(const std::filesystem::path& p) {
