@@ -334,6 +334,19 @@ TEST(CineSynthetic, PackedTenBitIsTopDownAndCodesAreStored) {
                 ejecta::cine_linlut()[codes.at<std::uint16_t>(y, x)]);
 }
 
+TEST(CineSynthetic, OnlyTheRowsAboveALimitAreReadInEveryStorage) {
+  // Bottom-up 16 and 8-bit storage (the top rows stored last) and packed 10-bit (top-down, the
+  // bit stream not ending on a row).
+  for (const int bits : {16, 8, 10}) {
+    Synthetic s;
+    s.bits = bits;
+    s.width = 7;
+    s.height = 9;
+    auto src = CineSource::from_bytes(s.build(), "synthetic");
+    ejecta::test::expect_rows_above_decode_alone(*src);
+  }
+}
+
 TEST(CineSynthetic, FrameOutOfRangeIsAnInputError) {
   Synthetic s;
   auto src = CineSource::from_bytes(s.build(), "synthetic16");
@@ -353,7 +366,10 @@ TEST(CineReal, EveryExpectedFrameMatchesExactly) {
   for (const auto& r : rows) {
     SCOPED_TRACE(r.file + " frame " + std::to_string(r.index));
     auto& src = open[r.file];
-    if (!src) src = open_real(r.file, raw);
+    if (!src) {
+      src = open_real(r.file, raw);
+      ejecta::test::expect_rows_above_decode_alone(*src, 1);
+    }
     const auto& info = src->info();
     ASSERT_LT(r.index, info.frames);
     EXPECT_EQ(*info.first_image_no + (long long)r.index, r.image_no);

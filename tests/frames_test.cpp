@@ -179,6 +179,7 @@ TEST(DirectorySource, Png16BitKeepsExactCodes) {
   EXPECT_EQ(g.at<float>(2, 3), 4095.0f);
   EXPECT_EQ(g.at<float>(5, 10), 65535.0f);
   EXPECT_EQ(g.at<float>(7, 9), 9.0f + 40 * 7 + 2);
+  ejecta::test::expect_rows_above_decode_alone(*src, 3);
 }
 
 TEST(DirectorySource, Tiff16BitSequenceWithTwelveBitsUsed) {
@@ -196,6 +197,7 @@ TEST(DirectorySource, Tiff16BitSequenceWithTwelveBitsUsed) {
   EXPECT_EQ(g.at<float>(4, 4), 4095.0f);
   EXPECT_EQ(g.at<float>(0, 0), 1234.0f);
   EXPECT_EQ(g.at<float>(3, 5), static_cast<float>((5 + 40 * 3 + 1) & 0x0fff));
+  ejecta::test::expect_rows_above_decode_alone(*src, 3);
 }
 
 TEST(DirectorySource, TiffTagsGiveSignificantBits) {
@@ -257,6 +259,7 @@ TEST(TiffStack, ReadsEachPageInAnyOrder) {
   }
   EXPECT_FLOAT_EQ(grey_at(src->read(1), 19, 9), 777.0f);
   EXPECT_EQ(src->frame_name(2), file.string() + " frame 2");
+  ejecta::test::expect_rows_above_decode_alone(*src, 3);
 }
 
 TEST(TiffStack, TiledPagesDecodeIncludingPartialTiles) {
@@ -304,6 +307,7 @@ TEST(TiffStack, TiledPagesDecodeIncludingPartialTiles) {
         ASSERT_EQ(f.at<std::uint16_t>(i / w, i % w), pages[p][i])
             << bits << "-bit page " << p << " sample " << i;
     }
+    ejecta::test::expect_rows_above_decode_alone(*src, 3);
   }
 }
 

@@ -188,6 +188,7 @@ TEST(Mraw, EveryListedFrameOfTheRealRecordingsIsExact) {
     for (const char* ext : {".mraw", ".cihx"}) {
       auto src = MrawSource::open(kMrawDir / fs::path(r.file).replace_extension(ext));
       expect_row(*src, r);
+      ejecta::test::expect_rows_above_decode_alone(*src, 1);
     }
   }
 }
@@ -244,6 +245,15 @@ TEST(Mraw, SyntheticStoragesReadBackTheirCodes) {
       EXPECT_EQ(src->info().bits_used, c.depth);
       EXPECT_EQ(src->info().bits_stored, c.bit == 8 ? 8 : 16);
       expect_codes(*src, h);
+      ejecta::test::expect_rows_above_decode_alone(*src);
+      // An odd width: a row limit that ends inside a 12-bit pair of codes.
+      Header odd = h;
+      odd.width = 5;
+      spit(tmp / (xml ? "shot.cihx" : "shot.cih"), xml ? odd.cihx() : odd.cih());
+      spit(tmp / "shot.mraw", frames_of(odd));
+      auto narrow = MrawSource::open(tmp / "shot.mraw");
+      expect_codes(*narrow, odd);
+      ejecta::test::expect_rows_above_decode_alone(*narrow);
       // startFrame -5, one frame in 4 at 20 000 fps: frame i at (-5 + 4 i) / 20 ms.
       EXPECT_DOUBLE_EQ(*src->info().frame_rate_hz, 5000.0);
       EXPECT_DOUBLE_EQ(*src->frame_time_ms(2), 3.0 / 20.0);

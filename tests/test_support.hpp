@@ -15,9 +15,37 @@
 #include <string>
 #include <system_error>
 
+#include <opencv2/core.hpp>
+
 #include "ejecta/core/error.hpp"
+#include "ejecta/stages/frames.hpp"
 
 namespace ejecta::test {
+
+// FrameSource::decode_rows_above's promise on the first `frames` frames of `src`: with a limit
+// of r rows, rows above r are the whole frame's and the rest are 0; -1 gives whole frames again.
+inline void expect_rows_above_decode_alone(FrameSource& src, std::size_t frames = 2) {
+  const int h = src.info().height;
+  for (std::size_t i = 0; i < std::min(frames, src.size()); ++i) {
+    src.decode_rows_above(-1);
+    const cv::Mat whole = src.read(i).clone();
+    for (const int rows : {0, 1, h / 3, h - 1, h, h + 7}) {
+      src.decode_rows_above(rows);
+      const cv::Mat part = src.read(i);
+      ASSERT_EQ(part.size(), whole.size());
+      ASSERT_EQ(part.type(), whole.type());
+      const int top = std::clamp(rows, 0, h);
+      EXPECT_EQ(cv::norm(part.rowRange(0, top), whole.rowRange(0, top), cv::NORM_INF), 0.0)
+          << "frame " << i << ", rows " << rows;
+      if (top < h) {
+        EXPECT_EQ(cv::countNonZero(part.rowRange(top, h).reshape(1)), 0)
+            << "frame " << i << ", rows " << rows;
+      }
+    }
+    src.decode_rows_above(-1);
+    EXPECT_EQ(cv::norm(src.read(i), whole, cv::NORM_INF), 0.0);
+  }
+}
 
 // The message of the InputError `f` throws ("" when it throws none; other exceptions fail).
 inline std::string input_error_of(const std::function<void()>& f) {

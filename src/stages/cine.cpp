@@ -206,6 +206,7 @@ struct CineSource::Impl {
   std::uint64_t row_stride = 0;      // bytes per stored row (plain storage)
   int bytes_per_sample = 1;          // plain storage: 1 or 2
   std::vector<std::uint8_t> buffer;  // one image's stored bytes, reused across reads
+  int rows = -1;                     // decode_rows_above
 
   [[noreturn]] void fail(const std::string& what) const { throw InputError(name + ": " + what); }
   void need(std::uint64_t offset, std::uint64_t n, const char* what) const {
@@ -453,25 +454,37 @@ cv::Mat CineSource::Impl::decode(std::size_t i) {
   if (image_size < image_bytes)
     throw InputError(frame + ": ImageSize " + std::to_string(image_size) + " is smaller than the " +
                      std::to_string(image_bytes) + " bytes its image needs");
-  buffer.resize(image_bytes);
-  if (!bytes->read_at(off + annotation, buffer.data(), buffer.size()))
+  // Only the stored bytes of the image's top `top` rows (bottom-up storage: the last ones).
+  const int w = info.width, h = info.height;
+  const int top = rows >= 0 && rows < h ? rows : h;
+  std::uint64_t first = 0, count = image_bytes;
+  if (meta.packed10) {
+    count = std::min<std::uint64_t>(image_bytes, (std::uint64_t(w) * top * 10 + 7) / 8);
+  } else {
+    first = meta.bottom_up ? std::uint64_t(h - top) * row_stride : 0;
+    count = std::uint64_t(top) * row_stride;
+  }
+  buffer.resize(count);
+  if (!bytes->read_at(off + annotation + first, buffer.data(), buffer.size()))
     throw InputError(frame + ": cannot read its " + std::to_string(image_bytes) +
                      " bytes of pixels");
 
-  const int w = info.width, h = info.height;
   if (meta.packed10) {
     cv::Mat out(h, w, CV_16UC1);
     auto* dst = out.ptr<std::uint16_t>();  // freshly allocated: continuous
-    unpack_p10(buffer.data(), std::size_t(w) * std::size_t(h), dst);
+    const std::size_t n = std::size_t(w) * std::size_t(top);
+    unpack_p10(buffer.data(), n, dst);
     if (options.linearise_packed10)
-      for (std::size_t k = 0, n = std::size_t(w) * h; k < n; ++k) dst[k] = kLinLut[dst[k] & 1023];
+      for (std::size_t k = 0; k < n; ++k) dst[k] = kLinLut[dst[k] & 1023];
+    if (top < h) out.rowRange(top, h).setTo(0);
     return out;
   }
   cv::Mat out(h, w, bytes_per_sample == 1 ? CV_8UC1 : CV_16UC1);
+  if (top < h) out.rowRange(top, h).setTo(0);
   const std::size_t row_bytes = std::size_t(w) * bytes_per_sample;
-  for (int r = 0; r < h; ++r) {
+  for (int r = 0; r < top; ++r) {
     const int stored = meta.bottom_up ? h - 1 - r : r;
-    const std::uint8_t* src = buffer.data() + std::uint64_t(stored) * row_stride;
+    const std::uint8_t* src = buffer.data() + std::uint64_t(stored) * row_stride - first;
     if (bytes_per_sample == 1 || std::endian::native == std::endian::little) {
       std::memcpy(out.ptr(r), src, row_bytes);
     } else {
@@ -517,6 +530,10 @@ cv::Mat CineSource::read(std::size_t i) {
     throw InputError(frame_name(i) + ": no such frame (the file holds " +
                      std::to_string(impl_->image_offsets.size()) + ")");
   return impl_->decode(i);
+}
+
+void CineSource::decode_rows_above(int rows) {
+  impl_->rows = rows;
 }
 
 std::string CineSource::frame_name(std::size_t i) const {

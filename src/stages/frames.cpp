@@ -204,8 +204,8 @@ void unpack_row(const unsigned char* src, std::uint16_t* dst, std::size_t n, int
 // grey or 3 RGB contiguous samples; 8/16-bit or packed 9-15-bit unsigned, 32-bit float); nullopt
 // for any other layout, which the caller hands to OpenCV. Throws InputError naming `name` when
 // the page is corrupt or truncated.
-// Only the strips and tiles that reach above row `rows` are decoded when it is >= 0 (the rest
-// stays 0).
+// With rows_needed >= 0, only the strips and tiles that reach above that row are decoded, and the
+// rows from it down are 0.
 std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name,
                                         int rows_needed = -1) {
   TIFF* tif = tf.get();
@@ -278,7 +278,6 @@ std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name,
                      std::to_string(h) + " samples, more than the file holds)");
 
   cv::Mat m(static_cast<int>(h), static_cast<int>(w), CV_MAKETYPE(depth, spp));
-  if (rows_needed >= 0) m.setTo(0);
   std::vector<unsigned char> buf(static_cast<std::size_t>(block_bytes));
   std::vector<std::uint16_t> unpacked(packed ? bw : 0);
   for (std::uint32_t b = 0; b < blocks; ++b) {
@@ -303,6 +302,7 @@ std::optional<cv::Mat> decode_tiff_page(TiffFile& tf, const std::string& name,
       }
     }
   }
+  if (rows_needed >= 0 && rows_needed < m.rows) m.rowRange(rows_needed, m.rows).setTo(0);
   if (rgb) cv::cvtColor(m, m, cv::COLOR_RGB2BGR);
   return m;
 }

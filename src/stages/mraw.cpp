@@ -250,6 +250,7 @@ struct MrawSource::Impl {
   MrawMetadata meta;
   std::uint64_t frame_bytes = 0;
   std::vector<std::uint8_t> buffer;  // one frame's stored bytes, reused across reads
+  int rows = -1;                     // decode_rows_above
 
   void parse(std::string_view header, const std::string& header_name);
   cv::Mat decode(std::size_t i);
@@ -332,18 +333,22 @@ void MrawSource::Impl::parse(std::string_view header, const std::string& header_
 }
 
 cv::Mat MrawSource::Impl::decode(std::size_t i) {
-  buffer.resize(frame_bytes);
+  // Rows are stored top-down, samples packed across rows: only the top `top` rows' bytes.
+  const int w = info.width, h = info.height;
+  const int top = rows >= 0 && rows < h ? rows : h;
+  const std::size_t n = std::size_t(w) * std::size_t(top);
+  buffer.resize(std::min<std::uint64_t>(frame_bytes, (std::uint64_t(n) * meta.colour_bit + 7) / 8));
   if (!bytes->read_at(std::uint64_t(i) * frame_bytes, buffer.data(), buffer.size()))
     throw InputError(name + " frame " + std::to_string(i) + ": cannot read its " +
                      std::to_string(frame_bytes) + " bytes");
-  const int w = info.width, h = info.height;
-  const std::size_t n = std::size_t(w) * std::size_t(h);
   if (meta.colour_bit == 8) {
     cv::Mat out(h, w, CV_8UC1);
     std::memcpy(out.ptr(), buffer.data(), n);
+    if (top < h) out.rowRange(top, h).setTo(0);
     return out;
   }
   cv::Mat out(h, w, CV_16UC1);
+  if (top < h) out.rowRange(top, h).setTo(0);
   auto* dst = out.ptr<std::uint16_t>();  // freshly allocated: continuous
   if (meta.colour_bit == 12) {
     unpack_p12(buffer.data(), n, dst);
@@ -447,6 +452,10 @@ cv::Mat MrawSource::read(std::size_t i) {
     throw InputError(frame_name(i) + ": no such frame (the file holds " +
                      std::to_string(impl_->info.frames) + ")");
   return impl_->decode(i);
+}
+
+void MrawSource::decode_rows_above(int rows) {
+  impl_->rows = rows;
 }
 
 std::string MrawSource::frame_name(std::size_t i) const {

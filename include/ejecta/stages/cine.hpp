@@ -109,6 +109,8 @@ class CineSource final : public FrameSource {
   cv::Mat read(std::size_t i) override;
   std::string frame_name(std::size_t i) const override;
   std::optional<double> frame_time_ms(std::size_t i) const override;
+  // Reads and unpacks only the rows above `rows` (the rest 0); -1: whole frames.
+  void decode_rows_above(int rows) override;
 
   const CineMetadata& metadata() const;
 

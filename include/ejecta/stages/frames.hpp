@@ -87,8 +87,9 @@ class FrameSource {
   virtual std::string frame_name(std::size_t i) const = 0;
   // Optional per-frame times (ms after impact) when the source records them (times.csv, .cine).
   virtual std::optional<double> frame_time_ms(std::size_t /*i*/) const { return std::nullopt; }
-  // From here on only rows 0 .. rows - 1 of each frame are needed (-1: all). Formats that can
-  // stop early (PNG, TIFF strips) leave the rows below 0; the others decode the whole frame.
+  // From here on only rows 0 .. rows - 1 of each frame are needed (-1: all). Sources that can
+  // stop early (PNG and TIFF files, .cine, .mraw) leave the rows below 0; the others (videos,
+  // interlaced PNG, TIFF layouts read by OpenCV) return the whole frame.
   virtual void decode_rows_above(int /*rows*/) {}
   // True when read() may run on several threads at once (for different frames): a folder of
   // images, each frame its own file.
