@@ -28,7 +28,7 @@ int main(int argc, char** argv) {
   using namespace ejecta::cli;
   // Frames are decoded on worker threads into buffers of a few hundred kB that the analysis frees
   // on its own thread. With glibc's defaults each such buffer goes back to the kernel and is
-  // faulted in again for the next frame (bench/process_floor.sh: 0.39 s instead of 0.27 s on two
+  // faulted in again for the next frame (bench/process_floor.sh: 0.29 s instead of 0.18 s on two
   // threads); kept in the heap, they are reused.
   mallopt(M_MMAP_THRESHOLD, 32 << 20);
   mallopt(M_TRIM_THRESHOLD, 128 << 20);
