@@ -144,19 +144,23 @@ def _progress_arg(progress):
     return progress
 
 
-def analyse(shot_toml, *, diagnostics=False, progress=None):
+def analyse(shot_toml, *, diagnostics=False, progress=None, threads=0):
     """Analyses a shot as ``ejecta analyse SHOT.toml`` does; returns a Result.
 
     Args:
         shot_toml: path of the shot.toml.
         diagnostics: keep each window's profiles and spectra (Result.diagnostics).
         progress: optional callable(frames_done, frames_total), called after each frame.
+        threads: threads decoding a folder of frames (0: one per core); the results do not
+            depend on it.
 
     Warnings the command line prints (bands clipped to a short line) are Python warnings.
     Raises InputError for bad input, with the command line's message.
     """
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        raise ValueError(f"threads must be an integer >= 0 (0: one per core), got {threads!r}")
     json, diag, table = _ejecta.analyse(_os.fspath(shot_toml), bool(diagnostics),
-                                        _progress_arg(progress))
+                                        _progress_arg(progress), threads)
     return Result(json, diag, table)
 
 

@@ -9,6 +9,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <pybind11/functional.h>
@@ -105,7 +106,8 @@ py::tuple analysis_output(const AnalysisResult& result, const Shot& shot,
   return py::make_tuple(json_to_python(json), diagnostics_list(result), results_table(result));
 }
 
-py::tuple analyse(const fs::path& shot_toml, bool diagnostics, const py::object& progress) {
+py::tuple analyse(const fs::path& shot_toml, bool diagnostics, const py::object& progress,
+                  int threads) {
   std::vector<std::string> warnings;
   Shot shot;
   std::unique_ptr<FrameSource> frames;
@@ -121,7 +123,10 @@ py::tuple analyse(const fs::path& shot_toml, bool diagnostics, const py::object&
     py::gil_scoped_release release;
     frames = open_frames(shot.source);
     provenance = shot_provenance(shot, frames->info());
-    result = analyse_shot(shot, *frames, frame_progress(progress));
+    ReadOptions reading;
+    reading.threads =
+        threads > 0 ? threads : static_cast<int>(std::thread::hardware_concurrency());
+    result = analyse_shot(shot, *frames, frame_progress(progress), reading);
   }
   return analysis_output(result, shot, &provenance);
 }
@@ -372,7 +377,8 @@ PYBIND11_MODULE(_ejecta, m) {
   m.doc() = "The ejecta library's entry points (use the `ejecta` package, not this module).";
   m.attr("__version__") = EJECTA_VERSION;
   py::register_exception<ejecta::InputError>(m, "InputError", PyExc_ValueError);
-  m.def("analyse", &analyse, py::arg("shot_toml"), py::arg("diagnostics"), py::arg("progress"));
+  m.def("analyse", &analyse, py::arg("shot_toml"), py::arg("diagnostics"), py::arg("progress"),
+        py::arg("threads"));
   m.def("analyse_frames", &analyse_frames, py::arg("frames"), py::arg("times_ms"),
         py::arg("tables"), py::arg("diagnostics"), py::arg("progress"));
   py::class_<Reader>(m, "Reader")

@@ -35,6 +35,16 @@ def test_analyse_equals_cli_on_the_shipped_shot(root, default_cli_results):
     assert any(r["status"] == "ok" for r in result.records())
 
 
+def test_threads_do_not_change_the_results(root, default_cli_results):
+    shot = root / "data_synthetic/default/shot.toml"
+    one = ejecta.analyse(shot, threads=1)
+    assert printed(ejecta.analyse(shot, threads=3).json) == printed(one.json)
+    assert printed(one.json) == printed(dict(default_cli_results))
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="threads"):
+            ejecta.analyse(shot, threads=bad)
+
+
 def test_analyse_equals_cli_on_a_rendered_shot(rendered_shot):
     folder, cli = rendered_shot
     result = ejecta.analyse(folder / "shot.toml")
