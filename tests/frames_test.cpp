@@ -38,15 +38,15 @@ void write_text(const fs::path& p, const std::string& text) {
   std::ofstream(p, std::ios::binary) << text;
 }
 
-// 16-bit test frame: a ramp (x + 40 y + seed) with three marked pixels.
+// 16-bit test frame: a ramp (x + 40 y + seed) with three marked pixels (those inside it).
 cv::Mat frame16(int w, int h, int seed) {
   cv::Mat m(h, w, CV_16U);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
       m.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(x + 40 * y + seed);
   m.at<std::uint16_t>(0, 0) = 1234;
-  m.at<std::uint16_t>(2, 3) = 4095;
-  m.at<std::uint16_t>(5, 10) = 65535;
+  if (h > 2 && w > 3) m.at<std::uint16_t>(2, 3) = 4095;
+  if (h > 5 && w > 10) m.at<std::uint16_t>(5, 10) = 65535;
   return m;
 }
 
@@ -440,7 +440,7 @@ TEST(DirectorySource, FormatsOtherThanPngAndTiffGoThroughOpenCvsReader) {
   auto bmp = ejecta::open_frames(dir / "bmp");
   EXPECT_EQ(cv::norm(bmp->read(0), colour, cv::NORM_INF), 0.0);
   fs::create_directories(dir / "pgm");
-  const cv::Mat wide = frame16(7, 5, 3);
+  const cv::Mat wide = frame16(13, 7, 3);
   ASSERT_TRUE(cv::imwrite((dir / "pgm" / "f0.pgm").string(), wide));
   auto pgm = ejecta::open_frames(dir / "pgm");
   EXPECT_EQ(pgm->info().bits_stored, 16);
