@@ -238,6 +238,17 @@ TEST(PngFile, DamagedFilesAreInputErrorsNamingTheFileAndWhatIsWrong) {
   std::mt19937 rng(4);
   for (auto& c : junk) c = static_cast<std::uint8_t>(rng());
   expect(error_for("junk.png", junk), "junk.png", "not a PNG file");
+  // A header claiming 100,663,312 x 12 pixels over the image data of 30 x 30: refused before
+  // anything is allocated for it, by either decoder.
+  for (const int colour : {PNG_COLOR_TYPE_GRAY, PNG_COLOR_TYPE_PALETTE}) {
+    std::vector<std::uint8_t> claim = bytes;
+    const std::uint8_t header[13] = {
+        0x06, 0, 0, 0x10, 0, 0, 0, 12, 8, static_cast<std::uint8_t>(colour), 0, 0, 0};
+    std::copy(header, header + 13, claim.begin() + 16);
+    const auto crc = static_cast<std::uint32_t>(crc32(0L, claim.data() + 12, 17));
+    for (int k = 0; k < 4; ++k) claim[29 + k] = static_cast<std::uint8_t>(crc >> (24 - 8 * k));
+    expect(error_for("huge.png", claim), "huge.png", "claims 100663312 x 12 pixels");
+  }
   const std::string missing = input_error_of([&] { read_png(dir / "missing.png"); });
   EXPECT_EQ(missing,
             (dir / "missing.png").string() + ": cannot be read as an image (no such file)");

@@ -128,6 +128,19 @@ std::string read_chunks(const std::vector<std::uint8_t>& bytes, Chunks& c) {
   }
 }
 
+// A reason when the header claims more pixels than the image data can hold (deflate expands by at
+// most 1032:1), so that a small file cannot make the reader allocate for a huge image.
+std::string claims_too_much(const Chunks& c) {
+  const int samples = c.colour == PNG_COLOR_TYPE_RGB          ? 3
+                      : c.colour == PNG_COLOR_TYPE_GRAY_ALPHA ? 2
+                      : c.colour == PNG_COLOR_TYPE_RGB_ALPHA  ? 4
+                                                              : 1;
+  const std::uint64_t row = (std::uint64_t{c.width} * samples * c.depth + 7) / 8 + 1;
+  if (row * c.height <= 1032 * std::uint64_t{c.data.size()} + 1024) return {};
+  return "its header claims " + std::to_string(c.width) + " x " + std::to_string(c.height) +
+         " pixels, more than its " + std::to_string(c.data.size()) + " bytes of image data hold";
+}
+
 // Undoes the PNG filter of `row` in place (bpp bytes per pixel; `above` is the row before, already
 // unfiltered, or null for the first). False for an unknown filter type.
 bool unfilter(int type, std::uint8_t* row, const std::uint8_t* above, std::size_t n,
@@ -324,6 +337,7 @@ PngImage read_png(const std::filesystem::path& file, int rows) {
   }
   Chunks chunks;
   std::string why = read_chunks(bytes, chunks);
+  if (why.empty()) why = claims_too_much(chunks);
   if (why.empty() && direct_decoder_takes(chunks)) {
     PngImage out;
     why = decode_direct(chunks, rows, out);
