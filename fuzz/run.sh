@@ -34,8 +34,8 @@ flags=(-std=c++20 -g -O1 -fno-omit-frame-pointer -DNDEBUG
 # target name -> sources (besides fuzz/<name>_fuzz.cpp) and libraries.
 # shot and frames link the core and stages targets' sources, the analysis driver (with its status
 # ladder and PSF noise shape) and io (parse_shot and open_frames reach most stages).
-lib_sources="$(cd "$root" && echo src/core/*.cpp src/stages/*.cpp) src/analysis/analysis.cpp src/analysis/window_status.cpp src/analysis/psf_noise_shape.cpp src/io/io.cpp"
-lib_libs="$(pkg-config --libs opencv4 fftw3) -lceres -lglog -ltiff -lz"
+lib_sources="$(cd "$root" && echo src/core/*.cpp src/stages/*.cpp) src/analysis/analysis.cpp src/analysis/frame_reading.cpp src/analysis/window_status.cpp src/analysis/psf_noise_shape.cpp src/io/io.cpp"
+lib_libs="$(pkg-config --libs opencv4 fftw3 libpng libdeflate) -lceres -lglog -ltiff -lz -ldl"
 declare -A sources=( [cine]="src/stages/cine.cpp" [mraw]="src/stages/mraw.cpp" [shot]="$lib_sources" [frames]="$lib_sources" )
 declare -A libs=( [cine]="-lopencv_core" [mraw]="-lopencv_core" [shot]="$lib_libs" [frames]="$lib_libs" )
 
