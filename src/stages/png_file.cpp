@@ -5,6 +5,9 @@
 // (which checks the stream's Adler-32) and the rows above the limit unfiltered. Everything else
 // (palettes, grey below 8 bits, grey with alpha, interlacing) goes through libpng.
 //
+// The file is read into memory once; both decoders work from those bytes, and what the chunks say
+// (size, sBIT) is checked and taken once for both.
+//
 // libpng reports an error through a callback that must not return: it keeps the message and jumps
 // back to the setjmp of the function that made the libpng calls. Those functions (decode, encode)
 // create no object with a destructor after their setjmp; what they fill lives with their caller.
@@ -15,7 +18,6 @@
 
 #include <algorithm>
 #include <bit>
-#include <cerrno>
 #include <csetjmp>
 #include <cstdio>
 #include <cstdlib>
@@ -25,6 +27,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "byte_source.hpp"
 #include "ejecta/core/error.hpp"
 
 namespace ejecta {
@@ -47,7 +50,6 @@ struct PngErrors {
 void on_warning(png_structp, png_const_charp) {}
 
 struct ReadHandles {
-  std::FILE* file = nullptr;
   png_structp png = nullptr;
   png_infop info = nullptr;
   ReadHandles() = default;
@@ -55,19 +57,20 @@ struct ReadHandles {
   ReadHandles& operator=(const ReadHandles&) = delete;
   ~ReadHandles() {
     if (png) png_destroy_read_struct(&png, info ? &info : nullptr, nullptr);
-    if (file) std::fclose(file);
   }
 };
 
-// The significant bits of a 16-bit image's sBIT chunk (the largest of its colour channels).
-std::optional<int> sbit_of(png_structp png, png_infop info, int colour) {
-  png_color_8p sbit = nullptr;
-  if (!png_get_sBIT(png, info, &sbit) || !sbit) return std::nullopt;
-  int bits = sbit->gray;
-  if (colour & PNG_COLOR_MASK_COLOR)
-    bits = std::max({int{sbit->red}, int{sbit->green}, int{sbit->blue}});
-  if (bits < 1 || bits > 16) return std::nullopt;
-  return bits;
+// The file's bytes as libpng reads them.
+struct MemoryReader {
+  const std::vector<std::uint8_t>& bytes;
+  std::size_t at = 0;
+};
+
+void read_from_memory(png_structp png, png_bytep out, png_size_t n) {
+  auto* r = static_cast<MemoryReader*>(png_get_io_ptr(png));
+  if (n > r->bytes.size() - r->at) png_error(png, "the file ends early");
+  std::memcpy(out, r->bytes.data() + r->at, n);
+  r->at += n;
 }
 
 // ---- The direct decoder ----
@@ -129,16 +132,27 @@ std::string read_chunks(const std::vector<std::uint8_t>& bytes, Chunks& c) {
 }
 
 // A reason when the header claims more pixels than the image data can hold (deflate expands by at
-// most 1032:1), so that a small file cannot make the reader allocate for a huge image.
+// most 1032:1), so that a small file cannot make the reader allocate for a huge image, or when
+// the decoded image would pass the 2 GiB limit.
 std::string claims_too_much(const Chunks& c) {
   const int samples = c.colour == PNG_COLOR_TYPE_RGB          ? 3
                       : c.colour == PNG_COLOR_TYPE_GRAY_ALPHA ? 2
                       : c.colour == PNG_COLOR_TYPE_RGB_ALPHA  ? 4
                                                               : 1;
   const std::uint64_t row = (std::uint64_t{c.width} * samples * c.depth + 7) / 8 + 1;
-  if (row * c.height <= 1032 * std::uint64_t{c.data.size()} + 1024) return {};
-  return "its header claims " + std::to_string(c.width) + " x " + std::to_string(c.height) +
-         " pixels, more than its " + std::to_string(c.data.size()) + " bytes of image data hold";
+  const std::string size = std::to_string(c.width) + " x " + std::to_string(c.height) + " pixels";
+  if (row * c.height > 1032 * std::uint64_t{c.data.size()} + 1024)
+    return "its header claims " + size + ", more than its " + std::to_string(c.data.size()) +
+           " bytes of image data hold";
+  // As decoded: palettes and grey with alpha become BGR(A), samples of 8 or 16 bits.
+  const int channels = c.colour == PNG_COLOR_TYPE_GRAY      ? 1
+                       : c.colour == PNG_COLOR_TYPE_RGB     ? 3
+                       : c.colour == PNG_COLOR_TYPE_PALETTE ? (c.palette_or_transparency ? 4 : 3)
+                                                            : 4;
+  const std::uint64_t decoded =
+      std::uint64_t{c.width} * c.height * channels * (c.depth == 16 ? 2 : 1);
+  if (decoded > kMaxImageBytes) return size + " is more than 2 GiB";
+  return {};
 }
 
 // Undoes the PNG filter of `row` in place (bpp bytes per pixel; `above` is the row before, already
@@ -181,9 +195,6 @@ std::string decode_direct(Chunks& c, int rows, PngImage& out) {
   const int channels = c.colour == PNG_COLOR_TYPE_GRAY ? 1 : c.colour == PNG_COLOR_TYPE_RGB ? 3 : 4;
   const std::size_t sample = c.depth / 8, bpp = channels * sample;
   const std::size_t row_bytes = std::size_t{c.width} * bpp;
-  if (std::uint64_t{row_bytes} * c.height > kMaxImageBytes)
-    return std::to_string(c.width) + " x " + std::to_string(c.height) +
-           " pixels is more than 2 GiB";
   std::vector<std::uint8_t> raw((row_bytes + 1) * c.height);
   libdeflate_decompressor* inflater = libdeflate_alloc_decompressor();
   if (!inflater) throw std::bad_alloc();
@@ -194,7 +205,6 @@ std::string decode_direct(Chunks& c, int rows, PngImage& out) {
   if (r == LIBDEFLATE_INSUFFICIENT_SPACE) return "more image data than its size";
   if (r != LIBDEFLATE_SUCCESS) return "corrupt compressed image data";
   if (got != raw.size()) return "less image data than its size";
-  out.significant_bits = c.significant_bits;
   out.image.create(static_cast<int>(c.height), static_cast<int>(c.width),
                    CV_MAKETYPE(sample == 2 ? CV_16U : CV_8U, channels));
   const std::uint32_t last =
@@ -236,16 +246,15 @@ bool direct_decoder_takes(const Chunks& c) {
 
 // ---- libpng ----
 
-bool decode(ReadHandles& h, PngErrors& errors, int rows, PngImage& out) {
+bool decode(ReadHandles& h, MemoryReader& reader, int rows, PngImage& out) {
   png_structp png = h.png;
   png_infop info = h.info;
   if (setjmp(png_jmpbuf(png))) return false;
-  png_init_io(png, h.file);
+  png_set_read_fn(png, &reader, read_from_memory);
   png_read_info(png, info);
   png_uint_32 width = 0, height = 0;
   int depth = 0, colour = 0, interlace = 0;
   png_get_IHDR(png, info, &width, &height, &depth, &colour, &interlace, nullptr, nullptr);
-  if (depth == 16) out.significant_bits = sbit_of(png, info, colour);
   if (colour == PNG_COLOR_TYPE_PALETTE) {
     png_set_palette_to_rgb(png);
     if (png_get_valid(png, info, PNG_INFO_tRNS)) png_set_tRNS_to_alpha(png);
@@ -258,17 +267,16 @@ bool decode(ReadHandles& h, PngErrors& errors, int rows, PngImage& out) {
   png_read_update_info(png, info);
   const int channels = png_get_channels(png, info);
   const int bytes = png_get_bit_depth(png, info) == 16 ? 2 : 1;
-  if (std::uint64_t{width} * height * channels * bytes > kMaxImageBytes) {
-    std::snprintf(errors.message, sizeof errors.message, "%u x %u pixels is more than 2 GiB",
-                  static_cast<unsigned>(width), static_cast<unsigned>(height));
-    return false;
-  }
   out.image.create(static_cast<int>(height), static_cast<int>(width),
                    CV_MAKETYPE(bytes == 2 ? CV_16U : CV_8U, channels));
-  out.image.setTo(0);
   const png_uint_32 last = rows >= 0 && passes == 1
                                ? std::min<png_uint_32>(static_cast<png_uint_32>(rows), height)
                                : height;
+  // Interlaced passes fill the rows in place, so those start at 0 as well.
+  if (passes > 1)
+    out.image.setTo(0);
+  else if (last < height)
+    out.image.rowRange(static_cast<int>(last), out.image.rows).setTo(0);
   for (int pass = 0; pass < passes; ++pass)
     for (png_uint_32 y = 0; y < last; ++y)
       png_read_row(png, out.image.ptr(static_cast<int>(y)), nullptr);
@@ -317,43 +325,46 @@ bool encode(WriteHandles& h, const cv::Mat& image, int compression,
   return true;
 }
 
+// The bytes of `file`; InputError "FILE: cannot be read as an image (why)" when it cannot be read.
+std::vector<std::uint8_t> file_bytes(const std::filesystem::path& file) {
+  const std::string name = file.string();
+  std::vector<std::uint8_t> bytes;
+  try {
+    detail::FileBytes in(file);
+    bytes.resize(in.size());
+    if (!in.read_at(0, bytes.data(), bytes.size())) throw InputError(name + ": read error");
+  } catch (const InputError& e) {
+    // FileBytes says "FILE: why".
+    const std::string what = e.what();
+    throw InputError(name + ": cannot be read as an image (" + what.substr(name.size() + 2) + ")");
+  }
+  return bytes;
+}
+
 }  // namespace
 
 PngImage read_png(const std::filesystem::path& file, int rows) {
-  const std::string name = file.string();
-  const std::string cannot = name + ": cannot be read as an image (";
-  ReadHandles h;
-  h.file = std::fopen(name.c_str(), "rb");
-  if (!h.file)
-    throw InputError(cannot +
-                     (errno == ENOENT ? std::string("no such file") : std::strerror(errno)) + ")");
-  std::vector<std::uint8_t> bytes;
-  {
-    std::uint8_t buffer[1 << 16];
-    std::size_t n = 0;
-    while ((n = std::fread(buffer, 1, sizeof buffer, h.file)) > 0)
-      bytes.insert(bytes.end(), buffer, buffer + n);
-    if (std::ferror(h.file)) throw InputError(cannot + std::strerror(errno) + ")");
-  }
+  const std::vector<std::uint8_t> bytes = file_bytes(file);
+  const std::string corrupt =
+      file.string() + ": cannot be read as an image (corrupt, truncated or not a PNG: ";
   Chunks chunks;
   std::string why = read_chunks(bytes, chunks);
   if (why.empty()) why = claims_too_much(chunks);
+  PngImage out;
+  out.significant_bits = chunks.significant_bits;
   if (why.empty() && direct_decoder_takes(chunks)) {
-    PngImage out;
     why = decode_direct(chunks, rows, out);
     if (why.empty()) return out;
   }
-  if (!why.empty()) throw InputError(cannot + "corrupt, truncated or not a PNG: " + why + ")");
-  std::rewind(h.file);
+  if (!why.empty()) throw InputError(corrupt + why + ")");
   PngErrors errors;
+  ReadHandles h;
   h.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &errors, on_error, on_warning);
   if (!h.png) throw std::bad_alloc();
   h.info = png_create_info_struct(h.png);
   if (!h.info) throw std::bad_alloc();
-  PngImage out;
-  if (!decode(h, errors, rows, out))
-    throw InputError(name + ": cannot be read as an image (corrupt, truncated or not a PNG: " +
-                     errors.message + ")");
+  MemoryReader reader{bytes};
+  if (!decode(h, reader, rows, out)) throw InputError(corrupt + errors.message + ")");
   return out;
 }
 
