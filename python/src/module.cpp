@@ -9,7 +9,6 @@
 #include <memory>
 #include <optional>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include <pybind11/functional.h>
@@ -124,8 +123,7 @@ py::tuple analyse(const fs::path& shot_toml, bool diagnostics, const py::object&
     frames = open_frames(shot.source);
     provenance = shot_provenance(shot, frames->info());
     ReadOptions reading;
-    reading.threads =
-        threads > 0 ? threads : static_cast<int>(std::thread::hardware_concurrency());
+    reading.threads = threads;  // 0: one per core
     result = analyse_shot(shot, *frames, frame_progress(progress), reading);
   }
   return analysis_output(result, shot, &provenance);

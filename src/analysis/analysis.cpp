@@ -760,12 +760,16 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const Progres
   };
 
   const std::size_t total = (last - first) / stride + 1;
-  // The frames read: those from the start of the first window on.
+  // Each frame's time, and the frames read: those from the start of the first window on.
+  auto before_start = [&](double t) { return (t - start) / window_ms < -1e-9; };
+  std::vector<double> times;
   std::vector<std::size_t> wanted;
-  for (std::size_t i = first; i <= last; i += stride)
-    if ((time_of(i) - start) / window_ms >= -1e-9) wanted.push_back(i);
+  for (std::size_t i = first; i <= last; i += stride) {
+    times.push_back(time_of(i));
+    if (!before_start(times.back())) wanted.push_back(i);
+  }
   const int rows = rows_the_lines_reach(shot, info.height);
-  const RowsDecoded rows_decoded(frames, rows < info.height ? rows : -1);
+  const RowsDecoded rows_decoded(frames, rows);
   FramesAhead ahead(frames, wanted, reading.threads, [rows](const cv::Mat& frame) {
     cv::Mat grey = to_grey(frame);
     if (rows < grey.rows) {
@@ -776,14 +780,12 @@ AnalysisResult analyse_shot(const Shot& shot, FrameSource& frames, const Progres
   });
   std::size_t done = 0;
   for (std::size_t i = first; i <= last; i += stride) {
-    const double t = time_of(i);
-    ++done;
-    const double rel = (t - start) / window_ms;
-    if (rel < -1e-9) {
+    const double t = times[done++];
+    if (before_start(t)) {
       if (progress) progress(done, total);
       continue;
     }
-    const long window = static_cast<long>(std::floor(rel + 1e-9));
+    const long window = static_cast<long>(std::floor((t - start) / window_ms + 1e-9));
     if (window != current_window) {
       if (window < current_window)
         throw InputError(frames.frame_name(i) + ": frame times go backwards (" +

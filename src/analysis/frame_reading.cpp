@@ -28,6 +28,7 @@ int rows_the_lines_reach(const Shot& shot, int height) {
 FramesAhead::FramesAhead(FrameSource& frames, std::vector<std::size_t> indices, int threads,
                          Prepare prepare)
     : frames_(frames), indices_(std::move(indices)), prepare_(std::move(prepare)) {
+  if (threads == 0) threads = static_cast<int>(std::thread::hardware_concurrency());
   if (threads < 2 || !frames_.reads_in_parallel() || indices_.size() < 2) return;
   // threads - 1 decoding threads; the caller's own thread decodes while it would wait.
   const auto n = static_cast<std::size_t>(threads);

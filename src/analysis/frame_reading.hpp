@@ -8,7 +8,7 @@
 //
 // FramesAhead hands out the frames `indices` of a source in that order, each turned into the
 // analysis' grey image by `prepare`. On a source that allows parallel reads (a folder of images)
-// and with threads > 1, threads - 1 threads decode up to 8 x threads frames ahead of the caller,
+// and with threads > 1 (0: one per core), threads - 1 threads decode up to 8 x threads frames ahead of the caller,
 // and the caller decodes too whenever its next frame is not ready; otherwise each frame is read
 // when asked for. Either way next() returns the same images in the
 // same order, and a frame that cannot be read throws its InputError from next() at its turn.

@@ -11,7 +11,6 @@
 #include <memory>
 #include <string>
 #include <system_error>
-#include <thread>
 #include <vector>
 
 #include "command.hpp"
@@ -67,8 +66,7 @@ int run_analyse(const Opts& opts) {
     const auto frames = ejecta::open_frames(shot.source);
     provenance = ejecta::shot_provenance(shot, frames->info());
     ejecta::ReadOptions reading;
-    reading.threads =
-        opts.threads > 0 ? opts.threads : static_cast<int>(std::thread::hardware_concurrency());
+    reading.threads = opts.threads;  // 0: one per core
     result = ejecta::analyse_shot(shot, *frames, progress, reading);
     if (bar) bar->finish();
   } catch (...) {

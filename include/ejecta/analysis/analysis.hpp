@@ -163,7 +163,7 @@ using ProgressCallback = std::function<void(std::size_t, std::size_t)>;
 // How analyse_shot reads the frames. The results do not depend on it.
 struct ReadOptions {
   // Threads decoding frames ahead of the analysis, where the source allows reads in parallel (a
-  // folder of images); 1 reads each frame in turn on the calling thread.
+  // folder of images); 1 reads each frame in turn on the calling thread, 0 means one per core.
   int threads = 1;
 };
 
