@@ -18,13 +18,13 @@ constexpr double kRowCost = 1.0;
 
 }  // namespace
 
-std::vector<Carried> System::Impl::collect_histories() const {
-  std::vector<Carried> out;
+HugeVector<Carried> System::Impl::collect_histories() const {
+  HugeVector<Carried> out;
   collect_histories(out);
   return out;
 }
 
-void System::Impl::collect_histories(std::vector<Carried>& out) const {
+void System::Impl::collect_histories(HugeVector<Carried>& out) const {
   out.assign(carry.begin(), carry.end());
   if (!friction()) return;
   for (const ThreadData& T : td) {
@@ -58,12 +58,12 @@ float System::Impl::base_half_skin() const {
 
 void System::Impl::rebuild(bool reorder, bool saved_skins) {
   const std::size_t N = n();
-  std::vector<Carried>& old = carry_old;
+  HugeVector<Carried>& old = carry_old;
   collect_histories(old);
   carry.clear();
 
   CellGrid grid(hot, 2.0 * rmax + skin);
-  std::vector<std::uint32_t>& order = grid.order;
+  HugeVector<std::uint32_t>& order = grid.order;
 
   if (reorder) {
     std::vector<std::uint32_t> inv(N);
@@ -91,7 +91,7 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
   }
   // By i only (a row's entries are matched by a scan): a counting sort, O(N), stable.
   {
-    std::vector<std::uint32_t>& first = carry_first;
+    HugeVector<std::uint32_t>& first = carry_first;
     first.assign(N + 1, 0);
     for (const Carried& c : old) ++first[c.i + 1];
     for (std::size_t k = 0; k < N; ++k) first[k + 1] += first[k];
@@ -125,7 +125,7 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
                                                           grid.width[a])));
   const float* hs = half_skin.data();
   auto fast = [hs, hb](std::size_t j) { return hs[j] > hb; };  // a wider skin than the base
-  const std::vector<std::uint32_t>& first = carry_first;  // after the sort: block ends
+  const HugeVector<std::uint32_t>& first = carry_first;  // after the sort: block ends
 
   const bool fric = friction(), walls = opt.effects.walls;
   td.resize(nthreads);

@@ -65,7 +65,7 @@ void System::save(const std::filesystem::path& file) const {
                               f.z,        tq.x,       tq.y,       tq.z};
       os.write(reinterpret_cast<const char*>(rec), sizeof(rec));
     }
-    const std::vector<Carried> h = s.started ? s.collect_histories() : s.carry;
+    const HugeVector<Carried> h = s.started ? s.collect_histories() : s.carry;
     put(os, static_cast<std::uint64_t>(h.size()));
     for (const Carried& c : h) put(os, c);
     const bool adaptive = s.started && s.adaptive_on() &&

@@ -199,7 +199,7 @@ TimeStepReport System::start() {
     // With their skins, when the base skin is the one they were built with (files before v6:
     // one skin for all, as they were built).
     if (s.restart_hs.size() == s.n() && s.restart_hb == s.base_half_skin())
-      s.half_skin = s.restart_hs;
+      s.half_skin.assign(s.restart_hs.begin(), s.restart_hs.end());
     else
       s.half_skin.assign(s.n(), s.base_half_skin());
     s.rebuild(false, true);
@@ -215,8 +215,8 @@ TimeStepReport System::start() {
   s.restart_hs.clear();
   s.restart_v_bound = 0.0;
   if (exact) {  // the forces of the saved instant (recomputing them would move the histories)
-    s.force = s.restart_f;
-    if (s.friction()) s.torque = s.restart_t;
+    s.force.assign(s.restart_f.begin(), s.restart_f.end());
+    if (s.friction()) s.torque.assign(s.restart_t.begin(), s.restart_t.end());
     for (ThreadData& T : s.td) T.remote.clear();
   } else {
     s.advance_history = false;

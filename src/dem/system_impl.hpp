@@ -26,6 +26,7 @@
 
 #include "ejecta/dem/contact.hpp"
 #include "ejecta/dem/system.hpp"
+#include "huge_pages.hpp"
 
 namespace ejecta::dem {
 
@@ -74,12 +75,12 @@ struct PairParam {
 
 struct alignas(64) ThreadData {
   std::size_t begin = 0, end = 0;
-  std::vector<std::uint32_t> offsets;  // CSR rows of [begin, end)
-  std::vector<std::uint32_t> nbr;
-  std::vector<Vec3> hist;  // parallel to nbr, only with friction
-  std::vector<WallEntry> walls;
-  std::vector<Vec3> wall_hist;
-  std::vector<Remote> remote;
+  HugeVector<std::uint32_t> offsets;  // CSR rows of [begin, end)
+  HugeVector<std::uint32_t> nbr;
+  HugeVector<Vec3> hist;  // parallel to nbr, only with friction
+  HugeVector<WallEntry> walls;
+  HugeVector<Vec3> wall_hist;
+  HugeVector<Remote> remote;
   long overlap_events = 0;
   double worst_overlap = 0.0;
   long supersonic = 0;
@@ -185,9 +186,9 @@ struct CellGrid {
   double lo[3] = {1e300, 1e300, 1e300};
   double width[3] = {1.0, 1.0, 1.0};
   long dims[3] = {1, 1, 1};
-  std::vector<std::uint32_t> cell, start, order;
+  HugeVector<std::uint32_t> cell, start, order;
 
-  CellGrid(const std::vector<Hot>& hot, double cut) {
+  CellGrid(const HugeVector<Hot>& hot, double cut) {
     const std::size_t n = hot.size();
     double hi[3] = {-1e300, -1e300, -1e300};
     for (const Hot& p : hot) {
@@ -211,7 +212,7 @@ struct CellGrid {
       ++start[cell[i] + 1];
     }
     for (long k = 0; k < ncell; ++k) start[k + 1] += start[k];
-    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+    HugeVector<std::uint32_t> fill(start.begin(), start.end() - 1);
     for (std::size_t i = 0; i < n; ++i) order[fill[cell[i]]++] = static_cast<std::uint32_t>(i);
   }
 
@@ -243,14 +244,14 @@ struct System::Impl {
   Box box;
   int nmat = 0;
 
-  // Particles (structure of arrays, grouped by access).
-  std::vector<Hot> hot;
-  std::vector<Vec3> vh;  // half-step velocity (before start(): the full initial velocity)
-  std::vector<Vec3> force;
-  std::vector<Rot> rot;      // only with friction
-  std::vector<Vec3> torque;  // only with friction
-  std::vector<Vec3> x_build;
-  std::vector<float> half_skin;  // each grain's skin / 2 at the last rebuild (skin_steps)
+  // Particles (structure of arrays, grouped by access; the large arrays on huge pages).
+  HugeVector<Hot> hot;
+  HugeVector<Vec3> vh;  // half-step velocity (before start(): the full initial velocity)
+  HugeVector<Vec3> force;
+  HugeVector<Rot> rot;      // only with friction
+  HugeVector<Vec3> torque;  // only with friction
+  HugeVector<Vec3> x_build;
+  HugeVector<float> half_skin;  // each grain's skin / 2 at the last rebuild (skin_steps)
   std::vector<std::uint32_t> ids;
   std::vector<std::int32_t> types, mat;
   std::vector<std::uint8_t> state;  // only with sleeping: kAsleep | kFast per particle
@@ -266,13 +267,13 @@ struct System::Impl {
   int nthreads = 1;
   // Thread ranges of equal pair-loop cost (balance_ranges): each row's cost as counted at the last
   // rebuild, and the lists the moved ranges are copied into (kept, like the rebuild's scratch).
-  std::vector<std::uint32_t> row_cost;
+  HugeVector<std::uint32_t> row_cost;
   std::vector<ThreadData> spare;
-  std::vector<Carried> carry;  // histories loaded from a file, used at the next rebuild
+  HugeVector<Carried> carry;  // histories loaded from a file, used at the next rebuild
   // The rebuild's scratch, kept between rebuilds: a 1e6-grain bed carries ~100 MB of histories,
   // and fresh buffers each time cost more in page faults than the rebuild's own work.
-  std::vector<Carried> carry_old, carry_by_i;
-  std::vector<std::uint32_t> carry_first;
+  HugeVector<Carried> carry_old, carry_by_i;
+  HugeVector<std::uint32_t> carry_first;
   // Integrator velocities from a state file: used by start() when the time step is unchanged.
   std::vector<Vec3> restart_vh, restart_vp;
   double restart_dt = 0.0;
@@ -334,8 +335,8 @@ struct System::Impl {
   void balance_ranges();
   float base_half_skin() const;
   bool needs_rebuild() const;
-  std::vector<Carried> collect_histories() const;
-  void collect_histories(std::vector<Carried>& out) const;
+  HugeVector<Carried> collect_histories() const;
+  void collect_histories(HugeVector<Carried>& out) const;
   // pair_forces.cpp
   void compute_forces();
   void merge_reactions(int tid);
