@@ -36,7 +36,7 @@ struct HugePageAllocator {
     void* p = std::aligned_alloc(kHugePageBytes, rounded);
     if (!p) throw std::bad_alloc();
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
-    madvise(p, rounded, MADV_HUGEPAGE);  // a request: refused, the pages stay ordinary
+    madvise(p, rounded, MADV_HUGEPAGE);  // a request: if refused, the pages stay ordinary
 #endif
     return static_cast<T*>(p);
   }
