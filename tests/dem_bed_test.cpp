@@ -443,12 +443,15 @@ TEST(Determinism, RunAndStepAreBitwiseTheSame) {
 TEST(Restart, SaveAndLoadContinueIdentically) {
   // Without reordering both runs keep the file's particle order, so a faithful restart
   // (positions, integrator velocities, spins, tangential histories, the lists' reference
-  // positions: the rows' order is the force sums') continues bit for bit, on one thread and on
-  // two.
-  for (int threads : {1, 2}) {
+  // positions: the rows' order is the force sums'; with sleeping, which grains sleep and their
+  // reference forces) continues bit for bit, on one thread and on two.
+  const std::vector<std::pair<int, double>> cases = {{1, 0.0}, {2, 0.0}, {1, 0.01}, {2, 0.01}};
+  for (const auto& [threads, sleep] : cases) {
     Scene sc = load_scene(kScenes / "small_impact.toml");
     sc.system.threads = threads;
     sc.system.reorder_every = 0;
+    sc.system.sleep_speed = sleep;
+    sc.system.sleep_steps = 20;
     sc.bed.settle_time = 0.01;
     System a = make_system(sc);
     prepare_bed(sc, a, {}, nullptr);
@@ -456,6 +459,9 @@ TEST(Restart, SaveAndLoadContinueIdentically) {
     a.set_max_speed(100.0);
     a.start();
     a.run(150);
+    if (sleep > 0) {
+      ASSERT_GT(a.diagnostics().asleep, 100) << "grains asleep at the save";
+    }
     const ejecta::test::TempDir tmp;
     const std::filesystem::path file = tmp / "restart.bin";
     a.save(file);
@@ -472,7 +478,10 @@ TEST(Restart, SaveAndLoadContinueIdentically) {
       while (b.id(j) != a.id(i)) ++j;
       worst = std::max(worst, std::abs(a.position(i).z - b.position(j).z));
     }
-    EXPECT_EQ(worst, 0.0) << threads << " threads";
+    EXPECT_EQ(worst, 0.0) << threads << " threads, sleep_speed " << sleep;
+    if (sleep > 0) {
+      EXPECT_EQ(a.diagnostics().asleep, b.diagnostics().asleep);
+    }
   }
 }
 
@@ -694,4 +703,12 @@ TEST(Checkpoint, AnAdaptiveStepRunResumesByteIdentical) {
   // The same with the adaptive step: the state file keeps the step, its speed bound and the
   // lists' reference positions, so the resumed run re-chooses the same steps at the same times.
   check_resume(resume_scene(true));
+}
+
+TEST(Checkpoint, ASleepingRunResumesByteIdentical) {
+  // And with sleeping: the state file keeps which grains sleep and what they were tested on.
+  Scene sc = resume_scene(true);
+  sc.system.sleep_speed = 0.01;
+  sc.system.sleep_steps = 20;
+  check_resume(sc);
 }

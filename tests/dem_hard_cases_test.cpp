@@ -573,6 +573,35 @@ void expect_within_spread(const std::vector<ImpactOutcome>& ref,
 
 }  // namespace
 
+TEST(Sleeping, ASettledBedManyGrainsDeepFallsAsleepAndStaysAsleep) {
+  // small_impact's settled bed left alone: its grains fall asleep within a few
+  // sleep_steps and stay asleep. A sleeper's contacts with other sleepers are not evaluated, so
+  // each neighbour that falls asleep (or wakes) removes (adds) a whole contact force from the
+  // force it is tested on; deep in the bed that is many times the force change that wakes it.
+  // Those jumps are not changes of the load and must not wake it. (Measured: 91 % asleep and 16
+  // wakeups in the second 400 steps; tested on the jumps, 41 % and 5,568. Of the rest, 30 are
+  // still faster than 1 cm/s; the others touch those, spin, or have not been calm for long.)
+  const ImpactReference& R = impact_reference();
+  Scene sc = load_scene(kImpactScene);
+  sc.system.threads = 1;
+  sc.system.sleep_speed = 0.01;
+  sc.system.sleep_steps = 50;
+  System s = make_system(sc);
+  s.load(R.bed);
+  s.start();
+  s.run(400);
+  const long n = static_cast<long>(s.size());
+  const Diagnostics d1 = s.diagnostics();
+  EXPECT_GT(d1.asleep, 0.85 * n) << d1.asleep << " of " << n;
+  s.run(400);
+  const Diagnostics d2 = s.diagnostics();
+  EXPECT_GT(d2.asleep, 0.85 * n) << d2.asleep << " of " << n;
+  EXPECT_LT(d2.wakeups - d1.wakeups, n / 20) << "wakeups in 400 steps at rest";
+  for (std::size_t i = 0; i < s.size(); ++i) ASSERT_TRUE(finite(s.position(i)));
+  std::printf("settled bed at rest: %ld of %ld asleep, %ld wakeups in the last 400 steps\n",
+              d2.asleep, n, d2.wakeups - d1.wakeups);
+}
+
 TEST(Sleeping, ImpactAccuracyCostIsWithinTheChaoticSpread) {
   // Sleeping at 1 cm/s (sleep_steps 50) against the reference, within the chaotic spread (above).
   const ImpactReference& R = impact_reference();
@@ -582,8 +611,8 @@ TEST(Sleeping, ImpactAccuracyCostIsWithinTheChaoticSpread) {
   double wall_ref = 0, wall_sleepy = 0;
   for (std::size_t k = 0; k < sleepy.size(); ++k) {
     EXPECT_EQ(R.fixed[k].asleep_particle_steps, 0);
-    // Sleeping engaged (2.4% of particle-steps by 5 ms; 6-7.5% by 2 ms, before the impact's
-    // disturbance had crossed the small bed).
+    // Sleeping engaged (3.0 % of the particle-steps over the 5 ms: the impact's disturbance
+    // crosses the small bed early).
     EXPECT_GT(sleepy[k].asleep_particle_steps, 0.01 * sleepy[k].particle_steps);
     EXPECT_GT(R.fixed[k].ejecta, 0);
     EXPECT_GT(R.fixed[k].displaced, 50);

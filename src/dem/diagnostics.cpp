@@ -182,6 +182,7 @@ std::size_t System::bytes_per_particle() const {
                   s.torque.capacity() * sizeof(Vec3) + s.x_build.capacity() * sizeof(Vec3) +
                   s.half_skin.capacity() * sizeof(float) + s.ids.capacity() * 4 +
                   s.types.capacity() * 4 + s.mat.capacity() * 4 + s.state.capacity() +
+                  s.marks.capacity() + s.calm.capacity() * 4 +
                   s.sleep_aux.capacity() * sizeof(SleepAux);
   for (const ThreadData& T : s.td)
     b += T.offsets.capacity() * 4 + T.nbr.capacity() * 4 + T.hist.capacity() * sizeof(Vec3) +

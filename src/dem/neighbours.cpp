@@ -75,7 +75,7 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
     };
     permute(hot), permute(vh), permute(force), permute(rot), permute(torque);
     permute(ids), permute(types), permute(mat), permute(grid.cell);
-    permute(state), permute(sleep_aux);
+    permute(state), permute(marks), permute(calm), permute(sleep_aux);
     for (Carried& c : old) {
       c.i = inv[c.i];
       if (c.j < N) {
@@ -187,11 +187,16 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
           if (old[q].j == i) return {-old[q].h.x, -old[q].h.y, -old[q].h.z};
         return {};
       };
-      std::uint32_t touching = 0;
+      // Two sleepers' entry is passed over in the pair loop: it costs a quarter of an entry.
+      const bool sleeper = asleep(i);
+      std::uint32_t touching = 0, frozen = 0;
       for (const auto& [gap, j] : cand) {
         T.nbr.push_back(j);
         if (fric) T.hist.push_back(find_old(j));
-        touching += gap < 0.0;
+        if (sleeper && asleep(j))
+          ++frozen;
+        else
+          touching += gap < 0.0;
       }
       T.offsets[i - T.begin + 1] = static_cast<std::uint32_t>(T.nbr.size());
       if (walls) {
@@ -201,11 +206,12 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
           if (dist[w] < pi.r + (hi + hb)) {
             T.walls.push_back({static_cast<std::uint32_t>(i), w});
             if (fric) T.wall_hist.push_back(find_old(kWallKey - w));
-            touching += dist[w] < pi.r;
+            touching += dist[w] < pi.r && !sleeper;
           }
         }
       }
-      row_cost[i] = static_cast<std::uint32_t>(cand.size()) + kTouchCost * touching;
+      row_cost[i] = static_cast<std::uint32_t>(cand.size()) - frozen + frozen / 4 +
+                    kTouchCost * touching;
     }
   }
   balance_ranges();
@@ -220,8 +226,8 @@ void System::Impl::rebuild(bool reorder, bool saved_skins) {
 // thread spent 5-10 % longer in the pair loop while the other waited). Here the ranges are
 // moved to equal estimated cost, list entries plus kTouchCost per touching pair or wall, as
 // counted at this rebuild, and the rows are moved with them (in parallel, into the spare lists).
-// The cost depends on the positions alone: the same state gives the same ranges, so results
-// stay deterministic for a fixed thread count.
+// The cost depends on the positions (and which grains sleep) alone: the same state gives the
+// same ranges, so results stay deterministic for a fixed thread count.
 void System::Impl::balance_ranges() {
   const std::size_t N = n();
   if (nthreads < 2 || N == 0) return;

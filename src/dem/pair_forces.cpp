@@ -224,9 +224,12 @@ void force_kernel(System::Impl& s, ThreadData& T) {
           tq[j].z += B.tjz[q];
         }
       } else {
-        std::uint32_t hot_j = 0;
-        if constexpr (kSleep) hot_j = (st[i] & kFast) != 0;
-        Remote r{j, hot_j, {-B.fx[q], -B.fy[q], -B.fz[q]}, {0, 0, 0}};
+        std::uint32_t flags = 0;
+        if constexpr (kSleep) {
+          if (st[i] & kFast) flags |= kTouchedFast;
+          if ((st[i] & kChanged) && (st[j] & kAsleep)) flags |= kNeighboursChanged;
+        }
+        Remote r{j, flags, {-B.fx[q], -B.fy[q], -B.fz[q]}, {0, 0, 0}};
         if constexpr (kFric) r.t[0] = B.tjx[q], r.t[1] = B.tjy[q], r.t[2] = B.tjz[q];
         T.remote.push_back(r);
       }
@@ -246,12 +249,28 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       const std::uint32_t j = T.nbr[k];
       if (k + kAhead < n_nbr) {
         const std::uint32_t ja = T.nbr[k + kAhead];
-        __builtin_prefetch(&hot[ja]);
-        if constexpr (kFric) __builtin_prefetch(&rot[ja]);
+        // Sleepers sit among sleepers: a sleeper row's sleeping neighbours are not read.
+        bool skip = false;
+        if constexpr (kSleep) skip = sleeper && (st[ja] & kAsleep);
+        if (!skip) {
+          __builtin_prefetch(&hot[ja]);
+          if constexpr (kFric) __builtin_prefetch(&rot[ja]);
+        }
       }
       // Two sleepers: frozen against each other, nothing to compute (their history is kept).
+      // When one of them has just fallen asleep, the other's force from awake grains loses
+      // this contact: both take the jump into their reference.
       if constexpr (kSleep)
-        if (sleeper && (st[j] & kAsleep)) continue;
+        if (sleeper && (st[j] & kAsleep)) {
+          if ((st[i] | st[j]) & kChanged) {
+            s.marks[i] |= kMarkShift;
+            if (j >= begin && j < end)
+              s.marks[j] |= kMarkShift;
+            else
+              T.remote.push_back({j, kNeighboursChanged, {0, 0, 0}, {0, 0, 0}});
+          }
+          continue;
+        }
       const Hot& pj = hot[j];
       const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
       const double d2 = dx * dx + dy * dy + dz * dz;
@@ -261,8 +280,14 @@ void force_kernel(System::Impl& s, ThreadData& T) {
         continue;
       }
       if constexpr (kSleep) {  // touches of fast grains, for the next step's sleep decisions
-        if (st[j] & kFast) s.sleep_aux[i].hot = 1;
-        if ((st[i] & kFast) && j >= begin && j < end) s.sleep_aux[j].hot = 1;
+        const std::uint8_t sj = st[j];
+        if (sj & kFast) s.marks[i] |= kMarkHot;
+        // A sleeper whose touching grain has just woken gains this contact's force.
+        if (sleeper && (sj & kChanged)) s.marks[i] |= kMarkShift;
+        if (j >= begin && j < end) {
+          if (st[i] & kFast) s.marks[j] |= kMarkHot;
+          if ((st[i] & kChanged) && (sj & kAsleep)) s.marks[j] |= kMarkShift;
+        }
       }
       const int q = B.n++;
       B.k[q] = k, B.i[q] = static_cast<std::uint32_t>(i), B.j[q] = j;
@@ -411,7 +436,8 @@ void System::Impl::merge_reactions(int tid) {
     if (u == tid) continue;
     for (const Remote& r : td[u].remote) {
       if (r.j < T.begin || r.j >= T.end) continue;
-      if (r.hot) sleep_aux[r.j].hot = 1;
+      if (r.flags & kTouchedFast) marks[r.j] |= kMarkHot;
+      if (r.flags & kNeighboursChanged) marks[r.j] |= kMarkShift;
       force[r.j].x += r.f[0];
       force[r.j].y += r.f[1];
       force[r.j].z += r.f[2];
@@ -424,21 +450,31 @@ void System::Impl::merge_reactions(int tid) {
   }
   // Sleeping: a sleeper's force (from its awake neighbours only) against the one it had when
   // it fell asleep; a change that would take it past sleep_speed within sleep_steps steps
-  // wakes it at the next drift.
+  // wakes it at the next drift. A touching grain falling asleep or waking changes which
+  // contacts are evaluated, not the forces: that jump goes into the reference.
   if (sleeping()) {
     const double rate = opt.sleep_speed / (std::max(1, opt.sleep_steps) * dt);
     for (std::size_t i = T.begin; i < T.end; ++i) {
       if (!(state[i] & kAsleep)) continue;
       SleepAux& a = sleep_aux[i];
+      const bool shift = marks[i] & kMarkShift;
+      marks[i] &= static_cast<std::uint8_t>(~kMarkShift);
       if (a.fresh) {
-        a.f_ref = force[i];
+        a.f_ref = a.f_last = force[i];
+        a.mass = 1.0 / hot[i].inv_m;
         a.fresh = 0;
         continue;
       }
+      if (shift) {
+        a.f_ref.x += force[i].x - a.f_last.x;
+        a.f_ref.y += force[i].y - a.f_last.y;
+        a.f_ref.z += force[i].z - a.f_last.z;
+      }
+      a.f_last = force[i];
       const double dx = force[i].x - a.f_ref.x, dy = force[i].y - a.f_ref.y,
                    dz = force[i].z - a.f_ref.z;
-      const double limit = rate / hot[i].inv_m;
-      if (dx * dx + dy * dy + dz * dz > limit * limit) a.wake = 1;
+      const double limit = rate * a.mass;
+      if (dx * dx + dy * dy + dz * dz > limit * limit) marks[i] |= kMarkWake;
     }
   }
 }

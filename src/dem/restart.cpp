@@ -15,10 +15,13 @@ namespace ejecta::dem {
 // then the carried tangential histories; then (version 4) a flag: 1 the adaptive step's state
 // (the speed bound, start()'s speed and the lists' reference positions), (version 5) 2 the
 // lists' reference positions alone (a fixed step): a restart rebuilds the very lists the run
-// had, whose rows (ordered by gap when built) set the order of the force sums.
+// had, whose rows (ordered by gap when built) set the order of the force sums; then (version 7)
+// a flag: 1 each particle's sleeping state follows, so that a sleeping run goes on with the same
+// sleepers (without it a restart wakes every grain).
 
 namespace {
-constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '6'};
+constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '7'};
+constexpr char kMagic6[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '6'};  // read: no sleep state
 constexpr char kMagic5[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '5'};  // read: one skin for all
 constexpr char kMagic4[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '4'};  // read: no list-only flag
 constexpr char kMagic3[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '3'};  // read: no adaptive state
@@ -40,6 +43,9 @@ void System::save(const std::filesystem::path& file) const {
     if (!os) throw InputError(file.string() + ": cannot write");
     os.write(kMagic, 8);
     const std::uint64_t n = s.n();
+    const bool sleep = s.started && s.sleeping() && s.pending_from == s.n() &&
+                       s.state.size() == s.n() && s.marks.size() == s.n() &&
+                       s.calm.size() == s.n() && s.sleep_aux.size() == s.n();
     put(os, n);
     put(os, s.t);
     put(os, s.dt);
@@ -57,7 +63,10 @@ void System::save(const std::filesystem::path& file) const {
       const Vec3 h = run ? s.vh[i] : v;
       const Vec3 pv = run ? Vec3{s.hot[i].vx, s.hot[i].vy, s.hot[i].vz} : v;
       const double unknown = std::numeric_limits<double>::quiet_NaN();
-      const Vec3 f = !run ? Vec3{} : s.asleep(i) ? Vec3{unknown, unknown, unknown} : s.force[i];
+      // A sleeper's force is its awake neighbours' alone: of use only with its sleep state.
+      const Vec3 f = !run                     ? Vec3{}
+                     : s.asleep(i) && !sleep ? Vec3{unknown, unknown, unknown}
+                                             : s.force[i];
       const Vec3 tq = run && s.friction() ? s.torque[i] : Vec3{};
       const double rec[22] = {s.hot[i].x, s.hot[i].y, s.hot[i].z, s.hot[i].r, v.x,  v.y,
                               v.z,        w.x,        w.y,        w.z,        h.x,  h.y,
@@ -83,6 +92,13 @@ void System::save(const std::filesystem::path& file) const {
       for (std::size_t i = 0; i < s.n(); ++i)
         put(os, i < s.half_skin.size() ? s.half_skin[i] : s.base_half_skin());
     }
+    put(os, static_cast<std::uint8_t>(sleep));
+    if (sleep)
+      for (std::size_t i = 0; i < s.n(); ++i) {
+        put(os, s.state[i]), put(os, s.marks[i]), put(os, s.calm[i]);
+        const SleepAux& a = s.sleep_aux[i];
+        put(os, a.fresh), put(os, a.f_ref), put(os, a.f_last), put(os, a.mass);
+      }
     if (!os) throw InputError(file.string() + ": write failed");
   }
   std::filesystem::rename(tmp, file);
@@ -97,10 +113,12 @@ void System::load(const std::filesystem::path& file) {
   std::int32_t nmat = 0;
   std::uint8_t fric = 0;
   if (!is.read(magic, 8) ||
-      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic5, 8) != 0 &&
-       std::memcmp(magic, kMagic4, 8) != 0 && std::memcmp(magic, kMagic3, 8) != 0))
+      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic6, 8) != 0 &&
+       std::memcmp(magic, kMagic5, 8) != 0 && std::memcmp(magic, kMagic4, 8) != 0 &&
+       std::memcmp(magic, kMagic3, 8) != 0))
     throw InputError(file.string() + ": not an ejecta DEM state file");
-  const bool v6 = std::memcmp(magic, kMagic, 8) == 0;
+  const bool v7 = std::memcmp(magic, kMagic, 8) == 0;
+  const bool v6 = v7 || std::memcmp(magic, kMagic6, 8) == 0;
   const bool v5 = v6 || std::memcmp(magic, kMagic5, 8) == 0;
   const bool v4 = v5 || std::memcmp(magic, kMagic4, 8) == 0;
   double t = 0, dt = 0;
@@ -165,6 +183,26 @@ void System::load(const std::filesystem::path& file) {
         if (!get(is, h) || !(h > 0.0f) || !std::isfinite(h))
           throw InputError(file.string() + ": truncated or bad list skins");
     }
+  }
+  s.restart_state.clear(), s.restart_marks.clear(), s.restart_calm.clear();
+  s.restart_sleep.clear();
+  std::uint8_t sleep = 0;
+  if (v7 && !get(is, sleep)) throw InputError(file.string() + ": truncated sleep state");
+  if (sleep > 1) throw InputError(file.string() + ": bad sleep state flag");
+  if (sleep) {
+    s.restart_state.resize(n), s.restart_marks.resize(n), s.restart_calm.resize(n);
+    s.restart_sleep.resize(n);
+    for (std::uint64_t i = 0; i < n; ++i) {
+      SleepAux& a = s.restart_sleep[i];
+      if (!get(is, s.restart_state[i]) || !get(is, s.restart_marks[i]) ||
+          !get(is, s.restart_calm[i]) || !get(is, a.fresh) || !get(is, a.f_ref) ||
+          !get(is, a.f_last) || !get(is, a.mass))
+        throw InputError(file.string() + ": truncated sleep state");
+    }
+    // A system that does not sleep cannot use a sleeper's partial force: recomputed at start().
+    if (!s.sleeping())
+      for (std::uint64_t i = 0; i < n; ++i)
+        if (s.restart_state[i] & kAsleep) s.restart_f[i] = {std::nan(""), 0.0, 0.0};
   }
   s.t = t;
   s.nstep = nstep;

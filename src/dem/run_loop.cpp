@@ -44,13 +44,13 @@ void System::Impl::kick_drift_range(ThreadData& T) {
         // Sleep decisions from the last force pass: a sleeper touched by a fast grain (or whose
         // force changed) wakes, at rest this step, with its whole force computed from the next
         // pass on; an awake grain calm for sleep_steps and touching nothing fast falls asleep.
-        SleepAux& a = sleep_aux[i];
-        const bool hot_or_woken = a.hot || a.wake;
-        a.hot = a.wake = 0;
+        const bool hot_or_woken = marks[i] & (kMarkHot | kMarkWake);
+        marks[i] &= static_cast<std::uint8_t>(~(kMarkHot | kMarkWake));
+        state[i] &= static_cast<std::uint8_t>(~kChanged);
         if (state[i] & kAsleep) {
           if (hot_or_woken) {
-            state[i] = 0;
-            a.calm = 0;
+            state[i] = kChanged;
+            calm[i] = 0;
             ++T.wakeups;
           } else {
             ++asleep_now;
@@ -58,9 +58,9 @@ void System::Impl::kick_drift_range(ThreadData& T) {
           displaced(i);  // a sleeper keeps its displacement since the rebuild
           continue;
         }
-        if (a.calm >= sleep_steps && !hot_or_woken) {
-          state[i] = kAsleep;
-          a.fresh = 1;
+        if (calm[i] >= sleep_steps && !hot_or_woken) {
+          state[i] = kAsleep | kChanged;
+          sleep_aux[i].fresh = 1;
           vh[i] = {};
           hot[i].vx = hot[i].vy = hot[i].vz = 0.0;
           if (fric) rot[i].x = rot[i].y = rot[i].z = 0.0;
@@ -96,12 +96,11 @@ void System::Impl::kick_drift_range(ThreadData& T) {
         double s2 = p.vx * p.vx + p.vy * p.vy + p.vz * p.vz;
         if (fric)
           s2 += (rot[i].x * rot[i].x + rot[i].y * rot[i].y + rot[i].z * rot[i].z) * p.r * p.r;
-        SleepAux& a = sleep_aux[i];
         if (s2 < ss2) {
-          ++a.calm;
+          ++calm[i];
           state[i] &= static_cast<std::uint8_t>(~kFast);
         } else {
-          a.calm = 0;
+          calm[i] = 0;
           state[i] |= kFast;
         }
       }
@@ -143,9 +142,12 @@ TimeStepReport System::start() {
   // projectile's overlaps are not mixed with the bed's (the lifetime sums, steps, rebuilds and
   // wall time, go on).
   for (ThreadData& T : s.td) T.clear_counts();
-  // Everything starts awake (a restart or a new projectile re-examines the whole bed).
+  // Everything starts awake (a new projectile re-examines the whole bed), except in a restart at
+  // the saved step of a file that kept the sleepers (below).
   if (s.sleeping()) {
     s.state.assign(s.n(), 0);
+    s.marks.assign(s.n(), 0);
+    s.calm.assign(s.n(), 0);
     s.sleep_aux.assign(s.n(), SleepAux{});
   }
   // Full-step velocities: from the integrator for particles already running, as given for new.
@@ -175,8 +177,8 @@ TimeStepReport System::start() {
     s.hot[i].vx = vfull[i].x, s.hot[i].vy = vfull[i].y, s.hot[i].vz = vfull[i].z;
     s.vh[i] = vfull[i];
   }
-  // A sleeper's saved force is marked unknown (it was partial): such a file restarts by
-  // recomputing the forces.
+  // A sleeper's saved force is partial: a file without its sleep state (or a system that does
+  // not sleep) has it marked unknown, and restarts by recomputing the forces.
   bool exact = s.restart_vh.size() == s.n() && s.restart_dt == s.dt;
   for (std::size_t i = 0; exact && i < s.restart_f.size(); ++i)
     exact = std::isfinite(s.restart_f[i].x);
@@ -186,7 +188,15 @@ TimeStepReport System::start() {
       s.hot[i].vz = s.restart_vp[i].z;
       s.vh[i] = s.restart_vh[i];
     }
+    if (s.sleeping() && s.restart_state.size() == s.n()) {  // before the lists: their costs
+      s.state.assign(s.restart_state.begin(), s.restart_state.end());
+      s.marks.assign(s.restart_marks.begin(), s.restart_marks.end());
+      s.calm.assign(s.restart_calm.begin(), s.restart_calm.end());
+      s.sleep_aux.assign(s.restart_sleep.begin(), s.restart_sleep.end());
+    }
   }
+  s.restart_state.clear(), s.restart_marks.clear(), s.restart_calm.clear();
+  s.restart_sleep.clear();
   if (exact && s.restart_xb.size() == s.n()) {
     // The lists as saved: built at their reference positions (the adaptive step reads every
     // list pair, so the same pairs give the same steps; the rows' order is the force sums'),

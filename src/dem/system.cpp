@@ -45,6 +45,8 @@ std::size_t System::add_particle(Vec3 x, Vec3 v, double radius, int material, in
   s.mat.push_back(material);
   if (s.sleeping()) {
     s.state.push_back(0);
+    s.marks.push_back(0);
+    s.calm.push_back(0);
     s.sleep_aux.push_back({});
   }
   return s.hot.size() - 1;

@@ -43,7 +43,7 @@ struct Rot {
 // A reaction on a particle of another thread's range, added by its owner after the barrier.
 struct Remote {
   std::uint32_t j;
-  std::uint32_t hot;  // sleeping only: j touched by a fast grain (fills the padding)
+  std::uint32_t flags;  // sleeping only: kTouchedFast | kNeighboursChanged for j
   double f[3];
   double t[3];
 };
@@ -105,13 +105,21 @@ struct alignas(64) ThreadData {
 };
 
 // Sleeping state bits (System::Impl::state) and the per-particle bookkeeping behind them.
-constexpr std::uint8_t kAsleep = 1, kFast = 2;
+// kChanged: fell asleep or woke at the last drift, so the grains it touches see a different set
+// of awake neighbours from this force pass on.
+constexpr std::uint8_t kAsleep = 1, kFast = 2, kChanged = 4;
+// Remote::flags
+constexpr std::uint32_t kTouchedFast = 1, kNeighboursChanged = 2;
+// What the last force pass found for a grain (System::Impl::marks, written by its range's thread
+// alone): touched by a fast grain; woken by a change of its force; a touching grain fell asleep
+// or woke, so its force jumped by that contact.
+constexpr std::uint8_t kMarkHot = 1, kMarkWake = 2, kMarkShift = 4;
+// A sleeper's force test (read by sleepers and at the transitions alone).
 struct SleepAux {
-  std::int32_t calm = 0;    // consecutive steps slower than sleep_speed
-  std::uint8_t hot = 0;     // touched by a fast grain this step
-  std::uint8_t wake = 0;    // woken by a change of its force (seen after the last force pass)
   std::uint8_t fresh = 0;   // fell asleep this step: its force is the reference
-  Vec3 f_ref{};             // force from awake neighbours when it fell asleep
+  Vec3 f_ref{};             // force from awake neighbours when it fell asleep, plus the jumps
+  Vec3 f_last{};            // force from awake neighbours at the last force pass
+  double mass = 0.0;        // its mass, kept here so that a sleeper's test reads one record
 };
 
 // m1 >= m2 the two largest values seen so far; d the next one.
@@ -254,8 +262,13 @@ struct System::Impl {
   HugeVector<float> half_skin;  // each grain's skin / 2 at the last rebuild (skin_steps)
   std::vector<std::uint32_t> ids;
   std::vector<std::int32_t> types, mat;
-  std::vector<std::uint8_t> state;  // only with sleeping: kAsleep | kFast per particle
-  std::vector<SleepAux> sleep_aux;  // only with sleeping
+  std::vector<std::uint8_t> state;  // only with sleeping: kAsleep | kFast | kChanged per particle
+  // Only with sleeping, per particle: marks (kMark*), consecutive steps slower than sleep_speed,
+  // and the sleeper's force test. Apart, so that the pair loop's marks and the drift's counts
+  // touch a byte or four per grain.
+  std::vector<std::uint8_t> marks;
+  std::vector<std::int32_t> calm;
+  std::vector<SleepAux> sleep_aux;
   std::size_t pending_from = 0;  // particles from here on were added since the last start()
   std::uint32_t next_id = 0;
 
@@ -278,6 +291,10 @@ struct System::Impl {
   std::vector<Vec3> restart_vh, restart_vp;
   double restart_dt = 0.0;
   std::vector<Vec3> restart_f, restart_t;
+  // Sleeping's state from a state file (v7): start() goes on with the same sleepers.
+  std::vector<std::uint8_t> restart_state, restart_marks;
+  std::vector<std::int32_t> restart_calm;
+  std::vector<SleepAux> restart_sleep;
   bool advance_history = true;
 
   double dt = 0.0, t = 0.0, skin = 0.0, rmax = 0.0;

@@ -308,14 +308,18 @@ void System::Impl::change_dt(double new_dt) {
 namespace {
 // The adaptive step's speeds over one thread's range: the fastest relative approach possible
 // among its list pairs and wall entries (|v_i - v_j|, and for a touching pair the speed its
-// stored elastic energy releases: |v|^2 + 2 E / m*), and the fastest grain.
+// stored elastic energy releases: |v|^2 + 2 E / m*), and the fastest grain. A pair of sleepers
+// is frozen and releases nothing until one of them wakes, which the next update sees.
 template <class N>
 void range_speeds(const System::Impl& s, const std::vector<PairParam<N>>& pp, ThreadData& T) {
   double vrel2 = 0.0, vabs2 = 0.0;
+  const std::uint8_t* st = s.sleeping() ? s.state.data() : nullptr;
   for (std::size_t i = T.begin; i < T.end; ++i) {
     const Hot& pi = s.hot[i];
     vabs2 = std::max(vabs2, pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz);
+    const bool sleeper = st && (st[i] & kAsleep);
     for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
+      if (sleeper && (st[T.nbr[k]] & kAsleep)) continue;
       const Hot& pj = s.hot[T.nbr[k]];
       const double vx = pi.vx - pj.vx, vy = pi.vy - pj.vy, vz = pi.vz - pj.vz;
       double v2 = vx * vx + vy * vy + vz * vz;
