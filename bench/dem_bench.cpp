@@ -36,13 +36,15 @@ struct Row {
   double rebuild_share = 0;  // of the steps' time, in neighbour-list rebuilds and reorders
   std::size_t bytes = 0;
   double list = 0;
+  double asleep = 0;  // of the timed particle-steps, not integrated (sleeping rows)
 };
 
 Row measure(const Scene& sc, const std::filesystem::path& bed, bool impact, int threads, long steps,
-            Effects effects) {
+            Effects effects, double sleep_speed) {
   Scene s2 = sc;
   s2.system.threads = threads;
   s2.system.effects = effects;
+  s2.system.sleep_speed = sleep_speed;
   System s = make_system(s2);
   s.load(bed);
   double vmax = 0.5;
@@ -55,6 +57,7 @@ Row measure(const Scene& sc, const std::filesystem::path& bed, bool impact, int 
   if (impact) s.run(steps / 4);  // into the bed: the crater phase, not the approach
   const long r0 = s.diagnostics().rebuilds;
   const double rebuild0 = s.diagnostics().rebuild_s, step0 = s.diagnostics().wall_s;
+  const long slept0 = s.diagnostics().asleep_particle_steps;
   const auto t0 = std::chrono::steady_clock::now();
   s.run(steps);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -68,6 +71,8 @@ Row measure(const Scene& sc, const std::filesystem::path& bed, bool impact, int 
   if (stepping > 0) r.rebuild_share = (s.diagnostics().rebuild_s - rebuild0) / stepping;
   r.bytes = s.bytes_per_particle();
   r.list = s.mean_list_length();
+  r.asleep = (s.diagnostics().asleep_particle_steps - slept0) /
+             (steps * static_cast<double>(s.size()));
   return r;
 }
 
@@ -123,6 +128,7 @@ int main(int argc, char** argv) {
     bool impact;
     int threads;
     Effects effects;
+    double sleep_speed = 0.0;
   } cases[] = {
       {"settled bed, scene effects", false, 1, scene},
       {"settled bed, scene effects", false, 2, scene},
@@ -130,17 +136,23 @@ int main(int argc, char** argv) {
       {"100 m/s impact, scene effects", true, 2, scene},
       {"settled bed, all effects (+rolling)", false, 2, all},
       {"settled bed, no friction", false, 2, no_friction},
+      // What sleeping costs where nothing can sleep (a threshold no grain is below), and what it
+      // gains at 1 cm/s.
+      {"settled bed, sleeping at 1e-9 m/s", false, 2, scene, 1e-9},
+      {"settled bed, sleeping at 1 cm/s", false, 2, scene, 0.01},
+      {"100 m/s impact, sleeping at 1 cm/s", true, 2, scene, 0.01},
   };
   std::printf("\n| case | threads | particle-steps/s | dt (s) | rebuilds | of the time | "
-              "list/particle | bytes/particle |\n");
-  std::printf("|---|---|---|---|---|---|---|---|\n");
+              "list/particle | bytes/particle | asleep |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|\n");
   for (std::size_t k = 0; k < std::size(cases); ++k) {
     const Case& c = cases[k];
     if (!only.empty() && std::find(only.begin(), only.end(), static_cast<long>(k)) == only.end())
       continue;
-    const Row r = measure(sc, bed, c.impact, c.threads, steps, c.effects);
-    std::printf("| %s | %d | %.3g | %.3g | %ld | %.0f %% | %.2f | %zu |\n", c.name, c.threads,
-                r.rate, r.dt, r.rebuilds, 100.0 * r.rebuild_share, r.list, r.bytes);
+    const Row r = measure(sc, bed, c.impact, c.threads, steps, c.effects, c.sleep_speed);
+    std::printf("| %s | %d | %.3g | %.3g | %ld | %.0f %% | %.2f | %zu | %.0f %% |\n", c.name,
+                c.threads, r.rate, r.dt, r.rebuilds, 100.0 * r.rebuild_share, r.list, r.bytes,
+                100.0 * r.asleep);
     std::fflush(stdout);
   }
   if (!keep_bed) std::filesystem::remove(bed);

@@ -365,7 +365,8 @@ def simulate(scene, out, *, progress=None, threads=0, checkpoint=True, crater_fr
         out: the folder for the snapshots, curtain.json and curtain.csv (and the checkpoint
             while it runs).
         progress: optional callable(dict) with phase, t_s, end_s, until_at_rest, steps,
-            particle_steps_per_s, called about twice a second.
+            particle_steps_per_s (and asleep_fraction where the scene sleeps), called about
+            twice a second.
         threads: OpenMP threads (0: the scene's).
         checkpoint: keep OUT/checkpoint.state while running, so that the same call resumes.
         crater_from_bed: t/tau from D_c measured on the last snapshot's bed surface

@@ -336,6 +336,7 @@ py::dict simulate(const fs::path& scene_toml, const fs::path& out, const py::obj
     d["until_at_rest"] = p.until_at_rest;
     d["steps"] = p.steps;
     d["particle_steps_per_s"] = p.particle_steps_per_s;
+    if (p.asleep_fraction >= 0.0) d["asleep_fraction"] = p.asleep_fraction;
     progress(d);
   };
   SimulationResult sim;

@@ -75,10 +75,13 @@ std::function<void(const ejecta::dem::Progress&)> progress_printer(bool tty, dou
       else
         std::snprintf(eta, sizeof eta, "%.0f min", left / 60.0);
     }
+    char asleep[32] = "";
+    if (p.asleep_fraction >= 0.0)
+      std::snprintf(asleep, sizeof asleep, ", %.0f %% asleep", 100.0 * p.asleep_fraction);
     std::fprintf(stderr,
-                 "%s%s: step %ld, %.4f / %.4f s simulated, %.3g particle-steps/s, ETA %s%s%s",
+                 "%s%s: step %ld, %.4f / %.4f s simulated, %.3g particle-steps/s%s, ETA %s%s%s",
                  tty ? "\r" : "", p.phase.c_str(), p.steps, p.t, p.end, p.particle_steps_per_s,
-                 p.until_at_rest ? "at most " : "", eta, tty ? "   " : "\n");
+                 asleep, p.until_at_rest ? "at most " : "", eta, tty ? "   " : "\n");
     std::fflush(stderr);
   };
 }

@@ -223,9 +223,13 @@ PhaseReport run_phase(System& s, const std::string& name, const TimeStepReport& 
     // short checkpoint interval) still reports where it got to.
     if (ro.on_progress && clock.seconds() - last_report >= ro.progress_every_s) {
       last_report = clock.seconds();
+      const double asleep = s.options().sleep_speed > 0.0 && s.size() > 0
+                                ? static_cast<double>(s.diagnostics().asleep) / s.size()
+                                : -1.0;
       ro.on_progress({name, s.time() - frame.origin, frame.goal - frame.origin,
                       frame.until_at_rest, frame.steps_before + s.steps() - steps0,
-                      (s.steps() - steps0) * static_cast<double>(s.size()) / clock.seconds()});
+                      (s.steps() - steps0) * static_cast<double>(s.size()) / clock.seconds(),
+                      asleep});
     }
     if (done && done()) break;
   }

@@ -103,6 +103,7 @@ struct Progress {
   bool until_at_rest = false;      // the phase stops when the bed is at rest: `end` is at most
   long steps = 0;                  // steps into the phase (a resumed impact: since the release)
   double particle_steps_per_s = 0.0;  // since the last checkpoint or snapshot
+  double asleep_fraction = -1.0;      // grains asleep now; -1 when sleeping is off
 };
 
 struct RunOptions {
