@@ -224,12 +224,12 @@ void force_kernel(System::Impl& s, ThreadData& T) {
           tq[j].z += B.tjz[q];
         }
       } else {
-        std::uint32_t flags = 0;
+        std::uint32_t marks = 0;
         if constexpr (kSleep) {
-          if (st[i] & kFast) flags |= kTouchedFast;
-          if ((st[i] & kChanged) && (st[j] & kAsleep)) flags |= kNeighboursChanged;
+          if (st[i] & kFast) marks |= kMarkHot;
+          if ((st[i] & kChanged) && (st[j] & kAsleep)) marks |= kMarkShift;
         }
-        Remote r{j, flags, {-B.fx[q], -B.fy[q], -B.fz[q]}, {0, 0, 0}};
+        Remote r{j, marks, {-B.fx[q], -B.fy[q], -B.fz[q]}, {0, 0, 0}};
         if constexpr (kFric) r.t[0] = B.tjx[q], r.t[1] = B.tjy[q], r.t[2] = B.tjz[q];
         T.remote.push_back(r);
       }
@@ -242,8 +242,9 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     Rot wi{};
     if constexpr (kFric) wi = rot[i];
     const std::uint32_t k0 = T.offsets[i - begin], k1 = T.offsets[i - begin + 1];
-    bool sleeper = false;
-    if constexpr (kSleep) sleeper = st[i] & kAsleep;
+    std::uint8_t si = 0;  // the row's sleeping state (kSleep only)
+    if constexpr (kSleep) si = st[i];
+    const bool sleeper = si & kAsleep;
     const int mi = uniform ? 0 : mat[i] * nmat;
     for (std::uint32_t k = k0; k < k1; ++k) {
       const std::uint32_t j = T.nbr[k];
@@ -262,12 +263,12 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       // this contact: both take the jump into their reference.
       if constexpr (kSleep)
         if (sleeper && (st[j] & kAsleep)) {
-          if ((st[i] | st[j]) & kChanged) {
+          if ((si | st[j]) & kChanged) {
             s.marks[i] |= kMarkShift;
             if (j >= begin && j < end)
               s.marks[j] |= kMarkShift;
             else
-              T.remote.push_back({j, kNeighboursChanged, {0, 0, 0}, {0, 0, 0}});
+              T.remote.push_back({j, kMarkShift, {0, 0, 0}, {0, 0, 0}});
           }
           continue;
         }
@@ -285,8 +286,8 @@ void force_kernel(System::Impl& s, ThreadData& T) {
         // A sleeper whose touching grain has just woken gains this contact's force.
         if (sleeper && (sj & kChanged)) s.marks[i] |= kMarkShift;
         if (j >= begin && j < end) {
-          if (st[i] & kFast) s.marks[j] |= kMarkHot;
-          if ((st[i] & kChanged) && (sj & kAsleep)) s.marks[j] |= kMarkShift;
+          if (si & kFast) s.marks[j] |= kMarkHot;
+          if ((si & kChanged) && (sj & kAsleep)) s.marks[j] |= kMarkShift;
         }
       }
       const int q = B.n++;
@@ -436,8 +437,7 @@ void System::Impl::merge_reactions(int tid) {
     if (u == tid) continue;
     for (const Remote& r : td[u].remote) {
       if (r.j < T.begin || r.j >= T.end) continue;
-      if (r.flags & kTouchedFast) marks[r.j] |= kMarkHot;
-      if (r.flags & kNeighboursChanged) marks[r.j] |= kMarkShift;
+      if (r.marks) marks[r.j] |= static_cast<std::uint8_t>(r.marks);  // sleeping only
       force[r.j].x += r.f[0];
       force[r.j].y += r.f[1];
       force[r.j].z += r.f[2];
@@ -461,7 +461,6 @@ void System::Impl::merge_reactions(int tid) {
       marks[i] &= static_cast<std::uint8_t>(~kMarkShift);
       if (a.fresh) {
         a.f_ref = a.f_last = force[i];
-        a.mass = 1.0 / hot[i].inv_m;
         a.fresh = 0;
         continue;
       }
@@ -473,7 +472,7 @@ void System::Impl::merge_reactions(int tid) {
       a.f_last = force[i];
       const double dx = force[i].x - a.f_ref.x, dy = force[i].y - a.f_ref.y,
                    dz = force[i].z - a.f_ref.z;
-      const double limit = rate * a.mass;
+      const double limit = rate / hot[i].inv_m;
       if (dx * dx + dy * dy + dz * dz > limit * limit) marks[i] |= kMarkWake;
     }
   }

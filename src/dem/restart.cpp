@@ -43,9 +43,7 @@ void System::save(const std::filesystem::path& file) const {
     if (!os) throw InputError(file.string() + ": cannot write");
     os.write(kMagic, 8);
     const std::uint64_t n = s.n();
-    const bool sleep = s.started && s.sleeping() && s.pending_from == s.n() &&
-                       s.state.size() == s.n() && s.marks.size() == s.n() &&
-                       s.calm.size() == s.n() && s.sleep_aux.size() == s.n();
+    const bool sleep = s.started && s.sleeping() && s.pending_from == s.n();
     put(os, n);
     put(os, s.t);
     put(os, s.dt);
@@ -95,9 +93,9 @@ void System::save(const std::filesystem::path& file) const {
     put(os, static_cast<std::uint8_t>(sleep));
     if (sleep)
       for (std::size_t i = 0; i < s.n(); ++i) {
-        put(os, s.state[i]), put(os, s.marks[i]), put(os, s.calm[i]);
         const SleepAux& a = s.sleep_aux[i];
-        put(os, a.fresh), put(os, a.f_ref), put(os, a.f_last), put(os, a.mass);
+        put(os, s.state[i]), put(os, s.marks[i]), put(os, s.calm[i]);
+        put(os, a.fresh), put(os, a.f_ref), put(os, a.f_last);
       }
     if (!os) throw InputError(file.string() + ": write failed");
   }
@@ -184,25 +182,20 @@ void System::load(const std::filesystem::path& file) {
           throw InputError(file.string() + ": truncated or bad list skins");
     }
   }
-  s.restart_state.clear(), s.restart_marks.clear(), s.restart_calm.clear();
   s.restart_sleep.clear();
   std::uint8_t sleep = 0;
   if (v7 && !get(is, sleep)) throw InputError(file.string() + ": truncated sleep state");
   if (sleep > 1) throw InputError(file.string() + ": bad sleep state flag");
   if (sleep) {
-    s.restart_state.resize(n), s.restart_marks.resize(n), s.restart_calm.resize(n);
     s.restart_sleep.resize(n);
-    for (std::uint64_t i = 0; i < n; ++i) {
-      SleepAux& a = s.restart_sleep[i];
-      if (!get(is, s.restart_state[i]) || !get(is, s.restart_marks[i]) ||
-          !get(is, s.restart_calm[i]) || !get(is, a.fresh) || !get(is, a.f_ref) ||
-          !get(is, a.f_last) || !get(is, a.mass))
+    for (SleepRecord& g : s.restart_sleep)
+      if (!get(is, g.state) || !get(is, g.marks) || !get(is, g.calm) || !get(is, g.aux.fresh) ||
+          !get(is, g.aux.f_ref) || !get(is, g.aux.f_last))
         throw InputError(file.string() + ": truncated sleep state");
-    }
     // A system that does not sleep cannot use a sleeper's partial force: recomputed at start().
     if (!s.sleeping())
       for (std::uint64_t i = 0; i < n; ++i)
-        if (s.restart_state[i] & kAsleep) s.restart_f[i] = {std::nan(""), 0.0, 0.0};
+        if (s.restart_sleep[i].state & kAsleep) s.restart_f[i] = {std::nan(""), 0.0, 0.0};
   }
   s.t = t;
   s.nstep = nstep;

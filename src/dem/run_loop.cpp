@@ -188,14 +188,12 @@ TimeStepReport System::start() {
       s.hot[i].vz = s.restart_vp[i].z;
       s.vh[i] = s.restart_vh[i];
     }
-    if (s.sleeping() && s.restart_state.size() == s.n()) {  // before the lists: their costs
-      s.state.assign(s.restart_state.begin(), s.restart_state.end());
-      s.marks.assign(s.restart_marks.begin(), s.restart_marks.end());
-      s.calm.assign(s.restart_calm.begin(), s.restart_calm.end());
-      s.sleep_aux.assign(s.restart_sleep.begin(), s.restart_sleep.end());
-    }
+    if (s.sleeping() && s.restart_sleep.size() == s.n())  // before the lists: their costs
+      for (std::size_t i = 0; i < s.n(); ++i) {
+        const SleepRecord& g = s.restart_sleep[i];
+        s.state[i] = g.state, s.marks[i] = g.marks, s.calm[i] = g.calm, s.sleep_aux[i] = g.aux;
+      }
   }
-  s.restart_state.clear(), s.restart_marks.clear(), s.restart_calm.clear();
   s.restart_sleep.clear();
   if (exact && s.restart_xb.size() == s.n()) {
     // The lists as saved: built at their reference positions (the adaptive step reads every

@@ -43,7 +43,7 @@ struct Rot {
 // A reaction on a particle of another thread's range, added by its owner after the barrier.
 struct Remote {
   std::uint32_t j;
-  std::uint32_t flags;  // sleeping only: kTouchedFast | kNeighboursChanged for j
+  std::uint32_t marks;  // sleeping only: kMarkHot | kMarkShift for j (fills the padding)
   double f[3];
   double t[3];
 };
@@ -108,18 +108,21 @@ struct alignas(64) ThreadData {
 // kChanged: fell asleep or woke at the last drift, so the grains it touches see a different set
 // of awake neighbours from this force pass on.
 constexpr std::uint8_t kAsleep = 1, kFast = 2, kChanged = 4;
-// Remote::flags
-constexpr std::uint32_t kTouchedFast = 1, kNeighboursChanged = 2;
 // What the last force pass found for a grain (System::Impl::marks, written by its range's thread
-// alone): touched by a fast grain; woken by a change of its force; a touching grain fell asleep
-// or woke, so its force jumped by that contact.
+// alone; another range's finds come in Remote::marks): touched by a fast grain; woken by a change
+// of its force; a touching grain fell asleep or woke, so its force jumped by that contact.
 constexpr std::uint8_t kMarkHot = 1, kMarkWake = 2, kMarkShift = 4;
 // A sleeper's force test (read by sleepers and at the transitions alone).
 struct SleepAux {
   std::uint8_t fresh = 0;   // fell asleep this step: its force is the reference
   Vec3 f_ref{};             // force from awake neighbours when it fell asleep, plus the jumps
   Vec3 f_last{};            // force from awake neighbours at the last force pass
-  double mass = 0.0;        // its mass, kept here so that a sleeper's test reads one record
+};
+// One grain's sleeping state as a state file keeps it.
+struct SleepRecord {
+  std::uint8_t state = 0, marks = 0;
+  std::int32_t calm = 0;
+  SleepAux aux;
 };
 
 // m1 >= m2 the two largest values seen so far; d the next one.
@@ -292,9 +295,7 @@ struct System::Impl {
   double restart_dt = 0.0;
   std::vector<Vec3> restart_f, restart_t;
   // Sleeping's state from a state file (v7): start() goes on with the same sleepers.
-  std::vector<std::uint8_t> restart_state, restart_marks;
-  std::vector<std::int32_t> restart_calm;
-  std::vector<SleepAux> restart_sleep;
+  std::vector<SleepRecord> restart_sleep;
   bool advance_history = true;
 
   double dt = 0.0, t = 0.0, skin = 0.0, rmax = 0.0;
