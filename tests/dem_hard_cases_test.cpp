@@ -624,6 +624,81 @@ TEST(Sleeping, ImpactAccuracyCostIsWithinTheChaoticSpread) {
               wall_ref, wall_sleepy, 100.0 * asleep / std::max(1L, total));
 }
 
+TEST(AdaptiveStep, ThePairLoopTakesTheSpeedsAListScanWould) {
+  // An update of the adaptive step uses the speeds that the pair loop of the step before it
+  // took (every list pair, a touching one with its stored energy, the walls, the grains); a
+  // sleeping run scans the lists for them instead. With a threshold no grain comes near,
+  // sleeping changes nothing else: both runs must take the same steps, set for the same speeds,
+  // and end bit for bit in the same state, in fused regions (run) and step by step, on one
+  // thread and on two.
+  const ImpactReference& R = impact_reference();
+  struct End {
+    std::vector<StepChange> steps;
+    std::vector<Vec3> x, v;
+    long asleep = 0;
+  };
+  auto impact = [&](double sleep_speed, int threads) {
+    Scene sc = load_scene(kImpactScene);
+    sc.system.threads = threads;
+    sc.system.sleep_speed = sleep_speed;
+    sc.system.adaptive_dt = true;
+    System s = make_system(sc);
+    s.load(R.bed);
+    add_projectile(sc, s);
+    s.set_max_speed(100.0);
+    s.start();
+    s.run(700);
+    for (int k = 0; k < 45; ++k) s.step();
+    End e{s.dt_history(), {}, {}, s.diagnostics().asleep};
+    for (std::size_t i = 0; i < s.size(); ++i)
+      e.x.push_back(s.position(i)), e.v.push_back(s.velocity(i));
+    return e;
+  };
+  for (const int threads : {1, 2}) {
+    const End a = impact(0.0, threads), b = impact(1e-12, threads);
+    EXPECT_EQ(b.asleep, 0);
+    ASSERT_GT(a.steps.size(), 3u) << "the step changed during the impact";
+    ASSERT_EQ(a.steps.size(), b.steps.size()) << threads << " threads";
+    for (std::size_t k = 0; k < a.steps.size(); ++k) {
+      EXPECT_EQ(a.steps[k].step, b.steps[k].step) << k;
+      EXPECT_EQ(a.steps[k].dt, b.steps[k].dt) << k;
+      EXPECT_EQ(a.steps[k].speed, b.steps[k].speed) << k;
+    }
+    ASSERT_EQ(a.x.size(), b.x.size());
+    long differ = 0;
+    for (std::size_t i = 0; i < a.x.size(); ++i)
+      differ += a.x[i].x != b.x[i].x || a.x[i].y != b.x[i].y || a.x[i].z != b.x[i].z ||
+                a.v[i].x != b.v[i].x || a.v[i].y != b.v[i].y || a.v[i].z != b.v[i].z;
+    EXPECT_EQ(differ, 0) << threads << " threads";
+    std::printf("%d thread(s): %zu step changes, the same in both\n", threads, a.steps.size());
+  }
+
+  // A lone grain thrown at the floor: its wall entry alone sets the speeds.
+  auto bounce = [](double sleep_speed) {
+    SystemOptions o;
+    o.effects.gravity = o.effects.walls = o.effects.friction = true;
+    o.adaptive_dt = true;
+    o.sleep_speed = sleep_speed;
+    o.threads = 1;
+    System s(o, {paper_grain(0.5)}, Box{});
+    s.add_particle({0.0, 0.0, 2.0 * kR}, {0.3, 0.0, -5.0}, kR, 0, 1);
+    s.set_max_speed(0.1);
+    s.start();
+    s.run(400);
+    return std::pair{s.dt_history(), s.position(0)};
+  };
+  const auto [a, xa] = bounce(0.0);
+  const auto [b, xb] = bounce(1e-12);
+  ASSERT_GT(a.size(), 2u) << "the step changed";
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    EXPECT_EQ(a[k].dt, b[k].dt) << k;
+    EXPECT_EQ(a[k].speed, b[k].speed) << k;
+  }
+  EXPECT_EQ(xa.x, xb.x);
+  EXPECT_EQ(xa.z, xb.z);
+}
+
 TEST(AdaptiveStep, ImpactOutcomeIsWithinTheChaoticSpreadAndNothingTunnels) {
   // The adaptive step against the fixed one on the 100 m/s impact, within the chaotic spread
   // (above; measured with 8 shifts each, the crater's displaced grains were 489 +- 8 fixed and

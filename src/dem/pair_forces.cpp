@@ -46,6 +46,8 @@ struct alignas(64) PairBatch {
   alignas(64) double tjx[kBatch], tjy[kBatch], tjz[kBatch];
   // Each pair's overlap / R_min, approach speed and speed / bound where it counts, else 0.
   alignas(64) double overlap[kBatch], supersonic[kBatch], over_bound[kBatch];
+  // The adaptive step's speed (squared) of the pair, where the pass takes it (range_speeds).
+  alignas(64) double speed2[kBatch];
 };
 
 struct StepConstants {
@@ -54,7 +56,7 @@ struct StepConstants {
 
 // The forces of a batch of touching pairs, lane by lane (no branches: both sides of each choice
 // are computed and one kept), and the overlap, wave-speed and step-bound counts.
-template <class N, bool kFric, bool kRoll, bool kCoh>
+template <class N, bool kFric, bool kRoll, bool kCoh, bool kSpeeds>
 void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc, ThreadData& T) {
   const double dt = sc.dt, inv_dt = sc.inv_dt, dt_hist = sc.dt_hist, warn = sc.warn,
                vbound = sc.vbound;
@@ -93,6 +95,10 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
     const bool bound = vn > vbound;
     n_bound += bound;
     B.over_bound[q] = bound ? vn / vbound : 0.0;
+    if constexpr (kSpeeds) {  // as range_speeds (time_step.cpp) computes it for a touching pair
+      const double v2 = vrx * vrx + vry * vry + vrz * vrz;
+      B.speed2[q] = v2 + 2.0 * N::elastic_energy(P.n, delta, r_eff) / m_eff;
+    }
 
     // Cohesion (SJKR): an attraction k A over the contact area A = pi a^2 of the two spheres'
     // intersection circle, added after the clamp (so the pair may pull); friction is capped
@@ -160,11 +166,16 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
     T.worst_overlap = std::max(T.worst_overlap, B.overlap[q]);
     T.fastest = std::max(T.fastest, B.supersonic[q]);
     T.worst_over = std::max(T.worst_over, B.over_bound[q]);
+    if constexpr (kSpeeds) T.vrel2 = std::max(T.vrel2, B.speed2[q]);
   }
 }
 
-template <class N, bool kFric, bool kRoll, bool kSleep, bool kCoh>
+// kSpeeds: the pass also takes the adaptive step's speeds (ThreadData::vrel2, vabs2), the values
+// range_speeds (time_step.cpp) would find over the same records, so that the step which ends
+// with an update of the step does not read every list pair a second time.
+template <class N, bool kFric, bool kRoll, bool kSleep, bool kCoh, bool kSpeeds>
 void force_kernel(System::Impl& s, ThreadData& T) {
+  static_assert(!(kSleep && kSpeeds), "a sleeping pass leaves the speeds to range_speeds");
   Hot* hot = s.hot.data();
   const std::uint8_t* st = kSleep ? s.state.data() : nullptr;
   Vec3* f = s.force.data();
@@ -195,6 +206,9 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     if constexpr (kFric) tq[i] = {};
   }
   T.remote.clear();
+  T.speeds_taken = kSpeeds;
+  double vrel2 = 0.0, vabs2 = 0.0;  // kSpeeds: the entries apart, and the grains
+  if constexpr (kSpeeds) T.vrel2 = 0.0;
 
   // The touching pairs go through in batches (PairBatch): found and copied row by row, their
   // forces evaluated for the whole batch in one vectorised loop (evaluate_batch), then added to
@@ -202,7 +216,8 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   // square roots and three divisions.
   PairBatch B;
   auto flush = [&] {
-    evaluate_batch<N, kFric, kRoll, kCoh>(B, pp.data(), {dt, inv_dt, dt_hist, warn, vbound}, T);
+    const StepConstants sc{dt, inv_dt, dt_hist, warn, vbound};
+    evaluate_batch<N, kFric, kRoll, kCoh, kSpeeds>(B, pp.data(), sc, T);
     for (int q = 0; q < B.n; ++q) {
       const std::uint32_t i = B.i[q], j = B.j[q];
       f[i].x += B.fx[q];
@@ -246,6 +261,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     if constexpr (kSleep) si = st[i];
     const bool sleeper = si & kAsleep;
     const int mi = uniform ? 0 : mat[i] * nmat;
+    if constexpr (kSpeeds) vabs2 = std::max(vabs2, pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz);
     for (std::uint32_t k = k0; k < k1; ++k) {
       const std::uint32_t j = T.nbr[k];
       if (k + kAhead < n_nbr) {
@@ -278,6 +294,10 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       const double rs = pi.r + pj.r;
       if (d2 >= rs * rs) {
         if constexpr (kFric) T.hist[k] = {};
+        if constexpr (kSpeeds) {  // apart: the relative speed (a touching pair's is in its batch)
+          const double vx = pi.vx - pj.vx, vy = pi.vy - pj.vy, vz = pi.vz - pj.vz;
+          vrel2 = std::max(vrel2, vx * vx + vy * vy + vz * vz);
+        }
         continue;
       }
       if constexpr (kSleep) {  // touches of fast grains, for the next step's sleep decisions
@@ -324,12 +344,17 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     const double delta = pi.r - dist;
     if (delta <= 0.0) {
       if constexpr (kFric) T.wall_hist[k] = {};
+      if constexpr (kSpeeds) vrel2 = std::max(vrel2, pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz);
       continue;
     }
     const Vec3 n = wall_normal(w);
     const double vn = -(pi.vx * n.x + pi.vy * n.y + pi.vz * n.z);
     const double m_eff = 1.0 / pi.inv_m;
     const PairParam<N>& P = pp[uniform ? 0 : mat[i] * nmat + s.box.wall_material];
+    if constexpr (kSpeeds) {
+      const double v2 = pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz;
+      vrel2 = std::max(vrel2, v2 + 2.0 * N::elastic_energy(P.n, pi.r - dist, pi.r) * pi.inv_m);
+    }
     const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, pi.r);
     const double fd = delta < vn * dt
                           ? N::entry_impulse(P.n, vn, m_eff, pi.r, delta / vn + 0.5 * dt) * inv_dt
@@ -398,32 +423,42 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     f[i].y += Fy;
     f[i].z += Fz;
   }
+  if constexpr (kSpeeds) {
+    T.vrel2 = std::max(T.vrel2, vrel2);
+    T.vabs2 = vabs2;
+  }
 }
 
-template <class N, bool kSleep, bool kCoh>
-Kernel pick_kernel(const Effects& e) {
-  if (!e.friction) return &force_kernel<N, false, false, kSleep, kCoh>;
-  if (!e.rolling) return &force_kernel<N, true, false, kSleep, kCoh>;
-  return &force_kernel<N, true, true, kSleep, kCoh>;
+template <class N, bool kSleep, bool kCoh, bool kSpeeds>
+Kernel kernel_for(const Effects& e) {
+  if (!e.friction) return &force_kernel<N, false, false, kSleep, kCoh, kSpeeds>;
+  if (!e.rolling) return &force_kernel<N, true, false, kSleep, kCoh, kSpeeds>;
+  return &force_kernel<N, true, true, kSleep, kCoh, kSpeeds>;
+}
+
+template <class N, bool kCoh>
+Kernel kernel_for(const Effects& e, bool sleeping, bool speeds) {
+  if (sleeping) return speeds ? nullptr : kernel_for<N, true, kCoh, false>(e);
+  return speeds ? kernel_for<N, false, kCoh, true>(e) : kernel_for<N, false, kCoh, false>(e);
 }
 
 }  // namespace
 
 template <class N>
-Kernel pick_kernel(const Effects& e, bool sleeping) {
-  if (e.cohesion)
-    return sleeping ? pick_kernel<N, true, true>(e) : pick_kernel<N, false, true>(e);
-  return sleeping ? pick_kernel<N, true, false>(e) : pick_kernel<N, false, false>(e);
+Kernel pick_kernel(const Effects& e, bool sleeping, bool speeds) {
+  return e.cohesion ? kernel_for<N, true>(e, sleeping, speeds)
+                    : kernel_for<N, false>(e, sleeping, speeds);
 }
 
-template Kernel pick_kernel<HertzNormal>(const Effects& e, bool sleeping);
-template Kernel pick_kernel<HookeNormal>(const Effects& e, bool sleeping);
+template Kernel pick_kernel<HertzNormal>(const Effects& e, bool sleeping, bool speeds);
+template Kernel pick_kernel<HookeNormal>(const Effects& e, bool sleeping, bool speeds);
 
-void System::Impl::compute_forces() {
+void System::Impl::compute_forces(bool speeds) {
+  const Kernel k = speeds && kernel_speeds ? kernel_speeds : kernel;
 #pragma omp parallel num_threads(nthreads)
   {
     const int tid = omp_get_thread_num();
-    kernel(*this, td[tid]);
+    k(*this, td[tid]);
 #pragma omp barrier
     merge_reactions(tid);
   }

@@ -135,9 +135,11 @@ TimeStepReport System::start() {
   if (s.n() >= kWallKey / 2) throw InputError("too many particles");
   s.derive_parameters(rep);
   if (rep.refused) return rep;
-  s.kernel = s.opt.model == NormalModel::kHertz
-                 ? pick_kernel<HertzNormal>(s.opt.effects, s.sleeping())
-                 : pick_kernel<HookeNormal>(s.opt.effects, s.sleeping());
+  const bool hertz = s.opt.model == NormalModel::kHertz;
+  for (const bool speeds : {false, true})
+    (speeds ? s.kernel_speeds : s.kernel) =
+        hertz ? pick_kernel<HertzNormal>(s.opt.effects, s.sleeping(), speeds)
+              : pick_kernel<HookeNormal>(s.opt.effects, s.sleeping(), speeds);
   // A start() begins a phase: its per-contact counts and their extremes count from here, so a
   // projectile's overlaps are not mixed with the bed's (the lifetime sums, steps, rebuilds and
   // wall time, go on).
@@ -242,6 +244,7 @@ TimeStepReport System::start() {
   s.pending_from = s.n();
   s.started = true;
   s.rebuilt = false;
+  for (ThreadData& T : s.td) T.speeds_taken = false;
   s.dt_updates = 0;
   s.dt_log.assign(1, {s.nstep, s.t, s.dt, rep.adaptive ? s.v_bound : rep.max_speed});
   return rep;
@@ -257,7 +260,8 @@ void System::Impl::finish_step() {
     rebuilt = true;
     diag.rebuild_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
   }
-  compute_forces();
+  // Whether this step ends with the adaptive update (adapt_due() once the clock has moved on).
+  compute_forces(adaptive_on() && (rebuilt || (nstep + 1) % std::max(1, opt.adapt_every) == 0));
   t += dt;
   ++nstep;
   ++diag.steps;
@@ -290,7 +294,9 @@ long System::Impl::run_fused(long max_steps, bool& rebuild_due) {
         if (tid == 0) due = true, done = k;
         break;
       }
-      kernel(*this, T);
+      // The step that ends the region with an adaptive update takes its speeds in the pass.
+      const bool last = adaptive && (nstep + k + 1) % every == 0;
+      (last && kernel_speeds ? kernel_speeds : kernel)(*this, T);
 #pragma omp barrier
       merge_reactions(tid);
       ++k;

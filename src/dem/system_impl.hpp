@@ -94,6 +94,7 @@ struct alignas(64) ThreadData {
   long over_bound = 0;      // adaptive step: contact-steps approaching faster than the bound
   double worst_over = 0.0;  // their largest approach speed / bound
   double vrel2 = 0.0, vabs2 = 0.0;  // adaptive step: the speeds of this range (adapt())
+  bool speeds_taken = false;        // by the last pair loop (its kernel_speeds), for adapt()
   // Sleeping (only when on): counters.
   long asleep = 0, wakeups = 0, slept = 0;
 
@@ -316,7 +317,10 @@ struct System::Impl {
   float restart_hb = 0.0f;        // the base half skin they were built with
   double restart_v_bound = 0.0, restart_v_start = 0.0;
   Diagnostics diag;
+  // The pair loop, and the same loop also taking the adaptive step's speeds for the update that
+  // follows it (nullptr when sleeping: adapt() then scans the lists itself).
   void (*kernel)(Impl&, ThreadData&) = nullptr;
+  void (*kernel_speeds)(Impl&, ThreadData&) = nullptr;
 
   bool friction() const { return opt.effects.friction; }
   // The adaptive step (SystemOptions::adaptive_dt, dt = 0 only), and whether this step ends with
@@ -356,7 +360,7 @@ struct System::Impl {
   HugeVector<Carried> collect_histories() const;
   void collect_histories(HugeVector<Carried>& out) const;
   // pair_forces.cpp
-  void compute_forces();
+  void compute_forces(bool speeds = false);
   void merge_reactions(int tid);
   // run_loop.cpp
   void kick_drift();
@@ -366,9 +370,10 @@ struct System::Impl {
 };
 
 // The pair loop for the scene's contact law and effects (pair_forces.cpp; instantiated there
-// for HertzNormal and HookeNormal).
+// for HertzNormal and HookeNormal); with speeds, the one that also takes the adaptive step's
+// speeds (none when sleeping).
 using Kernel = void (*)(System::Impl&, ThreadData&);
 template <class N>
-Kernel pick_kernel(const Effects& e, bool sleeping);
+Kernel pick_kernel(const Effects& e, bool sleeping, bool speeds);
 
 }  // namespace ejecta::dem

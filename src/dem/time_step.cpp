@@ -349,12 +349,19 @@ void range_speeds(const System::Impl& s, const std::vector<PairParam<N>>& pp, Th
 }  // namespace
 
 void System::Impl::adapt() {
-  const bool hz = opt.model == NormalModel::kHertz;
+  // The speeds, from the pair loop that just ran if it took them (kernel_speeds), else a scan.
+  bool taken = true;
+  for (const ThreadData& T : td) taken = taken && T.speeds_taken;
+  if (!taken) {
+    const bool hz = opt.model == NormalModel::kHertz;
 #pragma omp parallel num_threads(nthreads)
-  {
-    ThreadData& T = td[omp_get_thread_num()];
-    if (hz) range_speeds<HertzNormal>(*this, hertz, T);
-    else range_speeds<HookeNormal>(*this, hooke, T);
+    {
+      ThreadData& T = td[omp_get_thread_num()];
+      if (hz)
+        range_speeds<HertzNormal>(*this, hertz, T);
+      else
+        range_speeds<HookeNormal>(*this, hooke, T);
+    }
   }
   double vrel2 = 0.0, vabs2 = 0.0;
   for (const ThreadData& T : td) vrel2 = std::max(vrel2, T.vrel2), vabs2 = std::max(vabs2, T.vabs2);
