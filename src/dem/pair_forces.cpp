@@ -197,7 +197,8 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   // The neighbour records are fetched kAhead list entries (~4 rows) before use: once the grains
   // outgrow the cache much of the loop waits for hot[j] (17 % of its profile at that one load on
   // paper_full's 1.14e6 grains). Measured interleaved there: 6-11 % less time per step; a 50k
-  // bed, which fits the cache: no change.
+  // bed, which fits the cache: no change. The force and torque that the batch adds into j's are
+  // fetched with them (for writing): 2 % less time per step in paper_full's impact.
   const std::size_t n_nbr = T.nbr.size();
   constexpr std::size_t kAhead = 16;
 
@@ -271,7 +272,8 @@ void force_kernel(System::Impl& s, ThreadData& T) {
         if constexpr (kSleep) skip = sleeper && (st[ja] & kAsleep);
         if (!skip) {
           __builtin_prefetch(&hot[ja]);
-          if constexpr (kFric) __builtin_prefetch(&rot[ja]);
+          __builtin_prefetch(&f[ja], 1);
+          if constexpr (kFric) __builtin_prefetch(&rot[ja]), __builtin_prefetch(&tq[ja], 1);
         }
       }
       // Two sleepers: frozen against each other, nothing to compute (their history is kept).
