@@ -95,10 +95,9 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
     const bool bound = vn > vbound;
     n_bound += bound;
     B.over_bound[q] = bound ? vn / vbound : 0.0;
-    if constexpr (kSpeeds) {  // as range_speeds (time_step.cpp) computes it for a touching pair
-      const double v2 = vrx * vrx + vry * vry + vrz * vrz;
-      B.speed2[q] = v2 + 2.0 * N::elastic_energy(P.n, delta, r_eff) / m_eff;
-    }
+    if constexpr (kSpeeds)
+      B.speed2[q] =
+          touching_pair_speed2<N>(P.n, vrx * vrx + vry * vry + vrz * vrz, delta, r_eff, m_eff);
 
     // Cohesion (SJKR): an attraction k A over the contact area A = pi a^2 of the two spheres'
     // intersection circle, added after the clamp (so the pair may pull); friction is capped
@@ -355,7 +354,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     const PairParam<N>& P = pp[uniform ? 0 : mat[i] * nmat + s.box.wall_material];
     if constexpr (kSpeeds) {
       const double v2 = pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz;
-      vrel2 = std::max(vrel2, v2 + 2.0 * N::elastic_energy(P.n, pi.r - dist, pi.r) * pi.inv_m);
+      vrel2 = std::max(vrel2, touching_wall_speed2<N>(P.n, v2, pi.r - dist, pi.r, pi.inv_m));
     }
     const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, pi.r);
     const double fd = delta < vn * dt

@@ -136,6 +136,20 @@ inline void keep_two_largest(double& m1, double& m2, double d) {
   }
 }
 
+// The adaptive step's speeds (squared), as range_speeds and the pair loop's kernel_speeds take
+// them: a touching pair's relative speed raised by the speed its stored elastic energy can
+// release (|v|^2 + 2 E / m*), and a grain's against a wall it touches (m* = m).
+template <class N>
+inline double touching_pair_speed2(const typename N::param_type& p, double v2, double delta,
+                                   double r_eff, double m_eff) {
+  return v2 + 2.0 * N::elastic_energy(p, delta, r_eff) / m_eff;
+}
+template <class N>
+inline double touching_wall_speed2(const typename N::param_type& p, double v2, double delta,
+                                   double r, double inv_m) {
+  return v2 + 2.0 * N::elastic_energy(p, delta, r) * inv_m;
+}
+
 // Overlaps present at start(): the largest (over the smaller radius), how many exceed the
 // warning level, and the relative speed their stored energy could give: max over grains of
 // sqrt(4 E_i / m_i), E_i the elastic energy of all of grain i's contacts (two equal grains

@@ -309,7 +309,9 @@ namespace {
 // The adaptive step's speeds over one thread's range: the fastest relative approach possible
 // among its list pairs and wall entries (|v_i - v_j|, and for a touching pair the speed its
 // stored elastic energy releases: |v|^2 + 2 E / m*), and the fastest grain. A pair of sleepers
-// is frozen and releases nothing until one of them wakes, which the next update sees.
+// is frozen and releases nothing until one of them wakes, which the next update sees. Where
+// nothing sleeps the pair loop takes the same values in the step before the update
+// (force_kernel's kSpeeds), and adapt() uses those.
 template <class N>
 void range_speeds(const System::Impl& s, const std::vector<PairParam<N>>& pp, ThreadData& T) {
   double vrel2 = 0.0, vabs2 = 0.0;
@@ -328,7 +330,7 @@ void range_speeds(const System::Impl& s, const std::vector<PairParam<N>>& pp, Th
       if (d2 < rs * rs) {
         const auto& P = pp[s.uniform ? 0 : s.mat[i] * s.nmat + s.mat[T.nbr[k]]];
         const double m_eff = 1.0 / (pi.inv_m + pj.inv_m);
-        v2 += 2.0 * N::elastic_energy(P.n, rs - std::sqrt(d2), pi.r * pj.r / rs) / m_eff;
+        v2 = touching_pair_speed2<N>(P.n, v2, rs - std::sqrt(d2), pi.r * pj.r / rs, m_eff);
       }
       vrel2 = std::max(vrel2, v2);
     }
@@ -339,7 +341,7 @@ void range_speeds(const System::Impl& s, const std::vector<PairParam<N>>& pp, Th
     const double dist = wall_distance(p, w.w, s.box);
     if (dist < p.r) {
       const auto& P = pp[s.uniform ? 0 : s.mat[w.i] * s.nmat + s.box.wall_material];
-      v2 += 2.0 * N::elastic_energy(P.n, p.r - dist, p.r) * p.inv_m;
+      v2 = touching_wall_speed2<N>(P.n, v2, p.r - dist, p.r, p.inv_m);
     }
     vrel2 = std::max(vrel2, v2);
   }
