@@ -260,8 +260,7 @@ void System::Impl::finish_step() {
     rebuilt = true;
     diag.rebuild_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
   }
-  // Whether this step ends with the adaptive update (adapt_due() once the clock has moved on).
-  compute_forces(adaptive_on() && (rebuilt || (nstep + 1) % std::max(1, opt.adapt_every) == 0));
+  compute_forces(adapt_due(1));  // this step ends with the adaptive update: it takes the speeds
   t += dt;
   ++nstep;
   ++diag.steps;
@@ -279,8 +278,6 @@ void System::Impl::finish_step() {
 // that is due an adaptive update. The same operations in the same order as step(): bitwise the
 // same results.
 long System::Impl::run_fused(long max_steps, bool& rebuild_due) {
-  const bool adaptive = adaptive_on();
-  const long every = std::max(1, opt.adapt_every);
   long done = 0;
   bool due = false;
 #pragma omp parallel num_threads(nthreads)
@@ -295,12 +292,11 @@ long System::Impl::run_fused(long max_steps, bool& rebuild_due) {
         break;
       }
       // The step that ends the region with an adaptive update takes its speeds in the pass.
-      const bool last = adaptive && (nstep + k + 1) % every == 0;
-      (last && kernel_speeds ? kernel_speeds : kernel)(*this, T);
+      (adapt_due(k + 1) && kernel_speeds ? kernel_speeds : kernel)(*this, T);
 #pragma omp barrier
       merge_reactions(tid);
       ++k;
-      if (k == max_steps || (adaptive && (nstep + k) % every == 0)) {
+      if (k == max_steps || adapt_due(k)) {
         if (tid == 0) done = k;
         break;
       }

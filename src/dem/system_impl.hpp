@@ -337,11 +337,13 @@ struct System::Impl {
   void (*kernel_speeds)(Impl&, ThreadData&) = nullptr;
 
   bool friction() const { return opt.effects.friction; }
-  // The adaptive step (SystemOptions::adaptive_dt, dt = 0 only), and whether this step ends with
-  // its update: after a rebuild, or every adapt_every steps.
+  // The adaptive step (SystemOptions::adaptive_dt, dt = 0 only), and whether the step that
+  // brings the count to nstep + ahead ends with its update: after a rebuild, or every
+  // adapt_every steps (ahead > 0: asked before that step's force pass, which then takes the
+  // update's speeds).
   bool adaptive_on() const { return opt.adaptive_dt && opt.dt <= 0.0; }
-  bool adapt_due() const {
-    return adaptive_on() && (rebuilt || nstep % std::max(1, opt.adapt_every) == 0);
+  bool adapt_due(long ahead = 0) const {
+    return adaptive_on() && (rebuilt || (nstep + ahead) % std::max(1, opt.adapt_every) == 0);
   }
   bool sleeping() const { return opt.sleep_speed > 0.0; }
   bool asleep(std::size_t i) const { return sleeping() && (state[i] & kAsleep); }
