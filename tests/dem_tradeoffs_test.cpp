@@ -117,7 +117,7 @@ TEST(Skin, SameAnswerFewerRebuildsSettledAndDuringAnImpact) {
   for (bool impact : {false, true}) {
     SkinOptions o;
     o.skins_over_radius = {0.05, 0.2, 1.0};
-    o.steps = 300;
+    o.steps = 600;  // enough for several rebuilds at the widest skin during the impact
     o.repeats = 1;
     o.reorder_every = 0;
     const std::vector<SkinResult> r = skin_sweep(bed.scene, bed.file, impact, o);
@@ -190,7 +190,7 @@ TEST(Skin, WithReorderingTheAnswerAgreesToRoundOff) {
   LatticeBed bed;
   SkinOptions o;
   o.skins_over_radius = {0.05, 1.0};
-  o.steps = 300;
+  o.steps = 600;
   o.repeats = 1;
   o.reorder_every = 1;
   for (const SkinResult& x : skin_sweep(bed.scene, bed.file, true, o)) {

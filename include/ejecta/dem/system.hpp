@@ -87,8 +87,8 @@ struct SystemOptions {
   // few steps. A pair is listed when its gap is below the mean of its two skins; the lists are
   // rebuilt when the two largest |d_i| - skin_i / 2 add up to zero (exact: no pair left out can
   // have closed). 0 = one skin for all.
-  double skin_steps = 50.0;
-  double skin_cap = 6.0;
+  double skin_steps = 100.0;
+  double skin_cap = 12.0;
   int reorder_every = 10;          // rebuilds between spatial reorderings (0 = never)
   int threads = 0;                 // 0 = omp_get_max_threads()
   double overlap_warning = 0.1;    // report contacts whose overlap exceeds this fraction of R
