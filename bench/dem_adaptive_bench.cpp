@@ -21,6 +21,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -42,7 +43,8 @@ struct Snap {
   double t_ms = 0;
   double ejected_mass = 0;  // bed grains more than a diameter above the bed top (kg)
   double crater_depth = 0;  // bed top - highest resting bed grain within the projectile radius (m)
-  double theta = NAN, grains_per_box = 0;
+  std::optional<double> theta;  // none when the curtain is too sparse to fit
+  double grains_per_box = 0;
   int band = 0;
   std::string status;
 };
@@ -130,7 +132,7 @@ CaseResult run_case(const Scene& base, const std::string& name, const std::files
     const auto snapshot = ejecta::read_dump(dump).front();
     const ejecta::ParticleAnalysis a = ejecta::analyse_particles(
         snapshot, {sc.projectile.impact_x, sc.projectile.impact_y, top}, {});
-    sn.theta = a.theta_rad.value_or(NAN);
+    sn.theta = a.theta_rad;
     sn.grains_per_box = a.grains_per_box;
     sn.band = a.particles;
     sn.status = a.status;
@@ -213,10 +215,13 @@ int main(int argc, char** argv) {
   std::printf("\n| case | t (ms) | ejected mass (g) | crater depth (mm) | theta_c (rad) | grains "
               "per box | band grains | status |\n|---|---|---|---|---|---|---|---|\n");
   for (const CaseResult& r : results)
-    for (const Snap& s : r.snaps)
-      std::printf("| %s | %.1f | %.4g | %.2f | %.4g | %.3g | %d | %s |\n", r.name.c_str(), s.t_ms,
-                  s.ejected_mass * 1e3, s.crater_depth * 1e3, s.theta, s.grains_per_box, s.band,
+    for (const Snap& s : r.snaps) {
+      char theta[32] = "-";
+      if (s.theta) std::snprintf(theta, sizeof theta, "%.4g", *s.theta);
+      std::printf("| %s | %.1f | %.4g | %.2f | %s | %.3g | %d | %s |\n", r.name.c_str(), s.t_ms,
+                  s.ejected_mass * 1e3, s.crater_depth * 1e3, theta, s.grains_per_box, s.band,
                   s.status.c_str());
+    }
   for (const CaseResult& r : results) {
     std::printf("\n%s, per window:\n| t (ms) | wall (s) | steps | rebuilds / 1000 steps | dt "
                 "(us) | fastest grain (m/s) | above the box top |\n|---|---|---|---|---|---|---|\n",

@@ -172,7 +172,7 @@ TEST(Skin, FastGrainsWiderSkinsSameAnswerFewerRebuilds) {
       return p;
     };
     long one = 0, wide = 0;
-    const std::vector<Vec3> a = run(0.0, &one), b = run(50.0, &wide);
+    const std::vector<Vec3> a = run(0.0, &one), b = run(SystemOptions{}.skin_steps, &wide);
     ASSERT_EQ(a.size(), b.size());
     double d = 0.0;
     for (std::size_t i = 0; i < a.size(); ++i)
