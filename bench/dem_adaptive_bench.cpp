@@ -43,7 +43,7 @@ struct Snap {
   double t_ms = 0;
   double ejected_mass = 0;  // bed grains more than a diameter above the bed top (kg)
   double crater_depth = 0;  // bed top - highest resting bed grain within the projectile radius (m)
-  std::optional<double> theta;  // none when the curtain is too sparse to fit
+  std::optional<double> theta;  // none when the analysis fitted none (sparse, or a failed fit)
   double grains_per_box = 0;
   int band = 0;
   std::string status;
