@@ -264,10 +264,14 @@ void System::Impl::finish_step() {
   t += dt;
   ++nstep;
   ++diag.steps;
-  if (adapt_due()) {
-    adapt();
-    rebuilt = false;
-  }
+  adapt_if_due();
+}
+
+// The adaptive update, when this step ends with one; the rebuild it re-checks for is then seen.
+void System::Impl::adapt_if_due() {
+  if (!adapt_due()) return;
+  adapt();
+  rebuilt = false;
 }
 
 // Up to max_steps whole steps in one parallel region, two barriers each: after the drift (the
@@ -336,9 +340,8 @@ void System::run(long steps) {
     if (rebuild_due) {
       s.finish_step();
       ++k;
-    } else if (s.adapt_due()) {
-      s.adapt();
-      s.rebuilt = false;
+    } else {
+      s.adapt_if_due();
     }
     if (((k - 1) & 255) == 0 && diagnostics().nonfinite > 0) break;
   }

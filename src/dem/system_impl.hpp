@@ -368,6 +368,7 @@ struct System::Impl {
   StepRules step_rules(double v_contact, double v_move) const;
   void change_dt(double new_dt);
   void adapt();
+  void adapt_if_due();
   // neighbours.cpp
   void rebuild(bool reorder, bool saved_skins = false);
   void balance_ranges();
