@@ -404,10 +404,13 @@ AdaptiveCollision adaptive_collision(double e) {
 
 // A grain at 20 m/s flying at the floor (walls, no gravity: the rebound speed is exact): in free
 // flight nothing can touch it and the step grows to the at-rest one; the rebuild that lists the
-// floor brings it back down at once, before the contact.
+// floor brings it back down at once, before the contact, to the step of a contact with the wall
+// at 20 m/s (m* = m, R* = R: 2^(1/5) times as long as the pair contact the fixed step is for).
 struct WallBounce {
   double restitution = 0;
   double dt_flight = 0, dt_contact = 0, dt_fixed = 0;  // largest in flight, at first touch
+  long steps_touching = 0;
+  double steps_per_contact = 0;  // asked for
   Diagnostics diag;
 };
 
@@ -433,10 +436,12 @@ WallBounce adaptive_wall_bounce(double e) {
   System s(o, {paper_grain(e)}, box);
   s.add_particle({0, 0, 0.01}, {0, 0, -v}, r, 0, 1);
   s.start();
+  w.steps_per_contact = o.steps_per_contact;
   bool touched = false;
   for (long k = 0; k < 100000; ++k) {
     s.step();
     const bool touching = s.position(0).z < r;
+    w.steps_touching += touching;
     if (!touched && !touching) w.dt_flight = std::max(w.dt_flight, s.dt());
     if (touching && !touched) w.dt_contact = s.dt();  // the step the contact began with
     touched |= touching;
@@ -467,13 +472,44 @@ TEST(AdaptiveStep, GrainHittingTheFloorFastKeepsTheRestitution) {
     const WallBounce w = adaptive_wall_bounce(e);
     EXPECT_NEAR(w.restitution / e, 1.0, 0.01) << "e " << e;
     EXPECT_GT(w.dt_flight, 1.5 * w.dt_fixed) << "e " << e;  // grew in free flight
-    EXPECT_LE(w.dt_contact, w.dt_fixed) << "e " << e;       // and was back for the contact
+    // and was back for the contact: the wall's, longer than the pair contact's
+    EXPECT_GT(w.dt_contact, w.dt_fixed) << "e " << e;
+    EXPECT_LE(w.dt_contact, std::pow(2.0, 0.2) * w.dt_fixed * (1 + 1e-12)) << "e " << e;
+    EXPECT_GE(w.steps_touching, w.steps_per_contact) << "e " << e;
     EXPECT_EQ(w.diag.over_bound, 0) << "e " << e;
     EXPECT_EQ(w.diag.fast_moves, 0) << "e " << e;
-    std::printf("adaptive wall bounce e %.2f at 20 m/s: measured %.5f, dt fixed %.3g, in flight "
-                "%.3g, at first touch %.3g s\n",
-                e, w.restitution, w.dt_fixed, w.dt_flight, w.dt_contact);
+    std::printf(
+        "adaptive wall bounce e %.2f at 20 m/s: measured %.5f, dt fixed %.3g, in flight "
+        "%.3g, at first touch %.3g s, %ld steps touching\n",
+        e, w.restitution, w.dt_fixed, w.dt_flight, w.dt_contact, w.steps_touching);
   }
+}
+
+// A grain gliding at 20 m/s along a side wall, a hair away from it, cannot close in on it: the
+// step is set by its speed along the wall's normal (none here), not by its speed, and grows to
+// the at-rest one, capped only by the displacement rule at 20 m/s.
+TEST(AdaptiveStep, GrainGlidingAlongAWallDoesNotShortenTheStep) {
+  SystemOptions o;
+  o.model = NormalModel::kHertz;
+  o.effects.walls = true;
+  o.max_speed = 0.5;  // raised to the grain's 20 m/s by start()
+  o.threads = 1;
+  o.adaptive_dt = true;
+  Box box;
+  box.lo = {-0.01, -0.05, 0.0};
+  box.hi = {0.01, 0.05, 0.05};
+  const double r = 0.7e-3, v = 20.0;
+  System s(o, {paper_grain(0.1)}, box);
+  s.add_particle({box.lo.x + r + 1e-6, -0.04, 0.01}, {0, v, 0}, r, 0, 1);
+  const TimeStepReport rep = s.start();
+  const double dt0 = s.dt();
+  for (int k = 0; k < 400 && s.position(0).y < 0.03; ++k) s.step();
+  const double dt_move = o.max_step_fraction * r / (o.adapt_margin * v);
+  EXPECT_NEAR(s.dt(), std::min(rep.rest_dt, dt_move), 1e-12) << "start " << dt0;
+  EXPECT_GT(s.dt(), 1.5 * dt0);
+  EXPECT_EQ(s.diagnostics().over_bound, 0);
+  std::printf("gliding grain at 20 m/s: dt %.3g s at start, %.3g s along the wall (rest %.3g)\n",
+              dt0, s.dt(), rep.rest_dt);
 }
 
 TEST(AdaptiveStep, EnergyOfAnElasticGasNeverGrows) {

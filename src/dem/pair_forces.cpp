@@ -169,7 +169,7 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
   }
 }
 
-// kSpeeds: the pass also takes the adaptive step's speeds (ThreadData::vrel2, vabs2), the values
+// kSpeeds: the pass also takes the adaptive step's speeds (ThreadData::vrel2 ..), the values
 // range_speeds (time_step.cpp) would find over the same records, so that the step which ends
 // with an update of the step does not read every list pair a second time.
 template <class N, bool kFric, bool kRoll, bool kSleep, bool kCoh, bool kSpeeds>
@@ -191,7 +191,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   // Re-evaluating forces at an unchanged instant (start()) must not stretch the springs again.
   const double dt_hist = s.advance_history ? dt : 0.0;
   const double warn = s.opt.overlap_warning;
-  const double vbound = s.v_bound;
+  const double vbound = s.v_bound, vwall_bound = s.v_wall_bound;
   const std::size_t begin = T.begin, end = T.end;
   // The neighbour records are fetched kAhead list entries (~4 rows) before use: once the grains
   // outgrow the cache much of the loop waits for hot[j] (17 % of its profile at that one load on
@@ -207,7 +207,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   }
   T.remote.clear();
   T.speeds_taken = kSpeeds;
-  double vrel2 = 0.0, vabs2 = 0.0;  // kSpeeds: the entries apart, and the grains
+  double vrel2 = 0.0, vwall2 = 0.0, vabs2 = 0.0;  // kSpeeds: the pairs apart, walls, grains
   if constexpr (kSpeeds) T.vrel2 = 0.0;
 
   // The touching pairs go through in batches (PairBatch): found and copied row by row, their
@@ -345,17 +345,15 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     const double delta = pi.r - dist;
     if (delta <= 0.0) {
       if constexpr (kFric) T.wall_hist[k] = {};
-      if constexpr (kSpeeds) vrel2 = std::max(vrel2, pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz);
+      if constexpr (kSpeeds) vwall2 = std::max(vwall2, wall_normal_speed2(pi, w));
       continue;
     }
     const Vec3 n = wall_normal(w);
     const double vn = -(pi.vx * n.x + pi.vy * n.y + pi.vz * n.z);
     const double m_eff = 1.0 / pi.inv_m;
     const PairParam<N>& P = pp[uniform ? 0 : mat[i] * nmat + s.box.wall_material];
-    if constexpr (kSpeeds) {
-      const double v2 = pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz;
-      vrel2 = std::max(vrel2, touching_wall_speed2<N>(P.n, v2, pi.r - dist, pi.r, pi.inv_m));
-    }
+    if constexpr (kSpeeds)
+      vwall2 = std::max(vwall2, touching_wall_speed2<N>(P.n, vn * vn, delta, pi.r, pi.inv_m));
     const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, pi.r);
     const double fd = delta < vn * dt
                           ? N::entry_impulse(P.n, vn, m_eff, pi.r, delta / vn + 0.5 * dt) * inv_dt
@@ -369,9 +367,9 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       ++T.supersonic;
       if (vn > T.fastest) T.fastest = vn;
     }
-    if (vn > vbound) {
+    if (vn > vwall_bound) {
       ++T.over_bound;
-      if (vn > T.worst_over * vbound) T.worst_over = vn / vbound;
+      if (vn > T.worst_over * vwall_bound) T.worst_over = vn / vwall_bound;
     }
     double fnet = fn;
     if constexpr (kCoh) fnet -= P.cohesion * std::numbers::pi * (pi.r * pi.r - dist * dist);
@@ -426,6 +424,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   }
   if constexpr (kSpeeds) {
     T.vrel2 = std::max(T.vrel2, vrel2);
+    T.vwall2 = vwall2;
     T.vabs2 = vabs2;
   }
 }

@@ -17,10 +17,12 @@ namespace ejecta::dem {
 // lists' reference positions alone (a fixed step): a restart rebuilds the very lists the run
 // had, whose rows (ordered by gap when built) set the order of the force sums; then (version 7)
 // a flag: 1 each particle's sleeping state follows, so that a sleeping run goes on with the same
-// sleepers (without it a restart wakes every grain).
+// sleepers (without it a restart wakes every grain); (version 8) the adaptive step's state holds
+// its speed bound at the walls after the one between grains.
 
 namespace {
-constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '7'};
+constexpr char kMagic[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '8'};
+constexpr char kMagic7[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '7'};  // read: one speed bound
 constexpr char kMagic6[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '6'};  // read: no sleep state
 constexpr char kMagic5[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '5'};  // read: one skin for all
 constexpr char kMagic4[8] = {'E', 'J', 'D', 'E', 'M', '0', '0', '4'};  // read: no list-only flag
@@ -82,6 +84,7 @@ void System::save(const std::filesystem::path& file) const {
     put(os, static_cast<std::uint8_t>(adaptive ? 1 : lists ? 2 : 0));
     if (adaptive) {
       put(os, s.v_bound);
+      put(os, s.v_wall_bound);
       put(os, s.v_start);
     }
     if (adaptive || lists) {
@@ -111,11 +114,12 @@ void System::load(const std::filesystem::path& file) {
   std::int32_t nmat = 0;
   std::uint8_t fric = 0;
   if (!is.read(magic, 8) ||
-      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic6, 8) != 0 &&
-       std::memcmp(magic, kMagic5, 8) != 0 && std::memcmp(magic, kMagic4, 8) != 0 &&
-       std::memcmp(magic, kMagic3, 8) != 0))
+      (std::memcmp(magic, kMagic, 8) != 0 && std::memcmp(magic, kMagic7, 8) != 0 &&
+       std::memcmp(magic, kMagic6, 8) != 0 && std::memcmp(magic, kMagic5, 8) != 0 &&
+       std::memcmp(magic, kMagic4, 8) != 0 && std::memcmp(magic, kMagic3, 8) != 0))
     throw InputError(file.string() + ": not an ejecta DEM state file");
-  const bool v7 = std::memcmp(magic, kMagic, 8) == 0;
+  const bool v8 = std::memcmp(magic, kMagic, 8) == 0;
+  const bool v7 = v8 || std::memcmp(magic, kMagic7, 8) == 0;
   const bool v6 = v7 || std::memcmp(magic, kMagic6, 8) == 0;
   const bool v5 = v6 || std::memcmp(magic, kMagic5, 8) == 0;
   const bool v4 = v5 || std::memcmp(magic, kMagic4, 8) == 0;
@@ -163,12 +167,14 @@ void System::load(const std::filesystem::path& file) {
     if (s.friction()) s.carry.push_back(c);
   }
   s.restart_xb.clear();
-  s.restart_v_bound = s.restart_v_start = 0.0;
+  s.restart_v_bound = s.restart_v_wall_bound = s.restart_v_start = 0.0;
   std::uint8_t adaptive = 0;
   if (v4 && !get(is, adaptive)) throw InputError(file.string() + ": truncated adaptive state");
   if (adaptive > (v5 ? 2 : 1)) throw InputError(file.string() + ": bad list state flag");
-  if (adaptive == 1 && (!get(is, s.restart_v_bound) || !get(is, s.restart_v_start)))
+  if (adaptive == 1 && (!get(is, s.restart_v_bound) || (v8 && !get(is, s.restart_v_wall_bound)) ||
+                        !get(is, s.restart_v_start)))
     throw InputError(file.string() + ": truncated adaptive state");
+  if (adaptive == 1 && !v8) s.restart_v_wall_bound = s.restart_v_bound;
   s.restart_hs.clear();
   if (adaptive) {
     s.restart_xb.resize(n);

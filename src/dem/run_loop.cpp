@@ -167,12 +167,14 @@ TimeStepReport System::start() {
   s.v_start = rep.max_speed;
   s.rest_dt = rep.rest_dt;
   s.v_bound = rep.adaptive ? rep.max_speed : std::numeric_limits<double>::infinity();
+  s.v_wall_bound = s.v_bound;
   // An adaptive run's state file goes on with its own step, speed bound and lists.
   const bool adaptive_restart = rep.adaptive && s.restart_v_bound > 0.0 &&
                                 s.restart_vh.size() == s.n() && s.restart_xb.size() == s.n();
   if (adaptive_restart) {
     s.dt = s.restart_dt;
     s.v_bound = s.restart_v_bound;
+    s.v_wall_bound = s.restart_v_wall_bound;
     s.v_start = s.restart_v_start;
   }
   for (std::size_t i = 0; i < s.n(); ++i) {

@@ -93,7 +93,9 @@ struct alignas(64) ThreadData {
   double disp_lo[3] = {0, 0, 0}, disp_hi[3] = {0, 0, 0};
   long over_bound = 0;      // adaptive step: contact-steps approaching faster than the bound
   double worst_over = 0.0;  // their largest approach speed / bound
-  double vrel2 = 0.0, vabs2 = 0.0;  // adaptive step: the speeds of this range (adapt())
+  // Adaptive step: the speeds of this range (adapt()), squared: the fastest approach among the
+  // list pairs, the fastest normal speed at a wall, the fastest grain.
+  double vrel2 = 0.0, vwall2 = 0.0, vabs2 = 0.0;
   bool speeds_taken = false;        // by the last pair loop (its kernel_speeds), for adapt()
   // Sleeping (only when on): counters.
   long asleep = 0, wakeups = 0, slept = 0;
@@ -138,16 +140,16 @@ inline void keep_two_largest(double& m1, double& m2, double d) {
 
 // The adaptive step's speeds (squared), as range_speeds and the pair loop's kernel_speeds take
 // them: a touching pair's relative speed raised by the speed its stored elastic energy can
-// release (|v|^2 + 2 E / m*), and a grain's against a wall it touches (m* = m).
+// release (|v|^2 + 2 E / m*), and a grain's normal speed at a wall it touches (m* = m).
 template <class N>
 inline double touching_pair_speed2(const typename N::param_type& p, double v2, double delta,
                                    double r_eff, double m_eff) {
   return v2 + 2.0 * N::elastic_energy(p, delta, r_eff) / m_eff;
 }
 template <class N>
-inline double touching_wall_speed2(const typename N::param_type& p, double v2, double delta,
+inline double touching_wall_speed2(const typename N::param_type& p, double vn2, double delta,
                                    double r, double inv_m) {
-  return v2 + 2.0 * N::elastic_energy(p, delta, r) * inv_m;
+  return vn2 + 2.0 * N::elastic_energy(p, delta, r) * inv_m;
 }
 
 // Overlaps present at start(): the largest (over the smaller radius), how many exceed the
@@ -162,8 +164,11 @@ struct InitialOverlap {
 
 // One material pair's contact time scales (derive_parameters), from which step_rules evaluates
 // start()'s rules at any speed: Hertz's clamped contact scales as T ~ v^-1/5, Hooke's is fixed.
+// A wall scale is a grain of one material against the box's wall (m* = m, R* = R: at the same
+// speed its contact lasts 2^(1/5) times a pair's of equal Hertz grains).
 struct PairScale {
   bool hertz = true;
+  bool wall = false;
   double duration = 0.0, overlap = 0.0;  // the clamped contact, dimensionless
   double k_hertz_r = 0.0;                // Hertz: 4/3 E* sqrt(R*)
   double w0 = 0.0;                       // Hooke: sqrt(k / m*)
@@ -172,12 +177,14 @@ struct PairScale {
   double size = 1.0;     // min(1, smallest / nominal radius): contact time scales with R
 };
 
-// start()'s three rules at a contact speed and a displacement speed.
+// start()'s three rules at contact speeds (between grains, and normal to a wall) and a
+// displacement speed.
 struct StepRules {
   double contact_time = 0.0, hertz_time = 0.0, overlap = 0.0;
   double dt_contact = 0.0, dt_rayleigh = 0.0, dt_move = 0.0;
   double dt = 0.0;
   const char* limited_by = "contact";
+  bool by_wall = false;  // the shortest contact is a grain's against a wall
 };
 
 inline Vec3 wall_normal(std::uint32_t w) {
@@ -188,6 +195,12 @@ inline Vec3 wall_normal(std::uint32_t w) {
     case 3: return {0, 1, 0};
     default: return {0, -1, 0};
   }
+}
+
+// A grain's speed along wall w's normal, squared: the part of its velocity that closes the gap.
+inline double wall_normal_speed2(const Hot& p, std::uint32_t w) {
+  const double v = w == 0 ? p.vz : w < 3 ? p.vx : p.vy;
+  return v * v;
 }
 
 // Distance from a grain's centre to wall w (numbered as wall_normal), positive inside the box.
@@ -322,14 +335,16 @@ struct System::Impl {
   double rmin = 0.0, rayleigh_min = 0.0;
   double v_start = 0.0;   // the speed start() set the step for
   double rest_dt = 0.0;   // the at-rest step: the adaptive step's ceiling
-  double v_bound = std::numeric_limits<double>::infinity();  // the step's contact speed
+  // The contact speeds the step is set for, between grains and normal to a wall.
+  double v_bound = std::numeric_limits<double>::infinity();
+  double v_wall_bound = std::numeric_limits<double>::infinity();
   bool rebuilt = false;   // a list rebuild in this step (the adaptive step re-checks)
   long dt_updates = 0;
   std::vector<StepChange> dt_log;
   std::vector<Vec3> restart_xb;  // reference positions of the saved lists (adaptive restart)
   std::vector<float> restart_hs;  // and their skins (v6; older files: one skin for all)
   float restart_hb = 0.0f;        // the base half skin they were built with
-  double restart_v_bound = 0.0, restart_v_start = 0.0;
+  double restart_v_bound = 0.0, restart_v_wall_bound = 0.0, restart_v_start = 0.0;
   Diagnostics diag;
   // The pair loop, and the same loop also taking the adaptive step's speeds for the update that
   // follows it (nullptr when sleeping: adapt() then scans the lists itself).
@@ -365,7 +380,7 @@ struct System::Impl {
   InitialOverlap initial_overlaps() const;
   template <class N>
   InitialOverlap initial_overlaps(const std::vector<PairParam<N>>& pp) const;
-  StepRules step_rules(double v_contact, double v_move) const;
+  StepRules step_rules(double v_contact, double v_wall, double v_move) const;
   void change_dt(double new_dt);
   void adapt();
   void adapt_if_due();

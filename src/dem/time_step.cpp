@@ -211,13 +211,38 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
       bar_min = std::min(bar_min, std::min(bar_wave_speed(ma), bar_wave_speed(mb)));
     }
   }
+  // And each material present against the walls: the force law of the wall loop, m* = m and
+  // R* = R of a grain of nominal radius.
+  for (int a = 0; a < nmat && opt.effects.walls; ++a) {
+    if (!count[a]) continue;
+    const int k = uniform ? 0 : a * nmat + box.wall_material;
+    PairScale sc;
+    sc.wall = true;
+    sc.r_eff = sc.r_small = nominal_r(a);
+    sc.m_eff = mass_of(a, sc.r_eff);
+    sc.e_star = effective_youngs_modulus(mats[a], mats[box.wall_material]);
+    sc.size = std::min(1.0, rmin_m[a] / sc.r_eff);
+    sc.hertz = opt.model == NormalModel::kHertz;
+    if (sc.hertz) {
+      const auto& p = hertz[k].n;
+      const ClampedContact cc = hertz_clamped_contact(p.damping);
+      sc.duration = cc.duration, sc.overlap = cc.max_overlap;
+      sc.k_hertz_r = p.k_hertz * std::sqrt(sc.r_eff);
+    } else {
+      const auto& p = hooke[k].n;
+      const ClampedContact cc = hooke_clamped_contact(p.damping_ratio);
+      sc.duration = cc.duration, sc.overlap = cc.max_overlap;
+      sc.w0 = std::sqrt(p.k / sc.m_eff);
+    }
+    scales.push_back(sc);
+  }
   double tr = 1e300;
   for (int a = 0; a < nmat; ++a)
     if (count[a]) tr = std::min(tr, rayleigh_time(mats[a], rmin_m[a]));
   rayleigh_min = tr;
   this->rmin = rmin;
 
-  const StepRules rules = step_rules(vmax, vmax);
+  const StepRules rules = step_rules(vmax, vmax, vmax);
   const double overlap_max = rules.overlap;
   rep.contact_time = rules.contact_time;
   rep.hertz_elastic_time = rules.hertz_time;
@@ -236,7 +261,7 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   rep.adaptive = adaptive_on();
   if (rep.adaptive) {
     const double v0 = std::max(opt.adapt_min_speed, 1e-6);
-    rep.rest_dt = std::max(rep.dt, step_rules(v0, v0).dt);
+    rep.rest_dt = std::max(rep.dt, step_rules(v0, v0, v0).dt);
   }
   skin = opt.skin > 0.0 ? opt.skin : std::max(0.3 * rmax, 2.5 * vmax * rep.dt);
   rep.skin = skin;
@@ -265,22 +290,23 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   }
 }
 
-StepRules System::Impl::step_rules(double v_contact, double v_move) const {
+StepRules System::Impl::step_rules(double v_contact, double v_wall, double v_move) const {
   StepRules r;
   r.contact_time = r.hertz_time = 1e300;
   for (const PairScale& p : scales) {
+    const double v = p.wall ? v_wall : v_contact;
     double tc;
     if (p.hertz) {
-      const double T = hertz_time_unit(p.k_hertz_r, p.m_eff, v_contact);
+      const double T = hertz_time_unit(p.k_hertz_r, p.m_eff, v);
       tc = p.duration * T;
-      r.overlap = std::max(r.overlap, p.overlap * v_contact * T / p.r_small);
+      r.overlap = std::max(r.overlap, p.overlap * v * T / p.r_small);
     } else {
       tc = p.duration / p.w0;
-      r.overlap = std::max(r.overlap, p.overlap * v_contact / p.w0 / p.r_small);
+      r.overlap = std::max(r.overlap, p.overlap * v / p.w0 / p.r_small);
     }
-    r.contact_time = std::min(r.contact_time, tc * p.size);
-    r.hertz_time = std::min(r.hertz_time, hertz_elastic_contact_time(p.e_star, p.r_eff, p.m_eff,
-                                                                     v_contact) * p.size);
+    if (tc * p.size < r.contact_time) r.contact_time = tc * p.size, r.by_wall = p.wall;
+    r.hertz_time =
+        std::min(r.hertz_time, hertz_elastic_contact_time(p.e_star, p.r_eff, p.m_eff, v) * p.size);
   }
   r.dt_contact = r.contact_time / opt.steps_per_contact;
   r.dt_rayleigh = opt.rayleigh_fraction * rayleigh_min;
@@ -307,14 +333,15 @@ void System::Impl::change_dt(double new_dt) {
 
 namespace {
 // The adaptive step's speeds over one thread's range: the fastest relative approach possible
-// among its list pairs and wall entries (|v_i - v_j|, and for a touching pair the speed its
-// stored elastic energy releases: |v|^2 + 2 E / m*), and the fastest grain. A pair of sleepers
-// is frozen and releases nothing until one of them wakes, which the next update sees. Where
-// nothing sleeps the pair loop takes the same values in the step before the update
+// among its list pairs (|v_i - v_j|, and for a touching pair the speed its stored elastic energy
+// releases: |v|^2 + 2 E / m*), the fastest normal speed of its wall entries (|v . n|: a flat wall
+// is closed in on along its normal alone; touching, raised the same way), and the fastest grain. A
+// pair of sleepers is frozen and releases nothing until one of them wakes, which the next update
+// sees. Where nothing sleeps the pair loop takes the same values in the step before the update
 // (force_kernel's kSpeeds), and adapt() uses those.
 template <class N>
 void range_speeds(const System::Impl& s, const std::vector<PairParam<N>>& pp, ThreadData& T) {
-  double vrel2 = 0.0, vabs2 = 0.0;
+  double vrel2 = 0.0, vwall2 = 0.0, vabs2 = 0.0;
   const std::uint8_t* st = s.sleeping() ? s.state.data() : nullptr;
   for (std::size_t i = T.begin; i < T.end; ++i) {
     const Hot& pi = s.hot[i];
@@ -337,15 +364,16 @@ void range_speeds(const System::Impl& s, const std::vector<PairParam<N>>& pp, Th
   }
   for (const WallEntry& w : T.walls) {
     const Hot& p = s.hot[w.i];
-    double v2 = p.vx * p.vx + p.vy * p.vy + p.vz * p.vz;
+    double v2 = wall_normal_speed2(p, w.w);
     const double dist = wall_distance(p, w.w, s.box);
     if (dist < p.r) {
       const auto& P = pp[s.uniform ? 0 : s.mat[w.i] * s.nmat + s.box.wall_material];
       v2 = touching_wall_speed2<N>(P.n, v2, p.r - dist, p.r, p.inv_m);
     }
-    vrel2 = std::max(vrel2, v2);
+    vwall2 = std::max(vwall2, v2);
   }
   T.vrel2 = vrel2;
+  T.vwall2 = vwall2;
   T.vabs2 = vabs2;
 }
 }  // namespace
@@ -365,22 +393,30 @@ void System::Impl::adapt() {
         range_speeds<HookeNormal>(*this, hooke, T);
     }
   }
-  double vrel2 = 0.0, vabs2 = 0.0;
-  for (const ThreadData& T : td) vrel2 = std::max(vrel2, T.vrel2), vabs2 = std::max(vabs2, T.vabs2);
+  double vrel2 = 0.0, vwall2 = 0.0, vabs2 = 0.0;
+  for (const ThreadData& T : td) {
+    vrel2 = std::max(vrel2, T.vrel2);
+    vwall2 = std::max(vwall2, T.vwall2);
+    vabs2 = std::max(vabs2, T.vabs2);
+  }
   // Contacts: the margin, capped at the speed start() set the step for (or the measured one, if
   // faster). Displacement: the full margin, so a grain must double its speed between two
   // updates to move more than max_step_fraction R in a step (Diagnostics::fast_moves).
-  const double vc = std::max(opt.adapt_min_speed,
-                             std::min(opt.adapt_margin * std::sqrt(vrel2),
-                                      std::max(v_start, std::sqrt(vrel2))));
+  auto contact_speed = [&](double v2) {
+    const double v = std::sqrt(v2);
+    return std::max(opt.adapt_min_speed, std::min(opt.adapt_margin * v, std::max(v_start, v)));
+  };
+  const double vc = contact_speed(vrel2), vw = contact_speed(vwall2);
   const double vm = std::max(opt.adapt_min_speed, opt.adapt_margin * std::sqrt(vabs2));
-  const double want = std::min(step_rules(vc, vm).dt, rest_dt);
+  const StepRules rules = step_rules(vc, vw, vm);
+  const double want = std::min(rules.dt, rest_dt);
   const double next = std::min(want, opt.adapt_growth * dt);
   ++dt_updates;
   v_bound = vc;
+  v_wall_bound = vw;
   if (next != dt) {
     change_dt(next);
-    dt_log.push_back({nstep, t, dt, vc});
+    dt_log.push_back({nstep, t, dt, rules.by_wall ? vw : vc});
   }
 }
 

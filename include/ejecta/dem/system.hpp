@@ -104,14 +104,16 @@ struct SystemOptions {
   // Adaptive time step (off by default; dt = 0 only). The step is re-chosen by start()'s rules
   // (contact time / Rayleigh / displacement, the same code) every adapt_every steps and after
   // every list rebuild, for the speeds present instead of max_speed: the contact rules at
-  // adapt_margin x the fastest relative approach possible among the Verlet-list pairs and the
-  // grains listed at a wall (|v_i - v_j|, raised by the speed a touching pair's stored elastic
-  // energy can release), the displacement rule at adapt_margin x the fastest grain. Pairs not in
-  // a list cannot touch before the next rebuild, which re-checks. The margin is capped at
-  // max(max_speed, measured): while the measured speeds stay below max_speed the step is never
-  // shorter than the fixed one. The step grows by at most adapt_growth per update, shrinks at
-  // once, and never exceeds the at-rest step (the rules at adapt_min_speed). Contacts that still
-  // approach faster than the speed the step was set for are counted (Diagnostics::over_bound).
+  // adapt_margin x the fastest relative approach possible among the Verlet-list pairs
+  // (|v_i - v_j|, raised by the speed a touching pair's stored elastic energy can release) and,
+  // for a grain's contact with a wall (longer: m* = m, R* = R), at adapt_margin x the fastest
+  // speed along a wall's normal among the grains listed at it; the displacement rule at
+  // adapt_margin x the fastest grain. Pairs not in a list cannot touch before the next rebuild,
+  // which re-checks. The margin is capped at max(max_speed, measured): while the measured
+  // speeds stay below max_speed the step is never shorter than the fixed one. The step grows by at
+  // most adapt_growth per update, shrinks at once, and never exceeds the at-rest step (the rules at
+  // adapt_min_speed). Contacts that still approach faster than the speed the step was set for are
+  // counted (Diagnostics::over_bound).
   bool adaptive_dt = false;
   int adapt_every = 10;
   double adapt_margin = 2.0;
