@@ -414,13 +414,20 @@ struct WallBounce {
   Diagnostics diag;
 };
 
-WallBounce adaptive_wall_bounce(double e) {
+// One Hertz grain in a box with walls, the adaptive step on; the scene's max_speed is low, so
+// start() sets the step for the grain's own speed.
+SystemOptions adaptive_wall_options() {
   SystemOptions o;
   o.model = NormalModel::kHertz;
   o.effects.walls = true;
   o.max_speed = 0.5;  // raised to the grain's 20 m/s by start()
   o.threads = 1;
   o.adaptive_dt = true;
+  return o;
+}
+
+WallBounce adaptive_wall_bounce(double e) {
+  const SystemOptions o = adaptive_wall_options();
   Box box;
   box.lo = {-0.01, -0.01, 0.0};
   box.hi = {0.01, 0.01, 0.05};
@@ -489,12 +496,7 @@ TEST(AdaptiveStep, GrainHittingTheFloorFastKeepsTheRestitution) {
 // step is set by its speed along the wall's normal (none here), not by its speed, and grows to
 // the at-rest one, capped only by the displacement rule at 20 m/s.
 TEST(AdaptiveStep, GrainGlidingAlongAWallDoesNotShortenTheStep) {
-  SystemOptions o;
-  o.model = NormalModel::kHertz;
-  o.effects.walls = true;
-  o.max_speed = 0.5;  // raised to the grain's 20 m/s by start()
-  o.threads = 1;
-  o.adaptive_dt = true;
+  const SystemOptions o = adaptive_wall_options();
   Box box;
   box.lo = {-0.01, -0.05, 0.0};
   box.hi = {0.01, 0.05, 0.05};

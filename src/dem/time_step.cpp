@@ -183,6 +183,22 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   // Time scales for the pairs present (grain-grain, and grain-wall which is longer), kept for
   // step_rules (start() now, the adaptive step later).
   scales.clear();
+  // The contact law's part of a scale, from the parameters of pair k, for the pair's m* and R*.
+  auto add_scale = [&](PairScale sc, int k) {
+    sc.hertz = opt.model == NormalModel::kHertz;
+    if (sc.hertz) {
+      const auto& p = hertz[k].n;
+      const ClampedContact cc = hertz_clamped_contact(p.damping);
+      sc.duration = cc.duration, sc.overlap = cc.max_overlap;
+      sc.k_hertz_r = p.k_hertz * std::sqrt(sc.r_eff);
+    } else {
+      const auto& p = hooke[k].n;
+      const ClampedContact cc = hooke_clamped_contact(p.damping_ratio);
+      sc.duration = cc.duration, sc.overlap = cc.max_overlap;
+      sc.w0 = std::sqrt(p.k / sc.m_eff);
+    }
+    scales.push_back(sc);
+  };
   double bar_min = 1e300;
   for (int a = 0; a < nmat; ++a) {
     for (int b = 0; b < nmat; ++b) {
@@ -195,19 +211,7 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
       sc.e_star = effective_youngs_modulus(ma, mb);
       sc.r_small = std::min(ra, rb);
       sc.size = std::min(1.0, rmin_m[a] / ra);  // contact time scales with R at fixed material
-      sc.hertz = opt.model == NormalModel::kHertz;
-      if (sc.hertz) {
-        const auto& p = hertz[k].n;
-        const ClampedContact cc = hertz_clamped_contact(p.damping);
-        sc.duration = cc.duration, sc.overlap = cc.max_overlap;
-        sc.k_hertz_r = p.k_hertz * std::sqrt(sc.r_eff);
-      } else {
-        const auto& p = hooke[k].n;
-        const ClampedContact cc = hooke_clamped_contact(p.damping_ratio);
-        sc.duration = cc.duration, sc.overlap = cc.max_overlap;
-        sc.w0 = std::sqrt(p.k / sc.m_eff);
-      }
-      scales.push_back(sc);
+      add_scale(sc, k);
       bar_min = std::min(bar_min, std::min(bar_wave_speed(ma), bar_wave_speed(mb)));
     }
   }
@@ -222,19 +226,7 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
     sc.m_eff = mass_of(a, sc.r_eff);
     sc.e_star = effective_youngs_modulus(mats[a], mats[box.wall_material]);
     sc.size = std::min(1.0, rmin_m[a] / sc.r_eff);
-    sc.hertz = opt.model == NormalModel::kHertz;
-    if (sc.hertz) {
-      const auto& p = hertz[k].n;
-      const ClampedContact cc = hertz_clamped_contact(p.damping);
-      sc.duration = cc.duration, sc.overlap = cc.max_overlap;
-      sc.k_hertz_r = p.k_hertz * std::sqrt(sc.r_eff);
-    } else {
-      const auto& p = hooke[k].n;
-      const ClampedContact cc = hooke_clamped_contact(p.damping_ratio);
-      sc.duration = cc.duration, sc.overlap = cc.max_overlap;
-      sc.w0 = std::sqrt(p.k / sc.m_eff);
-    }
-    scales.push_back(sc);
+    add_scale(sc, k);
   }
   double tr = 1e300;
   for (int a = 0; a < nmat; ++a)
