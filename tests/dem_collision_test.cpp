@@ -410,7 +410,6 @@ struct WallBounce {
   double restitution = 0;
   double dt_flight = 0, dt_contact = 0, dt_fixed = 0;  // largest in flight, at first touch
   long steps_touching = 0;
-  double steps_per_contact = 0;  // asked for
   Diagnostics diag;
 };
 
@@ -443,7 +442,6 @@ WallBounce adaptive_wall_bounce(double e) {
   System s(o, {paper_grain(e)}, box);
   s.add_particle({0, 0, 0.01}, {0, 0, -v}, r, 0, 1);
   s.start();
-  w.steps_per_contact = o.steps_per_contact;
   bool touched = false;
   for (long k = 0; k < 100000; ++k) {
     s.step();
@@ -482,7 +480,7 @@ TEST(AdaptiveStep, GrainHittingTheFloorFastKeepsTheRestitution) {
     // and was back for the contact: the wall's, longer than the pair contact's
     EXPECT_GT(w.dt_contact, w.dt_fixed) << "e " << e;
     EXPECT_LE(w.dt_contact, std::pow(2.0, 0.2) * w.dt_fixed * (1 + 1e-12)) << "e " << e;
-    EXPECT_GE(w.steps_touching, w.steps_per_contact) << "e " << e;
+    EXPECT_GE(w.steps_touching, adaptive_wall_options().steps_per_contact) << "e " << e;
     EXPECT_EQ(w.diag.over_bound, 0) << "e " << e;
     EXPECT_EQ(w.diag.fast_moves, 0) << "e " << e;
     std::printf(

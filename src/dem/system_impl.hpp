@@ -199,7 +199,8 @@ inline Vec3 wall_normal(std::uint32_t w) {
 
 // A grain's speed along wall w's normal, squared: the part of its velocity that closes the gap.
 inline double wall_normal_speed2(const Hot& p, std::uint32_t w) {
-  const double v = w == 0 ? p.vz : w < 3 ? p.vx : p.vy;
+  const Vec3 n = wall_normal(w);
+  const double v = p.vx * n.x + p.vy * n.y + p.vz * n.z;
   return v * v;
 }
 

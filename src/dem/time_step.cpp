@@ -204,7 +204,7 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
     for (int b = 0; b < nmat; ++b) {
       if (!count[a] || !count[b]) continue;
       const Material &ma = mats[a], &mb = mats[b];
-      const int k = uniform ? 0 : a * nmat + b;
+      const int k = pair_index(a, b);
       const double ra = nominal_r(a), rb = nominal_r(b);
       PairScale sc;
       pair_mass_radius(a, b, sc.m_eff, sc.r_eff);
@@ -219,7 +219,7 @@ void System::Impl::derive_parameters(TimeStepReport& rep) {
   // R* = R of a grain of nominal radius.
   for (int a = 0; a < nmat && opt.effects.walls; ++a) {
     if (!count[a]) continue;
-    const int k = uniform ? 0 : a * nmat + box.wall_material;
+    const int k = pair_index(a, box.wall_material);
     PairScale sc;
     sc.wall = true;
     sc.r_eff = sc.r_small = nominal_r(a);
