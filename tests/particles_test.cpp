@@ -6,6 +6,7 @@
 #include "ejecta/analysis/particles.hpp"
 
 #include <gtest/gtest.h>
+#include <zlib.h>
 
 #include <cmath>
 #include <cstdio>
@@ -18,7 +19,10 @@
 
 #include "ejecta/analysis/analysis.hpp"
 #include "ejecta/core/error.hpp"
+#include "ejecta/dem/scene.hpp"
+#include "ejecta/dem/system.hpp"
 #include "ejecta/stages/fit.hpp"
+#include "test_support.hpp"
 
 namespace fs = std::filesystem;
 using ejecta::CraterMeasurement;
@@ -124,6 +128,54 @@ TEST(DumpReader, GzipReadsTheSameAsPlain) {
     EXPECT_EQ(gz[i].vz, plain[i].vz);
     EXPECT_EQ(gz[i].id, plain[i].id);
   }
+}
+
+// The DEM's dump writer formats and compresses a large system in one slice per thread, each slice
+// a gzip member of its own: the reader takes the members as one stream, and the text is the same
+// whatever the thread count.
+TEST(DumpWriter, GzipMembersOfEachThreadReadAsOneFile) {
+  namespace dem = ejecta::dem;
+  const ejecta::test::TempDir tmp;
+  auto bytes = [](const fs::path& f, bool gzip) {
+    std::string text;
+    gzFile in = gzopen(f.c_str(), "rb");  // reads plain files as they are
+    char buf[1 << 16];
+    for (int n; (n = gzread(in, buf, sizeof buf)) > 0;) text.append(buf, n);
+    gzclose(in);
+    EXPECT_EQ(gzip, text.size() > fs::file_size(f)) << f;
+    return text;
+  };
+  constexpr int kGrains = 50000;
+  std::vector<std::string> texts;
+  for (int threads : {1, 2}) {
+    dem::SystemOptions o;
+    o.threads = threads;
+    dem::System s(o, {dem::Material{}}, dem::Box{});
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<double> u(-0.09, 0.09);
+    for (int i = 0; i < kGrains; ++i)
+      s.add_particle({u(rng), u(rng), 0.1 + u(rng)}, {u(rng), u(rng), 100 * u(rng)},
+                     0.7e-3 * (1 + u(rng)), 0, 1 + i % 2);
+    const fs::path gz = tmp / ("t" + std::to_string(threads) + ".txt.gz");
+    const fs::path plain = tmp / ("t" + std::to_string(threads) + ".txt");
+    dem::write_dump(s, 1234, gz, true);
+    dem::write_dump(s, 1234, plain, false);
+    const std::string text = bytes(gz, true);
+    EXPECT_EQ(text, bytes(plain, false)) << threads << " threads";
+    texts.push_back(text);
+    const std::vector<Snapshot> snaps = ejecta::read_dump(gz);
+    ASSERT_EQ(snaps.size(), 1u);
+    ASSERT_EQ(snaps[0].size(), static_cast<std::size_t>(kGrains));
+    EXPECT_EQ(snaps[0].step, 1234);
+    for (std::size_t i : {std::size_t{0}, std::size_t{kGrains / 2}, std::size_t{kGrains - 1}}) {
+      EXPECT_EQ(snaps[0].id[i], static_cast<std::int64_t>(i) + 1);
+      EXPECT_EQ(snaps[0].type[i], 1 + static_cast<int>(i) % 2);
+      EXPECT_NEAR(snaps[0].x[i], s.position(i).x, 1e-9 * 0.1);  // %.9g
+      EXPECT_NEAR(snaps[0].vz[i], s.velocity(i).z, 1e-8 * 9);
+      EXPECT_NEAR(snaps[0].radius[i], s.radius(i), 1e-9 * 1.4e-3);
+    }
+  }
+  EXPECT_EQ(texts[0], texts[1]);
 }
 
 TEST(DumpReader, OptionalColumnsTakeDefaultsAndCrlfIsAccepted) {

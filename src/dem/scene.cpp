@@ -1,7 +1,5 @@
 #include "ejecta/dem/scene.hpp"
 
-#include <zlib.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -134,44 +132,6 @@ double packing_fraction(const System& s, double z_lo, double z_hi, double inset)
         if (!g.free({x, y, z}, 0.0)) ++inside;
       }
   return total ? static_cast<double>(inside) / total : 0.0;
-}
-
-// ---------------------------------------------------------------------------------------------
-
-void write_dump(const System& s, long step, const std::filesystem::path& file, bool gzip) {
-  std::vector<std::size_t> order(s.size());
-  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return s.id(a) < s.id(b); });
-  const Box& b = s.box();
-  double ztop = b.lo.z;
-  for (std::size_t i = 0; i < s.size(); ++i) ztop = std::max(ztop, s.position(i).z + s.radius(i));
-  std::string out;
-  out.reserve(s.size() * 110 + 256);
-  char line[512];
-  std::snprintf(line, sizeof line,
-                "ITEM: TIMESTEP\n%ld\nITEM: NUMBER OF ATOMS\n%zu\nITEM: BOX BOUNDS ff ff mm\n"
-                "%.9g %.9g\n%.9g %.9g\n%.9g %.9g\nITEM: ATOMS id type x y z vx vy vz radius \n",
-                step, s.size(), b.lo.x, b.hi.x, b.lo.y, b.hi.y, b.lo.z, ztop);
-  out += line;
-  for (std::size_t i : order) {
-    const Vec3 p = s.position(i), v = s.velocity(i);
-    std::snprintf(line, sizeof line, "%u %d %.9g %.9g %.9g %.9g %.9g %.9g %.9g \n", s.id(i) + 1,
-                  s.type(i), p.x, p.y, p.z, v.x, v.y, v.z, s.radius(i));
-    out += line;
-  }
-  const std::filesystem::path tmp = file.string() + ".part";
-  if (gzip) {
-    gzFile f = gzopen(tmp.c_str(), "wb6");
-    if (!f) throw InputError(file.string() + ": cannot write");
-    const bool ok = gzwrite(f, out.data(), static_cast<unsigned>(out.size())) ==
-                    static_cast<int>(out.size());
-    if (gzclose(f) != Z_OK || !ok) throw InputError(file.string() + ": write failed");
-  } else {
-    std::ofstream os(tmp, std::ios::binary);
-    os << out;
-    if (!os) throw InputError(file.string() + ": write failed");
-  }
-  std::filesystem::rename(tmp, file);
 }
 
 // ---------------------------------------------------------------------------------------------
