@@ -9,9 +9,11 @@
 #include <zlib.h>
 
 #include <cmath>
-#include <cstdio>
 #include <cstdint>
+#include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <numbers>
 #include <random>
 #include <string>
@@ -145,6 +147,31 @@ TEST(DumpWriter, GzipMembersOfEachThreadReadAsOneFile) {
     EXPECT_EQ(gzip, text.size() > fs::file_size(f)) << f;
     return text;
   };
+  // The gzip members in a file: inflated one after another to the end.
+  auto members = [](const fs::path& f) {
+    std::ifstream in(f, std::ios::binary);
+    const std::string data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    z_stream z{};
+    EXPECT_EQ(inflateInit2(&z, 15 + 16), Z_OK);
+    z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(data.data()));
+    z.avail_in = static_cast<uInt>(data.size());
+    std::vector<Bytef> out(1 << 16);
+    int count = 0;
+    while (z.avail_in > 0) {
+      z.next_out = out.data();
+      z.avail_out = static_cast<uInt>(out.size());
+      const int rc = inflate(&z, Z_NO_FLUSH);
+      if (rc == Z_STREAM_END) {
+        ++count;
+        inflateReset(&z);
+      } else if (rc != Z_OK) {
+        ADD_FAILURE() << f << ": inflate " << rc;
+        break;
+      }
+    }
+    inflateEnd(&z);
+    return count;
+  };
   constexpr int kGrains = 50000;
   std::vector<std::string> texts;
   for (int threads : {1, 2}) {
@@ -160,6 +187,7 @@ TEST(DumpWriter, GzipMembersOfEachThreadReadAsOneFile) {
     const fs::path plain = tmp / ("t" + std::to_string(threads) + ".txt");
     dem::write_dump(s, 1234, gz, true);
     dem::write_dump(s, 1234, plain, false);
+    EXPECT_EQ(members(gz), threads);  // 50,000 grains: a slice per thread
     const std::string text = bytes(gz, true);
     EXPECT_EQ(text, bytes(plain, false)) << threads << " threads";
     texts.push_back(text);

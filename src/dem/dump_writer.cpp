@@ -11,6 +11,7 @@
 #include <fstream>
 #include <numeric>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "ejecta/core/error.hpp"
@@ -29,11 +30,12 @@ char* put_number(char* p, double v) {
   return std::to_chars(p, p + 24, v, std::chars_format::general, 9).ptr;
 }
 
-// The ATOMS lines of the grains order[begin, end): "id type x y z vx vy vz radius \n".
+// `prefix` and then the ATOMS lines of the grains order[begin, end):
+// "id type x y z vx vy vz radius \n".
 std::string format_lines(const System& s, const std::vector<std::uint32_t>& order,
-                         std::size_t begin, std::size_t end) {
-  std::string out((end - begin) * kMaxLine, '\0');
-  char* p = out.data();
+                         std::size_t begin, std::size_t end, std::string_view prefix) {
+  std::string out(prefix.size() + (end - begin) * kMaxLine, '\0');
+  char* p = std::copy(prefix.begin(), prefix.end(), out.data());
   for (std::size_t k = begin; k < end; ++k) {
     const std::size_t i = order[k];
     const Vec3 x = s.position(i), v = s.velocity(i);
@@ -91,8 +93,8 @@ void write_dump(const System& s, long step, const std::filesystem::path& file, b
   bool ok = true;
 #pragma omp parallel for num_threads(parts) schedule(static, 1) reduction(&& : ok)
   for (int p = 0; p < parts; ++p) {
-    std::string text = p == 0 ? std::string(header) : std::string();
-    text += format_lines(s, order, n * p / parts, n * (p + 1) / parts);
+    std::string text =
+        format_lines(s, order, n * p / parts, n * (p + 1) / parts, p == 0 ? header : "");
     pieces[p] = gzip ? gzip_member(text) : std::move(text);
     ok = ok && !pieces[p].empty();
   }
