@@ -293,15 +293,13 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
       const double d2 = dx * dx + dy * dy + dz * dz;
       const double rs = pi.r + pj.r;
-      if (d2 >= rs * rs) {
-        if constexpr (kFric) T.hist[k] = {};
-        if constexpr (kSpeeds) {  // apart: the relative speed (a touching pair's is in its batch)
-          const double vx = pi.vx - pj.vx, vy = pi.vy - pj.vy, vz = pi.vz - pj.vz;
-          vrel2 = std::max(vrel2, vx * vx + vy * vy + vz * vz);
+      const bool touch = d2 < rs * rs;
+      if constexpr (kSleep) {
+        if (!touch) {
+          if constexpr (kFric) T.hist[k] = {};
+          continue;
         }
-        continue;
-      }
-      if constexpr (kSleep) {  // touches of fast grains, for the next step's sleep decisions
+        // Touches of fast grains, for the next step's sleep decisions.
         const std::uint8_t sj = st[j];
         if (sj & kFast) s.marks[i] |= kMarkHot;
         // A sleeper whose touching grain has just woken gains this contact's force.
@@ -311,20 +309,29 @@ void force_kernel(System::Impl& s, ThreadData& T) {
           if ((si & kChanged) && (sj & kAsleep)) s.marks[j] |= kMarkShift;
         }
       }
-      const int q = B.n++;
+      // The pair's record goes into the batch's next slot whether it touches or not, and the
+      // slot is kept only when it does: no branch for the loop to mispredict where two in five
+      // of the list pairs are apart (the benchmark bed at rest).
+      const int q = B.n;
+      B.n += touch;
       B.k[q] = k, B.i[q] = static_cast<std::uint32_t>(i), B.j[q] = j;
       B.param[q] = uniform ? 0 : mi + mat[j];
       B.dx[q] = dx, B.dy[q] = dy, B.dz[q] = dz;
-      B.vx[q] = pi.vx - pj.vx, B.vy[q] = pi.vy - pj.vy, B.vz[q] = pi.vz - pj.vz;
+      const double vx = pi.vx - pj.vx, vy = pi.vy - pj.vy, vz = pi.vz - pj.vz;
+      B.vx[q] = vx, B.vy[q] = vy, B.vz[q] = vz;
       B.ri[q] = pi.r, B.rj[q] = pj.r;
       B.inv_m[q] = pi.inv_m + pj.inv_m;
+      // Apart: the relative speed (a touching pair's is in its batch).
+      if constexpr (kSpeeds) vrel2 = std::max(vrel2, touch ? 0.0 : vx * vx + vy * vy + vz * vz);
       if constexpr (kFric) {
         const Rot& wj = rot[j];
         B.ax[q] = pi.r * wi.x + pj.r * wj.x;
         B.ay[q] = pi.r * wi.y + pj.r * wj.y;
         B.az[q] = pi.r * wi.z + pj.r * wj.z;
-        const Vec3& h = T.hist[k];
+        // A touching pair's history comes back from the batch; a pair apart has none.
+        Vec3& h = T.hist[k];
         B.hx[q] = h.x, B.hy[q] = h.y, B.hz[q] = h.z;
+        h = {};
         if constexpr (kRoll) {
           B.wx[q] = wi.x - wj.x, B.wy[q] = wi.y - wj.y, B.wz[q] = wi.z - wj.z;
           B.inv_i[q] = wi.inv_i + wj.inv_i;
