@@ -26,24 +26,25 @@ inline double contact_area(double d, double a, double b) {
 
 // Touching pairs between the pair loop's search and their forces: what each pair's force needs,
 // copied from the two grains' records, and what the force pass gives back. kBatch pairs of
-// ~40 doubles: 20 kB, in the first-level cache.
+// ~43 doubles: 22 kB, in the first-level cache.
 constexpr int kBatch = 64;
 struct alignas(64) PairBatch {
   int n = 0;
   alignas(64) std::uint32_t k[kBatch], i[kBatch], j[kBatch], param[kBatch];
   // In: centre offset i - j, relative velocity, radii, inv_m_i + inv_m_j; with friction
-  // r_i w_i + r_j w_j and the history (out: the new one); with rolling w_i - w_j and
-  // inv_I_i + inv_I_j.
+  // r_i w_i + r_j w_j and the history; with rolling w_i - w_j and inv_I_i + inv_I_j.
   alignas(64) double dx[kBatch], dy[kBatch], dz[kBatch];
   alignas(64) double vx[kBatch], vy[kBatch], vz[kBatch];
   alignas(64) double ri[kBatch], rj[kBatch], inv_m[kBatch];
   alignas(64) double ax[kBatch], ay[kBatch], az[kBatch];
   alignas(64) double hx[kBatch], hy[kBatch], hz[kBatch];
   alignas(64) double wx[kBatch], wy[kBatch], wz[kBatch], inv_i[kBatch];
-  // Out: the force on i (j gets minus it) and the torques on i and on j.
+  // Out: the force on i (j gets minus it), the torques on i and on j, the new history (apart
+  // from the old one, so that a batch can be evaluated again).
   alignas(64) double fx[kBatch], fy[kBatch], fz[kBatch];
   alignas(64) double tix[kBatch], tiy[kBatch], tiz[kBatch];
   alignas(64) double tjx[kBatch], tjy[kBatch], tjz[kBatch];
+  alignas(64) double new_hx[kBatch], new_hy[kBatch], new_hz[kBatch];
   // Each pair's overlap / R_min, approach speed and speed / bound where it counts, else 0.
   alignas(64) double overlap[kBatch], supersonic[kBatch], over_bound[kBatch];
   // The adaptive step's speed (squared) of the pair, where the pass takes it (range_speeds).
@@ -54,17 +55,25 @@ struct StepConstants {
   double dt, inv_dt, dt_hist, warn, vbound;
 };
 
+// A batch's counts of contact-steps: overlaps beyond the warning, faster than the bar wave,
+// faster than the step's bound, and first touches.
+struct BatchCounts {
+  long over = 0, super = 0, bound = 0, entries = 0;
+};
+
 // The forces of a batch of touching pairs, lane by lane (no branches: both sides of each choice
-// are computed and one kept), and the overlap, wave-speed and step-bound counts.
-template <class N, bool kFric, bool kRoll, bool kCoh, bool kSpeeds>
-void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc, ThreadData& T) {
+// are computed and one kept), and the overlap, wave-speed and step-bound counts. kEntry: with
+// the exact impulse of a first touch's partial step; without, the pass only counts the first
+// touches (the lanes that would need it).
+template <class N, bool kFric, bool kRoll, bool kCoh, bool kSpeeds, bool kEntry>
+BatchCounts evaluate_lanes(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc) {
   const double dt = sc.dt, inv_dt = sc.inv_dt, dt_hist = sc.dt_hist, warn = sc.warn,
                vbound = sc.vbound;
-  long n_over = 0, n_super = 0, n_bound = 0;
+  long n_over = 0, n_super = 0, n_bound = 0, n_entry = 0;
   const int n = B.n;
   // (The extremes are taken in a loop of their own: clang vectorises no floating-point maximum
   // without -ffinite-math-only.)
-#pragma omp simd reduction(+ : n_over, n_super, n_bound)
+#pragma omp simd reduction(+ : n_over, n_super, n_bound, n_entry)
   for (int q = 0; q < n; ++q) {
     const PairParam<N>& P = pp[B.param[q]];
     const double dx = B.dx[q], dy = B.dy[q], dz = B.dz[q];
@@ -79,9 +88,15 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
     const double r_eff = ri * rj / rs;
     const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, r_eff);
     const bool entry = delta < vn * dt;  // first touch within this step (so vn > 0)
-    const double vn_entry = entry ? vn : 1.0;
-    const double fd_entry =
-        N::entry_impulse(P.n, vn_entry, m_eff, r_eff, delta / vn_entry + 0.5 * dt) * inv_dt;
+    n_entry += entry;
+    // (Without kEntry c.fd still goes through the choice: fused into fn's sum as a multiply-add
+    // it would round otherwise than in the pass with kEntry.)
+    double fd_entry = 0.0;
+    if constexpr (kEntry) {
+      const double vn_entry = entry ? vn : 1.0;
+      fd_entry =
+          N::entry_impulse(P.n, vn_entry, m_eff, r_eff, delta / vn_entry + 0.5 * dt) * inv_dt;
+    }
     const double fd = entry ? fd_entry : c.fd;
     const double fn = c.fe + fd > 0.0 ? c.fe + fd : 0.0;
 
@@ -128,9 +143,9 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
       fty *= scale;
       ftz *= scale;
       const double ikt = c.kt > 0.0 ? 1.0 / c.kt : 0.0;
-      B.hx[q] = slide ? -(ftx + c.ct * vtx) * ikt : hx;
-      B.hy[q] = slide ? -(fty + c.ct * vty) * ikt : hy;
-      B.hz[q] = slide ? -(ftz + c.ct * vtz) * ikt : hz;
+      B.new_hx[q] = slide ? -(ftx + c.ct * vtx) * ikt : hx;
+      B.new_hy[q] = slide ? -(fty + c.ct * vty) * ikt : hy;
+      B.new_hz[q] = slide ? -(ftz + c.ct * vtz) * ikt : hz;
       Fx += ftx;
       Fy += fty;
       Fz += ftz;
@@ -158,10 +173,20 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
     }
     B.fx[q] = Fx, B.fy[q] = Fy, B.fz[q] = Fz;
   }
-  T.overlap_events += n_over;
-  T.supersonic += n_super;
-  T.over_bound += n_bound;
-  for (int q = 0; q < n; ++q) {
+  return {n_over, n_super, n_bound, n_entry};
+}
+
+template <class N, bool kFric, bool kRoll, bool kCoh, bool kSpeeds>
+void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc, ThreadData& T) {
+  // A first touch's impulse costs each lane two more square roots and two more divisions. Few
+  // batches have one (on the benchmark bed 0.1 % at rest, 0.6 % in the 100 m/s impact): a batch
+  // that has is evaluated again with them.
+  BatchCounts c = evaluate_lanes<N, kFric, kRoll, kCoh, kSpeeds, false>(B, pp, sc);
+  if (c.entries > 0) c = evaluate_lanes<N, kFric, kRoll, kCoh, kSpeeds, true>(B, pp, sc);
+  T.overlap_events += c.over;
+  T.supersonic += c.super;
+  T.over_bound += c.bound;
+  for (int q = 0; q < B.n; ++q) {
     T.worst_overlap = std::max(T.worst_overlap, B.overlap[q]);
     T.fastest = std::max(T.fastest, B.supersonic[q]);
     T.worst_over = std::max(T.worst_over, B.over_bound[q]);
@@ -224,7 +249,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       f[i].y += B.fy[q];
       f[i].z += B.fz[q];
       if constexpr (kFric) {
-        T.hist[B.k[q]] = {B.hx[q], B.hy[q], B.hz[q]};
+        T.hist[B.k[q]] = {B.new_hx[q], B.new_hy[q], B.new_hz[q]};
         tq[i].x += B.tix[q];
         tq[i].y += B.tiy[q];
         tq[i].z += B.tiz[q];
