@@ -1,6 +1,7 @@
 // write_dump: a system's grains as a LIGGGHTS `dump custom` text file, gzip when asked. The
 // grains are split into one slice per thread; each thread formats its slice's lines and, for
-// gzip, compresses them into a gzip member of its own. The members follow one another in the
+// gzip, compresses them into a gzip member of its own, a few thousand lines at a time, so that
+// of a slice only the compressed member is held whole. The members follow one another in the
 // file, which gzip readers (zlib's gzread, Python's gzip, zcat) read as one stream.
 #include <omp.h>
 #include <zlib.h>
@@ -24,18 +25,21 @@ namespace {
 constexpr int kGzipLevel = 6;
 // The longest line: a 10-digit id and type, seven numbers of at most 16 characters, spaces.
 constexpr std::size_t kMaxLine = 160;
+// Grains formatted at a time before they are compressed: at most 0.65 MB of text.
+constexpr std::size_t kChunk = 4096;
 
 // v as printf's %.9g writes it.
 char* put_number(char* p, double v) {
   return std::to_chars(p, p + 24, v, std::chars_format::general, 9).ptr;
 }
 
-// `prefix` and then the ATOMS lines of the grains order[begin, end):
-// "id type x y z vx vy vz radius \n".
-std::string format_lines(const System& s, const std::vector<std::uint32_t>& order,
-                         std::size_t begin, std::size_t end, std::string_view prefix) {
-  std::string out(prefix.size() + (end - begin) * kMaxLine, '\0');
-  char* p = std::copy(prefix.begin(), prefix.end(), out.data());
+// The ATOMS lines of the grains order[begin, end), "id type x y z vx vy vz radius \n", appended
+// to `out`.
+void append_lines(std::string& out, const System& s, const std::vector<std::uint32_t>& order,
+                  std::size_t begin, std::size_t end) {
+  const std::size_t at = out.size();
+  out.resize(at + (end - begin) * kMaxLine);
+  char* p = out.data() + at;
   for (std::size_t k = begin; k < end; ++k) {
     const std::size_t i = order[k];
     const Vec3 x = s.position(i), v = s.velocity(i);
@@ -50,22 +54,43 @@ std::string format_lines(const System& s, const std::vector<std::uint32_t>& orde
     *p++ = '\n';
   }
   out.resize(static_cast<std::size_t>(p - out.data()));
-  return out;
 }
 
-// `text` as one complete gzip member; empty if zlib fails.
-std::string gzip_member(const std::string& text) {
+// `prefix` and the lines of the grains order[begin, end) as text.
+std::string slice_text(const System& s, const std::vector<std::uint32_t>& order, std::size_t begin,
+                       std::size_t end, std::string_view prefix) {
+  std::string text(prefix);
+  for (std::size_t k = begin; k < end; k += kChunk)
+    append_lines(text, s, order, k, std::min(end, k + kChunk));
+  return text;
+}
+
+// The same as one complete gzip member, compressed kChunk grains at a time; empty if zlib fails.
+std::string slice_gzip(const System& s, const std::vector<std::uint32_t>& order, std::size_t begin,
+                       std::size_t end, std::string_view prefix) {
   z_stream z{};
   if (deflateInit2(&z, kGzipLevel, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK) return {};
-  std::string out(deflateBound(&z, static_cast<uLong>(text.size())), '\0');
-  z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(text.data()));
-  z.avail_in = static_cast<uInt>(text.size());
-  z.next_out = reinterpret_cast<Bytef*>(out.data());
-  z.avail_out = static_cast<uInt>(out.size());
-  const int rc = deflate(&z, Z_FINISH);
-  out.resize(z.total_out);
+  std::string text(prefix), member;
+  std::vector<Bytef> buf(1 << 16);
+  int rc = Z_OK;
+  for (std::size_t k = begin;;) {
+    const std::size_t next = std::min(end, k + kChunk);
+    append_lines(text, s, order, k, next);
+    k = next;
+    const int flush = k < end ? Z_NO_FLUSH : Z_FINISH;
+    z.next_in = reinterpret_cast<Bytef*>(text.data());
+    z.avail_in = static_cast<uInt>(text.size());
+    do {
+      z.next_out = buf.data();
+      z.avail_out = static_cast<uInt>(buf.size());
+      rc = deflate(&z, flush);
+      member.append(reinterpret_cast<const char*>(buf.data()), buf.size() - z.avail_out);
+    } while (z.avail_out == 0 && rc != Z_STREAM_ERROR);
+    text.clear();
+    if (flush == Z_FINISH || rc == Z_STREAM_ERROR) break;
+  }
   deflateEnd(&z);
-  return rc == Z_STREAM_END ? out : std::string{};
+  return rc == Z_STREAM_END ? member : std::string{};
 }
 
 }  // namespace
@@ -93,10 +118,14 @@ void write_dump(const System& s, long step, const std::filesystem::path& file, b
   bool ok = true;
 #pragma omp parallel for num_threads(parts) schedule(static, 1) reduction(&& : ok)
   for (int p = 0; p < parts; ++p) {
-    std::string text =
-        format_lines(s, order, n * p / parts, n * (p + 1) / parts, p == 0 ? header : "");
-    pieces[p] = gzip ? gzip_member(text) : std::move(text);
-    ok = ok && !pieces[p].empty();
+    const std::size_t begin = n * p / parts, end = n * (p + 1) / parts;
+    const std::string_view prefix = p == 0 ? header : "";
+    if (gzip) {
+      pieces[p] = slice_gzip(s, order, begin, end, prefix);
+      ok = ok && !pieces[p].empty();
+    } else {
+      pieces[p] = slice_text(s, order, begin, end, prefix);
+    }
   }
   if (!ok) throw InputError(file.string() + ": compression failed");
 
