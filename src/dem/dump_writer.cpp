@@ -56,39 +56,37 @@ void append_lines(std::string& out, const System& s, const std::vector<std::uint
   out.resize(static_cast<std::size_t>(p - out.data()));
 }
 
-// `prefix` and the lines of the grains order[begin, end) as text.
-std::string slice_text(const System& s, const std::vector<std::uint32_t>& order, std::size_t begin,
-                       std::size_t end, std::string_view prefix) {
-  std::string text(prefix);
-  for (std::size_t k = begin; k < end; k += kChunk)
-    append_lines(text, s, order, k, std::min(end, k + kChunk));
-  return text;
-}
-
-// The same as one complete gzip member, compressed kChunk grains at a time; empty if zlib fails.
-std::string slice_gzip(const System& s, const std::vector<std::uint32_t>& order, std::size_t begin,
-                       std::size_t end, std::string_view prefix) {
+// `prefix` and the lines of the grains order[begin, end), formatted kChunk grains at a time: as
+// text, or as one complete gzip member into which each chunk is compressed as it is formatted
+// (empty if zlib fails).
+std::string format_slice(const System& s, const std::vector<std::uint32_t>& order,
+                         std::size_t begin, std::size_t end, std::string_view prefix, bool gzip) {
   z_stream z{};
-  if (deflateInit2(&z, kGzipLevel, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK) return {};
+  if (gzip && deflateInit2(&z, kGzipLevel, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK)
+    return {};
   std::string text(prefix), member;
-  std::vector<Bytef> buf(1 << 16);
+  std::vector<Bytef> buf(gzip ? 1 << 16 : 0);
   int rc = Z_OK;
   for (std::size_t k = begin;;) {
     const std::size_t next = std::min(end, k + kChunk);
     append_lines(text, s, order, k, next);
     k = next;
-    const int flush = k < end ? Z_NO_FLUSH : Z_FINISH;
-    z.next_in = reinterpret_cast<Bytef*>(text.data());
-    z.avail_in = static_cast<uInt>(text.size());
-    do {
-      z.next_out = buf.data();
-      z.avail_out = static_cast<uInt>(buf.size());
-      rc = deflate(&z, flush);
-      member.append(reinterpret_cast<const char*>(buf.data()), buf.size() - z.avail_out);
-    } while (z.avail_out == 0 && rc != Z_STREAM_ERROR);
-    text.clear();
-    if (flush == Z_FINISH || rc == Z_STREAM_ERROR) break;
+    if (gzip) {
+      const int flush = k < end ? Z_NO_FLUSH : Z_FINISH;
+      z.next_in = reinterpret_cast<Bytef*>(text.data());
+      z.avail_in = static_cast<uInt>(text.size());
+      do {
+        z.next_out = buf.data();
+        z.avail_out = static_cast<uInt>(buf.size());
+        rc = deflate(&z, flush);
+        member.append(reinterpret_cast<const char*>(buf.data()), buf.size() - z.avail_out);
+      } while (z.avail_out == 0 && rc != Z_STREAM_ERROR);
+      text.clear();
+      if (rc == Z_STREAM_ERROR) break;
+    }
+    if (k == end) break;
   }
+  if (!gzip) return text;
   deflateEnd(&z);
   return rc == Z_STREAM_END ? member : std::string{};
 }
@@ -118,14 +116,9 @@ void write_dump(const System& s, long step, const std::filesystem::path& file, b
   bool ok = true;
 #pragma omp parallel for num_threads(parts) schedule(static, 1) reduction(&& : ok)
   for (int p = 0; p < parts; ++p) {
-    const std::size_t begin = n * p / parts, end = n * (p + 1) / parts;
-    const std::string_view prefix = p == 0 ? header : "";
-    if (gzip) {
-      pieces[p] = slice_gzip(s, order, begin, end, prefix);
-      ok = ok && !pieces[p].empty();
-    } else {
-      pieces[p] = slice_text(s, order, begin, end, prefix);
-    }
+    pieces[p] =
+        format_slice(s, order, n * p / parts, n * (p + 1) / parts, p == 0 ? header : "", gzip);
+    ok = ok && !(gzip && pieces[p].empty());
   }
   if (!ok) throw InputError(file.string() + ": compression failed");
 

@@ -89,8 +89,9 @@ BatchCounts evaluate_lanes(PairBatch& B, const PairParam<N>* pp, const StepConst
     const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, r_eff);
     const bool entry = delta < vn * dt;  // first touch within this step (so vn > 0)
     n_entry += entry;
-    // (Without kEntry c.fd still goes through the choice: fused into fn's sum as a multiply-add
-    // it would round otherwise than in the pass with kEntry.)
+    // (Without kEntry c.fd still goes through the same choice: written as fd = c.fd, the
+    // results differed from the pass with kEntry at round-off, the compiler free to contract
+    // fn's sum differently.)
     double fd_entry = 0.0;
     if constexpr (kEntry) {
       const double vn_entry = entry ? vn : 1.0;
