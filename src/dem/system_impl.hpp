@@ -226,6 +226,7 @@ struct CellGrid {
   double lo[3] = {1e300, 1e300, 1e300};
   double width[3] = {1.0, 1.0, 1.0};
   long dims[3] = {1, 1, 1};
+  long stride[3] = {1, 1, 1};  // cell index = sum of c[a] stride[a]
   HugeVector<std::uint32_t> cell, start, order;
 
   CellGrid(const HugeVector<Hot>& hot, double cut) {
@@ -242,6 +243,14 @@ struct CellGrid {
     }
     const long cap = std::max<long>(1000, 4 * static_cast<long>(n));
     if (dims[0] * dims[1] * dims[2] > cap) dims[2] = std::max(1L, cap / (dims[0] * dims[1]));
+    // Column by column (z fastest), the columns along the wider horizontal axis last: the thread
+    // ranges, contiguous in this order once the grains are reordered, are then slabs across the
+    // bed's width, and their faces cut few contacts. (Numbered layer by layer, the ranges of a
+    // flat bed met across a whole layer: measured on the benchmark bed, 2 threads, 8-10 % fewer
+    // particle-steps per second.)
+    const int outer = dims[1] > dims[0] ? 1 : 0, inner = 1 - outer;
+    stride[inner] = dims[2];
+    stride[outer] = dims[2] * dims[inner];
     const long ncell = dims[0] * dims[1] * dims[2];
     cell.resize(n);
     start.assign(ncell + 1, 0);
@@ -260,7 +269,7 @@ struct CellGrid {
     const double q[3] = {p.x, p.y, p.z};
     for (int a = 0; a < 3; ++a)
       c[a] = std::clamp(static_cast<long>((q[a] - lo[a]) / width[a]), 0L, dims[a] - 1);
-    return (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+    return c[0] * stride[0] + c[1] * stride[1] + c[2];
   }
 
   // f(j) for every particle j in the (2 layers + 1)^3 cells around p's (p's own included):
@@ -269,10 +278,10 @@ struct CellGrid {
   void for_each_near(const Hot& p, F&& f, long layers = 1) const {
     long c[3];
     cell_of(p, c);
-    for (long z = std::max(0L, c[2] - layers); z <= std::min(dims[2] - 1, c[2] + layers); ++z)
+    for (long x = std::max(0L, c[0] - layers); x <= std::min(dims[0] - 1, c[0] + layers); ++x)
       for (long y = std::max(0L, c[1] - layers); y <= std::min(dims[1] - 1, c[1] + layers); ++y)
-        for (long x = std::max(0L, c[0] - layers); x <= std::min(dims[0] - 1, c[0] + layers); ++x) {
-          const long cc = (z * dims[1] + y) * dims[0] + x;
+        for (long z = std::max(0L, c[2] - layers); z <= std::min(dims[2] - 1, c[2] + layers); ++z) {
+          const long cc = x * stride[0] + y * stride[1] + z;
           for (std::uint32_t q = start[cc]; q < start[cc + 1]; ++q) f(order[q]);
         }
   }
