@@ -27,23 +27,40 @@ HugeVector<Carried> System::Impl::collect_histories() const {
 void System::Impl::collect_histories(HugeVector<Carried>& out) const {
   out.assign(carry.begin(), carry.end());
   if (!friction()) return;
-  for (const ThreadData& T : td) {
+  // Each range's histories in its rows' order, then its walls', the ranges in order: counted,
+  // then written, one range a thread.
+  const int nt = static_cast<int>(td.size());
+  std::vector<std::size_t> at(nt + 1, out.size());
+  auto nonzero = [](const Vec3& h) { return h.x != 0.0 || h.y != 0.0 || h.z != 0.0; };
+#pragma omp parallel for num_threads(nthreads) schedule(static, 1)
+  for (int t = 0; t < nt; ++t) {
+    const ThreadData& T = td[t];
+    const std::size_t listed = T.offsets.empty() ? 0 : T.offsets.back();
+    at[t + 1] =
+        static_cast<std::size_t>(std::count_if(T.hist.begin(), T.hist.begin() + listed, nonzero) +
+                                 std::count_if(T.wall_hist.begin(), T.wall_hist.end(), nonzero));
+  }
+  for (int t = 0; t < nt; ++t) at[t + 1] += at[t];
+  out.resize(at[nt]);
+#pragma omp parallel for num_threads(nthreads) schedule(static, 1)
+  for (int t = 0; t < nt; ++t) {
+    const ThreadData& T = td[t];
+    Carried* o = out.data() + at[t];
     for (std::size_t i = T.begin; i < T.end && !T.offsets.empty(); ++i) {
       for (std::uint32_t k = T.offsets[i - T.begin]; k < T.offsets[i - T.begin + 1]; ++k) {
         const Vec3& h = T.hist[k];
-        if (h.x == 0.0 && h.y == 0.0 && h.z == 0.0) continue;
+        if (!nonzero(h)) continue;
         // Keyed by (lower, higher) index: a fast grain's row also lists lower ones.
         const std::uint32_t j = T.nbr[k];
         if (j > i)
-          out.push_back({static_cast<std::uint32_t>(i), j, h});
+          *o++ = {static_cast<std::uint32_t>(i), j, h};
         else
-          out.push_back({j, static_cast<std::uint32_t>(i), {-h.x, -h.y, -h.z}});
+          *o++ = {j, static_cast<std::uint32_t>(i), {-h.x, -h.y, -h.z}};
       }
     }
     for (std::size_t k = 0; k < T.walls.size(); ++k) {
       const Vec3& h = T.wall_hist[k];
-      if (h.x != 0.0 || h.y != 0.0 || h.z != 0.0)
-        out.push_back({T.walls[k].i, kWallKey - T.walls[k].w, h});
+      if (nonzero(h)) *o++ = {T.walls[k].i, kWallKey - T.walls[k].w, h};
     }
   }
 }

@@ -273,17 +273,18 @@ struct CellGrid {
   }
 
   // f(j) for every particle j in the (2 layers + 1)^3 cells around p's (p's own included):
-  // all j closer than layers x the cut.
+  // all j closer than layers x the cut. A column's cells are consecutive (z fastest), so each
+  // column's run of them is one range of `order`.
   template <class F>
   void for_each_near(const Hot& p, F&& f, long layers = 1) const {
     long c[3];
     cell_of(p, c);
+    const long z0 = std::max(0L, c[2] - layers), z1 = std::min(dims[2] - 1, c[2] + layers);
     for (long x = std::max(0L, c[0] - layers); x <= std::min(dims[0] - 1, c[0] + layers); ++x)
-      for (long y = std::max(0L, c[1] - layers); y <= std::min(dims[1] - 1, c[1] + layers); ++y)
-        for (long z = std::max(0L, c[2] - layers); z <= std::min(dims[2] - 1, c[2] + layers); ++z) {
-          const long cc = x * stride[0] + y * stride[1] + z;
-          for (std::uint32_t q = start[cc]; q < start[cc + 1]; ++q) f(order[q]);
-        }
+      for (long y = std::max(0L, c[1] - layers); y <= std::min(dims[1] - 1, c[1] + layers); ++y) {
+        const long column = x * stride[0] + y * stride[1];
+        for (std::uint32_t q = start[column + z0]; q < start[column + z1 + 1]; ++q) f(order[q]);
+      }
   }
 };
 
