@@ -226,7 +226,7 @@ struct CellGrid {
   double lo[3] = {1e300, 1e300, 1e300};
   double width[3] = {1.0, 1.0, 1.0};
   long dims[3] = {1, 1, 1};
-  long stride[3] = {1, 1, 1};  // cell index = c[0] stride[0] + c[1] stride[1] + c[2] (z fastest)
+  long stride[2] = {1, 1};  // cell index = c[0] stride[0] + c[1] stride[1] + c[2] (z fastest)
   HugeVector<std::uint32_t> cell, start, order;
 
   CellGrid(const HugeVector<Hot>& hot, double cut) {
