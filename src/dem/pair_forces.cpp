@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include <cmath>
+#include <cstring>
 #include <numbers>
 #include <type_traits>
 
@@ -24,21 +25,44 @@ inline double contact_area(double d, double a, double b) {
   return std::max(0.0, -0.25 * std::numbers::pi * q / (d * d));
 }
 
+// Four doubles that the pair loop's search computes and writes as one vector (GCC's and clang's
+// vector extensions) and the batch evaluation reads back as four components.
+using Lanes4 = double __attribute__((vector_size(32)));
+// (Built without AVX, GCC warns that passing such a vector by value has another ABI there; these
+// helpers have internal linkage and are inlined, so no call crosses an ABI.)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+struct alignas(32) Quad {
+  double a, b, c, d;
+};
+
+inline Lanes4 load4(const double* p) {
+  Lanes4 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+inline void store4(Quad& q, Lanes4 v) {
+  std::memcpy(&q, &v, sizeof v);
+}
+
+// The first three lanes of a, the fourth of b.
+inline Lanes4 first3(Lanes4 a, Lanes4 b) {
+  return __builtin_shufflevector(a, b, 0, 1, 2, 7);
+}
+
 // Touching pairs between the pair loop's search and their forces: what each pair's force needs,
 // copied from the two grains' records, and what the force pass gives back. kBatch pairs of
-// ~43 doubles: 22 kB, in the first-level cache.
+// ~44 doubles: 22 kB, in the first-level cache. The inputs are records of four (Quad), written
+// by the search with one vector store each; the outputs one array per component.
 constexpr int kBatch = 64;
 struct alignas(64) PairBatch {
   int n = 0;
   alignas(64) std::uint32_t k[kBatch], i[kBatch], j[kBatch], param[kBatch];
-  // In: centre offset i - j, relative velocity, radii, inv_m_i + inv_m_j; with friction
-  // r_i w_i + r_j w_j and the history; with rolling w_i - w_j and inv_I_i + inv_I_j.
-  alignas(64) double dx[kBatch], dy[kBatch], dz[kBatch];
-  alignas(64) double vx[kBatch], vy[kBatch], vz[kBatch];
-  alignas(64) double ri[kBatch], rj[kBatch], inv_m[kBatch];
-  alignas(64) double ax[kBatch], ay[kBatch], az[kBatch];
-  alignas(64) double hx[kBatch], hy[kBatch], hz[kBatch];
-  alignas(64) double wx[kBatch], wy[kBatch], wz[kBatch], inv_i[kBatch];
+  // In: the centre offset i - j and r_j; the relative velocity and inv_m_i + inv_m_j; with
+  // friction r_i w_i + r_j w_j and r_i, and the history; with rolling w_i - w_j and
+  // inv_I_i + inv_I_j.
+  Quad pos[kBatch], vel[kBatch], spin[kBatch], hist[kBatch], roll[kBatch];
   // Out: the force on i (j gets minus it), the torques on i and on j, the new history (apart
   // from the old one, so that a batch can be evaluated again).
   alignas(64) double fx[kBatch], fy[kBatch], fz[kBatch];
@@ -76,15 +100,15 @@ BatchCounts evaluate_lanes(PairBatch& B, const PairParam<N>* pp, const StepConst
 #pragma omp simd reduction(+ : n_over, n_super, n_bound, n_entry)
   for (int q = 0; q < n; ++q) {
     const PairParam<N>& P = pp[B.param[q]];
-    const double dx = B.dx[q], dy = B.dy[q], dz = B.dz[q];
-    const double ri = B.ri[q], rj = B.rj[q], rs = ri + rj;
+    const double dx = B.pos[q].a, dy = B.pos[q].b, dz = B.pos[q].c;
+    const double ri = B.spin[q].d, rj = B.pos[q].d, rs = ri + rj;
     const double d = std::sqrt(dx * dx + dy * dy + dz * dz);
     const double invd = d > 0.0 ? 1.0 / d : 0.0;
     const double nx = dx * invd, ny = dy * invd, nz = dz * invd;  // from j to i
     const double delta = rs - d;
-    const double vrx = B.vx[q], vry = B.vy[q], vrz = B.vz[q];
+    const double vrx = B.vel[q].a, vry = B.vel[q].b, vrz = B.vel[q].c;
     const double vn = -(vrx * nx + vry * ny + vrz * nz);  // approach speed
-    const double m_eff = 1.0 / B.inv_m[q];
+    const double m_eff = 1.0 / B.vel[q].d;
     const double r_eff = ri * rj / rs;
     const ContactForce c = N::evaluate(P.n, delta, vn, m_eff, r_eff);
     const bool entry = delta < vn * dt;  // first touch within this step (so vn > 0)
@@ -123,12 +147,12 @@ BatchCounts evaluate_lanes(PairBatch& B, const PairParam<N>* pp, const StepConst
     double Fx = fnet * nx, Fy = fnet * ny, Fz = fnet * nz;
     if constexpr (kFric) {
       // Relative velocity of the contact points: v_i - v_j - (r_i w_i + r_j w_j) x n.
-      const double ax = B.ax[q], ay = B.ay[q], az = B.az[q];
+      const double ax = B.spin[q].a, ay = B.spin[q].b, az = B.spin[q].c;
       const double vcx = vrx - (ay * nz - az * ny), vcy = vry - (az * nx - ax * nz),
                    vcz = vrz - (ax * ny - ay * nx);
       const double vcn = vcx * nx + vcy * ny + vcz * nz;
       const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
-      double hx = B.hx[q], hy = B.hy[q], hz = B.hz[q];
+      double hx = B.hist[q].a, hy = B.hist[q].b, hz = B.hist[q].c;
       const double hn = hx * nx + hy * ny + hz * nz;  // keep the history in the tangent plane
       hx += vtx * dt_hist - hn * nx;
       hy += vty * dt_hist - hn * ny;
@@ -157,9 +181,9 @@ BatchCounts evaluate_lanes(PairBatch& B, const PairParam<N>* pp, const StepConst
       if constexpr (kRoll) {
         // Constant-torque rolling resistance, limited so it can stop but never reverse the
         // relative rotation within one step.
-        const double wrx = B.wx[q], wry = B.wy[q], wrz = B.wz[q];
+        const double wrx = B.roll[q].a, wry = B.roll[q].b, wrz = B.roll[q].c;
         const double wr = std::sqrt(wrx * wrx + wry * wry + wrz * wrz);
-        const double i_eff = 1.0 / B.inv_i[q];
+        const double i_eff = 1.0 / B.roll[q].d;
         const double cap = std::min(P.mu_r * r_eff * fn, wr * i_eff / dt);
         const double m = wr > 0.0 ? cap / (wr > 0.0 ? wr : 1.0) : 0.0;
         tix -= m * wrx;
@@ -226,6 +250,9 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   // fetched with them (for writing): 2 % less time per step in paper_full's impact.
   const std::size_t n_nbr = T.nbr.size();
   constexpr std::size_t kAhead = 16;
+  const std::uint32_t* nbr = T.nbr.data();
+  const std::uint32_t* offsets = T.offsets.data();
+  Vec3* hist = kFric ? T.hist.data() : nullptr;
 
   for (std::size_t i = begin; i < end; ++i) {
     f[i] = {};
@@ -241,16 +268,18 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   // the grains in the batch's order. One pair at a time, the loop waited on its chain of three
   // square roots and three divisions.
   PairBatch B;
+  int nb = 0;  // the batch's pairs so far
   auto flush = [&] {
+    B.n = nb;
     const StepConstants sc{dt, inv_dt, dt_hist, warn, vbound};
     evaluate_batch<N, kFric, kRoll, kCoh, kSpeeds>(B, pp.data(), sc, T);
-    for (int q = 0; q < B.n; ++q) {
+    for (int q = 0; q < nb; ++q) {
       const std::uint32_t i = B.i[q], j = B.j[q];
       f[i].x += B.fx[q];
       f[i].y += B.fy[q];
       f[i].z += B.fz[q];
       if constexpr (kFric) {
-        T.hist[B.k[q]] = {B.new_hx[q], B.new_hy[q], B.new_hz[q]};
+        hist[B.k[q]] = {B.new_hx[q], B.new_hy[q], B.new_hz[q]};
         tq[i].x += B.tix[q];
         tq[i].y += B.tiy[q];
         tq[i].z += B.tiz[q];
@@ -275,23 +304,23 @@ void force_kernel(System::Impl& s, ThreadData& T) {
         T.remote.push_back(r);
       }
     }
-    B.n = 0;
+    nb = 0;
   };
 
   for (std::size_t i = begin; i < end; ++i) {
     const Hot pi = hot[i];
-    Rot wi{};
-    if constexpr (kFric) wi = rot[i];
-    const std::uint32_t k0 = T.offsets[i - begin], k1 = T.offsets[i - begin + 1];
+    Lanes4 w_i{};
+    if constexpr (kFric) w_i = load4(&rot[i].x);
+    const std::uint32_t k0 = offsets[i - begin], k1 = offsets[i - begin + 1];
     std::uint8_t si = 0;  // the row's sleeping state (kSleep only)
     if constexpr (kSleep) si = st[i];
     const bool sleeper = si & kAsleep;
     const int mi = uniform ? 0 : mat[i] * nmat;
     if constexpr (kSpeeds) vabs2 = std::max(vabs2, pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz);
     for (std::uint32_t k = k0; k < k1; ++k) {
-      const std::uint32_t j = T.nbr[k];
+      const std::uint32_t j = nbr[k];
       if (k + kAhead < n_nbr) {
-        const std::uint32_t ja = T.nbr[k + kAhead];
+        const std::uint32_t ja = nbr[k + kAhead];
         // Sleepers sit among sleepers: a sleeper row's sleeping neighbours are not read.
         bool skip = false;
         if constexpr (kSleep) skip = sleeper && (st[ja] & kAsleep);
@@ -322,7 +351,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       const bool touch = d2 < rs * rs;
       if constexpr (kSleep) {
         if (!touch) {
-          if constexpr (kFric) T.hist[k] = {};
+          if constexpr (kFric) hist[k] = {};
           continue;
         }
         // Touches of fast grains, for the next step's sleep decisions.
@@ -338,32 +367,32 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       // The pair's record goes into the batch's next slot whether it touches or not, and the
       // slot is kept only when it does: no branch for the loop to mispredict where two in five
       // of the list pairs are apart (the benchmark bed at rest).
-      const int q = B.n;
-      B.n += touch;
+      const int q = nb;
+      nb += touch;
       B.k[q] = k, B.i[q] = static_cast<std::uint32_t>(i), B.j[q] = j;
       B.param[q] = uniform ? 0 : mi + mat[j];
-      B.dx[q] = dx, B.dy[q] = dy, B.dz[q] = dz;
-      const double vx = pi.vx - pj.vx, vy = pi.vy - pj.vy, vz = pi.vz - pj.vz;
-      B.vx[q] = vx, B.vy[q] = vy, B.vz[q] = vz;
-      B.ri[q] = pi.r, B.rj[q] = pj.r;
-      B.inv_m[q] = pi.inv_m + pj.inv_m;
+      const Lanes4 pos_i = load4(&pi.x), pos_j = load4(&pj.x);
+      const Lanes4 vel_i = load4(&pi.vx), vel_j = load4(&pj.vx);
+      store4(B.pos[q], first3(pos_i - pos_j, pos_j));
+      store4(B.vel[q], first3(vel_i - vel_j, vel_i + vel_j));
       // Apart: the relative speed (a touching pair's is in its batch).
-      if constexpr (kSpeeds) vrel2 = std::max(vrel2, touch ? 0.0 : vx * vx + vy * vy + vz * vz);
+      if constexpr (kSpeeds) {
+        const double vx = pi.vx - pj.vx, vy = pi.vy - pj.vy, vz = pi.vz - pj.vz;
+        vrel2 = std::max(vrel2, touch ? 0.0 : vx * vx + vy * vy + vz * vz);
+      }
       if constexpr (kFric) {
         const Rot& wj = rot[j];
-        B.ax[q] = pi.r * wi.x + pj.r * wj.x;
-        B.ay[q] = pi.r * wi.y + pj.r * wj.y;
-        B.az[q] = pi.r * wi.z + pj.r * wj.z;
+        const Lanes4 w_j = load4(&wj.x);
+        store4(B.spin[q], first3(pos_i[3] * w_i + pos_j[3] * w_j, pos_i));
         // A touching pair's history comes back from the batch; a pair apart has none.
-        Vec3& h = T.hist[k];
-        B.hx[q] = h.x, B.hy[q] = h.y, B.hz[q] = h.z;
+        Vec3& h = hist[k];
+        B.hist[q].a = h.x, B.hist[q].b = h.y, B.hist[q].c = h.z;
         h = {};
-        if constexpr (kRoll) {
-          B.wx[q] = wi.x - wj.x, B.wy[q] = wi.y - wj.y, B.wz[q] = wi.z - wj.z;
-          B.inv_i[q] = wi.inv_i + wj.inv_i;
-        }
+        if constexpr (kRoll) store4(B.roll[q], first3(w_i - w_j, w_i + w_j));
+      } else {
+        store4(B.spin[q], pos_i);  // r_i in the fourth lane
       }
-      if (B.n == kBatch) flush();
+      if (nb == kBatch) flush();
     }
   }
   flush();
