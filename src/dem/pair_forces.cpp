@@ -383,7 +383,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       if constexpr (kFric) {
         const Rot& wj = rot[j];
         const Lanes4 w_j = load4(&wj.x);
-        store4(B.spin[q], first3(pos_i[3] * w_i + pos_j[3] * w_j, pos_i));
+        store4(B.spin[q], first3(pi.r * w_i + pj.r * w_j, pos_i));
         // A touching pair's history comes back from the batch; a pair apart has none.
         Vec3& h = hist[k];
         B.hist[q].a = h.x, B.hist[q].b = h.y, B.hist[q].c = h.z;
