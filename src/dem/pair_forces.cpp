@@ -52,9 +52,9 @@ inline Lanes4 first3(Lanes4 a, Lanes4 b) {
 }
 
 // Touching pairs between the pair loop's search and their forces: what each pair's force needs,
-// copied from the two grains' records, and what the force pass gives back. kBatch pairs of
-// ~44 doubles: 22 kB, in the first-level cache. The inputs are records of four (Quad), written
-// by the search with one vector store each; the outputs one array per component.
+// copied from the two grains' records, and what the force pass gives back. kBatch pairs of 38
+// doubles' worth: 19.5 kB, in the first-level cache. The inputs are records of four (Quad),
+// written by the search with one vector store each; the outputs one array per component.
 constexpr int kBatch = 64;
 struct alignas(64) PairBatch {
   int n = 0;
