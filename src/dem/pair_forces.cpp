@@ -268,7 +268,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   // the grains in the batch's order. One pair at a time, the loop waited on its chain of three
   // square roots and three divisions.
   PairBatch B;
-  int nb = 0;  // the batch's pairs so far
+  int nb = 0;  // the batch's pairs so far, in a register while the walk runs (B.n at each flush)
   auto flush = [&] {
     B.n = nb;
     const StepConstants sc{dt, inv_dt, dt_hist, warn, vbound};
@@ -372,14 +372,12 @@ void force_kernel(System::Impl& s, ThreadData& T) {
       B.k[q] = k, B.i[q] = static_cast<std::uint32_t>(i), B.j[q] = j;
       B.param[q] = uniform ? 0 : mi + mat[j];
       const Lanes4 pos_i = load4(&pi.x), pos_j = load4(&pj.x);
-      const Lanes4 vel_i = load4(&pi.vx), vel_j = load4(&pj.vx);
+      const Lanes4 vel_i = load4(&pi.vx), vel_j = load4(&pj.vx), dv = vel_i - vel_j;
       store4(B.pos[q], first3(pos_i - pos_j, pos_j));
-      store4(B.vel[q], first3(vel_i - vel_j, vel_i + vel_j));
+      store4(B.vel[q], first3(dv, vel_i + vel_j));
       // Apart: the relative speed (a touching pair's is in its batch).
-      if constexpr (kSpeeds) {
-        const double vx = pi.vx - pj.vx, vy = pi.vy - pj.vy, vz = pi.vz - pj.vz;
-        vrel2 = std::max(vrel2, touch ? 0.0 : vx * vx + vy * vy + vz * vz);
-      }
+      if constexpr (kSpeeds)
+        vrel2 = std::max(vrel2, touch ? 0.0 : dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]);
       if constexpr (kFric) {
         const Rot& wj = rot[j];
         const Lanes4 w_j = load4(&wj.x);
