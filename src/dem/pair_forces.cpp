@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include <cmath>
+#include <cstddef>
 #include <cstring>
 #include <numbers>
 #include <type_traits>
@@ -28,9 +29,10 @@ inline double contact_area(double d, double a, double b) {
 // Four doubles that the pair loop's search computes and writes as one vector (GCC's and clang's
 // vector extensions) and the batch evaluation reads back as four components.
 using Lanes4 = double __attribute__((vector_size(32)));
-// (Built without AVX, GCC warns that passing such a vector by value has another ABI there; these
-// helpers have internal linkage and are inlined, so no call crosses an ABI.)
-#pragma GCC diagnostic push
+// (Built without AVX, GCC warns that passing such a vector by value has another ABI there, at
+// these helpers and at the pair loop's calls of them; all have internal linkage and the helpers
+// are inlined, so no call crosses an ABI. GCC reports it for the kernels' instantiations after
+// the file's last line, where no pop could restore it: it stays off for the rest of the file.)
 #pragma GCC diagnostic ignored "-Wpsabi"
 struct alignas(32) Quad {
   double a, b, c, d;
@@ -50,6 +52,12 @@ inline void store4(Quad& q, Lanes4 v) {
 inline Lanes4 first3(Lanes4 a, Lanes4 b) {
   return __builtin_shufflevector(a, b, 0, 1, 2, 7);
 }
+
+// The pair loop reads a grain's position and radius, its velocity and inverse mass, and its
+// spin and inverse inertia each as four consecutive doubles (load4 from the first).
+static_assert(offsetof(Hot, r) == offsetof(Hot, x) + 3 * sizeof(double));
+static_assert(offsetof(Hot, inv_m) == offsetof(Hot, vx) + 3 * sizeof(double));
+static_assert(offsetof(Rot, inv_i) == offsetof(Rot, x) + 3 * sizeof(double));
 
 // Touching pairs between the pair loop's search and their forces: what each pair's force needs,
 // copied from the two grains' records, and what the force pass gives back. kBatch pairs of 38
