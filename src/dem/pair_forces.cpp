@@ -77,7 +77,8 @@ struct alignas(64) PairBatch {
   alignas(64) double tix[kBatch], tiy[kBatch], tiz[kBatch];
   alignas(64) double tjx[kBatch], tjy[kBatch], tjz[kBatch];
   alignas(64) double new_hx[kBatch], new_hy[kBatch], new_hz[kBatch];
-  // Each pair's overlap / R_min, approach speed and speed / bound where it counts, else 0.
+  // Each pair's overlap, approach speed and speed where it counts (beyond the warning, the bar
+  // wave, the step's bound), else 0.
   alignas(64) double overlap[kBatch], supersonic[kBatch], over_bound[kBatch];
   // The adaptive step's speed (squared) of the pair, where the pass takes it (range_speeds).
   alignas(64) double speed2[kBatch];
@@ -136,13 +137,13 @@ BatchCounts evaluate_lanes(PairBatch& B, const PairParam<N>* pp, const StepConst
     const double rmin = ri < rj ? ri : rj;
     const bool over = delta > warn * rmin;
     n_over += over;
-    B.overlap[q] = over ? delta / rmin : 0.0;
+    B.overlap[q] = over ? delta : 0.0;
     const bool super = vn > P.bar_speed;
     n_super += super;
     B.supersonic[q] = super ? vn : 0.0;
     const bool bound = vn > vbound;
     n_bound += bound;
-    B.over_bound[q] = bound ? vn / vbound : 0.0;
+    B.over_bound[q] = bound ? vn : 0.0;
     if constexpr (kSpeeds)
       B.speed2[q] =
           touching_pair_speed2<N>(P.n, vrx * vrx + vry * vry + vrz * vrz, delta, r_eff, m_eff);
@@ -220,11 +221,20 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
   T.supersonic += c.super;
   T.over_bound += c.bound;
   for (int q = 0; q < B.n; ++q) {
-    T.worst_overlap = std::max(T.worst_overlap, B.overlap[q]);
     T.fastest = std::max(T.fastest, B.supersonic[q]);
-    T.worst_over = std::max(T.worst_over, B.over_bound[q]);
     if constexpr (kSpeeds) T.vrel2 = std::max(T.vrel2, B.speed2[q]);
   }
+  // The ratios of the rare pairs that count (their divisions would otherwise take every lane's
+  // turn at the divider, which bounds the pass).
+  if (c.over > 0)
+    for (int q = 0; q < B.n; ++q)
+      if (B.overlap[q] > 0.0)
+        T.worst_overlap =
+            std::max(T.worst_overlap, B.overlap[q] / std::min(B.spin[q].d, B.pos[q].d));
+  if (c.bound > 0)
+    for (int q = 0; q < B.n; ++q)
+      if (B.over_bound[q] > 0.0)
+        T.worst_over = std::max(T.worst_over, B.over_bound[q] / sc.vbound);
 }
 
 // kSpeeds: the pass also takes the adaptive step's speeds (ThreadData::vrel2 ..), the values
