@@ -224,8 +224,8 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
     T.fastest = std::max(T.fastest, B.supersonic[q]);
     if constexpr (kSpeeds) T.vrel2 = std::max(T.vrel2, B.speed2[q]);
   }
-  // The ratios of the rare pairs that count (their divisions would otherwise take every lane's
-  // turn at the divider, which bounds the pass).
+  // The ratios, for the few pairs past the warning or the bound only (in the vectorised loop
+  // they cost every lane two more divisions: 1.2-2.5 % of the step on the benchmark bed).
   if (c.over > 0)
     for (int q = 0; q < B.n; ++q)
       if (B.overlap[q] > 0.0)
