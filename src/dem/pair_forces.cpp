@@ -224,17 +224,15 @@ void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& s
     T.fastest = std::max(T.fastest, B.supersonic[q]);
     if constexpr (kSpeeds) T.vrel2 = std::max(T.vrel2, B.speed2[q]);
   }
-  // The ratios, for the few pairs past the warning or the bound only (in the vectorised loop
-  // they cost every lane two more divisions: 1.2-2.5 % of the step on the benchmark bed).
+  // The ratios, only in the few batches with a pair past the warning or the bound (in the
+  // vectorised loop they cost every lane two more divisions: 1.2-2.5 % of the step on the
+  // benchmark bed). The other pairs hold 0, which leaves the maxima (never below 0) as they are.
   if (c.over > 0)
-    for (int q = 0; q < B.n; ++q)
-      if (B.overlap[q] > 0.0)
-        T.worst_overlap =
-            std::max(T.worst_overlap, B.overlap[q] / std::min(B.spin[q].d, B.pos[q].d));
+    for (int q = 0; q < B.n; ++q)  // r_i and r_j in the fourth lanes
+      T.worst_overlap = std::max(T.worst_overlap, B.overlap[q] / std::min(B.spin[q].d, B.pos[q].d));
   if (c.bound > 0)
     for (int q = 0; q < B.n; ++q)
-      if (B.over_bound[q] > 0.0)
-        T.worst_over = std::max(T.worst_over, B.over_bound[q] / sc.vbound);
+      T.worst_over = std::max(T.worst_over, B.over_bound[q] / sc.vbound);
 }
 
 // kSpeeds: the pass also takes the adaptive step's speeds (ThreadData::vrel2 ..), the values
