@@ -97,18 +97,23 @@ struct BatchCounts {
 // The forces of a batch of touching pairs, lane by lane (no branches: both sides of each choice
 // are computed and one kept), and the overlap, wave-speed and step-bound counts. kEntry: with
 // the exact impulse of a first touch's partial step; without, the pass only counts the first
-// touches (the lanes that would need it).
-template <class N, bool kFric, bool kRoll, bool kCoh, bool kSpeeds, bool kEntry>
+// touches (the lanes that would need it). kUniform: one parameter set for all pairs (B.param
+// unread).
+template <class N, bool kFric, bool kRoll, bool kCoh, bool kSpeeds, bool kEntry, bool kUniform>
 BatchCounts evaluate_lanes(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc) {
   const double dt = sc.dt, inv_dt = sc.inv_dt, dt_hist = sc.dt_hist, warn = sc.warn,
                vbound = sc.vbound;
-  long n_over = 0, n_super = 0, n_bound = 0, n_entry = 0;
+  // The counts are at most kBatch. As 32-bit integers they also keep the loop at 16 lanes: GCC
+  // takes the lane count from the narrowest type, and with 64-bit counts and the parameters
+  // not indexed it took 8 (and other lanes went through the scalar remainder, which contracts
+  // the products into other fused multiply-adds: results changed at round-off).
+  int n_over = 0, n_super = 0, n_bound = 0, n_entry = 0;
   const int n = B.n;
   // (The extremes are taken in a loop of their own: clang vectorises no floating-point maximum
   // without -ffinite-math-only.)
 #pragma omp simd reduction(+ : n_over, n_super, n_bound, n_entry)
   for (int q = 0; q < n; ++q) {
-    const PairParam<N>& P = pp[B.param[q]];
+    const PairParam<N>& P = pp[kUniform ? 0 : B.param[q]];
     const double dx = B.pos[q].a, dy = B.pos[q].b, dz = B.pos[q].c;
     const double ri = B.spin[q].d, rj = B.pos[q].d, rs = ri + rj;
     const double d = std::sqrt(dx * dx + dy * dy + dz * dz);
@@ -211,12 +216,19 @@ BatchCounts evaluate_lanes(PairBatch& B, const PairParam<N>* pp, const StepConst
 }
 
 template <class N, bool kFric, bool kRoll, bool kCoh, bool kSpeeds>
-void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc, ThreadData& T) {
+void evaluate_batch(PairBatch& B, const PairParam<N>* pp, const StepConstants& sc, bool uniform,
+                    ThreadData& T) {
+  // With one parameter set the lanes read it as constants; indexed, each lane loads its own
+  // (GCC gathers them element by element).
+  auto lanes = [&]<bool kEntry>() {
+    return uniform ? evaluate_lanes<N, kFric, kRoll, kCoh, kSpeeds, kEntry, true>(B, pp, sc)
+                   : evaluate_lanes<N, kFric, kRoll, kCoh, kSpeeds, kEntry, false>(B, pp, sc);
+  };
   // A first touch's impulse costs each lane two more square roots and two more divisions. Few
   // batches have one (on the benchmark bed 0.1 % at rest, 0.6 % in the 100 m/s impact): a batch
   // that has is evaluated again with them.
-  BatchCounts c = evaluate_lanes<N, kFric, kRoll, kCoh, kSpeeds, false>(B, pp, sc);
-  if (c.entries > 0) c = evaluate_lanes<N, kFric, kRoll, kCoh, kSpeeds, true>(B, pp, sc);
+  BatchCounts c = lanes.template operator()<false>();
+  if (c.entries > 0) c = lanes.template operator()<true>();
   T.overlap_events += c.over;
   T.supersonic += c.super;
   T.over_bound += c.bound;
@@ -288,7 +300,7 @@ void force_kernel(System::Impl& s, ThreadData& T) {
   auto flush = [&] {
     B.n = nb;
     const StepConstants sc{dt, inv_dt, dt_hist, warn, vbound};
-    evaluate_batch<N, kFric, kRoll, kCoh, kSpeeds>(B, pp.data(), sc, T);
+    evaluate_batch<N, kFric, kRoll, kCoh, kSpeeds>(B, pp.data(), sc, uniform, T);
     for (int q = 0; q < nb; ++q) {
       const std::uint32_t i = B.i[q], j = B.j[q];
       f[i].x += B.fx[q];
@@ -323,93 +335,114 @@ void force_kernel(System::Impl& s, ThreadData& T) {
     nb = 0;
   };
 
-  for (std::size_t i = begin; i < end; ++i) {
-    const Hot pi = hot[i];
-    Lanes4 w_i{};
-    if constexpr (kFric) w_i = load4(&rot[i].x);
-    const std::uint32_t k0 = offsets[i - begin], k1 = offsets[i - begin + 1];
-    std::uint8_t si = 0;  // the row's sleeping state (kSleep only)
-    if constexpr (kSleep) si = st[i];
-    const bool sleeper = si & kAsleep;
-    const int mi = uniform ? 0 : mat[i] * nmat;
-    if constexpr (kSpeeds) vabs2 = std::max(vabs2, pi.vx * pi.vx + pi.vy * pi.vy + pi.vz * pi.vz);
-    for (std::uint32_t k = k0; k < k1; ++k) {
-      const std::uint32_t j = nbr[k];
-      if (k + kAhead < n_nbr) {
-        const std::uint32_t ja = nbr[k + kAhead];
-        // Sleepers sit among sleepers: a sleeper row's sleeping neighbours are not read.
-        bool skip = false;
-        if constexpr (kSleep) skip = sleeper && (st[ja] & kAsleep);
-        if (!skip) {
-          __builtin_prefetch(&hot[ja]);
-          __builtin_prefetch(&f[ja], 1);
-          if constexpr (kFric) __builtin_prefetch(&rot[ja]), __builtin_prefetch(&tq[ja], 1);
-        }
-      }
-      // Two sleepers: frozen against each other, nothing to compute (their history is kept).
-      // When one of them has just fallen asleep, the other's force from awake grains loses
-      // this contact: both take the jump into their reference.
-      if constexpr (kSleep)
-        if (sleeper && (st[j] & kAsleep)) {
-          if ((si | st[j]) & kChanged) {
-            s.marks[i] |= kMarkShift;
-            if (j >= begin && j < end)
-              s.marks[j] |= kMarkShift;
-            else
-              T.remote.push_back({j, kMarkShift, {0, 0, 0}, {0, 0, 0}});
-          }
-          continue;
-        }
-      const Hot& pj = hot[j];
-      const double dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
-      const double d2 = dx * dx + dy * dy + dz * dz;
-      const double rs = pi.r + pj.r;
-      const bool touch = d2 < rs * rs;
-      if constexpr (kSleep) {
-        if (!touch) {
-          if constexpr (kFric) hist[k] = {};
-          continue;
-        }
-        // Touches of fast grains, for the next step's sleep decisions.
-        const std::uint8_t sj = st[j];
-        if (sj & kFast) s.marks[i] |= kMarkHot;
-        // A sleeper whose touching grain has just woken gains this contact's force.
-        if (sleeper && (sj & kChanged)) s.marks[i] |= kMarkShift;
-        if (j >= begin && j < end) {
-          if (si & kFast) s.marks[j] |= kMarkHot;
-          if ((si & kChanged) && (sj & kAsleep)) s.marks[j] |= kMarkShift;
-        }
-      }
-      // The pair's record goes into the batch's next slot whether it touches or not, and the
-      // slot is kept only when it does: no branch for the loop to mispredict where two in five
-      // of the list pairs are apart (the benchmark bed at rest).
-      const int q = nb;
-      nb += touch;
-      B.k[q] = k, B.i[q] = static_cast<std::uint32_t>(i), B.j[q] = j;
-      B.param[q] = uniform ? 0 : mi + mat[j];
-      const Lanes4 pos_i = load4(&pi.x), pos_j = load4(&pj.x);
-      const Lanes4 vel_i = load4(&pi.vx), vel_j = load4(&pj.vx), dv = vel_i - vel_j;
-      store4(B.pos[q], first3(pos_i - pos_j, pos_j));
-      store4(B.vel[q], first3(dv, vel_i + vel_j));
-      // Apart: the relative speed (a touching pair's is in its batch).
+  // The walk fills a batch and returns, and the flush runs between walks: with the flush inside
+  // the walk's loop, GCC kept the loop's index and bounds on the stack.
+  std::size_t row = begin;  // where the next walk starts: its row and list entry
+  std::uint32_t entry = offsets[0];
+  auto walk = [&] {
+    std::uint32_t k = entry;
+    double vrel2_w = vrel2, vabs2_w = vabs2;
+    for (std::size_t i = row; i < end; ++i) {
+      // The row's grain as two vectors and its scalars from them (a copy of its record went
+      // through the stack, where the scalar loads waited on the copy's wide store).
+      const Lanes4 pos_i = load4(&hot[i].x), vel_i = load4(&hot[i].vx);
+      const double xi = pos_i[0], yi = pos_i[1], zi = pos_i[2], r_i = pos_i[3];
+      Lanes4 w_i{};
+      if constexpr (kFric) w_i = load4(&rot[i].x);
+      const std::uint32_t k1 = offsets[i - begin + 1];
+      std::uint8_t si = 0;  // the row's sleeping state (kSleep only)
+      if constexpr (kSleep) si = st[i];
+      const bool sleeper = si & kAsleep;
+      const int mi = uniform ? 0 : mat[i] * nmat;
       if constexpr (kSpeeds)
-        vrel2 = std::max(vrel2, touch ? 0.0 : dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]);
-      if constexpr (kFric) {
-        const Rot& wj = rot[j];
-        const Lanes4 w_j = load4(&wj.x);
-        store4(B.spin[q], first3(pi.r * w_i + pj.r * w_j, pos_i));
-        // A touching pair's history comes back from the batch; a pair apart has none.
-        Vec3& h = hist[k];
-        B.hist[q].a = h.x, B.hist[q].b = h.y, B.hist[q].c = h.z;
-        h = {};
-        if constexpr (kRoll) store4(B.roll[q], first3(w_i - w_j, w_i + w_j));
-      } else {
-        store4(B.spin[q], pos_i);  // r_i in the fourth lane
+        vabs2_w =
+            std::max(vabs2_w, vel_i[0] * vel_i[0] + vel_i[1] * vel_i[1] + vel_i[2] * vel_i[2]);
+      for (; k < k1; ++k) {
+        const std::uint32_t j = nbr[k];
+        if (k + kAhead < n_nbr) {
+          const std::uint32_t ja = nbr[k + kAhead];
+          // Sleepers sit among sleepers: a sleeper row's sleeping neighbours are not read.
+          bool skip = false;
+          if constexpr (kSleep) skip = sleeper && (st[ja] & kAsleep);
+          if (!skip) {
+            __builtin_prefetch(&hot[ja]);
+            __builtin_prefetch(&f[ja], 1);
+            if constexpr (kFric) __builtin_prefetch(&rot[ja]), __builtin_prefetch(&tq[ja], 1);
+          }
+        }
+        // Two sleepers: frozen against each other, nothing to compute (their history is kept).
+        // When one of them has just fallen asleep, the other's force from awake grains loses
+        // this contact: both take the jump into their reference.
+        if constexpr (kSleep)
+          if (sleeper && (st[j] & kAsleep)) {
+            if ((si | st[j]) & kChanged) {
+              s.marks[i] |= kMarkShift;
+              if (j >= begin && j < end)
+                s.marks[j] |= kMarkShift;
+              else
+                T.remote.push_back({j, kMarkShift, {0, 0, 0}, {0, 0, 0}});
+            }
+            continue;
+          }
+        const Hot& pj = hot[j];
+        const double dx = xi - pj.x, dy = yi - pj.y, dz = zi - pj.z;
+        const double d2 = dx * dx + dy * dy + dz * dz;
+        const double rs = r_i + pj.r;
+        const bool touch = d2 < rs * rs;
+        if constexpr (kSleep) {
+          if (!touch) {
+            if constexpr (kFric) hist[k] = {};
+            continue;
+          }
+          // Touches of fast grains, for the next step's sleep decisions.
+          const std::uint8_t sj = st[j];
+          if (sj & kFast) s.marks[i] |= kMarkHot;
+          // A sleeper whose touching grain has just woken gains this contact's force.
+          if (sleeper && (sj & kChanged)) s.marks[i] |= kMarkShift;
+          if (j >= begin && j < end) {
+            if (si & kFast) s.marks[j] |= kMarkHot;
+            if ((si & kChanged) && (sj & kAsleep)) s.marks[j] |= kMarkShift;
+          }
+        }
+        // The pair's record goes into the batch's next slot whether it touches or not, and the
+        // slot is kept only when it does: no branch for the loop to mispredict where two in five
+        // of the list pairs are apart (the benchmark bed at rest).
+        const int q = nb;
+        nb += touch;
+        B.k[q] = k, B.i[q] = static_cast<std::uint32_t>(i), B.j[q] = j;
+        if (!uniform) B.param[q] = mi + mat[j];
+        const Lanes4 pos_j = load4(&pj.x), vel_j = load4(&pj.vx), dv = vel_i - vel_j;
+        store4(B.pos[q], first3(pos_i - pos_j, pos_j));
+        store4(B.vel[q], first3(dv, vel_i + vel_j));
+        // Apart: the relative speed (a touching pair's is in its batch).
+        if constexpr (kSpeeds)
+          vrel2_w = std::max(vrel2_w, touch ? 0.0 : dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]);
+        if constexpr (kFric) {
+          const Rot& wj = rot[j];
+          const Lanes4 w_j = load4(&wj.x);
+          store4(B.spin[q], first3(r_i * w_i + pj.r * w_j, pos_i));
+          // A touching pair's history comes back from the batch; a pair apart has none.
+          Vec3& h = hist[k];
+          B.hist[q].a = h.x, B.hist[q].b = h.y, B.hist[q].c = h.z;
+          h = {};
+          if constexpr (kRoll) store4(B.roll[q], first3(w_i - w_j, w_i + w_j));
+        } else {
+          store4(B.spin[q], pos_i);  // r_i in the fourth lane
+        }
+        if (nb == kBatch) {
+          row = i, entry = k + 1;
+          vrel2 = vrel2_w, vabs2 = vabs2_w;
+          return;
+        }
       }
-      if (nb == kBatch) flush();
     }
+    row = end;
+    vrel2 = vrel2_w, vabs2 = vabs2_w;
+  };
+  while (row < end) {
+    walk();
+    flush();
   }
-  flush();
 
   // Walls: the grain against an infinitely heavy flat of the wall material.
   for (std::size_t k = 0; k < T.walls.size(); ++k) {
