@@ -137,6 +137,39 @@ TEST(ContactDuration, ElasticHertzMatchesTheTextbookTime) {
   EXPECT_NEAR(c.report.contact_time / c.report.hertz_elastic_time, 1.0, 2e-3);
 }
 
+TEST(ContactDuration, UnlikeGrainsCollideWithTheirPairsContact) {
+  // A soft paper grain against a glass one, both elastic: the pair's contact (E*, R*, m* of the
+  // two) sets the duration, not either material's own. Two materials of different contact
+  // properties take the pair loop's indexed parameters; the paper grains' own pair would last
+  // 1.3x longer, the glass grains' 0.04x as long.
+  SystemOptions o;
+  o.max_speed = 1.0;
+  o.threads = 1;
+  const Material a = paper_grain(1.0), b = glass(1.0);
+  System s(o, {a, b}, Box{});
+  const double r = 0.7e-3, v = 1.0;
+  s.add_particle({-r - 1e-9, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
+  s.add_particle({r + 1e-9, 0, 0}, {-v / 2, 0, 0}, r, 1, 1);
+  s.start();
+  long active = 0;
+  double prev = s.velocity(1).x;
+  for (long k = 0; k < 200000; ++k) {
+    s.step();
+    const double now = s.velocity(1).x;
+    if (now != prev) ++active;
+    prev = now;
+    if (active > 0 && now == prev && s.position(1).x - s.position(0).x > 2 * r) break;
+  }
+  const double volume = 4.0 / 3.0 * std::numbers::pi * r * r * r;
+  const double ma = a.density * volume, mb = b.density * volume;
+  const double e_star = 1.0 / ((1 - a.poisson_ratio * a.poisson_ratio) / a.youngs_modulus +
+                               (1 - b.poisson_ratio * b.poisson_ratio) / b.youngs_modulus);
+  const double expected = hertz_elastic_contact_time(e_star, r / 2, ma * mb / (ma + mb), v);
+  EXPECT_NEAR(active * s.dt(), expected, 1.5 * s.dt());
+  // Elastic: they part at the speed they met (within the step's 1 % accuracy).
+  EXPECT_NEAR((s.velocity(1).x - s.velocity(0).x) / v, 1.0, 0.01);
+}
+
 TEST(OverlapWarning, PaperSoftGrainsAt100mpsAreReported) {
   // 100 m/s is faster than these grains' 59 m/s bar-wave speed: the run must say so.
   const Collision c = collide(NormalModel::kHertz, paper_grain(0.1), 100.0, 0.5);
