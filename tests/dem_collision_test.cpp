@@ -39,6 +39,32 @@ struct Collision {
   Diagnostics diag;
 };
 
+// Two spheres of radius r approaching head-on at relative speed v, gap apart from touching on
+// each side, stepped until they part: grain 0 of the first material, grain 1 of the last.
+Collision head_on(const SystemOptions& o, const std::vector<Material>& materials, double r,
+                  double v, double gap) {
+  System s(o, materials, Box{});
+  s.add_particle({-r - gap, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
+  s.add_particle({r + gap, 0, 0}, {-v / 2, 0, 0}, r, static_cast<int>(materials.size()) - 1, 1);
+  Collision c;
+  c.report = s.start();
+  c.dt = s.dt();
+  long active = 0;
+  double prev = s.velocity(1).x;
+  for (long k = 0; k < 100000; ++k) {
+    s.step();
+    const double now = s.velocity(1).x;
+    const bool changed = now != prev;
+    if (changed) ++active;
+    prev = now;
+    if (active > 0 && !changed && s.position(1).x - s.position(0).x > 2 * r) break;
+  }
+  c.restitution = (s.velocity(1).x - s.velocity(0).x) / v;
+  c.duration = active * c.dt;
+  c.diag = s.diagnostics();
+  return c;
+}
+
 // Two 0.7 mm spheres approaching head-on at relative speed v, first touch `offset` of a step
 // after the start (the restitution must not depend on where in a step they meet).
 Collision collide(NormalModel model, const Material& m, double v, double offset = 0.0,
@@ -48,33 +74,10 @@ Collision collide(NormalModel model, const Material& m, double v, double offset 
   o.steps_per_contact = steps_per_contact;
   o.max_speed = v;
   o.threads = 1;
-  System s(o, {m}, Box{});
   const double r = 0.7e-3;
-  s.add_particle({-r - 1e-9, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
-  s.add_particle({r + 1e-9, 0, 0}, {-v / 2, 0, 0}, r, 0, 1);
-  Collision c;
-  c.report = s.start();
-  c.dt = s.dt();
+  const double dt = head_on(o, {m}, r, v, 1e-9).dt;
   // Shift the first touch by `offset` steps: start the particles further apart.
-  System s2(o, {m}, Box{});
-  const double gap = 1e-9 + offset * v * c.dt / 2;
-  s2.add_particle({-r - gap, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
-  s2.add_particle({r + gap, 0, 0}, {-v / 2, 0, 0}, r, 0, 1);
-  s2.start();
-  long active = 0;
-  double prev = s2.velocity(1).x;
-  for (long k = 0; k < 100000; ++k) {
-    s2.step();
-    const double now = s2.velocity(1).x;
-    const bool changed = now != prev;
-    if (changed) ++active;
-    prev = now;
-    if (active > 0 && !changed && s2.position(1).x - s2.position(0).x > 2 * r) break;
-  }
-  c.restitution = (s2.velocity(1).x - s2.velocity(0).x) / v;
-  c.duration = active * c.dt;
-  c.diag = s2.diagnostics();
-  return c;
+  return head_on(o, {m}, r, v, 1e-9 + offset * v * dt / 2);
 }
 
 }  // namespace
@@ -146,28 +149,16 @@ TEST(ContactDuration, UnlikeGrainsCollideWithTheirPairsContact) {
   o.max_speed = 1.0;
   o.threads = 1;
   const Material a = paper_grain(1.0), b = glass(1.0);
-  System s(o, {a, b}, Box{});
   const double r = 0.7e-3, v = 1.0;
-  s.add_particle({-r - 1e-9, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
-  s.add_particle({r + 1e-9, 0, 0}, {-v / 2, 0, 0}, r, 1, 1);
-  s.start();
-  long active = 0;
-  double prev = s.velocity(1).x;
-  for (long k = 0; k < 200000; ++k) {
-    s.step();
-    const double now = s.velocity(1).x;
-    if (now != prev) ++active;
-    prev = now;
-    if (active > 0 && now == prev && s.position(1).x - s.position(0).x > 2 * r) break;
-  }
+  const Collision c = head_on(o, {a, b}, r, v, 1e-9);
   const double volume = 4.0 / 3.0 * std::numbers::pi * r * r * r;
   const double ma = a.density * volume, mb = b.density * volume;
   const double e_star = 1.0 / ((1 - a.poisson_ratio * a.poisson_ratio) / a.youngs_modulus +
                                (1 - b.poisson_ratio * b.poisson_ratio) / b.youngs_modulus);
   const double expected = hertz_elastic_contact_time(e_star, r / 2, ma * mb / (ma + mb), v);
-  EXPECT_NEAR(active * s.dt(), expected, 1.5 * s.dt());
+  EXPECT_NEAR(c.duration, expected, 1.5 * c.dt);
   // Elastic: they part at the speed they met (within the step's 1 % accuracy).
-  EXPECT_NEAR((s.velocity(1).x - s.velocity(0).x) / v, 1.0, 0.01);
+  EXPECT_NEAR(c.restitution, 1.0, 0.01);
 }
 
 TEST(OverlapWarning, PaperSoftGrainsAt100mpsAreReported) {
