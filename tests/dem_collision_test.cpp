@@ -39,13 +39,20 @@ struct Collision {
   Diagnostics diag;
 };
 
-// Two spheres of radius r approaching head-on at relative speed v, gap apart from touching on
-// each side, stepped until they part: grain 0 of the first material, grain 1 of the last.
+// Two spheres of radius r approaching head-on at relative speed v, grain 0 of the first
+// material and grain 1 of the last, stepped until they part; their first touch `offset` of a
+// step after the start (the step is the one the engine chooses for them).
 Collision head_on(const SystemOptions& o, const std::vector<Material>& materials, double r,
-                  double v, double gap) {
+                  double v, double offset) {
+  auto place = [&](System& s, double gap) {
+    s.add_particle({-r - gap, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
+    s.add_particle({r + gap, 0, 0}, {-v / 2, 0, 0}, r, static_cast<int>(materials.size()) - 1, 1);
+  };
+  System probe(o, materials, Box{});  // the chosen step, to place the first touch
+  place(probe, 1e-9);
+  const double dt = probe.start().dt;
   System s(o, materials, Box{});
-  s.add_particle({-r - gap, 0, 0}, {v / 2, 0, 0}, r, 0, 1);
-  s.add_particle({r + gap, 0, 0}, {-v / 2, 0, 0}, r, static_cast<int>(materials.size()) - 1, 1);
+  place(s, 1e-9 + offset * v * dt / 2);
   Collision c;
   c.report = s.start();
   c.dt = s.dt();
@@ -65,8 +72,8 @@ Collision head_on(const SystemOptions& o, const std::vector<Material>& materials
   return c;
 }
 
-// Two 0.7 mm spheres approaching head-on at relative speed v, first touch `offset` of a step
-// after the start (the restitution must not depend on where in a step they meet).
+// Two 0.7 mm spheres of one material (the restitution must not depend on where in a step they
+// meet: `offset`).
 Collision collide(NormalModel model, const Material& m, double v, double offset = 0.0,
                   double steps_per_contact = SystemOptions{}.steps_per_contact) {
   SystemOptions o;
@@ -74,10 +81,7 @@ Collision collide(NormalModel model, const Material& m, double v, double offset 
   o.steps_per_contact = steps_per_contact;
   o.max_speed = v;
   o.threads = 1;
-  const double r = 0.7e-3;
-  const double dt = head_on(o, {m}, r, v, 1e-9).dt;
-  // Shift the first touch by `offset` steps: start the particles further apart.
-  return head_on(o, {m}, r, v, 1e-9 + offset * v * dt / 2);
+  return head_on(o, {m}, 0.7e-3, v, offset);
 }
 
 }  // namespace
@@ -150,7 +154,7 @@ TEST(ContactDuration, UnlikeGrainsCollideWithTheirPairsContact) {
   o.threads = 1;
   const Material a = paper_grain(1.0), b = glass(1.0);
   const double r = 0.7e-3, v = 1.0;
-  const Collision c = head_on(o, {a, b}, r, v, 1e-9);
+  const Collision c = head_on(o, {a, b}, r, v, 0.0);
   const double volume = 4.0 / 3.0 * std::numbers::pi * r * r * r;
   const double ma = a.density * volume, mb = b.density * volume;
   const double e_star = 1.0 / ((1 - a.poisson_ratio * a.poisson_ratio) / a.youngs_modulus +
